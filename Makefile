@@ -1,0 +1,40 @@
+# gaitwise: `make run` and `make test` work on a fresh clone (they create .venv first).
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+
+.PHONY: install run test bench lint report browser clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# The console's end-to-end tests drive Debian's chromium (Playwright's own download cannot
+# work here); install it once if it is missing.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  echo "installing Debian chromium for the browser tests"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) >/dev/null; }
+
+run: $(STAMP)
+	$(BIN)/gaitwise serve
+
+test: $(STAMP) browser
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python -m bench
+
+lint: $(STAMP)
+	$(BIN)/ruff check pipeline backend tests bench
+	$(BIN)/mypy
+
+report: $(STAMP)
+	$(BIN)/gaitwise report
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,59 @@
+"""The ``gaitwise`` command line: one entry point, a subcommand per job.
+
+Each subcommand lives in ``backend/commands/<name>.py`` and exposes
+``register(subparsers) -> None``, which adds its parser and sets ``func(args) -> int``.
+Bad input (ValueError, SourceError, a missing file) prints ``gaitwise: error: ...`` and exits 2,
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# Order is the order --help lists them in.
+COMMANDS: tuple[str, ...] = (
+    "serve", "simulate", "calibrate", "train", "replay", "experiments", "report",
+    "recordings", "recover", "import_ros2",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gaitwise",
+        description="Field console and tools for an adaptive amphibious hexapod (Aqua / RHex): "
+        "terrain identification from proprioception and gait adaptation.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"backend.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"backend.commands.{name}":
+                raise
+            continue  # not built yet
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    from backend.sources.base import SourceError
+
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, SourceError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"gaitwise: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""One Settings object (pydantic-settings, env prefix GAITWISE_), built once and passed down.
+
+Precedence: command-line flags (passed as keyword overrides), then ``GAITWISE_*`` environment
+variables, then the defaults here. Nothing reads settings at import time.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="GAITWISE_", extra="forbid")
+
+    host: str = Field("127.0.0.1", description="bind address of the console, viser and rerun")
+    port: int = Field(8000, ge=0, le=65535)
+    viser_port: int = Field(8081, ge=0, le=65535)
+    rerun_port: int = Field(9876, ge=0, le=65535)
+    token: str | None = Field(None, description="operator token; generated when unset")
+    source: Literal["sim", "replay"] = "sim"
+    recording: Path | None = Field(None, description="recording to replay when source=replay")
+    course: str = "beach"
+    seed: int = 0
+    leg_type: Literal["rhex", "ninja"] = "rhex"
+    recordings_dir: Path = Path("recordings")
+    models_dir: Path = Path("recordings/models")
+    record: bool = True
+    viser: bool = True
+    rerun: bool = True
+    lease_timeout_s: float = Field(10.0, gt=0)
+    stall_timeout_s: float = Field(0.5, gt=0)
+    state_rate_hz: float = Field(20.0, ge=10.0, le=100.0)
+    ws_queue_size: int = Field(256, ge=8)
+
+
+def load_settings(**overrides: object) -> Settings:
+    """Settings from flags (``overrides``; None means "not given"), env, then defaults."""
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return Settings(**given)  # type: ignore[arg-type]

@@ -1,0 +1,35 @@
+"""`make bench`: run every bench/bench_*.py and print its table.
+
+Each module exposes ``main() -> None`` that prints a table of measured numbers, each with the
+ratio against a named baseline measured in the same run. Nothing here is asserted in tests.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+import time
+from pathlib import Path
+
+
+def main(argv: list[str]) -> int:
+    here = Path(__file__).parent
+    names = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name.startswith("bench_"))
+    if argv:
+        names = [n for n in names if any(a in n for a in argv)]
+    failed = 0
+    for name in names:
+        print(f"\n== {name} ==", flush=True)
+        t0 = time.perf_counter()
+        try:
+            importlib.import_module(f"bench.{name}").main()
+        except Exception as exc:  # a broken benchmark must not hide the others
+            failed += 1
+            print(f"FAILED: {type(exc).__name__}: {exc}")
+        print(f"({time.perf_counter() - t0:.1f} s)")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
