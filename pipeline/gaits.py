@@ -268,11 +268,9 @@ class LegClock:
         self.gait = gait
         self._delta = np.zeros(6)
         after = self.angles([t_s])[0]
-        diff = before - after
-        if gait.mode == "walk":
-            # Walking legs keep turning forwards: shift by whole turns, blend the remainder.
-            diff = wrap_angle(diff)
-        self._delta = diff
+        # Leg angles are physical angles mod 2*pi: drop whole turns and blend only the short
+        # way round, so a flipper that starts swimming does not spin back through every turn.
+        self._delta = wrap_angle(before - after)
 
 
 def _speed_gait(setting: float, fc: float) -> Gait:

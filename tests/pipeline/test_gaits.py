@@ -171,3 +171,12 @@ def test_same_pattern_switch_keeps_the_phase_exactly() -> None:
 
 def test_leg_names_follow_facts() -> None:
     assert LEG_NAMES[0] == "left_front" and LEG_NAMES[-1] == "right_rear"
+
+
+def test_starting_to_swim_after_many_strides_takes_the_short_way_round() -> None:
+    clock = LegClock(get_gait("D"))
+    t = 30.0  # ~60 strides: the unwrapped walking angle is hundreds of radians
+    clock.switch(get_gait("swim"), t)
+    a = clock.angles(t + np.linspace(0, 0.25, 50))
+    # The blend covers at most half a turn; the flippers never spin back through the strides.
+    assert np.all(np.abs(a) <= math.pi + get_gait("swim").swim_amplitude_rad + 1e-9)
