@@ -1,0 +1,48 @@
+"""The thesis numbers the simulator is calibrated against, copied from facts.json.
+
+Source: shared/thesis/facts.json (S. Manjanna, "Efficient Robotic Walking by Learning Gaits
+and Terrain Properties", McGill 2013) - ``calibration_ground_speed_mps``,
+``calibration_energy_per_metre_j`` (calibration values chosen to match Table 3-1, Table 5-2
+and the trends of Figs 3-4 and 3-5), ``table_3_1_optimal_fc`` (Table 3-1),
+``table_5_2_value_of_switch`` (Table 5-2) and ``legs`` (ch. 4). Copied so the package and its
+tests do not depend on the shared folder; a test checks the copy against facts.json when it
+is there.
+"""
+
+from __future__ import annotations
+
+FC_HZ: tuple[float, ...] = (1.146, 1.187, 1.332, 1.703, 2.05)
+
+GROUND_SPEED_MPS: dict[str, tuple[float, ...]] = {
+    "concrete": (0.48, 0.52, 0.64, 0.90, 0.78),
+    "grass": (0.44, 0.48, 0.60, 0.816, 0.717),
+    "dry_sand": (0.22, 0.25, 0.33, 0.47, 0.60),
+    "wet_sand": (0.26, 0.29, 0.37, 0.516, 0.666),
+}
+
+ENERGY_PER_METRE_J: dict[str, tuple[float, ...]] = {
+    "concrete": (50.0, 48.0, 42.0, 46.0, 54.0),
+    "grass": (58.0, 55.0, 51.0, 45.0, 49.0),
+    "dry_sand": (61.0, 59.0, 55.0, 52.0, 65.0),
+    "wet_sand": (62.0, 59.0, 54.0, 46.0, 38.0),
+}
+
+TABLE_3_1: dict[str, dict[str, float]] = {
+    "concrete": {"max_ground_speed_fc": 1.703, "acceptable_power_fc": 1.332},
+    "grass": {"max_ground_speed_fc": 1.703, "acceptable_power_fc": 1.703},
+    "dry_sand": {"max_ground_speed_fc": 2.05, "acceptable_power_fc": 1.703},
+    "wet_sand": {"max_ground_speed_fc": 2.05, "acceptable_power_fc": 2.05},
+}
+
+# Table 5-2: ground speed (m/s) of gait B (fc 1.703) and gait D (fc 2.05).
+TABLE_5_2: dict[str, dict[str, float]] = {
+    "grass": {"gait_B_mps": 0.816, "gait_D_mps": 0.717},
+    "wet_sand": {"gait_B_mps": 0.516, "gait_D_mps": 0.666},
+}
+
+SIT_TO_STAND_A: dict[str, float] = {"rhex": 1.96, "ninja": 0.65}
+
+# Classification (ch. 5): four-terrain success at 1.332 Hz and Fig 5-6's best fc per pair.
+FOUR_TERRAIN_ACCURACY_1332 = 0.9211
+BEST_FC_PAIRS: dict[str, float] = {"dry_sand|grass": 2.05, "grass|concrete": 1.187,
+                                   "other pairs": 1.332}

@@ -1,0 +1,215 @@
+"""The simulated world is as hard as the thesis's real one (issue 2 sec. 4).
+
+Everything is averaged over 5 seeded 20 m trials like the thesis (seeds 0..4; the fit in
+backend/sim/fit.py used seeds 100.. so these are held-out trials). The separability test
+carries its own reference packetizer, independent of backend/sim/separability.py.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from sklearn.decomposition import PCA
+from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
+from sklearn.model_selection import LeaveOneGroupOut, cross_val_score
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+
+from backend.cli import main as cli_main
+from backend.sim import targets as T
+from backend.sim.calibrate import calibrate, run_trials, speed_gait
+from backend.sim.simulate import SimRun
+
+FACTS_PATH = Path(__file__).resolve().parents[4] / "shared" / "thesis" / "facts.json"
+TERRAINS = ("concrete", "grass", "dry_sand", "wet_sand")
+FCS = (1.146, 1.187, 1.332, 1.703, 2.05)
+SEEDS = (0, 1, 2, 3, 4)
+
+
+@pytest.fixture(scope="module")
+def facts() -> dict[str, Any]:
+    """facts.json's tables, from the package's copy (the repo does not hold shared/)."""
+    return {
+        "calibration_ground_speed_mps": {"fc_hz": list(T.FC_HZ), **{
+            k: list(v) for k, v in T.GROUND_SPEED_MPS.items()}},
+        "calibration_energy_per_metre_j": {"fc_hz": list(T.FC_HZ), **{
+            k: list(v) for k, v in T.ENERGY_PER_METRE_J.items()}},
+        "table_3_1_optimal_fc": T.TABLE_3_1,
+        "table_5_2_value_of_switch": T.TABLE_5_2,
+        "legs": {"rhex": {"sit_to_stand_current_a": T.SIT_TO_STAND_A["rhex"]},
+                 "ninja": {"sit_to_stand_current_a": T.SIT_TO_STAND_A["ninja"]}},
+    }
+
+
+def test_target_copy_matches_shared_facts(facts: dict[str, Any]) -> None:
+    if not FACTS_PATH.is_file():
+        pytest.skip(f"shared thesis folder not next to this checkout ({FACTS_PATH})")
+    real = json.loads(FACTS_PATH.read_text())
+    for key in ("calibration_ground_speed_mps", "calibration_energy_per_metre_j"):
+        for terrain in TERRAINS:
+            assert real[key][terrain] == facts[key][terrain]
+        assert real[key]["fc_hz"] == facts[key]["fc_hz"]
+    for terrain in TERRAINS:
+        for k, v in facts["table_3_1_optimal_fc"][terrain].items():
+            assert real["table_3_1_optimal_fc"][terrain][k] == v
+    for terrain in ("grass", "wet_sand"):
+        for k, v in facts["table_5_2_value_of_switch"][terrain].items():
+            assert real["table_5_2_value_of_switch"][terrain][k] == v
+    for leg in ("rhex", "ninja"):
+        assert real["legs"][leg]["sit_to_stand_current_a"] == T.SIT_TO_STAND_A[leg]
+
+
+@pytest.fixture(scope="module")
+def cal() -> dict[str, Any]:
+    return calibrate(seeds=5, distance_m=20.0)
+
+
+def test_calibration_json_shape(cal: dict[str, Any], facts: dict[str, Any]) -> None:
+    assert cal["fc_hz"] == facts["calibration_ground_speed_mps"]["fc_hz"]
+    for key in ("ground_speed_mps", "energy_per_metre_j"):
+        assert set(cal[key]) == set(TERRAINS)
+        assert all(len(v) == 5 for v in cal[key].values())
+    json.dumps(cal)  # plain JSON
+
+
+@pytest.mark.parametrize("key", ["ground_speed_mps", "energy_per_metre_j"])
+def test_every_terrain_and_fc_within_5_percent(cal: dict[str, Any], facts: dict[str, Any],
+                                               key: str) -> None:
+    target = facts[f"calibration_{key}"]
+    for terrain in TERRAINS:
+        got = np.asarray(cal[key][terrain])
+        want = np.asarray(target[terrain])
+        assert np.all(np.abs(got / want - 1) <= 0.05), (terrain, got, want)
+
+
+def test_table_5_2_points_within_2_percent(cal: dict[str, Any], facts: dict[str, Any]) -> None:
+    t52 = facts["table_5_2_value_of_switch"]
+    for terrain in ("grass", "wet_sand"):
+        b = cal["ground_speed_mps"][terrain][FCS.index(1.703)]  # gait B, fc 1.703
+        d = cal["ground_speed_mps"][terrain][FCS.index(2.05)]  # gait D, fc 2.05
+        assert b == pytest.approx(t52[terrain]["gait_B_mps"], rel=0.02)
+        assert d == pytest.approx(t52[terrain]["gait_D_mps"], rel=0.02)
+
+
+def test_table_3_1_rederived_equals_thesis(cal: dict[str, Any], facts: dict[str, Any]) -> None:
+    for terrain in TERRAINS:
+        ref = facts["table_3_1_optimal_fc"][terrain]
+        got = cal["table_3_1"][terrain]
+        assert got["max_ground_speed_fc"] == ref["max_ground_speed_fc"], terrain
+        assert got["acceptable_power_fc"] == ref["acceptable_power_fc"], terrain
+
+
+def test_legs_on_tile(cal: dict[str, Any], facts: dict[str, Any]) -> None:
+    legs = cal["legs"]
+    assert legs["terrain"] == "tile"
+    fc = np.asarray(legs["fc_hz"])
+    rhex, ninja = legs["rhex"], legs["ninja"]
+    hi = fc >= 1.7
+    assert np.all(np.asarray(ninja["ground_speed_mps"])[hi]
+                  > np.asarray(rhex["ground_speed_mps"])[hi])
+    assert np.all(np.asarray(ninja["energy_per_metre_j"])
+                  > np.asarray(rhex["energy_per_metre_j"]))
+    ref = facts["legs"]
+    assert rhex["sit_to_stand_peak_a"] == pytest.approx(ref["rhex"]["sit_to_stand_current_a"],
+                                                        rel=0.10)
+    assert ninja["sit_to_stand_peak_a"] == pytest.approx(
+        ref["ninja"]["sit_to_stand_current_a"], rel=0.10)
+    assert abs(ninja["idle_current_a"]) < 0.05  # stands without current
+    assert rhex["idle_current_a"] > 0.2  # no stable static stance: sustained current
+
+
+def test_buehler_spikes_at_least_twice_wheel_mode(cal: dict[str, Any]) -> None:
+    gv = cal["gait_variants"]
+    assert gv["buehler_tripod"]["spike_amplitude_a"] >= 2 * gv["wheel_tripod"][
+        "spike_amplitude_a"]
+
+
+# -- separability (thesis ch. 5) ----------------------------------------------------------
+
+def reference_packets(run: SimRun) -> np.ndarray:
+    """One packet per cycle of leg 0: 13 signals resampled to 30 points, shape (n, 390)."""
+    f = run.frames
+    signals = np.column_stack([f.accel_mps2, f.gyro_radps, f.leg_angle_rad[:, 0],
+                               f.motor_current_a])
+    wraps = np.flatnonzero(np.diff(f.leg_angle_rad[:, 0]) < -math.pi) + 1
+    packets = []
+    for start, stop in itertools.pairwise(wraps):
+        cycle = signals[start:stop]
+        phase = np.arange(len(cycle)) / len(cycle)
+        grid = np.arange(30) / 30
+        packets.append(np.concatenate([np.interp(grid, phase, cycle[:, j])
+                                       for j in range(13)]))
+    return np.asarray(packets)
+
+
+@pytest.fixture(scope="module")
+def packets() -> dict[tuple[str, float], tuple[np.ndarray, np.ndarray]]:
+    out = {}
+    for terrain in TERRAINS:
+        for fc in FCS:
+            runs = run_trials(terrain, speed_gait(fc), seeds=SEEDS, distance_m=20.0)
+            xs = [reference_packets(r) for r in runs]
+            trial = [np.full(len(x), s) for s, x in zip(SEEDS, xs, strict=True)]
+            out[(terrain, fc)] = (np.concatenate(xs), np.concatenate(trial))
+    return out
+
+
+def _accuracy(data: dict, terrains: tuple[str, ...], fc: float) -> float:
+    x = np.concatenate([data[(t, fc)][0] for t in terrains])
+    y = np.concatenate([np.full(len(data[(t, fc)][0]), i) for i, t in enumerate(terrains)])
+    trial = np.concatenate([data[(t, fc)][1] for t in terrains])
+    model = make_pipeline(StandardScaler(), PCA(n_components=2), LinearDiscriminantAnalysis())
+    # Held-out trial: train on four trials of every terrain, test on the fifth.
+    return float(cross_val_score(model, x, y, groups=trial, cv=LeaveOneGroupOut()).mean())
+
+
+def test_four_terrains_at_1332_hz_like_the_thesis_not_perfect(packets: dict) -> None:
+    acc = _accuracy(packets, TERRAINS, 1.332)
+    assert 0.90 <= acc <= 0.96, acc  # thesis: 92.11 %
+
+
+def test_best_fc_per_terrain_pair_follows_fig_5_6(packets: dict) -> None:
+    best = {}
+    table = {}
+    for a, b in itertools.combinations(TERRAINS, 2):
+        accs = [_accuracy(packets, (a, b), fc) for fc in FCS]
+        table[(a, b)] = np.round(accs, 3)
+        best[frozenset((a, b))] = FCS[int(np.argmax(accs))]
+    assert best.pop(frozenset(("dry_sand", "grass"))) == 2.05, table
+    assert best.pop(frozenset(("grass", "concrete"))) == 1.187, table
+    # 1.332 Hz is the best fc for most of the other pairs (thesis: "optimal for many pairs").
+    # Known deviation: concrete vs dry sand is 96-100 % separable at every fc here and
+    # peaks at 1.187 Hz rather than 1.332 Hz.
+    at_1332 = [pair for pair, fc in best.items() if fc == 1.332]
+    assert len(at_1332) >= 3, table
+    assert best[frozenset(("grass", "wet_sand"))] == 1.332, table
+    assert best[frozenset(("dry_sand", "wet_sand"))] == 1.332, table
+    assert best[frozenset(("concrete", "wet_sand"))] == 1.332, table
+    # The two-class success at the best fc is about 90 % or better.
+    assert all(max(v) >= 0.85 for v in table.values()), table
+    # Separation depends on fc: every pair is clearly worse at some fc than at its best.
+    assert all(max(v) - min(v) >= 0.03 for v in table.values()), table
+
+
+# -- command line --------------------------------------------------------------------------
+
+def test_cli_calibrate_json_exits_0(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli_main(["calibrate", "--json", "--seeds", "1", "--distance", "5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"fc_hz", "ground_speed_mps", "energy_per_metre_j", "table_3_1", "legs",
+            "gait_variants"} <= set(out)
+
+
+@pytest.mark.parametrize("argv", [["calibrate", "--seeds", "0"], ["calibrate", "--bogus"],
+                                  ["calibrate", "--distance", "-3"]])
+def test_cli_bad_flags_exit_2(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        cli_main(argv)
+    assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err
