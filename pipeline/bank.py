@@ -1,0 +1,322 @@
+"""The classifier bank: one terrain classifier per gait (thesis Fig 5-2, Algorithm 1 l. 2-6).
+
+Data walked with a different gait land elsewhere in feature space, so each gait gets its own
+``GaitFeatures`` (scaler + PCA), its own ``TimeDependentClustering`` and its own cluster ->
+terrain names (from true labels of the training run, Hungarian matching).
+
+After ``fit`` only plain arrays are kept for the on-line path: the scaler and PCA folded into
+one (390, Nf) matrix, and the classifier as either softmax weights (linear) or the training
+features with their labels (kNN). ``classify`` is then a few small numpy operations per
+packet, with no scikit-learn call. ``to_dict`` / ``from_dict`` give a JSON-able form (plain
+lists; the backend writes the file) and ``model_hash`` a digest of it.
+
+A packet walked with a gait that has no classifier raises ``KeyError`` (message lists the
+gaits that have one); check ``has_gait`` first when that is a normal case.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from pipeline.clustering import CLASSIFIERS, TimeDependentClustering
+from pipeline.features import GaitFeatures
+from pipeline.naming import name_clusters
+from pipeline.packets import Packet, run_groups
+
+FORMAT = "gaitwise.classifier_bank"
+VERSION = 1
+ProgressFn = Callable[[int, int, str], None]
+
+
+@dataclass
+class GaitModel:
+    """Everything the on-line path needs for one gait (plain arrays).
+
+    ``class_names[c]`` names cluster c; ``terrains`` are the distinct names in output order.
+    """
+
+    gait: str
+    kind: str
+    matrix: NDArray[np.float64]        # (d, Nf): features = x @ matrix - offset
+    offset: NDArray[np.float64]        # (Nf,)
+    class_names: list[str]
+    terrains: list[str]
+    coef: NDArray[np.float64] | None = None        # linear: (Nf, C)
+    intercept: NDArray[np.float64] | None = None   # linear: (C,)
+    fit_X: NDArray[np.float64] | None = None       # knn: (n, Nf)
+    fit_labels: NDArray[np.int64] | None = None    # knn: (n,)
+    k: int = 3
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._to_terrain = np.zeros((len(self.class_names), len(self.terrains)))
+        for c, name in enumerate(self.class_names):
+            self._to_terrain[c, self.terrains.index(name)] = 1.0
+        # Built now, not on the first packet: on line every packet has the same budget.
+        self._tree: cKDTree | None = cKDTree(self.fit_X) if self.fit_X is not None else None
+
+    def tree(self) -> cKDTree:
+        """KD-tree over the kNN training features, built on first use."""
+        if self._tree is None:
+            assert self.fit_X is not None
+            self._tree = cKDTree(self.fit_X)
+        return self._tree
+
+    def class_posteriors(self, F: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Cluster posteriors for features F, shape (n, Nf) -> (n, C)."""
+        if self.kind == "linear":
+            assert self.coef is not None and self.intercept is not None
+            Z = F @ self.coef + self.intercept
+            E = np.exp(Z - Z.max(axis=1, keepdims=True))
+            out: NDArray[np.float64] = E / E.sum(axis=1, keepdims=True)
+            return out
+        assert self.fit_X is not None and self.fit_labels is not None
+        k = min(self.k, self.fit_X.shape[0])
+        _, idx = self.tree().query(F, k=k)
+        idx = np.asarray(idx).reshape(F.shape[0], k)
+        onehot = np.eye(len(self.class_names))[self.fit_labels]
+        res: NDArray[np.float64] = onehot[idx].mean(axis=1)
+        return res
+
+
+class ClassifierBank:
+    """Per-gait terrain classifiers. Build with ``ClassifierBank().fit(...)`` or ``from_dict``."""
+
+    def __init__(self) -> None:
+        self.models: dict[str, GaitModel] = {}
+        self.skipped: dict[str, str] = {}
+
+    # -- training --------------------------------------------------------------------------
+
+    def fit(
+        self,
+        packets: Sequence[Packet],
+        *,
+        terrain_labels: Sequence[str] | None = None,
+        classifier: str = "linear",
+        n_classes: int | None = None,
+        random_state: int = 0,
+        progress: ProgressFn | None = None,
+        n_components: int = 2,
+        k: int = 3,
+        n_restarts: int | None = None,
+        min_packets: int = 20,
+    ) -> ClassifierBank:
+        """Train one classifier per gait found in ``packets`` (time order, unusable skipped).
+
+        Parameters
+        ----------
+        packets : sequence of Packet
+            Training packets in the order they were walked (runs are split where cycles are
+            not back to back, see ``pipeline.packets.run_groups``).
+        terrain_labels : sequence of str, optional
+            True terrain per packet; used only to name clusters afterwards. Without them
+            clusters are named ``"class_0"``, ... and ``n_classes`` is required.
+        classifier : {"linear", "knn"}
+        n_classes : int, optional
+            Clusters per gait; default: the number of distinct terrains walked with it.
+        random_state : int
+            Seed; gait i uses ``random_state + i`` in sorted gait order.
+        progress : callable(done, total, gait), optional
+            Called after each gait.
+        n_components, k, n_restarts
+            Passed to ``GaitFeatures`` and ``TimeDependentClustering`` (Nf, kNN k, starts).
+        min_packets : int
+            Gaits with fewer usable packets are skipped (listed in ``skipped``).
+
+        Raises
+        ------
+        ValueError
+            Bad arguments, or no gait could be trained (the message says why for each).
+        """
+        if classifier not in CLASSIFIERS:
+            raise ValueError(f"classifier must be one of {list(CLASSIFIERS)}, got {classifier!r}")
+        if len(packets) == 0:
+            raise ValueError("no packets to train on")
+        if terrain_labels is not None and len(terrain_labels) != len(packets):
+            raise ValueError(f"terrain_labels has {len(terrain_labels)} entries for "
+                             f"{len(packets)} packets")
+        if terrain_labels is None and n_classes is None:
+            raise ValueError("without terrain_labels, n_classes is required")
+        if n_classes is not None and n_classes < 2:
+            raise ValueError(f"n_classes must be >= 2, got {n_classes}")
+        self.models, self.skipped = {}, {}
+        gaits = sorted({p.gait for p in packets})
+        for i, gait in enumerate(gaits):
+            idx = [j for j, p in enumerate(packets) if p.gait == gait and p.usable]
+            labels = None if terrain_labels is None else [str(terrain_labels[j]) for j in idx]
+            reason = self._fit_gait(
+                gait, [packets[j] for j in idx], labels, classifier=classifier,
+                n_classes=n_classes, seed=random_state + i, n_components=n_components, k=k,
+                n_restarts=n_restarts, min_packets=min_packets)
+            if reason is not None:
+                self.skipped[gait] = reason
+            if progress is not None:
+                progress(i + 1, len(gaits), gait)
+        if not self.models:
+            raise ValueError("no gait could be trained: " + "; ".join(
+                f"{g}: {r}" for g, r in self.skipped.items()))
+        return self
+
+    def _fit_gait(self, gait: str, packets: list[Packet], labels: list[str] | None, *,
+                  classifier: str, n_classes: int | None, seed: int, n_components: int,
+                  k: int, n_restarts: int | None, min_packets: int) -> str | None:
+        if len(packets) < min_packets:
+            return f"{len(packets)} usable packets, need at least {min_packets}"
+        terrains_seen = sorted(set(labels)) if labels is not None else []
+        C = n_classes if n_classes is not None else len(terrains_seen)
+        if C < 2:
+            return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
+        data = np.stack([p.data for p in packets])
+        feats = GaitFeatures(n_components).fit(data)
+        F = feats.transform(data)
+        model = TimeDependentClustering(C, classifier=classifier, k=k, n_restarts=n_restarts,
+                                        random_state=seed)
+        model.fit(F, groups=run_groups(packets))
+        if labels is not None:
+            mapping = name_clusters(model.labels_, labels)
+            names = [str(mapping.get(c, f"class_{c}")) for c in range(C)]
+        else:
+            names = [f"class_{c}" for c in range(C)]
+        terrains = list(dict.fromkeys(names))
+        info: dict[str, Any] = {
+            "n_train": len(packets), "cost": float(model.cost_),
+            "explained_variance_ratio": feats.explained_variance_ratio_.tolist(),
+        }
+        if labels is not None:
+            named = [names[c] for c in model.labels_]
+            info["train_accuracy"] = float(np.mean([a == b for a, b in zip(named, labels,
+                                                                           strict=True)]))
+        self.models[gait] = GaitModel(
+            gait=gait, kind=classifier, matrix=feats.matrix_, offset=feats.offset_,
+            class_names=names, terrains=terrains,
+            coef=getattr(model, "coef_", None), intercept=getattr(model, "intercept_", None),
+            fit_X=getattr(model, "fit_X_", None), fit_labels=getattr(model, "fit_labels_", None),
+            k=k, info=info)
+        return None
+
+    # -- on-line ---------------------------------------------------------------------------
+
+    @property
+    def gaits(self) -> list[str]:
+        """Gaits that have a classifier."""
+        return sorted(self.models)
+
+    def has_gait(self, gait: str) -> bool:
+        return gait in self.models
+
+    def model(self, gait: str) -> GaitModel:
+        try:
+            return self.models[gait]
+        except KeyError:
+            raise KeyError(f"no classifier for gait {gait!r}; gaits with one: "
+                           f"{self.gaits}") from None
+
+    def classify(self, packet: Packet) -> tuple[tuple[float, ...], dict[str, float], str]:
+        """Features, terrain posteriors and the most probable terrain of one packet.
+
+        Raises KeyError if ``packet.gait`` has no classifier, ValueError if the data are not
+        finite or have the wrong size.
+        """
+        m = self.model(packet.gait)
+        x = packet.data.reshape(-1)
+        if x.shape[0] != m.matrix.shape[0]:
+            raise ValueError(f"packet has {x.shape[0]} values, the {packet.gait!r} classifier "
+                             f"expects {m.matrix.shape[0]}")
+        f = x @ m.matrix - m.offset
+        if not np.isfinite(f).all():
+            raise ValueError("packet data contain NaN or Inf; classify usable packets only")
+        if m.kind == "linear":
+            assert m.coef is not None and m.intercept is not None
+            z = f @ m.coef + m.intercept
+            e = np.exp(z - z.max())
+            p = e / e.sum()
+        else:
+            assert m.fit_labels is not None
+            k = min(m.k, m.fit_labels.shape[0])
+            _, nearest = m.tree().query(f, k=k)
+            p = np.bincount(m.fit_labels[np.atleast_1d(nearest)],
+                            minlength=len(m.class_names)) / k
+        q = p @ m._to_terrain
+        post = dict(zip(m.terrains, q.tolist(), strict=True))
+        return tuple(f.tolist()), post, m.terrains[int(np.argmax(q))]
+
+    def classify_batch(self, gait: str, data: NDArray[np.float64]) -> tuple[
+            NDArray[np.float64], NDArray[np.float64], list[str]]:
+        """Many packets of one gait, data shape (n, 13, m).
+
+        Returns features (n, Nf), terrain posteriors (n, T) in ``model(gait).terrains`` order,
+        and the most probable terrain of each.
+        """
+        m = self.model(gait)
+        X = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
+        F = X @ m.matrix - m.offset
+        Q = m.class_posteriors(F) @ m._to_terrain
+        return F, Q, [m.terrains[i] for i in np.argmax(Q, axis=1)]
+
+    # -- serialisation ---------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able form (lists, floats, strings)."""
+        gaits: dict[str, Any] = {}
+        for g, m in sorted(self.models.items()):
+            entry: dict[str, Any] = {
+                "kind": m.kind, "matrix": m.matrix.tolist(), "offset": m.offset.tolist(),
+                "class_names": list(m.class_names), "terrains": list(m.terrains), "k": m.k,
+                "info": dict(m.info),
+            }
+            if m.kind == "linear":
+                assert m.coef is not None and m.intercept is not None
+                entry["coef"] = m.coef.tolist()
+                entry["intercept"] = m.intercept.tolist()
+            else:
+                assert m.fit_X is not None and m.fit_labels is not None
+                entry["fit_X"] = m.fit_X.tolist()
+                entry["fit_labels"] = m.fit_labels.tolist()
+            gaits[g] = entry
+        return {"format": FORMAT, "version": VERSION, "gaits": gaits,
+                "skipped": dict(self.skipped)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ClassifierBank:
+        """Inverse of ``to_dict``; ValueError if the dict is not a bank of this version."""
+        if not isinstance(d, dict) or d.get("format") != FORMAT:
+            raise ValueError(f"not a classifier bank: 'format' must be {FORMAT!r}")
+        if d.get("version") != VERSION:
+            raise ValueError(f"classifier bank version {d.get('version')!r} is not supported "
+                             f"(this code reads version {VERSION})")
+        bank = cls()
+        try:
+            for g, e in d["gaits"].items():
+                kind = e["kind"]
+                if kind not in CLASSIFIERS:
+                    raise ValueError(f"gait {g!r}: unknown classifier kind {kind!r}")
+                bank.models[g] = GaitModel(
+                    gait=g, kind=kind, matrix=np.asarray(e["matrix"], dtype=np.float64),
+                    offset=np.asarray(e["offset"], dtype=np.float64),
+                    class_names=[str(s) for s in e["class_names"]],
+                    terrains=[str(s) for s in e["terrains"]],
+                    coef=np.asarray(e["coef"], dtype=np.float64) if kind == "linear" else None,
+                    intercept=(np.asarray(e["intercept"], dtype=np.float64)
+                               if kind == "linear" else None),
+                    fit_X=np.asarray(e["fit_X"], dtype=np.float64) if kind == "knn" else None,
+                    fit_labels=(np.asarray(e["fit_labels"], dtype=np.int64)
+                                if kind == "knn" else None),
+                    k=int(e.get("k", 3)), info=dict(e.get("info", {})))
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"malformed classifier bank: missing or bad field {exc}") from None
+        bank.skipped = dict(d.get("skipped", {}))
+        return bank
+
+    def model_hash(self) -> str:
+        """SHA-256 (hex) of the canonical JSON of ``to_dict()``: same model, same hash."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()

@@ -1,0 +1,177 @@
+"""GaitFeatures (scaler + PCA), single-angle features, best sampling angle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from sklearn.base import clone
+from sklearn.decomposition import PCA
+from sklearn.exceptions import NotFittedError
+from sklearn.preprocessing import StandardScaler
+
+from pipeline.features import (
+    GaitFeatures,
+    best_sampling_angle,
+    sampling_angle_profile,
+    single_angle_features,
+)
+from pipeline.packets import ANGLE_ROW, AZ_ROW, CURRENT_ROW0, Packet
+
+ANGLES = np.linspace(math.pi, 3 * math.pi, 30, endpoint=False)
+
+
+def packets_array(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    data = rng.normal(scale=0.1, size=(n, 13, 30))
+    data[:, ANGLE_ROW] = ANGLES + rng.normal(scale=1e-3, size=(n, 30))
+    level = rng.choice([-1.0, 1.0], size=n)
+    data[:, AZ_ROW] += 9.81 + level[:, None] * np.sin(ANGLES)
+    data[:, CURRENT_ROW0] += 2.0 * level[:, None]
+    return data
+
+
+def _same_up_to_sign(ours: np.ndarray, theirs: np.ndarray) -> None:
+    for j in range(ours.shape[1]):
+        s = np.sign(ours[:, j] @ theirs[:, j])
+        np.testing.assert_allclose(ours[:, j], s * theirs[:, j], atol=1e-8)
+
+
+def test_default_is_standard_scaler_then_pca() -> None:
+    X = packets_array(200)
+    f = GaitFeatures(3).fit(X)
+    A = X.reshape(200, -1)
+    Z = StandardScaler().fit_transform(A)
+    ref = PCA(3).fit(Z)
+    _same_up_to_sign(f.transform(X), ref.transform(Z))
+    np.testing.assert_allclose(f.explained_variance_ratio_, ref.explained_variance_ratio_,
+                               rtol=1e-8)
+
+
+def test_sensor_scaling_is_one_scale_per_sensor_row() -> None:
+    X = packets_array(200)
+    f = GaitFeatures(3, scaling="sensor").fit(X)
+    A = X.reshape(200, -1)
+    per_sensor = np.sqrt(((X - X.mean(axis=(0, 2), keepdims=True)) ** 2).mean(axis=(0, 2)))
+    Z = (A - A.mean(axis=0)) / np.repeat(per_sensor, 30)
+    _same_up_to_sign(f.transform(X), PCA(3).fit(Z).transform(Z))
+    # The near-constant angle row keeps its tiny spread instead of unit variance.
+    assert f.scale_.reshape(13, 30)[ANGLE_ROW].min() > 1.0
+
+
+def test_constant_values_stay_zero() -> None:
+    X = packets_array(50)
+    X[:, 4, :] = 3.0
+    f = GaitFeatures(2).fit(X)
+    assert np.all(f.scale_.reshape(13, 30)[4] == 1.0)
+    assert np.all(np.isfinite(f.transform(X)))
+
+
+def test_flat_and_3d_input_agree_and_matrix_path() -> None:
+    X = packets_array(50)
+    a = GaitFeatures().fit(X)
+    b = GaitFeatures().fit(X.reshape(50, -1))
+    np.testing.assert_allclose(a.transform(X), b.transform(X.reshape(50, -1)))
+    z = (X.reshape(50, -1) - a.mean_) / a.scale_ @ a.components_.T
+    np.testing.assert_allclose(a.transform(X), z, atol=1e-9)
+
+
+def test_first_component_separates_the_two_levels() -> None:
+    X = packets_array(100)
+    F = GaitFeatures().fit_transform(X)
+    level = np.sign(X[:, CURRENT_ROW0].mean(axis=1))
+    assert abs(np.corrcoef(F[:, 0], level)[0, 1]) > 0.99
+
+
+def test_deterministic_signs() -> None:
+    X = packets_array(80)
+    a = GaitFeatures().fit(X).components_
+    b = GaitFeatures().fit(X[::-1].copy()).components_
+    np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_feature_scaling_for_generic_data() -> None:
+    X = np.random.default_rng(1).normal(size=(40, 5)) * [1, 10, 100, 1, 1]
+    F = GaitFeatures(2).fit_transform(X)
+    assert F.shape == (40, 2)
+    with pytest.raises(ValueError, match="13 x m"):
+        GaitFeatures(2, scaling="sensor").fit(X)
+    with pytest.raises(ValueError, match="scaling"):
+        GaitFeatures(2, scaling="unit").fit(X)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.zeros((2, 13, 30)), "minimum of 3"),
+    (np.zeros((10, 12, 30)), "shape"),
+    (np.zeros((10, 2, 3, 4, 5)), "shape"),
+    (np.zeros(10), "shape"),
+    (np.full((10, 13, 30), np.nan), "NaN"),
+])
+def test_bad_input(bad: np.ndarray, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        GaitFeatures().fit(bad)
+
+
+def test_too_many_components_and_not_fitted() -> None:
+    with pytest.raises(ValueError, match="n_components"):
+        GaitFeatures(5).fit(packets_array(4))
+    with pytest.raises(NotFittedError):
+        GaitFeatures().transform(packets_array(4))
+    g = GaitFeatures(3, scaling="feature")
+    assert clone(g).get_params() == {"n_components": 3, "scaling": "feature"}
+    f = GaitFeatures().fit(packets_array(10))
+    with pytest.raises(ValueError, match="expecting 390 features"):
+        f.transform(np.zeros((3, 13, 29)))
+
+
+def test_single_angle_features_sample_the_curve() -> None:
+    data = np.zeros((1, 13, 30))
+    data[0, ANGLE_ROW] = ANGLES
+    data[0, CURRENT_ROW0] = np.sin(ANGLES)
+    data[0, AZ_ROW] = 9.81 + np.cos(ANGLES)
+    f = single_angle_features(data, 1.25)
+    # Linear interpolation between samples 2*pi/30 apart: error below h^2/8.
+    assert f[0, 0] == pytest.approx(math.sin(1.25), abs=0.03)
+    assert f[0, 1] == pytest.approx(9.81 + math.cos(1.25), abs=0.03)
+    # The same angle one turn later is the same point.
+    np.testing.assert_allclose(single_angle_features(data, 1.25 + 2 * math.pi), f)
+    pk = Packet(0, 1, 0, "A", data[0])
+    np.testing.assert_allclose(single_angle_features([pk], 1.25), f)
+
+
+def test_single_angle_features_nan_when_angle_not_reached() -> None:
+    data = np.zeros((1, 13, 30))
+    data[0, ANGLE_ROW] = 0.6 * np.cos(np.linspace(0, 2 * math.pi, 30, endpoint=False) - 1.6)
+    assert np.isnan(single_angle_features(data, 1.25)).all()
+    with pytest.raises(ValueError):
+        single_angle_features(np.zeros((3, 30)))
+
+
+def test_best_sampling_angle_finds_the_separating_angle() -> None:
+    rng = np.random.default_rng(3)
+    n = 60
+    data = rng.normal(scale=0.2, size=(n, 13, 30))
+    data[:, ANGLE_ROW] = ANGLES
+    y = np.repeat([0, 1], n // 2)
+    # The classes differ only near 2.0 rad (one turn up: 2.0 + 2*pi) in current and Az.
+    bump = np.exp(-(((ANGLES - (2.0 + 2 * math.pi)) / 0.3) ** 2))
+    data[y == 1, CURRENT_ROW0] += 2.0 * bump
+    data[y == 1, AZ_ROW] -= 1.0 * bump
+    best = best_sampling_angle(data, y)
+    assert best == pytest.approx(2.0, abs=0.2)
+    angles, score = sampling_angle_profile(data, y)
+    assert angles.shape == score.shape == (121,)
+    assert score[np.argmin(np.abs(angles - 2.0))] > 3 * np.nanmedian(score)
+    with pytest.raises(ValueError, match="two classes"):
+        best_sampling_angle(data, np.zeros(n))
+    with pytest.raises(ValueError, match="one entry per packet"):
+        best_sampling_angle(data, y[:-1])
+
+
+@pytest.mark.filterwarnings("ignore:Skipping check check_array_api_input")  # numpy only
+def test_scikit_learn_estimator_checks() -> None:
+    from sklearn.utils.estimator_checks import check_estimator
+
+    results = check_estimator(GaitFeatures(1), on_fail=None)
+    assert [r["check_name"] for r in results if r["status"] == "failed"] == []
