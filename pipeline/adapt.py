@@ -1,0 +1,350 @@
+"""Gait switching: the terrain -> gait map, the value of switch, dwell, and the explanation.
+
+Thesis sec. 5.1.5 and Algorithm 1: look the identified terrain up in the map (Table 5-1),
+then switch only if the value of switch, the utility of the mapped gait over that of the
+current gait on that terrain (Table 5-2 uses ground speed), reaches ``switchThreshold``. We
+add a minimum dwell in leg cycles so a noisy boundary cannot make the gait chatter, and every
+decision carries a ``DecisionExplanation`` (the console's "why" card).
+
+The utility tables are the simulator calibration of facts.json (``calibration_ground_speed_mps``
+and ``calibration_energy_per_metre_j``, exact at the Table 5-2 points). They are embedded
+here because the pipeline does no file I/O; the backend may pass its own ``UtilityTable``
+(e.g. from ``gaitwise calibrate``). Gaits between calibrated settings (A at 1.5175 Hz, C at
+1.8765 Hz) are interpolated linearly in fc.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.events import Alternative, DecisionExplanation
+from pipeline.gaits import CATALOGUE, Gait
+
+# facts.json "calibration_ground_speed_mps" / "calibration_energy_per_metre_j" (thesis
+# Figs 3-4, 3-5, Tables 3-1 and 5-2).
+CALIBRATION_FC_HZ: tuple[float, ...] = (1.146, 1.187, 1.332, 1.703, 2.05)
+CALIBRATION_SPEED_MPS: dict[str, tuple[float, ...]] = {
+    "concrete": (0.48, 0.52, 0.64, 0.90, 0.78),
+    "grass": (0.44, 0.48, 0.60, 0.816, 0.717),
+    "dry_sand": (0.22, 0.25, 0.33, 0.47, 0.60),
+    "wet_sand": (0.26, 0.29, 0.37, 0.516, 0.666),
+}
+CALIBRATION_ENERGY_J_PER_M: dict[str, tuple[float, ...]] = {
+    "concrete": (50.0, 48.0, 42.0, 46.0, 54.0),
+    "grass": (58.0, 55.0, 51.0, 45.0, 49.0),
+    "dry_sand": (61.0, 59.0, 55.0, 52.0, 65.0),
+    "wet_sand": (62.0, 59.0, 54.0, 46.0, 38.0),
+}
+# Terrains with the same walking behaviour as a calibrated one (facts.json extra_terrains).
+TERRAIN_ALIASES: dict[str, str] = {"tile": "concrete"}
+# Where only swimming moves the robot (surf: waves heave it off its feet; water: no ground).
+WATER_TERRAINS: frozenset[str] = frozenset({"surf", "water"})
+# The value of switch when the current gait cannot move at all on the terrain (walking in
+# deep water, swimming on land): any finite threshold is met. Kept finite so it survives
+# JSON (the wire schema and MCAP).
+FORCED_VALUE = 1000.0
+
+
+def _floats(values: object, what: str) -> tuple[float, ...]:
+    if not isinstance(values, (list, tuple)):
+        raise ValueError(f"calibration {what} must be a list of numbers, got {values!r}")
+    return tuple(float(x) for x in values)
+
+
+def _rows(table: Mapping[str, object]) -> dict[str, tuple[float, ...]]:
+    return {k: _floats(v, k) for k, v in table.items() if k not in ("fc_hz", "source")}
+
+
+@dataclass(frozen=True)
+class UtilityTable:
+    """Ground speed and energy per metre per terrain x fc for the Buehler tripod.
+
+    Attributes
+    ----------
+    fc_hz : tuple of float, shape (m,)
+        Calibrated cycle frequencies, increasing.
+    speed_mps, energy_per_metre_j : dict terrain -> tuple of float, shape (m,)
+    """
+
+    fc_hz: tuple[float, ...] = CALIBRATION_FC_HZ
+    speed_mps: dict[str, tuple[float, ...]] = field(
+        default_factory=lambda: dict(CALIBRATION_SPEED_MPS), hash=False
+    )
+    energy_per_metre_j: dict[str, tuple[float, ...]] = field(
+        default_factory=lambda: dict(CALIBRATION_ENERGY_J_PER_M), hash=False
+    )
+
+    def __post_init__(self) -> None:
+        fc = np.asarray(self.fc_hz, dtype=np.float64)
+        if fc.ndim != 1 or fc.size < 1 or np.any(np.diff(fc) <= 0):
+            raise ValueError(f"UtilityTable.fc_hz must be increasing, got {self.fc_hz}")
+        for name in ("speed_mps", "energy_per_metre_j"):
+            table = getattr(self, name)
+            for terrain, row in table.items():
+                r = np.asarray(row, dtype=np.float64)
+                if r.shape != fc.shape or not np.all(np.isfinite(r)) or np.any(r <= 0):
+                    raise ValueError(
+                        f"UtilityTable.{name}[{terrain!r}] must be {fc.size} positive numbers, "
+                        f"got {row!r}"
+                    )
+
+    @classmethod
+    def from_calibration(
+        cls, speed: Mapping[str, object], energy: Mapping[str, object]
+    ) -> UtilityTable:
+        """From facts.json-shaped tables: ``{"fc_hz": [...], terrain: [...], ...}``."""
+        fc = _floats(speed.get("fc_hz"), "speed fc_hz")
+        if _floats(energy.get("fc_hz"), "energy fc_hz") != fc:
+            raise ValueError("speed and energy calibration tables must share fc_hz")
+        return cls(fc_hz=fc, speed_mps=_rows(speed), energy_per_metre_j=_rows(energy))
+
+    def _row(
+        self, table: Mapping[str, tuple[float, ...]], terrain: str
+    ) -> tuple[float, ...] | None:
+        return table.get(terrain) or table.get(TERRAIN_ALIASES.get(terrain, ""))
+
+    def speed(self, gait: Gait, terrain: str) -> float | None:
+        """Ground speed (m/s) of a walking gait on a terrain, or None if not tabulated."""
+        row = self._row(self.speed_mps, terrain)
+        return None if row is None else float(np.interp(gait.fc_hz, self.fc_hz, row))
+
+    def energy(self, gait: Gait, terrain: str) -> float | None:
+        """Energy per metre (J/m) of a walking gait on a terrain, or None if not tabulated."""
+        row = self._row(self.energy_per_metre_j, terrain)
+        return None if row is None else float(np.interp(gait.fc_hz, self.fc_hz, row))
+
+
+def utility(
+    gait: Gait,
+    terrain: str,
+    *,
+    kind: str = "speed",
+    weight: float = 0.5,
+    table: UtilityTable | None = None,
+) -> float:
+    """Utility of walking ``gait`` on ``terrain`` (higher is better).
+
+    speed: m/s. energy: 1 / (J/m), so the ratio of two utilities is the inverse ratio of
+    their energies per metre. tradeoff: ``speed**weight * (1/energy)**(1 - weight)``.
+
+    A swim gait in surf or water has utility 1 (the only way to move there; no table); a
+    walking gait there, or a swim gait on land, has 0. A walking gait on a terrain the
+    table does not cover also gets 0 (unknown = no reason to prefer it).
+    """
+    t = table if table is not None else UtilityTable()
+    if gait.mode == "swim":
+        return 1.0 if terrain in WATER_TERRAINS else 0.0
+    if terrain in WATER_TERRAINS:
+        return 0.0
+    speed = t.speed(gait, terrain)
+    energy = t.energy(gait, terrain)
+    if kind == "speed":
+        return speed if speed is not None else 0.0
+    if kind == "energy":
+        return 1.0 / energy if energy is not None else 0.0
+    if kind == "tradeoff":
+        if speed is None or energy is None:
+            return 0.0
+        return float(speed**weight * (1.0 / energy) ** (1.0 - weight))
+    raise ValueError(f"utility kind must be one of ['speed', 'energy', 'tradeoff'], got {kind!r}")
+
+
+def value_of_switch(new_utility: float, current_utility: float) -> float:
+    """Thesis's value of switch: utility of the new gait over the current one.
+
+    ``FORCED_VALUE`` when the current gait cannot move at all and the new one can; 0 when
+    neither can.
+    """
+    if current_utility <= 0.0:
+        return FORCED_VALUE if new_utility > 0.0 else 0.0
+    return new_utility / current_utility
+
+
+@dataclass(frozen=True, slots=True)
+class SwitchDecision:
+    """What ``GaitSwitcher.decide`` concluded."""
+
+    current_gait: str
+    chosen_gait: str
+    switched: bool
+    explanation: DecisionExplanation
+
+
+_UNITS = {
+    "speed": "ground speed (m/s)",
+    "energy": "inverse energy per metre (m/J)",
+    "tradeoff": "speed^w x (1/energy per metre)^(1-w)",
+}
+
+
+class GaitSwitcher:
+    """Value-of-switch rule with a minimum dwell, and its explanations.
+
+    Parameters
+    ----------
+    gait_map : mapping terrain -> gait name
+    utility : {"speed", "energy", "tradeoff"}
+    tradeoff_weight : float
+    switch_threshold : float
+    min_dwell_cycles : int
+    table : UtilityTable, optional
+        Defaults to the embedded facts.json calibration.
+    candidates : sequence of str, optional
+        Gaits listed as alternatives; default the map's gaits (plus the current gait).
+    allowed : collection of str, optional
+        Gaits the rule may switch to (the engine passes the gaits its bank can classify:
+        switching into a gait without a classifier would leave the robot unable to tell
+        the terrain, so it could never switch back). None = any.
+    """
+
+    def __init__(
+        self,
+        gait_map: Mapping[str, str],
+        *,
+        utility: str = "speed",
+        tradeoff_weight: float = 0.5,
+        switch_threshold: float = 1.05,
+        min_dwell_cycles: int = 2,
+        table: UtilityTable | None = None,
+        candidates: Sequence[str] | None = None,
+        allowed: Collection[str] | None = None,
+    ) -> None:
+        if utility not in _UNITS:
+            raise ValueError(f"utility must be one of {list(_UNITS)}, got {utility!r}")
+        for terrain, g in gait_map.items():
+            if g not in CATALOGUE:
+                raise ValueError(
+                    f"gait_map[{terrain!r}] = {g!r} is not a catalogue gait; "
+                    f"valid gaits: {sorted(CATALOGUE)}"
+                )
+        self.gait_map = dict(gait_map)
+        self.utility = utility
+        self.tradeoff_weight = float(tradeoff_weight)
+        self.switch_threshold = float(switch_threshold)
+        self.min_dwell_cycles = int(min_dwell_cycles)
+        self.table = table if table is not None else UtilityTable()
+        names = (
+            list(candidates) if candidates is not None else list(dict.fromkeys(gait_map.values()))
+        )
+        self.candidates: tuple[str, ...] = tuple(names)
+        self.allowed: frozenset[str] | None = None if allowed is None else frozenset(allowed)
+        self._cache: dict[tuple[str, str], float] = {}
+
+    def utility_of(self, gait: str, terrain: str) -> float:
+        """Utility of a catalogue gait on a terrain (cached: decisions are per packet)."""
+        key = (gait, terrain)
+        u = self._cache.get(key)
+        if u is None:
+            u = utility(
+                CATALOGUE[gait],
+                terrain,
+                kind=self.utility,
+                weight=self.tradeoff_weight,
+                table=self.table,
+            )
+            self._cache[key] = u
+        return u
+
+    def rule_text(self) -> str:
+        return (
+            f"switch to map[terrain] when U(mapped) / U(current) >= {self.switch_threshold:g} "
+            f"and >= {self.min_dwell_cycles} leg cycles since the last switch; "
+            f"U = {_UNITS[self.utility]}"
+            + (f", w = {self.tradeoff_weight:g}" if self.utility == "tradeoff" else "")
+        )
+
+    def decide(
+        self,
+        terrain: str,
+        confidence: float,
+        *,
+        strategy: str,
+        packets_used: int,
+        current_gait: str,
+        cycles_since_switch: int,
+        auto: bool = True,
+    ) -> SwitchDecision:
+        """The gait decision after a terrain estimate.
+
+        Parameters
+        ----------
+        terrain, confidence, strategy, packets_used
+            The terrain estimate (pipeline/identify.py ``Identification``).
+        current_gait : str
+            The gait being walked.
+        cycles_since_switch : int
+            Leg cycles since the last gait change.
+        auto : bool
+            False while the operator holds the gait: the rule is evaluated and explained,
+            but the gait is kept.
+        """
+        u_cur = self.utility_of(current_gait, terrain) if current_gait in CATALOGUE else 0.0
+        names = (
+            self.candidates if current_gait in self.candidates else (*self.candidates, current_gait)
+        )
+        alts = []
+        for g in names:
+            u = self.utility_of(g, terrain) if g in CATALOGUE else 0.0
+            alts.append(Alternative(gait=g, utility=u, value=value_of_switch(u, u_cur)))
+        alternatives = tuple(alts)
+        mapped = self.gait_map.get(terrain)
+        switched = False
+        if mapped is None:
+            value = 1.0
+            reason = f"kept {current_gait}: no gait is mapped for terrain {terrain!r}"
+        elif mapped == current_gait:
+            value = 1.0
+            reason = f"kept {current_gait}: already the mapped gait for {terrain}"
+        else:
+            value = value_of_switch(self.utility_of(mapped, terrain), u_cur)
+            worth = value >= self.switch_threshold
+            why = (
+                f"{mapped} on {terrain} is {value:.3f}x {current_gait} "
+                f"({'>=' if worth else '<'} threshold {self.switch_threshold:g})"
+            )
+            if value == FORCED_VALUE:
+                why = f"{current_gait} cannot move on {terrain}, {mapped} can"
+            if not worth:
+                reason = f"kept {current_gait}: {why}"
+            elif self.allowed is not None and mapped not in self.allowed:
+                reason = (
+                    f"kept {current_gait}: would switch to {mapped} ({why}), but there is "
+                    f"no trained classifier for {mapped}, so the terrain could not be "
+                    "told after the switch"
+                )
+            elif not auto:
+                reason = (
+                    f"kept {current_gait} (operator holds the gait): auto would switch to "
+                    f"{mapped}: {why}"
+                )
+            elif cycles_since_switch < self.min_dwell_cycles:
+                reason = (
+                    f"kept {current_gait}: would switch to {mapped} ({why}), but only "
+                    f"{cycles_since_switch} of {self.min_dwell_cycles} dwell cycles since the "
+                    "last switch"
+                )
+            else:
+                switched = True
+                reason = f"switched {current_gait} -> {mapped}: {why}"
+        explanation = DecisionExplanation(
+            terrain=terrain,
+            confidence=float(confidence),
+            strategy=strategy,
+            packets_used=int(packets_used),
+            rule=self.rule_text(),
+            utility=self.utility,
+            value=float(value),
+            threshold=self.switch_threshold,
+            alternatives=alternatives,
+            reason=reason,
+        )
+        chosen = mapped if switched and mapped is not None else current_gait
+        return SwitchDecision(
+            current_gait=current_gait,
+            chosen_gait=chosen,
+            switched=switched,
+            explanation=explanation,
+        )

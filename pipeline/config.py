@@ -1,0 +1,214 @@
+"""PipelineConfig: every knob of on-line identification and gait switching, validated.
+
+One frozen dataclass, so a run's configuration can be recorded (``to_dict``), set from a TOML
+table (``from_dict``) and compared in a what-if replay. Bad values raise ``ValueError`` naming
+the field and the accepted values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from pipeline.gaits import CATALOGUE
+
+CLASSIFIERS: tuple[str, ...] = ("linear", "knn")
+LIKELIHOODS: tuple[str, ...] = ("posterior", "confusion")
+STRATEGIES: tuple[str, ...] = ("max_appearance", "certainty", "consecutive_similarity", "bayes")
+UTILITIES: tuple[str, ...] = ("speed", "energy", "tradeoff")
+
+# Thesis Table 5-1 (facts.json table_5_1_gait_map), extended: tile is a hard floor like
+# concrete (facts.json extra_terrains.tile); in surf and deep water the robot swims (sec. 4.1).
+DEFAULT_GAIT_MAP: dict[str, str] = {
+    "concrete": "A",
+    "tile": "A",
+    "grass": "B",
+    "dry_sand": "C",
+    "wet_sand": "D",
+    "surf": "swim",
+    "water": "swim",
+}
+
+
+def _default_gait_map() -> dict[str, str]:
+    return dict(DEFAULT_GAIT_MAP)
+
+
+def _number(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"PipelineConfig.{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"PipelineConfig.{name} must be finite, got {value!r}")
+    return float(value)
+
+
+def _integer(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"PipelineConfig.{name} must be an integer, got {value!r}")
+    return value
+
+
+def _choice(name: str, value: object, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"PipelineConfig.{name} must be one of {list(allowed)}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Configuration of terrain identification and gait switching.
+
+    Parameters
+    ----------
+    classifier : {"linear", "knn"}
+        Per-gait classifier of the bank (thesis: linear on semi-synthetic data, kNN k = 3 on
+        robot data).
+    dps : int
+        Data packets per decision for the window strategies (thesis: 3), >= 1.
+    strategy : {"max_appearance", "certainty", "consecutive_similarity", "bayes"}
+        Terrain decision rule. The first three are the thesis's (it used max_appearance);
+        "bayes" is our forward filter (pipeline/identify.py).
+    utility : {"speed", "energy", "tradeoff"}
+        Utility in the value of switch: ground speed (m/s), inverse energy per metre (m/J),
+        or the weighted geometric trade-off ``speed**w * (1/energy)**(1-w)``.
+    tradeoff_weight : float
+        ``w`` in [0, 1]: weight of speed in the trade-off utility.
+    switch_threshold : float
+        Switch when value of switch >= this (> 0). 1.05 asks for a 5 % gain, so small
+        calibration differences do not trigger switches; the thesis does not state its value.
+    min_dwell_cycles : int
+        Leg cycles (packets, usable or not) that must pass after a switch before the next,
+        >= 0; keeps the gait from chattering on a noisy boundary.
+    gait_map : dict of str to str
+        Terrain name -> gait name (catalogue gaits). Default Table 5-1 plus tile, surf, water.
+    persistence : float or tuple of float
+        Bayes filter: probability that the terrain stays the same from one packet to the next,
+        each in (0, 1); the rest is spread evenly over the other terrains. Several values are
+        hypotheses the filter weighs by their evidence (it learns how often the course
+        changes); one value fixes it.
+    persistence_forgetting : float
+        Bayes filter: per packet, this fraction of the hypothesis weights is spread evenly,
+        in [0, 1), so the filter can follow a course whose character changes.
+    confidence : float
+        Bayes filter: decide a terrain once its filtered probability >= this, in (0, 1];
+        otherwise the previous decision stands. 0.6 decides the most probable of two
+        terrains almost at once while a near-tie (a boundary packet) changes nothing.
+    likelihood_floor : float
+        Bayes filter: classifier posteriors are floored at this before they become
+        likelihoods, in (0, 0.5), so one overconfident packet (or a kNN zero) cannot pin the
+        filter forever. It bounds the likelihood ratio of one packet to about 1 / floor.
+    likelihood : {"posterior", "confusion"}
+        Bayes filter: a packet's likelihood is its temperature-calibrated posterior over the
+        classifier's class prior ("posterior"), or the column of the classifier's training
+        confusion matrix for its label ("confusion"), which knows which terrains that
+        classifier mixes up. Both come from the calibration ``GaitAdaptation.train`` stores;
+        without one, "posterior" with the raw posteriors is used. Default "confusion": on the
+        simulator's patchwork walks it was right more often than "posterior" and than the
+        thesis's rule (the per-gait classifiers confuse some terrain pairs far more than
+        others, which one temperature cannot express).
+    """
+
+    classifier: str = "linear"
+    dps: int = 3
+    strategy: str = "bayes"
+    utility: str = "speed"
+    tradeoff_weight: float = 0.5
+    switch_threshold: float = 1.05
+    min_dwell_cycles: int = 2
+    gait_map: dict[str, str] = field(default_factory=_default_gait_map, hash=False)
+    persistence: float | tuple[float, ...] = (0.5, 0.75, 0.9, 0.97, 0.99)
+    persistence_forgetting: float = 0.01
+    confidence: float = 0.6
+    likelihood_floor: float = 0.02
+    likelihood: str = "confusion"
+
+    def __post_init__(self) -> None:
+        _choice("classifier", self.classifier, CLASSIFIERS)
+        _choice("strategy", self.strategy, STRATEGIES)
+        _choice("utility", self.utility, UTILITIES)
+        _choice("likelihood", self.likelihood, LIKELIHOODS)
+        if _integer("dps", self.dps) < 1:
+            raise ValueError(f"PipelineConfig.dps must be >= 1, got {self.dps}")
+        if _integer("min_dwell_cycles", self.min_dwell_cycles) < 0:
+            raise ValueError(
+                f"PipelineConfig.min_dwell_cycles must be >= 0, got {self.min_dwell_cycles}"
+            )
+        w = _number("tradeoff_weight", self.tradeoff_weight)
+        if not 0.0 <= w <= 1.0:
+            raise ValueError(f"PipelineConfig.tradeoff_weight must be in [0, 1], got {w}")
+        if _number("switch_threshold", self.switch_threshold) <= 0.0:
+            raise ValueError(
+                f"PipelineConfig.switch_threshold must be > 0, got {self.switch_threshold}"
+            )
+        raw = self.persistence
+        values = (raw,) if not isinstance(raw, (list, tuple)) else tuple(raw)
+        if not values:
+            raise ValueError("PipelineConfig.persistence needs at least one value in (0, 1)")
+        for v in values:
+            if not 0.0 < _number("persistence", v) < 1.0:
+                raise ValueError(f"PipelineConfig.persistence values must be in (0, 1), got {v}")
+        object.__setattr__(
+            self,
+            "persistence",
+            float(values[0])
+            if not isinstance(raw, (list, tuple))
+            else tuple(float(v) for v in values),
+        )
+        fg = _number("persistence_forgetting", self.persistence_forgetting)
+        if not 0.0 <= fg < 1.0:
+            raise ValueError(f"PipelineConfig.persistence_forgetting must be in [0, 1), got {fg}")
+        c = _number("confidence", self.confidence)
+        if not 0.0 < c <= 1.0:
+            raise ValueError(f"PipelineConfig.confidence must be in (0, 1], got {c}")
+        f = _number("likelihood_floor", self.likelihood_floor)
+        if not 0.0 < f < 0.5:
+            raise ValueError(f"PipelineConfig.likelihood_floor must be in (0, 0.5), got {f}")
+        if not isinstance(self.gait_map, Mapping) or not self.gait_map:
+            raise ValueError(
+                "PipelineConfig.gait_map must be a non-empty mapping terrain -> gait, "
+                f"got {self.gait_map!r}"
+            )
+        for terrain, gait in self.gait_map.items():
+            if not isinstance(terrain, str) or not terrain:
+                raise ValueError(
+                    f"PipelineConfig.gait_map keys must be terrain names, got {terrain!r}"
+                )
+            if gait not in CATALOGUE:
+                raise ValueError(
+                    f"PipelineConfig.gait_map[{terrain!r}] must be one of {sorted(CATALOGUE)}, "
+                    f"got {gait!r}"
+                )
+        # A private copy, so the caller's dict cannot change a frozen config afterwards.
+        object.__setattr__(self, "gait_map", dict(self.gait_map))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON/TOML form; ``from_dict(to_dict())`` gives an equal config."""
+        out: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
+        out["gait_map"] = dict(self.gait_map)
+        if isinstance(self.persistence, tuple):
+            out["persistence"] = list(self.persistence)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> PipelineConfig:
+        """A config from a mapping (e.g. a TOML ``[pipeline]`` table); missing keys default.
+
+        A ``gait_map`` given here is merged over the default map, so a file can change one
+        terrain's gait without restating the others.
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"PipelineConfig.from_dict needs a mapping, got {type(data).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise ValueError(f"unknown PipelineConfig field(s) {unknown}; valid fields: {names}")
+        kwargs = dict(data)
+        if "gait_map" in kwargs:
+            given = kwargs["gait_map"]
+            if not isinstance(given, Mapping):
+                raise ValueError(
+                    f"PipelineConfig.gait_map must be a mapping terrain -> gait, got {given!r}"
+                )
+            kwargs["gait_map"] = {**DEFAULT_GAIT_MAP, **dict(given)}
+        return cls(**kwargs)

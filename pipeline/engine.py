@@ -1,0 +1,454 @@
+"""GaitAdaptation: frames in, events out — the thesis's Algorithm 1 as one on-line object.
+
+::
+
+    frame ─▶ Packetizer ─▶ packet ─▶ ClassifierBank[packet.gait] ─▶ posteriors
+                                                                      │
+             GaitDecision ◀── GaitSwitcher ◀── TerrainEstimate ◀── identifier
+                                (map, value of switch, dwell)       (window rule or Bayes)
+
+``step(frame, gait)`` is the live path (one frame at a time); ``step_block(block, gaits)``
+is the batch path for replays and experiments and gives the same events. Bad input never
+raises out of either: an unusable cycle becomes a ``PacketClassified(usable=False)`` with its
+reason, plus a ``PipelineWarning`` with the cumulative count of that reason (a cycle lost to
+a gait change is expected and gets no warning).
+
+The gait the robot walks is tracked, not assumed: when the source reports a different gait
+(an operator command, or a replayed recording), the engine adopts it. With ``auto`` off (the
+operator holds the gait) the rule is still evaluated and explained, but never switches.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from pipeline.adapt import GaitSwitcher, UtilityTable
+from pipeline.calibration import GaitCalibration
+from pipeline.config import PipelineConfig
+from pipeline.drops import QUIET_REASONS, DropLog
+from pipeline.events import (
+    GaitDecision,
+    PacketClassified,
+    PipelineEvent,
+    TerrainEstimate,
+)
+from pipeline.frames import FrameBlock, SensorFrame
+from pipeline.gaits import CATALOGUE
+from pipeline.identify import CalibratedIdentifier
+from pipeline.packets import Packet, Packetizer
+from pipeline.training import (
+    Run,
+    bank_gaits,
+    bank_terrains,
+    calibrate_bank,
+    fit_bank,
+    packet_terrain,
+    packetize_runs,
+)
+
+
+class Bank(Protocol):
+    """What the engine needs from a classifier bank (pipeline/bank.py ``ClassifierBank``)."""
+
+    def classify(self, packet: Packet) -> tuple[Any, Mapping[str, float], str]: ...
+
+
+@dataclass(frozen=True)
+class EngineSnapshot:
+    """Opaque full state of a ``GaitAdaptation`` (for replay seek); restore any number of times."""
+
+    state: dict[str, Any]
+
+
+# Set at construction and never changed by stepping: not part of a snapshot. (The identifier
+# is, through its own get_state / set_state.)
+_FIXED_ATTRS = frozenset({
+    "bank", "config", "_switcher", "_packetizer_template", "calibration", "terrains",
+    "_bank_gaits", "initial_gait", "_ident",
+})
+
+
+class GaitAdaptation:
+    """On-line terrain identification and gait switching.
+
+    Parameters
+    ----------
+    bank : ClassifierBank
+        One trained classifier per gait; ``classify(packet) -> (features, posteriors, label)``
+        and ``terrains``.
+    config : PipelineConfig
+    initial_gait : str
+        Catalogue gait the robot starts in (the thesis starts at random; we start where the
+        runtime says).
+    utility_table : UtilityTable, optional
+        Speed and energy per metre per terrain x fc; default the facts.json calibration.
+    calibration : mapping gait -> GaitCalibration, optional
+        Per-gait likelihood calibration for the Bayes filter (``train`` measures it);
+        default ``bank.calibration`` if the bank carries one (``backend.training.load_bank``
+        attaches the calibration saved with the model), else none (posteriors as they are).
+    packetizer : Packetizer, optional
+        A configured packetizer; default ``Packetizer()`` (reference leg 0, 30 samples).
+    """
+
+    def __init__(
+        self,
+        bank: Bank,
+        config: PipelineConfig | None = None,
+        *,
+        initial_gait: str = "A",
+        utility_table: UtilityTable | None = None,
+        calibration: Mapping[str, GaitCalibration] | None = None,
+        packetizer: Packetizer | None = None,
+    ) -> None:
+        if initial_gait not in CATALOGUE:
+            raise ValueError(
+                f"initial_gait must be one of {sorted(CATALOGUE)}, got {initial_gait!r}"
+            )
+        self.bank = bank
+        self.config = config if config is not None else PipelineConfig()
+        self.terrains = bank_terrains(bank)
+        self._bank_gaits = bank_gaits(bank)
+        self.initial_gait = initial_gait
+        if calibration is None:
+            calibration = getattr(bank, "calibration", None)
+        self.calibration: dict[str, GaitCalibration] = dict(calibration or {})
+        c = self.config
+        self._switcher = GaitSwitcher(
+            c.gait_map,
+            utility=c.utility,
+            tradeoff_weight=c.tradeoff_weight,
+            switch_threshold=c.switch_threshold,
+            min_dwell_cycles=c.min_dwell_cycles,
+            table=utility_table,
+            allowed=self._bank_gaits,
+        )
+        self._packetizer = packetizer if packetizer is not None else Packetizer()
+        self._packetizer_template = copy.deepcopy(self._packetizer)
+        # Each packet weighed by the calibration of the classifier (gait) that made it.
+        self._ident = CalibratedIdentifier(self.terrains, c, self.calibration)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Back to the state after construction (packetizer, identifier, gait, counts)."""
+        self._packetizer = copy.deepcopy(self._packetizer_template)
+        self._ident.reset()
+        self._gait = self.initial_gait
+        self._auto = True
+        self._walked: str | None = None
+        # Large, so the first decision is not held back by the dwell.
+        self._since_switch = 1 << 30
+        self._drops = DropLog()
+        self._stalled_seen = 0
+        self._n_packets = 0
+        self._last_estimate: TerrainEstimate | None = None
+        self._last_decision: GaitDecision | None = None
+
+    @property
+    def current_gait(self) -> str:
+        """The gait the robot walks (as decided, commanded or reported by the source)."""
+        return self._gait
+
+    @property
+    def auto(self) -> bool:
+        """Whether the engine decides the gait (False while the operator holds it)."""
+        return self._auto
+
+    @auto.setter
+    def auto(self, value: bool) -> None:
+        self._auto = bool(value)
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Cumulative count of unusable cycles by reason."""
+        return dict(self._drops.counts)
+
+    def model_hash(self) -> str | None:
+        """The bank's model hash (recorded in MCAP metadata), if the bank has one."""
+        fn = getattr(self.bank, "model_hash", None)
+        return str(fn()) if callable(fn) else None
+
+    @property
+    def last_estimate(self) -> TerrainEstimate | None:
+        return self._last_estimate
+
+    @property
+    def last_decision(self) -> GaitDecision | None:
+        return self._last_decision
+
+    def set_gait(self, name: str, *, source: str = "operator") -> None:
+        """The gait was changed from outside.
+
+        ``source="operator"``: the operator overrides, so ``auto`` turns off until set back.
+        ``source="command"``: the runtime applied a gait (e.g. an auto decision); tracking only.
+        """
+        if name not in CATALOGUE:
+            raise ValueError(f"gait must be one of {sorted(CATALOGUE)}, got {name!r}")
+        if source not in ("operator", "command"):
+            raise ValueError(f"source must be 'operator' or 'command', got {source!r}")
+        if name != self._gait:
+            self._gait = name
+            self._since_switch = 0
+        if source == "operator":
+            self._auto = False
+
+    def snapshot(self) -> EngineSnapshot:
+        """The full state, for ``restore`` (replay seek)."""
+        state = {k: v for k, v in self.__dict__.items() if k not in _FIXED_ATTRS}
+        return EngineSnapshot(state=copy.deepcopy({**state, "_ident": self._ident.get_state()}))
+
+    def restore(self, snap: EngineSnapshot) -> None:
+        """Return to a snapshot's state exactly (the snapshot stays valid)."""
+        state = copy.deepcopy(snap.state)
+        self._ident.set_state(state.pop("_ident"))
+        self.__dict__.update(state)
+
+    # ------------------------------------------------------------------ stepping
+
+    def step(self, frame: SensorFrame, gait: str | None = None) -> list[PipelineEvent]:
+        """Feed one frame; return the events it caused (usually none).
+
+        Parameters
+        ----------
+        frame : SensorFrame
+        gait : str, optional
+            The gait this frame was walked with, if the source knows it; else the engine's
+            current gait.
+        """
+        try:
+            walked = self._track(gait)
+            packets = self._packetizer.push(frame, walked)
+        except Exception as exc:  # §7: never an exception out of step
+            detail = f"{type(exc).__name__}: {exc}"
+            return [self._drops.warn(_frame_time(frame), "internal_error", detail)]
+        events: list[PipelineEvent] = []
+        if self._packetizer.dropped.get("stalled", 0) != self._stalled_seen:
+            events.extend(self._stall_warning(_frame_time(frame)))
+        for packet in packets:
+            self._on_packet(packet, events)
+        return events
+
+    def step_block(
+        self, block: FrameBlock, gaits: Sequence[str] | str | None = None
+    ) -> list[PipelineEvent]:
+        """Feed many frames at once (replays, experiments); same events as ``step`` per frame.
+
+        Parameters
+        ----------
+        block : FrameBlock, n frames
+        gaits : str or sequence of str (n,), optional
+            Gait of each frame (or one for all); default the current gait for all. Decisions
+            made inside the block do not change the gaits given here (a replay).
+        """
+        n = len(block)
+        if gaits is None:
+            gait_list: list[str] = [self._gait] * n
+        elif isinstance(gaits, str):
+            gait_list = [gaits] * n
+        else:
+            gait_list = [str(g) for g in gaits]
+            if len(gait_list) != n:
+                raise ValueError(f"gaits has {len(gait_list)} entries for {n} frames")
+        events: list[PipelineEvent] = []
+        start = 0
+        while start < n:
+            # One segment per run of equal gaits, so gait tracking happens at the same
+            # frame as in step().
+            g = gait_list[start]
+            stop = start + 1
+            while stop < n and gait_list[stop] == g:
+                stop += 1
+            try:
+                walked = self._track(g)
+                packets = self._packetizer.push_block(block.slice(start, stop), walked)
+            except Exception:
+                # Fall back to the frame path, which turns any failure into a warning.
+                for i in range(start, stop):
+                    events.extend(self.step(block.frame(i), g))
+                start = stop
+                continue
+            for packet in packets:
+                self._on_packet(packet, events)
+            if self._packetizer.dropped.get("stalled", 0) != self._stalled_seen:
+                events.extend(self._stall_warning(int(block.t_ns[stop - 1])))
+            start = stop
+        return events
+
+    # ------------------------------------------------------------------ internals
+
+    def _track(self, gait: str | None) -> str:
+        """The gait this frame was walked with; adopt a change the source reports."""
+        if gait is None:
+            return self._gait
+        if gait != self._walked:
+            self._walked = gait
+            # Only catalogue gaits become the current gait ("halt" and the like do not).
+            if gait in CATALOGUE and gait != self._gait:
+                self._gait = gait
+                self._since_switch = 0
+        return gait
+
+    def _stall_warning(self, t_ns: int) -> list[PipelineEvent]:
+        total = self._packetizer.dropped.get("stalled", 0)
+        new = total - self._stalled_seen
+        self._stalled_seen = total
+        new = max(new, 0)
+        self._since_switch += new
+        if self._walked is not None and self._walked not in CATALOGUE:
+            # The source says the legs are stopped on purpose (e.g. "halt"): no warning.
+            self._drops.count("halted", new)
+            return []
+        return [self._drops.warn(t_ns, "stalled") for _ in range(new)]
+
+    def _drop(
+        self, packet: Packet, reason: str, events: list[PipelineEvent], detail: str = ""
+    ) -> None:
+        self._ident.skip()
+        events.append(
+            PacketClassified(
+                t_ns=packet.t_end_ns,
+                cycle_index=packet.cycle_index,
+                gait=packet.gait,
+                t_start_ns=packet.t_start_ns,
+                features=(),
+                posteriors={},
+                label=None,
+                usable=False,
+                reason=reason,
+            )
+        )
+        warning = self._drops.drop(packet.t_end_ns, reason, detail)
+        if warning is not None:
+            events.append(warning)
+
+    def _on_packet(self, packet: Packet, events: list[PipelineEvent]) -> None:
+        self._n_packets += 1
+        self._since_switch += 1
+        if not packet.usable:
+            self._drop(packet, packet.reason or "unusable", events)
+            return
+        if self._bank_gaits is not None and packet.gait not in self._bank_gaits:
+            self._drop(packet, "no_classifier", events, f"gait {packet.gait!r}")
+            return
+        try:
+            features, posteriors, label = self.bank.classify(packet)
+            post = np.array([float(posteriors.get(t, 0.0)) for t in self.terrains])
+            if not np.all(np.isfinite(post)):
+                raise ValueError("non-finite posteriors")
+        except Exception as exc:
+            self._drop(packet, "classifier_error", events, f"{type(exc).__name__}: {exc}")
+            return
+        t = packet.t_end_ns
+        events.append(
+            PacketClassified(
+                t_ns=t,
+                cycle_index=packet.cycle_index,
+                gait=packet.gait,
+                t_start_ns=packet.t_start_ns,
+                features=tuple(float(x) for x in np.ravel(features)),
+                posteriors={k: float(v) for k, v in posteriors.items()},
+                label=label,
+            )
+        )
+        ident = self._ident.update(post, label=label, gait=packet.gait)
+        if ident is None:
+            return
+        estimate = TerrainEstimate(
+            t_ns=t,
+            terrain=ident.terrain,
+            confidence=ident.confidence,
+            strategy=ident.strategy,
+            packets_used=ident.packets_used,
+            posteriors=ident.posteriors,
+        )
+        self._last_estimate = estimate
+        events.append(estimate)
+        dec = self._switcher.decide(
+            ident.terrain,
+            ident.confidence,
+            strategy=ident.strategy,
+            packets_used=ident.packets_used,
+            current_gait=self._gait,
+            cycles_since_switch=self._since_switch,
+            auto=self._auto,
+        )
+        decision = GaitDecision(
+            t_ns=t,
+            current_gait=dec.current_gait,
+            chosen_gait=dec.chosen_gait,
+            switched=dec.switched,
+            explanation=dec.explanation,
+        )
+        if dec.switched:
+            self._gait = dec.chosen_gait
+            self._since_switch = 0
+        self._last_decision = decision
+        events.append(decision)
+
+    # ------------------------------------------------------------------ training
+
+    @classmethod
+    def train(
+        cls,
+        runs: Sequence[Run],
+        *,
+        config: PipelineConfig | None = None,
+        initial_gait: str = "A",
+        utility_table: UtilityTable | None = None,
+        random_state: int = 0,
+        bank_factory: Any = None,
+        progress: Any = None,
+        **fit_options: Any,
+    ) -> GaitAdaptation:
+        """Train a bank (one classifier per gait) from labelled runs and wrap it in an engine.
+
+        ``runs``, ``random_state``, ``bank_factory``, ``progress`` and ``fit_options`` are
+        those of ``pipeline.training.fit_bank``; ``config.classifier`` picks "linear" or
+        "knn", and the bank's calibration (measured on the training packets) goes into the
+        engine.
+        """
+        cfg = config if config is not None else PipelineConfig()
+        bank, calibration = fit_bank(
+            runs,
+            classifier=cfg.classifier,
+            floor=cfg.likelihood_floor,
+            random_state=random_state,
+            bank_factory=bank_factory,
+            progress=progress,
+            **fit_options,
+        )
+        return cls(
+            bank,
+            cfg,
+            initial_gait=initial_gait,
+            utility_table=utility_table,
+            calibration=calibration,
+        )
+
+
+def _frame_time(frame: object) -> int:
+    try:
+        t = int(frame.t_ns)  # type: ignore[attr-defined]
+        return t if -(1 << 63) <= t < (1 << 63) else 0
+    except Exception:
+        return 0
+
+
+__all__ = [
+    "GaitAdaptation",
+    "EngineSnapshot",
+    # Moved to pipeline.calibration, pipeline.training and pipeline.drops; re-exported
+    # because callers import them from here (this module held them before).
+    "GaitCalibration",
+    "packetize_runs",
+    "calibrate_bank",
+    "packet_terrain",
+    "bank_terrains",
+    "QUIET_REASONS",
+]

@@ -1,0 +1,197 @@
+"""Training, saving and loading the classifier bank; ``gaitwise train``.
+
+The training set is shrunk (two gaits, a few patches) so the real simulator, bank and
+clustering run in a few seconds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend import training
+from backend.cli import main
+from backend.settings import Settings
+from pipeline.config import PipelineConfig
+from pipeline.engine import GaitAdaptation
+from pipeline.events import GaitDecision, PacketClassified, TerrainEstimate
+
+
+@pytest.fixture()
+def small_training_set(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(training, "WALK_GAITS", ("B", "D"))
+    monkeypatch.setattr(training, "PATCHES_PER_WALK", 6)
+    monkeypatch.setattr(training, "SWIM_ASHORE_S", 45.0)
+    monkeypatch.setattr(training, "WADE_IN_S", 20.0)
+
+
+@pytest.fixture(scope="module")
+def bank():  # type: ignore[no-untyped-def]
+    runs = training.simulated_training_runs(seed=3, gaits=("B", "D"), n_patches=6, swim=False)
+    return training.train_bank(runs, seed=3)
+
+
+def test_simulated_runs_are_labelled_walks(small_training_set: None) -> None:
+    runs = training.simulated_training_runs(seed=1)
+    assert len(runs) == 5  # B and D: patchwork and wading in; the swim ashore
+    for block, gaits, terrains in runs:
+        assert len(block) == len(gaits) == len(terrains) > 500
+    assert [set(r[1]) for r in runs] == [{"B"}, {"B"}, {"D"}, {"D"}, {"swim"}]
+    assert set(runs[0][2]) <= set(training.LAND_TERRAINS) and len(set(runs[0][2])) >= 3
+    assert {"wet_sand", "surf"} <= set(runs[1][2]) <= {"wet_sand", "surf", "water"}
+    assert {"water", "surf", "wet_sand"} <= set(runs[4][2])
+
+
+def test_bank_has_calibration_and_round_trips(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    assert set(bank.gaits) == {"B", "D"}
+    assert set(bank.calibration) == {"B", "D"}
+    for cal in bank.calibration.values():
+        assert cal.temperature > 0 and cal.confusion
+        for row in cal.confusion.values():
+            assert sum(row.values()) == pytest.approx(1.0)
+    path = tmp_path / "models" / "m.json"
+    digest = training.save_bank(bank, path)
+    assert digest == training.model_hash(bank) and len(digest) == 64
+    loaded = training.load_bank(path)
+    assert loaded.model_hash() == digest
+    assert loaded.calibration == bank.calibration
+    assert loaded.training["classifier"] == "linear"
+    assert not list(path.parent.glob("*.tmp"))  # the atomic write left nothing behind
+    # The loaded bank classifies exactly as the trained one.
+    runs = training.simulated_training_runs(seed=9, gaits=("B",), n_patches=3, swim=False)
+    block, gaits, _ = runs[0]
+    a = GaitAdaptation(bank).step_block(block, gaits)
+    b = GaitAdaptation(loaded).step_block(block, gaits)
+    assert any(isinstance(e, PacketClassified) and e.usable for e in a)
+    # Same decisions; posteriors equal to rounding (the reloaded matrices may be laid out
+    # differently in memory, which changes the BLAS summation order in the last bits).
+    assert [_summary(e) for e in a] == [_summary(e) for e in b]
+    for ea, eb in zip(a, b, strict=True):
+        if isinstance(ea, PacketClassified) and ea.usable:
+            assert isinstance(eb, PacketClassified)
+            assert eb.posteriors == pytest.approx(ea.posteriors, abs=1e-9)
+
+
+def _summary(e: object) -> tuple:
+    if isinstance(e, PacketClassified):
+        return ("packet", e.cycle_index, e.label, e.usable)
+    if isinstance(e, TerrainEstimate):
+        return ("terrain", e.terrain)
+    if isinstance(e, GaitDecision):
+        return ("gait", e.current_gait, e.chosen_gait, e.switched)
+    return (type(e).__name__,)
+
+
+def test_load_refuses_bad_files(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(training.ModelFileError, match="does not exist"):
+        training.load_bank(tmp_path / "none.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "gaitwise.classifier_bank", "gaits": {')
+    with pytest.raises(training.ModelFileError, match="corrupt.*gaitwise train"):
+        training.load_bank(bad)
+    bad.write_text("[1, 2]")
+    with pytest.raises(training.ModelFileError, match="not a gaitwise model"):
+        training.load_bank(bad)
+    good = tmp_path / "good.json"
+    training.save_bank(bank, good)
+    doc = json.loads(good.read_text())
+    doc["version"] = 0
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(training.ModelFileError, match="version"):
+        training.load_bank(bad)
+    doc = json.loads(good.read_text())
+    gait = next(iter(doc["gaits"]))
+    doc["gaits"][gait]["offset"][0] += 1.0  # hand-edited after saving
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(training.ModelFileError, match="hash mismatch"):
+        training.load_bank(bad)
+
+
+def test_default_model_trains_once_then_loads(small_training_set: None, tmp_path: Path) -> None:
+    settings = Settings(models_dir=tmp_path / "models", seed=2)
+    path = training.default_model_path(settings)
+    assert not path.exists()
+    first = training.default_model(settings, progress=False)
+    assert path.is_file() and set(first.gaits) == {"B", "D", "swim"}
+    mtime = path.stat().st_mtime_ns
+    second = training.default_model(settings, progress=False)
+    assert second.model_hash() == first.model_hash()
+    assert path.stat().st_mtime_ns == mtime  # loaded, not retrained
+    # A damaged file is moved aside and a new model trained, so the console still starts.
+    path.write_text("garbage")
+    third = training.default_model(settings, progress=False)
+    assert path.with_name("default.json.bad").read_text() == "garbage"
+    assert third.model_hash() == first.model_hash()  # same seed, same model
+
+
+def test_engine_runs_the_trained_bank_on_a_course(bank) -> None:  # type: ignore[no-untyped-def]
+    """The real path: simulator -> packetizer -> bank -> Bayes filter -> gait switch."""
+    from backend.sim.courses import Course
+    from backend.sim.simulate import Simulator
+
+    course = Course(name="two", patches=(("grass", 12.0), ("wet_sand", 30.0)))
+    sim = Simulator(course, "D", seed=5)
+    engine = GaitAdaptation(bank, PipelineConfig(), initial_gait="D")
+    events = []
+    while sim.t_ns < 50e9:
+        frames, truth = sim.advance(10)
+        for i in range(len(frames)):
+            for e in engine.step(frames.frame(i), str(truth.gait[i])):
+                if isinstance(e, GaitDecision) and e.switched:
+                    sim.command_gait(e.chosen_gait)
+                events.append(e)
+    estimates = [e for e in events if isinstance(e, TerrainEstimate)]
+    # About 1.7-2 packets per second, less the cycles lost to gait changes: the engine
+    # never walks into a gait it has no classifier for (it would go blind).
+    assert len(estimates) > 60
+    assert "no_classifier" not in engine.dropped
+    assert engine.current_gait in bank.gaits
+    decisions = [e for e in events if isinstance(e, GaitDecision)]
+    assert len(decisions) == len(estimates)
+    assert {e.explanation.strategy for e in decisions} == {"bayes"}
+    # Every decision names a terrain the bank knows and a reason.
+    assert all(e.explanation.terrain in engine.terrains and e.explanation.reason for e in decisions)
+
+
+def test_cli_train_json(
+    small_training_set: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "cli.json"
+    assert main(["train", "--simulated", "--seed", "4", "-o", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["path"] == str(out) and out.is_file()
+    assert summary["model_hash"] == training.load_bank(out).model_hash()
+    assert set(summary["gaits"]) == {"B", "D", "swim"}
+    assert summary["gaits"]["B"]["n_train"] > 20
+
+
+def test_cli_train_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "--recordings", str(tmp_path / "missing.mcap")]) == 2
+    assert "no such recording" in capsys.readouterr().err
+    assert main(["train", "--recordings", "x.mcap", "--simulated"]) == 2
+    assert "either --recordings or --simulated" in capsys.readouterr().err
+
+
+def test_train_from_a_recording(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from backend.recording.writer import Recorder
+    from backend.sim.courses import get_course
+    from backend.sim.simulate import simulate
+    from backend.sources.base import Sample
+
+    course = get_course("patchwork", seed=11, transition_cycles=15, n_patches=6)
+    run = simulate(course, "B", seed=11, distance_m=course.length_m)
+    path = tmp_path / "walk.mcap"
+    with Recorder(path, metadata={"course": "patchwork", "seed": 11}) as rec:
+        for i in range(len(run.frames)):
+            rec.record_sample(
+                Sample(run.frames.frame(i), run.truth.truth(i), str(run.truth.gait[i]))
+            )
+    runs = training.recording_runs([path])
+    assert len(runs) == 1 and len(runs[0][0]) == len(run.frames)
+    assert runs[0][2] == run.truth.terrain.tolist()
+    trained = training.train_from_recordings([path], progress=False)
+    assert trained.gaits == ["B"] and trained.training["source"] == "recordings"
+    assert np.isfinite(trained.calibration["B"].temperature)

@@ -1,0 +1,168 @@
+"""Gait map, value of switch (Table 5-2), dwell and the decision explanation."""
+
+from __future__ import annotations
+
+import pytest
+
+from pipeline.adapt import (
+    FORCED_VALUE,
+    GaitSwitcher,
+    UtilityTable,
+    utility,
+    value_of_switch,
+)
+from pipeline.config import DEFAULT_GAIT_MAP
+from pipeline.gaits import get_gait
+
+
+def _decide(sw: GaitSwitcher, terrain: str, current: str, cycles: int = 10, auto: bool = True):
+    return sw.decide(
+        terrain,
+        0.95,
+        strategy="bayes",
+        packets_used=2,
+        current_gait=current,
+        cycles_since_switch=cycles,
+        auto=auto,
+    )
+
+
+def test_table_5_2_value_of_switch() -> None:
+    b, d = get_gait("B"), get_gait("D")
+    assert utility(b, "grass") == pytest.approx(0.816)
+    assert utility(d, "grass") == pytest.approx(0.717)
+    assert utility(b, "wet_sand") == pytest.approx(0.516)
+    assert utility(d, "wet_sand") == pytest.approx(0.666)
+    # Grass, walking D: B is worth 0.816 / 0.717 = 1.138; wet sand, walking B: 1.290.
+    assert value_of_switch(utility(b, "grass"), utility(d, "grass")) == pytest.approx(
+        1.138, abs=5e-4
+    )
+    assert value_of_switch(utility(d, "wet_sand"), utility(b, "wet_sand")) == pytest.approx(
+        1.290, abs=1e-3
+    )  # thesis truncates 1.2907
+
+
+def test_interpolates_gaits_between_calibrated_settings() -> None:
+    # Gait A runs at (1.332 + 1.703) / 2: halfway between the concrete speeds 0.64 and 0.90.
+    assert utility(get_gait("A"), "concrete") == pytest.approx((0.64 + 0.90) / 2)
+    # Gait C at (1.703 + 2.05) / 2 on dry sand: halfway between 52 and 65 J/m.
+    assert utility(get_gait("C"), "dry_sand", kind="energy") == pytest.approx(1 / 58.5)
+    # tile walks like concrete.
+    assert utility(get_gait("B"), "tile") == utility(get_gait("B"), "concrete")
+
+
+def test_energy_and_tradeoff_utilities() -> None:
+    b, d = get_gait("B"), get_gait("D")
+    # Energy: lower is better, so the value is the inverse ratio 46 / 38 on wet sand.
+    v = value_of_switch(
+        utility(d, "wet_sand", kind="energy"), utility(b, "wet_sand", kind="energy")
+    )
+    assert v == pytest.approx(46.0 / 38.0)
+    # Trade-off w = 0.5: sqrt(speed ratio x inverse energy ratio).
+    v = value_of_switch(
+        utility(d, "wet_sand", kind="tradeoff"), utility(b, "wet_sand", kind="tradeoff")
+    )
+    assert v == pytest.approx(((0.666 / 0.516) * (46.0 / 38.0)) ** 0.5)
+    # w = 1 is pure speed; w = 0 pure energy.
+    assert utility(d, "grass", kind="tradeoff", weight=1.0) == pytest.approx(0.717)
+    assert utility(d, "grass", kind="tradeoff", weight=0.0) == pytest.approx(1 / 49.0)
+    with pytest.raises(ValueError, match="utility kind"):
+        utility(d, "grass", kind="joy")
+
+
+def test_water_forces_swim_and_land_forces_walking() -> None:
+    sw = GaitSwitcher(DEFAULT_GAIT_MAP)
+    into_water = _decide(sw, "water", "D")
+    assert into_water.switched and into_water.chosen_gait == "swim"
+    assert into_water.explanation.value == FORCED_VALUE
+    assert "cannot move" in into_water.explanation.reason
+    out_of_surf = _decide(sw, "wet_sand", "swim")
+    assert out_of_surf.switched and out_of_surf.chosen_gait == "D"
+    assert value_of_switch(0.0, 0.0) == 0.0
+
+
+def test_switch_and_explanation_fields() -> None:
+    sw = GaitSwitcher(DEFAULT_GAIT_MAP, switch_threshold=1.1, min_dwell_cycles=2)
+    dec = _decide(sw, "grass", "D")
+    assert dec.switched and dec.current_gait == "D" and dec.chosen_gait == "B"
+    ex = dec.explanation
+    assert ex.terrain == "grass" and ex.confidence == 0.95 and ex.strategy == "bayes"
+    assert ex.packets_used == 2 and ex.utility == "speed" and ex.threshold == 1.1
+    assert ex.value == pytest.approx(0.816 / 0.717)
+    assert "1.1" in ex.rule and "ground speed" in ex.rule
+    assert ex.reason.startswith("switched D -> B") and "1.138" in ex.reason
+    alts = {a.gait: a for a in ex.alternatives}
+    assert set(alts) == {"A", "B", "C", "D", "swim"}
+    assert alts["B"].utility == pytest.approx(0.816) and alts["D"].value == pytest.approx(1.0)
+    assert alts["swim"].utility == 0.0
+
+
+def test_below_threshold_keeps_gait() -> None:
+    sw = GaitSwitcher(DEFAULT_GAIT_MAP, switch_threshold=1.2)
+    dec = _decide(sw, "grass", "D")  # 1.138 < 1.2
+    assert not dec.switched and dec.chosen_gait == "D"
+    assert (
+        dec.explanation.reason.startswith("kept D") and "< threshold 1.2" in dec.explanation.reason
+    )
+    same = _decide(sw, "grass", "B")
+    assert not same.switched and "already the mapped gait" in same.explanation.reason
+    assert same.explanation.value == 1.0
+
+
+def test_unmapped_terrain_and_operator_hold() -> None:
+    sw = GaitSwitcher({"grass": "B"})
+    dec = _decide(sw, "lava", "D")
+    assert not dec.switched and "no gait is mapped" in dec.explanation.reason
+    held = _decide(GaitSwitcher(DEFAULT_GAIT_MAP), "grass", "D", auto=False)
+    assert not held.switched and held.chosen_gait == "D"
+    assert "operator" in held.explanation.reason and "B" in held.explanation.reason
+
+
+def test_dwell_prevents_chatter() -> None:
+    """A boundary that flickers grass / wet sand every packet: without dwell the gait would
+    switch every packet; with a 3-cycle dwell it switches at most every third."""
+    sw = GaitSwitcher(DEFAULT_GAIT_MAP, switch_threshold=1.05, min_dwell_cycles=3)
+    free = GaitSwitcher(DEFAULT_GAIT_MAP, switch_threshold=1.05, min_dwell_cycles=0)
+    for switcher, at_most in ((free, 20), (sw, 7)):
+        gait, since, switches, last = "B", 10, [], -10
+        for i in range(20):
+            terrain = "wet_sand" if i % 2 == 0 else "grass"
+            dec = _decide(switcher, terrain, gait, cycles=since)
+            since += 1
+            if dec.switched:
+                gait, since = dec.chosen_gait, 0
+                switches.append(i)
+                assert i - last >= switcher.min_dwell_cycles
+                last = i
+        assert len(switches) <= at_most
+        if switcher is free:
+            assert len(switches) == 20
+    blocked = _decide(sw, "grass", "D", cycles=1)
+    assert not blocked.switched and "1 of 3 dwell cycles" in blocked.explanation.reason
+
+
+def test_utility_table_validation_and_calibration_input() -> None:
+    with pytest.raises(ValueError, match="increasing"):
+        UtilityTable(fc_hz=(2.0, 1.0))
+    with pytest.raises(ValueError, match="positive"):
+        UtilityTable(fc_hz=(1.0, 2.0), speed_mps={"grass": (0.5, -1.0)}, energy_per_metre_j={})
+    table = UtilityTable.from_calibration(
+        {"fc_hz": [1.0, 2.0], "grass": [0.5, 1.0], "source": "test"},
+        {"fc_hz": [1.0, 2.0], "grass": [40.0, 50.0]},
+    )
+    assert table.speed(get_gait("B"), "grass") == pytest.approx(0.5 + 0.5 * 0.703)
+    assert table.speed(get_gait("B"), "dry_sand") is None
+    # A terrain without a table gives a walking gait utility 0: no reason to prefer it.
+    assert utility(get_gait("B"), "dry_sand", table=table) == 0.0
+    with pytest.raises(ValueError, match="share fc_hz"):
+        UtilityTable.from_calibration({"fc_hz": [1.0]}, {"fc_hz": [2.0]})
+    with pytest.raises(ValueError, match="catalogue gait"):
+        GaitSwitcher({"grass": "Z"})
+
+
+def test_never_switches_into_a_gait_without_a_classifier() -> None:
+    sw = GaitSwitcher(DEFAULT_GAIT_MAP, allowed={"B", "D"})
+    dec = _decide(sw, "dry_sand", "B")  # mapped gait C: 0.535 / 0.47 = 1.138, but no classifier
+    assert not dec.switched and dec.chosen_gait == "B"
+    assert "no trained classifier for C" in dec.explanation.reason
+    assert _decide(sw, "wet_sand", "B").switched
