@@ -11,6 +11,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline.events import GaitDecision, PacketClassified, PipelineWarning, TerrainEstimate
+
 SCHEMA_VERSION = 1
 
 
@@ -185,6 +187,13 @@ class StateMsg(_Model):
     lease: LeaseInfo | None = None
     recording: str | None = None
     replay: dict[str, Any] | None = None
+    # Added for the console runtime (additive): countdown, the pipeline's own choice while
+    # overridden, and counters that let a client see freshness and missed states.
+    override_remaining_s: float | None = None
+    auto_gait: str | None = None
+    frames: int = 0
+    seq: int = 0
+    wall_ns: int | None = None
 
 
 CHANNELS: dict[str, type[_Model]] = {
@@ -217,3 +226,92 @@ class WsMessage(_Model):
 def json_schema(model: type[BaseModel]) -> dict[str, Any]:
     """The jsonschema of a wire model, as stored in MCAP schema records."""
     return model.model_json_schema()
+
+
+# --- converters from pipeline / source dataclasses (one place, so every sink agrees) ---------
+
+def _floats(values: Any) -> list[float]:
+    # tolist() turns numpy scalars into Python floats, which pydantic validates fastest.
+    return values.tolist() if hasattr(values, "tolist") else [float(v) for v in values]
+
+
+def sensors_msg(frame: Any, gait: Any) -> SensorsMsg:
+    """The /robot/sensors message of a ``pipeline.frames.SensorFrame`` walked with ``gait``.
+
+    Parameters
+    ----------
+    frame : SensorFrame
+        ``leg_angle_rad`` and ``motor_current_a`` shape (6,), ``accel_mps2`` and
+        ``gyro_radps`` shape (3,).
+    gait : Gait or str
+        The gait (or its catalogue name) the frame was walked with.
+    """
+    return SensorsMsg(
+        t_ns=int(frame.t_ns),
+        leg_angle_rad=_floats(frame.leg_angle_rad),
+        motor_current_a=_floats(frame.motor_current_a),
+        accel_mps2=_floats(frame.accel_mps2),
+        gyro_radps=_floats(frame.gyro_radps),
+        battery_v=float(frame.battery_v),
+        battery_a=float(frame.battery_a),
+        gait=gait if isinstance(gait, str) else str(gait.name),
+    )
+
+
+def truth_msg(truth: Any) -> TruthMsg:
+    """The /robot/truth message of a ``backend.sources.base.Truth``."""
+    return TruthMsg(
+        t_ns=int(truth.t_ns), terrain=str(truth.terrain), x_m=float(truth.x_m),
+        y_m=float(truth.y_m), yaw_rad=float(truth.yaw_rad), speed_mps=float(truth.speed_mps),
+        depth_m=float(truth.depth_m), heave_m=float(truth.heave_m),
+    )
+
+
+def _explanation_msg(e: Any) -> ExplanationMsg:
+    return ExplanationMsg(
+        terrain=e.terrain, confidence=float(e.confidence), strategy=e.strategy,
+        packets_used=int(e.packets_used), rule=e.rule, utility=e.utility, value=float(e.value),
+        threshold=float(e.threshold),
+        alternatives=[AlternativeMsg(gait=a.gait, utility=float(a.utility), value=float(a.value))
+                      for a in e.alternatives],
+        reason=e.reason,
+    )
+
+
+def from_event(event: Any) -> tuple[str, _Model]:
+    """The (MCAP topic, wire model) of one ``pipeline.events`` event.
+
+    ``PacketClassified`` -> /pipeline/packet, ``TerrainEstimate`` -> /pipeline/terrain,
+    ``GaitDecision`` -> /pipeline/gait, ``PipelineWarning`` -> /operator/event (kind
+    ``"pipeline_warning"``, severity ``"warning"``, details ``{"code", "count"}``).
+    Raises ValueError naming the accepted types for anything else.
+    """
+    if isinstance(event, PacketClassified):
+        return "/pipeline/packet", PacketMsg(
+            t_ns=int(event.t_ns), t_start_ns=int(event.t_start_ns),
+            cycle_index=int(event.cycle_index), gait=event.gait,
+            features=[float(v) for v in event.features],
+            posteriors={k: float(v) for k, v in event.posteriors.items()},
+            label=event.label, usable=bool(event.usable), reason=event.reason,
+        )
+    if isinstance(event, TerrainEstimate):
+        return "/pipeline/terrain", TerrainMsg(
+            t_ns=int(event.t_ns), terrain=event.terrain, confidence=float(event.confidence),
+            strategy=event.strategy, packets_used=int(event.packets_used),
+            posteriors={k: float(v) for k, v in event.posteriors.items()},
+        )
+    if isinstance(event, GaitDecision):
+        return "/pipeline/gait", GaitDecisionMsg(
+            t_ns=int(event.t_ns), current_gait=event.current_gait,
+            chosen_gait=event.chosen_gait, switched=bool(event.switched),
+            explanation=_explanation_msg(event.explanation),
+        )
+    if isinstance(event, PipelineWarning):
+        return "/operator/event", OperatorEventMsg(
+            t_ns=int(event.t_ns), kind="pipeline_warning", severity="warning",
+            message=event.message, details={"code": event.code, "count": int(event.count)},
+        )
+    raise ValueError(
+        f"from_event: unsupported event type {type(event).__name__}; accepted: "
+        "PacketClassified, TerrainEstimate, GaitDecision, PipelineWarning"
+    )

@@ -1,0 +1,185 @@
+"""``gaitwise replay``: a recording through the pipeline, headless; what-if with --config."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="run a recording through the pipeline; --config/--compare for what-if",
+        description="Run the recorded /robot/sensors (with the gait each frame was walked "
+        "with) through the pipeline as fast as possible. With --config ALT.toml the pipeline "
+        "uses that configuration (PipelineConfig fields, top level or in a [pipeline] table; "
+        "fields not given keep the recorded values). With --compare it reports every stretch "
+        "where the terrain estimates and gait decisions differ from the recorded ones, with "
+        "times, and the resulting time and energy difference, estimated from the utility "
+        "tables (speed and J/m per terrain x fc) on the true terrain when the recording has "
+        "ground truth, else on the recorded estimates.",
+    )
+    p.add_argument("recording", metavar="RUN.mcap", help="a finished gaitwise recording")
+    p.add_argument("--config", metavar="ALT.toml", default=None,
+                   help="alternative pipeline configuration (TOML)")
+    p.add_argument("--compare", action="store_true",
+                   help="report differences from the recorded run (what-if)")
+    p.add_argument("--models-dir", default=None, metavar="DIR",
+                   help="trained models (default GAITWISE_MODELS_DIR or recordings/models)")
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    p.set_defaults(func=run)
+
+
+def _progress(enabled: bool) -> Any:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("replaying {task.description}"), BarColumn(),
+                    TextColumn("{task.completed}/{task.total} frames"), TimeRemainingColumn(),
+                    disable=not enabled, transient=True)
+
+
+def _truth_timeline(rec: Any) -> Any:
+    from backend.whatif import Timeline
+
+    rows = rec.messages("/robot/truth")
+    t: list[int] = []
+    v: list[str] = []
+    for r in rows:
+        if not v or r["terrain"] != v[-1]:
+            t.append(r["t_ns"])
+            v.append(r["terrain"])
+    return Timeline(t, v) if t else None
+
+
+def _load_model(args: argparse.Namespace) -> Any:
+    from backend.settings import load_settings
+
+    settings = load_settings(models_dir=args.models_dir)
+    try:
+        from backend.training import default_model
+    except ImportError as exc:
+        raise ValueError(f"no trained pipeline model is available ({exc})") from None
+    return default_model(settings)
+
+
+def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
+                          show: bool, notes: list[str]) -> Any:
+    """A bank trained with ``classifier``: the classifier is part of the trained model, so a
+    what-if on it needs a bank trained that way (trained once on the simulated set, cached
+    beside the default model)."""
+    trained = (getattr(model, "training", None) or {}).get("classifier")
+    if trained is None or trained == classifier:
+        return model
+    from pathlib import Path
+
+    from backend.settings import load_settings
+    from backend.training import load_bank, save_bank, train_simulated
+
+    settings = load_settings(models_dir=args.models_dir)
+    path = Path(settings.models_dir) / f"default-{classifier}.json"
+    try:
+        bank = load_bank(path)
+    except Exception:
+        bank = train_simulated(classifier=classifier, seed=settings.seed, progress=show)
+        save_bank(bank, path)
+    notes.append(f"classifier {classifier!r}: used a bank trained with it ({path}); the "
+                 f"default model uses {trained!r}")
+    return bank
+
+
+def run(args: argparse.Namespace) -> int:
+    from backend.recording.reader import Recording
+    from backend.whatif import (
+        PipelineRun,
+        compare,
+        config_changes,
+        engine_factory,
+        load_config_file,
+        model_hash,
+        recorded_config,
+        replay_pipeline,
+        with_overrides,
+    )
+
+    rec = Recording.open(args.recording)
+    track = rec.sensors()
+    notes = list(rec.notes)
+    base, note = recorded_config(rec.metadata)
+    if note:
+        notes.append(note)
+    alt = with_overrides(base, load_config_file(args.config)) if args.config else base
+    model = _load_model(args)
+    show = not args.json and sys.stderr.isatty()
+    h = model_hash(model)
+    if h and rec.metadata.get("model_hash") and h != rec.metadata["model_hash"]:
+        notes.append(f"recorded with model {rec.metadata['model_hash']}, replayed with {h}")
+    makers = {cfg.classifier: engine_factory(_model_for_classifier(
+        model, cfg.classifier, args, show, notes)) for cfg in (base, alt)}
+
+    def run_with(cfg: Any, label: str) -> tuple[list[Any], float]:
+        engine = makers[cfg.classifier](cfg, track.gaits[0])
+        with _progress(show) as prog:
+            task = prog.add_task(label, total=len(track))
+            t0 = time.perf_counter()
+            events = replay_pipeline(track, engine,
+                                     progress=lambda done, _n: prog.update(task, completed=done))
+            return events, time.perf_counter() - t0
+
+    events, wall_s = run_with(alt, "alternative")
+    duration_s = (int(track.block.t_ns[-1]) - int(track.block.t_ns[0])) / 1e9 + 0.02
+    alt_run = PipelineRun.from_events(events)
+    out: dict[str, Any] = {
+        "recording": str(rec.path), "frames": len(track), "duration_s": duration_s,
+        "replay_wall_s": wall_s, "speed_x_realtime": duration_s / wall_s if wall_s else None,
+        "config": alt.to_dict(),
+        "config_changes": {k: {"recorded": a, "alternative": b}
+                           for k, (a, b) in config_changes(base, alt).items()},
+        "terrain_estimates": len(alt_run.terrain.t_ns), "gait_decisions": len(alt_run.gait.t_ns),
+        "gait_switches": alt_run.switches, "notes": notes,
+    }
+    if args.compare:
+        if rec.topics.get("/pipeline/gait") or rec.topics.get("/pipeline/terrain"):
+            recorded = PipelineRun.from_recording(rec)
+        else:
+            notes.append("the recording has no pipeline events: compared with a replay under "
+                         "the recorded configuration")
+            recorded = PipelineRun.from_events(run_with(base, "recorded config")[0])
+        report = compare(track, recorded, alt_run, truth_terrain=_truth_timeline(rec))
+        out["compare"] = report.to_dict()
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+        return 0
+    _print(out)
+    return 0
+
+
+def _print(out: dict[str, Any]) -> None:
+    print(f"{out['recording']}: {out['frames']} frames, {out['duration_s']:.1f} s replayed in "
+          f"{out['replay_wall_s']:.2f} s ({out['speed_x_realtime']:.0f}x real time)")
+    for k, v in out["config_changes"].items():
+        print(f"  config {k}: {v['recorded']!r} -> {v['alternative']!r}")
+    print(f"  {out['terrain_estimates']} terrain estimates, {out['gait_decisions']} gait "
+          f"decisions, {out['gait_switches']} switches")
+    c = out.get("compare")
+    if c:
+        print(f"\nterrain estimates differ on {len(c['terrain_differences'])} stretches:")
+        for d in c["terrain_differences"]:
+            print(f"  {d['start_s']:8.2f} .. {d['end_s']:8.2f} s  recorded {d['recorded']:<10}"
+                  f" alternative {d['alternative']}")
+        print(f"gait decisions differ on {len(c['gait_differences'])} stretches "
+              f"(switches: recorded {c['recorded_switches']}, alternative "
+              f"{c['alternative_switches']}):")
+        for d in c["gait_differences"]:
+            print(f"  {d['start_s']:8.2f} .. {d['end_s']:8.2f} s  recorded {d['recorded']:<10}"
+                  f" alternative {d['alternative']}")
+        print(f"estimated on {c['terrain_basis']} terrain: time {c['recorded_time_s']:.1f} s -> "
+              f"{c['alternative_time_s']:.1f} s ({c['time_difference_s']:+.1f} s), energy "
+              f"{c['recorded_energy_j']:.0f} J -> {c['alternative_energy_j']:.0f} J "
+              f"({c['energy_difference_j']:+.0f} J)")
+        if c["not_estimated_s"]:
+            print(f"  not estimated (no table for swim/surf/water): {c['not_estimated_s']:.1f} s")
+    for n in out["notes"]:
+        print(f"note: {n}")

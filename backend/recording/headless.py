@@ -1,0 +1,107 @@
+"""A headless run: source -> (pipeline) -> recorder, one thread, deterministic.
+
+``gaitwise simulate`` uses this instead of the threaded console runtime: with no operator
+there is nothing to wait for, and one thread makes a seeded run byte-for-byte repeatable.
+Every channel the console records is written the same way (sensors, truth, power with the
+runtime's energy and distance bookkeeping, pipeline events). In adaptive mode a gait decision
+that picks another gait is applied to the source from the next frame, as the runtime's auto
+control does; with a fixed gait the pipeline still runs and explains, but ``auto`` is off.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from backend.recording.writer import Recorder
+from backend.schemas import PowerMsg, from_event, sensors_msg, truth_msg
+from pipeline.events import GaitDecision
+from pipeline.gaits import CATALOGUE, get_gait
+
+
+@dataclass
+class RunSummary:
+    """What a headless run did."""
+
+    frames: int = 0
+    duration_s: float = 0.0
+    distance_m: float = 0.0
+    energy_j: float = 0.0
+    gait_switches: int = 0
+    gaits: list[str] = field(default_factory=list)
+    terrains: list[str] = field(default_factory=list)
+    error: str | None = None
+
+    @property
+    def energy_per_metre_j(self) -> float | None:
+        return self.energy_j / self.distance_m if self.distance_m > 0.1 else None
+
+
+def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive: bool = False,
+               distance_m: float | None = None,
+               progress: Callable[[RunSummary], None] | None = None) -> RunSummary:
+    """Run ``source`` to its end (or ``distance_m``) and record everything.
+
+    Parameters
+    ----------
+    source : SensorSource
+        Entered and iterated here (e.g. ``SimSource``).
+    recorder : Recorder
+        Open recorder; not closed here.
+    engine : GaitAdaptation, optional
+        Steps every frame; its events are recorded.
+    adaptive : bool
+        Apply the engine's gait decisions to the source.
+    distance_m : float, optional
+        Stop once the distance travelled (from ground truth speed) reaches this (m).
+    progress : callable(RunSummary), optional
+        Called every 50 frames.
+    """
+    if adaptive and engine is None:
+        raise ValueError("adaptive runs need a trained pipeline (engine)")
+    summary = RunSummary()
+    if engine is not None and hasattr(engine, "auto"):
+        engine.auto = adaptive
+    last_t: int | None = None
+    first_t: int | None = None
+    with source:
+        for sample in source:
+            frame, truth = sample.frame, sample.truth
+            t = int(frame.t_ns)
+            walked = sample.gait if isinstance(sample.gait, str) else sample.gait.name
+            dt_s = 0.0 if last_t is None else min(max(0.0, (t - last_t) / 1e9), 0.5)
+            first_t = t if first_t is None else first_t
+            last_t = t
+            recorder.write("/robot/sensors", sensors_msg(frame, walked), t)
+            if truth is not None:
+                recorder.write("/robot/truth", truth_msg(truth), t)
+                summary.distance_m += abs(float(truth.speed_mps)) * dt_s
+                if truth.terrain not in summary.terrains:
+                    summary.terrains.append(truth.terrain)
+            power_w = float(frame.battery_v) * float(frame.battery_a)
+            summary.energy_j += power_w * dt_s
+            recorder.write("/power", PowerMsg(
+                t_ns=t, battery_v=float(frame.battery_v), battery_a=float(frame.battery_a),
+                power_w=power_w, energy_j=summary.energy_j, distance_m=summary.distance_m,
+                energy_per_metre_j=summary.energy_per_metre_j), t)
+            if walked not in summary.gaits:
+                summary.gaits.append(walked)
+            if engine is not None:
+                for event in engine.step(frame, walked):
+                    topic, msg = from_event(event)
+                    recorder.write(topic, msg, int(event.t_ns))
+                    if (adaptive and isinstance(event, GaitDecision)
+                            and event.chosen_gait != walked and event.chosen_gait in CATALOGUE):
+                        source.command_gait(get_gait(event.chosen_gait))
+                        if hasattr(engine, "set_gait"):
+                            engine.set_gait(event.chosen_gait, source="command")
+                        summary.gait_switches += 1
+            summary.frames += 1
+            summary.duration_s = (t - first_t) / 1e9
+            if progress is not None and summary.frames % 50 == 0:
+                progress(summary)
+            if distance_m is not None and summary.distance_m >= distance_m:
+                break
+    summary.error = recorder.error
+    return summary

@@ -1,0 +1,267 @@
+"""Reading gaitwise recordings: metadata, messages per topic, sensors as a ``FrameBlock``.
+
+``Recording.open(path)`` reads the file once (never writes to it) with the tolerant scanner
+and bulk-decodes payloads per topic: one ``json.loads`` over a joined array, which reads
+several hundred thousand messages per second where mcap's per-message reader with a JSON
+decoder manages about 100 k. Sensors become columns (``SensorTrack``) ready for replay and
+batch pipeline runs.
+
+An unfinished file (crash, kill -9, disk full) raises ``UnfinishedRecordingError`` that says
+how to recover it, unless ``allow_unfinished=True`` (then its complete part is read and
+``problem`` says what is missing). Channels gaitwise does not know are ignored with a note.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.recording.errors import (
+    MissingChannelError,
+    NotMcapError,
+    RecordingError,
+    UnfinishedRecordingError,
+)
+from backend.recording.scan import MAGIC, ChannelData, ScanResult, scan
+from backend.recording.writer import META_RUN, META_SUMMARY
+from backend.schemas import CHANNELS
+from backend.sources.base import Truth
+from pipeline.frames import FrameBlock
+
+SENSORS = "/robot/sensors"
+TRUTH = "/robot/truth"
+
+
+def read_file_bytes(path: Path | str) -> bytes:
+    """The bytes of an MCAP file; NotMcapError (naming the problem) for anything else."""
+    p = Path(path)
+    if not p.exists():
+        raise NotMcapError(f"recording {p} does not exist; give the path of a .mcap file")
+    if p.is_dir():
+        raise NotMcapError(f"recording {p} is a directory; give the path of a .mcap file")
+    with open(p, "rb") as f:  # read-only: reading never modifies a recording
+        buf = f.read()
+    if not buf:
+        raise NotMcapError(f"recording {p} is empty (0 bytes); expected an MCAP file")
+    if len(buf) < 8 or buf[:8] != MAGIC:
+        raise NotMcapError(
+            f"{p} is not an MCAP file: it starts with {buf[:8]!r}, an MCAP file starts with "
+            f"{MAGIC!r} (record runs with `gaitwise simulate -o run.mcap`, convert ROS 2 bags "
+            "with `gaitwise import-ros2`)"
+        )
+    return buf
+
+
+def decode_json_payloads(payloads: Sequence[bytes], *, topic: str) -> list[dict[str, Any]]:
+    """Decode JSON payloads in bulk (one parse of a joined array); names a broken message."""
+    if not payloads:
+        return []
+    try:
+        out: list[dict[str, Any]] = json.loads(b"[" + b",".join(payloads) + b"]")
+        return out
+    except ValueError:
+        for i, p in enumerate(payloads):
+            try:
+                json.loads(p)
+            except ValueError as exc:
+                raise RecordingError(
+                    f"message {i} on {topic} is not valid JSON ({exc}); expected one "
+                    f"{CHANNELS[topic].__name__ if topic in CHANNELS else 'JSON'} object"
+                ) from None
+        raise
+
+
+@dataclass(frozen=True)
+class SensorTrack:
+    """The /robot/sensors channel in columns.
+
+    Attributes
+    ----------
+    block : FrameBlock
+        n frames in time order.
+    gaits : list of str, length n
+        The gait each frame was walked with.
+    """
+
+    block: FrameBlock
+    gaits: list[str]
+
+    def __len__(self) -> int:
+        return len(self.block)
+
+    def index_at(self, t_ns: int) -> int:
+        """Index of the first frame at or after ``t_ns``."""
+        return int(np.searchsorted(self.block.t_ns, t_ns, side="left"))
+
+
+def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
+    """Columns from decoded /robot/sensors messages; RecordingError naming a bad field."""
+    n = len(rows)
+    try:
+        bad = [i for i, r in enumerate(rows)
+               if len(r["leg_angle_rad"]) != 6 or len(r["motor_current_a"]) != 6
+               or len(r["accel_mps2"]) != 3 or len(r["gyro_radps"]) != 3]
+        if bad:
+            raise ValueError(f"message {bad[0]} has arrays of the wrong length")
+        # One (n, 20) array from flat rows is ~2x faster than a column at a time; None (JSON
+        # null, which is how NaN travels) becomes NaN with dtype=float.
+        flat = np.array([r["leg_angle_rad"] + r["motor_current_a"] + r["accel_mps2"]
+                         + r["gyro_radps"] + [r["battery_v"], r["battery_a"]] for r in rows],
+                        dtype=np.float64).reshape(n, 20)
+        t_ns = np.fromiter((r["t_ns"] for r in rows), dtype=np.int64, count=n)
+        gaits = [r["gait"] for r in rows]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordingError(
+            f"/robot/sensors messages do not match SensorsMsg ({type(exc).__name__}: {exc}); "
+            "expected t_ns, leg_angle_rad[6], motor_current_a[6], accel_mps2[3], "
+            "gyro_radps[3], battery_v, battery_a, gait"
+        ) from None
+    order = np.argsort(t_ns, kind="stable") if n > 1 and np.any(np.diff(t_ns) < 0) else None
+    if order is not None:
+        t_ns, flat, gaits = t_ns[order], flat[order], [gaits[i] for i in order]
+    block = FrameBlock(
+        t_ns=t_ns, leg_angle_rad=flat[:, 0:6], motor_current_a=flat[:, 6:12],
+        accel_mps2=flat[:, 12:15], gyro_radps=flat[:, 15:18], battery_v=flat[:, 18],
+        battery_a=flat[:, 19],
+    )
+    return SensorTrack(block=block, gaits=gaits)
+
+
+def _decode_metadata(raw: dict[str, str]) -> dict[str, Any]:
+    """Metadata values back from JSON where they were JSON (strings stay strings)."""
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        try:
+            out[k] = json.loads(v) if v[:1] in "{[0123456789-tfn" else v
+        except ValueError:
+            out[k] = v
+    return out
+
+
+@dataclass
+class Recording:
+    """A recording read into memory.
+
+    Attributes
+    ----------
+    path : Path
+    complete : bool
+        False for an unfinished file read with ``allow_unfinished``.
+    problem : str or None
+        What is wrong with an unfinished file.
+    metadata : dict
+        The ``gaitwise`` run metadata (config decoded from JSON), empty when absent.
+    summary : dict
+        The ``gaitwise_summary`` metadata, empty for unfinished or foreign files.
+    notes : list of str
+        Things the reader ignored (unknown channels, non-JSON encodings).
+    """
+
+    path: Path
+    complete: bool
+    problem: str | None
+    metadata: dict[str, Any]
+    summary: dict[str, Any]
+    notes: list[str] = field(default_factory=list)
+    _scan: ScanResult | None = field(default=None, repr=False)
+    _decoded: dict[str, list[dict[str, Any]]] = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def open(cls, path: Path | str, *, topics: Collection[str] | None = None,
+             allow_unfinished: bool = False) -> Recording:
+        """Read ``path``; only ``topics`` are kept (all known channels when None)."""
+        p = Path(path)
+        buf = read_file_bytes(p)
+        result = scan(buf, topics=topics)
+        if not result.complete and not allow_unfinished:
+            raise UnfinishedRecordingError(
+                f"recording {p} is unfinished or truncated ({result.problem}); its "
+                f"{result.message_count} complete messages can be saved with "
+                f"`gaitwise recover {p} {p.with_name(p.stem + '-recovered.mcap')}`"
+            )
+        rec = cls(path=p, complete=result.complete, problem=result.problem,
+                  metadata=_decode_metadata(result.metadata.get(META_RUN, {})),
+                  summary=_decode_metadata(result.metadata.get(META_SUMMARY, {})),
+                  _scan=result)
+        rec._note_unknown()
+        return rec
+
+    def _note_unknown(self) -> None:
+        assert self._scan is not None
+        counts: dict[str, int] = {}
+        for cid, ch in self._scan.channels.items():
+            if ch.topic not in CHANNELS or ch.message_encoding != "json":
+                counts[f"{ch.topic} ({ch.message_encoding})"] = self._scan.counts.get(cid, 0)
+        if counts:
+            listed = ", ".join(f"{t}: {n} messages" for t, n in sorted(counts.items()))
+            self.notes.append(f"ignored channels gaitwise does not read: {listed}")
+
+    # -- contents -------------------------------------------------------------------------
+    @property
+    def topics(self) -> dict[str, int]:
+        """Message count per known topic that was read."""
+        assert self._scan is not None
+        return {t: n for t, n in self._scan.topics().items() if t in CHANNELS}
+
+    def raw(self, topic: str) -> ChannelData:
+        """Log times and raw payloads of ``topic``."""
+        assert self._scan is not None
+        return self._scan.topic_data(topic)
+
+    def messages(self, topic: str) -> list[dict[str, Any]]:
+        """Decoded JSON messages of a known ``topic`` in time order (cached)."""
+        if topic not in CHANNELS:
+            raise ValueError(f"unknown topic {topic!r}; gaitwise channels: {sorted(CHANNELS)}")
+        if topic not in self._decoded:
+            self._decoded[topic] = decode_json_payloads(self.raw(topic).payload, topic=topic)
+        return self._decoded[topic]
+
+    def models(self, topic: str) -> list[Any]:
+        """Messages of ``topic`` validated into their ``backend.schemas`` models (slower)."""
+        model = CHANNELS[topic] if topic in CHANNELS else None
+        if model is None:
+            raise ValueError(f"unknown topic {topic!r}; gaitwise channels: {sorted(CHANNELS)}")
+        return [model.model_validate(m) for m in self.messages(topic)]
+
+    def log_times(self, topic: str) -> NDArray[np.int64]:
+        return np.asarray(self.raw(topic).log_time_ns, dtype=np.int64)
+
+    def sensors(self) -> SensorTrack:
+        """The /robot/sensors channel as columns; MissingChannelError when it has none."""
+        rows = self.messages(SENSORS)
+        if not rows:
+            raise MissingChannelError(
+                f"recording {self.path} has no {SENSORS} messages (topics: "
+                f"{sorted(self.topics) or 'none'}); replay needs the sensor channel"
+            )
+        return sensors_from_dicts(rows)
+
+    def truth(self) -> list[Truth]:
+        """Ground truth samples (empty for real or imported runs)."""
+        fields = Truth.__dataclass_fields__
+        try:
+            return [Truth(**{k: v for k, v in row.items() if k in fields})
+                    for row in self.messages(TRUTH)]
+        except TypeError as exc:
+            raise RecordingError(f"{TRUTH} messages do not match TruthMsg: {exc}") from None
+
+    @property
+    def start_ns(self) -> int | None:
+        times = [t for top in self.topics for t in self.raw(top).log_time_ns[:1]]
+        return min(times) if times else None
+
+    @property
+    def end_ns(self) -> int | None:
+        times = [t for top in self.topics for t in self.raw(top).log_time_ns[-1:]]
+        return max(times) if times else None
+
+    @property
+    def message_count(self) -> int:
+        assert self._scan is not None
+        return self._scan.message_count

@@ -1,0 +1,143 @@
+"""``recover``: rewrite the readable part of a truncated or unfinished recording into a valid one.
+
+The input is only read. Every complete record up to the first broken one is kept (schemas,
+channels, metadata, the messages of every complete chunk); the output is a finished MCAP file
+with summary, indexes and a ``gaitwise_summary`` computed from the saved messages, written to a
+temporary name and renamed into place so a failure never leaves half a file behind.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from backend.recording.errors import RecordingError
+from backend.recording.reader import decode_json_payloads, read_file_bytes
+from backend.recording.scan import ScanResult, scan
+from backend.recording.writer import META_SUMMARY, PROFILE, encode_metadata, gaitwise_version
+
+
+@dataclass(frozen=True)
+class RecoverReport:
+    """What ``recover`` saved.
+
+    Attributes
+    ----------
+    messages : int
+        Messages written to the output.
+    start_ns, end_ns : int or None
+        Log-time span of the saved messages (None when nothing was saved).
+    channels : dict[str, int]
+        Messages per topic.
+    was_complete : bool
+        True when the input was already a finished file (it is then simply copied).
+    problem : str or None
+        Where and why the input stopped being readable.
+    bytes_kept, bytes_total : int
+        Readable prefix of the input and its total size.
+    """
+
+    messages: int
+    start_ns: int | None
+    end_ns: int | None
+    channels: dict[str, int] = field(default_factory=dict)
+    was_complete: bool = False
+    problem: str | None = None
+    bytes_kept: int = 0
+    bytes_total: int = 0
+
+    @property
+    def duration_s(self) -> float:
+        if self.start_ns is None or self.end_ns is None:
+            return 0.0
+        return (self.end_ns - self.start_ns) / 1e9
+
+
+def summarize(result: ScanResult) -> dict[str, Any]:
+    """The ``gaitwise_summary`` of scanned messages (decodes the few event channels)."""
+    def rows(topic: str) -> list[dict[str, Any]]:
+        try:
+            return decode_json_payloads(result.topic_data(topic).payload, topic=topic)
+        except RecordingError:
+            return []
+
+    def ordered_unique(values: list[str]) -> list[str]:
+        return list(dict.fromkeys(values))
+
+    times = [t for d in result.data.values() for t in d.log_time_ns]
+    return {
+        "messages": sum(len(d) for d in result.data.values()),
+        "start_ns": min(times) if times else None, "end_ns": max(times) if times else None,
+        "terrains": ordered_unique([r.get("terrain", "") for r in rows("/robot/truth")]),
+        "estimated_terrains": ordered_unique(
+            [r.get("terrain", "") for r in rows("/pipeline/terrain")]),
+        "gaits": ordered_unique([r.get("gait", "") for r in rows("/robot/sensors")]),
+        "gait_switches": sum(bool(r.get("switched")) for r in rows("/pipeline/gait")),
+        "operator_commands": len(result.topic_data("/operator/command")),
+        "recovered": True,
+    }
+
+
+def recover(src: Path | str, dst: Path | str) -> RecoverReport:
+    """Write the readable part of ``src`` as a finished MCAP file ``dst``.
+
+    Raises
+    ------
+    NotMcapError
+        ``src`` is not an MCAP file.
+    ValueError
+        ``dst`` is the same file as ``src`` (the input is never modified).
+    """
+    src, dst = Path(src), Path(dst)
+    if dst.exists() and src.exists() and os.path.samefile(src, dst):
+        raise ValueError(f"recover writes a new file: OUT ({dst}) must differ from IN ({src})")
+    buf = read_file_bytes(src)
+    result = scan(buf)
+    messages = sorted(
+        (t, cid, pub, seq, payload)
+        for cid, d in result.data.items()
+        for t, pub, seq, payload in zip(d.log_time_ns, d.publish_time_ns, d.sequence,
+                                        d.payload, strict=True)
+    )
+    tmp = dst.with_name(dst.name + ".part")
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with open(tmp, "wb") as f:
+            writer = Writer(f, compression=CompressionType.ZSTD)
+            writer.start(profile=PROFILE, library=f"gaitwise {gaitwise_version()} recover")
+            schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data)
+                          for sid, s in sorted(result.schemas.items())}
+            channel_ids = {
+                cid: writer.register_channel(ch.topic, ch.message_encoding,
+                                             schema_ids.get(ch.schema_id, 0),
+                                             dict(ch.metadata))
+                for cid, ch in sorted(result.channels.items())
+            }
+            for name, meta in result.metadata.items():
+                if name != META_SUMMARY:
+                    writer.add_metadata(name, meta)
+            summary = result.metadata.get(META_SUMMARY) or encode_metadata(summarize(result))
+            writer.add_metadata(META_SUMMARY, summary)
+            for t, cid, pub, seq, payload in messages:
+                writer.add_message(channel_ids[cid], log_time=t, publish_time=pub,
+                                   sequence=seq, data=payload)
+            writer.finish()
+        os.replace(tmp, dst)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    counts: dict[str, int] = {}
+    for _, cid, *_rest in messages:
+        topic = result.channels[cid].topic
+        counts[topic] = counts.get(topic, 0) + 1
+    return RecoverReport(
+        messages=len(messages),
+        start_ns=messages[0][0] if messages else None,
+        end_ns=messages[-1][0] if messages else None,
+        channels=counts, was_complete=result.complete, problem=result.problem,
+        bytes_kept=result.valid_bytes, bytes_total=len(buf),
+    )

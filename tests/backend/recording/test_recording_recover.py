@@ -1,0 +1,152 @@
+"""recover: any cut of a recording becomes a valid file holding every complete chunk."""
+
+from __future__ import annotations
+
+import functools
+import json
+import tempfile
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap.reader import make_reader
+
+from backend.cli import main
+from backend.recording import NotMcapError, Recording, UnfinishedRecordingError, recover
+from backend.recording.synthetic import write_run
+
+
+def _sensor_times(path: Path) -> list[int]:
+    return Recording.open(path).sensors().block.t_ns.tolist()
+
+
+@pytest.fixture
+def chunky(tmp_path: Path) -> Path:
+    """A run with many small chunks, so cuts land inside, between and after chunks."""
+    path = tmp_path / "chunky.mcap"
+    write_run(path, n=1500, chunk_size=16 * 1024)
+    return path
+
+
+def test_every_cut_recovers_a_prefix_of_the_messages(chunky: Path, tmp_path: Path,
+                                                     hash_of) -> None:  # type: ignore[no-untyped-def]
+    full = _sensor_times(chunky)
+    data = chunky.read_bytes()
+    previous = -1
+    for k, frac in enumerate((0.02, 0.1, 0.25, 0.33, 0.5, 0.61, 0.75, 0.9, 0.97, 0.999)):
+        cut = tmp_path / f"cut{k}.mcap"
+        cut.write_bytes(data[: int(len(data) * frac)])
+        before = hash_of(cut)
+        with pytest.raises(UnfinishedRecordingError, match="gaitwise recover"):
+            Recording.open(cut)
+        out = tmp_path / f"fixed{k}.mcap"
+        report = recover(cut, out)
+        assert hash_of(cut) == before  # IN is never modified
+        assert not report.was_complete and report.problem
+        with open(out, "rb") as f:  # a finished file mcap's seeking reader accepts
+            summary = make_reader(f).get_summary()
+            assert summary is not None and summary.statistics is not None
+            assert summary.statistics.message_count == report.messages
+        if report.messages:
+            times = _sensor_times(out)
+            assert times == full[: len(times)]
+            assert len(times) >= previous  # a longer prefix never saves less
+            previous = len(times)
+    assert previous > 1000  # the 99.9 % cut keeps nearly everything
+
+
+def test_recovered_file_keeps_metadata_and_gets_a_summary(chunky: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(chunky.read_bytes()[: chunky.stat().st_size * 2 // 3])
+    recover(cut, tmp_path / "out.mcap")
+    rec = Recording.open(tmp_path / "out.mcap")
+    assert rec.metadata["course"] == "beach" and rec.metadata["config"]["dps"] == 3
+    assert rec.summary["recovered"] is True
+    assert rec.summary["terrains"][0] == "concrete"
+
+
+def test_a_corrupted_chunk_stops_the_recovery_before_it(chunky: Path, tmp_path: Path) -> None:
+    data = bytearray(chunky.read_bytes())
+    mid = len(data) // 2
+    data[mid:mid + 64] = bytes(64)  # zeros over part of a chunk in the middle
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    report = recover(bad, tmp_path / "out.mcap")
+    full = _sensor_times(chunky)
+    times = _sensor_times(tmp_path / "out.mcap")
+    assert 0 < len(times) < len(full) and times == full[: len(times)]
+    assert report.problem
+
+
+def test_a_complete_file_is_copied_whole(run_file: Path, tmp_path: Path) -> None:
+    report = recover(run_file, tmp_path / "copy.mcap")
+    assert report.was_complete and report.problem is None
+    assert _sensor_times(tmp_path / "copy.mcap") == _sensor_times(run_file)
+
+
+def test_bad_inputs_are_refused_clearly(run_file: Path, tmp_path: Path) -> None:
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello, not an mcap file")
+    with pytest.raises(NotMcapError, match="not an MCAP file"):
+        recover(text, tmp_path / "out.mcap")
+    with pytest.raises(ValueError, match="must differ"):
+        recover(run_file, run_file)
+    with pytest.raises(NotMcapError, match="does not exist"):
+        recover(tmp_path / "missing.mcap", tmp_path / "out.mcap")
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_cli_prints_messages_saved_and_time_span(chunky: Path, tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(chunky.read_bytes()[: chunky.stat().st_size // 2])
+    assert main(["recover", str(cut), str(tmp_path / "a.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "saved" in out and "messages" in out and " s .. " in out
+    assert main(["recover", str(cut), str(tmp_path / "b.mcap"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["messages"] > 0 and doc["end_ns"] > doc["start_ns"] == 0
+    text = tmp_path / "t.mcap"
+    text.write_text("x" * 20)
+    assert main(["recover", str(text), str(tmp_path / "c.mcap")]) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
+
+
+def test_an_unfinished_file_can_be_read_as_is_when_asked(chunky: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(chunky.read_bytes()[: chunky.stat().st_size // 2])
+    rec = Recording.open(cut, allow_unfinished=True)
+    assert not rec.complete and rec.problem and rec.summary == {}
+    times = rec.sensors().block.t_ns.tolist()
+    assert times == _sensor_times(chunky)[: len(times)] and len(times) > 100
+    assert rec.metadata["course"] == "beach"
+
+
+@functools.lru_cache(maxsize=1)
+def _reference() -> tuple[bytes, tuple[int, ...]]:
+    """A chunky run's bytes and its sensor times (built once for the property test)."""
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "ref.mcap"
+        write_run(path, n=600, chunk_size=8 * 1024)
+        return path.read_bytes(), tuple(_sensor_times(path))
+
+
+@settings(max_examples=40, deadline=None)
+@given(cut=st.floats(0.0, 1.0), flip=st.one_of(st.none(), st.floats(0.0, 1.0)),
+       value=st.integers(0, 255))
+def test_recover_never_fails_on_damage_and_keeps_a_prefix(cut: float, flip: float | None,
+                                                          value: int) -> None:
+    data, full = _reference()
+    damaged = bytearray(data[: 8 + int(cut * (len(data) - 8))])
+    if flip is not None and len(damaged) > 8:
+        damaged[8 + int(flip * (len(damaged) - 9))] = value
+    with tempfile.TemporaryDirectory() as d:
+        src, dst = Path(d) / "in.mcap", Path(d) / "out.mcap"
+        src.write_bytes(bytes(damaged))
+        report = recover(src, dst)
+        if report.channels.get("/robot/sensors"):
+            times = _sensor_times(dst)
+            assert times == list(full[: len(times)])
+        else:
+            assert Recording.open(dst).complete
