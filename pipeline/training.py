@@ -1,0 +1,192 @@
+"""Building an engine from labelled runs: packets and their terrains, bank introspection,
+and the per-gait calibration of a trained bank.
+
+``GaitAdaptation.train`` (``pipeline.engine``) is the entry point; these are its steps, usable
+on their own (experiments calibrate banks they trained themselves).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.calibration import GaitCalibration, calibrate, fit_temperature
+from pipeline.frames import FrameBlock
+from pipeline.packets import Packet, Packetizer
+
+# One labelled run: its frames (n), the gait of each frame (or one for all), and the true
+# terrain of each frame (n).
+Run = tuple[FrameBlock, Sequence[str] | str, Sequence[str]]
+
+
+def bank_terrains(bank: Any) -> tuple[str, ...]:
+    """All terrain names a bank can output (the identifier's state space).
+
+    ``bank.terrains`` if it has one, else the union of its per-gait models' terrains
+    (``ClassifierBank.model(g).terrains``) in gait order.
+    """
+    names = getattr(bank, "terrains", None)
+    if callable(names):
+        names = names()
+    if not names and callable(getattr(bank, "model", None)):
+        found: dict[str, None] = {}
+        for g in bank_gaits(bank) or ():
+            for t in bank.model(g).terrains:
+                found[str(t)] = None
+        names = tuple(found)
+    if not names:
+        raise ValueError(
+            "the classifier bank must expose its terrain names "
+            "(`terrains`, or `gaits` and `model(gait).terrains`)"
+        )
+    return tuple(str(t) for t in names)
+
+
+def bank_gaits(bank: Any) -> frozenset[str] | None:
+    """Gait names the bank has classifiers for, or None if it does not say."""
+    gaits = getattr(bank, "gaits", None)
+    if callable(gaits):
+        gaits = gaits()
+    return None if gaits is None else frozenset(str(g) for g in gaits)
+
+
+def fit_bank(
+    runs: Sequence[Run],
+    *,
+    classifier: str = "linear",
+    floor: float = 0.02,
+    random_state: int = 0,
+    bank_factory: Any = None,
+    progress: Any = None,
+    **fit_options: Any,
+) -> tuple[Any, dict[str, GaitCalibration]]:
+    """A bank (one classifier per gait) fitted on labelled runs, and its calibration.
+
+    Parameters
+    ----------
+    runs : sequence of (FrameBlock, gaits, terrains)
+        Each run's frames (n,), the gait of each frame (or one for all) and the true
+        terrain of each frame (n,) — the semi-supervised step names the clusters with them.
+    classifier : {"linear", "knn"}
+        ``PipelineConfig.classifier``.
+    floor : float
+        ``PipelineConfig.likelihood_floor``, for ``calibrate_bank``.
+    bank_factory : callable, optional
+        ``() -> bank`` with ``fit(packets, terrain_labels=, classifier=, random_state=,
+        progress=)``; default ``pipeline.bank.ClassifierBank``.
+    progress : callable(done, total, gait), optional
+        Passed to the bank's ``fit``: called after each gait.
+    **fit_options
+        More keywords for the bank's ``fit`` (e.g. ``n_components``, ``n_restarts``).
+
+    Returns
+    -------
+    (bank, dict of gait -> GaitCalibration)
+        The calibration is measured on the training packets themselves.
+    """
+    packets, labels = packetize_runs(runs)
+    if not packets:
+        raise ValueError("the training runs gave no usable packets (too short or all bad)")
+    if bank_factory is None:
+        from pipeline.bank import ClassifierBank  # imported here: bank is optional for tests
+
+        bank_factory = ClassifierBank
+    bank = bank_factory()
+    bank.fit(
+        packets,
+        terrain_labels=labels,
+        classifier=classifier,
+        random_state=random_state,
+        progress=progress,
+        **fit_options,
+    )
+    return bank, calibrate_bank(bank, packets, labels, floor=floor)
+
+
+def packet_terrain(packet: Packet, t_ns: NDArray[np.int64], terrains: Sequence[str]) -> str | None:
+    """The terrain under most of a packet's frames, or None if it changes in the middle.
+
+    A cycle that straddles a boundary is ambiguous as training data (thesis: clean runs per
+    terrain), so it is left out unless one terrain covers at least 80 % of its frames.
+    """
+    lo = int(np.searchsorted(t_ns, packet.t_start_ns, side="left"))
+    hi = int(np.searchsorted(t_ns, packet.t_end_ns, side="right"))
+    if hi <= lo:
+        return None
+    names, counts = np.unique(np.asarray(terrains[lo:hi]), return_counts=True)
+    best = int(np.argmax(counts))
+    return str(names[best]) if counts[best] >= 0.8 * (hi - lo) else None
+
+
+def packetize_runs(runs: Sequence[Run]) -> tuple[list[Packet], list[str]]:
+    """Usable, unambiguously labelled packets of labelled runs, in time order per run."""
+    packets: list[Packet] = []
+    labels: list[str] = []
+    for block, gaits, terrains in runs:
+        if len(terrains) != len(block):
+            raise ValueError(f"a run has {len(block)} frames but {len(terrains)} terrain labels")
+        pk = Packetizer()
+        t = np.asarray(block.t_ns, dtype=np.int64)
+        names = list(terrains) if not isinstance(terrains, np.ndarray) else terrains.tolist()
+        for p in pk.push_block(block, gaits if isinstance(gaits, str) else list(gaits)):
+            if not p.usable:
+                continue
+            label = packet_terrain(p, t, names)
+            if label is not None:
+                packets.append(p)
+                labels.append(label)
+    return packets, labels
+
+
+def calibrate_bank(
+    bank: Any,
+    packets: Sequence[Packet],
+    labels: Sequence[str],
+    *,
+    floor: float = 0.02,
+) -> dict[str, GaitCalibration]:
+    """Per-gait temperature and prior from a trained bank's posteriors on labelled packets."""
+    terrains = bank_terrains(bank)
+    by_gait: dict[str, tuple[list[NDArray[np.float64]], list[int]]] = {}
+    for p, lab in zip(packets, labels, strict=True):
+        if lab not in terrains:
+            continue
+        try:
+            _, post, _ = bank.classify(p)
+        except Exception:
+            continue
+        rows, ys = by_gait.setdefault(p.gait, ([], []))
+        rows.append(np.array([float(post.get(t, 0.0)) for t in terrains]))
+        ys.append(terrains.index(lab))
+    out: dict[str, GaitCalibration] = {}
+    k = len(terrains)
+    for gait, (rows, ys) in by_gait.items():
+        P = np.stack(rows)
+        if not np.all(np.isfinite(P)):
+            continue
+        y = np.array(ys)
+        counts = np.zeros((k, k))
+        np.add.at(counts, (y, np.argmax(P, axis=1)), 1.0)
+        seen = counts.sum(axis=1) > 0
+        smoothed = (counts + 1.0) / (counts.sum(axis=1, keepdims=True) + k)
+        confusion = {
+            terrains[i]: {terrains[j]: float(smoothed[i, j]) for j in range(k)}
+            for i in range(k)
+            if seen[i]
+        }
+        temperature = fit_temperature(P, y, floor=floor)
+        # The prior must match the posteriors the filter divides by it: the calibrated ones
+        # (a raw, overconfident mean would tilt flattened likelihoods toward rare classes).
+        mean = calibrate(P, temperature).mean(axis=0)
+        outputs = P.max(axis=0) > 0  # terrains this classifier can name at all
+        out[gait] = GaitCalibration(
+            temperature=temperature,
+            class_prior={
+                t: float(m) for t, m, o in zip(terrains, mean, outputs, strict=True) if o and m > 0
+            },
+            confusion=confusion,
+        )
+    return out

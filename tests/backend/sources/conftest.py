@@ -1,0 +1,8 @@
+"""The source tests share the runtime's doubles (``tests/backend/runtime_doubles.py``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
