@@ -20,6 +20,8 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=0, le=65535)
     viser_port: int = Field(8081, ge=0, le=65535)
     rerun_port: int = Field(9876, ge=0, le=65535)
+    rerun_web_port: int = Field(9090, ge=0, le=65535,
+                                description="rerun web viewer (HTTP); rerun_port is its gRPC")
     token: str | None = Field(None, description="operator token; generated when unset")
     source: Literal["sim", "replay"] = "sim"
     recording: Path | None = Field(None, description="recording to replay when source=replay")

@@ -1,0 +1,45 @@
+"""GET gaits, terrains and courses: what the console offers in its menus."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from pipeline.gaits import CATALOGUE, TERRAIN_GAITS
+
+router = APIRouter(tags=["catalogue"])
+
+
+@router.get("/gaits", summary="The gait catalogue")
+def list_gaits() -> list[dict[str, Any]]:
+    """Every gait an override may name: parameters, mode (walk / swim) and description."""
+    return [{**g.to_dict(), "description": g.description} for g in CATALOGUE.values()]
+
+
+@router.get("/terrains", summary="Terrains and their gaits")
+def list_terrains() -> list[dict[str, Any]]:
+    """The terrains the simulator knows, whether they are wet, and the Table 5-1 gait."""
+    from backend.sim.terrains import TERRAINS, get_terrain
+
+    out = []
+    for name in TERRAINS:
+        t = get_terrain(name)
+        out.append({"name": name, "wet": t.wet, "ground_contact": t.ground_contact,
+                    "depth_m": t.depth_m, "wave_height_m": t.wave_height_m,
+                    "wave_period_s": t.wave_period_s,
+                    "gait": TERRAIN_GAITS.get(name, "swim" if t.wet else None)})
+    return out
+
+
+@router.get("/courses", summary="Built-in simulator courses")
+def list_courses() -> list[dict[str, Any]]:
+    """Each course's terrain patches in order (``length_m`` each) and where it turns."""
+    from backend.sim.courses import COURSES, get_course
+
+    out = []
+    for name in COURSES:
+        c = get_course(name)
+        out.append({"name": name, "length_m": c.length_m, "turn_at_m": c.turn_at_m,
+                    "patches": [{"terrain": t, "length_m": ln} for t, ln in c.patches]})
+    return out

@@ -1,0 +1,240 @@
+"""The FastAPI app: ``create_app(settings)``; its lifespan runs the whole console.
+
+Startup (lifespan): the source (simulator on ``settings.course``, or a replay), the pipeline
+engine (``backend.training.default_model``), the WebSocket hub, the viser and rerun sinks
+(``backend.viz.*.make_sink``; one that fails to start is reported and left out), the recorder
+(``settings.record``), then the runtime threads. Shutdown stops the loop, exits the source and
+closes every sink, which finishes the recording.
+
+Routes: REST under ``/api/v1`` (OpenAPI at ``/api/v1/openapi.json``, docs at ``/api/docs``),
+the WebSocket ``/ws``, and the console's static files at ``/``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import importlib
+import logging
+import secrets
+from collections.abc import AsyncIterator, Callable
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.staticfiles import StaticFiles
+
+from backend.api import catalogue, control, health, recordings, replay, state, training, ws
+from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_response
+from backend.hub import Hub
+from backend.runtime import Runtime
+from backend.settings import Settings
+from backend.sinks import RuntimeInfo, Sink
+from pipeline.gaits import get_gait
+
+log = logging.getLogger(__name__)
+
+CONSOLE_DIR = Path(__file__).resolve().parents[1] / "console"
+API_PREFIX = "/api/v1"
+INITIAL_GAIT = "A"
+VIZ_SINKS: dict[str, str] = {"viser": "backend.viz.viser_scene",
+                             "rerun": "backend.viz.rerun_stream"}
+
+SourceFactory = Callable[[Settings], tuple[Any, str]]
+EngineFactory = Callable[[Settings], Any]
+
+
+def resolve_replay_path(settings: Settings) -> Path:
+    """``settings.recording`` as a path, or as a name inside ``recordings_dir``."""
+    if settings.recording is None:
+        raise ValueError("--source replay needs --recording FILE (or GAITWISE_RECORDING)")
+    path = Path(settings.recording)
+    if not path.is_file() and (settings.recordings_dir / path).is_file():
+        path = settings.recordings_dir / path
+    if not path.is_file():
+        raise FileNotFoundError(f"recording {settings.recording} not found (also looked in "
+                                f"{settings.recordings_dir})")
+    return path
+
+
+def default_source(settings: Settings) -> tuple[Any, str]:
+    """The simulator paced in real time on ``settings.course``, or a replay."""
+    if settings.source == "replay":
+        from backend.sources.replay import ReplaySource
+
+        path = resolve_replay_path(settings)
+        return ReplaySource(path), f"replay:{path.name}"
+    from backend.sim.courses import get_course
+    from backend.sources.sim import SimSource
+
+    course = get_course(settings.course, seed=settings.seed)
+    source = SimSource(course, get_gait(INITIAL_GAIT), seed=settings.seed,
+                       leg_type=settings.leg_type, realtime=True, duration_s=None)
+    return source, f"sim:{settings.course}"
+
+
+def engine_for(model: Any) -> Any:
+    """A stepping engine for a trained model (a ClassifierBank, or an engine already)."""
+    if callable(getattr(model, "step", None)):
+        return model
+    from pipeline.engine import GaitAdaptation
+
+    # The Bayes filter's per-gait likelihood calibration travels with the bank.
+    return GaitAdaptation(model, initial_gait=INITIAL_GAIT,
+                          calibration=getattr(model, "calibration", None))
+
+
+def default_engine(settings: Settings) -> Any:
+    """The trained pipeline (``backend.training.default_model``) as a stepping engine."""
+    from backend.training import default_model
+
+    return engine_for(default_model(settings))
+
+
+def model_hash_of(engine: Any) -> str | None:
+    """The model hash recorded in MCAP metadata (``ClassifierBank.model_hash``), if known."""
+    for obj in (engine, getattr(engine, "bank", None)):
+        value = getattr(obj, "model_hash", None)
+        if callable(value):
+            try:
+                value = value()
+            except Exception:  # a hash is metadata; never fail startup over it
+                value = None
+        if isinstance(value, str):
+            return value
+    return None
+
+
+def _viz_sinks(settings: Settings, info: RuntimeInfo, runtime: Runtime) -> list[Sink]:
+    sinks: list[Sink] = []
+    for flag, module_name in VIZ_SINKS.items():
+        if not getattr(settings, flag):
+            continue
+        try:
+            module = importlib.import_module(module_name)
+            sink = module.make_sink(settings, runtime_info=info)
+        except Exception as exc:  # a renderer that cannot start must not stop the console
+            log.exception("%s sink failed to start", flag)
+            runtime.notify("sink_failed", "error", f"{flag} could not start: {exc}",
+                           {"sink": flag, "error": repr(exc)})
+            continue
+        if sink is not None:
+            sinks.append(sink)
+    return sinks
+
+
+def create_app(settings: Settings, *, source_factory: SourceFactory | None = None,
+               engine_factory: EngineFactory | None = None,
+               clock: Callable[[], int] | None = None) -> FastAPI:
+    """The console app; nothing starts until its lifespan runs.
+
+    Parameters
+    ----------
+    settings : Settings
+        Everything configurable (host, ports, token, source, course, recording...).
+    source_factory : callable(settings) -> (source, name), optional
+        Default: the simulator or a replay (``default_source``). Tests pass doubles.
+    engine_factory : callable(settings) -> engine or None, optional
+        Default: ``default_engine``; an engine that fails to build runs the console without
+        a pipeline (reported as an operator event).
+    clock : callable () -> int, optional
+        Monotonic ns for lease and override expiry (tests drive expiries with it).
+    """
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        token = settings.token or secrets.token_urlsafe(16)
+        source, source_name = (source_factory or default_source)(settings)
+        engine, engine_error = None, None
+        try:
+            engine = (engine_factory or default_engine)(settings)
+        except Exception as exc:
+            log.exception("the pipeline could not be built")
+            engine_error = f"{type(exc).__name__}: {exc}"
+        hub = Hub(queue_size=settings.ws_queue_size)
+        hub.attach(asyncio.get_running_loop())
+        kwargs: dict[str, Any] = {} if clock is None else {"control_clock": clock}
+        runtime = Runtime(settings, source, engine=engine, token=token,
+                          source_name=source_name, sinks=(hub,), **kwargs)
+        ctx = AppContext(settings=settings, runtime=runtime, hub=hub, token=token)
+        ctx.services["model_hash"] = model_hash_of(engine)
+        app.state.ctx = ctx
+        meta = getattr(source, "metadata", None) or {}
+        course = settings.course if settings.source == "sim" else meta.get("course")
+        recording_path = None
+        if settings.record:
+            recording_path = recordings.new_recording_path(ctx)
+            try:
+                runtime.start_recording(recording_path, recordings.recording_metadata(ctx))
+            except OSError as exc:
+                runtime.notify("recording_failed", "error", f"not recording: {exc}", {})
+                recording_path = None
+        if engine_error is not None:
+            runtime.notify("pipeline_unavailable", "error",
+                           f"running without the pipeline: {engine_error}", {})
+        info = RuntimeInfo(source=source_name, course=course, seed=settings.seed,
+                           leg_type=settings.leg_type, recording_path=recording_path)
+        for sink in await asyncio.to_thread(_viz_sinks, settings, info, runtime):
+            runtime.add_sink(sink)
+        runtime.start()
+        try:
+            yield
+        finally:
+            await asyncio.to_thread(runtime.stop)
+            job = ctx.services.get("training")
+            if job is not None:
+                job.join(timeout=0.1)
+            app.state.ctx = None
+
+    app = FastAPI(
+        title="gaitwise console", version="1", lifespan=lifespan,
+        description="Live terrain identification and gait adaptation for an amphibious "
+        "hexapod. Anyone may watch (GET, /ws); every command needs `Authorization: Bearer "
+        "<token>` and (all but halt) the control lease's `X-Lease-Id`; every command, "
+        "accepted or refused, is audited (recorded, and sent on /ws as `command`).\n\n"
+        "WebSocket `/ws`: `{\"type\", \"data\"}` JSON (`WsMessage`); `state` at "
+        "`state_rate_hz` (>= 10 Hz) and every event (`packet`, `terrain`, `gait`, `command`, "
+        "`event`); `?types=` picks (add `sensors`, `truth`, `power`, or `all`).",
+        openapi_url=f"{API_PREFIX}/openapi.json", docs_url="/api/docs", redoc_url=None,
+    )
+    for module in (state, catalogue, control, recordings, replay, training, health):
+        app.include_router(module.router, prefix=API_PREFIX)
+    app.include_router(ws.router)
+    _install_handlers(app)
+    if (CONSOLE_DIR / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=CONSOLE_DIR, html=True), name="console")
+    else:
+        @app.get("/", include_in_schema=False)
+        def _no_console() -> RedirectResponse:
+            return RedirectResponse("/api/docs")
+    return app
+
+
+def _install_handlers(app: FastAPI) -> None:
+    @app.exception_handler(RefusedHTTP)
+    async def _refused(request: Request, exc: RefusedHTTP) -> JSONResponse:
+        r = exc.refused
+        return refusal_response(r.status, r.message, command_id=exc.command_id, **r.extra)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
+                   "type": e.get("type", "")} for e in exc.errors()]
+        endpoint = request.scope.get("endpoint")
+        name = getattr(endpoint, "__gaitwise_command__", None)
+        ctx = getattr(request.app.state, "ctx", None)
+        if name is None or ctx is None:
+            return JSONResponse(status_code=422, content={"detail": errors})
+        # A malformed command is refused and audited like any other; without a valid token
+        # the answer is 401 whatever the body says.
+        auth = auth_of_request(request)
+        text = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors)
+        msg = await asyncio.to_thread(
+            ctx.runtime.control.refuse, name, 422, f"malformed request: {text}",
+            token=auth.token, lease_id=auth.lease_id, operator=auth.operator,
+            args={"errors": errors[:5]})
+        if msg.http_status == 401:
+            return refusal_response(401, msg.refusal, command_id=msg.command_id)
+        return refusal_response(422, errors, command_id=msg.command_id)

@@ -1,0 +1,148 @@
+"""``gaitwise serve``: the operator console on the simulator (default) or a replayed run.
+
+Prints the console's URL with its operator token (like a notebook server); Ctrl-C stops it
+cleanly: the loop stops, the source closes and the recording is finished.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import secrets
+import sys
+import threading
+import time
+from typing import Any
+
+from backend.settings import Settings, load_settings
+
+SWITCH_INTERVAL_S = 0.001
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "serve", help="the operator console (browser) on the simulator or a replay",
+        description="Run the operator console: the pipeline live on the simulator (or a "
+        "replayed recording), the browser console with REST and /ws, the viser 3D view and "
+        "the rerun streams. Every flag also reads a GAITWISE_* environment variable "
+        "(e.g. GAITWISE_PORT, GAITWISE_TOKEN); flags win.")
+    p.add_argument("--host", default=None,
+                   help="bind address for the console, viser and rerun (GAITWISE_HOST; "
+                   "default 127.0.0.1: only this machine)")
+    p.add_argument("--port", type=int, default=None, help="console port (GAITWISE_PORT, 8000)")
+    p.add_argument("--viser-port", type=int, default=None,
+                   help="viser 3D view port (GAITWISE_VISER_PORT, 8081)")
+    p.add_argument("--rerun-port", type=int, default=None,
+                   help="rerun port (GAITWISE_RERUN_PORT, 9876)")
+    p.add_argument("--rerun-web-port", type=int, default=None,
+                   help="rerun web viewer port (GAITWISE_RERUN_WEB_PORT, 9090)")
+    p.add_argument("--source", choices=("sim", "replay"), default=None,
+                   help="simulator or replay of --recording (GAITWISE_SOURCE, sim)")
+    p.add_argument("--recording", default=None,
+                   help="recording to replay: a path or a name in --recordings-dir "
+                   "(GAITWISE_RECORDING)")
+    p.add_argument("--course", default=None,
+                   help="simulator course: beach, thesis-trials, patchwork (GAITWISE_COURSE)")
+    p.add_argument("--seed", type=int, default=None, help="simulator seed (GAITWISE_SEED, 0)")
+    p.add_argument("--leg-type", choices=("rhex", "ninja"), default=None,
+                   help="legs of the simulated robot (GAITWISE_LEG_TYPE, rhex)")
+    p.add_argument("--token", default=None,
+                   help="operator token (GAITWISE_TOKEN; generated and printed when unset)")
+    p.add_argument("--recordings-dir", default=None,
+                   help="where runs are recorded and listed (GAITWISE_RECORDINGS_DIR)")
+    p.add_argument("--no-record", dest="record", action="store_const", const=False,
+                   default=None, help="do not record this run (GAITWISE_RECORD=false)")
+    p.add_argument("--no-viser", dest="viser", action="store_const", const=False, default=None,
+                   help="no viser 3D view (GAITWISE_VISER=false)")
+    p.add_argument("--no-rerun", dest="rerun", action="store_const", const=False, default=None,
+                   help="no rerun streams (GAITWISE_RERUN=false)")
+    p.set_defaults(func=run)
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """Flags over GAITWISE_* over defaults (None = flag not given)."""
+    names = ("host", "port", "viser_port", "rerun_port", "rerun_web_port", "source",
+             "recording", "course", "seed", "leg_type", "token", "recordings_dir", "record",
+             "viser", "rerun")
+    try:
+        return load_settings(**{n: getattr(args, n, None) for n in names})
+    except Exception as exc:  # pydantic's ValidationError names the field and the rule
+        raise ValueError(f"bad settings: {exc}") from None
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def console_url(host: str, port: int, token: str) -> str:
+    shown = host if host not in ("0.0.0.0", "::") else "127.0.0.1"
+    if ":" in shown:
+        shown = f"[{shown}]"
+    return f"http://{shown}:{port}/?token={token}"
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = settings_from_args(args)
+    if settings.source == "replay":
+        from backend.app import resolve_replay_path
+
+        resolve_replay_path(settings)  # a missing file is an error now, not in the lifespan
+    token = settings.token or secrets.token_urlsafe(16)
+    return serve(settings.model_copy(update={"token": token}))
+
+
+def serve(settings: Settings, *, announce: bool = True) -> int:
+    """Run the console until Ctrl-C / SIGTERM; 0 after a clean stop, 2 if it never started."""
+    import uvicorn
+
+    from backend.app import create_app
+
+    token = settings.token or secrets.token_urlsafe(16)
+    settings = settings.model_copy(update={"token": token})
+    if not _is_loopback(settings.host):
+        print(f"gaitwise: warning: binding {settings.host}: anyone on that network can watch "
+              "(commands still need the token)", file=sys.stderr)
+    # The loop, the sources and the server share one interpreter: a shorter GIL switch
+    # interval (default 5 ms) keeps the event loop's sends and the loop's frames on time.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    app = create_app(settings)
+    server = uvicorn.Server(uvicorn.Config(app, host=settings.host, port=settings.port,
+                                           log_level="warning", lifespan="on"))
+    recorded: list[str] = []
+
+    def tell() -> None:
+        while not server.started and not server.should_exit:
+            time.sleep(0.05)
+        if not server.started:
+            return
+        port = server.servers[0].sockets[0].getsockname()[1]
+        ctx = app.state.ctx
+        links = ""
+        if ctx is not None:
+            if ctx.runtime.recorder_sink is not None and ctx.runtime.recorder_sink.path:
+                recorded.append(str(ctx.runtime.recorder_sink.path))
+            for sink in ctx.runtime.sinks:
+                url = getattr(sink, "url", None)
+                if url:
+                    links += f"\n    {sink.name}: {url}"
+        if announce:
+            print(f"\ngaitwise console on {ctx.runtime.source_name if ctx else settings.source}:"
+                  f"\n    {console_url(settings.host, port, token)}{links}"
+                  "\n(Ctrl-C stops it and finishes the recording)\n", flush=True)
+
+    threading.Thread(target=tell, name="gaitwise-announce", daemon=True).start()
+    try:
+        server.run()
+    except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C after its graceful shutdown
+        pass
+    if not server.started:
+        print("gaitwise: error: the console did not start (is the port in use?)",
+              file=sys.stderr)
+        return 2
+    if announce:
+        print("gaitwise: stopped" + (f"; recording finished: {recorded[0]}" if recorded else ""),
+              flush=True)
+    return 0

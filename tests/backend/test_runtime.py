@@ -1,0 +1,251 @@
+"""The runtime loop: fan-out to sinks, failing sinks dropped, stall -> safe halt -> resume,
+auto decisions and overrides reaching source and engine, wave-timed switch, clean stop."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from runtime_doubles import SAMPLE_RUN, FakeEngine, FakeSource, TruthBank, wave
+
+from backend.control import CommandRefused
+from backend.runtime import Runtime
+from backend.settings import Settings
+from backend.sinks import STATE_TOPIC, ListSink
+
+TOKEN = "t0k"
+
+
+def wait_for(pred: Callable[[], Any], timeout_s: float = 10.0) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.01)
+    raise AssertionError(f"condition not met within {timeout_s} s")
+
+
+def settings(**kw: Any) -> Settings:
+    base = {"viser": False, "rerun": False, "record": False, "stall_timeout_s": 0.3,
+            "state_rate_hz": 50.0}
+    return Settings(**{**base, **kw})
+
+
+def make(source: FakeSource | None = None, engine: FakeEngine | None = None,
+         **kw: Any) -> tuple[Runtime, FakeSource, FakeEngine, ListSink]:
+    source = source or FakeSource()
+    engine = engine or FakeEngine()
+    sink = ListSink()
+    rt = Runtime(settings(**kw), source, engine=engine, token=TOKEN, source_name="fake",
+                 sinks=(sink,))
+    return rt, source, engine, sink
+
+
+def lease(rt: Runtime) -> str:
+    c = rt.control
+    _, lease_ = c.execute("lease", lambda: c.take_lease("alice", lease_id=None, force=False,
+                                                        reason=""),
+                          token=TOKEN, lease_id=None, needs_lease=False)
+    return lease_.lease_id
+
+
+def events(sink: ListSink, kind: str) -> list[Any]:
+    return [m for m in sink.of("/operator/event") if m.kind == kind]
+
+
+def test_every_frame_and_event_reaches_the_sinks_in_order() -> None:
+    rt, source, engine, sink = make(FakeSource(n=60, period_s=0.001))
+    with rt:
+        wait_for(lambda: rt.ended)
+    sensors = sink.of("/robot/sensors")
+    assert len(sensors) == 60 and [m.t_ns for m in sensors] == sorted(m.t_ns for m in sensors)
+    assert len(sink.of("/robot/truth")) == 60 and len(sink.of("/power")) == 60
+    assert len(sink.of("/pipeline/terrain")) == 6 and len(sink.of("/pipeline/gait")) == 6
+    assert sink.of(STATE_TOPIC), "state is published"
+    assert events(sink, "source_ended")
+    assert sink.closed and source.exited
+    state = rt.state()
+    assert state.running is False and state.frames == 60 and state.terrain == "concrete"
+
+
+def test_a_failing_sink_is_reported_and_dropped_and_the_loop_goes_on() -> None:
+    class Boom:
+        name = "boom"
+        calls = 0
+        closed = False
+
+        def handle(self, topic: str, msg: Any, t_ns: int) -> None:
+            self.calls += 1
+            if self.calls == 5:
+                raise OSError("disk on fire")
+
+        def close(self) -> None:
+            self.closed = True
+
+    boom = Boom()
+    rt, source, engine, sink = make()
+    rt.add_sink(boom)
+    with rt:
+        wait_for(lambda: events(sink, "sink_failed"))
+        frames = rt.frames
+        wait_for(lambda: rt.frames > frames + 20)
+    assert boom.calls == 5 and boom.closed
+    assert boom not in rt.sinks
+    (failed,) = events(sink, "sink_failed")
+    assert failed.severity == "error" and "boom" in failed.message
+
+
+def test_a_pipeline_error_is_reported_and_the_loop_goes_on() -> None:
+    engine = FakeEngine()
+    engine.fail_at = 3
+    rt, source, engine, sink = make(engine=engine)
+    with rt:
+        wait_for(lambda: events(sink, "runtime_error"))
+        wait_for(lambda: engine.steps > 30)
+
+
+def test_sensor_stall_halts_the_robot_alerts_and_resumes_when_frames_return() -> None:
+    rt, source, engine, sink = make()
+    with rt:
+        wait_for(lambda: rt.frames > 10)
+        source.stall()
+        wait_for(lambda: rt.stalled)
+        assert source.halts == 1 and source.resumes == 0
+        (alert,) = events(sink, "stall")
+        assert alert.severity == "error" and alert.details["halt_commanded"]
+        n_states = len(sink.of(STATE_TOPIC))
+        wait_for(lambda: len(sink.of(STATE_TOPIC)) > n_states + 3)  # state goes on
+        assert rt.state().stalled is True
+        assert sink.of(STATE_TOPIC)[-1].stalled is True
+        source.unstall()
+        wait_for(lambda: not rt.stalled)
+        assert source.resumes == 1
+        assert events(sink, "stall_cleared")
+        wait_for(lambda: sink.of(STATE_TOPIC)[-1].stalled is False)
+
+
+def test_after_a_stall_an_operator_halt_stays_in_force() -> None:
+    rt, source, engine, sink = make()
+    with rt:
+        wait_for(lambda: rt.frames > 5)
+        rt.control.execute("halt", rt.control.halt, token=TOKEN, lease_id=None,
+                           needs_lease=False)
+        source.stall()
+        wait_for(lambda: rt.stalled)
+        source.unstall()
+        wait_for(lambda: not rt.stalled)
+    assert source.resumes == 0 and rt.control.control == "halted"
+
+
+def test_auto_decisions_reach_source_and_engine_and_overrides_win() -> None:
+    rt, source, engine, sink = make(engine=FakeEngine("grass"))
+    with rt:
+        wait_for(lambda: source.commands == ["B"])
+        assert rt.current_gait() == "B"
+        wait_for(lambda: "B:command" in engine.set_gaits)
+        assert engine.auto is True
+        lid = lease(rt)
+        rt.control.execute("override", lambda: rt.control.override(
+            "C", expires_s=None, confirm=False), token=TOKEN, lease_id=lid)
+        wait_for(lambda: "C:operator" in engine.set_gaits)
+        assert engine.auto is False
+        engine.terrain = "wet_sand"  # the pipeline now wants D, but the operator holds C
+        steps = engine.steps
+        wait_for(lambda: engine.steps > steps + 30)
+        assert source.commands == ["B", "C"] and rt.state().auto_gait == "D"
+        rt.control.execute("auto", rt.control.to_auto, token=TOKEN, lease_id=lid)
+        wait_for(lambda: source.commands[-1] == "D")
+
+
+def test_armed_surf_entry_fires_at_a_wave_trough() -> None:
+    source = FakeSource(terrain="surf", heave=wave(period_s=2.0, amplitude_m=0.5),
+                        period_s=0.002)
+    rt, source, engine, sink = make(source, FakeEngine("surf"))
+    with rt:
+        wait_for(lambda: rt.terrain_estimate() == "surf")
+        lid = lease(rt)
+        rt.control.execute("override", lambda: rt.control.override(
+            "A", expires_s=None, confirm=False), token=TOKEN, lease_id=lid)
+        rt.control.execute("arm_wave_switch", lambda: rt.control.arm_wave_switch(
+            "swim", confirm=False, operator="alice", reason="surf entry"),
+            token=TOKEN, lease_id=lid)
+        assert rt.state().wave_switch_armed == "swim:swim"
+        wait_for(lambda: rt.current_gait() == "swim")
+    fired = [m for m in sink.of("/operator/command") if m.command == "mode"]
+    assert fired and fired[-1].args["armed"] and fired[-1].operator == "alice"
+    # When the switch fired: the audit is stamped with the frame it fired on (the latest
+    # sensor frame when the test sees the new gait can be frames later on a busy machine).
+    t_switch = fired[-1].t_ns / 1e9
+    # The switch came near a trough of 0.5 sin(pi t): t = 1.5 + 2k (within 0.3 s).
+    assert abs(((t_switch - 1.5) % 2.0 + 1.0) % 2.0 - 1.0) < 0.3
+
+
+def test_stop_finishes_the_recording_with_the_audit_trail(tmp_path: Path) -> None:
+    from backend.recording.catalogue import describe
+    from backend.recording.reader import Recording
+
+    rt, source, engine, sink = make()
+    path = tmp_path / "run.mcap"
+    rt.start_recording(path, {"course": "test", "seed": 1})
+    with rt:
+        wait_for(lambda: rt.frames > 20)
+        rt.control.execute("halt", rt.control.halt, token=TOKEN, lease_id=None,
+                           needs_lease=False, reason="test halt")
+        with pytest.raises(CommandRefused):
+            rt.control.execute("auto", rt.control.to_auto, token="wrong", lease_id=None)
+    info = describe(path)
+    assert info.status == "ok" and info.channels["/robot/sensors"] > 20
+    commands = Recording.open(path).messages("/operator/command")
+    assert [(c["command"], c["accepted"]) for c in commands] == [("halt", True),
+                                                                  ("auto", False)]
+    assert commands[1]["http_status"] == 401
+
+
+def _sample_replay_engine() -> Any:
+    from backend.recording.reader import Recording
+    from pipeline.config import PipelineConfig
+    from pipeline.engine import GaitAdaptation
+
+    bank = TruthBank(Recording.open(SAMPLE_RUN, topics=("/robot/truth",)).truth())
+    return GaitAdaptation(bank, PipelineConfig(), initial_gait="A")
+
+
+def test_replay_seek_rebuilds_the_engine_of_a_straight_run_and_goes_on_from_there() -> None:
+    """Seek forward, back, and to a point after the B -> C switch: the engine, the state's
+    terrain and auto gait, and every estimate after the seek are those of a straight run."""
+    from backend.sources.replay import PipelineRewinder, ReplaySource
+
+    source = ReplaySource(SAMPLE_RUN, speed=None)
+    k = 1500
+    straight = PipelineRewinder(source.track, _sample_replay_engine())
+    straight.run(0, k)
+    expected = straight.engine
+    expected_state = (expected.current_gait, expected.last_estimate, expected.last_decision,
+                      expected.dropped)
+    terrain, auto_gait = expected.last_estimate.terrain, expected.last_decision.chosen_gait
+    expected_next = [(e.t_ns, e.terrain) for e in straight.run(k, len(source.track))
+                     if type(e).__name__ == "TerrainEstimate"]
+
+    sink = ListSink()
+    rt = Runtime(settings(), source, engine=_sample_replay_engine(), token=TOKEN,
+                 source_name="replay", sinks=(sink,))
+    source.pause()
+    with rt:
+        t_k = int(source.track.block.t_ns[k]) - source.start_ns
+        assert rt.seek_replay(4000 * 20_000_000) == 4000
+        assert rt.seek_replay(t_k) == k  # back, from a snapshot the first seek took
+        engine = rt.engine
+        assert (engine.current_gait, engine.last_estimate, engine.last_decision,
+                engine.dropped) == expected_state
+        assert rt.terrain_estimate() == terrain and rt.state().terrain == terrain
+        assert rt.auto_gait() == auto_gait
+        source.resume()
+        wait_for(lambda: rt.ended)
+    got = [(m.t_ns, m.terrain) for m in sink.of("/pipeline/terrain")]
+    assert got == expected_next and len(got) > 50
+    sensors = [m.t_ns for m in sink.of("/robot/sensors")]
+    assert sensors == source.track.block.t_ns[k:].tolist()  # not one frame lost
