@@ -1,0 +1,418 @@
+"""Rerun streams of a run, as a runtime sink: live in the browser and saved as .rrd.
+
+``RerunStream`` logs to an explicit ``rr.RecordingStream`` with two sinks at once: a
+``FileSink`` (the .rrd beside the run's MCAP) and, when serving, a ``GrpcSink`` to a
+``rerun --serve-web`` child bound to ``settings.host`` (``RerunServer``). The layout is the
+declared blueprint of ``backend/viz/blueprint.py`` (entity paths listed there).
+
+Bulk data (sensors-rate power, truth, fc, packets) is buffered per entity and sent with
+``send_columns`` by a flush thread every ``flush_interval_s`` of run time (and at least every
+0.5 s of wall time), so ``handle`` costs microseconds inside the runtime's loop; rare,
+human-read entries (gait decisions, operator commands and events, gait changes) are logged at
+once so they show up without delay. Time line ``time`` is the runtime's ``t_ns``: a duration
+since the run's start for simulated and replayed runs, a timestamp when ``t_ns`` is Unix time
+(a live robot). Packets also carry a ``cycle`` sequence.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import uuid
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rerun as rr
+from pydantic import BaseModel
+
+from backend.settings import Settings
+from backend.viz.blueprint import TIMELINE, build_blueprint
+from backend.viz.hexapod_geometry import TERRAIN_COLORS, UNKNOWN_COLOR
+from backend.viz.rerun_server import RerunServer
+
+log = logging.getLogger(__name__)
+
+APPLICATION_ID = "gaitwise"
+# t_ns above this (1973 in Unix ns) is wall-clock time, below it time since the run started.
+_EPOCH_NS = 10**17
+_LEVEL = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
+_POWER_SERIES = {
+    "/power/voltage_v": ("battery V", (80, 160, 255)),
+    "/power/current_a": ("battery A", (255, 160, 60)),
+    "/power/power_w": ("power W", (230, 80, 80)),
+    "/power/energy_per_metre_jpm": ("energy per metre J/m", (140, 220, 120)),
+}
+
+
+def _known_terrains() -> list[str]:
+    try:
+        from backend.sim.terrains import TERRAINS
+
+        return list(TERRAINS)
+    except ImportError:
+        return list(TERRAIN_COLORS)
+
+
+class _Buffer:
+    """Rows waiting for one ``send_columns`` call on one entity."""
+
+    __slots__ = ("t_ns", "values", "cycles")
+
+    def __init__(self) -> None:
+        self.t_ns: list[int] = []
+        self.values: list[Any] = []
+        self.cycles: list[int] = []
+
+
+class RerunStream:
+    """A runtime sink that streams the run to rerun and saves it as .rrd.
+
+    Parameters
+    ----------
+    settings : Settings
+        ``host``, ``rerun_port`` (gRPC proxy) and ``rerun_web_port`` (web viewer); 0 = free.
+    rrd_path : Path or None
+        Where to save the .rrd (beside the run's MCAP); None = do not save.
+    serve : bool
+        Start the rerun web viewer child process and stream to it live.
+    recording_id : str, optional
+        Rerun recording id (defaults to the .rrd's stem, else a random one).
+    flush_interval_s : float
+        Run time between two ``send_columns`` batches, s. Each batch costs a chunk per
+        entity, so this sets the .rrd size (measured on a synthetic 50 Hz run: 3.2 MB/min at
+        0.25 s, 1.3 MB/min at 1 s) against how far the live viewer lags.
+    flush_in_thread : bool
+        Send batches from a thread of the sink's own (default) or inside ``handle``.
+    follow_recordings : bool
+        Save a new .rrd beside each MCAP the runtime starts (state ``recording``), in
+        ``settings.recordings_dir``, and stop saving when recording stops.
+    """
+
+    name = "rerun"
+
+    def __init__(self, settings: Settings, *, rrd_path: Path | str | None, serve: bool = True,
+                 recording_id: str | None = None, flush_interval_s: float = 1.0,
+                 follow_recordings: bool = True, flush_in_thread: bool = True) -> None:
+        if rrd_path is None and not serve and not follow_recordings:
+            raise ValueError("RerunStream needs rrd_path, serve=True or follow_recordings=True "
+                             "(it would log nowhere)")
+        if not flush_interval_s > 0:
+            raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
+        self.rrd_path = None if rrd_path is None else Path(rrd_path)
+        rid = recording_id or (self.rrd_path.stem if self.rrd_path else uuid.uuid4().hex)
+        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid)
+        self.server: RerunServer | None = None
+        if serve:
+            web_port = getattr(settings, "rerun_web_port", 0)
+            self.server = RerunServer(settings.host, grpc_port=settings.rerun_port,
+                                      web_port=web_port).start()
+        self._lock = threading.Lock()  # the buffers (handle's thread vs the flush thread)
+        self._send_lock = threading.Lock()  # one sender at a time; sink switches wait for it
+        self._recordings_dir = Path(settings.recordings_dir) if follow_recordings else None
+        self._recording_name: str | None = None
+        self.saved: list[Path] = []
+        self._open_sinks(self.rrd_path)
+        self._flush_ns = int(flush_interval_s * 1e9)
+        self._buffers: dict[str, _Buffer] = defaultdict(_Buffer)
+        self._buffered = 0
+        self._last_flush_ns: int | None = None
+        self._timestamp: bool | None = None
+        self._terrains = _known_terrains()
+        self._gait: str | None = None
+        self._closed = False
+        self.rows_sent = 0
+        self._log_static()
+        self._due = threading.Event()
+        self._worker: threading.Thread | None = None
+        if flush_in_thread:
+            # send_columns of a batch takes a few ms: keep that out of the runtime's loop.
+            self._worker = threading.Thread(target=self._flush_loop, name="rerun-flush",
+                                            daemon=True)
+            self._worker.start()
+
+    # -- public ----------------------------------------------------------------------------
+
+    @property
+    def url(self) -> str | None:
+        """The web viewer's URL (None when not serving)."""
+        return None if self.server is None else self.server.viewer_url
+
+    @property
+    def ports(self) -> dict[str, int | None]:
+        """``{"grpc": ..., "web": ...}`` of the serving child (console builds its own URL)."""
+        if self.server is None:
+            return {"grpc": None, "web": None}
+        return {"grpc": self.server.grpc_port, "web": self.server.web_port}
+
+    def handle(self, topic: str, msg: BaseModel, t_ns: int) -> None:
+        """Buffer or log one runtime message (see the module docstring)."""
+        if self._closed:
+            return
+        t = int(getattr(msg, "t_ns", t_ns))
+        if self._timestamp is None:
+            self._timestamp = t >= _EPOCH_NS
+        if self._last_flush_ns is None:
+            self._last_flush_ns = t
+        elif t < self._last_flush_ns:
+            self._last_flush_ns = t  # replay seek backwards: batches start over
+        handler = _HANDLERS.get(topic)
+        if handler is not None and (self._active or topic == "state"):
+            handler(self, msg, t)
+        if t - self._last_flush_ns >= self._flush_ns or self._buffered >= 20_000:
+            self._last_flush_ns = t
+            if self._worker is not None:
+                self._due.set()
+            else:
+                self.flush()
+
+    def _flush_loop(self) -> None:
+        """Flush when ``handle`` says a batch is due, and at least every 0.5 s of wall time
+        (so a paused or stalled source still shows what it sent)."""
+        while not self._closed:
+            self._due.wait(0.5)
+            self._due.clear()
+            if self._closed:
+                return
+            try:
+                self.flush()
+            except Exception:  # never let the thread die silently; close() flushes again
+                log.exception("rerun flush failed")
+
+    def flush(self) -> None:
+        """Send every buffered entity with one ``send_columns`` call each."""
+        with self._send_lock:
+            self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        with self._lock:
+            buffers, self._buffers, self._buffered = self._buffers, defaultdict(_Buffer), 0
+        for entity, buf in buffers.items():
+            if not buf.t_ns:
+                continue
+            indexes = [self._time_column(buf.t_ns)]
+            if buf.cycles:
+                indexes.append(rr.TimeColumn("cycle", sequence=buf.cycles))
+            if entity.startswith("/features/"):
+                pos = np.asarray([v[0] for v in buf.values], dtype=np.float32)
+                ids = np.asarray([v[1] for v in buf.values], dtype=np.uint16)
+                # Colour says the class (legend in the annotation context); a label on every
+                # point would bury the scatter.
+                columns = rr.Points2D.columns(positions=pos, class_ids=ids,
+                                              radii=np.full(len(ids), 0.5, np.float32),
+                                              show_labels=[False] * len(ids))
+            else:
+                columns = rr.Scalars.columns(scalars=np.asarray(buf.values, dtype=np.float64))
+            rr.send_columns(entity, indexes=indexes, columns=columns, recording=self._rec)
+            self.rows_sent += len(buf.t_ns)
+
+    def close(self) -> None:
+        """Send what is buffered, finish the .rrd and stop the viewer child (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._due.set()
+        if self._worker is not None:
+            self._worker.join(timeout=5.0)
+        try:
+            self.flush()
+            self._rec.flush(timeout_sec=5.0)
+            self._rec.disconnect()
+        finally:
+            if self.server is not None:
+                self.server.stop()
+
+    def __enter__(self) -> RerunStream:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def _open_sinks(self, rrd_path: Path | None) -> None:
+        """(Re)point the stream: the live viewer (if serving) and the .rrd file (if any)."""
+        sinks: list[Any] = []
+        if self.server is not None:
+            sinks.append(rr.GrpcSink(self.server.grpc_url))
+        if rrd_path is not None:
+            rrd_path.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(rrd_path)))
+            self.saved.append(rrd_path)
+        self.rrd_path = rrd_path
+        # With nowhere to send (not serving, between recordings) the stream would buffer in
+        # memory without bound: drop messages instead until a recording starts.
+        self._active = bool(sinks)
+        if sinks:
+            self._rec.set_sinks(*sinks, default_blueprint=build_blueprint())
+        else:
+            self._rec.disconnect()
+
+    def _follow_recording(self, name: str | None) -> None:
+        """A new MCAP recording started (state ``recording``): save the .rrd beside it."""
+        if self._recordings_dir is None or name == self._recording_name:
+            return
+        self._recording_name = name
+        target = (None if name is None
+                  else self._recordings_dir / Path(name).with_suffix(".rrd").name)
+        if target == self.rrd_path:
+            return
+        # The MCAP stopped or a new one started: finish this .rrd (a new sink replaces the
+        # file sink, which writes its footer) and start the next one beside its MCAP.
+        with self._send_lock:
+            self._flush_locked()
+            if self.rrd_path is not None:
+                # Everything logged so far must reach this file before its sink is replaced.
+                self._rec.flush(timeout_sec=2.0)
+            self._open_sinks(target)
+            if self._active:
+                self._log_static()  # a new file needs the legend and series styles again
+
+    def _time_column(self, t_ns: list[int]) -> rr.TimeColumn:
+        arr = np.asarray(t_ns, dtype=np.int64)
+        if self._timestamp:
+            return rr.TimeColumn(TIMELINE, timestamp=arr.astype("datetime64[ns]"))
+        return rr.TimeColumn(TIMELINE, duration=arr.astype("timedelta64[ns]"))
+
+    def _set_time(self, t_ns: int) -> None:
+        if self._timestamp:
+            self._rec.set_time(TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
+        else:
+            self._rec.set_time(TIMELINE, duration=np.timedelta64(t_ns, "ns"))
+
+    def _push(self, entity: str, t_ns: int, value: Any, *, cycle: int | None = None) -> None:
+        if not self._active:
+            return
+        with self._lock:
+            buf = self._buffers[entity]
+            buf.t_ns.append(t_ns)
+            buf.values.append(value)
+            if cycle is not None:
+                buf.cycles.append(cycle)
+            self._buffered += 1
+
+    def _class_id(self, terrain: str | None) -> int:
+        """Class id of a terrain (1-based; 0 = no label); new names extend the legend."""
+        if terrain is None:
+            return 0
+        if terrain not in self._terrains:
+            self._terrains.append(terrain)
+            self._log_classes()
+        return self._terrains.index(terrain) + 1
+
+    def _log_classes(self) -> None:
+        classes = [rr.ClassDescription(info=(0, "unlabelled", UNKNOWN_COLOR))]
+        classes += [rr.ClassDescription(info=(i + 1, t, TERRAIN_COLORS.get(t, UNKNOWN_COLOR)))
+                    for i, t in enumerate(self._terrains)]
+        self._rec.log("/features", rr.AnnotationContext(classes), static=True)
+        legend = "  \n".join(f"{i + 1} {t}" for i, t in enumerate(self._terrains))
+        self._rec.log("/terrain/classes", rr.TextDocument(
+            "**y = class**  \n" + legend, media_type="text/markdown"), static=True)
+
+    def _log_static(self) -> None:
+        self._log_classes()
+        rec = self._rec
+        rec.log("/terrain/estimate", rr.SeriesLines(names="estimate", colors=(255, 200, 0),
+                                                     widths=2.0), static=True)
+        rec.log("/terrain/truth", rr.SeriesLines(names="truth", colors=(120, 200, 255),
+                                                  widths=1.0), static=True)
+        rec.log("/terrain/confidence", rr.SeriesLines(names="confidence"), static=True)
+        rec.log("/gait/fc_hz", rr.SeriesLines(names="fc Hz"), static=True)
+        rec.log("/robot/speed_mps", rr.SeriesLines(names="speed m/s"), static=True)
+        rec.log("/robot/heave_m", rr.SeriesLines(names="heave m"), static=True)
+        for entity, (label, color) in _POWER_SERIES.items():
+            rec.log(entity, rr.SeriesLines(names=label, colors=color), static=True)
+        for terrain in self._terrains:
+            rec.log(f"/classifier/posterior/{terrain}",
+                    rr.SeriesLines(names=terrain, colors=TERRAIN_COLORS.get(terrain,
+                                                                            UNKNOWN_COLOR)),
+                    static=True)
+
+    def _text(self, entity: str, t_ns: int, text: str, level: str) -> None:
+        if not self._active:
+            return
+        self._set_time(t_ns)
+        self._rec.log(entity, rr.TextLog(text, level=level))
+
+    # -- per topic -------------------------------------------------------------------------
+
+    def _on_sensors(self, msg: Any, t: int) -> None:
+        if msg.gait != self._gait:
+            prev, self._gait = self._gait, msg.gait
+            self._text("/gait/changes", t, f"gait {prev or '-'} -> {msg.gait}", "INFO")
+
+    def _on_truth(self, msg: Any, t: int) -> None:
+        self._push("/terrain/truth", t, float(self._class_id(msg.terrain)))
+        self._push("/robot/speed_mps", t, msg.speed_mps)
+        self._push("/robot/heave_m", t, msg.heave_m)
+
+    def _on_power(self, msg: Any, t: int) -> None:
+        self._push("/power/voltage_v", t, msg.battery_v)
+        self._push("/power/current_a", t, msg.battery_a)
+        self._push("/power/power_w", t, msg.power_w)
+        if msg.energy_per_metre_j is not None:
+            self._push("/power/energy_per_metre_jpm", t, msg.energy_per_metre_j)
+
+    def _on_packet(self, msg: Any, t: int) -> None:
+        if msg.usable and len(msg.features) >= 2:
+            self._push(f"/features/{msg.gait}", t,
+                       ((msg.features[0], msg.features[1]), self._class_id(msg.label)),
+                       cycle=msg.cycle_index)
+        for terrain, p in msg.posteriors.items():
+            self._class_id(terrain)
+            self._push(f"/classifier/posterior/{terrain}", t, float(p), cycle=msg.cycle_index)
+
+    def _on_terrain(self, msg: Any, t: int) -> None:
+        self._push("/terrain/estimate", t, float(self._class_id(msg.terrain)))
+        self._push("/terrain/confidence", t, msg.confidence)
+
+    def _on_gait(self, msg: Any, t: int) -> None:
+        e = msg.explanation
+        verb = "switch" if msg.switched else "stay"
+        text = (f"{msg.current_gait} -> {msg.chosen_gait} ({verb}): {e.rule}; {e.utility} "
+                f"value {e.value:.3f} vs threshold {e.threshold:.3f} on {e.terrain} "
+                f"({e.confidence:.0%}, {e.strategy}, {e.packets_used} packets). {e.reason}")
+        self._text("/gait/decisions", t, text, "INFO" if msg.switched else "DEBUG")
+
+    def _on_command(self, msg: Any, t: int) -> None:
+        result = "accepted" if msg.accepted else f"REFUSED ({msg.http_status}): {msg.refusal}"
+        change = f" {msg.from_state} -> {msg.to_state}" if msg.from_state or msg.to_state else ""
+        reason = f" reason: {msg.reason!r}" if msg.reason else ""
+        self._text("/operator/commands", t,
+                   f"{msg.operator}: {msg.command}{change}{reason} — {result}",
+                   "INFO" if msg.accepted else "WARN")
+
+    def _on_event(self, msg: Any, t: int) -> None:
+        self._text("/operator/events", t, f"[{msg.kind}] {msg.message}",
+                   _LEVEL.get(msg.severity, "INFO"))
+
+    def _on_state(self, msg: Any, t: int) -> None:
+        self._push("/gait/fc_hz", t, msg.fc_hz)
+        self._follow_recording(msg.recording)
+
+
+_HANDLERS = {
+    "/robot/sensors": RerunStream._on_sensors,
+    "/robot/truth": RerunStream._on_truth,
+    "/power": RerunStream._on_power,
+    "/pipeline/packet": RerunStream._on_packet,
+    "/pipeline/terrain": RerunStream._on_terrain,
+    "/pipeline/gait": RerunStream._on_gait,
+    "/operator/command": RerunStream._on_command,
+    "/operator/event": RerunStream._on_event,
+    "state": RerunStream._on_state,
+}
+
+
+def make_sink(settings: Settings, *, runtime_info: Any) -> RerunStream | None:
+    """Factory used by ``backend/app.py``: serve live and save ``<recording>.rrd``.
+
+    The .rrd goes beside the run's MCAP (same stem); without a recording it is not saved.
+    Returns None when rerun is disabled in the settings.
+    """
+    if not settings.rerun:
+        return None
+    mcap = getattr(runtime_info, "recording_path", None)
+    rrd = Path(mcap).with_suffix(".rrd") if mcap is not None else None
+    return RerunStream(settings, rrd_path=rrd, serve=True)

@@ -1,0 +1,144 @@
+"""A real console server (uvicorn in a thread on 127.0.0.1, port 0) and a headless Chromium.
+
+The browser is Debian's chromium driven by Playwright (Playwright's own browser download
+does not work here; ``make test`` installs chromium). Every request leaving 127.0.0.1 is
+aborted and remembered, so a test can assert that the console loads nothing from outside.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import time
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+               "--disable-component-update", "--disable-sync", "--no-first-run"]
+TOKEN = "e2e-operator-token"
+ARTIFACTS = Path(__file__).parent / "artifacts"  # git-ignored
+
+
+@dataclass
+class LiveServer:
+    base_url: str
+    token: str
+    app: object
+    recordings_dir: Path
+    health: dict[str, Any]
+
+    @property
+    def viser_origin(self) -> str | None:
+        url = self.health.get("viser_url")
+        if not url:
+            return None
+        u = urlparse(url)
+        return f"{u.scheme}://{u.netloc}"
+
+
+def _free_to_stop(server: object, thread: threading.Thread) -> None:
+    server.should_exit = True  # type: ignore[attr-defined]
+    thread.join(timeout=20)
+
+
+@pytest.fixture(scope="module")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """The real app (simulator on the beach course, viser and rerun on free ports)."""
+    import uvicorn
+
+    from backend.app import create_app
+    from backend.settings import Settings
+    from backend.training import default_model_path
+
+    recordings = tmp_path_factory.mktemp("recordings")
+    # The console's default model, trained once and cached by `gaitwise serve` in the
+    # project's models folder: reuse it read-only when it is there (training takes ~10 s).
+    project_models = Path(__file__).resolve().parents[2] / "recordings" / "models"
+    cached = default_model_path(Settings(models_dir=project_models)).is_file()
+    settings = Settings(host="127.0.0.1", port=0, viser_port=0, rerun_port=0, rerun_web_port=0,
+                        token=TOKEN, course="beach", seed=0, recordings_dir=recordings,
+                        models_dir=project_models if cached else recordings / "models",
+                        record=True, viser=True, rerun=True, lease_timeout_s=30.0,
+                        state_rate_hz=20.0)
+    app = create_app(settings)
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning",
+                                           lifespan="on"))
+    thread = threading.Thread(target=server.run, name="uvicorn-e2e", daemon=True)
+    thread.start()
+    for _ in range(600):  # bounded wait: up to ~60 s for the lifespan (pipeline, sinks)
+        if server.started or not thread.is_alive():
+            break
+        time.sleep(0.1)
+    if not server.started:
+        _free_to_stop(server, thread)
+        pytest.fail("the console server did not start")
+    port = server.servers[0].sockets[0].getsockname()[1]
+    base = f"http://127.0.0.1:{port}"
+    with urllib.request.urlopen(f"{base}/api/v1/health", timeout=10) as r:
+        health = json.load(r)
+    live = LiveServer(base, TOKEN, app, recordings, health)
+    try:
+        yield live
+    finally:
+        _free_to_stop(server, thread)
+
+
+@dataclass
+class Browser:
+    context: object
+    # (url, asked by the console page itself rather than an embedded view)
+    outside: list[tuple[str, bool]] = field(default_factory=list)
+
+    def new_page(self, *, block_origin: str | None = None) -> Any:
+        """A new tab; requests to ``block_origin`` are aborted.
+
+        The embedded viser view renders WebGL in software (SwiftShader) in the console's own
+        renderer process and starves it on this 2-core machine, so interaction tests block
+        it (the iframe is still there) and one test looks at the page with the view loaded.
+        """
+        page = self.context.new_page()  # type: ignore[attr-defined]
+        if block_origin:
+            page.route(f"{block_origin}/**", lambda route: route.abort())
+        return page
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Browser]:
+    """A fresh-profile headless Chromium; requests to anything but 127.0.0.1 are aborted."""
+    if shutil.which("chromium") is None and not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: run `make browser` (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS,
+            viewport={"width": 1280, "height": 800})
+        b = Browser(context)
+
+        def guard(route: object) -> None:
+            url = route.request.url  # type: ignore[attr-defined]
+            host = urlparse(url).hostname
+            if url.startswith(("data:", "blob:", "about:")) or host in ("127.0.0.1", "localhost"):
+                route.continue_()  # type: ignore[attr-defined]
+            else:
+                try:
+                    main = route.request.frame.parent_frame is None  # type: ignore[attr-defined]
+                except Exception:  # a worker's request has no frame
+                    main = False
+                b.outside.append((url, main))
+                route.abort()  # type: ignore[attr-defined]
+
+        context.route("**/*", guard)
+        try:
+            yield b
+        finally:
+            context.close()

@@ -1,0 +1,238 @@
+"""The console in a real headless Chromium against the real backend (simulator on the beach).
+
+One operator session, as on the beach: open the console URL with its token, take the lease,
+override the gait and watch the state and the audit log follow, enter the surf (walk -> swim,
+confirmed because the terrain is still land), halt and resume; a second operator takes the
+lease over with a reason. Screenshots at 1280x800 and tablet size go to tests/e2e/artifacts/.
+Waits are Playwright expectations (bounded), never wall-clock assertions.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import urllib.request
+import warnings
+from pathlib import Path
+from typing import Any
+
+import pytest
+from playwright.sync_api import Page, expect
+
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+
+WAIT_MS = 20_000
+ARTIFACTS = Path(__file__).parent / "artifacts"  # git-ignored
+Browser = Any  # conftest.Browser
+LiveServer = Any  # conftest.LiveServer
+
+
+def _open_console(browser: Browser, live: LiveServer, *, token: bool = True,
+                  with_view: bool = False) -> Page:
+    page = browser.new_page(block_origin=None if with_view else live.viser_origin)
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.errors = errors  # type: ignore[attr-defined]
+    url = live.base_url + (f"/?token={live.token}" if token else "/")
+    page.goto(url, wait_until="domcontentloaded")
+    expect(page.locator("#conn")).to_have_text(re.compile(r"^live"), timeout=WAIT_MS)
+    return page
+
+
+def _log(page: Page):  # noqa: ANN202 - a Playwright locator
+    return page.locator("#log li")
+
+
+def _assert_offline(browser: Browser) -> None:
+    """The console page itself asked for nothing outside 127.0.0.1 (the guard aborted and
+    listed every such request; embedded views are judged by their own tests)."""
+    assert [url for url, main in browser.outside if main] == []
+
+
+def test_operator_session(browser: Browser, live_server: LiveServer) -> None:
+    page = _open_console(browser, live_server)
+
+    # Watching works without the lease: state flows, the 3D view is embedded.
+    expect(page.locator("#source")).to_contain_text("sim:beach")
+    expect(page.locator("#gait-now")).not_to_have_text("?", timeout=WAIT_MS)
+    expect(page.locator("#terrain-truth")).to_have_text(re.compile(r"concrete|grass"))
+    expect(page.locator("#viser-frame")).to_have_attribute(
+        "src", re.compile(r"^http://127\.0\.0\.1:\d+"), timeout=WAIT_MS)
+    expect(page.locator("#rerun-link")).to_have_attribute("href", re.compile(r"url=rerun"))
+    expect(page.locator("#override-send")).to_be_disabled()
+
+    # Take the lease.
+    page.fill("#operator", "alice")
+    page.click("#lease-take")
+    expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+    expect(page.locator("#override-send")).to_be_enabled()
+
+    # Override the gait with a reason and an expiry: state and audit follow.
+    start_gait = page.locator("#gait-now").inner_text()
+    target = "D" if start_gait != "D" else "C"
+    page.select_option("#override-gait", target)
+    page.fill("#override-reason", "e2e: try the wet-sand gait")
+    page.fill("#override-expires", "600")
+    page.click("#override-send")
+    expect(page.locator("#gait-now")).to_have_text(target, timeout=WAIT_MS)
+    expect(page.locator("#control-now")).to_have_text("override")
+    expect(page.locator("#countdown")).to_be_visible()
+    expect(page.locator("#countdown-s")).to_have_text(re.compile(r"^\d+\.\d$"))
+    audit = _log(page).filter(has_text="alice: override")
+    expect(audit.first).to_contain_text("accepted", timeout=WAIT_MS)
+    expect(audit.first).to_contain_text(f"→ override:{target}")
+    expect(audit.first).to_contain_text("e2e: try the wet-sand gait")
+
+    # Surf entry: the terrain is still land, so the server asks for confirmation first.
+    expect(page.locator("#surf-exit")).to_be_disabled()
+    page.click("#surf-enter")
+    dialog = page.locator("#confirm")
+    expect(dialog).to_be_visible(timeout=WAIT_MS)
+    expect(page.locator("#confirm-text")).to_contain_text("not surf or water")
+    expect(page.locator("#confirm-text")).to_contain_text("Do it anyway?")
+    page.screenshot(path=str(ARTIFACTS / "console_confirm_swim.png"))
+    page.click("#confirm-ok")
+    expect(page.locator("#mode-now")).to_have_text("swim", timeout=WAIT_MS)
+    expect(page.locator("#gait-now")).to_have_text(re.compile(r"^swim"))
+    expect(page.locator("#surf-exit")).to_be_enabled()
+    expect(page.locator("#surf-enter")).to_be_disabled()
+    expect(_log(page).filter(has_text="alice: mode").filter(has_text="REFUSED 409").first
+           ).to_be_visible()
+    expect(_log(page).filter(has_text="alice: mode").filter(has_text="accepted").first
+           ).to_be_visible(timeout=WAIT_MS)
+
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console_session_swim.png"))
+
+    # Halt is always there and always accepted; resume brings the override back.
+    page.click("#halt")
+    expect(page.locator("#control-now")).to_have_text("halted", timeout=WAIT_MS)
+    expect(page.locator("#resume")).to_be_visible()
+    page.click("#resume")
+    expect(page.locator("#control-now")).to_have_text("override", timeout=WAIT_MS)
+
+    # Surf exit back to walking, then auto.
+    page.click("#surf-exit")
+    expect(page.locator("#mode-now")).to_have_text("walk", timeout=WAIT_MS)
+    page.click("#auto-send")
+    expect(page.locator("#control-now")).to_have_text("auto", timeout=WAIT_MS)
+
+    assert page.errors == []  # type: ignore[attr-defined]
+    _assert_offline(browser)
+
+
+def test_second_operator_takes_over_with_reason(browser: Browser,
+                                               live_server: LiveServer) -> None:
+    # Someone (here: a script) holds the lease; bob must force it with a reason.
+    req = urllib.request.Request(
+        f"{live_server.base_url}/api/v1/control/lease", method="POST",
+        headers={"Authorization": f"Bearer {live_server.token}",
+                 "Content-Type": "application/json"},
+        data=json.dumps({"operator": "carol", "force": True, "reason": "e2e setup"}).encode())
+    with urllib.request.urlopen(req, timeout=10) as r:
+        assert json.load(r)["result"]["lease_id"]
+    page = _open_console(browser, live_server)
+    expect(page.locator("#lease-status")).to_have_text("held by carol", timeout=WAIT_MS)
+    expect(page.locator("#override-send")).to_be_disabled()
+    page.fill("#operator", "bob")
+    page.click("#lease-take")
+    expect(page.locator("#confirm")).to_be_visible(timeout=WAIT_MS)
+    expect(page.locator("#confirm-title")).to_contain_text("carol")
+    page.fill("#confirm-reason", "carol went for lunch")
+    page.click("#confirm-ok")
+    expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+    expect(_log(page).filter(has_text="bob took the control lease from carol").first
+           ).to_be_visible(timeout=WAIT_MS)
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
+def test_watch_only_without_token_and_tablet_layout(browser: Browser,
+                                                    live_server: LiveServer) -> None:
+    page = _open_console(browser, live_server, token=False)
+    page.set_viewport_size({"width": 1024, "height": 768})
+    expect(page.locator("#toast")).to_contain_text("watching only")
+    # Without a token a command is refused with a hint where the token comes from.
+    page.click("#halt")
+    expect(page.locator("#toast")).to_contain_text("gaitwise serve", timeout=WAIT_MS)
+    expect(_log(page).filter(has_text="halt").filter(has_text="REFUSED 401").first
+           ).to_be_visible(timeout=WAIT_MS)
+    # Tablet: the HALT button and the surf controls are on screen without scrolling.
+    for sel in ("#halt", "#surf-enter", "#viser-frame"):
+        box = page.locator(sel).bounding_box()
+        assert box is not None and box["y"] + box["height"] <= 768, sel
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console_tablet_1024x768.png"))
+
+
+def test_stop_recording_leaves_mcap_and_rrd_with_the_audit(browser: Browser,
+                                                          live_server: LiveServer) -> None:
+    from rerun.chunk import RrdReader
+
+    page = _open_console(browser, live_server)
+    page.fill("#operator", "alice")
+    page.click("#lease-take")
+    expect(page.locator("#confirm")).to_be_visible(timeout=WAIT_MS)  # bob holds it now
+    page.fill("#confirm-reason", "back from the water")
+    page.click("#confirm-ok")
+    expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+    name = page.locator("#rec-now").inner_text()
+    assert name.endswith(".mcap")
+    page.click("#rec-stop")
+    expect(page.locator("#rec-now")).to_have_text("not recording", timeout=WAIT_MS)
+    row = page.locator("#rec-list li").filter(has_text=name)
+    expect(row.locator("a", has_text="rrd")).to_be_visible(timeout=WAIT_MS)
+    rrd = live_server.recordings_dir / name.replace(".mcap", ".rrd")
+    assert (live_server.recordings_dir / name).is_file() and rrd.is_file()
+    # The console hears "not recording" from the hub, which may run just before the rerun
+    # sink finishes the file: wait (bounded) until the .rrd has its footer.
+    for _ in range(100):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                reader = RrdReader(rrd)
+                break
+            except (Warning, RuntimeError):
+                page.wait_for_timeout(100)
+    else:
+        pytest.fail(f"{rrd} was never finished")
+    texts: list[str] = []
+    for chunk in reader.stream():
+        if chunk.entity_path == "/operator/commands":
+            batch = chunk.to_record_batch()
+            col = next(n for n in batch.schema.names if n.endswith("TextLog:text"))
+            texts += [str(v[0]) for v in batch.column(col).to_pylist()]
+    assert any("alice: override" in t and "accepted" in t for t in texts), texts
+    assert any("alice: mode" in t and "REFUSED (409)" in t for t in texts), texts
+    assert any(t.startswith("bob: lease") for t in texts), texts
+
+    # Replay that run: load it from the list, pause, change the speed, seek.
+    row.locator("button.replay-load").click()
+    expect(page.locator("#source")).to_contain_text(f"replay:{name}", timeout=WAIT_MS)
+    info = page.locator("#replay-info")
+    expect(info).to_contain_text(name)
+    page.click("#replay-pause")
+    expect(info).to_contain_text("paused", timeout=WAIT_MS)
+    page.select_option("#replay-speed", "2")
+    expect(info).to_contain_text(" 2×", timeout=WAIT_MS)
+    page.eval_on_selector("#replay-seek", "el => { el.value = '500'; "
+                          "el.dispatchEvent(new Event('change')); }")
+    expect(_log(page).filter(has_text="alice: replay_seek").first).to_contain_text(
+        "accepted", timeout=WAIT_MS)
+    page.click("#replay-play")
+    expect(info).to_contain_text("playing", timeout=WAIT_MS)
+
+
+def test_layout_with_the_3d_view(browser: Browser, live_server: LiveServer) -> None:
+    page = _open_console(browser, live_server, with_view=True)
+    view = page.frame_locator("#viser-frame")
+    expect(view.locator("canvas").first).to_be_visible(timeout=40_000)
+    # The panel's text comes with the first scene state; then let the view fade in.
+    expect(view.locator("body")).to_contain_text("viewer(s)", timeout=WAIT_MS)
+    page.wait_for_timeout(2500)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console_1280x800.png"))
+    page.set_viewport_size({"width": 1024, "height": 768})
+    page.wait_for_timeout(500)
+    page.screenshot(path=str(ARTIFACTS / "console_tablet_with_view_1024x768.png"))
+    page.close()
+    _assert_offline(browser)
