@@ -1,0 +1,46 @@
+"""``gaitwise experiments``: the thesis experiments' headline numbers (text or ``--json``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "experiments",
+        help="run the thesis experiments and print their headline numbers",
+        description="Reproduce the thesis's experiments (chapters 3-5) on the simulator and on "
+        "semi-synthetic data, and print the headline numbers beside the thesis's: four-terrain "
+        "and two-class accuracy, gait-choice error vs Ts, decision latency, and time and energy "
+        "on the beach and patchwork courses for every fixed gait, the thesis's rule, ours and "
+        "an oracle. The full run takes a few minutes; --quick uses reduced sizes.",
+    )
+    p.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    p.add_argument("--quick", action="store_true",
+                   help="reduced sizes (seconds instead of minutes; numbers noisier)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--only", action="append", default=None, metavar="PART",
+                   help="run only these parts (repeatable): semisynthetic, classification, "
+                   "robot_data, courses")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
+    from backend.experiments.suite import PARTS, format_headline, headline
+
+    parts = tuple(args.only) if args.only else PARTS
+    bad = [p for p in parts if p not in PARTS]
+    if bad:
+        raise ValueError(f"--only {bad[0]!r} is not a part; valid parts: {list(PARTS)}")
+    result = headline(seed=args.seed, quick=args.quick, parts=parts,
+                      progress=not args.json and sys.stderr.isatty())
+    if args.json:
+        print(json.dumps(result, indent=2, sort_keys=False))
+    else:
+        print(format_headline(result))
+    return 0

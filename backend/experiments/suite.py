@@ -1,0 +1,304 @@
+"""All experiments in one place: which to run, at which sizes, and the headline numbers.
+
+``run_tables`` runs experiments (each a function returning a ``Table``) with an optional
+rich progress bar; ``headline`` turns their tables into the numbers ``gaitwise experiments``
+prints under fixed keys (issue 3 sec. 5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from backend.experiments.tables import Table
+from backend.experiments.thesis_values import THESIS
+
+PARTS: tuple[str, ...] = ("semisynthetic", "classification", "robot_data", "courses")
+REPORT_PARTS: tuple[str, ...] = ("simulator",) + PARTS
+
+
+@dataclass(frozen=True, slots=True)
+class Experiment:
+    """One experiment: its id, the part it belongs to and how to run it."""
+
+    key: str
+    part: str
+    title: str
+    run: Callable[[int, bool], Table]  # (seed, quick) -> Table
+
+
+def _semisynthetic() -> list[Experiment]:
+    from backend.experiments import semisynthetic as ss
+
+    return [
+        Experiment("fig_5_8", "semisynthetic", "Fig 5-8 two Gaussians",
+                   lambda seed, quick: ss.scatter(seed=seed, n=150 if quick else 300)),
+        Experiment("fig_5_9_12", "semisynthetic", "Figs 5-9..5-12 timelines",
+                   lambda seed, quick: ss.timelines(seed=seed)),
+        Experiment("fig_5_13", "semisynthetic", "Fig 5-13 gait-choice error vs Ts",
+                   lambda seed, quick: ss.gait_choice_error(
+                       seed=seed, n=300 if quick else 600, repeats=2 if quick else 5)),
+        Experiment("fig_5_14", "semisynthetic", "Fig 5-14 error vs distance",
+                   lambda seed, quick: ss.error_vs_distance(
+                       seed=seed, n_test=400 if quick else 1000, repeats=1 if quick else 3)),
+    ]
+
+
+def _classification() -> list[Experiment]:
+    from backend.experiments import classification as cl
+
+    return [
+        Experiment("fig_5_4", "classification", "Fig 5-4/5-5 features vs leg angle and fc",
+                   lambda seed, quick: cl.angle_profiles(seed=seed, quick=quick)),
+        Experiment("fig_5_6", "classification", "Fig 5-6 pairwise accuracy vs fc",
+                   lambda seed, quick: cl.pairwise_accuracy(seed=seed, quick=quick)),
+        Experiment("fig_5_7", "classification", "Fig 5-7 four terrains at 1.332 Hz",
+                   lambda seed, quick: cl.four_terrains(seed=seed, quick=quick)),
+    ]
+
+
+def _robot_data() -> list[Experiment]:
+    from backend.experiments import robot_data as rd
+
+    return [Experiment("fig_5_16_18", "robot_data", "Figs 5-15..5-18 dry sand / grass, kNN",
+                       lambda seed, quick: rd.robot_timelines(seed=seed, quick=quick))]
+
+
+def _courses() -> list[Experiment]:
+    from backend.experiments import courses as co
+
+    return [Experiment(f"course_{name}", "courses", f"{name} course: fixed gaits vs adaptive",
+                       (lambda n: lambda seed, quick: co.course_comparison(
+                           n, seed=seed, quick=quick))(name))
+            for name in co.COURSES]
+
+
+def _simulator() -> list[Experiment]:
+    from backend.experiments import simulator as si
+
+    return [
+        Experiment("fig_3_4_5", "simulator", "Figs 3-4/3-5, Table 3-1 speed and J/m vs fc",
+                   lambda seed, quick: si.speed_energy(seed=seed, quick=quick)),
+        Experiment("fig_4_7_8", "simulator", "Figs 4-7/4-8 RHex vs Ninja legs on tile",
+                   lambda seed, quick: si.legs_on_tile(seed=seed, quick=quick)),
+        Experiment("fig_4_10", "simulator", "Fig 4-10 sit to stand current",
+                   lambda seed, quick: si.sit_to_stand_currents(seed=seed, quick=quick)),
+        Experiment("fig_4_12", "simulator", "Fig 4-12 Buehler vs wheel-mode tripod",
+                   lambda seed, quick: si.buehler_vs_wheel(seed=seed, quick=quick)),
+    ]
+
+
+_BUILDERS: dict[str, Callable[[], list[Experiment]]] = {
+    "semisynthetic": _semisynthetic, "classification": _classification,
+    "robot_data": _robot_data, "courses": _courses, "simulator": _simulator,
+}
+
+
+def experiments(parts: Sequence[str] = PARTS) -> list[Experiment]:
+    """The experiments of the given parts, in report order."""
+    out: list[Experiment] = []
+    for p in parts:
+        if p not in _BUILDERS:
+            raise ValueError(f"unknown experiment part {p!r}; valid parts: {list(REPORT_PARTS)}")
+        out += _BUILDERS[p]()
+    return out
+
+
+def run_tables(parts: Sequence[str] = PARTS, *, seed: int = 0, quick: bool = False,
+               progress: bool = False) -> dict[str, Table]:
+    """Run every experiment of ``parts``; returns key -> Table.
+
+    A rich progress bar on stderr shows which experiment runs when ``progress`` is true.
+    """
+    todo = experiments(parts)
+    tables: dict[str, Table] = {}
+    if not progress:
+        for e in todo:
+            tables[e.key] = e.run(seed, quick)
+        return tables
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description:<48}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                  console=Console(stderr=True), transient=False) as bar:
+        task = bar.add_task("experiments", total=len(todo))
+        for e in todo:
+            bar.update(task, description=e.title)
+            tables[e.key] = e.run(seed, quick)
+            bar.advance(task)
+        bar.update(task, description="experiments done")
+    return tables
+
+
+def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[str, Any]:
+    """The headline numbers (issue 3 sec. 5 keys) from experiment tables."""
+    out: dict[str, Any] = {"seed": seed, "quick": quick}
+    if "fig_5_7" in tables:
+        m = tables["fig_5_7"].meta
+        out["four_terrain_accuracy"] = m["accuracy"]
+        out["four_terrain_baselines"] = m.get("baselines", {})
+    if "fig_5_6" in tables:
+        m = tables["fig_5_6"].meta
+        out["two_class_accuracy_best_fc"] = m["best_mean_accuracy"]
+        out["two_class_best_fc_hz"] = m["best_fc_hz"]
+    if "fig_5_13" in tables:
+        from backend.experiments.semisynthetic import errors_by_method
+
+        t = tables["fig_5_13"]
+        out["gait_choice_error"] = errors_by_method(t, phase="aligned")
+        out["gait_choice_error_random_phase"] = errors_by_method(t, phase="random")
+        out["decision_latency_cycles"] = dict(t.meta["decision_latency_cycles"])
+        out["classification_error_semisynthetic"] = t.meta["classification_error"]
+    if "fig_5_16_18" in tables:
+        m = tables["fig_5_16_18"].meta
+        out["robot_data_gait_choice_error"] = m["gait_choice_error"]
+        out["decision_latency_cycles_robot_data"] = m["decision_latency_cycles"]
+    courses = {k.removeprefix("course_"): t for k, t in tables.items()
+               if k.startswith("course_")}
+    if courses:
+        out["courses"] = {
+            name: {str(r): {"time_s": ts, "energy_j": e}
+                   for r, ts, e in zip(t.columns["run"], t.columns["time_s"],
+                                       t.columns["energy_j"], strict=True)}
+            for name, t in courses.items()
+        }
+        out["courses_vs_oracle"] = {name: t.meta["vs_oracle"] for name, t in courses.items()}
+        out["course_switch_latency_cycles"] = {
+            name: {str(r): v for r, v in zip(t.columns["run"],
+                                             t.columns["median_latency_cycles"], strict=True)
+                   if v is not None}
+            for name, t in courses.items()
+        }
+    out["thesis"] = {k: THESIS[k].value for k in
+                     ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
+    return out
+
+
+def _le_all(a: dict[Any, float], b: dict[Any, float], slack: float = 0.0) -> bool:
+    return all(a[k] <= b[k] + slack for k in a)
+
+
+def targets(h: dict[str, Any]) -> list[dict[str, Any]]:
+    """The issue's targets (sec. 5) checked against headline numbers ``h``.
+
+    Returns
+    -------
+    list of {"target", "measured", "met"}; a target whose numbers were not run is left out.
+    """
+    out: list[dict[str, Any]] = []
+
+    def add(target: str, measured: str, met: bool) -> None:
+        out.append({"target": target, "measured": measured, "met": bool(met)})
+
+    if "four_terrain_accuracy" in h:
+        acc, bl = h["four_terrain_accuracy"], h.get("four_terrain_baselines", {})
+        add("four-terrain accuracy at 1.332 Hz >= 92 %", _pct(acc), acc >= 0.92)
+        if "kmeans" in bl and "gmm" in bl:
+            add("four-terrain accuracy not below k-means and GMM",
+                f"{_pct(acc)} vs k-means {_pct(bl['kmeans'])}, GMM {_pct(bl['gmm'])}",
+                acc >= bl["kmeans"] and acc >= bl["gmm"])
+    if "two_class_accuracy_best_fc" in h:
+        v = h["two_class_accuracy_best_fc"]
+        add("two-class accuracy at the best fc >= 90 %", _pct(v), v >= 0.90)
+    if "gait_choice_error" in h:
+        e = h["gait_choice_error"]
+        tb, th, ours = e["thesis_block"], e["thesis"], e["ours"]
+        ts = sorted(tb)
+        falls = tb[ts[-1]] < tb[10] < tb[5] if {5, 10} <= set(tb) else False
+        fails = all(tb[t] >= 0.3 for t in ts if t < 3)
+        add("thesis's rule: error falls with Ts and fails when Ts < DPs",
+            f"Ts 1, 2: {_pct(tb.get(1))}, {_pct(tb.get(2))}; Ts 5, 10, {ts[-1]}: "
+            f"{_pct(tb.get(5))}, {_pct(tb.get(10))}, {_pct(tb[ts[-1]])}", falls and fails)
+        add("ours <= the thesis's rule on line at every Ts",
+            f"worst margin {100 * max(ours[t] - th[t] for t in ts):+.1f} points",
+            _le_all(ours, th))
+        er = h.get("gait_choice_error_random_phase", {})
+        if er:
+            add("ours <= the thesis's block protocol at every Ts (random phase)",
+                f"worst margin {100 * max(er['ours'][t] - er['thesis_block'][t] for t in ts):+.1f}"
+                " points", _le_all(er["ours"], er["thesis_block"]))
+        worse = [t for t in ts if ours[t] > tb[t]]
+        add("ours <= the thesis's block protocol at every Ts (changes aligned to its blocks)",
+            "worse at Ts " + ", ".join(map(str, worse)) if worse else "never worse", not worse)
+        add("ours <= half the thesis's rule at Ts = 2",
+            f"{_pct(ours[2])} vs {_pct(tb[2])} (block) / {_pct(th[2])} (on line)",
+            ours[2] <= 0.5 * tb[2] and ours[2] <= 0.5 * th[2])
+        lat = h["decision_latency_cycles"]
+        add("median decision latency: ours <= 1.5 cycles, thesis's rule >= 2",
+            f"ours {lat['ours']:g}, thesis {lat['thesis']:g}",
+            lat["ours"] <= 1.5 and lat["thesis"] >= 2)
+    beach = h.get("courses", {}).get("beach")
+    ratios = h.get("courses_vs_oracle", {}).get("beach", {})
+    if beach and "ours" in ratios:
+        r = ratios["ours"]
+        add("beach: ours within 10 % of the oracle's time and energy",
+            f"time x{r['time']:.3f}, energy x{r['energy']:.3f}",
+            r["time"] <= 1.10 and r["energy"] <= 1.10)
+        fixed = {k: v for k, v in beach.items() if k.startswith("fixed") and v["time_s"]}
+        if fixed:
+            t_best = min(fixed, key=lambda k: fixed[k]["time_s"])
+            e_best = min(fixed, key=lambda k: fixed[k]["energy_j"])
+            o = beach["ours"]
+            add("beach: ours beats the fastest fixed gait's time and the most frugal one's "
+                "energy", f"ours {o['time_s']:.1f} s / {o['energy_j']:.0f} J; {t_best} "
+                f"{fixed[t_best]['time_s']:.1f} s; {e_best} {fixed[e_best]['energy_j']:.0f} J",
+                o["time_s"] < fixed[t_best]["time_s"]
+                and o["energy_j"] < fixed[e_best]["energy_j"])
+    return out
+
+
+def headline(*, seed: int = 0, quick: bool = False, parts: Sequence[str] = PARTS,
+             progress: bool = False) -> dict[str, Any]:
+    """Run ``parts`` and return the headline numbers (plain JSON types)."""
+    from backend.experiments.tables import to_plain
+
+    tables = run_tables(parts, seed=seed, quick=quick, progress=progress)
+    h = headline_from(tables, seed=seed, quick=quick)
+    h["targets"] = targets(h)
+    return dict(to_plain(h))
+
+
+def _pct(v: Any) -> str:
+    return "-" if v is None else f"{100 * float(v):.1f} %"
+
+
+def format_headline(h: dict[str, Any]) -> str:
+    """Plain-text form of ``headline`` for the terminal."""
+    lines = [f"gaitwise experiments (seed {h['seed']}{', quick' if h['quick'] else ''})"]
+    if "four_terrain_accuracy" in h:
+        lines.append(f"four-terrain accuracy at 1.332 Hz: {_pct(h['four_terrain_accuracy'])}"
+                     f"   (thesis {_pct(THESIS['four_terrain_accuracy'].value)})")
+        for k, v in h.get("four_terrain_baselines", {}).items():
+            lines.append(f"    baseline {k:<12} {_pct(v)}")
+    if "two_class_accuracy_best_fc" in h:
+        lines.append(f"two-class accuracy at the best fc ({h['two_class_best_fc_hz']} Hz): "
+                     f"{_pct(h['two_class_accuracy_best_fc'])}   (thesis ~90 %)")
+    if "gait_choice_error" in h:
+        for label, key in (("aligned changes", "gait_choice_error"),
+                           ("random phase", "gait_choice_error_random_phase")):
+            lines.append(f"gait-choice error vs Ts ({label}):")
+            for m, per in h[key].items():
+                row = "  ".join(f"{ts}:{100 * e:4.1f}" for ts, e in per.items())
+                lines.append(f"    {m:<13} {row}")
+        lines.append("median decision latency (leg cycles): " + ", ".join(
+            f"{m} {v:g}" for m, v in h["decision_latency_cycles"].items()))
+    if "robot_data_gait_choice_error" in h:
+        lines.append("robot data (dry sand / grass, kNN k=3) gait-choice error:")
+        for m, per in h["robot_data_gait_choice_error"].items():
+            lines.append(f"    {m:<13} " + "  ".join(f"Ts {ts}: {100 * e:.1f} %"
+                                                    for ts, e in per.items()))
+    for course, runs in h.get("courses", {}).items():
+        lines.append(f"course {course}: time / energy to cover it")
+        for r, v in runs.items():
+            if v["time_s"] is None:
+                lines.append(f"    {r:<14} did not finish")
+            else:
+                lines.append(f"    {r:<14} {v['time_s']:8.1f} s {v['energy_j']:9.0f} J")
+        for m, ratio in h.get("courses_vs_oracle", {}).get(course, {}).items():
+            lines.append(f"    {m} vs oracle: time x{ratio['time']:.3f}, "
+                         f"energy x{ratio['energy']:.3f}")
+    for t in h.get("targets", []):
+        lines.append(f"[{'met' if t['met'] else 'NOT MET'}] {t['target']}: {t['measured']}")
+    return "\n".join(lines)

@@ -1,0 +1,62 @@
+"""`gaitwise experiments` and `gaitwise report` from the command line (reduced parts)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from backend.cli import main
+from backend.experiments.report import write_report
+
+
+def test_experiments_json_has_the_headline_keys(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["experiments", "--json", "--quick", "--seed", "1", "--only", "semisynthetic"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["seed"] == 1 and out["quick"] is True
+    gce = out["gait_choice_error"]
+    assert set(gce) == {"thesis_block", "thesis", "ours"}
+    assert set(gce["ours"]) == {"1", "2", "3", "5", "10", "20", "30", "50", "80", "100"}
+    assert all(0.0 <= v <= 1.0 for per in gce.values() for v in per.values())
+    assert set(out["decision_latency_cycles"]) == {"thesis", "ours"}
+
+
+def test_experiments_rejects_an_unknown_part(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["experiments", "--only", "astrology"]) == 2
+    assert "valid parts" in capsys.readouterr().err
+
+
+def test_experiments_help_describes_the_command(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["experiments", "--help"])
+    assert "--quick" in capsys.readouterr().out
+
+
+def test_report_writes_figures_and_markdown(tmp_path: Path) -> None:
+    path = write_report(tmp_path / "rep", seed=0, quick=True,
+                        parts=("simulator", "semisynthetic"))
+    text = path.read_text()
+    assert "Table 3-1" in text and "Fig 5-13" in text and "thesis" in text
+    for png in ("fig_3_4_5.png", "fig_4_7_8.png", "fig_4_10.png", "fig_4_12.png",
+                "fig_5_8.png", "fig_5_9_12.png", "fig_5_13.png", "fig_5_14.png"):
+        f = tmp_path / "rep" / png
+        assert f.stat().st_size > 5000, png
+        assert f"]({png})" in text
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    results = json.loads((tmp_path / "rep" / "results.json").read_text())
+    assert "fig_5_13" in results["tables"]
+
+
+def test_report_refuses_a_file_as_output(tmp_path: Path) -> None:
+    f = tmp_path / "x"
+    f.write_text("")
+    with pytest.raises(ValueError, match="not a folder"):
+        write_report(f, parts=("semisynthetic",), quick=True)
+
+
+@pytest.mark.parametrize("command", ["experiments", "report"])
+def test_negative_seed_is_refused(command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([command, "--seed", "-1"]) == 2
+    assert "--seed must be an integer >= 0" in capsys.readouterr().err

@@ -1,0 +1,61 @@
+"""Headline targets and the text summary, on hand-made headline numbers."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from backend.experiments.suite import format_headline, targets
+
+TS = (1, 2, 3, 5, 10, 100)
+
+
+def _h(ours: float = 0.05) -> dict[str, Any]:
+    block = {1: 0.37, 2: 0.37, 3: 0.02, 5: 0.15, 10: 0.08, 100: 0.02}
+    online = {1: 0.12, 2: 0.50, 3: 0.33, 5: 0.20, 10: 0.11, 100: 0.03}
+    return {
+        "seed": 0, "quick": True,
+        "four_terrain_accuracy": 0.95, "four_terrain_baselines": {"kmeans": 0.9, "gmm": 0.96},
+        "two_class_accuracy_best_fc": 0.91, "two_class_best_fc_hz": 1.332,
+        "gait_choice_error": {"thesis_block": block, "thesis": online,
+                              "ours": {t: ours for t in TS}},
+        "gait_choice_error_random_phase": {"thesis_block": block, "thesis": online,
+                                           "ours": {t: ours for t in TS}},
+        "decision_latency_cycles": {"thesis": 2.0, "ours": 1.0},
+        "courses": {"beach": {"fixed A": {"time_s": 100.0, "energy_j": 900.0},
+                              "fixed D": {"time_s": 90.0, "energy_j": 1000.0},
+                              "ours": {"time_s": 85.0, "energy_j": 880.0},
+                              "oracle": {"time_s": 80.0, "energy_j": 850.0}}},
+        "courses_vs_oracle": {"beach": {"ours": {"time": 85 / 80, "energy": 880 / 850}}},
+    }
+
+
+def _met(rows: list[dict[str, Any]]) -> dict[str, bool]:
+    return {r["target"]: r["met"] for r in rows}
+
+
+def test_targets_judge_each_number() -> None:
+    met = _met(targets(_h(ours=0.01)))
+    assert met["four-terrain accuracy at 1.332 Hz >= 92 %"]
+    assert not met["four-terrain accuracy not below k-means and GMM"]  # GMM 96 % > 95 %
+    assert met["two-class accuracy at the best fc >= 90 %"]
+    assert met["thesis's rule: error falls with Ts and fails when Ts < DPs"]
+    assert met["ours <= the thesis's rule on line at every Ts"]
+    assert met["ours <= the thesis's block protocol at every Ts (changes aligned to its blocks)"]
+    assert met["ours <= half the thesis's rule at Ts = 2"]
+    assert met["median decision latency: ours <= 1.5 cycles, thesis's rule >= 2"]
+    assert met["beach: ours within 10 % of the oracle's time and energy"]
+    assert met["beach: ours beats the fastest fixed gait's time and the most frugal one's "
+               "energy"]
+
+
+def test_targets_report_what_is_not_met() -> None:
+    rows = targets(_h(ours=0.05))  # worse than the block rule at Ts = 3 and 100
+    aligned = next(r for r in rows if "aligned" in r["target"])
+    assert not aligned["met"] and aligned["measured"] == "worse at Ts 3, 100"
+
+
+def test_format_headline_lists_targets() -> None:
+    h = _h()
+    h["targets"] = targets(h)
+    text = format_headline(h)
+    assert "[NOT MET]" in text and "[met]" in text and "course beach" in text
