@@ -107,9 +107,9 @@ def bench_reading(tmp: Path) -> list[tuple[str, float, str, float | None]]:
                                         .sensors()))
     return [
         ("mcap reader + json decoder, CPU (baseline)", n_base / c_base, "msgs/s", None),
-        ("Recording, all channels, CPU (target >= 100k)", n / c, "msgs/s", c_base / c * n / n_base),
-        ("Recording, all channels, wall clock", n / w, "msgs/s", w_base / w * n / n_base),
-        ("Recording, sensors to FrameBlock, CPU", frames / cf, "frames/s", None),
+        ("read all channels, CPU (target >= 100k)", n / c, "msgs/s", c_base / c * n / n_base),
+        ("read all channels, wall clock", n / w, "msgs/s", w_base / w * n / n_base),
+        ("read sensors to FrameBlock (Recording), CPU", frames / cf, "frames/s", None),
     ]
 
 
