@@ -190,7 +190,9 @@ def fig_courses(tables: dict[str, Table], path: Path) -> Path:
     for row, (name, t) in enumerate(tables.items()):
         runs = t.columns["run"]
         pos = np.arange(len(runs))
-        colours = [METHOD_STYLE.get(r, {}).get("color", "lightgray") for r in runs]
+        # "ours energy" is drawn like "ours": the method, whatever utility it optimises.
+        colours = [METHOD_STYLE.get(str(r).split()[0], {}).get("color", "lightgray")
+                   if not str(r).startswith("fixed") else "lightgray" for r in runs]
         for ax, col, lab in ((axes[row, 0], "time_s", "time (s)"),
                              (axes[row, 1], "energy_j", "energy (J)")):
             vals = np.asarray(t.col(col), dtype=float)

@@ -212,7 +212,17 @@ def _courses(tables: dict[str, Table], out: Path) -> list[str]:
     md = ["## Beyond the thesis: closed-loop courses", "",
           _img("courses.png", "Time and energy to cover each course"), ""]
     for name, t in courses.items():
-        md += [f"### {name}", "", t.to_markdown(), ""]
+        shown = t
+        if "utility" in t.columns:
+            # Say what each row optimises; a fixed gait optimises nothing.
+            cols = dict(t.columns)
+            cols["utility"] = [u if u is not None else "- (fixed gait)"
+                               for u in t.columns["utility"]]
+            shown = Table(t.name, cols, dict(t.meta))
+        md += [f"### {name}", "", "Column `utility`: what the row's value of switch "
+               "optimises (speed, energy per metre, or their trade-off); each adaptive row "
+               "is compared with the oracle of the same utility.", "",
+               shown.to_markdown(), ""]
         notes = t.meta.get("notes")
         if notes:
             md += [notes, ""]
@@ -239,9 +249,13 @@ def _headline_md(h: dict[str, Any]) -> list[str]:
                   f"fails when Ts < DPs (Fig 5-13) | {_pct(e['thesis_block'][2])} / "
                   f"{_pct(e['ours'][2])} |")
     for course, ratios in h.get("courses_vs_oracle", {}).items():
+        runs = h.get("courses", {}).get(course, {})
         for meth, r in ratios.items():
-            md.append(f"| {course}: {LABELS.get(meth, meth)}, time / energy vs oracle | "
-                      f"(beyond the thesis) | x{r['time']:.3f} / x{r['energy']:.3f} |")
+            util = runs.get(meth, {}).get("utility") or "speed"
+            base = meth.split()[0]
+            md.append(f"| {course}: {LABELS.get(base, base)}, optimising {util}, time / "
+                      f"energy vs the {util} oracle | (beyond the thesis) | "
+                      f"x{r['time']:.3f} / x{r['energy']:.3f} |")
     if "decision_latency_cycles" in h:
         for meth, v in h["decision_latency_cycles"].items():
             md.append(f"| median decision latency, {LABELS.get(meth, meth)} | "

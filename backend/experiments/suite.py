@@ -158,10 +158,14 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
     courses = {k.removeprefix("course_"): t for k, t in tables.items()
                if k.startswith("course_")}
     if courses:
+        # Each run also names the utility it optimises (None for fixed gaits); "thesis",
+        # "ours", "oracle" stay the speed runs, other utilities add e.g. "ours energy".
         out["courses"] = {
-            name: {str(r): {"time_s": ts, "energy_j": e}
-                   for r, ts, e in zip(t.columns["run"], t.columns["time_s"],
-                                       t.columns["energy_j"], strict=True)}
+            name: {str(r): {"time_s": ts, "energy_j": e, "utility": u}
+                   for r, ts, e, u in zip(t.columns["run"], t.columns["time_s"],
+                                          t.columns["energy_j"],
+                                          t.columns.get("utility", [None] * len(t)),
+                                          strict=True)}
             for name, t in courses.items()
         }
         out["courses_vs_oracle"] = {name: t.meta["vs_oracle"] for name, t in courses.items()}
@@ -246,6 +250,17 @@ def targets(h: dict[str, Any]) -> list[dict[str, Any]]:
                 f"{fixed[t_best]['time_s']:.1f} s; {e_best} {fixed[e_best]['energy_j']:.0f} J",
                 o["time_s"] < fixed[t_best]["time_s"]
                 and o["energy_j"] < fixed[e_best]["energy_j"])
+            # The same targets for the runs that optimise energy per metre, each against
+            # the oracle of its own utility (the energy oracle).
+            oe, re_ = beach.get("ours energy"), ratios.get("ours energy")
+            if oe and re_ and oe["energy_j"] is not None:
+                add("beach, energy utility: ours within 10 % of the energy oracle's time and "
+                    "energy", f"time x{re_['time']:.3f}, energy x{re_['energy']:.3f}",
+                    re_["time"] <= 1.10 and re_["energy"] <= 1.10)
+                add("beach, energy utility: ours uses less energy than the most frugal fixed "
+                    "gait", f"ours energy {oe['energy_j']:.0f} J; {e_best} "
+                    f"{fixed[e_best]['energy_j']:.0f} J",
+                    oe["energy_j"] < fixed[e_best]["energy_j"])
     return out
 
 
@@ -293,11 +308,14 @@ def format_headline(h: dict[str, Any]) -> str:
         lines.append(f"course {course}: time / energy to cover it")
         for r, v in runs.items():
             if v["time_s"] is None:
-                lines.append(f"    {r:<14} did not finish")
+                lines.append(f"    {r:<16} did not finish")
             else:
-                lines.append(f"    {r:<14} {v['time_s']:8.1f} s {v['energy_j']:9.0f} J")
+                util = v.get("utility")
+                lines.append(f"    {r:<16} {v['time_s']:8.1f} s {v['energy_j']:9.0f} J"
+                             + (f"   (optimises {util})" if util else ""))
         for m, ratio in h.get("courses_vs_oracle", {}).get(course, {}).items():
-            lines.append(f"    {m} vs oracle: time x{ratio['time']:.3f}, "
+            util = runs.get(m, {}).get("utility") or "speed"
+            lines.append(f"    {m} vs the {util} oracle: time x{ratio['time']:.3f}, "
                          f"energy x{ratio['energy']:.3f}")
     for t in h.get("targets", []):
         lines.append(f"[{'met' if t['met'] else 'NOT MET'}] {t['target']}: {t['measured']}")

@@ -14,11 +14,50 @@ def test_oracle_and_fixed_runs_cover_a_short_course() -> None:
     fixed = co.closed_loop(course, "fixed A", seed=0)
     assert oracle.finished and fixed.finished
     assert oracle.distance_m >= 8.0
-    assert oracle.switches == 1  # A on concrete, C on dry sand
+    # The speed oracle walks the fastest gait: B on concrete (0.90 vs A's 0.77 m/s), then D
+    # on dry sand (0.60 m/s); it starts in A, so two switches.
+    assert oracle.switches == 2
     assert oracle.wrong_gait_fraction < 0.05
     assert fixed.switches == 0
-    assert fixed.wrong_gait_fraction > 0.3  # A on dry sand for half the course
+    # Judged against the speed rule fed the true terrain (A on concrete, C on dry sand): A
+    # is wrong for the dry-sand half; against the speed oracle it is wrong everywhere.
+    assert 0.3 < fixed.wrong_gait_fraction < 0.7
+    assert fixed.off_oracle_fraction > 0.9
     assert oracle.time_s is not None and oracle.energy_j is not None and oracle.energy_j > 0
+    # The energy oracle: A on concrete (44 vs B's 46 J/m), B on dry sand (52 vs C's 58.5).
+    frugal = co.closed_loop(course, "oracle energy", seed=0, utility="energy")
+    assert frugal.finished and frugal.switches == 1
+    assert frugal.energy_j is not None and frugal.energy_j < oracle.energy_j
+    assert frugal.time_s is not None and frugal.time_s > oracle.time_s
+
+
+def test_rule_reference_keeps_what_the_switching_rule_keeps() -> None:
+    # Beach order, speed utility from A (hand-read from the Table 5-2 speeds in
+    # pipeline/adapt.py): grass B (0.816 vs A 0.708 m/s), dry sand C, wet sand D; on the way
+    # back D stays on dry sand (C is slower), grass B again, and B stays on concrete (A 0.77
+    # < B 0.90 m/s), where Table 5-1 alone would say A.
+    ref = co.RuleReference("speed", initial_gait="A")
+    walk = ["concrete", "grass", "dry_sand", "wet_sand", "surf", "wet_sand", "dry_sand",
+            "grass", "concrete"]
+    assert [ref.gait(t, "A") for t in walk] == ["A", "B", "C", "D", "swim", "D", "D", "B", "B"]
+    assert ref.gait("concrete", "A") == "B"  # same terrain again: no change
+    # Energy utility: C on dry sand is not worth leaving B for (58.5 vs 52 J/m).
+    eref = co.RuleReference("energy", initial_gait="A")
+    assert [eref.gait(t, "A") for t in walk[:4]] == ["A", "B", "B", "D"]
+
+
+def test_oracle_policy_picks_the_best_gait_of_its_utility() -> None:
+    # Hand-read from the calibration tables in pipeline/adapt.py (facts.json).
+    speed, energy = co.OraclePolicy("speed"), co.OraclePolicy("energy")
+    assert [speed.gait(t, "A") for t in ("concrete", "grass", "dry_sand", "wet_sand")] == \
+        ["B", "B", "D", "D"]
+    assert [energy.gait(t, "A") for t in ("concrete", "grass", "dry_sand", "wet_sand")] == \
+        ["A", "B", "B", "D"]
+    assert speed.gait("surf", "D") == "swim" and energy.gait("water", "A") == "swim"
+    assert speed.gait("moon_dust", "C") == "C"  # nothing known: keep the gait
+    with pytest.raises(ValueError, match="energy"):
+        co.closed_loop(Course(name="m", patches=(("concrete", 1.0),)), "oracle", seed=0,
+                       utility="joy")
 
 
 def test_unknown_course_names_the_valid_ones() -> None:
@@ -35,15 +74,34 @@ def beach():  # type: ignore[no-untyped-def]
 @pytest.mark.slow
 def test_beach_table_has_every_run(beach) -> None:  # type: ignore[no-untyped-def]
     runs = beach.columns["run"]
-    assert runs[-3:] == ["thesis", "ours", "oracle"]
-    assert {"fixed A", "fixed B", "fixed C", "fixed D"} <= set(runs)
+    assert runs[4:] == ["thesis", "ours", "oracle",
+                        "thesis energy", "ours energy", "oracle energy",
+                        "thesis tradeoff", "ours tradeoff", "oracle tradeoff"]
+    assert {"fixed A", "fixed B", "fixed C", "fixed D"} == set(runs[:4])
+    assert beach.columns["utility"] == [None] * 4 + ["speed"] * 3 + ["energy"] * 3 \
+        + ["tradeoff"] * 3
     assert all(beach.columns["finished"])
-    assert beach.columns["wrong_gait_fraction"][-1] < 0.02  # the oracle walks the map
+    by = dict(zip(runs, beach.columns["wrong_gait_fraction"], strict=True))
+    off = dict(zip(runs, beach.columns["off_oracle_fraction"], strict=True))
+    assert all(by[o] < 0.02 and off[o] < 0.02
+               for o in ("oracle", "oracle energy", "oracle tradeoff"))
+    energy = dict(zip(runs, beach.columns["energy_j"], strict=True))
+    time = dict(zip(runs, beach.columns["time_s"], strict=True))
+    # Each oracle is best at what it optimises.
+    assert energy["oracle energy"] < energy["oracle"] and time["oracle"] < time["oracle energy"]
+    assert set(beach.meta["vs_oracle"]) == {"thesis", "ours", "thesis energy", "ours energy",
+                                            "thesis tradeoff", "ours tradeoff"}
 
 
 @pytest.mark.slow
 def test_our_gait_adaptation_is_near_the_oracle_on_the_beach(beach) -> None:  # type: ignore[no-untyped-def]
     ratios = beach.meta["vs_oracle"]["ours"]
+    assert ratios["time"] <= 1.10 and ratios["energy"] <= 1.10
+
+
+@pytest.mark.slow
+def test_energy_utility_is_near_the_energy_oracle_on_the_beach(beach) -> None:  # type: ignore[no-untyped-def]
+    ratios = beach.meta["vs_oracle"]["ours energy"]
     assert ratios["time"] <= 1.10 and ratios["energy"] <= 1.10
 
 
@@ -60,12 +118,25 @@ def test_our_gait_adaptation_is_faster_than_every_fixed_gait(beach) -> None:  # 
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason=(
-    "measured (full beach, 09:10 UTC): seed 0 ours 3525 J vs the most frugal fixed gait "
-    "(B, swimming in the water) 3446 J, and the oracle itself 3421 J; seeds 1 and 2 alike "
-    "(ours 3608 / 3690 J vs B 3451 / 3512 J). Table 5-1's map trades speed for energy, the "
-    "simulated gaits differ little in J/m on the beach's terrains, and ours walks the wrong "
-    "gait ~25 % of the time (bank classification, pipeline/bank.py). Ours is faster than "
-    "every fixed gait and within 6 % of the oracle's energy on all three seeds"))
+    "measured (full beach, seeds 0 / 1 / 2): ours with the speed utility uses 3533 / 3660 / "
+    "3641 J vs the most frugal fixed gait B 3424 / 3501 / 3518 J. It optimises speed (seed "
+    "0: 156.6 s vs B's 166.2 s; the speed oracle itself needs 3540 J, more than B), and the "
+    "energy-utility run below does not beat B either"))
 def test_our_gait_adaptation_uses_less_energy_than_every_fixed_gait(beach) -> None:  # type: ignore[no-untyped-def]
     ours = dict(zip(beach.columns["run"], beach.columns["energy_j"], strict=True))["ours"]
+    assert ours < _fixed_best(beach, "energy_j")
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (full beach, seeds 0 / 1 / 2): with utility='energy' ours uses 3448 / 3549 / "
+    "3541 J vs fixed B 3424 / 3501 / 3518 J; the energy oracle needs 3293 / 3357 / 3362 J, "
+    "so ours is within 10 % of it (x1.047 / 1.057 / 1.053) but not below B. Ours is off the "
+    "energy oracle's gait 27 / 20 / 22 % of the time: 17 / 25 / 8 % off its own rule fed the "
+    "true terrain (identification: the per-gait classifiers are right on 80-90 % of "
+    "closed-loop packets, so each change needs ~2 agreeing packets and stray labels cause "
+    "switches), the rest Table 5-1's map (C on dry sand where B uses 11 % less). Giving ours "
+    "the energy oracle's map instead: 3424 J (seed 0) / 3549 J (seed 1), still not below B"))
+def test_energy_utility_uses_less_energy_than_every_fixed_gait(beach) -> None:  # type: ignore[no-untyped-def]
+    ours = dict(zip(beach.columns["run"], beach.columns["energy_j"], strict=True))["ours energy"]
     assert ours < _fixed_best(beach, "energy_j")

@@ -48,6 +48,25 @@ def test_targets_judge_each_number() -> None:
                "energy"]
 
 
+def test_energy_utility_targets_use_the_energy_oracle() -> None:
+    h = _h()
+    h["courses"]["beach"]["ours energy"] = {"time_s": 95.0, "energy_j": 905.0,
+                                            "utility": "energy"}
+    h["courses_vs_oracle"]["beach"]["ours energy"] = {"time": 95 / 92, "energy": 905 / 840}
+    rows = {r["target"]: r for r in targets(h)}
+    near = rows["beach, energy utility: ours within 10 % of the energy oracle's time and "
+                "energy"]
+    assert near["met"] and near["measured"] == "time x1.033, energy x1.077"
+    frugal = rows["beach, energy utility: ours uses less energy than the most frugal fixed "
+                  "gait"]
+    assert (not frugal["met"]) and "fixed A 900 J" in frugal["measured"]
+    h["courses"]["beach"]["ours energy"]["energy_j"] = 899.0
+    assert _met(targets(h))["beach, energy utility: ours uses less energy than the most "
+                            "frugal fixed gait"]
+    text = format_headline(h)
+    assert "(optimises energy)" in text and "ours energy vs the energy oracle" in text
+
+
 def test_targets_report_what_is_not_met() -> None:
     rows = targets(_h(ours=0.05))  # worse than the block rule at Ts = 3 and 100
     aligned = next(r for r in rows if "aligned" in r["target"])
