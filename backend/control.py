@@ -28,7 +28,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from backend.schemas import LeaseInfo, OperatorCommandMsg
-from pipeline.gaits import CATALOGUE, TERRAIN_GAITS, Gait
+from pipeline.config import DEFAULT_GAIT_MAP
+from pipeline.gaits import CATALOGUE, Gait
 
 WATER_TERRAINS = frozenset({"surf", "water"})
 MODES = ("walk", "swim")
@@ -335,8 +336,12 @@ class Control:
             return gait
         if mode == "swim":
             return CATALOGUE[SWIM_GAIT]
-        terrain = self.plant.terrain_estimate()
-        return CATALOGUE[TERRAIN_GAITS.get(terrain or "", SURF_EXIT_GAIT)]
+        # The pipeline's terrain -> gait map (Table 5-1 plus tile); a terrain it maps to
+        # swimming (the estimate still says surf) or does not know lands on wet sand's gait.
+        mapped = DEFAULT_GAIT_MAP.get(self.plant.terrain_estimate() or "")
+        if mapped is None or CATALOGUE[mapped].mode != "walk":
+            mapped = SURF_EXIT_GAIT
+        return CATALOGUE[mapped]
 
     def switch_mode(self, mode: Any, *, gait: Any = None, confirm: bool) -> None:
         """Surf entry (walk -> swim) or exit (swim -> walk): an override without expiry."""

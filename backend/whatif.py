@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.recording.reader import Recording, SensorTrack
+from backend.sources.replay import step_frames
 from pipeline.adapt import UtilityTable
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.gaits import CATALOGUE
@@ -140,14 +141,9 @@ def replay_pipeline(track: SensorTrack, engine: Any, *,
     """
     n = len(track)
     events: list[Any] = []
-    batch = getattr(engine, "step_block", None)
     for start in range(0, n, BLOCK_FRAMES):
         stop = min(n, start + BLOCK_FRAMES)
-        if callable(batch):
-            events.extend(batch(track.block.slice(start, stop), track.gaits[start:stop]))
-        else:
-            for i in range(start, stop):
-                events.extend(engine.step(track.block.frame(i), track.gaits[i]))
+        events.extend(step_frames(engine, track, start, stop))
         if progress is not None:
             progress(stop, n)
     return events

@@ -6,7 +6,8 @@ from typing import Any
 
 from fastapi import APIRouter
 
-from pipeline.gaits import CATALOGUE, TERRAIN_GAITS
+from pipeline.config import DEFAULT_GAIT_MAP
+from pipeline.gaits import CATALOGUE
 
 router = APIRouter(tags=["catalogue"])
 
@@ -19,7 +20,7 @@ def list_gaits() -> list[dict[str, Any]]:
 
 @router.get("/terrains", summary="Terrains and their gaits")
 def list_terrains() -> list[dict[str, Any]]:
-    """The terrains the simulator knows, whether they are wet, and the Table 5-1 gait."""
+    """The terrains the simulator knows, whether they are wet, and the mapped gait."""
     from backend.sim.terrains import TERRAINS, get_terrain
 
     out = []
@@ -28,7 +29,9 @@ def list_terrains() -> list[dict[str, Any]]:
         out.append({"name": name, "wet": t.wet, "ground_contact": t.ground_contact,
                     "depth_m": t.depth_m, "wave_height_m": t.wave_height_m,
                     "wave_period_s": t.wave_period_s,
-                    "gait": TERRAIN_GAITS.get(name, "swim" if t.wet else None)})
+                    # The pipeline's own map (Table 5-1 with tile, surf, water), so the
+                    # console shows the gait the pipeline would pick.
+                    "gait": DEFAULT_GAIT_MAP.get(name)})
     return out
 
 

@@ -9,7 +9,6 @@ is listed as ``broken``. Listing never raises for a bad file and never modifies 
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -18,7 +17,7 @@ from typing import Any, Literal
 from mcap.reader import make_reader
 
 from backend.recording.scan import MAGIC, scan
-from backend.recording.writer import META_RUN, META_SUMMARY
+from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
 
 Status = Literal["ok", "unfinished", "broken"]
 _HEAD_BYTES = 256 * 1024  # header + run metadata come first; this is plenty
@@ -61,31 +60,25 @@ class RecordingInfo:
         return d
 
 
-def _json(value: str | None, default: Any) -> Any:
-    if value is None:
-        return default
-    try:
-        return json.loads(value)
-    except ValueError:
-        return value
-
-
-def _apply_run_metadata(info: RecordingInfo, meta: dict[str, str]) -> None:
-    info.started_utc = meta.get("started_utc")
-    info.course = meta.get("course")
-    seed = _json(meta.get("seed"), None)
+def _apply_run_metadata(info: RecordingInfo, raw: dict[str, str]) -> None:
+    # Strings stay as written (a course called "null" is a course), numbers come back.
+    meta = decode_metadata(raw)
+    info.started_utc = raw.get("started_utc")
+    info.course = raw.get("course")
+    seed = meta.get("seed")
     info.seed = seed if isinstance(seed, int) else None
-    info.leg_type = meta.get("leg_type")
-    info.source = meta.get("source")
+    info.leg_type = raw.get("leg_type")
+    info.source = raw.get("source")
 
 
-def _apply_summary(info: RecordingInfo, meta: dict[str, str]) -> None:
-    info.terrains = list(_json(meta.get("terrains"), []))
-    info.estimated_terrains = list(_json(meta.get("estimated_terrains"), []))
-    info.gaits = list(_json(meta.get("gaits"), []))
-    switches = _json(meta.get("gait_switches"), None)
+def _apply_summary(info: RecordingInfo, raw: dict[str, str]) -> None:
+    meta = decode_metadata(raw)
+    info.terrains = list(meta.get("terrains", []))
+    info.estimated_terrains = list(meta.get("estimated_terrains", []))
+    info.gaits = list(meta.get("gaits", []))
+    switches = meta.get("gait_switches")
     info.gait_switches = switches if isinstance(switches, int) else None
-    commands = _json(meta.get("operator_commands"), None)
+    commands = meta.get("operator_commands")
     info.operator_commands = commands if isinstance(commands, int) else None
 
 

@@ -14,8 +14,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from backend.ledger import RunLedger
 from backend.recording.writer import Recorder
-from backend.schemas import PowerMsg, from_event, sensors_msg, truth_msg
+from backend.schemas import from_event
 from pipeline.events import GaitDecision
 from pipeline.gaits import CATALOGUE, get_gait
 
@@ -63,28 +64,19 @@ def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive:
     summary = RunSummary()
     if engine is not None and hasattr(engine, "auto"):
         engine.auto = adaptive
-    last_t: int | None = None
+    ledger = RunLedger()
     first_t: int | None = None
     with source:
         for sample in source:
             frame, truth = sample.frame, sample.truth
             t = int(frame.t_ns)
             walked = sample.gait if isinstance(sample.gait, str) else sample.gait.name
-            dt_s = 0.0 if last_t is None else min(max(0.0, (t - last_t) / 1e9), 0.5)
             first_t = t if first_t is None else first_t
-            last_t = t
-            recorder.write("/robot/sensors", sensors_msg(frame, walked), t)
-            if truth is not None:
-                recorder.write("/robot/truth", truth_msg(truth), t)
-                summary.distance_m += abs(float(truth.speed_mps)) * dt_s
-                if truth.terrain not in summary.terrains:
-                    summary.terrains.append(truth.terrain)
-            power_w = float(frame.battery_v) * float(frame.battery_a)
-            summary.energy_j += power_w * dt_s
-            recorder.write("/power", PowerMsg(
-                t_ns=t, battery_v=float(frame.battery_v), battery_a=float(frame.battery_a),
-                power_w=power_w, energy_j=summary.energy_j, distance_m=summary.distance_m,
-                energy_per_metre_j=summary.energy_per_metre_j), t)
+            for topic, msg in ledger.messages(frame, truth, walked):
+                recorder.write(topic, msg, t)
+            summary.energy_j, summary.distance_m = ledger.energy_j, ledger.distance_m
+            if truth is not None and truth.terrain not in summary.terrains:
+                summary.terrains.append(truth.terrain)
             if walked not in summary.gaits:
                 summary.gaits.append(walked)
             if engine is not None:

@@ -29,7 +29,7 @@ from backend.recording.errors import (
     UnfinishedRecordingError,
 )
 from backend.recording.scan import MAGIC, ChannelData, ScanResult, scan
-from backend.recording.writer import META_RUN, META_SUMMARY
+from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
 from backend.schemas import CHANNELS
 from backend.sources.base import Truth
 from pipeline.frames import FrameBlock
@@ -38,17 +38,20 @@ SENSORS = "/robot/sensors"
 TRUTH = "/robot/truth"
 
 
-def read_file_bytes(path: Path | str) -> bytes:
-    """The bytes of an MCAP file; NotMcapError (naming the problem) for anything else."""
+def read_file_bytes(path: Path | str, *, what: str = "recording") -> bytes:
+    """The bytes of an MCAP file; NotMcapError (naming the problem) for anything else.
+
+    ``what`` names the file in the messages (``"recording"``, ``"ROS 2 bag"``).
+    """
     p = Path(path)
     if not p.exists():
-        raise NotMcapError(f"recording {p} does not exist; give the path of a .mcap file")
+        raise NotMcapError(f"{what} {p} does not exist; give the path of a .mcap file")
     if p.is_dir():
-        raise NotMcapError(f"recording {p} is a directory; give the path of a .mcap file")
+        raise NotMcapError(f"{what} {p} is a directory; give the path of a .mcap file")
     with open(p, "rb") as f:  # read-only: reading never modifies a recording
         buf = f.read()
     if not buf:
-        raise NotMcapError(f"recording {p} is empty (0 bytes); expected an MCAP file")
+        raise NotMcapError(f"{what} {p} is empty (0 bytes); expected an MCAP file")
     if len(buf) < 8 or buf[:8] != MAGIC:
         raise NotMcapError(
             f"{p} is not an MCAP file: it starts with {buf[:8]!r}, an MCAP file starts with "
@@ -133,17 +136,6 @@ def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
     return SensorTrack(block=block, gaits=gaits)
 
 
-def _decode_metadata(raw: dict[str, str]) -> dict[str, Any]:
-    """Metadata values back from JSON where they were JSON (strings stay strings)."""
-    out: dict[str, Any] = {}
-    for k, v in raw.items():
-        try:
-            out[k] = json.loads(v) if v[:1] in "{[0123456789-tfn" else v
-        except ValueError:
-            out[k] = v
-    return out
-
-
 @dataclass
 class Recording:
     """A recording read into memory.
@@ -186,8 +178,8 @@ class Recording:
                 f"`gaitwise recover {p} {p.with_name(p.stem + '-recovered.mcap')}`"
             )
         rec = cls(path=p, complete=result.complete, problem=result.problem,
-                  metadata=_decode_metadata(result.metadata.get(META_RUN, {})),
-                  summary=_decode_metadata(result.metadata.get(META_SUMMARY, {})),
+                  metadata=decode_metadata(result.metadata.get(META_RUN, {})),
+                  summary=decode_metadata(result.metadata.get(META_SUMMARY, {})),
                   _scan=result)
         rec._note_unknown()
         return rec

@@ -82,6 +82,20 @@ def encode_metadata(metadata: Mapping[str, Any]) -> dict[str, str]:
     return out
 
 
+def decode_metadata(raw: Mapping[str, str]) -> dict[str, Any]:
+    """``encode_metadata`` undone: values back from JSON where they were JSON.
+
+    A value that does not parse as JSON is a string and stays one.
+    """
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        try:
+            out[k] = json.loads(v) if v[:1] in "{[0123456789-tfn" else v
+        except ValueError:
+            out[k] = v
+    return out
+
+
 class _BufferStream:
     """What the mcap writer writes into: memory only; ``push`` moves bytes to the file.
 

@@ -1,31 +1,23 @@
-"""The thesis numbers the simulator is calibrated against, copied from facts.json.
+"""The thesis numbers the simulator is calibrated against (facts.json).
 
 Source: shared/thesis/facts.json (S. Manjanna, "Efficient Robotic Walking by Learning Gaits
 and Terrain Properties", McGill 2013) - ``calibration_ground_speed_mps``,
 ``calibration_energy_per_metre_j`` (calibration values chosen to match Table 3-1, Table 5-2
 and the trends of Figs 3-4 and 3-5), ``table_3_1_optimal_fc`` (Table 3-1),
-``table_5_2_value_of_switch`` (Table 5-2) and ``legs`` (ch. 4). Copied so the package and its
-tests do not depend on the shared folder; a test checks the copy against facts.json when it
-is there.
+``table_5_2_value_of_switch`` (Table 5-2) and ``legs`` (ch. 4). The calibration tables are
+the pipeline's (``pipeline.adapt``, which embeds them because it does no file I/O): one copy,
+imported backend -> pipeline. The rest is copied here so the package and its tests do not
+depend on the shared folder; a test checks everything against facts.json when it is there.
 """
 
 from __future__ import annotations
 
-FC_HZ: tuple[float, ...] = (1.146, 1.187, 1.332, 1.703, 2.05)
+from pipeline.adapt import CALIBRATION_ENERGY_J_PER_M as ENERGY_PER_METRE_J
+from pipeline.adapt import CALIBRATION_FC_HZ as FC_HZ
+from pipeline.adapt import CALIBRATION_SPEED_MPS as GROUND_SPEED_MPS
 
-GROUND_SPEED_MPS: dict[str, tuple[float, ...]] = {
-    "concrete": (0.48, 0.52, 0.64, 0.90, 0.78),
-    "grass": (0.44, 0.48, 0.60, 0.816, 0.717),
-    "dry_sand": (0.22, 0.25, 0.33, 0.47, 0.60),
-    "wet_sand": (0.26, 0.29, 0.37, 0.516, 0.666),
-}
-
-ENERGY_PER_METRE_J: dict[str, tuple[float, ...]] = {
-    "concrete": (50.0, 48.0, 42.0, 46.0, 54.0),
-    "grass": (58.0, 55.0, 51.0, 45.0, 49.0),
-    "dry_sand": (61.0, 59.0, 55.0, 52.0, 65.0),
-    "wet_sand": (62.0, 59.0, 54.0, 46.0, 38.0),
-}
+__all__ = ["BEST_FC_PAIRS", "ENERGY_PER_METRE_J", "FC_HZ", "FOUR_TERRAIN_ACCURACY_1332",
+           "GROUND_SPEED_MPS", "SIT_TO_STAND_A", "TABLE_3_1", "TABLE_5_2"]
 
 TABLE_3_1: dict[str, dict[str, float]] = {
     "concrete": {"max_ground_speed_fc": 1.703, "acceptable_power_fc": 1.332},

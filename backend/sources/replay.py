@@ -29,6 +29,7 @@ import numpy as np
 
 from backend.recording.reader import Recording, SensorTrack
 from backend.sources.base import Sample, Truth
+from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait, get_gait
 
@@ -245,6 +246,21 @@ def _shift(obj: Any, offset_ns: int) -> Any:
     return dataclasses.replace(obj, t_ns=obj.t_ns + offset_ns)
 
 
+def step_frames(engine: Any, track: SensorTrack, start: int, stop: int) -> list[Any]:
+    """The events of ``engine`` on frames ``start..stop-1`` of ``track`` (recorded gaits).
+
+    One ``step_block`` call when the engine has it (same events as frame-by-frame ``step``,
+    many times faster), else ``step(frame, gait_name)`` per frame.
+    """
+    batch = getattr(engine, "step_block", None)
+    if callable(batch):
+        return list(batch(track.block.slice(start, stop), track.gaits[start:stop]))
+    events: list[Any] = []
+    for k in range(start, stop):
+        events.extend(engine.step(track.block.frame(k), track.gaits[k]))
+    return events
+
+
 class PipelineRewinder:
     """Rebuilds a pipeline's state at any frame of a recording, never a silently wrong one.
 
@@ -281,18 +297,12 @@ class PipelineRewinder:
         events as frame-by-frame ``step``, many times faster); gaits are passed by name.
         """
         events: list[Any] = []
-        block, gaits = self.track.block, self.track.gaits
-        batch = getattr(self.engine, "step_block", None)
         i = start
         while i < stop:
             if self.can_snapshot and i % self.every == 0 and i not in self._snapshots:
                 self._snapshots[i] = self.engine.snapshot()
             j = min(stop, (i // self.every + 1) * self.every)
-            if callable(batch):
-                events.extend(batch(block.slice(i, j), gaits[i:j]))
-            else:
-                for k in range(i, j):
-                    events.extend(self.engine.step(block.frame(k), gaits[k]))
+            events.extend(step_frames(self.engine, self.track, i, j))
             i = j
         return events
 
@@ -316,3 +326,18 @@ class PipelineRewinder:
             elif index > 0:
                 raise TypeError("PipelineRewinder needs an engine with reset() or snapshots")
         return self.run(start, index)
+
+    def latest_at(self, index: int) -> tuple[TerrainEstimate | None, GaitDecision | None]:
+        """``state_at(index)``, then the engine's latest terrain estimate and gait decision.
+
+        An engine that keeps them (``last_estimate``, ``last_decision``) is asked: they
+        survive a snapshot restore, while the catch-up events only cover the frames after
+        that snapshot. For any other engine they are the latest of the catch-up events.
+        """
+        events = self.state_at(index)
+        engine = self.engine
+        if hasattr(engine, "last_estimate"):
+            return engine.last_estimate, getattr(engine, "last_decision", None)
+        estimate = next((e for e in reversed(events) if isinstance(e, TerrainEstimate)), None)
+        decision = next((e for e in reversed(events) if isinstance(e, GaitDecision)), None)
+        return estimate, decision

@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
 from backend.recording.reader import read_file_bytes
 from backend.recording.writer import Recorder
-from backend.schemas import SensorsMsg
-from pipeline.frames import FRAME_PERIOD_NS
+from backend.schemas import sensors_msg
+from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
 from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS, wrap_angle
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
@@ -130,7 +130,7 @@ def _read_bag(bag: Path, topics: dict[str, str]) -> tuple[dict[str, list[tuple[i
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    buf = read_file_bytes(bag)
+    buf = read_file_bytes(bag, what="ROS 2 bag")
     try:
         reader = make_reader(BytesIO(buf), decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
@@ -297,13 +297,12 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = "/imu/data
     gaits = estimate_gaits(grid, angles) if gait == "auto" else [gait] * len(grid)
     metadata = {"source": "ros2", "course": "imported", "seed": 0, "bag": str(bag),
                 "topics": topics, "joint_names": joint_names, "gait": gait}
+    block = FrameBlock(t_ns=grid, leg_angle_rad=angles, motor_current_a=currents,
+                       accel_mps2=accel, gyro_radps=gyro, battery_v=battery[:, 0],
+                       battery_a=battery[:, 1])
     with Recorder(out, metadata=metadata, flush_interval_s=5.0) as rec:
         for i in range(len(grid)):
-            rec.write("/robot/sensors", SensorsMsg(
-                t_ns=int(grid[i]), leg_angle_rad=angles[i].tolist(),
-                motor_current_a=currents[i].tolist(), accel_mps2=accel[i].tolist(),
-                gyro_radps=gyro[i].tolist(), battery_v=float(battery[i, 0]),
-                battery_a=float(battery[i, 1]), gait=gaits[i]))
+            rec.write("/robot/sensors", sensors_msg(block.frame(i), gaits[i]))
     if rec.error:
         raise RecordingError(rec.error)
     unknown = sorted(set(found) - set(topics.values()))
