@@ -154,7 +154,7 @@ class Hub:
     def _update_wanted(self) -> None:
         wanted: set[str] = set()
         for c in self._clients:
-            wanted |= c.types if c.types is not None else set(WS_TYPES.values())
+            wanted |= c.types if c.types is not None else ALL_TYPES
         self._wanted = frozenset(wanted)
 
     def _wake_all(self) -> None:

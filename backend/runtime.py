@@ -21,15 +21,18 @@ next step, so the engine is only touched from here) and publish a fresh state im
 Sink calls are serialised by one lock; a sink that raises is logged, reported and dropped.
 
 Locks, always taken in this order: Control's lock (commands, state publishing) ->
-``_engine_lock`` (stepping, seek, source switch) -> ``_emit_lock`` (sink calls). The loop
+``_engine_lock`` (stepping, seek, source switch) -> the fan-out's lock (sink calls). The loop
 releases the engine lock before it calls Control or publishes state.
+
+The reader thread and its staleness rules (source switch, seek) are ``backend/feed.py``; the
+sink side (fan-out, sink timing, loop latency) is ``backend/fanout.py``; the per-frame
+sensors/truth/power messages and the energy and distance integrals are ``backend/ledger.py``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
-import queue
 import threading
 import time
 from collections import deque
@@ -40,53 +43,21 @@ from typing import Any
 from pydantic import BaseModel
 
 from backend.control import Control
+from backend.fanout import LoopStats, SinkFanout
+from backend.feed import END, SampleFeed
 from backend.heave import HeaveTracker
-from backend.schemas import (
-    OperatorCommandMsg,
-    OperatorEventMsg,
-    PowerMsg,
-    StateMsg,
-    from_event,
-    sensors_msg,
-    truth_msg,
-)
+from backend.ledger import RunLedger
+from backend.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
 from backend.settings import Settings
 from backend.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.sources.replay import PipelineRewinder
 from pipeline.events import GaitDecision, TerrainEstimate
-from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait
 
 log = logging.getLogger(__name__)
 
-_END = object()
-# What the console's event log shows when it (re)connects: GET /api/v1/log.
-_LOGGED = {"/operator/command": "command", "/operator/event": "event"}
-
-
-class LoopStats:
-    """How late frames are handled: from the reader handing a frame over to all its sinks
-    and the pipeline being done with it. Later than one frame period is a missed deadline."""
-
-    def __init__(self, *, keep: int = 3000) -> None:
-        self.latencies_ns: deque[int] = deque(maxlen=keep)
-        self.frames = 0
-        self.deadline_misses = 0
-        self.max_ns = 0
-
-    def add(self, latency_ns: int) -> None:
-        self.frames += 1
-        self.latencies_ns.append(latency_ns)
-        self.max_ns = max(self.max_ns, latency_ns)
-        if latency_ns > FRAME_PERIOD_NS:
-            self.deadline_misses += 1
-
-    def summary(self) -> dict[str, Any]:
-        lat = sorted(self.latencies_ns)
-        p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] / 1e6 if lat else None
-        return {"frames": self.frames, "deadline_misses": self.deadline_misses,
-                "frame_period_ms": FRAME_PERIOD_NS / 1e6, "p99_frame_latency_ms": p99,
-                "max_frame_latency_ms": self.max_ns / 1e6}
+# LoopStats lives in backend.fanout; re-exported because callers imported it from here.
+__all__ = ["LoopStats", "Runtime"]
 
 
 class Runtime:
@@ -122,25 +93,20 @@ class Runtime:
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
                                clock=control_clock or clock)
-        self._sinks: list[Sink] = list(sinks)
-        self._emit_lock = threading.RLock()
+        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
-        # Control's lock -> _engine_lock -> _emit_lock; the loop calls Control only after
-        # releasing _engine_lock.
+        # Control's lock -> _engine_lock -> the fan-out's lock; the loop calls Control only
+        # after releasing _engine_lock.
         self._engine_lock = threading.RLock()
-        self._epoch = 0  # bumped by a seek: samples read before it are dropped
-        self._seek_floor = 0  # a replay's seek_count after our last seek (see _stale)
-        self._queue: queue.Queue[tuple[int, Any]] = queue.Queue(maxsize=64)
-        self._gen = 0
         self._stop = threading.Event()
+        self._feed = SampleFeed(self._stop, on_error=lambda exc: self.notify(
+            "source_failed", "error", f"the source failed: {exc}", {}))
         self._thread: threading.Thread | None = None
-        self._reader: threading.Thread | None = None
         self.recorder_sink: RecorderSink | None = None
         self._rewinder: PipelineRewinder | None = None  # replay seek (one per track x engine)
         self.heave = HeaveTracker()
+        self.ledger = RunLedger()
         self.loop_stats = LoopStats()
-        self.sink_stats: dict[str, list[int]] = {}
-        self.recent: deque[tuple[str, BaseModel]] = deque(maxlen=500)
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
         self._reset_run()
         self._gait = str(getattr(getattr(source, "gait", None), "name", "") or "A")
@@ -152,14 +118,12 @@ class Runtime:
         self.ended = False
         self.stalled = False
         self.frames = 0
-        self._last_frame_ns: int | None = None
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
         self._last_sample: Any = None
         self._terrain: tuple[str, float] | None = None
         self._auto_gait: str | None = None
-        self._energy_j = 0.0
-        self._distance_m = 0.0
+        self.ledger.reset()
         self.heave.reset()
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -167,25 +131,19 @@ class Runtime:
     def start(self) -> None:
         """Enter the source and start the reader and loop threads."""
         self._source.__enter__()
-        self._start_reader()
+        self._feed.start(self._source)
         self._thread = threading.Thread(target=self._run, name="gaitwise-runtime", daemon=True)
         self._thread.start()
 
     def stop(self) -> None:
         """Stop the loop, exit the source, close every sink (finishing the recording)."""
         self._stop.set()
-        self._gen += 1
+        self._feed.invalidate()
         with contextlib.suppress(Exception):
             self._source.__exit__(None, None, None)
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        with self._emit_lock:
-            sinks, self._sinks = self._sinks, []
-        for sink in sinks:
-            try:
-                sink.close()
-            except Exception:
-                log.exception("sink %s failed to close", getattr(sink, "name", sink))
+        self._fanout.close_all()
         self.recorder_sink = None
 
     def __enter__(self) -> Runtime:
@@ -202,19 +160,19 @@ class Runtime:
     def switch_source(self, source: Any, *, source_name: str) -> None:
         """Replace the source (e.g. load a replay): the old one is exited, the run restarts."""
         with self._engine_lock:
-            old, self._gen = self._source, self._gen + 1
+            old = self._source
+            self._feed.invalidate()
             with contextlib.suppress(Exception):
                 old.__exit__(None, None, None)
             source.__enter__()
             self._source, self.source_name = source, source_name
-            self._seek_floor = 0
             self._reset_run()
             self._gait = str(getattr(getattr(source, "gait", None), "name", "") or self._gait)
             self._engine_gait = (self._gait, "command")
             reset = getattr(self.engine, "reset", None)
             if callable(reset):
                 reset()
-            self._start_reader()
+            self._feed.start(source, new_source=True)
         self.notify("source_changed", "info", f"now playing {source_name}", {})
         self.publish_state()
 
@@ -236,13 +194,9 @@ class Runtime:
         source = self._source
         with self._engine_lock:
             index = int(source.seek(t_ns))
-            self._epoch += 1
-            self._seek_floor = int(getattr(source, "seek_count", 0))
-            with contextlib.suppress(queue.Empty):
-                while True:
-                    self._queue.get_nowait()
+            self._feed.seeked(int(getattr(source, "seek_count", 0)))
             self._terrain, self._auto_gait = None, None
-            self._last_frame_ns = None
+            self.ledger.gap()
             self.heave.reset()
             if self.engine is not None and hasattr(source, "track"):
                 self._rewind(source.track, index)
@@ -258,57 +212,11 @@ class Runtime:
         rewinder = self._rewinder
         if rewinder is None or rewinder.track is not track or rewinder.engine is not self.engine:
             rewinder = self._rewinder = PipelineRewinder(track, self.engine)
-        events = rewinder.state_at(index)
-        engine = self.engine
-        if hasattr(engine, "last_estimate"):
-            # The engine's latest estimate and decision survive a snapshot restore, while the
-            # catch-up events only cover the frames after that snapshot.
-            estimate, decision = engine.last_estimate, getattr(engine, "last_decision", None)
-        else:
-            estimate = next((e for e in reversed(events) if isinstance(e, TerrainEstimate)), None)
-            decision = next((e for e in reversed(events) if isinstance(e, GaitDecision)), None)
+        estimate, decision = rewinder.latest_at(index)
         if estimate is not None:
             self._terrain = (estimate.terrain, float(estimate.confidence))
         if decision is not None:
             self._auto_gait = decision.chosen_gait
-
-    def _start_reader(self) -> None:
-        gen, source = self._gen, self._source
-        self._reader = threading.Thread(target=self._read, args=(gen, source),
-                                        name=f"gaitwise-reader-{gen}", daemon=True)
-        self._reader.start()
-
-    def _read(self, gen: int, source: Any) -> None:
-        try:
-            it = iter(source)
-            while True:
-                # The epoch is taken before the sample is read: one read across a seek is
-                # dropped rather than a pre-seek frame slipping through.
-                epoch = self._epoch
-                try:
-                    sample = next(it)
-                except StopIteration:
-                    break
-                # A replay says after which of its seeks this frame was chosen: exact, where
-                # the epoch alone would also drop the first frame after a seek made while
-                # this thread waited inside next().
-                tag = getattr(source, "delivered_seek_count", None)
-                while gen == self._gen and not self._stop.is_set():
-                    try:
-                        self._queue.put((gen, (epoch, tag, sample, time.monotonic_ns())),
-                                        timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if gen != self._gen or self._stop.is_set():
-                    return
-        except Exception as exc:  # a source that fails ends the run, visibly
-            if gen == self._gen:
-                log.exception("source failed")
-                self.notify("source_failed", "error", f"the source failed: {exc}", {})
-        if gen == self._gen and not self._stop.is_set():
-            with contextlib.suppress(queue.Full):
-                self._queue.put((gen, _END), timeout=1.0)
 
     # -- the loop -------------------------------------------------------------------------------
 
@@ -321,17 +229,14 @@ class Runtime:
             wait_ns = max(0, next_state - now)
             if self._last_frame_mono is not None and not self.stalled:
                 wait_ns = min(wait_ns, max(0, self._last_frame_mono + stall_ns - now))
+            item = self._feed.get(max(wait_ns / 1e9, 0.0005))
             try:
-                gen, item = self._queue.get(timeout=max(wait_ns / 1e9, 0.0005))
-            except queue.Empty:
-                gen, item = -1, None
-            try:
-                if gen == self._gen and item is _END:
+                if item is END:
                     self.running, self.ended = False, True
                     self.notify("source_ended", "info", f"{self.source_name} ended", {})
                     self.publish_state()
-                elif gen == self._gen and item is not None:
-                    self._on_sample(gen, *item)
+                elif item is not None:
+                    self._on_sample(*item)
                 self._check_stall(stall_ns)
                 self.control.tick()
             except Exception:  # the loop must survive a bad frame or a pipeline bug
@@ -342,20 +247,12 @@ class Runtime:
                 self.publish_state()
                 next_state = max(next_state + period_ns, now)
 
-    def _stale(self, gen: int, epoch: int, tag: int | None) -> bool:
-        """Whether a sample was read before a source switch or chosen before a seek."""
-        if gen != self._gen:
-            return True
-        if isinstance(tag, int):
-            return tag < self._seek_floor
-        return epoch != self._epoch
-
     def _on_sample(self, gen: int, epoch: int, tag: int | None, sample: Any,
                    read_ns: int) -> None:
-        if self.stalled and not self._stale(gen, epoch, tag):
+        if self.stalled and not self._feed.stale(gen, epoch, tag):
             self._end_stall(self._clock())  # publishes state: not under the engine lock
         with self._engine_lock:
-            if self._stale(gen, epoch, tag):
+            if self._feed.stale(gen, epoch, tag):
                 return
             decisions, trough = self._step(sample)
         self.loop_stats.add(time.monotonic_ns() - read_ns)
@@ -368,25 +265,13 @@ class Runtime:
     def _step(self, sample: Any) -> tuple[list[str], bool]:
         frame, truth = sample.frame, sample.truth
         walked = sample.gait if isinstance(sample.gait, str) else sample.gait.name
-        now = self._clock()
-        last = self._last_frame_ns
-        dt_s = 0.0 if last is None else max(0.0, (frame.t_ns - last) / 1e9)
-        self._last_frame_ns, self._last_frame_mono = int(frame.t_ns), now
-        self._last_t_ns = int(frame.t_ns)
+        t = int(frame.t_ns)
+        self._last_t_ns, self._last_frame_mono = t, self._clock()
         self._last_sample = sample
         self.running = True
         self.frames += 1
-        t = int(frame.t_ns)
-        self.emit("/robot/sensors", sensors_msg(frame, walked), t)
-        if truth is not None:
-            self.emit("/robot/truth", truth_msg(truth), t)
-            self._distance_m += abs(float(truth.speed_mps)) * min(dt_s, 0.5)
-        power_w = float(frame.battery_v) * float(frame.battery_a)
-        self._energy_j += power_w * min(dt_s, 0.5)
-        self.emit("/power", PowerMsg(
-            t_ns=t, battery_v=float(frame.battery_v), battery_a=float(frame.battery_a),
-            power_w=power_w, energy_j=self._energy_j, distance_m=self._distance_m,
-            energy_per_metre_j=self._energy_per_metre()), t)
+        for topic, msg in self.ledger.messages(frame, truth, walked):
+            self.emit(topic, msg, t)
         decisions: list[str] = []
         if self.engine is not None:
             self._sync_engine()
@@ -408,16 +293,12 @@ class Runtime:
         engine = self.engine
         pending, self._engine_gait = self._engine_gait, None
         if pending is not None and hasattr(engine, "set_gait"):
+            # Every engine takes ``source`` (GaitAdaptation, the test doubles); a TypeError
+            # from inside set_gait is a bug to report, not a cue to retry without it.
             name, by = pending
-            try:
-                engine.set_gait(name, source=by)
-            except TypeError:  # an engine without the source keyword
-                engine.set_gait(name)
+            engine.set_gait(name, source=by)
         if hasattr(engine, "auto"):
             engine.auto = self.control.control == "auto"
-
-    def _energy_per_metre(self) -> float | None:
-        return self._energy_j / self._distance_m if self._distance_m > 0.1 else None
 
     def _check_stall(self, stall_ns: int) -> None:
         if (self.stalled or self._last_frame_mono is None or self.ended
@@ -453,50 +334,36 @@ class Runtime:
     # -- sinks ----------------------------------------------------------------------------------
 
     def add_sink(self, sink: Sink) -> None:
-        with self._emit_lock:
-            self._sinks.append(sink)
+        self._fanout.add(sink)
 
     def remove_sink(self, sink: Sink) -> None:
-        with self._emit_lock:
-            if sink in self._sinks:
-                self._sinks.remove(sink)
-        sink.close()
+        """Stop sending to ``sink`` and close it."""
+        self._fanout.remove(sink)
 
     @property
     def sinks(self) -> list[Sink]:
-        return list(self._sinks)
+        return self._fanout.sinks
+
+    @property
+    def sink_stats(self) -> dict[str, list[int]]:
+        """[calls, total ns, max ns] per sink name."""
+        return self._fanout.stats
+
+    @property
+    def recent(self) -> deque[tuple[str, BaseModel]]:
+        """The latest operator commands and events, as (``"command"``|``"event"``, msg)."""
+        return self._fanout.recent
 
     def emit(self, topic: str, msg: BaseModel, t_ns: int) -> None:
         """Hand one message to every sink; a sink that raises is reported and dropped."""
-        failed: list[tuple[Sink, Exception]] = []
-        with self._emit_lock:
-            if topic in _LOGGED:
-                self.recent.append((_LOGGED[topic], msg))
-            for sink in tuple(self._sinks):
-                t0 = time.perf_counter_ns()
-                try:
-                    sink.handle(topic, msg, t_ns)
-                    self._sink_time(sink, time.perf_counter_ns() - t0)
-                except Exception as exc:
-                    log.exception("sink %s failed; dropping it", getattr(sink, "name", sink))
-                    self._sinks.remove(sink)
-                    failed.append((sink, exc))
-            for sink, error in failed:
-                with contextlib.suppress(Exception):
-                    sink.close()
-                if sink is self.recorder_sink:
-                    self.recorder_sink = None
-                self.notify("sink_failed", "error",
-                            f"sink {getattr(sink, 'name', '?')} failed and was dropped: {error}",
-                            {"sink": getattr(sink, "name", "?"), "error": repr(error)})
+        self._fanout.emit(topic, msg, t_ns)
 
-    def _sink_time(self, sink: Sink, dt_ns: int) -> None:
-        # [calls, total ns, max ns] per sink: which renderer or writer costs the loop time.
-        st = self.sink_stats.setdefault(getattr(sink, "name", "?"), [0, 0, 0])
-        st[0] += 1
-        st[1] += dt_ns
-        if dt_ns > st[2]:
-            st[2] = dt_ns
+    def _sink_dropped(self, sink: Sink, error: Exception) -> None:
+        if sink is self.recorder_sink:
+            self.recorder_sink = None
+        self.notify("sink_failed", "error",
+                    f"sink {getattr(sink, 'name', '?')} failed and was dropped: {error}",
+                    {"sink": getattr(sink, "name", "?"), "error": repr(error)})
 
     # -- Plant (what Control acts on) -------------------------------------------------------------
 
@@ -564,8 +431,8 @@ class Runtime:
             terrain_confidence=self._terrain[1] if self._terrain else None,
             truth_terrain=truth.terrain if truth is not None else None,
             speed_mps=float(truth.speed_mps) if truth is not None else None,
-            distance_m=self._distance_m, power_w=power, energy_j=self._energy_j,
-            energy_per_metre_j=self._energy_per_metre(),
+            distance_m=self.ledger.distance_m, power_w=power, energy_j=self.ledger.energy_j,
+            energy_per_metre_j=self.ledger.energy_per_metre_j,
             battery_v=float(frame.battery_v) if frame is not None else 0.0,
             battery_a=float(frame.battery_a) if frame is not None else 0.0,
             heave_m=self.heave.heave_m,

@@ -25,8 +25,9 @@ from pipeline.events import Alternative, DecisionExplanation, GaitDecision, Terr
 from pipeline.frames import FRAME_PERIOD_NS, SensorFrame
 from pipeline.gaits import CATALOGUE, TERRAIN_GAITS, Gait
 
-# The committed sample run: beach, seed 0, adaptive, 90 s, gaits A -> B (frame 622) -> C
-# (1092) -> D (1838).
+# The committed sample run: beach, seed 0, adaptive, 90 s, gaits A -> B (frame 94) -> C (535)
+# -> B (588) -> C (1029) -> D (1748) -> swim (2187, in the surf); see recordings/README.md.
+SAMPLE_GAITS = ("A", "B", "C", "D", "swim")  # the gaits it walks: a bank for it needs all
 SAMPLE_RUN = Path(__file__).resolve().parents[2] / "recordings/sample/beach-seed0-adaptive.mcap"
 
 
@@ -177,9 +178,12 @@ class TruthBank:
     """
 
     terrains = ("concrete", "grass", "dry_sand", "wet_sand", "surf", "water")
-    gaits = ("A", "B", "C", "D")
+    gaits: tuple[str, ...] = ("A", "B", "C", "D")
 
-    def __init__(self, truth: Iterable[Truth] = ()) -> None:
+    def __init__(self, truth: Iterable[Truth] = (), *,
+                 gaits: Iterable[str] | None = None) -> None:
+        if gaits is not None:  # e.g. SAMPLE_GAITS: a bank trained with a swim classifier too
+            self.gaits = tuple(gaits)
         self._t: list[int] = []
         self._terrain: list[str] = []
         for x in truth:

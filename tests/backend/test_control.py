@@ -204,6 +204,13 @@ def test_swim_on_land_needs_confirmation_in_surf_it_does_not(setup: Any) -> None
     plant.terrain = "wet_sand"
     cmd(control, "mode", lambda: control.switch_mode("walk", confirm=False), lid)
     assert plant.gait == "D"
+    # ... the pipeline's map, so tile (a hard floor like concrete) walks A; an estimate that
+    # still says surf lands on wet sand's D.
+    for terrain, gait in (("tile", "A"), ("surf", "D")):
+        cmd(control, "mode", lambda: control.switch_mode("swim", confirm=True), lid)
+        plant.terrain = terrain
+        cmd(control, "mode", lambda: control.switch_mode("walk", confirm=False), lid)
+        assert plant.gait == gait, terrain
 
 
 def test_halt_is_accepted_without_the_lease_and_resume_restores_control(setup: Any) -> None:

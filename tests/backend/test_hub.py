@@ -76,12 +76,17 @@ def test_stuck_client_loses_only_its_own_oldest_and_others_get_everything() -> N
         gate = asyncio.Event()  # never opened: this client's socket is stuck
         stuck, fast = FakeWebSocket(gate), FakeWebSocket()
         tasks = [asyncio.create_task(hub.serve(stuck)), asyncio.create_task(hub.serve(fast))]
-        await asyncio.sleep(0.01)
+        while hub.stats()["clients"] < 2:
+            await asyncio.sleep(0.001)
 
-        def publish() -> None:  # from another thread, paced like the runtime's frames
+        def publish() -> None:  # from another thread, like the runtime's frames
             for i in range(n):
                 hub.handle("/operator/event", event(i), i)
-                time.sleep(0.001)
+                # Paced by the fast client's progress, not by wall time: it is never more
+                # than half a queue behind, however slowly a loaded machine runs its loop.
+                deadline = time.monotonic() + 30.0
+                while len(fast.sent) < i + 1 - size // 2 and time.monotonic() < deadline:
+                    time.sleep(0.001)
 
         t = threading.Thread(target=publish)
         t.start()
@@ -92,7 +97,10 @@ def test_stuck_client_loses_only_its_own_oldest_and_others_get_everything() -> N
             await asyncio.sleep(0.005)
         dropped = hub.stats()["dropped"]
         gate.set()  # the stuck client recovers: it gets the newest `size` (+1 in flight)
-        await asyncio.sleep(0.05)
+        for _ in range(2000):
+            if stuck.sent and json.loads(stuck.sent[-1])["data"]["t_ns"] == n - 1:
+                break
+            await asyncio.sleep(0.005)
         for ws in (stuck, fast):
             await ws.close()
         await asyncio.gather(*tasks)

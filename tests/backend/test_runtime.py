@@ -3,13 +3,12 @@ auto decisions and overrides reaching source and engine, wave-timed switch, clea
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
-from runtime_doubles import SAMPLE_RUN, FakeEngine, FakeSource, TruthBank, wave
+from runtime_doubles import SAMPLE_GAITS, SAMPLE_RUN, FakeEngine, FakeSource, TruthBank, wave
+from runtime_doubles import wait as wait_for
 
 from backend.control import CommandRefused
 from backend.runtime import Runtime
@@ -19,18 +18,10 @@ from backend.sinks import STATE_TOPIC, ListSink
 TOKEN = "t0k"
 
 
-def wait_for(pred: Callable[[], Any], timeout_s: float = 10.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(0.01)
-    raise AssertionError(f"condition not met within {timeout_s} s")
-
-
 def settings(**kw: Any) -> Settings:
-    base = {"viser": False, "rerun": False, "record": False, "stall_timeout_s": 0.3,
+    # A stall takes a second without frames: long enough that a loaded machine starving the
+    # reader thread is not taken for one (tests count the stall alerts exactly).
+    base = {"viser": False, "rerun": False, "record": False, "stall_timeout_s": 1.0,
             "state_rate_hz": 50.0}
     return Settings(**{**base, **kw})
 
@@ -210,7 +201,8 @@ def _sample_replay_engine() -> Any:
     from pipeline.config import PipelineConfig
     from pipeline.engine import GaitAdaptation
 
-    bank = TruthBank(Recording.open(SAMPLE_RUN, topics=("/robot/truth",)).truth())
+    bank = TruthBank(Recording.open(SAMPLE_RUN, topics=("/robot/truth",)).truth(),
+                     gaits=SAMPLE_GAITS)
     return GaitAdaptation(bank, PipelineConfig(), initial_gait="A")
 
 

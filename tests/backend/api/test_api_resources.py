@@ -22,6 +22,7 @@ def test_catalogue_lists_gaits_terrains_and_courses(h: Harness) -> None:
     assert next(g for g in gaits if g["name"] == "swim")["mode"] == "swim"
     terrains = {t["name"]: t for t in h.client.get("/api/v1/terrains").json()}
     assert terrains["grass"]["gait"] == "B" and terrains["surf"]["wet"] is True
+    assert terrains["tile"]["gait"] == "A" and terrains["water"]["gait"] == "swim"
     courses = {c["name"]: c for c in h.client.get("/api/v1/courses").json()}
     assert "beach" in courses
     assert [p["terrain"] for p in courses["beach"]["patches"]][:6] == [

@@ -61,7 +61,14 @@ def test_serve_prints_url_with_token_and_ctrl_c_finishes_the_recording(tmp_path:
         assert token == "from-env"
         with urllib.request.urlopen(f"{url}/api/v1/state", timeout=5) as r:
             assert json.loads(r.read())["source"] == "sim:beach"
-        time.sleep(1.0)
+        # Until the run has frames to record (by count, not by a fixed sleep: a loaded
+        # machine may take longer than a second to get going).
+        frames = 0
+        while frames <= 20 and time.monotonic() < deadline:
+            time.sleep(0.05)
+            with urllib.request.urlopen(f"{url}/api/v1/state", timeout=5) as r:
+                frames = json.loads(r.read())["frames"]
+        assert frames > 20
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
     finally:

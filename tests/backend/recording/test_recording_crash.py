@@ -25,12 +25,17 @@ _CHILD = textwrap.dedent("""
     from backend.recording.synthetic import synthetic_samples
     path = sys.argv[1]
     samples = synthetic_samples(2000)
+    now_s = [0.0]
     start = time.monotonic()
-    with Recorder(path, metadata={"course": "beach", "seed": 0}, flush_interval_s=1.0) as rec:
+    # The recorder's flush clock is the log time of the sample being written, so what is on
+    # disk at the kill depends on what was written, not on how the scheduler treated us.
+    with Recorder(path, metadata={"course": "beach", "seed": 0}, flush_interval_s=1.0,
+                  clock=lambda: now_s[0]) as rec:
         for s in samples:
-            # Paced at 50 Hz of wall time, so log time == time since start.
+            # Paced at 50 Hz of wall time only so that the parent kills us mid-run.
             due = start + s.frame.t_ns / 1e9
             time.sleep(max(0.0, due - time.monotonic()))
+            now_s[0] = s.frame.t_ns / 1e9
             rec.record_sample(s)
             print(s.frame.t_ns, flush=True)
 """)
@@ -42,14 +47,13 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path: Path) -> None:
     child = subprocess.Popen([sys.executable, "-c", _CHILD, str(path)], cwd=ROOT,
                              stdout=subprocess.PIPE, text=True)
     assert child.stdout is not None
-    seen: list[tuple[float, int]] = []  # (arrival on our monotonic clock, t_ns written)
+    seen: list[int] = []  # t_ns the child reported written
     try:
         for line in child.stdout:
-            seen.append((time.monotonic(), int(line)))
-            if seen[-1][1] >= 2_700_000_000:  # 2.7 s written: at least two flushes behind us
+            seen.append(int(line))
+            if seen[-1] >= 2_700_000_000:  # 2.7 s written: at least two flushes behind us
                 break
         os.kill(child.pid, signal.SIGKILL)
-        killed_at = time.monotonic()
     finally:
         child.wait(timeout=30)
     assert child.returncode == -signal.SIGKILL
@@ -57,12 +61,11 @@ def test_kill_9_loses_at_most_the_last_second(tmp_path: Path) -> None:
         Recording.open(path)
     report = recover(path, tmp_path / "fixed.mcap")
     assert report.messages > 0 and report.end_ns is not None
-    # Flushes happen at least every second of the writer's wall time, so everything it
-    # reported writing more than a second before the kill is on disk (0.3 s allows for the
-    # scheduler on a busy machine). In a paced run that is nearly all but the last second.
-    old = [t for arrived, t in seen if arrived < killed_at - 1.3]
-    assert old and report.end_ns >= old[-1], (old[-1], report.end_ns)
-    assert seen[-1][1] - report.end_ns <= 2_000_000_000
+    # A write flushes once a second of the recorder's clock (here log time) has passed since
+    # the last flush, so at most the last second (plus the frame that triggers the flush) of
+    # what the child reported written can be lost.
+    assert report.end_ns >= seen[-1] - 1_000_000_000 - 20_000_000, (seen[-1], report.end_ns)
+    assert report.end_ns >= 1_000_000_000  # at least one flush really reached the file
     fixed = Recording.open(tmp_path / "fixed.mcap")
     assert len(fixed.sensors()) == report.channels["/robot/sensors"]
     assert fixed.metadata["course"] == "beach"

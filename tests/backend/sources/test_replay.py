@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from runtime_doubles import SAMPLE_RUN, TruthBank
+from runtime_doubles import SAMPLE_GAITS, SAMPLE_RUN, TruthBank
 
 from backend.recording import MissingChannelError, NotMcapError, Recorder, UnfinishedRecordingError
 from backend.recording.synthetic import synthetic_samples, write_run
@@ -282,13 +282,15 @@ def test_rewinding_the_real_engine_gives_the_events_of_a_straight_run(tmp_path: 
 
 
 def _sample_engine_factory() -> tuple[Any, Any]:
-    """The committed sample run (A -> B -> C -> D) and a factory of real engines over it."""
+    """The committed sample run (A -> B -> C -> B -> C -> D -> swim) and a factory of real
+    engines over it."""
     from backend.recording.reader import Recording
     from pipeline.config import PipelineConfig
     from pipeline.engine import GaitAdaptation
 
     track = ReplaySource(SAMPLE_RUN, speed=None).track
-    bank = TruthBank(Recording.open(SAMPLE_RUN, topics=("/robot/truth",)).truth())
+    bank = TruthBank(Recording.open(SAMPLE_RUN, topics=("/robot/truth",)).truth(),
+                     gaits=SAMPLE_GAITS)
 
     def engine() -> GaitAdaptation:
         return GaitAdaptation(bank, PipelineConfig(), initial_gait="A")
@@ -308,7 +310,8 @@ def test_seek_rebuilds_the_real_engine_state_of_a_straight_run() -> None:
     """
     track, engine = _sample_engine_factory()
     n = len(track)
-    # After the B -> C switch (frame 1092) and before C -> D (1838), then deep into D.
+    # After the B -> C switch on dry sand (frame 1029) and before C -> D (1748), then deep
+    # into the swim (from 2187, in the surf and the water).
     for k in (1500, 4000):
         straight = PipelineRewinder(track, engine())
         head = straight.run(0, k)
@@ -333,4 +336,4 @@ def test_seek_rebuilds_the_real_engine_state_of_a_straight_run() -> None:
         snap.state_at(k)
         assert _engine_state(snap.engine) == expected_state
         assert snap.run(k, min(n, k + 600)) == expected_next
-    assert straight.engine.current_gait == "D"  # the recorded gaits were adopted
+    assert straight.engine.current_gait == "swim"  # the recorded gaits were adopted
