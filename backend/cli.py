@@ -2,8 +2,8 @@
 
 Each subcommand lives in ``backend/commands/<name>.py`` and exposes
 ``register(subparsers) -> None``, which adds its parser and sets ``func(args) -> int``.
-Bad input (ValueError, SourceError, a missing file) prints ``gaitwise: error: ...`` and exits 2,
-never a traceback.
+Bad input (ValueError, SourceError, an OSError such as a missing file) prints
+``gaitwise: error: ...`` and exits 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -48,7 +48,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return int(args.func(args) or 0)
-    except (ValueError, SourceError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+    # OSError, not just FileNotFoundError & co.: an output path under a file
+    # (NotADirectoryError), a full or read-only disk are bad input too, never a traceback.
+    except (ValueError, SourceError, OSError) as exc:
         print(f"gaitwise: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

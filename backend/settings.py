@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -40,6 +40,26 @@ class Settings(BaseSettings):
 
 
 def load_settings(**overrides: object) -> Settings:
-    """Settings from flags (``overrides``; None means "not given"), env, then defaults."""
+    """Settings from flags (``overrides``; None means "not given"), env, then defaults.
+
+    Raises
+    ------
+    ValueError
+        One line naming each bad field, its rule and the value given (flag or
+        ``GAITWISE_*`` variable), e.g. ``bad setting port: Input should be greater than or
+        equal to 0 (got -1)``.
+    """
     given = {k: v for k, v in overrides.items() if v is not None}
-    return Settings(**given)  # type: ignore[arg-type]
+    try:
+        return Settings(**given)  # type: ignore[arg-type]
+    except ValidationError as exc:
+        raise ValueError(_one_line(exc)) from None
+
+
+def _one_line(exc: ValidationError) -> str:
+    # pydantic's own str() spans several lines and links to its docs; a CLI wants one line.
+    parts = []
+    for err in exc.errors():
+        field = ".".join(str(p) for p in err.get("loc", ())) or "settings"
+        parts.append(f"{field}: {err.get('msg', 'invalid')} (got {err.get('input')!r})")
+    return "bad setting " + "; ".join(parts)

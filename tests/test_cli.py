@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -24,3 +25,32 @@ def test_unknown_command_exits_2() -> None:
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert "invalid choice" in proc.stderr
+
+
+@pytest.mark.parametrize(("argv", "says"), [
+    (["serve", "--port", "-1"], "bad setting port: Input should be greater than or equal to 0"),
+    (["serve", "--port", "99999"], "bad setting port"),
+    (["simulate", "--course", "nowhere"], "unknown course 'nowhere'"),
+    (["replay", "{text}"], "is not an MCAP file"),
+    (["import-ros2", "{tmp}/none.mcap", "-o", "{tmp}/x.mcap"],
+     "ROS 2 bag {tmp}/none.mcap does not exist"),
+    (["recover", "{text}", "{tmp}/o.mcap"], "is not an MCAP file"),
+    (["report", "-o", "{text}/sub"], "Not a directory"),  # an output folder under a file
+])
+def test_bad_input_is_one_line_naming_the_problem_and_exit_2(
+        argv: list[str], says: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    text = tmp_path / "notes.txt"
+    text.write_text("not a recording\n")
+    assert main([a.format(tmp=tmp_path, text=text) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gaitwise: error: ") and says.format(tmp=tmp_path) in err
+    assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_a_bad_environment_setting_names_the_variable_value(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("GAITWISE_SEED", "x")
+    assert main(["recordings"]) == 2
+    err = capsys.readouterr().err
+    assert "bad setting seed" in err and "(got 'x')" in err and err.count("\n") == 1

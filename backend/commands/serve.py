@@ -64,10 +64,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     names = ("host", "port", "viser_port", "rerun_port", "rerun_web_port", "source",
              "recording", "course", "seed", "leg_type", "token", "recordings_dir", "record",
              "viser", "rerun")
-    try:
-        return load_settings(**{n: getattr(args, n, None) for n in names})
-    except Exception as exc:  # pydantic's ValidationError names the field and the rule
-        raise ValueError(f"bad settings: {exc}") from None
+    # load_settings raises a one-line ValueError naming the field, which cli.main prints.
+    return load_settings(**{n: getattr(args, n, None) for n in names})
 
 
 def _is_loopback(host: str) -> bool:
