@@ -12,12 +12,8 @@ import numpy as np
 
 from backend.experiments.figures import METHOD_STYLE, TERRAIN_COLOURS, _plt, _save
 from backend.experiments.tables import Table
-from backend.experiments.thesis_values import (
-    CALIBRATION_ENERGY_J_PER_M,
-    CALIBRATION_SPEED_MPS,
-    FC_HZ,
-    THESIS,
-)
+from backend.experiments.thesis_values import FC_HZ, THESIS
+from pipeline.adapt import CALIBRATION_ENERGY_J_PER_M, CALIBRATION_SPEED_MPS
 
 
 def fig_speed_energy(table: Table, path: Path) -> Path:

@@ -12,8 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from pipeline.gaits import SPEED_FC_HZ
+
 TERRAINS: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
-FC_HZ: tuple[float, ...] = (1.146, 1.187, 1.332, 1.703, 2.05)
+FC_HZ: tuple[float, ...] = SPEED_FC_HZ  # the thesis's five speed settings (sec. 3.3.2)
 DPS = 3  # data packets per decision (sec. 5.3.3)
 
 
@@ -88,21 +90,6 @@ THESIS: dict[str, ThesisValue] = {
         "wheel-mode tripod has much smaller current spikes than the Buehler tripod",
         "sec. 4.2.3, Fig 4-12", "figure"),
 }
-
-# facts.json calibration tables (what the simulator is calibrated to; Figs 3-4, 3-5).
-CALIBRATION_SPEED_MPS: dict[str, tuple[float, ...]] = {
-    "concrete": (0.48, 0.52, 0.64, 0.9, 0.78),
-    "grass": (0.44, 0.48, 0.6, 0.816, 0.717),
-    "dry_sand": (0.22, 0.25, 0.33, 0.47, 0.6),
-    "wet_sand": (0.26, 0.29, 0.37, 0.516, 0.666),
-}
-CALIBRATION_ENERGY_J_PER_M: dict[str, tuple[float, ...]] = {
-    "concrete": (50.0, 48.0, 42.0, 46.0, 54.0),
-    "grass": (58.0, 55.0, 51.0, 45.0, 49.0),
-    "dry_sand": (61.0, 59.0, 55.0, 52.0, 65.0),
-    "wet_sand": (62.0, 59.0, 54.0, 46.0, 38.0),
-}
-
 
 def thesis_text(key: str) -> str:
     """The thesis's value for ``key`` as report text, with its source."""
