@@ -11,10 +11,15 @@
 - ``save_bank`` / ``load_bank``: a JSON file holding the bank (``ClassifierBank.to_dict``),
   the per-gait likelihood calibration the Bayes filter uses, how it was trained, and the model
   hash, checked on load so a damaged or hand-edited file is refused with a clear message.
+- ``training_fingerprint``: a hash of the training recipe (the simulated training set's
+  description, the simulator's parameter constants, the bank format), stored in the model's
+  training notes; ``default_model`` retrains a cached model whose fingerprint differs, so a
+  recalibrated simulator or a new training set does not keep serving a stale model.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -47,6 +52,11 @@ SWIM_ASHORE_S = 90.0
 WADE_IN_S = 40.0
 Run = tuple[FrameBlock, Sequence[str], Sequence[str]]
 ProgressCallback = Callable[[float, str], None]
+
+
+# Bump when the training code changes what it learns from the same recipe (the fingerprint
+# cannot see code, only the constants below, the simulator's parameters and the bank format).
+RECIPE_VERSION = 1
 
 
 class ModelFileError(ValueError):
@@ -206,13 +216,19 @@ def train_simulated(
         runs = simulated_training_runs(
             seed=seed, n_patches=n_patches, progress=lambda f, m: report(0.3 * f, m)
         )
-        return train_bank(
+        bank = train_bank(
             runs,
             classifier=classifier,
             seed=seed,
             n_components=n_components,
             progress=lambda f, m: report(0.3 + 0.7 * f, m),
         )
+    kw: dict[str, Any] = {"seed": seed, "classifier": classifier,
+                          "n_components": n_components, "n_patches": n_patches}
+    bank.training["n_patches"] = n_patches  # type: ignore[attr-defined]
+    bank.training["fingerprint"] = training_fingerprint(**kw)  # type: ignore[attr-defined]
+    bank.training["fingerprint_parts"] = fingerprint_parts(**kw)  # type: ignore[attr-defined]
+    return bank
 
 
 def train_from_recordings(
@@ -237,6 +253,115 @@ def train_from_recordings(
             n_components=n_components,
             progress=lambda f, m: report(0.1 + 0.9 * f, m),
         )
+
+
+# ---------------------------------------------------------------- fingerprint
+
+
+def _digest(obj: object) -> str:
+    text = json.dumps(obj, sort_keys=True, separators=(",", ":"), default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _module_constants(module: Any) -> dict[str, Any]:
+    """A module's public UPPER_CASE constants (numbers, strings, tuples, dicts, arrays)."""
+    out: dict[str, Any] = {}
+    for name in sorted(vars(module)):
+        if not name.isupper() or name.startswith("_"):
+            continue
+        value = getattr(module, name)
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        if isinstance(value, (bool, int, float, str, tuple, list, dict, frozenset)):
+            out[name] = sorted(value) if isinstance(value, frozenset) else value
+    return out
+
+
+def fingerprint_parts(
+    *,
+    seed: int = 0,
+    classifier: str = "linear",
+    n_components: int = 2,
+    n_patches: int | None = None,
+) -> dict[str, str]:
+    """The hashed parts of the training recipe of ``train_simulated``.
+
+    Returns
+    -------
+    dict with keys ``training_set`` (the simulated training set's description and the
+    training options), ``simulator_params`` (``backend.sim.params``'s constants) and
+    ``bank_format`` (``pipeline.bank``'s format and version), each a SHA-256 hex digest.
+    """
+    from backend.sim import params
+    from pipeline import bank as bank_module
+
+    training_set = {
+        "recipe_version": RECIPE_VERSION,
+        "walk_gaits": list(WALK_GAITS),
+        "land_terrains": list(LAND_TERRAINS),
+        "patch_cycles": PATCH_CYCLES,
+        "patches_per_walk": PATCHES_PER_WALK if n_patches is None else n_patches,
+        "swim_ashore_s": SWIM_ASHORE_S,
+        "wade_in_s": WADE_IN_S,
+        "seed": seed,
+        "classifier": classifier,
+        "n_components": n_components,
+    }
+    return {
+        "training_set": _digest(training_set),
+        "simulator_params": _digest(_module_constants(params)),
+        "bank_format": _digest([bank_module.FORMAT, bank_module.VERSION]),
+    }
+
+
+def training_fingerprint(
+    *,
+    seed: int = 0,
+    classifier: str = "linear",
+    n_components: int = 2,
+    n_patches: int | None = None,
+) -> str:
+    """SHA-256 of ``fingerprint_parts``: equal iff the simulated model would be trained the
+    same way (same training set, simulator parameters and bank format)."""
+    return _digest(fingerprint_parts(seed=seed, classifier=classifier,
+                                     n_components=n_components, n_patches=n_patches))
+
+
+def _recipe_options(bank: ClassifierBank) -> dict[str, Any]:
+    """The ``train_simulated`` options a bank was trained with (from its training notes)."""
+    notes = getattr(bank, "training", None) or {}
+    n_patches = notes.get("n_patches")
+    return {
+        "seed": int(notes.get("seed", 0)),
+        "classifier": str(notes.get("classifier", "linear")),
+        "n_components": int(notes.get("n_components", 2)),
+        "n_patches": None if n_patches is None else int(n_patches),
+    }
+
+
+def stale_reason(bank: ClassifierBank) -> str | None:
+    """Why a saved simulated model is not what ``train_simulated`` would now train with its
+    own options (seed, classifier, components, patches), or None if it is current.
+
+    Only models trained on the simulated set are judged: one trained from recordings has no
+    recipe this code could repeat, so it is never called stale.
+    """
+    notes = getattr(bank, "training", None) or {}
+    if notes.get("source", "simulated") != "simulated":
+        return None
+    stored = notes.get("fingerprint")
+    if stored is None:
+        return "it has no training-recipe fingerprint (saved by an older gaitwise)"
+    options = _recipe_options(bank)
+    if stored == training_fingerprint(**options):
+        return None
+    now = fingerprint_parts(**options)
+    before = notes.get("fingerprint_parts") or {}
+    labels = {"training_set": "the simulated training set",
+              "simulator_params": "the simulator parameters",
+              "bank_format": "the bank format"}
+    changed = [labels[k] for k, v in now.items() if before.get(k) != v]
+    return (", ".join(changed) if changed else "the training recipe") + " changed since"
 
 
 # ---------------------------------------------------------------- files
@@ -318,16 +443,27 @@ def default_model(
     """The console's model: loaded if saved, else trained on the simulated set and saved.
 
     A saved file that cannot be used (an older version, corrupt) is moved aside to
-    ``default.json.bad`` and a new model is trained, so the console always starts.
+    ``default.json.bad`` and a new model is trained, so the console always starts. A saved
+    simulated model whose training-recipe fingerprint (``training_fingerprint``) differs
+    from the current recipe's (``stale_reason``) is retrained with its own options and
+    overwritten, with a one-line warning saying what changed.
     """
     path = default_model_path(settings)
     if path.exists():
         try:
-            return load_bank(path)
+            cached = load_bank(path)
         except ModelFileError as exc:
             bad = path.with_name(path.name + ".bad")
             log.warning("%s; moved it to %s and training a new default model", exc, bad)
             os.replace(path, bad)
+        else:
+            why = stale_reason(cached)
+            if why is None:
+                return cached
+            log.warning("default model %s is stale (%s); retraining it", path, why)
+            bank = train_simulated(progress=progress, **_recipe_options(cached))
+            save_bank(bank, path)
+            return bank
     bank = train_simulated(seed=settings.seed, progress=progress)
     save_bank(bank, path)
     return bank

@@ -195,3 +195,50 @@ def test_train_from_a_recording(bank, tmp_path: Path) -> None:  # type: ignore[n
     trained = training.train_from_recordings([path], progress=False)
     assert trained.gaits == ["B"] and trained.training["source"] == "recordings"
     assert np.isfinite(trained.calibration["B"].temperature)
+
+
+def test_default_model_retrains_when_its_training_recipe_changed(
+    small_training_set: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    from backend.sim import params
+
+    settings = Settings(models_dir=tmp_path / "models", seed=2)
+    path = training.default_model_path(settings)
+    first = training.default_model(settings, progress=False)
+    assert first.training["fingerprint"] == training.training_fingerprint(seed=2)
+    assert training.stale_reason(training.load_bank(path)) is None
+    # The simulator was recalibrated: the cached model is stale, retrained with a reason.
+    monkeypatch.setattr(params, "BATTERY_R_OHM", params.BATTERY_R_OHM * 2)
+    assert training.training_fingerprint(seed=2) != first.training["fingerprint"]
+    mtime = path.stat().st_mtime_ns
+    with caplog.at_level("WARNING", logger="backend.training"):
+        second = training.default_model(settings, progress=False)
+    stale = [r.getMessage() for r in caplog.records if "stale" in r.getMessage()]
+    assert len(stale) == 1 and "simulator parameters changed" in stale[0]
+    assert "\n" not in stale[0]
+    assert path.stat().st_mtime_ns != mtime
+    assert second.training["fingerprint"] == training.training_fingerprint(seed=2)
+    assert training.load_bank(path).training["fingerprint"] == second.training["fingerprint"]
+    # Now current: loaded, not retrained.
+    caplog.clear()
+    mtime = path.stat().st_mtime_ns
+    training.default_model(settings, progress=False)
+    assert path.stat().st_mtime_ns == mtime and not caplog.records
+    # The training set changed (longer wades): stale for that reason.
+    monkeypatch.setattr(training, "WADE_IN_S", 25.0)
+    reason = training.stale_reason(training.load_bank(path))
+    assert reason is not None and "training set" in reason and "simulator" not in reason
+
+
+def test_stale_reason_for_old_and_recorded_models(bank) -> None:  # type: ignore[no-untyped-def]
+    # ``bank`` comes from train_bank, as a model saved before fingerprints: no fingerprint.
+    assert "no training-recipe fingerprint" in (training.stale_reason(bank) or "")
+    notes = dict(bank.training)
+    try:
+        bank.training = {**notes, "source": "recordings"}
+        assert training.stale_reason(bank) is None  # no recipe to repeat: never stale
+        bank.training = {**notes, "fingerprint": "0" * 64}
+        assert "changed since" in (training.stale_reason(bank) or "")
+    finally:
+        bank.training = notes
