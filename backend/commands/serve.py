@@ -42,7 +42,8 @@ def register(subparsers: Any) -> None:
                    help="recording to replay: a path or a name in --recordings-dir "
                    "(GAITWISE_RECORDING)")
     p.add_argument("--course", default=None,
-                   help="simulator course: beach, thesis-trials, patchwork (GAITWISE_COURSE)")
+                   help="simulator course: beach, thesis-trials, patchwork, surf-drill "
+                   "(GAITWISE_COURSE)")
     p.add_argument("--seed", type=int, default=None, help="simulator seed (GAITWISE_SEED, 0)")
     p.add_argument("--leg-type", choices=("rhex", "ninja"), default=None,
                    help="legs of the simulated robot (GAITWISE_LEG_TYPE, rhex)")

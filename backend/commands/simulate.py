@@ -21,7 +21,7 @@ def register(subparsers: Any) -> None:
         "recordings folder under a sortable unique name.",
     )
     p.add_argument("--course", default=None, help="course name: beach, patchwork, "
-                   "thesis-trials (default GAITWISE_COURSE or beach)")
+                   "thesis-trials, surf-drill (default GAITWISE_COURSE or beach)")
     p.add_argument("--seed", type=int, default=None, help="seed of the run (default 0)")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--gait", default=None, help="fixed gait, a catalogue name (default A)")

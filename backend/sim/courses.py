@@ -2,7 +2,8 @@
 
 The robot's path is modelled as distance along the course: ``x_m`` is the distance travelled
 and ``terrain_at(x_m)`` is the patch under the robot. A course that comes back the way it
-went (``beach``: out into the water and back) marks where it turns (``turn_at_m``); after the
+went (``beach``: out into the water and back; ``surf-drill``: the short surf entry and exit
+drill) marks where it turns (``turn_at_m``); after the
 turn the robot's yaw is flipped by pi. Past the last patch the last terrain continues.
 """
 
@@ -16,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from backend.sim.terrains import TERRAINS, get_terrain
 
-COURSES: tuple[str, ...] = ("thesis-trials", "beach", "patchwork")
+COURSES: tuple[str, ...] = ("thesis-trials", "beach", "patchwork", "surf-drill")
 TRIAL_LENGTH_M = 20.0  # the thesis's flag-post runs (sec. 3.3)
 # Metres per leg cycle for terrains without a thesis speed table (patchwork lengths).
 STRIDE_M_PER_CYCLE = 0.38
@@ -168,13 +169,16 @@ def get_course(
 
     Parameters
     ----------
-    name : {"thesis-trials", "beach", "patchwork"}
+    name : {"thesis-trials", "beach", "patchwork", "surf-drill"}
         ``thesis-trials``: each of the four thesis terrains for ``length_m`` (default 20 m),
         one after the other, or only ``terrain`` if given. ``beach``: concrete, grass, dry
         sand, wet sand, surf, water, and back. ``patchwork``: ``n_patches`` random patches
         of ``terrains`` (default the thesis four), each ``transition_cycles`` leg cycles long
         (default 20; the distance per cycle of each terrain at ``fc_hz``, see
         ``stride_m_per_cycle``), no terrain twice in a row, drawn with ``seed``.
+        ``surf-drill``: practice for surf entry and exit — wet sand 3 m, surf 10 m, water
+        10 m, turn, water 10 m, surf 10 m, wet sand 3 m (46 m, back where it started; the
+        surf is reached within seconds, where ``beach`` has ~40 s of land first).
     seed : int
         Seed of the patchwork draw (other courses ignore it).
     transition_cycles : float, optional
@@ -194,11 +198,19 @@ def get_course(
                       patches=tuple((t, length) for t in ("concrete", "grass", "dry_sand",
                                                           "wet_sand")))
     if name == "beach":
+        # The robot turns half-way through the 12 m of water, so the way back retraces the
+        # ground of the way out (turning at the far end would put the return surf over water).
         out = (("concrete", 8.0), ("grass", 8.0), ("dry_sand", 8.0), ("wet_sand", 6.0),
-               ("surf", 6.0), ("water", 12.0))
-        back = tuple(reversed(out[:-1]))
-        turn = sum(ln for _, ln in out)
-        return Course(name="beach", patches=out + back, turn_at_m=turn)
+               ("surf", 6.0), ("water", 6.0))
+        return Course(name="beach", patches=out + tuple(reversed(out)),
+                      turn_at_m=sum(ln for _, ln in out))
+    if name == "surf-drill":
+        # Out through the surf into the water and back over the same ground (the turn is
+        # half-way through the water, so the way back retraces the way out): one surf entry
+        # and one exit per lap.
+        out = (("wet_sand", 3.0), ("surf", 10.0), ("water", 10.0))
+        return Course(name="surf-drill", patches=out + tuple(reversed(out)),
+                      turn_at_m=sum(ln for _, ln in out))
     if name == "patchwork":
         cycles = _positive("transition_cycles", 20.0 if transition_cycles is None
                            else transition_cycles)

@@ -7,6 +7,7 @@ aborted and remembered, so a test can assert that the console loads nothing from
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import threading
@@ -49,9 +50,14 @@ def _free_to_stop(server: object, thread: threading.Thread) -> None:
     thread.join(timeout=20)
 
 
-@pytest.fixture(scope="module")
-def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    """The real app (simulator on the beach course, viser and rerun on free ports)."""
+@contextlib.contextmanager
+def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
+          sinks: bool = True) -> Iterator[LiveServer]:
+    """The real app on the simulator running ``course`` (real time, 50 Hz).
+
+    ``sinks``: also the recorder, viser and rerun on free ports (False: the console alone,
+    lighter on this 2-core machine for a test that only drives the controls).
+    """
     import uvicorn
 
     from backend.app import create_app
@@ -64,9 +70,9 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
     project_models = Path(__file__).resolve().parents[2] / "recordings" / "models"
     cached = default_model_path(Settings(models_dir=project_models)).is_file()
     settings = Settings(host="127.0.0.1", port=0, viser_port=0, rerun_port=0, rerun_web_port=0,
-                        token=TOKEN, course="beach", seed=0, recordings_dir=recordings,
+                        token=TOKEN, course=course, seed=0, recordings_dir=recordings,
                         models_dir=project_models if cached else recordings / "models",
-                        record=True, viser=True, rerun=True, lease_timeout_s=30.0,
+                        record=sinks, viser=sinks, rerun=sinks, lease_timeout_s=30.0,
                         state_rate_hz=20.0)
     app = create_app(settings)
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning",
@@ -89,6 +95,23 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
         yield live
     finally:
         _free_to_stop(server, thread)
+
+
+@pytest.fixture(scope="module")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """The real app (simulator on the beach course, recorder, viser and rerun)."""
+    with serve(tmp_path_factory, course="beach") as live:
+        yield live
+
+
+@pytest.fixture
+def surf_drill_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """The console alone on the ``surf-drill`` course: the surf is ~5 s of wet sand away.
+
+    Function-scoped so that its simulator stops when the test ends.
+    """
+    with serve(tmp_path_factory, course="surf-drill", sinks=False) as live:
+        yield live
 
 
 @dataclass

@@ -3,8 +3,9 @@
 One operator session, as on the beach: open the console URL with its token, take the lease,
 override the gait and watch the state and the audit log follow, enter the surf (walk -> swim,
 confirmed because the terrain is still land), halt and resume; a second operator takes the
-lease over with a reason. Screenshots at 1280x800 and tablet size go to tests/e2e/artifacts/.
-Waits are Playwright expectations (bounded), never wall-clock assertions.
+lease over with a reason. On the short ``surf-drill`` course the real surf entry and exit: in
+the surf, neither asks for confirmation. Screenshots at 1280x800 and tablet size go to
+tests/e2e/artifacts/. Waits are Playwright expectations (bounded), never wall-clock assertions.
 """
 
 from __future__ import annotations
@@ -235,4 +236,77 @@ def test_layout_with_the_3d_view(browser: Browser, live_server: LiveServer) -> N
     page.wait_for_timeout(500)
     page.screenshot(path=str(ARTIFACTS / "console_tablet_with_view_1024x768.png"))
     page.close()
+    _assert_offline(browser)
+
+
+def _server_json(live: LiveServer, path: str) -> Any:
+    with urllib.request.urlopen(f"{live.base_url}{path}", timeout=10) as r:
+        return json.load(r)
+
+
+def test_surf_entry_and_exit_in_the_surf(browser: Browser, surf_drill_server: LiveServer) -> None:
+    """The real surf entry: on ``surf-drill`` the robot walks into the surf within seconds.
+
+    The operator holds a walking gait (else the pipeline itself would switch to swim on the
+    surf estimate), waits until the console shows the surf, and enters it: no confirmation,
+    because the estimate is surf. Exit while still in the surf is not confirmed either (only
+    walking in deep water is) and lands on wet sand's gait.
+    """
+    live = surf_drill_server
+    page = _open_console(browser, live)
+    expect(page.locator("#source")).to_contain_text("sim:surf-drill")
+    page.fill("#operator", "alice")
+    page.click("#lease-take")
+    expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+
+    # Hold the wet-sand gait to the water's edge: the entry is the operator's.
+    page.select_option("#override-gait", "D")
+    page.fill("#override-reason", "e2e: walk to the surf, enter by hand")
+    page.fill("#override-expires", "")
+    page.click("#override-send")
+    expect(page.locator("#control-now")).to_have_text("override", timeout=WAIT_MS)
+    expect(page.locator("#gait-now")).to_have_text("D", timeout=WAIT_MS)
+    expect(page.locator("#mode-now")).to_have_text("walk")
+
+    # Bounded wait (~5 s of wet sand at real time) until the console's estimate is the surf,
+    # confidently, so that it does not flicker back to wet sand before the click lands.
+    page.wait_for_function(
+        """() => /^(surf|water)$/.test(document.getElementById('terrain-now').textContent)
+                 && parseInt(document.getElementById('terrain-conf').textContent) >= 90""",
+        timeout=40_000)
+    expect(page.locator("#mode-now")).to_have_text("walk")  # still walking: the override held
+    expect(page.locator("#surf-enter")).to_be_enabled()
+
+    page.click("#surf-enter")
+    expect(page.locator("#mode-now")).to_have_text("swim", timeout=WAIT_MS)
+    expect(page.locator("#gait-now")).to_have_text("swim")
+    expect(page.locator("#confirm")).to_be_hidden()  # no confirmation was asked
+    expect(page.locator("#toast")).to_have_text("surf entry (walk → swim): accepted")
+    entry = _log(page).filter(has_text="alice: mode").filter(has_text="override:D → override:swim")
+    expect(entry.first).to_contain_text("accepted", timeout=WAIT_MS)
+    expect(entry.first).to_contain_text("surf entry")
+    expect(page.locator("#surf-exit")).to_be_enabled()
+    expect(page.locator("#surf-enter")).to_be_disabled()
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "console_surf_entry.png"))
+
+    # Surf exit: the backend asks confirmation only when the estimate is deep water. The
+    # robot swims ~0.25 m/s and the surf is 10 m long, so it is still in the surf here.
+    state = _server_json(live, "/api/v1/state")
+    assert state["truth_terrain"] == "surf" and state["terrain"] == "surf", state
+    page.click("#surf-exit")
+    expect(page.locator("#mode-now")).to_have_text("walk", timeout=WAIT_MS)
+    expect(page.locator("#gait-now")).to_have_text("D")  # wet sand's gait, the way out
+    expect(page.locator("#confirm")).to_be_hidden()
+    expect(page.locator("#toast")).to_have_text("surf exit (swim → walk): accepted")
+    exit_ = _log(page).filter(has_text="alice: mode").filter(has_text="override:swim → override:D")
+    expect(exit_.first).to_contain_text("accepted", timeout=WAIT_MS)
+
+    # The server's audit trail agrees: two mode commands, both accepted at the first try.
+    modes = [m["data"] for m in _server_json(live, "/api/v1/log")
+             if m["type"] == "command" and m["data"]["command"] == "mode"]
+    assert [(m["operator"], m["args"]["mode"], m["accepted"]) for m in modes] == [
+        ("alice", "swim", True), ("alice", "walk", True)], modes
+    assert not any(m["args"].get("confirm") for m in modes), modes
+    assert page.errors == []  # type: ignore[attr-defined]
     _assert_offline(browser)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import numpy as np
 import pytest
 
 from backend.sim.courses import COURSES, Course, get_course, stride_m_per_cycle
@@ -58,7 +59,7 @@ def test_course_is_frozen() -> None:
 
 
 def test_builtin_courses() -> None:
-    assert set(COURSES) == {"thesis-trials", "beach", "patchwork"}
+    assert set(COURSES) == {"thesis-trials", "beach", "patchwork", "surf-drill"}
     trials = get_course("thesis-trials")
     assert [t for t, _ in trials.patches] == ["concrete", "grass", "dry_sand", "wet_sand"]
     assert all(ln == 20.0 for _, ln in trials.patches)
@@ -66,10 +67,34 @@ def test_builtin_courses() -> None:
     beach = get_course("beach")
     names = [t for t, _ in beach.patches]
     assert names[:6] == ["concrete", "grass", "dry_sand", "wet_sand", "surf", "water"]
-    assert names[6:] == ["surf", "wet_sand", "dry_sand", "grass", "concrete"]  # and back
+    # and back, turning half-way through the water
+    assert names[6:] == ["water", "surf", "wet_sand", "dry_sand", "grass", "concrete"]
     assert beach.turn_at_m is not None
     assert float(beach.yaw_at(beach.turn_at_m + 1.0)) == pytest.approx(math.pi)
     assert float(beach.yaw_at(1.0)) == 0.0
+
+
+@pytest.mark.parametrize("name", ["beach", "surf-drill"])
+def test_the_way_back_retraces_the_way_out(name: str) -> None:
+    course = get_course(name)
+    assert course.turn_at_m is not None
+    # The same terrain under the same place (sampled off the patch boundaries, where out
+    # and back patches are half-open in opposite directions).
+    for x in np.arange(course.turn_at_m + 0.25, course.length_m, 0.5):
+        place = float(course.position_at(x))
+        assert course.terrain_at(float(x)) == course.terrain_at(place), x
+    assert float(course.position_at(course.length_m)) == pytest.approx(0.0)
+
+
+def test_surf_drill_goes_through_the_surf_and_back() -> None:
+    drill = get_course("surf-drill")
+    assert drill.patches == (("wet_sand", 3.0), ("surf", 10.0), ("water", 10.0),
+                             ("water", 10.0), ("surf", 10.0), ("wet_sand", 3.0))
+    assert drill.turn_at_m == pytest.approx(23.0)  # half-way through the water
+    assert drill.terrain_at(2.9) == "wet_sand" and drill.terrain_at(3.0) == "surf"
+    assert drill.terrain_at(13.0) == "water" and drill.terrain_at(33.0) == "surf"
+    assert drill.terrain_at(46.0) == "wet_sand"  # back on the beach, and it stays there
+    assert float(drill.yaw_at(30.0)) == pytest.approx(math.pi)
 
 
 def test_patchwork_is_seeded_and_uses_transition_cycles() -> None:
