@@ -216,7 +216,7 @@ class Runtime:
         if estimate is not None:
             self._terrain = (estimate.terrain, float(estimate.confidence))
         if decision is not None:
-            self._auto_gait = decision.chosen_gait
+            self._auto_gait = _wanted(decision)
 
     # -- the loop -------------------------------------------------------------------------------
 
@@ -281,7 +281,7 @@ class Runtime:
                 if isinstance(event, TerrainEstimate):
                     self._terrain = (event.terrain, float(event.confidence))
                 elif isinstance(event, GaitDecision):
-                    self._auto_gait = event.chosen_gait
+                    self._auto_gait = _wanted(event)
                     if event.chosen_gait != self._gait:
                         decisions.append(event.chosen_gait)
         heave_truth = float(truth.heave_m) if truth is not None else None
@@ -490,3 +490,8 @@ class Runtime:
         self.remove_sink(sink)
         return sink.path
 
+
+def _wanted(decision: GaitDecision) -> str:
+    """The gait the pipeline wants (shown as "pipeline wants"), also while the operator holds
+    another one: the rule's preference, not only what it switched to."""
+    return decision.explanation.wanted_gait or decision.chosen_gait

@@ -90,6 +90,7 @@ class ExplanationMsg(_Model):
     threshold: float
     alternatives: list[AlternativeMsg]
     reason: str
+    wanted_gait: str | None = None
 
 
 class GaitDecisionMsg(_Model):
@@ -274,7 +275,7 @@ def _explanation_msg(e: Any) -> ExplanationMsg:
         threshold=float(e.threshold),
         alternatives=[AlternativeMsg(gait=a.gait, utility=float(a.utility), value=float(a.value))
                       for a in e.alternatives],
-        reason=e.reason,
+        reason=e.reason, wanted_gait=getattr(e, "wanted_gait", None),
     )
 
 

@@ -292,6 +292,7 @@ class GaitSwitcher:
         alternatives = tuple(alts)
         mapped = self.gait_map.get(terrain)
         switched = False
+        wanted = current_gait
         if mapped is None:
             value = 1.0
             reason = f"kept {current_gait}: no gait is mapped for terrain {terrain!r}"
@@ -307,6 +308,8 @@ class GaitSwitcher:
             )
             if value == FORCED_VALUE:
                 why = f"{current_gait} cannot move on {terrain}, {mapped} can"
+            if worth and (self.allowed is None or mapped in self.allowed):
+                wanted = mapped
             if not worth:
                 reason = f"kept {current_gait}: {why}"
             elif self.allowed is not None and mapped not in self.allowed:
@@ -340,6 +343,7 @@ class GaitSwitcher:
             threshold=self.switch_threshold,
             alternatives=alternatives,
             reason=reason,
+            wanted_gait=wanted,
         )
         chosen = mapped if switched and mapped is not None else current_gait
         return SwitchDecision(

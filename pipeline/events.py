@@ -64,6 +64,9 @@ class DecisionExplanation:
     threshold: float
     alternatives: tuple[Alternative, ...]
     reason: str
+    # The gait the rule prefers on this terrain, whether or not it switched: differs from the
+    # chosen gait while the operator holds the gait or the dwell is not over.
+    wanted_gait: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

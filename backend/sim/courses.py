@@ -200,8 +200,9 @@ def get_course(
     if name == "beach":
         # The robot turns half-way through the 12 m of water, so the way back retraces the
         # ground of the way out (turning at the far end would put the return surf over water).
-        out = (("concrete", 8.0), ("grass", 8.0), ("dry_sand", 8.0), ("wet_sand", 6.0),
-               ("surf", 6.0), ("water", 6.0))
+        out: tuple[tuple[str, float], ...] = (
+            ("concrete", 8.0), ("grass", 8.0), ("dry_sand", 8.0), ("wet_sand", 6.0),
+            ("surf", 6.0), ("water", 6.0))
         return Course(name="beach", patches=out + tuple(reversed(out)),
                       turn_at_m=sum(ln for _, ln in out))
     if name == "surf-drill":

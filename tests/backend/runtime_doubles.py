@@ -143,11 +143,15 @@ class FakeEngine:
             raise RuntimeError("pipeline bug")
         if self.steps % self.every:
             return []
-        chosen = TERRAIN_GAITS.get(self.terrain, "swim")
+        wanted = TERRAIN_GAITS.get(self.terrain, "swim")
+        # Like the real engine: while the operator holds the gait it keeps it, and says what
+        # it would have switched to.
+        chosen = wanted if self.auto else name
         explanation = DecisionExplanation(
             terrain=self.terrain, confidence=0.9, strategy="maximum_appearance", packets_used=3,
             rule="value_of_switch >= threshold", utility="ground_speed", value=1.2,
-            threshold=1.1, alternatives=(Alternative(chosen, 0.8, 1.2),), reason="test")
+            threshold=1.1, alternatives=(Alternative(wanted, 0.8, 1.2),), reason="test",
+            wanted_gait=wanted)
         return [
             TerrainEstimate(t_ns=frame.t_ns, terrain=self.terrain, confidence=0.9,
                             strategy="maximum_appearance", packets_used=3),

@@ -218,7 +218,8 @@ def test_replay_seek_rebuilds_the_engine_of_a_straight_run_and_goes_on_from_ther
     expected = straight.engine
     expected_state = (expected.current_gait, expected.last_estimate, expected.last_decision,
                       expected.dropped)
-    terrain, auto_gait = expected.last_estimate.terrain, expected.last_decision.chosen_gait
+    terrain = expected.last_estimate.terrain
+    auto_gait = expected.last_decision.explanation.wanted_gait
     expected_next = [(e.t_ns, e.terrain) for e in straight.run(k, len(source.track))
                      if type(e).__name__ == "TerrainEstimate"]
 

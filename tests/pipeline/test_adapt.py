@@ -116,6 +116,12 @@ def test_unmapped_terrain_and_operator_hold() -> None:
     held = _decide(GaitSwitcher(DEFAULT_GAIT_MAP), "grass", "D", auto=False)
     assert not held.switched and held.chosen_gait == "D"
     assert "operator" in held.explanation.reason and "B" in held.explanation.reason
+    # The console shows what the pipeline wants while the operator holds the gait.
+    assert held.explanation.wanted_gait == "B"
+    # Not worth a switch (A on concrete is slower than B by speed): it wants what it has.
+    kept = _decide(GaitSwitcher(DEFAULT_GAIT_MAP), "concrete", "B")
+    assert not kept.switched and kept.explanation.wanted_gait == "B"
+    assert _decide(GaitSwitcher(DEFAULT_GAIT_MAP), "grass", "D").explanation.wanted_gait == "B"
 
 
 def test_dwell_prevents_chatter() -> None:
