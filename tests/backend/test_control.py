@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from backend.control import CommandRefused, Control
 from backend.heave import HeaveTracker
 from backend.schemas import OperatorCommandMsg
-from pipeline.gaits import Gait
+from pipeline.gaits import CATALOGUE, Gait
 
 
 class FakeClock:
@@ -369,3 +369,19 @@ def test_random_command_sequences_keep_the_invariants(ops: list[tuple[str, bool,
         # Unconfirmed swim commands on land are always refused (the armed switch here is
         # confirmed but never fires: no trough comes).
         assert not (plant.gait == "swim" and terrain != "surf")
+
+
+def test_walking_in_deep_water_needs_confirmation_and_is_audited(setup: Any) -> None:
+    control, plant, _ = setup
+    lid = lease(control)
+    plant.terrain = "water"
+    cmd(control, "mode", lambda: control.switch_mode("swim", confirm=False), lid)
+    assert plant.gait == "swim"
+    with pytest.raises(CommandRefused) as exc:
+        cmd(control, "mode", lambda: control.switch_mode("walk", confirm=False), lid)
+    assert exc.value.status == 409 and "deep water" in exc.value.message
+    assert plant.gait == "swim"  # refused: nothing changed
+    refused = plant.audits[-1]
+    assert refused.command == "mode" and not refused.accepted and "deep water" in refused.refusal
+    cmd(control, "mode", lambda: control.switch_mode("walk", confirm=True), lid)
+    assert CATALOGUE[plant.gait].mode == "walk" and plant.audits[-1].accepted
