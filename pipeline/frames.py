@@ -6,8 +6,9 @@ replay and training), and iterating it gives frames. Times are integer nanosecon
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -84,27 +85,11 @@ class FrameBlock:
             yield self.frame(i)
 
     def slice(self, start: int, stop: int) -> FrameBlock:
-        return FrameBlock(
-            t_ns=self.t_ns[start:stop],
-            leg_angle_rad=self.leg_angle_rad[start:stop],
-            motor_current_a=self.motor_current_a[start:stop],
-            accel_mps2=self.accel_mps2[start:stop],
-            gyro_radps=self.gyro_radps[start:stop],
-            battery_v=self.battery_v[start:stop],
-            battery_a=self.battery_a[start:stop],
-        )
+        return _block_map(lambda name: getattr(self, name)[start:stop])
 
     @staticmethod
     def concat(blocks: list[FrameBlock]) -> FrameBlock:
-        return FrameBlock(
-            t_ns=np.concatenate([b.t_ns for b in blocks]),
-            leg_angle_rad=np.concatenate([b.leg_angle_rad for b in blocks]),
-            motor_current_a=np.concatenate([b.motor_current_a for b in blocks]),
-            accel_mps2=np.concatenate([b.accel_mps2 for b in blocks]),
-            gyro_radps=np.concatenate([b.gyro_radps for b in blocks]),
-            battery_v=np.concatenate([b.battery_v for b in blocks]),
-            battery_a=np.concatenate([b.battery_a for b in blocks]),
-        )
+        return _block_map(lambda name: np.concatenate([getattr(b, name) for b in blocks]))
 
     @staticmethod
     def from_frames(frames: list[SensorFrame]) -> FrameBlock:
@@ -117,3 +102,8 @@ class FrameBlock:
             battery_v=np.array([f.battery_v for f in frames], dtype=np.float64),
             battery_a=np.array([f.battery_a for f in frames], dtype=np.float64),
         )
+
+
+def _block_map(column: Callable[[str], NDArray[Any]]) -> FrameBlock:
+    """A FrameBlock whose every column is ``column(name)``."""
+    return FrameBlock(**{f.name: column(f.name) for f in fields(FrameBlock)})

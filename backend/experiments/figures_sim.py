@@ -7,6 +7,7 @@ ours where the thesis gives them.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,12 +31,8 @@ def fig_speed_energy(table: Table, path: Path) -> Path:
                          yerr=sub.col("energy_sd"), marker="o", color=c, capsize=2,
                          label=f"{terrain} (sim)")
         axes[1].plot(FC_HZ, CALIBRATION_ENERGY_J_PER_M[terrain], "--", color=c, alpha=0.6)
-    axes[0].set_ylabel("ground speed (m/s)")
-    axes[1].set_ylabel("energy per metre (J/m)")
-    for ax, name in zip(axes, ("Fig 3-4", "Fig 3-5"), strict=True):
-        ax.set_xlabel("cycle frequency fc (Hz)")
-        ax.set_title(f"{name}: simulator (solid) vs thesis (dashed)", fontsize=9)
-        ax.legend(fontsize=7)
+    _speed_energy_axes(axes, ("Fig 3-4", "Fig 3-5"), "simulator (solid) vs thesis (dashed)",
+                       legend_size=7)
     return _save(fig, path)
 
 
@@ -48,13 +45,19 @@ def fig_legs(table: Table, path: Path) -> Path:
         axes[0].plot(sub.col("fc_hz"), sub.col("speed_mps"), "o-", color=colour, label=leg)
         axes[1].plot(sub.col("fc_hz"), sub.col("energy_j_per_m"), "o-", color=colour,
                      label=leg)
+    _speed_energy_axes(axes, ("Fig 4-7", "Fig 4-8"), "legs on tile", legend_size=8)
+    return _save(fig, path)
+
+
+def _speed_energy_axes(axes: Any, figures: tuple[str, str], what: str, *,
+                       legend_size: int) -> None:
+    """Label a (speed, energy per metre) vs fc pair of axes as thesis ``figures``."""
     axes[0].set_ylabel("ground speed (m/s)")
     axes[1].set_ylabel("energy per metre (J/m)")
-    for ax, name in zip(axes, ("Fig 4-7", "Fig 4-8"), strict=True):
+    for ax, name in zip(axes, figures, strict=True):
         ax.set_xlabel("cycle frequency fc (Hz)")
-        ax.set_title(f"{name}: legs on tile", fontsize=9)
-        ax.legend(fontsize=8)
-    return _save(fig, path)
+        ax.set_title(f"{name}: {what}", fontsize=9)
+        ax.legend(fontsize=legend_size)
 
 
 def fig_sit_to_stand(table: Table, path: Path) -> Path:
