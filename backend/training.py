@@ -45,7 +45,7 @@ LAND_TERRAINS: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
 # Patches of 15 leg cycles, as the classification experiments use: long enough for the
 # time-dependent cost to see each terrain, short enough for every terrain to recur.
 PATCH_CYCLES = 15.0
-PATCHES_PER_WALK = 12
+PATCHES_PER_WALK = 36
 SWIM_ASHORE_S = 90.0
 # Walking into the sea: without it the walking classifiers cannot name surf or water, so
 # the robot would never switch to swimming (on the beach course it then wades for minutes).

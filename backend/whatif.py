@@ -276,12 +276,21 @@ def recorded_config(metadata: dict[str, Any]) -> tuple[Any, str | None]:
 
 
 def with_overrides(base: Any, overrides: dict[str, Any]) -> Any:
-    """``base`` (a PipelineConfig) with the given fields replaced (gait_map merged)."""
-    from pipeline.config import PipelineConfig
+    """``base`` (a PipelineConfig) with the given fields replaced (gait_map merged).
+
+    A base that walks its utility's default map gets the new utility's default map when
+    the overrides change the utility (or the trade-off weight) and say nothing of the map:
+    "replay with utility = energy" should walk the energy map, not Table 5-1.
+    """
+    from pipeline.config import PipelineConfig, default_gait_map
 
     merged = {**base.to_dict(), **overrides}
     if "gait_map" in overrides:
         merged["gait_map"] = {**base.gait_map, **dict(overrides["gait_map"])}
+    elif (merged.get("utility"), merged.get("tradeoff_weight")) != (
+            base.utility, base.tradeoff_weight) and base.gait_map == default_gait_map(
+            base.utility, base.tradeoff_weight):
+        merged["gait_map"] = {}
     return PipelineConfig.from_dict(merged)
 
 

@@ -32,8 +32,35 @@ DEFAULT_GAIT_MAP: dict[str, str] = {
 }
 
 
-def _default_gait_map() -> dict[str, str]:
-    return dict(DEFAULT_GAIT_MAP)
+
+
+def default_gait_map(utility: str = "speed", tradeoff_weight: float = 0.5) -> dict[str, str]:
+    """The gait map a config of this utility starts from.
+
+    speed: Table 5-1 (plus tile, surf, water), the thesis's map. energy / tradeoff: per
+    land terrain the best of Table 5-1's walking gaits by that utility on the calibration
+    table (``pipeline.adapt``), ties to Table 5-1's gait; surf and water still swim.
+    Table 5-1 was drawn up for speed; with it an energy run would switch into gaits its own
+    utility rates worse (C on dry sand uses 12 % more energy per metre than B), and the
+    value of switch only compares the mapped gait with the current one, never with a third.
+    """
+    _choice("utility", utility, UTILITIES)
+    if utility == "speed":
+        return dict(DEFAULT_GAIT_MAP)
+    from pipeline.adapt import utility as gait_utility
+
+    walking = list(dict.fromkeys(
+        g for g in DEFAULT_GAIT_MAP.values() if CATALOGUE[g].mode == "walk"))
+    out: dict[str, str] = {}
+    for terrain, mapped in DEFAULT_GAIT_MAP.items():
+        if CATALOGUE[mapped].mode != "walk":
+            out[terrain] = mapped
+            continue
+        score = {g: gait_utility(CATALOGUE[g], terrain, kind=utility, weight=tradeoff_weight)
+                 for g in walking}
+        best = max(walking, key=lambda g: (score[g], g == mapped))
+        out[terrain] = best if score[best] > score[mapped] else mapped
+    return out
 
 
 def _number(name: str, value: object) -> float:
@@ -81,7 +108,10 @@ class PipelineConfig:
         Leg cycles (packets, usable or not) that must pass after a switch before the next,
         >= 0; keeps the gait from chattering on a noisy boundary.
     gait_map : dict of str to str
-        Terrain name -> gait name (catalogue gaits). Default Table 5-1 plus tile, surf, water.
+        Terrain name -> gait name (catalogue gaits). Empty (the default) means
+        ``default_gait_map(utility, tradeoff_weight)``: Table 5-1 plus tile, surf and water
+        for the speed utility; for energy and tradeoff the best of Table 5-1's gaits by that
+        utility on each terrain.
     persistence : float or tuple of float
         Bayes filter: probability that the terrain stays the same from one packet to the next,
         each in (0, 1); the rest is spread evenly over the other terrains. Several values are
@@ -116,7 +146,7 @@ class PipelineConfig:
     tradeoff_weight: float = 0.5
     switch_threshold: float = 1.05
     min_dwell_cycles: int = 2
-    gait_map: dict[str, str] = field(default_factory=_default_gait_map, hash=False)
+    gait_map: dict[str, str] = field(default_factory=dict, hash=False)
     persistence: float | tuple[float, ...] = (0.5, 0.75, 0.9, 0.97, 0.99)
     persistence_forgetting: float = 0.01
     confidence: float = 0.6
@@ -164,11 +194,14 @@ class PipelineConfig:
         f = _number("likelihood_floor", self.likelihood_floor)
         if not 0.0 < f < 0.5:
             raise ValueError(f"PipelineConfig.likelihood_floor must be in (0, 0.5), got {f}")
-        if not isinstance(self.gait_map, Mapping) or not self.gait_map:
+        if not isinstance(self.gait_map, Mapping):
             raise ValueError(
-                "PipelineConfig.gait_map must be a non-empty mapping terrain -> gait, "
+                "PipelineConfig.gait_map must be a mapping terrain -> gait, "
                 f"got {self.gait_map!r}"
             )
+        if not self.gait_map:
+            object.__setattr__(
+                self, "gait_map", default_gait_map(self.utility, self.tradeoff_weight))
         for terrain, gait in self.gait_map.items():
             if not isinstance(terrain, str) or not terrain:
                 raise ValueError(
@@ -194,8 +227,9 @@ class PipelineConfig:
     def from_dict(cls, data: Mapping[str, Any]) -> PipelineConfig:
         """A config from a mapping (e.g. a TOML ``[pipeline]`` table); missing keys default.
 
-        A ``gait_map`` given here is merged over the default map, so a file can change one
-        terrain's gait without restating the others.
+        A ``gait_map`` given here is merged over the default map of the config's utility
+        (``default_gait_map``), so a file can change one terrain's gait without restating
+        the others.
         """
         if not isinstance(data, Mapping):
             raise ValueError(f"PipelineConfig.from_dict needs a mapping, got {type(data).__name__}")
@@ -210,5 +244,9 @@ class PipelineConfig:
                 raise ValueError(
                     f"PipelineConfig.gait_map must be a mapping terrain -> gait, got {given!r}"
                 )
-            kwargs["gait_map"] = {**DEFAULT_GAIT_MAP, **dict(given)}
+            utility = kwargs.get("utility", "speed")
+            weight = kwargs.get("tradeoff_weight", 0.5)
+            _choice("utility", utility, UTILITIES)
+            _number("tradeoff_weight", weight)
+            kwargs["gait_map"] = {**default_gait_map(utility, weight), **dict(given)}
         return cls(**kwargs)

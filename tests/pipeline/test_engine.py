@@ -434,6 +434,33 @@ def test_chunked_step_block_equals_one_block(cuts: list[int], change_at: int) ->
     assert chunked.current_gait == whole.current_gait
 
 
+def test_each_utility_starts_from_its_own_gait_map() -> None:
+    from pipeline.config import DEFAULT_GAIT_MAP, default_gait_map
+
+    # speed: Table 5-1 as the thesis gives it (A on concrete, C on dry sand)
+    assert PipelineConfig().gait_map == DEFAULT_GAIT_MAP
+    # energy, hand-read from the J/m tables in pipeline/adapt.py (A 1.5175 Hz and C 1.8765 Hz
+    # interpolated): concrete A 44 < B 46; grass B 45 < C 47; dry sand B 52 < C 58.5 < D 65;
+    # wet sand D 38 < C 42 < B 46.
+    energy = PipelineConfig(utility="energy").gait_map
+    assert {t: energy[t] for t in ("concrete", "tile", "grass", "dry_sand", "wet_sand")} == {
+        "concrete": "A", "tile": "A", "grass": "B", "dry_sand": "B", "wet_sand": "D"}
+    assert energy["surf"] == energy["water"] == "swim"
+    # tradeoff, w = 0.5: sqrt(speed / (J/m)); concrete B sqrt(0.90/46) = 0.140 > A
+    # sqrt(0.77/44) = 0.132; dry sand D sqrt(0.60/65) = 0.0961 > C 0.0956 > B 0.0951
+    trade = default_gait_map("tradeoff", 0.5)
+    assert (trade["concrete"], trade["grass"], trade["dry_sand"], trade["wet_sand"]) == (
+        "B", "B", "D", "D")
+    # all speed (w = 1) is the speed table's argmax, not Table 5-1: B on concrete
+    assert default_gait_map("tradeoff", 1.0)["concrete"] == "B"
+    # a map given explicitly wins; a partial map from a file merges over its utility's map
+    assert PipelineConfig(utility="energy", gait_map={"grass": "D"}).gait_map == {"grass": "D"}
+    merged = PipelineConfig.from_dict({"utility": "energy", "gait_map": {"grass": "D"}})
+    assert merged.gait_map == {**energy, "grass": "D"}
+    with pytest.raises(ValueError, match="'speed', 'energy', 'tradeoff'"):
+        default_gait_map("joy")
+
+
 def test_pipeline_config_validation_and_toml() -> None:
     import dataclasses
     import tomllib

@@ -71,6 +71,18 @@ def test_overrides_keep_recorded_fields_and_merge_the_gait_map() -> None:
         with_overrides(base, {"nonsense": 1})
 
 
+def test_replaying_with_another_utility_walks_that_utilitys_map() -> None:
+    energy = PipelineConfig(utility="energy").gait_map
+    # recorded with the speed defaults (Table 5-1): the energy what-if walks the energy map
+    assert with_overrides(PipelineConfig(), {"utility": "energy"}).gait_map == energy
+    assert energy["dry_sand"] == "B" != PipelineConfig().gait_map["dry_sand"]
+    # a recorded hand-made map is the operator's choice and stays
+    own = PipelineConfig(gait_map={**PipelineConfig().gait_map, "grass": "D"})
+    assert with_overrides(own, {"utility": "energy"}).gait_map == own.gait_map
+    # changing anything else keeps the recorded map
+    assert with_overrides(PipelineConfig(), {"dps": 5}).gait_map == PipelineConfig().gait_map
+
+
 # --- end to end on the simulator with a stand-in classifier bank ----------------------------
 
 class TruthBank:
