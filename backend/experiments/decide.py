@@ -6,6 +6,9 @@ whole recorded sequence the way each experiment scores them:
 - ``thesis_block``: the thesis's protocol for Figs 5-9 .. 5-13 — the packets are cut into
   consecutive blocks of DPs, each block's maximum-appearance class is the gait for every
   packet of that block (it sees up to DPs - 1 packets ahead; not causal).
+- ``thesis_block_walked``: the same blocks as a robot walks them (Algorithm 1): a block's
+  decision is made once its last packet is in and holds until the next block is complete,
+  so the decision at packet t uses packets <= t only, as the causal methods'.
 - ``thesis``: the thesis's rule on line — maximum appearance over the last DPs packets,
   decided after each packet (causal, what the engine runs).
 - ``ours``: the Bayesian terrain filter, decided after each packet (causal).
@@ -23,10 +26,12 @@ from numpy.typing import NDArray
 from pipeline.config import PipelineConfig
 from pipeline.identify import identify_sequence, max_appearance
 
-METHODS: tuple[str, ...] = ("thesis_block", "thesis", "ours")
-CAUSAL: dict[str, bool] = {"thesis_block": False, "thesis": True, "ours": True}
+METHODS: tuple[str, ...] = ("thesis_block", "thesis_block_walked", "thesis", "ours")
+CAUSAL: dict[str, bool] = {"thesis_block": False, "thesis_block_walked": True, "thesis": True,
+                           "ours": True}
 LABELS: dict[str, str] = {
-    "thesis_block": "thesis rule, thesis's protocol (blocks of DPs)",
+    "thesis_block": "thesis rule, thesis's protocol (blocks of DPs, labelled after the block)",
+    "thesis_block_walked": "thesis rule in blocks of DPs as walked (held until the next block)",
     "thesis": "thesis rule on line (last DPs packets)",
     "ours": "ours: Bayesian terrain filter",
 }
@@ -63,7 +68,7 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
 
     Parameters
     ----------
-    method : {"thesis_block", "thesis", "ours"}
+    method : {"thesis_block", "thesis_block_walked", "thesis", "ours"}
     proba : ndarray, shape (n, n_terrains)
         Each packet's terrain posterior from the classifier (rows sum to 1).
     dps : int
@@ -89,6 +94,12 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
         for start in range(0, n, dps):
             block = slice(start, start + dps)
             out[block] = max_appearance(labels[block].tolist(), proba[block])
+        return out
+    if method == "thesis_block_walked":
+        out = np.full(n, -1, dtype=np.int64)
+        for start in range(0, n - dps + 1, dps):
+            out[start + dps - 1:start + 2 * dps - 1] = max_appearance(
+                labels[start:start + dps].tolist(), proba[start:start + dps])
         return out
     if method == "thesis":
         decided, _ = identify_sequence(proba, _terrains(k), strategy="max_appearance", dps=dps)

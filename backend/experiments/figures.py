@@ -18,6 +18,7 @@ TERRAIN_COLOURS = {"concrete": "tab:gray", "grass": "tab:green", "dry_sand": "go
                    "wet_sand": "tab:brown", "tile": "tab:blue", "surf": "tab:cyan",
                    "water": "navy"}
 METHOD_STYLE = {"thesis_block": dict(color="tab:red", marker="o"),
+                "thesis_block_walked": dict(color="tab:brown", marker="D"),
                 "thesis": dict(color="tab:orange", marker="s"),
                 "ours": dict(color="tab:blue", marker="^"),
                 "oracle": dict(color="black", marker="*"),
@@ -91,7 +92,7 @@ def fig_scatter(table: Table, path: Path, *, x: str = "f1", y: str = "f2",
 
 
 def fig_timelines(table: Table, path: Path, *, names: tuple[str, str],
-                  methods: tuple[str, ...] = ("thesis_block", "ours"),
+                  methods: tuple[str, ...] = ("thesis_block", "thesis_block_walked", "ours"),
                   title: str = "") -> Path:
     """Figs 5-9 .. 5-12 (and 5-16 .. 5-18): one timeline panel per Ts."""
     plt = _plt()
@@ -132,7 +133,7 @@ def fig_error_vs_ts(table: Table, path: Path, *, title: str = "Fig 5-13") -> Pat
                 ax.axvline(ts.tolist().index(dps), color="gray", ls=":")
         ax.set_xlabel(f"transition step length Ts (packets); dotted: Ts = DPs = {dps}")
         ax.set_ylabel("error in gait adaptation (%)")
-        ax.set_ylim(0, 70)
+        ax.set_ylim(0, 100)
         ax.legend(fontsize=7)
         ax.set_title(f"{title}: terrain changes {phase}", fontsize=9)
     return _save(fig, path)

@@ -269,8 +269,8 @@ def _targets_md(rows: list[dict[str, Any]]) -> list[str]:
         return []
     md = ["## Targets (issue 3 sec. 5), as measured", "", "| target | measured | met |",
           "|---|---|---|"]
-    md += [f"| {r['target']} | {r['measured']} | {'yes' if r['met'] else '**no**'} |"
-           for r in rows]
+    marks = {None: "(reference)", True: "yes", False: "**no**"}
+    md += [f"| {r['target']} | {r['measured']} | {marks[r['met']]} |" for r in rows]
     return md + [""]
 
 
@@ -283,7 +283,13 @@ METHOD_MD: list[str] = [
     "DPs = 3 and each block's maximum-appearance class is the gait of all its packets, as "
     "the thesis's Figs 5-9 .. 5-13 do. It is not causal: a packet's label can depend on up "
     "to two later packets. With terrain changes at multiples of Ts (*aligned*, the thesis's "
-    "setup) and Ts a multiple of 3 every block is pure, hence the thesis's dip at Ts = DPs.",
+    "setup) and Ts a multiple of 3 every block is pure, hence the thesis's dip at Ts = DPs: "
+    "the protocol is in effect told where the terrain changes. It labels walked packets; "
+    "it is not a gait a robot could have chosen, so it is shown as a reference.",
+    "- *thesis rule in blocks as walked*: the same blocks as Algorithm 1 walks them — a "
+    "block's majority is known once its last packet is in and is the gait until the next "
+    "block is complete. With aligned changes at Ts = 3 it is wrong on two packets of every "
+    "block.",
     "- *thesis rule on line*: maximum appearance over the last 3 packets, decided after each "
     "packet (what a robot can run).",
     "- *ours*: the Bayesian terrain filter (`pipeline.bayes.BayesTerrainFilter`, "
@@ -295,8 +301,10 @@ METHOD_MD: list[str] = [
     "(1 = decided right after the first packet on it); medians over all changes of "
     "sequences with Ts = 20 (semi-synthetic) or 22 (robot data).",
     "- Courses: closed loop on the stepwise simulator; the engine's gait decision is applied "
-    "from the next 0.1 s. The oracle walks the mapped gait (Table 5-1, swim in surf and "
-    "water) of the true terrain.", ""]
+    "from the next 0.1 s. Each oracle walks, on the true terrain, the best of Table 5-1's "
+    "gaits by its utility (swim in surf and water). The speed runs use Table 5-1's map; the "
+    "energy and trade-off runs the map of their utility (`pipeline.config.default_gait_map`).",
+    ""]
 
 
 def write_report(out: Path, *, seed: int = 0, quick: bool = False, progress: bool = False,

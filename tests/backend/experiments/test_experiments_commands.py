@@ -17,10 +17,10 @@ def test_experiments_json_has_the_headline_keys(capsys: pytest.CaptureFixture[st
     out = json.loads(capsys.readouterr().out)
     assert out["seed"] == 1 and out["quick"] is True
     gce = out["gait_choice_error"]
-    assert set(gce) == {"thesis_block", "thesis", "ours"}
+    assert set(gce) == {"thesis_block", "thesis_block_walked", "thesis", "ours"}
     assert set(gce["ours"]) == {"1", "2", "3", "5", "10", "20", "30", "50", "80", "100"}
     assert all(0.0 <= v <= 1.0 for per in gce.values() for v in per.values())
-    assert set(out["decision_latency_cycles"]) == {"thesis", "ours"}
+    assert set(out["decision_latency_cycles"]) == {"thesis_block_walked", "thesis", "ours"}
 
 
 def test_experiments_rejects_an_unknown_part(capsys: pytest.CaptureFixture[str]) -> None:

@@ -20,6 +20,20 @@ def test_block_rule_labels_each_block_with_its_majority() -> None:
     assert got.tolist() == [0, 0, 0, 1, 1, 1, 1]
 
 
+def test_block_rule_as_walked_holds_each_block_until_the_next_is_complete() -> None:
+    # same blocks: block [0 0 1] is decided (0) after packet 2 and holds for packets 2-4,
+    # block [1 1 0] (1) from packet 5; the trailing partial block never completes
+    got = decide.decide("thesis_block_walked", _proba([0, 0, 1, 1, 1, 0, 1]), dps=3)
+    assert got.tolist() == [-1, -1, 0, 0, 0, 1, 1]
+    # changes every 3 packets on the block boundaries, every label right: each block's
+    # decision comes after its last packet, so the next block's first two are walked wrong
+    truth = np.array([0, 0, 0, 1, 1, 1, 0, 0, 0])
+    walked = decide.decide("thesis_block_walked", _proba(truth.tolist()), dps=3)
+    assert walked.tolist() == [-1, -1, 0, 0, 0, 1, 1, 1, 0]
+    assert decide.error_rate(truth, walked) == pytest.approx(6 / 9)
+    assert decide.error_rate(truth, decide.decide("thesis_block", _proba(truth.tolist()))) == 0
+
+
 def test_online_rule_waits_for_a_full_window_then_follows_the_majority() -> None:
     got = decide.decide("thesis", _proba([0, 0, 1, 1, 1, 0]), dps=3)
     # undecided (-1) for the first two packets, then majority of the last three

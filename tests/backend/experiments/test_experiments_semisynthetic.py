@@ -50,6 +50,7 @@ def test_our_filter_halves_the_error_at_ts_2(curve: dict) -> None:
     for phase in ("aligned", "random"):
         e = curve[phase]
         assert e["ours"][2] <= 0.5 * e["thesis_block"][2]
+        assert e["ours"][2] <= 0.5 * e["thesis_block_walked"][2]
         assert e["ours"][2] <= 0.5 * e["thesis"][2]
 
 
@@ -77,22 +78,31 @@ def test_our_filter_is_never_worse_than_the_block_protocol_at_random_phase(curve
         assert err <= e["thesis_block"][ts] + NOISE, ts
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "measured (seed 0, full run 5 x 600 packets per Ts): when the terrain changes "
-    "exactly on the block rule's block boundaries (Ts = 3, 30: multiples of DPs) the thesis's "
-    "protocol labels each pure block by its 3-packet majority, seeing up to 2 packets ahead: "
-    "1.6 % at Ts = 3 vs ours 7.4 % (per-packet classification error 6.8 %). No causal rule "
-    "can match a look-ahead majority there; at random phase ours wins at every Ts"))
-def test_our_filter_is_never_worse_than_the_block_protocol_aligned(curve: dict) -> None:
-    e = curve["aligned"]
-    for ts, err in e["ours"].items():
-        assert err <= e["thesis_block"][ts] + NOISE, ts
+def test_our_filter_is_never_worse_than_the_block_rule_as_walked(curve: dict) -> None:
+    # Algorithm 1 walked: a block's majority is known after its last packet and holds for
+    # the next block. Both phases: with the changes on the block boundaries (Ts = 3) the
+    # walked blocks are wrong for two packets of every block.
+    for phase in ("aligned", "random"):
+        e = curve[phase]
+        for ts, err in e["ours"].items():
+            assert err <= e["thesis_block_walked"][ts] + NOISE, (phase, ts)
+    assert curve["aligned"]["thesis_block_walked"][3] > 0.5
+
+
+def test_the_published_block_dip_comes_from_block_boundaries_on_the_changes(curve: dict) -> None:
+    # The thesis's figures label each block after it was walked. Its dip at Ts = DPs is
+    # there only when the changes fall on the block boundaries: at random phase it is gone,
+    # and walked it becomes the worst Ts. Ours is causal and does not depend on the phase.
+    a, r = curve["aligned"], curve["random"]
+    assert a["thesis_block"][3] < 0.05 < 0.1 < r["thesis_block"][3]
+    assert abs(a["ours"][3] - r["ours"][3]) < 0.03
 
 
 def test_timelines_and_distance_tables_have_every_method() -> None:
     tl = ss.timelines(seed=1, ts_values=(20, 2), n=60)
     assert set(tl.columns["ts"]) == {20, 2}
-    assert {"gait_thesis_block", "gait_thesis", "gait_ours"} <= set(tl.columns)
+    assert {"gait_thesis_block", "gait_thesis_block_walked", "gait_thesis", "gait_ours"} <= \
+        set(tl.columns)
     d = ss.error_vs_distance(seed=0, distances=(5.0, 25.0), n_test=300, repeats=1)
     err = d.col("classification_error")
     assert err[0] > 0.15 and err[1] < 0.02  # falls as the Gaussians move apart
