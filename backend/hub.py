@@ -115,10 +115,10 @@ class Hub:
 
     def publish(self, ws_type: str, text: str) -> None:
         """Queue an encoded message for every client; thread-safe, never blocks on clients."""
-        if ws_type == "state":
-            self.last_state = text
         loop = self._loop
         if loop is None or self._closed:
+            if ws_type == "state":
+                self.last_state = text  # no client can be connected yet: nothing to order
             return
         with self._lock:
             self._pending.append((ws_type, text))
@@ -148,6 +148,11 @@ class Hub:
             self._scheduled = False
         clients = tuple(self._clients)
         for ws_type, text in batch:
+            # The state a new client is greeted with is the newest one already handed to
+            # the clients, set here on the event loop: set on publish, a client connecting
+            # between publish and flush got the newer state first and the older after it.
+            if ws_type == "state":
+                self.last_state = text
             for client in clients:
                 client.push(ws_type, text)
 

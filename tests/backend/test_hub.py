@@ -132,6 +132,28 @@ def test_new_client_gets_the_latest_state_first_and_unknown_topics_are_ignored()
     assert len(ws.sent) == 1 and json.loads(ws.sent[0])["type"] == "state"
 
 
+def test_a_client_connecting_between_publish_and_flush_gets_states_in_order() -> None:
+    # The runtime publishes from its own thread; the flush runs later on the event loop. A
+    # client that connects in between must not be greeted with a state newer than the ones
+    # still queued for everybody (it once got 4, 3, 4).
+    async def go() -> FakeWebSocket:
+        hub = Hub()
+        hub.attach(asyncio.get_running_loop())
+        hub.handle(STATE_TOPIC, event(2), 2)
+        await asyncio.sleep(0.01)  # 2 is flushed: the greeting of the next client
+        ws = FakeWebSocket()
+        task = asyncio.create_task(hub.serve(ws))  # runs before the flush scheduled below
+        hub.handle(STATE_TOPIC, event(3), 3)
+        hub.handle(STATE_TOPIC, event(4), 4)
+        await asyncio.sleep(0.02)
+        await ws.close()
+        await task
+        return ws
+
+    ws = asyncio.run(go())
+    assert [json.loads(t)["data"]["t_ns"] for t in ws.sent] == [2, 3, 4]
+
+
 def test_publish_before_attach_or_after_close_is_harmless() -> None:
     hub = Hub()
     hub.handle("/operator/event", event(1), 1)
