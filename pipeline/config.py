@@ -32,21 +32,14 @@ DEFAULT_GAIT_MAP: dict[str, str] = {
 }
 
 
+def best_gait_map(utility: str, tradeoff_weight: float = 0.5) -> dict[str, str]:
+    """Per terrain of Table 5-1's map, the best of its walking gaits by ``utility`` on the
+    calibration table (``pipeline.adapt``), ties to Table 5-1's gait; surf and water swim.
 
-
-def default_gait_map(utility: str = "speed", tradeoff_weight: float = 0.5) -> dict[str, str]:
-    """The gait map a config of this utility starts from.
-
-    speed: Table 5-1 (plus tile, surf, water), the thesis's map. energy / tradeoff: per
-    land terrain the best of Table 5-1's walking gaits by that utility on the calibration
-    table (``pipeline.adapt``), ties to Table 5-1's gait; surf and water still swim.
-    Table 5-1 was drawn up for speed; with it an energy run would switch into gaits its own
-    utility rates worse (C on dry sand uses 12 % more energy per metre than B), and the
-    value of switch only compares the mapped gait with the current one, never with a third.
+    This is what an oracle that knows the terrain walks; for speed it differs from Table 5-1
+    (B is faster than A on concrete, D than C on dry sand).
     """
     _choice("utility", utility, UTILITIES)
-    if utility == "speed":
-        return dict(DEFAULT_GAIT_MAP)
     from pipeline.adapt import utility as gait_utility
 
     walking = list(dict.fromkeys(
@@ -58,9 +51,23 @@ def default_gait_map(utility: str = "speed", tradeoff_weight: float = 0.5) -> di
             continue
         score = {g: gait_utility(CATALOGUE[g], terrain, kind=utility, weight=tradeoff_weight)
                  for g in walking}
-        best = max(walking, key=lambda g: (score[g], g == mapped))
-        out[terrain] = best if score[best] > score[mapped] else mapped
+        out[terrain] = max(walking, key=lambda g: (score[g], g == mapped))
     return out
+
+
+def default_gait_map(utility: str = "speed", tradeoff_weight: float = 0.5) -> dict[str, str]:
+    """The gait map a config of this utility starts from.
+
+    speed: Table 5-1 (plus tile, surf, water), the thesis's map. energy / tradeoff:
+    ``best_gait_map`` of that utility. Table 5-1 was drawn up for speed; with it an energy
+    run would switch into gaits its own utility rates worse (C on dry sand uses 12 % more
+    energy per metre than B), and the value of switch only compares the mapped gait with
+    the current one, never with a third.
+    """
+    _choice("utility", utility, UTILITIES)
+    if utility == "speed":
+        return dict(DEFAULT_GAIT_MAP)
+    return best_gait_map(utility, tradeoff_weight)
 
 
 def _number(name: str, value: object) -> float:

@@ -87,35 +87,22 @@ def _gait_map() -> dict[str, str]:
 class OraclePolicy:
     """The oracle of one utility: on the true terrain, the best gait by that utility.
 
-    Candidates are the gait map's gaits (Table 5-1's A-D and swim); the utility is the one
-    the engine's value of switch uses (``pipeline.adapt.utility``, the simulator
-    calibration), so the oracle is what the adaptive rule could at best do if it knew the
-    terrain. Ties go to the mapped gait; a terrain no candidate can move on keeps the map.
+    Candidates are Table 5-1's gaits A-D (swim in surf and water); the utility is the one the
+    engine's value of switch uses (``pipeline.adapt.utility``, the simulator calibration),
+    so the oracle is what the adaptive rule could at best do if it knew the terrain
+    (``pipeline.config.best_gait_map``; ties go to Table 5-1's gait). A terrain the map does
+    not know keeps the current gait.
     """
 
     def __init__(self, utility: str = "speed") -> None:
-        from pipeline.adapt import GaitSwitcher
-        from pipeline.config import PipelineConfig
+        from pipeline.config import PipelineConfig, best_gait_map
 
-        cfg = PipelineConfig(utility=utility)
         self.utility = utility
-        self._gmap = dict(cfg.gait_map)
-        self._switcher = GaitSwitcher(self._gmap, utility=utility,
-                                      tradeoff_weight=cfg.tradeoff_weight)
-        self._cache: dict[str, str] = {}
+        self._best = best_gait_map(utility, PipelineConfig().tradeoff_weight)
 
     def gait(self, terrain: str, current: str) -> str:
         """The gait the oracle walks on ``terrain`` (``current`` if nothing is known)."""
-        if terrain in self._cache:
-            return self._cache[terrain]
-        mapped = self._gmap.get(terrain)
-        if mapped is None:
-            return current
-        scores = {g: self._switcher.utility_of(g, terrain) for g in self._switcher.candidates}
-        best = max(scores, key=lambda g: (scores[g], g == mapped))
-        out = best if scores[best] > scores[mapped] else mapped
-        self._cache[terrain] = out
-        return out
+        return self._best.get(terrain, current)
 
 
 def train_engine(*, seed: int, quick: bool) -> GaitAdaptation:
