@@ -53,7 +53,7 @@ def serve_console(port: int, recordings: str) -> None:
     """Child: the real console on the paced simulator (pipeline if a model is available),
     started the way ``gaitwise serve`` starts it."""
     from backend.commands.serve import serve
-    from backend.settings import Settings
+    from backend.core.settings import Settings
 
     settings = Settings(host="127.0.0.1", port=port, token=TOKEN, viser=False, rerun=False,
                         record=True, recordings_dir=Path(recordings), state_rate_hz=STATE_HZ)

@@ -49,11 +49,11 @@ def _baseline(packets: list[Any], labels: list[str]) -> Any:
 def main() -> None:
     from backend.sim.courses import get_course
     from backend.sim.simulate import simulate
-    from backend.training import simulated_training_runs, train_bank
+    from backend.models.training import simulated_training_runs, train_bank
     from pipeline.config import PipelineConfig
     from pipeline.engine import GaitAdaptation
     from pipeline.packets import Packetizer
-    from pipeline.training import packetize_runs
+    from pipeline.learning import packetize_runs
 
     t0 = time.perf_counter()
     runs = simulated_training_runs(seed=0)

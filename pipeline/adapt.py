@@ -272,7 +272,7 @@ class GaitSwitcher:
         Parameters
         ----------
         terrain, confidence, strategy, packets_used
-            The terrain estimate (pipeline/identify.py ``Identification``).
+            The terrain estimate (pipeline/identify/window.py ``Identification``).
         current_gait : str
             The gait being walked.
         cycles_since_switch : int

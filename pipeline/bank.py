@@ -26,9 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from pipeline.clustering import CLASSIFIERS, TimeDependentClustering
+from pipeline.clustering.estimator import CLASSIFIERS, TimeDependentClustering
 from pipeline.features import GaitFeatures
-from pipeline.naming import name_clusters
+from pipeline.clustering.naming import name_clusters
 from pipeline.packets import Packet, run_groups
 
 FORMAT = "gaitwise.classifier_bank"
@@ -57,6 +57,12 @@ class GaitModel:
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        # C-contiguous float arrays whatever their origin (a fitted PCA's transposed view, or
+        # lists from JSON), so a saved and reloaded model computes bit for bit the same.
+        for name in ("matrix", "offset", "coef", "intercept", "fit_X"):
+            value = getattr(self, name)
+            if value is not None:
+                setattr(self, name, np.ascontiguousarray(value, dtype=np.float64))
         self._to_terrain = np.zeros((len(self.class_names), len(self.terrains)))
         for c, name in enumerate(self.class_names):
             self._to_terrain[c, self.terrains.index(name)] = 1.0

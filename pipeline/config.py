@@ -102,7 +102,7 @@ class PipelineConfig:
         Data packets per decision for the window strategies (thesis: 3), >= 1.
     strategy : {"max_appearance", "certainty", "consecutive_similarity", "bayes"}
         Terrain decision rule. The first three are the thesis's (it used max_appearance);
-        "bayes" is our forward filter (pipeline/identify.py).
+        "bayes" is our forward filter (pipeline/identify/window.py).
     utility : {"speed", "energy", "tradeoff"}
         Utility in the value of switch: ground speed (m/s), inverse energy per metre (m/J),
         or the weighted geometric trade-off ``speed**w * (1/energy)**(1-w)``.

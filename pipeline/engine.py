@@ -28,7 +28,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pipeline.adapt import GaitSwitcher, UtilityTable
-from pipeline.calibration import GaitCalibration
+from pipeline.identify.trust import GaitCalibration
 from pipeline.config import PipelineConfig
 from pipeline.drops import QUIET_REASONS, DropLog
 from pipeline.events import (
@@ -39,9 +39,9 @@ from pipeline.events import (
 )
 from pipeline.frames import FrameBlock, SensorFrame
 from pipeline.gaits import CATALOGUE
-from pipeline.identify import CalibratedIdentifier
+from pipeline.identify.window import CalibratedIdentifier
 from pipeline.packets import Packet, Packetizer
-from pipeline.training import (
+from pipeline.learning import (
     Run,
     bank_gaits,
     bank_terrains,
@@ -89,7 +89,7 @@ class GaitAdaptation:
         Speed and energy per metre per terrain x fc; default the facts.json calibration.
     calibration : mapping gait -> GaitCalibration, optional
         Per-gait likelihood calibration for the Bayes filter (``train`` measures it);
-        default ``bank.calibration`` if the bank carries one (``backend.training.load_bank``
+        default ``bank.calibration`` if the bank carries one (``backend.models.training.load_bank``
         attaches the calibration saved with the model), else none (posteriors as they are).
     packetizer : Packetizer, optional
         A configured packetizer; default ``Packetizer()`` (reference leg 0, 30 samples).
@@ -409,7 +409,7 @@ class GaitAdaptation:
         """Train a bank (one classifier per gait) from labelled runs and wrap it in an engine.
 
         ``runs``, ``random_state``, ``bank_factory``, ``progress`` and ``fit_options`` are
-        those of ``pipeline.training.fit_bank``; ``config.classifier`` picks "linear" or
+        those of ``pipeline.learning.fit_bank``; ``config.classifier`` picks "linear" or
         "knn", and the bank's calibration (measured on the training packets) goes into the
         engine.
         """
@@ -443,7 +443,7 @@ def _frame_time(frame: object) -> int:
 __all__ = [
     "GaitAdaptation",
     "EngineSnapshot",
-    # Moved to pipeline.calibration, pipeline.training and pipeline.drops; re-exported
+    # Moved to pipeline.identify.trust, pipeline.learning and pipeline.drops; re-exported
     # because callers import them from here (this module held them before).
     "GaitCalibration",
     "packetize_runs",

@@ -1,6 +1,6 @@
 """Events the pipeline emits from ``GaitAdaptation.step``: plain frozen dataclasses.
 
-The backend turns them into the wire models of ``backend/schemas.py`` (one per MCAP channel:
+The backend turns them into the wire models of ``backend/core/schemas.py`` (one per MCAP channel:
 /pipeline/packet, /pipeline/terrain, /pipeline/gait) and records every one.
 """
 

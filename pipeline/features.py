@@ -26,7 +26,7 @@ from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from pipeline.packets import ANGLE_ROW, AZ_ROW, CURRENT_ROW0, N_SENSORS, Packet
-from pipeline.tdcost import _single_thread
+from pipeline.clustering.cost import _single_thread
 
 SCALINGS = ("sensor", "feature")
 

@@ -21,15 +21,15 @@ from fastapi import Depends, Header, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 
-from backend.control import CommandRefused, Refused
-from backend.hub import Hub
-from backend.runtime import Runtime
-from backend.settings import Settings
+from backend.live.control import CommandRefused, Refused
+from backend.api.hub import Hub
+from backend.live.runtime import Runtime
+from backend.core.settings import Settings
 
 
 @dataclass
 class AppContext:
-    """Everything the routers share; built by the lifespan in ``backend/app.py``."""
+    """Everything the routers share; built by the lifespan in ``backend/api/app.py``."""
 
     settings: Settings
     runtime: Runtime

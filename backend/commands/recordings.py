@@ -34,7 +34,7 @@ def _size(n: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from backend.recording.catalogue import list_recordings
-    from backend.settings import load_settings
+    from backend.core.settings import load_settings
 
     folder = load_settings(recordings_dir=args.recordings_dir).recordings_dir
     rows = list_recordings(folder)

@@ -42,7 +42,7 @@ def _progress(enabled: bool) -> Any:
 
 
 def _truth_timeline(rec: Any) -> Any:
-    from backend.whatif import Timeline
+    from backend.replay.whatif import Timeline
 
     rows = rec.messages("/robot/truth")
     t: list[int] = []
@@ -55,11 +55,11 @@ def _truth_timeline(rec: Any) -> Any:
 
 
 def _load_model(args: argparse.Namespace) -> Any:
-    from backend.settings import load_settings
+    from backend.core.settings import load_settings
 
     settings = load_settings(models_dir=args.models_dir)
     try:
-        from backend.training import default_model
+        from backend.models.training import default_model
     except ImportError as exc:
         raise ValueError(f"no trained pipeline model is available ({exc})") from None
     return default_model(settings)
@@ -75,8 +75,8 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
         return model
     from pathlib import Path
 
-    from backend.settings import load_settings
-    from backend.training import load_bank, save_bank, train_simulated
+    from backend.core.settings import load_settings
+    from backend.models.training import load_bank, save_bank, train_simulated
 
     settings = load_settings(models_dir=args.models_dir)
     path = Path(settings.models_dir) / f"default-{classifier}.json"
@@ -92,7 +92,7 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
 
 def run(args: argparse.Namespace) -> int:
     from backend.recording.reader import Recording
-    from backend.whatif import (
+    from backend.replay.whatif import (
         PipelineRun,
         compare,
         config_changes,

@@ -14,7 +14,7 @@ import threading
 import time
 from typing import Any
 
-from backend.settings import Settings, load_settings
+from backend.core.settings import Settings, load_settings
 
 SWITCH_INTERVAL_S = 0.001
 
@@ -86,7 +86,7 @@ def console_url(host: str, port: int, token: str) -> str:
 def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     if settings.source == "replay":
-        from backend.app import resolve_replay_path
+        from backend.api.app import resolve_replay_path
 
         resolve_replay_path(settings)  # a missing file is an error now, not in the lifespan
     token = settings.token or secrets.token_urlsafe(16)
@@ -97,7 +97,7 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
     """Run the console until Ctrl-C / SIGTERM; 0 after a clean stop, 2 if it never started."""
     import uvicorn
 
-    from backend.app import create_app
+    from backend.api.app import create_app
 
     token = settings.token or secrets.token_urlsafe(16)
     settings = settings.model_copy(update={"token": token})

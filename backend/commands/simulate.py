@@ -51,11 +51,11 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
         if adaptive:
             raise ValueError("--adaptive needs the pipeline; drop --no-pipeline")
         return None, None, None
-    from backend.whatif import engine_factory, model_hash
+    from backend.replay.whatif import engine_factory, model_hash
     from pipeline.config import PipelineConfig
 
     try:
-        from backend.training import default_model
+        from backend.models.training import default_model
 
         model = default_model(settings)
     except Exception as exc:
@@ -71,9 +71,9 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from backend.recording.headless import record_run
+    from backend.live.headless import record_run
     from backend.recording.writer import Recorder, recording_path
-    from backend.settings import load_settings
+    from backend.core.settings import load_settings
     from backend.sim.courses import get_course
     from backend.sources.sim import SimSource
     from pipeline.gaits import get_gait

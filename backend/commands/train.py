@@ -74,8 +74,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from backend.settings import load_settings
-    from backend.training import (
+    from backend.core.settings import load_settings
+    from backend.models.training import (
         default_model_path,
         save_bank,
         train_from_recordings,

@@ -69,7 +69,7 @@ def fit_and_score(train: SimPackets, test: SimPackets, names: tuple[str, ...], *
     features_test (n_test, 2), y_test, pred_test and, with ``baselines``, the accuracy of
     each baseline on the same features.
     """
-    from pipeline.clustering import TimeDependentClustering
+    from pipeline.clustering.estimator import TimeDependentClustering
     from pipeline.features import GaitFeatures
 
     k = len(names)
@@ -94,12 +94,12 @@ def fit_and_score(train: SimPackets, test: SimPackets, names: tuple[str, ...], *
 def _baselines(Xtr: NDArray[np.float64], ytr: NDArray[np.int64], gtr: NDArray[np.int64],
                Xte: NDArray[np.float64], yte: NDArray[np.int64], gte: NDArray[np.int64],
                k: int, *, seed: int) -> dict[str, float]:
-    """Test accuracy of each baseline of ``pipeline.baselines`` on the same features.
+    """Test accuracy of each baseline of ``pipeline.clustering.baselines`` on the same features.
 
     The HMM decodes the test walk as a sequence (forward-backward), so it uses time order
     at test time too; the others classify packet by packet like the clustering.
     """
-    from pipeline.baselines import (
+    from pipeline.clustering.baselines import (
         GaussianMixtureBaseline,
         HMMBaseline,
         KMeansBaseline,

@@ -19,7 +19,7 @@ energy``, ``ours energy``, ``oracle energy`` energy per metre, and ``... tradeof
 weighted trade-off. Each adaptive run is compared with the oracle of its own utility.
 
 Both engines share one classifier bank trained on the project's simulated training set
-(``backend.training.simulated_training_runs``, other seeds), labels used only for naming.
+(``backend.models.training.simulated_training_runs``, other seeds), labels used only for naming.
 """
 
 from __future__ import annotations
@@ -106,13 +106,13 @@ class OraclePolicy:
 
 
 def train_engine(*, seed: int, quick: bool) -> GaitAdaptation:
-    """An engine trained on the project's simulated training set (``backend.training``).
+    """An engine trained on the project's simulated training set (``backend.models.training``).
 
     The walks (patchworks of the four thesis terrains per walking gait, a wade into the sea,
     a swim ashore) use seeds offset from the evaluation's, so no training walk is the course
     being scored; true terrains only name the clusters.
     """
-    from backend.training import simulated_training_runs
+    from backend.models.training import simulated_training_runs
 
     runs = simulated_training_runs(seed=seed + TRAIN_SEED_OFFSET,
                                    n_patches=6 if quick else None)

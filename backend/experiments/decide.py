@@ -1,6 +1,6 @@
 """Decision methods compared in every experiment, applied to a sequence of packet posteriors.
 
-The strategies themselves live in ``pipeline.identify``; this module only runs them over a
+The strategies themselves live in ``pipeline.identify.window``; this module only runs them over a
 whole recorded sequence the way each experiment scores them:
 
 - ``thesis_block``: the thesis's protocol for Figs 5-9 .. 5-13 — the packets are cut into
@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.config import PipelineConfig
-from pipeline.identify import identify_sequence, max_appearance
+from pipeline.identify.window import identify_sequence, max_appearance
 
 METHODS: tuple[str, ...] = ("thesis_block", "thesis_block_walked", "thesis", "ours")
 CAUSAL: dict[str, bool] = {"thesis_block": False, "thesis_block_walked": True, "thesis": True,
@@ -45,7 +45,7 @@ def _terrains(k: int) -> list[str]:
 class Calibration:
     """How far the filter trusts a classifier (what ``GaitAdaptation.train`` measures).
 
-    ``temperature`` from ``pipeline.calibration.fit_temperature`` on labelled training packets,
+    ``temperature`` from ``pipeline.identify.trust.fit_temperature`` on labelled training packets,
     ``class_prior`` the mean training posterior per class, shape (k,).
     """
 
@@ -54,8 +54,8 @@ class Calibration:
 
 
 def calibrate(train_proba: NDArray[np.float64], train_truth: NDArray[np.int64]) -> Calibration:
-    """The engine's calibration step (``pipeline.training.calibrate_bank``) for one classifier."""
-    from pipeline.calibration import fit_temperature
+    """The engine's calibration step (``pipeline.learning.calibrate_bank``) for one classifier."""
+    from pipeline.identify.trust import fit_temperature
 
     p = np.asarray(train_proba, dtype=np.float64)
     t = fit_temperature(p, np.asarray(train_truth), floor=PipelineConfig().likelihood_floor)
@@ -118,11 +118,11 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
 
 def cluster_mapping(pred: NDArray[np.int64], truth: NDArray[np.int64], n_clusters: int
                     ) -> NDArray[np.int64]:
-    """Cluster -> true class from training labels (Hungarian, ``pipeline.naming``), shape (n,).
+    """Cluster -> true class from training labels (Hungarian, ``pipeline.clustering.naming``), shape (n,).
 
     A cluster that never occurs in ``pred`` keeps its own index (it cannot be named).
     """
-    from pipeline.naming import name_clusters
+    from pipeline.clustering.naming import name_clusters
 
     named = name_clusters(np.asarray(pred), np.asarray(truth))
     return np.array([int(named.get(k, k)) for k in range(n_clusters)],  # type: ignore[call-overload]

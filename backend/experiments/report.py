@@ -292,7 +292,7 @@ METHOD_MD: list[str] = [
     "block.",
     "- *thesis rule on line*: maximum appearance over the last 3 packets, decided after each "
     "packet (what a robot can run).",
-    "- *ours*: the Bayesian terrain filter (`pipeline.bayes.BayesTerrainFilter`, "
+    "- *ours*: the Bayesian terrain filter (`pipeline.identify.bayes.BayesTerrainFilter`, "
     "`PipelineConfig` defaults) decided after each packet, with the classifier's temperature "
     "and class prior measured on the labelled training walk as `GaitAdaptation.train` does.",
     "- *random phase*: the first change falls at a random packet, so changes do not line up "

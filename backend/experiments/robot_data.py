@@ -65,7 +65,7 @@ def robot_timelines(*, seed: int = 0, quick: bool = False, gait: str = DEFAULT_G
     ``repeats`` longer sequences), decision_latency_cycles (method -> median, Ts = 22),
     classification_error, scatter (Fig 5-15: test features and labels).
     """
-    from pipeline.clustering import TimeDependentClustering
+    from pipeline.clustering.estimator import TimeDependentClustering
     from pipeline.features import GaitFeatures
 
     n_patches = 6 if quick else 10

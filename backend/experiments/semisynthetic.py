@@ -122,7 +122,7 @@ def train_separator(gaussians: TwoGaussians, *, seed: int, n_train: int = 400,
     The walk is time-ordered (the temporal cost needs that); the true labels are used only
     afterwards to name the two clusters (Hungarian matching).
     """
-    from pipeline.clustering import TimeDependentClustering
+    from pipeline.clustering.estimator import TimeDependentClustering
 
     rng = np.random.default_rng(seed)
     labels = transition_labels(n_train, segment)

@@ -75,7 +75,7 @@ def _courses() -> list[Experiment]:
 
 
 def _simulator() -> list[Experiment]:
-    from backend.experiments import simulator as si
+    from backend.experiments import speed_energy as si
 
     return [
         Experiment("fig_3_4_5", "simulator", "Figs 3-4/3-5, Table 3-1 speed and J/m vs fc",

@@ -30,7 +30,7 @@ from backend.recording.errors import (
 )
 from backend.recording.scan import MAGIC, ChannelData, ScanResult, scan
 from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
-from backend.schemas import CHANNELS
+from backend.core.schemas import CHANNELS
 from backend.sources.base import Truth
 from pipeline.frames import FrameBlock
 
@@ -215,7 +215,7 @@ class Recording:
         return self._decoded[topic]
 
     def models(self, topic: str) -> list[Any]:
-        """Messages of ``topic`` validated into their ``backend.schemas`` models (slower)."""
+        """Messages of ``topic`` validated into their ``backend.core.schemas`` models (slower)."""
         model = CHANNELS[topic] if topic in CHANNELS else None
         if model is None:
             raise ValueError(f"unknown topic {topic!r}; gaitwise channels: {sorted(CHANNELS)}")

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from backend.recording.writer import Recorder
-from backend.schemas import (
+from backend.core.schemas import (
     AlternativeMsg,
     ExplanationMsg,
     GaitDecisionMsg,

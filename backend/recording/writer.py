@@ -1,7 +1,7 @@
 """The crash-safe MCAP recorder: every message of a run, at most one second at risk.
 
 ``Recorder`` is a sink: the runtime hands it every sample and event. Messages are JSON with
-jsonschema schemas generated from ``backend.schemas`` (so Foxglove opens the files), grouped in
+jsonschema schemas generated from ``backend.core.schemas`` (so Foxglove opens the files), grouped in
 zstd chunks. Durability comes from two choices:
 
 - the mcap writer never touches the disk itself: it writes into an in-memory buffer that the
@@ -35,7 +35,7 @@ from typing import IO, Any
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
-from backend.schemas import (
+from backend.core.schemas import (
     CHANNELS,
     SCHEMA_VERSION,
     from_event,
@@ -279,7 +279,7 @@ class Recorder:
         Parameters
         ----------
         topic : str
-            One of ``backend.schemas.CHANNELS``.
+            One of ``backend.core.schemas.CHANNELS``.
         model : pydantic model
             An instance of ``CHANNELS[topic]``.
         log_time_ns : int, optional

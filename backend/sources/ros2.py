@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
 from backend.recording.reader import read_file_bytes
 from backend.recording.writer import Recorder
-from backend.schemas import sensors_msg
+from backend.core.schemas import sensors_msg
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
 from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS, wrap_angle
 

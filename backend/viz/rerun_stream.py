@@ -27,7 +27,7 @@ import numpy as np
 import rerun as rr
 from pydantic import BaseModel
 
-from backend.settings import Settings
+from backend.core.settings import Settings
 from backend.viz.blueprint import TIMELINE, build_blueprint
 from backend.viz.hexapod_geometry import TERRAIN_COLORS, UNKNOWN_COLOR
 from backend.viz.rerun_server import RerunServer
@@ -406,7 +406,7 @@ _HANDLERS = {
 
 
 def make_sink(settings: Settings, *, runtime_info: Any) -> RerunStream | None:
-    """Factory used by ``backend/app.py``: serve live and save ``<recording>.rrd``.
+    """Factory used by ``backend/api/app.py``: serve live and save ``<recording>.rrd``.
 
     The .rrd goes beside the run's MCAP (same stem); without a recording it is not saved.
     Returns None when rerun is disabled in the settings.

@@ -29,7 +29,7 @@ from typing import Any
 import viser
 from pydantic import BaseModel
 
-from backend.settings import Settings
+from backend.core.settings import Settings
 from backend.viz import hexapod_geometry as geo
 from backend.viz.viser_world import TRAIL_STEP_M, Trail, Waves, build_scene, default_depth
 
@@ -304,7 +304,7 @@ def _load_course(name: str | None, seed: int = 0) -> Any:
 
 
 def make_sink(settings: Settings, *, runtime_info: Any) -> ViserScene | None:
-    """Factory used by ``backend/app.py``: a started ``ViserScene``, or None if disabled.
+    """Factory used by ``backend/api/app.py``: a started ``ViserScene``, or None if disabled.
 
     The course comes from ``runtime_info.course`` (the simulator's, or the one a recording
     names in its metadata); without one the ground is painted along the path.

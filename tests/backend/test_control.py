@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from backend.control import CommandRefused, Control
-from backend.heave import HeaveTracker
-from backend.schemas import OperatorCommandMsg
+from backend.live.control import CommandRefused, Control
+from pipeline.heave import HeaveTracker
+from backend.core.schemas import OperatorCommandMsg
 from pipeline.gaits import CATALOGUE, Gait
 
 

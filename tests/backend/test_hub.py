@@ -9,9 +9,9 @@ import threading
 import time
 from typing import Any
 
-from backend.hub import Client, Hub, encode
-from backend.schemas import OperatorEventMsg, WsMessage
-from backend.sinks import STATE_TOPIC
+from backend.api.hub import Client, Hub, encode
+from backend.core.schemas import OperatorEventMsg, WsMessage
+from backend.live.sinks import STATE_TOPIC
 
 
 class FakeWebSocket:

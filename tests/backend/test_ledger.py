@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from backend.ledger import RunLedger
+from backend.live.ledger import RunLedger
 from backend.sources.base import Truth
 from pipeline.frames import SensorFrame
 

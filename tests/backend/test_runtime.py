@@ -10,10 +10,10 @@ import pytest
 from runtime_doubles import SAMPLE_GAITS, SAMPLE_RUN, FakeEngine, FakeSource, TruthBank, wave
 from runtime_doubles import wait as wait_for
 
-from backend.control import CommandRefused
-from backend.runtime import Runtime
-from backend.settings import Settings
-from backend.sinks import STATE_TOPIC, ListSink
+from backend.live.control import CommandRefused
+from backend.live.runtime import Runtime
+from backend.core.settings import Settings
+from backend.live.sinks import STATE_TOPIC, ListSink
 
 TOKEN = "t0k"
 

@@ -1,6 +1,6 @@
 """Golden snapshots of every wire schema: a change to the wire is a reviewed diff.
 
-The JSON schema of every pydantic model in backend/schemas.py is compared with
+The JSON schema of every pydantic model in backend/core/schemas.py is compared with
 tests/backend/golden/<Model>.json. After an intended change, regenerate and review the diff:
 
     GAITWISE_UPDATE_GOLDEN=1 .venv/bin/python -m pytest tests/backend/test_schemas_golden.py
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from pydantic import BaseModel
 
-from backend import schemas
+from backend.core import schemas
 from pipeline.events import (
     Alternative,
     DecisionExplanation,

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from backend import training
+from backend.models import training
 from backend.cli import main
-from backend.settings import Settings
+from backend.core.settings import Settings
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, PacketClassified, TerrainEstimate
@@ -212,7 +212,7 @@ def test_default_model_retrains_when_its_training_recipe_changed(
     monkeypatch.setattr(params, "BATTERY_R_OHM", params.BATTERY_R_OHM * 2)
     assert training.training_fingerprint(seed=2) != first.training["fingerprint"]
     mtime = path.stat().st_mtime_ns
-    with caplog.at_level("WARNING", logger="backend.training"):
+    with caplog.at_level("WARNING", logger="backend.models.training"):
         second = training.default_model(settings, progress=False)
     stale = [r.getMessage() for r in caplog.records if "stale" in r.getMessage()]
     assert len(stale) == 1 and "simulator parameters changed" in stale[0]

@@ -8,14 +8,14 @@ from hmmlearn.hmm import GaussianHMM
 from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
-from pipeline.baselines import (
+from pipeline.clustering.baselines import (
     GaussianMixtureBaseline,
     HMMBaseline,
     KMeansBaseline,
     SupervisedLogistic,
     forward_backward,
 )
-from pipeline.naming import matched_accuracy
+from pipeline.clustering.naming import matched_accuracy
 
 
 def runs(n: int, n_classes: int, sep: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

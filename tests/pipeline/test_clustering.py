@@ -11,8 +11,8 @@ from scipy.optimize import check_grad
 from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
 
-from pipeline.baselines import KMeansBaseline
-from pipeline.clustering import (
+from pipeline.clustering.baselines import KMeansBaseline
+from pipeline.clustering.estimator import (
     TimeDependentClustering,
     cost_and_grad,
     flip_polish,
@@ -22,7 +22,7 @@ from pipeline.clustering import (
     pair_mask,
     time_dependent_cost,
 )
-from pipeline.naming import apply_names, matched_accuracy, name_clusters
+from pipeline.clustering.naming import apply_names, matched_accuracy, name_clusters
 
 
 def blobs(n: int, n_classes: int, sep: float, *, run: int = 30, seed: int = 0

@@ -14,14 +14,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.calibration import GaitCalibration
+from pipeline.identify.trust import GaitCalibration
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, PacketClassified, PipelineWarning, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock, SensorFrame
 from pipeline.gaits import LegClock, get_gait, wrap_angle
 from pipeline.packets import AZ_ROW, Packet
-from pipeline.training import packet_terrain, packetize_runs
+from pipeline.learning import packet_terrain, packetize_runs
 
 AMPLITUDE = {"grass": 0.5, "wet_sand": 3.0}
 

@@ -7,15 +7,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.bayes import (
+from pipeline.identify.bayes import (
     BayesTerrainFilter,
     bayes_step,
     confusion_likelihood,
     posterior_likelihood,
     transition_matrix,
 )
-from pipeline.calibration import calibrate, fit_temperature
-from pipeline.identify import (
+from pipeline.identify.trust import calibrate, fit_temperature
+from pipeline.identify.window import (
     WindowIdentifier,
     certainty,
     consecutive_similarity,
@@ -314,13 +314,13 @@ def test_bayes_drops_a_refuted_decision_for_the_best_guess() -> None:
 
 def test_names_that_moved_out_still_import_from_their_old_modules() -> None:
     """The Bayes filter, calibration and training helpers moved to their own modules; the
-    names callers imported from pipeline.identify / pipeline.engine are the same objects."""
-    import pipeline.bayes as bayes
-    import pipeline.calibration as calibration
+    names callers imported from pipeline.identify.window / pipeline.engine are the same objects."""
+    import pipeline.identify.bayes as bayes
+    import pipeline.identify.trust as calibration
     import pipeline.drops as drops
     import pipeline.engine as engine
-    import pipeline.identify as identify
-    import pipeline.training as training
+    import pipeline.identify.window as identify
+    import pipeline.learning as training
 
     homes = {
         identify: {"BayesTerrainFilter": bayes, "bayes_step": bayes, "transition_matrix": bayes,

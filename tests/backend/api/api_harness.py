@@ -12,7 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # runtime_doubles
 
 from runtime_doubles import FakeEngine, FakeSource  # noqa: E402
 
-from backend.settings import Settings  # noqa: E402
+from backend.core.settings import Settings  # noqa: E402
 
 TOKEN = "op-token"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

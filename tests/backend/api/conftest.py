@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from api_harness import Clock, Harness, make_settings  # noqa: E402
 from runtime_doubles import FakeEngine, FakeSource  # noqa: E402
 
-from backend.app import create_app  # noqa: E402
+from backend.api.app import create_app  # noqa: E402
 
 
 @pytest.fixture

@@ -17,8 +17,8 @@ from api_harness import AUTH, TOKEN, make_settings
 from runtime_doubles import FakeEngine, FakeSource, wait
 from websockets.sync.client import ClientConnection, connect
 
-from backend.app import create_app
-from backend.schemas import StateMsg, WsMessage
+from backend.api.app import create_app
+from backend.core.schemas import StateMsg, WsMessage
 
 
 class LiveServer:

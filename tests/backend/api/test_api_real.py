@@ -11,7 +11,7 @@ from api_harness import AUTH, make_settings
 from fastapi.testclient import TestClient
 from runtime_doubles import wait
 
-from backend.app import create_app
+from backend.api.app import create_app
 
 
 @pytest.mark.slow

@@ -11,11 +11,11 @@ from api_harness import make_settings
 from fastapi.testclient import TestClient
 from runtime_doubles import TruthBank, wait
 
-from backend.app import create_app
+from backend.api.app import create_app
 from backend.recording.reader import Recording
 from backend.sources.base import Sample
 from backend.sources.sim import SimSource
-from backend.whatif import PipelineRun, compare, engine_factory, recorded_config, replay_pipeline
+from backend.replay.whatif import PipelineRun, compare, engine_factory, recorded_config, replay_pipeline
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision

@@ -12,7 +12,7 @@ from typing import Any
 from api_harness import AUTH, Harness
 from runtime_doubles import wait
 
-from backend.api.training import TrainingJob
+from backend.api.routes.training import TrainingJob
 from pipeline.gaits import CATALOGUE
 
 
@@ -138,7 +138,7 @@ def test_serving_a_replay_from_the_settings(h: Harness, tmp_path: Path) -> None:
     from fastapi.testclient import TestClient
     from runtime_doubles import FakeEngine
 
-    from backend.app import create_app
+    from backend.api.app import create_app
 
     name, _ = record_a_run(h, frames=100)
     settings = h.settings.model_copy(update={"source": "replay", "recording": Path(name)})

@@ -15,7 +15,7 @@ import pytest
 
 from backend.recording import Recorder, Recording, recover
 from backend.recording.synthetic import synthetic_samples, write_run
-from backend.schemas import PowerMsg
+from backend.core.schemas import PowerMsg
 
 ROOT = Path(__file__).resolve().parents[3]
 

@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 from backend.recording import Recorder, Recording, recording_path
 from backend.recording.catalogue import describe
 from backend.recording.synthetic import synthetic_samples, write_run
-from backend.schemas import CHANNELS, PowerMsg, SensorsMsg, json_schema
+from backend.core.schemas import CHANNELS, PowerMsg, SensorsMsg, json_schema
 from pipeline.frames import SensorFrame
 
 
@@ -122,7 +122,7 @@ def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
     """The loop thread and the API thread (operator commands) write at the same time."""
     import threading
 
-    from backend.schemas import OperatorCommandMsg
+    from backend.core.schemas import OperatorCommandMsg
 
     path = tmp_path / "threads.mcap"
     samples = synthetic_samples(400)

@@ -13,7 +13,7 @@ import pytest
 
 from backend.cli import main
 from backend.recording.reader import SensorTrack
-from backend.whatif import PipelineRun, Timeline, compare, with_overrides
+from backend.replay.whatif import PipelineRun, Timeline, compare, with_overrides
 from pipeline.config import PipelineConfig
 from pipeline.frames import FrameBlock
 
@@ -106,14 +106,14 @@ class TruthBank:
 
 @pytest.fixture
 def fake_training(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
-    """``backend.training.default_model`` returning a TruthBank for the simulated course."""
+    """``backend.models.training.default_model`` returning a TruthBank for the simulated course."""
     from backend.sim.simulate import simulate
 
     run = simulate("thesis-trials", "B", seed=0, duration_s=140)
     holder: dict[str, Any] = {"t": run.truth.t_ns, "terrain": [str(x) for x in run.truth.terrain]}
-    mod = types.ModuleType("backend.training")
+    mod = types.ModuleType("backend.models.training")
     mod.default_model = lambda settings: TruthBank(holder["t"], holder["terrain"])  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "backend.training", mod)
+    monkeypatch.setitem(sys.modules, "backend.models.training", mod)
     return holder
 
 

@@ -14,7 +14,7 @@ from runtime_doubles import SAMPLE_GAITS, SAMPLE_RUN, TruthBank
 
 from backend.recording import MissingChannelError, NotMcapError, Recorder, UnfinishedRecordingError
 from backend.recording.synthetic import synthetic_samples, write_run
-from backend.schemas import PowerMsg
+from backend.core.schemas import PowerMsg
 from backend.sources.base import SensorSource
 from backend.sources.replay import PipelineRewinder, ReplaySource
 from pipeline.gaits import get_gait

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from backend.schemas import OperatorEventMsg
-from backend.settings import Settings
+from backend.core.schemas import OperatorEventMsg
+from backend.core.settings import Settings
 from backend.viz.rerun_server import RerunServer, RerunServerError, _url_host, rerun_binary
 from backend.viz.rerun_stream import RerunStream
 

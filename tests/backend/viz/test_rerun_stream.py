@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from backend.schemas import (
+from backend.core.schemas import (
     AlternativeMsg,
     ExplanationMsg,
     GaitDecisionMsg,
@@ -23,8 +23,8 @@ from backend.schemas import (
     TerrainMsg,
     TruthMsg,
 )
-from backend.settings import Settings
-from backend.sinks import RuntimeInfo, Sink
+from backend.core.settings import Settings
+from backend.live.sinks import RuntimeInfo, Sink
 from backend.viz.rerun_stream import RerunStream, make_sink
 
 FRAME_NS = 20_000_000

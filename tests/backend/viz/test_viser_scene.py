@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import viser
 
-from backend.schemas import SensorsMsg, StateMsg, TerrainMsg, TruthMsg
-from backend.settings import Settings
+from backend.core.schemas import SensorsMsg, StateMsg, TerrainMsg, TruthMsg
+from backend.core.settings import Settings
 from backend.sim.courses import get_course
-from backend.sinks import RuntimeInfo, Sink
+from backend.live.sinks import RuntimeInfo, Sink
 from backend.viz import hexapod_geometry as geo
 from backend.viz.viser_scene import (
     TRAIL_STEP_M,

@@ -1,7 +1,7 @@
 """The runtime's reader side: a thread that pulls samples from a source into a bounded queue.
 
 A paced source sleeps in its ``__next__`` and a stalled one blocks there, so the pulling is
-done on a thread of its own and the runtime loop (``backend/runtime.py``) always wakes in
+done on a thread of its own and the runtime loop (``backend/live/runtime.py``) always wakes in
 time to publish state and to notice a stall. Two counters say which samples are stale:
 
 - the *generation*, bumped when the source is switched (or the runtime stops): a reader of an

@@ -1,7 +1,7 @@
 """What every terrain identifier returns: an ``Identification``, and ``as_vector``.
 
-Shared by the thesis's window rules (``pipeline.identify``) and the Bayes filter
-(``pipeline.bayes``): the filter needs them without importing ``pipeline.identify``, which
+Shared by the thesis's window rules (``pipeline.identify.window``) and the Bayes filter
+(``pipeline.identify.bayes``): the filter needs them without importing ``pipeline.identify.window``, which
 builds either identifier and so imports the filter.
 """
 

@@ -303,7 +303,7 @@ def config_changes(a: Any, b: Any) -> dict[str, tuple[Any, Any]]:
 def engine_factory(model: Any) -> Callable[[Any, str], Any]:
     """``(config, initial_gait) -> GaitAdaptation`` for a trained model.
 
-    ``model`` is what ``backend.training.default_model`` returns: a classifier bank, or an
+    ``model`` is what ``backend.models.training.default_model`` returns: a classifier bank, or an
     engine (then its bank and per-gait calibration are reused).
     """
     from pipeline.engine import GaitAdaptation

@@ -1,6 +1,6 @@
 """Sinks: where the runtime sends everything it sees (recorder, WebSocket hub, viser, rerun).
 
-The runtime (``backend/runtime.py``) owns the one loop. For every step it calls each sink's
+The runtime (``backend/live/runtime.py``) owns the one loop. For every step it calls each sink's
 ``handle(topic, msg, t_ns)`` once per message, always from one thread at a time (the runtime
 serialises sink calls with a lock, so a sink needs no locking of its own), in this order per
 frame::
@@ -26,7 +26,7 @@ logged, reported once as an ``/operator/event`` (kind ``sink_failed``) and dropp
 goes on. ``close()`` is called once when the runtime stops or drops the sink; it must not raise
 for a sink that never received a message.
 
-Building the sinks: ``backend/app.py`` builds them in its lifespan. The viz sinks are found by
+Building the sinks: ``backend/api/app.py`` builds them in its lifespan. The viz sinks are found by
 convention, each module exposing a factory ``make_sink(settings, *, runtime_info) -> Sink``
 where ``runtime_info`` is a ``RuntimeInfo`` (course, seed, leg type, recording path); a
 factory may return None when it is disabled. A sink may have an optional ``url`` attribute
@@ -42,7 +42,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from pydantic import BaseModel
 
-from backend.schemas import CHANNELS
+from backend.core.schemas import CHANNELS
 
 log = logging.getLogger(__name__)
 

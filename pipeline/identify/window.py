@@ -2,7 +2,7 @@
 
 The thesis (sec. 5.1.4) decides over a list of the last DPs packet labels with one of three
 strategies; it used *maximum appearance*: ``WindowIdentifier`` here. Ours is
-``BayesTerrainFilter`` (``pipeline.bayes``): a forward recursion over terrains with a
+``BayesTerrainFilter`` (``pipeline.identify.bayes``): a forward recursion over terrains with a
 persistence prior, which decides as soon as the evidence suffices instead of waiting for a
 fixed window (it needs one clear packet after a change, where a 3-packet majority needs two).
 
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pipeline.bayes import (
+from pipeline.identify.bayes import (
     DEFAULT_PERSISTENCE_GRID,
     BayesTerrainFilter,
     bayes_step,
@@ -32,9 +32,9 @@ from pipeline.bayes import (
     posterior_likelihood,
     transition_matrix,
 )
-from pipeline.calibration import GaitCalibration, calibrate, fit_temperature, likelihood_tables
+from pipeline.identify.trust import GaitCalibration, calibrate, fit_temperature, likelihood_tables
 from pipeline.config import PipelineConfig
-from pipeline.identification import Identification, as_vector
+from pipeline.identify.result import Identification, as_vector
 
 WINDOW_STRATEGIES: tuple[str, ...] = ("max_appearance", "certainty", "consecutive_similarity")
 
@@ -359,7 +359,7 @@ __all__ = [
     "max_appearance",
     "certainty",
     "consecutive_similarity",
-    # Moved to pipeline.bayes and pipeline.calibration; re-exported because callers import
+    # Moved to pipeline.identify.bayes and pipeline.identify.trust; re-exported because callers import
     # them from here (this module held the Bayes filter and its calibration before).
     "bayes_step",
     "confusion_likelihood",

@@ -8,8 +8,8 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
-from backend.api.recordings import resolve_recording
-from backend.control import Refused
+from backend.api.routes.recordings import resolve_recording
+from backend.live.control import Refused
 
 router = APIRouter(prefix="/replay", tags=["replay"], responses=REFUSALS)
 

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from backend.schemas import LeaseInfo, OperatorCommandMsg
+from backend.core.schemas import LeaseInfo, OperatorCommandMsg
 from pipeline.config import DEFAULT_GAIT_MAP
 from pipeline.gaits import CATALOGUE, Gait
 

@@ -24,9 +24,9 @@ Locks, always taken in this order: Control's lock (commands, state publishing) -
 ``_engine_lock`` (stepping, seek, source switch) -> the fan-out's lock (sink calls). The loop
 releases the engine lock before it calls Control or publishes state.
 
-The reader thread and its staleness rules (source switch, seek) are ``backend/feed.py``; the
-sink side (fan-out, sink timing, loop latency) is ``backend/fanout.py``; the per-frame
-sensors/truth/power messages and the energy and distance integrals are ``backend/ledger.py``.
+The reader thread and its staleness rules (source switch, seek) are ``backend/live/feed.py``; the
+sink side (fan-out, sink timing, loop latency) is ``backend/live/fanout.py``; the per-frame
+sensors/truth/power messages and the energy and distance integrals are ``backend/live/ledger.py``.
 """
 
 from __future__ import annotations
@@ -42,21 +42,21 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from backend.control import Control
-from backend.fanout import LoopStats, SinkFanout
-from backend.feed import END, SampleFeed
-from backend.heave import HeaveTracker
-from backend.ledger import RunLedger
-from backend.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
-from backend.settings import Settings
-from backend.sinks import STATE_TOPIC, RecorderSink, Sink
+from backend.live.control import Control
+from backend.live.fanout import LoopStats, SinkFanout
+from backend.live.feed import END, SampleFeed
+from pipeline.heave import HeaveTracker
+from backend.live.ledger import RunLedger
+from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
+from backend.core.settings import Settings
+from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.sources.replay import PipelineRewinder
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.gaits import CATALOGUE, Gait
 
 log = logging.getLogger(__name__)
 
-# LoopStats lives in backend.fanout; re-exported because callers imported it from here.
+# LoopStats lives in backend.live.fanout; re-exported because callers imported it from here.
 __all__ = ["LoopStats", "Runtime"]
 
 

@@ -2,7 +2,7 @@
 
 Samples come in time order from a robot on piecewise-constant terrain, so the class
 posteriors should change rarely between consecutive samples while staying widely spread over
-the whole set. The classifier's parameters minimise the cost of ``pipeline.tdcost``
+the whole set. The classifier's parameters minimise the cost of ``pipeline.clustering.cost``
 
     sum_c  [ sum_t (p(c|x_{t+1}) - p(c|x_t))^2 ]  /  var_t(p(c|x_t))^2
 
@@ -46,8 +46,8 @@ from sklearn.cluster import KMeans
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from pipeline.naming import name_clusters
-from pipeline.tdcost import (
+from pipeline.clustering.naming import name_clusters
+from pipeline.clustering.cost import (
     _single_thread,
     _softmax,
     cost_and_grad,

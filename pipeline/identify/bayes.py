@@ -2,9 +2,9 @@
 
 A forward recursion with a persistence prior (a Bayesian mixture over several persistence
 hypotheses by default) that decides as soon as the evidence suffices instead of waiting for
-a fixed window of DPs packets like the thesis's rules (``pipeline.identify``): it needs one
+a fixed window of DPs packets like the thesis's rules (``pipeline.identify.window``): it needs one
 clear packet after a change, where a 3-packet majority needs two. The likelihood of a packet
-comes from its classifier's calibrated posteriors (``pipeline.calibration``) or from that
+comes from its classifier's calibrated posteriors (``pipeline.identify.trust``) or from that
 classifier's confusion matrix. Same interface as ``WindowIdentifier``: ``update``, ``skip``,
 ``reset``, ``get_state`` / ``set_state``.
 """
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pipeline.calibration import calibrate
-from pipeline.identification import Identification, as_vector
+from pipeline.identify.trust import calibrate
+from pipeline.identify.result import Identification, as_vector
 
 
 def transition_matrix(k: int, persistence: float) -> NDArray[np.float64]:

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Query
 
 from backend.api.deps import RuntimeDep
-from backend.schemas import StateMsg
+from backend.core.schemas import StateMsg
 
 router = APIRouter(tags=["state"])
 

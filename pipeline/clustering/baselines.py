@@ -23,8 +23,8 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_array, check_is_fitted
 
-from pipeline.clustering import _first_appearance_order
-from pipeline.tdcost import _single_thread, pair_mask
+from pipeline.clustering.estimator import _first_appearance_order
+from pipeline.clustering.cost import _single_thread, pair_mask
 
 
 def _check_fit_X(X: ArrayLike, n_classes: int, name: str) -> NDArray[np.float64]:

@@ -3,7 +3,7 @@
 ``SinkFanout`` serialises sink calls with one lock (so a sink needs no locking of its own),
 times each sink, keeps the recent operator commands and events for a reconnecting console,
 and drops a sink that raises (telling its owner through ``on_drop``). ``LoopStats`` records
-how late frames are handled. Both are used by ``backend/runtime.py``; see ``backend/sinks.py``
+how late frames are handled. Both are used by ``backend/live/runtime.py``; see ``backend/live/sinks.py``
 for the sink contract.
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from backend.sinks import Sink
+from backend.live.sinks import Sink
 from pipeline.frames import FRAME_PERIOD_NS
 
 log = logging.getLogger(__name__)

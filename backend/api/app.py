@@ -1,7 +1,7 @@
 """The FastAPI app: ``create_app(settings)``; its lifespan runs the whole console.
 
 Startup (lifespan): the source (simulator on ``settings.course``, or a replay), the pipeline
-engine (``backend.training.default_model``), the WebSocket hub, the viser and rerun sinks
+engine (``backend.models.training.default_model``), the WebSocket hub, the viser and rerun sinks
 (``backend.viz.*.make_sink``; one that fails to start is reported and left out), the recorder
 (``settings.record``), then the runtime threads. Shutdown stops the loop, exits the source and
 closes every sink, which finishes the recording.
@@ -26,17 +26,17 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-from backend.api import catalogue, control, health, recordings, replay, state, training, ws
+from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
 from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_response
-from backend.hub import Hub
-from backend.runtime import Runtime
-from backend.settings import Settings
-from backend.sinks import RuntimeInfo, Sink
+from backend.api.hub import Hub
+from backend.live.runtime import Runtime
+from backend.core.settings import Settings
+from backend.live.sinks import RuntimeInfo, Sink
 from pipeline.gaits import get_gait
 
 log = logging.getLogger(__name__)
 
-CONSOLE_DIR = Path(__file__).resolve().parents[1] / "console"
+CONSOLE_DIR = Path(__file__).resolve().parents[2] / "console"
 API_PREFIX = "/api/v1"
 INITIAL_GAIT = "A"
 VIZ_SINKS: dict[str, str] = {"viser": "backend.viz.viser_scene",
@@ -87,8 +87,8 @@ def engine_for(model: Any) -> Any:
 
 
 def default_engine(settings: Settings) -> Any:
-    """The trained pipeline (``backend.training.default_model``) as a stepping engine."""
-    from backend.training import default_model
+    """The trained pipeline (``backend.models.training.default_model``) as a stepping engine."""
+    from backend.models.training import default_model
 
     return engine_for(default_model(settings))
 

@@ -2,8 +2,8 @@
 
 ``calibrate`` / ``fit_temperature`` make a classifier's posteriors say how often it is right;
 ``GaitCalibration`` is what the engine keeps per gait (temperature, class prior, confusion
-matrix; measured on labelled packets by ``pipeline.training.calibrate_bank``), and
-``likelihood_tables`` turns it into the arrays the Bayes filter (``pipeline.bayes``) takes
+matrix; measured on labelled packets by ``pipeline.learning.calibrate_bank``), and
+``likelihood_tables`` turns it into the arrays the Bayes filter (``pipeline.identify.bayes``) takes
 per packet.
 """
 

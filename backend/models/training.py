@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from backend.settings import Settings
+from backend.core.settings import Settings
 from pipeline.bank import ClassifierBank
-from pipeline.calibration import GaitCalibration
+from pipeline.identify.trust import GaitCalibration
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.frames import FrameBlock

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from backend.experiments import simulator as si
+from backend.experiments import speed_energy as si
 from backend.experiments.thesis_values import THESIS
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, WebSocket
 
-from backend.hub import ALL_TYPES
+from backend.api.hub import ALL_TYPES
 
 router = APIRouter(tags=["ws"])
 

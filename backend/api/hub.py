@@ -31,8 +31,8 @@ from typing import Any
 from pydantic import BaseModel
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from backend.schemas import TOPIC_TO_WS
-from backend.sinks import STATE_TOPIC
+from backend.core.schemas import TOPIC_TO_WS
+from backend.live.sinks import STATE_TOPIC
 
 log = logging.getLogger(__name__)
 

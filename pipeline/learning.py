@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.calibration import GaitCalibration, calibrate, fit_temperature
+from pipeline.identify.trust import GaitCalibration, calibrate, fit_temperature
 from pipeline.frames import FrameBlock
 from pipeline.packets import Packet, Packetizer
 

@@ -1,7 +1,7 @@
 """The per-frame messages of a run (sensors, truth, power) and its energy and distance.
 
-One place for what the console runtime (``backend/runtime.py``) and a headless run
-(``backend/recording/headless.py``) write for every frame, so a live recording and a
+One place for what the console runtime (``backend/live/runtime.py``) and a headless run
+(``backend/live/headless.py``) write for every frame, so a live recording and a
 ``gaitwise simulate`` recording carry the same /power bookkeeping.
 """
 
@@ -11,7 +11,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from backend.schemas import PowerMsg, sensors_msg, truth_msg
+from backend.core.schemas import PowerMsg, sensors_msg, truth_msg
 
 # A longer gap between frames (a pause, a stall, a seek) adds no more than this much time to
 # the energy and distance integrals: the robot was not walking through it.

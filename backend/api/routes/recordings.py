@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
-from backend.control import Refused
+from backend.live.control import Refused
 
 router = APIRouter(prefix="/recordings", tags=["recordings"])
 
@@ -117,12 +117,12 @@ def recording_metadata(ctx: Any) -> dict[str, Any]:
     """The metadata of a recording the runtime makes (at serve startup or over REST).
 
     ``config`` is the Settings dump plus ``config["pipeline"]``, the engine's
-    ``PipelineConfig.to_dict()`` (None without a pipeline): what ``backend.whatif.
+    ``PipelineConfig.to_dict()`` (None without a pipeline): what ``backend.replay.whatif.
     recorded_config`` reads back, so ``gaitwise replay`` re-runs the recording with the
     configuration it was made with. ``model_hash`` is the running engine's model (it changes
     when a freshly trained model replaces the engine).
     """
-    from backend.whatif import model_hash
+    from backend.replay.whatif import model_hash
 
     s = ctx.settings
     engine = ctx.runtime.engine

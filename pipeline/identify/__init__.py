@@ -1,0 +1,1 @@
+"""On-line terrain identification: window rules, the Bayes filter, posterior trust."""
