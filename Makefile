@@ -32,6 +32,7 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check pipeline backend tests bench
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 report: $(STAMP)
 	$(BIN)/gaitwise report

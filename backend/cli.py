@@ -2,7 +2,7 @@
 
 Each subcommand lives in ``backend/commands/<name>.py`` and exposes
 ``register(subparsers) -> None``, which adds its parser and sets ``func(args) -> int``.
-Bad input (ValueError, SourceError, an OSError such as a missing file) prints
+Bad input (ValueError, ``GaitwiseError``, an OSError such as a missing file) prints
 ``gaitwise: error: ...`` and exits 2, never a traceback.
 """
 
@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+
+from backend.core.errors import GaitwiseError
 
 # Order is the order --help lists them in.
 COMMANDS: tuple[str, ...] = (
@@ -44,13 +46,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    from backend.sources.base import SourceError
-
     try:
         return int(args.func(args) or 0)
     # OSError, not just FileNotFoundError & co.: an output path under a file
     # (NotADirectoryError), a full or read-only disk are bad input too, never a traceback.
-    except (ValueError, SourceError, OSError) as exc:
+    except (ValueError, GaitwiseError, OSError) as exc:
         print(f"gaitwise: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -47,13 +47,14 @@ def _baseline(packets: list[Any], labels: list[str]) -> Any:
 
 
 def main() -> None:
+    from backend.models.training import train_bank
+    from backend.models.training_sets import simulated_training_runs
     from backend.sim.courses import get_course
     from backend.sim.simulate import simulate
-    from backend.models.training import simulated_training_runs, train_bank
     from pipeline.config import PipelineConfig
     from pipeline.engine import GaitAdaptation
-    from pipeline.packets import Packetizer
     from pipeline.learning import packetize_runs
+    from pipeline.packets import Packetizer
 
     t0 = time.perf_counter()
     runs = simulated_training_runs(seed=0)

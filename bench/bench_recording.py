@@ -9,7 +9,7 @@
 3. Replay through the whole pipeline as fast as possible (read the file, sensors to columns,
    ``replay_pipeline``) on a simulated beach run, in x real time (target >= 300) of process
    CPU time (stable on a shared machine; wall clock shown too); baseline the same read with
-   the frame-by-frame ``step`` path. Needs ``backend.models.training.default_model``.
+   the frame-by-frame ``step`` path. Needs ``backend.models.store.default_model``.
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from backend.core.schemas import PacketMsg, PowerMsg, TerrainMsg, sensors_msg, truth_msg
 from backend.recording.reader import Recording
 from backend.recording.synthetic import decision, synthetic_samples
 from backend.recording.writer import Recorder
-from backend.core.schemas import PacketMsg, PowerMsg, TerrainMsg, sensors_msg, truth_msg
 
 SECONDS = 600
 CYCLE_FRAMES = 29  # ~1.7 Hz leg cycles at 50 Hz
@@ -116,12 +116,13 @@ def bench_reading(tmp: Path) -> list[tuple[str, float, str, float | None]]:
 def bench_replay(tmp: Path) -> list[tuple[str, float, str, float | None]]:
     try:
         from backend.core.settings import load_settings
-        from backend.models.training import default_model
+        from backend.models.store import default_model
     except ImportError as exc:
         return [(f"replay through pipeline: skipped ({exc})", float("nan"), "", None)]
     from backend.live.headless import record_run
+    from backend.models.engines import engine_factory
+    from backend.replay.whatif import replay_pipeline
     from backend.sources.sim import SimSource
-    from backend.replay.whatif import engine_factory, replay_pipeline
     from pipeline.config import PipelineConfig
 
     make = engine_factory(default_model(load_settings()))

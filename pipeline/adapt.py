@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.events import Alternative, DecisionExplanation
-from pipeline.gaits import CATALOGUE, Gait
+from pipeline.gaits import CATALOGUE, SPEED_FC_HZ, Gait
 
 # facts.json "calibration_ground_speed_mps" / "calibration_energy_per_metre_j" (thesis
 # Figs 3-4, 3-5, Tables 3-1 and 5-2).
-CALIBRATION_FC_HZ: tuple[float, ...] = (1.146, 1.187, 1.332, 1.703, 2.05)
+CALIBRATION_FC_HZ: tuple[float, ...] = SPEED_FC_HZ  # the tables' columns
 CALIBRATION_SPEED_MPS: dict[str, tuple[float, ...]] = {
     "concrete": (0.48, 0.52, 0.64, 0.90, 0.78),
     "grass": (0.44, 0.48, 0.60, 0.816, 0.717),

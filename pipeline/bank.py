@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from pipeline.clustering.estimator import CLASSIFIERS, TimeDependentClustering
-from pipeline.features import GaitFeatures
 from pipeline.clustering.naming import name_clusters
+from pipeline.features import GaitFeatures
 from pipeline.packets import Packet, run_groups
 
 FORMAT = "gaitwise.classifier_bank"

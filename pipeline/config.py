@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from pipeline.adapt import utility as gait_utility
 from pipeline.gaits import CATALOGUE
 
 CLASSIFIERS: tuple[str, ...] = ("linear", "knn")
@@ -40,7 +41,6 @@ def best_gait_map(utility: str, tradeoff_weight: float = 0.5) -> dict[str, str]:
     (B is faster than A on concrete, D than C on dry sand).
     """
     _choice("utility", utility, UTILITIES)
-    from pipeline.adapt import utility as gait_utility
 
     walking = list(dict.fromkeys(
         g for g in DEFAULT_GAIT_MAP.values() if CATALOGUE[g].mode == "walk"))

@@ -28,9 +28,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from pipeline.adapt import GaitSwitcher, UtilityTable
-from pipeline.identify.trust import GaitCalibration
 from pipeline.config import PipelineConfig
-from pipeline.drops import QUIET_REASONS, DropLog
+from pipeline.drops import DropLog
 from pipeline.events import (
     GaitDecision,
     PacketClassified,
@@ -39,17 +38,15 @@ from pipeline.events import (
 )
 from pipeline.frames import FrameBlock, SensorFrame
 from pipeline.gaits import CATALOGUE
-from pipeline.identify.window import CalibratedIdentifier
-from pipeline.packets import Packet, Packetizer
+from pipeline.identify.trust import GaitTrust
+from pipeline.identify.window import TrustedIdentifier
 from pipeline.learning import (
     Run,
     bank_gaits,
     bank_terrains,
-    calibrate_bank,
     fit_bank,
-    packet_terrain,
-    packetize_runs,
 )
+from pipeline.packets import Packet, Packetizer
 
 
 class Bank(Protocol):
@@ -68,7 +65,7 @@ class EngineSnapshot:
 # Set at construction and never changed by stepping: not part of a snapshot. (The identifier
 # is, through its own get_state / set_state.)
 _FIXED_ATTRS = frozenset({
-    "bank", "config", "_switcher", "_packetizer_template", "calibration", "terrains",
+    "bank", "config", "_switcher", "_packetizer_template", "trust", "terrains",
     "_bank_gaits", "initial_gait", "_ident",
 })
 
@@ -87,10 +84,10 @@ class GaitAdaptation:
         runtime says).
     utility_table : UtilityTable, optional
         Speed and energy per metre per terrain x fc; default the facts.json calibration.
-    calibration : mapping gait -> GaitCalibration, optional
-        Per-gait likelihood calibration for the Bayes filter (``train`` measures it);
-        default ``bank.calibration`` if the bank carries one (``backend.models.training.load_bank``
-        attaches the calibration saved with the model), else none (posteriors as they are).
+    trust : mapping gait -> GaitTrust, optional
+        Per-gait likelihood trust for the Bayes filter (``train`` measures it);
+        default ``bank.trust`` if the bank carries one (``backend.models.training.load_bank``
+        attaches the trust saved with the model), else none (posteriors as they are).
     packetizer : Packetizer, optional
         A configured packetizer; default ``Packetizer()`` (reference leg 0, 30 samples).
     """
@@ -102,7 +99,7 @@ class GaitAdaptation:
         *,
         initial_gait: str = "A",
         utility_table: UtilityTable | None = None,
-        calibration: Mapping[str, GaitCalibration] | None = None,
+        trust: Mapping[str, GaitTrust] | None = None,
         packetizer: Packetizer | None = None,
     ) -> None:
         if initial_gait not in CATALOGUE:
@@ -114,9 +111,9 @@ class GaitAdaptation:
         self.terrains = bank_terrains(bank)
         self._bank_gaits = bank_gaits(bank)
         self.initial_gait = initial_gait
-        if calibration is None:
-            calibration = getattr(bank, "calibration", None)
-        self.calibration: dict[str, GaitCalibration] = dict(calibration or {})
+        if trust is None:
+            trust = getattr(bank, "trust", None)
+        self.trust: dict[str, GaitTrust] = dict(trust or {})
         c = self.config
         self._switcher = GaitSwitcher(
             c.gait_map,
@@ -129,8 +126,8 @@ class GaitAdaptation:
         )
         self._packetizer = packetizer if packetizer is not None else Packetizer()
         self._packetizer_template = copy.deepcopy(self._packetizer)
-        # Each packet weighed by the calibration of the classifier (gait) that made it.
-        self._ident = CalibratedIdentifier(self.terrains, c, self.calibration)
+        # Each packet weighed by the trust of the classifier (gait) that made it.
+        self._ident = TrustedIdentifier(self.terrains, c, self.trust)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -410,11 +407,11 @@ class GaitAdaptation:
 
         ``runs``, ``random_state``, ``bank_factory``, ``progress`` and ``fit_options`` are
         those of ``pipeline.learning.fit_bank``; ``config.classifier`` picks "linear" or
-        "knn", and the bank's calibration (measured on the training packets) goes into the
+        "knn", and the bank's trust (measured on the training packets) goes into the
         engine.
         """
         cfg = config if config is not None else PipelineConfig()
-        bank, calibration = fit_bank(
+        bank, trust = fit_bank(
             runs,
             classifier=cfg.classifier,
             floor=cfg.likelihood_floor,
@@ -428,7 +425,7 @@ class GaitAdaptation:
             cfg,
             initial_gait=initial_gait,
             utility_table=utility_table,
-            calibration=calibration,
+            trust=trust,
         )
 
 
@@ -438,17 +435,3 @@ def _frame_time(frame: object) -> int:
         return t if -(1 << 63) <= t < (1 << 63) else 0
     except Exception:
         return 0
-
-
-__all__ = [
-    "GaitAdaptation",
-    "EngineSnapshot",
-    # Moved to pipeline.identify.trust, pipeline.learning and pipeline.drops; re-exported
-    # because callers import them from here (this module held them before).
-    "GaitCalibration",
-    "packetize_runs",
-    "calibrate_bank",
-    "packet_terrain",
-    "bank_terrains",
-    "QUIET_REASONS",
-]

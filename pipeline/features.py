@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from pipeline.clustering.cost import single_thread
 from pipeline.packets import ANGLE_ROW, AZ_ROW, CURRENT_ROW0, N_SENSORS, Packet
-from pipeline.clustering.cost import _single_thread
 
 SCALINGS = ("sensor", "feature")
 
@@ -118,7 +118,7 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
         # A constant signal carries no information; scale 1 keeps it at exactly zero.
         scale = np.where(scale > 1e-12, scale, 1.0)
         Z = (A - mean) / scale
-        with _single_thread():
+        with single_thread():
             _, s, vt = np.linalg.svd(Z, full_matrices=False)
         comps = vt[: self.n_components]
         # Deterministic signs (like sklearn's svd_flip): the largest loading is positive.

@@ -1,8 +1,8 @@
 """Building an engine from labelled runs: packets and their terrains, bank introspection,
-and the per-gait calibration of a trained bank.
+and the per-gait trust of a trained bank.
 
 ``GaitAdaptation.train`` (``pipeline.engine``) is the entry point; these are its steps, usable
-on their own (experiments calibrate banks they trained themselves).
+on their own (experiments measure the trust of banks they trained themselves).
 """
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from pipeline.identify.trust import GaitCalibration, calibrate, fit_temperature
+from pipeline.bank import ClassifierBank  # imported here: bank is optional for tests
 from pipeline.frames import FrameBlock
+from pipeline.identify.trust import GaitTrust, fit_temperature, temper
 from pipeline.packets import Packet, Packetizer
 
 # One labelled run: its frames (n), the gait of each frame (or one for all), and the true
@@ -62,8 +63,8 @@ def fit_bank(
     bank_factory: Any = None,
     progress: Any = None,
     **fit_options: Any,
-) -> tuple[Any, dict[str, GaitCalibration]]:
-    """A bank (one classifier per gait) fitted on labelled runs, and its calibration.
+) -> tuple[Any, dict[str, GaitTrust]]:
+    """A bank (one classifier per gait) fitted on labelled runs, and its trust.
 
     Parameters
     ----------
@@ -73,7 +74,7 @@ def fit_bank(
     classifier : {"linear", "knn"}
         ``PipelineConfig.classifier``.
     floor : float
-        ``PipelineConfig.likelihood_floor``, for ``calibrate_bank``.
+        ``PipelineConfig.likelihood_floor``, for ``measure_trust``.
     bank_factory : callable, optional
         ``() -> bank`` with ``fit(packets, terrain_labels=, classifier=, random_state=,
         progress=)``; default ``pipeline.bank.ClassifierBank``.
@@ -84,14 +85,13 @@ def fit_bank(
 
     Returns
     -------
-    (bank, dict of gait -> GaitCalibration)
-        The calibration is measured on the training packets themselves.
+    (bank, dict of gait -> GaitTrust)
+        The trust is measured on the training packets themselves.
     """
     packets, labels = packetize_runs(runs)
     if not packets:
         raise ValueError("the training runs gave no usable packets (too short or all bad)")
     if bank_factory is None:
-        from pipeline.bank import ClassifierBank  # imported here: bank is optional for tests
 
         bank_factory = ClassifierBank
     bank = bank_factory()
@@ -103,7 +103,7 @@ def fit_bank(
         progress=progress,
         **fit_options,
     )
-    return bank, calibrate_bank(bank, packets, labels, floor=floor)
+    return bank, measure_trust(bank, packets, labels, floor=floor)
 
 
 def packet_terrain(packet: Packet, t_ns: NDArray[np.int64], terrains: Sequence[str]) -> str | None:
@@ -141,13 +141,13 @@ def packetize_runs(runs: Sequence[Run]) -> tuple[list[Packet], list[str]]:
     return packets, labels
 
 
-def calibrate_bank(
+def measure_trust(
     bank: Any,
     packets: Sequence[Packet],
     labels: Sequence[str],
     *,
     floor: float = 0.02,
-) -> dict[str, GaitCalibration]:
+) -> dict[str, GaitTrust]:
     """Per-gait temperature and prior from a trained bank's posteriors on labelled packets."""
     terrains = bank_terrains(bank)
     by_gait: dict[str, tuple[list[NDArray[np.float64]], list[int]]] = {}
@@ -161,7 +161,7 @@ def calibrate_bank(
         rows, ys = by_gait.setdefault(p.gait, ([], []))
         rows.append(np.array([float(post.get(t, 0.0)) for t in terrains]))
         ys.append(terrains.index(lab))
-    out: dict[str, GaitCalibration] = {}
+    out: dict[str, GaitTrust] = {}
     k = len(terrains)
     for gait, (rows, ys) in by_gait.items():
         P = np.stack(rows)
@@ -178,11 +178,11 @@ def calibrate_bank(
             if seen[i]
         }
         temperature = fit_temperature(P, y, floor=floor)
-        # The prior must match the posteriors the filter divides by it: the calibrated ones
+        # The prior must match the posteriors the filter divides by it: the trusted ones
         # (a raw, overconfident mean would tilt flattened likelihoods toward rare classes).
-        mean = calibrate(P, temperature).mean(axis=0)
+        mean = temper(P, temperature).mean(axis=0)
         outputs = P.max(axis=0) > 0  # terrains this classifier can name at all
-        out[gait] = GaitCalibration(
+        out[gait] = GaitTrust(
             temperature=temperature,
             class_prior={
                 t: float(m) for t, m, o in zip(terrains, mean, outputs, strict=True) if o and m > 0

@@ -1,7 +1,7 @@
 """The FastAPI app: ``create_app(settings)``; its lifespan runs the whole console.
 
 Startup (lifespan): the source (simulator on ``settings.course``, or a replay), the pipeline
-engine (``backend.models.training.default_model``), the WebSocket hub, the viser and rerun sinks
+engine (``backend.models.engines.default_engine``), the WebSocket hub, the viser and rerun sinks
 (``backend.viz.*.make_sink``; one that fails to start is reported and left out), the recorder
 (``settings.record``), then the runtime threads. Shutdown stops the loop, exits the source and
 closes every sink, which finishes the recording.
@@ -26,12 +26,18 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 
-from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
 from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_response
 from backend.api.hub import Hub
-from backend.live.runtime import Runtime
+from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
+from backend.core.errors import Refused
 from backend.core.settings import Settings
+from backend.core.text import safe_args
+from backend.live.runtime import Runtime
 from backend.live.sinks import RuntimeInfo, Sink
+from backend.models.engines import default_engine, model_hash_of
+from backend.sim.courses import get_course
+from backend.sources.replay import ReplaySource
+from backend.sources.sim import SimSource
 from pipeline.gaits import get_gait
 
 log = logging.getLogger(__name__)
@@ -62,49 +68,14 @@ def resolve_replay_path(settings: Settings) -> Path:
 def default_source(settings: Settings) -> tuple[Any, str]:
     """The simulator paced in real time on ``settings.course``, or a replay."""
     if settings.source == "replay":
-        from backend.sources.replay import ReplaySource
 
         path = resolve_replay_path(settings)
         return ReplaySource(path), f"replay:{path.name}"
-    from backend.sim.courses import get_course
-    from backend.sources.sim import SimSource
 
     course = get_course(settings.course, seed=settings.seed)
     source = SimSource(course, get_gait(INITIAL_GAIT), seed=settings.seed,
                        leg_type=settings.leg_type, realtime=True, duration_s=None)
     return source, f"sim:{settings.course}"
-
-
-def engine_for(model: Any) -> Any:
-    """A stepping engine for a trained model (a ClassifierBank, or an engine already)."""
-    if callable(getattr(model, "step", None)):
-        return model
-    from pipeline.engine import GaitAdaptation
-
-    # The Bayes filter's per-gait likelihood calibration travels with the bank.
-    return GaitAdaptation(model, initial_gait=INITIAL_GAIT,
-                          calibration=getattr(model, "calibration", None))
-
-
-def default_engine(settings: Settings) -> Any:
-    """The trained pipeline (``backend.models.training.default_model``) as a stepping engine."""
-    from backend.models.training import default_model
-
-    return engine_for(default_model(settings))
-
-
-def model_hash_of(engine: Any) -> str | None:
-    """The model hash recorded in MCAP metadata (``ClassifierBank.model_hash``), if known."""
-    for obj in (engine, getattr(engine, "bank", None)):
-        value = getattr(obj, "model_hash", None)
-        if callable(value):
-            try:
-                value = value()
-            except Exception:  # a hash is metadata; never fail startup over it
-                value = None
-        if isinstance(value, str):
-            return value
-    return None
 
 
 def _viz_sinks(settings: Settings, info: RuntimeInfo, runtime: Runtime) -> list[Sink]:
@@ -216,12 +187,15 @@ def _install_handlers(app: FastAPI) -> None:
     @app.exception_handler(RefusedHTTP)
     async def _refused(request: Request, exc: RefusedHTTP) -> JSONResponse:
         r = exc.refused
-        return refusal_response(r.status, r.message, command_id=exc.command_id, **r.extra)
+        return refusal_response(r.status, r.message, code=r.code, command_id=exc.command_id,
+                                **r.extra)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        errors = [{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
-                   "type": e.get("type", "")} for e in exc.errors()]
+        # Made safe: a location may be a key the client sent (a lone surrogate in a field
+        # name must not turn a 422 into a 500).
+        errors = safe_args([{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
+                             "type": e.get("type", "")} for e in exc.errors()[:20]])
         endpoint = request.scope.get("endpoint")
         name = getattr(endpoint, "__gaitwise_command__", None)
         ctx = getattr(request.app.state, "ctx", None)
@@ -232,9 +206,9 @@ def _install_handlers(app: FastAPI) -> None:
         auth = auth_of_request(request)
         text = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors)
         msg = await asyncio.to_thread(
-            ctx.runtime.control.refuse, name, 422, f"malformed request: {text}",
+            ctx.runtime.control.refuse, name, Refused("invalid", f"malformed request: {text}"),
             token=auth.token, lease_id=auth.lease_id, operator=auth.operator,
             args={"errors": errors[:5]})
-        if msg.http_status == 401:
-            return refusal_response(401, msg.refusal, command_id=msg.command_id)
-        return refusal_response(422, errors, command_id=msg.command_id)
+        if msg.code == "unauthenticated":
+            return refusal_response(401, msg.refusal, code=msg.code, command_id=msg.command_id)
+        return refusal_response(422, errors, code="invalid", command_id=msg.command_id)

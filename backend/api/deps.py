@@ -21,10 +21,12 @@ from fastapi import Depends, Header, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 
-from backend.live.control import CommandRefused, Refused
 from backend.api.hub import Hub
-from backend.live.runtime import Runtime
+from backend.core.errors import Refused
 from backend.core.settings import Settings
+from backend.core.text import safe_args
+from backend.live.control import CommandRefused
+from backend.live.runtime import Runtime
 
 
 @dataclass
@@ -109,6 +111,7 @@ class ErrorBody(BaseModel):
     """The answer to a refused command: what was wrong and what to do."""
 
     detail: str | list[Any]
+    code: str | None = Field(None, description="why, as a stable code (backend.core.errors)")
     command_id: str | None = None
     holder: str | None = None
     valid: list[str] | None = None
@@ -132,9 +135,10 @@ class RefusedHTTP(Exception):
         self.command_id = command_id
 
 
-def refusal_response(status: int, detail: Any, *, command_id: str | None = None,
-                     **extra: Any) -> JSONResponse:
-    body: dict[str, Any] = {"detail": detail, "command_id": command_id}
+def refusal_response(status: int, detail: Any, *, code: str | None = None,
+                     command_id: str | None = None, **extra: Any) -> JSONResponse:
+    body: dict[str, Any] = {"detail": safe_args(detail), "code": code,
+                            "command_id": command_id}
     body.update({k: v for k, v in extra.items() if k in ErrorBody.model_fields})
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
     return JSONResponse(status_code=status, content=body, headers=headers)

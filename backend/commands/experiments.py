@@ -7,6 +7,9 @@ import json
 import sys
 from typing import Any
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(

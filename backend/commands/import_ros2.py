@@ -8,6 +8,9 @@ from typing import Any
 
 from pipeline.gaits import LEG_NAMES
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(

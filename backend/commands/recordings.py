@@ -6,6 +6,9 @@ import argparse
 import json
 from typing import Any
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -33,8 +36,8 @@ def _size(n: int) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from backend.recording.catalogue import list_recordings
     from backend.core.settings import load_settings
+    from backend.recording.catalogue import list_recordings
 
     folder = load_settings(recordings_dir=args.recordings_dir).recordings_dir
     rows = list_recordings(folder)

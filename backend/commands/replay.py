@@ -8,6 +8,9 @@ import sys
 import time
 from typing import Any
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -59,7 +62,7 @@ def _load_model(args: argparse.Namespace) -> Any:
 
     settings = load_settings(models_dir=args.models_dir)
     try:
-        from backend.models.training import default_model
+        from backend.models.store import default_model
     except ImportError as exc:
         raise ValueError(f"no trained pipeline model is available ({exc})") from None
     return default_model(settings)
@@ -76,7 +79,8 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
     from pathlib import Path
 
     from backend.core.settings import load_settings
-    from backend.models.training import load_bank, save_bank, train_simulated
+    from backend.models.store import load_bank, save_bank
+    from backend.models.training import train_simulated
 
     settings = load_settings(models_dir=args.models_dir)
     path = Path(settings.models_dir) / f"default-{classifier}.json"
@@ -91,14 +95,14 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.models.engines import engine_factory
+    from backend.models.engines import model_hash_of as model_hash
     from backend.recording.reader import Recording
     from backend.replay.whatif import (
         PipelineRun,
         compare,
         config_changes,
-        engine_factory,
         load_config_file,
-        model_hash,
         recorded_config,
         replay_pipeline,
         with_overrides,

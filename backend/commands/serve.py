@@ -16,6 +16,9 @@ from typing import Any
 
 from backend.core.settings import Settings, load_settings
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 SWITCH_INTERVAL_S = 0.001
 
 

@@ -8,6 +8,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -51,11 +54,12 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
         if adaptive:
             raise ValueError("--adaptive needs the pipeline; drop --no-pipeline")
         return None, None, None
-    from backend.replay.whatif import engine_factory, model_hash
+    from backend.models.engines import engine_factory
+    from backend.models.engines import model_hash_of as model_hash
     from pipeline.config import PipelineConfig
 
     try:
-        from backend.models.training import default_model
+        from backend.models.store import default_model
 
         model = default_model(settings)
     except Exception as exc:
@@ -71,9 +75,9 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
 def run(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from backend.core.settings import load_settings
     from backend.live.headless import record_run
     from backend.recording.writer import Recorder, recording_path
-    from backend.core.settings import load_settings
     from backend.sim.courses import get_course
     from backend.sources.sim import SimSource
     from pipeline.gaits import get_gait

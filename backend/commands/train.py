@@ -9,6 +9,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+# Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
+# commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
+
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
@@ -17,7 +20,7 @@ def register(subparsers: Any) -> None:
         description="Train one terrain classifier per gait (thesis Fig 5-2, Algorithm 1): "
         "packets of each gait are standardised, reduced by PCA and clustered without labels "
         "by the time-dependent cost; the true terrain labels of the training runs only name "
-        "the clusters. The bank, the per-gait calibration of the Bayes filter and the model "
+        "the clusters. The bank, the per-gait trust of the Bayes filter and the model "
         "hash are written to -o (default: the models folder's default.json, which the "
         "console loads). Without --recordings, or with --simulated, the training set is "
         "simulated: patchwork walks over concrete, grass, dry and wet sand for gaits A-D and "
@@ -75,12 +78,8 @@ def register(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from backend.core.settings import load_settings
-    from backend.models.training import (
-        default_model_path,
-        save_bank,
-        train_from_recordings,
-        train_simulated,
-    )
+    from backend.models.store import default_model_path, save_bank
+    from backend.models.training import train_from_recordings, train_simulated
 
     if args.recordings and args.simulated:
         raise ValueError("give either --recordings or --simulated, not both")
@@ -114,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         source = "simulated"
     elapsed = time.perf_counter() - t0
     digest = save_bank(bank, out)
-    calibration = getattr(bank, "calibration", {})
+    trust = getattr(bank, "trust", {})
     summary = {
         "path": str(out),
         "model_hash": digest,
@@ -128,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
                 "terrains": list(bank.model(g).terrains),
                 "n_train": (bank.model(g).info or {}).get("n_train"),
                 "train_accuracy": (bank.model(g).info or {}).get("train_accuracy"),
-                "temperature": calibration[g].temperature if g in calibration else None,
+                "temperature": trust[g].temperature if g in trust else None,
             }
             for g in bank.gaits
         },

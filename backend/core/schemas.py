@@ -123,6 +123,8 @@ class OperatorCommandMsg(_Model):
     to_state: str = ""
     accepted: bool
     refusal: str | None = None
+    code: str = Field("ok", description="``ok``, or the refusal code (``lease_held``, "
+                      "``needs_confirmation``, ...: backend.core.errors.HTTP_STATUS)")
     http_status: int = 200
 
 
@@ -195,6 +197,7 @@ class StateMsg(_Model):
     frames: int = 0
     seq: int = 0
     wall_ns: int | None = None
+    refused_unauthenticated: int = 0
 
 
 CHANNELS: dict[str, type[_Model]] = {
@@ -204,16 +207,19 @@ CHANNELS: dict[str, type[_Model]] = {
     "/pipeline/terrain": TerrainMsg,
     "/pipeline/gait": GaitDecisionMsg,
     "/operator/command": OperatorCommandMsg,
+    # Commands refused for a missing or wrong token: recorded, rate-limited, kept out of the
+    # operator's log and off /ws (backend/live/control.py).
+    "/operator/refused": OperatorCommandMsg,
     "/operator/event": OperatorEventMsg,
     "/power": PowerMsg,
 }
 
 WsType = Literal["state", "sensors", "truth", "packet", "terrain", "gait", "command", "event",
-                 "power"]
+                 "power", "refused"]
 TOPIC_TO_WS: dict[str, str] = {
     "/robot/sensors": "sensors", "/robot/truth": "truth", "/pipeline/packet": "packet",
     "/pipeline/terrain": "terrain", "/pipeline/gait": "gait", "/operator/command": "command",
-    "/operator/event": "event", "/power": "power",
+    "/operator/refused": "refused", "/operator/event": "event", "/power": "power",
 }
 
 

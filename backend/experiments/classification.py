@@ -24,6 +24,16 @@ from backend.experiments.decide import cluster_mapping
 from backend.experiments.simdata import SimPackets, walk_packets
 from backend.experiments.tables import Table
 from backend.experiments.thesis_values import FC_HZ, TERRAINS
+from backend.sim.courses import Course, get_course
+from pipeline.clustering.baselines import (
+    GaussianMixtureBaseline,
+    HMMBaseline,
+    KMeansBaseline,
+    SupervisedLogistic,
+)
+from pipeline.clustering.estimator import TimeDependentClustering
+from pipeline.features import GaitFeatures, sampling_angle_profile, single_angle_features
+from pipeline.gaits import get_gait
 
 SPEED_GAITS: dict[float, str] = {1.146: "speed_0.1", 1.187: "speed_0.2", 1.332: "speed_0.4",
                                  1.703: "speed_0.6", 2.05: "speed_0.8"}
@@ -32,7 +42,6 @@ PATCH_CYCLES = 15.0
 
 def _patchwork(terrains: tuple[str, ...], gait: str, *, seed: int, n_patches: int
                ) -> SimPackets:
-    from backend.sim.courses import get_course
 
     course = get_course("patchwork", seed=seed, transition_cycles=PATCH_CYCLES,
                         terrains=terrains, n_patches=n_patches)
@@ -40,8 +49,6 @@ def _patchwork(terrains: tuple[str, ...], gait: str, *, seed: int, n_patches: in
 
 
 def _single(terrain: str, gait: str, *, seed: int, cycles: int) -> SimPackets:
-    from backend.sim.courses import Course
-    from pipeline.gaits import get_gait
 
     duration = cycles / get_gait(gait).fc_hz
     return walk_packets(Course.single(terrain, 1000.0), gait, seed=seed, duration_s=duration)
@@ -69,8 +76,6 @@ def fit_and_score(train: SimPackets, test: SimPackets, names: tuple[str, ...], *
     features_test (n_test, 2), y_test, pred_test and, with ``baselines``, the accuracy of
     each baseline on the same features.
     """
-    from pipeline.clustering.estimator import TimeDependentClustering
-    from pipeline.features import GaitFeatures
 
     k = len(names)
     feats = GaitFeatures(n_components=2).fit(train.data)
@@ -99,12 +104,6 @@ def _baselines(Xtr: NDArray[np.float64], ytr: NDArray[np.int64], gtr: NDArray[np
     The HMM decodes the test walk as a sequence (forward-backward), so it uses time order
     at test time too; the others classify packet by packet like the clustering.
     """
-    from pipeline.clustering.baselines import (
-        GaussianMixtureBaseline,
-        HMMBaseline,
-        KMeansBaseline,
-        SupervisedLogistic,
-    )
 
     out: dict[str, float] = {}
     models: dict[str, KMeansBaseline | GaussianMixtureBaseline | HMMBaseline] = {
@@ -133,7 +132,6 @@ def angle_profiles(*, seed: int = 0, quick: bool = False) -> Table:
     the best angle found at 1.332 Hz. meta: best_angle_rad (per fc), separation (per fc, at
     the common angle), profile (angles, score, per-terrain mean I0 and Az at 1.332 Hz).
     """
-    from pipeline.features import sampling_angle_profile, single_angle_features
 
     cycles = 25 if quick else 60
     data: dict[float, SimPackets] = {}

@@ -19,7 +19,8 @@ energy``, ``ours energy``, ``oracle energy`` energy per metre, and ``... tradeof
 weighted trade-off. Each adaptive run is compared with the oracle of its own utility.
 
 Both engines share one classifier bank trained on the project's simulated training set
-(``backend.models.training.simulated_training_runs``, other seeds), labels used only for naming.
+(``backend.models.training_sets.simulated_training_runs``, other seeds), labels used only for
+naming.
 """
 
 from __future__ import annotations
@@ -30,9 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from backend.experiments.tables import Table
-from backend.sim.courses import Course
+from backend.models.training_sets import simulated_training_runs
+from backend.sim.courses import Course, get_course
+from backend.sim.simulate import Simulator
+from pipeline.adapt import GaitSwitcher
+from pipeline.config import PipelineConfig, best_gait_map
 from pipeline.engine import GaitAdaptation
+from pipeline.events import GaitDecision
 from pipeline.frames import FRAME_PERIOD_NS
+from pipeline.gaits import CATALOGUE
 
 COURSES: tuple[str, ...] = ("beach", "patchwork")
 TRAIN_SEED_OFFSET = 7919  # training walks never share a seed with the scored course
@@ -65,7 +72,6 @@ class RunResult:
 def _course(name: str, *, seed: int, quick: bool) -> Course:
     """The course; ``quick`` keeps the terrain sequence and halves every patch (beach) or
     walks fewer patches (patchwork)."""
-    from backend.sim.courses import get_course
 
     if name == "patchwork":
         return get_course("patchwork", seed=seed, transition_cycles=20,
@@ -79,7 +85,6 @@ def _course(name: str, *, seed: int, quick: bool) -> Course:
 
 
 def _gait_map() -> dict[str, str]:
-    from pipeline.config import PipelineConfig
 
     return dict(PipelineConfig().gait_map)
 
@@ -95,7 +100,6 @@ class OraclePolicy:
     """
 
     def __init__(self, utility: str = "speed") -> None:
-        from pipeline.config import PipelineConfig, best_gait_map
 
         self.utility = utility
         self._best = best_gait_map(utility, PipelineConfig().tradeoff_weight)
@@ -106,13 +110,12 @@ class OraclePolicy:
 
 
 def train_engine(*, seed: int, quick: bool) -> GaitAdaptation:
-    """An engine trained on the project's simulated training set (``backend.models.training``).
+    """An engine trained on the project's simulated training set (``backend.models.training_sets``).
 
     The walks (patchworks of the four thesis terrains per walking gait, a wade into the sea,
     a swim ashore) use seeds offset from the evaluation's, so no training walk is the course
     being scored; true terrains only name the clusters.
     """
-    from backend.models.training import simulated_training_runs
 
     runs = simulated_training_runs(seed=seed + TRAIN_SEED_OFFSET,
                                    n_patches=6 if quick else None)
@@ -121,13 +124,12 @@ def train_engine(*, seed: int, quick: bool) -> GaitAdaptation:
 
 def _engine(trained: GaitAdaptation, strategy: str, initial_gait: str, *,
             utility: str = "speed") -> GaitAdaptation:
-    """An engine with ``trained``'s bank and calibration, the given decision strategy and
+    """An engine with ``trained``'s bank and trust, the given decision strategy and
     value-of-switch utility (the rest ``PipelineConfig`` defaults)."""
-    from pipeline.config import PipelineConfig
 
     cfg = PipelineConfig(strategy=strategy, utility=utility)
     return GaitAdaptation(trained.bank, cfg, initial_gait=initial_gait,
-                          calibration=trained.calibration)
+                          trust=trained.trust)
 
 
 def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
@@ -145,8 +147,6 @@ def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
         ``wrong_gait_fraction`` and ``median_latency_cycles`` (the gait that oracle walks on
         the true terrain), so a run is judged against the oracle of its own utility.
     """
-    from backend.sim.simulate import Simulator
-    from pipeline.events import GaitDecision
 
     if utility not in UTILITIES:
         raise ValueError(f"utility must be one of {list(UTILITIES)}, got {utility!r}")
@@ -213,8 +213,6 @@ class RuleReference:
     """
 
     def __init__(self, utility: str = "speed", *, initial_gait: str = "A") -> None:
-        from pipeline.adapt import GaitSwitcher
-        from pipeline.config import PipelineConfig
 
         cfg = PipelineConfig(utility=utility)
         self._switcher = GaitSwitcher(cfg.gait_map, utility=utility,
@@ -243,7 +241,6 @@ class _LatencyMeter:
     """
 
     def __init__(self) -> None:
-        from pipeline.gaits import CATALOGUE
 
         self._fc = {name: g.fc_hz for name, g in CATALOGUE.items()}
         self._want: str | None = None

@@ -23,7 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from pipeline.clustering.naming import name_clusters
 from pipeline.config import PipelineConfig
+from pipeline.identify.trust import fit_temperature
 from pipeline.identify.window import identify_sequence, max_appearance
 
 METHODS: tuple[str, ...] = ("thesis_block", "thesis_block_walked", "thesis", "ours")
@@ -42,7 +44,7 @@ def _terrains(k: int) -> list[str]:
 
 
 @dataclass(frozen=True, slots=True)
-class Calibration:
+class Trust:
     """How far the filter trusts a classifier (what ``GaitAdaptation.train`` measures).
 
     ``temperature`` from ``pipeline.identify.trust.fit_temperature`` on labelled training packets,
@@ -53,17 +55,16 @@ class Calibration:
     class_prior: NDArray[np.float64] | None = None
 
 
-def calibrate(train_proba: NDArray[np.float64], train_truth: NDArray[np.int64]) -> Calibration:
-    """The engine's calibration step (``pipeline.learning.calibrate_bank``) for one classifier."""
-    from pipeline.identify.trust import fit_temperature
+def measure_trust(train_proba: NDArray[np.float64], train_truth: NDArray[np.int64]) -> Trust:
+    """The engine's trust step (``pipeline.learning.measure_trust``) for one classifier."""
 
     p = np.asarray(train_proba, dtype=np.float64)
     t = fit_temperature(p, np.asarray(train_truth), floor=PipelineConfig().likelihood_floor)
-    return Calibration(temperature=t, class_prior=p.mean(axis=0))
+    return Trust(temperature=t, class_prior=p.mean(axis=0))
 
 
 def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
-           calibration: Calibration | None = None) -> NDArray[np.int64]:
+           trust: Trust | None = None) -> NDArray[np.int64]:
     """Decided terrain per packet.
 
     Parameters
@@ -73,8 +74,8 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
         Each packet's terrain posterior from the classifier (rows sum to 1).
     dps : int
         Packets per decision of the thesis's rule.
-    calibration : Calibration, optional
-        The classifier's calibration for the Bayes filter (default: trust it as it is).
+    trust : Trust, optional
+        The classifier's trust for the Bayes filter (default: trust it as it is).
         The filter's other settings are ``PipelineConfig``'s defaults, as the engine uses.
 
     Returns
@@ -106,7 +107,7 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
         return decided.astype(np.int64)
     if method == "ours":
         cfg = PipelineConfig()
-        cal = calibration or Calibration()
+        cal = trust or Trust()
         decided, _ = identify_sequence(
             proba, _terrains(k), strategy="bayes", persistence=cfg.persistence,
             confidence=cfg.confidence, likelihood_floor=cfg.likelihood_floor,
@@ -118,11 +119,12 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
 
 def cluster_mapping(pred: NDArray[np.int64], truth: NDArray[np.int64], n_clusters: int
                     ) -> NDArray[np.int64]:
-    """Cluster -> true class from training labels (Hungarian, ``pipeline.clustering.naming``), shape (n,).
+    """Cluster -> true class from training labels (Hungarian, ``pipeline.clustering.naming``).
+
+    Shape (n,).
 
     A cluster that never occurs in ``pred`` keeps its own index (it cannot be named).
     """
-    from pipeline.clustering.naming import name_clusters
 
     named = name_clusters(np.asarray(pred), np.asarray(truth))
     return np.array([int(named.get(k, k)) for k in range(n_clusters)],  # type: ignore[call-overload]

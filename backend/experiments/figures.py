@@ -30,6 +30,8 @@ METHOD_STYLE = {"thesis_block": dict(color="tab:red", marker="o"),
 
 
 def _plt() -> Any:
+    # Imported here: the Agg backend must be chosen before pyplot is imported, and
+    # matplotlib (~0.5 s) is only needed when a figure is drawn.
     import matplotlib
 
     matplotlib.use("Agg")  # headless; must precede pyplot

@@ -13,7 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from backend.experiments import figures as fig
+from backend.experiments import figures_sim as fs
 from backend.experiments.decide import LABELS
+from backend.experiments.semisynthetic import TERRAIN_NAMES, errors_by_method
 from backend.experiments.suite import REPORT_PARTS, headline_from, run_tables, targets
 from backend.experiments.tables import Table, to_plain
 from backend.experiments.thesis_values import THESIS, thesis_text
@@ -31,7 +33,6 @@ def _semi(tables: dict[str, Table], out: Path) -> list[str]:
     if "fig_5_13" not in tables:
         return []
     md = ["## Semi-synthetic data (thesis sec. 5.3.3, Figs 5-8 .. 5-14)", ""]
-    from backend.experiments.semisynthetic import TERRAIN_NAMES, errors_by_method
 
     names = ("dry sand", "grass")
     if "fig_5_8" in tables:
@@ -78,7 +79,6 @@ def _semi(tables: dict[str, Table], out: Path) -> list[str]:
 
 
 def _sim(tables: dict[str, Table], out: Path) -> list[str]:
-    from backend.experiments import figures_sim as fs
 
     md: list[str] = []
     if "fig_3_4_5" in tables:
@@ -128,7 +128,6 @@ def _sim(tables: dict[str, Table], out: Path) -> list[str]:
 
 
 def _classification(tables: dict[str, Table], out: Path) -> list[str]:
-    from backend.experiments import figures_sim as fs
 
     md: list[str] = []
     if "fig_5_4" in tables:
@@ -202,7 +201,6 @@ def _robot(tables: dict[str, Table], out: Path) -> list[str]:
 
 
 def _courses(tables: dict[str, Table], out: Path) -> list[str]:
-    from backend.experiments import figures_sim as fs
 
     courses = {k.removeprefix("course_"): t for k, t in tables.items()
                if k.startswith("course_")}

@@ -13,9 +13,12 @@ from numpy.typing import NDArray
 
 from backend.experiments import decide
 from backend.experiments.classification import _labels, _named, _patchwork, _single
+from backend.experiments.semisynthetic import transition_labels
 from backend.experiments.simdata import SimPackets
 from backend.experiments.tables import Table
 from backend.experiments.thesis_values import DPS
+from pipeline.clustering.estimator import TimeDependentClustering
+from pipeline.features import GaitFeatures
 
 PAIR: tuple[str, str] = ("dry_sand", "grass")
 TS_VALUES: tuple[int, ...] = (22, 3, 2)
@@ -42,7 +45,6 @@ def stitch(pools: list[NDArray[np.float64]], ts: int, n: int, *, offset: int = 0
     truth : ndarray of int, shape (n,)
     X : ndarray, shape (n, d)
     """
-    from backend.experiments.semisynthetic import transition_labels
 
     truth = transition_labels(n, ts, offset=offset)
     X = np.empty((n, pools[0].shape[1]))
@@ -65,8 +67,6 @@ def robot_timelines(*, seed: int = 0, quick: bool = False, gait: str = DEFAULT_G
     ``repeats`` longer sequences), decision_latency_cycles (method -> median, Ts = 22),
     classification_error, scatter (Fig 5-15: test features and labels).
     """
-    from pipeline.clustering.estimator import TimeDependentClustering
-    from pipeline.features import GaitFeatures
 
     n_patches = 6 if quick else 10
     cycles = 60 if quick else 150
@@ -89,7 +89,7 @@ def robot_timelines(*, seed: int = 0, quick: bool = False, gait: str = DEFAULT_G
             out[:, c] += p[:, k]
         return out
 
-    calibration = decide.calibrate(proba(Xtr), ytr)
+    trust = decide.measure_trust(proba(Xtr), ytr)
     pools = [Xte[yte == c] for c in (0, 1)]
     rng = np.random.default_rng(seed + 3)
     cols: dict[str, list[object]] = {"ts": [], "t": [], "terrain": [], "classified": []}
@@ -106,7 +106,7 @@ def robot_timelines(*, seed: int = 0, quick: bool = False, gait: str = DEFAULT_G
             P = proba(X)
             cls_err.append(decide.error_rate(truth, np.argmax(P, axis=1)))
             for m in decide.METHODS:
-                chosen = decide.decide(m, P, dps=DPS, calibration=calibration)
+                chosen = decide.decide(m, P, dps=DPS, trust=trust)
                 errors[m].setdefault(ts, []).append(decide.error_rate(truth, chosen))
                 if ts == max(ts_values) and m in lat:
                     lat[m] += decide.latencies(truth, chosen).tolist()
@@ -122,7 +122,7 @@ def robot_timelines(*, seed: int = 0, quick: bool = False, gait: str = DEFAULT_G
         "seed": seed, "gait": gait, "pair": list(PAIR), "dps": DPS, "n_train": len(train),
         "n_sequence": n_seq, "repeats": repeats,
         "classification_error": float(np.mean(cls_err)),
-        "temperature": calibration.temperature,
+        "temperature": trust.temperature,
         "gait_choice_error": mean_err,
         "decision_latency_cycles": {m: float(np.median(v)) for m, v in lat.items() if v},
         "scatter": {"f1": Xte[:, 0].tolist(), "f2": Xte[:, 1].tolist(),

@@ -17,10 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import multivariate_normal
 
 from backend.experiments import decide
 from backend.experiments.tables import Table
 from backend.experiments.thesis_values import DPS
+from pipeline.clustering.estimator import TimeDependentClustering
 
 TS_TIMELINES: tuple[int, ...] = (100, 20, 3, 2)
 TS_ERROR_CURVE: tuple[int, ...] = (1, 2, 3, 5, 10, 20, 30, 50, 80, 100)
@@ -102,7 +104,7 @@ class TrainedSeparator:
 
     model: object
     cluster_to_terrain: NDArray[np.int64]  # shape (n_clusters,)
-    calibration: decide.Calibration = decide.Calibration()
+    trust: decide.Trust = decide.Trust()
 
     def proba(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         p = np.asarray(self.model.predict_proba(X))  # type: ignore[attr-defined]
@@ -122,7 +124,6 @@ def train_separator(gaussians: TwoGaussians, *, seed: int, n_train: int = 400,
     The walk is time-ordered (the temporal cost needs that); the true labels are used only
     afterwards to name the two clusters (Hungarian matching).
     """
-    from pipeline.clustering.estimator import TimeDependentClustering
 
     rng = np.random.default_rng(seed)
     labels = transition_labels(n_train, segment)
@@ -131,7 +132,7 @@ def train_separator(gaussians: TwoGaussians, *, seed: int, n_train: int = 400,
     model.fit(X)
     mapping = decide.cluster_mapping(model.predict(X), labels, 2)
     sep = TrainedSeparator(model, mapping)
-    sep.calibration = decide.calibrate(sep.proba(X), labels)
+    sep.trust = decide.measure_trust(sep.proba(X), labels)
     return sep
 
 
@@ -167,7 +168,7 @@ def timelines(*, seed: int = 0, ts_values: tuple[int, ...] = TS_TIMELINES, n: in
         cols["classified"] += np.argmax(proba, axis=1).tolist()
         cols["p_terrain1"] += proba[:, 1].tolist()
         for m in decide.METHODS:
-            chosen = decide.decide(m, proba, dps=DPS, calibration=sep.calibration)
+            chosen = decide.decide(m, proba, dps=DPS, trust=sep.trust)
             cols[f"gait_{m}"] += chosen.tolist()
             errors[m][ts] = decide.error_rate(truth, chosen)
     return Table("fig_5_9_12", cols, {"seed": seed, "n": n, "distance": distance,
@@ -204,12 +205,12 @@ def gait_choice_error(*, seed: int = 0, ts_values: tuple[int, ...] = TS_ERROR_CU
                 truth, proba = _sequence(sep, g, ts, n, rng, offset=offset)
                 cls_err.append(decide.error_rate(truth, np.argmax(proba, axis=1)))
                 for m in decide.METHODS:
-                    chosen = decide.decide(m, proba, dps=DPS, calibration=sep.calibration)
+                    chosen = decide.decide(m, proba, dps=DPS, trust=sep.trust)
                     err = decide.error_rate(truth, chosen)
                     runs.setdefault((ts, phase, m), []).append(err)
         truth, proba = _sequence(sep, g, 20, n, rng, offset=int(rng.integers(20)))
         for m in lat:
-            chosen = decide.decide(m, proba, dps=DPS, calibration=sep.calibration)
+            chosen = decide.decide(m, proba, dps=DPS, trust=sep.trust)
             lat[m] += decide.latencies(truth, chosen).tolist()
     rows: dict[str, list[object]] = {"ts": [], "phase": [], "method": [], "error": [],
                                      "error_std": []}
@@ -265,7 +266,7 @@ def error_vs_distance(*, seed: int = 0, distances: tuple[float, ...] = MEAN_DIST
             errs.append(decide.error_rate(truth, np.argmax(proba, axis=1)))
             bayes.append(_bayes_error(g, truth, rng))
             for m in decide.METHODS:
-                chosen = decide.decide(m, proba, dps=DPS, calibration=sep.calibration)
+                chosen = decide.decide(m, proba, dps=DPS, trust=sep.trust)
                 gerr[m].append(decide.error_rate(truth, chosen))
         cols["distance"].append(d)
         cols["classification_error"].append(float(np.mean(errs)))
@@ -277,7 +278,6 @@ def error_vs_distance(*, seed: int = 0, distances: tuple[float, ...] = MEAN_DIST
 
 def _bayes_error(g: TwoGaussians, truth: NDArray[np.int64], rng: np.random.Generator) -> float:
     """Error of the optimal (quadratic, known-parameter) classifier on fresh samples."""
-    from scipy.stats import multivariate_normal
 
     X = g.sample(truth, rng)
     ll = np.column_stack([multivariate_normal(g.means[c], g.covariances[c]).logpdf(X)

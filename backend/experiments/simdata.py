@@ -12,6 +12,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.sim.courses import Course
+from backend.sim.simulate import simulate
+from pipeline.packets import Packetizer, run_groups
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,10 +40,6 @@ class SimPackets:
 
     def __len__(self) -> int:
         return int(self.data.shape[0])
-
-    def select(self, mask: NDArray[np.bool_]) -> SimPackets:
-        return SimPackets(self.data[mask], self.terrain[mask], self.gait[mask],
-                          self.groups[mask], self.t_mid_ns[mask])
 
     @staticmethod
     def concat(parts: list[SimPackets]) -> SimPackets:
@@ -71,8 +69,6 @@ def walk_packets(course: Course | str, gait: str, *, seed: int, duration_s: floa
     duration_s, distance_m : float, optional
         How long to walk (one of them; see ``backend.sim.simulate.simulate``).
     """
-    from backend.sim.simulate import simulate
-    from pipeline.packets import Packetizer, run_groups
 
     run = simulate(course, gait, seed=seed, duration_s=duration_s, distance_m=distance_m,
                    leg_type=leg_type)

@@ -15,6 +15,10 @@ import numpy as np
 
 from backend.experiments.tables import Table
 from backend.experiments.thesis_values import FC_HZ, TERRAINS
+from backend.sim.calibrate import spike_amplitude_a
+from backend.sim.courses import Course
+from backend.sim.legs import get_leg_type, idle_current_a, sit_to_stand
+from backend.sim.simulate import simulate
 from pipeline.gaits import Gait
 
 TRIAL_M = 20.0
@@ -24,8 +28,6 @@ SPEED_GAITS: tuple[str, ...] = ("speed_0.1", "speed_0.2", "speed_0.4", "speed_0.
 def _trial(terrain: str, gait: Gait | str, *, seed: int, leg_type: str = "rhex"
            ) -> tuple[float, float]:
     """One flag-post trial: (speed m/s, energy J/m) over ``TRIAL_M`` metres."""
-    from backend.sim.courses import Course
-    from backend.sim.simulate import simulate
 
     run = simulate(Course.single(terrain, TRIAL_M + 5.0), gait, seed=seed,
                    distance_m=TRIAL_M, leg_type=leg_type)
@@ -103,7 +105,6 @@ def sit_to_stand_currents(*, seed: int = 0, quick: bool = False) -> Table:
     Table ``fig_4_10``: columns leg_type, t_s, current_a. meta: peak_current_a and
     idle_current_a per leg type.
     """
-    from backend.sim.legs import get_leg_type, idle_current_a, sit_to_stand
 
     cols: dict[str, list[object]] = {"leg_type": [], "t_s": [], "current_a": []}
     peaks: dict[str, float] = {}
@@ -129,9 +130,6 @@ def buehler_vs_wheel(*, seed: int = 0, quick: bool = False, terrain: str = "conc
     its 99th percentile and the touchdown spike amplitude
     (``backend.sim.calibrate.spike_amplitude_a``) per pattern.
     """
-    from backend.sim.calibrate import spike_amplitude_a
-    from backend.sim.courses import Course
-    from backend.sim.simulate import simulate
 
     cols: dict[str, list[object]] = {"pattern": [], "t_s": [], "current_a": []}
     peak: dict[str, float] = {}

@@ -11,7 +11,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from backend.experiments.tables import Table
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from backend.experiments import classification as cl
+from backend.experiments import courses as co
+from backend.experiments import robot_data as rd
+from backend.experiments import semisynthetic as ss
+from backend.experiments import speed_energy as si
+from backend.experiments.semisynthetic import errors_by_method
+from backend.experiments.tables import Table, to_plain
 from backend.experiments.thesis_values import THESIS
 
 PARTS: tuple[str, ...] = ("semisynthetic", "classification", "robot_data", "courses")
@@ -29,7 +38,6 @@ class Experiment:
 
 
 def _semisynthetic() -> list[Experiment]:
-    from backend.experiments import semisynthetic as ss
 
     return [
         Experiment("fig_5_8", "semisynthetic", "Fig 5-8 two Gaussians",
@@ -46,7 +54,6 @@ def _semisynthetic() -> list[Experiment]:
 
 
 def _classification() -> list[Experiment]:
-    from backend.experiments import classification as cl
 
     return [
         Experiment("fig_5_4", "classification", "Fig 5-4/5-5 features vs leg angle and fc",
@@ -59,14 +66,12 @@ def _classification() -> list[Experiment]:
 
 
 def _robot_data() -> list[Experiment]:
-    from backend.experiments import robot_data as rd
 
     return [Experiment("fig_5_16_18", "robot_data", "Figs 5-15..5-18 dry sand / grass, kNN",
                        lambda seed, quick: rd.robot_timelines(seed=seed, quick=quick))]
 
 
 def _courses() -> list[Experiment]:
-    from backend.experiments import courses as co
 
     return [Experiment(f"course_{name}", "courses", f"{name} course: fixed gaits vs adaptive",
                        (lambda n: lambda seed, quick: co.course_comparison(
@@ -75,7 +80,6 @@ def _courses() -> list[Experiment]:
 
 
 def _simulator() -> list[Experiment]:
-    from backend.experiments import speed_energy as si
 
     return [
         Experiment("fig_3_4_5", "simulator", "Figs 3-4/3-5, Table 3-1 speed and J/m vs fc",
@@ -117,8 +121,6 @@ def run_tables(parts: Sequence[str] = PARTS, *, seed: int = 0, quick: bool = Fal
         for e in todo:
             tables[e.key] = e.run(seed, quick)
         return tables
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(TextColumn("{task.description:<48}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
@@ -144,7 +146,6 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
         out["two_class_accuracy_best_fc"] = m["best_mean_accuracy"]
         out["two_class_best_fc_hz"] = m["best_fc_hz"]
     if "fig_5_13" in tables:
-        from backend.experiments.semisynthetic import errors_by_method
 
         t = tables["fig_5_13"]
         out["gait_choice_error"] = errors_by_method(t, phase="aligned")
@@ -290,7 +291,6 @@ def targets(h: dict[str, Any]) -> list[dict[str, Any]]:
 def headline(*, seed: int = 0, quick: bool = False, parts: Sequence[str] = PARTS,
              progress: bool = False) -> dict[str, Any]:
     """Run ``parts`` and return the headline numbers (plain JSON types)."""
-    from backend.experiments.tables import to_plain
 
     tables = run_tables(parts, seed=seed, quick=quick, progress=progress)
     h = headline_from(tables, seed=seed, quick=quick)

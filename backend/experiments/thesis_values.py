@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from backend.sim.targets import TABLE_3_1
 from pipeline.gaits import SPEED_FC_HZ
 
 TERRAINS: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
@@ -61,15 +62,7 @@ THESIS: dict[str, ThesisValue] = {
         "gait adaptation poor when Ts < DPs (Ts = 2), good at Ts = 22 and Ts = 3",
         "sec. 5.3.3, Figs 5-16..5-18", "figure"),
     # ch. 3 (Table 3-1)
-    "table_3_1": ThesisValue(
-        {
-            "concrete": {"max_ground_speed_fc": 1.703, "acceptable_power_fc": 1.332},
-            "grass": {"max_ground_speed_fc": 1.703, "acceptable_power_fc": 1.703},
-            "dry_sand": {"max_ground_speed_fc": 2.05, "acceptable_power_fc": 1.703},
-            "wet_sand": {"max_ground_speed_fc": 2.05, "acceptable_power_fc": 2.05},
-        },
-        "Table 3-1",
-    ),
+    "table_3_1": ThesisValue(TABLE_3_1, "Table 3-1"),
     "table_5_2": ThesisValue(
         {"grass": {"B": 0.816, "D": 0.717, "value": 1.138},
          "wet_sand": {"B": 0.516, "D": 0.666, "value": 1.29}},

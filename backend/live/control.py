@@ -1,21 +1,24 @@
-"""Operator control that is safe to hand to a field team: token, lease, override, halt, audit.
+"""Operator commands, safe to hand to a field team: authorize, act, audit.
 
 Anyone who can reach the console may watch; every command needs the operator token and (all
-but halt) the control lease. Every command — accepted or refused, with who, when, what,
-from -> to, reason and why it was refused — becomes an ``OperatorCommandMsg`` audit event that
-the runtime records and sends to every console (``Plant.audit``).
+but halt) the control lease (``backend/live/lease.py``). Every command — accepted or refused,
+with who, when, what, from -> to, reason and why it was refused — becomes an
+``OperatorCommandMsg`` audit record::
 
-``Control`` is the state machine; it acts on the robot only through a ``Plant`` (the runtime,
-or a test double)::
-
-    REST ──execute(command, token, lease id, action)──▶ Control ──apply_gait/halt/resume──▶ Plant
-                                                           │ audit(OperatorCommandMsg)
+    REST ──execute(command, token, lease id, action)──▶ Control ──▶ GaitModes ──▶ Plant
+                                                          │ audit(OperatorCommandMsg)
     runtime thread ──tick() / on_wave_trough() / auto_decision()──▶ (expiries, armed switch)
 
-Control modes: ``auto`` (the pipeline's gait decisions are applied), ``override`` (the
-operator's gait; optionally expiring back to auto), ``halted`` (legs stopped; only resume
-leaves it). Expiries run on a monotonic clock; times shown to the console are wall-clock ns.
-All methods are thread-safe (one re-entrant lock); a Plant call never calls back into Control.
+A command refused for a missing or wrong token is not the operator's: it is named
+``unauthenticated`` (not by the name it sent), kept apart from the operator's log on
+``/operator/refused`` (still recorded), and rate-limited (``RefusalThrottle``), so a flood of
+them can neither push the real commands out of the log nor fill the disk.
+
+Text a client sent (reason, names, arguments) is made safe before it is audited
+(``backend.core.text.safe``): one unencodable character must never stop a recording.
+
+All methods are thread-safe (one re-entrant lock); a Plant call never calls back into
+Control.
 """
 
 from __future__ import annotations
@@ -24,93 +27,60 @@ import secrets
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
+from backend.core.errors import Refused
 from backend.core.schemas import LeaseInfo, OperatorCommandMsg
-from pipeline.config import DEFAULT_GAIT_MAP
-from pipeline.gaits import CATALOGUE, Gait
+from backend.core.text import safe, safe_args
+from backend.live.lease import Lease, LeaseKeeper
+from backend.live.modes import ArmedSwitch, GaitModes, Plant
 
-WATER_TERRAINS = frozenset({"surf", "water"})
-MODES = ("walk", "swim")
-SWIM_GAIT = "swim"
-# Walking out of the surf lands on wet sand: its Table 5-1 gait unless the estimate says else.
-SURF_EXIT_GAIT = "D"
-MAX_OVERRIDE_S = 3600.0
-
-
-class Plant(Protocol):
-    """What control acts on (the runtime)."""
-
-    def now_ns(self) -> int: ...
-
-    def current_gait(self) -> str: ...
-
-    def terrain_estimate(self) -> str | None: ...
-
-    def auto_gait(self) -> str | None: ...
-
-    def apply_gait(self, gait: Gait) -> None: ...
-
-    def apply_halt(self) -> None: ...
-
-    def apply_resume(self) -> None: ...
-
-    def audit(self, msg: OperatorCommandMsg) -> None: ...
-
-    def notify(self, kind: str, severity: str, message: str, details: dict[str, Any]) -> None: ...
-
-
-class Refused(Exception):
-    """An action refuses a command: HTTP ``status``, a message that says what to do."""
-
-    def __init__(self, status: int, message: str, **extra: Any) -> None:
-        super().__init__(message)
-        self.status = status
-        self.message = message
-        self.extra = extra
+UNAUTHENTICATED = "unauthenticated"
 
 
 class CommandRefused(Refused):
     """A refused command after it was audited; ``audit`` is its OperatorCommandMsg."""
 
     def __init__(self, refused: Refused, audit: OperatorCommandMsg) -> None:
-        super().__init__(refused.status, refused.message, **refused.extra)
+        super().__init__(refused.code, refused.message, **refused.extra)
         self.audit = audit
 
 
-@dataclass
-class Lease:
-    lease_id: str
-    holder: str
-    since_wall_ns: int
-    last_seen_ns: int  # monotonic
+class RefusalThrottle:
+    """At most ``burst`` records, refilled at ``rate_per_s``; the rest are only counted.
 
+    ``admit()`` says whether to write this one, and how many were suppressed since the last
+    one written (so the record can say so).
+    """
 
-@dataclass(frozen=True)
-class ArmedSwitch:
-    mode: str
-    gait: str
-    operator: str
-    reason: str
+    def __init__(self, *, burst: int = 20, rate_per_s: float = 2.0,
+                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+        self.burst = burst
+        self.rate_per_s = rate_per_s
+        self._clock = clock
+        self._tokens = float(burst)
+        self._last = clock()
+        self.total = 0
+        self.suppressed = 0
+        self._pending = 0
 
-
-def _check_gait(name: Any) -> Gait:
-    if not isinstance(name, str) or name not in CATALOGUE:
-        raise Refused(422, f"unknown gait {name!r}; valid gaits: {sorted(CATALOGUE)}",
-                      field="gait", valid=sorted(CATALOGUE))
-    return CATALOGUE[name]
-
-
-def _check_mode(mode: Any) -> str:
-    if mode not in MODES:
-        raise Refused(422, f"unknown mode {mode!r}; valid modes: {list(MODES)}",
-                      field="mode", valid=list(MODES))
-    return str(mode)
+    def admit(self) -> tuple[bool, int]:
+        now = self._clock()
+        self._tokens = min(float(self.burst),
+                           self._tokens + (now - self._last) / 1e9 * self.rate_per_s)
+        self._last = now
+        self.total += 1
+        if self._tokens >= 1.0:
+            self._tokens -= 1.0
+            pending, self._pending = self._pending, 0
+            return True, pending
+        self._pending += 1
+        self.suppressed += 1
+        return False, 0
 
 
 class Control:
-    """Token, lease and control-mode state machine with an audit trail.
+    """The one entry point for operator commands, with an audit trail.
 
     Parameters
     ----------
@@ -122,22 +92,29 @@ class Control:
         A lease whose holder sent nothing for this long expires.
     clock : callable () -> int
         Monotonic nanoseconds (injectable for tests).
+
+    Attributes
+    ----------
+    leases : LeaseKeeper
+        The token and the control lease.
+    modes : GaitModes
+        auto / override / halted, the override's expiry, the armed wave switch. Its command
+        methods (``override``, ``switch_mode``, ``halt``...) are the actions ``execute`` runs.
+    audit_log : list of OperatorCommandMsg
+        The latest 1000 audited commands of authenticated callers.
+    refusals : RefusalThrottle
+        Counts of commands refused for the token (``total``, ``suppressed``).
     """
 
     def __init__(self, plant: Plant, *, token: str, lease_timeout_s: float = 10.0,
                  clock: Callable[[], int] = time.monotonic_ns) -> None:
         self.plant = plant
-        self.token = token
-        self.lease_timeout_ns = int(lease_timeout_s * 1e9)
         self._clock = clock
         self._lock = threading.RLock()
-        self.control = "auto"
-        self._before_halt = "auto"
-        self.override_gait: str | None = None
-        self._override_expires: int | None = None
-        self.lease: Lease | None = None
-        self.armed: ArmedSwitch | None = None
+        self.leases = LeaseKeeper(token=token, timeout_s=lease_timeout_s, clock=clock)
+        self.modes = GaitModes(plant, clock=clock)
         self.audit_log: list[OperatorCommandMsg] = []
+        self.refusals = RefusalThrottle(clock=clock)
         self._seq = 0
 
     @property
@@ -145,71 +122,47 @@ class Control:
         """The re-entrant lock every command holds (the runtime publishes state under it)."""
         return self._lock
 
-    # -- time ---------------------------------------------------------------------------------
+    # -- what the state shows -------------------------------------------------------------------
+
+    @property
+    def control(self) -> str:
+        """``auto``, ``override`` or ``halted``."""
+        return self.modes.control
+
+    @property
+    def armed(self) -> ArmedSwitch | None:
+        return self.modes.armed
 
     def _wall_at(self, mono_ns: int) -> int:
         return time.time_ns() + (mono_ns - self._clock())
 
     def override_remaining_s(self) -> float | None:
         with self._lock:
-            if self.control != "override" or self._override_expires is None:
-                return None
-            return max(0.0, (self._override_expires - self._clock()) / 1e9)
+            return self.modes.override_remaining_s()
 
     def override_expires_wall_ns(self) -> int | None:
         with self._lock:
-            if self.control != "override" or self._override_expires is None:
+            expires = self.modes.override_expires_ns
+            if self.modes.control != "override" or expires is None:
                 return None
-            return self._wall_at(self._override_expires)
+            return self._wall_at(expires)
 
     def lease_info(self) -> LeaseInfo | None:
         with self._lock:
-            lease = self._live_lease()
-            if lease is None:
-                return None
-            return LeaseInfo(holder=lease.holder, lease_id_hint=lease.lease_id[:4],
-                             since_ns=lease.since_wall_ns,
-                             expires_ns=self._wall_at(lease.last_seen_ns + self.lease_timeout_ns))
+            return self.leases.info(self._wall_at)
 
     def describe(self) -> str:
-        """The control state as audit text, e.g. ``auto:A``, ``override:swim``, ``halted``."""
-        if self.control == "halted":
-            return "halted"
-        return f"{self.control}:{self.plant.current_gait()}"
-
-    # -- auth and lease -----------------------------------------------------------------------
-
-    def check_token(self, token: str | None) -> bool:
-        return token is not None and secrets.compare_digest(token.encode(), self.token.encode())
-
-    def _live_lease(self) -> Lease | None:
-        lease = self.lease
-        if lease is not None and self._clock() - lease.last_seen_ns > self.lease_timeout_ns:
-            return None
-        return lease
+        return self.modes.describe()
 
     def operator_for(self, lease_id: str | None, hint: str | None = None) -> str:
         """Who sent a command: the lease holder if the lease id is valid, else ``hint``."""
         with self._lock:
-            lease = self._live_lease()
-            if lease is not None and lease_id is not None and lease_id == lease.lease_id:
+            lease = self.leases.holds(lease_id)
+            if lease is not None:
                 return lease.holder
-            return (hint or "").strip()[:64] or "anonymous"
+            return safe(hint or "", 64).strip() or "anonymous"
 
-    def _check_lease(self, lease_id: str | None) -> Lease:
-        lease = self._live_lease()
-        if lease is None:
-            raise Refused(409, "no operator holds the control lease; take it first with "
-                          "POST /api/v1/control/lease and send its id as X-Lease-Id",
-                          holder=None)
-        if lease_id != lease.lease_id:
-            expires_s = (lease.last_seen_ns + self.lease_timeout_ns - self._clock()) / 1e9
-            raise Refused(409, f"the control lease is held by {lease.holder!r} (expires in "
-                          f"{max(expires_s, 0):.1f} s unless renewed); send its X-Lease-Id, "
-                          "or take it with force and a reason", holder=lease.holder)
-        return lease
-
-    # -- the one entry point for commands -----------------------------------------------------
+    # -- commands -------------------------------------------------------------------------------
 
     def execute(self, command: str, action: Callable[[], Any] | None = None, *,
                 token: str | None, lease_id: str | None, operator: str | None = None,
@@ -223,229 +176,118 @@ class Control:
         heartbeat) is not sent to the audit trail; a refused one always is.
         """
         with self._lock:
-            who = self.operator_for(lease_id, operator)
             before = self.describe()
-            try:
-                if not self.check_token(token):
-                    raise Refused(401, "missing or invalid operator token: send "
+            if not self.leases.check_token(token):
+                refused = Refused("unauthenticated", "missing or invalid operator token: send "
                                   "'Authorization: Bearer <token>' (printed by gaitwise serve)")
-                lease = self._check_lease(lease_id) if needs_lease else None
+                msg = self._audit(command, UNAUTHENTICATED, args, reason, before, before,
+                                  refused)
+                raise CommandRefused(refused, msg)
+            who = self.operator_for(lease_id, operator)
+            try:
+                lease = self.leases.check(lease_id) if needs_lease else None
                 result = action() if action is not None else None
                 if lease is not None:
-                    lease.last_seen_ns = self._clock()  # any command renews the lease
+                    self.leases.renew(lease)  # any command renews the lease
             except Refused as exc:
-                msg = self._audit(command, who, args, reason, before, before, False, exc.message,
-                                  exc.status)
+                msg = self._audit(command, who, args, reason, before, before, exc)
                 raise CommandRefused(exc, msg) from None
-            msg = self._audit(command, who, args, reason, before, self.describe(), True, None, 200,
+            msg = self._audit(command, who, args, reason, before, self.describe(), None,
                               emit=not quiet)
             return msg, result
 
-    def refuse(self, command: str, status: int, message: str, *, token: str | None = None,
+    def refuse(self, command: str, refused: Refused, *, token: str | None = None,
                lease_id: str | None = None, operator: str | None = None,
                args: dict[str, Any] | None = None) -> OperatorCommandMsg:
-        """Audit a command refused before it reached ``execute`` (e.g. malformed JSON)."""
+        """Audit a command refused before it reached ``execute`` (e.g. malformed JSON).
+
+        Without a valid token it is refused as unauthenticated, whatever else was wrong.
+        """
         with self._lock:
-            if status != 401 and not self.check_token(token):
-                status, message = 401, "missing or invalid operator token"
             state = self.describe()
+            if not self.leases.check_token(token):
+                refused = Refused("unauthenticated", "missing or invalid operator token")
+                return self._audit(command, UNAUTHENTICATED, args, "", state, state, refused)
             return self._audit(command, self.operator_for(lease_id, operator), args, "", state,
-                               state, False, message, status)
+                               state, refused)
 
     def _audit(self, command: str, who: str, args: dict[str, Any] | None, reason: str,
-               before: str, after: str, accepted: bool, refusal: str | None,
-               status: int, *, emit: bool = True) -> OperatorCommandMsg:
+               before: str, after: str, refused: Refused | None, *,
+               emit: bool = True) -> OperatorCommandMsg:
         self._seq += 1
+        unauthenticated = refused is not None and refused.code == "unauthenticated"
+        extra: dict[str, Any] = {}
+        if unauthenticated:
+            write, suppressed = self.refusals.admit()
+            emit = emit and write
+            if suppressed:
+                extra["suppressed_before"] = suppressed
         msg = OperatorCommandMsg(
             t_ns=self.plant.now_ns(), command_id=f"c{self._seq:06d}-{secrets.token_hex(3)}",
-            operator=who, command=command, args=dict(args or {}), reason=reason,
-            from_state=before, to_state=after, accepted=accepted, refusal=refusal,
-            http_status=status)
-        if emit:
+            operator=safe(who, 64), command=safe(command, 64),
+            args={**safe_args(args or {}), **extra}, reason=safe(reason, 500),
+            from_state=before, to_state=after, accepted=refused is None,
+            refusal=safe(refused.message, 1000) if refused is not None else None,
+            code=refused.code if refused is not None else "ok",
+            http_status=refused.status if refused is not None else 200)
+        if not emit:
+            return msg
+        if unauthenticated:
+            self.plant.audit_refused(msg)
+        else:
             self.audit_log.append(msg)
             del self.audit_log[:-1000]  # bounded: the recording keeps them all
             self.plant.audit(msg)
         return msg
 
-    # -- actions (called inside execute) -------------------------------------------------------
+    # -- lease actions (called inside execute) --------------------------------------------------
 
     def take_lease(self, operator: str, *, lease_id: str | None, force: bool,
                    reason: str) -> Lease:
         """Grant, renew or (with force and a reason) take the lease."""
-        name = operator.strip()
-        if not name:
-            raise Refused(422, "operator must be a non-empty name", field="operator")
-        lease = self._live_lease()
-        now = self._clock()
-        if lease is not None and lease_id == lease.lease_id:
-            lease.last_seen_ns = now
-            return lease
-        if lease is not None and not force:
-            raise Refused(409, f"the control lease is held by {lease.holder!r}; take it with "
-                          "force=true and a reason", holder=lease.holder)
-        if lease is not None and not reason.strip():
-            raise Refused(422, "taking the lease from another operator needs a reason",
-                          field="reason")
-        previous = lease.holder if lease is not None else None
-        self.lease = Lease(secrets.token_urlsafe(12), name, time.time_ns(), now)
+        lease, previous = self.leases.take(safe(operator, 64), lease_id=lease_id, force=force,
+                                           reason=reason)
         if previous is not None:
+            reason = safe(reason, 500)
             self.plant.notify("lease_taken", "warning",
-                              f"{name} took the control lease from {previous}: {reason}",
-                              {"from": previous, "to": name, "reason": reason})
-        return self.lease
+                              f"{lease.holder} took the control lease from {previous}: {reason}",
+                              {"from": previous, "to": lease.holder, "reason": reason})
+        return lease
 
     def release_lease(self) -> None:
-        self.lease = None
-
-    def override(self, gait_name: Any, *, expires_s: float | None, confirm: bool) -> None:
-        gait = _check_gait(gait_name)
-        if expires_s is not None and not 0 < expires_s <= MAX_OVERRIDE_S:
-            raise Refused(422, f"expires_s must be in (0, {MAX_OVERRIDE_S:.0f}] s, got "
-                          f"{expires_s}", field="expires_s")
-        self._not_halted()
-        self._check_mode_change(gait.mode, confirm)
-        self.control = "override"
-        self.override_gait = gait.name
-        self._override_expires = (None if expires_s is None
-                                  else self._clock() + int(expires_s * 1e9))
-        self.armed = None
-        if gait.name != self.plant.current_gait():
-            self.plant.apply_gait(gait)
-
-    def to_auto(self) -> None:
-        self._not_halted()
-        self._back_to_auto()
-
-    def _back_to_auto(self) -> None:
-        self.control = "auto"
-        self.override_gait = None
-        self._override_expires = None
-        name = self.plant.auto_gait()
-        if name is not None and name in CATALOGUE and name != self.plant.current_gait():
-            self.plant.apply_gait(CATALOGUE[name])
-
-    def mode_target(self, mode: Any, gait_name: Any = None) -> Gait:
-        """The gait a mode switch goes to: ``gait_name``, else swim / the estimate's gait."""
-        mode = _check_mode(mode)
-        if gait_name is not None:
-            gait = _check_gait(gait_name)
-            if gait.mode != mode:
-                raise Refused(422, f"gait {gait.name!r} is a {gait.mode} gait, not {mode}",
-                              field="gait", valid=sorted(n for n, g in CATALOGUE.items()
-                                                         if g.mode == mode))
-            return gait
-        if mode == "swim":
-            return CATALOGUE[SWIM_GAIT]
-        # The pipeline's terrain -> gait map (Table 5-1 plus tile); a terrain it maps to
-        # swimming (the estimate still says surf) or does not know lands on wet sand's gait.
-        mapped = DEFAULT_GAIT_MAP.get(self.plant.terrain_estimate() or "")
-        if mapped is None or CATALOGUE[mapped].mode != "walk":
-            mapped = SURF_EXIT_GAIT
-        return CATALOGUE[mapped]
-
-    def switch_mode(self, mode: Any, *, gait: Any = None, confirm: bool) -> None:
-        """Surf entry (walk -> swim) or exit (swim -> walk): an override without expiry."""
-        target = self.mode_target(mode, gait)
-        self._not_halted()
-        self._check_mode_change(target.mode, confirm)
-        self.control = "override"
-        self.override_gait = target.name
-        self._override_expires = None
-        self.armed = None
-        if target.name != self.plant.current_gait():
-            self.plant.apply_gait(target)
-
-    def arm_wave_switch(self, mode: Any, *, gait: Any = None, confirm: bool, operator: str,
-                        reason: str) -> ArmedSwitch:
-        """Arm a mode switch for the next wave trough (``on_wave_trough`` fires it)."""
-        target = self.mode_target(mode, gait)
-        self._not_halted()
-        self._check_mode_change(target.mode, confirm)
-        self.armed = ArmedSwitch(target.mode, target.name, operator, reason)
-        return self.armed
-
-    def disarm(self) -> None:
-        if self.armed is None:
-            raise Refused(409, "no wave switch is armed")
-        self.armed = None
-
-    def halt(self) -> None:
-        if self.control != "halted":
-            self._before_halt = self.control
-            self.control = "halted"
-        self.armed = None
-        self.plant.apply_halt()
-
-    def resume(self) -> None:
-        if self.control != "halted":
-            raise Refused(409, f"not halted (control is {self.control}); nothing to resume")
-        self.control = self._before_halt
-        self.plant.apply_resume()
-        if self.control == "auto":
-            self._back_to_auto()
-
-    def _not_halted(self) -> None:
-        if self.control == "halted":
-            raise Refused(409, "the robot is halted: resume first")
-
-    def _check_mode_change(self, mode: str, confirm: bool) -> None:
-        current = CATALOGUE.get(self.plant.current_gait())
-        if current is None or current.mode == mode or confirm:
-            return
-        terrain = self.plant.terrain_estimate()
-        if mode == "swim" and terrain not in WATER_TERRAINS:
-            raise Refused(409, f"needs confirmation: switching to swim while the terrain "
-                          f"estimate is {terrain or 'unknown'}, not surf or water; send "
-                          "confirm=true", needs_confirmation=True, terrain=terrain)
-        if mode == "walk" and terrain == "water":
-            raise Refused(409, "needs confirmation: switching to walk while the terrain "
-                          "estimate is deep water; send confirm=true",
-                          needs_confirmation=True, terrain=terrain)
+        self.leases.release()
 
     # -- runtime side ---------------------------------------------------------------------------
 
     def tick(self) -> None:
         """Expire an override and a silent lease (the runtime calls this every frame)."""
         with self._lock:
-            now = self._clock()
-            if (self.control == "override" and self._override_expires is not None
-                    and now >= self._override_expires):
-                before = self.describe()
-                gait = self.override_gait
-                self._back_to_auto()
+            before = self.describe()
+            gait = self.modes.expire_override()
+            if gait is not None:
                 self._audit("auto", "system", {"expired_override": gait}, "override expired",
-                            before, self.describe(), True, None, 200)
-            lease = self.lease
-            if lease is not None and now - lease.last_seen_ns > self.lease_timeout_ns:
-                self.lease = None
+                            before, self.describe(), None)
+            lease = self.leases.expire()
+            if lease is not None:
                 self.plant.notify("lease_expired", "warning",
                                   f"the control lease of {lease.holder} expired (silent for "
-                                  f"{self.lease_timeout_ns / 1e9:.1f} s)", {"holder": lease.holder})
+                                  f"{self.leases.timeout_ns / 1e9:.1f} s)",
+                                  {"holder": lease.holder})
 
     def on_wave_trough(self) -> bool:
         """Fire an armed switch at a wave trough; True if one fired."""
         with self._lock:
-            armed = self.armed
-            if armed is None or self.control == "halted":
-                return False
             before = self.describe()
-            self.armed = None
-            self.control = "override"
-            self.override_gait = armed.gait
-            self._override_expires = None
-            if armed.gait != self.plant.current_gait():
-                self.plant.apply_gait(CATALOGUE[armed.gait])
+            armed = self.modes.fire_armed()
+            if armed is None:
+                return False
             self._audit("mode", armed.operator, {"mode": armed.mode, "gait": armed.gait,
                                                  "armed": True},
                         armed.reason or "armed switch at the wave trough", before,
-                        self.describe(), True, None, 200)
+                        self.describe(), None)
             return True
 
     def auto_decision(self, gait_name: str) -> bool:
         """Apply a pipeline gait decision if control is auto; True if applied."""
         with self._lock:
-            if self.control != "auto" or gait_name not in CATALOGUE:
-                return False
-            if gait_name != self.plant.current_gait():
-                self.plant.apply_gait(CATALOGUE[gait_name])
-            return True
+            return self.modes.auto_decision(gait_name)

@@ -3,8 +3,8 @@
 ``SinkFanout`` serialises sink calls with one lock (so a sink needs no locking of its own),
 times each sink, keeps the recent operator commands and events for a reconnecting console,
 and drops a sink that raises (telling its owner through ``on_drop``). ``LoopStats`` records
-how late frames are handled. Both are used by ``backend/live/runtime.py``; see ``backend/live/sinks.py``
-for the sink contract.
+how late frames are handled. Both are used by ``backend/live/runtime.py``; see
+``backend/live/sinks.py`` for the sink contract.
 """
 
 from __future__ import annotations

@@ -22,6 +22,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from backend.sources.base import Seekable, SensorSource
+
 log = logging.getLogger(__name__)
 
 END = object()
@@ -51,7 +53,7 @@ class SampleFeed:
         self._seek_floor = 0  # a replay's seek_count after our last seek (see stale)
         self._reader: threading.Thread | None = None
 
-    def start(self, source: Any, *, new_source: bool = False) -> None:
+    def start(self, source: SensorSource, *, new_source: bool = False) -> None:
         """Start a reader of ``source`` (iterated from where it is)."""
         if new_source:
             self._seek_floor = 0
@@ -94,7 +96,7 @@ class SampleFeed:
             return tag < self._seek_floor
         return epoch != self._epoch
 
-    def _read(self, gen: int, source: Any) -> None:
+    def _read(self, gen: int, source: SensorSource) -> None:
         try:
             it = iter(source)
             while True:
@@ -105,7 +107,7 @@ class SampleFeed:
                     sample = next(it)
                 except StopIteration:
                     break
-                tag = getattr(source, "delivered_seek_count", None)
+                tag = source.delivered_seek_count if isinstance(source, Seekable) else None
                 while gen == self.gen and not self._stop.is_set():
                     try:
                         self._queue.put((gen, (epoch, tag, sample, time.monotonic_ns())),

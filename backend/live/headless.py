@@ -14,9 +14,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from backend.core.schemas import from_event
 from backend.live.ledger import RunLedger
 from backend.recording.writer import Recorder
-from backend.core.schemas import from_event
 from pipeline.events import GaitDecision
 from pipeline.gaits import CATALOGUE, get_gait
 

@@ -42,22 +42,24 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from backend.core.errors import Refused
+from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
+from backend.core.settings import Settings
 from backend.live.control import Control
 from backend.live.fanout import LoopStats, SinkFanout
 from backend.live.feed import END, SampleFeed
-from pipeline.heave import HeaveTracker
 from backend.live.ledger import RunLedger
-from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
-from backend.core.settings import Settings
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
-from backend.sources.replay import PipelineRewinder
+from backend.models.engines import Engine
+from backend.recording.writer import Recorder
+from backend.replay.rewind import PipelineRewinder
+from backend.sources.base import Haltable, Pausable, Seekable, SensorSource
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.gaits import CATALOGUE, Gait
+from pipeline.heave import HeaveTracker
 
 log = logging.getLogger(__name__)
 
-# LoopStats lives in backend.live.fanout; re-exported because callers imported it from here.
-__all__ = ["LoopStats", "Runtime"]
 
 
 class Runtime:
@@ -68,10 +70,12 @@ class Runtime:
     settings : Settings
         ``stall_timeout_s``, ``state_rate_hz``, ``lease_timeout_s`` are used here.
     source : SensorSource
-        Entered by ``start`` and exited by ``stop``; may have ``halt()``/``resume()`` and, for
-        a replay, ``paused`` (a paused replay is not a stall).
-    engine : GaitAdaptation or None
-        ``step(frame, gait) -> events`` and ``set_gait(name)``; None runs without a pipeline.
+        Entered by ``start`` and exited by ``stop``. What else it can do is declared by its
+        capability protocols (``backend.sources.base``): ``Haltable`` (halt / resume the legs),
+        ``Pausable`` (a paused replay is not a stall), ``Seekable`` (replay seek).
+    engine : Engine or None
+        ``step(frame, gait) -> events``, ``set_gait``, ``reset``, ``auto``
+        (``backend.models.engines.Engine``); None runs without a pipeline.
     token : str
         The operator token.
     source_name : str
@@ -82,7 +86,8 @@ class Runtime:
         Monotonic ns for lease and override expiry (default ``clock``; tests drive it).
     """
 
-    def __init__(self, settings: Settings, source: Any, *, engine: Any = None, token: str,
+    def __init__(self, settings: Settings, source: SensorSource, *, engine: Engine | None = None,
+                 token: str,
                  source_name: str = "sim", sinks: tuple[Sink, ...] = (),
                  clock: Callable[[], int] = time.monotonic_ns,
                  control_clock: Callable[[], int] | None = None) -> None:
@@ -109,7 +114,7 @@ class Runtime:
         self.loop_stats = LoopStats()
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
         self._reset_run()
-        self._gait = str(getattr(getattr(source, "gait", None), "name", "") or "A")
+        self._gait = source.gait.name
         # (gait, "operator" | "command") to hand to the engine before its next step.
         self._engine_gait: tuple[str, str] | None = None
 
@@ -154,10 +159,10 @@ class Runtime:
         self.stop()
 
     @property
-    def source(self) -> Any:
+    def source(self) -> SensorSource:
         return self._source
 
-    def switch_source(self, source: Any, *, source_name: str) -> None:
+    def switch_source(self, source: SensorSource, *, source_name: str) -> None:
         """Replace the source (e.g. load a replay): the old one is exited, the run restarts."""
         with self._engine_lock:
             old = self._source
@@ -167,16 +172,15 @@ class Runtime:
             source.__enter__()
             self._source, self.source_name = source, source_name
             self._reset_run()
-            self._gait = str(getattr(getattr(source, "gait", None), "name", "") or self._gait)
+            self._gait = source.gait.name
             self._engine_gait = (self._gait, "command")
-            reset = getattr(self.engine, "reset", None)
-            if callable(reset):
-                reset()
+            if self.engine is not None:
+                self.engine.reset()
             self._feed.start(source, new_source=True)
         self.notify("source_changed", "info", f"now playing {source_name}", {})
         self.publish_state()
 
-    def replace_engine(self, engine: Any) -> None:
+    def replace_engine(self, engine: Engine) -> None:
         """Run a new pipeline engine from the next frame (e.g. a freshly trained model)."""
         with self._engine_lock:
             self.engine = engine
@@ -192,13 +196,15 @@ class Runtime:
         the ones it made live.
         """
         source = self._source
+        if not isinstance(source, Seekable):
+            raise Refused("not_available", f"{self.source_name} cannot seek: only a replay can")
         with self._engine_lock:
             index = int(source.seek(t_ns))
-            self._feed.seeked(int(getattr(source, "seek_count", 0)))
+            self._feed.seeked(source.seek_count)
             self._terrain, self._auto_gait = None, None
             self.ledger.gap()
             self.heave.reset()
-            if self.engine is not None and hasattr(source, "track"):
+            if self.engine is not None:
                 self._rewind(source.track, index)
         self.publish_state()
         return index
@@ -292,44 +298,52 @@ class Runtime:
         """Hand the engine the gait commanded since its last step, and whether it decides."""
         engine = self.engine
         pending, self._engine_gait = self._engine_gait, None
-        if pending is not None and hasattr(engine, "set_gait"):
-            # Every engine takes ``source`` (GaitAdaptation, the test doubles); a TypeError
-            # from inside set_gait is a bug to report, not a cue to retry without it.
+        assert engine is not None
+        if pending is not None:
             name, by = pending
             engine.set_gait(name, source=by)
-        if hasattr(engine, "auto"):
-            engine.auto = self.control.control == "auto"
+        engine.auto = self.control.control == "auto"
 
     def _check_stall(self, stall_ns: int) -> None:
         if (self.stalled or self._last_frame_mono is None or self.ended
-                or getattr(self._source, "paused", False)):
+                or (isinstance(self._source, Pausable) and self._source.paused)):
             return
         if self._clock() - self._last_frame_mono <= stall_ns:
             return
         self.stalled = True
-        self._call_source("halt")
+        source = self._source
+        if isinstance(source, Haltable):
+            halted = self._source_call("halt", source.halt)
+            done = "safe halt commanded" if halted else "the safe halt failed (see the log)"
+        else:  # say what really happened: a replay or a log has no legs to stop
+            halted = False
+            done = (f"{self.source_name} cannot be halted, so nothing was commanded; the "
+                    "estimate holds until frames return")
         self.notify("stall", "error", f"sensor stall: no frame for "
-                    f"{self.settings.stall_timeout_s:.2f} s; safe halt commanded",
-                    {"stall_timeout_s": self.settings.stall_timeout_s, "halt_commanded": True})
+                    f"{self.settings.stall_timeout_s:.2f} s; {done}",
+                    {"stall_timeout_s": self.settings.stall_timeout_s, "halt_commanded": halted})
         self.publish_state()
 
     def _end_stall(self, now: int) -> None:
         gap_s = (now - (self._last_frame_mono or now)) / 1e9
         self.stalled = False
-        if self.control.control != "halted":
-            self._call_source("resume")
-        self.notify("stall_cleared", "info", f"frames are back after {gap_s:.2f} s; resumed",
+        source = self._source
+        resumed = ""
+        if self.control.control != "halted" and isinstance(source, Haltable):
+            resumed = "; resumed" if self._source_call("resume", source.resume) else ""
+        self.notify("stall_cleared", "info", f"frames are back after {gap_s:.2f} s{resumed}",
                     {"gap_s": gap_s})
         self.publish_state()
 
-    def _call_source(self, name: str) -> None:
-        fn = getattr(self._source, name, None)
-        if callable(fn):
-            try:
-                fn()
-            except Exception as exc:
-                log.exception("source.%s failed", name)
-                self.notify("source_command_failed", "error", f"source {name} failed: {exc}", {})
+    def _source_call(self, name: str, fn: Callable[[], None]) -> bool:
+        """Call a source capability; a failure is logged and reported, never raised."""
+        try:
+            fn()
+        except Exception as exc:
+            log.exception("source.%s failed", name)
+            self.notify("source_command_failed", "error", f"source {name} failed: {exc}", {})
+            return False
+        return True
 
     # -- sinks ----------------------------------------------------------------------------------
 
@@ -394,15 +408,25 @@ class Runtime:
             self.notify("source_command_failed", "error", f"gait command failed: {exc}", {})
 
     def apply_halt(self) -> None:
-        # A replay cannot stop a robot: halting it pauses the playback.
-        self._call_source("halt" if hasattr(self._source, "halt") else "pause")
+        source = self._source
+        if isinstance(source, Haltable):
+            self._source_call("halt", source.halt)
+        elif isinstance(source, Pausable):  # a replay cannot stop a robot: it pauses
+            self._source_call("pause", source.pause)
 
     def apply_resume(self) -> None:
-        if not self.stalled:  # a stalled robot stays halted until frames return
-            self._call_source("resume")
+        if self.stalled:  # a stalled robot stays halted until frames return
+            return
+        source = self._source
+        if isinstance(source, Haltable | Pausable):
+            self._source_call("resume", source.resume)
 
     def audit(self, msg: OperatorCommandMsg) -> None:
         self.emit("/operator/command", msg, msg.t_ns)
+
+    def audit_refused(self, msg: OperatorCommandMsg) -> None:
+        # Recorded, but neither in the operator's log nor on /ws (backend/live/control.py).
+        self.emit("/operator/refused", msg, msg.t_ns)
 
     def notify(self, kind: str, severity: str, message: str,
                details: dict[str, Any] | None = None) -> None:
@@ -442,14 +466,13 @@ class Runtime:
             replay=self._replay_info(),
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
-            wall_ns=time.time_ns(),
+            wall_ns=time.time_ns(), refused_unauthenticated=control.refusals.total,
         )
 
     def _replay_info(self) -> dict[str, Any] | None:
-        info = getattr(self._source, "info", None)
-        if callable(info):
+        if isinstance(self._source, Seekable):
             with contextlib.suppress(Exception):
-                return dict(info())
+                return dict(self._source.info())
         return None
 
     def publish_state(self) -> StateMsg:
@@ -468,7 +491,6 @@ class Runtime:
 
     def start_recording(self, path: Path, metadata: dict[str, Any]) -> RecorderSink:
         """Record from now on to ``path`` (a new MCAP file); refuses if already recording."""
-        from backend.recording.writer import Recorder
 
         if self.recorder_sink is not None:
             raise RuntimeError(f"already recording to {self.recorder_sink.path}")

@@ -91,22 +91,3 @@ class RecorderSink:
         close = getattr(self._recorder, "close", None) or getattr(self._recorder, "finish", None)
         if close is not None:
             close()
-
-
-class ListSink:
-    """Keeps every message in memory (tests and notebooks): ``messages`` is [(topic, msg, t_ns)]."""
-
-    def __init__(self, name: str = "list") -> None:
-        self.name = name
-        self.messages: list[tuple[str, BaseModel, int]] = []
-        self.closed = False
-
-    def handle(self, topic: str, msg: BaseModel, t_ns: int) -> None:
-        self.messages.append((topic, msg, t_ns))
-
-    def close(self) -> None:
-        self.closed = True
-
-    def of(self, topic: str) -> list[Any]:
-        """The messages of one topic, in order."""
-        return [m for t, m, _ in self.messages if t == topic]

@@ -7,7 +7,7 @@ than a crash. Messages name the file, the problem and what would be accepted.
 
 from __future__ import annotations
 
-from backend.sources.base import SourceError
+from backend.core.errors import SourceError
 
 
 class RecordingError(SourceError):

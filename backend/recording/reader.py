@@ -20,8 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from backend.core.samples import Truth
+from backend.core.schemas import CHANNELS
 from backend.recording.errors import (
     MissingChannelError,
     NotMcapError,
@@ -30,8 +31,6 @@ from backend.recording.errors import (
 )
 from backend.recording.scan import MAGIC, ChannelData, ScanResult, scan
 from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
-from backend.core.schemas import CHANNELS
-from backend.sources.base import Truth
 from pipeline.frames import FrameBlock
 
 SENSORS = "/robot/sensors"
@@ -220,9 +219,6 @@ class Recording:
         if model is None:
             raise ValueError(f"unknown topic {topic!r}; gaitwise channels: {sorted(CHANNELS)}")
         return [model.model_validate(m) for m in self.messages(topic)]
-
-    def log_times(self, topic: str) -> NDArray[np.int64]:
-        return np.asarray(self.raw(topic).log_time_ns, dtype=np.int64)
 
     def sensors(self) -> SensorTrack:
         """The /robot/sensors channel as columns; MissingChannelError when it has none."""

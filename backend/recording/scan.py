@@ -20,6 +20,7 @@ from collections.abc import Collection
 from dataclasses import dataclass, field
 from io import BytesIO
 
+import lz4.frame  # mcap depends on lz4; imported lazily, zstd is our default
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Metadata, Schema, Statistics
@@ -216,7 +217,6 @@ class _Scanner:
             except zstandard.ZstdError as exc:
                 raise ValueError(f"chunk at byte {body - 9} does not decompress: {exc}") from exc
         elif compression == "lz4":
-            import lz4.frame  # mcap depends on lz4; imported lazily, zstd is our default
 
             data = lz4.frame.decompress(raw)
         elif compression == "":

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from backend.recording.writer import Recorder
+from backend.core.samples import Sample, Truth
 from backend.core.schemas import (
     AlternativeMsg,
     ExplanationMsg,
@@ -20,7 +20,7 @@ from backend.core.schemas import (
     PowerMsg,
     TerrainMsg,
 )
-from backend.sources.base import Sample, Truth
+from backend.recording.writer import Recorder
 from pipeline.frames import FRAME_PERIOD_NS, SensorFrame
 
 

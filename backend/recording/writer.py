@@ -27,8 +27,9 @@ import os
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any
 
@@ -38,7 +39,6 @@ from pydantic import BaseModel
 from backend.core.schemas import (
     CHANNELS,
     SCHEMA_VERSION,
-    from_event,
     json_schema,
     sensors_msg,
     truth_msg,
@@ -53,7 +53,6 @@ PROFILE = "gaitwise"
 
 def gaitwise_version() -> str:
     """The installed gaitwise version (pyproject), or "0+unknown" when not installed."""
-    from importlib.metadata import PackageNotFoundError, version
 
     try:
         return version("gaitwise")
@@ -225,10 +224,6 @@ class Recorder:
         """True while the recorder is open and writing."""
         return self._writer is not None and self.error is None
 
-    @property
-    def bytes_on_disk(self) -> int:
-        return self._stream.on_disk if self._stream else 0
-
     def open(self) -> None:
         """Create the file, write header and run metadata. Failure sets ``error``."""
         if self._writer is not None or self.error is not None:
@@ -322,12 +317,6 @@ class Recorder:
         self.write("/robot/sensors", sensors_msg(sample.frame, sample.gait))
         if sample.truth is not None:
             self.write("/robot/truth", truth_msg(sample.truth))
-
-    def record_events(self, events: Iterable[Any]) -> None:
-        """Record pipeline events (``pipeline.events``) on their channels."""
-        for event in events:
-            topic, model = from_event(event)
-            self.write(topic, model)
 
     def flush(self) -> None:
         """Push everything accepted so far to the file now (closes the open chunk)."""

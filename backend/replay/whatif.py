@@ -24,16 +24,19 @@ modelled.
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from backend.recording.reader import Recording, SensorTrack
-from backend.sources.replay import step_frames
+from backend.replay.rewind import step_frames
 from pipeline.adapt import UtilityTable
+from pipeline.config import PipelineConfig, default_gait_map
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.gaits import CATALOGUE
 
@@ -245,8 +248,6 @@ def compare(track: SensorTrack, recorded: PipelineRun, alternative: PipelineRun,
 
 def load_config_file(path: str | Any) -> dict[str, Any]:
     """The pipeline table of a TOML file: its ``[pipeline]`` table, or the whole document."""
-    import tomllib
-    from pathlib import Path
 
     p = Path(path)
     if not p.is_file():
@@ -264,7 +265,6 @@ def load_config_file(path: str | Any) -> dict[str, Any]:
 
 def recorded_config(metadata: dict[str, Any]) -> tuple[Any, str | None]:
     """The PipelineConfig a recording was made with, and a note when it had to be guessed."""
-    from pipeline.config import PipelineConfig
 
     cfg = metadata.get("config")
     if isinstance(cfg, dict):
@@ -282,7 +282,6 @@ def with_overrides(base: Any, overrides: dict[str, Any]) -> Any:
     the overrides change the utility (or the trade-off weight) and say nothing of the map:
     "replay with utility = energy" should walk the energy map, not Table 5-1.
     """
-    from pipeline.config import PipelineConfig, default_gait_map
 
     merged = {**base.to_dict(), **overrides}
     if "gait_map" in overrides:
@@ -298,34 +297,3 @@ def config_changes(a: Any, b: Any) -> dict[str, tuple[Any, Any]]:
     """Fields that differ between two configs: name -> (a's value, b's value)."""
     da, db = a.to_dict(), b.to_dict()
     return {k: (da[k], db.get(k)) for k in da if da[k] != db.get(k)}
-
-
-def engine_factory(model: Any) -> Callable[[Any, str], Any]:
-    """``(config, initial_gait) -> GaitAdaptation`` for a trained model.
-
-    ``model`` is what ``backend.models.training.default_model`` returns: a classifier bank, or an
-    engine (then its bank and per-gait calibration are reused).
-    """
-    from pipeline.engine import GaitAdaptation
-
-    bank = getattr(model, "bank", model) if callable(getattr(model, "step", None)) else model
-    calibration = getattr(model, "calibration", None)
-
-    def make(config: Any, initial_gait: str) -> Any:
-        gait = initial_gait if initial_gait in CATALOGUE else "A"
-        return GaitAdaptation(bank, config, initial_gait=gait, calibration=calibration)
-
-    return make
-
-
-def model_hash(model: Any) -> str | None:
-    """A trained model's hash, when it offers one."""
-    for obj in (model, getattr(model, "bank", None)):
-        fn = getattr(obj, "model_hash", None)
-        try:
-            value = fn() if callable(fn) else fn
-        except Exception:
-            continue
-        if isinstance(value, str):
-            return value
-    return None

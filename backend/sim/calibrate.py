@@ -14,48 +14,18 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from scipy.ndimage import median_filter
 
 from backend.sim.courses import Course
 from backend.sim.legs import get_leg_type, idle_current_a, sit_to_stand
+from backend.sim.separability import separability as measure
 from backend.sim.simulate import SimRun, simulate
 from backend.sim.terrains import THESIS_TERRAINS
-from pipeline.gaits import SPEED_FC_HZ, SPEED_SETTINGS, Gait, get_gait
+from backend.sim.trials import mean_metrics, run_trials, speed_gait
+from pipeline.gaits import SPEED_FC_HZ, get_gait
 
 FC_HZ: tuple[float, ...] = SPEED_FC_HZ
 LEG_FC_HZ: tuple[float, ...] = (1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5)  # Figs 4-7 / 4-8 axis
-
-
-def speed_gait(fc_hz: float) -> Gait:
-    """The thesis's Buehler gait at one of its five speed settings' fc."""
-    for s, fc in zip(SPEED_SETTINGS, SPEED_FC_HZ, strict=True):
-        if math.isclose(fc, fc_hz):
-            return get_gait(f"speed_{s}")
-    return Gait(name=f"buehler_{fc_hz:g}", mode="walk", pattern="buehler_tripod", fc_hz=fc_hz)
-
-
-def trial_metrics(run: SimRun) -> tuple[float, float]:
-    """(ground speed m/s, energy per metre J/m) of one flag-post trial."""
-    dist = run.distance_m
-    if dist <= 0 or run.duration_s <= 0:
-        raise ValueError("trial made no progress")
-    return dist / run.duration_s, run.energy_j / dist
-
-
-def run_trials(terrain: str, gait: Gait, *, seeds: Sequence[int], distance_m: float = 20.0,
-               leg_type: str = "rhex") -> list[SimRun]:
-    """One ``distance_m`` run per seed of ``gait`` on ``terrain`` alone."""
-    course = Course.single(terrain, max(distance_m, 1.0) + 5.0)
-    return [simulate(course, gait, seed=int(s), distance_m=distance_m, leg_type=leg_type)
-            for s in seeds]
-
-
-def mean_metrics(terrain: str, gait: Gait, *, seeds: Sequence[int], distance_m: float = 20.0,
-                 leg_type: str = "rhex") -> tuple[float, float]:
-    """Trial-averaged (speed m/s, J/m)."""
-    m = np.array([trial_metrics(r) for r in run_trials(terrain, gait, seeds=seeds,
-                                                       distance_m=distance_m,
-                                                       leg_type=leg_type)])
-    return float(m[:, 0].mean()), float(m[:, 1].mean())
 
 
 def derive_table_3_1(speed: dict[str, list[float]], energy: dict[str, list[float]],
@@ -72,7 +42,6 @@ def spike_amplitude_a(run: SimRun) -> float:
     The spike is what a 5-frame (100 ms) running median does not follow: per leg cycle of the
     reference leg, the largest ``|I - median5(I)|`` over the six legs; the median over cycles.
     """
-    from scipy.ndimage import median_filter
 
     cur = run.frames.motor_current_a
     dev = np.abs(cur - median_filter(cur, size=(5, 1), mode="nearest"))
@@ -164,7 +133,6 @@ def calibrate(*, seeds: int = 5, distance_m: float = 20.0, first_seed: int = 0,
         "gait_variants": variants,
     }
     if separability:
-        from backend.sim.separability import separability as measure
 
         say("separability")
         sep = measure(THESIS_TERRAINS, FC_HZ, seed_list, distance_m)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from backend.sim.targets import FC_HZ, GROUND_SPEED_MPS
 from backend.sim.terrains import TERRAINS, get_terrain
 
 COURSES: tuple[str, ...] = ("thesis-trials", "beach", "patchwork", "surf-drill")
@@ -30,7 +31,6 @@ def stride_m_per_cycle(terrain: str, fc_hz: float = PATCH_FC_HZ) -> float:
     From the thesis's calibrated ground speeds (speed / fc, facts.json) for its four
     terrains; ``STRIDE_M_PER_CYCLE`` for the others.
     """
-    from backend.sim.targets import FC_HZ, GROUND_SPEED_MPS
 
     if terrain not in GROUND_SPEED_MPS:
         get_terrain(terrain)
@@ -100,11 +100,6 @@ class Course:
     def length_m(self) -> float:
         """Total length of all patches (m)."""
         return self._ends[-1]
-
-    @property
-    def boundaries_m(self) -> tuple[float, ...]:
-        """Distance (m) at which each patch ends, shape (n_patches,)."""
-        return self._ends
 
     def patch_index(self, x_m: ArrayLike) -> NDArray[np.intp]:
         """Patch index under distance ``x_m`` (m); past the end the last patch continues."""

@@ -16,15 +16,19 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.stats import norm
 
 from backend.sim import params as P
 from backend.sim import targets as T
-from backend.sim.calibrate import FC_HZ, mean_metrics, speed_gait
+from backend.sim.calibrate import FC_HZ
+from backend.sim.separability import lda_accuracy, lda_dprime, terrain_packets
 from backend.sim.terrains import THESIS_TERRAINS
+from backend.sim.trials import mean_metrics, speed_gait
 
 
 def load_targets() -> tuple[dict[str, list[float]], dict[str, list[float]]]:
@@ -97,7 +101,6 @@ def _set(table: str, terrain: str, j: int, value: float) -> None:
 
 def evaluate_fc(fc: float, seeds: list[int], cache: dict) -> dict[str, tuple[float, float]]:
     """(d', accuracy) per pair, and at 1.332 Hz the four-terrain accuracy as ("four")."""
-    from backend.sim.separability import lda_accuracy, lda_dprime, terrain_packets
 
     j = FC_HZ.index(fc)
     data = {}
@@ -125,7 +128,6 @@ def evaluate_fc(fc: float, seeds: list[int], cache: dict) -> dict[str, tuple[flo
 
 def _residuals(ev: dict[str, tuple[float, float]], fc: float) -> NDArray[np.float64]:
     """Misfit per pair in d' units (target d' = 2 Phi^-1(target accuracy)), and four-terrain."""
-    from scipy.stats import norm
 
     j = FC_HZ.index(fc)
     r = [ev[p][0] - 2.0 * norm.ppf(t[j]) for p, t in PAIR_TARGETS.items()]
@@ -174,7 +176,6 @@ def fit_separability(seeds: list[int], passes: int = 3, verbose: bool = True,
 
 def write_params(path: Path | None = None) -> None:
     """Rewrite the fitted tables in params.py (the frozen constants)."""
-    import re
 
     path = path or Path(P.__file__)
     text = path.read_text()

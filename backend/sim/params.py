@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import numpy as np
 
-FC_KNOTS_HZ: tuple[float, ...] = (1.146, 1.187, 1.332, 1.703, 2.05)
+from pipeline.gaits import SPEED_FC_HZ
+
+FC_KNOTS_HZ: tuple[float, ...] = SPEED_FC_HZ
 
 # Slip: fraction of the nominal stride (leg rolling circumference) lost, per terrain and fc.
 # Hard ground slips more at high fc (legs bounce off); sand slips a lot at low fc (the legs

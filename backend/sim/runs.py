@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.core.samples import Truth
 from backend.sim.courses import Course
 from backend.sim.physics import DT_S
 from backend.sim.terrains import TERRAINS
-from backend.sources.base import Truth
 from pipeline.frames import FrameBlock
 
 

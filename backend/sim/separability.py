@@ -21,8 +21,8 @@ from sklearn.model_selection import GroupKFold, cross_val_score
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from backend.sim.calibrate import run_trials, speed_gait
 from backend.sim.simulate import SimRun
+from backend.sim.trials import run_trials, speed_gait
 
 N_SAMPLES = 30
 

@@ -1,45 +1,25 @@
-"""The SensorSource protocol: where frames come from (simulator, replay, ROS 2 import).
+"""The SensorSource protocol and the capabilities a source may declare.
 
-A source is a context manager that yields ``Sample``s in time order and accepts gait commands
-while it runs. Ground truth travels beside the frame (``truth`` is None for real or imported
-data), never inside it, so the pipeline cannot peek.
+A source is a context manager that yields ``Sample``s (``backend.core.samples``) in time
+order and accepts gait commands while it runs. What else it can do is declared by the
+protocols it implements, checked with ``isinstance`` (never by probing attribute names):
+
+- ``Haltable``: a robot (or the simulator) that can stop its legs and start again;
+- ``Pausable``: playback that can pause (a paused replay is not a stall);
+- ``Seekable``: playback with a position, a speed and a seek (replays);
+- ``Describable``: metadata of the run it plays (course, seed, model hash...).
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
-from pipeline.frames import SensorFrame
+from backend.core.errors import SourceError
+from backend.core.samples import Sample
 from pipeline.gaits import Gait
 
-
-@dataclass(frozen=True, slots=True)
-class Truth:
-    """Simulator ground truth at one frame: terrain, pose, speed and water depth."""
-
-    t_ns: int
-    terrain: str
-    x_m: float
-    y_m: float
-    yaw_rad: float
-    speed_mps: float
-    depth_m: float
-    heave_m: float = 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class Sample:
-    """One step of a source: the frame, ground truth if known, and the gait being walked."""
-
-    frame: SensorFrame
-    truth: Truth | None
-    gait: str
-
-
-class SourceError(Exception):
-    """A source cannot deliver: bad file, bad parameters. The message says what to do."""
+__all__ = ["Describable", "Haltable", "Pausable", "Seekable", "SensorSource", "SourceError"]
 
 
 @runtime_checkable
@@ -56,3 +36,56 @@ class SensorSource(Protocol):
 
     @property
     def gait(self) -> Gait: ...
+
+
+@runtime_checkable
+class Haltable(Protocol):
+    """Stops the legs (``halt``) until ``resume``; frames keep coming while halted."""
+
+    def halt(self) -> None: ...
+
+    def resume(self) -> None: ...
+
+
+@runtime_checkable
+class Pausable(Protocol):
+    """Playback that can pause: no frames while ``paused``, which is not a sensor stall."""
+
+    @property
+    def paused(self) -> bool: ...
+
+    def pause(self) -> None: ...
+
+    def resume(self) -> None: ...
+
+
+@runtime_checkable
+class Seekable(Protocol):
+    """A recorded run with a position: seek, and what the console shows of the playback.
+
+    ``seek_count`` counts seeks asked for; ``delivered_seek_count`` is the seek count of the
+    latest sample delivered, so a reader can drop samples read before a seek.
+    ``track`` is the recorded sensor track (``backend.recording.reader.SensorTrack``) that
+    the runtime re-runs the pipeline over after a seek.
+    """
+
+    @property
+    def seek_count(self) -> int: ...
+
+    @property
+    def delivered_seek_count(self) -> int: ...
+
+    @property
+    def track(self) -> Any: ...
+
+    def seek(self, t_ns: int) -> int: ...
+
+    def info(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class Describable(Protocol):
+    """A source that knows about the run it plays (a recording's metadata)."""
+
+    @property
+    def metadata(self) -> dict[str, Any]: ...

@@ -13,12 +13,14 @@ course. The pipeline therefore sees exactly what it saw live; its decisions are 
 Times: ``position_ns``, ``duration_ns`` and ``seek(t_ns)`` count from the first frame of the
 recording (0 = start). Samples carry the recorded ``t_ns``; when looping, each further pass
 adds ``loop_index * (duration + one frame)`` so time never runs backwards. After ``seek`` the
-next sample's time jumps: rebuild the pipeline's state with ``PipelineRewinder.state_at``
+next sample's time jumps: rebuild the pipeline's state with
+``backend.replay.rewind.PipelineRewinder.state_at``
 (re-run from the start or from the nearest snapshot), never keep the old state.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -27,9 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from backend.core.samples import Sample, Truth
 from backend.recording.reader import Recording, SensorTrack
-from backend.sources.base import Sample, Truth
-from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait, get_gait
 
@@ -241,103 +242,5 @@ class ReplaySource:
 
 
 def _shift(obj: Any, offset_ns: int) -> Any:
-    import dataclasses
 
     return dataclasses.replace(obj, t_ns=obj.t_ns + offset_ns)
-
-
-def step_frames(engine: Any, track: SensorTrack, start: int, stop: int) -> list[Any]:
-    """The events of ``engine`` on frames ``start..stop-1`` of ``track`` (recorded gaits).
-
-    One ``step_block`` call when the engine has it (same events as frame-by-frame ``step``,
-    many times faster), else ``step(frame, gait_name)`` per frame.
-    """
-    batch = getattr(engine, "step_block", None)
-    if callable(batch):
-        return list(batch(track.block.slice(start, stop), track.gaits[start:stop]))
-    events: list[Any] = []
-    for k in range(start, stop):
-        events.extend(engine.step(track.block.frame(k), track.gaits[k]))
-    return events
-
-
-class PipelineRewinder:
-    """Rebuilds a pipeline's state at any frame of a recording, never a silently wrong one.
-
-    The engine is stepped through the recorded frames (with their recorded gaits) from the
-    start, or from the nearest earlier snapshot when the engine supports
-    ``snapshot()``/``restore(snap)``. Snapshots are taken every ``snapshot_every_s`` of
-    recording time while stepping, so seeking back and forth gets cheap after the first pass.
-
-    Parameters
-    ----------
-    track : SensorTrack
-        The recording's sensors.
-    engine : object
-        ``step(frame, gait_name) -> events`` and ``reset()``; optionally
-        ``step_block(block, gait_names)``, ``snapshot()`` / ``restore(snapshot)``
-        (``pipeline.engine.GaitAdaptation`` has all of them).
-    snapshot_every_s : float
-        Recording time between snapshots.
-    """
-
-    def __init__(self, track: SensorTrack, engine: Any, *,
-                 snapshot_every_s: float = 30.0) -> None:
-        self.track = track
-        self.engine = engine
-        self.every = max(1, int(round(snapshot_every_s * 1e9 / FRAME_PERIOD_NS)))
-        self.can_snapshot = callable(getattr(engine, "snapshot", None)) and callable(
-            getattr(engine, "restore", None))
-        self._snapshots: dict[int, Any] = {}  # frame index -> state before that frame
-
-    def run(self, start: int, stop: int) -> list[Any]:
-        """Step frames ``start..stop-1`` (engine already in the state before ``start``).
-
-        Uses the engine's batch ``step_block`` between snapshot points when it has one (same
-        events as frame-by-frame ``step``, many times faster); gaits are passed by name.
-        """
-        events: list[Any] = []
-        i = start
-        while i < stop:
-            if self.can_snapshot and i % self.every == 0 and i not in self._snapshots:
-                self._snapshots[i] = self.engine.snapshot()
-            j = min(stop, (i // self.every + 1) * self.every)
-            events.extend(step_frames(self.engine, self.track, i, j))
-            i = j
-        return events
-
-    def state_at(self, index: int) -> list[Any]:
-        """Put the engine in the state it had just before frame ``index``.
-
-        Returns the events emitted while catching up from the restored point (from the
-        start when no snapshot applies), so a console can show the latest estimate.
-        """
-        index = int(np.clip(index, 0, len(self.track)))
-        start = 0
-        if self.can_snapshot:
-            before = [k for k in self._snapshots if k <= index]
-            if before:
-                start = max(before)
-                self.engine.restore(self._snapshots[start])
-        if start == 0:
-            reset = getattr(self.engine, "reset", None)
-            if callable(reset):
-                reset()
-            elif index > 0:
-                raise TypeError("PipelineRewinder needs an engine with reset() or snapshots")
-        return self.run(start, index)
-
-    def latest_at(self, index: int) -> tuple[TerrainEstimate | None, GaitDecision | None]:
-        """``state_at(index)``, then the engine's latest terrain estimate and gait decision.
-
-        An engine that keeps them (``last_estimate``, ``last_decision``) is asked: they
-        survive a snapshot restore, while the catch-up events only cover the frames after
-        that snapshot. For any other engine they are the latest of the catch-up events.
-        """
-        events = self.state_at(index)
-        engine = self.engine
-        if hasattr(engine, "last_estimate"):
-            return engine.last_estimate, getattr(engine, "last_decision", None)
-        estimate = next((e for e in reversed(events) if isinstance(e, TerrainEstimate)), None)
-        decision = next((e for e in reversed(events) if isinstance(e, GaitDecision)), None)
-        return estimate, decision

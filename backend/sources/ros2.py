@@ -25,16 +25,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from numpy.typing import NDArray
 
+from backend.core.schemas import sensors_msg
 from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
 from backend.recording.reader import read_file_bytes
 from backend.recording.writer import Recorder
-from backend.core.schemas import sensors_msg
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
 from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS, wrap_angle
 
@@ -124,11 +128,7 @@ def _stamp_ns(msg: Any, log_time: int) -> int:
 def _read_bag(bag: Path, topics: dict[str, str]) -> tuple[dict[str, list[tuple[int, Any]]],
                                                            dict[str, str]]:
     """Decoded messages per wanted topic, and every topic in the bag with its type."""
-    from io import BytesIO
 
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
 
     buf = read_file_bytes(bag, what="ROS 2 bag")
     try:

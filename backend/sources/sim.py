@@ -17,9 +17,10 @@ import threading
 import time
 from collections.abc import Iterator
 
+from backend.core.errors import SourceError
+from backend.core.samples import Sample
 from backend.sim.courses import Course
 from backend.sim.simulate import HALT, GaitLike, Simulator, TruthBlock, _as_gait
-from backend.sources.base import Sample, SourceError
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
 from pipeline.gaits import Gait
 

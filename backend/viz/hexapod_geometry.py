@@ -51,7 +51,6 @@ TERRAIN_COLORS: dict[str, tuple[int, int, int]] = {
     "water": (40, 90, 150),
 }
 UNKNOWN_COLOR: tuple[int, int, int] = (110, 110, 120)
-WATER_TERRAINS: frozenset[str] = frozenset({"surf", "water"})
 
 
 def terrain_color(terrain: str | None) -> tuple[int, int, int]:

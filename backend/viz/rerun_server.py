@@ -28,6 +28,8 @@ from collections import deque
 from pathlib import Path
 from urllib.parse import quote
 
+import rerun_cli
+
 log = logging.getLogger(__name__)
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -41,10 +43,6 @@ class RerunServerError(RuntimeError):
 
 def rerun_binary() -> Path:
     """Path of the rerun CLI binary inside the installed ``rerun_cli`` package."""
-    try:
-        import rerun_cli
-    except ImportError as exc:  # pragma: no cover - rerun-sdk always ships it
-        raise RerunServerError("rerun_cli is not installed (it comes with rerun-sdk)") from exc
     path = Path(rerun_cli.__file__).parent / "rerun"
     if not path.is_file():
         raise RerunServerError(f"rerun binary not found at {path}")

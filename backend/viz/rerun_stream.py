@@ -28,6 +28,7 @@ import rerun as rr
 from pydantic import BaseModel
 
 from backend.core.settings import Settings
+from backend.sim.terrains import TERRAINS
 from backend.viz.blueprint import TIMELINE, build_blueprint
 from backend.viz.hexapod_geometry import TERRAIN_COLORS, UNKNOWN_COLOR
 from backend.viz.rerun_server import RerunServer
@@ -48,7 +49,6 @@ _POWER_SERIES = {
 
 def _known_terrains() -> list[str]:
     try:
-        from backend.sim.terrains import TERRAINS
 
         return list(TERRAINS)
     except ImportError:

@@ -30,8 +30,10 @@ import viser
 from pydantic import BaseModel
 
 from backend.core.settings import Settings
+from backend.sim.courses import get_course
 from backend.viz import hexapod_geometry as geo
 from backend.viz.viser_world import TRAIL_STEP_M, Trail, Waves, build_scene, default_depth
+from pipeline.adapt import WATER_TERRAINS
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +230,7 @@ class ViserScene:
         x = d.x_m if d.has_truth else d.distance_m
         y = d.y_m if d.has_truth else 0.0
         terrain_here = self._terrain_at(x, d)
-        depth = self._depth_here(x, d) if terrain_here in geo.WATER_TERRAINS else 0.0
+        depth = self._depth_here(x, d) if terrain_here in WATER_TERRAINS else 0.0
         # Sea level is z = 0: under water the ground lies at -depth.
         z = -depth + geo.body_height_m(terrain=terrain_here, depth_m=depth, heave_m=d.heave_m)
         with server.atomic():
@@ -250,7 +252,7 @@ class ViserScene:
                                estimate=d.estimate,
                                ground=d.truth_terrain if d.has_truth else d.estimate)
             if self._waves is not None:
-                self._waves.update(x, d.heave_m, in_water=terrain_here in geo.WATER_TERRAINS)
+                self._waves.update(x, d.heave_m, in_water=terrain_here in WATER_TERRAINS)
 
     def _terrain_at(self, x: float, d: _Latest) -> str | None:
         if d.has_truth:
@@ -294,7 +296,6 @@ def _load_course(name: str | None, seed: int = 0) -> Any:
     """The simulator course of that name, or None (real or imported runs, unknown names)."""
     if not name:
         return None
-    from backend.sim.courses import get_course
 
     try:
         return get_course(name, seed=seed)

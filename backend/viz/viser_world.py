@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 import viser
 
+from backend.sim.terrains import get_terrain
 from backend.viz import hexapod_geometry as geo
+from pipeline.adapt import WATER_TERRAINS
 
 TRAIL_STEP_M = 0.25
 TRAIL_MAX_TILES = 400
@@ -34,10 +36,9 @@ Patch = tuple[str, float, float]  # terrain, x0, x1 (m along the course)
 
 def default_depth(terrain: str | None) -> float:
     """Water depth of a terrain (m): the simulator's value, 0 for dry land."""
-    if terrain not in geo.WATER_TERRAINS:
+    if terrain not in WATER_TERRAINS:
         return 0.0
     try:
-        from backend.sim.terrains import get_terrain
 
         return float(get_terrain(terrain).depth_m)  # type: ignore[arg-type]
     except (ImportError, ValueError):
@@ -69,7 +70,7 @@ def build_scene(server: viser.ViserServer, patches: list[Patch],
         scene.add_label(f"/world/ground/patch_{i}/name", terrain.replace("_", " "),
                         position=(-(x1 - x0) / 2 + 0.3, GROUND_WIDTH_M / 2, 0.05),
                         font_screen_scale=0.8)
-        if terrain in geo.WATER_TERRAINS:
+        if terrain in WATER_TERRAINS:
             v, f = geo.grid_mesh(x0, x1, WATER_WIDTH_M, nx=max(8, int((x1 - x0) / 0.25)))
             h[f"water_{i}"] = scene.add_mesh_simple(
                 f"/world/water/surface_{i}", v, f, color=(60, 140, 200), opacity=0.55,
@@ -186,7 +187,7 @@ class Waves:
         """Move the surfaces near the robot at ``x`` (m), heave ``heave_m`` (m)."""
         phase = self._phase(x, heave_m) if in_water else 0.0
         for i, (terrain, x0, x1) in enumerate(self._patches):
-            if terrain not in geo.WATER_TERRAINS:
+            if terrain not in WATER_TERRAINS:
                 continue
             if not (in_water and x0 - 3.0 <= x < x1 + 3.0):
                 continue

@@ -23,8 +23,8 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_array, check_is_fitted
 
+from pipeline.clustering.cost import pair_mask, single_thread
 from pipeline.clustering.estimator import _first_appearance_order
-from pipeline.clustering.cost import _single_thread, pair_mask
 
 
 def _check_fit_X(X: ArrayLike, n_classes: int, name: str) -> NDArray[np.float64]:
@@ -55,7 +55,7 @@ class KMeansBaseline(ClusterMixin, BaseEstimator):  # type: ignore[misc]
     def fit(self, X: ArrayLike, y: object = None, groups: ArrayLike | None = None
             ) -> KMeansBaseline:
         Xa = _check_fit_X(X, self.n_classes, "KMeansBaseline")
-        with _single_thread():
+        with single_thread():
             km = KMeans(n_clusters=int(self.n_classes), n_init=self.n_init,
                         random_state=self.random_state).fit(Xa)
         order = _first_appearance_order(km.labels_, int(self.n_classes))
@@ -90,7 +90,7 @@ class GaussianMixtureBaseline(ClusterMixin, BaseEstimator):  # type: ignore[misc
     def fit(self, X: ArrayLike, y: object = None, groups: ArrayLike | None = None
             ) -> GaussianMixtureBaseline:
         Xa = _check_fit_X(X, self.n_classes, "GaussianMixtureBaseline")
-        with _single_thread():
+        with single_thread():
             self.gmm_ = GaussianMixture(
                 n_components=int(self.n_classes), covariance_type="full", n_init=self.n_init,
                 random_state=self.random_state, reg_covar=1e-6).fit(Xa)
@@ -259,7 +259,7 @@ class HMMBaseline(ClusterMixin, BaseEstimator):  # type: ignore[misc]
         """EM on samples in time order, shape (n, d); ``groups`` separates sequences."""
         Xa = _check_fit_X(X, self.n_classes, "HMMBaseline")
         pair_mask(Xa.shape[0], groups)  # validates the shape of groups
-        with _single_thread():
+        with single_thread():
             self._init_params(Xa)
             prev = -np.inf
             self.n_iter_ = 0

@@ -17,26 +17,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
 
 _VAR_EPS = 1e-12  # keeps the cost finite (if huge) for a class with no spread at all
 
 
-def _single_thread() -> contextlib.AbstractContextManager[object]:
+def single_thread() -> contextlib.AbstractContextManager[object]:
     """Limit BLAS / OpenMP to one thread while fitting.
 
     The problems here are small (thousands of samples, a few features); L-BFGS-B's vector
     operations and k-means gain nothing from threads, and on a loaded machine thread
-    hand-offs made a fit ten times slower. scikit-learn's own controller is used because
-    pipeline/ may only import numpy, scipy and scikit-learn.
+    hand-offs made a fit ten times slower. threadpoolctl is scikit-learn's own dependency
+    and its public way to do this.
     """
-    try:
-        from sklearn.utils.parallel import _get_threadpool_controller
-
-        limit: contextlib.AbstractContextManager[object] = (
-            _get_threadpool_controller().limit(limits=1))
-        return limit
-    except Exception:  # a future scikit-learn without the helper: just run threaded
-        return contextlib.nullcontext()
+    limit: contextlib.AbstractContextManager[object] = threadpool_limits(limits=1)
+    return limit
 
 
 def pair_mask(n: int, groups: ArrayLike | None) -> NDArray[np.bool_]:
@@ -97,13 +92,13 @@ def time_dependent_cost(P: ArrayLike, groups: ArrayLike | None = None) -> float:
     return cost_and_grad(arr, pair_mask(arr.shape[0], groups))[0]
 
 
-def _softmax(Z: NDArray[np.float64]) -> NDArray[np.float64]:
+def softmax(Z: NDArray[np.float64]) -> NDArray[np.float64]:
     E = np.exp(Z - Z.max(axis=1, keepdims=True))
     out: NDArray[np.float64] = E / E.sum(axis=1, keepdims=True)
     return out
 
 
-def _softmax_back(P: NDArray[np.float64], G: NDArray[np.float64]) -> NDArray[np.float64]:
+def softmax_back(P: NDArray[np.float64], G: NDArray[np.float64]) -> NDArray[np.float64]:
     """Gradient w.r.t. the logits from the gradient w.r.t. P = softmax(logits)."""
     out: NDArray[np.float64] = P * (G - np.sum(G * P, axis=1, keepdims=True))
     return out
@@ -124,9 +119,9 @@ def linear_objective(
     Vc = V - V.mean(axis=1, keepdims=True)
     norm = float(np.sqrt(np.sum(Vc * Vc))) + 1e-300
     W = steepness * Vc / norm
-    P = _softmax(X @ W + b)
+    P = softmax(X @ W + b)
     cost, GP = cost_and_grad(P, mask, reg=1.0 / X.shape[0])
-    GZ = _softmax_back(P, GP)
+    GZ = softmax_back(P, GP)
     GW = X.T @ GZ
     Vhat = Vc / norm
     GVc = (steepness / norm) * (GW - np.sum(GW * Vhat) * Vhat)
@@ -156,10 +151,10 @@ def knn_objective(
 ) -> tuple[float, NDArray[np.float64]]:
     """Cost and gradient of soft training labels L = softmax(U), posteriors P = A L."""
     U = u.reshape(-1, n_classes)
-    L = _softmax(U)
+    L = softmax(U)
     P = A @ L
     cost, GP = cost_and_grad(P, mask, reg=1.0 / L.shape[0])
-    return cost, _softmax_back(L, At @ GP).ravel()
+    return cost, softmax_back(L, At @ GP).ravel()
 
 
 def flip_polish(

@@ -46,18 +46,18 @@ from sklearn.cluster import KMeans
 from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from pipeline.clustering.naming import name_clusters
 from pipeline.clustering.cost import (
-    _single_thread,
-    _softmax,
     cost_and_grad,
     flip_polish,
     knn_graph,
     knn_objective,
     linear_objective,
     pair_mask,
+    single_thread,
+    softmax,
     time_dependent_cost,
 )
+from pipeline.clustering.naming import name_clusters
 
 CLASSIFIERS = ("linear", "knn")
 
@@ -165,7 +165,7 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         """
         Xa, mask = self._validate(X, groups)
         rng = check_random_state(self.random_state)
-        with _single_thread():
+        with single_thread():
             if self.classifier == "linear":
                 self._fit_linear(Xa, mask, rng)
             else:
@@ -291,7 +291,7 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         check_is_fitted(self, "labels_")
         Xa: NDArray[np.float64] = validate_data(self, X, dtype=np.float64, reset=False)
         if self.classifier == "linear":
-            return _softmax(Xa @ self.coef_ + self.intercept_)
+            return softmax(Xa @ self.coef_ + self.intercept_)
         if not hasattr(self, "_tree"):
             self._tree = cKDTree(self.fit_X_)
         k = min(int(self.k), self.fit_X_.shape[0])

@@ -4,7 +4,7 @@ A forward recursion with a persistence prior (a Bayesian mixture over several pe
 hypotheses by default) that decides as soon as the evidence suffices instead of waiting for
 a fixed window of DPs packets like the thesis's rules (``pipeline.identify.window``): it needs one
 clear packet after a change, where a 3-packet majority needs two. The likelihood of a packet
-comes from its classifier's calibrated posteriors (``pipeline.identify.trust``) or from that
+comes from its classifier's tempered posteriors (``pipeline.identify.trust``) or from that
 classifier's confusion matrix. Same interface as ``WindowIdentifier``: ``update``, ``skip``,
 ``reset``, ``get_state`` / ``set_state``.
 """
@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pipeline.identify.trust import calibrate
 from pipeline.identify.result import Identification, as_vector
+from pipeline.identify.trust import temper
 
 
 def transition_matrix(k: int, persistence: float) -> NDArray[np.float64]:
@@ -104,7 +104,7 @@ class BayesTerrainFilter:
         there is no decision yet). At or below 1/k the filter decides the most probable
         terrain after every packet.
     likelihood_floor : float
-        Floor on (calibrated) posteriors or confusion entries before they become
+        Floor on (tempered) posteriors or confusion entries before they become
         likelihoods: one packet moves the odds by at most about 1 / floor.
     forgetting : float
         Per packet, this fraction of the hypothesis weights is spread evenly, in [0, 1).
@@ -208,7 +208,7 @@ class BayesTerrainFilter:
             That classifier's confusion matrix p(label | true); when given, the likelihood is
             the confusion column of the label instead of posterior / prior.
         temperature : float
-            That classifier's calibration temperature (``fit_temperature``).
+            That classifier's trust temperature (``fit_temperature``).
         """
         post = as_vector(posteriors, self.terrains)
         if confusion is not None:
@@ -224,7 +224,7 @@ class BayesTerrainFilter:
         else:
             prior = None if class_prior is None else as_vector(class_prior, self.terrains)
             like = posterior_likelihood(
-                calibrate(post, float(temperature)), prior, self.likelihood_floor
+                temper(post, float(temperature)), prior, self.likelihood_floor
             )
         if not math.isfinite(float(like.sum())):
             raise ValueError(f"posteriors must be finite, got {post.tolist()}")

@@ -1,8 +1,8 @@
 """What every terrain identifier returns: an ``Identification``, and ``as_vector``.
 
 Shared by the thesis's window rules (``pipeline.identify.window``) and the Bayes filter
-(``pipeline.identify.bayes``): the filter needs them without importing ``pipeline.identify.window``, which
-builds either identifier and so imports the filter.
+(``pipeline.identify.bayes``): the filter needs them without importing
+``pipeline.identify.window``, which builds either identifier and so imports the filter.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""How far to trust a classifier's posteriors: temperature scaling and per-gait calibration.
+"""How far to trust a classifier's posteriors: temperature scaling and per-gait trust.
 
-``calibrate`` / ``fit_temperature`` make a classifier's posteriors say how often it is right;
-``GaitCalibration`` is what the engine keeps per gait (temperature, class prior, confusion
-matrix; measured on labelled packets by ``pipeline.learning.calibrate_bank``), and
+``temper`` / ``fit_temperature`` make a classifier's posteriors say how often it is right;
+``GaitTrust`` is what the engine keeps per gait (temperature, class prior, confusion
+matrix; measured on labelled packets by ``pipeline.learning.measure_trust``), and
 ``likelihood_tables`` turns it into the arrays the Bayes filter (``pipeline.identify.bayes``) takes
 per packet.
 """
@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 LikelihoodTable = tuple[float, NDArray[np.float64] | None, NDArray[np.float64] | None]
 
 
-def calibrate(posteriors: NDArray[np.float64], temperature: float) -> NDArray[np.float64]:
+def temper(posteriors: NDArray[np.float64], temperature: float) -> NDArray[np.float64]:
     """Temperature-scaled posteriors ``p**(1/T) / sum``, shape as ``posteriors`` (..., k).
 
     T > 1 softens an overconfident classifier (a saturated separator or kNN fractions), so its
@@ -41,10 +41,12 @@ def fit_temperature(
     floor: float = 0.02,
     grid: Sequence[float] = tuple(np.geomspace(0.25, 20.0, 60)),
 ) -> float:
-    """Temperature that makes a classifier's posteriors calibrated on labelled packets.
+    """Temperature that makes a classifier's posteriors say how often it is right.
+
+    Measured on labelled packets.
 
     Minimises the mean negative log-likelihood of the true labels under
-    ``max(calibrate(p, T), floor)`` (the filter's likelihood) over a log grid of T.
+    ``max(temper(p, T), floor)`` (the filter's likelihood) over a log grid of T.
 
     Parameters
     ----------
@@ -60,7 +62,7 @@ def fit_temperature(
         raise ValueError(f"labels must be class indices 0..{p.shape[1] - 1}")
     best_t, best_nll = 1.0, np.inf
     for t in grid:
-        q = np.maximum(calibrate(p, float(t)), floor)
+        q = np.maximum(temper(p, float(t)), floor)
         q = q / q.sum(axis=1, keepdims=True)
         nll = -float(np.mean(np.log(q[np.arange(y.size), y])))
         if nll < best_nll - 1e-12:
@@ -69,15 +71,15 @@ def fit_temperature(
 
 
 @dataclass(frozen=True)
-class GaitCalibration:
+class GaitTrust:
     """How far to trust one gait's classifier, measured on its labelled training packets.
 
     Attributes
     ----------
     temperature : float
-        ``identify.fit_temperature`` of its posteriors (1 = calibrated).
+        ``identify.fit_temperature`` of its posteriors (1 = as they are).
     class_prior : dict of str to float
-        Its mean calibrated training posterior per terrain, p(c) in the Bayes likelihood
+        Its mean tempered training posterior per terrain, p(c) in the Bayes likelihood
         p(c|x) / p(c).
     confusion : dict of str to dict of str to float
         ``confusion[true][label]`` = p(label | true terrain) on the training packets
@@ -97,7 +99,7 @@ class GaitCalibration:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> GaitCalibration:
+    def from_dict(cls, data: Mapping[str, Any]) -> GaitTrust:
         prior = data.get("class_prior")
         conf = data.get("confusion")
         return cls(
@@ -110,17 +112,17 @@ class GaitCalibration:
 
 
 def likelihood_tables(
-    calibration: Mapping[str, GaitCalibration],
+    trust: Mapping[str, GaitTrust],
     terrains: Sequence[str],
     *,
     likelihood: str = "posterior",
     floor: float = 0.02,
 ) -> dict[str, LikelihoodTable]:
-    """Per gait, the calibration as arrays over ``terrains`` (k), so a packet needs no dicts.
+    """Per gait, the trust as arrays over ``terrains`` (k), so a packet needs no dicts.
 
     Parameters
     ----------
-    calibration : mapping gait -> GaitCalibration
+    trust : mapping gait -> GaitTrust
     terrains : sequence of str, length k
         The identifier's terrain order.
     likelihood : {"posterior", "confusion"}
@@ -135,7 +137,7 @@ def likelihood_tables(
     """
     k = len(terrains)
     out: dict[str, LikelihoodTable] = {}
-    for gait, cal in calibration.items():
+    for gait, cal in trust.items():
         prior = None
         if cal.class_prior:
             # A terrain the classifier cannot name keeps the floor likelihood (prior 1).

@@ -10,8 +10,8 @@ Both identifiers share one interface: ``update(posteriors, ...) -> Identificatio
 once per usable packet, ``skip()`` for a leg cycle that could not be used (the terrain may
 still have changed during it), ``reset()``, and ``get_state()`` / ``set_state()`` for replay
 seek. Posteriors are vectors over the identifier's ``terrains`` (shape (k,)).
-``make_identifier`` builds either from a strategy name, ``CalibratedIdentifier`` feeds it the
-per-gait calibrated classifier outputs (the engine's use), and ``identify_sequence`` runs one
+``make_identifier`` builds either from a strategy name, ``TrustedIdentifier`` feeds it the
+per-gait tempered classifier outputs (the engine's use), and ``identify_sequence`` runs one
 over a whole sequence (experiments).
 """
 
@@ -24,17 +24,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from pipeline.config import PipelineConfig
 from pipeline.identify.bayes import (
     DEFAULT_PERSISTENCE_GRID,
     BayesTerrainFilter,
-    bayes_step,
-    confusion_likelihood,
-    posterior_likelihood,
-    transition_matrix,
 )
-from pipeline.identify.trust import GaitCalibration, calibrate, fit_temperature, likelihood_tables
-from pipeline.config import PipelineConfig
 from pipeline.identify.result import Identification, as_vector
+from pipeline.identify.trust import GaitTrust, likelihood_tables
 
 WINDOW_STRATEGIES: tuple[str, ...] = ("max_appearance", "certainty", "consecutive_similarity")
 
@@ -230,11 +226,11 @@ def make_identifier(
     return WindowIdentifier(terrains, strategy=strategy, dps=dps)
 
 
-class CalibratedIdentifier:
-    """The identifier a ``PipelineConfig`` asks for, fed with calibrated classifier outputs.
+class TrustedIdentifier:
+    """The identifier a ``PipelineConfig`` asks for, fed with tempered classifier outputs.
 
     Each packet comes from the classifier of the gait it was walked with; the Bayes filter
-    weighs it with that classifier's calibration (temperature and class prior, or confusion
+    weighs it with that classifier's trust (temperature and class prior, or confusion
     matrix with ``config.likelihood = "confusion"``), the window rules take its label.
 
     Parameters
@@ -244,12 +240,12 @@ class CalibratedIdentifier:
     config : PipelineConfig
         ``strategy``, ``dps``, ``persistence``, ``confidence``, ``likelihood``,
         ``likelihood_floor``, ``persistence_forgetting``.
-    calibration : mapping gait -> GaitCalibration, optional
+    trust : mapping gait -> GaitTrust, optional
         None or a missing gait: posteriors as they are.
     """
 
     def __init__(self, terrains: Sequence[str], config: PipelineConfig,
-                 calibration: Mapping[str, GaitCalibration] | None = None) -> None:
+                 trust: Mapping[str, GaitTrust] | None = None) -> None:
         self.terrains: tuple[str, ...] = tuple(terrains)
         self.identifier = make_identifier(
             self.terrains,
@@ -261,7 +257,7 @@ class CalibratedIdentifier:
             forgetting=config.persistence_forgetting,
         )
         # Per gait (temperature, prior (k,), confusion (k, k)): no dict work per packet.
-        self.tables = likelihood_tables(calibration or {}, self.terrains,
+        self.tables = likelihood_tables(trust or {}, self.terrains,
                                         likelihood=config.likelihood,
                                         floor=config.likelihood_floor)
 
@@ -309,7 +305,7 @@ def identify_sequence(
     posteriors : array_like, shape (n, k)
         Per-packet posteriors in time order; a row of NaN marks an unusable packet.
     temperature, class_prior
-        The classifier's calibration (bayes only; see ``BayesTerrainFilter.update``).
+        The classifier's trust (bayes only; see ``BayesTerrainFilter.update``).
 
     Returns
     -------
@@ -347,24 +343,3 @@ def identify_sequence(
             decided[i] = index[ident.terrain]
             conf[i] = last.confidence if last is not None else np.nan
     return decided, conf
-
-
-__all__ = [
-    "Identification",
-    "WindowIdentifier",
-    "BayesTerrainFilter",
-    "CalibratedIdentifier",
-    "make_identifier",
-    "identify_sequence",
-    "max_appearance",
-    "certainty",
-    "consecutive_similarity",
-    # Moved to pipeline.identify.bayes and pipeline.identify.trust; re-exported because callers import
-    # them from here (this module held the Bayes filter and its calibration before).
-    "bayes_step",
-    "confusion_likelihood",
-    "posterior_likelihood",
-    "transition_matrix",
-    "calibrate",
-    "fit_temperature",
-]

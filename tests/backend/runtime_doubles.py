@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel
 
-from backend.sources.base import Sample, Truth
+from backend.core.samples import Sample, Truth
 from pipeline.events import Alternative, DecisionExplanation, GaitDecision, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS, SensorFrame
 from pipeline.gaits import CATALOGUE, TERRAIN_GAITS, Gait
@@ -209,3 +210,22 @@ class TruthBank:
         label = (self.terrains[(self.terrains.index(true) + 1) % k]
                  if packet.cycle_index % 5 == 4 else true)
         return (0.0,), {t: (0.6 if t == label else 0.4 / (k - 1)) for t in self.terrains}, label
+
+
+class ListSink:
+    """Keeps every message in memory (tests and notebooks): ``messages`` is [(topic, msg, t_ns)]."""
+
+    def __init__(self, name: str = "list") -> None:
+        self.name = name
+        self.messages: list[tuple[str, BaseModel, int]] = []
+        self.closed = False
+
+    def handle(self, topic: str, msg: BaseModel, t_ns: int) -> None:
+        self.messages.append((topic, msg, t_ns))
+
+    def close(self) -> None:
+        self.closed = True
+
+    def of(self, topic: str) -> list[Any]:
+        """The messages of one topic, in order."""
+        return [m for t, m, _ in self.messages if t == topic]

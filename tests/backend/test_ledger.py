@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from backend.core.samples import Truth
 from backend.live.ledger import RunLedger
-from backend.sources.base import Truth
 from pipeline.frames import SensorFrame
 
 

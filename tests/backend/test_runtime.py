@@ -7,13 +7,21 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from runtime_doubles import SAMPLE_GAITS, SAMPLE_RUN, FakeEngine, FakeSource, TruthBank, wave
+from runtime_doubles import (
+    SAMPLE_GAITS,
+    SAMPLE_RUN,
+    FakeEngine,
+    FakeSource,
+    ListSink,
+    TruthBank,
+    wave,
+)
 from runtime_doubles import wait as wait_for
 
+from backend.core.settings import Settings
 from backend.live.control import CommandRefused
 from backend.live.runtime import Runtime
-from backend.core.settings import Settings
-from backend.live.sinks import STATE_TOPIC, ListSink
+from backend.live.sinks import STATE_TOPIC
 
 TOKEN = "t0k"
 
@@ -123,7 +131,7 @@ def test_after_a_stall_an_operator_halt_stays_in_force() -> None:
     rt, source, engine, sink = make()
     with rt:
         wait_for(lambda: rt.frames > 5)
-        rt.control.execute("halt", rt.control.halt, token=TOKEN, lease_id=None,
+        rt.control.execute("halt", rt.control.modes.halt, token=TOKEN, lease_id=None,
                            needs_lease=False)
         source.stall()
         wait_for(lambda: rt.stalled)
@@ -140,7 +148,7 @@ def test_auto_decisions_reach_source_and_engine_and_overrides_win() -> None:
         wait_for(lambda: "B:command" in engine.set_gaits)
         assert engine.auto is True
         lid = lease(rt)
-        rt.control.execute("override", lambda: rt.control.override(
+        rt.control.execute("override", lambda: rt.control.modes.override(
             "C", expires_s=None, confirm=False), token=TOKEN, lease_id=lid)
         wait_for(lambda: "C:operator" in engine.set_gaits)
         assert engine.auto is False
@@ -148,7 +156,7 @@ def test_auto_decisions_reach_source_and_engine_and_overrides_win() -> None:
         steps = engine.steps
         wait_for(lambda: engine.steps > steps + 30)
         assert source.commands == ["B", "C"] and rt.state().auto_gait == "D"
-        rt.control.execute("auto", rt.control.to_auto, token=TOKEN, lease_id=lid)
+        rt.control.execute("auto", rt.control.modes.to_auto, token=TOKEN, lease_id=lid)
         wait_for(lambda: source.commands[-1] == "D")
 
 
@@ -159,9 +167,9 @@ def test_armed_surf_entry_fires_at_a_wave_trough() -> None:
     with rt:
         wait_for(lambda: rt.terrain_estimate() == "surf")
         lid = lease(rt)
-        rt.control.execute("override", lambda: rt.control.override(
+        rt.control.execute("override", lambda: rt.control.modes.override(
             "A", expires_s=None, confirm=False), token=TOKEN, lease_id=lid)
-        rt.control.execute("arm_wave_switch", lambda: rt.control.arm_wave_switch(
+        rt.control.execute("arm_wave_switch", lambda: rt.control.modes.arm_wave_switch(
             "swim", confirm=False, operator="alice", reason="surf entry"),
             token=TOKEN, lease_id=lid)
         assert rt.state().wave_switch_armed == "swim:swim"
@@ -184,16 +192,19 @@ def test_stop_finishes_the_recording_with_the_audit_trail(tmp_path: Path) -> Non
     rt.start_recording(path, {"course": "test", "seed": 1})
     with rt:
         wait_for(lambda: rt.frames > 20)
-        rt.control.execute("halt", rt.control.halt, token=TOKEN, lease_id=None,
+        rt.control.execute("halt", rt.control.modes.halt, token=TOKEN, lease_id=None,
                            needs_lease=False, reason="test halt")
         with pytest.raises(CommandRefused):
-            rt.control.execute("auto", rt.control.to_auto, token="wrong", lease_id=None)
+            rt.control.execute("auto", rt.control.modes.to_auto, token="wrong", lease_id=None)
     info = describe(path)
     assert info.status == "ok" and info.channels["/robot/sensors"] > 20
-    commands = Recording.open(path).messages("/operator/command")
-    assert [(c["command"], c["accepted"]) for c in commands] == [("halt", True),
-                                                                  ("auto", False)]
-    assert commands[1]["http_status"] == 401
+    recording = Recording.open(path)
+    commands = recording.messages("/operator/command")
+    assert [(c["command"], c["accepted"]) for c in commands] == [("halt", True)]
+    # A command refused for its token is recorded too, apart from the operator's commands.
+    refused = recording.messages("/operator/refused")
+    assert [(c["command"], c["operator"], c["http_status"]) for c in refused] == [
+        ("auto", "unauthenticated", 401)]
 
 
 def _sample_replay_engine() -> Any:
@@ -209,7 +220,8 @@ def _sample_replay_engine() -> Any:
 def test_replay_seek_rebuilds_the_engine_of_a_straight_run_and_goes_on_from_there() -> None:
     """Seek forward, back, and to a point after the B -> C switch: the engine, the state's
     terrain and auto gait, and every estimate after the seek are those of a straight run."""
-    from backend.sources.replay import PipelineRewinder, ReplaySource
+    from backend.replay.rewind import PipelineRewinder
+    from backend.sources.replay import ReplaySource
 
     source = ReplaySource(SAMPLE_RUN, speed=None)
     k = 1500

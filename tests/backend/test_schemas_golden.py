@@ -100,7 +100,7 @@ def test_converters_map_pipeline_events_to_their_channels() -> None:
 
 
 def test_sensor_and_truth_converters() -> None:
-    from backend.sources.base import Truth
+    from backend.core.samples import Truth
     from pipeline.gaits import get_gait
 
     frame = SensorFrame(t_ns=20, leg_angle_rad=np.arange(6.0), motor_current_a=np.ones(6),

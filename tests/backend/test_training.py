@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from backend.models import training
 from backend.cli import main
+from backend.core.errors import ModelFileError
 from backend.core.settings import Settings
+from backend.models import store, training, training_sets
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, PacketClassified, TerrainEstimate
@@ -22,46 +23,46 @@ from pipeline.events import GaitDecision, PacketClassified, TerrainEstimate
 
 @pytest.fixture()
 def small_training_set(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(training, "WALK_GAITS", ("B", "D"))
-    monkeypatch.setattr(training, "PATCHES_PER_WALK", 6)
-    monkeypatch.setattr(training, "SWIM_ASHORE_S", 45.0)
-    monkeypatch.setattr(training, "WADE_IN_S", 20.0)
+    monkeypatch.setattr(training_sets, "WALK_GAITS", ("B", "D"))
+    monkeypatch.setattr(training_sets, "PATCHES_PER_WALK", 6)
+    monkeypatch.setattr(training_sets, "SWIM_ASHORE_S", 45.0)
+    monkeypatch.setattr(training_sets, "WADE_IN_S", 20.0)
 
 
 @pytest.fixture(scope="module")
 def bank():  # type: ignore[no-untyped-def]
-    runs = training.simulated_training_runs(seed=3, gaits=("B", "D"), n_patches=6, swim=False)
+    runs = training_sets.simulated_training_runs(seed=3, gaits=("B", "D"), n_patches=6, swim=False)
     return training.train_bank(runs, seed=3)
 
 
 def test_simulated_runs_are_labelled_walks(small_training_set: None) -> None:
-    runs = training.simulated_training_runs(seed=1)
+    runs = training_sets.simulated_training_runs(seed=1)
     assert len(runs) == 5  # B and D: patchwork and wading in; the swim ashore
     for block, gaits, terrains in runs:
         assert len(block) == len(gaits) == len(terrains) > 500
     assert [set(r[1]) for r in runs] == [{"B"}, {"B"}, {"D"}, {"D"}, {"swim"}]
-    assert set(runs[0][2]) <= set(training.LAND_TERRAINS) and len(set(runs[0][2])) >= 3
+    assert set(runs[0][2]) <= set(training_sets.LAND_TERRAINS) and len(set(runs[0][2])) >= 3
     assert {"wet_sand", "surf"} <= set(runs[1][2]) <= {"wet_sand", "surf", "water"}
     assert {"water", "surf", "wet_sand"} <= set(runs[4][2])
 
 
 def test_bank_has_calibration_and_round_trips(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     assert set(bank.gaits) == {"B", "D"}
-    assert set(bank.calibration) == {"B", "D"}
-    for cal in bank.calibration.values():
+    assert set(bank.trust) == {"B", "D"}
+    for cal in bank.trust.values():
         assert cal.temperature > 0 and cal.confusion
         for row in cal.confusion.values():
             assert sum(row.values()) == pytest.approx(1.0)
     path = tmp_path / "models" / "m.json"
-    digest = training.save_bank(bank, path)
-    assert digest == training.model_hash(bank) and len(digest) == 64
-    loaded = training.load_bank(path)
+    digest = store.save_bank(bank, path)
+    assert digest == store.model_hash(bank) and len(digest) == 64
+    loaded = store.load_bank(path)
     assert loaded.model_hash() == digest
-    assert loaded.calibration == bank.calibration
+    assert loaded.trust == bank.trust
     assert loaded.training["classifier"] == "linear"
     assert not list(path.parent.glob("*.tmp"))  # the atomic write left nothing behind
     # The loaded bank classifies exactly as the trained one.
-    runs = training.simulated_training_runs(seed=9, gaits=("B",), n_patches=3, swim=False)
+    runs = training_sets.simulated_training_runs(seed=9, gaits=("B",), n_patches=3, swim=False)
     block, gaits, _ = runs[0]
     a = GaitAdaptation(bank).step_block(block, gaits)
     b = GaitAdaptation(loaded).step_block(block, gaits)
@@ -86,43 +87,43 @@ def _summary(e: object) -> tuple:
 
 
 def test_load_refuses_bad_files(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    with pytest.raises(training.ModelFileError, match="does not exist"):
-        training.load_bank(tmp_path / "none.json")
+    with pytest.raises(ModelFileError, match="does not exist"):
+        store.load_bank(tmp_path / "none.json")
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "gaitwise.classifier_bank", "gaits": {')
-    with pytest.raises(training.ModelFileError, match="corrupt.*gaitwise train"):
-        training.load_bank(bad)
+    with pytest.raises(ModelFileError, match="corrupt.*gaitwise train"):
+        store.load_bank(bad)
     bad.write_text("[1, 2]")
-    with pytest.raises(training.ModelFileError, match="not a gaitwise model"):
-        training.load_bank(bad)
+    with pytest.raises(ModelFileError, match="not a gaitwise model"):
+        store.load_bank(bad)
     good = tmp_path / "good.json"
-    training.save_bank(bank, good)
+    store.save_bank(bank, good)
     doc = json.loads(good.read_text())
     doc["version"] = 0
     bad.write_text(json.dumps(doc))
-    with pytest.raises(training.ModelFileError, match="version"):
-        training.load_bank(bad)
+    with pytest.raises(ModelFileError, match="version"):
+        store.load_bank(bad)
     doc = json.loads(good.read_text())
     gait = next(iter(doc["gaits"]))
     doc["gaits"][gait]["offset"][0] += 1.0  # hand-edited after saving
     bad.write_text(json.dumps(doc))
-    with pytest.raises(training.ModelFileError, match="hash mismatch"):
-        training.load_bank(bad)
+    with pytest.raises(ModelFileError, match="hash mismatch"):
+        store.load_bank(bad)
 
 
 def test_default_model_trains_once_then_loads(small_training_set: None, tmp_path: Path) -> None:
     settings = Settings(models_dir=tmp_path / "models", seed=2)
-    path = training.default_model_path(settings)
+    path = store.default_model_path(settings)
     assert not path.exists()
-    first = training.default_model(settings, progress=False)
+    first = store.default_model(settings, progress=False)
     assert path.is_file() and set(first.gaits) == {"B", "D", "swim"}
     mtime = path.stat().st_mtime_ns
-    second = training.default_model(settings, progress=False)
+    second = store.default_model(settings, progress=False)
     assert second.model_hash() == first.model_hash()
     assert path.stat().st_mtime_ns == mtime  # loaded, not retrained
     # A damaged file is moved aside and a new model trained, so the console still starts.
     path.write_text("garbage")
-    third = training.default_model(settings, progress=False)
+    third = store.default_model(settings, progress=False)
     assert path.with_name("default.json.bad").read_text() == "garbage"
     assert third.model_hash() == first.model_hash()  # same seed, same model
 
@@ -163,7 +164,7 @@ def test_cli_train_json(
     assert main(["train", "--simulated", "--seed", "4", "-o", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["path"] == str(out) and out.is_file()
-    assert summary["model_hash"] == training.load_bank(out).model_hash()
+    assert summary["model_hash"] == store.load_bank(out).model_hash()
     assert set(summary["gaits"]) == {"B", "D", "swim"}
     assert summary["gaits"]["B"]["n_train"] > 20
 
@@ -176,10 +177,10 @@ def test_cli_train_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_train_from_a_recording(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    from backend.core.samples import Sample
     from backend.recording.writer import Recorder
     from backend.sim.courses import get_course
     from backend.sim.simulate import simulate
-    from backend.sources.base import Sample
 
     course = get_course("patchwork", seed=11, transition_cycles=15, n_patches=6)
     run = simulate(course, "B", seed=11, distance_m=course.length_m)
@@ -189,12 +190,12 @@ def test_train_from_a_recording(bank, tmp_path: Path) -> None:  # type: ignore[n
             rec.record_sample(
                 Sample(run.frames.frame(i), run.truth.truth(i), str(run.truth.gait[i]))
             )
-    runs = training.recording_runs([path])
+    runs = training_sets.recording_runs([path])
     assert len(runs) == 1 and len(runs[0][0]) == len(run.frames)
     assert runs[0][2] == run.truth.terrain.tolist()
     trained = training.train_from_recordings([path], progress=False)
     assert trained.gaits == ["B"] and trained.training["source"] == "recordings"
-    assert np.isfinite(trained.calibration["B"].temperature)
+    assert np.isfinite(trained.trust["B"].temperature)
 
 
 def test_default_model_retrains_when_its_training_recipe_changed(
@@ -204,41 +205,41 @@ def test_default_model_retrains_when_its_training_recipe_changed(
     from backend.sim import params
 
     settings = Settings(models_dir=tmp_path / "models", seed=2)
-    path = training.default_model_path(settings)
-    first = training.default_model(settings, progress=False)
+    path = store.default_model_path(settings)
+    first = store.default_model(settings, progress=False)
     assert first.training["fingerprint"] == training.training_fingerprint(seed=2)
-    assert training.stale_reason(training.load_bank(path)) is None
+    assert store.stale_reason(store.load_bank(path)) is None
     # The simulator was recalibrated: the cached model is stale, retrained with a reason.
     monkeypatch.setattr(params, "BATTERY_R_OHM", params.BATTERY_R_OHM * 2)
     assert training.training_fingerprint(seed=2) != first.training["fingerprint"]
     mtime = path.stat().st_mtime_ns
-    with caplog.at_level("WARNING", logger="backend.models.training"):
-        second = training.default_model(settings, progress=False)
+    with caplog.at_level("WARNING", logger="backend.models.store"):
+        second = store.default_model(settings, progress=False)
     stale = [r.getMessage() for r in caplog.records if "stale" in r.getMessage()]
     assert len(stale) == 1 and "simulator parameters changed" in stale[0]
     assert "\n" not in stale[0]
     assert path.stat().st_mtime_ns != mtime
     assert second.training["fingerprint"] == training.training_fingerprint(seed=2)
-    assert training.load_bank(path).training["fingerprint"] == second.training["fingerprint"]
+    assert store.load_bank(path).training["fingerprint"] == second.training["fingerprint"]
     # Now current: loaded, not retrained.
     caplog.clear()
     mtime = path.stat().st_mtime_ns
-    training.default_model(settings, progress=False)
+    store.default_model(settings, progress=False)
     assert path.stat().st_mtime_ns == mtime and not caplog.records
     # The training set changed (longer wades): stale for that reason.
-    monkeypatch.setattr(training, "WADE_IN_S", 25.0)
-    reason = training.stale_reason(training.load_bank(path))
+    monkeypatch.setattr(training_sets, "WADE_IN_S", 25.0)
+    reason = store.stale_reason(store.load_bank(path))
     assert reason is not None and "training set" in reason and "simulator" not in reason
 
 
 def test_stale_reason_for_old_and_recorded_models(bank) -> None:  # type: ignore[no-untyped-def]
     # ``bank`` comes from train_bank, as a model saved before fingerprints: no fingerprint.
-    assert "no training-recipe fingerprint" in (training.stale_reason(bank) or "")
+    assert "no training-recipe fingerprint" in (store.stale_reason(bank) or "")
     notes = dict(bank.training)
     try:
         bank.training = {**notes, "source": "recordings"}
-        assert training.stale_reason(bank) is None  # no recipe to repeat: never stale
+        assert store.stale_reason(bank) is None  # no recipe to repeat: never stale
         bank.training = {**notes, "fingerprint": "0" * 64}
-        assert "changed since" in (training.stale_reason(bank) or "")
+        assert "changed since" in (store.stale_reason(bank) or "")
     finally:
         bank.training = notes

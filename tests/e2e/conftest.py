@@ -62,7 +62,7 @@ def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
 
     from backend.api.app import create_app
     from backend.core.settings import Settings
-    from backend.models.training import default_model_path
+    from backend.models.store import default_model_path
 
     recordings = tmp_path_factory.mktemp("recordings")
     # The console's default model, trained once and cached by `gaitwise serve` in the

@@ -155,8 +155,8 @@ def test_watch_only_without_token_and_tablet_layout(browser: Browser,
     # Without a token a command is refused with a hint where the token comes from.
     page.click("#halt")
     expect(page.locator("#toast")).to_contain_text("gaitwise serve", timeout=WAIT_MS)
-    expect(_log(page).filter(has_text="halt").filter(has_text="REFUSED 401").first
-           ).to_be_visible(timeout=WAIT_MS)
+    # ... and kept out of everyone's event log (the hardening issue): no REFUSED 401 there.
+    expect(_log(page).filter(has_text="REFUSED 401")).to_have_count(0)
     # Tablet: the HALT button and the surf controls are on screen without scrolling.
     for sel in ("#halt", "#surf-enter", "#viser-frame"):
         box = page.locator(sel).bounding_box()

@@ -14,14 +14,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from pipeline.identify.trust import GaitCalibration
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, PacketClassified, PipelineWarning, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock, SensorFrame
 from pipeline.gaits import LegClock, get_gait, wrap_angle
-from pipeline.packets import AZ_ROW, Packet
+from pipeline.identify.trust import GaitTrust
 from pipeline.learning import packet_terrain, packetize_runs
+from pipeline.packets import AZ_ROW, Packet
 
 AMPLITUDE = {"grass": 0.5, "wet_sand": 3.0}
 
@@ -333,10 +333,10 @@ def test_calibration_and_training_helpers() -> None:
         initial_gait="B",
     )
     assert engine.bank.fitted == (len(packets), "knn")  # type: ignore[attr-defined]
-    cal = engine.calibration["B"]
-    assert isinstance(cal, GaitCalibration) and cal.temperature > 0
+    cal = engine.trust["B"]
+    assert isinstance(cal, GaitTrust) and cal.temperature > 0
     assert set(cal.class_prior or {}) == {"grass", "wet_sand"}
-    assert GaitCalibration.from_dict(cal.to_dict()) == cal
+    assert GaitTrust.from_dict(cal.to_dict()) == cal
     with pytest.raises(ValueError, match="terrain labels"):
         packetize_runs([(block, gaits, terrains[:10])])
     with pytest.raises(ValueError, match="terrain names"):
@@ -344,15 +344,15 @@ def test_calibration_and_training_helpers() -> None:
 
 
 def test_confusion_likelihood_from_calibration() -> None:
-    """With a calibration, the default likelihood is the classifier's confusion column:
+    """With a trust, the default likelihood is the classifier's confusion column:
     a bank known to mistake wet sand for grass half the time is not believed at once."""
     confusion = {
         "grass": {"grass": 0.9, "wet_sand": 0.1},
         "wet_sand": {"grass": 0.5, "wet_sand": 0.5},
     }
-    cal = {"B": GaitCalibration(temperature=1.0, confusion=confusion)}
+    cal = {"B": GaitTrust(temperature=1.0, confusion=confusion)}
     engine = GaitAdaptation(
-        FakeBank(sure=0.99), PipelineConfig(), initial_gait="B", calibration=cal
+        FakeBank(sure=0.99), PipelineConfig(), initial_gait="B", trust=cal
     )
     assert engine.config.likelihood == "confusion"
     matrix = engine._ident.tables["B"][2]
@@ -366,7 +366,7 @@ def test_confusion_likelihood_from_calibration() -> None:
         FakeBank(sure=0.99),
         PipelineConfig(likelihood="posterior"),
         initial_gait="B",
-        calibration=cal,
+        trust=cal,
     )
     assert posterior_engine._ident.tables["B"][2] is None
 

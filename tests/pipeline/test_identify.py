@@ -14,7 +14,7 @@ from pipeline.identify.bayes import (
     posterior_likelihood,
     transition_matrix,
 )
-from pipeline.identify.trust import calibrate, fit_temperature
+from pipeline.identify.trust import fit_temperature, temper
 from pipeline.identify.window import (
     WindowIdentifier,
     certainty,
@@ -243,7 +243,7 @@ def test_identify_sequence_nan_row_is_skipped_and_undecided_is_minus_one() -> No
 
 
 def _alternating(ts: int, n: int, rng: np.random.Generator, sep: float = 3.0) -> tuple:
-    """Terrain alternating every ``ts`` packets; calibrated posteriors of a 1-D Gaussian
+    """Terrain alternating every ``ts`` packets; trusted posteriors of a 1-D Gaussian
     feature (means 0 and ``sep``, unit variance): p(1|x) = sigmoid(sep * (x - sep / 2))."""
     truth = (np.arange(n) // ts) % 2
     x = rng.normal(truth * sep, 1.0)
@@ -268,7 +268,7 @@ def test_mixture_learns_how_persistent_the_course_is() -> None:
 
 @pytest.mark.parametrize("ts", [1, 2, 3, 5, 10, 20, 50, 100])
 def test_bayes_gait_choice_error_not_above_majority(ts: int) -> None:
-    """The design target on calibrated posteriors: error <= the thesis rule at every Ts,
+    """The design target on trusted posteriors: error <= the thesis rule at every Ts,
     and <= half of it at Ts = 2 (seeded, 3000 packets; first 50 are burn-in)."""
     rng = np.random.default_rng(ts)
     truth, post = _alternating(ts, 3000, rng)
@@ -283,13 +283,13 @@ def test_bayes_gait_choice_error_not_above_majority(ts: int) -> None:
 
 def test_fit_temperature_undoes_overconfidence() -> None:
     rng = np.random.default_rng(3)
-    truth, calibrated = _alternating(5, 4000, rng)
-    overconfident = calibrate(calibrated, 1 / 4.0)  # posteriors ** 4: far too sure
+    truth, trusted = _alternating(5, 4000, rng)
+    overconfident = temper(trusted, 1 / 4.0)  # posteriors ** 4: far too sure
     t = fit_temperature(overconfident, truth)
     assert 2.5 <= t <= 6.0
-    assert fit_temperature(calibrated, truth) == pytest.approx(1.0, rel=0.35)
+    assert fit_temperature(trusted, truth) == pytest.approx(1.0, rel=0.35)
     with pytest.raises(ValueError, match="labels"):
-        fit_temperature(calibrated, truth + 5)
+        fit_temperature(trusted, truth + 5)
 
 
 def test_bayes_drops_a_refuted_decision_for_the_best_guess() -> None:
@@ -310,27 +310,3 @@ def test_bayes_drops_a_refuted_decision_for_the_best_guess() -> None:
         g.update([0.96, 0.02, 0.02])
     held = g.update([0.3, 0.35, 0.35])
     assert held is not None and held.terrain == "concrete" and not held.changed
-
-
-def test_names_that_moved_out_still_import_from_their_old_modules() -> None:
-    """The Bayes filter, calibration and training helpers moved to their own modules; the
-    names callers imported from pipeline.identify.window / pipeline.engine are the same objects."""
-    import pipeline.identify.bayes as bayes
-    import pipeline.identify.trust as calibration
-    import pipeline.drops as drops
-    import pipeline.engine as engine
-    import pipeline.identify.window as identify
-    import pipeline.learning as training
-
-    homes = {
-        identify: {"BayesTerrainFilter": bayes, "bayes_step": bayes, "transition_matrix": bayes,
-                   "posterior_likelihood": bayes, "confusion_likelihood": bayes,
-                   "calibrate": calibration, "fit_temperature": calibration},
-        engine: {"GaitCalibration": calibration, "packetize_runs": training,
-                 "packet_terrain": training, "calibrate_bank": training,
-                 "bank_terrains": training, "QUIET_REASONS": drops},
-    }
-    for old, names in homes.items():
-        assert set(names) <= set(old.__all__)
-        for name, home in names.items():
-            assert getattr(old, name) is getattr(home, name), (old.__name__, name)

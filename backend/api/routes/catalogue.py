@@ -6,6 +6,8 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from backend.sim.courses import COURSES, get_course
+from backend.sim.terrains import TERRAINS, get_terrain
 from pipeline.config import DEFAULT_GAIT_MAP
 from pipeline.gaits import CATALOGUE
 
@@ -21,7 +23,6 @@ def list_gaits() -> list[dict[str, Any]]:
 @router.get("/terrains", summary="Terrains and their gaits")
 def list_terrains() -> list[dict[str, Any]]:
     """The terrains the simulator knows, whether they are wet, and the mapped gait."""
-    from backend.sim.terrains import TERRAINS, get_terrain
 
     out = []
     for name in TERRAINS:
@@ -38,7 +39,6 @@ def list_terrains() -> list[dict[str, Any]]:
 @router.get("/courses", summary="Built-in simulator courses")
 def list_courses() -> list[dict[str, Any]]:
     """Each course's terrain patches in order (``length_m`` each) and where it turns."""
-    from backend.sim.courses import COURSES, get_course
 
     out = []
     for name in COURSES:

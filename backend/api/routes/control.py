@@ -80,7 +80,7 @@ async def take_lease(body: LeaseRequest, runtime: RuntimeDep,
         info = control.lease_info()
         return {"lease_id": lease.lease_id, "holder": lease.holder,
                 "expires_ns": info.expires_ns if info else None,
-                "timeout_s": control.lease_timeout_ns / 1e9}
+                "timeout_s": control.leases.timeout_ns / 1e9}
 
     # The audit names who asks for the lease (the body), not a header.
     asking = dataclasses.replace(auth, operator=body.operator)
@@ -109,7 +109,7 @@ async def override(body: OverrideRequest, runtime: RuntimeDep,
                    auth: AuthDep) -> CommandResult:
     """The robot walks ``gait`` until ``auto`` (or until ``expires_s``, shown as a countdown
     in the state's ``override_remaining_s``). Unknown gaits: 422 listing the valid ones."""
-    return await run(runtime, auth, "override", lambda: runtime.control.override(
+    return await run(runtime, auth, "override", lambda: runtime.control.modes.override(
         body.gait, expires_s=body.expires_s, confirm=body.confirm),
         args=_args(body), reason=body.reason)
 
@@ -118,7 +118,7 @@ async def override(body: OverrideRequest, runtime: RuntimeDep,
 @command("auto")
 async def auto(runtime: RuntimeDep, auth: AuthDep,
                body: ReasonRequest | None = None) -> CommandResult:
-    return await run(runtime, auth, "auto", runtime.control.to_auto,
+    return await run(runtime, auth, "auto", runtime.control.modes.to_auto,
                        reason=body.reason if body else "")
 
 
@@ -128,7 +128,7 @@ async def mode(body: ModeRequest, runtime: RuntimeDep, auth: AuthDep) -> Command
     """Switch between walking and swimming now (an override without expiry). Switching to
     swim while the terrain estimate is not surf or water answers 409 "needs confirmation"
     until sent with ``confirm: true``."""
-    return await run(runtime, auth, "mode", lambda: runtime.control.switch_mode(
+    return await run(runtime, auth, "mode", lambda: runtime.control.modes.switch_mode(
         body.mode, gait=body.gait, confirm=body.confirm), args=_args(body), reason=body.reason)
 
 
@@ -143,7 +143,7 @@ async def arm_wave_switch(body: ModeRequest, runtime: RuntimeDep,
 
     def act() -> dict[str, Any]:
         who = control.operator_for(auth.lease_id, auth.operator)
-        armed = control.arm_wave_switch(body.mode, gait=body.gait, confirm=body.confirm,
+        armed = control.modes.arm_wave_switch(body.mode, gait=body.gait, confirm=body.confirm,
                                         operator=who, reason=body.reason)
         return {"armed": f"{armed.mode}:{armed.gait}"}
 
@@ -155,7 +155,7 @@ async def arm_wave_switch(body: ModeRequest, runtime: RuntimeDep,
                summary="Disarm the wave-timed switch")
 @command("arm_wave_switch")
 async def disarm_wave_switch(runtime: RuntimeDep, auth: AuthDep) -> CommandResult:
-    return await run(runtime, auth, "arm_wave_switch", runtime.control.disarm,
+    return await run(runtime, auth, "arm_wave_switch", runtime.control.modes.disarm,
                        args={"disarm": True})
 
 
@@ -172,7 +172,7 @@ async def halt(request: Request, runtime: RuntimeDep, auth: AuthDep) -> CommandR
         body = json.loads(await request.body() or b"{}")
         if isinstance(body, dict) and isinstance(body.get("reason"), str):
             reason = body["reason"][:500]
-    return await run(runtime, auth, "halt", runtime.control.halt, needs_lease=False,
+    return await run(runtime, auth, "halt", runtime.control.modes.halt, needs_lease=False,
                        reason=reason)
 
 
@@ -180,5 +180,5 @@ async def halt(request: Request, runtime: RuntimeDep, auth: AuthDep) -> CommandR
 @command("resume")
 async def resume(runtime: RuntimeDep, auth: AuthDep,
                  body: ReasonRequest | None = None) -> CommandResult:
-    return await run(runtime, auth, "resume", runtime.control.resume,
+    return await run(runtime, auth, "resume", runtime.control.modes.resume,
                        reason=body.reason if body else "")

@@ -11,7 +11,10 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
-from backend.live.control import Refused
+from backend.core.errors import Refused
+from backend.models.engines import model_hash_of as model_hash
+from backend.recording.catalogue import list_recordings
+from backend.recording.writer import recording_path
 
 router = APIRouter(prefix="/recordings", tags=["recordings"])
 
@@ -42,7 +45,6 @@ def resolve_recording(folder: Path, name: str) -> Path:
 def list_runs(ctx: CtxDep) -> list[dict[str, Any]]:
     """Every *.mcap in the recordings folder with course, seed, duration, terrains, gaits,
     switches and operator commands; ``status`` is ok, unfinished or broken."""
-    from backend.recording.catalogue import list_recordings
 
     folder = ctx.settings.recordings_dir
     if not folder.is_dir():
@@ -67,12 +69,12 @@ def start(ctx: CtxDep, auth: AuthDep, body: StartRequest | None = None) -> Comma
     def act() -> dict[str, Any]:
         current = rt.recorder_sink
         if current is not None:
-            raise Refused(409, f"already recording to {current.path or '?'}; stop it first")
+            raise Refused("busy", f"already recording to {current.path or '?'}; stop it first")
         path = new_recording_path(ctx)
         try:
             sink = rt.start_recording(path, recording_metadata(ctx))
         except OSError as exc:
-            raise Refused(409, f"cannot record to {path}: {exc}") from None
+            raise Refused("cannot_record", f"cannot record to {path}: {exc}") from None
         return {"name": sink.path.name if sink.path else None}
 
     return run_command(rt, auth, "recording_start", act, reason=body.reason if body else "")
@@ -86,7 +88,7 @@ def stop(ctx: CtxDep, auth: AuthDep, body: StartRequest | None = None) -> Comman
 
     def act() -> dict[str, Any]:
         if rt.recorder_sink is None:
-            raise Refused(409, "not recording")
+            raise Refused("not_recording", "not recording")
         path = rt.recorder_sink.path
         # Audit first so the stop command itself is the last message in the file.
         return {"name": path.name if path else None}
@@ -106,7 +108,6 @@ def download(name: str, ctx: CtxDep) -> FileResponse:
 
 
 def new_recording_path(ctx: Any) -> Path:
-    from backend.recording.writer import recording_path
 
     s = ctx.settings
     course = s.course if s.source == "sim" else "replay"
@@ -122,7 +123,6 @@ def recording_metadata(ctx: Any) -> dict[str, Any]:
     configuration it was made with. ``model_hash`` is the running engine's model (it changes
     when a freshly trained model replaces the engine).
     """
-    from backend.replay.whatif import model_hash
 
     s = ctx.settings
     engine = ctx.runtime.engine

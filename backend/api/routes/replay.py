@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
 from backend.api.routes.recordings import resolve_recording
-from backend.live.control import Refused
+from backend.core.errors import Refused, SourceError
+from backend.sources.replay import ReplaySource
 
 router = APIRouter(prefix="/replay", tags=["replay"], responses=REFUSALS)
 
@@ -33,11 +34,10 @@ class SpeedRequest(_Body):
 
 
 def _replay(ctx: Any) -> Any:
-    from backend.sources.replay import ReplaySource
 
     src = ctx.runtime.source
     if not isinstance(src, ReplaySource):
-        raise Refused(409, "no replay is loaded: POST /api/v1/replay/load first")
+        raise Refused("no_replay", "no replay is loaded: POST /api/v1/replay/load first")
     return src
 
 
@@ -46,20 +46,17 @@ def _replay(ctx: Any) -> Any:
 def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
     """Stops the current source (the simulator or another replay) and plays ``name`` through
     the pipeline. Unknown names: 404-style refusal (422) listing how to find them."""
-    from fastapi import HTTPException
 
-    from backend.sources.base import SourceError
-    from backend.sources.replay import ReplaySource
 
     def act() -> dict[str, Any]:
         try:
             path = resolve_recording(ctx.settings.recordings_dir, body.name)
         except HTTPException as exc:
-            raise Refused(422, str(exc.detail), field="name") from None
+            raise Refused("invalid", str(exc.detail), field="name") from None
         try:
             source = ReplaySource(path, speed=body.speed)
         except (ValueError, SourceError, OSError) as exc:
-            raise Refused(422, f"cannot replay {body.name}: {exc}", field="name") from None
+            raise Refused("invalid", f"cannot replay {body.name}: {exc}", field="name") from None
         if body.paused:
             source.pause()
         ctx.runtime.switch_source(source, source_name=f"replay:{path.name}")
@@ -100,7 +97,7 @@ def seek(body: SeekRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
         try:
             ctx.runtime.seek_replay(int(round(body.t_s * 1e9)))
         except ValueError as exc:
-            raise Refused(422, str(exc), field="t_s") from None
+            raise Refused("invalid", str(exc), field="t_s") from None
         return _replay(ctx).info()
 
     return run_command(ctx.runtime, auth, "replay_seek", act, args=body.model_dump())
@@ -114,7 +111,7 @@ def speed(body: SpeedRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
         try:
             src.set_speed(body.x)
         except ValueError as exc:
-            raise Refused(422, str(exc), field="x") from None
+            raise Refused("invalid", str(exc), field="x") from None
         return src.info()
 
     return run_command(ctx.runtime, auth, "replay_speed", act, args=body.model_dump())

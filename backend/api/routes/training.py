@@ -1,7 +1,7 @@
 """Training from the console: start a job, watch its progress, read its result.
 
 One job at a time runs in a background thread (training takes seconds to minutes and must not
-hold up the loop or the server). The job calls ``backend.models.training.train_default`` (retrains
+hold up the loop or the server). The job calls ``backend.models.store.train_default`` (retrains
 the default model on the simulated set and saves it; ``progress(fraction, message)``); when
 it is done the live pipeline switches to the new model (an ``/operator/event``
 ``model_updated`` says so, with the model hash).
@@ -19,7 +19,9 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
-from backend.live.control import Refused
+from backend.core.errors import Refused
+from backend.models import store as training
+from backend.models.engines import engine_for, model_hash_of
 
 log = logging.getLogger(__name__)
 router = APIRouter(prefix="/training", tags=["training"])
@@ -83,7 +85,7 @@ class TrainingJob:
     def start(self) -> None:
         with self._lock:
             if self.state == "running":
-                raise Refused(409, "a training job is already running; watch "
+                raise Refused("busy", "a training job is already running; watch "
                               "GET /api/v1/training/progress")
             self.state, self.progress, self.message, self.error = "running", 0.0, "starting", None
             self.result, self._t0, self._t1 = None, time.monotonic(), None
@@ -124,10 +126,9 @@ class TrainingJob:
 
 
 def default_training_work(settings: Any) -> Callable[[Callable[[float, str], None]], Any]:
-    """The job's work: ``backend.models.training.train_default`` or ``default_model``."""
+    """The job's work: ``backend.models.store.train_default`` or ``default_model``."""
 
     def work(progress: Callable[[float, str], None]) -> Any:
-        from backend.models import training
 
         train = getattr(training, "train_default", None)
         if callable(train):
@@ -142,7 +143,6 @@ def _put_to_use(ctx: Any) -> Callable[[Any], None]:
     """After training: the live pipeline switches to the new model (and says so)."""
 
     def use(model: Any) -> None:
-        from backend.api.app import engine_for, model_hash_of
 
         engine = engine_for(model)
         ctx.runtime.replace_engine(engine)

@@ -47,6 +47,10 @@ class Harness:
     def audit(self) -> list[Any]:
         return list(self.runtime.control.audit_log)
 
+    def refused(self) -> int:
+        """Commands refused for their token (kept out of the audit log, counted)."""
+        return self.runtime.control.refusals.total
+
     def lease(self, who: str = "alice", **body: Any) -> dict[str, str]:
         r = self.client.post("/api/v1/control/lease", json={"operator": who, **body},
                              headers=AUTH)

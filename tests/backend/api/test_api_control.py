@@ -29,8 +29,8 @@ def test_watching_needs_no_token_but_commands_do(h: Harness) -> None:
     r = h.client.post(OVERRIDE, json={"gait": "B"}, headers={"Authorization": "Bearer nope"})
     assert r.status_code == 401
     assert snapshot(h) == before
-    refused = [a for a in h.audit() if not a.accepted]
-    assert [a.http_status for a in refused] == [401, 401]
+    # Refused for the token: counted and recorded apart, not in the operator's audit log.
+    assert [a for a in h.audit() if not a.accepted] == [] and h.refused() == 2
 
 
 @pytest.mark.parametrize("case", ["no_token", "no_lease", "other_lease", "unknown_gait",
@@ -68,11 +68,14 @@ def test_bad_commands_change_nothing_and_are_audited(h: Harness, case: str) -> N
         assert body["holder"] == "alice" and "alice" in body["detail"]
     assert snapshot(h) == before
     audit = h.audit()
+    assert h.source.commands == []
+    if status == 401:  # kept apart from the operator's log, and counted
+        assert len(audit) == n_audit and h.refused() == 1 and body["code"] == "unauthenticated"
+        return
     assert len(audit) == n_audit + 1
     last = audit[-1]
     assert not last.accepted and last.http_status == status and last.refusal
-    assert last.command_id == body["command_id"]
-    assert h.source.commands == []
+    assert last.command_id == body["command_id"] and last.code == body["code"]
 
 
 def test_refusals_and_acceptances_go_out_on_the_websocket(h: Harness) -> None:
@@ -189,7 +192,8 @@ def test_log_replays_recent_commands_and_events_for_a_new_console(h: Harness) ->
     h.client.post(OVERRIDE, json={"gait": "B", "reason": "log"}, headers=headers)
     log = h.client.get("/api/v1/log").json()
     commands = [m["data"] for m in log if m["type"] == "command"]
+    # The refused-unauthenticated override is counted, not in the operator's log.
     assert [(c["command"], c["accepted"], c["http_status"]) for c in commands] == [
-        ("override", False, 401), ("lease", True, 200), ("override", True, 200)]
+        ("lease", True, 200), ("override", True, 200)]
     assert len(h.client.get("/api/v1/log?limit=1").json()) == 1
     assert h.client.get("/api/v1/log?limit=0").status_code == 422

@@ -12,10 +12,11 @@ from fastapi.testclient import TestClient
 from runtime_doubles import TruthBank, wait
 
 from backend.api.app import create_app
+from backend.core.samples import Sample
+from backend.models.engines import engine_factory
 from backend.recording.reader import Recording
-from backend.sources.base import Sample
+from backend.replay.whatif import PipelineRun, compare, recorded_config, replay_pipeline
 from backend.sources.sim import SimSource
-from backend.replay.whatif import PipelineRun, compare, engine_factory, recorded_config, replay_pipeline
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
+from backend.core.schemas import PowerMsg
 from backend.recording import Recorder, Recording, recover
 from backend.recording.synthetic import synthetic_samples, write_run
-from backend.core.schemas import PowerMsg
 
 ROOT = Path(__file__).resolve().parents[3]
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from mcap.writer import Writer
 
+from backend.core.schemas import SensorsMsg, json_schema, sensors_msg
 from backend.recording import Recording, describe
 from backend.recording.synthetic import synthetic_samples
-from backend.core.schemas import SensorsMsg, json_schema, sensors_msg
 from backend.sources.replay import ReplaySource
 
 ROOT = Path(__file__).resolve().parents[3]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import struct
 import tempfile
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from mcap.reader import make_reader
 
 from backend.cli import main
 from backend.recording import NotMcapError, Recording, UnfinishedRecordingError, recover
+from backend.recording.scan import MAGIC, OP_CHUNK, OP_FOOTER
 from backend.recording.synthetic import write_run
 
 
@@ -66,9 +68,24 @@ def test_recovered_file_keeps_metadata_and_gets_a_summary(chunky: Path, tmp_path
     assert rec.summary["terrains"][0] == "concrete"
 
 
+def _chunk_records(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) byte offsets of every top-level chunk record of an MCAP file."""
+    pos, chunks = len(MAGIC), []
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, pos)
+        if op == OP_CHUNK:
+            chunks.append((pos, pos + 9 + length))
+        if op == OP_FOOTER:
+            break
+        pos += 9 + length
+    return chunks
+
+
 def test_a_corrupted_chunk_stops_the_recovery_before_it(chunky: Path, tmp_path: Path) -> None:
     data = bytearray(chunky.read_bytes())
-    mid = len(data) // 2
+    chunks = _chunk_records(bytes(data))
+    start, end = chunks[len(chunks) // 2]
+    mid = (start + end) // 2
     data[mid:mid + 64] = bytes(64)  # zeros over part of a chunk in the middle
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))

@@ -12,10 +12,10 @@ import pytest
 from mcap.decoder import DecoderFactory
 from mcap.reader import make_reader
 
+from backend.core.schemas import CHANNELS, PowerMsg, SensorsMsg, json_schema
 from backend.recording import Recorder, Recording, recording_path
 from backend.recording.catalogue import describe
 from backend.recording.synthetic import synthetic_samples, write_run
-from backend.core.schemas import CHANNELS, PowerMsg, SensorsMsg, json_schema
 from pipeline.frames import SensorFrame
 
 

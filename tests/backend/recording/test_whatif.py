@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
-import types
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +10,7 @@ import numpy as np
 import pytest
 
 from backend.cli import main
+from backend.models import store
 from backend.recording.reader import SensorTrack
 from backend.replay.whatif import PipelineRun, Timeline, compare, with_overrides
 from pipeline.config import PipelineConfig
@@ -106,14 +105,13 @@ class TruthBank:
 
 @pytest.fixture
 def fake_training(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
-    """``backend.models.training.default_model`` returning a TruthBank for the simulated course."""
+    """``backend.models.store.default_model`` returning a TruthBank for the simulated course."""
     from backend.sim.simulate import simulate
 
     run = simulate("thesis-trials", "B", seed=0, duration_s=140)
     holder: dict[str, Any] = {"t": run.truth.t_ns, "terrain": [str(x) for x in run.truth.terrain]}
-    mod = types.ModuleType("backend.models.training")
-    mod.default_model = lambda settings: TruthBank(holder["t"], holder["terrain"])  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "backend.models.training", mod)
+    monkeypatch.setattr(store, "default_model",
+                        lambda settings: TruthBank(holder["t"], holder["terrain"]))
     return holder
 
 

@@ -23,8 +23,9 @@ from sklearn.preprocessing import StandardScaler
 
 from backend.cli import main as cli_main
 from backend.sim import targets as T
-from backend.sim.calibrate import calibrate, run_trials, speed_gait
+from backend.sim.calibrate import calibrate
 from backend.sim.simulate import SimRun
+from backend.sim.trials import run_trials, speed_gait
 
 FACTS_PATH = Path(__file__).resolve().parents[4] / "shared" / "thesis" / "facts.json"
 TERRAINS = ("concrete", "grass", "dry_sand", "wet_sand")

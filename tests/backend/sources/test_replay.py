@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 from runtime_doubles import SAMPLE_GAITS, SAMPLE_RUN, TruthBank
 
+from backend.core.schemas import PowerMsg
 from backend.recording import MissingChannelError, NotMcapError, Recorder, UnfinishedRecordingError
 from backend.recording.synthetic import synthetic_samples, write_run
-from backend.core.schemas import PowerMsg
+from backend.replay.rewind import PipelineRewinder
 from backend.sources.base import SensorSource
-from backend.sources.replay import PipelineRewinder, ReplaySource
+from backend.sources.replay import ReplaySource
 from pipeline.gaits import get_gait
 
 
@@ -178,30 +179,39 @@ def test_bad_files_give_clear_errors(tmp_path: Path) -> None:
 
 
 @dataclass
-class CountingEngine:
+class NoSnapshotEngine:
     """A stateful fake pipeline: its state depends on every frame seen, in order."""
 
     n: int = 0
     acc: float = 0.0
+    auto: bool = True
 
     def step(self, frame: Any, gait: Any) -> list[Any]:
         self.n += 1
         self.acc = 0.9 * self.acc + float(frame.motor_current_a[0]) + get_gait(gait).fc_hz
         return [("tick", frame.t_ns)] if self.n % 50 == 0 else []
 
+    def set_gait(self, name: str, *, source: str = "operator") -> None:
+        pass
+
     def reset(self) -> None:
         self.n, self.acc = 0, 0.0
+
+
+class CountingEngine(NoSnapshotEngine):
+    """The same, rewindable: block steps, snapshots, the latest estimate and decision."""
+
+    last_estimate = None
+    last_decision = None
+
+    def step_block(self, block: Any, gaits: Any) -> list[Any]:
+        return [e for k in range(len(block)) for e in self.step(block.frame(k), gaits[k])]
 
     def snapshot(self) -> tuple[int, float]:
         return (self.n, self.acc)
 
     def restore(self, snap: tuple[int, float]) -> None:
         self.n, self.acc = snap
-
-
-class NoSnapshotEngine(CountingEngine):
-    snapshot = None  # type: ignore[assignment]
-    restore = None  # type: ignore[assignment]
 
 
 @pytest.mark.parametrize("engine_cls", [CountingEngine, NoSnapshotEngine])
@@ -247,8 +257,8 @@ class _TruthBank:
 
 @pytest.mark.slow
 def test_rewinding_the_real_engine_gives_the_events_of_a_straight_run(tmp_path: Path) -> None:
+    from backend.core.samples import Sample
     from backend.sim.simulate import simulate
-    from backend.sources.base import Sample
     from pipeline.config import PipelineConfig
     from pipeline.engine import GaitAdaptation
 

@@ -7,8 +7,10 @@ import threading
 import numpy as np
 import pytest
 
+from backend.core.errors import SourceError
+from backend.core.samples import Sample
 from backend.sim.simulate import simulate
-from backend.sources.base import Sample, SensorSource, SourceError
+from backend.sources.base import SensorSource
 from backend.sources.sim import SimSource
 from pipeline.gaits import get_gait
 

@@ -12,8 +12,8 @@ import viser
 
 from backend.core.schemas import SensorsMsg, StateMsg, TerrainMsg, TruthMsg
 from backend.core.settings import Settings
-from backend.sim.courses import get_course
 from backend.live.sinks import RuntimeInfo, Sink
+from backend.sim.courses import get_course
 from backend.viz import hexapod_geometry as geo
 from backend.viz.viser_scene import (
     TRAIL_STEP_M,

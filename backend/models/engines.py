@@ -1,0 +1,107 @@
+"""Engines: what the runtime steps, and how one is built from a trained model.
+
+``Engine`` is the protocol the runtime, headless runs and what-if replays step (``GaitAdaptation``
+implements it, and so do the test doubles); ``Rewindable`` adds what a replay seek uses to
+rebuild the engine's state cheaply. ``engine_for`` / ``engine_factory`` build
+``GaitAdaptation`` engines from a trained ``ClassifierBank`` (with its per-gait trust);
+``model_hash_of`` is the hash a recording's metadata names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, runtime_checkable
+
+from backend.core.settings import Settings
+from backend.models.store import default_model
+from pipeline.engine import GaitAdaptation
+from pipeline.events import GaitDecision, TerrainEstimate
+from pipeline.frames import FrameBlock, SensorFrame
+from pipeline.gaits import CATALOGUE
+
+INITIAL_GAIT = "A"
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """Frames in, events out; told which gait is walked and whether it decides (``auto``)."""
+
+    auto: bool
+
+    def step(self, frame: SensorFrame, gait: str) -> list[Any]: ...
+
+    def set_gait(self, name: str, *, source: str = "operator") -> None: ...
+
+    def reset(self) -> None: ...
+
+
+@runtime_checkable
+class Hashed(Protocol):
+    """A trained model that names itself by a hash (``ClassifierBank.model_hash``)."""
+
+    def model_hash(self) -> str: ...
+
+
+@runtime_checkable
+class Rewindable(Protocol):
+    """An engine that can be stepped in blocks, snapshotted and restored (replay seek)."""
+
+    def step_block(self, block: FrameBlock, gaits: Sequence[str]) -> list[Any]: ...
+
+    def snapshot(self) -> Any: ...
+
+    def restore(self, snapshot: Any) -> None: ...
+
+    @property
+    def last_estimate(self) -> TerrainEstimate | None: ...
+
+    @property
+    def last_decision(self) -> GaitDecision | None: ...
+
+
+def _bank_of(model: Any) -> Any:
+    return model.bank if isinstance(model, GaitAdaptation) else model
+
+
+def engine_for(model: Any, *, initial_gait: str = INITIAL_GAIT) -> Any:
+    """A stepping engine for a trained model (a ClassifierBank, or an engine already)."""
+    if isinstance(model, Engine):
+        return model
+    # The Bayes filter's per-gait trust travels with the bank.
+    return GaitAdaptation(model, initial_gait=initial_gait,
+                          trust=getattr(model, "trust", None))
+
+
+def engine_factory(model: Any) -> Callable[[Any, str], GaitAdaptation]:
+    """``(config, initial_gait) -> GaitAdaptation`` for a trained model (bank or engine).
+
+    An engine's bank and per-gait trust are reused, so a what-if runs the same classifiers
+    with another configuration.
+    """
+    bank = _bank_of(model)
+    trust = getattr(model, "trust", None)
+
+    def make(config: Any, initial_gait: str) -> GaitAdaptation:
+        gait = initial_gait if initial_gait in CATALOGUE else INITIAL_GAIT
+        return GaitAdaptation(bank, config, initial_gait=gait, trust=trust)
+
+    return make
+
+
+def default_engine(settings: Settings) -> GaitAdaptation:
+    """The console's pipeline: the default model (``backend.models.store``) as an engine."""
+    engine = engine_for(default_model(settings))
+    assert isinstance(engine, GaitAdaptation)
+    return engine
+
+
+def model_hash_of(model: Any) -> str | None:
+    """The model hash a recording's metadata names, for a bank or an engine; else None."""
+    bank = _bank_of(model)
+    if isinstance(bank, Hashed):
+        try:
+            value = bank.model_hash()
+        except Exception:  # a hash is metadata: never fail a run over it
+            return None
+        return value if isinstance(value, str) else None
+    return None

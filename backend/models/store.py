@@ -1,0 +1,184 @@
+"""The model store: trained classifier banks on disk, and the console's default model.
+
+- ``save_bank`` / ``load_bank``: a JSON file holding the bank (``ClassifierBank.to_dict``),
+  the per-gait trust the Bayes filter uses, how it was trained, and the model hash, checked
+  on load so a damaged or hand-edited file is refused with a clear message.
+- ``training_fingerprint``: a hash of the training recipe (the simulated training set's
+  description, the simulator's parameter constants, the bank format), stored in the model's
+  training notes.
+- ``default_model(settings)``: the bank the console runs with. When there is none (a fresh
+  clone), trained from the simulated training set with a progress bar, and saved, so
+  ``make run`` needs no setup; a cached model whose recipe changed is retrained.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from backend.core.errors import ModelFileError
+from backend.core.settings import Settings
+from backend.models.training import (
+    ProgressCallback,
+    fingerprint_parts,
+    train_simulated,
+    training_fingerprint,
+)
+from pipeline.bank import ClassifierBank
+from pipeline.identify.trust import GaitTrust
+
+log = logging.getLogger(__name__)
+
+MODEL_FILE = "default.json"
+
+
+def _recipe_options(bank: ClassifierBank) -> dict[str, Any]:
+    """The ``train_simulated`` options a bank was trained with (from its training notes)."""
+    notes = getattr(bank, "training", None) or {}
+    n_patches = notes.get("n_patches")
+    return {
+        "seed": int(notes.get("seed", 0)),
+        "classifier": str(notes.get("classifier", "linear")),
+        "n_components": int(notes.get("n_components", 2)),
+        "n_patches": None if n_patches is None else int(n_patches),
+    }
+
+
+def stale_reason(bank: ClassifierBank) -> str | None:
+    """Why a saved simulated model is not what ``train_simulated`` would now train with its
+    own options (seed, classifier, components, patches), or None if it is current.
+
+    Only models trained on the simulated set are judged: one trained from recordings has no
+    recipe this code could repeat, so it is never called stale.
+    """
+    notes = getattr(bank, "training", None) or {}
+    if notes.get("source", "simulated") != "simulated":
+        return None
+    stored = notes.get("fingerprint")
+    if stored is None:
+        return "it has no training-recipe fingerprint (saved by an older gaitwise)"
+    options = _recipe_options(bank)
+    if stored == training_fingerprint(**options):
+        return None
+    now = fingerprint_parts(**options)
+    before = notes.get("fingerprint_parts") or {}
+    labels = {"training_set": "the simulated training set",
+              "simulator_params": "the simulator parameters",
+              "bank_format": "the bank format"}
+    changed = [labels[k] for k, v in now.items() if before.get(k) != v]
+    return (", ".join(changed) if changed else "the training recipe") + " changed since"
+
+
+def model_hash(bank: ClassifierBank) -> str:
+    """The bank's SHA-256 (``ClassifierBank.model_hash``), recorded in MCAP metadata."""
+    return bank.model_hash()
+
+
+def save_bank(bank: ClassifierBank, path: Path | str) -> str:
+    """Write the bank, its trust and training notes to ``path`` atomically.
+
+    Returns the model hash. A crash mid-write leaves the previous file intact (the JSON is
+    written to a temporary file in the same directory and renamed over it).
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    trust = getattr(bank, "trust", None) or {}
+    doc = bank.to_dict()
+    digest = bank.model_hash()
+    doc["model_hash"] = digest
+    doc["trust"] = {g: c.to_dict() for g, c in sorted(trust.items())}
+    doc["training"] = getattr(bank, "training", None) or {}
+    fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(doc, f, separators=(",", ":"))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return digest
+
+
+def load_bank(path: Path | str) -> ClassifierBank:
+    """Read a model file written by ``save_bank``; ``ModelFileError`` says what is wrong."""
+    p = Path(path)
+    hint = "retrain it with `gaitwise train`"
+    if not p.is_file():
+        raise ModelFileError(f"model file {p} does not exist; {hint}")
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelFileError(f"model file {p} is corrupt ({exc}); {hint}") from None
+    if not isinstance(doc, dict):
+        raise ModelFileError(f"model file {p} is not a gaitwise model (not a JSON object); {hint}")
+    try:
+        bank = ClassifierBank.from_dict(doc)
+    except ValueError as exc:
+        raise ModelFileError(f"model file {p} cannot be used: {exc}; {hint}") from None
+    stored = doc.get("model_hash")
+    if stored is not None and stored != bank.model_hash():
+        raise ModelFileError(
+            f"model file {p} was changed after it was saved (model hash mismatch); {hint}"
+        )
+    try:
+        trust = {
+            str(g): GaitTrust.from_dict(c) for g, c in (doc.get("trust") or {}).items()
+        }
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ModelFileError(
+            f"model file {p} has a malformed trust ({exc}); {hint}"
+        ) from None
+    bank.trust = trust  # type: ignore[attr-defined]
+    bank.training = dict(doc.get("training") or {})  # type: ignore[attr-defined]
+    return bank
+
+
+def default_model_path(settings: Settings) -> Path:
+    return Path(settings.models_dir) / MODEL_FILE
+
+
+def default_model(
+    settings: Settings, *, progress: bool | ProgressCallback = True
+) -> ClassifierBank:
+    """The console's model: loaded if saved, else trained on the simulated set and saved.
+
+    A saved file that cannot be used (an older version, corrupt) is moved aside to
+    ``default.json.bad`` and a new model is trained, so the console always starts. A saved
+    simulated model whose training-recipe fingerprint (``training_fingerprint``) differs
+    from the current recipe's (``stale_reason``) is retrained with its own options and
+    overwritten, with a one-line warning saying what changed.
+    """
+    path = default_model_path(settings)
+    if path.exists():
+        try:
+            cached = load_bank(path)
+        except ModelFileError as exc:
+            bad = path.with_name(path.name + ".bad")
+            log.warning("%s; moved it to %s and training a new default model", exc, bad)
+            os.replace(path, bad)
+        else:
+            why = stale_reason(cached)
+            if why is None:
+                return cached
+            log.warning("default model %s is stale (%s); retraining it", path, why)
+            bank = train_simulated(progress=progress, **_recipe_options(cached))
+            save_bank(bank, path)
+            return bank
+    bank = train_simulated(seed=settings.seed, progress=progress)
+    save_bank(bank, path)
+    return bank
+
+
+def train_default(
+    settings: Settings, *, progress: ProgressCallback | None = None
+) -> ClassifierBank:
+    """Retrain the default model and save it (the console's "train" button)."""
+    bank = train_simulated(seed=settings.seed, progress=progress if progress is not None else False)
+    save_bank(bank, default_model_path(settings))
+    return bank

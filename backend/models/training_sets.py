@@ -1,0 +1,124 @@
+"""Training sets: labelled walks the per-gait classifiers learn from.
+
+- ``simulated_training_runs``: walks on changing terrain (patchwork courses of the thesis's
+  four terrains, and a walk into the sea) for each walking gait of Table 5-1, plus a swim
+  from deep water up the beach for the swim gait.
+- ``recording_runs``: the same from recorded runs with ground truth.
+
+A run is ``(FrameBlock, gait per frame, terrain per frame)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from backend.recording.reader import SENSORS, TRUTH, Recording
+from backend.sim.courses import Course, get_course
+from backend.sim.simulate import simulate
+from pipeline.frames import FrameBlock
+
+WALK_GAITS: tuple[str, ...] = ("A", "B", "C", "D")
+LAND_TERRAINS: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
+# Patches of 15 leg cycles, as the classification experiments use: long enough for the
+# time-dependent cost to see each terrain, short enough for every terrain to recur.
+PATCH_CYCLES = 15.0
+PATCHES_PER_WALK = 36
+SWIM_ASHORE_S = 90.0
+# Walking into the sea: without it the walking classifiers cannot name surf or water, so
+# the robot would never switch to swimming (on the beach course it then wades for minutes).
+WADE_IN_S = 40.0
+Run = tuple[FrameBlock, Sequence[str], Sequence[str]]
+ProgressCallback = Callable[[float, str], None]
+
+
+def simulated_training_runs(
+    *,
+    seed: int = 0,
+    gaits: Sequence[str] | None = None,
+    n_patches: int | None = None,
+    terrains: Sequence[str] = LAND_TERRAINS,
+    swim: bool = True,
+    wade: bool = True,
+    leg_type: str = "rhex",
+    progress: ProgressCallback | None = None,
+) -> list[Run]:
+    """Labelled simulated walks: per walking gait a patchwork walk and a walk into the sea;
+    and a swim ashore.
+
+    Parameters
+    ----------
+    seed : int
+        Base seed; run i uses ``seed + i`` for the course and the simulator.
+    gaits : sequence of str, optional
+        Walking gaits to train (default ``WALK_GAITS``: Table 5-1's A..D).
+    n_patches : int, optional
+        Patches per patchwork course, each ``PATCH_CYCLES`` leg cycles (default
+        ``PATCHES_PER_WALK``).
+    terrains : sequence of str
+        Terrains of the patchwork courses.
+    swim : bool
+        Also swim from deep water through the surf onto wet sand, for the swim classifier
+        (classes water, surf, wet sand) that tells the robot when it is ashore.
+    wade : bool
+        Per walking gait, also walk from wet sand through the surf into deep water
+        (``WADE_IN_S`` seconds), so the walking classifiers know surf and water.
+
+    Returns
+    -------
+    list of (FrameBlock, gaits per frame, terrain per frame)
+    """
+    gaits = tuple(WALK_GAITS if gaits is None else gaits)
+    n_patches = PATCHES_PER_WALK if n_patches is None else n_patches
+    runs: list[Run] = []
+    total = len(gaits) + (1 if swim else 0)
+    sea = Course(name="wade-in", patches=(("wet_sand", 3.0), ("surf", 6.0), ("water", 30.0)))
+    for i, gait in enumerate(gaits):
+        course = get_course(
+            "patchwork",
+            seed=seed + i,
+            transition_cycles=PATCH_CYCLES,
+            n_patches=n_patches,
+            terrains=tuple(terrains),
+        )
+        run = simulate(course, gait, seed=seed + i, distance_m=course.length_m, leg_type=leg_type)
+        runs.append((run.frames, run.truth.gait.tolist(), run.truth.terrain.tolist()))
+        if wade:
+            # Its own run (no temporal difference across runs), with its own seed.
+            run = simulate(sea, gait, seed=seed + 1000 + i, duration_s=WADE_IN_S, leg_type=leg_type)
+            runs.append((run.frames, run.truth.gait.tolist(), run.truth.terrain.tolist()))
+        if progress is not None:
+            progress((i + 1) / total, f"simulated {gait} on {course.name}")
+    if swim:
+        ashore = Course(name="ashore", patches=(("water", 8.0), ("surf", 6.0), ("wet_sand", 30.0)))
+        run = simulate(
+            ashore, "swim", seed=seed + len(gaits), duration_s=SWIM_ASHORE_S, leg_type=leg_type
+        )
+        runs.append((run.frames, run.truth.gait.tolist(), run.truth.terrain.tolist()))
+        if progress is not None:
+            progress(1.0, "simulated swim ashore")
+    return runs
+
+
+def recording_runs(paths: Sequence[Path | str]) -> list[Run]:
+    """Labelled runs from recordings (``backend.recording``); each needs ground truth."""
+    runs: list[Run] = []
+    for path in paths:
+        rec = Recording.open(path, topics={SENSORS, TRUTH})
+        track = rec.sensors()
+        truth = rec.messages(TRUTH)
+        if not truth:
+            raise ValueError(
+                f"recording {path} has no ground truth ({TRUTH}); training names the "
+                "clusters from true terrain labels, so use simulated runs or labelled data"
+            )
+        t_truth = np.array([int(m["t_ns"]) for m in truth], dtype=np.int64)
+        names = [str(m["terrain"]) for m in truth]
+        # The truth sample at or before each frame (truth travels beside every frame).
+        idx = np.clip(
+            np.searchsorted(t_truth, track.block.t_ns, side="right") - 1, 0, len(names) - 1
+        )
+        runs.append((track.block, track.gaits, [names[i] for i in idx]))
+    return runs
