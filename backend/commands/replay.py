@@ -31,7 +31,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--compare", action="store_true",
                    help="report differences from the recorded run (what-if)")
     p.add_argument("--models-dir", default=None, metavar="DIR",
-                   help="trained models (default GAITWISE_MODELS_DIR or recordings/models)")
+                   help="trained models (default GAITWISE_MODELS_DIR, else the per-user "
+                   "cache folder)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.set_defaults(func=run)
 
@@ -76,14 +77,13 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
     trained = (getattr(model, "training", None) or {}).get("classifier")
     if trained is None or trained == classifier:
         return model
-    from pathlib import Path
 
     from backend.core.settings import load_settings
-    from backend.models.store import load_bank, save_bank
+    from backend.models.store import load_bank, models_dir, save_bank
     from backend.models.training import train_simulated
 
     settings = load_settings(models_dir=args.models_dir)
-    path = Path(settings.models_dir) / f"default-{classifier}.json"
+    path = models_dir(settings) / f"default-{classifier}.json"
     try:
         bank = load_bank(path)
     except Exception:

@@ -70,7 +70,7 @@ def register(subparsers: Any) -> None:
         type=Path,
         default=None,
         metavar="DIR",
-        help="models folder (default GAITWISE_MODELS_DIR or recordings/models)",
+        help="models folder (default GAITWISE_MODELS_DIR, else the per-user cache folder)",
     )
     p.add_argument("--json", action="store_true", help="print a machine-readable summary")
     p.set_defaults(func=run)

@@ -29,7 +29,9 @@ class Settings(BaseSettings):
     seed: int = 0
     leg_type: Literal["rhex", "ninja"] = "rhex"
     recordings_dir: Path = Path("recordings")
-    models_dir: Path = Path("recordings/models")
+    models_dir: Path | None = Field(
+        None, description="trained models; default: the per-user cache folder "
+        "(platformdirs), so every folder a command runs in shares one trained model")
     record: bool = True
     viser: bool = True
     rerun: bool = True

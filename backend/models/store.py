@@ -20,6 +20,8 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import platformdirs
+
 from backend.core.errors import ModelFileError
 from backend.core.settings import Settings
 from backend.models.training import (
@@ -34,6 +36,8 @@ from pipeline.identify.trust import GaitTrust
 log = logging.getLogger(__name__)
 
 MODEL_FILE = "default.json"
+# What the stderr notice promises (measured: `gaitwise train --simulated`, 2-core machine).
+TRAINING_ESTIMATE_S = 20
 
 
 def _recipe_options(bank: ClassifierBank) -> dict[str, Any]:
@@ -139,46 +143,77 @@ def load_bank(path: Path | str) -> ClassifierBank:
     return bank
 
 
+def models_dir(settings: Settings) -> Path:
+    """Where trained models live: ``settings.models_dir``, else the per-user cache folder."""
+    if settings.models_dir is not None:
+        return Path(settings.models_dir)
+    return Path(platformdirs.user_cache_dir("gaitwise", appauthor=False)) / "models"
+
+
 def default_model_path(settings: Settings) -> Path:
-    return Path(settings.models_dir) / MODEL_FILE
+    """The operator's chosen model (``gaitwise train`` writes it); may not exist."""
+    return models_dir(settings) / MODEL_FILE
+
+
+def simulated_model_path(settings: Settings) -> Path:
+    """The cached model of the simulated training set, keyed by its recipe's fingerprint.
+
+    A changed recipe (training set, simulator parameters, bank format) is another file, so
+    a stale model is never served and never overwritten by a different one.
+    """
+    digest = training_fingerprint(seed=settings.seed)
+    return models_dir(settings) / f"simulated-seed{settings.seed}-{digest[:16]}.json"
 
 
 def default_model(
     settings: Settings, *, progress: bool | ProgressCallback = True
 ) -> ClassifierBank:
-    """The console's model: loaded if saved, else trained on the simulated set and saved.
+    """The console's model: the operator's chosen one, else the simulated set's (cached).
 
-    A saved file that cannot be used (an older version, corrupt) is moved aside to
-    ``default.json.bad`` and a new model is trained, so the console always starts. A saved
-    simulated model whose training-recipe fingerprint (``training_fingerprint``) differs
-    from the current recipe's (``stale_reason``) is retrained with its own options and
-    overwritten, with a one-line warning saying what changed.
+    The chosen model (``default_model_path``) is used when it loads; one that cannot be used
+    (an older version, corrupt) is moved aside to ``default.json.bad`` with a warning; a
+    chosen simulated model whose recipe changed (``stale_reason``) is retrained with its own
+    options. Without a chosen model the simulated training set's model is loaded from the
+    cache, or trained once and cached; training says so on stderr, terminal or not.
     """
     path = default_model_path(settings)
     if path.exists():
         try:
-            cached = load_bank(path)
+            chosen = load_bank(path)
         except ModelFileError as exc:
             bad = path.with_name(path.name + ".bad")
-            log.warning("%s; moved it to %s and training a new default model", exc, bad)
+            log.warning("%s; moved it to %s and using the simulated training set's model",
+                        exc, bad)
             os.replace(path, bad)
         else:
-            why = stale_reason(cached)
+            why = stale_reason(chosen)
             if why is None:
-                return cached
-            log.warning("default model %s is stale (%s); retraining it", path, why)
-            bank = train_simulated(progress=progress, **_recipe_options(cached))
+                return chosen
+            log.warning("gaitwise: the model %s is stale (%s); retraining it with its own "
+                        "options", path, why)
+            bank = train_simulated(progress=progress, **_recipe_options(chosen))
             save_bank(bank, path)
             return bank
+    cached = simulated_model_path(settings)
+    if cached.exists():
+        try:
+            return load_bank(cached)
+        except ModelFileError as exc:
+            log.warning("%s; training it again", exc)
+    log.warning("gaitwise: training the default model from the simulated training set "
+                "(about %d s, once; cached in %s)", TRAINING_ESTIMATE_S, cached.parent)
     bank = train_simulated(seed=settings.seed, progress=progress)
-    save_bank(bank, path)
+    save_bank(bank, cached)
     return bank
 
 
 def train_default(
     settings: Settings, *, progress: ProgressCallback | None = None
 ) -> ClassifierBank:
-    """Retrain the default model and save it (the console's "train" button)."""
+    """Retrain the simulated training set's model and cache it (the console's "train" button).
+
+    The operator's chosen model, if any, is left alone; the console runs the new model.
+    """
     bank = train_simulated(seed=settings.seed, progress=progress if progress is not None else False)
-    save_bank(bank, default_model_path(settings))
+    save_bank(bank, simulated_model_path(settings))
     return bank

@@ -111,21 +111,36 @@ def test_load_refuses_bad_files(bank, tmp_path: Path) -> None:  # type: ignore[n
         store.load_bank(bad)
 
 
-def test_default_model_trains_once_then_loads(small_training_set: None, tmp_path: Path) -> None:
-    settings = Settings(models_dir=tmp_path / "models", seed=2)
-    path = store.default_model_path(settings)
-    assert not path.exists()
-    first = store.default_model(settings, progress=False)
+def test_default_model_trains_once_into_the_user_cache_then_loads(
+        small_training_set: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        caplog: pytest.LogCaptureFixture) -> None:
+    # The default folder is the per-user cache, not a folder under the working directory.
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    settings = Settings(seed=2)
+    assert store.models_dir(settings) == tmp_path / "cache" / "gaitwise" / "models"
+    path = store.simulated_model_path(settings)
+    assert path.parent == store.models_dir(settings) and not path.exists()
+    with caplog.at_level("WARNING", logger="backend.models.store"):
+        first = store.default_model(settings, progress=False)
+    # Said on stderr (a warning, so even when stderr is not a terminal), once.
+    said = [r.getMessage() for r in caplog.records]
+    assert len(said) == 1 and "training the default model" in said[0] and "once" in said[0]
     assert path.is_file() and set(first.gaits) == {"B", "D", "swim"}
     mtime = path.stat().st_mtime_ns
+    caplog.clear()
     second = store.default_model(settings, progress=False)
-    assert second.model_hash() == first.model_hash()
+    assert second.model_hash() == first.model_hash() and not caplog.records
     assert path.stat().st_mtime_ns == mtime  # loaded, not retrained
-    # A damaged file is moved aside and a new model trained, so the console still starts.
-    path.write_text("garbage")
+    # The operator's chosen model (``gaitwise train``) wins; a damaged one is moved aside
+    # and the cached model used, so the console still starts.
+    chosen = store.default_model_path(settings)
+    store.save_bank(first, chosen)
+    assert store.default_model(settings, progress=False).model_hash() == first.model_hash()
+    chosen.write_text("garbage")
     third = store.default_model(settings, progress=False)
-    assert path.with_name("default.json.bad").read_text() == "garbage"
-    assert third.model_hash() == first.model_hash()  # same seed, same model
+    assert chosen.with_name("default.json.bad").read_text() == "garbage"
+    assert third.model_hash() == first.model_hash()
+    assert path.stat().st_mtime_ns == mtime  # the cache was not retrained
 
 
 def test_engine_runs_the_trained_bank_on_a_course(bank) -> None:  # type: ignore[no-untyped-def]
@@ -198,37 +213,42 @@ def test_train_from_a_recording(bank, tmp_path: Path) -> None:  # type: ignore[n
     assert np.isfinite(trained.trust["B"].temperature)
 
 
-def test_default_model_retrains_when_its_training_recipe_changed(
+def test_a_changed_training_recipe_is_another_cached_model(
     small_training_set: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
     caplog: pytest.LogCaptureFixture,
 ) -> None:
     from backend.sim import params
 
     settings = Settings(models_dir=tmp_path / "models", seed=2)
-    path = store.default_model_path(settings)
+    old_path = store.simulated_model_path(settings)
     first = store.default_model(settings, progress=False)
     assert first.training["fingerprint"] == training.training_fingerprint(seed=2)
-    assert store.stale_reason(store.load_bank(path)) is None
-    # The simulator was recalibrated: the cached model is stale, retrained with a reason.
+    assert store.stale_reason(store.load_bank(old_path)) is None
+    # The simulator was recalibrated: its cache key changes, so the old model is never
+    # served; a new one is trained beside it (the old file is left alone).
     monkeypatch.setattr(params, "BATTERY_R_OHM", params.BATTERY_R_OHM * 2)
     assert training.training_fingerprint(seed=2) != first.training["fingerprint"]
-    mtime = path.stat().st_mtime_ns
+    new_path = store.simulated_model_path(settings)
+    assert new_path != old_path
+    mtime = old_path.stat().st_mtime_ns
+    second = store.default_model(settings, progress=False)
+    assert second.training["fingerprint"] == training.training_fingerprint(seed=2)
+    assert store.load_bank(new_path).training["fingerprint"] == second.training["fingerprint"]
+    assert old_path.stat().st_mtime_ns == mtime
+    # A chosen simulated model with the old recipe is stale: retrained with its own options,
+    # with a one-line warning saying what changed.
+    chosen = store.default_model_path(settings)
+    store.save_bank(first, chosen)
     with caplog.at_level("WARNING", logger="backend.models.store"):
-        second = store.default_model(settings, progress=False)
+        third = store.default_model(settings, progress=False)
     stale = [r.getMessage() for r in caplog.records if "stale" in r.getMessage()]
     assert len(stale) == 1 and "simulator parameters changed" in stale[0]
     assert "\n" not in stale[0]
-    assert path.stat().st_mtime_ns != mtime
-    assert second.training["fingerprint"] == training.training_fingerprint(seed=2)
-    assert store.load_bank(path).training["fingerprint"] == second.training["fingerprint"]
-    # Now current: loaded, not retrained.
-    caplog.clear()
-    mtime = path.stat().st_mtime_ns
-    store.default_model(settings, progress=False)
-    assert path.stat().st_mtime_ns == mtime and not caplog.records
+    assert third.training["fingerprint"] == training.training_fingerprint(seed=2)
+    assert store.load_bank(chosen).training["fingerprint"] == third.training["fingerprint"]
     # The training set changed (longer wades): stale for that reason.
     monkeypatch.setattr(training_sets, "WADE_IN_S", 25.0)
-    reason = store.stale_reason(store.load_bank(path))
+    reason = store.stale_reason(store.load_bank(chosen))
     assert reason is not None and "training set" in reason and "simulator" not in reason
 
 

@@ -62,16 +62,12 @@ def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
 
     from backend.api.app import create_app
     from backend.core.settings import Settings
-    from backend.models.store import default_model_path
 
     recordings = tmp_path_factory.mktemp("recordings")
-    # The console's default model, trained once and cached by `gaitwise serve` in the
-    # project's models folder: reuse it read-only when it is there (training takes ~10 s).
-    project_models = Path(__file__).resolve().parents[2] / "recordings" / "models"
-    cached = default_model_path(Settings(models_dir=project_models)).is_file()
+    # The console's default model comes from the per-user cache that `gaitwise serve` uses
+    # (keyed by its recipe): trained once per machine (~10 s), then loaded.
     settings = Settings(host="127.0.0.1", port=0, viser_port=0, rerun_port=0, rerun_web_port=0,
                         token=TOKEN, course=course, seed=0, recordings_dir=recordings,
-                        models_dir=project_models if cached else recordings / "models",
                         record=sinks, viser=sinks, rerun=sinks, lease_timeout_s=30.0,
                         state_rate_hz=20.0)
     app = create_app(settings)
