@@ -18,7 +18,8 @@ so this loop always wakes in time to publish state and to notice a stall. Operat
 run on the caller's thread under ``Control``'s lock: they tell the source at once (it applies
 the gait from its next frame), queue the gait for the engine (applied by this loop before its
 next step, so the engine is only touched from here) and publish a fresh state immediately.
-Sink calls are serialised by one lock; a sink that raises is logged, reported and dropped.
+Sink calls are serialised by one lock; a message a sink cannot take is skipped and counted, a
+sink that keeps failing is reported and dropped.
 
 Locks, always taken in this order: Control's lock (commands, state publishing) ->
 ``_engine_lock`` (stepping, seek, source switch) -> the fan-out's lock (sink calls). The loop
@@ -46,7 +47,7 @@ from backend.core.errors import Refused
 from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
 from backend.core.settings import Settings
 from backend.live.control import Control
-from backend.live.fanout import LoopStats, SinkFanout
+from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
 from backend.live.feed import END, SampleFeed
 from backend.live.ledger import RunLedger
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
@@ -98,7 +99,8 @@ class Runtime:
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
                                clock=control_clock or clock)
-        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped)
+        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
+                                  on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
         # Control's lock -> _engine_lock -> the fan-out's lock; the loop calls Control only
         # after releasing _engine_lock.
@@ -369,15 +371,36 @@ class Runtime:
         return self._fanout.recent
 
     def emit(self, topic: str, msg: BaseModel, t_ns: int) -> None:
-        """Hand one message to every sink; a sink that raises is reported and dropped."""
+        """Hand one message to every sink; one a sink cannot take is skipped and counted, a
+        sink that keeps failing is reported and dropped (``backend/live/fanout.py``)."""
         self._fanout.emit(topic, msg, t_ns)
 
-    def _sink_dropped(self, sink: Sink, error: Exception) -> None:
+    @property
+    def sink_failures(self) -> dict[str, SinkFailures]:
+        """Messages each sink could not take (skipped), by sink name."""
+        return self._fanout.failures
+
+    @property
+    def dropped_sinks(self) -> list[dict[str, Any]]:
+        """Sinks dropped because they kept failing: name, messages failed, last error."""
+        return list(self._fanout.dropped)
+
+    def _sink_skipped(self, sink: Sink, failures: SinkFailures) -> None:
+        self.notify("sink_skipped", "warning",
+                    f"sink {failures.name} could not take a {failures.last_topic} message: "
+                    f"skipped it and goes on (GET /api/v1/health counts them): "
+                    f"{failures.last_error}",
+                    {"sink": failures.name, "topic": failures.last_topic,
+                     "error": failures.last_error})
+
+    def _sink_dropped(self, sink: Sink, failures: SinkFailures) -> None:
         if sink is self.recorder_sink:
             self.recorder_sink = None
         self.notify("sink_failed", "error",
-                    f"sink {getattr(sink, 'name', '?')} failed and was dropped: {error}",
-                    {"sink": getattr(sink, "name", "?"), "error": repr(error)})
+                    f"sink {failures.name} failed on every message for {BROKEN_AFTER_S:.0f} s "
+                    f"({failures.consecutive} in a row) and was dropped: {failures.last_error}",
+                    {"sink": failures.name, "error": failures.last_error,
+                     "failed": failures.failed})
 
     # -- Plant (what Control acts on) -------------------------------------------------------------
 

@@ -21,10 +21,13 @@ renderers (viser, rerun) may use it for labels. ``t_ns`` is the runtime's time b
 source's time of the latest frame (integer ns), so recordings and replays line up.
 
 A sink must be quick (it runs inside the loop: keep ``handle`` well under a millisecond, hand
-slow work to your own thread) and must not call back into the runtime. A sink that raises is
-logged, reported once as an ``/operator/event`` (kind ``sink_failed``) and dropped; the loop
-goes on. ``close()`` is called once when the runtime stops or drops the sink; it must not raise
-for a sink that never received a message.
+slow work to your own thread) and must not call back into the runtime. A sink that raises on
+a message misses that one message: it is counted (``GET /api/v1/health``), the first one is
+reported as an ``/operator/event`` (kind ``sink_skipped``), and the sink stays. Only a sink
+that keeps failing (every message for a few seconds, ``backend/live/fanout.py``) is reported
+(kind ``sink_failed``) and dropped; the loop goes on either way. ``close()`` is called once
+when the runtime stops or drops the sink; it must not raise for a sink that never received a
+message.
 
 Building the sinks: ``backend/api/app.py`` builds them in its lifespan. The viz sinks are found by
 convention, each module exposing a factory ``make_sink(settings, *, runtime_info) -> Sink``

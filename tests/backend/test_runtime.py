@@ -71,31 +71,52 @@ def test_every_frame_and_event_reaches_the_sinks_in_order() -> None:
     assert state.running is False and state.frames == 60 and state.terrain == "concrete"
 
 
-def test_a_failing_sink_is_reported_and_dropped_and_the_loop_goes_on() -> None:
-    class Boom:
-        name = "boom"
-        calls = 0
-        closed = False
+class Boom:
+    """Raises OSError on the calls ``fails(n)`` picks."""
 
-        def handle(self, topic: str, msg: Any, t_ns: int) -> None:
-            self.calls += 1
-            if self.calls == 5:
-                raise OSError("disk on fire")
+    def __init__(self, name: str, fails: Any) -> None:
+        self.name = name
+        self.fails = fails
+        self.calls = 0
+        self.closed = False
 
-        def close(self) -> None:
-            self.closed = True
+    def handle(self, topic: str, msg: Any, t_ns: int) -> None:
+        self.calls += 1
+        if self.fails(self.calls):
+            raise OSError("disk on fire")
 
-    boom = Boom()
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_a_sink_failing_on_one_message_skips_it_is_reported_once_and_stays() -> None:
+    boom = Boom("boom", lambda n: n == 5)
     rt, source, engine, sink = make()
     rt.add_sink(boom)
     with rt:
-        wait_for(lambda: events(sink, "sink_failed"))
+        wait_for(lambda: events(sink, "sink_skipped"))
+        wait_for(lambda: boom.calls > 100)
+        assert boom in rt.sinks
+    assert not events(sink, "sink_failed")
+    (skipped,) = events(sink, "sink_skipped")
+    assert skipped.severity == "warning" and "boom" in skipped.message
+    assert "disk on fire" in skipped.message and rt.sink_failures["boom"].failed == 1
+
+
+def test_a_sink_that_always_fails_is_reported_and_dropped_and_the_loop_goes_on() -> None:
+    boom = Boom("boom", lambda n: True)
+    rt, source, engine, sink = make()
+    rt.add_sink(boom)
+    with rt:
+        wait_for(lambda: events(sink, "sink_failed"))  # after BROKEN_AFTER_S of failures
         frames = rt.frames
         wait_for(lambda: rt.frames > frames + 20)
-    assert boom.calls == 5 and boom.closed
-    assert boom not in rt.sinks
+    assert boom.closed and boom not in rt.sinks
     (failed,) = events(sink, "sink_failed")
     assert failed.severity == "error" and "boom" in failed.message
+    assert failed.details["failed"] == boom.calls >= 20
+    assert rt.dropped_sinks == [{"name": "boom", "failed": boom.calls,
+                                 "error": "OSError: disk on fire"}]
 
 
 def test_a_pipeline_error_is_reported_and_the_loop_goes_on() -> None:

@@ -55,6 +55,35 @@ def test_health_reports_frames_and_the_hub(h: Harness) -> None:
     assert body["ws"]["queue_size"] == h.settings.ws_queue_size
 
 
+class Picky:
+    """A sink that raises on the messages ``fails(n)`` picks."""
+
+    def __init__(self, name: str, fails: Any) -> None:
+        self.name, self.fails, self.calls = name, fails, 0
+
+    def handle(self, topic: str, msg: Any, t_ns: int) -> None:
+        self.calls += 1
+        if self.fails(self.calls):
+            raise ValueError(f"cannot write message {self.calls}")
+
+    def close(self) -> None:
+        pass
+
+
+def test_health_counts_what_a_sink_skipped_and_lists_a_dropped_one(h: Harness) -> None:
+    h.runtime.add_sink(Picky("once", lambda n: n == 2))
+    h.runtime.add_sink(Picky("never", lambda n: True))
+    sinks = lambda: {s["name"]: s for s in h.client.get("/api/v1/health").json()["sinks"]}  # noqa: E731
+    wait(lambda: "never" not in sinks())  # dropped after failing for BROKEN_AFTER_S
+    body = h.client.get("/api/v1/health").json()
+    once = {s["name"]: s for s in body["sinks"]}["once"]
+    assert once["failed"] == 1 and once["last_error"] == "ValueError: cannot write message 2"
+    assert once["messages"] > 20
+    (dropped,) = body["dropped_sinks"]
+    assert dropped["name"] == "never" and dropped["failed"] >= 20
+    assert {s["name"]: s for s in body["sinks"]}["hub"]["failed"] == 0
+
+
 def record_a_run(h: Harness, frames: int = 60) -> tuple[str, dict[str, str]]:
     headers = h.lease()
     r = h.client.post("/api/v1/recordings/start", headers=headers)
