@@ -22,11 +22,14 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, RedirectResponse
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException
 
 from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_response
+from backend.api.fields import ACCEPTED
 from backend.api.hub import Hub
 from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
 from backend.core.errors import Refused
@@ -192,23 +195,47 @@ def _install_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        # Made safe: a location may be a key the client sent (a lone surrogate in a field
-        # name must not turn a 422 into a 500).
-        errors = safe_args([{"loc": list(e.get("loc", ())), "msg": e.get("msg", ""),
-                             "type": e.get("type", "")} for e in exc.errors()[:20]])
-        endpoint = request.scope.get("endpoint")
-        name = getattr(endpoint, "__gaitwise_command__", None)
-        ctx = getattr(request.app.state, "ctx", None)
-        if name is None or ctx is None:
-            return JSONResponse(status_code=422, content={"detail": errors})
-        # A malformed command is refused and audited like any other; without a valid token
-        # the answer is 401 whatever the body says.
-        auth = auth_of_request(request)
-        text = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors)
-        msg = await asyncio.to_thread(
-            ctx.runtime.control.refuse, name, Refused("invalid", f"malformed request: {text}"),
-            token=auth.token, lease_id=auth.lease_id, operator=auth.operator,
-            args={"errors": errors[:5]})
-        if msg.code == "unauthenticated":
-            return refusal_response(401, msg.refusal, code=msg.code, command_id=msg.command_id)
-        return refusal_response(422, errors, code="invalid", command_id=msg.command_id)
+        return await _malformed(request, [_error(e) for e in exc.errors()[:20]])
+
+    @app.exception_handler(HTTPException)  # Starlette's: FastAPI raises that one here
+    async def _http(request: Request, exc: HTTPException) -> Response:
+        # FastAPI answers a JSON body it cannot even decode (bytes that are not UTF-8) with a
+        # bare 400; on a command that is a malformed command like any other: 422, audited.
+        if exc.status_code == 400 and exc.detail == _UNPARSABLE_BODY:
+            return await _malformed(request, [{
+                "loc": ["body"], "type": "json_invalid",
+                "msg": f"the body is not JSON text in UTF-8; accepted: a JSON object of "
+                       f"{ACCEPTED}"}])
+        return await http_exception_handler(request, exc)
+
+
+_UNPARSABLE_BODY = "There was an error parsing the body"  # FastAPI's wording (routing.py)
+
+
+def _error(e: Any) -> dict[str, Any]:
+    msg = e.get("msg", "")
+    if e.get("type") == "string_unicode":  # pydantic's words for a lone surrogate
+        msg = f"text has a lone surrogate or is not Unicode; accepted: {ACCEPTED}"
+    return {"loc": list(e.get("loc", ())), "msg": msg, "type": e.get("type", "")}
+
+
+async def _malformed(request: Request, raw_errors: list[dict[str, Any]]) -> JSONResponse:
+    """422 for a malformed request; on a command, refused and audited like any other."""
+    # Made safe: a location may be a key the client sent (a lone surrogate in a field
+    # name must not turn a 422 into a 500).
+    errors = safe_args(raw_errors)
+    endpoint = request.scope.get("endpoint")
+    name = getattr(endpoint, "__gaitwise_command__", None)
+    ctx = getattr(request.app.state, "ctx", None)
+    if name is None or ctx is None:
+        return JSONResponse(status_code=422, content={"detail": errors})
+    # Without a valid token the answer is 401 whatever the body says.
+    auth = auth_of_request(request)
+    text = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in errors)
+    msg = await asyncio.to_thread(
+        ctx.runtime.control.refuse, name, Refused("invalid", f"malformed request: {text}"),
+        token=auth.token, lease_id=auth.lease_id, operator=auth.operator,
+        args={"errors": errors[:5]})
+    if msg.code == "unauthenticated":
+        return refusal_response(401, msg.refusal, code=msg.code, command_id=msg.command_id)
+    return refusal_response(422, errors, code="invalid", command_id=msg.command_id)

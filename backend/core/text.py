@@ -20,6 +20,12 @@ def is_clean(text: str) -> bool:
     return _UNSAFE.search(text) is None
 
 
+def first_unsafe(text: str) -> tuple[int, str] | None:
+    """(position, character) of the first character ``is_clean`` refuses, or None."""
+    m = _UNSAFE.search(text)
+    return None if m is None else (m.start(), m.group())
+
+
 def safe(text: Any, max_len: int = 500) -> str:
     """``text`` as a string that encodes as UTF-8, at most ``max_len`` characters."""
     if not isinstance(text, str):

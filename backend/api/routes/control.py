@@ -27,6 +27,8 @@ from backend.api.deps import (
     command,
 )
 from backend.api.deps import run_command_async as run
+from backend.api.fields import CleanStr
+from backend.core.text import safe
 
 router = APIRouter(prefix="/control", tags=["control"], responses=REFUSALS)
 
@@ -36,29 +38,29 @@ class _Body(BaseModel):
 
 
 class LeaseRequest(_Body):
-    operator: str = Field(min_length=1, max_length=64, description="your name (audit)")
+    operator: CleanStr = Field(min_length=1, max_length=64, description="your name (audit)")
     force: bool = Field(False, description="take the lease from its current holder")
-    reason: str = Field("", max_length=500, description="why (required with force)")
+    reason: CleanStr = Field("", max_length=500, description="why (required with force)")
 
 
 class OverrideRequest(_Body):
-    gait: str = Field(description="a gait name from GET /api/v1/gaits")
-    reason: str = Field("", max_length=500)
+    gait: CleanStr = Field(description="a gait name from GET /api/v1/gaits")
+    reason: CleanStr = Field("", max_length=500)
     expires_s: float | None = Field(None, description="back to auto after this many seconds")
     confirm: bool = Field(False, description="confirm a walk -> swim change on land")
 
 
 class ReasonRequest(_Body):
-    reason: str = Field("", max_length=500)
+    reason: CleanStr = Field("", max_length=500)
 
 
 class ModeRequest(_Body):
-    mode: str = Field(description="walk or swim")
+    mode: CleanStr = Field(description="walk or swim")
     confirm: bool = Field(False, description="confirm swim while the terrain estimate is "
                           "not surf or water (or walk in deep water)")
-    gait: str | None = Field(None, description="the gait to switch to (default: swim, or "
+    gait: CleanStr | None = Field(None, description="the gait to switch to (default: swim, or "
                              "the estimated terrain's gait)")
-    reason: str = Field("", max_length=500)
+    reason: CleanStr = Field("", max_length=500)
 
 
 def _args(body: BaseModel) -> dict[str, Any]:
@@ -166,12 +168,13 @@ async def disarm_wave_switch(runtime: RuntimeDep, auth: AuthDep) -> CommandResul
 async def halt(request: Request, runtime: RuntimeDep, auth: AuthDep) -> CommandResult:
     """Needs the token but not the lease: anyone with the token can stop the robot. The body
     (``{"reason": ...}``) is optional and never a reason to refuse: a malformed one is
-    ignored, so a halt cannot fail on a typo."""
+    ignored, and text that other commands refuse (a lone surrogate, control characters) is
+    kept with U+FFFD in its place, so a halt cannot fail on a typo."""
     reason = ""
     with contextlib.suppress(ValueError, UnicodeDecodeError):
         body = json.loads(await request.body() or b"{}")
         if isinstance(body, dict) and isinstance(body.get("reason"), str):
-            reason = body["reason"][:500]
+            reason = safe(body["reason"], 500)
     return await run(runtime, auth, "halt", runtime.control.modes.halt, needs_lease=False,
                        reason=reason)
 

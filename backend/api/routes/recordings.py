@@ -11,6 +11,7 @@ from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
+from backend.api.fields import CleanStr
 from backend.core.errors import Refused
 from backend.models.engines import model_hash_of as model_hash
 from backend.recording.catalogue import list_recordings
@@ -23,7 +24,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,200}\.(mcap|rrd)$")
 
 class StartRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    reason: str = Field("", max_length=500)
+    reason: CleanStr = Field("", max_length=500)
 
 
 def resolve_recording(folder: Path, name: str) -> Path:

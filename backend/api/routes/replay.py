@@ -8,6 +8,7 @@ from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
+from backend.api.fields import CleanStr
 from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import Refused, SourceError
 from backend.sources.replay import ReplaySource
@@ -20,7 +21,7 @@ class _Body(BaseModel):
 
 
 class LoadRequest(_Body):
-    name: str = Field(description="a recording name from GET /api/v1/recordings")
+    name: CleanStr = Field(description="a recording name from GET /api/v1/recordings")
     speed: float | None = Field(1.0, description="0.1..20 x real time")
     paused: bool = Field(False, description="load paused at the start")
 

@@ -19,6 +19,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
+from backend.api.fields import CleanStr
 from backend.core.errors import Refused
 from backend.models import store as training
 from backend.models.engines import engine_for, model_hash_of
@@ -29,7 +30,7 @@ router = APIRouter(prefix="/training", tags=["training"])
 
 class TrainingRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    reason: str = Field("", max_length=500)
+    reason: CleanStr = Field("", max_length=500)
 
 
 class TrainingStatus(BaseModel):
