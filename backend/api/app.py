@@ -7,7 +7,9 @@ engine (``backend.models.engines.default_engine``), the WebSocket hub, the viser
 closes every sink, which finishes the recording.
 
 Routes: REST under ``/api/v1`` (OpenAPI at ``/api/v1/openapi.json``, docs at ``/api/docs``),
-the WebSocket ``/ws``, and the console's static files at ``/``.
+the WebSocket ``/ws``, and the console's static files at ``/``; only for this console's host
+names, and commands and /ws only from its own pages or from clients that send no Origin
+(``backend/api/guards.py``).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from starlette.exceptions import HTTPException
 
 from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_response
 from backend.api.fields import ACCEPTED
+from backend.api.guards import Allowed, CommandRoutes, HostGuard, OriginGuard
 from backend.api.hub import Hub
 from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
 from backend.core.errors import Refused
@@ -173,8 +176,17 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         "`event`); `?types=` picks (add `sensors`, `truth`, `power`, or `all`).",
         openapi_url=f"{API_PREFIX}/openapi.json", docs_url="/api/docs", redoc_url=None,
     )
-    for module in (state, catalogue, control, recordings, replay, training, health):
-        app.include_router(module.router, prefix=API_PREFIX)
+    # DNS rebinding and cross-origin commands (backend/api/guards.py): Host checked first,
+    # then the Origin of mutating requests; /ws checks its Origin itself.
+    routers = [m.router for m in (state, catalogue, control, recordings, replay, training,
+                                  health)]
+    allowed = Allowed(settings)
+    app.state.allowed = allowed
+    app.add_middleware(OriginGuard, allowed=allowed,
+                       commands=CommandRoutes(routers, prefix=API_PREFIX))
+    app.add_middleware(HostGuard, allowed=allowed)
+    for router in routers:
+        app.include_router(router, prefix=API_PREFIX)
     app.include_router(ws.router)
     _install_handlers(app)
     if (CONSOLE_DIR / "index.html").is_file():

@@ -20,6 +20,7 @@ from typing import Annotated, Any
 from fastapi import Depends, Header, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
+from starlette.requests import HTTPConnection
 
 from backend.api.hub import Hub
 from backend.core.errors import Refused
@@ -83,8 +84,9 @@ async def get_auth(
     return parse_auth(authorization, x_lease_id, x_operator)
 
 
-def auth_of_request(request: Request) -> Auth:
-    """The same credentials, read straight from a request (for exception handlers)."""
+def auth_of_request(request: HTTPConnection) -> Auth:
+    """The same credentials, read straight from a request's headers (for exception handlers
+    and middleware)."""
     h = request.headers
     return parse_auth(h.get("authorization"), h.get("x-lease-id"), h.get("x-operator"))
 

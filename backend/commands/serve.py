@@ -32,6 +32,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--host", default=None,
                    help="bind address for the console, viser and rerun (GAITWISE_HOST; "
                    "default 127.0.0.1: only this machine)")
+    p.add_argument("--allowed-host", dest="allowed_hosts", action="append", default=None,
+                   metavar="NAME",
+                   help="another name (or address) the console answers to, e.g. a LAN name; "
+                   "repeat for more (GAITWISE_ALLOWED_HOSTS=a,b). Always answered: 127.0.0.1, "
+                   "localhost, [::1] and --host; bound to 0.0.0.0, also any IP address. Other "
+                   "Host headers are refused (DNS rebinding)")
     p.add_argument("--port", type=int, default=None, help="console port (GAITWISE_PORT, 8000)")
     p.add_argument("--viser-port", type=int, default=None,
                    help="viser 3D view port (GAITWISE_VISER_PORT, 8081)")
@@ -65,9 +71,9 @@ def register(subparsers: Any) -> None:
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
     """Flags over GAITWISE_* over defaults (None = flag not given)."""
-    names = ("host", "port", "viser_port", "rerun_port", "rerun_web_port", "source",
-             "recording", "course", "seed", "leg_type", "token", "recordings_dir", "record",
-             "viser", "rerun")
+    names = ("host", "allowed_hosts", "port", "viser_port", "rerun_port", "rerun_web_port",
+             "source", "recording", "course", "seed", "leg_type", "token", "recordings_dir",
+             "record", "viser", "rerun")
     # load_settings raises a one-line ValueError naming the field, which cli.main prints.
     return load_settings(**{n: getattr(args, n, None) for n in names})
 
@@ -101,12 +107,17 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
     import uvicorn
 
     from backend.api.app import create_app
+    from backend.api.guards import Allowed
 
     token = settings.token or secrets.token_urlsafe(16)
     settings = settings.model_copy(update={"token": token})
     if not _is_loopback(settings.host):
         print(f"gaitwise: warning: binding {settings.host}: anyone on that network can watch "
               "(commands still need the token)", file=sys.stderr)
+        # The Host check refuses names it does not know: say which it knows, so a LAN name
+        # that gets "not a name of this console" is one --allowed-host away.
+        print(f"gaitwise: answering to {Allowed(settings).describe()}; add a name with "
+              "--allowed-host NAME", file=sys.stderr)
     # The loop, the sources and the server share one interpreter: a shorter GIL switch
     # interval (default 5 ms) keeps the event loop's sends and the loop's frames on time.
     sys.setswitchinterval(SWITCH_INTERVAL_S)

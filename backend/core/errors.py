@@ -30,6 +30,7 @@ class ModelFileError(GaitwiseError, ValueError):
 # Refusal codes and the HTTP status the API answers each with.
 HTTP_STATUS: dict[str, int] = {
     "unauthenticated": 401,   # no or wrong operator token
+    "cross_origin": 403,      # sent by a web page that is not the console (backend/api/guards.py)
     "invalid": 422,           # a value out of range, an unknown gait or mode
     "no_lease": 409,          # nobody holds the control lease
     "lease_held": 409,        # another operator holds it

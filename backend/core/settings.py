@@ -6,17 +6,30 @@ variables, then the defaults here. Nothing reads settings at import time.
 
 from __future__ import annotations
 
+import ipaddress
+import json
+import re
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationError
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, ValidationError, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+# A host name (labels of letters, digits and hyphens), optionally "*.domain" for every
+# subdomain; IP addresses are checked by ipaddress.
+_HOST_NAME = re.compile(r"^(\*\.)?([a-z0-9]([a-z0-9-]{0,61}[a-z0-9])?)(\.[a-z0-9]([a-z0-9-]{0,61}"
+                        r"[a-z0-9])?)*$")
 
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="GAITWISE_", extra="forbid")
 
     host: str = Field("127.0.0.1", description="bind address of the console, viser and rerun")
+    # NoDecode: GAITWISE_ALLOWED_HOSTS is read by the validator below (a comma-separated list
+    # or a JSON list), not by pydantic-settings' JSON-only parsing of list variables.
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="more names (or addresses) the console answers to, "
+        "besides 127.0.0.1, localhost, [::1] and --host: e.g. a LAN name (DNS-rebinding guard)")
     port: int = Field(8000, ge=0, le=65535)
     viser_port: int = Field(8081, ge=0, le=65535)
     rerun_port: int = Field(9876, ge=0, le=65535)
@@ -37,6 +50,41 @@ class Settings(BaseSettings):
     stall_timeout_s: float = Field(0.5, gt=0)
     state_rate_hz: float = Field(20.0, ge=10.0, le=100.0)
     ws_queue_size: int = Field(256, ge=8)
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _split_hosts(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            text = value.strip()
+            return json.loads(text) if text.startswith("[") else [
+                h for h in (part.strip() for part in text.split(",")) if h]
+        return value
+
+    @field_validator("allowed_hosts")
+    @classmethod
+    def _check_hosts(cls, hosts: list[str]) -> list[str]:
+        return [normalize_host(h) for h in hosts]
+
+
+def normalize_host(name: str) -> str:
+    """``name`` as the console compares Host headers: lower case, an IPv6 address in
+    brackets. Raises ValueError saying what is accepted."""
+    host = name.strip().lower()
+    bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        ip = ipaddress.ip_address(bare)
+    except ValueError:
+        ip = None
+    if ip is not None:
+        return f"[{ip}]" if ip.version == 6 else str(ip)
+    if host == "*":
+        raise ValueError("'*' would answer to any Host header, which is what DNS rebinding "
+                         "needs: list the names instead (e.g. robot.lan, or *.lan)")
+    if not _HOST_NAME.match(host):
+        raise ValueError(f"{name!r} is not a host name: give a name (robot.lan), "
+                         "'*.domain' for its subdomains, or an IP address; no scheme, port "
+                         "or path")
+    return host
 
 
 def load_settings(**overrides: object) -> Settings:

@@ -36,6 +36,8 @@ from backend.live.lease import Lease, LeaseKeeper
 from backend.live.modes import ArmedSwitch, GaitModes, Plant
 
 UNAUTHENTICATED = "unauthenticated"
+# Refusals checked before the token, so kept as they are for a caller without one.
+BEFORE_TOKEN = frozenset({"cross_origin"})
 
 
 class CommandRefused(Refused):
@@ -181,7 +183,7 @@ class Control:
                 refused = Refused("unauthenticated", "missing or invalid operator token: send "
                                   "'Authorization: Bearer <token>' (printed by gaitwise serve)")
                 msg = self._audit(command, UNAUTHENTICATED, args, reason, before, before,
-                                  refused)
+                                  refused, apart=True)
                 raise CommandRefused(refused, msg)
             who = self.operator_for(lease_id, operator)
             try:
@@ -199,25 +201,32 @@ class Control:
     def refuse(self, command: str, refused: Refused, *, token: str | None = None,
                lease_id: str | None = None, operator: str | None = None,
                args: dict[str, Any] | None = None) -> OperatorCommandMsg:
-        """Audit a command refused before it reached ``execute`` (e.g. malformed JSON).
+        """Audit a command refused before it reached ``execute`` (malformed JSON, an Origin
+        that is not the console's).
 
-        Without a valid token it is refused as unauthenticated, whatever else was wrong.
+        Without a valid token the caller is named unauthenticated and the record is kept
+        apart and rate-limited like every unauthenticated one. Its refusal is unauthenticated
+        whatever else was wrong, except for what is checked before the token
+        (``BEFORE_TOKEN``: a foreign Origin is refused 403 token or not).
         """
         with self._lock:
             state = self.describe()
             if not self.leases.check_token(token):
-                refused = Refused("unauthenticated", "missing or invalid operator token")
-                return self._audit(command, UNAUTHENTICATED, args, "", state, state, refused)
+                if refused.code not in BEFORE_TOKEN:
+                    refused = Refused("unauthenticated", "missing or invalid operator token")
+                return self._audit(command, UNAUTHENTICATED, args, "", state, state, refused,
+                                   apart=True)
             return self._audit(command, self.operator_for(lease_id, operator), args, "", state,
                                state, refused)
 
     def _audit(self, command: str, who: str, args: dict[str, Any] | None, reason: str,
                before: str, after: str, refused: Refused | None, *,
-               emit: bool = True) -> OperatorCommandMsg:
+               emit: bool = True, apart: bool = False) -> OperatorCommandMsg:
+        """Build (and unless ``emit`` is False, send) the audit record. ``apart``: a caller
+        without a valid token, recorded on /operator/refused, rate-limited, not in the log."""
         self._seq += 1
-        unauthenticated = refused is not None and refused.code == "unauthenticated"
         extra: dict[str, Any] = {}
-        if unauthenticated:
+        if apart:
             write, suppressed = self.refusals.admit()
             emit = emit and write
             if suppressed:
@@ -232,7 +241,7 @@ class Control:
             http_status=refused.status if refused is not None else 200)
         if not emit:
             return msg
-        if unauthenticated:
+        if apart:
             self.plant.audit_refused(msg)
         else:
             self.audit_log.append(msg)

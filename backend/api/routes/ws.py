@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, WebSocket
+import logging
 
+from fastapi import APIRouter, WebSocket
+from fastapi.responses import JSONResponse
+
+from backend.api.guards import origin_refusal
 from backend.api.hub import ALL_TYPES
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(tags=["ws"])
 
@@ -16,7 +22,20 @@ async def ws(websocket: WebSocket) -> None:
     ``?types=`` picks what is sent, comma-separated from state, packet, terrain, gait,
     command, event, sensors, truth, power, or ``all``. Default: the state and every event
     (state, packet, terrain, gait, command, event); the raw 50 Hz sensors, truth and power
-    streams only when asked for. No token is needed to watch; commands go through REST."""
+    streams only when asked for. No token is needed to watch; commands go through REST.
+
+    A browser page that is not the console's (its ``Origin``) is refused with 403 before the
+    handshake completes (``backend/api/guards.py``): WebSockets are not covered by CORS, so
+    without this any web page could watch the robot through the operator's browser."""
+    why = origin_refusal(websocket, websocket.app.state.allowed)
+    if why is not None:
+        log.warning("refused a /ws client: %s", why)
+        body = {"detail": why, "code": "cross_origin"}
+        if "websocket.http.response" in websocket.scope.get("extensions", {}):
+            await websocket.send_denial_response(JSONResponse(body, status_code=403))
+        else:  # a server without the denial extension: closing before accept is a 403 too
+            await websocket.close(code=1008, reason="cross-origin")
+        return
     ctx = getattr(websocket.app.state, "ctx", None)
     await websocket.accept()
     if ctx is None:

@@ -62,7 +62,10 @@ class Harness:
 
 
 def make_settings(tmp_path: Path, **kw: Any) -> Settings:
+    # "testserver" is the Host of Starlette's TestClient; the console answers only to its own
+    # host names (backend/api/guards.py).
     base: dict[str, Any] = {"token": TOKEN, "viser": False, "rerun": False, "record": False,
+                            "allowed_hosts": ["testserver"],
                             "recordings_dir": tmp_path, "state_rate_hz": 50.0,
                             "lease_timeout_s": 10.0}
     return Settings(**{**base, **kw})
