@@ -24,10 +24,28 @@ const HEAVE_S = 40;       // seconds of heave on the wave plot
 const LOG_MAX = 300;
 
 const $ = (id) => document.getElementById(id);
-const params = new URLSearchParams(location.search);
-if (params.get("token")) sessionStorage.setItem("gaitwise.token", params.get("token"));
+const TOKEN_KEY = "gaitwise.token";
+
+/* The operator token arrives once, in the URL `gaitwise serve` prints. Keep it in this tab's
+   session storage (a reload keeps working) and take it out of the address bar at once, so it
+   does not stay in the history, a screenshot or a shared link; other parameters stay. */
+function takeTokenFromUrl() {
+  const url = new URL(location.href);
+  const fromUrl = url.searchParams.get("token");
+  let stored = null;
+  try {
+    if (fromUrl) sessionStorage.setItem(TOKEN_KEY, fromUrl);
+    stored = sessionStorage.getItem(TOKEN_KEY);
+  } catch (_) { /* storage disabled: the token lasts as long as this page */ }
+  if (fromUrl !== null) {
+    url.searchParams.delete("token");
+    history.replaceState(history.state, "", url.pathname + url.search + url.hash);
+  }
+  return fromUrl || stored || "";
+}
+
 const ui = {
-  token: params.get("token") || sessionStorage.getItem("gaitwise.token") || "",
+  token: takeTokenFromUrl(),
   leaseId: sessionStorage.getItem("gaitwise.lease") || null,
   leaseTimeoutS: 10,
   state: null,

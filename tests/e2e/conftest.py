@@ -104,6 +104,14 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
         yield live
 
 
+@pytest.fixture(scope="module")
+def console_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """The console alone on the beach course (no recorder, viser or rerun): for tests that
+    only drive the page and its commands."""
+    with serve(tmp_path_factory, course="beach", sinks=False) as live:
+        yield live
+
+
 @pytest.fixture
 def surf_drill_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """The console alone on the ``surf-drill`` course: the surf is ~5 s of wet sand away.
