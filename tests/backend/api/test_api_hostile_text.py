@@ -103,3 +103,15 @@ def test_operator_name_with_control_characters_is_refused(h: Harness) -> None:
     r = h.client.post("/api/v1/control/lease", json={"operator": "eve\x1b[2J"}, headers=AUTH)
     assert r.status_code == 422 and "U+001B" in json.dumps(r.json())
     assert h.state()["lease"] is None
+
+
+def test_non_ascii_token_and_lease_id_are_refused_not_a_500(h: Harness) -> None:
+    # Header bytes arrive as latin-1 text; both are compared with compare_digest, which
+    # refuses non-ASCII str: they are compared as bytes.
+    r = h.client.post(OVERRIDE, json={"gait": "B"},
+                      headers={"Authorization": b"Bearer op-t\xe9ken"})
+    assert r.status_code == 401
+    h.lease("alice")
+    r = h.client.post(OVERRIDE, json={"gait": "B"},
+                      headers={**AUTH, "X-Lease-Id": b"\xe9\xa0\x80", "X-Operator": b"\xff"})
+    assert r.status_code == 409 and r.json()["holder"] == "alice"
