@@ -11,6 +11,7 @@ from backend.api.guards import origin_refusal
 from backend.api.hub import ALL_TYPES
 
 log = logging.getLogger(__name__)
+_refused = [0]  # /ws connections refused for their Origin, for the log
 
 router = APIRouter(tags=["ws"])
 
@@ -29,7 +30,9 @@ async def ws(websocket: WebSocket) -> None:
     without this any web page could watch the robot through the operator's browser."""
     why = origin_refusal(websocket, websocket.app.state.allowed)
     if why is not None:
-        log.warning("refused a /ws client: %s", why)
+        _refused[0] += 1
+        if _refused[0] & (_refused[0] - 1) == 0:  # 1st, 2nd, 4th...: a page retrying in a
+            log.warning("refused /ws client %d: %s", _refused[0], why)  # loop floods no log
         body = {"detail": why, "code": "cross_origin"}
         if "websocket.http.response" in websocket.scope.get("extensions", {}):
             await websocket.send_denial_response(JSONResponse(body, status_code=403))
