@@ -64,9 +64,12 @@ class Allowed:
         return any(host == p or (p.startswith("*") and host.endswith(p[1:]))
                    for p in self.names)
 
-    def describe(self) -> str:
+    def hosts(self) -> str:
         extra = " and any IP address (bound to every interface)" if self.any_ip else ""
-        return ", ".join(self.names) + extra + " (with any port)"
+        return ", ".join(self.names) + extra
+
+    def describe(self) -> str:
+        return self.hosts() + " (with any port)"
 
 
 def _bracketed(host: str) -> str:
@@ -106,7 +109,7 @@ def origin_refusal(conn: HTTPConnection, allowed: Allowed) -> str | None:
     own = f"http(s)://HOST:{target[1]}" if target and target[1] else "http(s)://HOST"
     why = (f"Origin {safe(origin, 200)!r} is not this console's own: commands and /ws are "
            f"accepted from the console's pages ({own} with HOST one of "
-           f"{allowed.describe()}) or from clients that send no Origin (curl, scripts)")
+           f"{allowed.hosts()}) or from clients that send no Origin (curl, scripts)")
     try:
         parts = urlsplit(origin)
         port = parts.port or _DEFAULT_PORT.get(parts.scheme)
