@@ -276,7 +276,9 @@ function onState(s) {
   $("disarm-switch").hidden = !s.wave_switch_armed;
   $("halt").disabled = false;
   $("resume").hidden = s.control !== "halted";
-  $("rec-now").textContent = s.recording || "not recording";
+  const failed = s.recorder && s.recorder.status === "failed" ? s.recorder : null;
+  $("rec-now").textContent = s.recording || (failed ? `FAILED: ${failed.path}: ${failed.reason}; ${failed.messages_kept} messages kept (Start records to a new file)` : "not recording");
+  $("rec-now").classList.toggle("rec-failed", !!failed);
   renderReplay(s.replay);
   if (!prev || JSON.stringify(prev.lease) !== JSON.stringify(s.lease)) renderLease();
   else renderModeButtons();

@@ -124,7 +124,7 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
     app = create_app(settings)
     server = uvicorn.Server(uvicorn.Config(app, host=settings.host, port=settings.port,
                                            log_level="warning", lifespan="on"))
-    recorded: list[str] = []
+    runtimes: list[Any] = []  # the app's runtime, kept for the shutdown summary
 
     def tell() -> None:
         while not server.started and not server.should_exit:
@@ -135,8 +135,7 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
         ctx = app.state.ctx
         links = ""
         if ctx is not None:
-            if ctx.runtime.recorder_sink is not None and ctx.runtime.recorder_sink.path:
-                recorded.append(str(ctx.runtime.recorder_sink.path))
+            runtimes.append(ctx.runtime)
             for sink in ctx.runtime.sinks:
                 url = getattr(sink, "url", None)
                 if url:
@@ -156,6 +155,18 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
               file=sys.stderr)
         return 2
     if announce:
-        print("gaitwise: stopped" + (f"; recording finished: {recorded[0]}" if recorded else ""),
-              flush=True)
+        lines = shutdown_lines(runtimes[0]) if runtimes else []
+        print("gaitwise: stopped" + (f"; {lines[0]}" if lines else ""), flush=True)
+        for line in lines[1:]:
+            print(f"gaitwise: {line}", flush=True)
     return 0
+
+
+def shutdown_lines(runtime: Any) -> list[str]:
+    """What became of this run's recordings, one line each, after ``runtime.stop()``:
+    "recording finished: PATH (N messages)" for the one the stop finished, and for every one
+    that failed "recording PATH failed: REASON; N messages up to T s kept" (what
+    ``gaitwise recover`` would get), so a failed recording is never reported as finished."""
+    from backend.recording.writer import describe_outcome  # start-up time, as in serve()
+
+    return [describe_outcome(status) for status in runtime.recording_outcomes()]

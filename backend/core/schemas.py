@@ -163,6 +163,20 @@ class LeaseInfo(_Model):
     expires_ns: int
 
 
+class RecorderStatusMsg(_Model):
+    """The recording now, or the last one that failed (until a new one starts)."""
+
+    status: Literal["recording", "finished", "failed"]
+    path: str
+    reason: str | None = Field(None, description="why it failed, e.g. ``write failed: No "
+                               "space left on device (ENOSPC)``")
+    messages: int = 0
+    messages_kept: int = Field(0, description="messages in complete chunks on disk: what "
+                               "``gaitwise recover`` gets from an unfinished file")
+    kept_until_s: float | None = Field(None, description="the last kept message, seconds "
+                                       "after the recording's first")
+
+
 class StateMsg(_Model):
     """WebSocket ``state`` (>= 10 Hz) and GET /api/v1/state: everything the console shows."""
 
@@ -198,6 +212,9 @@ class StateMsg(_Model):
     seq: int = 0
     wall_ns: int | None = None
     refused_unauthenticated: int = 0
+    # Data faults (additive): the recorder's status (``recording`` is only the name of one
+    # that is writing; a failed one stays here until a new recording starts).
+    recorder: RecorderStatusMsg | None = None
 
 
 CHANNELS: dict[str, type[_Model]] = {

@@ -52,7 +52,7 @@ from backend.live.feed import END, SampleFeed
 from backend.live.ledger import RunLedger
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.models.engines import Engine
-from backend.recording.writer import Recorder
+from backend.recording.writer import Recorder, describe_outcome
 from backend.replay.rewind import PipelineRewinder
 from backend.sources.base import Haltable, Pausable, Seekable, SensorSource
 from pipeline.events import GaitDecision, TerrainEstimate
@@ -110,6 +110,14 @@ class Runtime:
             "source_failed", "error", f"the source failed: {exc}", {}))
         self._thread: threading.Thread | None = None
         self.recorder_sink: RecorderSink | None = None
+        # Recording failures: a recorder's on_error only sets this flag (it is called under the
+        # recorder's lock, from the loop or the recorder's flush thread: taking the fan-out's
+        # lock there could deadlock); the loop, or the next start, detaches the recorder.
+        self._recorder_failed = threading.Event()
+        self._recording_lock = threading.Lock()  # recorder_sink changes; before the fan-out's
+        self.failed_recording: dict[str, Any] | None = None  # until a new recording starts
+        self.recorders: list[Recorder] = []  # every recording of this run, oldest first
+        self._finished_at_stop: Recorder | None = None
         self._rewinder: PipelineRewinder | None = None  # replay seek (one per track x engine)
         self.heave = HeaveTracker()
         self.ledger = RunLedger()
@@ -150,6 +158,8 @@ class Runtime:
             self._source.__exit__(None, None, None)
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        sink = self.recorder_sink
+        self._finished_at_stop = sink.recorder if sink is not None else None
         self._fanout.close_all()
         self.recorder_sink = None
 
@@ -246,6 +256,7 @@ class Runtime:
                 elif item is not None:
                     self._on_sample(*item)
                 self._check_stall(stall_ns)
+                self._reap_failed_recorder()
                 self.control.tick()
             except Exception:  # the loop must survive a bad frame or a pipeline bug
                 log.exception("runtime step failed")
@@ -486,6 +497,7 @@ class Runtime:
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
             lease=control.lease_info(),
             recording=recorder.path.name if recorder and recorder.path else None,
+            recorder=self.recorder_status(),
             replay=self._replay_info(),
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
@@ -513,27 +525,72 @@ class Runtime:
     # -- recording ------------------------------------------------------------------------------
 
     def start_recording(self, path: Path, metadata: dict[str, Any]) -> RecorderSink:
-        """Record from now on to ``path`` (a new MCAP file); refuses if already recording."""
+        """Record from now on to ``path`` (a new MCAP file); refuses if already recording.
 
-        if self.recorder_sink is not None:
-            raise RuntimeError(f"already recording to {self.recorder_sink.path}")
-        recorder = Recorder(path, metadata=metadata, on_error=lambda m: self.notify(
-            "recording_failed", "error", f"recording stopped: {m}", {"path": str(path)}))
-        recorder.open()
-        if recorder.error:
-            raise OSError(recorder.error)
-        sink = RecorderSink(recorder, path=Path(path))
-        self.recorder_sink = sink
-        self.add_sink(sink)
+        A recording that failed (disk full...) does not count as one running: it is detached
+        first, so a new one can start at once (to another folder if the disk is full).
+        """
+        self._reap_failed_recorder()
+        with self._recording_lock:
+            if self.recorder_sink is not None:
+                raise RuntimeError(f"already recording to {self.recorder_sink.path}")
+            recorder = Recorder(path, metadata=metadata, on_error=self._on_recorder_error)
+            recorder.open()
+            if recorder.error:
+                raise OSError(recorder.error)
+            sink = RecorderSink(recorder, path=Path(path))
+            self.recorder_sink, self.failed_recording = sink, None
+            self.recorders.append(recorder)
+            self.add_sink(sink)
         return sink
 
     def stop_recording(self) -> Path | None:
         """Finish the current recording; its path, or None if none was running."""
-        sink, self.recorder_sink = self.recorder_sink, None
+        with self._recording_lock:
+            sink, self.recorder_sink = self.recorder_sink, None
         if sink is None:
             return None
         self.remove_sink(sink)
+        if sink.recorder.error is not None:  # the disk filled up while finishing it
+            self._recording_failed(sink)
         return sink.path
+
+    def recorder_status(self) -> dict[str, Any] | None:
+        """The recording now (``Recorder.status()``), else the last one that failed."""
+        sink = self.recorder_sink
+        if sink is not None:
+            return dict(sink.recorder.status())
+        return self.failed_recording
+
+    def recording_outcomes(self) -> list[dict[str, Any]]:
+        """After ``stop``: what became of the recordings the operator may not know about —
+        each one that failed, and the one finished by the stop (``Recorder.status()``)."""
+        return [r.status() for r in self.recorders
+                if r.error is not None or r is self._finished_at_stop]
+
+    def _on_recorder_error(self, message: str) -> None:
+        self._recorder_failed.set()
+
+    def _reap_failed_recorder(self) -> None:
+        """Detach a recorder that stopped writing, tell the operator what the file holds."""
+        if not self._recorder_failed.is_set():
+            return
+        with self._recording_lock:
+            self._recorder_failed.clear()
+            sink = self.recorder_sink
+            if sink is None or sink.recorder.error is None:
+                return
+            self.recorder_sink = None
+        self.remove_sink(sink)
+        self._recording_failed(sink)
+
+    def _recording_failed(self, sink: RecorderSink) -> None:
+        status = dict(sink.recorder.status())
+        self.failed_recording = status
+        self.notify("recording_failed", "error",
+                    f"{describe_outcome(status)}. The run goes on unrecorded; "
+                    "Start records to a new file", status)
+        self.publish_state()
 
 
 def _wanted(decision: GaitDecision) -> str:

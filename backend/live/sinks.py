@@ -86,6 +86,11 @@ class RecorderSink:
         self.path = path
         self._recorder = recorder
 
+    @property
+    def recorder(self) -> Any:
+        """The recorder written to (``backend.recording.writer.Recorder``: ``status()``)."""
+        return self._recorder
+
     def handle(self, topic: str, msg: BaseModel, t_ns: int) -> None:
         if topic in CHANNELS:
             self._recorder.write(topic, msg, t_ns)

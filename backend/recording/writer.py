@@ -165,9 +165,14 @@ class Recorder:
     Attributes
     ----------
     error : str or None
-        Why recording stopped, once it has.
+        Why recording stopped, once it has (a sentence for the operator).
+    reason : str or None
+        The short cause of ``error`` (``"write failed: No space left on device (ENOSPC)"``).
     message_count : int
         Messages accepted.
+    messages_kept : int
+        Messages in complete chunks on disk: what ``gaitwise recover`` gets back if the file
+        is never finished (every accepted message once ``close`` succeeded).
     """
 
     def __init__(self, path: Path | str, *, metadata: Mapping[str, Any],
@@ -200,7 +205,10 @@ class Recorder:
         self._stop_flusher = threading.Event()
         self._flusher: threading.Thread | None = None
         self.error: str | None = None
+        self.reason: str | None = None
         self.message_count = 0
+        self.messages_kept = 0
+        self._kept_last_ns: int | None = None
         self.closed = False
         self.first_ns: int | None = None
         self.last_ns: int | None = None
@@ -339,6 +347,25 @@ class Recorder:
             "operator_commands": self._operator_commands,
         }
 
+    def status(self) -> dict[str, Any]:
+        """Where this recording stands, for the console state, health and the shutdown line.
+
+        ``status`` is ``recording``, ``finished`` or ``failed`` (``reason`` says why);
+        ``messages_kept`` and ``kept_until_s`` (seconds since its first message) are what the
+        file holds in complete chunks, i.e. what ``gaitwise recover`` would get from it.
+        """
+        if self.error is not None:
+            status = "failed"
+        elif self.closed:
+            status = "finished"
+        else:
+            status = "recording"
+        first, last = self.first_ns, self._kept_last_ns
+        until = (last - first) / 1e9 if first is not None and last is not None else None
+        return {"status": status, "path": str(self.path), "reason": self.reason,
+                "messages": self.message_count, "messages_kept": self.messages_kept,
+                "kept_until_s": until}
+
     # -- internals ------------------------------------------------------------------------
     def _register(self, writer: Writer, topic: str, model: type[BaseModel]) -> int:
         schema = json.dumps(json_schema(model), sort_keys=True).encode()
@@ -369,7 +396,11 @@ class Recorder:
 
     def _push(self) -> None:
         assert self._stream is not None
+        # Every accepted message is in a closed chunk by now (callers flush or finish the
+        # writer first), so once the push succeeds they are all recoverable.
+        accepted, last_ns = self.message_count, self.last_ns
         self._stream.push(fsync=self.fsync)
+        self.messages_kept, self._kept_last_ns = accepted, last_ns
         self._last_flush = self._clock()
         self._dirty = False
 
@@ -402,6 +433,7 @@ class Recorder:
         reason = exc.strerror or str(exc)
         code = errno.errorcode.get(exc.errno or 0, "")
         kept = self._stream.on_disk if self._stream else 0
+        self.reason = f"{what}: {reason}" + (f" ({code})" if code else "")
         self.error = (
             f"recording to {self.path} stopped: {what}: {reason}"
             f"{f' ({code})' if code else ''}. The live run continues unrecorded; the "
@@ -415,3 +447,17 @@ class Recorder:
                 self.on_error(self.error)
             except Exception:  # a failing callback must not take the loop down either
                 log.exception("recorder on_error callback failed")
+
+
+def describe_outcome(status: Mapping[str, Any]) -> str:
+    """One line for the operator on a ``Recorder.status()``: finished, or failed with what
+    the file still holds (what ``gaitwise recover`` would get)."""
+    path, kept = status["path"], int(status.get("messages_kept") or 0)
+    if status["status"] == "failed":
+        until = status.get("kept_until_s")
+        held = (f"{kept} messages up to {until:.1f} s kept (`gaitwise recover {path} OUT.mcap` "
+                "makes them a valid file)" if kept and until is not None else "nothing kept")
+        return f"recording {path} failed: {status.get('reason') or 'unknown error'}; {held}"
+    if status["status"] == "finished":
+        return f"recording finished: {path} ({kept} messages)"
+    return f"recording {path}: {int(status.get('messages') or 0)} messages so far"

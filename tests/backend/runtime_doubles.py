@@ -11,6 +11,7 @@ no training noise.
 from __future__ import annotations
 
 import bisect
+import errno
 import math
 import threading
 import time
@@ -229,3 +230,45 @@ class ListSink:
     def of(self, topic: str) -> list[Any]:
         """The messages of one topic, in order."""
         return [m for t, m, _ in self.messages if t == topic]
+
+
+class FillableDisk:
+    """Stands in for the files a ``Recorder`` opens: real files until ``fill()``, then every
+    write raises ``OSError(ENOSPC)`` like a full disk. ``install(monkeypatch)`` makes the
+    recorder's default opener (``open`` in ``backend.recording.writer``) use it."""
+
+    def __init__(self) -> None:
+        self.full = False
+        self.opened: list[Path] = []
+
+    def fill(self) -> None:
+        self.full = True
+
+    def install(self, monkeypatch: Any) -> FillableDisk:
+        import backend.recording.writer as writer
+
+        monkeypatch.setattr(writer, "open", self._open, raising=False)
+        return self
+
+    def _open(self, path: Any, mode: str = "rb", buffering: int = -1) -> Any:
+        self.opened.append(Path(path))
+        return _FillableFile(self, open(path, mode, buffering=buffering))  # noqa: SIM115
+
+
+class _FillableFile:
+    def __init__(self, disk: FillableDisk, f: Any) -> None:
+        self._disk, self._f = disk, f
+
+    def write(self, data: bytes) -> int:
+        if self._disk.full:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return int(self._f.write(data))
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def fileno(self) -> int:
+        return int(self._f.fileno())
+
+    def close(self) -> None:
+        self._f.close()

@@ -19,7 +19,9 @@ def health(ctx: CtxDep) -> dict[str, Any]:
     view and the rerun viewer; ``failed``: messages the sink could not take, skipped, with the
     ``last_error``), the sinks ``dropped`` because they kept failing, the WebSocket hub's
     counters and the loop's frame latency (``deadline_misses``: frames handled later than one
-    frame period after they arrived)."""
+    frame period after they arrived). ``recorder`` is the recording now (``status``
+    ``recording``) or the last one that failed (``failed``, with ``reason``, ``path`` and the
+    ``messages_kept`` that ``gaitwise recover`` would get), null when not recording."""
     rt = ctx.runtime
     status = "stalled" if rt.stalled else ("ok" if rt.running else "idle")
     sinks: list[dict[str, Any]] = []
@@ -39,6 +41,7 @@ def health(ctx: CtxDep) -> dict[str, Any]:
         "uptime_s": round(time.monotonic() - ctx.started_mono, 3),
         "state_rate_hz": ctx.settings.state_rate_hz, "sinks": sinks,
         "dropped_sinks": rt.dropped_sinks,
+        "recorder": rt.recorder_status(),
         "viser_url": next((s["url"] for s in sinks if "viser" in str(s["name"]) and s["url"]),
                           None),
         "rerun_url": next((s["url"] for s in sinks if "rerun" in str(s["name"]) and s["url"]),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,35 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,200}\.(mcap|rrd)$")
 class StartRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     reason: CleanStr = Field("", max_length=500)
+
+
+class StartRecordingRequest(StartRequest):
+    folder: CleanStr | None = Field(
+        None, max_length=1024,
+        description="record into this existing, writable folder (an absolute path on the "
+        "console's machine) instead of the recordings folder, e.g. another disk when that "
+        "one is full; the recordings list and downloads still show only the recordings "
+        "folder")
+
+
+def recording_folder(default: Path, folder: str | None) -> Path:
+    """The folder a new recording goes to: ``default``, or ``folder`` if it is an absolute
+    path to an existing folder this process can write (``Refused`` naming the problem)."""
+    if folder is None:
+        return default
+    path = Path(folder)
+    if not path.is_absolute():
+        raise Refused("invalid", f"folder must be an absolute path to an existing folder, "
+                      f"got {folder!r}")
+    try:
+        is_dir = path.is_dir()
+    except OSError as exc:
+        raise Refused("cannot_record", f"cannot use folder {folder!r}: {exc.strerror}") from None
+    if not is_dir:
+        raise Refused("cannot_record", f"folder {folder!r} does not exist or is not a folder")
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise Refused("cannot_record", f"folder {folder!r} is not writable by the console")
+    return path
 
 
 def resolve_recording(folder: Path, name: str) -> Path:
@@ -64,21 +94,27 @@ def list_runs(ctx: CtxDep) -> list[dict[str, Any]]:
 @router.post("/start", response_model=CommandResult, responses=REFUSALS,
              summary="Start a new recording")
 @command("recording_start")
-def start(ctx: CtxDep, auth: AuthDep, body: StartRequest | None = None) -> CommandResult:
+def start(ctx: CtxDep, auth: AuthDep,
+          body: StartRecordingRequest | None = None) -> CommandResult:
+    """A new file in the recordings folder (or in ``folder``). After a recording failed
+    (disk full: ``recorder.status`` is ``failed`` in the state) this starts a new one."""
     rt = ctx.runtime
 
     def act() -> dict[str, Any]:
-        current = rt.recorder_sink
-        if current is not None:
-            raise Refused("busy", f"already recording to {current.path or '?'}; stop it first")
-        path = new_recording_path(ctx)
+        folder = recording_folder(ctx.settings.recordings_dir, body.folder if body else None)
         try:
+            path = new_recording_path(ctx, folder=folder)
             sink = rt.start_recording(path, recording_metadata(ctx))
+        except RuntimeError as exc:  # a recording is running (and has not failed)
+            raise Refused("busy", f"{exc}; stop it first") from None
         except OSError as exc:
-            raise Refused("cannot_record", f"cannot record to {path}: {exc}") from None
-        return {"name": sink.path.name if sink.path else None}
+            raise Refused("cannot_record", f"cannot record to {folder}: {exc}") from None
+        return {"name": sink.path.name if sink.path else None,
+                "path": str(sink.path) if sink.path else None}
 
-    return run_command(rt, auth, "recording_start", act, reason=body.reason if body else "")
+    args = {"folder": body.folder} if body and body.folder is not None else None
+    return run_command(rt, auth, "recording_start", act, args=args,
+                       reason=body.reason if body else "")
 
 
 @router.post("/stop", response_model=CommandResult, responses=REFUSALS,
@@ -108,11 +144,11 @@ def download(name: str, ctx: CtxDep) -> FileResponse:
     return FileResponse(path, media_type=media, filename=path.name)
 
 
-def new_recording_path(ctx: Any) -> Path:
+def new_recording_path(ctx: Any, *, folder: Path | None = None) -> Path:
 
     s = ctx.settings
     course = s.course if s.source == "sim" else "replay"
-    return recording_path(s.recordings_dir, course=course, seed=s.seed)
+    return recording_path(folder or s.recordings_dir, course=course, seed=s.seed)
 
 
 def recording_metadata(ctx: Any) -> dict[str, Any]:
