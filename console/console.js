@@ -242,7 +242,8 @@ function onState(s) {
     while (ui.heaveHist.length && ui.heaveHist[0][0] < ts - HEAVE_S) ui.heaveHist.shift();
     if (ui.heaveHist.length > 1 && ui.heaveHist[ui.heaveHist.length - 2][0] > ts) ui.heaveHist = [ui.heaveHist.at(-1)];
   }
-  $("source").textContent = `source: ${s.source}${s.running ? "" : " (stopped)"}`;
+  const badSensors = (s.failed_sensors || []).length ? ` — FAILED SENSORS: ${s.failed_sensors.join(", ")}` : "";
+  $("source").textContent = `source: ${s.source}${s.running ? "" : " (stopped)"}${badSensors}`;
   $("stall-banner").hidden = !s.stalled;
   $("terrain-now").textContent = pretty(s.terrain);
   $("terrain-now").style.color = s.terrain ? terrainColor(s.terrain) : "";

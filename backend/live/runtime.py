@@ -50,6 +50,7 @@ from backend.live.control import Control
 from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
 from backend.live.feed import END, SampleFeed
 from backend.live.ledger import RunLedger
+from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.models.engines import Engine
 from backend.recording.writer import Recorder, describe_outcome
@@ -121,6 +122,7 @@ class Runtime:
         self._rewinder: PipelineRewinder | None = None  # replay seek (one per track x engine)
         self.heave = HeaveTracker()
         self.ledger = RunLedger()
+        self.sensor_health = SensorHealth()
         self.loop_stats = LoopStats()
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
         self._reset_run()
@@ -140,6 +142,7 @@ class Runtime:
         self._auto_gait: str | None = None
         self.ledger.reset()
         self.heave.reset()
+        self.sensor_health.reset()
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -216,6 +219,7 @@ class Runtime:
             self._terrain, self._auto_gait = None, None
             self.ledger.gap()
             self.heave.reset()
+            self.sensor_health.reset()
             if self.engine is not None:
                 self._rewind(source.track, index)
         self.publish_state()
@@ -291,6 +295,8 @@ class Runtime:
         self.frames += 1
         for topic, msg in self.ledger.messages(frame, truth, walked):
             self.emit(topic, msg, t)
+        for change in self.sensor_health.update(frame, cycle_ns(walked)):
+            self._sensor_changed(change, walked)
         decisions: list[str] = []
         if self.engine is not None:
             self._sync_engine()
@@ -316,6 +322,26 @@ class Runtime:
             name, by = pending
             engine.set_gait(name, source=by)
         engine.auto = self.control.control == "auto"
+
+    def _sensor_changed(self, change: SensorChange, walked: str) -> None:
+        names = ", ".join(change.sensors)
+        several = len(change.sensors) > 1
+        details = {"sensors": list(change.sensors), "bad_s": round(change.bad_s, 3)}
+        if change.failed:
+            frozen = (f"the terrain estimate ({self._terrain[0]}) is frozen" if self._terrain
+                      else "no terrain estimate can be made")
+            self.notify("sensor_failed", "warning",
+                        f"sensor{'s' if several else ''} {names} read {change.value} for "
+                        f"{change.bad_s:.2f} s, longer than one leg cycle of gait {walked} "
+                        f"({cycle_ns(walked) / 1e9:.2f} s): marked failed; the pipeline cannot "
+                        f"close a leg cycle, so {frozen} until "
+                        f"{'they read' if several else 'it reads'} finite values again",
+                        {**details, "value": change.value, "cycle_s": cycle_ns(walked) / 1e9})
+        else:
+            self.notify("sensor_recovered", "info",
+                        f"sensor{'s' if several else ''} {names} read{'' if several else 's'} "
+                        f"finite values again after {change.bad_s:.2f} s; the pipeline goes on "
+                        "from the next leg cycle", details)
 
     def _check_stall(self, stall_ns: int) -> None:
         if (self.stalled or self._last_frame_mono is None or self.ended
@@ -497,7 +523,7 @@ class Runtime:
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
             lease=control.lease_info(),
             recording=recorder.path.name if recorder and recorder.path else None,
-            recorder=self.recorder_status(),
+            recorder=self.recorder_status(), failed_sensors=self.sensor_health.failed,
             replay=self._replay_info(),
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,

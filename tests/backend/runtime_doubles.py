@@ -11,6 +11,7 @@ no training noise.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import errno
 import math
 import threading
@@ -37,7 +38,9 @@ class FakeSource:
     """Frames every 20 ms of source time, optionally paced (``period_s``) in wall time.
 
     ``stall()`` makes the iterator block (no frames) until ``unstall()``; ``heave`` is a
-    callable t_s -> heave_m for the truth (a wave).
+    callable t_s -> heave_m for the truth (a wave). Setting ``nan`` to ``(field, index)``,
+    e.g. ``("motor_current_a", 0)``, makes that reading NaN from the next frame on (a sensor
+    gone bad; ``nan_since_t_ns`` is the first such frame's time) until it is set to None.
     """
 
     def __init__(self, *, gait: str = "A", period_s: float | None = 0.005,
@@ -57,6 +60,8 @@ class FakeSource:
         self._flowing.set()
         self._closed = threading.Event()
         self.produced = 0
+        self.nan: tuple[str, int] | None = None
+        self.nan_since_t_ns: int | None = None
 
     def __enter__(self) -> FakeSource:
         self.entered = True
@@ -88,6 +93,14 @@ class FakeSource:
                 t_ns=t_ns, leg_angle_rad=np.zeros(6), motor_current_a=np.full(6, 0.5),
                 accel_mps2=np.array([0.0, 0.0, 9.81]), gyro_radps=np.zeros(3),
                 battery_v=24.0, battery_a=0.0 if self.halted else 2.0)
+            nan = self.nan
+            if nan is not None:
+                field, index = nan
+                bad = getattr(frame, field).copy()
+                bad[index] = math.nan
+                frame = dataclasses.replace(frame, **{field: bad})
+                if self.nan_since_t_ns is None:
+                    self.nan_since_t_ns = t_ns
             truth = Truth(t_ns=t_ns, terrain=self.terrain, x_m=0.5 * t_s, y_m=0.0, yaw_rad=0.0,
                           speed_mps=0.0 if self.halted else 0.5, depth_m=0.0, heave_m=heave)
             self.produced += 1
