@@ -245,6 +245,7 @@ function onState(s) {
   const badSensors = (s.failed_sensors || []).length ? ` — FAILED SENSORS: ${s.failed_sensors.join(", ")}` : "";
   $("source").textContent = `source: ${s.source}${s.running ? "" : " (stopped)"}${badSensors}`;
   $("stall-banner").hidden = !s.stalled;
+  $("stall-banner").textContent = `SENSOR STALL: ${s.stall_message || "no frames"}`;
   $("terrain-now").textContent = pretty(s.terrain);
   $("terrain-now").style.color = s.terrain ? terrainColor(s.terrain) : "";
   $("terrain-conf").textContent = s.terrain_confidence == null ? "–" : `${Math.round(100 * s.terrain_confidence)}%`;

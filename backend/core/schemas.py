@@ -213,12 +213,15 @@ class StateMsg(_Model):
     wall_ns: int | None = None
     refused_unauthenticated: int = 0
     # Data faults (additive): the recorder's status (``recording`` is only the name of one
-    # that is writing; a failed one stays here until a new recording starts), and sensors
-    # gone bad (backend/live/sensor_health.py).
+    # that is writing; a failed one stays here until a new recording starts), sensors gone
+    # bad (backend/live/sensor_health.py), and what a sensor stall really did.
     recorder: RecorderStatusMsg | None = None
     failed_sensors: list[str] = Field(default_factory=list, description="sensors that have "
                                       "read NaN or infinity for longer than one leg cycle, "
                                       "e.g. ``motor_current_a[left_front]``")
+    stall_message: str | None = Field(None, description="while ``stalled``: what the stall "
+                                      "did (safe halt commanded; in a replay, where the "
+                                      "recording stalled, nothing halted)")
 
 
 CHANNELS: dict[str, type[_Model]] = {

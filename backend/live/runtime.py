@@ -9,6 +9,7 @@
            │                   │ auto decision ─▶ Control ─▶ source.command_gait          │
            │                   │ heave trough ─▶ armed surf switch                        │
            │                   │ no frame for stall_timeout_s ─▶ stalled, safe halt       │
+           │                   │   (a replay: says where the recording stalled; no halt)  │
            │                   │ every 1/state_rate_hz ─▶ StateMsg                        │
            │                   └─────────────────────────────────────────────────────────┘
            └── command_gait / halt / resume ◀── Control ◀── REST (event-loop thread)
@@ -57,6 +58,7 @@ from backend.recording.writer import Recorder, describe_outcome
 from backend.replay.rewind import PipelineRewinder
 from backend.sources.base import Haltable, Pausable, Seekable, SensorSource
 from pipeline.events import GaitDecision, TerrainEstimate
+from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait
 from pipeline.heave import HeaveTracker
 
@@ -134,6 +136,7 @@ class Runtime:
         self.running = False
         self.ended = False
         self.stalled = False
+        self.stall_message: str | None = None
         self.frames = 0
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
@@ -351,21 +354,49 @@ class Runtime:
             return
         self.stalled = True
         source = self._source
+        details: dict[str, Any] = {"stall_timeout_s": self.settings.stall_timeout_s}
         if isinstance(source, Haltable):
             halted = self._source_call("halt", source.halt)
             done = "safe halt commanded" if halted else "the safe halt failed (see the log)"
-        else:  # say what really happened: a replay or a log has no legs to stop
+            message = f"sensor stall: no frame for {self.settings.stall_timeout_s:.2f} s; {done}"
+        elif isinstance(source, Seekable):  # a replay: no robot to halt, nothing was
             halted = False
-            done = (f"{self.source_name} cannot be halted, so nothing was commanded; the "
-                    "estimate holds until frames return")
-        self.notify("stall", "error", f"sensor stall: no frame for "
-                    f"{self.settings.stall_timeout_s:.2f} s; {done}",
-                    {"stall_timeout_s": self.settings.stall_timeout_s, "halt_commanded": halted})
+            message = self._replay_stall(source, details)
+        else:  # say what really happened: a log has no legs to stop
+            halted = False
+            message = (f"sensor stall: no frame for {self.settings.stall_timeout_s:.2f} s; "
+                       f"{self.source_name} cannot be halted, so nothing was commanded; the "
+                       "estimate holds until frames return")
+        self.stall_message = message
+        self.notify("stall", "error", message, {**details, "halt_commanded": halted})
         self.publish_state()
+
+    def _replay_stall(self, source: Seekable, details: dict[str, Any]) -> str:
+        """What a stall during a replay really is: a gap in the recording (its robot's sensors
+        stalled then), or a replay that could not keep up; either way nothing is halted."""
+        at_s: float | None = None
+        gap_s: float | None = None
+        with contextlib.suppress(Exception):  # an odd track: say less, never fail the loop
+            info = source.info()
+            at_s = int(info["position_ns"]) / 1e9
+            t = source.track.block.t_ns
+            i = int(info["next_index"])  # the frame the replay waits to deliver
+            if 0 < i < len(t):
+                gap_s = (int(t[i]) - int(t[i - 1])) / 1e9
+        details.update(replay_t_s=at_s, recorded_gap_s=gap_s)
+        at = f"t={at_s:.2f} s" if at_s is not None else "an unknown time"
+        if at_s is not None and gap_s is not None and gap_s > 2 * FRAME_PERIOD_NS / 1e9:
+            return (f"sensor stall in the recording at {at}: it has no frame for {gap_s:.2f} s "
+                    f"(the recorded run's sensors stalled); replay goes on at "
+                    f"t={at_s + gap_s:.2f} s (nothing to halt)")
+        return (f"replay stalled at {at}: no frame for {self.settings.stall_timeout_s:.2f} s, "
+                "though the recording has its next frame right after (the replay cannot keep "
+                "up: is this machine overloaded?); nothing to halt")
 
     def _end_stall(self, now: int) -> None:
         gap_s = (now - (self._last_frame_mono or now)) / 1e9
         self.stalled = False
+        self.stall_message = None
         source = self._source
         resumed = ""
         if self.control.control != "halted" and isinstance(source, Haltable):
@@ -524,6 +555,7 @@ class Runtime:
             lease=control.lease_info(),
             recording=recorder.path.name if recorder and recorder.path else None,
             recorder=self.recorder_status(), failed_sensors=self.sensor_health.failed,
+            stall_message=self.stall_message if self.stalled else None,
             replay=self._replay_info(),
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
