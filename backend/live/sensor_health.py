@@ -50,6 +50,19 @@ def _values(frame: SensorFrame) -> np.ndarray:
     ])
 
 
+def _all_finite(frame: SensorFrame) -> bool:
+    """True if every reading is finite, judged by their sum: NaN and infinities make it
+    non-finite (inf - inf is NaN). A sum overflowing on huge finite values only sends the
+    frame down the exact path. Python floats: cheaper than numpy on 20 values."""
+    try:
+        total = (sum(frame.leg_angle_rad.tolist()) + sum(frame.motor_current_a.tolist())
+                 + sum(frame.accel_mps2.tolist()) + sum(frame.gyro_radps.tolist())
+                 + float(frame.battery_v) + float(frame.battery_a))
+    except (AttributeError, TypeError):  # not arrays of numbers: let the exact path judge
+        return False
+    return math.isfinite(total)
+
+
 @dataclass(frozen=True, slots=True)
 class SensorChange:
     """Sensors that just failed (``failed`` True) or recovered, at frame time ``t_ns``.
@@ -89,10 +102,12 @@ class SensorHealth:
 
     def update(self, frame: SensorFrame, cycle: int) -> list[SensorChange]:
         """Look at one frame; ``cycle`` is the expected leg cycle (ns) of the gait walked."""
+        if not self._bad_since and _all_finite(frame):
+            return []  # the usual frame: about a microsecond (bench/bench_sensor_health.py)
         values = _values(frame)
         finite = np.isfinite(values)
         if not self._bad_since and bool(finite.all()):
-            return []  # the usual frame: a few microseconds
+            return []
         t = int(frame.t_ns)
         changes: list[SensorChange] = []
         recovered = [i for i in self._bad_since if finite[i]]

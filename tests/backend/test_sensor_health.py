@@ -90,3 +90,14 @@ def test_runtime_warns_within_one_cycle_marks_the_sensor_failed_and_says_when_it
         (back,) = wait_for(lambda: events("sensor_recovered"))
         assert back.severity == "info"  # type: ignore[attr-defined]
         wait_for(lambda: sink.of("state")[-1].failed_sensors == [])
+
+
+def test_opposite_infinities_are_caught_and_huge_finite_values_are_not_failures() -> None:
+    cycle = 40_000_000
+    health = SensorHealth()
+    for t in range(0, 100_000_000, 20_000_000):  # sums to inf, but every value is finite
+        assert health.update(frame(t, current0=1e308, accel=1e308), cycle) == []
+    health = SensorHealth()
+    out = [health.update(frame(t, current0=math.inf, accel=-math.inf), cycle)
+           for t in range(0, 60_000_000, 20_000_000)]
+    assert out[-1][0].sensors == ("motor_current_a[left_front]", "accel_mps2[z]")
