@@ -39,8 +39,9 @@ from backend.core.schemas import sensors_msg
 from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
 from backend.recording.reader import read_file_bytes
 from backend.recording.writer import Recorder
+from backend.sources.align import ROS_STREAMS, align_arrays
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
-from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS, wrap_angle
+from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS
 
 IMU_TYPE = "sensor_msgs/msg/Imu"
 JOINT_TYPE = "sensor_msgs/msg/JointState"
@@ -195,16 +196,6 @@ def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes
     return t, pos, eff
 
 
-def _interp(t_grid: NDArray[np.int64], t: NDArray[np.int64], values: NDArray[np.float64]
-            ) -> NDArray[np.float64]:
-    """Linear interpolation of every column of ``values`` (n, k) onto ``t_grid`` (m,)."""
-    order = np.argsort(t, kind="stable")
-    ts = (t[order] - t_grid[0]).astype(np.float64)
-    tg = (t_grid - t_grid[0]).astype(np.float64)
-    v = values[order].reshape(len(t), -1)
-    return np.stack([np.interp(tg, ts, v[:, j]) for j in range(v.shape[1])], axis=1)
-
-
 def estimate_gaits(t_ns: NDArray[np.int64], leg_angle_rad: NDArray[np.float64]) -> list[str]:
     """Per-frame gait names from the legs' turning rate (see module docstring)."""
     n = len(t_ns)
@@ -285,15 +276,15 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = "/imu/data
         raise RecordingError(
             f"the streams of {bag} do not overlap in time (common span "
             f"{max(0, t1 - t0) / 1e9:.3f} s); check the topics' header stamps")
-    grid = np.arange(t0, t1 + 1, FRAME_PERIOD_NS, dtype=np.int64)
-    accel = _interp(grid, t_imu, acc)
-    gyro = _interp(grid, t_imu, gyr)
-    # Unwrap in time order so a leg crossing +-pi interpolates the short way round.
-    order = np.argsort(t_j, kind="stable")
-    t_j, pos, eff = t_j[order], pos[order], eff[order]
-    angles = wrap_angle(_interp(grid, t_j, np.unwrap(pos, axis=0)))
-    currents = _interp(grid, t_j, eff)
-    battery = _interp(grid, t_b, vb) if battery_topic else np.zeros((len(grid), 2))
+    # One aligner for import and the live link (backend/sources/align.py).
+    series = {"imu": (t_imu, np.hstack([acc, gyr])), "leg_angle": (t_j, pos),
+              "effort": (t_j, eff)}
+    if battery_topic:
+        series["battery"] = (t_b, vb)
+    grid, aligned, _ = align_arrays(series, [s for s in ROS_STREAMS if s.name in series])
+    accel, gyro = aligned["imu"][:, :3], aligned["imu"][:, 3:]
+    angles, currents = aligned["leg_angle"], aligned["effort"]
+    battery = aligned["battery"] if battery_topic else np.zeros((len(grid), 2))
     gaits = estimate_gaits(grid, angles) if gait == "auto" else [gait] * len(grid)
     metadata = {"source": "ros2", "course": "imported", "seed": 0, "bag": str(bag),
                 "topics": topics, "joint_names": joint_names, "gait": gait}

@@ -1,0 +1,246 @@
+"""Streams at their own rates onto the 50 Hz frame grid: one implementation for import and link.
+
+``GridAligner`` takes the messages of named streams (IMU, joint states, battery...) one at a
+time, each with its own time stamp, and hands out grid points ``t0 + k * period`` once every
+stream that the grid waits for has a message at or after that point:
+
+- a ``linear`` stream is interpolated linearly between the messages either side;
+- an ``angle`` stream (leg angles) is unwrapped as it arrives (each step taken the short way
+  round, as ``np.unwrap``), interpolated and wrapped again, so a leg passing +-pi does not
+  swing through zero;
+- a stream with ``wait=False`` (a 1 Hz battery on a live link) never holds the grid back:
+  when no message after the grid point has arrived yet, its latest value is held.
+
+``import-ros2`` (``backend.sources.ros2``) feeds whole bags, every stream waited for, so its
+frames are the linear interpolation over the span all streams cover; the live link
+(``backend.sources.robot``) feeds messages as they arrive. Both therefore follow the same
+rules. Messages are never reordered; what cannot be used is dropped and counted by reason in
+``dropped``:
+
+- ``out_of_order``: stamped before the stream's previous message;
+- ``duplicate``: the same stamp as the stream's previous message;
+- ``late``: stamped at or before a grid point already handed out (only a stream that the
+  grid does not wait for can be that late).
+
+With ``max_gap_ns`` a grid point between two messages further apart than that is skipped
+(counted in ``gap_frames``) instead of interpolated across a link cut.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.frames import FRAME_PERIOD_NS
+from pipeline.gaits import wrap_angle
+
+DROP_REASONS = ("out_of_order", "duplicate", "late")
+
+
+@dataclass(frozen=True)
+class StreamSpec:
+    """One stream: its name, values per message, how it is interpolated, whether the grid
+    waits for it."""
+
+    name: str
+    width: int
+    kind: Literal["linear", "angle"] = "linear"
+    wait: bool = True
+
+
+class _Stream:
+    __slots__ = ("spec", "msgs", "last_t", "last_raw", "last_unwrapped")
+
+    def __init__(self, spec: StreamSpec) -> None:
+        self.spec = spec
+        self.msgs: deque[tuple[int, NDArray[np.float64]]] = deque()
+        self.last_t: int | None = None
+        self.last_raw: NDArray[np.float64] | None = None
+        self.last_unwrapped: NDArray[np.float64] | None = None
+
+
+class GridAligner:
+    """Aligns named streams onto one grid of period ``period_ns``.
+
+    Parameters
+    ----------
+    specs : sequence of StreamSpec
+    period_ns : int
+        Grid period (default the 50 Hz frame period).
+    anchor : {"first", "period"}
+        Where the grid starts: at the latest first message of all streams (``first``, as
+        ``import-ros2`` always did), or at the next multiple of ``period_ns`` from there
+        (``period``: a live link whose first messages were lost still lands on the grid
+        the robot's own frames are on).
+    max_gap_ns : int, optional
+        Skip grid points between messages further apart than this (a link cut).
+    """
+
+    def __init__(self, specs: Sequence[StreamSpec], *, period_ns: int = FRAME_PERIOD_NS,
+                 anchor: Literal["first", "period"] = "first",
+                 max_gap_ns: int | None = None) -> None:
+        names = [s.name for s in specs]
+        if not specs or len(set(names)) != len(names):
+            raise ValueError(f"streams need distinct names, got {names}")
+        if period_ns <= 0:
+            raise ValueError(f"period_ns must be > 0, got {period_ns}")
+        self.period_ns = int(period_ns)
+        self.anchor = anchor
+        self.max_gap_ns = max_gap_ns
+        self._streams = {s.name: _Stream(s) for s in specs}
+        self._next: int | None = None  # the next grid time to hand out
+        self.last_grid_ns: int | None = None
+        self.dropped: dict[str, dict[str, int]] = {n: dict.fromkeys(DROP_REASONS, 0)
+                                                   for n in names}
+        self.gap_frames = 0
+        self.frames = 0
+
+    @property
+    def names(self) -> list[str]:
+        return list(self._streams)
+
+    def dropped_total(self) -> dict[str, int]:
+        """Dropped messages per reason over all streams."""
+        out = dict.fromkeys(DROP_REASONS, 0)
+        for per in self.dropped.values():
+            for reason, n in per.items():
+                out[reason] += n
+        return out
+
+    def push(self, name: str, t_ns: int, values: Iterable[float] | NDArray[np.float64]
+             ) -> str | None:
+        """Add one message; returns the reason it was dropped, or None if it was taken.
+
+        Raises KeyError for an unknown stream and ValueError for values of the wrong width.
+        """
+        st = self._streams[name]
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        if v.shape[0] != st.spec.width:
+            raise ValueError(f"stream {name} takes {st.spec.width} values, got {v.shape[0]}")
+        t = int(t_ns)
+        reason: str | None = None
+        if st.last_t is not None and t < st.last_t:
+            reason = "out_of_order"
+        elif st.last_t is not None and t == st.last_t:
+            reason = "duplicate"
+        elif self.last_grid_ns is not None and t <= self.last_grid_ns:
+            reason = "late"
+        if reason is not None:
+            self.dropped[name][reason] += 1
+            return reason
+        if st.spec.kind == "angle":
+            if st.last_raw is None or st.last_unwrapped is None:
+                unwrapped = v.copy()
+            else:
+                unwrapped = st.last_unwrapped + wrap_angle(v - st.last_raw)
+            st.last_raw, st.last_unwrapped = v, unwrapped
+            st.msgs.append((t, unwrapped))
+        else:
+            st.msgs.append((t, v))
+        st.last_t = t
+        return None
+
+    def _start(self) -> int | None:
+        if any(st.last_t is None for st in self._streams.values()):
+            return None
+        t0 = max(st.msgs[0][0] for st in self._streams.values())
+        if self.anchor == "period":
+            t0 = -(-t0 // self.period_ns) * self.period_ns
+        return t0
+
+    def _covered(self, g: int) -> bool:
+        return all(st.last_t is not None and st.last_t >= g
+                   for st in self._streams.values() if st.spec.wait)
+
+    def _value(self, st: _Stream, g: int) -> NDArray[np.float64] | None:
+        """The stream's value at ``g`` (None inside a gap); drops messages no longer needed."""
+        msgs = st.msgs
+        while len(msgs) > 1 and msgs[1][0] <= g:
+            msgs.popleft()
+        t_a, v_a = msgs[0]
+        if t_a == g or len(msgs) == 1:
+            out = v_a  # exact, or held (only a stream the grid does not wait for)
+        else:
+            t_b, v_b = msgs[1]
+            if self.max_gap_ns is not None and t_b - t_a > self.max_gap_ns:
+                return None
+            out = v_a + (v_b - v_a) * ((g - t_a) / (t_b - t_a))
+        return wrap_angle(out) if st.spec.kind == "angle" else out
+
+    def ready(self) -> list[tuple[int, dict[str, NDArray[np.float64]]]]:
+        """Grid points every waited-for stream now covers, in time order, with each stream's
+        value there: ``[(t_ns, {name: values (width,)})]``."""
+        if self._next is None:
+            self._next = self._start()
+            if self._next is None:
+                return []
+        out: list[tuple[int, dict[str, NDArray[np.float64]]]] = []
+        while self._covered(self._next):
+            g = self._next
+            values: dict[str, NDArray[np.float64]] = {}
+            gap = False
+            for name, st in self._streams.items():
+                val = self._value(st, g)
+                if val is None:
+                    gap = True
+                    break
+                values[name] = val
+            self._next = g + self.period_ns
+            self.last_grid_ns = g
+            if gap:
+                self.gap_frames += 1
+                continue
+            self.frames += 1
+            out.append((g, values))
+        return out
+
+
+# The streams of a ROS 2 robot (import and live link): IMU accel + gyro, JointState position
+# (leg angles) and effort, BatteryState voltage and current. ``live_streams`` lets the 1 Hz
+# battery not hold the grid back.
+ROS_STREAMS: tuple[StreamSpec, ...] = (
+    StreamSpec("imu", 6), StreamSpec("leg_angle", 6, "angle"), StreamSpec("effort", 6),
+    StreamSpec("battery", 2),
+)
+
+
+def live_streams(*, battery: bool = True) -> list[StreamSpec]:
+    """``ROS_STREAMS`` for a live link: the battery is held, not waited for."""
+    out = [s for s in ROS_STREAMS if s.name != "battery"]
+    if battery:
+        out.append(StreamSpec("battery", 2, wait=False))
+    return out
+
+
+def align_arrays(series: Mapping[str, tuple[NDArray[np.int64], NDArray[np.float64]]],
+                 specs: Sequence[StreamSpec], *, period_ns: int = FRAME_PERIOD_NS
+                 ) -> tuple[NDArray[np.int64], dict[str, NDArray[np.float64]], GridAligner]:
+    """Whole recorded streams onto the grid (``import-ros2``): each stream is put in time
+    order first (stable), so only true duplicates are dropped.
+
+    Parameters
+    ----------
+    series : {name: (t_ns (n,), values (n, width))}
+    specs : the streams, each waited for
+
+    Returns
+    -------
+    grid (m,), {name: values (m, width)}, and the aligner (its ``dropped`` counts).
+    """
+    aligner = GridAligner(specs, period_ns=period_ns)
+    for spec in specs:
+        t, v = series[spec.name]
+        order = np.argsort(t, kind="stable")
+        vals = np.asarray(v, dtype=np.float64).reshape(len(t), -1)
+        for i in order:
+            aligner.push(spec.name, int(t[i]), vals[i])
+    rows = aligner.ready()
+    grid = np.array([g for g, _ in rows], dtype=np.int64)
+    out = {s.name: (np.stack([r[s.name] for _, r in rows]) if rows
+                    else np.empty((0, s.width))) for s in specs}
+    return grid, out, aligner

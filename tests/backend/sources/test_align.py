@@ -1,0 +1,120 @@
+"""The one grid aligner of import-ros2 and the live link (backend/sources/align.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from backend.sources.align import GridAligner, StreamSpec, align_arrays
+from pipeline.gaits import wrap_angle
+
+MS = 1_000_000
+
+
+def test_linear_interpolation_by_hand() -> None:
+    a = GridAligner([StreamSpec("x", 1)], period_ns=20 * MS)
+    assert a.push("x", 0, [0.0]) is None
+    assert [g for g, _ in a.ready()] == [0]  # a message exactly on the grid point
+    assert a.push("x", 30 * MS, [3.0]) is None
+    rows = a.ready()
+    assert [g for g, _ in rows] == [20 * MS]  # 0 was handed out by the first ready()
+    assert rows[0][1]["x"][0] == pytest.approx(2.0)
+
+
+def test_grid_starts_at_latest_first_message_and_waits_for_every_stream() -> None:
+    a = GridAligner([StreamSpec("x", 1), StreamSpec("y", 1)], period_ns=10)
+    a.push("x", 0, [0.0])
+    a.push("x", 100, [10.0])
+    assert a.ready() == []  # y has nothing yet
+    a.push("y", 5, [1.0])
+    a.push("y", 25, [3.0])
+    rows = a.ready()
+    assert [g for g, _ in rows] == [5, 15, 25]
+    assert [float(r["x"][0]) for _, r in rows] == pytest.approx([0.5, 1.5, 2.5])
+    assert [float(r["y"][0]) for _, r in rows] == pytest.approx([1.0, 2.0, 3.0])
+
+
+def test_period_anchor_lands_on_multiples_of_the_period() -> None:
+    a = GridAligner([StreamSpec("x", 1)], period_ns=10, anchor="period")
+    a.push("x", 7, [0.0])
+    a.push("x", 27, [2.0])
+    assert [g for g, _ in a.ready()] == [10, 20]
+
+
+def test_angles_interpolate_the_short_way_round_pi() -> None:
+    a = GridAligner([StreamSpec("q", 1, "angle")], period_ns=10)
+    a.push("q", 0, [np.pi - 0.1])
+    a.push("q", 20, [-np.pi + 0.1])  # +0.2 rad across +-pi
+    rows = a.ready()
+    mid = float(rows[1][1]["q"][0])
+    assert abs(abs(mid) - np.pi) < 1e-9  # at pi, not swinging through zero
+
+
+def test_drops_are_counted_by_reason_and_never_reorder() -> None:
+    a = GridAligner([StreamSpec("x", 1), StreamSpec("b", 1, wait=False)], period_ns=10)
+    assert a.push("x", 0, [0.0]) is None
+    assert a.push("b", 0, [5.0]) is None
+    assert a.push("x", 0, [9.0]) == "duplicate"
+    assert a.push("x", 30, [3.0]) is None
+    assert a.push("x", 20, [2.0]) == "out_of_order"
+    rows = a.ready()
+    assert [g for g, _ in rows] == [0, 10, 20, 30]
+    assert [float(r["b"][0]) for _, r in rows] == [5.0] * 4  # held, not waited for
+    assert a.push("b", 25, [6.0]) == "late"  # the grid is already past 25
+    assert a.dropped["x"] == {"out_of_order": 1, "duplicate": 1, "late": 0}
+    assert a.dropped_total() == {"out_of_order": 1, "duplicate": 1, "late": 1}
+
+
+def test_wrong_width_is_a_clear_error() -> None:
+    a = GridAligner([StreamSpec("x", 3)])
+    with pytest.raises(ValueError, match="takes 3 values, got 2"):
+        a.push("x", 0, [1.0, 2.0])
+
+
+def test_gap_is_skipped_not_interpolated() -> None:
+    a = GridAligner([StreamSpec("x", 1)], period_ns=10, max_gap_ns=25)
+    a.push("x", 0, [0.0])
+    a.push("x", 10, [1.0])
+    a.push("x", 100, [10.0])  # a link cut between 10 and 100
+    assert [g for g, _ in a.ready()] == [0, 10, 100]
+    assert a.gap_frames == 8
+
+
+def _old_import(t: np.ndarray, v: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """What import-ros2 computed before the aligner was shared (np.interp per column)."""
+    order = np.argsort(t, kind="stable")
+    return np.stack([np.interp(grid.astype(float), t[order].astype(float), v[order, j])
+                     for j in range(v.shape[1])], axis=1)
+
+
+@settings(max_examples=40, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 10_000), n_x=st.integers(2, 40), n_y=st.integers(2, 40))
+def test_batch_matches_np_interp_and_streaming_matches_batch(seed: int, n_x: int,
+                                                             n_y: int) -> None:
+    rng = np.random.default_rng(seed)
+    tx = np.sort(rng.choice(2000, n_x, replace=False)).astype(np.int64)
+    ty = np.sort(rng.choice(2000, n_y, replace=False)).astype(np.int64)
+    vx = rng.normal(size=(n_x, 2))
+    vy = rng.uniform(-np.pi, np.pi, size=(n_y, 1))
+    specs = [StreamSpec("x", 2), StreamSpec("y", 1, "angle")]
+    grid, out, _ = align_arrays({"x": (tx, vx), "y": (ty, vy)}, specs, period_ns=37)
+    t0, t1 = max(tx[0], ty[0]), min(tx[-1], ty[-1])
+    expected_grid = np.arange(t0, t1 + 1, 37) if t1 >= t0 else np.array([], dtype=np.int64)
+    np.testing.assert_array_equal(grid, expected_grid)
+    if len(grid):
+        np.testing.assert_allclose(out["x"], _old_import(tx, vx, grid), atol=1e-12)
+        want_y = wrap_angle(_old_import(ty, np.unwrap(vy, axis=0), grid))
+        np.testing.assert_allclose(np.cos(out["y"] - want_y), 1.0, atol=1e-12)
+    # Live: the same messages interleaved in arrival order give the same frames.
+    live = GridAligner(specs, period_ns=37)
+    events = sorted([(int(t), "x", vx[i]) for i, t in enumerate(tx)]
+                    + [(int(t), "y", vy[i]) for i, t in enumerate(ty)], key=lambda e: e[0])
+    rows = []
+    for t, name, v in events:
+        live.push(name, t, v)
+        rows.extend(live.ready())
+    assert [g for g, _ in rows] == list(grid)
+    if rows:
+        np.testing.assert_allclose(np.stack([r["x"] for _, r in rows]), out["x"], atol=1e-12)
