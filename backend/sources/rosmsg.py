@@ -1,0 +1,76 @@
+"""ROS 2 messages (CDR) without ROS: the rosbags type store plus gaitwise's own two types.
+
+``gaitwise_msgs/msg/GaitCommand`` and ``gaitwise_msgs/msg/GaitStatus`` ship as ``.msg`` text
+in ``backend/sources/msg/`` (a robot-side node can be generated from them) and are
+registered with ``rosbags.typesys.get_types_from_msg``.
+"""
+
+from __future__ import annotations
+
+import functools
+from importlib import resources
+from typing import Any
+
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+JOINT_TYPE = "sensor_msgs/msg/JointState"
+BATTERY_TYPE = "sensor_msgs/msg/BatteryState"
+COMMAND_TYPE = "gaitwise_msgs/msg/GaitCommand"
+STATUS_TYPE = "gaitwise_msgs/msg/GaitStatus"
+KIND_GAIT, KIND_HALT, KIND_RESUME = 1, 2, 3
+
+__all__ = ["COMMAND_TYPE", "STATUS_TYPE", "CdrError", "decode", "encode", "msg_text",
+           "stamp_ns", "time_msg", "typestore"]
+
+
+class CdrError(ValueError):
+    """A payload that is not a valid CDR message of the expected type."""
+
+
+def msg_text(name: str) -> str:
+    """The shipped ``.msg`` text of ``GaitCommand`` or ``GaitStatus``."""
+    return resources.files("backend.sources").joinpath("msg", f"{name}.msg").read_text()
+
+
+@functools.cache
+def typestore() -> Any:
+    """The ROS 2 Jazzy type store with the gaitwise types registered (built once)."""
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    types: dict[str, Any] = {}
+    for full in (COMMAND_TYPE, STATUS_TYPE):
+        types.update(get_types_from_msg(msg_text(full.rsplit("/", 1)[1]), full))
+    ts.register(types)
+    return ts
+
+
+def msg_class(type_name: str) -> Any:
+    return typestore().types[type_name]
+
+
+def time_msg(t_ns: int) -> Any:
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    return msg_class("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
+
+
+def header(t_ns: int, frame_id: str = "") -> Any:
+    return msg_class("std_msgs/msg/Header")(stamp=time_msg(t_ns), frame_id=frame_id)
+
+
+def stamp_ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def encode(msg: Any) -> bytes:
+    return bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
+
+
+def decode(data: bytes, type_name: str) -> Any:
+    """Raises CdrError (never anything else) for a payload that is not a ``type_name``."""
+    try:
+        return typestore().deserialize_cdr(data, type_name)
+    except (SerdeError, ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError,
+            AssertionError) as exc:
+        raise CdrError(f"not a valid {type_name} CDR payload ({len(data)} bytes): {exc}"
+                       ) from None
