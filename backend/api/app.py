@@ -72,7 +72,9 @@ def resolve_replay_path(settings: Settings) -> Path:
 
 
 def default_source(settings: Settings) -> tuple[Any, str]:
-    """The simulator paced in real time on ``settings.course``, or a replay."""
+    """The simulator paced in real time on ``settings.course``, a replay, or the robot."""
+    if settings.source == "robot":
+        return robot_source(settings)
     if settings.source == "replay":
 
         path = resolve_replay_path(settings)
@@ -82,6 +84,18 @@ def default_source(settings: Settings) -> tuple[Any, str]:
     source = SimSource(course, get_gait(INITIAL_GAIT), seed=settings.seed,
                        leg_type=settings.leg_type, realtime=True, duration_s=None)
     return source, f"sim:{settings.course}"
+
+
+def robot_source(settings: Settings) -> tuple[Any, str]:
+    """The live robot over Zenoh (``backend/sources/robot.py``), named by its endpoints."""
+    from backend.sources.robot import RobotSource  # start-up time: zenoh, rosbags
+    from backend.sources.robot_profile import load_profile
+
+    profile = load_profile(settings.robot_profile)
+    source = RobotSource(profile, connect=settings.connect, listen=settings.listen,
+                         zenoh_config=settings.zenoh_config, initial_gait=INITIAL_GAIT)
+    where = ",".join(settings.listen or settings.connect or ["tcp/127.0.0.1:7447"])
+    return source, f"robot:{profile.name}@{where}"
 
 
 def _viz_sinks(settings: Settings, info: RuntimeInfo, runtime: Runtime) -> list[Sink]:

@@ -45,8 +45,21 @@ def register(subparsers: Any) -> None:
                    help="rerun port (GAITWISE_RERUN_PORT, 9876)")
     p.add_argument("--rerun-web-port", type=int, default=None,
                    help="rerun web viewer port (GAITWISE_RERUN_WEB_PORT, 9090)")
-    p.add_argument("--source", choices=("sim", "replay"), default=None,
-                   help="simulator or replay of --recording (GAITWISE_SOURCE, sim)")
+    p.add_argument("--source", choices=("sim", "replay", "robot"), default=None,
+                   help="simulator, replay of --recording, or the live robot over Zenoh "
+                   "(GAITWISE_SOURCE, sim)")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="robot link: Zenoh endpoint to connect to, repeatable "
+                   "(GAITWISE_CONNECT; default tcp/127.0.0.1:7447, where robot-sim listens)")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="robot link: Zenoh endpoint to listen on instead, e.g. "
+                   "tcp/0.0.0.0:7447 — an explicit opt-in to leave loopback (GAITWISE_LISTEN)")
+    p.add_argument("--robot-profile", default=None, metavar="FILE",
+                   help="robot profile TOML: topics, joint names, rates, timeouts "
+                   "(GAITWISE_ROBOT_PROFILE; default: Aqua/RHex, see README)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="Zenoh config file (json5) for access control / TLS on the robot link "
+                   "(GAITWISE_ZENOH_CONFIG)")
     p.add_argument("--recording", default=None,
                    help="recording to replay: a path or a name in --recordings-dir "
                    "(GAITWISE_RECORDING)")
@@ -73,7 +86,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     """Flags over GAITWISE_* over defaults (None = flag not given)."""
     names = ("host", "allowed_hosts", "port", "viser_port", "rerun_port", "rerun_web_port",
              "source", "recording", "course", "seed", "leg_type", "token", "recordings_dir",
-             "record", "viser", "rerun")
+             "record", "viser", "rerun", "connect", "listen", "robot_profile", "zenoh_config")
     # load_settings raises a one-line ValueError naming the field, which cli.main prints.
     return load_settings(**{n: getattr(args, n, None) for n in names})
 
@@ -98,6 +111,10 @@ def run(args: argparse.Namespace) -> int:
         from backend.api.app import resolve_replay_path
 
         resolve_replay_path(settings)  # a missing file is an error now, not in the lifespan
+    if settings.source == "robot":
+        from backend.sources.robot_profile import load_profile
+
+        load_profile(settings.robot_profile)  # a bad profile is an error now, not later
     token = settings.token or secrets.token_urlsafe(16)
     return serve(settings.model_copy(update={"token": token}))
 

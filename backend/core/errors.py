@@ -44,6 +44,7 @@ HTTP_STATUS: dict[str, int] = {
     "no_replay": 409,         # replay controls with no replay loaded
     "not_available": 409,     # the source cannot do it (seek a live run)
     "not_found": 404,
+    "link_lost": 409,         # the live robot link is down: only HALT is accepted
 }
 
 

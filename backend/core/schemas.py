@@ -198,6 +198,9 @@ class StateMsg(_Model):
     seq: int = 0
     wall_ns: int | None = None
     refused_unauthenticated: int = 0
+    # The live robot link (source=robot): up/lost, clock offset and jitter, counters, the
+    # latest command with its ack, the robot's view (backend/sources/robot.py link_info).
+    link: dict[str, Any] | None = None
 
 
 CHANNELS: dict[str, type[_Model]] = {

@@ -20,6 +20,8 @@ from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 _HOST_NAME = re.compile(r"^(\*\.)?([a-z0-9]([a-z0-9-]{0,61}[a-z0-9])?)(\.[a-z0-9]([a-z0-9-]{0,61}"
                         r"[a-z0-9])?)*$")
 
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9a-fA-F:]+\]|[^:/\s\[\]]+):\d{1,5}$")
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="GAITWISE_", extra="forbid")
@@ -36,7 +38,17 @@ class Settings(BaseSettings):
     rerun_web_port: int = Field(9090, ge=0, le=65535,
                                 description="rerun web viewer (HTTP); rerun_port is its gRPC")
     token: str | None = Field(None, description="operator token; generated when unset")
-    source: Literal["sim", "replay"] = "sim"
+    source: Literal["sim", "replay", "robot"] = "sim"
+    # The live robot link (source=robot): Zenoh endpoints, the robot profile, a Zenoh config.
+    connect: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Zenoh endpoints to connect to (source=robot; "
+        "default tcp/127.0.0.1:7447)")
+    listen: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Zenoh endpoints to listen on (source=robot): an "
+        "explicit opt-in, e.g. tcp/0.0.0.0:7447 to leave loopback")
+    robot_profile: Path | None = Field(None, description="robot profile TOML (source=robot)")
+    zenoh_config: Path | None = Field(None, description="Zenoh config file (access control, "
+                                      "TLS) for the robot link")
     recording: Path | None = Field(None, description="recording to replay when source=replay")
     course: str = "beach"
     seed: int = 0
@@ -53,7 +65,7 @@ class Settings(BaseSettings):
     state_rate_hz: float = Field(20.0, ge=10.0, le=100.0)
     ws_queue_size: int = Field(256, ge=8)
 
-    @field_validator("allowed_hosts", mode="before")
+    @field_validator("allowed_hosts", "connect", "listen", mode="before")
     @classmethod
     def _split_hosts(cls, value: Any) -> Any:
         if isinstance(value, str):
@@ -61,6 +73,15 @@ class Settings(BaseSettings):
             return json.loads(text) if text.startswith("[") else [
                 h for h in (part.strip() for part in text.split(",")) if h]
         return value
+
+    @field_validator("connect", "listen")
+    @classmethod
+    def _check_endpoints(cls, endpoints: list[str]) -> list[str]:
+        for e in endpoints:
+            if not _ENDPOINT.match(e):
+                raise ValueError(f"{e!r} is not a Zenoh endpoint: give PROTO/HOST:PORT, e.g. "
+                                 "tcp/127.0.0.1:7447 (PROTO tcp, udp, tls or quic)")
+        return endpoints
 
     @field_validator("allowed_hosts")
     @classmethod

@@ -109,12 +109,13 @@ class Control:
     """
 
     def __init__(self, plant: Plant, *, token: str, lease_timeout_s: float = 10.0,
-                 clock: Callable[[], int] = time.monotonic_ns) -> None:
+                 clock: Callable[[], int] = time.monotonic_ns,
+                 link_check: Callable[[], str | None] | None = None) -> None:
         self.plant = plant
         self._clock = clock
         self._lock = threading.RLock()
         self.leases = LeaseKeeper(token=token, timeout_s=lease_timeout_s, clock=clock)
-        self.modes = GaitModes(plant, clock=clock)
+        self.modes = GaitModes(plant, clock=clock, link_check=link_check)
         self.audit_log: list[OperatorCommandMsg] = []
         self.refusals = RefusalThrottle(clock=clock)
         self._seq = 0

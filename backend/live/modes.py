@@ -90,9 +90,13 @@ class GaitModes:
         Monotonic nanoseconds (injectable for tests).
     """
 
-    def __init__(self, plant: Plant, *, clock: Callable[[], int] = time.monotonic_ns) -> None:
+    def __init__(self, plant: Plant, *, clock: Callable[[], int] = time.monotonic_ns,
+                 link_check: Callable[[], str | None] | None = None) -> None:
         self.plant = plant
         self._clock = clock
+        # Says why the robot link is down (None: up, or no link): gait commands are then
+        # refused; HALT is always accepted.
+        self._link_check = link_check
         self.control = "auto"
         self._before_halt = "auto"
         self.override_gait: str | None = None
@@ -114,6 +118,7 @@ class GaitModes:
 
     def override(self, gait_name: Any, *, expires_s: float | None, confirm: bool) -> None:
         gait = check_gait(gait_name)
+        self._link_ok()
         if expires_s is not None and not 0 < expires_s <= MAX_OVERRIDE_S:
             raise Refused("invalid", f"expires_s must be in (0, {MAX_OVERRIDE_S:.0f}] s, got "
                           f"{expires_s}", field="expires_s")
@@ -123,6 +128,7 @@ class GaitModes:
                    else self._clock() + int(expires_s * 1e9))
 
     def to_auto(self) -> None:
+        self._link_ok()
         self._not_halted()
         self._back_to_auto()
 
@@ -148,6 +154,7 @@ class GaitModes:
     def switch_mode(self, mode: Any, *, gait: Any = None, confirm: bool) -> None:
         """Surf entry (walk -> swim) or exit (swim -> walk): an override without expiry."""
         target = self.mode_target(mode, gait)
+        self._link_ok()
         self._not_halted()
         self._check_mode_change(target.mode, confirm)
         self._hold(target, expires_ns=None)
@@ -156,6 +163,7 @@ class GaitModes:
                         reason: str) -> ArmedSwitch:
         """Arm a mode switch for the next wave trough (``on_wave_trough`` fires it)."""
         target = self.mode_target(mode, gait)
+        self._link_ok()
         self._not_halted()
         self._check_mode_change(target.mode, confirm)
         self.armed = ArmedSwitch(target.mode, target.name, operator, reason)
@@ -177,6 +185,7 @@ class GaitModes:
         if self.control != "halted":
             raise Refused("not_halted", f"not halted (control is {self.control}); nothing to "
                           "resume")
+        self._link_ok()
         self.control = self._before_halt
         self.plant.apply_resume()
         if self.control == "auto":
@@ -227,6 +236,12 @@ class GaitModes:
         name = self.plant.auto_gait()
         if name is not None and name in CATALOGUE and name != self.plant.current_gait():
             self.plant.apply_gait(CATALOGUE[name])
+
+    def _link_ok(self) -> None:
+        why = self._link_check() if self._link_check is not None else None
+        if why:
+            raise Refused("link_lost", f"{why}: gait commands are refused until the robot is "
+                          "back; HALT is always accepted")
 
     def _not_halted(self) -> None:
         if self.control == "halted":

@@ -54,7 +54,7 @@ from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.models.engines import Engine
 from backend.recording.writer import Recorder
 from backend.replay.rewind import PipelineRewinder
-from backend.sources.base import Haltable, Pausable, Seekable, SensorSource
+from backend.sources.base import Haltable, Linked, Pausable, Seekable, SensorSource
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.gaits import CATALOGUE, Gait
 from pipeline.heave import HeaveTracker
@@ -98,7 +98,7 @@ class Runtime:
         self._source = source
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
-                               clock=control_clock or clock)
+                               clock=control_clock or clock, link_check=self.link_refusal)
         self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
@@ -124,6 +124,7 @@ class Runtime:
         self.running = False
         self.ended = False
         self.stalled = False
+        self._link_was_up = False
         self.frames = 0
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
@@ -246,6 +247,7 @@ class Runtime:
                 elif item is not None:
                     self._on_sample(*item)
                 self._check_stall(stall_ns)
+                self._check_link()
                 self.control.tick()
             except Exception:  # the loop must survive a bad frame or a pipeline bug
                 log.exception("runtime step failed")
@@ -325,6 +327,32 @@ class Runtime:
                     f"{self.settings.stall_timeout_s:.2f} s; {done}",
                     {"stall_timeout_s": self.settings.stall_timeout_s, "halt_commanded": halted})
         self.publish_state()
+
+    def _check_link(self) -> None:
+        """Link lost / back and the link's warnings, into the event log (a live robot)."""
+        source = self._source
+        if not isinstance(source, Linked):
+            return
+        for text in source.take_warnings():
+            self.notify("link_warning", "warning", text, {})
+        up = bool(source.link_up)
+        if up == self._link_was_up:
+            return
+        self._link_was_up = up
+        if up:
+            self.notify("link_back", "info", f"the robot link is back ({self.source_name})", {})
+        else:
+            self.notify("link_lost", "error", f"robot link lost: nothing heard for "
+                        f"{source.link_info().get('last_message_age_s') or 0:.2f} s; gait "
+                        "commands are refused, HALT is queued until the robot acks it", {})
+        self.publish_state()
+
+    def link_refusal(self) -> str | None:
+        """Why gait commands are refused now (the robot link is down), or None."""
+        source = self._source
+        if isinstance(source, Linked) and not source.link_up:
+            return "robot link down (nothing heard from the robot)"
+        return None
 
     def _end_stall(self, now: int) -> None:
         gap_s = (now - (self._last_frame_mono or now)) / 1e9
@@ -490,7 +518,14 @@ class Runtime:
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
             wall_ns=time.time_ns(), refused_unauthenticated=control.refusals.total,
+            link=self._link_info(),
         )
+
+    def _link_info(self) -> dict[str, Any] | None:
+        if isinstance(self._source, Linked):
+            with contextlib.suppress(Exception):
+                return dict(self._source.link_info())
+        return None
 
     def _replay_info(self) -> dict[str, Any] | None:
         if isinstance(self._source, Seekable):

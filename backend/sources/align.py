@@ -9,7 +9,8 @@ stream that the grid waits for has a message at or after that point:
   round, as ``np.unwrap``), interpolated and wrapped again, so a leg passing +-pi does not
   swing through zero;
 - a stream with ``wait=False`` (a 1 Hz battery on a live link) never holds the grid back:
-  when no message after the grid point has arrived yet, its latest value is held.
+  when no message after the grid point has arrived yet, its latest value is held; one that
+  arrives after its grid point was handed out is held from the next grid point on.
 
 ``import-ros2`` (``backend.sources.ros2``) feeds whole bags, every stream waited for, so its
 frames are the linear interpolation over the span all streams cover; the live link
@@ -19,8 +20,8 @@ rules. Messages are never reordered; what cannot be used is dropped and counted 
 
 - ``out_of_order``: stamped before the stream's previous message;
 - ``duplicate``: the same stamp as the stream's previous message;
-- ``late``: stamped at or before a grid point already handed out (only a stream that the
-  grid does not wait for can be that late).
+- ``late``: the live link's rule (``backend.sources.robot``): older than the clock
+  estimate allows.
 
 With ``max_gap_ns`` a grid point between two messages further apart than that is skipped
 (counted in ``gap_frames``) instead of interpolated across a link cut.
@@ -92,6 +93,7 @@ class GridAligner:
         self.period_ns = int(period_ns)
         self.anchor = anchor
         self.max_gap_ns = max_gap_ns
+        self.specs = list(specs)
         self._streams = {s.name: _Stream(s) for s in specs}
         self._next: int | None = None  # the next grid time to hand out
         self.last_grid_ns: int | None = None
@@ -128,8 +130,8 @@ class GridAligner:
             reason = "out_of_order"
         elif st.last_t is not None and t == st.last_t:
             reason = "duplicate"
-        elif self.last_grid_ns is not None and t <= self.last_grid_ns:
-            reason = "late"
+        elif st.spec.wait and self.last_grid_ns is not None and t <= self.last_grid_ns:
+            reason = "late"  # cannot happen while the grid waits for the stream; kept as a guard
         if reason is not None:
             self.dropped[name][reason] += 1
             return reason

@@ -7,7 +7,8 @@ protocols it implements, checked with ``isinstance`` (never by probing attribute
 - ``Haltable``: a robot (or the simulator) that can stop its legs and start again;
 - ``Pausable``: playback that can pause (a paused replay is not a stall);
 - ``Seekable``: playback with a position, a speed and a seek (replays);
-- ``Describable``: metadata of the run it plays (course, seed, model hash...).
+- ``Describable``: metadata of the run it plays (course, seed, model hash...);
+- ``Linked``: a live link to a robot (up or lost, ack, clock; ``backend.sources.robot``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from backend.core.errors import SourceError
 from backend.core.samples import Sample
 from pipeline.gaits import Gait
 
-__all__ = ["Describable", "Haltable", "Pausable", "Seekable", "SensorSource", "SourceError"]
+__all__ = ["Describable", "Haltable", "Linked", "Pausable", "Seekable", "SensorSource",
+           "SourceError"]
 
 
 @runtime_checkable
@@ -89,3 +91,16 @@ class Describable(Protocol):
 
     @property
     def metadata(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class Linked(Protocol):
+    """A source on a link to a robot: whether it is up, what the console shows of it, and
+    warnings (malformed messages...) for the event log, each handed out once."""
+
+    @property
+    def link_up(self) -> bool: ...
+
+    def link_info(self) -> dict[str, Any]: ...
+
+    def take_warnings(self) -> list[str]: ...

@@ -62,9 +62,12 @@ def test_drops_are_counted_by_reason_and_never_reorder() -> None:
     rows = a.ready()
     assert [g for g, _ in rows] == [0, 10, 20, 30]
     assert [float(r["b"][0]) for _, r in rows] == [5.0] * 4  # held, not waited for
-    assert a.push("b", 25, [6.0]) == "late"  # the grid is already past 25
+    assert a.push("b", 25, [6.0]) is None  # after its grid point: held from the next one
+    assert a.push("x", 40, [4.0]) is None
+    assert [float(r["b"][0]) for _, r in a.ready()] == [6.0]
+    assert a.push("b", 20, [7.0]) == "out_of_order"
     assert a.dropped["x"] == {"out_of_order": 1, "duplicate": 1, "late": 0}
-    assert a.dropped_total() == {"out_of_order": 1, "duplicate": 1, "late": 1}
+    assert a.dropped_total() == {"out_of_order": 2, "duplicate": 1, "late": 0}
 
 
 def test_wrong_width_is_a_clear_error() -> None:

@@ -1,0 +1,419 @@
+"""The live robot as a ``SensorSource``: ROS 2 messages over Zenoh, gait commands with ack.
+
+::
+
+    robot (ROS 2 + zenoh-bridge-ros2dds, or gaitwise robot-sim)            this process
+    imu/data, joint_states, battery ──CDR──▶ Zenoh callbacks ─▶ decode ─▶ GridAligner ─▶ frames
+    gaitwise/status ──────────────────CDR──▶ ack, executing gait, the robot's view of the link
+    gaitwise/command ◀──CDR── command_gait / halt / resume, and every 1/heartbeat_hz repeated
+
+Messages carry the robot's stamps; ``ClockEstimate`` follows receipt (console monotonic) minus
+stamp: its minimum over the last seconds is the clock offset (plus the smallest transport
+delay), the spread above it is the jitter. A message older than ``late_after_s`` by that
+estimate is dropped as ``late``; the aligner drops out-of-order and duplicate stamps. The
+frames are on the robot's clock (``t_ns`` = robot time), so recording publish time = robot
+stamp; the runtime logs receipt.
+
+Commands carry a sequence number; every heartbeat repeats the latest command, so one lost on
+the way arrives with the next heartbeat. The robot acks on its status topic (``ack_seq``); a
+command without ack after ``ack_timeout_s`` is shown NOT ACKNOWLEDGED.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from backend.core.errors import SourceError
+from backend.core.samples import Sample
+from backend.sources import rosmsg
+from backend.sources.align import GridAligner, live_streams
+from backend.sources.robot_profile import RobotProfile
+from backend.sources.zenoh_link import DEFAULT_ENDPOINT, open_session
+from pipeline.frames import SensorFrame
+from pipeline.gaits import CATALOGUE, Gait
+
+log = logging.getLogger(__name__)
+_RESTART_NS = 2_000_000_000
+HALT = "halt"  # the gait name reported while the legs stand (as backend.sim.simulate)
+
+
+class ClockEstimate:
+    """Robot clock vs console clock from (receipt - stamp) over a sliding window."""
+
+    def __init__(self, window: int = 400) -> None:
+        self._d: deque[int] = deque(maxlen=window)
+        self._offset: int | None = None
+        self._n = 0
+
+    def add(self, delta_ns: int) -> None:
+        self._d.append(delta_ns)
+        self._n += 1
+        if self._offset is None or delta_ns < self._offset or self._n % 50 == 0:
+            self._offset = min(self._d)
+
+    @property
+    def offset_ns(self) -> int | None:
+        return self._offset
+
+    def lateness_ns(self, delta_ns: int) -> int:
+        return 0 if self._offset is None else delta_ns - self._offset
+
+    def info(self) -> dict[str, float | None]:
+        if not self._d:
+            return {"clock_offset_ms": None, "jitter_ms": None}
+        d = np.asarray(self._d, dtype=np.float64)
+        lo = float(d.min())
+        return {"clock_offset_ms": lo / 1e6,
+                "jitter_ms": float(np.percentile(d, 95) - np.percentile(d, 5)) / 1e6}
+
+
+class RobotSource:
+    """Sensor source over the Zenoh link (``Haltable``; see the module docstring).
+
+    Parameters
+    ----------
+    profile : RobotProfile
+    connect, listen : sequence of str
+        Zenoh endpoints; neither given: connect to ``tcp/127.0.0.1:7447``.
+    zenoh_config : path, optional
+        A Zenoh config file (access control, TLS), applied before the endpoints.
+    initial_gait : str
+        The gait assumed (and commanded once the link is up) before the robot reports one.
+    clock : callable () -> int
+        Monotonic ns (receipt times, link timeouts).
+    """
+
+    def __init__(self, profile: RobotProfile | None = None, *, connect: Sequence[str] = (),
+                 listen: Sequence[str] = (), zenoh_config: Path | str | None = None,
+                 initial_gait: str = "A", clock: Callable[[], int] = time.monotonic_ns,
+                 queue_frames: int = 500) -> None:
+        self.profile = profile or RobotProfile()
+        if not connect and not listen:
+            connect = [DEFAULT_ENDPOINT]
+        self.connect, self.listen = list(connect), list(listen)
+        self.zenoh_config = zenoh_config
+        if initial_gait not in CATALOGUE:
+            raise ValueError(f"unknown gait {initial_gait!r}; valid: {sorted(CATALOGUE)}")
+        self._clock = clock
+        p = self.profile
+        self._lost_ns = int(p.link.lost_after_s * 1e9)
+        self._ack_ns = int(p.link.ack_timeout_s * 1e9)
+        self._late_ns = int(p.link.late_after_s * 1e9)
+        self._lock = threading.Lock()
+        self._aligner = GridAligner(live_streams(battery=bool(p.topics.battery)),
+                                    anchor="period", max_gap_ns=int(p.link.max_gap_s * 1e9))
+        self._clock_est = ClockEstimate()
+        self._frames: queue.Queue[Sample] = queue.Queue(maxsize=queue_frames)
+        self._stop = threading.Event()
+        self._session: Any = None
+        self._decl: list[Any] = []
+        self._pub: Any = None
+        self._hb_thread: threading.Thread | None = None
+        self._iterating = False
+        # Commands: the latest one is repeated by every heartbeat.
+        self._gait: Gait = CATALOGUE[initial_gait]
+        self._halted = False
+        self._seq = 0
+        self._hb_seq = 0
+        self._latest: dict[str, Any] = {"kind": rosmsg.KIND_GAIT, "gait": initial_gait,
+                                        "reason": "initial gait"}
+        self._sent_ns: dict[int, int] = {}
+        self._acked_seq = 0
+        self._ack_latency_ms: float | None = None
+        self._status: Any = None
+        self._status_mono: int | None = None
+        # Counters and the link.
+        self._last_msg_mono: int | None = None
+        self.received: dict[str, int] = {}
+        self.malformed: dict[str, int] = {}
+        self.queue_dropped = 0
+        self._warnings: list[str] = []
+        self._ever_up = False
+
+    # -- protocol -------------------------------------------------------------------------------
+
+    def __enter__(self) -> RobotSource:
+        if self._session is not None:
+            return self
+        p = self.profile
+        # Build the type store now: built inside the first Zenoh callback, it would hold the
+        # callbacks back for seconds and every message queued meanwhile would arrive late.
+        rosmsg.typestore()
+        self._session = open_session(connect=self.connect, listen=self.listen,
+                                     config_file=self.zenoh_config)
+        subs: list[tuple[str, str, Callable[[str, Any, int], None]]] = [
+            (p.topics.imu, rosmsg.IMU_TYPE, self._on_imu),
+            (p.topics.joint_states, rosmsg.JOINT_TYPE, self._on_joints),
+            (p.topics.status, rosmsg.STATUS_TYPE, self._on_status),
+        ]
+        if p.topics.battery:
+            subs.append((p.topics.battery, rosmsg.BATTERY_TYPE, self._on_battery))
+        for topic, type_name, handler in subs:
+            self._decl.append(self._session.declare_subscriber(
+                p.key(topic), self._callback(topic, type_name, handler)))
+        self._pub = self._session.declare_publisher(p.key(p.topics.command))
+        self._hb_thread = threading.Thread(target=self._heartbeat, name="gaitwise-heartbeat",
+                                           daemon=True)
+        self._hb_thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._hb_thread is not None:
+            self._hb_thread.join(timeout=2.0)
+        session, self._session = self._session, None
+        if session is not None:
+            for d in self._decl:
+                try:
+                    d.undeclare()
+                except Exception:  # closing anyway
+                    log.debug("undeclare failed", exc_info=True)
+            self._decl = []
+            try:
+                session.close()
+            except Exception:
+                log.debug("zenoh close failed", exc_info=True)
+
+    def __iter__(self) -> Iterator[Sample]:
+        if self._iterating:
+            raise SourceError("RobotSource can be iterated only once; make a new source")
+        self._iterating = True
+        return self._run()
+
+    def _run(self) -> Iterator[Sample]:
+        while not self._stop.is_set():
+            try:
+                yield self._frames.get(timeout=0.1)
+            except queue.Empty:
+                continue
+
+    @property
+    def gait(self) -> Gait:
+        with self._lock:
+            return self._gait
+
+    @property
+    def halted(self) -> bool:
+        with self._lock:
+            return self._halted
+
+    def command_gait(self, gait: Gait | str | None) -> None:
+        if gait is None:
+            self.halt()
+            return
+        g = gait if isinstance(gait, Gait) else CATALOGUE.get(gait)
+        if g is None:
+            raise ValueError(f"unknown gait {gait!r}; valid: {sorted(CATALOGUE)}")
+        with self._lock:
+            self._gait, self._halted = g, False
+        self._command(rosmsg.KIND_GAIT, g.name, "gait command")
+
+    def halt(self) -> None:
+        with self._lock:
+            self._halted = True
+        self._command(rosmsg.KIND_HALT, self.gait.name, "halt")
+
+    def resume(self) -> None:
+        with self._lock:
+            self._halted = False
+        self._command(rosmsg.KIND_RESUME, self.gait.name, "resume")
+
+    # -- what the console shows ---------------------------------------------------------------
+
+    @property
+    def link_up(self) -> bool:
+        last = self._last_msg_mono
+        return last is not None and self._clock() - last <= self._lost_ns
+
+    def take_warnings(self) -> list[str]:
+        with self._lock:
+            out, self._warnings = self._warnings, []
+        return out
+
+    def link_info(self) -> dict[str, Any]:
+        """The link for the console state: up/lost, clock, counters, the command and its ack."""
+        now = self._clock()
+        with self._lock:
+            seq, acked = self._seq, self._acked_seq
+            sent = self._sent_ns.get(seq)
+            pending = seq > acked
+            st = self._status
+            info: dict[str, Any] = {
+                "up": self.link_up, "ever_up": self._ever_up,
+                "last_message_age_s": None if self._last_msg_mono is None
+                else (now - self._last_msg_mono) / 1e9,
+                **self._clock_est.info(),
+                "received": dict(self.received), "malformed": dict(self.malformed),
+                "dropped": self._aligner.dropped_total(), "gap_frames": self._aligner.gap_frames,
+                "queue_dropped": self.queue_dropped,
+                "command": {"seq": seq, "kind": _KIND_NAMES[self._latest["kind"]],
+                            "gait": self._latest["gait"], "acked_seq": acked,
+                            "acknowledged": not pending,
+                            "not_acknowledged": bool(pending and sent is not None
+                                                     and now - sent > self._ack_ns),
+                            "ack_latency_ms": self._ack_latency_ms},
+                "robot": None if st is None else {
+                    "gait": HALT if st.halted else str(st.gait), "mode": str(st.mode),
+                    "halted": bool(st.halted), "deadman": bool(st.deadman),
+                    "heard_age_s": float(st.heard_age_s), "heartbeats": int(st.heartbeats),
+                    "status_age_s": (now - (self._status_mono or now)) / 1e9},
+            }
+        return info
+
+    # -- commands -----------------------------------------------------------------------------
+
+    def _command(self, kind: int, gait: str, reason: str) -> None:
+        with self._lock:
+            self._seq += 1
+            self._latest = {"kind": kind, "gait": gait, "reason": reason}
+            self._sent_ns[self._seq] = self._clock()
+            for old in [s for s in self._sent_ns if s < self._seq - 100]:
+                del self._sent_ns[old]
+        self._send(heartbeat=False)
+
+    def _send(self, *, heartbeat: bool) -> None:
+        pub = self._pub
+        if pub is None:
+            return
+        with self._lock:
+            self._hb_seq += 1
+            latest, seq, hb = dict(self._latest), self._seq, self._hb_seq
+        g = CATALOGUE.get(latest["gait"])
+        msg = rosmsg.msg_class(rosmsg.COMMAND_TYPE)(
+            stamp=rosmsg.time_msg(time.time_ns()), seq=seq, kind=latest["kind"],
+            gait=latest["gait"], fc_hz=float(g.fc_hz) if g else 0.0,
+            mode=g.mode if g else "walk", reason=latest["reason"][:200], heartbeat=heartbeat,
+            heartbeat_seq=hb)
+        try:
+            pub.put(rosmsg.encode(msg))
+        except Exception:  # a closing session; the next heartbeat repeats it
+            log.debug("command put failed", exc_info=True)
+
+    def _heartbeat(self) -> None:
+        period = 1.0 / self.profile.rates.heartbeat_hz
+        while not self._stop.wait(period):
+            self._send(heartbeat=True)
+
+    # -- incoming -----------------------------------------------------------------------------
+
+    def _callback(self, topic: str, type_name: str, handler: Callable[[str, Any, int], None]
+                  ) -> Callable[[Any], None]:
+        def on_sample(sample: Any) -> None:
+            recv = self._clock()
+            try:
+                data = sample.payload.to_bytes()
+                msg = rosmsg.decode(data, type_name)
+                handler(topic, msg, recv)
+            except Exception as exc:  # hostile or broken payload: count it, warn once
+                self._malformed(topic, type_name, exc)
+        return on_sample
+
+    def _malformed(self, topic: str, type_name: str, exc: Exception) -> None:
+        with self._lock:
+            n = self.malformed.get(topic, 0) + 1
+            self.malformed[topic] = n
+            if n == 1:
+                self._warnings.append(f"malformed message on {topic} (expected {type_name}): "
+                                      f"{exc}; further ones are only counted")
+
+    def _seen(self, topic: str, recv: int) -> None:
+        self.received[topic] = self.received.get(topic, 0) + 1
+        self._last_msg_mono = recv
+        self._ever_up = True
+
+    def _sensor(self, topic: str, stream: str, stamp: int, recv: int,
+                values: Any, *more: tuple[str, Any]) -> None:
+        with self._lock:
+            self._seen(topic, recv)
+            last = self._aligner.last_grid_ns
+            if last is not None and stamp < last - _RESTART_NS:
+                # The robot's clock went back by seconds: it restarted. Start a new grid.
+                self._warnings.append(f"the robot's clock went back {(last - stamp) / 1e9:.1f} s "
+                                      "(robot restarted?): re-aligning from now")
+                self._aligner = GridAligner(self._aligner.specs, anchor="period",
+                                            max_gap_ns=self._aligner.max_gap_ns)
+                self._clock_est = ClockEstimate()
+            delta = recv - stamp
+            late = self._clock_est.lateness_ns(delta) > self._late_ns
+            self._clock_est.add(delta)
+            if late:
+                self._aligner.dropped[stream]["late"] += 1
+                return
+            self._aligner.push(stream, stamp, values)
+            for name, v in more:
+                self._aligner.push(name, stamp, v)
+            rows = self._aligner.ready()
+            executing = self._executing()
+        for t, vals in rows:
+            self._deliver(t, vals, executing)
+
+    def _on_imu(self, topic: str, m: Any, recv: int) -> None:
+        a, w = m.linear_acceleration, m.angular_velocity
+        self._sensor(topic, "imu", rosmsg.stamp_ns(m.header.stamp), recv,
+                     (a.x, a.y, a.z, w.x, w.y, w.z))
+
+    def _on_joints(self, topic: str, m: Any, recv: int) -> None:
+        j = self.profile.joints
+        names = list(m.name)
+        missing = [n for n in j.names if n not in names]
+        if missing:
+            raise rosmsg.CdrError(f"JointState lacks joints {missing}; it names {names}")
+        idx = [names.index(n) for n in j.names]
+        angle = np.asarray(getattr(m, j.angle_field), dtype=np.float64)
+        effort = np.asarray(m.effort, dtype=np.float64)
+        if len(angle) < len(names) or len(effort) < len(names):
+            raise rosmsg.CdrError(f"JointState has {len(angle)} {j.angle_field} and "
+                                  f"{len(effort)} effort values for {len(names)} joints")
+        current = effort[idx]
+        if j.effort == "torque":
+            current = current / j.torque_constant_nm_per_a
+        self._sensor(topic, "leg_angle", rosmsg.stamp_ns(m.header.stamp), recv, angle[idx],
+                     ("effort", current))
+
+    def _on_battery(self, topic: str, m: Any, recv: int) -> None:
+        sign = 1.0 if self.profile.battery.discharge_positive else -1.0
+        self._sensor(topic, "battery", rosmsg.stamp_ns(m.header.stamp), recv,
+                     (float(m.voltage), sign * float(m.current)))
+
+    def _on_status(self, topic: str, m: Any, recv: int) -> None:
+        with self._lock:
+            self.received[topic] = self.received.get(topic, 0) + 1
+            self._status, self._status_mono = m, recv
+            ack = int(m.ack_seq)
+            if ack > self._acked_seq:
+                sent = self._sent_ns.get(ack)
+                if sent is not None:
+                    self._ack_latency_ms = (recv - sent) / 1e6
+                self._acked_seq = ack
+
+    def _executing(self) -> str:
+        st = self._status
+        if st is not None:
+            return HALT if st.halted else str(st.gait)
+        return HALT if self._halted else self._gait.name
+
+    def _deliver(self, t: int, vals: dict[str, Any], executing: str) -> None:
+        bat = vals.get("battery", (0.0, 0.0))
+        frame = SensorFrame(t_ns=int(t), leg_angle_rad=vals["leg_angle"],
+                            motor_current_a=vals["effort"], accel_mps2=vals["imu"][:3],
+                            gyro_radps=vals["imu"][3:], battery_v=float(bat[0]),
+                            battery_a=float(bat[1]))
+        try:
+            self._frames.put_nowait(Sample(frame=frame, truth=None, gait=executing))
+        except queue.Full:  # the consumer is gone or stuck: never block Zenoh's thread
+            self.queue_dropped += 1
+
+
+_KIND_NAMES = {rosmsg.KIND_GAIT: "gait", rosmsg.KIND_HALT: "halt", rosmsg.KIND_RESUME: "resume"}
