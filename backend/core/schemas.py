@@ -222,6 +222,9 @@ class StateMsg(_Model):
     stall_message: str | None = Field(None, description="while ``stalled``: what the stall "
                                       "did (safe halt commanded; in a replay, where the "
                                       "recording stalled, nothing halted)")
+    # The live robot link (source=robot): up/lost, clock offset and jitter, counters, the
+    # latest command with its ack, the robot's view (backend/sources/robot.py link_info).
+    link: dict[str, Any] | None = None
 
 
 CHANNELS: dict[str, type[_Model]] = {
