@@ -102,6 +102,22 @@ class SensorTrack:
         return int(np.searchsorted(self.block.t_ns, t_ns, side="left"))
 
 
+INT64_MAX = (1 << 63) - 1
+
+
+def check_times_ns(times: Sequence[Any], *, topic: str) -> None:
+    """RecordingError naming the first ``t_ns`` that is not an integer in 0..2**63-1.
+
+    Times become int64 columns; a value past int64 (a corrupt or hand-made file) would
+    otherwise surface as an OverflowError deep inside numpy.
+    """
+    for i, t in enumerate(times):
+        if type(t) is not int or not 0 <= t <= INT64_MAX:
+            raise RecordingError(
+                f"{topic} message {i} has t_ns {t!r}; expected integer nanoseconds within "
+                f"0..{INT64_MAX} (int64)")
+
+
 def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
     """Columns from decoded /robot/sensors messages; RecordingError naming a bad field."""
     n = len(rows)
@@ -116,8 +132,12 @@ def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
         flat = np.array([r["leg_angle_rad"] + r["motor_current_a"] + r["accel_mps2"]
                          + r["gyro_radps"] + [r["battery_v"], r["battery_a"]] for r in rows],
                         dtype=np.float64).reshape(n, 20)
-        t_ns = np.fromiter((r["t_ns"] for r in rows), dtype=np.int64, count=n)
+        times = [r["t_ns"] for r in rows]
+        check_times_ns(times, topic=SENSORS)
+        t_ns = np.array(times, dtype=np.int64)
         gaits = [r["gait"] for r in rows]
+    except RecordingError:
+        raise
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(
             f"/robot/sensors messages do not match SensorsMsg ({type(exc).__name__}: {exc}); "
@@ -228,14 +248,24 @@ class Recording:
                 f"recording {self.path} has no {SENSORS} messages (topics: "
                 f"{sorted(self.topics) or 'none'}); replay needs the sensor channel"
             )
-        return sensors_from_dicts(rows)
+        try:
+            return sensors_from_dicts(rows)
+        except RecordingError as exc:
+            raise RecordingError(f"recording {self.path}: {exc}") from None
 
     def truth(self) -> list[Truth]:
         """Ground truth samples (empty for real or imported runs)."""
         fields = Truth.__dataclass_fields__
+        rows = self.messages(TRUTH)
         try:
-            return [Truth(**{k: v for k, v in row.items() if k in fields})
-                    for row in self.messages(TRUTH)]
+            check_times_ns([row["t_ns"] for row in rows], topic=TRUTH)
+        except RecordingError as exc:
+            raise RecordingError(f"recording {self.path}: {exc}") from None
+        except (KeyError, TypeError) as exc:
+            raise RecordingError(f"recording {self.path}: {TRUTH} messages do not match "
+                                 f"TruthMsg: {exc!r}") from None
+        try:
+            return [Truth(**{k: v for k, v in row.items() if k in fields}) for row in rows]
         except TypeError as exc:
             raise RecordingError(f"{TRUTH} messages do not match TruthMsg: {exc}") from None
 
