@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Any
+import json
+import logging
+import math
+from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
 from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import Refused, SourceError
-from backend.sources.replay import ReplaySource
+from backend.sources.replay import SPEED_RANGE, ReplaySource, check_speed
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/replay", tags=["replay"], responses=REFUSALS)
 
@@ -19,18 +24,48 @@ class _Body(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+# Numbers are strict: a JSON string ("5") or a bool (true) is not a number of seconds or a
+# rate, and the refusal says what is. Infinity and NaN, which Python's JSON parser reads,
+# pass validation on purpose: the command refuses them with the range it accepts (for a
+# seek only the loaded recording knows it), and they are audited as text (``_audit_number``)
+# so no record carries a value JSON cannot hold.
+def _number(accepted: str, *, nullable: bool = False) -> BeforeValidator:
+    def check(value: Any) -> Any:
+        if value is None and nullable:
+            return value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            got = "null" if value is None else json.dumps(value)[:40]
+            raise ValueError(f"expected a JSON number: {accepted}; got {got}")
+        return value
+
+    return BeforeValidator(check)
+
+
+SPEED_TEXT = f"{SPEED_RANGE[0]}..{SPEED_RANGE[1]:g} x real time"
+Speed = Annotated[StrictFloat, _number(SPEED_TEXT)]
+MaybeSpeed = Annotated[StrictFloat | None,
+                       _number(f"{SPEED_TEXT} or null (as fast as possible)", nullable=True)]
+Seconds = Annotated[StrictFloat, _number("seconds since the start, 0..the recording's duration")]
+
+
 class LoadRequest(_Body):
     name: str = Field(description="a recording name from GET /api/v1/recordings")
-    speed: float | None = Field(1.0, description="0.1..20 x real time")
+    speed: MaybeSpeed = Field(1.0, description="0.1..20 x real time, or null for as fast as "
+                              "possible")
     paused: bool = Field(False, description="load paused at the start")
 
 
 class SeekRequest(_Body):
-    t_s: float = Field(ge=0, description="seconds since the start of the recording")
+    t_s: Seconds = Field(description="seconds since the start of the recording, 0..its "
+                         "duration")
 
 
 class SpeedRequest(_Body):
-    x: float = Field(description="playback rate, 0.1..20 x real time")
+    x: Speed = Field(description="playback rate, 0.1..20 x real time")
+
+
+def _audit_number(value: float | None) -> float | str | None:
+    return value if value is None or math.isfinite(value) else str(value)
 
 
 def _replay(ctx: Any) -> Any:
@@ -50,6 +85,10 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
 
     def act() -> dict[str, Any]:
         try:
+            check_speed(body.speed)
+        except ValueError as exc:
+            raise Refused("invalid", str(exc), field="speed") from None
+        try:
             path = resolve_recording(ctx.settings.recordings_dir, body.name)
         except HTTPException as exc:
             raise Refused("invalid", str(exc.detail), field="name") from None
@@ -57,12 +96,17 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
             source = ReplaySource(path, speed=body.speed)
         except (ValueError, SourceError, OSError) as exc:
             raise Refused("invalid", f"cannot replay {body.name}: {exc}", field="name") from None
+        except Exception as exc:  # the file is untrusted input: its faults are a refusal
+            log.exception("reading %s for replay failed", path)
+            raise Refused("invalid", f"cannot replay {body.name}: {type(exc).__name__}: {exc}",
+                          field="name") from None
         if body.paused:
             source.pause()
         ctx.runtime.switch_source(source, source_name=f"replay:{path.name}")
         return source.info()
 
-    return run_command(ctx.runtime, auth, "replay_load", act, args=body.model_dump())
+    args = {**body.model_dump(), "speed": _audit_number(body.speed)}
+    return run_command(ctx.runtime, auth, "replay_load", act, args=args)
 
 
 @router.post("/play", response_model=CommandResult, summary="Play (resume) the replay")
@@ -93,14 +137,21 @@ def seek(body: SeekRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
     """The pipeline is rebuilt to the state it had at ``t_s`` (re-run from the start or the
     nearest snapshot), so its estimates after the jump are the ones it made live."""
     def act() -> dict[str, Any]:
-        _replay(ctx)
+        src = _replay(ctx)
+        duration_s = src.duration_ns / 1e9
+        # Checked in seconds before any conversion: 1e308 s or Infinity would overflow ns.
+        if not (math.isfinite(body.t_s) and 0 <= body.t_s <= duration_s):
+            raise Refused("invalid", f"cannot seek to t_s={body.t_s!r}: {src.path.name} lasts "
+                          f"{duration_s:.3f} s; accepted 0..{duration_s:.3f} s since its start",
+                          field="t_s")
         try:
-            ctx.runtime.seek_replay(int(round(body.t_s * 1e9)))
+            ctx.runtime.seek_replay(min(int(round(body.t_s * 1e9)), src.duration_ns))
         except ValueError as exc:
             raise Refused("invalid", str(exc), field="t_s") from None
         return _replay(ctx).info()
 
-    return run_command(ctx.runtime, auth, "replay_seek", act, args=body.model_dump())
+    return run_command(ctx.runtime, auth, "replay_seek", act,
+                       args={"t_s": _audit_number(body.t_s)})
 
 
 @router.post("/speed", response_model=CommandResult, summary="Set the playback rate")
@@ -114,4 +165,4 @@ def speed(body: SpeedRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
             raise Refused("invalid", str(exc), field="x") from None
         return src.info()
 
-    return run_command(ctx.runtime, auth, "replay_speed", act, args=body.model_dump())
+    return run_command(ctx.runtime, auth, "replay_speed", act, args={"x": _audit_number(body.x)})
