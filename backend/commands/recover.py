@@ -17,10 +17,13 @@ def register(subparsers: Any) -> None:
         description="Read IN (never modified) up to its first incomplete or damaged record and "
         "write every complete message, schema, channel and metadata record to OUT as a finished "
         "MCAP file. Prints how many messages were saved and the time span they cover. Use it "
-        "after a crash, kill -9 or a full disk.",
+        "after a crash, kill -9 or a full disk. OUT must be a new file: recover never "
+        "replaces one (delete it first to redo a recovery) and writes nothing when no "
+        "message could be saved.",
     )
     p.add_argument("input", metavar="IN", help="the damaged recording (read only)")
-    p.add_argument("output", metavar="OUT", help="the new, valid recording to write")
+    p.add_argument("output", metavar="OUT",
+                   help="the new, valid recording to write (must not exist; never IN)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.set_defaults(func=run)
 
@@ -43,12 +46,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"{args.input}: readable up to byte {report.bytes_kept} of {report.bytes_total} "
               f"({report.problem})")
-    if report.start_ns is None or report.end_ns is None:
-        print(f"saved 0 messages to {args.output} (nothing complete was recorded)")
-    else:
-        print(f"saved {report.messages} messages to {args.output}, covering "
-              f"{report.start_ns / 1e9:.3f} s .. {report.end_ns / 1e9:.3f} s "
-              f"({report.duration_s:.3f} s)")
-        for topic, n in sorted(report.channels.items()):
-            print(f"  {topic:<20} {n:>8}")
+    assert report.start_ns is not None and report.end_ns is not None  # else recover refused
+    print(f"saved {report.messages} messages to {args.output}, covering "
+          f"{report.start_ns / 1e9:.3f} s .. {report.end_ns / 1e9:.3f} s "
+          f"({report.duration_s:.3f} s)")
+    for topic, n in sorted(report.channels.items()):
+        print(f"  {topic:<20} {n:>8}")
     return 0

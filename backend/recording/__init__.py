@@ -5,6 +5,7 @@ from backend.recording.errors import (
     MissingChannelError,
     MissingTopicError,
     NotMcapError,
+    OutputExistsError,
     RecordingError,
     UnfinishedRecordingError,
 )
@@ -13,7 +14,7 @@ from backend.recording.recover import RecoverReport, recover
 from backend.recording.writer import Recorder, recording_path
 
 __all__ = [
-    "MissingChannelError", "MissingTopicError", "NotMcapError", "Recorder", "Recording",
-    "RecordingError", "RecordingInfo", "RecoverReport", "SensorTrack",
+    "MissingChannelError", "MissingTopicError", "NotMcapError", "OutputExistsError", "Recorder",
+    "Recording", "RecordingError", "RecordingInfo", "RecoverReport", "SensorTrack",
     "UnfinishedRecordingError", "describe", "list_recordings", "recording_path", "recover",
 ]

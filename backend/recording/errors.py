@@ -31,3 +31,7 @@ class MissingChannelError(RecordingError):
 
 class MissingTopicError(RecordingError):
     """A ROS 2 bag lacks a required topic; the message lists the topics it does have."""
+
+
+class OutputExistsError(RecordingError):
+    """An output file exists already or is one of the inputs; nothing is ever replaced."""

@@ -2,13 +2,15 @@
 
 The input is only read. Every complete record up to the first broken one is kept (schemas,
 channels, metadata, the messages of every complete chunk); the output is a finished MCAP file
-with summary, indexes and a ``gaitwise_summary`` computed from the saved messages, written to a
-temporary name and renamed into place so a failure never leaves half a file behind.
+with summary, indexes and a ``gaitwise_summary`` computed from the saved messages.
+
+OUT is a new file (``backend.recording.output``): recover refuses an OUT that exists or is
+IN by any path, writes to a temporary file beside it and links it into place only when
+complete, and writes nothing when not one message could be saved.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,6 +18,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from backend.recording.errors import RecordingError
+from backend.recording.output import check_new_output, new_file
 from backend.recording.reader import decode_json_payloads, read_file_bytes
 from backend.recording.scan import ScanResult, scan
 from backend.recording.writer import META_SUMMARY, PROFILE, encode_metadata, gaitwise_version
@@ -89,12 +92,13 @@ def recover(src: Path | str, dst: Path | str) -> RecoverReport:
     ------
     NotMcapError
         ``src`` is not an MCAP file.
-    ValueError
-        ``dst`` is the same file as ``src`` (the input is never modified).
+    OutputExistsError
+        ``dst`` exists already or is ``src`` (by any path): nothing is replaced.
+    RecordingError
+        Not one complete message could be read (``dst`` is not written).
     """
-    src, dst = Path(src), Path(dst)
-    if dst.exists() and src.exists() and os.path.samefile(src, dst):
-        raise ValueError(f"recover writes a new file: OUT ({dst}) must differ from IN ({src})")
+    src = Path(src)
+    dst = check_new_output(dst, src, command="recover")
     buf = read_file_bytes(src)
     result = scan(buf)
     messages = sorted(
@@ -103,33 +107,29 @@ def recover(src: Path | str, dst: Path | str) -> RecoverReport:
         for t, pub, seq, payload in zip(d.log_time_ns, d.publish_time_ns, d.sequence,
                                         d.payload, strict=True)
     )
-    tmp = dst.with_name(dst.name + ".part")
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        with open(tmp, "wb") as f:
-            writer = Writer(f, compression=CompressionType.ZSTD)
-            writer.start(profile=PROFILE, library=f"gaitwise {gaitwise_version()} recover")
-            schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data)
-                          for sid, s in sorted(result.schemas.items())}
-            channel_ids = {
-                cid: writer.register_channel(ch.topic, ch.message_encoding,
-                                             schema_ids.get(ch.schema_id, 0),
-                                             dict(ch.metadata))
-                for cid, ch in sorted(result.channels.items())
-            }
-            for name, meta in result.metadata.items():
-                if name != META_SUMMARY:
-                    writer.add_metadata(name, meta)
-            summary = result.metadata.get(META_SUMMARY) or encode_metadata(summarize(result))
-            writer.add_metadata(META_SUMMARY, summary)
-            for t, cid, pub, seq, payload in messages:
-                writer.add_message(channel_ids[cid], log_time=t, publish_time=pub,
-                                   sequence=seq, data=payload)
-            writer.finish()
-        os.replace(tmp, dst)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    if not messages:
+        raise RecordingError(
+            f"nothing to recover from {src}: no complete message in it "
+            f"({result.problem or 'the file holds no messages'}); {dst} was not written")
+    with new_file(dst, command="recover") as tmp, open(tmp, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start(profile=PROFILE, library=f"gaitwise {gaitwise_version()} recover")
+        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data)
+                      for sid, s in sorted(result.schemas.items())}
+        channel_ids = {
+            cid: writer.register_channel(ch.topic, ch.message_encoding,
+                                         schema_ids.get(ch.schema_id, 0), dict(ch.metadata))
+            for cid, ch in sorted(result.channels.items())
+        }
+        for name, meta in result.metadata.items():
+            if name != META_SUMMARY:
+                writer.add_metadata(name, meta)
+        summary = result.metadata.get(META_SUMMARY) or encode_metadata(summarize(result))
+        writer.add_metadata(META_SUMMARY, summary)
+        for t, cid, pub, seq, payload in messages:
+            writer.add_message(channel_ids[cid], log_time=t, publish_time=pub,
+                               sequence=seq, data=payload)
+        writer.finish()
     counts: dict[str, int] = {}
     for _, cid, *_rest in messages:
         topic = result.channels[cid].topic

@@ -15,6 +15,7 @@ import pytest
 
 from backend.core.schemas import PowerMsg
 from backend.recording import Recorder, Recording, recover
+from backend.recording.scan import scan
 from backend.recording.synthetic import synthetic_samples, write_run
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -194,8 +195,8 @@ def test_messages_reach_the_file_even_when_writes_stop(tmp_path: Path) -> None:
             rec.record_sample(s)
         deadline = time.monotonic() + 20.0  # generous: a busy machine may delay the thread
         while time.monotonic() < deadline:
-            report = recover(path, tmp_path / "peek.mcap")
-            if report.messages == 20:
+            on_disk = scan(path.read_bytes()).message_count
+            if on_disk == 20:
                 break
             time.sleep(0.05)
-        assert report.messages == 20  # on disk while the recorder is still open
+        assert on_disk == 20  # on disk while the recorder is still open

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import functools
 import json
+import os
+import random
 import struct
+import sys
 import tempfile
 from pathlib import Path
 
@@ -13,10 +16,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from backend.cli import main
-from backend.recording import NotMcapError, Recording, UnfinishedRecordingError, recover
-from backend.recording.scan import MAGIC, OP_CHUNK, OP_FOOTER
-from backend.recording.synthetic import write_run
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
+
+from cli_errors import assert_refused  # noqa: E402
+
+from backend.cli import main  # noqa: E402
+from backend.recording import (  # noqa: E402
+    NotMcapError,
+    OutputExistsError,
+    Recording,
+    RecordingError,
+    UnfinishedRecordingError,
+    recover,
+)
+from backend.recording.scan import MAGIC, OP_CHUNK, OP_FOOTER  # noqa: E402
+from backend.recording.synthetic import write_run  # noqa: E402
 
 
 def _sensor_times(path: Path) -> list[int]:
@@ -107,11 +121,73 @@ def test_bad_inputs_are_refused_clearly(run_file: Path, tmp_path: Path) -> None:
     text.write_text("hello, not an mcap file")
     with pytest.raises(NotMcapError, match="not an MCAP file"):
         recover(text, tmp_path / "out.mcap")
-    with pytest.raises(ValueError, match="must differ"):
+    with pytest.raises(OutputExistsError, match="never modifies its input"):
         recover(run_file, run_file)
     with pytest.raises(NotMcapError, match="does not exist"):
         recover(tmp_path / "missing.mcap", tmp_path / "out.mcap")
     assert not (tmp_path / "out.mcap").exists()
+
+
+def _garbage_after_magic(path: Path) -> Path:
+    path.write_bytes(MAGIC + random.Random(0).randbytes(4096))
+    return path
+
+
+def test_an_existing_out_is_never_replaced(run_file: Path, tmp_path: Path, hash_of,  # type: ignore[no-untyped-def]
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    good = tmp_path / "good.mcap"
+    write_run(good, n=50)
+    before = hash_of(good)
+    garbage = _garbage_after_magic(tmp_path / "garbage.mcap")
+    # Neither a file with nothing to save nor a perfectly good input replaces OUT.
+    assert_refused(["recover", str(garbage), str(good)], capsys, f"OUT {good} already exists",
+                   "give a new name")
+    assert_refused(["recover", str(run_file), str(good)], capsys, "never replaces a file")
+    assert hash_of(good) == before
+    dangling = tmp_path / "dangling.mcap"
+    dangling.symlink_to(tmp_path / "nowhere.mcap")
+    with pytest.raises(OutputExistsError):
+        recover(run_file, dangling)
+    assert not (tmp_path / "nowhere.mcap").exists()
+    assert not list(tmp_path.glob("*.part")) and not list(tmp_path.glob(".*.part"))
+
+
+def test_nothing_to_save_writes_nothing(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    garbage = _garbage_after_magic(tmp_path / "garbage.mcap")
+    out = tmp_path / "out.mcap"
+    assert_refused(["recover", str(garbage), str(out)], capsys, "nothing to recover from",
+                   f"{out} was not written")
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["garbage.mcap"]
+
+
+def test_out_that_is_in_by_another_path_is_refused(run_file: Path, tmp_path: Path, hash_of,  # type: ignore[no-untyped-def]
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    before = hash_of(run_file)
+    link = tmp_path / "link.mcap"
+    link.symlink_to(run_file)
+    hard = tmp_path / "hard.mcap"
+    os.link(run_file, hard)
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path / "sub")
+    for out in (str(run_file), "../run.mcap", str(link), str(hard)):
+        assert_refused(["recover", str(run_file), out], capsys, "is the input",
+                       "never modifies its input")
+    assert_refused(["recover", "../link.mcap", str(run_file)], capsys, "is the input")
+    assert hash_of(run_file) == before
+
+
+def test_a_failed_write_leaves_no_out_and_no_temporary_file(
+        chunky: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def boom(*_a: object, **_k: object) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr("mcap.writer.Writer.finish", boom)
+    out = tmp_path / "out" / "fixed.mcap"
+    with pytest.raises(OSError, match="No space"):
+        recover(chunky, out)
+    assert list(out.parent.iterdir()) == []
 
 
 def test_cli_prints_messages_saved_and_time_span(chunky: Path, tmp_path: Path,
@@ -161,7 +237,11 @@ def test_recover_never_fails_on_damage_and_keeps_a_prefix(cut: float, flip: floa
     with tempfile.TemporaryDirectory() as d:
         src, dst = Path(d) / "in.mcap", Path(d) / "out.mcap"
         src.write_bytes(bytes(damaged))
-        report = recover(src, dst)
+        try:
+            report = recover(src, dst)
+        except RecordingError as exc:  # nothing complete to save: nothing written
+            assert "nothing to recover" in str(exc) and not dst.exists()
+            return
         if report.channels.get("/robot/sensors"):
             times = _sensor_times(dst)
             assert times == list(full[: len(times)])
