@@ -2,6 +2,7 @@
 
 from backend.recording.catalogue import RecordingInfo, describe, list_recordings
 from backend.recording.errors import (
+    DamagedRecordingError,
     MissingChannelError,
     MissingTopicError,
     NotMcapError,
@@ -14,7 +15,8 @@ from backend.recording.recover import RecoverReport, recover
 from backend.recording.writer import Recorder, recording_path
 
 __all__ = [
-    "MissingChannelError", "MissingTopicError", "NotMcapError", "OutputExistsError", "Recorder",
-    "Recording", "RecordingError", "RecordingInfo", "RecoverReport", "SensorTrack",
-    "UnfinishedRecordingError", "describe", "list_recordings", "recording_path", "recover",
+    "DamagedRecordingError", "MissingChannelError", "MissingTopicError", "NotMcapError",
+    "OutputExistsError", "Recorder", "Recording", "RecordingError", "RecordingInfo",
+    "RecoverReport", "SensorTrack", "UnfinishedRecordingError", "describe", "list_recordings",
+    "recording_path", "recover",
 ]

@@ -25,6 +25,14 @@ class UnfinishedRecordingError(RecordingError):
     """
 
 
+class DamagedRecordingError(UnfinishedRecordingError):
+    """Part of the file failed its checks (a bad chunk, bit rot) and was skipped.
+
+    Like an unfinished file it is read only when asked (``allow_unfinished``); ``gaitwise
+    recover IN OUT`` saves every readable part and reports the gaps.
+    """
+
+
 class MissingChannelError(RecordingError):
     """A channel the operation needs (e.g. /robot/sensors) is not in the recording."""
 

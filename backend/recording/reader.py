@@ -7,8 +7,10 @@ decoder manages about 100 k. Sensors become columns (``SensorTrack``) ready for 
 batch pipeline runs.
 
 An unfinished file (crash, kill -9, disk full) raises ``UnfinishedRecordingError`` that says
-how to recover it, unless ``allow_unfinished=True`` (then its complete part is read and
-``problem`` says what is missing). Channels gaitwise does not know are ignored with a note.
+how to recover it, and a damaged one (a stretch that fails its checks was skipped)
+``DamagedRecordingError``, unless ``allow_unfinished=True`` (then its readable part is read
+and ``problem`` says what is missing). A recovered file whose summary lists gaps gets a note;
+channels gaitwise does not know are ignored with a note.
 """
 
 from __future__ import annotations
@@ -24,12 +26,13 @@ import numpy as np
 from backend.core.samples import Truth
 from backend.core.schemas import CHANNELS
 from backend.recording.errors import (
+    DamagedRecordingError,
     MissingChannelError,
     NotMcapError,
     RecordingError,
     UnfinishedRecordingError,
 )
-from backend.recording.scan import MAGIC, ChannelData, ScanResult, scan
+from backend.recording.scan import MAGIC, ChannelData, Damage, ScanResult, scan
 from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
 from pipeline.frames import FrameBlock
 
@@ -58,6 +61,21 @@ def read_file_bytes(path: Path | str, *, what: str = "recording") -> bytes:
             "with `gaitwise import-ros2`)"
         )
     return buf
+
+
+def damage_text(damaged: Sequence[Damage]) -> str:
+    """One line on skipped stretches: how many, and the time between the kept messages."""
+    spans = ", ".join(
+        _gap_span({"after_ns": d.after_ns, "before_ns": d.before_ns}) for d in damaged[:5])
+    more = f" and {len(damaged) - 5} more" if len(damaged) > 5 else ""
+    return f"{len(damaged)} damaged stretch(es) skipped, nothing read {spans}{more}"
+
+
+def _gap_span(gap: dict[str, Any]) -> str:
+    a, b = gap.get("after_ns"), gap.get("before_ns")
+    left = "the start" if a is None else f"{a / 1e9:.3f} s"
+    right = "the end" if b is None else f"{b / 1e9:.3f} s"
+    return f"between {left} and {right}"
 
 
 def decode_json_payloads(payloads: Sequence[bytes], *, topic: str) -> list[dict[str, Any]]:
@@ -190,16 +208,31 @@ class Recording:
         p = Path(path)
         buf = read_file_bytes(p)
         result = scan(buf, topics=topics)
+        fix = f"`gaitwise recover {p} {p.with_name(p.stem + '-recovered.mcap')}`"
         if not result.complete and not allow_unfinished:
             raise UnfinishedRecordingError(
                 f"recording {p} is unfinished or truncated ({result.problem}); its "
-                f"{result.message_count} complete messages can be saved with "
-                f"`gaitwise recover {p} {p.with_name(p.stem + '-recovered.mcap')}`"
+                f"{result.message_count} complete messages can be saved with {fix}"
             )
-        rec = cls(path=p, complete=result.complete, problem=result.problem,
+        if result.damaged and not allow_unfinished:
+            first = result.damaged[0]
+            raise DamagedRecordingError(
+                f"recording {p} is damaged: {len(result.damaged)} stretch(es) fail their "
+                f"checks, the first at bytes {first.start_byte}..{first.end_byte} "
+                f"({first.reason}); {fix} saves the rest and reports the gaps"
+            )
+        problem = result.problem
+        if result.damaged:
+            problem = "; ".join([*([problem] if problem else []), damage_text(result.damaged)])
+        rec = cls(path=p, complete=result.complete, problem=problem,
                   metadata=decode_metadata(result.metadata.get(META_RUN, {})),
                   summary=decode_metadata(result.metadata.get(META_SUMMARY, {})),
                   _scan=result)
+        gaps = rec.summary.get("gaps")
+        if gaps and isinstance(gaps, list):
+            rec.notes.append(
+                f"recovered recording: {len(gaps)} stretch(es) were damaged and skipped, so "
+                "its data has gaps: " + ", ".join(_gap_span(g) for g in gaps[:5]))
         rec._note_unknown()
         return rec
 

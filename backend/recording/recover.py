@@ -1,8 +1,18 @@
-"""``recover``: rewrite the readable part of a truncated or unfinished recording into a valid one.
+"""``recover``: rewrite the readable part of a truncated or damaged recording into a valid one.
 
-The input is only read. Every complete record up to the first broken one is kept (schemas,
-channels, metadata, the messages of every complete chunk); the output is a finished MCAP file
-with summary, indexes and a ``gaitwise_summary`` computed from the saved messages.
+The input is only read. Every record that passes its checks is kept (schemas, channels,
+metadata, the messages of every intact chunk); the output is a finished MCAP file with
+summary, indexes and a ``gaitwise_summary``.
+
+Damage in the middle (a chunk that fails its CRC, a hit opcode byte) does not end the
+recovery: a field run is often the only copy, and the minutes after one bad chunk are worth
+more than a clean prefix. The skipped stretch is never silent, though: it is in
+``RecoverReport.gaps`` (with the log times of the kept messages on either side), printed by
+the CLI, and written to the output's summary as ``gaps``, so whoever replays the file later
+is told (``Recording.notes``). Recovery stops only where the file's framing is lost (a
+length that runs past the end or lands on no record): what follows cannot be found without
+guessing, and a guess could invent messages. So the saved messages are always a subsequence
+of the input's, in order, with every hole listed.
 
 OUT is a new file (``backend.recording.output``): recover refuses an OUT that exists or is
 IN by any path, writes to a temporary file beside it and links it into place only when
@@ -20,7 +30,7 @@ from mcap.writer import CompressionType, Writer
 from backend.recording.errors import RecordingError
 from backend.recording.output import check_new_output, new_file
 from backend.recording.reader import decode_json_payloads, read_file_bytes
-from backend.recording.scan import ScanResult, scan
+from backend.recording.scan import Damage, ScanResult, scan
 from backend.recording.writer import META_SUMMARY, PROFILE, encode_metadata, gaitwise_version
 
 
@@ -37,11 +47,14 @@ class RecoverReport:
     channels : dict[str, int]
         Messages per topic.
     was_complete : bool
-        True when the input was already a finished file (it is then simply copied).
+        True when the input was a finished, undamaged file (it is then simply copied).
     problem : str or None
-        Where and why the input stopped being readable.
+        Where and why the input stopped being readable (None when read to its end).
     bytes_kept, bytes_total : int
-        Readable prefix of the input and its total size.
+        Bytes walked before the scan stopped, and the input's total size.
+    gaps : list of Damage
+        Damaged stretches skipped (bytes, why, and the kept log times on either side):
+        nothing was saved between ``after_ns`` and ``before_ns`` of each.
     """
 
     messages: int
@@ -52,6 +65,7 @@ class RecoverReport:
     problem: str | None = None
     bytes_kept: int = 0
     bytes_total: int = 0
+    gaps: list[Damage] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -82,6 +96,8 @@ def summarize(result: ScanResult) -> dict[str, Any]:
         "gait_switches": sum(bool(r.get("switched")) for r in rows("/pipeline/gait")),
         "operator_commands": len(result.topic_data("/operator/command")),
         "recovered": True,
+        "gaps": [{"after_ns": d.after_ns, "before_ns": d.before_ns, "reason": d.reason,
+                  "bytes": [d.start_byte, d.end_byte]} for d in result.damaged],
     }
 
 
@@ -124,7 +140,9 @@ def recover(src: Path | str, dst: Path | str) -> RecoverReport:
         for name, meta in result.metadata.items():
             if name != META_SUMMARY:
                 writer.add_metadata(name, meta)
-        summary = result.metadata.get(META_SUMMARY) or encode_metadata(summarize(result))
+        # The recorder's own summary is right only when every message was read.
+        summary = (result.metadata.get(META_SUMMARY) if result.intact else None
+                   ) or encode_metadata(summarize(result))
         writer.add_metadata(META_SUMMARY, summary)
         for t, cid, pub, seq, payload in messages:
             writer.add_message(channel_ids[cid], log_time=t, publish_time=pub,
@@ -138,6 +156,6 @@ def recover(src: Path | str, dst: Path | str) -> RecoverReport:
         messages=len(messages),
         start_ns=messages[0][0] if messages else None,
         end_ns=messages[-1][0] if messages else None,
-        channels=counts, was_complete=result.complete, problem=result.problem,
-        bytes_kept=result.valid_bytes, bytes_total=len(buf),
+        channels=counts, was_complete=result.intact, problem=result.problem,
+        bytes_kept=result.valid_bytes, bytes_total=len(buf), gaps=list(result.damaged),
     )
