@@ -22,15 +22,23 @@ def register(subparsers: Any) -> None:
         "angles, effort = motor currents; six legs by joint name) and sensor_msgs/msg/"
         "BatteryState (voltage, current; ROS's negative discharge current becomes positive "
         "battery_a). Streams with different rates and timestamps are interpolated onto one "
-        "50 Hz grid (leg angles unwrapped first).",
+        "50 Hz grid (leg angles unwrapped first). Each topic is found by its message type "
+        "when the bag has one topic of that type; name it with --imu-topic, --joint-topic or "
+        "--battery-topic when it has several. BAG is read only; OUT is never BAG and an "
+        "existing OUT is replaced only with --force.",
     )
-    p.add_argument("bag", metavar="BAG", help="ROS 2 bag (.mcap)")
+    p.add_argument("bag", metavar="BAG",
+                   help="ROS 2 bag: a .mcap file or the folder `ros2 bag record -s mcap` wrote")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="recording to write")
-    p.add_argument("--imu-topic", default="/imu/data", help="sensor_msgs/msg/Imu topic")
-    p.add_argument("--joint-topic", default="/joint_states",
-                   help="sensor_msgs/msg/JointState topic")
-    p.add_argument("--battery-topic", default="/battery",
-                   help="sensor_msgs/msg/BatteryState topic ('none' to import without battery)")
+    p.add_argument("--force", action="store_true",
+                   help="replace OUT if it exists (never the bag itself)")
+    p.add_argument("--imu-topic", default="auto",
+                   help="sensor_msgs/msg/Imu topic (default auto: the bag's one Imu topic)")
+    p.add_argument("--joint-topic", default="auto",
+                   help="sensor_msgs/msg/JointState topic (default auto: the one of that type)")
+    p.add_argument("--battery-topic", default="auto",
+                   help="sensor_msgs/msg/BatteryState topic (default auto: the one of that "
+                   "type, or none; 'none' to import without battery)")
     p.add_argument("--joint-names", default=",".join(LEG_NAMES), metavar="a,b,c,d,e,f",
                    help="the six leg joints in leg order left_front, left_middle, left_rear, "
                    "right_front, right_middle, right_rear (default: those names)")
@@ -51,11 +59,12 @@ def run(args: argparse.Namespace) -> int:
     report = import_ros2(args.bag, args.output, imu_topic=args.imu_topic,
                          joint_topic=args.joint_topic, battery_topic=battery,
                          joint_names=names, gait=args.gait,
-                         battery_discharge_positive=args.battery_discharge_positive)
+                         battery_discharge_positive=args.battery_discharge_positive,
+                         force=args.force)
     if args.json:
         print(json.dumps({"output": args.output, "frames": report.frames,
                           "start_ns": report.start_ns, "end_ns": report.end_ns,
-                          "topics": report.topics, "gaits": report.gaits,
+                          "topics": report.topics, "roles": report.roles, "gaits": report.gaits,
                           "notes": report.notes}, indent=2))
         return 0
     span = (report.end_ns - report.start_ns) / 1e9

@@ -6,6 +6,10 @@ an output must not exist yet (delete it first to redo a run: an explicit step), 
 one of the inputs by any path (relative, symlink, hard link), and is written to a temporary
 file in its own folder, then linked into place only when complete: a failure leaves no
 half-written OUT, and a file that appeared meanwhile is still not replaced.
+
+``import-ros2 --force`` (its OUT is derived from a bag that stays untouched) may replace an
+existing OUT, atomically and only with a whole file; never an input. ``recover`` has no
+``--force``: its OUT is often the only readable copy of a run.
 """
 
 from __future__ import annotations
@@ -28,10 +32,12 @@ def _same(a: Path, b: Path) -> bool:
         return False
 
 
-def check_new_output(out: Path | str, *inputs: Path | str, command: str) -> Path:
+def check_new_output(out: Path | str, *inputs: Path | str, command: str,
+                     replace: bool = False) -> Path:
     """``out`` as a Path; OutputExistsError if it is an input or exists already.
 
-    ``command`` names the caller in the messages ("recover", "import-ros2").
+    ``command`` names the caller in the messages ("recover", "import-ros2"). ``replace``
+    (a command's ``--force``) allows an existing file, never an input nor a folder.
     """
     out = Path(out)
     for src in map(Path, inputs):
@@ -39,7 +45,9 @@ def check_new_output(out: Path | str, *inputs: Path | str, command: str) -> Path
             raise OutputExistsError(
                 f"OUT {out} is the input {src}: {command} never modifies its input; give a "
                 "new file name for OUT")
-    if os.path.lexists(out):  # lexists: a dangling symlink is not a free name either
+    if replace and out.is_dir():
+        raise OutputExistsError(f"OUT {out} is a directory; give a file name for OUT")
+    if os.path.lexists(out) and not replace:  # lexists: a dangling symlink is not free either
         raise OutputExistsError(
             f"OUT {out} already exists; {command} never replaces a file: give a new name, "
             "or delete it first to redo the run")
@@ -47,11 +55,12 @@ def check_new_output(out: Path | str, *inputs: Path | str, command: str) -> Path
 
 
 @contextlib.contextmanager
-def new_file(out: Path | str, *, command: str) -> Iterator[Path]:
+def new_file(out: Path | str, *, command: str, replace: bool = False) -> Iterator[Path]:
     """A temporary path beside ``out`` to write; linked to ``out`` when the block succeeds.
 
     Raises OutputExistsError if ``out`` appeared while writing (it is kept, the new file
-    dropped). The temporary file is removed whatever happens.
+    dropped), unless ``replace``: then it is replaced atomically, and only by a whole file.
+    The temporary file is removed whatever happens.
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -60,6 +69,9 @@ def new_file(out: Path | str, *, command: str) -> Iterator[Path]:
     tmp = Path(name)
     try:
         yield tmp
+        if replace:
+            os.replace(tmp, out)
+            return
         try:
             os.link(tmp, out)  # atomic, and fails instead of replacing an existing name
         except FileExistsError:

@@ -16,6 +16,10 @@ zero). They are aligned onto one 50 Hz grid over the span all streams cover: IMU
 battery are interpolated linearly; leg angles are unwrapped, interpolated and wrapped again,
 so a leg passing +-pi does not swing through zero.
 
+A bag is a ``.mcap`` file or a ``ros2 bag record -s mcap`` folder, and each stream's topic is
+found by its message type unless named (``backend.sources.ros2_bag``). The bag is only read;
+the output is a new file (``backend.recording.output``), never the bag by any path.
+
 The bag does not say which gait was walked; ``gait="auto"`` picks, per 2 s window, the Table
 5-1 gait (A-D) whose cycle frequency is nearest the legs' mean turning rate, or ``swim`` when
 the legs oscillate instead of turning. Pass a catalogue name to use one gait throughout.
@@ -36,15 +40,23 @@ from mcap_ros2.decoder import DecoderFactory
 from numpy.typing import NDArray
 
 from backend.core.schemas import sensors_msg
-from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
+from backend.recording.errors import NotMcapError, OutputExistsError, RecordingError
+from backend.recording.output import check_new_output, new_file
 from backend.recording.reader import read_file_bytes
 from backend.recording.writer import Recorder
+from backend.sources.ros2_bag import (
+    AUTO,
+    BATTERY_TYPE,
+    IMU_TYPE,
+    JOINT_TYPE,
+    bag_files,
+    pick_topics,
+)
 from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
 from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS, wrap_angle
 
-IMU_TYPE = "sensor_msgs/msg/Imu"
-JOINT_TYPE = "sensor_msgs/msg/JointState"
-BATTERY_TYPE = "sensor_msgs/msg/BatteryState"
+__all__ = ["AUTO", "BATTERY_TYPE", "IMU_TYPE", "JOINT_TYPE", "MSGDEFS", "ImportReport",
+           "estimate_gaits", "import_ros2"]
 
 _SEP = "=" * 80
 _HEADER = f"""{_SEP}
@@ -109,12 +121,14 @@ _GAIT_WINDOW_S = 2.0
 
 @dataclass
 class ImportReport:
-    """What ``import_ros2`` wrote: frames, span, per-topic message counts and notes."""
+    """What ``import_ros2`` wrote: frames, span, per-topic message counts, the topic taken
+    for each role ("imu", "joint", "battery") and notes."""
 
     frames: int
     start_ns: int
     end_ns: int
     topics: dict[str, int] = field(default_factory=dict)
+    roles: dict[str, str] = field(default_factory=dict)
     gaits: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
 
@@ -125,41 +139,48 @@ def _stamp_ns(msg: Any, log_time: int) -> int:
     return t if t > 0 else int(log_time)
 
 
-def _read_bag(bag: Path, topics: dict[str, str]) -> tuple[dict[str, list[tuple[int, Any]]],
-                                                           dict[str, str]]:
-    """Decoded messages per wanted topic, and every topic in the bag with its type."""
-
-
-    buf = read_file_bytes(bag, what="ROS 2 bag")
-    try:
-        reader = make_reader(BytesIO(buf), decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-    except (McapError, ValueError, EOFError) as exc:
-        raise NotMcapError(f"cannot read ROS 2 bag {bag}: {exc}") from None
-    if summary is None:
-        raise RecordingError(f"ROS 2 bag {bag} has no summary (unfinished?); finish or "
-                             "`gaitwise recover` it first")
-    found = {ch.topic: (summary.schemas[ch.schema_id].name if ch.schema_id in summary.schemas
-                        else "?") for ch in summary.channels.values()}
-    for role, topic in topics.items():
-        if topic not in found:
-            listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(found.items())) or "none"
-            raise MissingTopicError(
-                f"ROS 2 bag {bag} has no {role} topic {topic!r}; topics in the bag: {listing}. "
-                f"Map yours with --{role}-topic"
-            )
-        expected = {"imu": IMU_TYPE, "joint": JOINT_TYPE, "battery": BATTERY_TYPE}[role]
-        if found[topic].replace("/msg/", "/") != expected.replace("/msg/", "/"):
+def _read_bag(bag: Path, wanted: dict[str, str | None]
+              ) -> tuple[dict[str, list[tuple[int, Any]]], dict[str, str], dict[str, str],
+                         list[str]]:
+    """Decoded messages per picked topic, every topic with its type, role -> topic, notes."""
+    readers = []
+    found: dict[str, str] = {}
+    for path in bag_files(bag):
+        buf = read_file_bytes(path, what="ROS 2 bag")
+        try:
+            reader = make_reader(BytesIO(buf), decoder_factories=[DecoderFactory()])
+            summary = reader.get_summary()
+        except (McapError, ValueError, EOFError) as exc:
+            raise NotMcapError(f"cannot read ROS 2 bag {path}: {exc}") from None
+        if summary is None:
+            raise RecordingError(f"ROS 2 bag {path} has no summary (unfinished?); finish or "
+                                 "`gaitwise recover` it first")
+        for ch in summary.channels.values():
+            schema = summary.schemas.get(ch.schema_id)
+            found.setdefault(ch.topic, schema.name if schema is not None else "?")
+        readers.append((path, reader))
+    picked, notes = pick_topics(found, wanted, bag=bag)
+    out: dict[str, list[tuple[int, Any]]] = {t: [] for t in picked.values()}
+    for path, reader in readers:
+        try:
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(
+                    topics=list(picked.values()), log_time_order=True):
+                out[channel.topic].append((int(message.log_time), decoded))
+        except Exception as exc:  # untrusted bytes: any decoder failure is a bad bag
             raise RecordingError(
-                f"{role} topic {topic} carries {found[topic]}, expected {expected}")
-    out: dict[str, list[tuple[int, Any]]] = {t: [] for t in topics.values()}
-    try:
-        for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                topics=list(topics.values()), log_time_order=True):
-            out[channel.topic].append((int(message.log_time), decoded))
-    except McapError as exc:
-        raise RecordingError(f"cannot decode ROS 2 bag {bag}: {exc}") from None
-    return out, found
+                f"cannot decode ROS 2 bag {path}: {type(exc).__name__}: {exc}") from None
+    return out, found, picked, notes
+
+
+def _check_output(out: Path, bag: Path, *, force: bool) -> None:
+    """Refuse an OUT that is the bag or one of its files, lies in its folder, or (without
+    ``force``) exists: an import must never cost the bag, and never silently a recording."""
+    inputs = bag_files(bag) if bag.is_dir() else [bag]
+    check_new_output(out, bag, *inputs, command="import-ros2", replace=force)
+    if bag.is_dir() and out.resolve().parent == bag.resolve():
+        raise OutputExistsError(
+            f"OUT {out} is inside the bag folder {bag}: import-ros2 never writes into its "
+            "input (the file would become part of the bag); give a path outside it")
 
 
 def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes: list[str]
@@ -229,19 +250,24 @@ def estimate_gaits(t_ns: NDArray[np.int64], leg_angle_rad: NDArray[np.float64]) 
     return out
 
 
-def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = "/imu/data",
-                joint_topic: str = "/joint_states", battery_topic: str | None = "/battery",
+def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
+                joint_topic: str = AUTO, battery_topic: str | None = AUTO,
                 joint_names: Sequence[str] = LEG_NAMES, gait: str = "auto",
-                battery_discharge_positive: bool = False) -> ImportReport:
+                battery_discharge_positive: bool = False, force: bool = False) -> ImportReport:
     """Convert a ROS 2 MCAP bag to a gaitwise recording with /robot/sensors at 50 Hz.
 
     Parameters
     ----------
-    bag, out : Path or str
-        Input bag (read only) and output recording.
+    bag : Path or str
+        A ROS 2 bag, read only: one ``.mcap`` file, or the folder ``ros2 bag record -s
+        mcap`` wrote (metadata.yaml beside the .mcap files of a split bag).
+    out : Path or str
+        The recording to write. Never the bag (by any path) nor inside its folder; an
+        existing file is replaced only with ``force`` (and only once the new one is whole).
     imu_topic, joint_topic, battery_topic : str
-        Topics of the three message types; ``battery_topic=None`` imports without battery
-        (battery_v and battery_a are then 0).
+        Topics of the three message types; ``"auto"`` takes the one topic of that type
+        (an error naming them when several share it); ``battery_topic=None`` imports
+        without battery (battery_v and battery_a are then 0, as when "auto" finds none).
     joint_names : sequence of 6 str
         Leg joints in gaitwise leg order (left_front, left_middle, left_rear, right_front,
         right_middle, right_rear).
@@ -255,11 +281,11 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = "/imu/data
                          f"{list(LEG_NAMES)}, got {joint_names}")
     if gait != "auto" and gait not in CATALOGUE:
         raise ValueError(f"gait must be 'auto' or one of {sorted(CATALOGUE)}, got {gait!r}")
-    topics = {"imu": imu_topic, "joint": joint_topic}
-    if battery_topic:
-        topics["battery"] = battery_topic
-    msgs, found = _read_bag(bag, topics)
-    notes: list[str] = []
+    _check_output(out, bag, force=force)
+    msgs, found, topics, notes = _read_bag(
+        bag, {"imu": imu_topic, "joint": joint_topic, "battery": battery_topic})
+    imu_topic, joint_topic = topics["imu"], topics["joint"]
+    battery_topic = topics.get("battery")
     for role, topic in topics.items():
         if len(msgs[topic]) < 2:
             raise RecordingError(f"{role} topic {topic} has {len(msgs[topic])} messages in "
@@ -278,8 +304,6 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = "/imu/data
         sign = 1.0 if battery_discharge_positive else -1.0
         vb = np.array([[m.voltage, sign * m.current] for _, m in bat], dtype=np.float64)
         spans.append((t_b.min(), t_b.max()))
-    else:
-        notes.append("no battery topic: battery_v and battery_a are 0")
     t0, t1 = max(s[0] for s in spans), min(s[1] for s in spans)
     if t1 - t0 < FRAME_PERIOD_NS:
         raise RecordingError(
@@ -300,14 +324,15 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = "/imu/data
     block = FrameBlock(t_ns=grid, leg_angle_rad=angles, motor_current_a=currents,
                        accel_mps2=accel, gyro_radps=gyro, battery_v=battery[:, 0],
                        battery_a=battery[:, 1])
-    with Recorder(out, metadata=metadata, flush_interval_s=5.0) as rec:
-        for i in range(len(grid)):
-            rec.write("/robot/sensors", sensors_msg(block.frame(i), gaits[i]))
-    if rec.error:
-        raise RecordingError(rec.error)
+    with new_file(out, command="import-ros2", replace=force) as tmp:
+        with Recorder(tmp, metadata=metadata, flush_interval_s=5.0) as rec:
+            for i in range(len(grid)):
+                rec.write("/robot/sensors", sensors_msg(block.frame(i), gaits[i]))
+        if rec.error:
+            raise RecordingError(rec.error)
     unknown = sorted(set(found) - set(topics.values()))
     if unknown:
         notes.append(f"ignored topics: {', '.join(unknown)}")
     return ImportReport(frames=len(grid), start_ns=int(grid[0]), end_ns=int(grid[-1]),
-                        topics={t: len(msgs[t]) for t in topics.values()},
+                        topics={t: len(msgs[t]) for t in topics.values()}, roles=topics,
                         gaits=list(dict.fromkeys(gaits)), notes=notes)

@@ -101,7 +101,7 @@ def test_topic_and_joint_names_can_be_mapped(tmp_path: Path) -> None:
     make_bag(bag, joint_names=joints, imu_topic="/body/imu", joint_topic="/legs",
              battery_topic=None, seconds=3.0)
     with pytest.raises(MissingTopicError, match=r"/imu/data.*/body/imu \(sensor_msgs/msg/Imu\)"):
-        import_ros2(bag, tmp_path / "x.mcap")
+        import_ros2(bag, tmp_path / "x.mcap", imu_topic="/imu/data")
     with pytest.raises(Exception, match="leg0_joint"):
         import_ros2(bag, tmp_path / "x.mcap", imu_topic="/body/imu", joint_topic="/legs",
                     battery_topic=None)

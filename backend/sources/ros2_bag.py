@@ -1,0 +1,109 @@
+"""Where a ROS 2 bag's data is, and which of its topics carry what the import needs.
+
+A bag is either one ``.mcap`` file or the folder ``ros2 bag record -s mcap`` writes
+(``metadata.yaml`` beside ``NAME_0.mcap``, ``NAME_1.mcap``... when split). Topics are picked
+by message type: ``AUTO`` takes the one topic of the role's type, so a bag with its IMU on
+``/imu`` imports without flags; when several topics share a type the refusal names them and
+the flag that chooses. A topic given by name must exist and carry the role's type.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from pathlib import Path
+
+from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
+
+AUTO = "auto"
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+JOINT_TYPE = "sensor_msgs/msg/JointState"
+BATTERY_TYPE = "sensor_msgs/msg/BatteryState"
+ROLE_TYPES = {"imu": IMU_TYPE, "joint": JOINT_TYPE, "battery": BATTERY_TYPE}
+OPTIONAL_ROLES = frozenset({"battery"})
+
+
+def _split_index(path: Path) -> tuple[int, str]:
+    m = re.search(r"_(\d+)$", path.stem)
+    return (int(m.group(1)) if m else -1, path.name)
+
+
+def bag_files(bag: Path) -> list[Path]:
+    """The MCAP files of ``bag`` (a file, or a rosbag2 folder's files in split order).
+
+    Raises NotMcapError naming what the folder holds when it has no ``.mcap`` file.
+    """
+    if not bag.is_dir():
+        return [bag]
+    files = sorted((p for p in bag.iterdir() if p.suffix == ".mcap" and p.is_file()),
+                   key=_split_index)
+    if files:
+        return files
+    if any(p.suffix == ".db3" for p in bag.iterdir()):
+        raise NotMcapError(
+            f"ROS 2 bag {bag} is stored as sqlite3 (.db3); gaitwise reads MCAP bags: record "
+            "with `ros2 bag record -s mcap` or convert with `ros2 bag convert`")
+    held = ", ".join(sorted(p.name for p in bag.iterdir())[:8]) or "nothing"
+    what = "a ROS 2 bag folder without its .mcap file" if (bag / "metadata.yaml").exists() \
+        else "a directory"
+    raise NotMcapError(
+        f"ROS 2 bag {bag} is {what} (it holds {held}); give a .mcap file or the folder "
+        "`ros2 bag record -s mcap` wrote")
+
+
+def _same_type(a: str, b: str) -> bool:
+    return a.replace("/msg/", "/") == b.replace("/msg/", "/")
+
+
+def _listing(found: Mapping[str, str]) -> str:
+    return ", ".join(f"{t} ({ty})" for t, ty in sorted(found.items())) or "none"
+
+
+def pick_topics(found: Mapping[str, str], wanted: Mapping[str, str | None], *, bag: Path
+                ) -> tuple[dict[str, str], list[str]]:
+    """Role -> topic for every role asked for, and notes on what was picked.
+
+    Parameters
+    ----------
+    found : mapping of str to str
+        Every topic of the bag and its message type.
+    wanted : mapping of str to str or None
+        Role ("imu", "joint", "battery") -> a topic name, ``AUTO`` (the one topic of the
+        role's type) or None (role not wanted).
+
+    Raises MissingTopicError / RecordingError naming the bag's topics and the flag to use.
+    """
+    picked: dict[str, str] = {}
+    notes: list[str] = []
+    for role, topic in wanted.items():
+        if topic is None:
+            if role in OPTIONAL_ROLES:
+                notes.append("no battery topic: battery_v and battery_a are 0")
+            continue
+        expected = ROLE_TYPES[role]
+        if topic == AUTO:
+            of_type = sorted(t for t, ty in found.items() if _same_type(ty, expected))
+            if len(of_type) == 1:
+                picked[role] = of_type[0]
+                continue
+            if not of_type and role in OPTIONAL_ROLES:
+                notes.append(f"no battery topic (no {expected} in the bag): battery_v and "
+                             "battery_a are 0")
+                continue
+            if not of_type:
+                raise MissingTopicError(
+                    f"ROS 2 bag {bag} has no {expected} topic; topics in the bag: "
+                    f"{_listing(found)}. Name yours with --{role}-topic")
+            raise RecordingError(
+                f"ROS 2 bag {bag} has {len(of_type)} {expected} topics: "
+                f"{', '.join(of_type)}; choose one with --{role}-topic")
+        if topic not in found:
+            raise MissingTopicError(
+                f"ROS 2 bag {bag} has no {role} topic {topic!r}; topics in the bag: "
+                f"{_listing(found)}. Map yours with --{role}-topic")
+        if not _same_type(found[topic], expected):
+            raise RecordingError(
+                f"{role} topic {topic} carries {found[topic]}, expected {expected}")
+        picked[role] = topic
+    return picked, notes
