@@ -111,6 +111,9 @@ def run(args: argparse.Namespace) -> int:
     rec = Recording.open(args.recording)
     track = rec.sensors()
     notes = list(rec.notes)
+    frames_note = track.problems_note()
+    if frames_note:
+        notes.append(frames_note)
     base, note = recorded_config(rec.metadata)
     if note:
         notes.append(note)
@@ -142,8 +145,14 @@ def run(args: argparse.Namespace) -> int:
         "config_changes": {k: {"recorded": a, "alternative": b}
                            for k, (a, b) in config_changes(base, alt).items()},
         "terrain_estimates": len(alt_run.terrain.t_ns), "gait_decisions": len(alt_run.gait.t_ns),
-        "gait_switches": alt_run.switches, "notes": notes,
+        "gait_switches": alt_run.switches,
+        "recorded_frames": track.file_frames or len(track), "unusable_frames": track.unusable,
+        "frame_problems": dict(track.problems), "pipeline_warnings": _warnings(events),
+        "notes": notes,
     }
+    if out["pipeline_warnings"]:
+        notes.append("the pipeline dropped packets: " + ", ".join(
+            f"{n} {code}" for code, n in out["pipeline_warnings"].items()))
     if args.compare:
         if rec.topics.get("/pipeline/gait") or rec.topics.get("/pipeline/terrain"):
             recorded = PipelineRun.from_recording(rec)
@@ -158,6 +167,17 @@ def run(args: argparse.Namespace) -> int:
         return 0
     _print(out)
     return 0
+
+
+def _warnings(events: list[Any]) -> dict[str, int]:
+    """Pipeline warnings by code (each is one dropped packet or a stall)."""
+    from pipeline.events import PipelineWarning
+
+    counts: dict[str, int] = {}
+    for e in events:
+        if isinstance(e, PipelineWarning):
+            counts[e.code] = counts.get(e.code, 0) + 1
+    return counts
 
 
 def _print(out: dict[str, Any]) -> None:

@@ -139,6 +139,12 @@ class Runtime:
         self._feed.start(self._source)
         self._thread = threading.Thread(target=self._run, name="gaitwise-runtime", daemon=True)
         self._thread.start()
+        self._tell_source_notes(self._source)
+
+    def _tell_source_notes(self, source: SensorSource) -> None:
+        """A source's notes (e.g. a replay's unusable frames) as warning events."""
+        for note in getattr(source, "notes", None) or ():
+            self.notify("source_note", "warning", str(note), {})
 
     def stop(self) -> None:
         """Stop the loop, exit the source, close every sink (finishing the recording)."""
@@ -178,6 +184,7 @@ class Runtime:
                 self.engine.reset()
             self._feed.start(source, new_source=True)
         self.notify("source_changed", "info", f"now playing {source_name}", {})
+        self._tell_source_notes(source)
         self.publish_state()
 
     def replace_engine(self, engine: Engine) -> None:

@@ -32,6 +32,7 @@ from backend.recording.errors import (
     RecordingError,
     UnfinishedRecordingError,
 )
+from backend.recording.frame_check import forward_in_time, frame_problems, problems_note
 from backend.recording.scan import MAGIC, ChannelData, Damage, ScanResult, scan
 from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
 from pipeline.frames import FrameBlock
@@ -107,10 +108,25 @@ class SensorTrack:
         n frames in time order.
     gaits : list of str, length n
         The gait each frame was walked with.
+    problems : dict[str, int]
+        Frames the pipeline cannot use, by reason (``backend.recording.frame_check``);
+        ``time_backwards`` ones are not in ``block``.
+    unusable : int
+        Frames with any of those problems.
+    file_frames : int
+        Frames in the recording, dropped ones included.
     """
 
     block: FrameBlock
     gaits: list[str]
+    problems: dict[str, int] = field(default_factory=dict)
+    unusable: int = 0
+    file_frames: int = 0
+
+    def problems_note(self) -> str | None:
+        """One line on the frames that cannot be used, or None when every frame can."""
+        return problems_note(self.problems, self.unusable, self.file_frames or len(self),
+                             gaits=self.gaits)
 
     def __len__(self) -> int:
         return len(self.block)
@@ -162,15 +178,20 @@ def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
             "expected t_ns, leg_angle_rad[6], motor_current_a[6], accel_mps2[3], "
             "gyro_radps[3], battery_v, battery_a, gait"
         ) from None
-    order = np.argsort(t_ns, kind="stable") if n > 1 and np.any(np.diff(t_ns) < 0) else None
-    if order is not None:
-        t_ns, flat, gaits = t_ns[order], flat[order], [gaits[i] for i in order]
+    # Frames that go back in time are dropped, never re-sorted (frame_check explains why).
+    keep = forward_in_time(t_ns)
+    backwards = n - int(np.count_nonzero(keep))
+    if backwards:
+        t_ns, flat = t_ns[keep], flat[keep]
+        gaits = [g for g, k in zip(gaits, keep.tolist(), strict=True) if k]
+    problems, unusable = frame_problems(flat[:, :18], gaits, backwards=backwards)
     block = FrameBlock(
         t_ns=t_ns, leg_angle_rad=flat[:, 0:6], motor_current_a=flat[:, 6:12],
         accel_mps2=flat[:, 12:15], gyro_radps=flat[:, 15:18], battery_v=flat[:, 18],
         battery_a=flat[:, 19],
     )
-    return SensorTrack(block=block, gaits=gaits)
+    return SensorTrack(block=block, gaits=gaits, problems=problems, unusable=unusable,
+                       file_frames=n)
 
 
 @dataclass

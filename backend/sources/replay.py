@@ -5,6 +5,10 @@ once with a clear error, and seeking is an index jump). Frames are paced against
 at ``speed`` x real time (0.1..20) or delivered as fast as possible (``speed=None``); ``pause``,
 ``resume``, ``seek`` and ``set_speed`` may be called from any thread while another iterates.
 
+Frames the pipeline cannot use (NaN or Inf, unknown gait, time going backwards: see
+``backend.recording.frame_check``) are counted when the source is made: ``notes`` carries
+one line on them (the runtime turns each note into a warning event) and ``info()`` the counts.
+
 Gait commands: ``command_gait`` is accepted (so the runtime's control path is the same as for
 the simulator) and remembered as ``commanded_gait``, but the frames were walked with the gait
 that was recorded, and that is the gait each ``Sample`` carries — a replay cannot re-walk the
@@ -76,6 +80,9 @@ class ReplaySource:
         self.metadata = rec.metadata
         self.notes = list(rec.notes)
         self.track: SensorTrack = rec.sensors()
+        note = self.track.problems_note()
+        if note:  # told at start as a warning event (Runtime), not a silent "0 estimates"
+            self.notes.append(note)
         self._truth = self._align_truth(rec.truth())
         t = self.track.block.t_ns
         self.start_ns = int(t[0])
@@ -238,6 +245,7 @@ class ReplaySource:
             "loop": self.loop, "frames": len(self.track), "next_index": self._next,
             "seek_count": self.seek_count, "loop_index": self._loop_index,
             "finished": self._next >= len(self.track) and not self.loop,
+            "unusable_frames": self.track.unusable, "frame_problems": dict(self.track.problems),
         }
 
 
