@@ -32,6 +32,10 @@ def test_unknown_command_exits_2() -> None:
     (["serve", "--port", "99999"], "bad setting port"),
     (["simulate", "--course", "nowhere"], "unknown course 'nowhere'"),
     (["replay", "{text}"], "is not an MCAP file"),
+    # Checked as the replay source reads it, before the server starts (no uvicorn traceback).
+    (["serve", "--source", "replay", "--recording", "{text}", "--no-viser", "--no-rerun"],
+     "is not an MCAP file"),
+    (["serve", "--source", "replay", "--recording", "{tmp}/gone.mcap"], "not found"),
     (["import-ros2", "{tmp}/none.mcap", "-o", "{tmp}/x.mcap"],
      "ROS 2 bag {tmp}/none.mcap does not exist"),
     (["recover", "{text}", "{tmp}/o.mcap"], "is not an MCAP file"),
@@ -54,3 +58,18 @@ def test_a_bad_environment_setting_names_the_variable_value(
     assert main(["recordings"]) == 2
     err = capsys.readouterr().err
     assert "bad setting seed" in err and "(got 'x')" in err and err.count("\n") == 1
+
+
+def test_serve_checks_a_replayed_recording_before_the_server_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from backend.recording.synthetic import write_run
+
+    run = tmp_path / "run.mcap"
+    write_run(run, n=100)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(run.read_bytes()[: run.stat().st_size // 2])
+    assert main(["serve", "--source", "replay", "--recording", str(cut), "--port", "0",
+                 "--no-viser", "--no-rerun", "--no-record"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gaitwise: error: recording ") and "gaitwise recover" in err
+    assert err.count("\n") == 1 and "Traceback" not in err

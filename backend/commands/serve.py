@@ -90,8 +90,10 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     if settings.source == "replay":
         from backend.api.app import resolve_replay_path
+        from backend.sources.replay import check_replay_file
 
-        resolve_replay_path(settings)  # a missing file is an error now, not in the lifespan
+        # A missing or bad file is an error now (one line, exit 2), not in the lifespan.
+        check_replay_file(resolve_replay_path(settings))
     token = settings.token or secrets.token_urlsafe(16)
     return serve(settings.model_copy(update={"token": token}))
 

@@ -54,6 +54,15 @@ def check_speed(speed: float | None) -> float | None:
     return float(speed)
 
 
+def check_replay_file(path: Path | str) -> list[str]:
+    """Open and read ``path`` exactly as ``ReplaySource`` would; its notes, or the error.
+
+    ``gaitwise serve --source replay`` calls it before the server starts, so a bad file is
+    one line and exit 2, not a traceback from the server's start-up.
+    """
+    return ReplaySource(path, speed=None).notes
+
+
 class ReplaySource:
     """Plays a recording's sensor frames.
 
