@@ -109,8 +109,10 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     if settings.source == "replay":
         from backend.api.app import resolve_replay_path
+        from backend.sources.replay import check_replay_file
 
-        resolve_replay_path(settings)  # a missing file is an error now, not in the lifespan
+        # A missing or bad file is an error now (one line, exit 2), not in the lifespan.
+        check_replay_file(resolve_replay_path(settings))
     if settings.source == "robot":
         from backend.sources.robot_profile import load_profile
 
