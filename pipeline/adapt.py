@@ -117,13 +117,72 @@ class UtilityTable:
         return None if row is None else float(np.interp(gait.fc_hz, self.fc_hz, row))
 
 
+@dataclass(frozen=True)
+class MeasuredUtility:
+    """Speed and energy per metre per terrain x gait, measured on the robot's own logs.
+
+    The backend measures them per (cluster, gait) when it trains from recordings
+    (``backend.models.properties``) and passes them in; ``PipelineConfig(utility_source=
+    "measured")`` makes the gait map and the value of switch use them instead of the
+    calibration table. A (terrain, gait) pair that was never walked is absent: its utility
+    is 0 (no evidence, no reason to prefer it), as for a terrain the table does not cover.
+
+    Attributes
+    ----------
+    speed_mps, energy_per_metre_j : dict terrain -> dict gait -> float (> 0)
+    """
+
+    speed_mps: dict[str, dict[str, float]] = field(default_factory=dict, hash=False)
+    energy_per_metre_j: dict[str, dict[str, float]] = field(default_factory=dict, hash=False)
+
+    def __post_init__(self) -> None:
+        for name in ("speed_mps", "energy_per_metre_j"):
+            for terrain, row in getattr(self, name).items():
+                for g, v in row.items():
+                    if g not in CATALOGUE:
+                        raise ValueError(f"MeasuredUtility.{name}[{terrain!r}]: unknown gait "
+                                         f"{g!r}")
+                    if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                        raise ValueError(f"MeasuredUtility.{name}[{terrain!r}][{g!r}] must be "
+                                         f"a positive number, got {v!r}")
+
+    def speed(self, gait: Gait, terrain: str) -> float | None:
+        return self.speed_mps.get(terrain, {}).get(gait.name)
+
+    def energy(self, gait: Gait, terrain: str) -> float | None:
+        return self.energy_per_metre_j.get(terrain, {}).get(gait.name)
+
+    @property
+    def terrains(self) -> list[str]:
+        return sorted(set(self.speed_mps) | set(self.energy_per_metre_j))
+
+
+def measured_gait_map(measured: MeasuredUtility, *, kind: str = "speed", weight: float = 0.5,
+                      base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``base`` with each measured terrain mapped to its best measured gait by ``kind``.
+
+    Terrains where no measured gait has a positive utility (e.g. energy per metre without a
+    speed source) keep their ``base`` gait.
+    """
+    out = dict(base or {})
+    for terrain in measured.terrains:
+        gaits = sorted(set(measured.speed_mps.get(terrain, {}))
+                       | set(measured.energy_per_metre_j.get(terrain, {})))
+        scored = [(utility(CATALOGUE[g], terrain, kind=kind, weight=weight, table=measured), g)
+                  for g in gaits if g in CATALOGUE]
+        scored = [(u, g) for u, g in scored if u > 0]
+        if scored:
+            out[terrain] = max(scored, key=lambda ug: (ug[0], ug[1] == out.get(terrain)))[1]
+    return out
+
+
 def utility(
     gait: Gait,
     terrain: str,
     *,
     kind: str = "speed",
     weight: float = 0.5,
-    table: UtilityTable | None = None,
+    table: UtilityTable | MeasuredUtility | None = None,
 ) -> float:
     """Utility of walking ``gait`` on ``terrain`` (higher is better).
 
@@ -190,7 +249,7 @@ class GaitSwitcher:
     tradeoff_weight : float
     switch_threshold : float
     min_dwell_cycles : int
-    table : UtilityTable, optional
+    table : UtilityTable or MeasuredUtility, optional
         Defaults to the embedded facts.json calibration.
     candidates : sequence of str, optional
         Gaits listed as alternatives; default the map's gaits (plus the current gait).
@@ -208,7 +267,7 @@ class GaitSwitcher:
         tradeoff_weight: float = 0.5,
         switch_threshold: float = 1.05,
         min_dwell_cycles: int = 2,
-        table: UtilityTable | None = None,
+        table: UtilityTable | MeasuredUtility | None = None,
         candidates: Sequence[str] | None = None,
         allowed: Collection[str] | None = None,
     ) -> None:
@@ -225,7 +284,8 @@ class GaitSwitcher:
         self.tradeoff_weight = float(tradeoff_weight)
         self.switch_threshold = float(switch_threshold)
         self.min_dwell_cycles = int(min_dwell_cycles)
-        self.table = table if table is not None else UtilityTable()
+        self.table: UtilityTable | MeasuredUtility = (
+            table if table is not None else UtilityTable())
         names = (
             list(candidates) if candidates is not None else list(dict.fromkeys(gait_map.values()))
         )

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from pipeline.clustering.choose_k import K_MAX, choose_k
 from pipeline.clustering.estimator import CLASSIFIERS, TimeDependentClustering
 from pipeline.clustering.naming import name_clusters
 from pipeline.features import GaitFeatures
@@ -33,6 +34,7 @@ from pipeline.packets import Packet, run_groups
 
 FORMAT = "gaitwise.classifier_bank"
 VERSION = 1
+UNNAMED = "terrain {}"  # an unlabelled cluster's name, numbered from 1 by first appearance
 ProgressFn = Callable[[int, int, str], None]
 
 
@@ -68,6 +70,22 @@ class GaitModel:
             self._to_terrain[c, self.terrains.index(name)] = 1.0
         # Built now, not on the first packet: on line every packet has the same budget.
         self._tree: cKDTree | None = cKDTree(self.fit_X) if self.fit_X is not None else None
+
+    def rename(self, cluster: int, name: str) -> str:
+        """Name cluster ``cluster``; returns its old name. ValueError if the index is out of
+        range or ``name`` already names another cluster of this gait."""
+        if not 0 <= cluster < len(self.class_names):
+            raise ValueError(f"gait {self.gait!r} has clusters 0..{len(self.class_names) - 1}, "
+                             f"not {cluster}")
+        old = self.class_names[cluster]
+        for c, other in enumerate(self.class_names):
+            if c != cluster and other == name:
+                raise ValueError(f"{name!r} already names another cluster of gait "
+                                 f"{self.gait!r} ({c + 1} of {len(self.class_names)})")
+        self.class_names[cluster] = name
+        self.terrains = list(dict.fromkeys(self.class_names))
+        self.__post_init__()
+        return old
 
     def tree(self) -> cKDTree:
         """KD-tree over the kNN training features, built on first use."""
@@ -125,10 +143,12 @@ class ClassifierBank:
             not back to back, see ``pipeline.packets.run_groups``).
         terrain_labels : sequence of str, optional
             True terrain per packet; used only to name clusters afterwards. Without them
-            clusters are named ``"class_0"``, ... and ``n_classes`` is required.
+            clusters are named ``"terrain 1"``, ... in order of first appearance.
         classifier : {"linear", "knn"}
         n_classes : int, optional
-            Clusters per gait; default: the number of distinct terrains walked with it.
+            Clusters per gait; default: the number of distinct terrains walked with it, or,
+            without labels, chosen per gait by ``pipeline.clustering.choose_k`` (the scan is
+            kept in ``model(gait).info["k_scan"]``).
         random_state : int
             Seed; gait i uses ``random_state + i`` in sorted gait order.
         progress : callable(done, total, gait), optional
@@ -150,8 +170,6 @@ class ClassifierBank:
         if terrain_labels is not None and len(terrain_labels) != len(packets):
             raise ValueError(f"terrain_labels has {len(terrain_labels)} entries for "
                              f"{len(packets)} packets")
-        if terrain_labels is None and n_classes is None:
-            raise ValueError("without terrain_labels, n_classes is required")
         if n_classes is not None and n_classes < 2:
             raise ValueError(f"n_classes must be >= 2, got {n_classes}")
         self.models, self.skipped = {}, {}
@@ -175,28 +193,53 @@ class ClassifierBank:
     def _fit_gait(self, gait: str, packets: list[Packet], labels: list[str] | None, *,
                   classifier: str, n_classes: int | None, seed: int, n_components: int,
                   k: int, n_restarts: int | None, min_packets: int) -> str | None:
-        if len(packets) < min_packets:
-            return f"{len(packets)} usable packets, need at least {min_packets}"
         terrains_seen = sorted(set(labels)) if labels is not None else []
         C = n_classes if n_classes is not None else len(terrains_seen)
-        if C < 2:
+        # Enough cycles for the clustering: 3 per class at least, and min_packets.
+        need = max(min_packets, 3 * max(C, 2), k + 2 if classifier == "knn" else 0)
+        if len(packets) < need:
+            what = f"{C} terrains" if C >= 2 else "2 terrains"
+            return f"{len(packets)} usable cycles, needs at least {need} (for {what})"
+        if labels is not None and C < 2:
             return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
         data = np.stack([p.data for p in packets])
+        flat = data.reshape(len(data), -1)
+        if not np.any(np.ptp(flat, axis=0) > 1e-12):
+            return (f"its {len(packets)} cycles are all identical (constant signals): "
+                    "nothing to cluster; check the sensors")
         feats = GaitFeatures(n_components).fit(data)
         F = feats.transform(data)
-        model = TimeDependentClustering(C, classifier=classifier, k=k, n_restarts=n_restarts,
-                                        random_state=seed)
-        model.fit(F, groups=run_groups(packets))
+        groups = run_groups(packets)
+        fitted: dict[int, TimeDependentClustering] = {}
+
+        def fit(c: int) -> NDArray[np.int64]:
+            m = TimeDependentClustering(c, classifier=classifier, k=k, n_restarts=n_restarts,
+                                        random_state=seed).fit(F, groups=groups)
+            fitted[c] = m
+            out: NDArray[np.int64] = m.labels_
+            return out
+
+        k_scan = None
+        if C < 2:  # unlabelled, K from the data
+            k_max = min(K_MAX, len(packets) // max(3, min_packets // 2))
+            C, scores = choose_k(fit, groups, k_max=max(k_max, 2))
+            k_scan = [s.to_dict() for s in scores]
+        model = fitted[C] if C in fitted else TimeDependentClustering(
+            C, classifier=classifier, k=k, n_restarts=n_restarts,
+            random_state=seed).fit(F, groups=groups)
         if labels is not None:
             mapping = name_clusters(model.labels_, labels)
             names = [str(mapping.get(c, f"class_{c}")) for c in range(C)]
         else:
-            names = [f"class_{c}" for c in range(C)]
+            names = [UNNAMED.format(c + 1) for c in range(C)]
         terrains = list(dict.fromkeys(names))
         info: dict[str, Any] = {
             "n_train": len(packets), "cost": float(model.cost_),
             "explained_variance_ratio": feats.explained_variance_ratio_.tolist(),
+            "n_classes": C,
         }
+        if k_scan is not None:
+            info["k_scan"] = k_scan
         if labels is not None:
             named = [names[c] for c in model.labels_]
             info["train_accuracy"] = float(np.mean([a == b for a, b in zip(named, labels,

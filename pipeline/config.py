@@ -19,6 +19,7 @@ CLASSIFIERS: tuple[str, ...] = ("linear", "knn")
 LIKELIHOODS: tuple[str, ...] = ("posterior", "confusion")
 STRATEGIES: tuple[str, ...] = ("max_appearance", "certainty", "consecutive_similarity", "bayes")
 UTILITIES: tuple[str, ...] = ("speed", "energy", "tradeoff")
+UTILITY_SOURCES: tuple[str, ...] = ("table", "measured")
 
 # Thesis Table 5-1 (facts.json table_5_1_gait_map), extended: tile is a hard floor like
 # concrete (facts.json extra_terrains.tile); in surf and deep water the robot swims (sec. 4.1).
@@ -135,6 +136,12 @@ class PipelineConfig:
         Bayes filter: classifier posteriors are floored at this before they become
         likelihoods, in (0, 0.5), so one overconfident packet (or a kNN zero) cannot pin the
         filter forever. It bounds the likelihood ratio of one packet to about 1 / floor.
+    utility_source : {"table", "measured"}
+        Where speeds and energies per metre come from: the calibration table of Table 5-1's
+        terrains ("table"), or the per (terrain, gait) values measured on the robot's own
+        logs when it was trained from recordings ("measured", ``pipeline.adapt.
+        MeasuredUtility``, passed to the engine as data); then each measured terrain maps to
+        its best measured gait by ``utility``, over ``gait_map``.
     likelihood : {"posterior", "confusion"}
         Bayes filter: a packet's likelihood is its temperature-calibrated posterior over the
         classifier's class prior ("posterior"), or the column of the classifier's training
@@ -159,9 +166,11 @@ class PipelineConfig:
     confidence: float = 0.6
     likelihood_floor: float = 0.02
     likelihood: str = "confusion"
+    utility_source: str = "table"
 
     def __post_init__(self) -> None:
         _choice("classifier", self.classifier, CLASSIFIERS)
+        _choice("utility_source", self.utility_source, UTILITY_SOURCES)
         _choice("strategy", self.strategy, STRATEGIES)
         _choice("utility", self.utility, UTILITIES)
         _choice("likelihood", self.likelihood, LIKELIHOODS)

@@ -27,7 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from pipeline.adapt import GaitSwitcher, UtilityTable
+from pipeline.adapt import GaitSwitcher, MeasuredUtility, UtilityTable, measured_gait_map
 from pipeline.config import PipelineConfig
 from pipeline.drops import DropLog
 from pipeline.events import (
@@ -90,6 +90,10 @@ class GaitAdaptation:
         attaches the trust saved with the model), else none (posteriors as they are).
     packetizer : Packetizer, optional
         A configured packetizer; default ``Packetizer()`` (reference leg 0, 30 samples).
+    measured : MeasuredUtility, optional
+        Speeds and energies per metre measured on the robot's logs, used when
+        ``config.utility_source == "measured"``; default ``bank.measured`` if the bank
+        carries them (``backend.models.store.load_bank`` attaches them).
     """
 
     def __init__(
@@ -101,6 +105,7 @@ class GaitAdaptation:
         utility_table: UtilityTable | None = None,
         trust: Mapping[str, GaitTrust] | None = None,
         packetizer: Packetizer | None = None,
+        measured: MeasuredUtility | None = None,
     ) -> None:
         if initial_gait not in CATALOGUE:
             raise ValueError(
@@ -115,13 +120,26 @@ class GaitAdaptation:
             trust = getattr(bank, "trust", None)
         self.trust: dict[str, GaitTrust] = dict(trust or {})
         c = self.config
+        table: UtilityTable | MeasuredUtility | None = utility_table
+        gait_map = c.gait_map
+        if c.utility_source == "measured":
+            if measured is None:
+                measured = getattr(bank, "measured", None)
+            if not isinstance(measured, MeasuredUtility) or not measured.terrains:
+                raise ValueError(
+                    "PipelineConfig.utility_source='measured' needs terrain properties "
+                    "measured on the robot's logs (a model trained with `gaitwise train "
+                    "--recordings` on runs with a speed source); this model has none")
+            table = measured
+            gait_map = measured_gait_map(measured, kind=c.utility, weight=c.tradeoff_weight,
+                                         base=c.gait_map)
         self._switcher = GaitSwitcher(
-            c.gait_map,
+            gait_map,
             utility=c.utility,
             tradeoff_weight=c.tradeoff_weight,
             switch_threshold=c.switch_threshold,
             min_dwell_cycles=c.min_dwell_cycles,
-            table=utility_table,
+            table=table,
             allowed=self._bank_gaits,
         )
         self._packetizer = packetizer if packetizer is not None else Packetizer()

@@ -16,11 +16,15 @@ from numpy.typing import NDArray
 from pipeline.bank import ClassifierBank  # imported here: bank is optional for tests
 from pipeline.frames import FrameBlock
 from pipeline.identify.trust import GaitTrust, fit_temperature, temper
-from pipeline.packets import Packet, Packetizer
+from pipeline.packets import Packet, Packetizer, run_groups
 
 # One labelled run: its frames (n), the gait of each frame (or one for all), and the true
 # terrain of each frame (n).
 Run = tuple[FrameBlock, Sequence[str] | str, Sequence[str]]
+# One unlabelled run: its frames (n) and the gait of each frame (or one for all).
+UnlabelledRun = tuple[FrameBlock, Sequence[str] | str]
+# Packets either side of a packet whose majority is its pseudo-label (unlabelled trust).
+SMOOTH_HALF_WIDTH = 2
 
 
 def bank_terrains(bank: Any) -> tuple[str, ...]:
@@ -190,3 +194,76 @@ def measure_trust(
             confusion=confusion,
         )
     return out
+
+
+def packetize_unlabelled(runs: Sequence[UnlabelledRun]) -> list[Packet]:
+    """Usable packets of unlabelled runs, in time order per run (one packetizer per run, so
+    no packet and no temporal difference spans two runs)."""
+    packets: list[Packet] = []
+    for block, gaits in runs:
+        pk = Packetizer()
+        for p in pk.push_block(block, gaits if isinstance(gaits, str) else list(gaits)):
+            if p.usable:
+                packets.append(p)
+    return packets
+
+
+def smoothed_labels(labels: Sequence[str], groups: NDArray[np.int64], *,
+                    half_width: int = SMOOTH_HALF_WIDTH) -> list[str]:
+    """Each label replaced by the majority of the ``2 * half_width + 1`` labels around it in
+    its run (ties keep the label itself).
+
+    On piecewise-constant terrain this is closer to the truth than a single packet's label,
+    so the trust of an unlabelled bank (how often a classifier's label disagrees with the
+    stretch it is in) is measured against it instead of against the labels themselves, which
+    would make every classifier look perfect.
+    """
+    n = len(labels)
+    out = list(labels)
+    for i in range(n):
+        lo, hi = max(0, i - half_width), min(n, i + half_width + 1)
+        window = [labels[j] for j in range(lo, hi) if groups[j] == groups[i]]
+        counts: dict[str, int] = {}
+        for lab in window:
+            counts[lab] = counts.get(lab, 0) + 1
+        best = max(counts.values())
+        if counts[labels[i]] < best:
+            out[i] = max(counts, key=lambda t: (counts[t], t == labels[i]))
+    return out
+
+
+def fit_bank_unlabelled(
+    runs: Sequence[UnlabelledRun],
+    *,
+    classifier: str = "linear",
+    n_classes: int | None = None,
+    floor: float = 0.02,
+    random_state: int = 0,
+    progress: Any = None,
+    **fit_options: Any,
+) -> tuple[ClassifierBank, dict[str, GaitTrust], list[Packet]]:
+    """A bank fitted on runs without any terrain labels, its trust, and its packets.
+
+    Clusters are named ``"terrain 1"``, ... per gait (``pipeline.bank.UNNAMED``);
+    ``n_classes`` None chooses K per gait (``pipeline.clustering.choose_k``). The trust is
+    measured against the bank's own labels smoothed over each stretch (``smoothed_labels``).
+    """
+    packets = packetize_unlabelled(runs)
+    if not packets:
+        raise ValueError("the training runs gave no usable packets (too short or all bad)")
+    bank = ClassifierBank().fit(packets, classifier=classifier, n_classes=n_classes,
+                                random_state=random_state, progress=progress, **fit_options)
+    return bank, measure_trust(bank, *self_labels(bank, packets), floor=floor), packets
+
+
+def self_labels(bank: ClassifierBank, packets: Sequence[Packet]) -> tuple[
+        list[Packet], list[str]]:
+    """The packets of gaits the bank has, with the bank's smoothed labels (see above)."""
+    kept = [p for p in packets if bank.has_gait(p.gait)]
+    labels: list[str] = [""] * len(kept)
+    for gait in {p.gait for p in kept}:
+        idx = [i for i, p in enumerate(kept) if p.gait == gait]
+        _, _, named = bank.classify_batch(gait, np.stack([kept[i].data for i in idx]))
+        for i, lab in zip(idx, named, strict=True):
+            labels[i] = lab
+    return kept, smoothed_labels(labels, run_groups(kept))

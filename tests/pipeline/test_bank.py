@@ -159,7 +159,7 @@ def test_progress_and_skipped_gaits() -> None:
     bank = ClassifierBank().fit(pa + pb + pc, terrain_labels=la + lb + lc, random_state=0,
                                 n_restarts=2, progress=lambda *a: calls.append(a))
     assert bank.gaits == ["A"]
-    assert "10 usable packets" in bank.skipped["B"]
+    assert "10 usable cycles, needs at least 20" in bank.skipped["B"]
     assert "one terrain" in bank.skipped["C"]
     assert calls == [(1, 3, "A"), (2, 3, "B"), (3, 3, "C")]
 
@@ -173,12 +173,15 @@ def test_unusable_packets_are_not_trained_on() -> None:
     assert bank.model("A").info["n_train"] == 180
 
 
-def test_without_labels_needs_n_classes_and_names_classes() -> None:
+def test_without_labels_chooses_k_and_numbers_terrains() -> None:
     pa, _ = synthetic_walk("A", 200, seed=1, terrains=("grass", "dry_sand"))
-    with pytest.raises(ValueError, match="n_classes"):
-        ClassifierBank().fit(pa)
     bank = ClassifierBank().fit(pa, n_classes=2, random_state=0, n_restarts=2)
-    assert bank.model("A").terrains == ["class_0", "class_1"]
+    assert bank.model("A").terrains == ["terrain 1", "terrain 2"]
+    assert "k_scan" not in bank.model("A").info
+    auto = ClassifierBank().fit(pa, random_state=0, n_restarts=2)
+    scan = auto.model("A").info["k_scan"]
+    assert scan[0]["k"] == 2 and scan[0]["passed"]
+    assert auto.model("A").terrains[0] == "terrain 1"
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -1,0 +1,110 @@
+"""How many terrains? Choosing the number of clusters K from unlabelled, time-ordered data.
+
+The criterion is the dwell of each cluster: the mean length, in consecutive packets of one
+run, of the stretches a cluster holds. Terrain is piecewise constant, so a cluster that is a
+real stretch of ground holds several packets in a row; a cluster that splits one terrain in
+two (K too large) flickers between packets and its dwell falls to 1-2. We scan K = 2, 3, ...
+and keep the largest K before the first whose shortest cluster dwell is below
+``min_dwell`` packets (default 3, the thesis's DPs: a stretch the window rule could name), or
+that leaves a cluster with under ``min_share`` of the packets.
+
+Measured (the K scan of ``backend.experiments.unlabelled``): on simulated patchwork walks
+of four terrains the shortest dwell was 10.0, 5.1, 3.6, 1.7 packets for K = 2..5 (K = 4
+chosen); on the real DogSurf IMU switching sequence of five surfaces 32.6, 4.4, 3.0, 1.5 for
+K = 2..5 (K = 4 chosen: two of the five surfaces stay merged). The time-dependency cost
+itself only grows with K and the restarts' agreement favoured K = 2 on both, so neither is
+used.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+MIN_DWELL_PACKETS = 3.0
+MIN_SHARE = 0.02
+K_MAX = 6
+
+
+def cluster_dwell(labels: ArrayLike, groups: ArrayLike | None, n_classes: int
+                  ) -> NDArray[np.float64]:
+    """Mean stretch length (consecutive samples of one group) per cluster, shape (n_classes,).
+
+    A cluster that never occurs has dwell 0.
+    """
+    lab = np.asarray(labels, dtype=np.int64)
+    n = lab.shape[0]
+    g = np.zeros(n, dtype=np.int64) if groups is None else np.asarray(groups)
+    if g.shape != (n,):
+        raise ValueError(f"groups must have shape ({n},), got {g.shape}")
+    if n == 0:
+        return np.zeros(n_classes)
+    cut = np.flatnonzero((lab[1:] != lab[:-1]) | (g[1:] != g[:-1])) + 1
+    starts = np.concatenate([[0], cut])
+    lengths = np.diff(np.concatenate([starts, [n]]))
+    owners = lab[starts]
+    total = np.bincount(owners, weights=lengths, minlength=n_classes)
+    count = np.bincount(owners, minlength=n_classes)
+    out: NDArray[np.float64] = np.where(count > 0, total / np.maximum(count, 1), 0.0)
+    return out
+
+
+@dataclass(frozen=True)
+class KScore:
+    """One K of the scan: the shortest cluster dwell (packets), the smallest share, pass."""
+
+    k: int
+    min_dwell: float
+    min_share: float
+    passed: bool
+
+    def to_dict(self) -> dict[str, float | int | bool]:
+        return {"k": self.k, "min_dwell": round(self.min_dwell, 3),
+                "min_share": round(self.min_share, 4), "passed": self.passed}
+
+
+def score_k(labels: ArrayLike, groups: ArrayLike | None, k: int, *,
+            min_dwell: float = MIN_DWELL_PACKETS, min_share: float = MIN_SHARE) -> KScore:
+    """The criterion for one fitted K."""
+    lab = np.asarray(labels, dtype=np.int64)
+    dwell = cluster_dwell(lab, groups, k)
+    share = np.bincount(lab, minlength=k) / max(lab.shape[0], 1)
+    d, s = float(dwell.min()), float(share.min())
+    return KScore(k=k, min_dwell=d, min_share=s, passed=d >= min_dwell and s >= min_share)
+
+
+def choose_k(fit_labels: Callable[[int], ArrayLike], groups: ArrayLike | None, *,
+             k_max: int = K_MAX, min_dwell: float = MIN_DWELL_PACKETS,
+             min_share: float = MIN_SHARE) -> tuple[int, list[KScore]]:
+    """Scan K = 2..k_max; keep the largest K before the first that fails.
+
+    Parameters
+    ----------
+    fit_labels : callable(K) -> labels, shape (n,)
+        Fits the clustering with K classes and returns its training labels.
+    groups : array_like, shape (n,), optional
+        Run id per sample (no stretch crosses a run boundary).
+
+    Returns
+    -------
+    (K, scores of every K scanned). K = 2 is the floor: it is kept even if it fails (two
+    terrains is the least the bank can tell apart), and the scan says so.
+    """
+    if k_max < 2:
+        raise ValueError(f"k_max must be >= 2, got {k_max}")
+    scores: list[KScore] = []
+    chosen = 2
+    for k in range(2, k_max + 1):
+        s = score_k(fit_labels(k), groups, k, min_dwell=min_dwell, min_share=min_share)
+        scores.append(s)
+        if not s.passed:
+            break
+        chosen = k
+    return chosen, scores
+
+
+__all__ = ["K_MAX", "KScore", "MIN_DWELL_PACKETS", "MIN_SHARE", "choose_k", "cluster_dwell",
+           "score_k"]
