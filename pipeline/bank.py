@@ -187,7 +187,7 @@ class ClassifierBank:
                 progress(i + 1, len(gaits), gait)
         if not self.models:
             raise ValueError("no gait could be trained: " + "; ".join(
-                f"{g}: {r}" for g, r in self.skipped.items()))
+                f"gait {g}: {r}" for g, r in self.skipped.items()))
         return self
 
     def _fit_gait(self, gait: str, packets: list[Packet], labels: list[str] | None, *,

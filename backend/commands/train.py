@@ -19,19 +19,42 @@ def register(subparsers: Any) -> None:
         help="train the per-gait terrain classifiers (from recordings or a simulated set)",
         description="Train one terrain classifier per gait (thesis Fig 5-2, Algorithm 1): "
         "packets of each gait are standardised, reduced by PCA and clustered without labels "
-        "by the time-dependent cost; the true terrain labels of the training runs only name "
-        "the clusters. The bank, the per-gait trust of the Bayes filter and the model "
-        "hash are written to -o (default: the models folder's default.json, which the "
-        "console loads). Without --recordings, or with --simulated, the training set is "
-        "simulated: patchwork walks over concrete, grass, dry and wet sand for gaits A-D and "
-        "a swim ashore.",
+        "by the time-dependent cost. From --recordings (any: simulated, replayed, imported "
+        "from ROS 2, recorded live) no ground truth is needed or used: the clusters are "
+        "'terrain 1..K' (K chosen from the data, or --terrains) until --label names them; "
+        "a recording's /robot/truth, if any, only scores the result. Speed and energy per "
+        "metre are measured per (cluster, gait) and stored with the model. The simulated "
+        "set (without --recordings, or --simulated) names clusters from its true labels. "
+        "The bank, the per-gait trust of the Bayes filter and the model hash are written to "
+        "-o (default: the models folder's default.json, which the console loads).",
     )
     p.add_argument(
         "--recordings",
         nargs="+",
         metavar="MCAP",
         default=None,
-        help="recorded runs with ground truth (/robot/truth) to train from",
+        help="recordings to train from, without ground truth (any truth only scores)",
+    )
+    p.add_argument(
+        "--terrains",
+        type=int,
+        default=None,
+        metavar="K",
+        help="clusters per gait (default: chosen from the data; --recordings only)",
+    )
+    p.add_argument(
+        "--label",
+        action="append",
+        default=[],
+        metavar="[N/]START:END=NAME",
+        help="name the cluster holding most of seconds START..END of the N-th recording "
+        "(default 1st), e.g. 30:55=dry_sand; repeatable",
+    )
+    p.add_argument(
+        "--single-gait",
+        action="store_true",
+        help="accept recordings that walk one gait only (the model can identify terrain "
+        "but never switch gait)",
     )
     p.add_argument(
         "--simulated",
@@ -86,6 +109,11 @@ def run(args: argparse.Namespace) -> int:
     if args.components < 1:
         raise ValueError(f"--components must be >= 1, got {args.components}")
     settings = load_settings(seed=args.seed, models_dir=args.models_dir)
+    from backend.models.learn import parse_label
+
+    if not args.recordings and (args.terrains is not None or args.label or args.single_gait):
+        raise ValueError("--terrains, --label and --single-gait need --recordings")
+    labels = [parse_label(t) for t in args.label]
     if args.recordings:
         missing = [r for r in args.recordings if not Path(r).is_file()]
         if missing:
@@ -101,8 +129,11 @@ def run(args: argparse.Namespace) -> int:
             seed=settings.seed,
             progress=show_bar,
             n_components=args.components,
+            n_terrains=args.terrains,
+            labels=labels,
         )
         source = "recordings"
+        _check_gaits(bank, single_gait=args.single_gait)
     else:
         bank = train_simulated(
             classifier=args.classifier,
@@ -133,6 +164,10 @@ def run(args: argparse.Namespace) -> int:
         },
         "skipped": dict(bank.skipped),
     }
+    notes = getattr(bank, "training", {}) or {}
+    if source == "recordings":
+        summary.update({k: notes.get(k) for k in ("k_criterion", "k_scan", "labels", "score",
+                                                  "properties", "speed_source")})
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
@@ -156,5 +191,47 @@ def run(args: argparse.Namespace) -> int:
     console.print(table)
     for g, why in bank.skipped.items():
         console.print(f"skipped gait {g}: {why}")
+    if source == "recordings":
+        _print_unsupervised(console, bank, notes)
     console.print(f"saved {out}  (model hash {digest[:12]})")
     return 0
+
+
+def _check_gaits(bank: Any, *, single_gait: bool) -> None:
+    """One trained gait cannot adapt: refuse unless --single-gait says that is intended."""
+    if len(bank.gaits) >= 2 or single_gait:
+        return
+    gait = bank.gaits[0]
+    n = (bank.model(gait).info or {}).get("n_train")
+    others = "; ".join(f"gait {g}: {why}" for g, why in bank.skipped.items())
+    raise ValueError(
+        f"only gait {gait} could be trained ({n} cycles"
+        + (f"; {others}" if others else "; the recordings walk no other gait")
+        + "): a model with one gait can never switch gait; record the other gaits too, or "
+        "pass --single-gait to train it for terrain identification only")
+
+
+def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
+    console.print(f"K criterion: {notes.get('k_criterion')}")
+    for g, scan in (notes.get("k_scan") or {}).items():
+        k = len(bank.model(g).class_names)
+        if scan is None:
+            console.print(f"  {g}: K = {k} (--terrains)")
+            continue
+        values = ", ".join(f"K={s['k']}: dwell {s['min_dwell']:.1f}, share "
+                           f"{100 * s['min_share']:.0f} %{'' if s['passed'] else ' (fails)'}"
+                           for s in scan)
+        console.print(f"  {g}: chose K = {k}  [{values}]")
+    for lab in notes.get("labels") or []:
+        where = ", ".join(f"{g} cluster {v['cluster'] + 1} ({100 * v['share']:.0f} % of "
+                          f"{v['cycles']} cycles)" for g, v in lab["named"].items())
+        console.print(f"label {lab['start_s']:g}:{lab['end_s']:g} s = {lab['name']}: {where}")
+    score = notes.get("score")
+    if score:
+        per = ", ".join(f"{g} {100 * v['accuracy']:.1f} %" for g, v in score["gaits"].items())
+        console.print(f"accuracy {100 * score['accuracy']:.1f} % (Hungarian; {per}; k-means on "
+                      f"the same features {100 * score['kmeans_accuracy']:.1f} %) — scored "
+                      f"against {score['against']}, not used to train")
+    if notes.get("speed_source") is None:
+        console.print("no speed source in the recordings (odometry or /robot/truth speed): "
+                      "only power was measured per terrain")

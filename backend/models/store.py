@@ -24,18 +24,24 @@ import platformdirs
 
 from backend.core.errors import ModelFileError
 from backend.core.settings import Settings
+from backend.models.learn import measured_utility
 from backend.models.training import (
     ProgressCallback,
     fingerprint_parts,
     train_simulated,
     training_fingerprint,
 )
+from backend.models.training_sets import robot_profile
 from pipeline.bank import ClassifierBank
 from pipeline.identify.trust import GaitTrust
 
 log = logging.getLogger(__name__)
 
 MODEL_FILE = "default.json"
+# The model file around the bank: 2 added the robot profile, cluster names from labels and
+# measured terrain properties (in "training"). Files without the key are version 1 and load
+# (they have none of those); a newer version is refused.
+MODEL_FILE_VERSION = 2
 # What the stderr notice promises (measured: `gaitwise train --simulated`, 2-core machine).
 TRAINING_ESTIMATE_S = 20
 
@@ -94,6 +100,7 @@ def save_bank(bank: ClassifierBank, path: Path | str) -> str:
     doc = bank.to_dict()
     digest = bank.model_hash()
     doc["model_hash"] = digest
+    doc["model_file_version"] = MODEL_FILE_VERSION
     doc["trust"] = {g: c.to_dict() for g, c in sorted(trust.items())}
     doc["training"] = getattr(bank, "training", None) or {}
     fd, tmp = tempfile.mkstemp(prefix=p.name + ".", suffix=".tmp", dir=p.parent)
@@ -109,8 +116,24 @@ def save_bank(bank: ClassifierBank, path: Path | str) -> str:
     return digest
 
 
-def load_bank(path: Path | str) -> ClassifierBank:
-    """Read a model file written by ``save_bank``; ``ModelFileError`` says what is wrong."""
+def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str = "") -> None:
+    """ModelFileError unless the bank was trained on this robot profile (sensors, joints)."""
+    trained = (getattr(bank, "training", None) or {}).get("profile") or robot_profile()
+    for key, what in (("sensors", "sensors"), ("joint_names", "joint names")):
+        if list(trained.get(key, [])) != list(profile.get(key, [])):
+            raise ModelFileError(
+                f"model {where or 'file'} was trained on another robot profile: its {what} "
+                f"are {list(trained.get(key, []))}, this robot's are "
+                f"{list(profile.get(key, []))}; train one on this robot's logs with "
+                "`gaitwise train --recordings ...`")
+
+
+def load_bank(path: Path | str, *, profile: dict[str, Any] | None = None) -> ClassifierBank:
+    """Read a model file written by ``save_bank``; ``ModelFileError`` says what is wrong.
+
+    With ``profile`` (``training_sets.robot_profile``), a model trained on another robot
+    profile is refused.
+    """
     p = Path(path)
     hint = "retrain it with `gaitwise train`"
     if not p.is_file():
@@ -121,6 +144,11 @@ def load_bank(path: Path | str) -> ClassifierBank:
         raise ModelFileError(f"model file {p} is corrupt ({exc}); {hint}") from None
     if not isinstance(doc, dict):
         raise ModelFileError(f"model file {p} is not a gaitwise model (not a JSON object); {hint}")
+    version = doc.get("model_file_version", 1)
+    if not isinstance(version, int) or not 1 <= version <= MODEL_FILE_VERSION:
+        raise ModelFileError(f"model file {p} has model file version {version!r}; this "
+                             f"gaitwise reads versions 1..{MODEL_FILE_VERSION}; {hint} or "
+                             "upgrade gaitwise")
     try:
         bank = ClassifierBank.from_dict(doc)
     except ValueError as exc:
@@ -140,6 +168,13 @@ def load_bank(path: Path | str) -> ClassifierBank:
         ) from None
     bank.trust = trust  # type: ignore[attr-defined]
     bank.training = dict(doc.get("training") or {})  # type: ignore[attr-defined]
+    try:
+        bank.measured = measured_utility(bank)  # type: ignore[attr-defined]
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise ModelFileError(
+            f"model file {p} has malformed terrain properties ({exc}); {hint}") from None
+    if profile is not None:
+        check_profile(bank, profile, where=f"file {p}")
     return bank
 
 

@@ -3,7 +3,8 @@
 - ``train_bank``: a bank from labelled runs (``backend.models.training_sets``), with the
   per-gait trust (temperature, prior, confusion) the Bayes filter uses attached.
 - ``train_simulated``: on the simulated training set, with a progress bar.
-- ``train_from_recordings``: on recorded runs with ground truth.
+- ``train_from_recordings``: on any recordings, without ground truth (unsupervised, the
+  clusters "terrain 1..K" until ``--label`` names them; truth, when present, only scores).
 
 Saving, loading and the console's default model are ``backend.models.store``.
 """
@@ -19,11 +20,12 @@ from typing import Any
 import numpy as np
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from backend.models import learn
 from backend.models import training_sets as ts
 from backend.models.training_sets import (
     ProgressCallback,
     Run,
-    recording_runs,
+    logged_runs,
     simulated_training_runs,
 )
 from backend.sim import params
@@ -31,6 +33,7 @@ from pipeline import bank as bank_module
 from pipeline.bank import ClassifierBank
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
+from pipeline.learning import measure_trust, packetize_unlabelled, self_labels
 
 __all__ = ["ProgressCallback", "fingerprint_parts", "train_bank", "train_from_recordings",
            "train_simulated", "training_fingerprint"]
@@ -115,21 +118,80 @@ def train_from_recordings(
     seed: int = 0,
     progress: bool | ProgressCallback = True,
     n_components: int = 2,
+    n_terrains: int | None = None,
+    labels: Sequence[learn.Label] = (),
+    min_packets: int = 20,
 ) -> ClassifierBank:
-    """Train on recorded runs that carry ground truth (simulated recordings)."""
+    """Train on any recordings without ground truth (thesis sec. 5.1.3, unsupervised).
+
+    Per gait the packets are clustered by the time-dependent cost into ``n_terrains``
+    clusters (None: K chosen per gait, ``pipeline.clustering.choose_k``), named
+    "terrain 1..K" unless ``labels`` name them. The bank's training notes hold the K scan,
+    the labelling, the measured terrain properties per (gait, cluster), the robot profile,
+    and, when a recording has /robot/truth, the score against it (never used to train).
+
+    Raises
+    ------
+    ValueError
+        No gait could be trained (each gait's reason: cycles it had vs needs, constant
+        signals), recordings of different robot profiles, or bad labels.
+    """
     if not paths:
         raise ValueError("give at least one recording to train from")
+    if n_terrains is not None and n_terrains < 2:
+        raise ValueError(f"--terrains must be >= 2, got {n_terrains}")
     with _progress(progress) as report:
         report(0.0, f"reading {len(paths)} recording(s)")
-        runs = recording_runs(paths)
-        return train_bank(
-            runs,
-            classifier=classifier,
-            seed=seed,
-            source="recordings",
-            n_components=n_components,
-            progress=lambda f, m: report(0.1 + 0.9 * f, m),
-        )
+        runs = logged_runs(paths)
+        profiles = {json.dumps(r.profile, sort_keys=True) for r in runs}
+        if len(profiles) > 1:
+            raise ValueError("the recordings come from different robot profiles (sensors or "
+                             "joint names differ): " + "; ".join(
+                                 f"{r.path.name}: joints {r.profile['joint_names']}"
+                                 for r in runs))
+        learn.check_labels(labels, runs)
+        per_run = [packetize_unlabelled([(r.block, r.gaits)]) for r in runs]
+        packets = [p for pk in per_run for p in pk]
+        if not packets:
+            raise ValueError("the recordings gave no usable leg cycles (too short, or the "
+                             "legs never turned)")
+        report(0.1, "clustering")
+
+        def on_gait(done: int, total: int, gait: str) -> None:
+            report(0.1 + 0.8 * done / max(total, 1), f"clustered the {gait} cycles")
+
+        bank = ClassifierBank().fit(packets, classifier=classifier, n_classes=n_terrains,
+                                    random_state=seed, progress=on_gait,
+                                    n_components=n_components, min_packets=min_packets)
+        named = learn.apply_labels(bank, labels, runs, per_run)
+        floor = PipelineConfig().likelihood_floor
+        bank.trust = measure_trust(bank, *self_labels(bank, packets), floor=floor)  # type: ignore[attr-defined]
+        report(0.95, "measuring terrain properties")
+        properties = learn.measure_properties(bank, runs, per_run)
+        score = learn.score_against_truth(bank, runs, per_run, seed=seed)
+    bank.training = {  # type: ignore[attr-defined]
+        "source": "recordings",
+        "unsupervised": True,
+        "recordings": [str(r.path) for r in runs],
+        "classifier": classifier,
+        "seed": seed,
+        "n_runs": len(runs),
+        "n_components": n_components,
+        "n_terrains": n_terrains,
+        "k_criterion": "largest K before the first whose shortest cluster dwell is under "
+                       "3 consecutive cycles (or a cluster under 2 % of the cycles)",
+        "k_scan": {g: bank.model(g).info.get("k_scan") for g in bank.gaits},
+        "gaits": list(bank.gaits),
+        "skipped": dict(bank.skipped),
+        "labels": named,
+        "properties": properties,
+        "speed_source": ("/robot/truth speed_mps" if any(r.speed_mps is not None for r in runs)
+                         else None),
+        "profile": runs[0].profile,
+        "score": score,
+    }
+    bank.measured = learn.measured_utility(bank)  # type: ignore[attr-defined]
+    return bank
 
 
 # ---------------------------------------------------------------- fingerprint

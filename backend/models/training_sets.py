@@ -11,7 +11,9 @@ A run is ``(FrameBlock, gait per frame, terrain per frame)``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,6 +21,8 @@ from backend.recording.reader import SENSORS, TRUTH, Recording
 from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
 from pipeline.frames import FrameBlock
+from pipeline.gaits import LEG_NAMES
+from pipeline.packets import SENSOR_NAMES
 
 WALK_GAITS: tuple[str, ...] = ("A", "B", "C", "D")
 LAND_TERRAINS: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
@@ -121,4 +125,74 @@ def recording_runs(paths: Sequence[Path | str]) -> list[Run]:
             np.searchsorted(t_truth, track.block.t_ns, side="right") - 1, 0, len(names) - 1
         )
         runs.append((track.block, track.gaits, [names[i] for i in idx]))
+    return runs
+
+
+@dataclass(frozen=True)
+class LoggedRun:
+    """One recording as unlabelled training data.
+
+    Attributes
+    ----------
+    path : Path
+    block : FrameBlock, n frames
+    gaits : list of str, length n
+    terrain : list of str (n,) or None
+        Ground truth per frame when the recording has /robot/truth; used only to score.
+    speed_mps : ndarray (n,) or None
+        Ground speed per frame (the simulator's /robot/truth speed; a real robot's odometry
+        when it is recorded), for the measured terrain properties.
+    profile : dict
+        The robot profile the recording was made with (``robot_profile``).
+    """
+
+    path: Path
+    block: FrameBlock
+    gaits: list[str]
+    terrain: list[str] | None
+    speed_mps: np.ndarray | None
+    profile: dict[str, Any]
+
+    @property
+    def t0_ns(self) -> int:
+        return int(self.block.t_ns[0])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.block.t_ns[-1] - self.block.t_ns[0]) / 1e9
+
+
+def robot_profile(metadata: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The sensors and joint names a recording (or a model) was made with.
+
+    A model trained on one profile cannot classify packets of another (its matrices are
+    laid out by sensor row); ``backend.models.store.load_bank`` compares them. Recordings
+    name their joints in the metadata when imported from ROS 2 (``joint_names``); the
+    simulator's and gaitwise's own are ``pipeline.gaits.LEG_NAMES``.
+    """
+    meta = metadata or {}
+    joints = meta.get("joint_names") or list(LEG_NAMES)
+    return {"sensors": list(SENSOR_NAMES), "joint_names": [str(j) for j in joints]}
+
+
+def logged_runs(paths: Sequence[Path | str]) -> list[LoggedRun]:
+    """Recordings as unlabelled runs (ground truth kept apart, for scoring only)."""
+    runs: list[LoggedRun] = []
+    for path in paths:
+        rec = Recording.open(path, topics={SENSORS, TRUTH})
+        track = rec.sensors()
+        truth = rec.messages(TRUTH)
+        terrain: list[str] | None = None
+        speed: np.ndarray | None = None
+        if truth:
+            t_truth = np.array([int(m["t_ns"]) for m in truth], dtype=np.int64)
+            idx = np.clip(np.searchsorted(t_truth, track.block.t_ns, side="right") - 1, 0,
+                          len(truth) - 1)
+            names = [str(m["terrain"]) for m in truth]
+            terrain = [names[i] for i in idx]
+            speeds = np.array([float(m.get("speed_mps", np.nan)) for m in truth])
+            speed = np.abs(speeds[idx])
+        runs.append(LoggedRun(path=Path(path), block=track.block, gaits=list(track.gaits),
+                              terrain=terrain, speed_mps=speed,
+                              profile=robot_profile(rec.metadata)))
     return runs

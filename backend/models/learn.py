@@ -1,0 +1,287 @@
+"""Learning terrains from a robot's own unlabelled logs: naming, properties, scoring.
+
+- ``Label`` / ``parse_label`` / ``apply_labels``: ``START:END=name`` stretches of a recording;
+  in each gait walked there, the cluster holding most of the stretch gets the name.
+- ``measure_properties``: per (gait, cluster) the measured ground speed and energy per metre,
+  with counts and spread; ``measured_utility`` turns them into the pipeline's
+  ``MeasuredUtility`` under the clusters' current names.
+- ``rename_terrain``: rename one gait's cluster everywhere it is named (bank, trust).
+- ``score_against_truth``: Hungarian accuracy of the clusters against /robot/truth, beside
+  k-means on the same features. Truth is read for this only; training never sees it.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from backend.models.training_sets import LoggedRun
+from pipeline.adapt import MeasuredUtility
+from pipeline.bank import ClassifierBank
+from pipeline.clustering.baselines import KMeansBaseline
+from pipeline.clustering.naming import matched_accuracy
+from pipeline.identify.trust import GaitTrust
+from pipeline.learning import packet_terrain
+from pipeline.packets import Packet
+
+_LABEL = re.compile(r"^(?:(\d+)/)?([0-9.]+):([0-9.]+)=(.+)$")
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_ -]{0,39}$")
+# Below this many metres a packet's energy per metre is not measured (the robot stood).
+MIN_PACKET_DISTANCE_M = 1e-3
+
+
+@dataclass(frozen=True)
+class Label:
+    """``name`` for the stretch ``start_s``..``end_s`` (seconds from the recording's first
+    sensor frame) of recording ``recording`` (0-based index in the training list)."""
+
+    start_s: float
+    end_s: float
+    name: str
+    recording: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"recording": self.recording, "start_s": self.start_s, "end_s": self.end_s,
+                "name": self.name}
+
+
+def check_name(name: str) -> str:
+    """A terrain name: a letter, then letters, digits, ``_``, ``-`` or spaces (<= 40)."""
+    name = name.strip()
+    if not _NAME.match(name):
+        raise ValueError(f"terrain name {name!r} must start with a letter and use letters, "
+                         "digits, '_', '-' or spaces (at most 40)")
+    return name
+
+
+def parse_label(text: str) -> Label:
+    """``[N/]START:END=NAME`` (N: 1-based recording, default 1; times in seconds)."""
+    m = _LABEL.match(text.strip())
+    if m is None:
+        raise ValueError(f"--label {text!r}: expected [N/]START:END=NAME, e.g. 12.5:40=dry_sand "
+                         "(seconds of the recording; N picks the N-th --recordings file)")
+    n, a, b, name = m.groups()
+    try:
+        start, end = float(a), float(b)
+    except ValueError:
+        raise ValueError(f"--label {text!r}: START and END must be numbers of seconds") from None
+    if not end > start:
+        raise ValueError(f"--label {text!r}: END must be after START")
+    index = int(n) - 1 if n is not None else 0
+    if index < 0:
+        raise ValueError(f"--label {text!r}: recordings are numbered from 1")
+    return Label(start, end, check_name(name), index)
+
+
+def check_labels(labels: Sequence[Label], runs: Sequence[LoggedRun]) -> None:
+    """ValueError (one line) for a label outside its recording or overlapping another."""
+    for lab in labels:
+        if lab.recording >= len(runs):
+            raise ValueError(f"label {lab.name!r} names recording {lab.recording + 1}, but only "
+                             f"{len(runs)} were given")
+        dur = runs[lab.recording].duration_s
+        if lab.end_s > dur + 1e-9:
+            raise ValueError(f"label {lab.name!r} {lab.start_s:g}:{lab.end_s:g} s is outside "
+                             f"recording {lab.recording + 1} ({runs[lab.recording].path.name}, "
+                             f"0:{dur:.2f} s)")
+    ordered = sorted(labels, key=lambda la: (la.recording, la.start_s))
+    for a, b in zip(ordered, ordered[1:], strict=False):
+        if a.recording == b.recording and b.start_s < a.end_s:
+            raise ValueError(f"labels {a.start_s:g}:{a.end_s:g}={a.name} and "
+                             f"{b.start_s:g}:{b.end_s:g}={b.name} overlap (recording "
+                             f"{a.recording + 1}); give each second one name")
+
+
+def rename_terrain(bank: ClassifierBank, gait: str, cluster: int, name: str) -> str:
+    """Name ``cluster`` of ``gait``'s classifier, in the bank and its trust; the old name."""
+    model = bank.model(gait)
+    old = model.rename(cluster, check_name(name))
+    trust: dict[str, GaitTrust] = getattr(bank, "trust", None) or {}
+    if gait in trust and old != name:
+        t = trust[gait]
+
+        def swap(key: str) -> str:
+            return name if key == old else key
+
+        prior = None if t.class_prior is None else {swap(k): v for k, v in
+                                                   t.class_prior.items()}
+        conf = None if t.confusion is None else {
+            swap(k): {swap(j): v for j, v in row.items()} for k, row in t.confusion.items()}
+        trust[gait] = GaitTrust(temperature=t.temperature, class_prior=prior, confusion=conf)
+    return old
+
+
+def _clusters(bank: ClassifierBank, packets: Sequence[Packet]) -> list[int]:
+    """The cluster index of each packet (-1 for a gait without a classifier)."""
+    out = [-1] * len(packets)
+    for gait in {p.gait for p in packets}:
+        if not bank.has_gait(gait):
+            continue
+        m = bank.model(gait)
+        idx = [i for i, p in enumerate(packets) if p.gait == gait]
+        X = np.stack([packets[i].data for i in idx]).reshape(len(idx), -1)
+        post = m.class_posteriors(X @ m.matrix - m.offset)
+        for i, c in zip(idx, np.argmax(post, axis=1).tolist(), strict=True):
+            out[i] = int(c)
+    return out
+
+
+def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[LoggedRun],
+                 packets: Sequence[Sequence[Packet]]) -> list[dict[str, Any]]:
+    """Name clusters by labelled stretches; returns what each label named.
+
+    ``packets[i]`` are run i's training packets. A packet belongs to a stretch when its
+    middle lies in it. Per gait walked in the stretch, its most frequent cluster takes the
+    name (a stretch walked in two gaits names a cluster of each, which is how one name comes
+    to mean the same ground in every gait). ValueError if a stretch has no usable cycle, or
+    two labels give one cluster different names.
+    """
+    check_labels(labels, runs)
+    done: dict[tuple[str, int], str] = {}
+    out: list[dict[str, Any]] = []
+    for lab in labels:
+        run, pk = runs[lab.recording], packets[lab.recording]
+        lo = run.t0_ns + int(lab.start_s * 1e9)
+        hi = run.t0_ns + int(lab.end_s * 1e9)
+        inside = [p for p in pk if lo <= (p.t_start_ns + p.t_end_ns) // 2 <= hi]
+        clusters = _clusters(bank, inside)
+        named: dict[str, Any] = {}
+        for gait in sorted({p.gait for p in inside}):
+            cs = [c for p, c in zip(inside, clusters, strict=True) if p.gait == gait and c >= 0]
+            if not cs:
+                continue
+            counts = np.bincount(cs)
+            c = int(np.argmax(counts))
+            prev = done.get((gait, c))
+            if prev is not None and prev != lab.name:
+                raise ValueError(f"labels {prev!r} and {lab.name!r} both fall mostly in cluster "
+                                 f"{c + 1} of gait {gait}: the clustering does not tell them "
+                                 "apart (try --terrains with more terrains)")
+            rename_terrain(bank, gait, c, lab.name)
+            done[(gait, c)] = lab.name
+            named[gait] = {"cluster": c, "share": round(float(counts[c]) / len(cs), 3),
+                           "cycles": len(cs)}
+        if not named:
+            raise ValueError(f"label {lab.start_s:g}:{lab.end_s:g}={lab.name}: no usable leg "
+                             f"cycle of a trained gait lies in that stretch of recording "
+                             f"{lab.recording + 1}")
+        out.append({**lab.to_dict(), "named": named})
+    return out
+
+
+def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
+                       packets: Sequence[Sequence[Packet]]) -> dict[str, list[dict[str, Any]]]:
+    """Per gait, per cluster: cycles, speed (mean, std), power and energy per metre.
+
+    Speed is the mean ground speed over each packet's frames (``LoggedRun.speed_mps``), power
+    the mean battery V x A; energy per metre is the cluster's total energy over its total
+    distance, and its spread the standard deviation of the per-cycle values. Without a speed
+    source only power is measured (speed and energy per metre are None).
+    """
+    acc: dict[str, dict[int, dict[str, list[float]]]] = {}
+    for run, pk in zip(runs, packets, strict=True):
+        t = run.block.t_ns
+        power = np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a)
+        for p, c in zip(pk, _clusters(bank, pk), strict=True):
+            if c < 0:
+                continue
+            a = int(np.searchsorted(t, p.t_start_ns, side="left"))
+            b = int(np.searchsorted(t, p.t_end_ns, side="right"))
+            if b - a < 2:
+                continue
+            dt = float(t[b - 1] - t[a]) / 1e9
+            row = acc.setdefault(p.gait, {}).setdefault(c, {"power": [], "dt": [], "speed": []})
+            row["power"].append(float(np.mean(power[a:b])))
+            row["dt"].append(dt)
+            if run.speed_mps is not None:
+                row["speed"].append(float(np.mean(run.speed_mps[a:b])))
+    out: dict[str, list[dict[str, Any]]] = {}
+    for gait in bank.gaits:
+        rows = []
+        for c in range(len(bank.model(gait).class_names)):
+            r = acc.get(gait, {}).get(c)
+            if r is None or not r["power"]:
+                rows.append({"cycles": 0})
+                continue
+            pw, dts = np.array(r["power"]), np.array(r["dt"])
+            entry: dict[str, Any] = {"cycles": int(pw.size),
+                                     "power_w": round(float(pw.mean()), 4),
+                                     "power_w_std": round(float(pw.std()), 4)}
+            if len(r["speed"]) == pw.size:
+                v = np.array(r["speed"])
+                dist = float(np.sum(v * dts))
+                moving = v * dts > MIN_PACKET_DISTANCE_M
+                per = pw[moving] / v[moving]
+                entry.update({
+                    "speed_mps": round(float(v.mean()), 5),
+                    "speed_mps_std": round(float(v.std()), 5),
+                    "energy_per_metre_j": (round(float(np.sum(pw * dts)) / dist, 4)
+                                           if dist > MIN_PACKET_DISTANCE_M else None),
+                    "energy_per_metre_j_std": (round(float(per.std()), 4) if per.size else None),
+                })
+            rows.append(entry)
+        out[gait] = rows
+    return out
+
+
+def measured_utility(bank: ClassifierBank) -> MeasuredUtility | None:
+    """The bank's measured properties under its clusters' current names, or None."""
+    props = (getattr(bank, "training", None) or {}).get("properties") or {}
+    speed: dict[str, dict[str, float]] = {}
+    energy: dict[str, dict[str, float]] = {}
+    for gait, rows in props.items():
+        if not bank.has_gait(gait):
+            continue
+        names = bank.model(gait).class_names
+        for c, row in enumerate(rows[: len(names)]):
+            v, e = row.get("speed_mps"), row.get("energy_per_metre_j")
+            if isinstance(v, (int, float)) and v > 0:
+                speed.setdefault(names[c], {})[gait] = float(v)
+            if isinstance(e, (int, float)) and e > 0:
+                energy.setdefault(names[c], {})[gait] = float(e)
+    if not speed and not energy:
+        return None
+    return MeasuredUtility(speed_mps=speed, energy_per_metre_j=energy)
+
+
+def score_against_truth(bank: ClassifierBank, runs: Sequence[LoggedRun],
+                        packets: Sequence[Sequence[Packet]], *, seed: int = 0
+                        ) -> dict[str, Any] | None:
+    """Per gait, the Hungarian accuracy of the clusters against /robot/truth, beside k-means
+    (same features, same K); None when no recording has ground truth."""
+    per_gait: dict[str, tuple[list[Packet], list[str]]] = {}
+    for run, pk in zip(runs, packets, strict=True):
+        if run.terrain is None:
+            continue
+        t = np.asarray(run.block.t_ns, dtype=np.int64)
+        for p in pk:
+            name = packet_terrain(p, t, run.terrain)
+            if name is not None and bank.has_gait(p.gait):
+                ps, ys = per_gait.setdefault(p.gait, ([], []))
+                ps.append(p)
+                ys.append(name)
+    if not per_gait:
+        return None
+    out: dict[str, Any] = {}
+    total, right, right_km = 0, 0.0, 0.0
+    for gait, (ps, ys) in sorted(per_gait.items()):
+        m = bank.model(gait)
+        F = np.stack([p.data for p in ps]).reshape(len(ps), -1) @ m.matrix - m.offset
+        pred = np.argmax(m.class_posteriors(F), axis=1)
+        acc = matched_accuracy(pred, ys)
+        K = len(m.class_names)
+        km_acc = None
+        if len(ps) >= max(10, 3 * K):
+            km = KMeansBaseline(K, random_state=seed).fit(F)
+            km_acc = matched_accuracy(km.labels_, ys)
+        out[gait] = {"packets": len(ps), "terrains": sorted(set(ys)), "accuracy": acc,
+                     "kmeans_accuracy": km_acc}
+        total += len(ps)
+        right += acc * len(ps)
+        right_km += (km_acc if km_acc is not None else 0.0) * len(ps)
+    return {"against": "/robot/truth", "used_to_train": False, "gaits": out,
+            "accuracy": right / total, "kmeans_accuracy": right_km / total}

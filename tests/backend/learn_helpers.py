@@ -1,0 +1,31 @@
+"""Short simulated recordings for the unsupervised-training tests (written in tmp_path)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from backend.core.samples import Sample
+from backend.recording.writer import Recorder
+from backend.sim.courses import Course, get_course
+from backend.sim.simulate import simulate
+
+TERRAINS = ("concrete", "dry_sand")
+
+
+def record_walk(path: Path, gait: str, *, seed: int, n_patches: int = 8,
+                terrains: tuple[str, ...] = TERRAINS, truth: bool = True,
+                metadata: dict[str, object] | None = None) -> tuple[Path, Course]:
+    """A patchwork walk with one gait, recorded like a live run (sensors, truth optional).
+
+    Without ``truth`` the file looks like a real robot's log: no /robot/truth at all.
+    """
+    course = get_course("patchwork", seed=seed, transition_cycles=15, n_patches=n_patches,
+                        terrains=terrains)
+    run = simulate(course, gait, seed=seed, distance_m=course.length_m)
+    meta = {"course": "patchwork", "seed": seed, **(metadata or {})}
+    with Recorder(path, metadata=meta) as rec:
+        for i in range(len(run.frames)):
+            rec.record_sample(Sample(run.frames.frame(i),
+                                     run.truth.truth(i) if truth else None,
+                                     str(run.truth.gait[i])))
+    return path, course

@@ -1,0 +1,212 @@
+"""`gaitwise train --recordings` without ground truth: unsupervised clusters, K, labels,
+measured terrain properties, scoring against truth that never trains, and bad input.
+
+Two short simulated walks (gaits B and D on concrete / dry sand patches) are recorded twice,
+with and without /robot/truth; the second pair is what a real robot's log looks like.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from learn_helpers import record_walk  # noqa: E402
+
+from backend.cli import main  # noqa: E402
+from backend.core.errors import ModelFileError  # noqa: E402
+from backend.models import store  # noqa: E402
+from backend.models.training_sets import robot_profile  # noqa: E402
+from pipeline.config import PipelineConfig  # noqa: E402
+from pipeline.engine import GaitAdaptation  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("logs")
+    out: dict[str, Path] = {}
+    for gait, seed in (("B", 1), ("D", 2)):
+        out[gait] = record_walk(d / f"{gait}.mcap", gait, seed=seed, n_patches=6)[0]
+        out[gait + "-raw"] = record_walk(d / f"{gait}-raw.mcap", gait, seed=seed, n_patches=6,
+                                         truth=False)[0]
+    return out
+
+
+def _train(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, dict, str]:
+    code = main(["train", *args, "--json"])
+    out, err = capsys.readouterr()
+    return code, (json.loads(out) if code == 0 else {}), err
+
+
+def _first_terrain(path: Path) -> tuple[str, float]:
+    """The true terrain at the start of a recorded walk, and how long it lasts (s)."""
+    from backend.recording.reader import TRUTH, Recording
+
+    truth = Recording.open(path, topics={TRUTH}).messages(TRUTH)
+    first = truth[0]["terrain"]
+    end = next(m["t_ns"] for m in truth if m["terrain"] != first)
+    return first, (end - truth[0]["t_ns"]) / 1e9
+
+
+def test_trains_without_ground_truth_and_truth_only_scores(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    raw = tmp_path / "raw.json"
+    code, summary, err = _train(["--recordings", str(logs["B-raw"]), str(logs["D-raw"]),
+                                 "--terrains", "2", "-o", str(raw)], capsys)
+    assert code == 0, err
+    assert summary["gaits"]["B"]["terrains"] == ["terrain 1", "terrain 2"]
+    assert summary["score"] is None  # nothing to score against
+    bank = store.load_bank(raw)
+    assert set(bank.trust) == {"B", "D"}
+    # The same walks with /robot/truth: the very same model (truth never trains) ...
+    scored = tmp_path / "scored.json"
+    assert main(["train", "--recordings", str(logs["B"]), str(logs["D"]), "--terrains", "2",
+                 "-o", str(scored)]) == 0
+    text = capsys.readouterr().out
+    assert store.load_bank(scored).model_hash() == bank.model_hash()
+    # ... and a score that says where it comes from.
+    assert "scored against /robot/truth, not used to train" in " ".join(text.split())
+    notes = store.load_bank(scored).training
+    assert notes["score"]["used_to_train"] is False
+    assert notes["score"]["accuracy"] > 0.8
+    assert notes["score"]["kmeans_accuracy"] is not None
+
+
+def test_k_is_chosen_from_the_data_and_printed(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, summary, err = _train(["--recordings", str(logs["B-raw"]), "--single-gait",
+                                 "-o", str(tmp_path / "m.json")], capsys)
+    assert code == 0, err
+    scan = summary["k_scan"]["B"]
+    assert [s["k"] for s in scan][:1] == [2] and scan[0]["passed"]
+    assert not scan[-1]["passed"]  # the scan stops at the first K that fails
+    assert len(summary["gaits"]["B"]["terrains"]) == 2  # two terrains walked
+    assert "dwell" in summary["k_criterion"]
+
+
+def test_labels_name_clusters_and_are_stored(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    terrain, dur = _first_terrain(logs["B"])
+    out = tmp_path / "named.json"
+    code, summary, err = _train([
+        "--recordings", str(logs["B-raw"]), str(logs["D-raw"]), "--terrains", "2",
+        "--label", f"0:{dur - 0.5:.2f}={terrain}", "-o", str(out)], capsys)
+    assert code == 0, err
+    assert terrain in summary["gaits"]["B"]["terrains"]
+    assert "terrain 1" in summary["gaits"]["D"]["terrains"]  # D's stretch was not labelled
+    bank = store.load_bank(out)
+    (lab,) = bank.training["labels"]
+    assert lab["name"] == terrain and lab["named"]["B"]["share"] > 0.8
+    assert terrain in bank.trust["B"].class_prior
+    # The loaded model names that stretch with the label.
+    from backend.recording.reader import Recording
+
+    track = Recording.open(logs["B-raw"]).sensors()
+    n = track.index_at(int(track.block.t_ns[0] + (dur - 0.5) * 1e9))
+    events = GaitAdaptation(bank).step_block(track.block.slice(0, n), track.gaits[:n])
+    labels = [e.label for e in events if getattr(e, "usable", False)]
+    assert labels and labels.count(terrain) / len(labels) > 0.8
+
+
+@pytest.mark.parametrize("labels, message", [
+    (["0:10=sand", "5:20=grass"], "overlap"),
+    (["0:9999=sand"], "outside recording 1"),
+    (["3/0:5=sand"], "names recording 3"),
+    (["10:5=sand"], "END must be after START"),
+    (["0:5=3sand"], "must start with a letter"),
+    (["five=sand"], "expected [N/]START:END=NAME"),
+])
+def test_bad_labels_exit_2_with_one_line(logs: dict[str, Path], tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str],
+                                         labels: list[str], message: str) -> None:
+    args = ["train", "--recordings", str(logs["B-raw"]), str(logs["D-raw"]), "--terrains", "2",
+            "-o", str(tmp_path / "x.json")]
+    for lab in labels:
+        args += ["--label", lab]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_measured_properties_drive_the_measured_utility(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "m.json"
+    code, summary, err = _train(["--recordings", str(logs["B"]), str(logs["D"]),
+                                 "--terrains", "2", "-o", str(out)], capsys)
+    assert code == 0, err
+    props = summary["properties"]
+    for gait in ("B", "D"):
+        for row in props[gait]:
+            assert row["cycles"] > 10
+            assert row["speed_mps"] > 0 and row["speed_mps_std"] >= 0
+            assert row["energy_per_metre_j"] > 0 and row["energy_per_metre_j_std"] >= 0
+    bank = store.load_bank(out)
+    measured = bank.measured
+    assert measured is not None and set(measured.terrains) == {"terrain 1", "terrain 2"}
+    engine = GaitAdaptation(bank, PipelineConfig(utility_source="measured"))
+    for terrain in measured.terrains:
+        speeds = measured.speed_mps[terrain]
+        assert engine._switcher.gait_map[terrain] == max(speeds, key=speeds.__getitem__)
+    # The table config still runs on Table 5-1 (these names are not in it: no switch).
+    assert "terrain 1" not in GaitAdaptation(bank)._switcher.gait_map
+
+
+def test_too_few_cycles_and_one_gait_are_refused(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    short = record_walk(tmp_path / "short.mcap", "B", seed=5, n_patches=1, truth=False)[0]
+    assert main(["train", "--recordings", str(short), "-o", str(tmp_path / "a.json")]) == 2
+    err = capsys.readouterr().err
+    assert "gait B" in err and "usable cycles, needs at least 20" in err
+    assert main(["train", "--recordings", str(logs["B-raw"]), "--terrains", "2",
+                 "-o", str(tmp_path / "b.json")]) == 2
+    err = capsys.readouterr().err
+    assert "only gait B could be trained" in err and "--single-gait" in err
+    assert main(["train", "--recordings", str(logs["B-raw"]), str(short), "--terrains", "2",
+                 "-o", str(tmp_path / "c.json")]) == 2  # short has B cycles only, too
+
+
+def test_constant_signals_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                      ) -> None:
+    from backend.core.samples import Sample
+    from backend.recording.writer import Recorder
+    from pipeline.frames import FRAME_PERIOD_NS, SensorFrame
+    from pipeline.gaits import wrap_angle
+
+    path = tmp_path / "flat.mcap"
+    with Recorder(path, metadata={}) as rec:
+        for i in range(3000):  # legs turn at 1 Hz, every other signal is constant
+            angle = wrap_angle(np.full(6, 2 * np.pi * i / 50.0))
+            frame = SensorFrame(i * FRAME_PERIOD_NS, angle, np.ones(6), np.array([0, 0, 9.8]),
+                                np.zeros(3), 12.0, 1.0)
+            rec.record_sample(Sample(frame, None, "B"))
+    assert main(["train", "--recordings", str(path), "--single-gait",
+                 "-o", str(tmp_path / "f.json")]) == 2
+    err = capsys.readouterr().err
+    assert "gait B" in err and "constant signals" in err
+
+
+def test_a_model_of_another_robot_profile_refuses_to_load(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "m.json"
+    assert main(["train", "--recordings", str(logs["B-raw"]), str(logs["D-raw"]),
+                 "--terrains", "2", "-o", str(out)]) == 0
+    capsys.readouterr()
+    assert store.load_bank(out, profile=robot_profile()).gaits == ["B", "D"]
+    other = robot_profile({"joint_names": ["fl", "fr", "ml", "mr", "rl", "rr"]})
+    with pytest.raises(ModelFileError, match="another robot profile: its joint names"):
+        store.load_bank(out, profile=other)
+    # A newer model file is refused clearly; an old one (no version key) still loads.
+    doc = json.loads(out.read_text())
+    doc["model_file_version"] = 99
+    (tmp_path / "new.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="model file version 99"):
+        store.load_bank(tmp_path / "new.json")
+    del doc["model_file_version"]
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    assert store.load_bank(tmp_path / "old.json").gaits == ["B", "D"]
