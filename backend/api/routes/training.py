@@ -9,6 +9,7 @@ it is done the live pipeline switches to the new model (an ``/operator/event``
 
 from __future__ import annotations
 
+import copy
 import logging
 import threading
 import time
@@ -23,6 +24,9 @@ from backend.api.fields import CleanStr
 from backend.core.errors import Refused
 from backend.models import store as training
 from backend.models.engines import engine_for, model_hash_of
+from backend.models.learn import measured_utility, rename_terrain
+from pipeline.bank import ClassifierBank
+from pipeline.engine import GaitAdaptation
 
 log = logging.getLogger(__name__)
 router = APIRouter(prefix="/training", tags=["training"])
@@ -30,6 +34,20 @@ router = APIRouter(prefix="/training", tags=["training"])
 
 class TrainingRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
+    reason: CleanStr = Field("", max_length=500)
+
+
+class NameRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    terrain: CleanStr = Field(min_length=1, max_length=40,
+                              description="the cluster's current name, e.g. 'terrain 2'")
+    name: CleanStr = Field(min_length=1, max_length=40, description="its new name, e.g. "
+                           "dry_sand (a letter, then letters, digits, '_', '-', spaces)")
+    gait: CleanStr | None = Field(None, max_length=40, description="only this gait's "
+                                  "cluster (default: every gait with a cluster of that name)")
+    start_s: float | None = Field(None, description="the stretch of the timeline the "
+                                  "operator picked (recorded with the name)")
+    end_s: float | None = None
     reason: CleanStr = Field("", max_length=500)
 
 
@@ -185,3 +203,53 @@ def result(ctx: CtxDep) -> dict[str, Any]:
     if job.state != "done":
         return {**status, "result": None}
     return {**status, "result": _summary(job.result)}
+
+
+def _rename(ctx: Any, body: NameRequest) -> dict[str, Any]:
+    """Name a cluster of the running model, and run the renamed model from the next frame."""
+    engine = ctx.runtime.engine
+    bank = getattr(engine, "bank", None)
+    if not isinstance(bank, ClassifierBank) or not isinstance(engine, GaitAdaptation):
+        raise Refused("not_available", "the running pipeline has no trained classifier bank "
+                      "whose clusters could be named")
+    if body.gait is not None and not bank.has_gait(body.gait):
+        raise Refused("invalid", f"the model has no classifier for gait {body.gait!r}",
+                      valid=bank.gaits)
+    gaits = [body.gait] if body.gait is not None else bank.gaits
+    gaits = [g for g in gaits if body.terrain in bank.model(g).class_names]
+    if not gaits:
+        names = sorted({t for g in bank.gaits for t in bank.model(g).class_names})
+        raise Refused("invalid", f"no cluster is named {body.terrain!r}", valid=names)
+    # A copy: the loop may be classifying with the running bank right now.
+    new = copy.deepcopy(bank)
+    try:
+        for g in gaits:
+            rename_terrain(new, g, new.model(g).class_names.index(body.terrain), body.name)
+    except ValueError as exc:
+        raise Refused("invalid", str(exc)) from None
+    notes = new.training = dict(getattr(new, "training", None) or {})  # type: ignore[attr-defined]
+    notes["labels"] = [*(notes.get("labels") or []), {
+        "source": "console", "terrain": body.terrain, "name": body.name, "gaits": gaits,
+        "start_s": body.start_s, "end_s": body.end_s}]
+    new.measured = measured_utility(new)  # type: ignore[attr-defined]
+    renamed = GaitAdaptation(new, engine.config, initial_gait=engine.current_gait,
+                             trust=getattr(new, "trust", None))
+    ctx.runtime.replace_engine(renamed)
+    ctx.services["model_hash"] = model_hash_of(renamed)
+    path = ctx.services.get("model_path")
+    if path is not None:  # the model file the console loaded keeps the names
+        training.save_bank(new, path)
+    return {"terrain": body.terrain, "name": body.name, "gaits": gaits,
+            "model_hash": ctx.services["model_hash"]}
+
+
+@router.post("/name", response_model=CommandResult, responses=REFUSALS,
+             summary="Name a terrain cluster")
+@command("name_terrain")
+def name_terrain(ctx: CtxDep, auth: AuthDep, body: NameRequest) -> CommandResult:
+    """Names a cluster of the running model ("terrain 2" -> "dry_sand"), in every gait that
+    has a cluster of that name or in ``gait`` only; the live pipeline runs the renamed model
+    from the next frame. Needs the token and the lease; audited."""
+    args = body.model_dump(exclude={"reason"}, exclude_none=True)
+    return run_command(ctx.runtime, auth, "name_terrain", lambda: _rename(ctx, body),
+                       args=args, reason=body.reason)
