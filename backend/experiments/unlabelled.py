@@ -1,0 +1,122 @@
+"""Unlabelled training measured: the K scan and the scored accuracy beside k-means.
+
+``python -m backend.experiments.unlabelled [--seeds 0 1 2] [--dogsurf DIR]``
+
+- Simulator: per seed, patchwork walks over the four land terrains with gaits B and D are
+  recorded (sensors, truth, power) and trained with ``train_from_recordings`` (K from the
+  data); prints each gait's K scan and the Hungarian accuracy against /robot/truth (which
+  never trains) beside k-means on the same features and K.
+- DogSurf (real Go1 IMU, ../shared/data/dogsurf): 1 s windows (per-axis std and mean
+  absolute difference, 12 features, standardised, 4 PCA axes), the five surfaces' first runs
+  cut into a switching sequence of random stretches (10-40 windows); the same K scan and
+  TDC (linear) beside k-means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from backend.core.samples import Sample
+from backend.models.training import train_from_recordings
+from backend.models.training_sets import LAND_TERRAINS
+from backend.recording.writer import Recorder
+from backend.sim.courses import get_course
+from backend.sim.simulate import simulate
+from pipeline.clustering.baselines import KMeansBaseline
+from pipeline.clustering.choose_k import choose_k
+from pipeline.clustering.estimator import TimeDependentClustering
+from pipeline.clustering.naming import matched_accuracy
+
+# ../shared/data/dogsurf beside the repository (DESIGN.md), else GAITWISE_DOGSURF / --dogsurf.
+DOGSURF = Path(os.environ.get("GAITWISE_DOGSURF", "")) if os.environ.get("GAITWISE_DOGSURF") \
+    else Path(__file__).resolve().parents[2].parent / "shared" / "data" / "dogsurf"
+
+
+def simulated(seed: int, folder: Path, *, n_patches: int = 24) -> dict:
+    paths = []
+    for i, gait in enumerate(("B", "D")):
+        course = get_course("patchwork", seed=seed * 10 + i, transition_cycles=15,
+                            n_patches=n_patches, terrains=LAND_TERRAINS)
+        run = simulate(course, gait, seed=seed * 10 + i, distance_m=course.length_m)
+        path = folder / f"sim-{seed}-{gait}.mcap"
+        with Recorder(path, metadata={"course": "patchwork", "seed": seed}) as rec:
+            for j in range(len(run.frames)):
+                rec.record_sample(Sample(run.frames.frame(j), run.truth.truth(j),
+                                         str(run.truth.gait[j])))
+        paths.append(path)
+    bank = train_from_recordings(paths, seed=seed, progress=False)
+    return dict(bank.training)  # type: ignore[attr-defined]
+
+
+def dogsurf(seed: int, folder: Path = DOGSURF) -> dict:
+    from sklearn.decomposition import PCA
+
+    rng = np.random.default_rng(seed)
+    feats = {}
+    for d in sorted(p for p in folder.iterdir() if p.is_dir()):
+        a = np.loadtxt(sorted(d.glob("*.csv"))[0], delimiter=",")[:, :6]
+        n = len(a) // 50
+        X = a[: n * 50].reshape(n, 50, 6)
+        feats[d.name] = np.concatenate([X.std(axis=1), np.abs(np.diff(X, axis=1)).mean(axis=1)],
+                                       axis=1)
+    names = sorted(feats)
+    pos = dict.fromkeys(names, 0)
+    parts, ys = [], []
+    for _ in range(60):
+        k = names[int(rng.integers(len(names)))]
+        length = int(rng.integers(10, 40))
+        seg = feats[k][pos[k]: pos[k] + length]
+        pos[k] += length
+        parts.append(seg)
+        ys += [k] * len(seg)
+    F = np.concatenate(parts)
+    F = PCA(4, random_state=0).fit_transform((F - F.mean(0)) / F.std(0))
+    fits: dict[int, np.ndarray] = {}
+
+    def fit(k: int) -> np.ndarray:
+        fits[k] = TimeDependentClustering(k, random_state=seed).fit(F).labels_
+        return fits[k]
+
+    K, scan = choose_k(fit, None)
+    km = KMeansBaseline(K, random_state=seed).fit(F).labels_
+    return {"k": K, "k_scan": [s.to_dict() for s in scan], "n": len(F),
+            "accuracy": matched_accuracy(fits[K], ys), "kmeans_accuracy": matched_accuracy(km, ys)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--dogsurf", type=Path, default=DOGSURF)
+    ap.add_argument("--no-sim", action="store_true")
+    args = ap.parse_args()
+    if not args.no_sim:
+        with tempfile.TemporaryDirectory() as tmp:
+            for seed in args.seeds:
+                notes = simulated(seed, Path(tmp))
+                score = notes["score"]
+                for g, scan in notes["k_scan"].items():
+                    vals = ", ".join(f"K={s['k']}: {s['min_dwell']:.1f}" for s in scan)
+                    gs = score["gaits"][g]
+                    print(f"sim seed {seed} gait {g}: dwell {vals}; chose "
+                          f"K = {len(notes['properties'][g])} ({len(gs['terrains'])} walked); "
+                          f"TDC {100 * gs['accuracy']:.1f} % vs k-means "
+                          f"{100 * gs['kmeans_accuracy']:.1f} % ({gs['packets']} cycles)",
+                          flush=True)
+    if args.dogsurf.is_dir():
+        for seed in args.seeds:
+            r = dogsurf(seed, args.dogsurf)
+            vals = ", ".join(f"K={s['k']}: {s['min_dwell']:.1f}" for s in r["k_scan"])
+            print(f"dogsurf seed {seed}: dwell {vals}; chose {r['k']}; TDC "
+                  f"{100 * r['accuracy']:.1f} % vs k-means {100 * r['kmeans_accuracy']:.1f} % "
+                  f"({r['n']} windows, 5 surfaces)", flush=True)
+    else:
+        print(f"dogsurf: not found at {args.dogsurf}; put ../shared/data/dogsurf there")
+
+
+if __name__ == "__main__":
+    main()
