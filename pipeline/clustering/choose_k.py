@@ -8,12 +8,13 @@ and keep the largest K before the first whose shortest cluster dwell is below
 ``min_dwell`` packets (default 3, the thesis's DPs: a stretch the window rule could name), or
 that leaves a cluster with under ``min_share`` of the packets.
 
-Measured (the K scan of ``backend.experiments.unlabelled``): on simulated patchwork walks
-of four terrains the shortest dwell was 10.0, 5.1, 3.6, 1.7 packets for K = 2..5 (K = 4
-chosen); on the real DogSurf IMU switching sequence of five surfaces 32.6, 4.4, 3.0, 1.5 for
-K = 2..5 (K = 4 chosen: two of the five surfaces stay merged). The time-dependency cost
-itself only grows with K and the restarts' agreement favoured K = 2 on both, so neither is
-used.
+Measured (``python -m backend.experiments.unlabelled``, seeds 0-2): on simulated patchwork
+walks of four terrains (gaits B and D) the shortest dwell fell to 1.0-1.6 packets at K = 5
+and was 3.5-5.0 at K = 4, so K = 4 was chosen on all six walks; on the real DogSurf IMU
+switching sequences of five surfaces it chose K = 3, 4, 4 (the shortest dwell at K = 4 was
+2.98-3.3, at K = 5 2.6): real surfaces that feel alike stay merged. The time-dependency
+cost itself only grows with K, and split-half agreement favoured K = 2 on both, so neither
+is used.
 """
 
 from __future__ import annotations
