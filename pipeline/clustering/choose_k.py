@@ -12,9 +12,9 @@ Measured (``python -m backend.experiments.unlabelled``, seeds 0-2): on simulated
 walks of four terrains (gaits B and D) the shortest dwell fell to 1.0-1.6 packets at K = 5
 and was 3.5-5.0 at K = 4, so K = 4 was chosen on all six walks; on the real DogSurf IMU
 switching sequences of five surfaces it chose K = 3, 4, 4 (the shortest dwell at K = 4 was
-2.98-3.3, at K = 5 2.6): real surfaces that feel alike stay merged. The time-dependency
-cost itself only grows with K, and split-half agreement favoured K = 2 on both, so neither
-is used.
+just under 3.0 on seed 0, 3.2-3.3 on the others; at K = 5 2.6): real surfaces that feel
+alike stay merged. The time-dependency cost itself only grows with K, and split-half
+agreement favoured K = 2 on both, so neither is used.
 """
 
 from __future__ import annotations
