@@ -130,7 +130,7 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         except Exception as exc:
             log.exception("the pipeline could not be built")
             engine_error = f"{type(exc).__name__}: {exc}"
-        hub = Hub(queue_size=settings.ws_queue_size)
+        hub = Hub(queue_size=settings.ws_queue_size, stall_s=settings.ws_stall_s)
         hub.attach(asyncio.get_running_loop())
         kwargs: dict[str, Any] = {} if clock is None else {"control_clock": clock}
         runtime = Runtime(settings, source, engine=engine, token=token,

@@ -9,22 +9,41 @@
                              client queue    client queue   ...     client queue
                              (deque, maxlen: a full queue drops its OLDEST message)
                                    │              │
-                              sender task    sender task  ──send_text──▶ browser
+                              sender task    sender task  ──one write per wake-up──▶ browser
 
 The runtime thread never waits on a client: ``handle`` encodes the message once (JSON text
-``{"type": ..., "data": ...}``, a ``schemas.WsMessage``), appends it to a batch and wakes the
-event loop at most once per batch. On the loop, each client has its own bounded queue and its
-own sender task, so a slow or stuck client only loses its own oldest messages (counted in
-``dropped``) and never slows the loop or the other clients.
+``{"type": ..., "data": ...}``, a ``schemas.WsMessage``, and the WebSocket frame of that text,
+shared by every client), appends it to a batch and wakes the event loop at most once per
+batch. On the loop, each client has its own bounded queue and its own sender task, which
+takes everything queued at once and writes it in one go, so a slow client only loses its own
+oldest messages (counted in ``dropped``) and never slows the loop or the other clients.
+
+Back-pressure: a client that stops reading fills the server's socket buffer, its send blocks
+and its queue fills. A client whose queue stayed full for ``stall_s`` (or whose one write
+has waited ``SEND_TIMEOUT_S``) is dropped: its connection is aborted (``slow_dropped``). A
+client that reads, only slower than messages come, is downsampled by its queue instead.
+
+Server side (``backend/api/wsserver.py``): under uvicorn with ``HubWebSocketProtocol`` the
+hub writes ready-made frames in one ``transport.write`` per client and wake-up, and can abort
+a stalled connection (the ``gaitwise.ws`` ASGI extension); elsewhere (TestClient, another
+server) it falls back to one ASGI ``send_text`` per message and a close with code 1008.
+
+Clients send nothing on /ws. Any frame they do send is logged in one line (no traceback):
+binary closes the connection (1003), text that is not a message we take is ignored until
+``MAX_BAD_FRAMES`` (then 1008); the server closes an oversized frame itself (1009).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
+import struct
 import threading
+import time
 from collections import deque
+from collections.abc import Awaitable, Callable, MutableMapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +51,7 @@ from pydantic import BaseModel
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from backend.core.schemas import TOPIC_TO_WS
+from backend.core.text import safe
 from backend.live.sinks import STATE_TOPIC
 
 log = logging.getLogger(__name__)
@@ -44,35 +64,98 @@ DEFAULT_TYPES: frozenset[str] = frozenset({"state", "packet", "terrain", "gait",
                                            "event"})
 ALL_TYPES: frozenset[str] = frozenset(WS_TYPES.values())
 
+# The ASGI extension of backend/api/wsserver.py: {"send_frames": async (list of bytes) ->
+# None, raising OSError once the connection is gone; "abort": () -> None}.
+FAST_PATH = "gaitwise.ws"
+STALL_S = 0.5  # a queue full this long: the client is not reading; drop it
+SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop the client
+MAX_BAD_FRAMES = 8  # text frames /ws does not take, per connection, before closing
+CLOSE_UNSUPPORTED = 1003  # RFC 6455: a data type the endpoint does not accept (binary)
+CLOSE_POLICY = 1008  # RFC 6455: policy violation (too slow; too many bad frames)
+CLOSE_TOO_BIG = 1009  # RFC 6455: message too big (sent by the server's protocol)
+KEEP_DROP_TIMES = 200  # queue-full -> drop times kept for stats()
+
 
 def encode(ws_type: str, msg: BaseModel) -> str:
     """The WebSocket text of one message: ``{"type": ws_type, "data": <msg as JSON>}``."""
     return '{"type":"' + ws_type + '","data":' + msg.model_dump_json() + "}"
 
 
+def text_frame(payload: bytes) -> bytes:
+    """One unmasked, unfragmented, uncompressed WebSocket text frame (RFC 6455 §5.2), as a
+    server sends it; the same bytes for every client."""
+    n = len(payload)
+    if n < 126:
+        head = struct.pack("!BB", 0x81, n)
+    elif n < 1 << 16:
+        head = struct.pack("!BBH", 0x81, 126, n)
+    else:
+        head = struct.pack("!BBQ", 0x81, 127, n)
+    return head + payload
+
+
+class Out:
+    """One encoded message: its text (the ASGI path) and its frame (the fast path)."""
+
+    __slots__ = ("ws_type", "text", "_frame")
+
+    def __init__(self, ws_type: str, text: str) -> None:
+        self.ws_type, self.text = ws_type, text
+        self._frame: bytes | None = None
+
+    @property
+    def frame(self) -> bytes:
+        if self._frame is None:  # built by the first client that needs it, shared after
+            self._frame = text_frame(self.text.encode())
+        return self._frame
+
+
 @dataclass(eq=False)
 class Client:
-    """One connected WebSocket and its bounded queue of encoded messages."""
+    """One connected WebSocket and its bounded queue of encoded messages.
+
+    ``full_since`` (hub clock, s) is when the queue last overflowed with nothing taken since;
+    ``sending_since`` when the write in progress began (None: not writing).
+    """
 
     websocket: WebSocket
     queue_size: int
     types: frozenset[str] | None = None
-    queue: deque[str] = field(init=False)
+    queue: deque[Out] = field(init=False)
     ready: asyncio.Event = field(default_factory=asyncio.Event)
+    gone: asyncio.Event = field(default_factory=asyncio.Event)
     sent: int = 0
     dropped: int = 0
+    bad_frames: int = 0
+    full_since: float | None = None
+    sending_since: float | None = None
+    drop_reason: str | None = None
 
     def __post_init__(self) -> None:
         self.queue = deque(maxlen=self.queue_size)
 
-    def push(self, ws_type: str, text: str) -> None:
+    @property
+    def peer(self) -> str:
+        c = getattr(self.websocket, "client", None)
+        return f"{c[0]}:{c[1]}" if c else "?"
+
+    def push(self, out: Out, now: float) -> None:
         """Queue one message (event loop only); a full queue drops its oldest message."""
-        if self.types is not None and ws_type not in self.types:
+        if self.types is not None and out.ws_type not in self.types:
             return
         if len(self.queue) == self.queue_size:
             self.dropped += 1  # deque(maxlen) drops the oldest on append
-        self.queue.append(text)
+            if self.full_since is None:
+                self.full_since = now
+        self.queue.append(out)
         self.ready.set()
+
+    def take(self) -> list[Out]:
+        """Everything queued, oldest first; the queue is empty (so not full) after."""
+        batch = list(self.queue)
+        self.queue.clear()
+        self.full_since = None
+        return batch
 
 
 class Hub:
@@ -82,15 +165,22 @@ class Hub:
     ----------
     queue_size : int
         Messages buffered per client before its oldest are dropped (settings.ws_queue_size).
+    stall_s : float
+        A client whose queue stayed full this long is dropped (settings.ws_stall_s).
+    clock : callable () -> float
+        Monotonic seconds (tests drive stalls with it).
     """
 
-    def __init__(self, *, queue_size: int = 256, name: str = "hub") -> None:
+    def __init__(self, *, queue_size: int = 256, stall_s: float = STALL_S, name: str = "hub",
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.name = name
         self.queue_size = queue_size
+        self.stall_s = stall_s
+        self._clock = clock
         self._loop: asyncio.AbstractEventLoop | None = None
         self._clients: set[Client] = set()
         self._lock = threading.Lock()
-        self._pending: list[tuple[str, str]] = []
+        self._pending: list[Out] = []
         self._scheduled = False
         self._closed = False
         self.last_state: str | None = None
@@ -98,6 +188,9 @@ class Hub:
         self._wanted: frozenset[str] = frozenset()  # types some client asked for
         self._gone_sent = 0  # counters of clients that have disconnected
         self._gone_dropped = 0
+        self.slow_dropped = 0  # clients dropped for not reading
+        self.bad_frames = 0  # client frames /ws does not take
+        self.full_to_drop_s: deque[float] = deque(maxlen=KEEP_DROP_TIMES)
 
     # -- runtime side (any thread) ---------------------------------------------------------
 
@@ -121,7 +214,7 @@ class Hub:
                 self.last_state = text  # no client can be connected yet: nothing to order
             return
         with self._lock:
-            self._pending.append((ws_type, text))
+            self._pending.append(Out(ws_type, text))
             self.published += 1
             if self._scheduled:
                 return
@@ -147,14 +240,38 @@ class Hub:
             batch, self._pending = self._pending, []
             self._scheduled = False
         clients = tuple(self._clients)
-        for ws_type, text in batch:
+        now = self._clock()
+        for out in batch:
             # The state a new client is greeted with is the newest one already handed to
             # the clients, set here on the event loop: set on publish, a client connecting
             # between publish and flush got the newer state first and the older after it.
-            if ws_type == "state":
-                self.last_state = text
+            if out.ws_type == "state":
+                self.last_state = out.text
             for client in clients:
-                client.push(ws_type, text)
+                client.push(out, now)
+        self._drop_stalled(clients, now)
+
+    def _drop_stalled(self, clients: tuple[Client, ...], now: float) -> None:
+        """Drop every client that is not reading: its queue stayed full for ``stall_s``, or
+        one write has waited ``SEND_TIMEOUT_S`` for the socket to take it."""
+        for c in clients:
+            if c.gone.is_set():
+                continue
+            if c.full_since is not None and now - c.full_since >= self.stall_s:
+                why = f"its queue of {self.queue_size} stayed full for {now - c.full_since:.1f} s"
+                self.full_to_drop_s.append(now - c.full_since)
+            elif c.sending_since is not None and now - c.sending_since >= SEND_TIMEOUT_S:
+                why = f"one write waited {now - c.sending_since:.1f} s"
+            else:
+                continue
+            self.slow_dropped += 1
+            c.drop_reason = why
+            self._clients.discard(c)
+            c.gone.set()
+            log.warning("/ws client %s dropped: not reading (%s; %d messages dropped)",
+                        c.peer, why, c.dropped)
+        if len(clients) != len(self._clients):
+            self._update_wanted()
 
     def _update_wanted(self) -> None:
         wanted: set[str] = set()
@@ -167,59 +284,126 @@ class Hub:
             client.ready.set()
 
     async def serve(self, websocket: WebSocket, *, types: frozenset[str] | None = None) -> None:
-        """Run one accepted WebSocket until it disconnects (or the hub closes).
+        """Run one accepted WebSocket until it disconnects, is dropped or the hub closes.
 
-        The latest state is sent first so a new console draws at once. Anything the client
-        sends is read and ignored (it keeps the connection's receive side drained and tells us
-        when it closes).
+        The latest state is sent first so a new console draws at once. What the client
+        sends is read (it keeps the connection's receive side drained and tells us when it
+        closes); /ws takes no client messages, so each frame is logged as a bad one.
         """
         client = Client(websocket, self.queue_size, DEFAULT_TYPES if types is None else types)
         if self.last_state is not None and "state" in client.types:  # type: ignore[operator]
-            client.push("state", self.last_state)
+            client.push(Out("state", self.last_state), self._clock())
         self._clients.add(client)
         self._update_wanted()
-        sender = asyncio.create_task(self._send_loop(client))
+        fast = websocket.scope.get("extensions", {}).get(FAST_PATH)
+        send = self._send_loop(client, fast["send_frames"] if fast else None)
+        sender = asyncio.create_task(send)
         receiver = asyncio.create_task(self._receive_loop(client))
+        gone = asyncio.create_task(client.gone.wait())
         try:
-            await asyncio.wait({sender, receiver}, return_when=asyncio.FIRST_COMPLETED)
+            await asyncio.wait({sender, receiver, gone}, return_when=asyncio.FIRST_COMPLETED)
         finally:
             self._clients.discard(client)
             self._update_wanted()
             self._gone_sent += client.sent
             self._gone_dropped += client.dropped
-            for task in (sender, receiver):
+            for task in (sender, receiver, gone):
                 task.cancel()
-            for task in (sender, receiver):
+            for task in (sender, receiver, gone):
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await task
+            if client.drop_reason is not None:
+                await self._hang_up(client, fast)
 
-    async def _send_loop(self, client: Client) -> None:
+    async def _hang_up(self, client: Client, fast: dict[str, Any] | None) -> None:
+        """Close a dropped client: abort the connection (it is not reading, a close frame
+        would wait behind a full buffer), or without the fast path a bounded close."""
+        if fast is not None:
+            fast["abort"]()
+            return
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(client.websocket.close(code=CLOSE_POLICY,
+                                                          reason="too slow"), 1.0)
+
+    async def _send_loop(self, client: Client,
+                         send_frames: Callable[[list[bytes]], Awaitable[None]] | None) -> None:
         while not self._closed:
             await client.ready.wait()
             client.ready.clear()
             while client.queue and not self._closed:
-                text = client.queue.popleft()
-                await client.websocket.send_text(text)
-                client.sent += 1
-        with contextlib.suppress(Exception):
-            await client.websocket.close(code=1001)
+                batch = client.take()
+                client.sending_since = self._clock()
+                if send_frames is not None:
+                    await send_frames([o.frame for o in batch])
+                else:
+                    for out in batch:
+                        await client.websocket.send_text(out.text)
+                client.sending_since = None
+                client.sent += len(batch)
+        with contextlib.suppress(Exception):  # bounded: a stalled socket never takes it
+            await asyncio.wait_for(client.websocket.close(code=1001), 1.0)
 
     async def _receive_loop(self, client: Client) -> None:
         with contextlib.suppress(WebSocketDisconnect):
             while True:
                 message = await client.websocket.receive()
                 if message.get("type") == "websocket.disconnect":
+                    if message.get("code") == CLOSE_TOO_BIG:
+                        self._bad(client, "sent a frame over the size limit; closed (1009)")
                     return
+                close = self._client_frame(client, message)
+                if close is not None:
+                    code, reason = close
+                    with contextlib.suppress(Exception):
+                        await asyncio.wait_for(
+                            client.websocket.close(code=code, reason=reason), 1.0)
+                    return
+
+    def _client_frame(self, client: Client,
+                      message: MutableMapping[str, Any]) -> tuple[int, str] | None:
+        """Log one frame the client sent (/ws takes none); (close code, reason) to close."""
+        data = message.get("bytes")
+        if data is not None:
+            self._bad(client, f"sent a binary frame ({len(data)} bytes); /ws is text only; "
+                      f"closing ({CLOSE_UNSUPPORTED})")
+            return CLOSE_UNSUPPORTED, "binary frames are not accepted"
+        text = message.get("text") or ""
+        try:
+            kind = json.loads(text)
+        except ValueError:
+            what = f"a text frame that is not JSON ({len(text)} chars)"
+        else:
+            t = kind.get("type") if isinstance(kind, dict) else None
+            what = (f"a message of unknown type {safe(t, 40)!r}" if isinstance(t, str)
+                    else "JSON that is not a {\"type\": ...} message")
+        if client.bad_frames + 1 >= MAX_BAD_FRAMES:
+            self._bad(client, f"sent {what}; /ws takes no client messages; "
+                      f"{MAX_BAD_FRAMES} bad frames: closing ({CLOSE_POLICY})")
+            return CLOSE_POLICY, "too many bad frames"
+        self._bad(client, f"sent {what}; /ws takes no client messages; ignored")
+        return None
+
+    def _bad(self, client: Client, what: str) -> None:
+        """One log line per bad client frame: no traceback, no frame content but a type."""
+        self.bad_frames += 1
+        client.bad_frames += 1
+        log.warning("/ws client %s %s", client.peer, what)
 
     # -- introspection -----------------------------------------------------------------------
 
     def stats(self) -> dict[str, Any]:
-        """Clients connected, messages published, and per-client sent / dropped counts."""
+        """Clients connected, messages published, per-client sent / dropped counts, clients
+        dropped for not reading (and how long their queue was full), bad client frames."""
         clients = list(self._clients)
+        waits = sorted(self.full_to_drop_s)
         return {
             "clients": len(clients),
             "published": self.published,
             "sent": self._gone_sent + sum(c.sent for c in clients),
             "dropped": self._gone_dropped + sum(c.dropped for c in clients),
             "queue_size": self.queue_size,
+            "slow_dropped": self.slow_dropped,
+            "full_to_drop_ms": {"p50": round(waits[len(waits) // 2] * 1e3, 1),
+                                "max": round(waits[-1] * 1e3, 1)} if waits else None,
+            "bad_frames": self.bad_frames,
         }

@@ -108,6 +108,7 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
 
     from backend.api.app import create_app
     from backend.api.guards import Allowed
+    from backend.api.wsserver import server_config
 
     token = settings.token or secrets.token_urlsafe(16)
     settings = settings.model_copy(update={"token": token})
@@ -122,8 +123,7 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
     # interval (default 5 ms) keeps the event loop's sends and the loop's frames on time.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
-    server = uvicorn.Server(uvicorn.Config(app, host=settings.host, port=settings.port,
-                                           log_level="warning", lifespan="on"))
+    server = uvicorn.Server(server_config(app, host=settings.host, port=settings.port))
     recorded: list[str] = []
 
     def tell() -> None:

@@ -52,6 +52,8 @@ class Settings(BaseSettings):
     stall_timeout_s: float = Field(0.5, gt=0)
     state_rate_hz: float = Field(20.0, ge=10.0, le=100.0)
     ws_queue_size: int = Field(256, ge=8)
+    ws_stall_s: float = Field(0.5, gt=0, le=60, description="a /ws client whose queue stayed "
+                              "full this long is not reading: it is dropped")
 
     @field_validator("allowed_hosts", mode="before")
     @classmethod

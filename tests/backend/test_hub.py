@@ -1,15 +1,15 @@
-"""The WebSocket hub: typed JSON, a bounded queue per client that drops the oldest, and no
-client (slow or stuck) holding up the publisher or the other clients."""
+"""The WebSocket hub: typed JSON, a bounded queue per client that drops the oldest, no client
+(slow or stuck) holding up the publisher or the other clients, and a client whose queue stays
+full (it is not reading) dropped."""
 
 from __future__ import annotations
 
 import asyncio
 import json
-import threading
 import time
 from typing import Any
 
-from backend.api.hub import Client, Hub, encode
+from backend.api.hub import CLOSE_POLICY, Client, Hub, Out, encode, text_frame
 from backend.core.schemas import OperatorEventMsg, WsMessage
 from backend.live.sinks import STATE_TOPIC
 
@@ -21,6 +21,8 @@ class FakeWebSocket:
         self.sent: list[str] = []
         self.gate = gate
         self.closed = asyncio.Event()
+        self.close_code: int | None = None
+        self.scope: dict[str, Any] = {}  # no fast path: the hub uses send_text
 
     async def send_text(self, text: str) -> None:
         if self.gate is not None:
@@ -31,8 +33,18 @@ class FakeWebSocket:
         await self.closed.wait()
         return {"type": "websocket.disconnect"}
 
-    async def close(self, code: int = 1000) -> None:
+    async def close(self, code: int = 1000, reason: str = "") -> None:
+        if self.close_code is None:
+            self.close_code = code
         self.closed.set()
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
 
 
 def event(i: int) -> OperatorEventMsg:
@@ -45,74 +57,126 @@ def test_encode_is_a_valid_ws_message() -> None:
     assert msg.type == "event" and msg.data["message"] == "m3"
 
 
-def test_client_queue_drops_the_oldest_when_full() -> None:
+def test_text_frame_is_what_a_websocket_client_parses() -> None:
+    from websockets.frames import Frame, Opcode
+    from websockets.streams import StreamReader
+
+    for n in (0, 125, 126, 65535, 65536):
+        reader = StreamReader()
+        reader.feed_data(text_frame(b"x" * n))
+        gen = Frame.parse(reader.read_exact, mask=False)
+        try:
+            next(gen)
+        except StopIteration as done:
+            frame = done.value
+        assert frame.opcode is Opcode.TEXT and frame.fin and len(frame.data) == n
+
+
+def test_client_queue_drops_the_oldest_when_full_and_taking_empties_it() -> None:
     async def go() -> Client:
         client = Client(FakeWebSocket(), queue_size=3)  # type: ignore[arg-type]
         for i in range(5):
-            client.push("event", str(i))
+            client.push(Out("event", str(i)), now=float(i))
         return client
 
     client = asyncio.run(go())
-    assert list(client.queue) == ["2", "3", "4"] and client.dropped == 2
+    assert [o.text for o in client.queue] == ["2", "3", "4"] and client.dropped == 2
+    assert client.full_since == 3.0  # the first push that found it full
+    assert [o.text for o in client.take()] == ["2", "3", "4"]
+    assert not client.queue and client.full_since is None
 
 
 def test_type_filter_only_queues_wanted_types() -> None:
     async def go() -> Client:
         client = Client(FakeWebSocket(), 8, frozenset({"state"}))  # type: ignore[arg-type]
-        client.push("event", "e")
-        client.push("state", "s")
+        client.push(Out("event", "e"), 0.0)
+        client.push(Out("state", "s"), 0.0)
         return client
 
-    assert list(asyncio.run(go()).queue) == ["s"]
+    assert [o.text for o in asyncio.run(go()).queue] == ["s"]
 
 
-def test_stuck_client_loses_only_its_own_oldest_and_others_get_everything() -> None:
+async def _two_clients(hub: Hub, gate: asyncio.Event) -> tuple[FakeWebSocket, FakeWebSocket,
+                                                                list[asyncio.Task[None]]]:
+    stuck, fast = FakeWebSocket(gate), FakeWebSocket()
+    tasks = [asyncio.create_task(hub.serve(stuck)), asyncio.create_task(hub.serve(fast))]
+    while hub.stats()["clients"] < 2:
+        await asyncio.sleep(0.001)
+    return stuck, fast, tasks
+
+
+def _publish_paced(hub: Hub, fast: FakeWebSocket, first: int, n: int, size: int) -> None:
+    """Publish events first..n-1 from another thread (like the runtime's frames), paced by the
+    fast client's progress, not by wall time: it is never more than half a queue behind,
+    however slowly a loaded machine runs its loop."""
+    for i in range(first, n):
+        hub.handle("/operator/event", event(i), i)
+        deadline = time.monotonic() + 30.0
+        while len(fast.sent) < i + 1 - size // 2 and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+
+async def _until(pred: Any, timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not pred() and time.monotonic() < deadline:
+        await asyncio.sleep(0.005)
+
+
+def test_slow_client_loses_only_its_own_oldest_and_others_get_everything() -> None:
+    # The hub's clock stands still: the queue is full but never for stall_s, so the slow
+    # client is downsampled (oldest dropped), not disconnected.
     n, size = 400, 100
 
-    async def go() -> tuple[FakeWebSocket, FakeWebSocket, Hub, int]:
-        loop = asyncio.get_running_loop()
-        hub = Hub(queue_size=size)
-        hub.attach(loop)
-        gate = asyncio.Event()  # never opened: this client's socket is stuck
-        stuck, fast = FakeWebSocket(gate), FakeWebSocket()
-        tasks = [asyncio.create_task(hub.serve(stuck)), asyncio.create_task(hub.serve(fast))]
-        while hub.stats()["clients"] < 2:
-            await asyncio.sleep(0.001)
-
-        def publish() -> None:  # from another thread, like the runtime's frames
-            for i in range(n):
-                hub.handle("/operator/event", event(i), i)
-                # Paced by the fast client's progress, not by wall time: it is never more
-                # than half a queue behind, however slowly a loaded machine runs its loop.
-                deadline = time.monotonic() + 30.0
-                while len(fast.sent) < i + 1 - size // 2 and time.monotonic() < deadline:
-                    time.sleep(0.001)
-
-        t = threading.Thread(target=publish)
-        t.start()
-        await asyncio.to_thread(t.join)
-        for _ in range(400):
-            if len(fast.sent) >= n:
-                break
-            await asyncio.sleep(0.005)
-        dropped = hub.stats()["dropped"]
-        gate.set()  # the stuck client recovers: it gets the newest `size` (+1 in flight)
-        for _ in range(2000):
-            if stuck.sent and json.loads(stuck.sent[-1])["data"]["t_ns"] == n - 1:
-                break
-            await asyncio.sleep(0.005)
+    async def go() -> tuple[FakeWebSocket, FakeWebSocket, Hub]:
+        hub = Hub(queue_size=size, clock=FakeClock())
+        hub.attach(asyncio.get_running_loop())
+        gate = asyncio.Event()  # closed until every message is published: a stuck socket
+        stuck, fast, tasks = await _two_clients(hub, gate)
+        await asyncio.to_thread(_publish_paced, hub, fast, 0, n, size)
+        await _until(lambda: len(fast.sent) >= n)
+        gate.set()  # the slow client reads again: it gets the newest `size` and what it held
+        await _until(lambda: bool(stuck.sent)
+                     and json.loads(stuck.sent[-1])["data"]["t_ns"] == n - 1)
         for ws in (stuck, fast):
             await ws.close()
         await asyncio.gather(*tasks)
-        return stuck, fast, hub, dropped
+        return stuck, fast, hub
 
-    stuck, fast, hub, dropped = asyncio.run(go())
+    stuck, fast, hub = asyncio.run(go())
     got = [json.loads(t)["data"]["t_ns"] for t in fast.sent]
     assert got == list(range(n))  # in order, none lost
     late = [json.loads(t)["data"]["t_ns"] for t in stuck.sent]
-    assert len(late) <= size + 1 and late[-1] == n - 1 and late == sorted(late)
-    assert dropped >= n - size - 1
-    assert hub.stats()["clients"] == 0
+    assert late == sorted(late) and late[-size:] == list(range(n - size, n))
+    stats = hub.stats()
+    assert stats["dropped"] == n - len(late)  # every message sent or counted as dropped
+    assert stats["slow_dropped"] == 0 and stats["clients"] == 0
+
+
+def test_client_whose_queue_stays_full_for_stall_s_is_dropped_and_others_go_on() -> None:
+    size, clock = 20, FakeClock()
+
+    async def go() -> tuple[FakeWebSocket, FakeWebSocket, Hub, dict[str, Any]]:
+        hub = Hub(queue_size=size, stall_s=0.5, clock=clock)
+        hub.attach(asyncio.get_running_loop())
+        stuck, fast, tasks = await _two_clients(hub, asyncio.Event())  # never reads
+        await asyncio.to_thread(_publish_paced, hub, fast, 0, 3 * size, size)
+        await _until(lambda: len(fast.sent) >= 3 * size)
+        full = hub.stats()
+        clock.t += 0.5  # the stuck client's queue has been full for stall_s
+        await asyncio.to_thread(_publish_paced, hub, fast, 3 * size, 3 * size + 1, size)
+        await _until(lambda: hub.stats()["clients"] == 1 and stuck.closed.is_set())
+        await asyncio.to_thread(_publish_paced, hub, fast, 3 * size + 1, 4 * size, size)
+        await _until(lambda: len(fast.sent) >= 4 * size)
+        await fast.close()
+        await asyncio.gather(*tasks)
+        return stuck, fast, hub, full
+
+    stuck, fast, hub, full = asyncio.run(go())
+    assert full["slow_dropped"] == 0 and full["clients"] == 2  # full, but not for stall_s
+    stats = hub.stats()
+    assert stats["slow_dropped"] == 1 and stuck.close_code == CLOSE_POLICY
+    assert stats["full_to_drop_ms"] == {"p50": 500.0, "max": 500.0}
+    assert [json.loads(t)["data"]["t_ns"] for t in fast.sent] == list(range(4 * size))
 
 
 def test_new_client_gets_the_latest_state_first_and_unknown_topics_are_ignored() -> None:
