@@ -150,6 +150,20 @@ class Client:
         self.queue.append(out)
         self.ready.set()
 
+    def push_many(self, batch: list[Out], now: float) -> None:
+        """``push`` for each of ``batch``, in one pass (the loop's cost per client)."""
+        types = self.types
+        wanted = batch if types is None else [o for o in batch if o.ws_type in types]
+        if not wanted:
+            return
+        overflow = len(self.queue) + len(wanted) - self.queue_size
+        if overflow > 0:
+            self.dropped += overflow
+            if self.full_since is None:
+                self.full_since = now
+        self.queue.extend(wanted)
+        self.ready.set()
+
     def take(self) -> list[Out]:
         """Everything queued, oldest first; the queue is empty (so not full) after."""
         batch = list(self.queue)
@@ -241,14 +255,15 @@ class Hub:
             self._scheduled = False
         clients = tuple(self._clients)
         now = self._clock()
-        for out in batch:
-            # The state a new client is greeted with is the newest one already handed to
-            # the clients, set here on the event loop: set on publish, a client connecting
-            # between publish and flush got the newer state first and the older after it.
+        # The state a new client is greeted with is the newest one already handed to the
+        # clients, set here on the event loop: set on publish, a client connecting between
+        # publish and flush got the newer state first and the older after it.
+        for out in reversed(batch):
             if out.ws_type == "state":
                 self.last_state = out.text
-            for client in clients:
-                client.push(out, now)
+                break
+        for client in clients:
+            client.push_many(batch, now)
         self._drop_stalled(clients, now)
 
     def _drop_stalled(self, clients: tuple[Client, ...], now: float) -> None:

@@ -86,6 +86,23 @@ def test_client_queue_drops_the_oldest_when_full_and_taking_empties_it() -> None
     assert not client.queue and client.full_since is None
 
 
+def test_push_many_is_push_of_each() -> None:
+    async def go() -> tuple[Client, Client]:
+        one = Client(FakeWebSocket(), 4, frozenset({"event"}))  # type: ignore[arg-type]
+        many = Client(FakeWebSocket(), 4, frozenset({"event"}))  # type: ignore[arg-type]
+        batches = [[Out("event", "a"), Out("state", "s")],
+                   [Out("event", str(i)) for i in range(5)], [Out("state", "t")]]
+        for now, batch in enumerate(batches):
+            for out in batch:
+                one.push(out, float(now))
+            many.push_many(batch, float(now))
+        return one, many
+
+    one, many = asyncio.run(go())
+    assert [o.text for o in many.queue] == [o.text for o in one.queue] == ["1", "2", "3", "4"]
+    assert (many.dropped, many.full_since) == (one.dropped, one.full_since) == (2, 1.0)
+
+
 def test_type_filter_only_queues_wanted_types() -> None:
     async def go() -> Client:
         client = Client(FakeWebSocket(), 8, frozenset({"state"}))  # type: ignore[arg-type]

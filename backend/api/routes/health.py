@@ -12,8 +12,11 @@ from backend.api.deps import CtxDep
 router = APIRouter(tags=["health"])
 
 
+# async: answered on the event loop. A plain def would hop to the thread pool and back, two
+# more threads to schedule and two GIL hand-overs, which under load were most of its latency.
+# It only reads counters (no lock, no I/O), in C-level copies the runtime thread cannot tear.
 @router.get("/health", summary="Liveness and the console's links")
-def health(ctx: CtxDep) -> dict[str, Any]:
+async def health(ctx: CtxDep) -> dict[str, Any]:
     """``status`` is ``ok`` while frames flow, ``stalled`` during a sensor stall, ``idle``
     when the source ended. Lists the sinks (with their ``url`` where they have one: the viser
     view and the rerun viewer; ``failed``: messages the sink could not take, skipped, with the
