@@ -9,7 +9,8 @@ Measured:
    /ws for ``LOAD_S`` seconds: 40 readers of ``?types=all``, 30 stalled (a raw socket that
    does the handshake and never reads, with a small receive buffer; re-opened when the
    server drops it), 20 reconnecting in a loop, 10 sending garbage (binary, invalid JSON,
-   unknown type, oversized). Baseline: the same probe on the same server with 0 clients.
+   unknown type, oversized). Baseline: the same probe on the same server with 0 clients,
+   before and after the load.
 2. How long a stalled client's queue stays full before the server drops it (the hub's own
    ``full_to_drop_ms``), how many were dropped, and what the readers received meanwhile.
 
@@ -141,10 +142,12 @@ def _health(port: int) -> dict[str, Any]:
 
 # -- clients ----------------------------------------------------------------------------------
 
-def _raw_handshake(port: int) -> socket.socket:
-    """A WebSocket that completed its handshake and will never read: receive buffer small."""
+def _raw_handshake(port: int, *, rcvbuf: int | None = 4096) -> socket.socket:
+    """A WebSocket that completed its handshake (nothing past it read): for a client that
+    never reads, with a small receive buffer."""
     s = socket.socket()
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    if rcvbuf is not None:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
     s.settimeout(10)
     s.connect(("127.0.0.1", port))
     key = base64.b64encode(os.urandom(16)).decode()
@@ -184,20 +187,31 @@ class Load:
         self.garbage_closed: dict[str, int] = {}
 
     async def reader(self, i: int) -> None:
-        from websockets.asyncio.client import connect
-
+        """Reads everything, as fast as it comes, without decoding it: the readers' CPU in
+        this process must not be what limits them (or what starves the server)."""
+        loop = asyncio.get_running_loop()
         while time.monotonic() < self.end:
             try:
-                async with connect(self.url + "?types=all", max_size=None) as ws:
-                    while time.monotonic() < self.end:
-                        try:
-                            await asyncio.wait_for(ws.recv(), timeout=1.0)
-                        except TimeoutError:
-                            continue
-                        self.read[i] += 1
-            except Exception:
+                s = await loop.run_in_executor(None, lambda: _raw_handshake(self.port,
+                                                                            rcvbuf=None))
+            except OSError:
                 self.reader_errors += 1
                 await asyncio.sleep(0.2)
+                continue
+            s.setblocking(False)
+            try:
+                while time.monotonic() < self.end:
+                    try:
+                        data = await asyncio.wait_for(loop.sock_recv(s, 1 << 16), 1.0)
+                    except TimeoutError:
+                        continue
+                    if not data:
+                        raise ConnectionError("closed by the server")
+                    self.read[i] += len(data)
+            except OSError:
+                self.reader_errors += 1
+            finally:
+                s.close()
 
     async def stalled(self) -> None:
         loop = asyncio.get_running_loop()
@@ -259,6 +273,7 @@ class Load:
 
     def result(self) -> dict[str, Any]:
         return {"read": self.read, "reader_errors": self.reader_errors,
+                "cpu_s": time.process_time(),
                 "stalled_dropped": self.stalled_dropped, "reconnects": self.reconnects,
                 "garbage_sent": self.garbage_sent, "garbage_closed": self.garbage_closed}
 
@@ -271,8 +286,7 @@ def run_clients(port: int, seconds: float, counts: dict[str, int], seed: int) ->
 
 
 def _clients(port: int, seconds: float) -> list[subprocess.Popen[bytes]]:
-    """The 100 clients in three processes: two of readers (a reader decodes ~200 messages a
-    second, and the readers must not be what limits them), one of all the others."""
+    """The 100 clients in three processes: two of readers, one of all the others."""
     half = N_READERS // 2
     groups = [{"readers": half, "stalled": 0, "reconnecting": 0, "garbage": 0},
               {"readers": N_READERS - half, "stalled": 0, "reconnecting": 0, "garbage": 0},
@@ -284,13 +298,13 @@ def _clients(port: int, seconds: float) -> list[subprocess.Popen[bytes]]:
 
 
 def _merge(procs: list[subprocess.Popen[bytes]]) -> dict[str, Any]:
-    total: dict[str, Any] = {"read": [], "reader_errors": 0, "stalled_dropped": 0,
+    total: dict[str, Any] = {"read": [], "reader_errors": 0, "stalled_dropped": 0, "cpu_s": 0.0,
                              "reconnects": 0, "garbage_sent": 0, "garbage_closed": {}}
     for proc in procs:
         out, _ = proc.communicate(timeout=120)
         r = json.loads(out.decode().strip().splitlines()[-1])
         total["read"] += r["read"]
-        for k in ("reader_errors", "stalled_dropped", "reconnects", "garbage_sent"):
+        for k in ("reader_errors", "stalled_dropped", "reconnects", "garbage_sent", "cpu_s"):
             total[k] += r[k]
         for code, n in r["garbage_closed"].items():
             total["garbage_closed"][code] = total["garbage_closed"].get(code, 0) + n
@@ -319,6 +333,9 @@ def main() -> None:
             loaded = _probe_result(probe)
             cpu2, t2 = _cpu_s(proc.pid), time.monotonic()
             health = _health(port)
+            # The baseline again after the load: the machine's load moves (other work), so
+            # the baseline brackets the loaded run.
+            base += _probe_result(_probe(port, BASE_S))
             load_avg = max(load_avg, os.getloadavg()[0])
         finally:
             _stop(proc)
@@ -327,7 +344,8 @@ def main() -> None:
     pipeline = "pipeline on" if health.get("pipeline") else "pipeline OFF (no model)"
     print(f"console: {health['source']} ({pipeline}); {N_READERS} readers (types=all), "
           f"{N_STALLED} stalled, {N_RECONNECT} reconnecting, {N_GARBAGE} garbage; {LOAD_S:.0f} s"
-          f" under load, baseline {BASE_S:.0f} s with 0 clients; machine load average "
+          f" under load, baseline 2 x {BASE_S:.0f} s with 0 clients (before and after); "
+          f"machine load average "
           f"{load_avg:.1f} on {os.cpu_count()} cores")
     print(f"{'measure':44s} {'ours':>10s} {'baseline':>10s} {'ratio':>7s} {'target':>10s}")
     for name, q, target in (("health p50 (ms)", 0.5, ""), ("health p99 (ms)", 0.99, "<= 100"),
@@ -337,14 +355,15 @@ def main() -> None:
     cpu_base, cpu_load = (cpu1 - cpu0) / (t1 - t0), (cpu2 - cpu1) / (t2 - t1)
     print(f"{'server CPU (cores busy)':44s} {cpu_load:10.2f} {cpu_base:10.2f} "
           f"{cpu_load / cpu_base:7.1f}")
+    print(f"{'client processes CPU (cores busy)':44s} {load['cpu_s'] / LOAD_S:10.2f}")
     full = ws.get("full_to_drop_ms") or {}
     print(f"{'stalled: queue full -> dropped p50/max (ms)':44s} "
           f"{full.get('p50', float('nan')):10.0f} {full.get('max', float('nan')):10.0f} "
           f"{'':>7s} {'<= 1000':>10s}")
     print(f"{'stalled clients dropped (server / seen)':44s} {ws.get('slow_dropped', 0):10d} "
           f"{load['stalled_dropped']:10d}")
-    rates = sorted(n / LOAD_S for n in load['read'])
-    print(f"{'reader msgs/s (min / median)':44s} {rates[0]:10.1f} {_p(rates, 0.5):10.1f}")
+    rates = sorted(n / LOAD_S / 1e3 for n in load['read'])
+    print(f"{'reader kB/s (min / median)':44s} {rates[0]:10.1f} {_p(rates, 0.5):10.1f}")
     published = (ws["published"] - before["ws"]["published"]) / LOAD_S
     print(f"{'messages published / s (all types)':44s} {published:10.1f}")
     print(f"{'messages dropped from client queues':44s} "
@@ -365,7 +384,8 @@ def main() -> None:
         common[key] = common.get(key, 0) + 1
     for key, n in sorted(common.items(), key=lambda kv: -kv[1])[:4]:
         print(f"  server log x{n}: {key}")
-    print("baseline: the same health probe on the same server with 0 /ws clients")
+    print("baseline: the same health probe on the same server with 0 /ws clients, before and"
+          " after the load")
 
 
 if __name__ == "__main__":

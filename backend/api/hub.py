@@ -14,9 +14,10 @@
 The runtime thread never waits on a client: ``handle`` encodes the message once (JSON text
 ``{"type": ..., "data": ...}``, a ``schemas.WsMessage``, and the WebSocket frame of that text,
 shared by every client), appends it to a batch and wakes the event loop at most once per
-batch. On the loop, each client has its own bounded queue and its own sender task, which
-takes everything queued at once and writes it in one go, so a slow client only loses its own
-oldest messages (counted in ``dropped``) and never slows the loop or the other clients.
+batch. On the loop, each client has its own bounded queue; what is queued is written at once
+in one write when the socket takes it (the fast path), else by the client's own sender task,
+which takes everything queued at once. A slow client only loses its own oldest messages
+(counted in ``dropped``) and never slows the loop or the other clients.
 
 Back-pressure: a client that stops reading fills the server's socket buffer, its send blocks
 and its queue fills. A client whose queue stayed full for ``stall_s`` (or whose one write
@@ -24,7 +25,7 @@ has waited ``SEND_TIMEOUT_S``) is dropped: its connection is aborted (``slow_dro
 client that reads, only slower than messages come, is downsampled by its queue instead.
 
 Server side (``backend/api/wsserver.py``): under uvicorn with ``HubWebSocketProtocol`` the
-hub writes ready-made frames in one ``transport.write`` per client and wake-up, and can abort
+hub writes ready-made frames in one ``transport.write`` per client and flush, and can abort
 a stalled connection (the ``gaitwise.ws`` ASGI extension); elsewhere (TestClient, another
 server) it falls back to one ASGI ``send_text`` per message and a close with code 1008.
 
@@ -65,7 +66,8 @@ DEFAULT_TYPES: frozenset[str] = frozenset({"state", "packet", "terrain", "gait",
 ALL_TYPES: frozenset[str] = frozenset(WS_TYPES.values())
 
 # The ASGI extension of backend/api/wsserver.py: {"send_frames": async (list of bytes) ->
-# None, raising OSError once the connection is gone; "abort": () -> None}.
+# None, raising OSError once the connection is gone; "try_write": (list of bytes) -> bool,
+# False if the socket cannot take them now; "abort": () -> None}.
 FAST_PATH = "gaitwise.ws"
 STALL_S = 0.5  # a queue full this long: the client is not reading; drop it
 SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop the client
@@ -130,6 +132,7 @@ class Client:
     full_since: float | None = None
     sending_since: float | None = None
     drop_reason: str | None = None
+    try_write: Callable[[list[bytes]], bool] | None = None  # the fast path's, if any
 
     def __post_init__(self) -> None:
         self.queue = deque(maxlen=self.queue_size)
@@ -151,7 +154,7 @@ class Client:
         self.ready.set()
 
     def push_many(self, batch: list[Out], now: float) -> None:
-        """``push`` for each of ``batch``, in one pass (the loop's cost per client)."""
+        """``push`` for each of ``batch``, in one pass, then ``kick``."""
         types = self.types
         wanted = batch if types is None else [o for o in batch if o.ws_type in types]
         if not wanted:
@@ -162,6 +165,18 @@ class Client:
             if self.full_since is None:
                 self.full_since = now
         self.queue.extend(wanted)
+        self.kick()
+
+    def kick(self) -> None:
+        """Send what is queued: written at once when the socket takes it and no write is in
+        progress (no task switch: the loop's cost per client and flush is one write), else
+        by the sender task once the socket drains."""
+        if self.try_write is not None and self.sending_since is None and self.queue:
+            batch = list(self.queue)
+            if self.try_write([o.frame for o in batch]):
+                self.take()
+                self.sent += len(batch)
+                return
         self.ready.set()
 
     def take(self) -> list[Out]:
@@ -311,6 +326,8 @@ class Hub:
         self._clients.add(client)
         self._update_wanted()
         fast = websocket.scope.get("extensions", {}).get(FAST_PATH)
+        if fast is not None:
+            client.try_write = fast["try_write"]
         send = self._send_loop(client, fast["send_frames"] if fast else None)
         sender = asyncio.create_task(send)
         receiver = asyncio.create_task(self._receive_loop(client))

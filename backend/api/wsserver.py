@@ -56,6 +56,7 @@ class HubWebSocketProtocol(WebSocketsSansIOProtocol):
         scope = getattr(self, "scope", None)  # set only when the handshake goes on
         if scope is not None:
             scope["extensions"][FAST_PATH] = {"send_frames": self.send_frames,
+                                              "try_write": self.try_write,
                                               "abort": self.abort}
 
     async def send_frames(self, frames: list[bytes]) -> None:
@@ -70,6 +71,15 @@ class HubWebSocketProtocol(WebSocketsSansIOProtocol):
         if self.disconnected or self.close_sent or self.transport.is_closing():
             raise ClientDisconnected()
         self.transport.write(b"".join(frames))
+
+    def try_write(self, frames: list[bytes]) -> bool:
+        """``send_frames`` without waiting: False (nothing written) if the transport is
+        above its high-water mark or the connection is closing."""
+        if (not self.writable.is_set() or self.disconnected or self.close_sent
+                or self.transport.is_closing()):
+            return False
+        self.transport.write(b"".join(frames))
+        return True
 
     def abort(self) -> None:
         """Drop the connection now, buffered data and all (the peer is not reading).
