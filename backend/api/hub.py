@@ -38,9 +38,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
-import struct
 import threading
 import time
 from collections import deque
@@ -51,8 +49,14 @@ from typing import Any
 from pydantic import BaseModel
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from backend.api.wsframes import (
+    CLOSE_POLICY,
+    CLOSE_TOO_BIG,
+    CLOSE_UNSUPPORTED,
+    describe_client_frame,
+    text_frame,
+)
 from backend.core.schemas import TOPIC_TO_WS
-from backend.core.text import safe
 from backend.live.sinks import STATE_TOPIC
 
 log = logging.getLogger(__name__)
@@ -72,28 +76,12 @@ FAST_PATH = "gaitwise.ws"
 STALL_S = 0.5  # a queue full this long: the client is not reading; drop it
 SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop the client
 MAX_BAD_FRAMES = 8  # text frames /ws does not take, per connection, before closing
-CLOSE_UNSUPPORTED = 1003  # RFC 6455: a data type the endpoint does not accept (binary)
-CLOSE_POLICY = 1008  # RFC 6455: policy violation (too slow; too many bad frames)
-CLOSE_TOO_BIG = 1009  # RFC 6455: message too big (sent by the server's protocol)
 KEEP_DROP_TIMES = 200  # queue-full -> drop times kept for stats()
 
 
 def encode(ws_type: str, msg: BaseModel) -> str:
     """The WebSocket text of one message: ``{"type": ws_type, "data": <msg as JSON>}``."""
     return '{"type":"' + ws_type + '","data":' + msg.model_dump_json() + "}"
-
-
-def text_frame(payload: bytes) -> bytes:
-    """One unmasked, unfragmented, uncompressed WebSocket text frame (RFC 6455 §5.2), as a
-    server sends it; the same bytes for every client."""
-    n = len(payload)
-    if n < 126:
-        head = struct.pack("!BB", 0x81, n)
-    elif n < 1 << 16:
-        head = struct.pack("!BBH", 0x81, 126, n)
-    else:
-        head = struct.pack("!BBQ", 0x81, 127, n)
-    return head + payload
 
 
 class Out:
@@ -394,20 +382,10 @@ class Hub:
     def _client_frame(self, client: Client,
                       message: MutableMapping[str, Any]) -> tuple[int, str] | None:
         """Log one frame the client sent (/ws takes none); (close code, reason) to close."""
-        data = message.get("bytes")
-        if data is not None:
-            self._bad(client, f"sent a binary frame ({len(data)} bytes); /ws is text only; "
-                      f"closing ({CLOSE_UNSUPPORTED})")
-            return CLOSE_UNSUPPORTED, "binary frames are not accepted"
-        text = message.get("text") or ""
-        try:
-            kind = json.loads(text)
-        except ValueError:
-            what = f"a text frame that is not JSON ({len(text)} chars)"
-        else:
-            t = kind.get("type") if isinstance(kind, dict) else None
-            what = (f"a message of unknown type {safe(t, 40)!r}" if isinstance(t, str)
-                    else "JSON that is not a {\"type\": ...} message")
+        what, close = describe_client_frame(message)
+        if close == CLOSE_UNSUPPORTED:
+            self._bad(client, f"sent {what}; closing ({close})")
+            return close, "binary frames are not accepted"
         if client.bad_frames + 1 >= MAX_BAD_FRAMES:
             self._bad(client, f"sent {what}; /ws takes no client messages; "
                       f"{MAX_BAD_FRAMES} bad frames: closing ({CLOSE_POLICY})")

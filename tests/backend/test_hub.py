@@ -9,8 +9,13 @@ import json
 import time
 from typing import Any
 
-from backend.api.hub import CLOSE_POLICY, Client, Hub, Out, encode, text_frame
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from backend.api.hub import Client, Hub, Out, encode
+from backend.api.wsframes import CLOSE_POLICY, describe_client_frame, text_frame
 from backend.core.schemas import OperatorEventMsg, WsMessage
+from backend.core.text import is_clean
 from backend.live.sinks import STATE_TOPIC
 
 
@@ -244,3 +249,18 @@ def test_publish_before_attach_or_after_close_is_harmless() -> None:
     hub.handle("/operator/event", event(2), 2)  # closed loop: dropped, no exception
     hub.close()
     assert hub.stats()["clients"] == 0
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.one_of(st.builds(lambda t: {"type": "websocket.receive", "text": t}, st.text()),
+                 st.builds(lambda b: {"type": "websocket.receive", "bytes": b}, st.binary()),
+                 st.builds(lambda t: {"type": "websocket.receive",
+                                      "text": json.dumps({"type": t})}, st.text()),
+                 st.builds(lambda v: {"type": "websocket.receive", "text": json.dumps(v)},
+                           st.recursive(st.none() | st.text() | st.integers(),
+                                        lambda c: st.lists(c) | st.dictionaries(st.text(), c),
+                                        max_leaves=10))))
+def test_any_client_frame_is_described_in_one_clean_line(message: dict[str, Any]) -> None:
+    what, close = describe_client_frame(message)
+    assert what and "\n" not in what and is_clean(what) and len(what) < 120
+    assert close == (1003 if "bytes" in message else None)
