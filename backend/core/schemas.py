@@ -177,6 +177,59 @@ class RecorderStatusMsg(_Model):
                                        "after the recording's first")
 
 
+class LinkCommandMsg(_Model):
+    """The latest command sent to the robot over the link, and its acknowledgement."""
+
+    seq: int = Field(description="its sequence number (0: none sent yet)")
+    kind: Literal["gait", "halt", "resume"]
+    gait: str
+    command: str | None = Field(None, description="the operator command that sent it "
+                                "(``override``, ``mode``, ``halt``...); None: the pipeline "
+                                "or the initial gait")
+    command_id: str | None = Field(None, description="the audit record of that command")
+    acked_seq: int = Field(description="the latest seq the robot acknowledged")
+    status: Literal["acknowledged", "pending_ack", "not_acknowledged"] = Field(
+        description="``not_acknowledged``: no ack after the profile's ack timeout (0.5 s)")
+    acknowledged: bool
+    not_acknowledged: bool
+    ack_latency_ms: float | None = Field(None, description="send -> ack seen, of the latest "
+                                         "acknowledged command")
+    sent_age_s: float | None = None
+
+
+class LinkRobotMsg(_Model):
+    """The robot's own view, from its last GaitStatus."""
+
+    gait: str = Field(description="the gait the legs walk (``halt``: they stand)")
+    mode: str
+    halted: bool
+    deadman: bool = Field(description="the robot's dead-man fired: it holds its safe gait")
+    heard_age_s: float = Field(description="since the robot last heard the console (-1: "
+                               "never)")
+    heartbeats: int
+    status_age_s: float
+
+
+class LinkMsg(_Model):
+    """The live robot link (source=robot): up or lost, the robot's clock, counters, the
+    latest command with its ack, the robot's view (``backend/sources/robot.py``)."""
+
+    up: bool
+    ever_up: bool
+    last_message_age_s: float | None = None
+    clock_offset_ms: float | None = Field(None, description="robot stamp -> receipt, the "
+                                          "minimum over the last seconds")
+    jitter_ms: float | None = Field(None, description="the 5-95 % spread of stamp -> receipt")
+    received: dict[str, int] = Field(default_factory=dict, description="messages per topic")
+    malformed: dict[str, int] = Field(default_factory=dict, description="per topic")
+    dropped: dict[str, int] = Field(default_factory=dict, description="per reason: late, "
+                                    "duplicate, out_of_order")
+    gap_frames: int = 0
+    queue_dropped: int = 0
+    command: LinkCommandMsg
+    robot: LinkRobotMsg | None = None
+
+
 class StateMsg(_Model):
     """WebSocket ``state`` (>= 10 Hz) and GET /api/v1/state: everything the console shows."""
 
@@ -224,7 +277,7 @@ class StateMsg(_Model):
                                       "recording stalled, nothing halted)")
     # The live robot link (source=robot): up/lost, clock offset and jitter, counters, the
     # latest command with its ack, the robot's view (backend/sources/robot.py link_info).
-    link: dict[str, Any] | None = None
+    link: LinkMsg | None = None
 
 
 CHANNELS: dict[str, type[_Model]] = {

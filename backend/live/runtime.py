@@ -45,7 +45,13 @@ from typing import Any
 from pydantic import BaseModel
 
 from backend.core.errors import Refused
-from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
+from backend.core.schemas import (
+    LinkMsg,
+    OperatorCommandMsg,
+    OperatorEventMsg,
+    StateMsg,
+    from_event,
+)
 from backend.core.settings import Settings
 from backend.live.control import Control
 from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
@@ -417,7 +423,7 @@ class Runtime:
             self.notify("link_back", "info", f"the robot link is back ({self.source_name})", {})
         else:
             self.notify("link_lost", "error", f"robot link lost: nothing heard for "
-                        f"{source.link_info().get('last_message_age_s') or 0:.2f} s; gait "
+                        f"{source.link_info().last_message_age_s or 0:.2f} s; gait "
                         "commands are refused, HALT is queued until the robot acks it", {})
         self.publish_state()
 
@@ -598,10 +604,10 @@ class Runtime:
             link=self._link_info(),
         )
 
-    def _link_info(self) -> dict[str, Any] | None:
+    def _link_info(self) -> LinkMsg | None:
         if isinstance(self._source, Linked):
             with contextlib.suppress(Exception):
-                return dict(self._source.link_info())
+                return self._source.link_info()
         return None
 
     def _replay_info(self) -> dict[str, Any] | None:

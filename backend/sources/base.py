@@ -18,6 +18,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from backend.core.errors import SourceError
 from backend.core.samples import Sample
+from backend.core.schemas import LinkMsg
 from pipeline.gaits import Gait
 
 __all__ = ["Describable", "Haltable", "Linked", "Pausable", "Seekable", "SensorSource",
@@ -95,12 +96,20 @@ class Describable(Protocol):
 
 @runtime_checkable
 class Linked(Protocol):
-    """A source on a link to a robot: whether it is up, what the console shows of it, and
-    warnings (malformed messages...) for the event log, each handed out once."""
+    """A source on a link to a robot: whether it is up, what the console shows of it,
+    warnings (malformed messages...) for the event log, and the fate of each command sent
+    (acknowledged, with latency, or not), each handed out once."""
 
     @property
     def link_up(self) -> bool: ...
 
-    def link_info(self) -> dict[str, Any]: ...
+    def link_info(self) -> LinkMsg: ...
 
     def take_warnings(self) -> list[str]: ...
+
+    @property
+    def command_seq(self) -> int: ...  # the latest command's sequence number (0: none)
+
+    def label_command(self, seq: int, command: str, command_id: str) -> None: ...
+
+    def take_acks(self) -> list[Any]: ...  # backend.sources.robot.Ack, each handed out once

@@ -28,12 +28,13 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from backend.core.errors import SourceError
 from backend.core.samples import Sample
+from backend.core.schemas import LinkCommandMsg, LinkMsg, LinkRobotMsg
 from backend.sources import rosmsg
 from backend.sources.align import GridAligner, live_streams
 from backend.sources.robot_profile import RobotProfile
@@ -127,7 +128,10 @@ class RobotSource:
         self._latest: dict[str, Any] = {"kind": rosmsg.KIND_GAIT, "gait": initial_gait,
                                         "reason": "initial gait"}
         self._sent_ns: dict[int, int] = {}
+        self._labels: dict[int, tuple[str, str]] = {}  # seq -> (operator command, its id)
         self._acked_seq = 0
+        self._acks: list[Ack] = []  # for take_acks
+        self._overdue_told: set[int] = set()
         self._ack_latency_ms: float | None = None
         self._status: Any = None
         self._status_mono: int | None = None
@@ -209,6 +213,32 @@ class RobotSource:
         with self._lock:
             return self._halted
 
+    @property
+    def command_seq(self) -> int:
+        """The seq of the latest command sent (0: none yet)."""
+        with self._lock:
+            return self._seq
+
+    def label_command(self, seq: int, command: str, command_id: str) -> None:
+        """Say which operator command (and its audit record) sent ``seq``."""
+        with self._lock:
+            if seq in self._sent_ns:
+                self._labels[seq] = (command, command_id)
+
+    def take_acks(self) -> list[Ack]:
+        """Acks seen since the last call, and commands overdue (each handed out once):
+        ``acknowledged`` (with latency), ``superseded`` (a later command was acked first),
+        ``not_acknowledged`` (no ack after the ack timeout; an ack may still follow)."""
+        now = self._clock()
+        with self._lock:
+            for seq, sent in self._sent_ns.items():
+                if (seq > self._acked_seq and seq not in self._overdue_told
+                        and now - sent > self._ack_ns):
+                    self._overdue_told.add(seq)
+                    self._acks.append(Ack(seq, "not_acknowledged", None))
+            out, self._acks = self._acks, []
+        return out
+
     def command_gait(self, gait: Gait | str | None) -> None:
         if gait is None:
             self.halt()
@@ -242,35 +272,38 @@ class RobotSource:
             out, self._warnings = self._warnings, []
         return out
 
-    def link_info(self) -> dict[str, Any]:
+    def link_info(self) -> LinkMsg:
         """The link for the console state: up/lost, clock, counters, the command and its ack."""
         now = self._clock()
         with self._lock:
             seq, acked = self._seq, self._acked_seq
             sent = self._sent_ns.get(seq)
             pending = seq > acked
+            overdue = bool(pending and sent is not None and now - sent > self._ack_ns)
+            label = self._labels.get(seq)
             st = self._status
-            info: dict[str, Any] = {
-                "up": self.link_up, "ever_up": self._ever_up,
-                "last_message_age_s": None if self._last_msg_mono is None
+            command = LinkCommandMsg(
+                seq=seq, kind=_KIND_NAMES[self._latest["kind"]],  # type: ignore[arg-type]
+                gait=self._latest["gait"], command=label[0] if label else None,
+                command_id=label[1] if label else None, acked_seq=acked,
+                status="not_acknowledged" if overdue else "pending_ack" if pending
+                else "acknowledged",
+                acknowledged=not pending, not_acknowledged=overdue,
+                ack_latency_ms=self._ack_latency_ms,
+                sent_age_s=None if sent is None else (now - sent) / 1e9)
+            robot = None if st is None else LinkRobotMsg(
+                gait=HALT if st.halted else str(st.gait), mode=str(st.mode),
+                halted=bool(st.halted), deadman=bool(st.deadman),
+                heard_age_s=float(st.heard_age_s), heartbeats=int(st.heartbeats),
+                status_age_s=(now - (self._status_mono or now)) / 1e9)
+            return LinkMsg(
+                up=self.link_up, ever_up=self._ever_up,
+                last_message_age_s=None if self._last_msg_mono is None
                 else (now - self._last_msg_mono) / 1e9,
                 **self._clock_est.info(),
-                "received": dict(self.received), "malformed": dict(self.malformed),
-                "dropped": self._aligner.dropped_total(), "gap_frames": self._aligner.gap_frames,
-                "queue_dropped": self.queue_dropped,
-                "command": {"seq": seq, "kind": _KIND_NAMES[self._latest["kind"]],
-                            "gait": self._latest["gait"], "acked_seq": acked,
-                            "acknowledged": not pending,
-                            "not_acknowledged": bool(pending and sent is not None
-                                                     and now - sent > self._ack_ns),
-                            "ack_latency_ms": self._ack_latency_ms},
-                "robot": None if st is None else {
-                    "gait": HALT if st.halted else str(st.gait), "mode": str(st.mode),
-                    "halted": bool(st.halted), "deadman": bool(st.deadman),
-                    "heard_age_s": float(st.heard_age_s), "heartbeats": int(st.heartbeats),
-                    "status_age_s": (now - (self._status_mono or now)) / 1e9},
-            }
-        return info
+                received=dict(self.received), malformed=dict(self.malformed),
+                dropped=self._aligner.dropped_total(), gap_frames=self._aligner.gap_frames,
+                queue_dropped=self.queue_dropped, command=command, robot=robot)
 
     # -- commands -----------------------------------------------------------------------------
 
@@ -281,6 +314,8 @@ class RobotSource:
             self._sent_ns[self._seq] = self._clock()
             for old in [s for s in self._sent_ns if s < self._seq - 100]:
                 del self._sent_ns[old]
+                self._labels.pop(old, None)
+                self._overdue_told.discard(old)
         self._send(heartbeat=False)
 
     def _send(self, *, heartbeat: bool) -> None:
@@ -394,8 +429,13 @@ class RobotSource:
             ack = int(m.ack_seq)
             if ack > self._acked_seq:
                 sent = self._sent_ns.get(ack)
+                latency = None if sent is None else (recv - sent) / 1e6
+                if latency is not None:
+                    self._ack_latency_ms = latency
+                for s in sorted(x for x in self._sent_ns if self._acked_seq < x < ack):
+                    self._acks.append(Ack(s, "superseded", None))
                 if sent is not None:
-                    self._ack_latency_ms = (recv - sent) / 1e6
+                    self._acks.append(Ack(ack, "acknowledged", latency))
                 self._acked_seq = ack
 
     def _executing(self) -> str:
@@ -414,6 +454,15 @@ class RobotSource:
             self._frames.put_nowait(Sample(frame=frame, truth=None, gait=executing))
         except queue.Full:  # the consumer is gone or stuck: never block Zenoh's thread
             self.queue_dropped += 1
+
+
+class Ack(NamedTuple):
+    """What became of one command sent: ``acknowledged`` (``latency_ms`` send -> ack seen),
+    ``superseded`` or ``not_acknowledged``."""
+
+    seq: int
+    status: str
+    latency_ms: float | None
 
 
 _KIND_NAMES = {rosmsg.KIND_GAIT: "gait", rosmsg.KIND_HALT: "halt", rosmsg.KIND_RESUME: "resume"}

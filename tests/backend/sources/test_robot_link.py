@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from backend.core.errors import Refused
+from backend.core.schemas import LinkMsg
 from backend.core.settings import Settings
 from backend.live.runtime import Runtime
 from backend.sim.simulate import Simulator
@@ -85,6 +86,12 @@ def robot() -> Iterator[Callable[..., RobotProc]]:
         r.kill()
 
 
+def _link(rt: Runtime) -> LinkMsg:
+    link = rt.state().link
+    assert link is not None
+    return link
+
+
 def _take(src: RobotSource, n: int) -> list[Any]:
     out = []
     for s in src:
@@ -127,9 +134,10 @@ def test_gait_command_is_acknowledged(robot: Callable[..., RobotProc]) -> None:
     with RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"]) as src:
         _wait(lambda: src.link_up, "the link")
         src.command_gait("B")
-        info = _wait(lambda: (i := src.link_info())["command"]["acknowledged"] and i, "ack")
-        assert info["command"]["seq"] == 1 and info["command"]["ack_latency_ms"] > 0
-        _wait(lambda: (src.link_info()["robot"] or {}).get("gait") == "B", "robot walks B")
+        info = _wait(lambda: (i := src.link_info()).command.acknowledged and i, "ack")
+        assert info.command.seq == 1 and (info.command.ack_latency_ms or 0) > 0
+        _wait(lambda: (r := src.link_info().robot) is not None and r.gait == "B",
+              "robot walks B")
 
 
 def test_killed_robot_link_lost_only_halt_then_back(robot: Callable[..., RobotProc]) -> None:
@@ -137,9 +145,9 @@ def test_killed_robot_link_lost_only_halt_then_back(robot: Callable[..., RobotPr
     src = RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"])
     settings = Settings(stall_timeout_s=0.5)
     with Runtime(settings, src, token="t") as rt:
-        _wait(lambda: rt.frames > 5 and rt.state().link["up"], "frames")
+        _wait(lambda: rt.frames > 5 and _link(rt).up, "frames")
         r.kill()
-        _wait(lambda: rt.state().link["up"] is False, "link lost")
+        _wait(lambda: not _link(rt).up, "link lost")
         ctl = rt.control
         lease = ctl.execute("lease", lambda: ctl.take_lease("op", lease_id=None, force=False,
                                                             reason=""),
@@ -150,16 +158,16 @@ def test_killed_robot_link_lost_only_halt_then_back(robot: Callable[..., RobotPr
                         token="t", lease_id=lease.lease_id)
         assert err.value.code == "link_lost"
         ctl.execute("halt", ctl.modes.halt, token="t", lease_id=None, needs_lease=False)
-        info = rt.state().link["command"]
-        assert info["kind"] == "halt" and not info["acknowledged"]  # queued, undelivered
+        info = _link(rt).command
+        assert info.kind == "halt" and not info.acknowledged  # queued, undelivered
         # The loop, not the source, announces the loss: wait for its event.
         _wait(lambda: "link_lost" in [getattr(m, "kind", None) for _, m in rt.recent],
               "the link_lost event")
         # The robot comes back on the same port: the link resumes without a restart.
         robot(port=r.port)
-        _wait(lambda: rt.state().link["up"], "link back")
-        _wait(lambda: rt.state().link["command"]["acknowledged"], "the halt acked")
-        assert (rt.state().link["robot"] or {}).get("halted") is True
+        _wait(lambda: _link(rt).up, "link back")
+        _wait(lambda: _link(rt).command.acknowledged, "the halt acked")
+        assert (robot_view := _link(rt).robot) is not None and robot_view.halted
         kinds = [m.kind for _, m in rt.recent if hasattr(m, "kind")]
         assert "link_back" in kinds
 

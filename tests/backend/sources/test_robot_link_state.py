@@ -1,0 +1,89 @@
+"""The link in the console state, driven by hand: no Zenoh, no robot process, a fake clock.
+
+The robot's GaitStatus messages are CDR payloads handed to the source's subscriber callback,
+as Zenoh would; commands go nowhere (no session) but get their seq, as on the link.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from backend.core.schemas import LinkMsg, StateMsg
+from backend.core.settings import Settings
+from backend.live.runtime import Runtime
+from backend.sources import rosmsg
+from backend.sources.robot import RobotSource
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 1_000_000_000
+
+    def __call__(self) -> int:
+        return self.t
+
+    def advance(self, s: float) -> None:
+        self.t += int(s * 1e9)
+
+
+@dataclass
+class _Payload:
+    data: bytes
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+@dataclass
+class _Sample:
+    payload: _Payload
+
+
+def status(src: RobotSource, *, ack_seq: int, gait: str = "B", halted: bool = False) -> None:
+    """The robot's GaitStatus arriving now."""
+    msg = rosmsg.msg_class(rosmsg.STATUS_TYPE)(
+        stamp=rosmsg.time_msg(5_000_000_000), ack_seq=ack_seq, gait=gait, fc_hz=1.0,
+        mode="walk", halted=halted, deadman=False, heard_age_s=0.05, heartbeats=7)
+    topic = src.profile.topics.status
+    src._callback(topic, rosmsg.STATUS_TYPE, src._on_status)(  # as Zenoh calls it
+        _Sample(_Payload(rosmsg.encode(msg))))
+
+
+def make() -> tuple[RobotSource, FakeClock]:
+    clock = FakeClock()
+    return RobotSource(clock=clock), clock
+
+
+def test_link_state_is_a_typed_model_with_the_ack() -> None:
+    src, clock = make()
+    src.command_gait("B")
+    info = src.link_info()
+    assert isinstance(info, LinkMsg)
+    assert (info.command.seq, info.command.gait, info.command.status) == (1, "B", "pending_ack")
+    clock.advance(0.6)  # past the 0.5 s ack timeout
+    info = src.link_info()
+    assert info.command.status == "not_acknowledged" and info.command.not_acknowledged
+    status(src, ack_seq=1)
+    info = src.link_info()
+    assert info.command.status == "acknowledged" and info.command.acknowledged
+    assert info.command.ack_latency_ms == 600.0
+    assert info.robot is not None and info.robot.gait == "B" and info.robot.heartbeats == 7
+
+
+def test_the_state_carries_the_link_and_round_trips_as_json() -> None:
+    src, clock = make()
+    rt = Runtime(Settings(), src, token="t", source_name="robot")
+    status(src, ack_seq=0, gait="A", halted=True)
+    state = rt.state()
+    assert state.link is not None and state.link.robot is not None
+    assert state.link.robot.gait == "halt" and state.link.robot.halted
+    back = StateMsg.model_validate_json(state.model_dump_json())
+    assert back.link == state.link
+
+
+def test_a_bad_status_payload_is_counted_not_raised() -> None:
+    src, _ = make()
+    topic = src.profile.topics.status
+    src._callback(topic, rosmsg.STATUS_TYPE, src._on_status)(_Sample(_Payload(b"\x00junk")))
+    assert src.link_info().malformed == {topic: 1}
+    assert len(src.take_warnings()) == 1
