@@ -110,6 +110,9 @@ CommandName = Literal[
 ]
 
 
+AckStatus = Literal["pending", "acknowledged", "not_acknowledged", "superseded"]
+
+
 class OperatorCommandMsg(_Model):
     """/operator/command: the audit record of one operator command, accepted or refused."""
 
@@ -126,6 +129,15 @@ class OperatorCommandMsg(_Model):
     code: str = Field("ok", description="``ok``, or the refusal code (``lease_held``, "
                       "``needs_confirmation``, ...: backend.core.errors.HTTP_STATUS)")
     http_status: int = 200
+    # The live robot link (additive): a command that went out to the robot carries its seq
+    # and ``pending``; the robot's answer is a later record (``command="ack"``, operator
+    # ``robot``, ``args.of`` = this record's command_id) with the outcome and the latency.
+    link_seq: int | None = Field(None, description="the command's seq on the robot link")
+    ack: AckStatus | None = Field(None, description="``pending`` (sent, no ack yet); on an "
+                                  "ack record: ``acknowledged``, ``not_acknowledged`` (none "
+                                  "within the ack timeout, 0.5 s; an ack may still follow) or "
+                                  "``superseded`` (a later command was acked first)")
+    ack_latency_ms: float | None = Field(None, description="command sent -> robot ack seen")
 
 
 Severity = Literal["info", "warning", "error"]

@@ -27,7 +27,7 @@ import secrets
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 from backend.core.errors import Refused
 from backend.core.schemas import LeaseInfo, OperatorCommandMsg
@@ -38,6 +38,17 @@ from backend.live.modes import ArmedSwitch, GaitModes, Plant
 UNAUTHENTICATED = "unauthenticated"
 # Refusals checked before the token, so kept as they are for a caller without one.
 BEFORE_TOKEN = frozenset({"cross_origin"})
+
+
+class LinkPort(Protocol):
+    """The robot link as the audit sees it (the runtime; absent without a link)."""
+
+    def link_command_seq(self) -> int | None: ...
+
+    def label_link_command(self, seq: int, command: str, command_id: str) -> None: ...
+
+
+MAX_AWAITING = 200  # audit records waiting for a robot ack (older ones are forgotten)
 
 
 class CommandRefused(Refused):
@@ -110,7 +121,8 @@ class Control:
 
     def __init__(self, plant: Plant, *, token: str, lease_timeout_s: float = 10.0,
                  clock: Callable[[], int] = time.monotonic_ns,
-                 link_check: Callable[[], str | None] | None = None) -> None:
+                 link_check: Callable[[], str | None] | None = None,
+                 link: LinkPort | None = None) -> None:
         self.plant = plant
         self._clock = clock
         self._lock = threading.RLock()
@@ -119,6 +131,8 @@ class Control:
         self.audit_log: list[OperatorCommandMsg] = []
         self.refusals = RefusalThrottle(clock=clock)
         self._seq = 0
+        self._link = link
+        self._awaiting: dict[int, OperatorCommandMsg] = {}  # link seq -> its audit record
 
     @property
     def lock(self) -> threading.RLock:
@@ -180,6 +194,7 @@ class Control:
         """
         with self._lock:
             before = self.describe()
+            sent = self._link_seq()
             if not self.leases.check_token(token):
                 refused = Refused("unauthenticated", "missing or invalid operator token: send "
                                   "'Authorization: Bearer <token>' (printed by gaitwise serve)")
@@ -196,7 +211,7 @@ class Control:
                 msg = self._audit(command, who, args, reason, before, before, exc)
                 raise CommandRefused(exc, msg) from None
             msg = self._audit(command, who, args, reason, before, self.describe(), None,
-                              emit=not quiet)
+                              emit=not quiet, link_seq_before=sent)
             return msg, result
 
     def refuse(self, command: str, refused: Refused, *, token: str | None = None,
@@ -222,10 +237,18 @@ class Control:
 
     def _audit(self, command: str, who: str, args: dict[str, Any] | None, reason: str,
                before: str, after: str, refused: Refused | None, *,
-               emit: bool = True, apart: bool = False) -> OperatorCommandMsg:
+               emit: bool = True, apart: bool = False,
+               link_seq_before: int | None = None) -> OperatorCommandMsg:
         """Build (and unless ``emit`` is False, send) the audit record. ``apart``: a caller
-        without a valid token, recorded on /operator/refused, rate-limited, not in the log."""
+        without a valid token, recorded on /operator/refused, rate-limited, not in the log.
+        ``link_seq_before``: the link's command seq before the action; if the action sent a
+        command to the robot, the record carries its seq and waits for the ack."""
         self._seq += 1
+        link_seq: int | None = None
+        if link_seq_before is not None and refused is None:
+            now_seq = self._link_seq()
+            if now_seq is not None and now_seq > link_seq_before:
+                link_seq = now_seq
         extra: dict[str, Any] = {}
         if apart:
             write, suppressed = self.refusals.admit()
@@ -239,7 +262,13 @@ class Control:
             from_state=before, to_state=after, accepted=refused is None,
             refusal=safe(refused.message, 1000) if refused is not None else None,
             code=refused.code if refused is not None else "ok",
-            http_status=refused.status if refused is not None else 200)
+            http_status=refused.status if refused is not None else 200,
+            link_seq=link_seq, ack="pending" if link_seq is not None else None)
+        if link_seq is not None and self._link is not None:
+            self._awaiting[link_seq] = msg
+            for old in sorted(self._awaiting)[:-MAX_AWAITING]:
+                del self._awaiting[old]
+            self._link.label_link_command(link_seq, msg.command, msg.command_id)
         if not emit:
             return msg
         if apart:
@@ -249,6 +278,41 @@ class Control:
             del self.audit_log[:-1000]  # bounded: the recording keeps them all
             self.plant.audit(msg)
         return msg
+
+    def _link_seq(self) -> int | None:
+        return None if self._link is None else self._link.link_command_seq()
+
+    def link_ack(self, seq: int, status: str,
+                 latency_ms: float | None) -> OperatorCommandMsg | None:
+        """Audit what the robot made of the operator command sent as ``seq``: an ``ack``
+        record naming it (``args.of``), with the outcome and the latency. None if ``seq`` was
+        no operator command (the pipeline's gait decisions are on /pipeline/gait)."""
+        with self._lock:
+            original = self._awaiting.get(seq)
+            if original is None:
+                return None
+            if status != "not_acknowledged":  # an ack may still follow a late one
+                del self._awaiting[seq]
+            state = self.describe()
+            self._seq += 1
+            text = {"acknowledged": f"robot acknowledged {original.command} (seq {seq})"
+                    + (f" in {latency_ms:.0f} ms" if latency_ms is not None else ""),
+                    "not_acknowledged": f"NOT ACKNOWLEDGED: {original.command} (seq {seq}) "
+                    "has no ack from the robot yet",
+                    "superseded": f"{original.command} (seq {seq}) was superseded by a later "
+                    "command before the robot acked it"}.get(status, status)
+            msg = OperatorCommandMsg(
+                t_ns=self.plant.now_ns(), command_id=f"c{self._seq:06d}-{secrets.token_hex(3)}",
+                operator="robot", command="ack",
+                args={"of": original.command_id, "command": original.command, "seq": seq,
+                      **({"gait": original.args["gait"]} if "gait" in original.args else {})},
+                reason=text, from_state=state, to_state=state, accepted=True,
+                link_seq=seq, ack=status,  # type: ignore[arg-type]
+                ack_latency_ms=latency_ms)
+            self.audit_log.append(msg)
+            del self.audit_log[:-1000]
+            self.plant.audit(msg)
+            return msg
 
     # -- lease actions (called inside execute) --------------------------------------------------
 
@@ -273,10 +337,11 @@ class Control:
         """Expire an override and a silent lease (the runtime calls this every frame)."""
         with self._lock:
             before = self.describe()
+            sent = self._link_seq()
             gait = self.modes.expire_override()
             if gait is not None:
                 self._audit("auto", "system", {"expired_override": gait}, "override expired",
-                            before, self.describe(), None)
+                            before, self.describe(), None, link_seq_before=sent)
             lease = self.leases.expire()
             if lease is not None:
                 self.plant.notify("lease_expired", "warning",
@@ -288,13 +353,14 @@ class Control:
         """Fire an armed switch at a wave trough; True if one fired."""
         with self._lock:
             before = self.describe()
+            sent = self._link_seq()
             armed = self.modes.fire_armed()
             if armed is None:
                 return False
             self._audit("mode", armed.operator, {"mode": armed.mode, "gait": armed.gait,
                                                  "armed": True},
                         armed.reason or "armed switch at the wave trough", before,
-                        self.describe(), None)
+                        self.describe(), None, link_seq_before=sent)
             return True
 
     def auto_decision(self, gait_name: str) -> bool:

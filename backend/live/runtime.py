@@ -107,7 +107,8 @@ class Runtime:
         self._source = source
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
-                               clock=control_clock or clock, link_check=self.link_refusal)
+                               clock=control_clock or clock, link_check=self.link_refusal,
+                               link=self)
         self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
@@ -415,6 +416,15 @@ class Runtime:
             return
         for text in source.take_warnings():
             self.notify("link_warning", "warning", text, {})
+        acks = source.take_acks()
+        for ack in acks:
+            audited = self.control.link_ack(ack.seq, ack.status, ack.latency_ms)
+            if audited is None and ack.status == "not_acknowledged":  # a pipeline decision
+                self.notify("command_not_acknowledged", "warning",
+                            f"NOT ACKNOWLEDGED: gait command seq {ack.seq} has no ack from "
+                            "the robot", {"seq": ack.seq})
+        if acks:
+            self.publish_state()
         up = bool(source.link_up)
         if up == self._link_was_up:
             return
@@ -426,6 +436,16 @@ class Runtime:
                         f"{source.link_info().last_message_age_s or 0:.2f} s; gait "
                         "commands are refused, HALT is queued until the robot acks it", {})
         self.publish_state()
+
+    def link_command_seq(self) -> int | None:
+        """The seq of the latest command sent to the robot; None without a link."""
+        source = self._source
+        return int(source.command_seq) if isinstance(source, Linked) else None
+
+    def label_link_command(self, seq: int, command: str, command_id: str) -> None:
+        source = self._source
+        if isinstance(source, Linked):
+            source.label_command(seq, command, command_id)
 
     def link_refusal(self) -> str | None:
         """Why gait commands are refused now (the robot link is down), or None."""

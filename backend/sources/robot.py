@@ -424,7 +424,7 @@ class RobotSource:
 
     def _on_status(self, topic: str, m: Any, recv: int) -> None:
         with self._lock:
-            self.received[topic] = self.received.get(topic, 0) + 1
+            self._seen(topic, recv)  # the robot is heard: the link is up
             self._status, self._status_mono = m, recv
             ack = int(m.ack_seq)
             if ack > self._acked_seq:

@@ -13,6 +13,7 @@ from backend.core.settings import Settings
 from backend.live.runtime import Runtime
 from backend.sources import rosmsg
 from backend.sources.robot import RobotSource
+from tests.backend.runtime_doubles import ListSink
 
 
 class FakeClock:
@@ -87,3 +88,82 @@ def test_a_bad_status_payload_is_counted_not_raised() -> None:
     src._callback(topic, rosmsg.STATUS_TYPE, src._on_status)(_Sample(_Payload(b"\x00junk")))
     assert src.link_info().malformed == {topic: 1}
     assert len(src.take_warnings()) == 1
+
+
+def _operator(rt: Runtime) -> str:
+    ctl = rt.control
+    _, lease = ctl.execute("lease", lambda: ctl.take_lease("ana", lease_id=None, force=False,
+                                                           reason=""),
+                           token="t", lease_id=None, needs_lease=False)
+    return str(lease.lease_id)
+
+
+def test_override_waits_for_the_ack_and_the_audit_records_it_with_latency() -> None:
+    src, clock = make()
+    rt = Runtime(Settings(), src, token="t", source_name="robot")
+    sink = ListSink()
+    rt.add_sink(sink)
+    status(src, ack_seq=0, gait="A")  # the link is up
+    lease_id = _operator(rt)
+    ctl = rt.control
+    sent, _ = ctl.execute("override", lambda: ctl.modes.override("B", expires_s=None,
+                                                                 confirm=False),
+                          token="t", lease_id=lease_id, args={"gait": "B"})
+    assert (sent.link_seq, sent.ack) == (1, "pending")
+    link = rt.state().link
+    assert link is not None and link.command.status == "pending_ack"
+    assert (link.command.command, link.command.command_id) == ("override", sent.command_id)
+    clock.advance(0.023)
+    status(src, ack_seq=1, gait="B")
+    rt._check_link()  # what the loop does every turn
+    acks = [m for m in sink.of("/operator/command") if m.command == "ack"]
+    assert len(acks) == 1
+    ack = acks[0]
+    assert (ack.operator, ack.ack, ack.link_seq, ack.args["of"]) == (
+        "robot", "acknowledged", 1, sent.command_id)
+    assert ack.ack_latency_ms == 23.0 and "23 ms" in ack.reason
+    assert ctl.audit_log[-1] == ack  # the operator's log has it too
+    link = rt.state().link
+    assert link is not None and link.command.status == "acknowledged"
+
+
+def test_no_ack_in_half_a_second_is_audited_as_not_acknowledged_then_the_late_ack() -> None:
+    src, clock = make()
+    rt = Runtime(Settings(), src, token="t", source_name="robot")
+    sink = ListSink()
+    rt.add_sink(sink)
+    status(src, ack_seq=0, gait="A")
+    ctl = rt.control
+    halt, _ = ctl.execute("halt", ctl.modes.halt, token="t", lease_id=None, needs_lease=False)
+    assert halt.ack == "pending"
+    clock.advance(0.3)
+    rt._check_link()
+    assert not [m for m in sink.of("/operator/command") if m.command == "ack"]
+    clock.advance(0.3)
+    rt._check_link()
+    rt._check_link()  # told once
+    acks = [m for m in sink.of("/operator/command") if m.command == "ack"]
+    assert [a.ack for a in acks] == ["not_acknowledged"] and "NOT ACKNOWLEDGED" in acks[0].reason
+    status(src, ack_seq=1, gait="A", halted=True)
+    rt._check_link()
+    acks = [m for m in sink.of("/operator/command") if m.command == "ack"]
+    assert [a.ack for a in acks] == ["not_acknowledged", "acknowledged"]
+    assert acks[1].ack_latency_ms == 600.0
+
+
+def test_a_command_overtaken_by_the_next_is_superseded() -> None:
+    src, _ = make()
+    rt = Runtime(Settings(), src, token="t", source_name="robot")
+    sink = ListSink()
+    rt.add_sink(sink)
+    status(src, ack_seq=0, gait="A")
+    lease_id = _operator(rt)
+    ctl = rt.control
+    for gait in ("B", "C"):
+        ctl.execute("override", lambda g=gait: ctl.modes.override(g, expires_s=None,
+                                                                   confirm=False),
+                    token="t", lease_id=lease_id)
+    status(src, ack_seq=2, gait="C")
+    rt._check_link()
+    acks = [(m.link_seq, m.ack) for m in sink.of("/operator/command") if m.command == "ack"]
+    assert acks == [(1, "superseded"), (2, "acknowledged")]
