@@ -282,9 +282,63 @@ function onState(s) {
   $("rec-now").textContent = s.recording || (failed ? `FAILED: ${failed.path}: ${failed.reason}; ${failed.messages_kept} messages kept (Start records to a new file)` : "not recording");
   $("rec-now").classList.toggle("rec-failed", !!failed);
   renderReplay(s.replay);
+  renderLink(s.link, s.control);
   if (!prev || JSON.stringify(prev.lease) !== JSON.stringify(s.lease)) renderLease();
   else renderModeButtons();
   if (ui.leaseId && prev && prev.lease && !s.lease) { toast("The control lease expired", true); dropLease(); }
+}
+
+/* The live robot link: "commanded B (seq 41) · robot walks B, ack 23 ms", or NOT
+   ACKNOWLEDGED in red after the ack timeout; an override or surf entry/exit is shown as done
+   only once the robot acked it (the state says pending ack until then). */
+function renderLink(link, control) {
+  $("link-card").hidden = !link;
+  const pendingTag = $("control-now");
+  if (!link) return;
+  const up = $("link-up");
+  up.textContent = link.up ? "link up" : "LINK LOST";
+  up.className = "pill " + (link.up ? "pill-good" : "pill-bad");
+  const c = link.command;
+  const r = link.robot;
+  const box = $("link-command");
+  // Rebuilt only when it changes (states come at 20 Hz): the text stays selectable.
+  const key = JSON.stringify([c.seq, c.kind, c.gait, c.status, c.ack_latency_ms, r && r.gait]);
+  if (box.dataset.key !== key) {
+    box.dataset.key = key;
+    renderLinkCommand(box, c, r);
+  }
+  $("link-offset").textContent = fmt(link.clock_offset_ms, 1);
+  $("link-jitter").textContent = fmt(link.jitter_ms, 1);
+  const sum = (o) => Object.values(o || {}).reduce((a, b) => a + b, 0);
+  $("link-received").textContent = `${sum(link.received)} messages` + (sum(link.malformed) ? ` · ${sum(link.malformed)} malformed` : "");
+  const d = link.dropped || {};
+  $("link-dropped").textContent = `${d.late || 0} late · ${d.duplicate || 0} duplicate · ${d.out_of_order || 0} out of order`;
+  $("link-robot").textContent = r
+    ? `walks ${r.gait} (${r.mode})${r.deadman ? " · DEAD-MAN: holding its safe gait" : ""} · heard the console ${r.heard_age_s < 0 ? "never" : fmt(r.heard_age_s, 2) + " s ago"}`
+    : "no status from the robot yet";
+  // An operator command on its way to the robot is not done until the robot acks it.
+  if (c.command && c.command !== "halt" && c.status !== "acknowledged" && control !== "auto") {
+    pendingTag.textContent = `${control} (pending ack)`;
+    pendingTag.className = "tag tag-pending";
+  }
+}
+
+function renderLinkCommand(box, c, r) {
+  box.replaceChildren();
+  if (c.seq <= 0) { box.textContent = "no command yet"; return; }
+  const what = c.kind === "gait" ? c.gait : c.kind.toUpperCase();
+  box.append(document.createTextNode(`commanded ${what} (seq ${c.seq})`));
+  const walks = r ? ` · robot walks ${r.gait}` : "";
+  if (c.status === "acknowledged") {
+    const ms = c.ack_latency_ms == null ? "" : `, ack ${Math.round(c.ack_latency_ms)} ms`;
+    box.append(document.createTextNode(`${walks}${ms}`));
+    return;
+  }
+  box.append(document.createTextNode(walks + " · "));
+  const flag = document.createElement("span");
+  flag.className = c.status === "not_acknowledged" ? "nack" : "pending";
+  flag.textContent = c.status === "not_acknowledged" ? "NOT ACKNOWLEDGED" : "pending ack";
+  box.append(flag);
 }
 
 function renderModeButtons() {
@@ -377,10 +431,17 @@ function logLine(cls, t_ns, text) {
 function onCommand(c) {
   // Lease heartbeats are audited server-side; listing every one would drown the log.
   if (c.accepted && c.command === "lease" && c.args && c.args.heartbeat) return;
+  if (c.command === "ack") {  // the robot's answer to an operator command on the link
+    const nack = c.ack === "not_acknowledged";
+    logLine(nack ? "cmd nack" : "cmd ok", c.t_ns, `[robot] ${c.reason}`);
+    if (nack) toast(c.reason, true);
+    return;
+  }
   const change = c.from_state !== c.to_state ? ` ${c.from_state} → ${c.to_state}` : ` (${c.from_state})`;
   const args = Object.keys(c.args || {}).length ? " " + JSON.stringify(c.args) : "";
   const reason = c.reason ? ` — “${c.reason}”` : "";
-  const result = c.accepted ? "accepted" : `REFUSED ${c.http_status}: ${c.refusal}`;
+  const sent = c.link_seq != null ? ` · sent as seq ${c.link_seq}, waiting for the robot's ack` : "";
+  const result = c.accepted ? "accepted" + sent : `REFUSED ${c.http_status}: ${c.refusal}`;
   logLine(c.accepted ? "cmd ok" : "cmd refused", c.t_ns, `[audit] ${c.operator}: ${c.command}${args}${change}${reason} · ${result}`);
 }
 

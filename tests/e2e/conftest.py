@@ -10,6 +10,9 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
+import socket
+import subprocess
+import sys
 import threading
 import time
 import urllib.request
@@ -21,6 +24,7 @@ from urllib.parse import urlparse
 
 import pytest
 
+ROOT = Path(__file__).resolve().parents[2]
 CHROMIUM = "/usr/bin/chromium"
 LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -52,11 +56,12 @@ def _free_to_stop(server: object, thread: threading.Thread) -> None:
 
 @contextlib.contextmanager
 def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
-          sinks: bool = True) -> Iterator[LiveServer]:
+          sinks: bool = True, **overrides: Any) -> Iterator[LiveServer]:
     """The real app on the simulator running ``course`` (real time, 50 Hz).
 
     ``sinks``: also the recorder, viser and rerun on free ports (False: the console alone,
-    lighter on this 2-core machine for a test that only drives the controls).
+    lighter on this 2-core machine for a test that only drives the controls). ``overrides``:
+    more settings, e.g. ``source="robot", connect=[...]`` for the live robot link.
     """
     import uvicorn
 
@@ -69,7 +74,7 @@ def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
     settings = Settings(host="127.0.0.1", port=0, viser_port=0, rerun_port=0, rerun_web_port=0,
                         token=TOKEN, course=course, seed=0, recordings_dir=recordings,
                         record=sinks, viser=sinks, rerun=sinks, lease_timeout_s=30.0,
-                        state_rate_hz=20.0)
+                        state_rate_hz=20.0, **overrides)
     app = create_app(settings)
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning",
                                            lifespan="on"))
@@ -116,6 +121,33 @@ def surf_drill_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Live
     """
     with serve(tmp_path_factory, course="surf-drill", sinks=False) as live:
         yield live
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def robot_console_server(tmp_path_factory: pytest.TempPathFactory
+                         ) -> Iterator[tuple[subprocess.Popen[str], LiveServer]]:
+    """robot-sim as its own process on a free loopback port, and the console on it
+    (``source=robot``, no recorder, viser or rerun)."""
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "backend.cli", "robot-sim", "--listen", f"tcp/127.0.0.1:{port}",
+         "--json"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert proc.stdout is not None
+        assert json.loads(proc.stdout.readline())["ready"], "robot-sim did not start"
+        with serve(tmp_path_factory, sinks=False, source="robot",
+                   connect=[f"tcp/127.0.0.1:{port}"]) as live:
+            yield proc, live
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
 
 
 @dataclass
