@@ -145,6 +145,7 @@ class Runtime:
         self.stalled = False
         self.stall_message: str | None = None
         self._link_was_up = False
+        self._raw_warned = False
         self.frames = 0
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
@@ -416,6 +417,7 @@ class Runtime:
             return
         for text in source.take_warnings():
             self.notify("link_warning", "warning", text, {})
+        self._record_raw(source)
         acks = source.take_acks()
         for ack in acks:
             audited = self.control.link_ack(ack.seq, ack.status, ack.latency_ms)
@@ -436,6 +438,26 @@ class Runtime:
                         f"{source.link_info().last_message_age_s or 0:.2f} s; gait "
                         "commands are refused, HALT is queued until the robot acks it", {})
         self.publish_state()
+
+    def _record_raw(self, source: Linked) -> None:
+        """The link's ROS 2 messages as received into the recording (CDR, ``ros2msg``
+        schemas; publish time = robot stamp, log time = receipt)."""
+        raw = source.take_raw()
+        sink = self.recorder_sink
+        if sink is None or not raw:
+            return
+        recorder = sink.recorder
+        for m in raw:
+            try:
+                if not recorder.write_ros2(m.topic, m.type_name, m.msgdef, m.data,
+                                           log_time_ns=m.received_wall_ns,
+                                           publish_time_ns=m.stamp_ns):
+                    return
+            except ValueError as exc:  # a robot stamp MCAP cannot hold: say so once, go on
+                if not self._raw_warned:
+                    self._raw_warned = True
+                    self.notify("link_warning", "warning", f"a ROS 2 message was not "
+                                f"recorded: {exc}; further ones are skipped silently", {})
 
     def link_command_seq(self) -> int | None:
         """The seq of the latest command sent to the robot; None without a link."""

@@ -320,6 +320,51 @@ class Recorder:
                 return False
         return True
 
+    def write_ros2(self, topic: str, type_name: str, msgdef: str, data: bytes, *,
+                   log_time_ns: int, publish_time_ns: int) -> bool:
+        """Record one ROS 2 message as received: CDR bytes on a ``cdr`` channel with its
+        ``ros2msg`` schema, so the file opens in Foxglove as ROS data and ``import-ros2``
+        reads it like a bag. Returns False once recording has stopped.
+
+        Parameters
+        ----------
+        topic : str
+            The ROS topic (``/imu/data``); must not be one of the JSON ``CHANNELS``.
+        type_name, msgdef : str
+            ``sensor_msgs/msg/Imu`` and its full definition (dependencies included).
+        log_time_ns, publish_time_ns : int
+            Receipt (this machine's wall clock) and the message's own stamp (robot clock).
+        """
+        if topic in CHANNELS:
+            raise ValueError(f"ROS 2 topic {topic!r} would shadow the gaitwise channel")
+        for what, t in (("log", log_time_ns), ("publish", publish_time_ns)):
+            if not 0 <= int(t) < 1 << 64:
+                raise ValueError(f"MCAP {what} time must be within 0..2**64-1 ns, got {t}")
+        with self._lock:
+            writer = self._writer
+            if writer is None:
+                return False
+            try:
+                cid = self._channel_ids.get(topic)
+                if cid is None:
+                    sid = writer.register_schema(type_name, encoding="ros2msg",
+                                                 data=msgdef.encode())
+                    cid = writer.register_channel(topic, message_encoding="cdr",
+                                                  schema_id=sid)
+                    self._channel_ids[topic] = cid
+                writer.add_message(cid, log_time=int(log_time_ns),
+                                   publish_time=int(publish_time_ns),
+                                   sequence=self.message_count, data=bytes(data))
+                self.message_count += 1
+                self._dirty = True
+                if self._clock() - self._last_flush >= self.flush_interval_s:
+                    writer.flush()
+                    self._push()
+            except OSError as exc:
+                self._fail(exc, "write failed")
+                return False
+        return True
+
     def record_sample(self, sample: Any) -> None:
         """Record a ``backend.sources.base.Sample``: /robot/sensors and, if known, /robot/truth."""
         self.write("/robot/sensors", sensors_msg(sample.frame, sample.gait))

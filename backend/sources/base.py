@@ -113,3 +113,5 @@ class Linked(Protocol):
     def label_command(self, seq: int, command: str, command_id: str) -> None: ...
 
     def take_acks(self) -> list[Any]: ...  # backend.sources.robot.Ack, each handed out once
+
+    def take_raw(self) -> list[Any]: ...  # backend.sources.robot.RawMessage, for the recording

@@ -96,7 +96,7 @@ class RobotSource:
     def __init__(self, profile: RobotProfile | None = None, *, connect: Sequence[str] = (),
                  listen: Sequence[str] = (), zenoh_config: Path | str | None = None,
                  initial_gait: str = "A", clock: Callable[[], int] = time.monotonic_ns,
-                 queue_frames: int = 500) -> None:
+                 queue_frames: int = 500, raw_queue: int = 5000) -> None:
         self.profile = profile or RobotProfile()
         if not connect and not listen:
             connect = [DEFAULT_ENDPOINT]
@@ -142,6 +142,10 @@ class RobotSource:
         self.queue_dropped = 0
         self._warnings: list[str] = []
         self._ever_up = False
+        # Raw messages as received, for the recording (take_raw); bounded: without a
+        # recorder to drain them the oldest go.
+        self._raw: deque[RawMessage] = deque(maxlen=raw_queue)
+        self._wall_minus_mono = time.time_ns() - time.monotonic_ns()
 
     # -- protocol -------------------------------------------------------------------------------
 
@@ -267,6 +271,14 @@ class RobotSource:
         last = self._last_msg_mono
         return last is not None and self._clock() - last <= self._lost_ns
 
+    def take_raw(self) -> list[RawMessage]:
+        """The ROS 2 messages received since the last call (valid ones, as received)."""
+        out = []
+        raw = self._raw
+        while raw:
+            out.append(raw.popleft())
+        return out
+
     def take_warnings(self) -> list[str]:
         with self._lock:
             out, self._warnings = self._warnings, []
@@ -347,12 +359,18 @@ class RobotSource:
                   ) -> Callable[[Any], None]:
         def on_sample(sample: Any) -> None:
             recv = self._clock()
+            wall = time.time_ns()
             try:
                 data = sample.payload.to_bytes()
                 msg = rosmsg.decode(data, type_name)
                 handler(topic, msg, recv)
             except Exception as exc:  # hostile or broken payload: count it, warn once
                 self._malformed(topic, type_name, exc)
+                return
+            header = getattr(msg, "header", None)
+            stamp = rosmsg.stamp_ns(header.stamp if header is not None else msg.stamp)
+            self._raw.append(RawMessage(topic, type_name, rosmsg.msgdef(type_name), data,
+                                        stamp, wall))
         return on_sample
 
     def _malformed(self, topic: str, type_name: str, exc: Exception) -> None:
@@ -454,6 +472,18 @@ class RobotSource:
             self._frames.put_nowait(Sample(frame=frame, truth=None, gait=executing))
         except queue.Full:  # the consumer is gone or stuck: never block Zenoh's thread
             self.queue_dropped += 1
+
+
+class RawMessage(NamedTuple):
+    """One ROS 2 message as received: CDR bytes, its stamp (robot clock) and receipt (this
+    machine's wall clock), ns."""
+
+    topic: str
+    type_name: str
+    msgdef: str
+    data: bytes
+    stamp_ns: int
+    received_wall_ns: int
 
 
 class Ack(NamedTuple):

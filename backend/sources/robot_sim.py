@@ -36,7 +36,10 @@ from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, wrap_angle
 
 _PERIOD_S = FRAME_PERIOD_NS / 1e9
-_MAX_LAG_S = 0.5
+# Behind its schedule by up to this much (a loaded machine), robot-sim publishes every missed
+# frame, late, so none is lost; further behind (SIGSTOPped, or starved for seconds) it skips
+# the missed slots, as a frozen robot would have no messages for them.
+_CATCH_UP_S = 5.0
 
 
 def _per_frame(rate_hz: float) -> tuple[int, int]:
@@ -138,6 +141,7 @@ class RobotSim:
         # The robot clock's epoch: a multiple of the frame period, so frames sit on the grid.
         self.t0_ns = (time.time_ns() + self.offset_ns) // FRAME_PERIOD_NS * FRAME_PERIOD_NS
         self.frames = 0
+        self.skipped_slots = 0  # times it fell more than _CATCH_UP_S behind and skipped
 
     def stop(self) -> None:
         self._stop.set()
@@ -155,7 +159,14 @@ class RobotSim:
         with self._lock:
             self._heard_mono = time.monotonic_ns()
             self._heartbeats += 1
-            if self._latest_cmd is None or msg.seq >= self._latest_cmd.seq:
+            last = self._latest_cmd
+            if last is not None and msg.heartbeat_seq < last.heartbeat_seq:
+                # A console counts from 1 again: a new one (serve restarted). Its seqs start
+                # over too; without this the robot would ignore them as old until they
+                # passed the last console's.
+                self._applied_seq = 0
+                self._latest_cmd = msg
+            elif last is None or msg.seq >= last.seq:
                 self._latest_cmd = msg
 
     def _apply(self, cmd: Any) -> None:
@@ -179,6 +190,9 @@ class RobotSim:
                 self._deadman = True
                 if link.deadman_action == "stop":
                     self.sim.halt()
+                print(f"robot-sim: dead-man: nothing heard from the console for "
+                      f"{(now - heard) / 1e9:.2f} s; holding the safe gait "
+                      f"({link.deadman_action})", file=sys.stderr, flush=True)
                 return True
             return False
         changed = False
@@ -216,7 +230,13 @@ class RobotSim:
         session = open_session(connect=self.connect, listen=self.listen,
                                config_file=self.zenoh_config)
         try:
-            pubs = {name: session.declare_publisher(p.key(topic)) for name, topic in (
+            import zenoh  # start-up time, as in zenoh_link
+
+            # Block, never drop, when Zenoh's queue is full (a burst while catching up on the
+            # schedule): the default DROP lost runs of frames on a loaded machine.
+            block = zenoh.CongestionControl.BLOCK
+            pubs = {name: session.declare_publisher(p.key(topic), congestion_control=block)
+                    for name, topic in (
                 ("imu", p.topics.imu), ("joint", p.topics.joint_states),
                 ("status", p.topics.status)) + ((("battery", p.topics.battery),)
                                                  if p.topics.battery else ())}
@@ -248,8 +268,9 @@ class RobotSim:
         while not self._stop.is_set() and (n_max is None or self.frames < n_max):
             due = start + j * _PERIOD_S
             now_s = time.monotonic()
-            if now_s - due > _MAX_LAG_S:  # stopped (SIGSTOP) or starved: skip missed slots
+            if now_s - due > _CATCH_UP_S:  # stopped (SIGSTOP) or starved: skip missed slots
                 j = int(np.ceil((now_s - start) / _PERIOD_S))
+                self.skipped_slots += 1
                 prev = None
                 continue
             if due > now_s:

@@ -21,7 +21,7 @@ COMMAND_TYPE = "gaitwise_msgs/msg/GaitCommand"
 STATUS_TYPE = "gaitwise_msgs/msg/GaitStatus"
 KIND_GAIT, KIND_HALT, KIND_RESUME = 1, 2, 3
 
-__all__ = ["COMMAND_TYPE", "STATUS_TYPE", "CdrError", "decode", "encode", "msg_text",
+__all__ = ["COMMAND_TYPE", "STATUS_TYPE", "CdrError", "decode", "encode", "msg_text", "msgdef",
            "stamp_ns", "time_msg", "typestore"]
 
 
@@ -43,6 +43,23 @@ def typestore() -> Any:
         types.update(get_types_from_msg(msg_text(full.rsplit("/", 1)[1]), full))
     ts.register(types)
     return ts
+
+
+_TIME_DEF = "=" * 80 + "\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+
+
+@functools.cache
+def msgdef(type_name: str) -> str:
+    """The full ``ros2msg`` definition of a link message type (dependencies appended), as an
+    MCAP schema record holds it."""
+    if type_name in (COMMAND_TYPE, STATUS_TYPE):
+        return msg_text(type_name.rsplit("/", 1)[1]).rstrip("\n") + "\n" + _TIME_DEF
+    from backend.sources.ros2 import MSGDEFS  # the import's definitions of the sensor types
+
+    if type_name not in MSGDEFS:
+        raise ValueError(f"no message definition for {type_name!r}; known: "
+                         f"{sorted([*MSGDEFS, COMMAND_TYPE, STATUS_TYPE])}")
+    return MSGDEFS[type_name]
 
 
 def msg_class(type_name: str) -> Any:

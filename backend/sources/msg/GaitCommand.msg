@@ -17,3 +17,5 @@ string mode                    # walk | swim
 string reason                  # why, as the operator or the pipeline said
 bool heartbeat                 # a 5 Hz repeat of the latest command, not a new one
 uint32 heartbeat_seq           # counts every message sent, heartbeats included
+                               # (from 1: a robot seeing it go back has a new
+                               # console, whose seq starts over too)

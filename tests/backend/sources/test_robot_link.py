@@ -1,7 +1,9 @@
 """The live robot link with two real processes on loopback: robot-sim and a RobotSource.
 
-Zenoh on 127.0.0.1 only, multicast scouting off, a free port per test; every wait is on a
-condition with a bounded timeout, never on the clock.
+Zenoh on 127.0.0.1 only, multicast scouting off, free ports; every wait is on a condition
+with a bounded timeout, never on the clock. Tests that leave the robot as they found it share
+one robot-sim (``shared_robot``, module scope); the ones that kill, stop or slow it, or need
+its first frames, start their own.
 """
 
 from __future__ import annotations
@@ -25,7 +27,10 @@ from backend.core.schemas import LinkMsg
 from backend.core.settings import Settings
 from backend.live.runtime import Runtime
 from backend.sim.simulate import Simulator
+from backend.sources import rosmsg
 from backend.sources.robot import RobotSource
+from backend.sources.robot_profile import RobotProfile
+from backend.sources.zenoh_link import open_session
 from pipeline.frames import FRAME_PERIOD_NS
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -51,6 +56,7 @@ def _wait(cond: Callable[[], Any], what: str, timeout_s: float = TIMEOUT_S) -> A
 class RobotProc:
     def __init__(self, port: int, *extra: str) -> None:
         self.port = port
+        self.endpoint = f"tcp/127.0.0.1:{port}"
         self.args = ["--listen", f"tcp/127.0.0.1:{port}", "--json", *extra]
         self.proc: subprocess.Popen[str] | None = None
         self.t0_ns = 0
@@ -72,6 +78,13 @@ class RobotProc:
             self.proc.wait(timeout=10)
 
 
+@pytest.fixture(scope="module")
+def shared_robot() -> Iterator[RobotProc]:
+    r = RobotProc(_free_port()).start()
+    yield r
+    r.kill()
+
+
 @pytest.fixture
 def robot() -> Iterator[Callable[..., RobotProc]]:
     made: list[RobotProc] = []
@@ -84,6 +97,11 @@ def robot() -> Iterator[Callable[..., RobotProc]]:
     yield make
     for r in made:
         r.kill()
+
+
+def _patient_profile() -> RobotProfile:
+    p = RobotProfile()
+    return p.model_copy(update={"link": p.link.model_copy(update={"late_after_s": 30.0})})
 
 
 def _link(rt: Runtime) -> LinkMsg:
@@ -103,10 +121,16 @@ def _take(src: RobotSource, n: int) -> list[Any]:
 
 def test_link_delivers_the_simulators_frames(robot: Callable[..., RobotProc]) -> None:
     r = robot("--course", "beach", "--seed", "3")
-    with RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"]) as src:
+    # The lateness rule is not under test here: on a loaded machine robot-sim catches up on
+    # its schedule by publishing the missed frames late, which the default 0.25 s would drop.
+    with RobotSource(_patient_profile(), connect=[r.endpoint]) as src:
         samples = _take(src, 70)[10:]  # from when the link is settled
+        info = src.link_info()
+    assert info.dropped == {"out_of_order": 0, "duplicate": 0, "late": 0}
     t = np.array([s.frame.t_ns for s in samples])
-    assert np.all(np.diff(t) == FRAME_PERIOD_NS)  # one frame per grid point, in order
+    steps = np.diff(t) // FRAME_PERIOD_NS
+    # One frame per grid point, in order (the link's counters say why if not).
+    assert np.all(steps == 1), (steps[steps != 1], info.received, info.gap_frames)
     # The same course and seed in-process: frame k is the one stamped t0 + k * 20 ms, unless
     # robot-sim fell behind (a loaded machine) and skipped schedule slots: then find the
     # shift from the first frame and hold every later one to it.
@@ -129,9 +153,8 @@ def test_link_delivers_the_simulators_frames(robot: Callable[..., RobotProc]) ->
     assert s.gait == "A"
 
 
-def test_gait_command_is_acknowledged(robot: Callable[..., RobotProc]) -> None:
-    r = robot()
-    with RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"]) as src:
+def test_gait_command_is_acknowledged(shared_robot: RobotProc) -> None:
+    with RobotSource(connect=[shared_robot.endpoint]) as src:
         _wait(lambda: src.link_up, "the link")
         src.command_gait("B")
         info = _wait(lambda: (i := src.link_info()).command.acknowledged and i, "ack")
@@ -140,12 +163,24 @@ def test_gait_command_is_acknowledged(robot: Callable[..., RobotProc]) -> None:
               "robot walks B")
 
 
-def test_killed_robot_link_lost_only_halt_then_back(robot: Callable[..., RobotProc]) -> None:
+def test_stopped_and_killed_robot_link_lost_only_halt_then_back(
+        robot: Callable[..., RobotProc]) -> None:
     r = robot()
-    src = RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"])
+    src = RobotSource(connect=[r.endpoint])
     settings = Settings(stall_timeout_s=0.5)
     with Runtime(settings, src, token="t") as rt:
         _wait(lambda: rt.frames > 5 and _link(rt).up, "frames")
+        # SIGSTOPped: lost, then back by itself on SIGCONT.
+        assert r.proc is not None
+        os.kill(r.proc.pid, signal.SIGSTOP)
+        try:
+            _wait(lambda: not _link(rt).up, "link lost (SIGSTOP)")
+        finally:
+            os.kill(r.proc.pid, signal.SIGCONT)
+        _wait(lambda: _link(rt).up, "link back (SIGCONT)")
+        frames = rt.frames
+        _wait(lambda: rt.frames >= frames + 5, "frames after SIGCONT")
+        # Killed: lost; only HALT is accepted, and stays unacknowledged.
         r.kill()
         _wait(lambda: not _link(rt).up, "link lost")
         ctl = rt.control
@@ -172,42 +207,142 @@ def test_killed_robot_link_lost_only_halt_then_back(robot: Callable[..., RobotPr
         assert "link_back" in kinds
 
 
-def test_malformed_cdr_is_counted_with_one_warning(robot: Callable[..., RobotProc]) -> None:
-    from backend.sources.zenoh_link import open_session
-
-    r = robot()
+def test_malformed_cdr_and_a_wrong_type_are_counted_with_one_warning(
+        shared_robot: RobotProc) -> None:
     side = _free_port()  # a second endpoint on the console for the hostile publisher
-    with RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"],
-                     listen=[f"tcp/127.0.0.1:{side}"]) as src:
+    status = rosmsg.msg_class(rosmsg.STATUS_TYPE)(
+        stamp=rosmsg.time_msg(1), ack_seq=0, gait="A", fc_hz=1.0, mode="walk", halted=False,
+        deadman=False, heard_age_s=0.0, heartbeats=0)
+    with RobotSource(connect=[shared_robot.endpoint], listen=[f"tcp/127.0.0.1:{side}"]) as src:
         _wait(lambda: src.link_up, "the link")
         bad = open_session(connect=[f"tcp/127.0.0.1:{side}"])
         try:
-            pub = bad.declare_publisher("imu/data")
+            garbage = bad.declare_publisher("imu/data")
+            wrong = bad.declare_publisher("joint_states")  # a GaitStatus, not a JointState
 
-            def sent_garbage() -> bool:
-                pub.put(b"\x00\x01garbage")
-                return src.malformed.get("/imu/data", 0) >= 3
+            def sent_bad() -> bool:
+                garbage.put(b"\x00\x01garbage")
+                wrong.put(rosmsg.encode(status))
+                return (src.malformed.get("/imu/data", 0) >= 3
+                        and src.malformed.get("/joint_states", 0) >= 3)
 
-            _wait(sent_garbage, "malformed counted")
+            _wait(sent_bad, "malformed and wrong-type messages counted")
         finally:
             bad.close()
         warnings = src.take_warnings()
         assert len([w for w in warnings if "/imu/data" in w]) == 1
+        assert len([w for w in warnings if "/joint_states" in w]) == 1
+        assert "JointState" in next(w for w in warnings if "/joint_states" in w)
         assert src.link_up
         n = len(_take(src, 10))
         assert n == 10  # frames still flow
 
 
-def test_robot_sigstopped_resumes(robot: Callable[..., RobotProc]) -> None:
-    r = robot()
-    with RobotSource(connect=[f"tcp/127.0.0.1:{r.port}"]) as src:
-        _wait(lambda: src.link_up, "the link")
-        assert r.proc is not None
-        os.kill(r.proc.pid, signal.SIGSTOP)
-        try:
-            _wait(lambda: not src.link_up, "link lost")
-        finally:
-            os.kill(r.proc.pid, signal.SIGCONT)
-        _wait(lambda: src.link_up, "link back")
-        got = _take(src, 5)
-        assert len(got) == 5
+def test_ten_percent_loss_and_50_ms_delay_still_deliver_and_ack(
+        robot: Callable[..., RobotProc]) -> None:
+    r = robot("--loss", "0.1", "--delay-ms", "50")
+    with RobotSource(connect=[r.endpoint]) as src:
+        got = _take(src, 100)
+        t = np.array([s.frame.t_ns for s in got])
+        assert np.all(np.diff(t) > 0) and np.all(np.diff(t) % FRAME_PERIOD_NS == 0)
+        for gait in ("B", "C"):
+            src.command_gait(gait)
+            _wait(lambda: src.link_info().command.acknowledged, f"{gait} acked despite loss")
+            _wait(lambda g=gait: (v := src.link_info().robot) is not None and v.gait == g,
+                  f"robot walks {gait}")
+        assert sum(src.received.values()) > 0 and src.link_up
+
+
+def _sensors(path: Path) -> dict[int, dict[str, Any]]:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        return {int(row["t_ns"]): row for row in
+                (json.loads(m.data) for _, _, m in
+                 make_reader(f).iter_messages(topics=["/robot/sensors"]))}
+
+
+def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_frames(
+        shared_robot: RobotProc, tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    from backend.sources.ros2 import import_ros2
+
+    run, again = tmp_path / "link.mcap", tmp_path / "reimported.mcap"
+    src = RobotSource(_patient_profile(), connect=[shared_robot.endpoint])
+    with Runtime(Settings(stall_timeout_s=2.0), src, token="t") as rt:
+        _wait(lambda: rt.frames > 5, "frames")
+        rt.start_recording(run, {"source": "robot"})
+        start = rt.frames
+        _wait(lambda: rt.frames >= start + 150, "3 s of frames")
+        rt.stop_recording()
+    with run.open("rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        kinds = {c.topic: (c.message_encoding, summary.schemas[c.schema_id].encoding,
+                           summary.schemas[c.schema_id].name)
+                 for c in summary.channels.values()}
+        assert kinds["/imu/data"] == ("cdr", "ros2msg", rosmsg.IMU_TYPE)
+        assert kinds["/joint_states"] == ("cdr", "ros2msg", rosmsg.JOINT_TYPE)
+        assert kinds["/gaitwise/status"] == ("cdr", "ros2msg", rosmsg.STATUS_TYPE)
+        imu = [m for _, _, m in reader.iter_messages(topics=["/imu/data"])]
+        bat_topic = next(t for t, k in kinds.items() if k[2] == rosmsg.BATTERY_TYPE)
+        bats = [rosmsg.decode(m.data, rosmsg.BATTERY_TYPE)
+                for _, _, m in reader.iter_messages(topics=[bat_topic])]
+    bat_t = np.array([rosmsg.stamp_ns(b.header.stamp) for b in bats])
+    bat_v = np.array([b.voltage for b in bats], dtype=np.float64)
+    # Publish time is the robot's stamp, log time the receipt on this machine's wall clock.
+    for m in imu[:20]:
+        stamp = rosmsg.stamp_ns(rosmsg.decode(m.data, rosmsg.IMU_TYPE).header.stamp)
+        assert m.publish_time == stamp and m.log_time != stamp
+    import_ros2(run, again, gait="A")
+    live, imported = _sensors(run), _sensors(again)
+    common = sorted(set(live) & set(imported))
+    # The import starts at the first battery message (1 Hz: up to 50 frames in) and ends at
+    # the last message of every stream; every frame it makes is one the link made.
+    assert len(common) >= 90 and len(common) >= len(imported) - 2
+    for t in common:
+        a, b = live[t], imported[t]
+        for key in ("accel_mps2", "gyro_radps", "motor_current_a"):
+            np.testing.assert_allclose(a[key], b[key], atol=1e-9, err_msg=key)
+        np.testing.assert_allclose(np.cos(np.subtract(a["leg_angle_rad"], b["leg_angle_rad"])),
+                                   1.0, atol=1e-12)
+        # The 1 Hz battery is held live (a frame cannot wait a second for the next message)
+        # and interpolated by the import: both from the recorded messages around t.
+        i = int(np.searchsorted(bat_t, t, side="right"))
+        assert a["battery_v"] == bat_v[i - 1]
+        around = bat_v[i - 1:i + 1]
+        assert around.min() - 1e-6 <= b["battery_v"] <= around.max() + 1e-6
+
+
+def test_the_robot_dead_man_fires_when_the_console_is_killed(shared_robot: RobotProc) -> None:
+    """Last of the shared robot's tests: it leaves the robot holding its safe gait."""
+    heard: list[Any] = []
+    watch = open_session(connect=[shared_robot.endpoint])  # listens only: no heartbeat
+    sub = watch.declare_subscriber("gaitwise/status", lambda s: heard.append(
+        rosmsg.decode(s.payload.to_bytes(), rosmsg.STATUS_TYPE)))
+    console = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\n"
+         "from backend.sources.robot import RobotSource\n"
+         f"s = RobotSource(connect=['{shared_robot.endpoint}']).__enter__()\n"
+         "print('ready', flush=True)\ntime.sleep(120)\n"],
+        cwd=ROOT, stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    try:
+        assert console.stdout is not None and console.stdout.readline().strip() == "ready"
+        n = len(heard)
+        _wait(lambda: any(not m.deadman and 0 <= m.heard_age_s < 0.5 for m in heard[n:]),
+              "the robot hearing the console's heartbeat")
+        console.kill()
+        console.wait(timeout=10)
+        n = len(heard)
+        fired = _wait(lambda: next((m for m in heard[n:] if m.deadman), None),
+                      "the robot's dead-man")
+        # It fired on the robot's own measure of silence: not before its 1 s timeout.
+        assert fired.heard_age_s >= 1.0 and fired.halted  # deadman_action "stop"
+    finally:
+        if console.poll() is None:
+            console.kill()
+            console.wait(timeout=10)
+        sub.undeclare()
+        watch.close()

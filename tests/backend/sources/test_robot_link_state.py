@@ -6,14 +6,18 @@ as Zenoh would; commands go nowhere (no session) but get their seq, as on the li
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from backend.core.schemas import LinkMsg, StateMsg
 from backend.core.settings import Settings
 from backend.live.runtime import Runtime
 from backend.sources import rosmsg
 from backend.sources.robot import RobotSource
-from tests.backend.runtime_doubles import ListSink
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # runtime_doubles
+from runtime_doubles import ListSink  # noqa: E402
 
 
 class FakeClock:
