@@ -45,7 +45,13 @@ from typing import Any
 from pydantic import BaseModel
 
 from backend.core.errors import Refused
-from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
+from backend.core.schemas import (
+    LinkMsg,
+    OperatorCommandMsg,
+    OperatorEventMsg,
+    StateMsg,
+    from_event,
+)
 from backend.core.settings import Settings
 from backend.live.control import Control
 from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
@@ -101,7 +107,8 @@ class Runtime:
         self._source = source
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
-                               clock=control_clock or clock, link_check=self.link_refusal)
+                               clock=control_clock or clock, link_check=self.link_refusal,
+                               link=self)
         self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
@@ -138,6 +145,7 @@ class Runtime:
         self.stalled = False
         self.stall_message: str | None = None
         self._link_was_up = False
+        self._raw_warned = False
         self.frames = 0
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
@@ -409,6 +417,16 @@ class Runtime:
             return
         for text in source.take_warnings():
             self.notify("link_warning", "warning", text, {})
+        self._record_raw(source)
+        acks = source.take_acks()
+        for ack in acks:
+            audited = self.control.link_ack(ack.seq, ack.status, ack.latency_ms)
+            if audited is None and ack.status == "not_acknowledged":  # a pipeline decision
+                self.notify("command_not_acknowledged", "warning",
+                            f"NOT ACKNOWLEDGED: gait command seq {ack.seq} has no ack from "
+                            "the robot", {"seq": ack.seq})
+        if acks:
+            self.publish_state()
         up = bool(source.link_up)
         if up == self._link_was_up:
             return
@@ -417,9 +435,39 @@ class Runtime:
             self.notify("link_back", "info", f"the robot link is back ({self.source_name})", {})
         else:
             self.notify("link_lost", "error", f"robot link lost: nothing heard for "
-                        f"{source.link_info().get('last_message_age_s') or 0:.2f} s; gait "
+                        f"{source.link_info().last_message_age_s or 0:.2f} s; gait "
                         "commands are refused, HALT is queued until the robot acks it", {})
         self.publish_state()
+
+    def _record_raw(self, source: Linked) -> None:
+        """The link's ROS 2 messages as received into the recording (CDR, ``ros2msg``
+        schemas; publish time = robot stamp, log time = receipt)."""
+        raw = source.take_raw()
+        sink = self.recorder_sink
+        if sink is None or not raw:
+            return
+        recorder = sink.recorder
+        for m in raw:
+            try:
+                if not recorder.write_ros2(m.topic, m.type_name, m.msgdef, m.data,
+                                           log_time_ns=m.received_wall_ns,
+                                           publish_time_ns=m.stamp_ns):
+                    return
+            except ValueError as exc:  # a robot stamp MCAP cannot hold: say so once, go on
+                if not self._raw_warned:
+                    self._raw_warned = True
+                    self.notify("link_warning", "warning", f"a ROS 2 message was not "
+                                f"recorded: {exc}; further ones are skipped silently", {})
+
+    def link_command_seq(self) -> int | None:
+        """The seq of the latest command sent to the robot; None without a link."""
+        source = self._source
+        return int(source.command_seq) if isinstance(source, Linked) else None
+
+    def label_link_command(self, seq: int, command: str, command_id: str) -> None:
+        source = self._source
+        if isinstance(source, Linked):
+            source.label_command(seq, command, command_id)
 
     def link_refusal(self) -> str | None:
         """Why gait commands are refused now (the robot link is down), or None."""
@@ -598,10 +646,10 @@ class Runtime:
             link=self._link_info(),
         )
 
-    def _link_info(self) -> dict[str, Any] | None:
+    def _link_info(self) -> LinkMsg | None:
         if isinstance(self._source, Linked):
             with contextlib.suppress(Exception):
-                return dict(self._source.link_info())
+                return self._source.link_info()
         return None
 
     def _replay_info(self) -> dict[str, Any] | None:
