@@ -46,6 +46,8 @@ WATER_TERRAINS: frozenset[str] = frozenset({"surf", "water"})
 # deep water, swimming on land): any finite threshold is met. Kept finite so it survives
 # JSON (the wire schema and MCAP).
 FORCED_VALUE = 1000.0
+# The terrain name of a stretch that fits no trained terrain (pipeline/identify/unknown.py).
+UNKNOWN_TERRAIN = "unknown"
 
 
 def _floats(values: object, what: str) -> tuple[float, ...]:
@@ -349,6 +351,75 @@ class GaitSwitcher:
         return SwitchDecision(
             current_gait=current_gait,
             chosen_gait=chosen,
+            switched=switched,
+            explanation=explanation,
+        )
+
+    def decide_unknown(
+        self,
+        why: str,
+        *,
+        nearest: str,
+        confidence: float,
+        strategy: str,
+        packets_used: int,
+        current_gait: str,
+        cycles_since_switch: int,
+        auto: bool = True,
+        safe_gait: str = "",
+    ) -> SwitchDecision:
+        """The gait decision on unknown terrain: hold the gait, or walk ``safe_gait``.
+
+        Parameters
+        ----------
+        why : str
+            What the unknown-terrain test saw (e.g. "3 of the last 3 packets fit no trained
+            terrain (score 9.1 > threshold 3.2)").
+        nearest, confidence
+            The terrain the classifiers would have named, and its confidence: shown, not used.
+        safe_gait : str
+            A catalogue gait to walk on unknown terrain; "" holds the current gait.
+        """
+        said = f"the classifiers would say {nearest} ({confidence:.2f}), not trusted"
+        switched = False
+        wanted = current_gait
+        if not safe_gait or safe_gait == current_gait:
+            reason = (f"kept {current_gait}: unknown terrain: {why}; {said}"
+                      + (f"; {safe_gait} is the safe gait" if safe_gait else ""))
+        else:
+            if self.allowed is None or safe_gait in self.allowed:
+                wanted = safe_gait
+            if self.allowed is not None and safe_gait not in self.allowed:
+                reason = (f"kept {current_gait}: unknown terrain: {why}; the safe gait "
+                          f"{safe_gait} has no trained classifier; {said}")
+            elif not auto:
+                reason = (f"kept {current_gait} (operator holds the gait): unknown terrain: "
+                          f"{why}; auto would walk the safe gait {safe_gait}; {said}")
+            elif cycles_since_switch < self.min_dwell_cycles:
+                reason = (f"kept {current_gait}: unknown terrain: {why}; would walk the safe "
+                          f"gait {safe_gait}, but only {cycles_since_switch} of "
+                          f"{self.min_dwell_cycles} dwell cycles since the last switch")
+            else:
+                switched = True
+                reason = (f"switched {current_gait} -> {safe_gait} (safe gait): unknown "
+                          f"terrain: {why}")
+        explanation = DecisionExplanation(
+            terrain=UNKNOWN_TERRAIN,
+            confidence=float(confidence),
+            strategy=strategy,
+            packets_used=int(packets_used),
+            rule=self.rule_text() + "; on unknown terrain: "
+            + (f"walk the safe gait {safe_gait}" if safe_gait else "hold the gait"),
+            utility=self.utility,
+            value=1.0,
+            threshold=self.switch_threshold,
+            alternatives=(),
+            reason=reason,
+            wanted_gait=wanted,
+        )
+        return SwitchDecision(
+            current_gait=current_gait,
+            chosen_gait=safe_gait if switched else current_gait,
             switched=switched,
             explanation=explanation,
         )

@@ -29,10 +29,14 @@ from scipy.spatial import cKDTree
 from pipeline.clustering.estimator import CLASSIFIERS, TimeDependentClustering
 from pipeline.clustering.naming import name_clusters
 from pipeline.features import GaitFeatures
+from pipeline.identify.unknown import UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, run_groups
 
 FORMAT = "gaitwise.classifier_bank"
-VERSION = 1
+# 2: each gait may carry its unknown-terrain test ("unknown"); version 1 files still load,
+# without it (``ClassifierBank.notes`` says so).
+VERSION = 2
+READABLE_VERSIONS = (1, 2)
 ProgressFn = Callable[[int, int, str], None]
 
 
@@ -55,6 +59,7 @@ class GaitModel:
     fit_labels: NDArray[np.int64] | None = None    # knn: (n,)
     k: int = 3
     info: dict[str, Any] = field(default_factory=dict)
+    unknown: UnknownTest | None = None  # the reject test (pipeline/identify/unknown.py)
 
     def __post_init__(self) -> None:
         # C-contiguous float arrays whatever their origin (a fitted PCA's transposed view, or
@@ -99,6 +104,9 @@ class ClassifierBank:
     def __init__(self) -> None:
         self.models: dict[str, GaitModel] = {}
         self.skipped: dict[str, str] = {}
+        # What a reader should know about this bank (e.g. an old file without the
+        # unknown-terrain test).
+        self.notes: list[str] = []
 
     # -- training --------------------------------------------------------------------------
 
@@ -197,6 +205,9 @@ class ClassifierBank:
             "n_train": len(packets), "cost": float(model.cost_),
             "explained_variance_ratio": feats.explained_variance_ratio_.tolist(),
         }
+        unknown, why = _fit_unknown(data, model.labels_)
+        if why is not None:
+            info["unknown_test"] = why
         if labels is not None:
             named = [names[c] for c in model.labels_]
             info["train_accuracy"] = float(np.mean([a == b for a, b in zip(named, labels,
@@ -206,7 +217,7 @@ class ClassifierBank:
             class_names=names, terrains=terrains,
             coef=getattr(model, "coef_", None), intercept=getattr(model, "intercept_", None),
             fit_X=getattr(model, "fit_X_", None), fit_labels=getattr(model, "fit_labels_", None),
-            k=k, info=info)
+            k=k, info=info, unknown=unknown)
         return None
 
     # -- on-line ---------------------------------------------------------------------------
@@ -255,6 +266,19 @@ class ClassifierBank:
         post = dict(zip(m.terrains, q.tolist(), strict=True))
         return tuple(f.tolist()), post, m.terrains[int(np.argmax(q))]
 
+    def has_unknown_test(self, gait: str) -> bool:
+        """Whether ``gait``'s classifier carries an unknown-terrain test."""
+        m = self.models.get(gait)
+        return m is not None and m.unknown is not None
+
+    def novelty(self, packet: Packet) -> tuple[float, float] | None:
+        """(score, threshold) of the unknown-terrain test for one packet, or None if its
+        gait's model has no test (an old model file). ``score > threshold`` flags it."""
+        m = self.model(packet.gait)
+        if m.unknown is None:
+            return None
+        return m.unknown.score(packet.data.reshape(-1)), m.unknown.threshold
+
     def classify_batch(self, gait: str, data: NDArray[np.float64]) -> tuple[
             NDArray[np.float64], NDArray[np.float64], list[str]]:
         """Many packets of one gait, data shape (n, 13, m).
@@ -287,6 +311,8 @@ class ClassifierBank:
                 assert m.fit_X is not None and m.fit_labels is not None
                 entry["fit_X"] = m.fit_X.tolist()
                 entry["fit_labels"] = m.fit_labels.tolist()
+            if m.unknown is not None:
+                entry["unknown"] = m.unknown.to_dict()
             gaits[g] = entry
         return {"format": FORMAT, "version": VERSION, "gaits": gaits,
                 "skipped": dict(self.skipped)}
@@ -296,9 +322,10 @@ class ClassifierBank:
         """Inverse of ``to_dict``; ValueError if the dict is not a bank of this version."""
         if not isinstance(d, dict) or d.get("format") != FORMAT:
             raise ValueError(f"not a classifier bank: 'format' must be {FORMAT!r}")
-        if d.get("version") != VERSION:
-            raise ValueError(f"classifier bank version {d.get('version')!r} is not supported "
-                             f"(this code reads version {VERSION})")
+        version = d.get("version")
+        if version not in READABLE_VERSIONS:
+            raise ValueError(f"classifier bank version {version!r} is not supported "
+                             f"(this code reads versions {list(READABLE_VERSIONS)})")
         bank = cls()
         try:
             for g, e in d["gaits"].items():
@@ -316,13 +343,32 @@ class ClassifierBank:
                     fit_X=np.asarray(e["fit_X"], dtype=np.float64) if kind == "knn" else None,
                     fit_labels=(np.asarray(e["fit_labels"], dtype=np.int64)
                                 if kind == "knn" else None),
-                    k=int(e.get("k", 3)), info=dict(e.get("info", {})))
+                    k=int(e.get("k", 3)), info=dict(e.get("info", {})),
+                    unknown=(UnknownTest.from_dict(e["unknown"]) if e.get("unknown")
+                             else None))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"malformed classifier bank: missing or bad field {exc}") from None
         bank.skipped = dict(d.get("skipped", {}))
+        if version == 1:
+            bank.notes.append(
+                "model file format 1 has no unknown-terrain test: every packet is named one "
+                "of the trained terrains; retrain (`gaitwise train`) to get the reject option")
+        else:
+            missing = [g for g, m in sorted(bank.models.items()) if m.unknown is None]
+            if missing:
+                bank.notes.append(f"no unknown-terrain test for gait(s) {missing}")
         return bank
 
     def model_hash(self) -> str:
         """SHA-256 (hex) of the canonical JSON of ``to_dict()``: same model, same hash."""
         text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _fit_unknown(data: NDArray[np.float64], labels: Any) -> tuple[UnknownTest | None, str | None]:
+    """The gait's unknown-terrain test from its training packets and cluster labels, or None
+    and why it could not be fitted (the bank still works, without the reject option)."""
+    try:
+        return fit_unknown_test(data, np.asarray(labels)), None
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return None, f"no unknown-terrain test: {exc}"

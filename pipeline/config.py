@@ -144,6 +144,16 @@ class PipelineConfig:
         simulator's patchwork walks it was right more often than "posterior" and than the
         thesis's rule (the per-gait classifiers confuse some terrain pairs far more than
         others, which one temperature cannot express).
+    unknown_test : bool
+        Use the model's unknown-terrain test (pipeline/identify/unknown.py) when it has one:
+        a stretch of packets that fits no trained terrain is "unknown terrain" and the gait
+        is held (or ``unknown_gait`` is walked) instead of switching on a wrong name.
+    unknown_window, unknown_min_flagged : int
+        The stretch is unknown once ``unknown_min_flagged`` of the last ``unknown_window``
+        usable packets are flagged (1 <= min_flagged <= window).
+    unknown_gait : str
+        A catalogue gait to walk on unknown terrain (a safe gait); "" (default) holds the
+        gait walked.
     """
 
     classifier: str = "linear"
@@ -159,6 +169,10 @@ class PipelineConfig:
     confidence: float = 0.6
     likelihood_floor: float = 0.02
     likelihood: str = "confusion"
+    unknown_test: bool = True
+    unknown_window: int = 3
+    unknown_min_flagged: int = 2
+    unknown_gait: str = ""
 
     def __post_init__(self) -> None:
         _choice("classifier", self.classifier, CLASSIFIERS)
@@ -171,6 +185,21 @@ class PipelineConfig:
             raise ValueError(
                 f"PipelineConfig.min_dwell_cycles must be >= 0, got {self.min_dwell_cycles}"
             )
+        if not isinstance(self.unknown_test, bool):
+            raise ValueError(
+                f"PipelineConfig.unknown_test must be true or false, got {self.unknown_test!r}")
+        if _integer("unknown_window", self.unknown_window) < 1:
+            raise ValueError(
+                f"PipelineConfig.unknown_window must be >= 1, got {self.unknown_window}")
+        if not 1 <= _integer("unknown_min_flagged", self.unknown_min_flagged) \
+                <= self.unknown_window:
+            raise ValueError(
+                "PipelineConfig.unknown_min_flagged must be in [1, unknown_window = "
+                f"{self.unknown_window}], got {self.unknown_min_flagged}")
+        if self.unknown_gait != "" and self.unknown_gait not in CATALOGUE:
+            raise ValueError(
+                f"PipelineConfig.unknown_gait must be \"\" (hold the gait) or one of "
+                f"{sorted(CATALOGUE)}, got {self.unknown_gait!r}")
         w = _number("tradeoff_weight", self.tradeoff_weight)
         if not 0.0 <= w <= 1.0:
             raise ValueError(f"PipelineConfig.tradeoff_weight must be in [0, 1], got {w}")

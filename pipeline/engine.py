@@ -27,18 +27,20 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from pipeline.adapt import GaitSwitcher, UtilityTable
+from pipeline.adapt import UNKNOWN_TERRAIN, GaitSwitcher, UtilityTable
 from pipeline.config import PipelineConfig
 from pipeline.drops import DropLog
 from pipeline.events import (
     GaitDecision,
     PacketClassified,
     PipelineEvent,
+    PipelineWarning,
     TerrainEstimate,
 )
 from pipeline.frames import FrameBlock, SensorFrame
 from pipeline.gaits import CATALOGUE
 from pipeline.identify.trust import GaitTrust
+from pipeline.identify.unknown import UnknownStretch
 from pipeline.identify.window import TrustedIdentifier
 from pipeline.learning import (
     Run,
@@ -66,7 +68,7 @@ class EngineSnapshot:
 # is, through its own get_state / set_state.)
 _FIXED_ATTRS = frozenset({
     "bank", "config", "_switcher", "_packetizer_template", "trust", "terrains",
-    "_bank_gaits", "initial_gait", "_ident",
+    "_bank_gaits", "initial_gait", "_ident", "_novelty",
 })
 
 
@@ -128,6 +130,11 @@ class GaitAdaptation:
         self._packetizer_template = copy.deepcopy(self._packetizer)
         # Each packet weighed by the trust of the classifier (gait) that made it.
         self._ident = TrustedIdentifier(self.terrains, c, self.trust)
+        # The unknown-terrain test: the bank's ``novelty(packet)`` (None for a gait whose
+        # model has none, e.g. an old model file), and the stretch rule over its flags.
+        novelty = getattr(bank, "novelty", None) if c.unknown_test else None
+        self._novelty = novelty if callable(novelty) else None
+        self._stretch = UnknownStretch(c.unknown_window, c.unknown_min_flagged)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -146,6 +153,9 @@ class GaitAdaptation:
         self._n_packets = 0
         self._last_estimate: TerrainEstimate | None = None
         self._last_decision: GaitDecision | None = None
+        self._stretch.reset()
+        self._last_novelty: tuple[float, float] | None = None
+        self._no_test_warned: set[str] = set()
 
     @property
     def current_gait(self) -> str:
@@ -342,6 +352,8 @@ class GaitAdaptation:
             self._drop(packet, "classifier_error", events, f"{type(exc).__name__}: {exc}")
             return
         t = packet.t_end_ns
+        novelty = self._check_unknown(packet, events)
+        novel = novelty is not None and novelty[0] > novelty[1]
         events.append(
             PacketClassified(
                 t_ns=t,
@@ -351,30 +363,54 @@ class GaitAdaptation:
                 features=tuple(float(x) for x in np.ravel(features)),
                 posteriors={k: float(v) for k, v in posteriors.items()},
                 label=label,
+                novelty=None if novelty is None else novelty[0],
+                novelty_threshold=None if novelty is None else novelty[1],
+                novel=novel,
             )
         )
+        # The filter still sees every packet, so it is up to date when known ground returns.
         ident = self._ident.update(post, label=label, gait=packet.gait)
+        unknown = novelty is not None and self._stretch.update(novel)
+        if novelty is not None:
+            self._last_novelty = novelty
         if ident is None:
             return
+        why = self._unknown_why() if unknown else None
         estimate = TerrainEstimate(
             t_ns=t,
-            terrain=ident.terrain,
+            terrain=UNKNOWN_TERRAIN if unknown else ident.terrain,
             confidence=ident.confidence,
             strategy=ident.strategy,
             packets_used=ident.packets_used,
             posteriors=ident.posteriors,
+            unknown=unknown,
+            nearest=ident.terrain,
+            unknown_reason=why,
         )
         self._last_estimate = estimate
         events.append(estimate)
-        dec = self._switcher.decide(
-            ident.terrain,
-            ident.confidence,
-            strategy=ident.strategy,
-            packets_used=ident.packets_used,
-            current_gait=self._gait,
-            cycles_since_switch=self._since_switch,
-            auto=self._auto,
-        )
+        if why is not None:
+            dec = self._switcher.decide_unknown(
+                why,
+                nearest=ident.terrain,
+                confidence=ident.confidence,
+                strategy=ident.strategy,
+                packets_used=ident.packets_used,
+                current_gait=self._gait,
+                cycles_since_switch=self._since_switch,
+                auto=self._auto,
+                safe_gait=self.config.unknown_gait,
+            )
+        else:
+            dec = self._switcher.decide(
+                ident.terrain,
+                ident.confidence,
+                strategy=ident.strategy,
+                packets_used=ident.packets_used,
+                current_gait=self._gait,
+                cycles_since_switch=self._since_switch,
+                auto=self._auto,
+            )
         decision = GaitDecision(
             t_ns=t,
             current_gait=dec.current_gait,
@@ -387,6 +423,40 @@ class GaitAdaptation:
             self._since_switch = 0
         self._last_decision = decision
         events.append(decision)
+
+    def _check_unknown(
+        self, packet: Packet, events: list[PipelineEvent]
+    ) -> tuple[float, float] | None:
+        """(score, threshold) of the unknown-terrain test, or None without one (said once
+        per gait as a warning, so an old model's missing reject option is not silent)."""
+        if self._novelty is None:
+            return None
+        try:
+            out = self._novelty(packet)
+        except Exception as exc:  # a broken test must not stop the classification
+            out = None
+            detail = f"the unknown-terrain test failed ({type(exc).__name__}: {exc})"
+        else:
+            detail = ("the model has no unknown-terrain test for this gait (an older model "
+                      "file): unfamiliar ground is named as a trained terrain; retrain to "
+                      "get the reject option")
+        if out is None:
+            if packet.gait not in self._no_test_warned:
+                self._no_test_warned.add(packet.gait)
+                events.append(PipelineWarning(
+                    t_ns=packet.t_end_ns, code="no_unknown_test",
+                    message=f"gait {packet.gait}: {detail}"))
+            return None
+        score, threshold = float(out[0]), float(out[1])
+        if not (np.isfinite(score) and np.isfinite(threshold)):
+            return None
+        return score, threshold
+
+    def _unknown_why(self) -> str:
+        s = self._stretch
+        score, threshold = self._last_novelty if self._last_novelty else (float("nan"),) * 2
+        return (f"{s.flagged} of the last {s.seen} packets fit no trained terrain "
+                f"(latest score {score:.2f}, threshold {threshold:.2f})")
 
     # ------------------------------------------------------------------ training
 

@@ -27,6 +27,11 @@ class PacketClassified:
     label: str | None
     usable: bool = True
     reason: str | None = None
+    # The unknown-terrain test (pipeline/identify/unknown.py): score and threshold, None
+    # when the model has no test; ``novel`` if the score is above the threshold.
+    novelty: float | None = None
+    novelty_threshold: float | None = None
+    novel: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +44,11 @@ class TerrainEstimate:
     strategy: str
     packets_used: int
     posteriors: dict[str, float] = field(default_factory=dict)
+    # "unknown" terrain: the recent packets fit no trained terrain; ``nearest`` is what the
+    # classifiers would have named (the filter's terrain), ``terrain`` is then "unknown".
+    unknown: bool = False
+    nearest: str | None = None
+    unknown_reason: str | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -140,6 +140,8 @@ def load_bank(path: Path | str) -> ClassifierBank:
         ) from None
     bank.trust = trust  # type: ignore[attr-defined]
     bank.training = dict(doc.get("training") or {})  # type: ignore[attr-defined]
+    for note in bank.notes:  # e.g. an older file without the unknown-terrain test
+        log.warning("model file %s: %s", p, note)
     return bank
 
 

@@ -1,0 +1,265 @@
+"""Unknown terrain: a reject test for packets that fit no trained terrain.
+
+The per-gait classifiers always name one of the terrains they were trained on; a packet from
+ground they never saw (tile, gravel) still gets a confident name. ``UnknownTest`` measures how
+far a packet lies from every trained terrain in the *full* packet space, not only on the
+classifier's PCA axes: standardise the 13 x m values, project them on the top
+``n_components`` principal axes of the training packets, and take
+
+    score = min over clusters c of  d2_c / k  +  r / r_ref
+
+where ``d2_c`` is the Mahalanobis distance of the projection to cluster c's mean (shrunk
+covariance; k components) and ``r`` the squared residual off those axes (what the axes cannot
+express), over ``r_ref``, its median on the training packets. A packet is flagged when its
+score exceeds ``threshold``: the ``quantile`` of the scores of *held-out* training cycles
+(blocks of consecutive cycles the test was not fitted on), so "known terrain flagged" is
+calibrated on data the test has not seen.
+
+``UnknownStretch`` turns per-packet flags into a decision over a stretch: unknown once at
+least ``min_flagged`` of the last ``window`` usable packets are flagged, so one odd cycle (a
+boundary, a stumble) does not stop the gait adaptation.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from pipeline.clustering.cost import single_thread
+
+DEFAULT_COMPONENTS = 12
+DEFAULT_QUANTILE = 0.95
+# Every HOLDOUT_EVERY-th block of HOLDOUT_BLOCK consecutive packets is held out for the
+# threshold: neighbouring cycles are alike, so single held-out packets would be too easy.
+HOLDOUT_BLOCK = 10
+HOLDOUT_EVERY = 4
+_SHRINK = 0.1
+# Weight of the off-axes residual in the score (chosen on seed 0's folds of the
+# leave-one-terrain-out experiment, backend/experiments/unknown.py).
+RESIDUAL_WEIGHT = 1.0
+
+
+@dataclass
+class UnknownTest:
+    """The fitted reject test of one gait (plain arrays; ``to_dict`` / ``from_dict``).
+
+    Attributes
+    ----------
+    matrix : ndarray, shape (d, k)
+        ``y = x @ matrix - offset`` projects a flattened packet x (d values) on the k axes.
+    offset : ndarray, shape (k,)
+    mean, scale : ndarray, shape (d,)
+        Standardisation: ``z = (x - mean) / scale``.
+    centers : ndarray, shape (C, k)
+        Cluster means of the projections.
+    whiteners : ndarray, shape (C, k, k)
+        ``L_c`` with ``||L_c (y - centers[c])||^2`` the Mahalanobis distance to cluster c.
+    residual_ref : float
+        Median squared residual off the axes on the fitted training packets.
+    threshold : float
+        Scores above it are flagged (``quantile`` of held-out training scores).
+    quantile : float
+    info : dict
+        Counts: packets fitted, held out, held-out flagged fraction.
+    """
+
+    matrix: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    mean: NDArray[np.float64]
+    scale: NDArray[np.float64]
+    centers: NDArray[np.float64]
+    whiteners: NDArray[np.float64]
+    residual_ref: float
+    threshold: float
+    quantile: float = DEFAULT_QUANTILE
+    info: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("matrix", "offset", "mean", "scale", "centers", "whiteners"):
+            setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float64))
+        self._k = float(self.matrix.shape[1])
+        self._inv_scale = 1.0 / self.scale
+        self._mean_s = self.mean * self._inv_scale
+
+    def score(self, x: NDArray[np.float64]) -> float:
+        """Novelty of one flattened packet, shape (d,) (dimensionless; larger = stranger)."""
+        y = x @ self.matrix - self.offset
+        z = x * self._inv_scale - self._mean_s
+        resid = max(float(z @ z) - float(y @ y), 0.0)
+        diff = y - self.centers                                  # (C, k)
+        w = np.einsum("cij,cj->ci", self.whiteners, diff)
+        d2 = float(np.min(np.einsum("ci,ci->c", w, w)))
+        return d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
+
+    def scores(self, X: ArrayLike) -> NDArray[np.float64]:
+        """Novelty of many packets, shape (n, d) or (n, 13, m) -> (n,)."""
+        A = np.asarray(X, dtype=np.float64)
+        A = A.reshape(A.shape[0], -1)
+        Y = A @ self.matrix - self.offset
+        Z = A * self._inv_scale - self._mean_s
+        resid = np.maximum(np.einsum("nd,nd->n", Z, Z) - np.einsum("nk,nk->n", Y, Y), 0.0)
+        diff = Y[:, None, :] - self.centers[None, :, :]          # (n, C, k)
+        W = np.einsum("cij,ncj->nci", self.whiteners, diff)
+        d2 = np.einsum("nci,nci->nc", W, W).min(axis=1)
+        out: NDArray[np.float64] = d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "matrix": self.matrix.tolist(), "offset": self.offset.tolist(),
+            "mean": self.mean.tolist(), "scale": self.scale.tolist(),
+            "centers": self.centers.tolist(), "whiteners": self.whiteners.tolist(),
+            "residual_ref": float(self.residual_ref), "threshold": float(self.threshold),
+            "quantile": float(self.quantile), "info": dict(self.info or {}),
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> UnknownTest:
+        """Inverse of ``to_dict``; ValueError names a missing or inconsistent field."""
+        try:
+            test = cls(
+                matrix=np.asarray(d["matrix"], dtype=np.float64),
+                offset=np.asarray(d["offset"], dtype=np.float64),
+                mean=np.asarray(d["mean"], dtype=np.float64),
+                scale=np.asarray(d["scale"], dtype=np.float64),
+                centers=np.asarray(d["centers"], dtype=np.float64),
+                whiteners=np.asarray(d["whiteners"], dtype=np.float64),
+                residual_ref=float(d["residual_ref"]), threshold=float(d["threshold"]),
+                quantile=float(d.get("quantile", DEFAULT_QUANTILE)),
+                info=dict(d.get("info") or {}),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"malformed unknown-terrain test: {exc}") from None
+        dd, k = test.matrix.shape if test.matrix.ndim == 2 else (-1, -1)
+        c = test.centers.shape[0] if test.centers.ndim == 2 else -1
+        ok = (dd > 0 and test.offset.shape == (k,) and test.mean.shape == (dd,)
+              and test.scale.shape == (dd,) and test.centers.shape == (c, k) and c > 0
+              and test.whiteners.shape == (c, k, k) and test.residual_ref > 0
+              and np.isfinite(test.threshold) and np.all(test.scale > 0))
+        if not ok:
+            raise ValueError("malformed unknown-terrain test: array shapes do not agree")
+        return test
+
+
+def holdout_mask(n: int, *, block: int = HOLDOUT_BLOCK, every: int = HOLDOUT_EVERY
+                 ) -> NDArray[np.bool_]:
+    """True for the held-out packets: block ``every-1`` of every ``every`` blocks of ``block``.
+
+    Packets are in time order, so each held-out block is a stretch of consecutive cycles.
+    """
+    return ((np.arange(n) // block) % every) == every - 1
+
+
+def fit_unknown_test(
+    data: ArrayLike,
+    labels: ArrayLike,
+    *,
+    n_components: int = DEFAULT_COMPONENTS,
+    quantile: float = DEFAULT_QUANTILE,
+) -> UnknownTest:
+    """Fit the reject test of one gait on its training packets and calibrate its threshold.
+
+    Parameters
+    ----------
+    data : array_like, shape (n, 13, m) or (n, d)
+        Training packets of one gait, in time order.
+    labels : array_like of int, shape (n,)
+        Cluster of each packet (the trained classifier's training labels).
+    n_components : int
+        Principal axes k (capped by the data).
+    quantile : float
+        In (0.5, 1): the threshold is this quantile of held-out training scores.
+
+    Raises
+    ------
+    ValueError
+        Too few packets, or bad arguments.
+    """
+    if not 0.5 < quantile < 1.0:
+        raise ValueError(f"quantile must be in (0.5, 1), got {quantile!r}")
+    A = np.asarray(data, dtype=np.float64)
+    A = A.reshape(A.shape[0], -1)
+    y = np.asarray(labels).astype(np.int64)
+    if y.shape != (A.shape[0],):
+        raise ValueError(f"labels must have one entry per packet: {y.shape} for {A.shape[0]}")
+    held = holdout_mask(A.shape[0])
+    if held.sum() < 5 or (~held).sum() < 10:
+        raise ValueError(f"{A.shape[0]} packets are too few to fit and calibrate the "
+                         "unknown-terrain test (need at least 40)")
+    if not np.all(np.isfinite(A)):
+        raise ValueError("training packets contain NaN or Inf")
+    F, yf = A[~held], y[~held]
+    mean = F.mean(axis=0)
+    scale = F.std(axis=0)
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    Z = (F - mean) / scale
+    k = int(max(1, min(n_components, Z.shape[0] - 1, Z.shape[1])))
+    with single_thread():
+        _, _, vt = np.linalg.svd(Z, full_matrices=False)
+    comps = vt[:k]
+    Y = Z @ comps.T
+    resid = np.maximum((Z * Z).sum(axis=1) - (Y * Y).sum(axis=1), 0.0)
+    residual_ref = float(max(np.median(resid), 1e-12))
+    centers, whiteners = [], []
+    pooled = np.cov(Y, rowvar=False).reshape(k, k)
+    for c in np.unique(yf):
+        Yc = Y[yf == c]
+        if Yc.shape[0] < 3:
+            continue
+        cov = np.cov(Yc, rowvar=False).reshape(k, k) if Yc.shape[0] > k else pooled
+        # Shrink toward the diagonal so a small cluster's covariance stays invertible.
+        cov = (1 - _SHRINK) * cov + _SHRINK * np.diag(np.diag(pooled))
+        prec = np.linalg.inv(cov)
+        prec = 0.5 * (prec + prec.T)
+        whiteners.append(np.linalg.cholesky(prec).T)
+        centers.append(Yc.mean(axis=0))
+    if not centers:
+        raise ValueError("no cluster has 3 or more packets to fit the unknown-terrain test on")
+    test = UnknownTest(
+        matrix=(comps / scale).T, offset=(mean / scale) @ comps.T, mean=mean, scale=scale,
+        centers=np.stack(centers), whiteners=np.stack(whiteners), residual_ref=residual_ref,
+        threshold=np.inf, quantile=quantile)
+    held_scores = test.scores(A[held])
+    test.threshold = float(np.quantile(held_scores, quantile))
+    test.info = {"n_fit": int((~held).sum()), "n_held_out": int(held.sum()),
+                 "n_components": k,
+                 "held_out_flagged": float(np.mean(held_scores > test.threshold))}
+    return test
+
+
+class UnknownStretch:
+    """Unknown once ``min_flagged`` of the last ``window`` usable packets were flagged."""
+
+    def __init__(self, window: int = 3, min_flagged: int = 2) -> None:
+        if window < 1 or not 1 <= min_flagged <= window:
+            raise ValueError(f"need 1 <= min_flagged <= window, got {min_flagged}, {window}")
+        self.window = int(window)
+        self.min_flagged = int(min_flagged)
+        self._flags: deque[bool] = deque(maxlen=self.window)
+
+    def reset(self) -> None:
+        self._flags.clear()
+
+    def update(self, flagged: bool) -> bool:
+        """Add one packet's flag; whether the stretch is unknown now."""
+        self._flags.append(bool(flagged))
+        return self.flagged >= self.min_flagged
+
+    @property
+    def flagged(self) -> int:
+        return sum(self._flags)
+
+    @property
+    def seen(self) -> int:
+        return len(self._flags)
+
+    def get_state(self) -> list[bool]:
+        return list(self._flags)
+
+    def set_state(self, state: list[bool]) -> None:
+        self._flags = deque((bool(f) for f in state), maxlen=self.window)

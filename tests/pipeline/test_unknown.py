@@ -1,0 +1,292 @@
+"""Unknown terrain: the reject test's maths, its storage in the bank, and the engine holding
+the gait on ground that fits no trained terrain (issue 10 §3).
+
+The engine tests use a toy robot whose vertical-acceleration bounce says the terrain, and a
+fake bank that names it from the bounce's spread (two trained terrains) and scores novelty
+as the distance of that spread to the nearest trained one: "gravel" lies between and is
+named wet sand with confidence 0.95 — the confident wrong name the test must catch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.bank import ClassifierBank
+from pipeline.config import PipelineConfig
+from pipeline.engine import GaitAdaptation
+from pipeline.events import GaitDecision, PacketClassified, PipelineWarning, TerrainEstimate
+from pipeline.frames import FRAME_PERIOD_NS, SensorFrame
+from pipeline.gaits import LegClock, get_gait, wrap_angle
+from pipeline.identify.unknown import (
+    UnknownStretch,
+    UnknownTest,
+    fit_unknown_test,
+    holdout_mask,
+)
+from pipeline.packets import AZ_ROW, Packet
+
+AMPLITUDE = {"grass": 0.5, "wet_sand": 3.0, "gravel": 2.2}
+SPREAD = {t: 2 * a for t, a in AMPLITUDE.items()}  # peak-to-peak of the Az bounce
+
+
+class NoveltyBank:
+    """Two trained terrains; names a packet by its Az spread; novelty = distance of the
+    spread to the nearest trained terrain's, threshold 0.8. ``novelty=False``: an old model
+    without the test (``novelty`` returns None)."""
+
+    terrains = ("grass", "wet_sand")
+    gaits = ("A", "B", "C", "D")
+
+    def __init__(self, *, novelty: bool = True) -> None:
+        self.has_test = novelty
+
+    def classify(self, packet: Packet) -> tuple[np.ndarray, dict[str, float], str]:
+        spread = float(np.ptp(packet.data[AZ_ROW]))
+        label = "wet_sand" if spread > SPREAD["grass"] + 1.5 else "grass"
+        other = "grass" if label == "wet_sand" else "wet_sand"
+        return np.array([spread, 0.0]), {label: 0.95, other: 0.05}, label
+
+    def novelty(self, packet: Packet) -> tuple[float, float] | None:
+        if not self.has_test:
+            return None
+        spread = float(np.ptp(packet.data[AZ_ROW]))
+        return min(abs(spread - SPREAD["grass"]), abs(spread - SPREAD["wet_sand"])), 0.8
+
+
+class ToyRobot:
+    """Frames at 50 Hz from a LegClock; terrain by time from a schedule [(t_s, terrain)]."""
+
+    def __init__(self, gait: str, schedule: list[tuple[float, str]]) -> None:
+        self.clock = LegClock(get_gait(gait))
+        self.gait = gait
+        self.schedule = schedule
+        self.i = 0
+
+    def terrain(self, t_s: float) -> str:
+        return [name for start, name in self.schedule if t_s >= start][-1]
+
+    def frame(self) -> SensorFrame:
+        t_s = self.i * FRAME_PERIOD_NS / 1e9
+        phase = float(self.clock.phase(t_s))
+        amp = AMPLITUDE[self.terrain(t_s)]
+        self.i += 1
+        return SensorFrame(
+            t_ns=(self.i - 1) * FRAME_PERIOD_NS,
+            leg_angle_rad=wrap_angle(self.clock.angles([t_s])[0]),
+            motor_current_a=np.full(6, 1.0 + amp * math.sin(2 * math.pi * phase)),
+            accel_mps2=np.array([0.1, 0.0, 9.81 + amp * math.cos(4 * math.pi * phase)]),
+            gyro_radps=np.zeros(3), battery_v=24.0, battery_a=3.0)
+
+
+def walk(engine: GaitAdaptation, schedule: list[tuple[float, str]], seconds: float,
+         gait: str = "B") -> list:
+    robot = ToyRobot(gait, schedule)
+    events: list = []
+    for _ in range(int(seconds * 50)):
+        out = engine.step(robot.frame(), robot.gait)
+        for e in out:
+            if isinstance(e, GaitDecision) and e.switched:
+                robot.clock.switch(get_gait(e.chosen_gait), robot.i * FRAME_PERIOD_NS / 1e9)
+                robot.gait = e.chosen_gait
+        events.extend(out)
+    return events
+
+
+GRAVEL_AFTER_GRASS = [(0.0, "grass"), (6.0, "gravel"), (14.0, "grass")]
+
+
+def _after(events: list, kind: type, t0_s: float, t1_s: float) -> list:
+    return [e for e in events if isinstance(e, kind) and t0_s * 1e9 <= e.t_ns < t1_s * 1e9]
+
+
+def test_without_the_test_gravel_is_a_confident_wrong_switch() -> None:
+    # The failure the reject option exists for: gravel is named wet sand and B -> D.
+    engine = GaitAdaptation(NoveltyBank(), PipelineConfig(unknown_test=False), initial_gait="B")
+    events = walk(engine, GRAVEL_AFTER_GRASS, 12.0)
+    switches = [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    assert [(d.current_gait, d.chosen_gait) for d in switches] == [("B", "D")]
+
+
+def test_unknown_terrain_holds_the_gait_and_says_why() -> None:
+    engine = GaitAdaptation(NoveltyBank(), PipelineConfig(), initial_gait="B")
+    events = walk(engine, GRAVEL_AFTER_GRASS, 20.0)
+    assert not [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    on_gravel = _after(events, TerrainEstimate, 8.0, 14.0)
+    assert on_gravel and all(e.terrain == "unknown" and e.unknown for e in on_gravel)
+    assert all(e.nearest == "wet_sand" for e in on_gravel)
+    decisions = _after(events, GaitDecision, 8.0, 14.0)
+    assert decisions
+    for d in decisions:
+        assert d.explanation.terrain == "unknown" and d.chosen_gait == "B"
+        assert "unknown terrain" in d.explanation.reason
+        assert "fit no trained terrain" in d.explanation.reason
+        assert "would say wet_sand" in d.explanation.reason
+    packets = _after(events, PacketClassified, 8.0, 14.0)
+    assert packets and all(p.novel and p.novelty_threshold == 0.8 for p in packets if p.usable)
+    # Known ground again: named again, and the packets on grass were never flagged.
+    back = _after(events, TerrainEstimate, 17.0, 20.0)
+    assert back and all(e.terrain == "grass" and not e.unknown for e in back)
+    assert not any(p.novel for p in _after(events, PacketClassified, 0.0, 6.0))
+
+
+def test_one_odd_packet_is_not_a_stretch() -> None:
+    s = UnknownStretch(window=3, min_flagged=2)
+    assert [s.update(f) for f in (True, False, False, True, True, False, False)] == [
+        False, False, False, False, True, True, False]
+    with pytest.raises(ValueError, match="min_flagged"):
+        UnknownStretch(window=2, min_flagged=3)
+
+
+def test_safe_gait_is_walked_on_unknown_terrain() -> None:
+    cfg = PipelineConfig(unknown_gait="A")
+    engine = GaitAdaptation(NoveltyBank(), cfg, initial_gait="B")
+    events = walk(engine, GRAVEL_AFTER_GRASS, 12.0)
+    switches = [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    assert [(d.current_gait, d.chosen_gait) for d in switches] == [("B", "A")]
+    assert "safe gait" in switches[0].explanation.reason
+    assert switches[0].explanation.terrain == "unknown"
+
+
+def test_operator_hold_is_kept_on_unknown_terrain() -> None:
+    engine = GaitAdaptation(NoveltyBank(), PipelineConfig(unknown_gait="A"), initial_gait="B")
+    engine.set_gait("B", source="operator")
+    events = walk(engine, GRAVEL_AFTER_GRASS, 12.0)
+    assert not [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    held = [d for d in events if isinstance(d, GaitDecision) and d.explanation.terrain == "unknown"]
+    assert held and all("operator holds the gait" in d.explanation.reason for d in held)
+
+
+def test_a_model_without_the_test_says_so_and_works_as_before() -> None:
+    engine = GaitAdaptation(NoveltyBank(novelty=False), PipelineConfig(), initial_gait="B")
+    events = walk(engine, GRAVEL_AFTER_GRASS, 12.0)
+    warnings = [w for w in events if isinstance(w, PipelineWarning)]
+    # Once per gait walked (B, then D after the switch), not once per packet.
+    assert [w.code for w in warnings] == ["no_unknown_test"] * 2
+    assert [w.message.split(":")[0] for w in warnings] == ["gait B", "gait D"]
+    assert "older model file" in warnings[0].message
+    switches = [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    assert [(d.current_gait, d.chosen_gait) for d in switches] == [("B", "D")]
+    assert all(p.novelty is None for p in events if isinstance(p, PacketClassified))
+
+
+def test_snapshot_restores_the_stretch() -> None:
+    engine = GaitAdaptation(NoveltyBank(), PipelineConfig(), initial_gait="B")
+    robot = ToyRobot("B", GRAVEL_AFTER_GRASS)
+    frames = [robot.frame() for _ in range(600)]
+    for f in frames[:400]:  # into the gravel
+        engine.step(f, "B")
+    snap = engine.snapshot()
+    first = [e for f in frames[400:] for e in engine.step(f, "B")]
+    engine.restore(snap)
+    again = [e for f in frames[400:] for e in engine.step(f, "B")]
+    assert first == again
+    assert any(isinstance(e, TerrainEstimate) and e.unknown for e in first)
+
+
+# ---------------------------------------------------------------- the reject test's maths
+
+
+D = 10
+AXIS = np.ones(D) / math.sqrt(D)  # the clusters differ along this direction
+
+
+def _points(n: int, offset: float, rng: np.random.Generator) -> np.ndarray:
+    return rng.normal(0.0, 1.0, (n, D)) + offset * AXIS
+
+
+def _two_clusters(n: int = 200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    y = (np.arange(n) // 20) % 2  # blocks of 20, in time order
+    X = _points(n, 0.0, rng) + 16.0 * y[:, None] * AXIS
+    return X, y
+
+
+def test_holdout_is_blocks_of_consecutive_packets() -> None:
+    m = holdout_mask(45, block=5, every=3)
+    assert m.tolist() == ([False] * 10 + [True] * 5) * 3
+
+
+def test_far_points_score_above_the_threshold_and_cluster_points_below() -> None:
+    X, y = _two_clusters()
+    test = fit_unknown_test(X, y, n_components=3, quantile=0.95)
+    assert test.info is not None and test.info["n_held_out"] == 50
+    # Calibrated on held-out packets: about 5 % of them are flagged (not 0, not all).
+    assert 0.0 < test.info["held_out_flagged"] <= 0.1
+    rng = np.random.default_rng(1)
+    fresh = np.concatenate([_points(200, 0.0, rng), _points(200, 16.0, rng)])
+    assert np.mean(test.scores(fresh) > test.threshold) < 0.15
+    between = _points(100, 8.0, rng)  # halfway between the two clusters: fits neither
+    assert np.mean(test.scores(between) > test.threshold) > 0.9
+    off_axes = _points(100, 0.0, rng)
+    off_axes[:, 5] += 6.0  # across the clusters' direction: off the principal axes
+    off_axes[:, 6] -= 6.0
+    assert np.mean(test.scores(off_axes) > test.threshold) > 0.9
+    # One packet and many agree.
+    assert test.score(between[0]) == pytest.approx(test.scores(between[:1])[0])
+
+
+def test_unknown_test_round_trips_and_refuses_bad_input() -> None:
+    X, y = _two_clusters()
+    test = fit_unknown_test(X, y, n_components=3)
+    back = UnknownTest.from_dict(test.to_dict())
+    np.testing.assert_array_equal(back.scores(X), test.scores(X))
+    broken = test.to_dict()
+    broken["centers"] = [[0.0]]
+    with pytest.raises(ValueError, match="shapes do not agree"):
+        UnknownTest.from_dict(broken)
+    with pytest.raises(ValueError, match="malformed"):
+        UnknownTest.from_dict({"matrix": [[1.0]]})
+    with pytest.raises(ValueError, match="too few"):
+        fit_unknown_test(X[:20], y[:20])
+    with pytest.raises(ValueError, match="quantile"):
+        fit_unknown_test(X, y, quantile=1.0)
+    bad = X.copy()
+    bad[3, 2] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        fit_unknown_test(bad, y)
+
+
+# ---------------------------------------------------------------- the bank stores it
+
+
+def _packets(n: int = 160, seed: int = 0) -> tuple[list[Packet], list[str]]:
+    rng = np.random.default_rng(seed)
+    packets, labels = [], []
+    for i in range(n):
+        terrain = "grass" if (i // 20) % 2 == 0 else "wet_sand"
+        data = rng.normal(0.0, 0.3, (13, 30))
+        data[AZ_ROW] += 3.0 if terrain == "wet_sand" else 0.0
+        packets.append(Packet(t_start_ns=i * 10**9, t_end_ns=(i + 1) * 10**9, cycle_index=i,
+                              gait="B", data=data))
+        labels.append(terrain)
+    return packets, labels
+
+
+def test_bank_fits_stores_and_reloads_the_test() -> None:
+    packets, labels = _packets()
+    bank = ClassifierBank().fit(packets, terrain_labels=labels, n_restarts=2)
+    assert bank.has_unknown_test("B")
+    out = bank.novelty(packets[0])
+    assert out is not None and out[1] == bank.model("B").unknown.threshold  # type: ignore[union-attr]
+    d = bank.to_dict()
+    assert d["version"] == 2 and "unknown" in d["gaits"]["B"]
+    again = ClassifierBank.from_dict(d)
+    assert again.model_hash() == bank.model_hash() and not again.notes
+    assert again.novelty(packets[0]) == out
+
+
+def test_a_version_1_bank_loads_without_the_test_and_says_so() -> None:
+    packets, labels = _packets()
+    d = ClassifierBank().fit(packets, terrain_labels=labels, n_restarts=2).to_dict()
+    d["version"] = 1
+    for entry in d["gaits"].values():
+        entry.pop("unknown")
+    old = ClassifierBank.from_dict(d)
+    assert not old.has_unknown_test("B") and old.novelty(packets[0]) is None
+    assert old.notes and "no unknown-terrain test" in old.notes[0]
+    d["version"] = 3
+    with pytest.raises(ValueError, match="versions \\[1, 2\\]"):
+        ClassifierBank.from_dict(d)
