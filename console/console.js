@@ -19,6 +19,8 @@ const TERRAIN_COLORS = {
   water: "rgb(40,90,150)",
 };
 const UNKNOWN_COLOR = "rgb(110,110,120)";
+// The pipeline's name for ground that fits no trained terrain (pipeline/adapt.py UNKNOWN_TERRAIN).
+const UNKNOWN_TERRAIN = "unknown";
 const TIMELINE_S = 120;   // seconds of terrain history on the timeline
 const HEAVE_S = 40;       // seconds of heave on the wave plot
 const LOG_MAX = 300;
@@ -228,7 +230,7 @@ function renderLease() {
 
 const fmt = (v, d = 2) => (v === null || v === undefined || Number.isNaN(v)) ? "–" : Number(v).toFixed(d);
 const terrainColor = (t) => TERRAIN_COLORS[t] || UNKNOWN_COLOR;
-const pretty = (t) => t ? String(t).replace(/_/g, " ") : "?";
+const pretty = (t) => t === UNKNOWN_TERRAIN ? "unknown terrain" : (t ? String(t).replace(/_/g, " ") : "?");
 
 function onState(s) {
   const prev = ui.state;
@@ -251,6 +253,12 @@ function onState(s) {
   $("terrain-conf").textContent = s.terrain_confidence == null ? "–" : `${Math.round(100 * s.terrain_confidence)}%`;
   $("terrain-conf-bar").style.width = `${100 * (s.terrain_confidence || 0)}%`;
   $("terrain-truth").textContent = s.truth_terrain ? pretty(s.truth_terrain) : "unknown (no ground truth)";
+  const unknown = s.terrain === UNKNOWN_TERRAIN;
+  $("terrain-card").classList.toggle("terrain-unknown", unknown);
+  $("terrain-unknown").hidden = !unknown;
+  $("terrain-unknown").textContent = unknown
+    ? `fits no trained terrain (see "Why this gait")${s.terrain_nearest ? `; the classifiers would say ${pretty(s.terrain_nearest)}` : ""}${s.terrain_unknown_reason ? ` (${s.terrain_unknown_reason})` : ""}`
+    : "";
   $("gait-now").textContent = s.gait;
   $("strip-terrain").textContent = `${pretty(s.terrain)} ${s.terrain_confidence == null ? "" : Math.round(100 * s.terrain_confidence) + "%"}`;
   $("strip-gait").textContent = s.gait;
@@ -304,6 +312,20 @@ function renderReplay(r) {
   if (dur > 0 && !ui.seeking) $("replay-seek").value = String(Math.round(1000 * pos / dur));
 }
 
+let unknownPatternCache = null;
+function unknownPattern(ctx) {
+  // Grey diagonal stripes: "unknown terrain" on the timeline, unlike any terrain's colour.
+  if (unknownPatternCache) return unknownPatternCache;
+  const c = document.createElement("canvas");
+  c.width = c.height = 8;
+  const g = c.getContext("2d");
+  g.fillStyle = UNKNOWN_COLOR; g.fillRect(0, 0, 8, 8);
+  g.strokeStyle = "rgb(230,230,235)"; g.lineWidth = 2;
+  g.beginPath(); g.moveTo(0, 8); g.lineTo(8, 0); g.stroke();
+  unknownPatternCache = ctx.createPattern(c, "repeat");
+  return unknownPatternCache;
+}
+
 function drawTimeline() {
   const cv = $("timeline"), ctx = cv.getContext("2d");
   const w = cv.width = cv.clientWidth * devicePixelRatio, h = cv.height = 70 * devicePixelRatio;
@@ -320,9 +342,10 @@ function drawTimeline() {
     ctx.fillRect(xa, 0, xb - xa, mid - 3 * devicePixelRatio);
     if (est) {
       const bh = (h - mid) * Math.max(0.1, conf || 0);
-      ctx.fillStyle = terrainColor(est);
+      ctx.fillStyle = est === UNKNOWN_TERRAIN ? unknownPattern(ctx) : terrainColor(est);
       ctx.fillRect(xa, h - bh, xb - xa, bh);
-      if (truth && est !== truth) { ctx.fillStyle = "rgba(229,72,77,.9)"; ctx.fillRect(xa, mid - 3 * devicePixelRatio, xb - xa, 3 * devicePixelRatio); }
+      // Unknown is not a wrong name: no error mark.
+      if (truth && est !== truth && est !== UNKNOWN_TERRAIN) { ctx.fillStyle = "rgba(229,72,77,.9)"; ctx.fillRect(xa, mid - 3 * devicePixelRatio, xb - xa, 3 * devicePixelRatio); }
     }
   }
   ctx.fillStyle = "#9aa0aa";

@@ -58,6 +58,12 @@ class PacketMsg(_Model):
     label: str | None
     usable: bool
     reason: str | None = None
+    novelty: float | None = Field(None, description="score of the unknown-terrain test "
+                                  "(larger = less like any trained terrain); null when the "
+                                  "model has no test")
+    novelty_threshold: float | None = Field(None, description="the test's calibrated "
+                                            "threshold: above it the packet is flagged")
+    novel: bool = Field(False, description="the packet fits no trained terrain")
 
 
 class TerrainMsg(_Model):
@@ -69,6 +75,11 @@ class TerrainMsg(_Model):
     strategy: str
     packets_used: int
     posteriors: dict[str, float] = Field(default_factory=dict)
+    unknown: bool = Field(False, description="the recent packets fit no trained terrain: "
+                          "``terrain`` is \"unknown\"")
+    nearest: str | None = Field(None, description="the terrain the classifiers name (on "
+                                "unknown terrain: what they would have said, not trusted)")
+    unknown_reason: str | None = Field(None, description="why the terrain is unknown")
 
 
 class AlternativeMsg(_Model):
@@ -191,6 +202,10 @@ class StateMsg(_Model):
     override_expires_ns: int | None = None
     terrain: str | None = None
     terrain_confidence: float | None = None
+    # On unknown terrain (``terrain`` "unknown", additive): what the classifiers would have
+    # named, and why it is unknown (the unknown-terrain test, pipeline/identify/unknown.py).
+    terrain_nearest: str | None = None
+    terrain_unknown_reason: str | None = None
     truth_terrain: str | None = None
     speed_mps: float | None = None
     distance_m: float = 0.0
@@ -324,12 +339,16 @@ def from_event(event: Any) -> tuple[str, _Model]:
             features=[float(v) for v in event.features],
             posteriors={k: float(v) for k, v in event.posteriors.items()},
             label=event.label, usable=bool(event.usable), reason=event.reason,
+            novelty=event.novelty, novelty_threshold=event.novelty_threshold,
+            novel=bool(event.novel),
         )
     if isinstance(event, TerrainEstimate):
         return "/pipeline/terrain", TerrainMsg(
             t_ns=int(event.t_ns), terrain=event.terrain, confidence=float(event.confidence),
             strategy=event.strategy, packets_used=int(event.packets_used),
             posteriors={k: float(v) for k, v in event.posteriors.items()},
+            unknown=bool(event.unknown), nearest=event.nearest,
+            unknown_reason=event.unknown_reason,
         )
     if isinstance(event, GaitDecision):
         return "/pipeline/gait", GaitDecisionMsg(

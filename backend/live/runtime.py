@@ -142,6 +142,8 @@ class Runtime:
         self._last_t_ns = 0
         self._last_sample: Any = None
         self._terrain: tuple[str, float] | None = None
+        # On "unknown" terrain: (what the classifiers would name, why it is unknown).
+        self._terrain_unknown: tuple[str | None, str | None] | None = None
         self._auto_gait: str | None = None
         self.ledger.reset()
         self.heave.reset()
@@ -220,6 +222,7 @@ class Runtime:
             index = int(source.seek(t_ns))
             self._feed.seeked(source.seek_count)
             self._terrain, self._auto_gait = None, None
+            self._terrain_unknown = None
             self.ledger.gap()
             self.heave.reset()
             self.sensor_health.reset()
@@ -239,9 +242,14 @@ class Runtime:
             rewinder = self._rewinder = PipelineRewinder(track, self.engine)
         estimate, decision = rewinder.latest_at(index)
         if estimate is not None:
-            self._terrain = (estimate.terrain, float(estimate.confidence))
+            self._set_terrain(estimate)
         if decision is not None:
             self._auto_gait = _wanted(decision)
+
+    def _set_terrain(self, estimate: TerrainEstimate) -> None:
+        self._terrain = (estimate.terrain, float(estimate.confidence))
+        self._terrain_unknown = ((estimate.nearest, estimate.unknown_reason)
+                                 if estimate.unknown else None)
 
     # -- the loop -------------------------------------------------------------------------------
 
@@ -307,7 +315,7 @@ class Runtime:
                 topic, msg = from_event(event)
                 self.emit(topic, msg, int(event.t_ns))
                 if isinstance(event, TerrainEstimate):
-                    self._terrain = (event.terrain, float(event.confidence))
+                    self._set_terrain(event)
                 elif isinstance(event, GaitDecision):
                     self._auto_gait = _wanted(event)
                     if event.chosen_gait != self._gait:
@@ -544,6 +552,8 @@ class Runtime:
             override_expires_ns=control.override_expires_wall_ns(),
             terrain=self._terrain[0] if self._terrain else None,
             terrain_confidence=self._terrain[1] if self._terrain else None,
+            terrain_nearest=self._terrain_unknown[0] if self._terrain_unknown else None,
+            terrain_unknown_reason=self._terrain_unknown[1] if self._terrain_unknown else None,
             truth_terrain=truth.terrain if truth is not None else None,
             speed_mps=float(truth.speed_mps) if truth is not None else None,
             distance_m=self.ledger.distance_m, power_w=power, energy_j=self.ledger.energy_j,
