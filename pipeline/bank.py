@@ -274,10 +274,13 @@ class ClassifierBank:
     def novelty(self, packet: Packet) -> tuple[float, float] | None:
         """(score, threshold) of the unknown-terrain test for one packet, or None if its
         gait's model has no test (an old model file). ``score > threshold`` flags it."""
-        m = self.model(packet.gait)
-        if m.unknown is None:
+        m = self.models.get(packet.gait)
+        if m is None:
+            m = self.model(packet.gait)  # raises KeyError naming the gaits
+        test = m.unknown
+        if test is None:
             return None
-        return m.unknown.score(packet.data.reshape(-1)), m.unknown.threshold
+        return test.score(packet.data.reshape(-1)), test.threshold
 
     def classify_batch(self, gait: str, data: NDArray[np.float64]) -> tuple[
             NDArray[np.float64], NDArray[np.float64], list[str]]:

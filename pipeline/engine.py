@@ -21,6 +21,7 @@ operator holds the gait) the rule is still evaluated and explained, but never sw
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -448,7 +449,7 @@ class GaitAdaptation:
                     message=f"gait {packet.gait}: {detail}"))
             return None
         score, threshold = float(out[0]), float(out[1])
-        if not (np.isfinite(score) and np.isfinite(threshold)):
+        if not (math.isfinite(score) and math.isfinite(threshold)):
             return None
         return score, threshold
 

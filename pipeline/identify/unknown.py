@@ -82,19 +82,39 @@ class UnknownTest:
     def __post_init__(self) -> None:
         for name in ("matrix", "offset", "mean", "scale", "centers", "whiteners"):
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=np.float64))
-        self._k = float(self.matrix.shape[1])
+        k = self.matrix.shape[1]
+        self._k = float(k)
         self._inv_scale = 1.0 / self.scale
         self._mean_s = self.mean * self._inv_scale
+        # The on-line score in a few numpy calls (issue 10 §5: <= 50 µs per packet). With
+        # xs = x / scale: one product B @ xs gives xs . mean_s (for ||z||^2 =
+        # ||xs||^2 - 2 xs . mean_s + ||mean_s||^2), the projection y and every cluster's
+        # whitened offset L_c (y - centers[c]); a second sums the squares per block.
+        if self.whiteners.ndim == 3 and self.centers.ndim == 2 and self.matrix.ndim == 2:
+            c = self.centers.shape[0]
+            lt = np.concatenate(list(np.transpose(self.whiteners, (0, 2, 1))), axis=1)
+            shift = np.einsum("cij,cj->ci", self.whiteners, self.centers).reshape(-1)
+            proj = self.matrix * self.scale[:, None]           # acts on xs, (d, k)
+            self._b = np.ascontiguousarray(
+                np.concatenate([self._mean_s[:, None], proj, proj @ lt], axis=1).T)
+            self._b_offset = np.concatenate([[0.0], self.offset, self.offset @ lt + shift])
+            blocks = np.zeros((k + c * k, 1 + c))
+            blocks[:k, 0] = 1.0
+            for j in range(c):
+                blocks[k + j * k: k + (j + 1) * k, 1 + j] = 1.0
+            self._blocks = np.ascontiguousarray(blocks.T)
+            self._mm = float(self._mean_s @ self._mean_s)
 
     def score(self, x: NDArray[np.float64]) -> float:
         """Novelty of one flattened packet, shape (d,) (dimensionless; larger = stranger)."""
-        y = x @ self.matrix - self.offset
-        z = x * self._inv_scale - self._mean_s
-        resid = max(float(z @ z) - float(y @ y), 0.0)
-        diff = y - self.centers                                  # (C, k)
-        w = np.einsum("cij,cj->ci", self.whiteners, diff)
-        d2 = float(np.min(np.einsum("ci,ci->c", w, w)))
-        return d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
+        xs = x * self._inv_scale
+        v = self._b @ xs - self._b_offset
+        zz = float(xs @ xs) - 2.0 * float(v[0]) + self._mm    # ||z||^2
+        u = v[1:]
+        u *= u
+        sums = self._blocks @ u                                # ||y||^2, d2 per cluster
+        resid = max(zz - float(sums[0]), 0.0)
+        return float(sums[1:].min()) / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
 
     def scores(self, X: ArrayLike) -> NDArray[np.float64]:
         """Novelty of many packets, shape (n, d) or (n, 13, m) -> (n,)."""
@@ -241,18 +261,23 @@ class UnknownStretch:
         self.window = int(window)
         self.min_flagged = int(min_flagged)
         self._flags: deque[bool] = deque(maxlen=self.window)
+        self._count = 0
 
     def reset(self) -> None:
         self._flags.clear()
+        self._count = 0
 
     def update(self, flagged: bool) -> bool:
         """Add one packet's flag; whether the stretch is unknown now."""
+        if len(self._flags) == self.window:
+            self._count -= self._flags[0]
         self._flags.append(bool(flagged))
-        return self.flagged >= self.min_flagged
+        self._count += bool(flagged)
+        return self._count >= self.min_flagged
 
     @property
     def flagged(self) -> int:
-        return sum(self._flags)
+        return self._count
 
     @property
     def seen(self) -> int:
@@ -263,3 +288,4 @@ class UnknownStretch:
 
     def set_state(self, state: list[bool]) -> None:
         self._flags = deque((bool(f) for f in state), maxlen=self.window)
+        self._count = sum(self._flags)
