@@ -19,11 +19,13 @@ from backend.experiments import courses as co
 from backend.experiments import robot_data as rd
 from backend.experiments import semisynthetic as ss
 from backend.experiments import speed_energy as si
+from backend.experiments import unknown as uk
 from backend.experiments.semisynthetic import errors_by_method
 from backend.experiments.tables import Table, to_plain
 from backend.experiments.thesis_values import THESIS
 
-PARTS: tuple[str, ...] = ("semisynthetic", "classification", "robot_data", "courses")
+PARTS: tuple[str, ...] = ("semisynthetic", "classification", "robot_data", "courses",
+                          "unknown")
 REPORT_PARTS: tuple[str, ...] = ("simulator",) + PARTS
 
 
@@ -93,9 +95,20 @@ def _simulator() -> list[Experiment]:
     ]
 
 
+def _unknown() -> list[Experiment]:
+
+    return [
+        Experiment("unknown_sim", "unknown", "unknown terrain, leave one out (simulator)",
+                   lambda seed, quick: uk.simulator_unknown(seed=seed, quick=quick)),
+        Experiment("unknown_real", "unknown", "unknown surface, leave one out (DogSurf)",
+                   lambda seed, quick: uk.real_unknown_or_skip(seed=seed, quick=quick)),
+    ]
+
+
 _BUILDERS: dict[str, Callable[[], list[Experiment]]] = {
     "semisynthetic": _semisynthetic, "classification": _classification,
     "robot_data": _robot_data, "courses": _courses, "simulator": _simulator,
+    "unknown": _unknown,
 }
 
 
@@ -176,6 +189,9 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
                    if v is not None}
             for name, t in courses.items()
         }
+    if "unknown_sim" in tables or "unknown_real" in tables:
+        out["unknown_terrain"] = uk.headline(tables.get("unknown_sim"),
+                                             tables.get("unknown_real"))
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
     return out
@@ -254,6 +270,8 @@ def targets(h: dict[str, Any]) -> list[dict[str, Any]]:
         add("median decision latency: ours <= 1.5 cycles, thesis's rule >= 2",
             f"ours {lat['ours']:g}, thesis {lat['thesis']:g}",
             lat["ours"] <= 1.5 and lat["thesis"] >= 2)
+    for target, measured, met in uk.targets(h.get("unknown_terrain", {})):
+        add(target, measured, met)
     beach = h.get("courses", {}).get("beach")
     ratios = h.get("courses_vs_oracle", {}).get("beach", {})
     if beach and "ours" in ratios:
@@ -327,6 +345,7 @@ def format_headline(h: dict[str, Any]) -> str:
         for m, per in h["robot_data_gait_choice_error"].items():
             lines.append(f"    {m:<13} " + "  ".join(f"Ts {ts}: {100 * e:.1f} %"
                                                     for ts, e in per.items()))
+    lines += uk.format_lines(h.get("unknown_terrain", {}))
     for course, runs in h.get("courses", {}).items():
         lines.append(f"course {course}: time / energy to cover it")
         for r, v in runs.items():

@@ -1,0 +1,341 @@
+"""Unknown terrain: leave-one-terrain-out on the simulator and on real IMU runs (issue 10 §3).
+
+Simulator (``simulator_unknown``): per seed and per held-out thesis terrain, a classifier
+bank is trained (the product path, ``ClassifierBank.fit``, which fits and calibrates the
+unknown-terrain test on held-out training cycles) on a patchwork walk of the other three
+terrains at gait ``speed_0.4`` (1.332 Hz); it is tested on another seed's patchwork walk of
+all four thesis terrains and tile, and on a walk on *injected gravel* (concrete with random
+stone strikes added to the frames, ``inject_gravel``: the simulator has no gravel). Scored:
+AUROC of the test's score, unknown (held-out terrain, tile, gravel) vs known packets, per
+packet and per stretch (the second largest score of the last 3 packets: what the engine's
+"2 of the last 3 flagged" rule thresholds), and the fraction of known packets (and stretches)
+flagged at the calibrated threshold.
+
+Real data (``real_unknown``): the DogSurf runs (a Unitree Go1's leg IMU on five surfaces,
+/work/shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are 1 s
+windows with simple features (per axis: mean, std, mean absolute difference, and the energy
+in 3 frequency bands). Per held-out surface and per direction (train on run 0, test on run 1
+and the reverse): clusters from TimeDependentClustering on the four known surfaces' windows
+(no labels), the test fitted and calibrated on them, scored on the other run of all five.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.experiments.tables import Table
+from backend.sim.courses import Course, get_course
+from backend.sim.simulate import simulate
+from pipeline.bank import ClassifierBank
+from pipeline.clustering.estimator import TimeDependentClustering
+from pipeline.features import GaitFeatures
+from pipeline.frames import FrameBlock
+from pipeline.identify.unknown import fit_unknown_test
+from pipeline.packets import Packet, Packetizer
+
+THESIS_FOUR: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
+GAIT = "speed_0.4"
+PATCH_CYCLES = 15.0
+DOGSURF = Path("/work/shared/data/dogsurf")
+WINDOW = 50  # samples (1 s at ~50 Hz)
+
+
+# ---------------------------------------------------------------- scoring
+
+
+def auroc(unknown: NDArray[np.float64], known: NDArray[np.float64]) -> float:
+    """P(score of an unknown > score of a known), ties count half (Mann-Whitney)."""
+    u, k = np.asarray(unknown, dtype=float), np.asarray(known, dtype=float)
+    if u.size == 0 or k.size == 0:
+        return float("nan")
+    allv = np.concatenate([u, k])
+    order = allv.argsort(kind="mergesort")
+    ranks = np.empty(allv.size)
+    ranks[order] = np.arange(1, allv.size + 1)
+    # average ranks of ties
+    _, inv, counts = np.unique(allv, return_inverse=True, return_counts=True)
+    sums = np.bincount(inv, weights=ranks)
+    ranks = (sums / counts)[inv]
+    r_u = ranks[: u.size].sum()
+    return float((r_u - u.size * (u.size + 1) / 2) / (u.size * k.size))
+
+
+def stretch_scores(scores: NDArray[np.float64], groups: NDArray[np.int64], *, window: int = 3,
+                   min_flagged: int = 2) -> NDArray[np.float64]:
+    """Per packet, the ``min_flagged``-th largest score of the last ``window`` (same group):
+    above the threshold exactly when ``UnknownStretch`` says unknown."""
+    out = np.empty_like(scores)
+    for i in range(scores.size):
+        lo = i
+        while lo > 0 and i - lo + 1 < window and groups[lo - 1] == groups[i]:
+            lo -= 1
+        last = np.sort(scores[lo:i + 1])[::-1]
+        out[i] = last[min_flagged - 1] if last.size >= min_flagged else -np.inf
+    return out
+
+
+def _summary(values: Sequence[float]) -> dict[str, float]:
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return {"mean": float("nan"), "sd": float("nan"), "min": float("nan"), "n": 0}
+    return {"mean": float(v.mean()), "sd": float(v.std()), "min": float(v.min()),
+            "n": int(v.size)}
+
+
+# ---------------------------------------------------------------- simulator
+
+
+def inject_gravel(block: FrameBlock, *, seed: int, rate: float = 0.15) -> FrameBlock:
+    """Loose stones under the feet, added to simulated frames (the simulator has no gravel).
+
+    In a fraction ``rate`` of frames a stone strike: a vertical-acceleration jolt (sd
+    2.5 m/s^2, sideways 1 m/s^2), a body rotation jolt (sd 0.3 rad/s) and extra current on
+    one random leg (|N(0, 1 A)|). Legs, clock and battery stay as simulated.
+    """
+    rng = np.random.default_rng(seed)
+    n = len(block)
+    hit = rng.random(n) < rate
+    accel = block.accel_mps2.copy()
+    gyro = block.gyro_radps.copy()
+    current = block.motor_current_a.copy()
+    m = int(hit.sum())
+    accel[hit] += rng.normal(0.0, 1.0, (m, 3)) * np.array([1.0, 1.0, 2.5])
+    gyro[hit] += rng.normal(0.0, 0.3, (m, 3))
+    legs = rng.integers(0, 6, m)
+    current[np.flatnonzero(hit), legs] += np.abs(rng.normal(0.0, 1.0, m))
+    return FrameBlock(t_ns=block.t_ns, leg_angle_rad=block.leg_angle_rad,
+                      motor_current_a=current, accel_mps2=accel, gyro_radps=gyro,
+                      battery_v=block.battery_v, battery_a=block.battery_a)
+
+
+def _walk(course: Course, *, seed: int, gravel: bool = False,
+          ) -> tuple[list[Packet], list[str]]:
+    run = simulate(course, GAIT, seed=seed, distance_m=course.length_m)
+    frames = inject_gravel(run.frames, seed=seed) if gravel else run.frames
+    packets = [p for p in Packetizer().push_block(frames, GAIT) if p.usable]
+    t = np.asarray(frames.t_ns)
+    mid = np.array([(p.t_start_ns + p.t_end_ns) // 2 for p in packets], dtype=np.int64)
+    idx = np.clip(np.searchsorted(t, mid), 0, len(t) - 1)
+    terrain = ["gravel" if gravel else str(x) for x in run.truth.terrain[idx]]
+    return packets, terrain
+
+
+def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, object]:
+    known = tuple(t for t in THESIS_FOUR if t != held)
+    course = get_course("patchwork", seed=seed, transition_cycles=PATCH_CYCLES,
+                        terrains=known, n_patches=n_patches)
+    train, labels = _walk(course, seed=seed)
+    bank = ClassifierBank().fit(train, terrain_labels=labels, random_state=seed,
+                                n_restarts=2 if quick else None)
+    test_terrains = THESIS_FOUR + ("tile",)
+    tcourse = get_course("patchwork", seed=seed + 100, transition_cycles=PATCH_CYCLES,
+                         terrains=test_terrains, n_patches=n_patches)
+    test, tlab = _walk(tcourse, seed=seed + 100)
+    gravel, glab = _walk(Course.single("concrete", 30.0 if quick else 60.0), seed=seed + 200,
+                         gravel=True)
+    test_unknown = bank.model(GAIT).unknown
+    assert test_unknown is not None, "the bank was fitted without an unknown-terrain test"
+    data = np.stack([p.data for p in test + gravel])
+    names = np.array(tlab + glab)
+    groups = np.array([0] * len(test) + [1] * len(gravel))
+    s = test_unknown.scores(data)
+    st = stretch_scores(s, groups)
+    thr = test_unknown.threshold
+    is_known = np.isin(names, known)
+    out: dict[str, object] = {"held_out": held, "seed": seed, "threshold": thr,
+                              "n_known": int(is_known.sum())}
+    for kind in (held, "tile", "gravel"):
+        sel = names == kind
+        key = "held_out" if kind == held else kind
+        out[f"auroc_{key}"] = auroc(s[sel], s[is_known])
+        out[f"auroc_stretch_{key}"] = auroc(st[sel], st[is_known])
+        out[f"flagged_{key}"] = float(np.mean(s[sel] > thr))
+        out[f"flagged_stretch_{key}"] = float(np.mean(st[sel] > thr))
+    out["known_flagged"] = float(np.mean(s[is_known] > thr))
+    out["known_flagged_stretch"] = float(np.mean(st[is_known] > thr))
+    # What the classifier said about the never-trained terrains (today: concrete, confident).
+    _, Q, named = bank.classify_batch(GAIT, data[names == "tile"])
+    out["tile_named_mostly"] = max(set(named), key=named.count) if named else None
+    out["tile_mean_max_posterior"] = float(Q.max(axis=1).mean()) if len(named) else float("nan")
+    return out
+
+
+def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None = None
+                      ) -> Table:
+    """Leave-one-terrain-out on the simulator (see the module docstring); one row per fold."""
+    n_seeds = (2 if quick else 5) if n_seeds is None else n_seeds
+    n_patches = 12 if quick else 24
+    rows = [_fold(held, seed + s, n_patches=n_patches, quick=quick)
+            for s in range(n_seeds) for held in THESIS_FOUR]
+    cols = {k: [r[k] for r in rows] for k in rows[0]}
+    meta: dict[str, object] = {"gait": GAIT, "n_seeds": n_seeds, "n_patches": n_patches,
+                               "protocol": "train on 3 thesis terrains, test on all 4 + tile "
+                               "+ injected gravel (another seed)"}
+    for key in ("auroc_held_out", "auroc_tile", "auroc_gravel", "auroc_stretch_held_out",
+                "auroc_stretch_tile", "auroc_stretch_gravel", "known_flagged",
+                "known_flagged_stretch", "flagged_stretch_held_out", "flagged_stretch_tile",
+                "flagged_stretch_gravel"):
+        meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
+    for held in THESIS_FOUR:
+        meta[f"auroc_held_out_{held}"] = _summary(
+            [float(r["auroc_held_out"]) for r in rows if r["held_out"] == held])  # type: ignore[arg-type]
+    return Table("unknown_sim", cols, meta=meta)
+
+
+# ---------------------------------------------------------------- real data (DogSurf)
+
+
+def dogsurf_runs(root: Path = DOGSURF) -> dict[str, list[NDArray[np.float64]]]:
+    """surface -> runs, each (n, 6) accel + gyro counts, in time order."""
+    if not root.is_dir():
+        raise FileNotFoundError(f"the DogSurf data are not at {root} (see /work/shared/data/"
+                                "README.md); put the dogsurf/ folder there")
+    out: dict[str, list[NDArray[np.float64]]] = {}
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        runs = []
+        for f in sorted(folder.glob("*.csv")):
+            a = np.loadtxt(f, delimiter=",", dtype=np.float64)
+            runs.append(a[np.argsort(a[:, 9], kind="stable"), :6])
+        out[folder.name] = runs
+    return out
+
+
+def window_features(run: NDArray[np.float64], *, window: int = WINDOW) -> NDArray[np.float64]:
+    """Per 1 s window (non-overlapping) and axis: mean, std, mean |diff|, 3 band energies.
+
+    Returns shape (n_windows, 36).
+    """
+    n = run.shape[0] // window
+    W = run[: n * window].reshape(n, window, run.shape[1])
+    mean = W.mean(axis=1)
+    sd = W.std(axis=1)
+    mad = np.abs(np.diff(W, axis=1)).mean(axis=1)
+    spec = np.abs(np.fft.rfft(W - mean[:, None, :], axis=1)) ** 2
+    bands = np.array_split(np.arange(1, spec.shape[1]), 3)
+    energy = np.stack([np.log1p(spec[:, b, :].sum(axis=1)) for b in bands], axis=1)
+    return np.concatenate([mean, sd, mad, energy.reshape(n, -1)], axis=1)
+
+
+def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) -> Table:
+    """Leave-one-surface-out on the DogSurf runs (see the module docstring); one row per fold."""
+    runs = dogsurf_runs(root)
+    surfaces = [s for s, r in runs.items() if len(r) >= 2]
+    feats = {s: [window_features(r) for r in runs[s][:2]] for s in surfaces}
+    rows: list[dict[str, object]] = []
+    for held in surfaces:
+        known = [s for s in surfaces if s != held]
+        for train_run in (0, 1):
+            test_run = 1 - train_run
+            Xtr = np.concatenate([feats[s][train_run] for s in known])
+            groups = np.concatenate([np.full(len(feats[s][train_run]), i)
+                                     for i, s in enumerate(known)])
+            F = GaitFeatures(min(4, Xtr.shape[1])).fit(Xtr).transform(Xtr)
+            tdc = TimeDependentClustering(len(known), n_restarts=2 if quick else None,
+                                          random_state=seed + train_run).fit(F, groups=groups)
+            test = fit_unknown_test(Xtr, tdc.labels_)
+            Xte = np.concatenate([feats[s][test_run] for s in surfaces])
+            names = np.concatenate([np.full(len(feats[s][test_run]), s) for s in surfaces])
+            gte = np.concatenate([np.full(len(feats[s][test_run]), i)
+                                  for i, s in enumerate(surfaces)])
+            s_ = test.scores(Xte)
+            st = stretch_scores(s_, gte)
+            is_known = names != held
+            thr = test.threshold
+            rows.append({
+                "held_out": held, "train_run": train_run, "threshold": thr,
+                "auroc": auroc(s_[~is_known], s_[is_known]),
+                "auroc_stretch": auroc(st[~is_known], st[is_known]),
+                "known_flagged": float(np.mean(s_[is_known] > thr)),
+                "known_flagged_stretch": float(np.mean(st[is_known] > thr)),
+                "unknown_flagged_stretch": float(np.mean(st[~is_known] > thr)),
+            })
+    cols = {k: [r[k] for r in rows] for k in rows[0]}
+    meta: dict[str, object] = {
+        "data": "DogSurf (Unitree Go1 leg IMU, arXiv 2402.03156), 2 runs per surface",
+        "window_s": 1.0, "features": "per axis mean, std, mean |diff|, 3 band log-energies",
+        "protocol": "train on one run of 4 surfaces (TDC clusters, no labels), test on the "
+                    "other run of all 5"}
+    for key in ("auroc", "auroc_stretch", "known_flagged", "known_flagged_stretch",
+                "unknown_flagged_stretch"):
+        meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
+    for held in surfaces:
+        meta[f"auroc_{held}"] = _summary(
+            [float(r["auroc"]) for r in rows if r["held_out"] == held])  # type: ignore[arg-type]
+    return Table("unknown_real", cols, meta=meta)
+
+
+def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) -> Table:
+    """``real_unknown``, or an empty table saying why when the data are not there."""
+    try:
+        return real_unknown(seed=seed, quick=quick, root=root)
+    except FileNotFoundError as exc:
+        return Table("unknown_real", {}, meta={"skipped": str(exc)})
+
+
+# ---------------------------------------------------------------- headline
+
+
+_SIM_KEYS = ("auroc_held_out", "auroc_stretch_held_out", "auroc_tile", "auroc_gravel",
+             "known_flagged", "known_flagged_stretch", "flagged_stretch_held_out",
+             "flagged_stretch_gravel", "auroc_held_out_concrete", "auroc_held_out_grass",
+             "auroc_held_out_dry_sand", "auroc_held_out_wet_sand")
+
+
+def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
+    """The unknown-terrain numbers for ``gaitwise experiments`` (mean, sd, min over folds)."""
+    out: dict[str, object] = {}
+    if sim is not None:
+        m = sim.meta
+        out["simulator"] = {k: m[k] for k in _SIM_KEYS if k in m}
+        out["simulator"]["n_seeds"] = m["n_seeds"]  # type: ignore[index]
+        # Tile is unknown only where concrete was not trained: elsewhere it walks (and
+        # reads) like concrete, the terrain facts.json aliases it to.
+        rows = [(h, a) for h, a in zip(sim.columns["held_out"], sim.columns["auroc_tile"],
+                                       strict=True)]
+        out["simulator"]["auroc_tile_concrete_held_out"] = _summary(  # type: ignore[index]
+            [float(a) for h, a in rows if h == "concrete"])
+        out["simulator"]["auroc_tile_concrete_trained"] = _summary(  # type: ignore[index]
+            [float(a) for h, a in rows if h != "concrete"])
+    if real is not None:
+        m = real.meta
+        out["real"] = ({"skipped": m["skipped"]} if "skipped" in m else
+                       {k: v for k, v in m.items() if k.startswith(("auroc", "known", "unknown"))})
+    return out
+
+
+def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
+    """Issue 10 §3's targets: AUROC unknown vs known >= 0.9, known flagged <= 5 %."""
+    out: list[tuple[str, str, bool]] = []
+    for where, key, flag in (("simulator", "auroc_held_out", "known_flagged_stretch"),
+                             ("real", "auroc", "known_flagged_stretch")):
+        m = u.get(where)
+        if not isinstance(m, dict) or key not in m:
+            continue
+        a, f = m[key], m[flag]
+        out.append((f"unknown terrain ({where}, leave one out): AUROC >= 0.9",
+                    f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds)",
+                    a["mean"] >= 0.9))
+        out.append((f"unknown terrain ({where}): known-terrain packets flagged <= 5 %",
+                    f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretch rule 2 of 3)",
+                    f["mean"] <= 0.05))
+    return out
+
+
+def format_lines(u: dict[str, object]) -> list[str]:
+    """Terminal lines for ``format_headline``."""
+    lines: list[str] = []
+    for where, m in u.items():
+        if not isinstance(m, dict):
+            continue
+        if "skipped" in m:
+            lines.append(f"unknown terrain ({where}): skipped: {m['skipped']}")
+            continue
+        lines.append(f"unknown terrain ({where}), leave one out, mean +- sd over folds:")
+        for k, v in m.items():
+            if isinstance(v, dict) and "mean" in v:
+                lines.append(f"    {k:<32} {v['mean']:.3f} +- {v['sd']:.3f} (min {v['min']:.3f})")
+    return lines

@@ -1,0 +1,97 @@
+"""Unknown terrain on the simulator, through the product path (issue 10 §3).
+
+A bank trained on three terrains (its unknown-terrain test fitted and calibrated on held-out
+training cycles), then the engine walks another seed: on the trained terrains it still names
+them, on injected gravel it says "unknown terrain" and holds the gait where, without the
+test, it names a trained terrain. The stored model keeps the test; a format-1 model file
+loads without it and says so.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend.experiments.unknown import GAIT, _walk, auroc, inject_gravel
+from backend.models.store import load_bank, save_bank
+from backend.sim.courses import Course, get_course
+from backend.sim.simulate import simulate
+from pipeline.bank import ClassifierBank
+from pipeline.config import PipelineConfig
+from pipeline.engine import GaitAdaptation
+from pipeline.events import GaitDecision, PacketClassified, TerrainEstimate
+
+KNOWN = ("concrete", "grass", "wet_sand")
+
+
+@pytest.fixture(scope="module")
+def bank() -> ClassifierBank:
+    course = get_course("patchwork", seed=3, transition_cycles=15.0, terrains=KNOWN,
+                        n_patches=8)
+    packets, labels = _walk(course, seed=3)
+    return ClassifierBank().fit(packets, terrain_labels=labels, random_state=3, n_restarts=2)
+
+
+def _run(bank: ClassifierBank, cfg: PipelineConfig, *, gravel: bool, seed: int) -> list:
+    run = simulate(Course.single("concrete" if gravel else "grass", 40.0), GAIT, seed=seed,
+                   duration_s=15.0)
+    frames = inject_gravel(run.frames, seed=seed) if gravel else run.frames
+    engine = GaitAdaptation(bank, cfg, initial_gait=GAIT)
+    return engine.step_block(frames, GAIT)
+
+
+def test_gravel_is_unknown_and_the_gait_is_held(bank: ClassifierBank) -> None:
+    events = _run(bank, PipelineConfig(), gravel=True, seed=11)
+    estimates = [e for e in events if isinstance(e, TerrainEstimate)]
+    assert estimates
+    assert np.mean([e.terrain == "unknown" for e in estimates]) > 0.9
+    decisions = [e for e in events if isinstance(e, GaitDecision)]
+    assert decisions and not any(d.switched for d in decisions)
+    assert all("unknown terrain" in d.explanation.reason
+               for d in decisions if d.explanation.terrain == "unknown")
+    # Without the test the same walk is named a trained terrain, with confidence.
+    blind = _run(bank, PipelineConfig(unknown_test=False), gravel=True, seed=11)
+    named = [e for e in blind if isinstance(e, TerrainEstimate)]
+    assert named and all(e.terrain in KNOWN for e in named)
+
+
+def test_known_ground_is_rarely_unknown(bank: ClassifierBank) -> None:
+    events = _run(bank, PipelineConfig(), gravel=False, seed=12)
+    estimates = [e for e in events if isinstance(e, TerrainEstimate)]
+    assert estimates
+    assert np.mean([e.unknown for e in estimates]) <= 0.1
+    packets = [e for e in events if isinstance(e, PacketClassified) and e.usable]
+    assert all(p.novelty is not None and p.novelty_threshold is not None for p in packets)
+
+
+def test_scores_separate_gravel_from_known_ground(bank: ClassifierBank) -> None:
+    gravel, _ = _walk(Course.single("concrete", 12.0), seed=21, gravel=True)
+    known, _ = _walk(Course.single("wet_sand", 12.0), seed=22)
+    test = bank.model(GAIT).unknown
+    assert test is not None
+    s_g = test.scores(np.stack([p.data for p in gravel]))
+    s_k = test.scores(np.stack([p.data for p in known]))
+    assert auroc(s_g, s_k) > 0.95
+
+
+def test_model_file_keeps_the_test_and_old_files_say_they_have_none(
+        bank: ClassifierBank, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    path = tmp_path / "model.json"
+    save_bank(bank, path)
+    again = load_bank(path)
+    assert again.has_unknown_test(GAIT) and again.model_hash() == bank.model_hash()
+    doc = json.loads(path.read_text())
+    doc["version"] = 1
+    for entry in doc["gaits"].values():
+        entry.pop("unknown")
+    doc.pop("model_hash")
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(doc))
+    with caplog.at_level(logging.WARNING):
+        loaded = load_bank(old)
+    assert not loaded.has_unknown_test(GAIT)
+    assert "no unknown-terrain test" in caplog.text and "old.json" in caplog.text
