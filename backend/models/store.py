@@ -175,6 +175,8 @@ def load_bank(path: Path | str, *, profile: dict[str, Any] | None = None) -> Cla
             f"model file {p} has malformed terrain properties ({exc}); {hint}") from None
     if profile is not None:
         check_profile(bank, profile, where=f"file {p}")
+    for note in bank.notes:  # e.g. an older file without the unknown-terrain test
+        log.warning("model file %s: %s", p, note)
     return bank
 
 
