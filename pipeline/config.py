@@ -20,6 +20,7 @@ LIKELIHOODS: tuple[str, ...] = ("posterior", "confusion")
 STRATEGIES: tuple[str, ...] = ("max_appearance", "certainty", "consecutive_similarity", "bayes")
 UTILITIES: tuple[str, ...] = ("speed", "energy", "tradeoff")
 UTILITY_SOURCES: tuple[str, ...] = ("table", "measured")
+PACKETS: tuple[str, ...] = ("cycle", "window")
 
 # Thesis Table 5-1 (facts.json table_5_1_gait_map), extended: tile is a hard floor like
 # concrete (facts.json extra_terrains.tile); in surf and deep water the robot swims (sec. 4.1).
@@ -142,6 +143,14 @@ class PipelineConfig:
         logs when it was trained from recordings ("measured", ``pipeline.adapt.
         MeasuredUtility``, passed to the engine as data); then each measured terrain maps to
         its best measured gait by ``utility``, over ``gait_map``.
+    packets : {"cycle", "window"}
+        How frames become packets: one per cycle of the reference leg ("cycle", the thesis's,
+        ``pipeline.packets.Packetizer``), or one per ``window_s`` seconds ("window",
+        ``pipeline.windows.WindowPacketizer``) for robots without a leg phase (wheeled,
+        IMU-only); window packets carry per-sensor statistics instead of samples over phase.
+        ``min_dwell_cycles`` and the identifier then count windows.
+    window_s : float
+        Window length in seconds for ``packets="window"`` (> 0, at most 60).
     likelihood : {"posterior", "confusion"}
         Bayes filter: a packet's likelihood is its temperature-calibrated posterior over the
         classifier's class prior ("posterior"), or the column of the classifier's training
@@ -167,8 +176,14 @@ class PipelineConfig:
     likelihood_floor: float = 0.02
     likelihood: str = "confusion"
     utility_source: str = "table"
+    packets: str = "cycle"
+    window_s: float = 1.0
 
     def __post_init__(self) -> None:
+        _choice("packets", self.packets, PACKETS)
+        if not 0.0 < _number("window_s", self.window_s) <= 60.0:
+            raise ValueError(f"PipelineConfig.window_s must be in (0, 60] s, got {self.window_s}")
+        object.__setattr__(self, "window_s", float(self.window_s))
         _choice("classifier", self.classifier, CLASSIFIERS)
         _choice("utility_source", self.utility_source, UTILITY_SOURCES)
         _choice("strategy", self.strategy, STRATEGIES)

@@ -47,6 +47,7 @@ from pipeline.learning import (
     fit_bank,
 )
 from pipeline.packets import Packet, Packetizer
+from pipeline.windows import WindowPacketizer, make_packetizer
 
 
 class Bank(Protocol):
@@ -88,8 +89,10 @@ class GaitAdaptation:
         Per-gait likelihood trust for the Bayes filter (``train`` measures it);
         default ``bank.trust`` if the bank carries one (``backend.models.training.load_bank``
         attaches the trust saved with the model), else none (posteriors as they are).
-    packetizer : Packetizer, optional
-        A configured packetizer; default ``Packetizer()`` (reference leg 0, 30 samples).
+    packetizer : Packetizer or WindowPacketizer, optional
+        A configured packetizer; default the one ``config.packets`` names
+        (``Packetizer()``: reference leg 0, 30 samples; or ``WindowPacketizer(window_s=
+        config.window_s)``).
     measured : MeasuredUtility, optional
         Speeds and energies per metre measured on the robot's logs, used when
         ``config.utility_source == "measured"``; default ``bank.measured`` if the bank
@@ -104,7 +107,7 @@ class GaitAdaptation:
         initial_gait: str = "A",
         utility_table: UtilityTable | None = None,
         trust: Mapping[str, GaitTrust] | None = None,
-        packetizer: Packetizer | None = None,
+        packetizer: Packetizer | WindowPacketizer | None = None,
         measured: MeasuredUtility | None = None,
     ) -> None:
         if initial_gait not in CATALOGUE:
@@ -142,7 +145,8 @@ class GaitAdaptation:
             table=table,
             allowed=self._bank_gaits,
         )
-        self._packetizer = packetizer if packetizer is not None else Packetizer()
+        self._packetizer = (packetizer if packetizer is not None
+                            else make_packetizer(c.packets, c.window_s))
         self._packetizer_template = copy.deepcopy(self._packetizer)
         # Each packet weighed by the trust of the classifier (gait) that made it.
         self._ident = TrustedIdentifier(self.terrains, c, self.trust)
@@ -436,6 +440,8 @@ class GaitAdaptation:
             random_state=random_state,
             bank_factory=bank_factory,
             progress=progress,
+            packets=cfg.packets,
+            window_s=cfg.window_s,
             **fit_options,
         )
         return cls(

@@ -182,6 +182,11 @@ def single_angle_features(
     ndarray, shape (n, 2)
         Columns (current in A, Az in m/s^2); NaN rows for packets that never reach the angle.
     """
+    if isinstance(packets, (list, tuple)) and any(
+            isinstance(p, Packet) and p.kind != "cycle" for p in packets):
+        raise ValueError("single-angle features need leg-cycle packets (a leg phase); these "
+                         "are time-window packets (PipelineConfig.packets='window'), which "
+                         "have window statistics instead: use GaitFeatures")
     data = _as_array(packets)
     if data.ndim != 3 or data.shape[1] != N_SENSORS or data.shape[2] < 2:
         raise ValueError(f"packets must have shape (n, {N_SENSORS}, m >= 2); got {data.shape}")

@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 from pipeline.bank import ClassifierBank  # imported here: bank is optional for tests
 from pipeline.frames import FrameBlock
 from pipeline.identify.trust import GaitTrust, fit_temperature, temper
-from pipeline.packets import Packet, Packetizer, run_groups
+from pipeline.packets import Packet, run_groups
+from pipeline.windows import make_packetizer
 
 # One labelled run: its frames (n), the gait of each frame (or one for all), and the true
 # terrain of each frame (n).
@@ -66,6 +67,8 @@ def fit_bank(
     random_state: int = 0,
     bank_factory: Any = None,
     progress: Any = None,
+    packets: str = "cycle",
+    window_s: float = 1.0,
     **fit_options: Any,
 ) -> tuple[Any, dict[str, GaitTrust]]:
     """A bank (one classifier per gait) fitted on labelled runs, and its trust.
@@ -84,6 +87,8 @@ def fit_bank(
         progress=)``; default ``pipeline.bank.ClassifierBank``.
     progress : callable(done, total, gait), optional
         Passed to the bank's ``fit``: called after each gait.
+    packets, window_s
+        ``PipelineConfig.packets`` and ``window_s``: leg cycles or time windows.
     **fit_options
         More keywords for the bank's ``fit`` (e.g. ``n_components``, ``n_restarts``).
 
@@ -92,22 +97,22 @@ def fit_bank(
     (bank, dict of gait -> GaitTrust)
         The trust is measured on the training packets themselves.
     """
-    packets, labels = packetize_runs(runs)
-    if not packets:
+    found, labels = packetize_runs(runs, packets=packets, window_s=window_s)
+    if not found:
         raise ValueError("the training runs gave no usable packets (too short or all bad)")
     if bank_factory is None:
 
         bank_factory = ClassifierBank
     bank = bank_factory()
     bank.fit(
-        packets,
+        found,
         terrain_labels=labels,
         classifier=classifier,
         random_state=random_state,
         progress=progress,
         **fit_options,
     )
-    return bank, measure_trust(bank, packets, labels, floor=floor)
+    return bank, measure_trust(bank, found, labels, floor=floor)
 
 
 def packet_terrain(packet: Packet, t_ns: NDArray[np.int64], terrains: Sequence[str]) -> str | None:
@@ -125,14 +130,16 @@ def packet_terrain(packet: Packet, t_ns: NDArray[np.int64], terrains: Sequence[s
     return str(names[best]) if counts[best] >= 0.8 * (hi - lo) else None
 
 
-def packetize_runs(runs: Sequence[Run]) -> tuple[list[Packet], list[str]]:
-    """Usable, unambiguously labelled packets of labelled runs, in time order per run."""
-    packets: list[Packet] = []
+def packetize_runs(runs: Sequence[Run], *, packets: str = "cycle", window_s: float = 1.0
+                   ) -> tuple[list[Packet], list[str]]:
+    """Usable, unambiguously labelled packets of labelled runs, in time order per run
+    (``packets``/``window_s`` as ``PipelineConfig``'s)."""
+    out: list[Packet] = []
     labels: list[str] = []
     for block, gaits, terrains in runs:
         if len(terrains) != len(block):
             raise ValueError(f"a run has {len(block)} frames but {len(terrains)} terrain labels")
-        pk = Packetizer()
+        pk = make_packetizer(packets, window_s)
         t = np.asarray(block.t_ns, dtype=np.int64)
         names = list(terrains) if not isinstance(terrains, np.ndarray) else terrains.tolist()
         for p in pk.push_block(block, gaits if isinstance(gaits, str) else list(gaits)):
@@ -140,9 +147,9 @@ def packetize_runs(runs: Sequence[Run]) -> tuple[list[Packet], list[str]]:
                 continue
             label = packet_terrain(p, t, names)
             if label is not None:
-                packets.append(p)
+                out.append(p)
                 labels.append(label)
-    return packets, labels
+    return out, labels
 
 
 def measure_trust(
@@ -196,16 +203,18 @@ def measure_trust(
     return out
 
 
-def packetize_unlabelled(runs: Sequence[UnlabelledRun]) -> list[Packet]:
+def packetize_unlabelled(runs: Sequence[UnlabelledRun], *, packets: str = "cycle",
+                         window_s: float = 1.0) -> list[Packet]:
     """Usable packets of unlabelled runs, in time order per run (one packetizer per run, so
-    no packet and no temporal difference spans two runs)."""
-    packets: list[Packet] = []
+    no packet and no temporal difference spans two runs; ``packets``/``window_s`` as
+    ``PipelineConfig``'s)."""
+    out: list[Packet] = []
     for block, gaits in runs:
-        pk = Packetizer()
+        pk = make_packetizer(packets, window_s)
         for p in pk.push_block(block, gaits if isinstance(gaits, str) else list(gaits)):
             if p.usable:
-                packets.append(p)
-    return packets
+                out.append(p)
+    return out
 
 
 def smoothed_labels(labels: Sequence[str], groups: NDArray[np.int64], *,
@@ -240,6 +249,8 @@ def fit_bank_unlabelled(
     floor: float = 0.02,
     random_state: int = 0,
     progress: Any = None,
+    packets: str = "cycle",
+    window_s: float = 1.0,
     **fit_options: Any,
 ) -> tuple[ClassifierBank, dict[str, GaitTrust], list[Packet]]:
     """A bank fitted on runs without any terrain labels, its trust, and its packets.
@@ -247,13 +258,14 @@ def fit_bank_unlabelled(
     Clusters are named ``"terrain 1"``, ... per gait (``pipeline.bank.UNNAMED``);
     ``n_classes`` None chooses K per gait (``pipeline.clustering.choose_k``). The trust is
     measured against the bank's own labels smoothed over each stretch (``smoothed_labels``).
+    ``packets``/``window_s`` as ``PipelineConfig``'s.
     """
-    packets = packetize_unlabelled(runs)
-    if not packets:
+    found = packetize_unlabelled(runs, packets=packets, window_s=window_s)
+    if not found:
         raise ValueError("the training runs gave no usable packets (too short or all bad)")
-    bank = ClassifierBank().fit(packets, classifier=classifier, n_classes=n_classes,
+    bank = ClassifierBank().fit(found, classifier=classifier, n_classes=n_classes,
                                 random_state=random_state, progress=progress, **fit_options)
-    return bank, measure_trust(bank, *self_labels(bank, packets), floor=floor), packets
+    return bank, measure_trust(bank, *self_labels(bank, found), floor=floor), found
 
 
 def self_labels(bank: ClassifierBank, packets: Sequence[Packet]) -> tuple[

@@ -86,6 +86,11 @@ class Packet:
         False if the cycle must not be used for decisions; then ``reason`` says why.
     reason : str or None
         One of ``REASONS``, or None for a usable packet.
+    n_frames : int
+        Frames that fell inside the packet (a cycle: between its two crossings).
+    kind : {"cycle", "window"}
+        A leg cycle (this module: ``data`` columns over cycle phase) or a time window
+        (``pipeline.windows``: ``data`` columns are ``WINDOW_STATS``).
     """
 
     t_start_ns: int
@@ -95,15 +100,17 @@ class Packet:
     data: NDArray[np.float64]
     usable: bool = True
     reason: str | None = None
+    n_frames: int = 0
+    kind: str = "cycle"
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Packet):
             return NotImplemented
         return (
             (self.t_start_ns, self.t_end_ns, self.cycle_index, self.gait, self.usable,
-             self.reason)
+             self.reason, self.n_frames, self.kind)
             == (other.t_start_ns, other.t_end_ns, other.cycle_index, other.gait, other.usable,
-                other.reason)
+                other.reason, other.n_frames, other.kind)
             and np.array_equal(self.data, other.data, equal_nan=True)
         )
 
@@ -382,7 +389,7 @@ class Packetizer:
             t_start_ns=self._origin + int(round(rows[0, 0])),
             t_end_ns=self._origin + int(round(rows[-1, 0])),
             cycle_index=self.n_emitted, gait=str(self._cycle_gait), data=data,
-            usable=reason is None, reason=reason,
+            usable=reason is None, reason=reason, n_frames=self._rows - 1,
         )
         self.n_emitted += 1
         return packet
