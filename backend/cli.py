@@ -18,7 +18,7 @@ from backend.core.errors import GaitwiseError
 # Order is the order --help lists them in.
 COMMANDS: tuple[str, ...] = (
     "serve", "simulate", "calibrate", "train", "replay", "experiments", "report",
-    "recordings", "recover", "import_ros2", "robot_sim",
+    "recordings", "recover", "import_ros2", "import_csv", "robot_sim",
 )
 
 

@@ -1,0 +1,344 @@
+"""Plain CSV logs -> a gaitwise recording, by a column map (no code to write).
+
+A column map says which CSV column holds which gaitwise sensor, in what unit. It is a TOML
+file (``backend/sources/maps/*.toml`` ship with gaitwise; ``dogsurf`` is the DogSurf Go1
+IMU log of ../shared/data/dogsurf), or the same inline on the command line::
+
+    # my_robot.toml
+    [csv]
+    header = true            # the first row names the columns (default false)
+    delimiter = ","          # default ","
+    [time]
+    column = "stamp"         # 0-based index, or a header name
+    unit = "ms"              # "s", "ms", "us" or "ns" (default "s")
+    [columns]                # gaitwise field = column, or {column, scale, offset}
+    accel_x = { column = "ax", scale = 9.80665 }      # g -> m/s^2: value * scale + offset
+    gyro_z = 5
+    [gait]
+    column = "mode"          # optional: a column of catalogue gait names
+
+    inline:  t=9:ms,accel_x=0*0.000598,accel_y=1*0.000598,...   (no header; index*scale)
+
+Fields (``FIELDS``): accel_x/y/z (m/s^2), gyro_x/y/z (rad/s), leg_angle_0..5 (rad),
+current_0..5 (A), battery_v (V), battery_a (A). A field the map does not name is 0 in every
+frame: an IMU-only log has no legs, and 0 (a constant) carries no information downstream,
+so time-window packets (``PipelineConfig(packets="window")``) work on it unchanged. Frames
+keep the log's own times (no resampling): the window packetizer resamples each window.
+
+Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row and what is
+wrong: a column the file does not have, a value that is not a number, time that does not
+increase, an unknown field or unit in the map. The CSV is only read; OUT is a new file
+(``backend.recording.output``), written whole or not at all.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import tomllib
+from dataclasses import dataclass, field
+from decimal import Decimal
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from backend.core.errors import SourceError
+from backend.core.schemas import sensors_msg
+from backend.recording.output import check_new_output, new_file
+from backend.recording.writer import Recorder
+from pipeline.frames import FrameBlock
+from pipeline.gaits import CATALOGUE
+
+MAPS_DIR = Path(__file__).with_name("maps")
+UNITS_NS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
+FIELDS: tuple[str, ...] = (
+    "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z",
+    *(f"leg_angle_{i}" for i in range(6)), *(f"current_{i}" for i in range(6)),
+    "battery_v", "battery_a",
+)
+
+
+class CsvImportError(SourceError):
+    """A CSV log or its column map cannot be imported (the message says where and why)."""
+
+
+@dataclass(frozen=True)
+class Column:
+    """One mapped column: ``value * scale + offset``."""
+
+    column: int | str
+    scale: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class ColumnMap:
+    """Which CSV column is which gaitwise field (see the module docstring)."""
+
+    time: Column
+    time_unit: str
+    fields: dict[str, Column]
+    header: bool = False
+    delimiter: str = ","
+    gait_column: int | str | None = None
+    source: str = "inline"
+
+
+@dataclass
+class CsvFrames:
+    """Frames read from a CSV, the gait of each, and notes for the user."""
+
+    block: FrameBlock
+    gaits: list[str]
+    notes: list[str] = field(default_factory=list)
+
+
+def _column_ref(where: str, value: Any) -> int | str:
+    if isinstance(value, bool) or not isinstance(value, (int, str)) or value == "":
+        raise CsvImportError(f"{where}: column must be a 0-based index or a header name, "
+                             f"got {value!r}")
+    if isinstance(value, int) and value < 0:
+        raise CsvImportError(f"{where}: column index must be >= 0, got {value}")
+    return value
+
+
+def _number(where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) \
+            or not math.isfinite(value):
+        raise CsvImportError(f"{where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _column(where: str, spec: Any) -> Column:
+    if isinstance(spec, dict):
+        unknown = sorted(set(spec) - {"column", "scale", "offset"})
+        if unknown or "column" not in spec:
+            raise CsvImportError(f"{where}: takes column, scale and offset; got {sorted(spec)}")
+        return Column(_column_ref(where, spec["column"]),
+                      _number(f"{where}.scale", spec.get("scale", 1.0)),
+                      _number(f"{where}.offset", spec.get("offset", 0.0)))
+    return Column(_column_ref(where, spec))
+
+
+def _unit(unit: Any) -> str:
+    if unit not in UNITS_NS:
+        raise CsvImportError(f"time unit must be one of {list(UNITS_NS)}, got {unit!r}")
+    return str(unit)
+
+
+def map_from_dict(data: dict[str, Any], *, source: str = "inline") -> ColumnMap:
+    """A ``ColumnMap`` from a parsed TOML table; CsvImportError names a bad entry."""
+    unknown = sorted(set(data) - {"csv", "time", "columns", "gait"})
+    if unknown:
+        raise CsvImportError(f"column map {source}: unknown table(s) {unknown}; "
+                             "valid: csv, time, columns, gait")
+    opts = data.get("csv", {})
+    time = data.get("time")
+    if not isinstance(time, dict) or "column" not in time:
+        raise CsvImportError(f"column map {source}: needs [time] with column (and unit)")
+    cols = data.get("columns", {})
+    if not isinstance(cols, dict) or not cols:
+        raise CsvImportError(f"column map {source}: [columns] names no sensor field; valid "
+                             f"fields: {', '.join(FIELDS)}")
+    bad = sorted(set(cols) - set(FIELDS))
+    if bad:
+        raise CsvImportError(f"column map {source}: unknown field(s) {bad}; valid fields: "
+                             f"{', '.join(FIELDS)}")
+    delimiter = opts.get("delimiter", ",")
+    if not isinstance(delimiter, str) or len(delimiter) != 1:
+        raise CsvImportError(f"column map {source}: delimiter must be one character, "
+                             f"got {delimiter!r}")
+    gait = data.get("gait", {})
+    return ColumnMap(
+        time=Column(_column_ref("[time]", time["column"])), time_unit=_unit(time.get("unit", "s")),
+        fields={k: _column(f"[columns] {k}", v) for k, v in cols.items()},
+        header=bool(opts.get("header", False)), delimiter=delimiter,
+        gait_column=(_column_ref("[gait]", gait["column"])
+                     if isinstance(gait, dict) and "column" in gait else None),
+        source=source)
+
+
+def parse_inline(text: str) -> ColumnMap:
+    """``t=9:ms,accel_x=0*0.0006,gyro_z=5`` (no header; ``field=index[*scale]``)."""
+    data: dict[str, Any] = {"time": None, "columns": {}}
+    for item in (s.strip() for s in text.split(",")):
+        if not item:
+            continue
+        name, sep, spec = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise CsvImportError(f"--columns item {item!r} is not field=column")
+        try:
+            if name in ("t", "time"):
+                col, _, unit = spec.partition(":")
+                data["time"] = {"column": int(col), "unit": unit or "s"}
+            else:
+                col, _, scale = spec.partition("*")
+                data["columns"][name] = {"column": int(col),
+                                         "scale": float(scale) if scale else 1.0}
+        except ValueError:
+            raise CsvImportError(f"--columns item {item!r}: the column must be an integer "
+                                 "index (and a scale a number)") from None
+    if data["time"] is None:
+        raise CsvImportError("--columns names no time column: add t=INDEX:UNIT, e.g. t=9:ms")
+    return map_from_dict(data)
+
+
+def load_map(spec: str | Path) -> ColumnMap:
+    """A column map: a shipped name (``dogsurf``), a TOML file, or the inline form."""
+    text = str(spec)
+    shipped = MAPS_DIR / f"{text}.toml"
+    path = shipped if "/" not in text and shipped.is_file() else Path(text)
+    if path.suffix == ".toml" or path.is_file():
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            names = sorted(p.stem for p in MAPS_DIR.glob("*.toml"))
+            raise CsvImportError(f"column map {path} not found (shipped maps: {names})") \
+                from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise CsvImportError(f"column map {path} is not valid TOML: {exc}") from None
+        return map_from_dict(data, source=str(path))
+    return parse_inline(text)
+
+
+def _resolve(ref: int | str, header: list[str] | None, path: Path, what: str) -> int:
+    if isinstance(ref, int):
+        return ref
+    if header is None:
+        raise CsvImportError(f"{path}: {what} names column {ref!r}, but the map says the file "
+                             "has no header row (use an index, or [csv] header = true)")
+    if ref not in header:
+        raise CsvImportError(f"{path}: {what} column {ref!r} is not in the header "
+                             f"(columns: {', '.join(header)})")
+    return header.index(ref)
+
+
+def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A") -> CsvFrames:
+    """The frames of a CSV log by a column map; CsvImportError names the row and problem.
+
+    ``gait`` is the gait of every frame unless the map has a [gait] column.
+    """
+    path = Path(path)
+    if gait not in CATALOGUE:
+        raise CsvImportError(f"gait must be one of {sorted(CATALOGUE)}, got {gait!r}")
+    with path.open(newline="", encoding="utf-8-sig") as f:
+        rows = csv.reader(f, delimiter=cmap.delimiter)
+        header = None
+        if cmap.header:
+            header = [h.strip() for h in next(rows, [])]
+        t_col = _resolve(cmap.time.column, header, path, "[time]")
+        cols = {k: (_resolve(c.column, header, path, k), c) for k, c in cmap.fields.items()}
+        g_col = (None if cmap.gait_column is None
+                 else _resolve(cmap.gait_column, header, path, "[gait]"))
+        need = max([t_col, *(i for i, _ in cols.values()), -1 if g_col is None else g_col])
+        times: list[int] = []
+        values: dict[str, list[float]] = {k: [] for k in cols}
+        gaits: list[str] = []
+        unit_ns = UNITS_NS[cmap.time_unit]
+        for r, row in enumerate(rows, start=2 if cmap.header else 1):
+            if not row or all(not c.strip() for c in row):
+                continue
+            if len(row) <= need:
+                wanted = [("time", t_col), *((k, i) for k, (i, _) in cols.items()),
+                          *([] if g_col is None else [("gait", g_col)])]
+                name, idx = next((k, i) for k, i in wanted if i >= len(row))
+                raise CsvImportError(f"{path} row {r}: has {len(row)} columns, no column "
+                                     f"{idx} for {name}: check the column map")
+            t_ns = _time_ns(row, t_col, path, r, unit_ns)
+            if times and t_ns <= times[-1]:
+                raise CsvImportError(
+                    f"{path} row {r}: time goes backwards or repeats ({t_ns} ns after "
+                    f"{times[-1]} ns); a log must be in increasing time order")
+            times.append(t_ns)
+            for k, (i, c) in cols.items():
+                values[k].append(_cell(row, i, path, r, k, allow_nan=True) * c.scale + c.offset)
+            if g_col is not None:
+                g = row[g_col].strip()
+                if g not in CATALOGUE:
+                    raise CsvImportError(f"{path} row {r}: gait {g!r} is not a catalogue gait "
+                                         f"({', '.join(sorted(CATALOGUE))})")
+                gaits.append(g)
+    if len(times) < 2:
+        raise CsvImportError(f"{path} has {len(times)} data rows; at least 2 are needed")
+    n = len(times)
+
+    def stack(names: list[str]) -> np.ndarray:
+        return np.stack([np.asarray(values[k]) if k in values else np.zeros(n)
+                         for k in names], axis=1)
+
+    block = FrameBlock(
+        t_ns=np.asarray(times, dtype=np.int64),
+        leg_angle_rad=stack([f"leg_angle_{i}" for i in range(6)]),
+        motor_current_a=stack([f"current_{i}" for i in range(6)]),
+        accel_mps2=stack(["accel_x", "accel_y", "accel_z"]),
+        gyro_radps=stack(["gyro_x", "gyro_y", "gyro_z"]),
+        battery_v=stack(["battery_v"])[:, 0], battery_a=stack(["battery_a"])[:, 0])
+    absent = [k for k in FIELDS if k not in values]
+    notes = [f"not in the log (0 in every frame): {', '.join(absent)}"] if absent else []
+    return CsvFrames(block, gaits or [gait] * n, notes)
+
+
+def _time_ns(row: list[str], i: int, path: Path, r: int, unit_ns: int) -> int:
+    """Exact integer ns: a float would round Unix times in ns (~1.6e18) to 256 ns steps."""
+    _cell(row, i, path, r, "time")  # the same message for a bad value
+    return int((Decimal(row[i].strip()) * unit_ns).to_integral_value())
+
+
+def _cell(row: list[str], i: int, path: Path, r: int, what: str, *,
+          allow_nan: bool = False) -> float:
+    text = row[i].strip()
+    try:
+        v = float(text)
+    except ValueError:
+        raise CsvImportError(f"{path} row {r} column {i} ({what}): {text!r} is not a number") \
+            from None
+    if not math.isfinite(v) and not (allow_nan and math.isnan(v)):
+        raise CsvImportError(f"{path} row {r} column {i} ({what}): {text!r} is not a finite "
+                             "number")
+    return v
+
+
+@dataclass
+class CsvImportReport:
+    """What ``import_csv`` wrote."""
+
+    frames: int
+    start_ns: int
+    end_ns: int
+    gaits: list[str]
+    notes: list[str]
+
+
+def import_csv(path: Path | str, out: Path | str, columns: str | Path | ColumnMap, *,
+               gait: str = "A", force: bool = False) -> CsvImportReport:
+    """Write a CSV log as a recording (/robot/sensors at the log's own times).
+
+    Parameters
+    ----------
+    path : the CSV, read only.
+    out : the recording to write; never ``path``; an existing file only with ``force``.
+    columns : a ``ColumnMap``, or what ``load_map`` takes (shipped name, TOML file, inline).
+    gait : catalogue gait of every frame when the map has no [gait] column.
+    """
+    path = Path(path)
+    cmap = columns if isinstance(columns, ColumnMap) else load_map(columns)
+    check_new_output(out, path, command="import-csv", replace=force)
+    frames = read_csv(path, cmap, gait=gait)
+    block, gaits = frames.block, frames.gaits
+    metadata = {"source": "csv", "course": "imported", "seed": 0, "csv": str(path),
+                "column_map": cmap.source, "gait": gait}
+    with new_file(out, command="import-csv", replace=force) as tmp:
+        with Recorder(tmp, metadata=metadata, flush_interval_s=5.0) as rec:
+            for i in range(len(block)):
+                rec.write("/robot/sensors", sensors_msg(block.frame(i), gaits[i]))
+        if rec.error:
+            raise CsvImportError(rec.error)
+    return CsvImportReport(frames=len(block), start_ns=int(block.t_ns[0]),
+                           end_ns=int(block.t_ns[-1]), gaits=list(dict.fromkeys(gaits)),
+                           notes=frames.notes)
+
+
+__all__ = ["FIELDS", "ColumnMap", "CsvFrames", "CsvImportError", "CsvImportReport",
+           "import_csv", "load_map", "read_csv"]

@@ -1,0 +1,116 @@
+"""import-csv: a column map turns plain CSV logs into recordings; bad input is one line."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend.cli import main
+from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.recording import Recording
+from backend.sources.csv_import import CsvImportError, import_csv, load_map, read_csv
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
+from cli_errors import assert_refused  # noqa: E402
+
+COUNTS_PER_G = 2048.0
+
+
+def dogsurf_like(path: Path, n: int = 20, *, t0_ms: int = 1645154383638) -> Path:
+    """n rows in the DogSurf layout: 6 raw int16 values, 3 unused, Unix ms."""
+    rows = []
+    for i in range(n):
+        ax = COUNTS_PER_G * (1 if i % 2 else -1)  # +-1 g
+        rows.append(f"{ax:.4f},0.0000,2048.0000,131.0000,0.0000,-131.0000,"
+                    f"0.0000,0.0000,0.0000,{t0_ms + 20 * i}")
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_shipped_dogsurf_map_imports_with_units(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    assert main([*map(str, ["import-csv", dogsurf_like(tmp_path / "a.csv"), "--columns",
+                            "dogsurf", "-o", out])]) == 0
+    track = Recording.open(out).sensors()
+    b = track.block
+    assert len(b) == 20 and set(track.gaits) == {"A"}
+    assert b.t_ns[0] == 1645154383638 * 1_000_000 and np.all(np.diff(b.t_ns) == 20_000_000)
+    np.testing.assert_allclose(b.accel_mps2[:2, 0], [-9.80665, 9.80665])
+    np.testing.assert_allclose(b.accel_mps2[0, 2], 9.80665)
+    np.testing.assert_allclose(b.gyro_radps[0], [np.pi / 180, 0.0, -np.pi / 180])
+    assert not b.leg_angle_rad.any() and not b.motor_current_a.any()  # IMU only: zeros
+
+
+def test_header_toml_map_with_names_offset_and_gait_column(tmp_path: Path) -> None:
+    csv = tmp_path / "log.csv"
+    csv.write_text("stamp;ax;mode\n0.5;1.0;B\n0.52;2.0;B\n0.54;3.0;C\n")
+    cmap = tmp_path / "map.toml"
+    cmap.write_text('[csv]\nheader = true\ndelimiter = ";"\n[time]\ncolumn = "stamp"\n'
+                    'unit = "s"\n[columns]\naccel_z = { column = "ax", scale = 2.0, '
+                    'offset = 1.0 }\n[gait]\ncolumn = "mode"\n')
+    frames = read_csv(csv, load_map(cmap))
+    assert frames.block.t_ns.tolist() == [500_000_000, 520_000_000, 540_000_000]
+    assert frames.block.accel_mps2[:, 2].tolist() == [3.0, 5.0, 7.0]
+    assert frames.gaits == ["B", "B", "C"]
+
+
+def test_inline_map(tmp_path: Path) -> None:
+    csv = tmp_path / "log.csv"
+    csv.write_text("10,0.5\n20,0.25\n")
+    frames = read_csv(csv, load_map("t=0:ms,gyro_y=1*2"))
+    assert frames.block.t_ns.tolist() == [10_000_000, 20_000_000]
+    assert frames.block.gyro_radps[:, 1].tolist() == [1.0, 0.5]
+
+
+@pytest.mark.parametrize(("text", "says"), [
+    ("1,2\n2,3\n", ["row 1", "no column 9 for time"]),
+    ("0,0,0,0,0,0,0,0,0,100\n0,0,zero,0,0,0,0,0,0,120\n",
+     ["row 2 column 2 (accel_z)", "'zero' is not a number"]),
+    ("0,0,0,0,0,0,0,0,0,100\n0,0,0,0,0,0,0,0,0,120\n0,0,0,0,0,0,0,0,0,90\n",
+     ["row 3", "time goes backwards"]),
+])
+def test_bad_csv_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                    text: str, says: list[str]) -> None:
+    csv = tmp_path / "bad.csv"
+    csv.write_text(text)
+    out = tmp_path / "out.mcap"
+    assert_refused(["import-csv", str(csv), "--columns", "dogsurf", "-o", str(out)], capsys,
+                   *says)
+    assert not out.exists()
+
+
+def test_bad_maps_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv = dogsurf_like(tmp_path / "a.csv")
+    out = str(tmp_path / "o.mcap")
+    assert_refused(["import-csv", str(csv), "--columns", "t=9:ms,accel_q=0", "-o", out],
+                   capsys, "unknown field", "accel_x")
+    assert_refused(["import-csv", str(csv), "--columns", "t=9:fortnights,accel_x=0", "-o",
+                    out], capsys, "time unit")
+    assert_refused(["import-csv", str(csv), "--columns", "accel_x=0", "-o", out], capsys,
+                   "no time column")
+    assert_refused(["import-csv", str(csv), "--columns", str(tmp_path / "none.toml"),
+                    "-o", out], capsys, "not found", "dogsurf")
+    # The input is never the output.
+    assert_refused(["import-csv", str(csv), "--columns", "dogsurf", "-o", str(csv)], capsys,
+                   "is the input")
+    with pytest.raises(CsvImportError, match="gait"):
+        import_csv(csv, out, "dogsurf", gait="moonwalk")
+
+
+DOGSURF = dogsurf_dir()
+
+
+@pytest.mark.skipif(not DOGSURF.is_dir(), reason=missing_text(DOGSURF))
+def test_a_real_dogsurf_log_imports(tmp_path: Path) -> None:
+    src = sorted((DOGSURF / "wood").glob("*.csv"))[0]
+    head = tmp_path / "wood-head.csv"
+    head.write_text("".join(src.read_text().splitlines(keepends=True)[:1500]))  # 30 s
+    report = import_csv(head, tmp_path / "wood.mcap", "dogsurf")
+    assert report.frames == 1500 and 29 < (report.end_ns - report.start_ns) / 1e9 < 31
+    b = Recording.open(tmp_path / "wood.mcap").sensors().block
+    # Gravity shows in the accelerometer's mean: about 1 g, as the map's +-16 g range says.
+    g = float(np.linalg.norm(b.accel_mps2.mean(axis=0)))
+    assert 0.7 * 9.81 < g < 1.3 * 9.81
