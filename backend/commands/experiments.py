@@ -27,19 +27,27 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument("--only", action="append", default=None, metavar="PART",
                    help="run only these parts (repeatable): semisynthetic, classification, "
-                   "robot_data, courses")
+                   "robot_data, courses; and real (DogSurf switching sequences on real Go1 "
+                   "IMU logs, 5 seeds from --seed; needs ../shared/data/dogsurf beside the "
+                   "checkout or GAITWISE_SHARED; never downloaded)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
-    from backend.experiments.suite import PARTS, format_headline, headline
+    from backend.experiments.suite import OPTIONAL_PARTS, PARTS, format_headline, headline
 
     parts = tuple(args.only) if args.only else PARTS
-    bad = [p for p in parts if p not in PARTS]
+    bad = [p for p in parts if p not in PARTS + OPTIONAL_PARTS]
     if bad:
-        raise ValueError(f"--only {bad[0]!r} is not a part; valid parts: {list(PARTS)}")
+        raise ValueError(f"--only {bad[0]!r} is not a part; valid parts: "
+                         f"{list(PARTS + OPTIONAL_PARTS)}")
+    if "real" in parts:
+        from backend.core.shared_data import dogsurf_dir, missing_text
+
+        if not dogsurf_dir().is_dir():
+            raise ValueError(f"--only real: {missing_text(dogsurf_dir())}")
     result = headline(seed=args.seed, quick=args.quick, parts=parts,
                       progress=not args.json and sys.stderr.isatty())
     if args.json:

@@ -16,6 +16,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from backend.experiments import classification as cl
 from backend.experiments import courses as co
+from backend.experiments import real as re_
 from backend.experiments import robot_data as rd
 from backend.experiments import semisynthetic as ss
 from backend.experiments import speed_energy as si
@@ -25,6 +26,8 @@ from backend.experiments.thesis_values import THESIS
 
 PARTS: tuple[str, ...] = ("semisynthetic", "classification", "robot_data", "courses")
 REPORT_PARTS: tuple[str, ...] = ("simulator",) + PARTS
+# Run only when asked (--only real): it needs ../shared/data/dogsurf (never downloaded).
+OPTIONAL_PARTS: tuple[str, ...] = ("real",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,9 +96,18 @@ def _simulator() -> list[Experiment]:
     ]
 
 
+def _real() -> list[Experiment]:
+
+    return [Experiment("real_switching", "real",
+                       "DogSurf switching sequences, 5 seeds (real Go1 IMU)",
+                       lambda seed, quick: re_.real_switching(
+                           seeds=tuple(range(seed, seed + 5)),
+                           max_windows=400 if quick else None))]
+
+
 _BUILDERS: dict[str, Callable[[], list[Experiment]]] = {
     "semisynthetic": _semisynthetic, "classification": _classification,
-    "robot_data": _robot_data, "courses": _courses, "simulator": _simulator,
+    "robot_data": _robot_data, "courses": _courses, "simulator": _simulator, "real": _real,
 }
 
 
@@ -104,7 +116,8 @@ def experiments(parts: Sequence[str] = PARTS) -> list[Experiment]:
     out: list[Experiment] = []
     for p in parts:
         if p not in _BUILDERS:
-            raise ValueError(f"unknown experiment part {p!r}; valid parts: {list(REPORT_PARTS)}")
+            raise ValueError(f"unknown experiment part {p!r}; valid parts: "
+                             f"{list(REPORT_PARTS + OPTIONAL_PARTS)}")
         out += _BUILDERS[p]()
     return out
 
@@ -176,6 +189,12 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
                    if v is not None}
             for name, t in courses.items()
         }
+    if "real_switching" in tables:
+        m = tables["real_switching"].meta
+        out["real"] = {k: m[k] for k in ("summary", "wins", "seeds", "surfaces", "n_train",
+                                         "n_test", "window_s", "segment_windows",
+                                         "n_components", "assumed_gait_map",
+                                         "unknown_detection", "data")}
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
     return out
@@ -254,6 +273,16 @@ def targets(h: dict[str, Any]) -> list[dict[str, Any]]:
         add("median decision latency: ours <= 1.5 cycles, thesis's rule >= 2",
             f"ours {lat['ours']:g}, thesis {lat['thesis']:g}",
             lat["ours"] <= 1.5 and lat["thesis"] >= 2)
+    real = h.get("real")
+    if real and real["wins"]:
+        n = len(real["seeds"])
+        for m, w in real["wins"].items():
+            add(f"real switching sequences: {m} beats k-means and GMM on every one of {n} "
+                "seeds (held-out accuracy)", f"{w['accuracy']} of {n} seeds",
+                w["accuracy"] == n)
+            add(f"real switching sequences: {m} beats k-means and GMM on every one of {n} "
+                "seeds (accuracy on the sequence it clustered)",
+                f"{w['fit_accuracy']} of {n} seeds", w["fit_accuracy"] == n)
     beach = h.get("courses", {}).get("beach")
     ratios = h.get("courses_vs_oracle", {}).get("beach", {})
     if beach and "ours" in ratios:
@@ -302,6 +331,32 @@ def _pct(v: Any) -> str:
     return "-" if v is None else f"{100 * float(v):.1f} %"
 
 
+def format_real(r: dict[str, Any]) -> list[str]:
+    """The real-data table: per method, mean +- spread (min..max) over the seeds."""
+    lines = [f"real data: {r['data']}; {len(r['surfaces'])} surfaces, {r['window_s']:g} s "
+             f"windows, stretches of {r['segment_windows'][0]}-{r['segment_windows'][1]} "
+             f"windows; train on each surface's first run ({r['n_train']:.0f} windows, seed "
+             f"{r['seeds'][0]}), test on its second ({r['n_test']:.0f}); seeds "
+             f"{r['seeds'][0]}..{r['seeds'][-1]}",
+             f"    {'method':<11} {'fit acc':>17} {'held-out acc':>17} {'latency (win)':>15} "
+             f"{'gait error':>17}"]
+
+    def cell(v: dict[str, float] | None, pct: bool) -> str:
+        if v is None:
+            return "n/a"
+        f = 100.0 if pct else 1.0
+        return f"{f * v['mean']:5.1f} ±{f * v['std']:4.1f} ({f * v['min']:.0f}-{f * v['max']:.0f})"
+
+    for m, s in r["summary"].items():
+        lines.append(f"    {m:<11} {cell(s['fit_accuracy'], True):>17} "
+                     f"{cell(s['accuracy'], True):>17} {cell(s['latency'], False):>15} "
+                     f"{cell(s['gait_error'], True):>17}")
+    lines.append(f"    unknown-surface detection: {r['unknown_detection']}")
+    lines.append("    gait error uses an assumed map: " + ", ".join(
+        f"{k} {v}" for k, v in r["assumed_gait_map"].items()))
+    return lines
+
+
 def format_headline(h: dict[str, Any]) -> str:
     """Plain-text form of ``headline`` for the terminal."""
     lines = [f"gaitwise experiments (seed {h['seed']}{', quick' if h['quick'] else ''})"]
@@ -340,6 +395,8 @@ def format_headline(h: dict[str, Any]) -> str:
             util = runs.get(m, {}).get("utility") or "speed"
             lines.append(f"    {m} vs the {util} oracle: time x{ratio['time']:.3f}, "
                          f"energy x{ratio['energy']:.3f}")
+    if "real" in h:
+        lines += format_real(h["real"])
     for t in h.get("targets", []):
         mark = "reference" if t["met"] is None else "met" if t["met"] else "NOT MET"
         lines.append(f"[{mark}] {t['target']}: {t['measured']}")

@@ -215,10 +215,12 @@ def _resolve(ref: int | str, header: list[str] | None, path: Path, what: str) ->
     return header.index(ref)
 
 
-def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A") -> CsvFrames:
+def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
+             max_rows: int | None = None) -> CsvFrames:
     """The frames of a CSV log by a column map; CsvImportError names the row and problem.
 
-    ``gait`` is the gait of every frame unless the map has a [gait] column.
+    ``gait`` is the gait of every frame unless the map has a [gait] column; ``max_rows``
+    reads only the first data rows (tests, previews).
     """
     path = Path(path)
     if gait not in CATALOGUE:
@@ -238,6 +240,8 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A") -> CsvFrames
         gaits: list[str] = []
         unit_ns = UNITS_NS[cmap.time_unit]
         for r, row in enumerate(rows, start=2 if cmap.header else 1):
+            if max_rows is not None and len(times) >= max_rows:
+                break
             if not row or all(not c.strip() for c in row):
                 continue
             if len(row) <= need:

@@ -1,0 +1,268 @@
+"""The thesis's switching-sequence protocol on real data (DogSurf, Unitree Go1 IMU).
+
+The thesis (sec. 5.3.3) learns its separator from unlabelled, time-ordered packets and scores
+the decision on sequences whose terrain switches. Here the packets are real: the DogSurf logs
+(../shared/data/dogsurf, one run per surface per file; Eterwait/DogSurf, arXiv 2402.03156),
+imported with the shipped ``dogsurf`` column map (``backend.sources.csv_import``) and cut into
+1 s time-window packets (``pipeline.windows``: the Go1 logs have no leg phase).
+
+Per seed:
+
+- a **training sequence** is built from each surface's first run, a **test sequence** from its
+  second run: stretches of 10-40 consecutive windows (uniform, seeded), each from a surface
+  drawn at random (never the one before), taken in order from where that run's last stretch
+  ended, until a run is used up. Test runs are never seen in training: the scores are on a
+  recording the model did not learn from.
+- features: ``GaitFeatures`` (standardise the 39 window values, PCA) fitted on the training
+  sequence, as the classifier bank does; K = the number of surfaces for every method.
+- every method is fitted on the training sequence without labels (the supervised logistic
+  regression with them: the upper bound); clusters are named by Hungarian matching on the
+  training sequence (the thesis's semi-supervised step), then applied to the test sequence.
+
+Scores, per method: ``fit_accuracy`` (Hungarian, on the training sequence it clustered),
+``accuracy`` (held-out test sequence, clusters named on training), ``latency`` (median leg...
+here windows walked on a new surface until the decision names it; Bayes filter of the engine
+over the test posteriors), ``gait_error`` (fraction of test windows whose decided surface maps
+to another gait than the true one, ``ASSUMED_GAIT_MAP``), and ``unknown_auroc`` when a reject
+option is given (``reject`` hook; None: not measured). The HMM's posteriors are
+forward-backward smoothed over the whole sequence (it sees the future; the others do not).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from sklearn.metrics import roc_auc_score
+
+from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.experiments import decide
+from backend.experiments.tables import Table
+from backend.sources.csv_import import load_map, read_csv
+from pipeline.clustering.baselines import (
+    GaussianMixtureBaseline,
+    HMMBaseline,
+    KMeansBaseline,
+    SupervisedLogistic,
+)
+from pipeline.clustering.estimator import TimeDependentClustering
+from pipeline.clustering.naming import matched_accuracy
+from pipeline.features import GaitFeatures
+from pipeline.windows import WindowPacketizer
+
+METHODS: tuple[str, ...] = ("tdc_linear", "tdc_knn", "kmeans", "gmm", "hmm", "supervised")
+# The Go1 has no gait table for these floors; an assumed map so gait choice can be scored:
+# firm floors walk one gait, slippery ones another (a gait error is naming the wrong group).
+ASSUMED_GAIT_MAP: dict[str, str] = {"concreat": "A", "tiles_for_blind_people": "A",
+                                    "wood": "A", "ice": "D", "wet_floor": "D"}
+WINDOW_S = 1.0
+SEG_RANGE = (10, 40)
+
+# (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
+_CACHE: dict[tuple[str, float, int | None], dict[str, list[NDArray[np.float64]]]] = {}
+# A reject option: (train features, test features) -> unknown score per test window.
+RejectHook = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+
+
+class RealDataMissing(FileNotFoundError):
+    """The real data are not where they should be (the message says where to put them)."""
+
+
+def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
+                 max_runs: int = 2, max_rows: int | None = None
+                 ) -> dict[str, list[NDArray[np.float64]]]:
+    """Usable window packets of each surface's runs: surface -> [array (n, 13, 3), ...]
+    (``max_rows``: only the first rows of each log, for tests)."""
+    folder = Path(folder) if folder is not None else dogsurf_dir()
+    key = (str(folder.resolve()), window_s, max_rows)
+    if key in _CACHE:
+        return _CACHE[key]
+    if not folder.is_dir():
+        raise RealDataMissing(missing_text(folder))
+    cmap = load_map("dogsurf")
+    out: dict[str, list[NDArray[np.float64]]] = {}
+    for d in sorted(p for p in folder.iterdir() if p.is_dir()):
+        runs = []
+        for f in sorted(d.glob("*.csv"))[:max_runs]:
+            frames = read_csv(f, cmap, max_rows=max_rows)
+            pk = WindowPacketizer(window_s=window_s, sensors=(
+                "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"))
+            runs.append(np.stack([p.data for p in pk.push_block(frames.block, frames.gaits)
+                                  if p.usable]))
+        if len(runs) >= 2:
+            out[d.name] = runs
+    if len(out) < 2:
+        raise RealDataMissing(f"{folder} has fewer than two surfaces with two runs each")
+    _CACHE[key] = out
+    return out
+
+
+def switching_sequence(runs: Mapping[str, NDArray[np.float64]], rng: np.random.Generator, *,
+                       seg_range: tuple[int, int] = SEG_RANGE, max_windows: int | None = None
+                       ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Stretches of random length from random surfaces (never the same twice in a row).
+
+    Returns packets (n, 13, 3) and the surface index (sorted names) of each.
+    """
+    names = sorted(runs)
+    pos = dict.fromkeys(names, 0)
+    parts, ys = [], []
+    prev = -1
+    total = 0
+    while True:
+        choices = [i for i in range(len(names)) if i != prev]
+        k = choices[int(rng.integers(len(choices)))]
+        length = int(rng.integers(seg_range[0], seg_range[1] + 1))
+        seg = runs[names[k]][pos[names[k]]:pos[names[k]] + length]
+        if len(seg) < length or (max_windows is not None and total + length > max_windows):
+            break
+        pos[names[k]] += length
+        parts.append(seg)
+        ys += [k] * length
+        total += length
+        prev = k
+    return np.concatenate(parts), np.asarray(ys, dtype=np.int64)
+
+
+@dataclass
+class Fitted:
+    """A method's train / test terrain posteriors (columns = surfaces) and its fit labels."""
+
+    train_labels: NDArray[np.int64]
+    train_proba: NDArray[np.float64]
+    test_proba: NDArray[np.float64]
+
+
+def _named(P: NDArray[np.float64], mapping: NDArray[np.int64], k: int) -> NDArray[np.float64]:
+    out = np.zeros((P.shape[0], k))
+    for c in range(P.shape[1]):
+        out[:, mapping[c]] += P[:, c]
+    return out
+
+
+def fit_method(method: str, F: NDArray[np.float64], y: NDArray[np.int64],
+               Ft: NDArray[np.float64], k: int, seed: int) -> Fitted:
+    """Fit one method on training features F (labels y only to name clusters) -> Fitted."""
+    if method == "supervised":
+        m = SupervisedLogistic().fit(F, y)
+        cols = [int(c) for c in m.classes_]
+        P, Pt = np.zeros((len(F), k)), np.zeros((len(Ft), k))
+        P[:, cols], Pt[:, cols] = m.predict_proba(F), m.predict_proba(Ft)
+        return Fitted(np.argmax(P, axis=1), P, Pt)
+    model: Any
+    if method == "tdc_linear":
+        model = TimeDependentClustering(k, classifier="linear", random_state=seed)
+    elif method == "tdc_knn":
+        model = TimeDependentClustering(k, classifier="knn", random_state=seed)
+    elif method == "kmeans":
+        model = KMeansBaseline(k, random_state=seed)
+    elif method == "gmm":
+        model = GaussianMixtureBaseline(k, random_state=seed)
+    elif method == "hmm":
+        model = HMMBaseline(k, random_state=seed)
+    else:
+        raise ValueError(f"unknown method {method!r}; valid: {list(METHODS)}")
+    model.fit(F)
+    labels = np.asarray(model.labels_, dtype=np.int64)
+    mapping = decide.cluster_mapping(labels, y, k)
+    P = _named(np.asarray(model.predict_proba(F)), mapping, k)
+    Pt = _named(np.asarray(model.predict_proba(Ft)), mapping, k)
+    return Fitted(labels, P, Pt)
+
+
+def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
+             methods: tuple[str, ...] = METHODS, n_components: int = 4,
+             max_windows: int | None = None, reject: RejectHook | None = None
+             ) -> dict[str, dict[str, float | None]]:
+    """All methods on one seed's training and test sequences -> method -> scores."""
+    rng = np.random.default_rng(seed)
+    names = sorted(windows)
+    k = len(names)
+    train, y = switching_sequence({n: windows[n][0] for n in names}, rng,
+                                  max_windows=max_windows)
+    test, yt = switching_sequence({n: windows[n][1] for n in names}, rng,
+                                  max_windows=max_windows)
+    feats = GaitFeatures(n_components).fit(train)
+    F, Ft = feats.transform(train), feats.transform(test)
+    gait = np.array([ASSUMED_GAIT_MAP.get(n, n) for n in names] + ["-"])
+    out: dict[str, dict[str, float | None]] = {}
+    for method in methods:
+        fit = fit_method(method, F, y, Ft, k, seed)
+        trust = decide.measure_trust(fit.train_proba, y)
+        decided = decide.decide("ours", fit.test_proba, trust=trust)
+        out[method] = {
+            "fit_accuracy": matched_accuracy(fit.train_labels, y),
+            "accuracy": float(np.mean(np.argmax(fit.test_proba, axis=1) == yt)),
+            "latency": float(np.median(decide.latencies(yt, decided))),
+            "gait_error": float(np.mean(gait[decided] != gait[yt])),
+            "unknown_auroc": None if reject is None else _auroc(reject, F, y, Ft, yt),
+            "n_train": float(len(F)), "n_test": float(len(Ft)),
+        }
+    return out
+
+
+def _auroc(reject: RejectHook, F: NDArray[np.float64], y: NDArray[np.int64],
+           Ft: NDArray[np.float64], yt: NDArray[np.int64]) -> float:
+    """Leave-one-surface-out: the reject option fitted on training windows without surface
+    s scores the test windows; AUROC of s's windows (unknown) against the rest, averaged."""
+    aucs = []
+    for s in np.unique(y):
+        if not 0 < np.sum(yt == s) < len(yt):
+            continue  # s not in the test sequence (or nothing else is): AUROC undefined
+        scores = np.asarray(reject(F[y != s], Ft), dtype=np.float64)
+        aucs.append(float(roc_auc_score(yt == s, scores)))
+    return float(np.mean(aucs)) if aucs else float("nan")
+
+
+def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | None = None,
+                   methods: tuple[str, ...] = METHODS, max_windows: int | None = None,
+                   n_components: int = 4, max_rows: int | None = None,
+                   reject: RejectHook | None = None) -> Table:
+    """Every method on every seed: Table ``real_switching`` (one row per method x seed),
+    meta ``summary``: method -> score -> {mean, std, min, max}, and ``wins``: seeds on which
+    each TDC variant beats both k-means and GMM in held-out and in fit accuracy."""
+    windows = load_windows(folder, max_rows=max_rows)
+    cols: dict[str, list[object]] = {"method": [], "seed": [], "fit_accuracy": [],
+                                     "accuracy": [], "latency": [], "gait_error": [],
+                                     "unknown_auroc": []}
+    per: dict[int, dict[str, dict[str, float | None]]] = {}
+    for seed in seeds:
+        per[seed] = run_seed(seed, windows, methods=methods, max_windows=max_windows,
+                             n_components=n_components, reject=reject)
+        for m, r in per[seed].items():
+            cols["method"].append(m)
+            cols["seed"].append(seed)
+            for key in ("fit_accuracy", "accuracy", "latency", "gait_error", "unknown_auroc"):
+                cols[key].append(r[key])
+    summary: dict[str, dict[str, dict[str, float] | None]] = {}
+    for m in methods:
+        summary[m] = {}
+        for key in ("fit_accuracy", "accuracy", "latency", "gait_error", "unknown_auroc"):
+            vals = [per[s][m][key] for s in seeds]
+            if any(v is None for v in vals):
+                summary[m][key] = None
+                continue
+            a = np.asarray(vals, dtype=np.float64)
+            summary[m][key] = {"mean": float(a.mean()), "std": float(a.std()),
+                               "min": float(a.min()), "max": float(a.max())}
+    wins: dict[str, dict[str, int]] = {}
+    for m in ("tdc_linear", "tdc_knn"):
+        if m not in methods or not {"kmeans", "gmm"} <= set(methods):
+            continue
+        wins[m] = {key: sum(all(per[s][m][key] > per[s][b][key]  # type: ignore[operator]
+                                for b in ("kmeans", "gmm")) for s in seeds)
+                   for key in ("fit_accuracy", "accuracy")}
+    any_seed = per[seeds[0]][methods[0]]
+    meta = {"seeds": list(seeds), "window_s": WINDOW_S, "segment_windows": list(SEG_RANGE),
+            "n_components": n_components, "surfaces": sorted(windows),
+            "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
+            "assumed_gait_map": ASSUMED_GAIT_MAP, "summary": summary, "wins": wins,
+            "unknown_detection": ("not measured: no reject option on main yet (the reject "
+                                  "hook of backend.experiments.real)") if reject is None
+            else "leave-one-surface-out AUROC (unknown_auroc)",
+            "data": "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"}
+    return Table("real_switching", cols, meta)

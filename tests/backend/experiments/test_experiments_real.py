@@ -1,0 +1,56 @@
+"""The switching-sequence protocol on real DogSurf data (subsampled: a few seconds)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.experiments import real
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
+from cli_errors import assert_refused  # noqa: E402
+
+DOGSURF = dogsurf_dir()
+needs_data = pytest.mark.skipif(not DOGSURF.is_dir(), reason=missing_text(DOGSURF))
+
+
+def test_switching_sequence_takes_runs_in_order_without_repeats() -> None:
+    runs = {"a": np.arange(100.0)[:, None, None], "b": 1000 + np.arange(100.0)[:, None, None]}
+    X, y = real.switching_sequence(runs, np.random.default_rng(0), seg_range=(5, 9))
+    assert len(X) == len(y) and len(X) > 50
+    changes = np.flatnonzero(np.diff(y)) + 1
+    lengths = np.diff(np.concatenate([[0], changes, [len(y)]]))
+    assert lengths.min() >= 5 and lengths.max() <= 9  # never the same surface twice running
+    for k, base in ((0, 0.0), (1, 1000.0)):  # each run consumed in order, nothing doubled
+        vals = X[y == k, 0, 0]
+        assert np.array_equal(vals, base + np.arange(len(vals)))
+
+
+@needs_data
+def test_every_method_scored_on_held_out_runs_with_a_reject_hook() -> None:
+    def distance_to_train(F: np.ndarray, Ft: np.ndarray) -> np.ndarray:
+        return np.min(np.linalg.norm(Ft[:, None] - F[None], axis=2), axis=1)
+
+    table = real.real_switching(seeds=(0, 1), max_rows=4000, max_windows=150,
+                                methods=("tdc_linear", "kmeans", "gmm", "supervised"),
+                                reject=distance_to_train)
+    s = table.meta["summary"]
+    assert set(table.columns["method"]) == {"tdc_linear", "kmeans", "gmm", "supervised"}
+    for m, scores in s.items():
+        for key in ("fit_accuracy", "accuracy", "gait_error", "unknown_auroc"):
+            assert 0.0 <= scores[key]["min"] <= scores[key]["max"] <= 1.0, (m, key)
+        assert scores["latency"]["min"] >= 1.0
+    # Five surfaces: chance is 20 %; supervised on real windows does far better.
+    assert s["supervised"]["fit_accuracy"]["mean"] > 0.5
+    assert set(table.meta["wins"]["tdc_linear"]) == {"fit_accuracy", "accuracy"}
+
+
+def test_cli_says_where_to_put_missing_data(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("GAITWISE_SHARED", str(tmp_path / "nowhere"))
+    assert_refused(["experiments", "--only", "real"], capsys, "nowhere", "GAITWISE_SHARED",
+                   "nothing is downloaded")
