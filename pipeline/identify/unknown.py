@@ -34,8 +34,8 @@ from pipeline.clustering.cost import single_thread
 
 DEFAULT_COMPONENTS = 12
 DEFAULT_QUANTILE = 0.95
-# Every HOLDOUT_EVERY-th block of HOLDOUT_BLOCK consecutive packets is held out for the
-# threshold: neighbouring cycles are alike, so single held-out packets would be too easy.
+# Blocks of HOLDOUT_BLOCK consecutive packets are held out in turn (HOLDOUT_EVERY folds) for
+# the threshold: neighbouring cycles are alike, so single held-out packets would be too easy.
 HOLDOUT_BLOCK = 10
 HOLDOUT_EVERY = 4
 _SHRINK = 0.1
@@ -213,11 +213,32 @@ def fit_unknown_test(
                          "unknown-terrain test (need at least 40)")
     if not np.all(np.isfinite(A)):
         raise ValueError("training packets contain NaN or Inf")
-    F, yf = A[~held], y[~held]
-    mean = F.mean(axis=0)
-    scale = F.std(axis=0)
+    # Cross-fitted calibration: each block of held-out packets in turn (block offset o of
+    # every HOLDOUT_EVERY) is scored by a test fitted without it, so every training packet
+    # gets an out-of-fold score. One held-out fold alone is a few blocks of one or two
+    # terrains: its quantile said more about which terrains it caught than about the test.
+    blocks = np.arange(A.shape[0]) // HOLDOUT_BLOCK
+    oof = np.empty(A.shape[0])
+    for o in range(HOLDOUT_EVERY):
+        fold = (blocks % HOLDOUT_EVERY) == o
+        if not fold.any():
+            continue
+        oof[fold] = _fit_scorer(A[~fold], y[~fold], n_components, quantile).scores(A[fold])
+    test = _fit_scorer(A, y, n_components, quantile)
+    test.threshold = float(np.quantile(oof, quantile))
+    test.info = {"n_fit": int(A.shape[0]), "n_held_out": int(A.shape[0]),
+                 "n_components": int(test.centers.shape[1]), "calibration": "cross-fitted",
+                 "held_out_flagged": float(np.mean(oof > test.threshold))}
+    return test
+
+
+def _fit_scorer(A: NDArray[np.float64], y: NDArray[np.int64], n_components: int,
+                quantile: float) -> UnknownTest:
+    """The scorer fitted on packets ``A`` (rows) with clusters ``y``; threshold not set."""
+    mean = A.mean(axis=0)
+    scale = A.std(axis=0)
     scale = np.where(scale > 1e-12, scale, 1.0)
-    Z = (F - mean) / scale
+    Z = (A - mean) / scale
     k = int(max(1, min(n_components, Z.shape[0] - 1, Z.shape[1])))
     with single_thread():
         _, _, vt = np.linalg.svd(Z, full_matrices=False)
@@ -227,8 +248,8 @@ def fit_unknown_test(
     residual_ref = float(max(np.median(resid), 1e-12))
     centers, whiteners = [], []
     pooled = np.cov(Y, rowvar=False).reshape(k, k)
-    for c in np.unique(yf):
-        Yc = Y[yf == c]
+    for c in np.unique(y):
+        Yc = Y[y == c]
         if Yc.shape[0] < 3:
             continue
         cov = np.cov(Yc, rowvar=False).reshape(k, k) if Yc.shape[0] > k else pooled
@@ -240,16 +261,10 @@ def fit_unknown_test(
         centers.append(Yc.mean(axis=0))
     if not centers:
         raise ValueError("no cluster has 3 or more packets to fit the unknown-terrain test on")
-    test = UnknownTest(
+    return UnknownTest(
         matrix=(comps / scale).T, offset=(mean / scale) @ comps.T, mean=mean, scale=scale,
         centers=np.stack(centers), whiteners=np.stack(whiteners), residual_ref=residual_ref,
         threshold=np.inf, quantile=quantile)
-    held_scores = test.scores(A[held])
-    test.threshold = float(np.quantile(held_scores, quantile))
-    test.info = {"n_fit": int((~held).sum()), "n_held_out": int(held.sum()),
-                 "n_components": k,
-                 "held_out_flagged": float(np.mean(held_scores > test.threshold))}
-    return test
 
 
 class UnknownStretch:
