@@ -2,6 +2,10 @@
 
 Each module exposes ``main() -> None`` that prints a table of measured numbers, each with the
 ratio against a named baseline measured in the same run. Nothing here is asserted in tests.
+
+``python -m bench NAME... [--option ...]``: run the benchmarks whose names contain a NAME;
+options after the names go to those benchmarks' ``main(argv)`` (e.g. ``python -m bench soak
+--minutes 30`` for the full 30-minute memory soak).
 """
 
 from __future__ import annotations
@@ -16,14 +20,20 @@ from pathlib import Path
 def main(argv: list[str]) -> int:
     here = Path(__file__).parent
     names = sorted(m.name for m in pkgutil.iter_modules([str(here)]) if m.name.startswith("bench_"))
-    if argv:
-        names = [n for n in names if any(a in n for a in argv)]
+    first_opt = next((i for i, a in enumerate(argv) if a.startswith("-")), len(argv))
+    wanted, options = argv[:first_opt], argv[first_opt:]
+    if wanted:
+        names = [n for n in names if any(a in n for a in wanted)]
     failed = 0
     for name in names:
         print(f"\n== {name} ==", flush=True)
         t0 = time.perf_counter()
         try:
-            importlib.import_module(f"bench.{name}").main()
+            module = importlib.import_module(f"bench.{name}")
+            if options:
+                module.main(options)
+            else:
+                module.main()
         except Exception as exc:  # a broken benchmark must not hide the others
             failed += 1
             print(f"FAILED: {type(exc).__name__}: {exc}")

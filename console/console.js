@@ -481,6 +481,8 @@ async function loadHealth() {
       $("rerun-embed").hidden = false;
       $("rerun-embed").dataset.url = url;
     }
+    // viser and rerun start alongside the loop: look again soon while they are coming up.
+    if (h.starting && h.starting.length) setTimeout(loadHealth, 1000);
   } catch (err) { /* health is optional for the console */ }
 }
 

@@ -20,16 +20,21 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
-from pipeline.clustering.estimator import CLASSIFIERS, TimeDependentClustering
-from pipeline.clustering.naming import name_clusters
-from pipeline.features import GaitFeatures
+from pipeline.config import CLASSIFIERS
 from pipeline.packets import Packet, run_groups
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
+# Start-up time: the on-line path (a stored model classifying packets) is plain numpy. What
+# only training needs (scikit-learn, scipy.optimize: ~2 s of imports here) is imported inside
+# ``_fit_gait``, and scipy.spatial (~0.6 s) only where a kNN model builds its KD-tree, so
+# `gaitwise serve` on a trained model never loads them.
 
 FORMAT = "gaitwise.classifier_bank"
 VERSION = 1
@@ -67,12 +72,16 @@ class GaitModel:
         for c, name in enumerate(self.class_names):
             self._to_terrain[c, self.terrains.index(name)] = 1.0
         # Built now, not on the first packet: on line every packet has the same budget.
-        self._tree: cKDTree | None = cKDTree(self.fit_X) if self.fit_X is not None else None
+        self._tree: cKDTree | None = None
+        if self.fit_X is not None:
+            self.tree()
 
     def tree(self) -> cKDTree:
         """KD-tree over the kNN training features, built on first use."""
         if self._tree is None:
             assert self.fit_X is not None
+            from scipy.spatial import cKDTree  # kNN models only (see the imports above)
+
             self._tree = cKDTree(self.fit_X)
         return self._tree
 
@@ -181,6 +190,11 @@ class ClassifierBank:
         C = n_classes if n_classes is not None else len(terrains_seen)
         if C < 2:
             return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
+        # Training only (see the imports above).
+        from pipeline.clustering.estimator import TimeDependentClustering
+        from pipeline.clustering.naming import name_clusters
+        from pipeline.features import GaitFeatures
+
         data = np.stack([p.data for p in packets])
         feats = GaitFeatures(n_components).fit(data)
         F = feats.transform(data)

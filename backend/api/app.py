@@ -1,10 +1,11 @@
 """The FastAPI app: ``create_app(settings)``; its lifespan runs the whole console.
 
 Startup (lifespan): the source (simulator on ``settings.course``, or a replay), the pipeline
-engine (``backend.models.engines.default_engine``), the WebSocket hub, the viser and rerun sinks
-(``backend.viz.*.make_sink``; one that fails to start is reported and left out), the recorder
-(``settings.record``), then the runtime threads. Shutdown stops the loop, exits the source and
-closes every sink, which finishes the recording.
+engine (``backend.models.engines.default_engine``), the WebSocket hub, the recorder
+(``settings.record``), the runtime threads, and — concurrently with the running loop — the
+viser and rerun sinks (``backend.viz.*.make_sink`` via ``VizStarter``; each joins the loop's
+sinks when it is up, one that fails to start is reported and left out). Shutdown stops the
+loop, exits the source and closes every sink, which finishes the recording.
 
 Routes: REST under ``/api/v1`` (OpenAPI at ``/api/v1/openapi.json``, docs at ``/api/docs``),
 the WebSocket ``/ws``, and the console's static files at ``/``; only for this console's host
@@ -19,6 +20,7 @@ import contextlib
 import importlib
 import logging
 import secrets
+import threading
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
@@ -84,22 +86,66 @@ def default_source(settings: Settings) -> tuple[Any, str]:
     return source, f"sim:{settings.course}"
 
 
-def _viz_sinks(settings: Settings, info: RuntimeInfo, runtime: Runtime) -> list[Sink]:
-    sinks: list[Sink] = []
-    for flag, module_name in VIZ_SINKS.items():
-        if not getattr(settings, flag):
-            continue
+class VizStarter:
+    """Starts the viser and rerun sinks concurrently with the running loop.
+
+    Each renderer imports its library (viser ~0.5 s, rerun ~1 s) and starts its server (the
+    rerun binary is a child process) in a thread of its own, and joins the runtime's sinks
+    when it is up; the console and the loop do not wait for them (issue 9 §5: start-up).
+    A renderer that cannot start is reported (operator event, one log line) and left out.
+    ``pending`` names the ones still starting (``/api/v1/health`` shows it); ``wait`` blocks
+    until none is; ``close`` stops waiting and closes any that come up after it.
+    """
+
+    def __init__(self, settings: Settings, info: RuntimeInfo, runtime: Runtime) -> None:
+        self._settings, self._info, self._runtime = settings, info, runtime
+        self._lock = threading.Lock()
+        self._closed = False
+        self.pending: list[str] = [f for f in VIZ_SINKS if getattr(settings, f)]
+        self._threads = [threading.Thread(target=self._start_one, args=(flag,),
+                                          name=f"gaitwise-start-{flag}", daemon=True)
+                         for flag in self.pending]
+        self._done = threading.Event()
+        if not self._threads:
+            self._done.set()
+
+    def start(self) -> VizStarter:
+        for thread in self._threads:
+            thread.start()
+        return self
+
+    def wait(self, timeout_s: float) -> bool:
+        """True once every renderer is attached or given up on (bounded)."""
+        return self._done.wait(timeout_s)
+
+    def close(self, *, timeout_s: float = 20.0) -> None:
+        with self._lock:
+            self._closed = True
+        for thread in self._threads:
+            if thread.is_alive():
+                thread.join(timeout_s)
+
+    def _start_one(self, flag: str) -> None:
+        sink: Sink | None = None
         try:
-            module = importlib.import_module(module_name)
-            sink = module.make_sink(settings, runtime_info=info)
+            sink = importlib.import_module(VIZ_SINKS[flag]).make_sink(
+                self._settings, runtime_info=self._info)
         except Exception as exc:  # a renderer that cannot start must not stop the console
-            log.exception("%s sink failed to start", flag)
-            runtime.notify("sink_failed", "error", f"{flag} could not start: {exc}",
-                           {"sink": flag, "error": repr(exc)})
-            continue
-        if sink is not None:
-            sinks.append(sink)
-    return sinks
+            # One line, not a traceback: these are mostly a busy port or a missing binary,
+            # and the message says which and what to do (the traceback is at debug level).
+            log.error("%s could not start: %s", flag, exc)
+            log.debug("%s start-up failure", flag, exc_info=True)
+            self._runtime.notify("sink_failed", "error", f"{flag} could not start: {exc}",
+                                 {"sink": flag, "error": repr(exc)})
+        with self._lock:
+            if sink is not None and not self._closed:
+                self._runtime.add_sink(sink)
+                sink = None
+            self.pending.remove(flag)
+            if not self.pending:
+                self._done.set()
+        if sink is not None:  # came up after shutdown began
+            sink.close()
 
 
 def create_app(settings: Settings, *, source_factory: SourceFactory | None = None,
@@ -153,12 +199,13 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
                            f"running without the pipeline: {engine_error}", {})
         info = RuntimeInfo(source=source_name, course=course, seed=settings.seed,
                            leg_type=settings.leg_type, recording_path=recording_path)
-        for sink in await asyncio.to_thread(_viz_sinks, settings, info, runtime):
-            runtime.add_sink(sink)
         runtime.start()
+        viz = VizStarter(settings, info, runtime).start()
+        ctx.services["viz"] = viz
         try:
             yield
         finally:
+            await asyncio.to_thread(viz.close)
             await asyncio.to_thread(runtime.stop)
             job = ctx.services.get("training")
             if job is not None:

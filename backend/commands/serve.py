@@ -7,11 +7,14 @@ cleanly: the loop stops, the source closes and the recording is finished.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ipaddress
 import secrets
+import signal
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 from backend.core.settings import Settings, load_settings
@@ -20,6 +23,7 @@ from backend.core.settings import Settings, load_settings
 # commands never load what this one needs (numpy, scikit-learn, mcap, rerun...).
 
 SWITCH_INTERVAL_S = 0.001
+VIZ_WAIT_S = 30.0  # the rerun binary gives up on its ports after 15 s
 
 
 def register(subparsers: Any) -> None:
@@ -92,6 +96,34 @@ def console_url(host: str, port: int, token: str) -> str:
     return f"http://{shown}:{port}/?token={token}"
 
 
+class _SigTerm(KeyboardInterrupt):
+    """SIGTERM, taken like Ctrl-C."""
+
+
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c() -> Iterator[None]:
+    """SIGTERM ends ``serve`` the way Ctrl-C does: exit 0 with the same final lines.
+
+    uvicorn catches SIGTERM for its graceful shutdown, then restores the handler it found and
+    raises the signal again; with Python's default handler that killed the process (143)
+    before the recording line was printed. Found here, it raises KeyboardInterrupt instead,
+    which ``serve`` already treats as the normal end. Only the main thread may set handlers
+    (tests run ``serve`` in other threads; uvicorn then installs none either).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_term(signum: int, frame: object) -> None:
+        raise _SigTerm
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     if settings.source == "replay":
@@ -134,6 +166,10 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
         port = server.servers[0].sockets[0].getsockname()[1]
         ctx = app.state.ctx
         links = ""
+        if ctx is not None and "viz" in ctx.services:
+            # The console is up and the loop runs; viser and rerun start alongside it. Wait
+            # (bounded) so the banner can list their links.
+            ctx.services["viz"].wait(VIZ_WAIT_S)
         if ctx is not None:
             if ctx.runtime.recorder_sink is not None and ctx.runtime.recorder_sink.path:
                 recorded.append(str(ctx.runtime.recorder_sink.path))
@@ -147,10 +183,11 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
                   "\n(Ctrl-C stops it and finishes the recording)\n", flush=True)
 
     threading.Thread(target=tell, name="gaitwise-announce", daemon=True).start()
-    try:
-        server.run()
-    except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C after its graceful shutdown
-        pass
+    with _sigterm_as_ctrl_c():
+        try:
+            server.run()
+        except KeyboardInterrupt:  # uvicorn re-raises Ctrl-C after its graceful shutdown
+            pass
     if not server.started:
         print("gaitwise: error: the console did not start (is the port in use?)",
               file=sys.stderr)

@@ -12,6 +12,12 @@ streams to ``rerun+http://HOST:GRPC/proxy`` and a browser opens ``http://HOST:WE
 
 The child gets a private config folder with rerun's analytics switched off, so a field robot
 does not phone home and the user's own rerun settings are left alone.
+
+The child dies with gaitwise, also on ``kill -9`` (``backend/viz/processes.py``: the
+parent-death signal). Its environment names the gaitwise process that started it
+(``GAITWISE_RERUN_OWNER``), so a rerun left over on our port by a gaitwise that died anyway
+(an older version, another OS) is recognised, stopped and replaced with one line on stderr;
+a port held by anything else is an error that says by what and which flag picks another.
 """
 
 from __future__ import annotations
@@ -24,11 +30,14 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import time
 from collections import deque
 from pathlib import Path
 from urllib.parse import quote
 
 import rerun_cli
+
+from backend.viz import processes
 
 log = logging.getLogger(__name__)
 
@@ -37,8 +46,15 @@ _GRPC_RE = re.compile(r"Listening for gRPC connections on ([^\s:]+|\[[^\]]+\]):(
 _WEB_RE = re.compile(r"Hosting a web-viewer at https?://([^\s/:]+|\[[^\]]+\]):(\d+)")
 
 
+OWNER_ENV = "GAITWISE_RERUN_OWNER"
+_CONFIG_PREFIX = "gaitwise-rerun-"
+_PORT_FLAGS = {"gRPC": "--rerun-port (GAITWISE_RERUN_PORT)",
+               "web viewer": "--rerun-web-port (GAITWISE_RERUN_WEB_PORT)"}
+
+
 class RerunServerError(RuntimeError):
-    """The rerun binary is missing, exited early or did not report its ports in time."""
+    """The rerun binary is missing, exited early, did not report its ports in time, or a
+    port it needs is held by another program."""
 
 
 def rerun_binary() -> Path:
@@ -83,10 +99,13 @@ class RerunServer:
         """Launch the binary and wait (bounded) until it reports both ports."""
         if self._proc is not None:
             return self
+        for what, port in zip(_PORT_FLAGS, self._want, strict=True):
+            if port:
+                self._free_port(what, port)
         cmd = [str(rerun_binary()), "--serve-web", "--bind", self.host,
                "--port", str(self._want[0]), "--web-viewer-port", str(self._want[1]),
                "--server-memory-limit", self.memory_limit]
-        self._config_dir = tempfile.mkdtemp(prefix="gaitwise-rerun-")
+        self._config_dir = tempfile.mkdtemp(prefix=_CONFIG_PREFIX)
         cfg = Path(self._config_dir) / "rerun"
         cfg.mkdir()
         (cfg / "analytics.json").write_text(json.dumps({
@@ -94,11 +113,13 @@ class RerunServer:
             "config_file_path": str(cfg / "analytics.json"),
             "data_dir_path": str(cfg / "analytics")}))
         env = {**os.environ, "NO_COLOR": "1", "RUST_LOG": "info", "TELEMETRY_ENABLED": "false",
-               "XDG_CONFIG_HOME": self._config_dir, "XDG_DATA_HOME": self._config_dir}
+               "XDG_CONFIG_HOME": self._config_dir, "XDG_DATA_HOME": self._config_dir,
+               OWNER_ENV: str(os.getpid())}
         # A session of its own: Ctrl-C in the terminal reaches only gaitwise, which then
-        # flushes the stream to the viewer before it stops the child by its PID.
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                      stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        # flushes the stream to the viewer before it stops the child by its PID. It dies
+        # with gaitwise however gaitwise ends (processes.spawn).
+        self._proc = processes.spawn(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, env=env, start_new_session=True)
         self._reader = threading.Thread(target=self._read, name="rerun-server-log",
                                         daemon=True)
         self._reader.start()
@@ -110,6 +131,41 @@ class RerunServer:
                 f"{timeout_s} s (ports in use?); its output:\n{tail}")
         log.info("rerun viewer at %s", self.viewer_url)
         return self
+
+    def _free_port(self, what: str, port: int) -> None:
+        """Make ``port`` free for the child: replace a stale rerun of ours, else say who has it.
+
+        Stale: a rerun started by gaitwise (our marker in its environment) whose gaitwise is
+        gone — it was re-parented, or (older versions, no marker) its parent is not gaitwise.
+        """
+        if not processes.port_in_use(self.host, port):
+            return
+        holders = [processes.process_info(pid) for pid in processes.port_holders(port)]
+        flag = _PORT_FLAGS[what]
+        if not holders:
+            raise RerunServerError(
+                f"rerun {what} port {port} on {self.host} is in use by another program; "
+                f"choose a free one with {flag}")
+        for info in holders:
+            if not _is_stale_rerun(info):
+                owned = OWNER_ENV in info.environ or _CONFIG_PREFIX in info.environ.get(
+                    "XDG_CONFIG_HOME", "")
+                who = ("the rerun of another running gaitwise "
+                       f"(pid {info.environ.get(OWNER_ENV, info.ppid)})" if owned
+                       else info.describe())
+                raise RerunServerError(
+                    f"rerun {what} port {port} on {self.host} is in use by {who}; choose "
+                    f"a free one with {flag}")
+        for info in holders:
+            if not processes.terminate(info.pid):
+                raise RerunServerError(
+                    f"rerun {what} port {port}: could not stop the stale rerun (pid "
+                    f"{info.pid}) holding it; stop it by hand or choose a port with {flag}")
+        log.warning("gaitwise: replaced a stale rerun (pid %s) left on port %s by a gaitwise "
+                    "that is gone", ", ".join(str(i.pid) for i in holders), port)
+        deadline = time.monotonic() + 5.0
+        while processes.port_in_use(self.host, port) and time.monotonic() < deadline:
+            time.sleep(0.05)
 
     def _read(self) -> None:
         """Drain the child's output (a full pipe would block it) and pick out the ports."""
@@ -170,6 +226,18 @@ class RerunServer:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _is_stale_rerun(info: processes.ProcessInfo) -> bool:
+    """A rerun started by gaitwise whose gaitwise is gone (see ``RerunServer._free_port``)."""
+    env = info.environ
+    if OWNER_ENV not in env and _CONFIG_PREFIX not in env.get("XDG_CONFIG_HOME", ""):
+        return False
+    owner = env.get(OWNER_ENV)
+    if owner is not None:
+        return not owner.isdigit() or int(owner) != info.ppid or not processes.alive(info.ppid)
+    parent = processes.process_info(info.ppid)
+    return not processes.alive(info.ppid) or not parent.comm.startswith(("python", "gaitwise"))
 
 
 def _url_host(host: str) -> str:

@@ -84,8 +84,12 @@ def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
         pytest.fail("the console server did not start")
     port = server.servers[0].sockets[0].getsockname()[1]
     base = f"http://127.0.0.1:{port}"
-    with urllib.request.urlopen(f"{base}/api/v1/health", timeout=10) as r:
-        health = json.load(r)
+    for _ in range(600):  # bounded: viser and rerun start alongside the loop
+        with urllib.request.urlopen(f"{base}/api/v1/health", timeout=10) as r:
+            health = json.load(r)
+        if not health.get("starting"):
+            break
+        time.sleep(0.1)
     live = LiveServer(base, TOKEN, app, recordings, health)
     try:
         yield live

@@ -17,9 +17,10 @@ def health(ctx: CtxDep) -> dict[str, Any]:
     """``status`` is ``ok`` while frames flow, ``stalled`` during a sensor stall, ``idle``
     when the source ended. Lists the sinks (with their ``url`` where they have one: the viser
     view and the rerun viewer; ``failed``: messages the sink could not take, skipped, with the
-    ``last_error``), the sinks ``dropped`` because they kept failing, the WebSocket hub's
-    counters and the loop's frame latency (``deadline_misses``: frames handled later than one
-    frame period after they arrived)."""
+    ``last_error``), the renderers still ``starting`` (viser and rerun start alongside the
+    running loop and join the sinks when up), the sinks ``dropped`` because they kept failing,
+    the WebSocket hub's counters and the loop's frame latency (``deadline_misses``: frames
+    handled later than one frame period after they arrived)."""
     rt = ctx.runtime
     status = "stalled" if rt.stalled else ("ok" if rt.running else "idle")
     sinks: list[dict[str, Any]] = []
@@ -38,6 +39,7 @@ def health(ctx: CtxDep) -> dict[str, Any]:
         "pipeline": rt.engine is not None,
         "uptime_s": round(time.monotonic() - ctx.started_mono, 3),
         "state_rate_hz": ctx.settings.state_rate_hz, "sinks": sinks,
+        "starting": list(getattr(ctx.services.get("viz"), "pending", [])),
         "dropped_sinks": rt.dropped_sinks,
         "viser_url": next((s["url"] for s in sinks if "viser" in str(s["name"]) and s["url"]),
                           None),

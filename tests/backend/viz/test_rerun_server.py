@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import logging
 import os
+import socket
+import subprocess
+import time
 import urllib.request
 from pathlib import Path
 
@@ -10,7 +14,14 @@ import pytest
 
 from backend.core.schemas import OperatorEventMsg
 from backend.core.settings import Settings
-from backend.viz.rerun_server import RerunServer, RerunServerError, _url_host, rerun_binary
+from backend.viz import processes
+from backend.viz.rerun_server import (
+    OWNER_ENV,
+    RerunServer,
+    RerunServerError,
+    _url_host,
+    rerun_binary,
+)
 from backend.viz.rerun_stream import RerunStream
 
 
@@ -51,15 +62,64 @@ def test_the_binary_is_the_one_in_the_wheel() -> None:
     assert path.parent.name == "rerun_cli" and os.access(path, os.X_OK)
 
 
-def test_a_busy_port_is_a_clear_error() -> None:
+def test_a_port_held_by_another_running_console_is_a_clear_error() -> None:
     first = RerunServer("127.0.0.1", grpc_port=0, web_port=0).start()
     try:
         clash = RerunServer("127.0.0.1", grpc_port=first.grpc_port or 0, web_port=0)
-        with pytest.raises(RerunServerError, match="did not report its ports"):
+        # Its owner (this process) is alive: not stale, so it is left alone and named.
+        with pytest.raises(RerunServerError, match=r"another running gaitwise .*--rerun-port"):
             clash.start(timeout_s=5.0)
         assert clash.pid is None
+        assert first.pid is not None and processes.alive(first.pid)
     finally:
         first.stop()
+
+
+def test_a_port_held_by_another_program_names_it_and_the_flag() -> None:
+    with socket.socket() as other:
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        port = other.getsockname()[1]
+        clash = RerunServer("127.0.0.1", grpc_port=0, web_port=port)
+        with pytest.raises(RerunServerError,
+                           match=rf"port {port} .* in use by .*pid {os.getpid()}.*"
+                                 r"--rerun-web-port"):
+            clash.start(timeout_s=5.0)
+        assert clash.pid is None
+
+
+def test_a_stale_rerun_on_our_port_is_replaced(caplog: pytest.LogCaptureFixture) -> None:
+    """A rerun a dead gaitwise left behind (its owner marker names a process that is not
+    its parent) is stopped, and ours starts on the same port."""
+    grpc = _free_port()
+    env = {**os.environ, OWNER_ENV: "999999999"}
+    stale = subprocess.Popen(
+        [str(rerun_binary()), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc),
+         "--web-viewer-port", "0"], env=env, stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(200):  # bounded: until the stale one listens
+            if processes.port_in_use("127.0.0.1", grpc):
+                break
+            time.sleep(0.05)
+        assert processes.port_holders(grpc) == [stale.pid]
+        with caplog.at_level(logging.WARNING), \
+                RerunServer("127.0.0.1", grpc_port=grpc, web_port=0) as ours:
+            assert stale.wait(timeout=10) is not None
+            assert ours.grpc_port == grpc and processes.port_holders(grpc) == [ours.pid]
+        assert [r.getMessage() for r in caplog.records if "stale rerun" in r.getMessage()] == [
+            f"gaitwise: replaced a stale rerun (pid {stale.pid}) left on port {grpc} by a "
+            "gaitwise that is gone"]
+    finally:
+        if stale.poll() is None:
+            stale.kill()
+            stale.wait()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def test_stream_serves_live_and_saves(tmp_path: Path) -> None:
