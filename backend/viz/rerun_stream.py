@@ -113,6 +113,7 @@ class RerunStream:
         self._recordings_dir = Path(settings.recordings_dir) if follow_recordings else None
         self._recording_name: str | None = None
         self.saved: list[Path] = []
+        self.finished: list[Path] = []  # .rrd files written to the end and closed
         self._open_sinks(self.rrd_path)
         self._flush_ns = int(flush_interval_s * 1e9)
         self._buffers: dict[str, _Buffer] = defaultdict(_Buffer)
@@ -219,6 +220,8 @@ class RerunStream:
             self.flush()
             self._rec.flush(timeout_sec=5.0)
             self._rec.disconnect()
+            if self.rrd_path is not None:
+                self.finished.append(self.rrd_path)
         finally:
             if self.server is not None:
                 self.server.stop()
@@ -238,7 +241,12 @@ class RerunStream:
             sinks.append(rr.GrpcSink(self.server.grpc_url))
         if rrd_path is not None:
             rrd_path.parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(rrd_path)))
+            # No footer: a footer's manifest keeps metadata of every chunk in memory until the
+            # file is finished, ~1 kB a chunk: with ~20 entities flushed every second that
+            # grew an idle console by 2.7 MB/min (bench/bench_soak.py). Without it the .rrd is
+            # still a complete RRD stream (the viewer and RrdReader read it; `rerun rrd
+            # optimize run.rrd -o out.rrd` compacts it and adds the manifest).
+            sinks.append(rr.FileSink(str(rrd_path), write_footer=False))
             self.saved.append(rrd_path)
         self.rrd_path = rrd_path
         # With nowhere to send (not serving, between recordings) the stream would buffer in
@@ -259,13 +267,16 @@ class RerunStream:
         if target == self.rrd_path:
             return
         # The MCAP stopped or a new one started: finish this .rrd (a new sink replaces the
-        # file sink, which writes its footer) and start the next one beside its MCAP.
+        # file sink, which closes it) and start the next one beside its MCAP.
         with self._send_lock:
             self._flush_locked()
-            if self.rrd_path is not None:
+            previous = self.rrd_path
+            if previous is not None:
                 # Everything logged so far must reach this file before its sink is replaced.
                 self._rec.flush(timeout_sec=2.0)
             self._open_sinks(target)
+            if previous is not None:
+                self.finished.append(previous)
             if self._active:
                 self._log_static()  # a new file needs the legend and series styles again
 

@@ -109,14 +109,17 @@ class Trail:
     tiles coloured by the terrain underfoot when there is no course to draw.
 
     ``tiles`` holds (belief tile, [ground tile]) handles, oldest first, at most
-    ``TRAIL_MAX_TILES``.
+    ``TRAIL_MAX_TILES``. Once full, the oldest tile is moved and recoloured in place to be
+    the newest: viser keeps every scene message a late client needs, and a removed node
+    leaves its remove message there for good, so laying a new tile and removing the oldest
+    grew the server's memory with every tile (about 0.6 MB/min, idle, bench/bench_soak.py).
+    Tile names are slot numbers, so a new run after ``clear`` reuses them too.
     """
 
     def __init__(self, *, paint_ground: bool) -> None:
         self.paint_ground = paint_ground
         self.tiles: deque[tuple[Any, ...]] = deque()
         self._last = (math.nan, math.nan)
-        self._seq = 0
 
     def clear(self) -> None:
         """Remove every tile (a new run: the old path is stale)."""
@@ -146,22 +149,27 @@ class Trail:
                        ly + (y - ly) * k * TRAIL_STEP_M / dist) for k in range(1, n + 1)]
         self._last = points[-1]
         yaw = geo.quat_about_z(yaw_rad)
+        belief, under = geo.terrain_color(estimate), geo.terrain_color(ground)
         for px, py in points:
-            self._seq += 1
-            n = self._seq
-            handles = [scene.add_box(
-                f"/world/belief/tile_{n}", color=geo.terrain_color(estimate),
-                dimensions=(TRAIL_STEP_M, 0.12, 0.01), wxyz=yaw,
-                position=(px, py, ground_z + 0.006), cast_shadow=False)]
+            belief_at, ground_at = (px, py, ground_z + 0.006), (px, py, ground_z - 0.01)
+            if len(self.tiles) >= TRAIL_MAX_TILES:  # full: the oldest becomes the newest
+                handles = self.tiles.popleft()
+                for h, color, at in zip(handles, (belief, under), (belief_at, ground_at),
+                                        strict=False):
+                    h.position, h.wxyz, h.color = at, yaw, color
+                self.tiles.append(handles)
+                continue
+            n = len(self.tiles)
+            new = [scene.add_box(
+                f"/world/belief/tile_{n}", color=belief,
+                dimensions=(TRAIL_STEP_M, 0.12, 0.01), wxyz=yaw, position=belief_at,
+                cast_shadow=False)]
             if self.paint_ground:
-                handles.append(scene.add_box(
-                    f"/world/ground/trail_{n}", color=geo.terrain_color(ground),
+                new.append(scene.add_box(
+                    f"/world/ground/trail_{n}", color=under,
                     dimensions=(TRAIL_STEP_M, GROUND_WIDTH_M, 0.02), wxyz=yaw,
-                    position=(px, py, ground_z - 0.01), cast_shadow=False))
-            self.tiles.append(tuple(handles))
-        while len(self.tiles) > TRAIL_MAX_TILES:
-            for old in self.tiles.popleft():
-                old.remove()
+                    position=ground_at, cast_shadow=False))
+            self.tiles.append(tuple(new))
 
 
 class Waves:

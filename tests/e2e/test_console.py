@@ -185,17 +185,19 @@ def test_stop_recording_leaves_mcap_and_rrd_with_the_audit(browser: Browser,
     rrd = live_server.recordings_dir / name.replace(".mcap", ".rrd")
     assert (live_server.recordings_dir / name).is_file() and rrd.is_file()
     # The console hears "not recording" from the hub, which may run just before the rerun
-    # sink finishes the file: wait (bounded) until the .rrd has its footer.
+    # sink finishes the file: wait (bounded) until the sink says it closed it.
+    rerun_sink = next(s for s in live_server.app.state.ctx.runtime.sinks  # type: ignore[attr-defined]
+                      if s.name == "rerun")
     for _ in range(100):
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            try:
-                reader = RrdReader(rrd)
-                break
-            except (Warning, RuntimeError):
-                page.wait_for_timeout(100)
+        if rrd in rerun_sink.finished:
+            break
+        page.wait_for_timeout(100)
     else:
         pytest.fail(f"{rrd} was never finished")
+    with warnings.catch_warnings():
+        # The live .rrd has no footer (it would keep every chunk's metadata in memory).
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        reader = RrdReader(rrd)
     texts: list[str] = []
     for chunk in reader.stream():
         if chunk.entity_path == "/operator/commands":

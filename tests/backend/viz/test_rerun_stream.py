@@ -28,6 +28,9 @@ from backend.live.sinks import RuntimeInfo, Sink
 from backend.viz.rerun_stream import RerunStream, make_sink
 
 FRAME_NS = 20_000_000
+# The live .rrd is written without a footer (rerun_stream._open_sinks: its manifest grew the
+# console's memory with every chunk); RrdReader says so and scans the whole file.
+pytestmark = pytest.mark.filterwarnings("ignore:RRD file has no footer")
 
 
 def _run(stream: RerunStream, n: int, *, t0_ns: int = 0, recording: Any = None) -> None:
@@ -186,8 +189,9 @@ def test_follows_the_recordings_beside_their_mcap(settings: Settings, tmp_path: 
         return None if i < 200 else "run-b.mcap"
 
     _run(stream, 300, recording=recording)
+    assert stream.finished == [tmp_path / "run-a.rrd"]  # closed when its recording stopped
     stream.close()
-    assert stream.saved == [tmp_path / "run-a.rrd", tmp_path / "run-b.rrd"]
+    assert stream.saved == stream.finished == [tmp_path / "run-a.rrd", tmp_path / "run-b.rrd"]
     a, b = _read(tmp_path / "run-a.rrd"), _read(tmp_path / "run-b.rrd")
     assert _rows(a["/power/power_w"]) == pytest.approx(100, abs=5)
     assert _rows(b["/power/power_w"]) == pytest.approx(100, abs=5)

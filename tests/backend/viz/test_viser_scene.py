@@ -220,3 +220,28 @@ def test_a_slow_tick_still_fills_the_trail_without_gaps(scene: ViserScene) -> No
     xs = [float(tiles[0].position[0]) for tiles in scene._trail.tiles]
     np.testing.assert_allclose(np.diff(xs), TRAIL_STEP_M, atol=1e-6)
     assert xs[-1] == pytest.approx(2.0)
+
+
+def test_a_long_walk_keeps_the_trail_and_the_server_buffer_bounded(
+        scene: ViserScene, monkeypatch: pytest.MonkeyPatch) -> None:
+    """viser keeps a remove message for every node ever removed: a trail that laid new tiles
+    and removed old ones grew the server's memory without bound (issue 9 §2)."""
+    from backend.viz import viser_world
+
+    TRAIL_MAX_TILES = 25  # a short trail: the same code path, fewer ticks
+    monkeypatch.setattr(viser_world, "TRAIL_MAX_TILES", TRAIL_MAX_TILES)
+    buffer = scene.server._websock_server._broadcast_buffer  # type: ignore[union-attr]
+
+    def walk(tiles: int, start: int) -> None:
+        for i in range(start, start + tiles):
+            t = i * 20_000_000
+            scene.handle("/robot/truth", _truth(t, TRAIL_STEP_M * i), t)
+            scene.render_once()
+
+    walk(TRAIL_MAX_TILES + 1, 0)
+    full = len(buffer.message_from_id)
+    walk(2 * TRAIL_MAX_TILES, TRAIL_MAX_TILES + 1)
+    assert len(scene._trail.tiles) == TRAIL_MAX_TILES
+    assert len(buffer.message_from_id) <= full + 10
+    newest = scene._trail.tiles[-1][0]
+    assert float(newest.position[0]) == pytest.approx(TRAIL_STEP_M * (3 * TRAIL_MAX_TILES))
