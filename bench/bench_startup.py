@@ -29,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -47,8 +48,8 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT)}
+def _env(root: Path = ROOT) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(root)}
 
 
 def time_command(code: str) -> float:
@@ -59,19 +60,21 @@ def time_command(code: str) -> float:
     return time.perf_counter() - t0
 
 
-def time_serve(recordings: str) -> tuple[float, float]:
-    """(first state, banner) seconds from spawning ``serve``; stops it with Ctrl-C."""
+def time_serve(recordings: str, root: Path = ROOT) -> tuple[float, float]:
+    """(first state, banner) seconds from spawning ``serve`` of the tree at ``root``; stops
+    it with Ctrl-C."""
     port = _free_port()
     t0 = time.perf_counter()
     proc = subprocess.Popen(
         [sys.executable, "-m", "backend.cli", "serve", "--host", "127.0.0.1", "--port",
          str(port), "--viser-port", "0", "--rerun-port", "0", "--rerun-web-port", "0",
-         "--token", "bench", "--recordings-dir", recordings], cwd=ROOT, env=_env(),
+         "--token", "bench", "--recordings-dir", recordings], cwd=root, env=_env(root),
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     first = banner = None
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)  # type: ignore[arg-type]
+    reader.start()
     try:
-        os.set_blocking(proc.stdout.fileno(), False)  # type: ignore[union-attr]
-        out = ""
         while (first is None or banner is None) and time.perf_counter() - t0 < TIMEOUT_S:
             if proc.poll() is not None:
                 raise RuntimeError(f"serve exited with {proc.returncode}")
@@ -84,7 +87,7 @@ def time_serve(recordings: str) -> tuple[float, float]:
                 except OSError:
                     pass
             if banner is None:
-                out += proc.stdout.read() or ""  # type: ignore[union-attr]
+                out = "".join(lines)
                 if re.search(r"rerun: http", out) and "Ctrl-C" in out:
                     banner = time.perf_counter() - t0
             time.sleep(POLL_S)
@@ -109,29 +112,42 @@ def _row(name: str, values: list[float], base: float | None) -> str:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m bench startup")
     p.add_argument("--runs", type=int, default=RUNS)
+    p.add_argument("--before", type=Path, default=None, metavar="TREE",
+                   help="also time serve of another checkout (e.g. `git archive` of the "
+                   "commit before a change, extracted) as a baseline row")
     a = p.parse_args(argv or [])
     recordings = tempfile.mkdtemp(prefix="gaitwise-startup-")
     # One run first, not timed: trains the model if the cache is cold and warms the disk cache
     # for every row alike.
     t0 = time.perf_counter()
     time_serve(recordings)
+    if a.before is not None:
+        time_serve(recordings, a.before)
     warm_s = time.perf_counter() - t0
     if warm_s > 30:
         print(f"(the first, untimed run took {warm_s:.0f} s: the model was trained into the "
               "cache)")
     firsts, banners, bare, eager = [], [], [], []
+    before_first, before_banner = [], []
     for _ in range(a.runs):
         bare.append(time_command("import backend.cli"))
         eager.append(time_command(EAGER))
         f, b = time_serve(recordings)
         firsts.append(f)
         banners.append(b)
+        if a.before is not None:
+            f, b = time_serve(recordings, a.before)
+            before_first.append(f)
+            before_banner.append(b)
     base = statistics.median(bare)
     print(f"median of {a.runs} runs (range), ratio to `import backend.cli`:")
     print(_row("baseline: python -c 'import backend.cli'", bare, base))
     print(_row("baseline: eager imports (pre-change set)", eager, base))
     print(_row("serve -> first state (target <= 3 s)", firsts, base))
     print(_row("serve -> banner (viser and rerun up)", banners, base))
+    if a.before is not None:
+        print(_row(f"baseline: {a.before.name} serve -> first state", before_first, base))
+        print(_row(f"baseline: {a.before.name} serve -> banner", before_banner, base))
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from backend.models import training_sets as ts
 from backend.models.training_sets import (
@@ -217,6 +216,9 @@ class _progress:
             return self._given
         if not self._given:
             return lambda fraction, message: None
+        # Only when a bar is shown: rich.progress is ~0.1-0.3 s of imports that `gaitwise
+        # serve` on a trained model (which imports this module via the store) never needs.
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self._bar = Progress(
             TextColumn("{task.description}"),
