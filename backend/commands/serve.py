@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ipaddress
+import os
 import secrets
 import signal
 import sys
@@ -150,6 +151,10 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
         # that gets "not a name of this console" is one --allowed-host away.
         print(f"gaitwise: answering to {Allowed(settings).describe()}; add a name with "
               "--allowed-host NAME", file=sys.stderr)
+    # The live .rrd is written without a footer on purpose (backend/viz/rerun_stream.py);
+    # the rerun SDK warns about that once per file. Its Rust log reads RUST_LOG when rerun is
+    # imported (later, by the rerun sink); a RUST_LOG the user set wins.
+    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding::rrd::file_sink=error")
     # The loop, the sources and the server share one interpreter: a shorter GIL switch
     # interval (default 5 ms) keeps the event loop's sends and the loop's frames on time.
     sys.setswitchinterval(SWITCH_INTERVAL_S)

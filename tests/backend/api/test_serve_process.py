@@ -80,6 +80,7 @@ def test_sigterm_ends_serve_like_ctrl_c(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_kill_9_of_serve_takes_its_rerun_child_with_it(tmp_path: Path) -> None:
     proc, _ = _serve(tmp_path)
+    child = None
     try:
         rerun = [c for c in _children(proc.pid)
                  if processes.process_info(c).comm.startswith("rerun")]
@@ -94,3 +95,5 @@ def test_kill_9_of_serve_takes_its_rerun_child_with_it(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if child is not None and processes.alive(child):  # the bug: do not leave it behind
+            os.kill(child, signal.SIGKILL)
