@@ -20,18 +20,23 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from pipeline.clustering.choose_k import K_MAX, choose_k
-from pipeline.clustering.estimator import CLASSIFIERS, TimeDependentClustering
-from pipeline.clustering.naming import name_clusters
-from pipeline.features import GaitFeatures
+from pipeline.config import CLASSIFIERS
 from pipeline.identify.unknown import UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, run_groups
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
+# Start-up time: the on-line path (a stored model classifying packets) is plain numpy. What
+# only training needs (scikit-learn, scipy.optimize: ~2 s of imports here) is imported inside
+# ``_fit_gait``, and scipy.spatial (~0.6 s) only where a kNN model builds its KD-tree, so
+# `gaitwise serve` on a trained model never loads them.
 
 FORMAT = "gaitwise.classifier_bank"
 # 2: each gait may carry its unknown-terrain test ("unknown"); version 1 files still load,
@@ -74,7 +79,9 @@ class GaitModel:
         for c, name in enumerate(self.class_names):
             self._to_terrain[c, self.terrains.index(name)] = 1.0
         # Built now, not on the first packet: on line every packet has the same budget.
-        self._tree: cKDTree | None = cKDTree(self.fit_X) if self.fit_X is not None else None
+        self._tree: cKDTree | None = None
+        if self.fit_X is not None:
+            self.tree()
 
     def rename(self, cluster: int, name: str) -> str:
         """Name cluster ``cluster``; returns its old name. ValueError if the index is out of
@@ -96,6 +103,8 @@ class GaitModel:
         """KD-tree over the kNN training features, built on first use."""
         if self._tree is None:
             assert self.fit_X is not None
+            from scipy.spatial import cKDTree  # kNN models only (see the imports above)
+
             self._tree = cKDTree(self.fit_X)
         return self._tree
 
@@ -210,6 +219,11 @@ class ClassifierBank:
             return f"{len(packets)} usable cycles, needs at least {need} (for {what})"
         if labels is not None and C < 2:
             return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
+        # Training only (see the imports above).
+        from pipeline.clustering.estimator import TimeDependentClustering
+        from pipeline.clustering.naming import name_clusters
+        from pipeline.features import GaitFeatures
+
         data = np.stack([p.data for p in packets])
         flat = data.reshape(len(data), -1)
         if not np.any(np.ptp(flat, axis=0) > 1e-12):

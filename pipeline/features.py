@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from pipeline.clustering.cost import single_thread
 from pipeline.packets import ANGLE_ROW, AZ_ROW, CURRENT_ROW0, N_SENSORS, Packet
+from pipeline.threads import single_thread
 
 SCALINGS = ("sensor", "feature")
 

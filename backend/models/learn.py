@@ -22,8 +22,6 @@ import numpy as np
 from backend.models.training_sets import LoggedRun
 from pipeline.adapt import MeasuredUtility
 from pipeline.bank import ClassifierBank
-from pipeline.clustering.baselines import KMeansBaseline
-from pipeline.clustering.naming import matched_accuracy
 from pipeline.identify.trust import GaitTrust
 from pipeline.learning import packet_terrain
 from pipeline.packets import Packet
@@ -253,6 +251,11 @@ def score_against_truth(bank: ClassifierBank, runs: Sequence[LoggedRun],
                         ) -> dict[str, Any] | None:
     """Per gait, the Hungarian accuracy of the clusters against /robot/truth, beside k-means
     (same features, same K); None when no recording has ground truth."""
+    # Training only: scoring loads scikit-learn and scipy (start-up time of serve, whose
+    # model store imports this module for measured_utility).
+    from pipeline.clustering.baselines import KMeansBaseline
+    from pipeline.clustering.naming import matched_accuracy
+
     per_gait: dict[str, tuple[list[Packet], list[str]]] = {}
     for run, pk in zip(runs, packets, strict=True):
         if run.terrain is None:

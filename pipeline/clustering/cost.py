@@ -11,27 +11,12 @@ on kNN labels.
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import sparse
 from scipy.spatial import cKDTree
-from threadpoolctl import threadpool_limits
 
 _VAR_EPS = 1e-12  # keeps the cost finite (if huge) for a class with no spread at all
-
-
-def single_thread() -> contextlib.AbstractContextManager[object]:
-    """Limit BLAS / OpenMP to one thread while fitting.
-
-    The problems here are small (thousands of samples, a few features); L-BFGS-B's vector
-    operations and k-means gain nothing from threads, and on a loaded machine thread
-    hand-offs made a fit ten times slower. threadpoolctl is scikit-learn's own dependency
-    and its public way to do this.
-    """
-    limit: contextlib.AbstractContextManager[object] = threadpool_limits(limits=1)
-    return limit
 
 
 def pair_mask(n: int, groups: ArrayLike | None) -> NDArray[np.bool_]:

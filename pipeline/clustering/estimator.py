@@ -53,11 +53,11 @@ from pipeline.clustering.cost import (
     knn_objective,
     linear_objective,
     pair_mask,
-    single_thread,
     softmax,
     time_dependent_cost,
 )
 from pipeline.clustering.naming import name_clusters
+from pipeline.threads import single_thread
 
 CLASSIFIERS = ("linear", "knn")
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from pipeline.clustering.cost import single_thread
+from pipeline.threads import single_thread
 
 DEFAULT_COMPONENTS = 12
 DEFAULT_QUANTILE = 0.95

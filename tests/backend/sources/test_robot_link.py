@@ -310,8 +310,10 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
                                    1.0, atol=1e-12)
         # The 1 Hz battery is held live (a frame cannot wait a second for the next message)
         # and interpolated by the import: both from the recorded messages around t.
+        # Live holds the last one received when the frame was made: the newest stamped at or
+        # before t, or (it arrived after the frame, on a loaded machine) the one before it.
         i = int(np.searchsorted(bat_t, t, side="right"))
-        assert a["battery_v"] == bat_v[i - 1]
+        assert a["battery_v"] in bat_v[max(0, i - 2):i]
         around = bat_v[i - 1:i + 1]
         assert around.min() - 1e-6 <= b["battery_v"] <= around.max() + 1e-6
 
