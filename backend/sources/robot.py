@@ -128,6 +128,7 @@ class RobotSource:
         self._latest: dict[str, Any] = {"kind": rosmsg.KIND_GAIT, "gait": initial_gait,
                                         "reason": "initial gait"}
         self._sent_ns: dict[int, int] = {}
+        self._sent_what: dict[int, tuple[int, str]] = {}  # seq -> (kind, gait)
         self._labels: dict[int, tuple[str, str]] = {}  # seq -> (operator command, its id)
         self._acked_seq = 0
         self._acks: list[Ack] = []  # for take_acks
@@ -324,8 +325,10 @@ class RobotSource:
             self._seq += 1
             self._latest = {"kind": kind, "gait": gait, "reason": reason}
             self._sent_ns[self._seq] = self._clock()
+            self._sent_what[self._seq] = (kind, gait)
             for old in [s for s in self._sent_ns if s < self._seq - 100]:
                 del self._sent_ns[old]
+                self._sent_what.pop(old, None)
                 self._labels.pop(old, None)
                 self._overdue_told.discard(old)
         self._send(heartbeat=False)
@@ -451,7 +454,11 @@ class RobotSource:
                 if latency is not None:
                     self._ack_latency_ms = latency
                 for s in sorted(x for x in self._sent_ns if self._acked_seq < x < ack):
-                    self._acks.append(Ack(s, "superseded", None))
+                    # A later command asking the same (the same gait again) was acked: the
+                    # robot does what this one asked, so it is acknowledged, not superseded.
+                    same = self._sent_what.get(s) == self._sent_what.get(ack)
+                    self._acks.append(Ack(s, "acknowledged", (recv - self._sent_ns[s]) / 1e6)
+                                      if same else Ack(s, "superseded", None))
                 if sent is not None:
                     self._acks.append(Ack(ack, "acknowledged", latency))
                 self._acked_seq = ack

@@ -171,3 +171,21 @@ def test_a_command_overtaken_by_the_next_is_superseded() -> None:
     rt._check_link()
     acks = [(m.link_seq, m.ack) for m in sink.of("/operator/command") if m.command == "ack"]
     assert acks == [(1, "superseded"), (2, "acknowledged")]
+
+
+def test_a_command_repeated_before_its_ack_is_acknowledged_by_the_repeat_s_ack() -> None:
+    # The same gait sent again (seq 2) is acked first: the robot walks what seq 1 asked.
+    src, _ = make()
+    rt = Runtime(Settings(), src, token="t", source_name="robot")
+    sink = ListSink()
+    rt.add_sink(sink)
+    status(src, ack_seq=0, gait="A")
+    lease_id = _operator(rt)
+    ctl = rt.control
+    ctl.execute("override", lambda: ctl.modes.override("B", expires_s=None, confirm=False),
+                token="t", lease_id=lease_id)
+    src.command_gait("B")  # e.g. the runtime applying the override's gait once more
+    status(src, ack_seq=2, gait="B")
+    rt._check_link()
+    acks = [(m.link_seq, m.ack) for m in sink.of("/operator/command") if m.command == "ack"]
+    assert acks == [(1, "acknowledged")]  # seq 2 was no operator command: not audited
