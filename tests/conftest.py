@@ -1,0 +1,51 @@
+"""Settings for the whole suite: Hypothesis profiles.
+
+Hypothesis profiles (``GAITWISE_HYPOTHESIS_PROFILE`` or ``--hypothesis-profile``):
+
+``ci`` (the default, so ``make test`` and a plain ``pytest`` agree)
+    derandomized: every run tries the same cases, so a test that passed on a developer's
+    machine passes on a fresh loaded CI machine, and a failure reproduces. First it replays
+    the committed examples in ``tests/.hypothesis-examples`` (read-only: a run never writes
+    into the repo). No deadline (a loaded machine is slow, and tests do not assert on time);
+    a failure prints the ``@reproduce_failure`` blob.
+``explore``
+    random search for new failures; what it finds goes to the git-ignored ``.hypothesis/``,
+    the committed examples are replayed too.
+``record``
+    like ``explore``, but a failure it finds is saved into ``tests/.hypothesis-examples`` to
+    be committed. Run it on the one failing test (``-k``) while it still fails: a writable
+    database also deletes the stored examples that pass now.
+
+A stored example is keyed by a digest of its test's source, so editing the test orphans it:
+keep an example that matters as an ``@example(...)`` on the test as well.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from hypothesis import HealthCheck, settings
+from hypothesis.database import (
+    DirectoryBasedExampleDatabase,
+    MultiplexedDatabase,
+    ReadOnlyDatabase,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES_DIR = REPO / "tests" / ".hypothesis-examples"
+LOCAL_DIR = REPO / ".hypothesis" / "examples"  # git-ignored
+
+_committed = DirectoryBasedExampleDatabase(EXAMPLES_DIR)
+_common = {"deadline": None, "print_blob": True,
+           "suppress_health_check": [HealthCheck.too_slow]}
+
+# Hypothesis refuses ``derandomize=True`` together with a database in one call (a
+# derandomized run finds nothing new to save); a child profile may add a read-only one,
+# and the engine replays it before generating.
+settings.register_profile("ci", settings(settings(derandomize=True, **_common),
+                                         database=ReadOnlyDatabase(_committed)))
+settings.register_profile("explore", derandomize=False, **_common, database=MultiplexedDatabase(
+    DirectoryBasedExampleDatabase(LOCAL_DIR), ReadOnlyDatabase(_committed)))
+settings.register_profile("record", derandomize=False, **_common, database=_committed)
+settings.load_profile(os.environ.get("GAITWISE_HYPOTHESIS_PROFILE", "ci"))
