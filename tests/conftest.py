@@ -1,4 +1,12 @@
-"""Settings for the whole suite: Hypothesis profiles.
+"""Settings for the whole suite: one BLAS thread per process, and Hypothesis profiles.
+
+One BLAS thread: OpenBLAS starts a thread per core and spins them while it waits. On a
+2-core machine that is busy with other work (CI) the spinning threads fight the test and
+the rest of the machine: the pairwise LDA sweep of tests/backend/sim/test_sim_calibration.py
+took 191 s with two threads and 22 s with one at load ~8. The variables are read when
+numpy loads its BLAS, which has not happened yet when pytest imports this file; the
+subprocesses that tests start (``gaitwise ...``) inherit them. A value set by the caller
+wins.
 
 Hypothesis profiles (``GAITWISE_HYPOTHESIS_PROFILE`` or ``--hypothesis-profile``):
 
@@ -23,10 +31,18 @@ keep an example that matters as an ``@example(...)`` on the test as well.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
-from hypothesis import HealthCheck, settings
-from hypothesis.database import (
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+if "numpy" in sys.modules:  # a plugin imported it first: limit the pools it already made
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]))
+
+from hypothesis import HealthCheck, settings  # noqa: E402 - after the BLAS variables
+from hypothesis.database import (  # noqa: E402
     DirectoryBasedExampleDatabase,
     MultiplexedDatabase,
     ReadOnlyDatabase,
