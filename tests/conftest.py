@@ -41,7 +41,8 @@ if "numpy" in sys.modules:  # a plugin imported it first: limit the pools it alr
 
     threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]))
 
-from hypothesis import HealthCheck, settings  # noqa: E402 - after the BLAS variables
+import pytest  # noqa: E402 - after the BLAS variables
+from hypothesis import HealthCheck, settings  # noqa: E402
 from hypothesis.database import (  # noqa: E402
     DirectoryBasedExampleDatabase,
     MultiplexedDatabase,
@@ -65,3 +66,17 @@ settings.register_profile("explore", derandomize=False, **_common, database=Mult
     DirectoryBasedExampleDatabase(LOCAL_DIR), ReadOnlyDatabase(_committed)))
 settings.register_profile("record", derandomize=False, **_common, database=_committed)
 settings.load_profile(os.environ.get("GAITWISE_HYPOTHESIS_PROFILE", "ci"))
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    """The shared folder (thesis facts, real data): ``GAITWISE_SHARED``, else ``shared/``
+    beside the checkout (``/work/shared`` for ``/work/main``). A test that needs it is
+    skipped, with the place it looked, when it is not there; CI has it."""
+    given = os.environ.get("GAITWISE_SHARED")
+    folder = Path(given).expanduser() if given else REPO.parent / "shared"
+    if not folder.is_dir():
+        how = "GAITWISE_SHARED" if given else "no GAITWISE_SHARED; default"
+        pytest.skip(f"shared folder not found at {folder} ({how}): "
+                    "set GAITWISE_SHARED to the folder holding thesis/ and data/")
+    return folder

@@ -27,7 +27,6 @@ from backend.sim.calibrate import calibrate
 from backend.sim.simulate import SimRun
 from backend.sim.trials import run_trials, speed_gait
 
-FACTS_PATH = Path(__file__).resolve().parents[4] / "shared" / "thesis" / "facts.json"
 TERRAINS = ("concrete", "grass", "dry_sand", "wet_sand")
 FCS = (1.146, 1.187, 1.332, 1.703, 2.05)
 SEEDS = (0, 1, 2, 3, 4)
@@ -48,10 +47,11 @@ def facts() -> dict[str, Any]:
     }
 
 
-def test_target_copy_matches_shared_facts(facts: dict[str, Any]) -> None:
-    if not FACTS_PATH.is_file():
-        pytest.skip(f"shared thesis folder not next to this checkout ({FACTS_PATH})")
-    real = json.loads(FACTS_PATH.read_text())
+def test_target_copy_matches_shared_facts(facts: dict[str, Any], shared_dir: Path) -> None:
+    path = shared_dir / "thesis" / "facts.json"
+    if not path.is_file():
+        pytest.skip(f"the shared folder has no thesis facts ({path})")
+    real = json.loads(path.read_text())
     for key in ("calibration_ground_speed_mps", "calibration_energy_per_metre_j"):
         for terrain in TERRAINS:
             assert real[key][terrain] == facts[key][terrain]
