@@ -69,6 +69,32 @@ settings.load_profile(os.environ.get("GAITWISE_HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture(scope="session")
+def default_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A models folder holding the console's default model, trained at most once a machine.
+
+    The model is the simulated training set's, keyed by its recipe, from the per-user cache
+    that ``gaitwise serve`` uses (trained into it when it is missing or its recipe changed,
+    ~20 s, more on a loaded machine); the tests get a copy in a folder of their own, so no
+    test changes the cache or the checkout, and every test that starts the real app
+    shares it.
+    """
+    import shutil
+
+    from backend.core.settings import Settings
+    from backend.models.store import default_model, save_bank, simulated_model_path
+    from backend.models.training import train_simulated
+
+    cached = simulated_model_path(Settings(seed=0))  # models_dir None: the per-user cache
+    if not cached.is_file():
+        save_bank(train_simulated(seed=0, progress=False), cached)
+    folder = tmp_path_factory.mktemp("models")
+    cfg = Settings(models_dir=folder, seed=0)
+    shutil.copy2(cached, simulated_model_path(cfg))
+    default_model(cfg, progress=False)  # loads the copy (trains here if it is unusable)
+    return folder
+
+
+@pytest.fixture(scope="session")
 def shared_dir() -> Path:
     """The shared folder (thesis facts, real data): ``GAITWISE_SHARED``, else ``shared/``
     beside the checkout (``/work/shared`` for ``/work/main``). A test that needs it is

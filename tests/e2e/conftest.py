@@ -51,12 +51,14 @@ def _free_to_stop(server: object, thread: threading.Thread) -> None:
 
 
 @contextlib.contextmanager
-def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
+def serve(tmp_path_factory: pytest.TempPathFactory, models_dir: Path, *, course: str = "beach",
           sinks: bool = True) -> Iterator[LiveServer]:
     """The real app on the simulator running ``course`` (real time, 50 Hz).
 
     ``sinks``: also the recorder, viser and rerun on free ports (False: the console alone,
     lighter on this 2-core machine for a test that only drives the controls).
+    ``models_dir`` holds the default model (the session's ``default_model_dir``), so no
+    server trains its own.
     """
     import uvicorn
 
@@ -64,27 +66,27 @@ def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
     from backend.core.settings import Settings
 
     recordings = tmp_path_factory.mktemp("recordings")
-    # The console's default model comes from the per-user cache that `gaitwise serve` uses
-    # (keyed by its recipe): trained once per machine (~10 s), then loaded.
+    # stall_timeout_s: on a loaded CI machine the simulator thread can miss half a second,
+    # and a stall halts the legs; these tests drive the console, not stall handling (the
+    # runtime tests cover that), so a scheduling hiccup must not halt the robot under them.
     settings = Settings(host="127.0.0.1", port=0, viser_port=0, rerun_port=0, rerun_web_port=0,
                         token=TOKEN, course=course, seed=0, recordings_dir=recordings,
-                        record=sinks, viser=sinks, rerun=sinks, lease_timeout_s=30.0,
-                        state_rate_hz=20.0)
+                        models_dir=models_dir, record=sinks, viser=sinks, rerun=sinks,
+                        lease_timeout_s=30.0, stall_timeout_s=3.0, state_rate_hz=20.0)
     app = create_app(settings)
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning",
                                            lifespan="on"))
     thread = threading.Thread(target=server.run, name="uvicorn-e2e", daemon=True)
     thread.start()
-    for _ in range(600):  # bounded wait: up to ~60 s for the lifespan (pipeline, sinks)
-        if server.started or not thread.is_alive():
-            break
-        time.sleep(0.1)
+    deadline = time.monotonic() + 120  # bounded: the lifespan loads the model, starts sinks
+    while not server.started and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.05)
     if not server.started:
         _free_to_stop(server, thread)
-        pytest.fail("the console server did not start")
+        pytest.fail("the console server did not start within 120 s")
     port = server.servers[0].sockets[0].getsockname()[1]
     base = f"http://127.0.0.1:{port}"
-    with urllib.request.urlopen(f"{base}/api/v1/health", timeout=10) as r:
+    with urllib.request.urlopen(f"{base}/api/v1/health", timeout=30) as r:
         health = json.load(r)
     live = LiveServer(base, TOKEN, app, recordings, health)
     try:
@@ -94,35 +96,55 @@ def serve(tmp_path_factory: pytest.TempPathFactory, *, course: str = "beach",
 
 
 @pytest.fixture(scope="module")
-def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    """The real app (simulator on the beach course, recorder, viser and rerun)."""
-    with serve(tmp_path_factory, course="beach") as live:
-        yield live
-
-
-@pytest.fixture(scope="module")
-def console_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    """The console alone on the beach course (no recorder, viser or rerun): for tests that
-    only drive the page and its commands."""
-    with serve(tmp_path_factory, course="beach", sinks=False) as live:
+def live_server(tmp_path_factory: pytest.TempPathFactory,
+                default_model_dir: Path) -> Iterator[LiveServer]:
+    """The real app (simulator on the beach course, recorder, viser and rerun), shared by
+    the tests of a module that only watch it: none takes the lease, commands anything
+    that is accepted, stops the recording or loads a replay (those use ``fresh_server``
+    or ``console_server``), so their order does not matter."""
+    with serve(tmp_path_factory, default_model_dir, course="beach") as live:
         yield live
 
 
 @pytest.fixture
-def surf_drill_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+def fresh_server(tmp_path_factory: pytest.TempPathFactory,
+                 default_model_dir: Path) -> Iterator[LiveServer]:
+    """A new server with every sink for one test that changes it (lease, recording, source),
+    starting at the beginning of the beach course."""
+    with serve(tmp_path_factory, default_model_dir, course="beach") as live:
+        yield live
+
+
+@pytest.fixture
+def console_server(tmp_path_factory: pytest.TempPathFactory,
+                   default_model_dir: Path) -> Iterator[LiveServer]:
+    """The console alone (no recorder, viser or rerun) on a new beach run, for one test that
+    drives the controls: no lease held, auto, walking on concrete."""
+    with serve(tmp_path_factory, default_model_dir, course="beach", sinks=False) as live:
+        yield live
+
+
+@pytest.fixture
+def surf_drill_server(tmp_path_factory: pytest.TempPathFactory,
+                      default_model_dir: Path) -> Iterator[LiveServer]:
     """The console alone on the ``surf-drill`` course: the surf is ~5 s of wet sand away.
 
     Function-scoped so that its simulator stops when the test ends.
     """
-    with serve(tmp_path_factory, course="surf-drill", sinks=False) as live:
+    with serve(tmp_path_factory, default_model_dir, course="surf-drill", sinks=False) as live:
         yield live
 
 
 @dataclass
 class Browser:
+    """One test's view of the shared Chromium: its own tabs (closed when the test ends, so
+    no console of an earlier test keeps streaming state on this 2-core machine) and the
+    requests to outside 127.0.0.1 made while it ran."""
+
     context: object
     # (url, asked by the console page itself rather than an embedded view)
     outside: list[tuple[str, bool]] = field(default_factory=list)
+    pages: list[Any] = field(default_factory=list)
 
     def new_page(self, *, block_origin: str | None = None) -> Any:
         """A new tab; requests to ``block_origin`` are aborted.
@@ -132,14 +154,28 @@ class Browser:
         it (the iframe is still there) and one test looks at the page with the view loaded.
         """
         page = self.context.new_page()  # type: ignore[attr-defined]
+        self.pages.append(page)
         if block_origin:
             page.route(f"{block_origin}/**", lambda route: route.abort())
         return page
 
+    def close(self) -> None:
+        for page in self.pages:
+            with contextlib.suppress(Exception):  # already closed, or the browser is gone
+                page.close()
+        self.pages.clear()
 
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Browser]:
-    """A fresh-profile headless Chromium; requests to anything but 127.0.0.1 are aborted."""
+
+@dataclass
+class _Chromium:
+    context: object
+    current: Browser | None = None
+
+
+@pytest.fixture(scope="session")
+def chromium(tmp_path_factory: pytest.TempPathFactory) -> Iterator[_Chromium]:
+    """A fresh-profile headless Chromium for the session; requests to anything but
+    127.0.0.1 are aborted and listed on the running test's ``Browser``."""
     if shutil.which("chromium") is None and not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} is missing: run `make browser` (apt-get install chromium)")
     from playwright.sync_api import sync_playwright
@@ -149,7 +185,7 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Browser]:
         context = p.chromium.launch_persistent_context(
             str(profile), executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS,
             viewport={"width": 1280, "height": 800})
-        b = Browser(context)
+        shared = _Chromium(context)
 
         def guard(route: object) -> None:
             url = route.request.url  # type: ignore[attr-defined]
@@ -161,11 +197,24 @@ def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Browser]:
                     main = route.request.frame.parent_frame is None  # type: ignore[attr-defined]
                 except Exception:  # a worker's request has no frame
                     main = False
-                b.outside.append((url, main))
+                if shared.current is not None:
+                    shared.current.outside.append((url, main))
                 route.abort()  # type: ignore[attr-defined]
 
         context.route("**/*", guard)
         try:
-            yield b
+            yield shared
         finally:
             context.close()
+
+
+@pytest.fixture
+def browser(chromium: _Chromium) -> Iterator[Browser]:
+    """The shared Chromium, seen by one test (its tabs, its outside requests)."""
+    b = Browser(chromium.context)
+    chromium.current = b
+    try:
+        yield b
+    finally:
+        b.close()
+        chromium.current = None

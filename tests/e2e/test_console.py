@@ -6,14 +6,21 @@ confirmed because the terrain is still land), halt and resume; a second operator
 lease over with a reason. On the short ``surf-drill`` course the real surf entry and exit: in
 the surf, neither asks for confirmation. Screenshots at 1280x800 and tablet size go to
 tests/e2e/artifacts/. Waits are Playwright expectations (bounded), never wall-clock assertions.
+
+Each test sets up what it needs, so any one passes alone and in any order: a test that takes
+the lease, stops the recording or loads a replay gets its own server (``console_server``, or
+``fresh_server`` with every sink); the tests that only watch share ``live_server``.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import time
+import urllib.error
 import urllib.request
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +47,39 @@ def _open_console(browser: Browser, live: LiveServer, *, token: bool = True,
     return page
 
 
+def _screenshot(page: Page, name: str) -> None:
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / name))
+
+
+def _until(pred: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    """Poll ``pred`` until it is truthy (returns it); fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.05)
+    pytest.fail(f"{what}: not within {timeout_s} s")
+
+
+def _api(live: LiveServer, path: str, body: dict[str, Any] | None = None, *,
+         lease_id: str | None = None) -> tuple[int, Any]:
+    """POST (or GET without a body) to the API as a script would: (status, JSON body)."""
+    headers = {"Authorization": f"Bearer {live.token}", "Content-Type": "application/json"}
+    if lease_id:
+        headers["X-Lease-Id"] = lease_id
+    req = urllib.request.Request(
+        f"{live.base_url}/api/v1{path}", headers=headers,
+        method="GET" if body is None else "POST",
+        data=None if body is None else json.dumps(body).encode())
+    try:
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return r.status, json.load(r)
+    except urllib.error.HTTPError as exc:
+        return exc.code, json.load(exc)
+
+
 def _log(page: Page):  # noqa: ANN202 - a Playwright locator
     return page.locator("#log li")
 
@@ -50,16 +90,13 @@ def _assert_offline(browser: Browser) -> None:
     assert [url for url, main in browser.outside if main] == []
 
 
-def test_operator_session(browser: Browser, live_server: LiveServer) -> None:
-    page = _open_console(browser, live_server)
+def test_operator_session(browser: Browser, console_server: LiveServer) -> None:
+    page = _open_console(browser, console_server)
 
-    # Watching works without the lease: state flows, the 3D view is embedded.
+    # Watching works without the lease: state flows (a new run: still on the land).
     expect(page.locator("#source")).to_contain_text("sim:beach")
     expect(page.locator("#gait-now")).not_to_have_text("?", timeout=WAIT_MS)
     expect(page.locator("#terrain-truth")).to_have_text(re.compile(r"concrete|grass"))
-    expect(page.locator("#viser-frame")).to_have_attribute(
-        "src", re.compile(r"^http://127\.0\.0\.1:\d+"), timeout=WAIT_MS)
-    expect(page.locator("#rerun-link")).to_have_attribute("href", re.compile(r"url=rerun"))
     expect(page.locator("#override-send")).to_be_disabled()
 
     # Take the lease.
@@ -91,7 +128,7 @@ def test_operator_session(browser: Browser, live_server: LiveServer) -> None:
     expect(dialog).to_be_visible(timeout=WAIT_MS)
     expect(page.locator("#confirm-text")).to_contain_text("not surf or water")
     expect(page.locator("#confirm-text")).to_contain_text("Do it anyway?")
-    page.screenshot(path=str(ARTIFACTS / "console_confirm_swim.png"))
+    _screenshot(page, "console_confirm_swim.png")
     page.click("#confirm-ok")
     expect(page.locator("#mode-now")).to_have_text("swim", timeout=WAIT_MS)
     expect(page.locator("#gait-now")).to_have_text(re.compile(r"^swim"))
@@ -102,8 +139,7 @@ def test_operator_session(browser: Browser, live_server: LiveServer) -> None:
     expect(_log(page).filter(has_text="alice: mode").filter(has_text="accepted").first
            ).to_be_visible(timeout=WAIT_MS)
 
-    ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "console_session_swim.png"))
+    _screenshot(page, "console_session_swim.png")
 
     # Halt is always there and always accepted; resume brings the override back.
     page.click("#halt")
@@ -123,16 +159,11 @@ def test_operator_session(browser: Browser, live_server: LiveServer) -> None:
 
 
 def test_second_operator_takes_over_with_reason(browser: Browser,
-                                               live_server: LiveServer) -> None:
+                                               console_server: LiveServer) -> None:
     # Someone (here: a script) holds the lease; bob must force it with a reason.
-    req = urllib.request.Request(
-        f"{live_server.base_url}/api/v1/control/lease", method="POST",
-        headers={"Authorization": f"Bearer {live_server.token}",
-                 "Content-Type": "application/json"},
-        data=json.dumps({"operator": "carol", "force": True, "reason": "e2e setup"}).encode())
-    with urllib.request.urlopen(req, timeout=10) as r:
-        assert json.load(r)["result"]["lease_id"]
-    page = _open_console(browser, live_server)
+    status, body = _api(console_server, "/control/lease", {"operator": "carol"})
+    assert status == 200 and body["result"]["lease_id"], body
+    page = _open_console(browser, console_server)
     expect(page.locator("#lease-status")).to_have_text("held by carol", timeout=WAIT_MS)
     expect(page.locator("#override-send")).to_be_disabled()
     page.fill("#operator", "bob")
@@ -150,6 +181,12 @@ def test_second_operator_takes_over_with_reason(browser: Browser,
 def test_watch_only_without_token_and_tablet_layout(browser: Browser,
                                                     live_server: LiveServer) -> None:
     page = _open_console(browser, live_server, token=False)
+    # Watching works without the token: state flows, the 3D view and rerun are linked.
+    expect(page.locator("#source")).to_contain_text("sim:beach")
+    expect(page.locator("#gait-now")).not_to_have_text("?", timeout=WAIT_MS)
+    expect(page.locator("#viser-frame")).to_have_attribute(
+        "src", re.compile(r"^http://127\.0\.0\.1:\d+"), timeout=WAIT_MS)
+    expect(page.locator("#rerun-link")).to_have_attribute("href", re.compile(r"url=rerun"))
     page.set_viewport_size({"width": 1024, "height": 768})
     expect(page.locator("#toast")).to_contain_text("watching only")
     # Without a token a command is refused with a hint where the token comes from.
@@ -161,41 +198,57 @@ def test_watch_only_without_token_and_tablet_layout(browser: Browser,
     for sel in ("#halt", "#surf-enter", "#viser-frame"):
         box = page.locator(sel).bounding_box()
         assert box is not None and box["y"] + box["height"] <= 768, sel
-    ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "console_tablet_1024x768.png"))
+    _screenshot(page, "console_tablet_1024x768.png")
 
 
 def test_stop_recording_leaves_mcap_and_rrd_with_the_audit(browser: Browser,
-                                                          live_server: LiveServer) -> None:
+                                                          fresh_server: LiveServer) -> None:
     from rerun.chunk import RrdReader
 
-    page = _open_console(browser, live_server)
+    live = fresh_server
+    # What the recording must hold, done by scripts: alice overrides (accepted) and asks for
+    # the surf on land without confirming (refused, 409); then bob forces the lease.
+    status, body = _api(live, "/control/lease", {"operator": "alice"})
+    assert status == 200, body
+    alice = body["result"]["lease_id"]
+    status, body = _api(live, "/control/override", {"gait": "D", "reason": "e2e"},
+                        lease_id=alice)
+    assert status == 200, body
+    status, body = _api(live, "/control/mode", {"mode": "swim"}, lease_id=alice)
+    assert status == 409, body
+    status, body = _api(live, "/control/lease",
+                        {"operator": "bob", "force": True, "reason": "e2e: bob's turn"})
+    assert status == 200, body
+
+    # alice takes the lease back in the console: bob holds it, so she gives a reason.
+    page = _open_console(browser, live)
+    expect(page.locator("#lease-status")).to_have_text("held by bob", timeout=WAIT_MS)
     page.fill("#operator", "alice")
     page.click("#lease-take")
-    expect(page.locator("#confirm")).to_be_visible(timeout=WAIT_MS)  # bob holds it now
+    expect(page.locator("#confirm")).to_be_visible(timeout=WAIT_MS)
     page.fill("#confirm-reason", "back from the water")
     page.click("#confirm-ok")
     expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+    expect(page.locator("#rec-now")).to_have_text(re.compile(r"\.mcap$"), timeout=WAIT_MS)
     name = page.locator("#rec-now").inner_text()
-    assert name.endswith(".mcap")
     page.click("#rec-stop")
     expect(page.locator("#rec-now")).to_have_text("not recording", timeout=WAIT_MS)
     row = page.locator("#rec-list li").filter(has_text=name)
     expect(row.locator("a", has_text="rrd")).to_be_visible(timeout=WAIT_MS)
-    rrd = live_server.recordings_dir / name.replace(".mcap", ".rrd")
-    assert (live_server.recordings_dir / name).is_file() and rrd.is_file()
+    rrd = live.recordings_dir / name.replace(".mcap", ".rrd")
+    assert (live.recordings_dir / name).is_file() and rrd.is_file()
+
     # The console hears "not recording" from the hub, which may run just before the rerun
     # sink finishes the file: wait (bounded) until the .rrd has its footer.
-    for _ in range(100):
+    def finished() -> Any:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             try:
-                reader = RrdReader(rrd)
-                break
+                return RrdReader(rrd)
             except (Warning, RuntimeError):
-                page.wait_for_timeout(100)
-    else:
-        pytest.fail(f"{rrd} was never finished")
+                return None
+
+    reader = _until(finished, 60, f"{rrd} finished")
     texts: list[str] = []
     for chunk in reader.stream():
         if chunk.entity_path == "/operator/commands":
@@ -205,6 +258,8 @@ def test_stop_recording_leaves_mcap_and_rrd_with_the_audit(browser: Browser,
     assert any("alice: override" in t and "accepted" in t for t in texts), texts
     assert any("alice: mode" in t and "REFUSED (409)" in t for t in texts), texts
     assert any(t.startswith("bob: lease") for t in texts), texts
+    assert any(t.startswith("alice: lease") and "back from the water" in t
+               for t in texts), texts
 
     # Replay that run: load it from the list, pause, change the speed, seek.
     row.locator("button.replay-load").click()
@@ -287,8 +342,7 @@ def test_surf_entry_and_exit_in_the_surf(browser: Browser, surf_drill_server: Li
     expect(entry.first).to_contain_text("surf entry")
     expect(page.locator("#surf-exit")).to_be_enabled()
     expect(page.locator("#surf-enter")).to_be_disabled()
-    ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "console_surf_entry.png"))
+    _screenshot(page, "console_surf_entry.png")
 
     # Surf exit: the backend asks confirmation only when the estimate is deep water. The
     # robot swims ~0.25 m/s and the surf is 10 m long, so it is still in the surf here.

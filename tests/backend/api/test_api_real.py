@@ -15,9 +15,9 @@ from backend.api.app import create_app
 
 
 @pytest.mark.slow
-def test_simulator_and_pipeline_behind_the_api(tmp_path: Path) -> None:
-    # The per-user model cache, as `gaitwise serve` uses it (trained once per machine).
-    settings = make_settings(tmp_path, record=True, state_rate_hz=20.0, models_dir=None)
+def test_simulator_and_pipeline_behind_the_api(tmp_path: Path, default_model_dir: Path) -> None:
+    settings = make_settings(tmp_path, record=True, state_rate_hz=20.0,
+                             models_dir=default_model_dir)
     with TestClient(create_app(settings)) as client:
         health = client.get("/api/v1/health").json()
         assert health["pipeline"] is True and health["source"] == "sim:beach"
