@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 import threading
 import time
@@ -180,6 +181,12 @@ def chromium(tmp_path_factory: pytest.TempPathFactory) -> Iterator[_Chromium]:
         pytest.fail(f"{CHROMIUM} is missing: run `make browser` (apt-get install chromium)")
     from playwright.sync_api import sync_playwright
 
+    # A page screenshot first waits for document.fonts.ready in the page's renderer; with the
+    # software-GL view starving that renderer under load the wait itself timed out (issue 9
+    # §4). The console asks for system fonts only (test_console_static checks: no
+    # @font-face), so there is nothing to wait for. Read by the Playwright driver process
+    # started below.
+    os.environ.setdefault("PW_TEST_SCREENSHOT_NO_FONTS_READY", "1")
     profile = tmp_path_factory.mktemp("chromium-profile")
     with sync_playwright() as p:
         context = p.chromium.launch_persistent_context(

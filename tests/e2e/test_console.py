@@ -25,22 +25,33 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from playwright.sync_api import Error as PlaywrightError
 from playwright.sync_api import Page, expect
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 WAIT_MS = 20_000
+# The embedded 3D view renders in software GL inside the console's renderer process: on a
+# loaded 2-core machine its first frames (scripts, shaders) take tens of seconds. Bounded.
+VIEW_MS = 120_000
+SHOT_MS = 30_000  # a screenshot waits for the next composited frame; an artifact
 ARTIFACTS = Path(__file__).parent / "artifacts"  # git-ignored
 Browser = Any  # conftest.Browser
 LiveServer = Any  # conftest.LiveServer
 
 
+class ArtifactWarning(UserWarning):
+    """A screenshot (an artifact, not a check) could not be taken."""
+
+
 def _open_console(browser: Browser, live: LiveServer, *, token: bool = True,
-                  with_view: bool = False) -> Page:
+                  with_view: bool = False, init_script: str | None = None) -> Page:
     page = browser.new_page(block_origin=None if with_view else live.viser_origin)
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     page.errors = errors  # type: ignore[attr-defined]
+    if init_script:
+        page.add_init_script(init_script)  # runs in every frame, the embedded view's too
     url = live.base_url + (f"/?token={live.token}" if token else "/")
     page.goto(url, wait_until="domcontentloaded")
     expect(page.locator("#conn")).to_have_text(re.compile(r"^live"), timeout=WAIT_MS)
@@ -48,8 +59,25 @@ def _open_console(browser: Browser, live: LiveServer, *, token: bool = True,
 
 
 def _screenshot(page: Page, name: str) -> None:
+    """Save a picture for people to look at: an artifact, never a check.
+
+    Under load the software-GL view can starve the page's renderer so that the screenshot
+    (which waits for a composited frame) times out; that must not fail the test, whose
+    assertions are the expectations around it. A missing picture leaves a note beside
+    where it would have been and a warning in the summary. CSS animations are stopped and
+    the wait is bounded; the font wait is switched off in conftest (system fonts only).
+    """
     ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / name))
+    path = ARTIFACTS / name
+    try:
+        page.screenshot(path=str(path), animations="disabled", timeout=SHOT_MS)
+    except PlaywrightError as exc:
+        first_line = (str(exc).splitlines() or [type(exc).__name__])[0]
+        path.with_suffix(".missing.txt").write_text(f"{first_line}\n")
+        warnings.warn(f"screenshot {name} not taken: {first_line}", ArtifactWarning,
+                      stacklevel=2)
+    else:
+        path.with_suffix(".missing.txt").unlink(missing_ok=True)
 
 
 def _until(pred: Callable[[], Any], timeout_s: float, what: str) -> Any:
@@ -278,19 +306,61 @@ def test_stop_recording_leaves_mcap_and_rrd_with_the_audit(browser: Browser,
     expect(info).to_contain_text("playing", timeout=WAIT_MS)
 
 
+# Counts the WebGL draw calls made in a frame (the init script runs in the embedded view's
+# frame too), so the test waits until the 3D view has drawn instead of for a while.
+COUNT_DRAWS = """
+for (const C of [self.WebGLRenderingContext, self.WebGL2RenderingContext]) {
+  for (const name of ["drawArrays", "drawElements", "drawArraysInstanced",
+                      "drawElementsInstanced", "drawRangeElements"]) {
+    const draw = C && C.prototype[name];
+    if (!draw) continue;
+    C.prototype[name] = function (...args) {
+      self.__gaitwiseDraws = (self.__gaitwiseDraws || 0) + 1;
+      return draw.apply(this, args);
+    };
+  }
+}
+"""
+
+
+def _drawn(page: Page, view: Any, *, more_than: int) -> int:
+    """Wait (bounded) until the view has made more than ``more_than`` draw calls and the
+    page has composited two frames since; returns the count."""
+    view.wait_for_function(f"() => (self.__gaitwiseDraws || 0) > {more_than}",
+                           timeout=VIEW_MS)
+    key = f"__frames{time.monotonic_ns()}"
+    page.wait_for_function("k => (self[k] = (self[k] || 0) + 1) > 2", arg=key,
+                           polling="raf", timeout=VIEW_MS)
+    return int(view.evaluate("() => self.__gaitwiseDraws"))
+
+
+def _inside_viewport(page: Page, selector: str) -> None:
+    size = page.viewport_size
+    box = page.locator(selector).bounding_box()
+    assert size is not None and box is not None, selector
+    assert box["x"] >= 0 and box["x"] + box["width"] <= size["width"], (selector, box, size)
+    assert box["y"] >= 0 and box["y"] + box["height"] <= size["height"], (selector, box, size)
+
+
+@pytest.mark.slow  # software WebGL on 2 cores: tens of seconds before the view draws
 def test_layout_with_the_3d_view(browser: Browser, live_server: LiveServer) -> None:
-    page = _open_console(browser, live_server, with_view=True)
-    view = page.frame_locator("#viser-frame")
-    expect(view.locator("canvas").first).to_be_visible(timeout=40_000)
-    # The panel's text comes with the first scene state; then let the view fade in.
-    expect(view.locator("body")).to_contain_text("viewer(s)", timeout=WAIT_MS)
-    page.wait_for_timeout(2500)
-    ARTIFACTS.mkdir(exist_ok=True)
-    page.screenshot(path=str(ARTIFACTS / "console_1280x800.png"))
+    page = _open_console(browser, live_server, with_view=True, init_script=COUNT_DRAWS)
+    frame = page.frame_locator("#viser-frame")
+    expect(frame.locator("canvas").first).to_be_visible(timeout=VIEW_MS)
+    # The panel's text comes with the first scene state.
+    expect(frame.locator("body")).to_contain_text("viewer(s)", timeout=VIEW_MS)
+    view = page.locator("#viser-frame").element_handle().content_frame()
+    assert view is not None
+    draws = _drawn(page, view, more_than=0)
+    _inside_viewport(page, "#viser-frame")
+    _screenshot(page, "console_1280x800.png")
+
+    # Tablet: the view reflows into the narrower page and draws again at its new size.
     page.set_viewport_size({"width": 1024, "height": 768})
-    page.wait_for_timeout(500)
-    page.screenshot(path=str(ARTIFACTS / "console_tablet_with_view_1024x768.png"))
-    page.close()
+    _drawn(page, view, more_than=draws)
+    _inside_viewport(page, "#viser-frame")
+    _screenshot(page, "console_tablet_with_view_1024x768.png")
+    assert page.errors == []  # type: ignore[attr-defined]
     _assert_offline(browser)
 
 

@@ -22,6 +22,15 @@ def test_nothing_points_outside_the_backend() -> None:
         assert "@import" not in text, path
 
 
+def test_the_console_asks_for_system_fonts_only() -> None:
+    # Offline, and nothing for a browser (or a screenshot) to wait for: no web fonts.
+    for path in CONSOLE.rglob("*"):
+        if path.suffix in (".html", ".css", ".js"):
+            text = path.read_text()
+            assert "@font-face" not in text and "FontFace" not in text, path
+            assert not re.search(r"\.(woff2?|ttf|otf)\b", text), path
+
+
 class _Refs(HTMLParser):
     def __init__(self) -> None:
         super().__init__()
