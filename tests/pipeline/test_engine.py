@@ -7,6 +7,7 @@ amplitude. So the real Packetizer runs, and the test knows what the classifier w
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -267,10 +268,14 @@ def test_no_classifier_for_gait_and_classifier_failure() -> None:
 
 
 _floats = st.floats(allow_nan=True, allow_infinity=True, width=32)
+# Any character but a lone surrogate, as ``st.text()``'s default, but drawn from the Unicode
+# categories: the default's utf-8 codec table costs 20-40 s to build on a fresh checkout
+# (no .hypothesis/ cache yet) and a loaded machine.
+_chars = st.characters()
 _garbage = st.one_of(
     st.none(),
     st.integers(-5, 5),
-    st.text(max_size=3),
+    st.text(_chars, max_size=3),
     st.lists(_floats, max_size=8).map(np.array),
     st.builds(lambda: np.zeros((2, 2))),
 )
@@ -280,7 +285,8 @@ _garbage = st.one_of(
 @given(
     st.lists(
         st.tuples(
-            st.one_of(st.integers(-(2**63), 2**63 - 1), _floats, st.none(), st.text(max_size=2)),
+            st.one_of(st.integers(-(2**63), 2**63 - 1), _floats, st.none(),
+                      st.text(_chars, max_size=2)),
             _garbage,
             _garbage,
             _garbage,
@@ -294,15 +300,27 @@ _garbage = st.one_of(
 )
 def test_engine_never_raises_on_garbage_frames(rows: list) -> None:
     engine = GaitAdaptation(FakeBank(), PipelineConfig(), initial_gait="B")
-    robot = ToyRobot("B", [(0.0, "grass")])
-    for _ in range(60):  # a good start, so a cycle is open when the garbage arrives
-        engine.step(robot.frame(), "B")
+    good = _good_frames()
+    for frame in good[:60]:  # a good start, so a cycle is open when the garbage arrives
+        engine.step(frame, "B")
     for t, a, c, acc, g, bv, ba, gait in rows:
         frame = SensorFrame(t, a, c, acc, g, bv, ba)  # type: ignore[arg-type]
         out = engine.step(frame, gait)
         assert isinstance(out, list)
-    for _ in range(100):  # and it recovers on good frames
-        engine.step(robot.frame(), "B")
+    for frame in good[60:]:  # and it recovers on good frames
+        engine.step(frame, "B")
+
+
+@functools.cache
+def _good_frames() -> tuple[SensorFrame, ...]:
+    """160 frames of ToyRobot("B") on grass, made once: the same for every example (making
+    them was 10x the engine's work on them). Read-only, so no step can change them."""
+    robot = ToyRobot("B", [(0.0, "grass")])
+    frames = tuple(robot.frame() for _ in range(160))
+    for f in frames:
+        for a in (f.leg_angle_rad, f.motor_current_a, f.accel_mps2, f.gyro_radps):
+            a.flags.writeable = False
+    return frames
 
 
 def test_calibration_and_training_helpers() -> None:
