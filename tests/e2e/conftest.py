@@ -173,10 +173,17 @@ class _Chromium:
     current: Browser | None = None
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def chromium(tmp_path_factory: pytest.TempPathFactory) -> Iterator[_Chromium]:
-    """A fresh-profile headless Chromium for the session; requests to anything but
-    127.0.0.1 are aborted and listed on the running test's ``Browser``."""
+    """A fresh-profile headless Chromium for the browser tests; requests to anything but
+    127.0.0.1 are aborted and listed on the running test's ``Browser``.
+
+    One per module, not per session: Playwright's sync API keeps an asyncio loop running in
+    the main thread while it is open, and every later test's ``asyncio.run`` then fails
+    ("cannot be called from a running event loop": tests/backend/test_hub.py after the
+    browser tests, as pytest-xdist may order them). ("package" scope would be the session
+    here: tests/e2e is not a package.) A launch costs a second or two.
+    """
     if shutil.which("chromium") is None and not Path(CHROMIUM).exists():
         pytest.fail(f"{CHROMIUM} is missing: run `make browser` (apt-get install chromium)")
     from playwright.sync_api import sync_playwright
