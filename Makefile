@@ -23,8 +23,11 @@ browser:
 run: $(STAMP)
 	$(BIN)/gaitwise serve
 
+# Two workers: half of the suite waits (real-time simulator, servers, subprocesses), and on a
+# shared machine two processes get twice the CPU share of one. The browser tests share one
+# Chromium, so they form one group on one worker (tests/e2e/conftest.py).
 test: $(STAMP) browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/python -m bench

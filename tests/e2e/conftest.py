@@ -29,6 +29,16 @@ TOKEN = "e2e-operator-token"
 ARTIFACTS = Path(__file__).parent / "artifacts"  # git-ignored
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) every browser test
+    goes to one worker: they share one Chromium (the session's ``chromium``), and two would
+    not fit beside the other worker on a 2-core machine."""
+    here = Path(__file__).parent
+    for item in items:
+        if item.path.is_relative_to(here):
+            item.add_marker(pytest.mark.xdist_group("browser"))
+
+
 @dataclass
 class LiveServer:
     base_url: str
