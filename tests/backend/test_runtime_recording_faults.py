@@ -3,6 +3,7 @@ shutdown summary says what the file kept instead of "recording finished"."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -62,8 +63,9 @@ def test_disk_full_shows_the_recorder_failed_a_new_recording_starts_and_shutdown
         assert state.recorder is not None and state.recorder.status == "recording"
         wait_for(lambda: rt.recorder_sink.recorder.message_count > 100)  # type: ignore[union-attr]
     lines = shutdown_lines(rt)
-    assert lines[0].startswith(f"recording {first} failed: write failed: No space left on "
-                               f"device (ENOSPC); {kept} messages up to ")
+    # The loop's write or the recorder's flush thread, whichever meets the full disk first.
+    assert re.match(rf"recording {re.escape(str(first))} failed: (write|flush) failed: No "
+                    rf"space left on device \(ENOSPC\); {kept} messages up to ", lines[0]), lines[0]
     assert lines[1].startswith(f"recording finished: {second}")
     assert not any("finished" in line and str(first) in line for line in lines)
     # What the line promises is what a recover gets back.
