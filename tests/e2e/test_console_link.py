@@ -32,11 +32,16 @@ def test_the_console_shows_the_command_its_ack_and_a_lost_link(
     page.fill("#operator", "ana")
     page.click("#lease-take")
     expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
-    page.select_option("#override-gait", "B")
+    # A gait the robot is not walking: an override to the gait it walks already sends no
+    # command, so there would be no ack to show (the pipeline may have chosen B by now).
+    walking = page.locator("#gait-now").inner_text().strip()[:1]
+    gait = "C" if walking == "B" else "B"
+    page.select_option("#override-gait", gait)
     page.fill("#override-reason", "e2e: the link")
     page.click("#override-send")
     expect(page.locator("#link-command")).to_have_text(
-        re.compile(r"^commanded B \(seq \d+\) · robot walks B, ack \d+ ms$"), timeout=WAIT_MS)
+        re.compile(rf"^commanded {gait} \(seq \d+\) · robot walks {gait}, ack \d+ ms$"),
+        timeout=WAIT_MS)
     expect(page.locator("#control-now")).to_have_text("override")  # acked: shown as done
     expect(page.locator("#log li").filter(has_text="[robot] robot acknowledged override")
            ).to_have_count(1, timeout=WAIT_MS)
