@@ -41,6 +41,7 @@ from backend.core.text import safe_args
 from backend.live.runtime import Runtime
 from backend.live.sinks import RuntimeInfo, Sink
 from backend.models.engines import default_engine, model_hash_of
+from backend.models.training_sets import robot_profile
 from backend.sim.courses import get_course
 from backend.sources.replay import ReplaySource
 from backend.sources.sim import SimSource
@@ -98,6 +99,31 @@ def robot_source(settings: Settings) -> tuple[Any, str]:
     return source, f"robot:{profile.name}@{where}"
 
 
+def source_profile(settings: Settings, source: Any = None) -> dict[str, Any] | None:
+    """The robot profile (``training_sets.robot_profile``) of the source's data, or None for
+    the simulator (gaitwise's own profile, the default everywhere).
+
+    The live link's comes from its robot profile (joint names); a replay's from the
+    recording's metadata (an imported or live-recorded log names its joints there).
+    """
+    if settings.source == "robot":
+        names = getattr(getattr(getattr(source, "profile", None), "joints", None), "names",
+                        None)
+        if names is None:
+            from backend.sources.robot_profile import load_profile  # start-up time: pydantic
+
+            names = load_profile(settings.robot_profile).joints.names
+        return robot_profile({"joint_names": list(names)})
+    if settings.source == "replay":
+        meta = getattr(source, "metadata", None)
+        if meta is None:
+            from backend.recording.reader import Recording
+
+            meta = Recording.open(resolve_replay_path(settings), topics=set()).metadata
+        return robot_profile(meta)
+    return None
+
+
 def _viz_sinks(settings: Settings, info: RuntimeInfo, runtime: Runtime) -> list[Sink]:
     sinks: list[Sink] = []
     for flag, module_name in VIZ_SINKS.items():
@@ -138,9 +164,13 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         token = settings.token or secrets.token_urlsafe(16)
         source, source_name = (source_factory or default_source)(settings)
-        engine, engine_error = None, None
+        engine, engine_error, profile = None, None, None
         try:
-            engine = (engine_factory or default_engine)(settings)
+            profile = source_profile(settings, source)
+            if engine_factory is not None:
+                engine = engine_factory(settings)
+            else:
+                engine = default_engine(settings, profile=profile)
         except Exception as exc:
             log.exception("the pipeline could not be built")
             engine_error = f"{type(exc).__name__}: {exc}"
@@ -151,6 +181,10 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
                           source_name=source_name, sinks=(hub,), **kwargs)
         ctx = AppContext(settings=settings, runtime=runtime, hub=hub, token=token)
         ctx.services["model_hash"] = model_hash_of(engine)
+        # Where names given in the console are saved (the file the model came from), and
+        # the source's robot profile (recorded, so a model trained on this run fits it).
+        ctx.services["model_path"] = getattr(engine, "model_path", None)
+        ctx.services["profile"] = profile
         app.state.ctx = ctx
         meta = getattr(source, "metadata", None) or {}
         course = settings.course if settings.source == "sim" else meta.get("course")

@@ -33,6 +33,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--models-dir", default=None, metavar="DIR",
                    help="trained models (default GAITWISE_MODELS_DIR, else the per-user "
                    "cache folder)")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="model file to replay with (GAITWISE_MODEL; default: the models "
+                   "folder's default.json, else the simulated training set's model); one "
+                   "trained on another robot profile than the recording's is refused")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.set_defaults(func=run)
 
@@ -58,15 +62,17 @@ def _truth_timeline(rec: Any) -> Any:
     return Timeline(t, v) if t else None
 
 
-def _load_model(args: argparse.Namespace) -> Any:
+def _load_model(args: argparse.Namespace, metadata: dict[str, Any]) -> Any:
+    """The model to replay with (``--model`` or the default), checked against the robot
+    profile the recording was made with (``ModelFileError``: exit 2, one line)."""
     from backend.core.settings import load_settings
+    from backend.models.store import console_model
+    from backend.models.training_sets import robot_profile
 
-    settings = load_settings(models_dir=args.models_dir)
-    try:
-        from backend.models.store import default_model
-    except ImportError as exc:
-        raise ValueError(f"no trained pipeline model is available ({exc})") from None
-    return default_model(settings)
+    settings = load_settings(models_dir=args.models_dir, model=args.model)
+    bank, _ = console_model(settings, profile=robot_profile(metadata),
+                            progress=not args.json and sys.stderr.isatty())
+    return bank
 
 
 def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
@@ -118,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     if note:
         notes.append(note)
     alt = with_overrides(base, load_config_file(args.config)) if args.config else base
-    model = _load_model(args)
+    model = _load_model(args, rec.metadata)
     show = not args.json and sys.stderr.isatty()
     h = model_hash(model)
     if h and rec.metadata.get("model_hash") and h != rec.metadata["model_hash"]:

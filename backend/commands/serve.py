@@ -60,6 +60,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="Zenoh config file (json5) for access control / TLS on the robot link "
                    "(GAITWISE_ZENOH_CONFIG)")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="model file to run (GAITWISE_MODEL; default: the models folder's "
+                   "default.json, else the simulated training set's model); terrain names "
+                   "given in the console are saved to it. A model trained on another robot "
+                   "profile (joint names, sensors) than the source's is refused")
+    p.add_argument("--models-dir", default=None, metavar="DIR",
+                   help="models folder (GAITWISE_MODELS_DIR; default the per-user cache)")
     p.add_argument("--recording", default=None,
                    help="recording to replay: a path or a name in --recordings-dir "
                    "(GAITWISE_RECORDING)")
@@ -86,7 +93,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     """Flags over GAITWISE_* over defaults (None = flag not given)."""
     names = ("host", "allowed_hosts", "port", "viser_port", "rerun_port", "rerun_web_port",
              "source", "recording", "course", "seed", "leg_type", "token", "recordings_dir",
-             "record", "viser", "rerun", "connect", "listen", "robot_profile", "zenoh_config")
+             "record", "viser", "rerun", "connect", "listen", "robot_profile", "zenoh_config",
+             "model", "models_dir")
     # load_settings raises a one-line ValueError naming the field, which cli.main prints.
     return load_settings(**{n: getattr(args, n, None) for n in names})
 
@@ -117,8 +125,19 @@ def run(args: argparse.Namespace) -> int:
         from backend.sources.robot_profile import load_profile
 
         load_profile(settings.robot_profile)  # a bad profile is an error now, not later
+    check_model(settings)
     token = settings.token or secrets.token_urlsafe(16)
     return serve(settings.model_copy(update={"token": token}))
+
+
+def check_model(settings: Settings) -> None:
+    """Load the model the console will run, against the source's robot profile, now: a
+    missing, damaged or mismatched model is one line and exit 2, not a console without a
+    pipeline. (Trains the default model first on a fresh machine, as the console would.)"""
+    from backend.api.app import source_profile
+    from backend.models.store import console_model
+
+    console_model(settings, profile=source_profile(settings), progress=sys.stderr.isatty())
 
 
 def serve(settings: Settings, *, announce: bool = True) -> int:

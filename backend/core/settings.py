@@ -57,6 +57,9 @@ class Settings(BaseSettings):
     models_dir: Path | None = Field(
         None, description="trained models; default: the per-user cache folder "
         "(platformdirs), so every folder a command runs in shares one trained model")
+    model: Path | None = Field(
+        None, description="model file the console runs (and saves terrain names to); "
+        "default: <models_dir>/default.json, else the simulated training set's model")
     record: bool = True
     viser: bool = True
     rerun: bool = True

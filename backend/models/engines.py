@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 from backend.core.settings import Settings
-from backend.models.store import default_model
+from backend.models.store import console_model
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FrameBlock, SensorFrame
@@ -88,10 +88,17 @@ def engine_factory(model: Any) -> Callable[[Any, str], GaitAdaptation]:
     return make
 
 
-def default_engine(settings: Settings) -> GaitAdaptation:
-    """The console's pipeline: the default model (``backend.models.store``) as an engine."""
-    engine = engine_for(default_model(settings))
+def default_engine(settings: Settings, *, profile: dict[str, Any] | None = None
+                   ) -> GaitAdaptation:
+    """The console's pipeline: ``store.console_model`` (``--model`` or the default model,
+    checked against the source's robot ``profile``) as an engine.
+
+    ``engine.model_path`` is the file it came from: the console saves terrain names there.
+    """
+    bank, path = console_model(settings, profile=profile)
+    engine = engine_for(bank)
     assert isinstance(engine, GaitAdaptation)
+    engine.model_path = path  # type: ignore[attr-defined]
     return engine
 
 

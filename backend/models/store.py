@@ -6,8 +6,10 @@
 - ``training_fingerprint``: a hash of the training recipe (the simulated training set's
   description, the simulator's parameter constants, the bank format), stored in the model's
   training notes.
-- ``default_model(settings)``: the bank the console runs with. When there is none (a fresh
-  clone), trained from the simulated training set with a progress bar, and saved, so
+- ``console_model(settings, profile=...)``: the bank the console (serve, replay) runs, checked
+  against the source's robot profile, and the file names given from the console go to.
+- ``default_model(settings)``: the bank the console runs with by default. When there is none
+  (a fresh clone), trained from the simulated training set with a progress bar, and saved, so
   ``make run`` needs no setup; a cached model whose recipe changed is retrained.
 """
 
@@ -242,6 +244,29 @@ def default_model(
     bank = train_simulated(seed=settings.seed, progress=progress)
     save_bank(bank, cached)
     return bank
+
+
+def console_model(
+    settings: Settings, *, profile: dict[str, Any] | None = None,
+    progress: bool | ProgressCallback = True,
+) -> tuple[ClassifierBank, Path]:
+    """The bank ``serve`` / ``replay`` run and the file the console saves names to.
+
+    ``settings.model`` when given (it must load), else ``default_model``; the file is then
+    the per-user default model (``default_model_path``), so names given in the console make
+    the named model the operator's chosen one. With ``profile`` (the source's
+    ``training_sets.robot_profile``) a model of another robot profile is refused
+    (``ModelFileError``, one line saying which sensors or joint names differ).
+    """
+    if settings.model is not None:
+        path = Path(settings.model)
+        return load_bank(path, profile=profile), path
+    bank = default_model(settings, progress=progress)
+    path = default_model_path(settings)
+    if profile is not None:
+        check_profile(bank, profile, where=f"file {path}" if path.exists() else
+                      "(the simulated training set's)")
+    return bank, path
 
 
 def train_default(

@@ -167,7 +167,11 @@ def recording_metadata(ctx: Any) -> dict[str, Any]:
     to_dict = getattr(getattr(engine, "config", None), "to_dict", None)
     config["pipeline"] = to_dict() if callable(to_dict) else None
     digest = model_hash(engine) if engine is not None else None
-    return {"config": config, "course": s.course, "seed": s.seed, "leg_type": s.leg_type,
-            "source": ctx.runtime.source_name,
-            "initial_gait": getattr(engine, "current_gait", None),
-            "model_hash": digest or ctx.services.get("model_hash")}
+    out = {"config": config, "course": s.course, "seed": s.seed, "leg_type": s.leg_type,
+           "source": ctx.runtime.source_name,
+           "initial_gait": getattr(engine, "current_gait", None),
+           "model_hash": digest or ctx.services.get("model_hash")}
+    profile = ctx.services.get("profile")
+    if profile:  # the live robot's (or a replayed log's) joints: a model trained on it fits
+        out["joint_names"] = list(profile["joint_names"])
+    return out

@@ -10,10 +10,12 @@ it is done the live pipeline switches to the new model (an ``/operator/event``
 from __future__ import annotations
 
 import copy
+import json
 import logging
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter
@@ -234,13 +236,37 @@ def _rename(ctx: Any, body: NameRequest) -> dict[str, Any]:
     new.measured = measured_utility(new)  # type: ignore[attr-defined]
     renamed = GaitAdaptation(new, engine.config, initial_gait=engine.current_gait,
                              trust=getattr(new, "trust", None))
-    ctx.runtime.replace_engine(renamed)
-    ctx.services["model_hash"] = model_hash_of(renamed)
     path = ctx.services.get("model_path")
     if path is not None:  # the model file the console loaded keeps the names
-        training.save_bank(new, path)
+        # Saved first (atomically: a temp file renamed over it), so a failed write changes
+        # neither the file nor the running model.
+        _check_unchanged(Path(path), bank)
+        try:
+            training.save_bank(new, path)
+        except OSError as exc:
+            raise Refused("not_available", f"the name was not given: cannot write the model "
+                          f"file {path}: {exc.strerror or exc}") from None
+        renamed.model_path = path  # type: ignore[attr-defined]
+    ctx.runtime.replace_engine(renamed)
+    ctx.services["model_hash"] = model_hash_of(renamed)
     return {"terrain": body.terrain, "name": body.name, "gaits": gaits,
-            "model_hash": ctx.services["model_hash"]}
+            "model_hash": ctx.services["model_hash"], "saved_to": None if path is None
+            else str(path)}
+
+
+def _check_unchanged(path: Path, running: ClassifierBank) -> None:
+    """Refuse to overwrite a model file that no longer holds the running model (trained again
+    since the console loaded it): its new model would be lost."""
+    if not path.exists():
+        return
+    try:
+        stored = json.loads(path.read_bytes()).get("model_hash")
+    except (OSError, ValueError, AttributeError):
+        stored = None  # unreadable or damaged: the running model's save repairs it
+    if stored is not None and stored != running.model_hash():
+        raise Refused("not_available", f"the model file {path} no longer holds the running "
+                      "model (it was trained again since the console loaded it); the name "
+                      "was not given, so that model is kept: restart the console to run it")
 
 
 @router.post("/name", response_model=CommandResult, responses=REFUSALS,

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from api_harness import AUTH, Harness
+from api_harness import AUTH, Harness, make_settings
+from fastapi.testclient import TestClient
+from runtime_doubles import FakeSource
 
+from backend.api.app import create_app
+from backend.models import store
 from pipeline.bank import ClassifierBank, GaitModel
 from pipeline.engine import GaitAdaptation
 from pipeline.identify.trust import GaitTrust
@@ -70,3 +77,88 @@ def test_bad_names_are_refused_and_change_nothing(hb: Harness, body: dict, statu
     assert r.status_code == status, r.text
     assert text in str(r.json()["detail"])
     assert hb.runtime.engine is before
+
+
+# -- names persist: the route saves the model file the console loaded ------------------------
+
+
+def _saved(tmp_path: Path) -> Path:
+    path = tmp_path / "models" / "default.json"
+    store.save_bank(_bank(), path)
+    return path
+
+
+def _console(tmp_path: Path, **settings: Any) -> TestClient:
+    """The real app and its real model loading (no engine_factory), on a fake source."""
+    app = create_app(make_settings(tmp_path, models_dir=tmp_path / "models", **settings),
+                     source_factory=lambda s: (FakeSource(), "fake"))
+    return TestClient(app)
+
+
+def _lease(client: TestClient) -> dict[str, str]:
+    r = client.post("/api/v1/control/lease", json={"operator": "alice"}, headers=AUTH)
+    return {**AUTH, "X-Lease-Id": r.json()["result"]["lease_id"]}
+
+
+@pytest.mark.parametrize("use_flag", [False, True])
+def test_names_given_in_the_console_are_saved_to_the_loaded_model(
+        tmp_path: Path, use_flag: bool) -> None:
+    path = _saved(tmp_path)
+    if use_flag:  # --model FILE instead of the per-user default model
+        path = path.rename(tmp_path / "mine.json")
+    with _console(tmp_path, **({"model": path} if use_flag else {})) as client:
+        assert client.app.state.ctx.services["model_path"] == path  # type: ignore[attr-defined]
+        r = client.post("/api/v1/training/name", json={"terrain": "terrain 2",
+                        "name": "dry_sand"}, headers=_lease(client))
+        assert r.status_code == 200, r.text
+        assert r.json()["result"]["saved_to"] == str(path)
+        running = client.app.state.ctx.runtime.engine  # type: ignore[attr-defined]
+    reloaded = store.load_bank(path)
+    assert reloaded.model("D").class_names == ["terrain 1", "dry_sand"]
+    assert reloaded.model_hash() == running.bank.model_hash()
+    assert reloaded.training["labels"][-1]["name"] == "dry_sand"
+    assert [p.name for p in path.parent.iterdir() if p.suffix == ".tmp"] == []
+
+
+def test_a_bad_name_or_a_changed_file_leaves_the_model_file_alone(tmp_path: Path) -> None:
+    path = _saved(tmp_path)
+    before = path.read_bytes()
+    with _console(tmp_path) as client:
+        headers = _lease(client)
+        for body in ({"terrain": "terrain 1", "name": "9lives"},
+                     {"terrain": "terrain 1", "name": "terrain 2", "gait": "B"},
+                     {"terrain": "terrain 1", "name": "x" * 41}):
+            r = client.post("/api/v1/training/name", json=body, headers=headers)
+            assert r.status_code == 422, r.text
+        assert path.read_bytes() == before
+        # Trained again behind the console's back: that newer model is not overwritten.
+        other = _bank()
+        other.models["B"].rename(0, "gravel")
+        store.save_bank(other, path)
+        newer = path.read_bytes()
+        engine = client.app.state.ctx.runtime.engine  # type: ignore[attr-defined]
+        r = client.post("/api/v1/training/name", json={"terrain": "terrain 2",
+                        "name": "dry_sand"}, headers=headers)
+        assert r.status_code == 409 and "trained again" in r.text
+        assert path.read_bytes() == newer
+        assert client.app.state.ctx.runtime.engine is engine  # type: ignore[attr-defined]
+
+
+def test_a_failed_write_changes_neither_file_nor_running_model(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = _saved(tmp_path)
+    before = path.read_bytes()
+
+    def full_disk(*a: Any, **k: Any) -> None:
+        raise OSError(28, "No space left on device")
+
+    with _console(tmp_path) as client:
+        headers = _lease(client)
+        engine = client.app.state.ctx.runtime.engine  # type: ignore[attr-defined]
+        monkeypatch.setattr(json, "dump", full_disk)
+        r = client.post("/api/v1/training/name", json={"terrain": "terrain 2",
+                        "name": "dry_sand"}, headers=headers)
+        assert r.status_code == 409 and "No space left" in r.text
+        assert client.app.state.ctx.runtime.engine is engine  # type: ignore[attr-defined]
+    assert path.read_bytes() == before
+    assert [p.name for p in path.parent.iterdir()] == ["default.json"]

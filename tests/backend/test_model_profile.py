@@ -1,0 +1,104 @@
+"""serve / replay load the model with the source's robot profile and refuse a mismatch.
+
+The live link's profile is its robot profile (joint names); a replay's is the recording's
+metadata. A mismatched model is one line and exit 2, before any server starts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from backend.api.app import source_profile
+from backend.cli import main
+from backend.core.errors import ModelFileError
+from backend.core.settings import Settings
+from backend.models import store
+from backend.models.training_sets import robot_profile
+from backend.recording.synthetic import write_run
+from pipeline.bank import ClassifierBank, GaitModel
+
+OTHER_JOINTS = ["fl", "ml", "rl", "fr", "mr", "rr"]
+
+
+def _bank(joints: list[str] | None = None) -> ClassifierBank:
+    bank = ClassifierBank()
+    rng = np.random.default_rng(0)
+    for g in ("B", "D"):
+        bank.models[g] = GaitModel(
+            gait=g, kind="linear", matrix=rng.normal(size=(390, 2)), offset=np.zeros(2),
+            class_names=["terrain 1", "terrain 2"], terrains=["terrain 1", "terrain 2"],
+            coef=np.eye(2), intercept=np.zeros(2))
+    bank.trust = {}  # type: ignore[attr-defined]
+    meta: dict[str, Any] = {"joint_names": joints} if joints else {}
+    bank.training = {"source": "recordings", "profile": robot_profile(meta)}  # type: ignore[attr-defined]
+    return bank
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> dict[str, Path]:
+    out = {"run": tmp_path / "run.mcap", "other": tmp_path / "other.json",
+           "ours": tmp_path / "ours.json", "profile": tmp_path / "robot.toml"}
+    write_run(out["run"], n=100)
+    store.save_bank(_bank(OTHER_JOINTS), out["other"])
+    store.save_bank(_bank(), out["ours"])
+    out["profile"].write_text(f"[joints]\nnames = {OTHER_JOINTS!r}\n")
+    return out
+
+
+def _one_line(capsys: pytest.CaptureFixture[str], *says: str) -> None:
+    err = capsys.readouterr().err
+    assert err.startswith("gaitwise: error: ") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    for s in says:
+        assert s in err, err
+
+
+def test_replay_refuses_a_model_of_another_robot_profile(
+        files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(files["run"]), "--model", str(files["other"]), "--json"]) == 2
+    _one_line(capsys, "another robot profile", "joint names", "fl")
+
+
+def test_serve_refuses_a_mismatched_model_before_the_server_starts(
+        files: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    common = ["--port", "0", "--no-viser", "--no-rerun", "--no-record"]
+    assert main(["serve", "--source", "replay", "--recording", str(files["run"]),
+                 "--model", str(files["other"]), *common]) == 2
+    _one_line(capsys, "another robot profile")
+    # The live link: the robot profile names other joints than the model was trained on.
+    assert main(["serve", "--source", "robot", "--robot-profile", str(files["profile"]),
+                 "--model", str(files["ours"]), *common]) == 2
+    _one_line(capsys, "another robot profile", "this robot's are ['fl'")
+    assert main(["serve", "--model", str(files["run"].with_name("gone.json")), *common]) == 2
+    _one_line(capsys, "does not exist")
+
+
+def test_the_source_profile_picks_the_matching_model(files: dict[str, Path]) -> None:
+    robot = Settings(source="robot", robot_profile=files["profile"], model=files["other"])
+    profile = source_profile(robot)
+    assert profile is not None and profile["joint_names"] == OTHER_JOINTS
+    bank, path = store.console_model(robot, profile=profile)
+    assert path == files["other"] and bank.gaits == ["B", "D"]
+    replay = Settings(source="replay", recording=files["run"], model=files["ours"])
+    assert store.console_model(replay, profile=source_profile(replay))[1] == files["ours"]
+    with pytest.raises(ModelFileError, match="another robot profile"):
+        store.console_model(replay.model_copy(update={"model": files["other"]}),
+                            profile=source_profile(replay))
+
+
+def test_a_live_recording_names_the_robots_joints() -> None:
+    from types import SimpleNamespace
+
+    from backend.api.routes.recordings import recording_metadata
+
+    ctx = SimpleNamespace(settings=Settings(source="robot"),
+                          runtime=SimpleNamespace(engine=None, source_name="robot:x"),
+                          services={"profile": robot_profile({"joint_names": OTHER_JOINTS})})
+    meta = recording_metadata(ctx)
+    assert meta["joint_names"] == OTHER_JOINTS
+    # ... so a model trained on that log fits the robot it came from.
+    assert robot_profile(meta) == robot_profile({"joint_names": OTHER_JOINTS})
