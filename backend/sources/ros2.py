@@ -6,7 +6,10 @@ and writes /robot/sensors at 50 Hz:
 - ``sensor_msgs/msg/Imu``: ``linear_acceleration`` -> accel_mps2, ``angular_velocity`` ->
   gyro_radps;
 - ``sensor_msgs/msg/JointState``: ``position`` -> leg_angle_rad, ``effort`` ->
-  motor_current_a, six legs picked by joint name (default: the facts.json leg names);
+  motor_current_a, six legs picked by joint name (default: the facts.json leg names).
+  ``effort`` is a motor current (A) only on some robots; on most it is a torque (N m):
+  ``effort="torque"`` with ``torque_constant_nm_per_a`` turns it into amps (I = tau / k_t),
+  as the live link's robot profile does (``joints.effort``);
 - ``sensor_msgs/msg/BatteryState``: ``voltage`` -> battery_v, ``current`` -> battery_a. ROS
   reports discharge as negative current; gaitwise's battery_a is positive while the robot
   draws power, so the sign is flipped (``battery_discharge_positive=True`` keeps it).
@@ -27,6 +30,7 @@ the legs oscillate instead of turning. Pass a catalogue name to use one gait thr
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from io import BytesIO
@@ -132,6 +136,9 @@ class ImportReport:
     roles: dict[str, str] = field(default_factory=dict)
     gaits: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    # How JointState effort became motor current: {"effort": "current" | "torque",
+    # "torque_constant_nm_per_a": k or None}.
+    effort: dict[str, Any] = field(default_factory=dict)
 
 
 def _stamp_ns(msg: Any, log_time: int) -> int:
@@ -244,7 +251,9 @@ def estimate_gaits(t_ns: NDArray[np.int64], leg_angle_rad: NDArray[np.float64]) 
 def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
                 joint_topic: str = AUTO, battery_topic: str | None = AUTO,
                 joint_names: Sequence[str] = LEG_NAMES, gait: str = "auto",
-                battery_discharge_positive: bool = False, force: bool = False) -> ImportReport:
+                battery_discharge_positive: bool = False, force: bool = False,
+                effort: str = "current", torque_constant_nm_per_a: float | None = None
+                ) -> ImportReport:
     """Convert a ROS 2 MCAP bag to a gaitwise recording with /robot/sensors at 50 Hz.
 
     Parameters
@@ -264,7 +273,14 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
         right_middle, right_rear).
     gait : str
         "auto" (estimated per 2 s window) or a catalogue gait name.
+    effort : {"current", "torque"}
+        What JointState ``effort`` holds: motor current (A, taken as is) or joint torque
+        (N m, divided by ``torque_constant_nm_per_a`` to give A).
+    torque_constant_nm_per_a : float, optional
+        The motors' torque constant k_t (N m per A); required, finite and > 0 with
+        ``effort="torque"``, refused with ``"current"`` (it would be ignored).
     """
+    effort_info = check_effort(effort, torque_constant_nm_per_a)
     bag, out = Path(bag), Path(out)
     joint_names = list(joint_names)
     if len(joint_names) != 6 or len(set(joint_names)) != 6:
@@ -308,10 +324,14 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
     grid, aligned, _ = align_arrays(series, [s for s in ROS_STREAMS if s.name in series])
     accel, gyro = aligned["imu"][:, :3], aligned["imu"][:, 3:]
     angles, currents = aligned["leg_angle"], aligned["effort"]
+    if effort == "torque":
+        assert torque_constant_nm_per_a is not None
+        currents = currents / torque_constant_nm_per_a
     battery = aligned["battery"] if battery_topic else np.zeros((len(grid), 2))
     gaits = estimate_gaits(grid, angles) if gait == "auto" else [gait] * len(grid)
     metadata = {"source": "ros2", "course": "imported", "seed": 0, "bag": str(bag),
-                "topics": topics, "joint_names": joint_names, "gait": gait}
+                "topics": topics, "joint_names": joint_names, "gait": gait,
+                "effort": effort_info}
     block = FrameBlock(t_ns=grid, leg_angle_rad=angles, motor_current_a=currents,
                        accel_mps2=accel, gyro_radps=gyro, battery_v=battery[:, 0],
                        battery_a=battery[:, 1])
@@ -326,4 +346,23 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
         notes.append(f"ignored topics: {', '.join(unknown)}")
     return ImportReport(frames=len(grid), start_ns=int(grid[0]), end_ns=int(grid[-1]),
                         topics={t: len(msgs[t]) for t in topics.values()}, roles=topics,
-                        gaits=list(dict.fromkeys(gaits)), notes=notes)
+                        gaits=list(dict.fromkeys(gaits)), notes=notes, effort=effort_info)
+
+
+def check_effort(effort: str, torque_constant_nm_per_a: float | None) -> dict[str, Any]:
+    """ValueError (one line) unless ``effort`` and the torque constant go together."""
+    if effort not in ("current", "torque"):
+        raise ValueError(f"effort must be 'current' (A) or 'torque' (N m), got {effort!r}")
+    k = torque_constant_nm_per_a
+    if effort == "torque":
+        if k is None:
+            raise ValueError("effort 'torque' needs the torque constant (--torque-constant "
+                             "NM_PER_A) to turn joint torques into motor currents")
+        if not (math.isfinite(k) and k > 0):
+            raise ValueError(f"the torque constant must be a finite number of N m per A "
+                             f"> 0, got {k!r}")
+        return {"effort": "torque", "torque_constant_nm_per_a": float(k)}
+    if k is not None:
+        raise ValueError(f"a torque constant ({k!r} N m/A) was given but effort is 'current' "
+                         "(taken as amps): give --effort torque, or drop the constant")
+    return {"effort": "current", "torque_constant_nm_per_a": None}

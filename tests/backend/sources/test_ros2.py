@@ -161,3 +161,68 @@ def test_battery_sign_can_be_kept(tmp_path: Path) -> None:
     make_bag(bag, seconds=2.0)
     import_ros2(bag, tmp_path / "r.mcap", battery_discharge_positive=True)
     assert np.allclose(Recording.open(tmp_path / "r.mcap").sensors().block.battery_a, -2.0)
+
+
+def test_effort_as_torque_is_divided_by_the_torque_constant(tmp_path: Path) -> None:
+    bag = tmp_path / "bag.mcap"
+    make_bag(bag, seconds=2.0)
+    amps = import_ros2(bag, tmp_path / "a.mcap")
+    torque = import_ros2(bag, tmp_path / "t.mcap", effort="torque",
+                         torque_constant_nm_per_a=0.5)
+    assert amps.effort == {"effort": "current", "torque_constant_nm_per_a": None}
+    assert torque.effort == {"effort": "torque", "torque_constant_nm_per_a": 0.5}
+    a = Recording.open(tmp_path / "a.mcap").sensors().block.motor_current_a
+    rec = Recording.open(tmp_path / "t.mcap")
+    np.testing.assert_allclose(rec.sensors().block.motor_current_a, a / 0.5)
+    assert rec.metadata["effort"]["effort"] == "torque"
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--effort", "torque"], "needs the torque constant"),
+    (["--effort", "torque", "--torque-constant", "0"], "finite number of N m per A > 0"),
+    (["--effort", "torque", "--torque-constant", "nan"], "finite number"),
+    (["--effort", "current", "--torque-constant", "0.1"], "but effort is 'current'"),
+    (["--effort", "volts"], "invalid choice"),
+])
+def test_bad_effort_flags_are_one_line(flags: list[str], says: str, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "bag.mcap"
+    make_bag(bag, seconds=1.0)
+    try:
+        code = main(["import-ros2", str(bag), "-o", str(tmp_path / "r.mcap"), *flags])
+    except SystemExit as exc:  # argparse's own refusal of a bad choice
+        code = int(exc.code or 0)
+    assert code == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err
+    assert not (tmp_path / "r.mcap").exists()
+
+
+def test_the_import_report_says_which_effort_it_used(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "bag.mcap"
+    make_bag(bag, seconds=2.0)
+
+    def run(*flags: str) -> dict:
+        out = tmp_path / f"r{len(list(tmp_path.iterdir()))}.mcap"
+        assert main(["import-ros2", str(bag), "-o", str(out), "--json", *flags]) == 0
+        return json.loads(capsys.readouterr().out)["effort"]
+
+    default = run()
+    assert default["effort"] == "current" and default["from"] == "default"
+    assert "if your robot reports torque" in default["description"]
+    flagged = run("--effort", "torque", "--torque-constant", "0.25")
+    assert flagged["torque_constant_nm_per_a"] == 0.25 and flagged["from"] == "--effort"
+    # The live link's profile format: effort, torque constant and joint names from it.
+    profile = tmp_path / "robot.toml"
+    profile.write_text('[joints]\neffort = "torque"\ntorque_constant_nm_per_a = 0.05\n')
+    from_profile = run("--robot-profile", str(profile))
+    assert from_profile["effort"] == "torque"
+    assert from_profile["torque_constant_nm_per_a"] == 0.05
+    assert from_profile["from"] == f"robot profile {profile}"
+    assert "divided by the torque constant 0.05" in from_profile["description"]
+    assert run("--robot-profile", str(profile), "--effort", "current")["effort"] == "current"
+    # The human-readable report says it too.
+    assert main(["import-ros2", str(bag), "-o", str(tmp_path / "h.mcap"),
+                 "--robot-profile", str(profile)]) == 0
+    assert "effort: JointState effort read as joint torque" in capsys.readouterr().out
