@@ -167,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     notes = getattr(bank, "training", {}) or {}
     if source == "recordings":
         summary.update({k: notes.get(k) for k in ("k_criterion", "k_scan", "labels", "score",
-                                                  "properties", "speed_source")})
+                                                  "properties", "speed_source",
+                                                  "cross_gait")})
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
@@ -226,6 +227,15 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         where = ", ".join(f"{g} cluster {v['cluster'] + 1} ({100 * v['share']:.0f} % of "
                           f"{v['cycles']} cycles)" for g, v in lab["named"].items())
         console.print(f"label {lab['start_s']:g}:{lab['end_s']:g} s = {lab['name']}: {where}")
+    cross = notes.get("cross_gait") or {}
+    links = cross.get("links") or []
+    console.print(f"same ground across gaits ({cross.get('switches', 0)} gait switches): "
+                  + ("; ".join(
+                      f"{lk['a']['gait']} cluster {lk['a']['cluster'] + 1} = {lk['b']['gait']} "
+                      f"cluster {lk['b']['cluster'] + 1} ({lk['switches']} switches, "
+                      f"confidence {lk['confidence']:.2f})" for lk in links)
+                     or "none linked (the recordings switch gait too rarely): each gait's "
+                     "clusters keep their own names"))
     score = notes.get("score")
     if score:
         per = ", ".join(f"{g} {100 * v['accuracy']:.1f} %" for g, v in score["gaits"].items())

@@ -6,6 +6,9 @@
   with counts and spread; ``measured_utility`` turns them into the pipeline's
   ``MeasuredUtility`` under the clusters' current names.
 - ``rename_terrain``: rename one gait's cluster everywhere it is named (bank, trust).
+- ``match_across_gaits`` / ``unify_names`` / ``propagate_names``: which unnamed cluster of
+  one gait is the same ground as one of another (from the cycles around gait switches,
+  ``pipeline.clustering.cross_gait``), and one name for each such group.
 - ``score_against_truth``: Hungarian accuracy of the clusters against /robot/truth, beside
   k-means on the same features. Truth is read for this only; training never sees it.
 """
@@ -21,8 +24,9 @@ import numpy as np
 
 from backend.models.training_sets import LoggedRun
 from pipeline.adapt import MeasuredUtility
-from pipeline.bank import ClassifierBank
+from pipeline.bank import UNNAMED, ClassifierBank
 from pipeline.clustering.baselines import KMeansBaseline
+from pipeline.clustering.cross_gait import CrossGaitMatch, match_clusters, switch_counts
 from pipeline.clustering.naming import matched_accuracy
 from pipeline.identify.trust import GaitTrust
 from pipeline.learning import packet_terrain
@@ -30,6 +34,7 @@ from pipeline.packets import Packet
 
 _LABEL = re.compile(r"^(?:(\d+)/)?([0-9.]+):([0-9.]+)=(.+)$")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_ -]{0,39}$")
+_UNNAMED = re.compile("^" + UNNAMED.format(r"\d+") + "$")
 # Below this many metres a packet's energy per metre is not measured (the robot stood).
 MIN_PACKET_DISTANCE_M = 1e-3
 
@@ -170,6 +175,69 @@ def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[L
                              f"cycle of a trained gait lies in that stretch of recording "
                              f"{lab.recording + 1}")
         out.append({**lab.to_dict(), "named": named})
+    return out
+
+
+def is_unnamed(name: str) -> bool:
+    """Whether ``name`` is a cluster's placeholder ("terrain 3"), not a given name."""
+    return bool(_UNNAMED.match(name))
+
+
+def match_across_gaits(bank: ClassifierBank, packets: Sequence[Sequence[Packet]]
+                       ) -> CrossGaitMatch:
+    """Clusters of different gaits that are the same ground, from the gait switches in each
+    recording's packets (``packets[i]``: run i's, in time order)."""
+    counts: dict[Any, int] = {}
+    total = 0
+    for pk in packets:
+        clusters = _clusters(bank, pk)
+        c, n = switch_counts([p.gait for p in pk], clusters, [p.t_start_ns for p in pk],
+                             [p.t_end_ns for p in pk])
+        for k, v in c.items():
+            counts[k] = counts.get(k, 0) + v
+        total += n
+    return match_clusters(counts, {g: len(bank.model(g).class_names) for g in bank.gaits},
+                          switches=total)
+
+
+def _rename_many(bank: ClassifierBank, names: dict[tuple[str, int], str]) -> None:
+    """Rename several clusters at once (through unique temporary names, so a swap of two
+    names within one gait never collides)."""
+    for (g, c) in names:
+        rename_terrain(bank, g, c, f"tmp_{g}_{c}")
+    for (g, c), name in names.items():
+        rename_terrain(bank, g, c, name)
+
+
+def unify_names(bank: ClassifierBank, match: CrossGaitMatch) -> None:
+    """Give each group of same-ground clusters one placeholder name, "terrain 1", ... (groups
+    in ``match.groups`` order), so a cluster keeps its name across a gait switch. Clusters
+    already given a name keep it."""
+    names: dict[tuple[str, int], str] = {}
+    for i, group in enumerate(match.groups):
+        for g, c in group:
+            if bank.has_gait(g) and is_unnamed(bank.model(g).class_names[c]):
+                names[(g, c)] = UNNAMED.format(i + 1)
+    _rename_many(bank, names)
+
+
+def propagate_names(bank: ClassifierBank, match: CrossGaitMatch) -> list[dict[str, Any]]:
+    """A name given to one cluster of a group (``--label``) names its unnamed partners in
+    the other gaits too; returns what was named. A group whose clusters were given two
+    different names is left as it is (the labels disagree with the matching)."""
+    out: list[dict[str, Any]] = []
+    for group in match.groups:
+        given = {bank.model(g).class_names[c] for g, c in group if bank.has_gait(g)}
+        real = sorted(n for n in given if not is_unnamed(n))
+        if len(real) != 1:
+            continue
+        for g, c in group:
+            if bank.has_gait(g) and is_unnamed(bank.model(g).class_names[c]):
+                try:
+                    rename_terrain(bank, g, c, real[0])
+                except ValueError:  # another cluster of that gait has the name already
+                    continue
+                out.append({"gait": g, "cluster": c, "name": real[0]})
     return out
 
 

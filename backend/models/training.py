@@ -163,7 +163,11 @@ def train_from_recordings(
         bank = ClassifierBank().fit(packets, classifier=classifier, n_classes=n_terrains,
                                     random_state=seed, progress=on_gait,
                                     n_components=n_components, min_packets=min_packets)
+        report(0.9, "matching clusters across gait switches")
+        match = learn.match_across_gaits(bank, per_run)
+        learn.unify_names(bank, match)
         named = learn.apply_labels(bank, labels, runs, per_run)
+        propagated = learn.propagate_names(bank, match)
         floor = PipelineConfig().likelihood_floor
         bank.trust = measure_trust(bank, *self_labels(bank, packets), floor=floor)  # type: ignore[attr-defined]
         report(0.95, "measuring terrain properties")
@@ -184,6 +188,7 @@ def train_from_recordings(
         "gaits": list(bank.gaits),
         "skipped": dict(bank.skipped),
         "labels": named,
+        "cross_gait": {**match.to_dict(), "names_propagated": propagated},
         "properties": properties,
         "speed_source": ("/robot/truth speed_mps" if any(r.speed_mps is not None for r in runs)
                          else None),

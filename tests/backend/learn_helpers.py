@@ -12,10 +12,11 @@ from backend.sim.simulate import simulate
 TERRAINS = ("concrete", "dry_sand")
 
 
-def record_walk(path: Path, gait: str, *, seed: int, n_patches: int = 8,
-                terrains: tuple[str, ...] = TERRAINS, truth: bool = True,
+def record_walk(path: Path, gait: str | list[tuple[float, str]], *, seed: int,
+                n_patches: int = 8, terrains: tuple[str, ...] = TERRAINS, truth: bool = True,
                 metadata: dict[str, object] | None = None) -> tuple[Path, Course]:
-    """A patchwork walk with one gait, recorded like a live run (sensors, truth optional).
+    """A patchwork walk with one gait (or a schedule of (t_s, gait) switches), recorded like
+    a live run (sensors, truth optional).
 
     Without ``truth`` the file looks like a real robot's log: no /robot/truth at all.
     """

@@ -98,7 +98,9 @@ def test_labels_name_clusters_and_are_stored(
         "--label", f"0:{dur - 0.5:.2f}={terrain}", "-o", str(out)], capsys)
     assert code == 0, err
     assert terrain in summary["gaits"]["B"]["terrains"]
-    assert "terrain 1" in summary["gaits"]["D"]["terrains"]  # D's stretch was not labelled
+    # D's stretch was not labelled, and with no gait switch in the logs nothing links D's
+    # clusters to B's: they keep their own placeholder names.
+    assert summary["gaits"]["D"]["terrains"] == ["terrain 3", "terrain 4"]
     bank = store.load_bank(out)
     (lab,) = bank.training["labels"]
     assert lab["name"] == terrain and lab["named"]["B"]["share"] > 0.8
@@ -148,7 +150,9 @@ def test_measured_properties_drive_the_measured_utility(
             assert row["energy_per_metre_j"] > 0 and row["energy_per_metre_j_std"] >= 0
     bank = store.load_bank(out)
     measured = bank.measured
-    assert measured is not None and set(measured.terrains) == {"terrain 1", "terrain 2"}
+    # No gait switch links B's clusters to D's: four separate grounds, one gait each.
+    assert measured is not None and set(measured.terrains) == {
+        "terrain 1", "terrain 2", "terrain 3", "terrain 4"}
     engine = GaitAdaptation(bank, PipelineConfig(utility_source="measured"))
     for terrain in measured.terrains:
         speeds = measured.speed_mps[terrain]
