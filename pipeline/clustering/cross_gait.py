@@ -186,7 +186,7 @@ def match_clusters(
         parent[rb] = ra
         kept.append(link)
     by_root: dict[Node, list[Node]] = {}
-    for v in sorted(parent):
-        by_root.setdefault(root(v), []).append(v)
+    for node in sorted(parent):
+        by_root.setdefault(root(node), []).append(node)
     groups = sorted(by_root.values(), key=lambda grp: (-len(grp), grp))
     return CrossGaitMatch(links=kept, groups=groups, switches=switches, rejected=rejected)
