@@ -39,7 +39,9 @@ FORMAT = "gaitwise.classifier_bank"
 VERSION = 2
 READABLE_VERSIONS = (1, 2)
 UNNAMED = "terrain {}"  # an unlabelled cluster's name, numbered from 1 by first appearance
-ProgressFn = Callable[[int, int, str], None]
+# (done, total, gait): done counts gaits, fractional while one is being fitted (after each
+# K of the unlabelled K scan), so a progress bar moves during a long gait too.
+ProgressFn = Callable[[float, int, str], None]
 
 
 @dataclass
@@ -160,7 +162,8 @@ class ClassifierBank:
         random_state : int
             Seed; gait i uses ``random_state + i`` in sorted gait order.
         progress : callable(done, total, gait), optional
-            Called after each gait.
+            Called after each gait (``done`` = gaits done), and while an unlabelled gait
+            scans K, after each K (``done`` fractional).
         n_components, k, n_restarts
             Passed to ``GaitFeatures`` and ``TimeDependentClustering`` (Nf, kNN k, starts).
         min_packets : int
@@ -185,10 +188,14 @@ class ClassifierBank:
         for i, gait in enumerate(gaits):
             idx = [j for j, p in enumerate(packets) if p.gait == gait and p.usable]
             labels = None if terrain_labels is None else [str(terrain_labels[j]) for j in idx]
+            def tick(fraction: float, i: int = i, gait: str = gait) -> None:
+                if progress is not None:
+                    progress(i + min(max(fraction, 0.0), 0.99), len(gaits), gait)
+
             reason = self._fit_gait(
                 gait, [packets[j] for j in idx], labels, classifier=classifier,
                 n_classes=n_classes, seed=random_state + i, n_components=n_components, k=k,
-                n_restarts=n_restarts, min_packets=min_packets)
+                n_restarts=n_restarts, min_packets=min_packets, tick=tick)
             if reason is not None:
                 self.skipped[gait] = reason
             if progress is not None:
@@ -200,7 +207,8 @@ class ClassifierBank:
 
     def _fit_gait(self, gait: str, packets: list[Packet], labels: list[str] | None, *,
                   classifier: str, n_classes: int | None, seed: int, n_components: int,
-                  k: int, n_restarts: int | None, min_packets: int) -> str | None:
+                  k: int, n_restarts: int | None, min_packets: int,
+                  tick: Callable[[float], None] | None = None) -> str | None:
         terrains_seen = sorted(set(labels)) if labels is not None else []
         C = n_classes if n_classes is not None else len(terrains_seen)
         # Enough cycles for the clustering: 3 per class at least, and min_packets.
@@ -224,12 +232,16 @@ class ClassifierBank:
             m = TimeDependentClustering(c, classifier=classifier, k=k, n_restarts=n_restarts,
                                         random_state=seed).fit(F, groups=groups)
             fitted[c] = m
+            if tick is not None and k_scan_max:
+                tick(len(fitted) / k_scan_max)
             out: NDArray[np.int64] = m.labels_
             return out
 
         k_scan = None
+        k_scan_max = 0
         if C < 2:  # unlabelled, K from the data
             k_max = min(K_MAX, len(packets) // max(3, min_packets // 2))
+            k_scan_max = max(k_max, 2) - 1  # fits of K = 2..k_max
             C, scores = choose_k(fit, groups, k_max=max(k_max, 2))
             k_scan = [s.to_dict() for s in scores]
         model = fitted[C] if C in fitted else TimeDependentClustering(

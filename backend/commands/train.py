@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -119,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             raise FileNotFoundError(f"no such recording: {', '.join(missing)}")
     out = args.output if args.output is not None else default_model_path(settings)
-    # The bar goes to stderr's terminal; --json keeps stdout clean for the summary.
-    show_bar = not args.json and sys.stderr.isatty()
+    # Progress goes to stderr (a bar on a terminal, else a line every ~10 %), so stdout
+    # stays clean for the table or the --json summary.
+    show_bar = True
     t0 = time.perf_counter()
     if args.recordings:
         bank = train_from_recordings(

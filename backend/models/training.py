@@ -13,11 +13,14 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from backend.models import learn
@@ -61,7 +64,7 @@ def train_bank(
     """
     cfg = PipelineConfig(classifier=classifier)
 
-    def on_gait(done: int, total: int, gait: str) -> None:
+    def on_gait(done: float, total: int, gait: str) -> None:
         if progress is not None:
             progress(done / max(total, 1), f"trained the {gait} classifier")
 
@@ -150,15 +153,19 @@ def train_from_recordings(
                                  f"{r.path.name}: joints {r.profile['joint_names']}"
                                  for r in runs))
         learn.check_labels(labels, runs)
-        per_run = [packetize_unlabelled([(r.block, r.gaits)]) for r in runs]
+        report(0.15, f"read {len(runs)} recording(s)")
+        per_run = []
+        for i, r in enumerate(runs):
+            per_run.append(packetize_unlabelled([(r.block, r.gaits)]))
+            report(0.15 + 0.15 * (i + 1) / len(runs), f"cut {r.path.name} into leg cycles")
         packets = [p for pk in per_run for p in pk]
         if not packets:
             raise ValueError("the recordings gave no usable leg cycles (too short, or the "
                              "legs never turned)")
-        report(0.1, "clustering")
 
-        def on_gait(done: int, total: int, gait: str) -> None:
-            report(0.1 + 0.8 * done / max(total, 1), f"clustered the {gait} cycles")
+        def on_gait(done: float, total: int, gait: str) -> None:
+            what = "clustered" if done == int(done) else "clustering"
+            report(0.3 + 0.6 * done / max(total, 1), f"{what} the {gait} cycles")
 
         bank = ClassifierBank().fit(packets, classifier=classifier, n_classes=n_terrains,
                                     random_state=seed, progress=on_gait,
@@ -170,9 +177,10 @@ def train_from_recordings(
         propagated = learn.propagate_names(bank, match)
         floor = PipelineConfig().likelihood_floor
         bank.trust = measure_trust(bank, *self_labels(bank, packets), floor=floor)  # type: ignore[attr-defined]
-        report(0.95, "measuring terrain properties")
+        report(0.92, "measuring terrain properties")
         properties = learn.measure_properties(bank, runs, per_run)
         score = learn.score_against_truth(bank, runs, per_run, seed=seed)
+        report(1.0, "done")
     bank.training = {  # type: ignore[attr-defined]
         "source": "recordings",
         "unsupervised": True,
@@ -272,7 +280,11 @@ def training_fingerprint(
 
 
 class _progress:
-    """Context manager giving ``report(fraction, message)``: a rich bar, a callback, or nothing."""
+    """Context manager giving ``report(fraction, message)``: a callback, nothing (False), or
+    (True) progress on stderr: a rich bar on a terminal, else one line every ~10 % (so a log
+    or a CI job still sees that training is alive and how far it got)."""
+
+    STEP = 0.1
 
     def __init__(self, progress: bool | ProgressCallback) -> None:
         self._given = progress
@@ -284,12 +296,14 @@ class _progress:
             return self._given
         if not self._given:
             return lambda fraction, message: None
-
+        if not sys.stderr.isatty():
+            return _LineProgress(self.STEP)
         self._bar = Progress(
             TextColumn("{task.description}"),
             BarColumn(),
             TextColumn("{task.percentage:>3.0f}%"),
             TimeElapsedColumn(),
+            console=Console(stderr=True),
             transient=False,
         )
         self._bar.start()
@@ -305,3 +319,21 @@ class _progress:
     def __exit__(self, *exc: object) -> None:
         if self._bar is not None:
             self._bar.stop()
+
+
+class _LineProgress:
+    """``report(fraction, message)`` printing a line to stderr each time another ``step`` of
+    the work is done: ``gaitwise: training 30 % (clustered the B cycles, 12 s)``."""
+
+    def __init__(self, step: float) -> None:
+        self._step = step
+        self._next = step
+        self._t0 = time.monotonic()
+
+    def __call__(self, fraction: float, message: str) -> None:
+        fraction = min(max(float(fraction), 0.0), 1.0)
+        if fraction + 1e-9 < self._next:
+            return
+        self._next = (int(fraction / self._step + 1e-9) + 1) * self._step
+        print(f"gaitwise: training {100 * fraction:3.0f} % ({message}, "
+              f"{time.monotonic() - self._t0:.0f} s)", file=sys.stderr, flush=True)

@@ -214,3 +214,28 @@ def test_a_model_of_another_robot_profile_refuses_to_load(
     del doc["model_file_version"]
     (tmp_path / "old.json").write_text(json.dumps(doc))
     assert store.load_bank(tmp_path / "old.json").gaits == ["B", "D"]
+
+
+def test_progress_is_a_line_every_10_percent_on_stderr_when_not_a_terminal(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # K chosen from the data: the K scan moves the bar within each gait.
+    code, summary, err = _train(["--recordings", str(logs["B-raw"]), str(logs["D-raw"]),
+                                 "-o", str(tmp_path / "p.json")], capsys)
+    assert code == 0 and summary["gaits"]  # stdout is the JSON summary only
+    lines = [ln for ln in err.splitlines() if ln.startswith("gaitwise: training")]
+    percents = [int(ln.split()[2]) for ln in lines]
+    assert percents == sorted(percents) and percents[-1] == 100, lines
+    assert max(b - a for a, b in zip([0, *percents], percents, strict=False)) <= 20, lines
+    assert any("clustering the B cycles" in ln for ln in lines)
+
+
+def test_on_a_terminal_progress_is_a_rich_bar_on_stderr(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    from backend.models import training
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    with training._progress(True) as report:
+        assert not isinstance(report, training._LineProgress)
+        report(0.5, "clustering the B cycles")
+    out, err = capsys.readouterr()
+    assert out == "" and "clustering the B cycles" in err and "gaitwise: training" not in err
