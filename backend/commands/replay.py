@@ -70,8 +70,9 @@ def _load_model(args: argparse.Namespace, metadata: dict[str, Any]) -> Any:
     from backend.models.training_sets import robot_profile
 
     settings = load_settings(models_dir=args.models_dir, model=args.model)
-    bank, _ = console_model(settings, profile=robot_profile(metadata),
-                            progress=not args.json and sys.stderr.isatty())
+    # Progress (if the default model must be trained first) goes to stderr: a bar on a
+    # terminal, else a line every ~10 %.
+    bank, _ = console_model(settings, profile=robot_profile(metadata), progress=True)
     return bank
 
 

@@ -137,7 +137,7 @@ def check_model(settings: Settings) -> None:
     from backend.api.app import source_profile
     from backend.models.store import console_model
 
-    console_model(settings, profile=source_profile(settings), progress=sys.stderr.isatty())
+    console_model(settings, profile=source_profile(settings), progress=True)
 
 
 def serve(settings: Settings, *, announce: bool = True) -> int:
