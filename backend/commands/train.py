@@ -242,6 +242,10 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         console.print(f"accuracy {100 * score['accuracy']:.1f} % (Hungarian; {per}; k-means on "
                       f"the same features {100 * score['kmeans_accuracy']:.1f} %) — scored "
                       f"against {score['against']}, not used to train")
+        links = score.get("cross_gait_links")
+        if links:
+            console.print(f"cross-gait links on the same true terrain: "
+                          f"{links['same_true_terrain']} of {links['links']}")
     if notes.get("speed_source") is None:
         console.print("no speed source in the recordings (odometry or /robot/truth speed): "
                       "only power was measured per terrain")

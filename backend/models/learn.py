@@ -316,6 +316,30 @@ def measured_utility(bank: ClassifierBank) -> MeasuredUtility | None:
     return MeasuredUtility(speed_mps=speed, energy_per_metre_j=energy)
 
 
+def score_links(bank: ClassifierBank, runs: Sequence[LoggedRun],
+                packets: Sequence[Sequence[Packet]], match: CrossGaitMatch
+                ) -> dict[str, Any] | None:
+    """How many cross-gait links join clusters whose cycles lie mostly on the same true
+    terrain (/robot/truth; read for this only); None without truth or links."""
+    votes: dict[tuple[str, int], dict[str, int]] = {}
+    for run, pk in zip(runs, packets, strict=True):
+        if run.terrain is None:
+            continue
+        t = np.asarray(run.block.t_ns, dtype=np.int64)
+        for p, c in zip(pk, _clusters(bank, pk), strict=True):
+            name = packet_terrain(p, t, run.terrain)
+            if name is not None and c >= 0:
+                row = votes.setdefault((p.gait, c), {})
+                row[name] = row.get(name, 0) + 1
+    if not votes or not match.links:
+        return None
+    truth = {k: max(v, key=v.__getitem__) for k, v in votes.items()}
+    right = sum(1 for lk in match.links
+                if lk.a in truth and lk.b in truth and truth[lk.a] == truth[lk.b])
+    return {"links": len(match.links), "same_true_terrain": right,
+            "against": "/robot/truth", "used_to_train": False}
+
+
 def score_against_truth(bank: ClassifierBank, runs: Sequence[LoggedRun],
                         packets: Sequence[Sequence[Packet]], *, seed: int = 0
                         ) -> dict[str, Any] | None:

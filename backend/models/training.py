@@ -180,6 +180,9 @@ def train_from_recordings(
         report(0.92, "measuring terrain properties")
         properties = learn.measure_properties(bank, runs, per_run)
         score = learn.score_against_truth(bank, runs, per_run, seed=seed)
+        links_score = learn.score_links(bank, runs, per_run, match)
+        if score is not None and links_score is not None:
+            score["cross_gait_links"] = links_score
         report(1.0, "done")
     bank.training = {  # type: ignore[attr-defined]
         "source": "recordings",

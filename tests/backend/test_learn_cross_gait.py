@@ -78,6 +78,9 @@ def test_clusters_are_linked_to_the_same_ground_in_the_other_gait(
         nb = bank.model(link["b"]["gait"]).class_names[link["b"]["cluster"]]
         assert na == nb
         assert set(bank.measured.speed_mps[na]) == {"B", "D"}
+    # The truth check is stored with the score (truth never trained anything).
+    assert bank.training["score"]["cross_gait_links"] == {
+        "links": 2, "same_true_terrain": 2, "against": "/robot/truth", "used_to_train": False}
 
 
 def test_a_label_in_one_gait_names_its_partner_in_the_other(trained: dict[str, Any]) -> None:
