@@ -277,5 +277,7 @@ def train_default(
     The operator's chosen model, if any, is left alone; the console runs the new model.
     """
     bank = train_simulated(seed=settings.seed, progress=progress if progress is not None else False)
-    save_bank(bank, simulated_model_path(settings))
+    path = simulated_model_path(settings)
+    save_bank(bank, path)
+    bank.model_path = path  # type: ignore[attr-defined]  # where console names go now
     return bank

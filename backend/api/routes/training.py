@@ -168,6 +168,8 @@ def _put_to_use(ctx: Any) -> Callable[[Any], None]:
         engine = engine_for(model)
         ctx.runtime.replace_engine(engine)
         ctx.services["model_hash"] = model_hash_of(engine)
+        # Names given from now on go to the file the new model was saved to (none: not saved).
+        ctx.services["model_path"] = getattr(model, "model_path", None)
         ctx.runtime.notify("model_updated", "info", "the pipeline now runs the new model",
                            {"model_hash": ctx.services["model_hash"]})
 

@@ -162,3 +162,19 @@ def test_a_failed_write_changes_neither_file_nor_running_model(
         assert client.app.state.ctx.runtime.engine is engine  # type: ignore[attr-defined]
     assert path.read_bytes() == before
     assert [p.name for p in path.parent.iterdir()] == ["default.json"]
+
+
+def test_after_a_console_retrain_names_go_to_the_new_models_file(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from backend.api.routes.training import _put_to_use
+
+    runtime = SimpleNamespace(replace_engine=lambda e: None,
+                              notify=lambda *a, **k: None)
+    ctx = SimpleNamespace(runtime=runtime, services={"model_path": tmp_path / "old.json"})
+    new = _bank()
+    new.model_path = tmp_path / "simulated.json"  # type: ignore[attr-defined]
+    _put_to_use(ctx)(new)
+    assert ctx.services["model_path"] == tmp_path / "simulated.json"
+    _put_to_use(ctx)(_bank())  # a model that was not saved anywhere: names are not saved
+    assert ctx.services["model_path"] is None
