@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -119,8 +118,9 @@ def run(args: argparse.Namespace) -> int:
         if missing:
             raise FileNotFoundError(f"no such recording: {', '.join(missing)}")
     out = args.output if args.output is not None else default_model_path(settings)
-    # The bar goes to stderr's terminal; --json keeps stdout clean for the summary.
-    show_bar = not args.json and sys.stderr.isatty()
+    # Progress goes to stderr (a bar on a terminal, else a line every ~10 %), so stdout
+    # stays clean for the table or the --json summary.
+    show_bar = True
     t0 = time.perf_counter()
     if args.recordings:
         bank = train_from_recordings(
@@ -167,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     notes = getattr(bank, "training", {}) or {}
     if source == "recordings":
         summary.update({k: notes.get(k) for k in ("k_criterion", "k_scan", "labels", "score",
-                                                  "properties", "speed_source")})
+                                                  "properties", "speed_source",
+                                                  "cross_gait")})
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
@@ -226,12 +227,25 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         where = ", ".join(f"{g} cluster {v['cluster'] + 1} ({100 * v['share']:.0f} % of "
                           f"{v['cycles']} cycles)" for g, v in lab["named"].items())
         console.print(f"label {lab['start_s']:g}:{lab['end_s']:g} s = {lab['name']}: {where}")
+    cross = notes.get("cross_gait") or {}
+    links = cross.get("links") or []
+    console.print(f"same ground across gaits ({cross.get('switches', 0)} gait switches): "
+                  + ("; ".join(
+                      f"{lk['a']['gait']} cluster {lk['a']['cluster'] + 1} = {lk['b']['gait']} "
+                      f"cluster {lk['b']['cluster'] + 1} ({lk['switches']} switches, "
+                      f"confidence {lk['confidence']:.2f})" for lk in links)
+                     or "none linked (the recordings switch gait too rarely): each gait's "
+                     "clusters keep their own names"))
     score = notes.get("score")
     if score:
         per = ", ".join(f"{g} {100 * v['accuracy']:.1f} %" for g, v in score["gaits"].items())
         console.print(f"accuracy {100 * score['accuracy']:.1f} % (Hungarian; {per}; k-means on "
                       f"the same features {100 * score['kmeans_accuracy']:.1f} %) — scored "
                       f"against {score['against']}, not used to train")
+        links = score.get("cross_gait_links")
+        if links:
+            console.print(f"cross-gait links on the same true terrain: "
+                          f"{links['same_true_terrain']} of {links['links']}")
     if notes.get("speed_source") is None:
         console.print("no speed source in the recordings (odometry or /robot/truth speed): "
                       "only power was measured per terrain")

@@ -6,6 +6,9 @@
   with counts and spread; ``measured_utility`` turns them into the pipeline's
   ``MeasuredUtility`` under the clusters' current names.
 - ``rename_terrain``: rename one gait's cluster everywhere it is named (bank, trust).
+- ``match_across_gaits`` / ``unify_names`` / ``propagate_names``: which unnamed cluster of
+  one gait is the same ground as one of another (from the cycles around gait switches,
+  ``pipeline.clustering.cross_gait``), and one name for each such group.
 - ``score_against_truth``: Hungarian accuracy of the clusters against /robot/truth, beside
   k-means on the same features. Truth is read for this only; training never sees it.
 """
@@ -15,19 +18,23 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from backend.models.training_sets import LoggedRun
 from pipeline.adapt import MeasuredUtility
-from pipeline.bank import ClassifierBank
+from pipeline.bank import UNNAMED, ClassifierBank
 from pipeline.identify.trust import GaitTrust
 from pipeline.learning import packet_terrain
 from pipeline.packets import Packet
 
+if TYPE_CHECKING:
+    from pipeline.clustering.cross_gait import CrossGaitMatch
+
 _LABEL = re.compile(r"^(?:(\d+)/)?([0-9.]+):([0-9.]+)=(.+)$")
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_ -]{0,39}$")
+_UNNAMED = re.compile("^" + UNNAMED.format(r"\d+") + "$")
 # Below this many metres a packet's energy per metre is not measured (the robot stood).
 MIN_PACKET_DISTANCE_M = 1e-3
 
@@ -171,6 +178,72 @@ def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[L
     return out
 
 
+def is_unnamed(name: str) -> bool:
+    """Whether ``name`` is a cluster's placeholder ("terrain 3"), not a given name."""
+    return bool(_UNNAMED.match(name))
+
+
+def match_across_gaits(bank: ClassifierBank, packets: Sequence[Sequence[Packet]]
+                       ) -> CrossGaitMatch:
+    """Clusters of different gaits that are the same ground, from the gait switches in each
+    recording's packets (``packets[i]``: run i's, in time order)."""
+    # Training only (scipy.optimize): the model store imports this module on serve's path.
+    from pipeline.clustering.cross_gait import match_clusters, switch_counts
+
+    counts: dict[Any, int] = {}
+    total = 0
+    for pk in packets:
+        clusters = _clusters(bank, pk)
+        c, n = switch_counts([p.gait for p in pk], clusters, [p.t_start_ns for p in pk],
+                             [p.t_end_ns for p in pk])
+        for k, v in c.items():
+            counts[k] = counts.get(k, 0) + v
+        total += n
+    return match_clusters(counts, {g: len(bank.model(g).class_names) for g in bank.gaits},
+                          switches=total)
+
+
+def _rename_many(bank: ClassifierBank, names: dict[tuple[str, int], str]) -> None:
+    """Rename several clusters at once (through unique temporary names, so a swap of two
+    names within one gait never collides)."""
+    for (g, c) in names:
+        rename_terrain(bank, g, c, f"tmp_{g}_{c}")
+    for (g, c), name in names.items():
+        rename_terrain(bank, g, c, name)
+
+
+def unify_names(bank: ClassifierBank, match: CrossGaitMatch) -> None:
+    """Give each group of same-ground clusters one placeholder name, "terrain 1", ... (groups
+    in ``match.groups`` order), so a cluster keeps its name across a gait switch. Clusters
+    already given a name keep it."""
+    names: dict[tuple[str, int], str] = {}
+    for i, group in enumerate(match.groups):
+        for g, c in group:
+            if bank.has_gait(g) and is_unnamed(bank.model(g).class_names[c]):
+                names[(g, c)] = UNNAMED.format(i + 1)
+    _rename_many(bank, names)
+
+
+def propagate_names(bank: ClassifierBank, match: CrossGaitMatch) -> list[dict[str, Any]]:
+    """A name given to one cluster of a group (``--label``) names its unnamed partners in
+    the other gaits too; returns what was named. A group whose clusters were given two
+    different names is left as it is (the labels disagree with the matching)."""
+    out: list[dict[str, Any]] = []
+    for group in match.groups:
+        given = {bank.model(g).class_names[c] for g, c in group if bank.has_gait(g)}
+        real = sorted(n for n in given if not is_unnamed(n))
+        if len(real) != 1:
+            continue
+        for g, c in group:
+            if bank.has_gait(g) and is_unnamed(bank.model(g).class_names[c]):
+                try:
+                    rename_terrain(bank, g, c, real[0])
+                except ValueError:  # another cluster of that gait has the name already
+                    continue
+                out.append({"gait": g, "cluster": c, "name": real[0]})
+    return out
+
+
 def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
                        packets: Sequence[Sequence[Packet]]) -> dict[str, list[dict[str, Any]]]:
     """Per gait, per cluster: cycles, speed (mean, std), power and energy per metre.
@@ -244,6 +317,30 @@ def measured_utility(bank: ClassifierBank) -> MeasuredUtility | None:
     if not speed and not energy:
         return None
     return MeasuredUtility(speed_mps=speed, energy_per_metre_j=energy)
+
+
+def score_links(bank: ClassifierBank, runs: Sequence[LoggedRun],
+                packets: Sequence[Sequence[Packet]], match: CrossGaitMatch
+                ) -> dict[str, Any] | None:
+    """How many cross-gait links join clusters whose cycles lie mostly on the same true
+    terrain (/robot/truth; read for this only); None without truth or links."""
+    votes: dict[tuple[str, int], dict[str, int]] = {}
+    for run, pk in zip(runs, packets, strict=True):
+        if run.terrain is None:
+            continue
+        t = np.asarray(run.block.t_ns, dtype=np.int64)
+        for p, c in zip(pk, _clusters(bank, pk), strict=True):
+            name = packet_terrain(p, t, run.terrain)
+            if name is not None and c >= 0:
+                row = votes.setdefault((p.gait, c), {})
+                row[name] = row.get(name, 0) + 1
+    if not votes or not match.links:
+        return None
+    truth = {k: max(v, key=v.__getitem__) for k, v in votes.items()}
+    right = sum(1 for lk in match.links
+                if lk.a in truth and lk.b in truth and truth[lk.a] == truth[lk.b])
+    return {"links": len(match.links), "same_true_terrain": right,
+            "against": "/robot/truth", "used_to_train": False}
 
 
 def score_against_truth(bank: ClassifierBank, runs: Sequence[LoggedRun],
