@@ -302,6 +302,7 @@ class _progress:
         # Only when a bar is shown: rich is ~0.1-0.3 s of imports that `gaitwise serve` on a
         # trained model (which imports this module via the store) never needs.
         from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         self._bar = Progress(
             TextColumn("{task.description}"),
