@@ -1,34 +1,39 @@
-"""Fit the simulator's calibration tables: ``python -m backend.sim.fit [--seeds N]``.
+"""Fit the simulator to the thesis's speed and energy tables: ``python -m backend.sim.fit``.
 
-Iterates simulate -> measure -> correct on seeds 100.. (never the seeds 0..4 the tests and
-``gaitwise calibrate`` use), against facts.json's calibration tables:
+The fit targets are facts.json's ``calibration_ground_speed_mps`` and
+``calibration_energy_per_metre_j`` (which carry Table 3-1 and Table 5-2), and nothing else:
+no classification accuracy is a target, and the ground irregularity and the terrains'
+signatures are hand-set constants (``params.IRREGULARITY``, ``terrains.py``).
+
+Iterates simulate -> measure -> correct on seeds 100.. (never the seeds 0..4 the tests, the
+experiments and ``gaitwise calibrate`` use), per terrain and fc:
 
 - slip: ``(1 - slip)`` is scaled by target speed / measured speed;
-- drive loss (battery power per unit motor power): solved from J/m = (P_el + loss * P_motor)
-  / v. The stance currents were fitted to J/m first, then frozen, so that energy calibration
-  no longer moves the signals the classifier sees;
-- separability: irregularity and signature gains per terrain and fc (``fit_separability``).
+- drive loss (battery power per unit motor power, >= 1): solved from
+  J/m = (P_electronics + loss * P_motor) / v;
+- stance current: only where the energy target needs less than the motor power itself
+  (a drive loss below 1 would be a battery giving back more than the motors draw), the
+  stance current of that terrain and fc is scaled down instead, with the loss at 1.
 
-It prints the tables in ``params.py`` syntax to paste. Development tool: not used at run time.
+``--write`` rewrites the fitted tables in ``params.py``; the worst relative error on the fit
+seeds is printed each iteration. Development tool: not used at run time.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import re
 from pathlib import Path
-
-import numpy as np
-from numpy.typing import NDArray
-from scipy.stats import norm
 
 from backend.sim import params as P
 from backend.sim import targets as T
 from backend.sim.calibrate import FC_HZ
-from backend.sim.separability import lda_accuracy, lda_dprime, terrain_packets
 from backend.sim.terrains import THESIS_TERRAINS
 from backend.sim.trials import mean_metrics, speed_gait
+
+FIT_FIRST_SEED = 100  # the fit's seeds start here; tests and experiments use 0..4
+FITTED_TABLES: tuple[str, ...] = ("SLIP", "DRIVE_LOSS", "STANCE_CURRENT_A")
+MIN_DRIVE_LOSS = 1.0
 
 
 def load_targets() -> tuple[dict[str, list[float]], dict[str, list[float]]]:
@@ -37,10 +42,26 @@ def load_targets() -> tuple[dict[str, list[float]], dict[str, list[float]]]:
             {t: list(T.ENERGY_PER_METRE_J[t]) for t in THESIS_TERRAINS})
 
 
-def fit_speed_energy(seeds: list[int], iters: int = 4, verbose: bool = True) -> float:
-    """Adjust ``P.SLIP`` and ``P.DRIVE_LOSS`` in place; returns the worst rel. error.
+def measure_errors(seeds: list[int]) -> dict[str, list[tuple[float, float]]]:
+    """Relative (speed, J/m) error per terrain and fc on ``seeds``: measured / target - 1."""
+    tv, te = load_targets()
+    out: dict[str, list[tuple[float, float]]] = {}
+    for t in THESIS_TERRAINS:
+        out[t] = []
+        for j, fc in enumerate(FC_HZ):
+            v, e = mean_metrics(t, speed_gait(fc), seeds=seeds)
+            out[t].append((v / tv[t][j] - 1.0, e / te[t][j] - 1.0))
+    return out
 
-    The stance currents (what the classifier sees) stay as they are.
+
+def fit_speed_energy(seeds: list[int], iters: int = 4, verbose: bool = True) -> float:
+    """Adjust ``P.SLIP``, ``P.DRIVE_LOSS`` (and where needed ``P.STANCE_CURRENT_A``) in place.
+
+    Returns
+    -------
+    float
+        Worst relative error (speed or J/m, any terrain and fc) measured in the last
+        iteration, before its correction.
     """
     tv, te = load_targets()
     worst = 1.0
@@ -49,138 +70,38 @@ def fit_speed_energy(seeds: list[int], iters: int = 4, verbose: bool = True) -> 
         for t in THESIS_TERRAINS:
             slip = list(P.SLIP[t])
             loss = list(P.DRIVE_LOSS[t])
+            stance = list(P.STANCE_CURRENT_A[t])
             for j, fc in enumerate(FC_HZ):
                 v, e = mean_metrics(t, speed_gait(fc), seeds=seeds)
                 worst = max(worst, abs(v / tv[t][j] - 1), abs(e / te[t][j] - 1))
                 slip[j] = 1.0 - (1.0 - slip[j]) * tv[t][j] / v
-                # J/m = (P_electronics + loss * P_motor) / v: solve for the loss.
-                p_el = P.ELECTRONICS_POWER_W / v
-                loss[j] = max(loss[j] * (te[t][j] - p_el) / max(e - p_el, 1e-6), 0.2)
+                # J/m = (P_electronics + loss * P_motor) / v: the motors' share must scale by
+                # ``ratio``; the electronics' share (J/m at this speed) is fixed.
+                el_j_per_m = P.ELECTRONICS_POWER_W / v
+                ratio = (te[t][j] - el_j_per_m) / max(e - el_j_per_m, 1e-6)
+                needed = loss[j] * ratio
+                if needed >= MIN_DRIVE_LOSS:
+                    loss[j] = needed
+                else:
+                    # Motor power grows about linearly with the stance current at these
+                    # loads (back-EMF dominates I^2 R); the iteration absorbs the rest.
+                    stance[j] *= needed / MIN_DRIVE_LOSS
+                    loss[j] = MIN_DRIVE_LOSS
             P.SLIP[t] = tuple(round(x, 4) for x in slip)
             P.DRIVE_LOSS[t] = tuple(round(x, 4) for x in loss)
+            P.STANCE_CURRENT_A[t] = tuple(round(x, 4) for x in stance)
         if verbose:
-            print(f"iteration {it}: worst relative error before correction {worst:.4f}")
+            print(f"iteration {it}: worst relative error before correction {worst:.4f}",
+                  flush=True)
     return worst
 
 
-# Target pairwise accuracies per fc (FC_HZ order), read off the thesis's Fig 5-6 story:
-# 1.332 Hz separates most pairs best, dry sand vs grass is best at 2.05 Hz and grass vs
-# concrete at 1.187 Hz; the two-class success at the best fc is about 90 % or better and
-# the four-terrain success at 1.332 Hz is 92.11 % (facts.json classification).
-_MOST = (0.90, 0.90, 0.99, 0.90, 0.90)
-PAIR_TARGETS: dict[str, tuple[float, ...]] = {
-    "concrete|grass": (0.88, 0.99, 0.965, 0.88, 0.86),
-    "concrete|dry_sand": _MOST,
-    "concrete|wet_sand": _MOST,
-    "grass|dry_sand": (0.86, 0.86, 0.965, 0.90, 0.99),
-    "grass|wet_sand": _MOST,
-    "dry_sand|wet_sand": _MOST,
-}
-FOUR_TERRAIN_TARGET = 0.93  # at 1.332 Hz (thesis 92.11 %; centre of the accepted 90-96 %)
-
-
-KNOBS: tuple[tuple[str, str], ...] = tuple(("IRREGULARITY", t) for t in THESIS_TERRAINS) + (
-    ("HARDNESS_GAIN", "concrete"), ("HARDNESS_GAIN", "grass"), ("HARDNESS_GAIN", "wet_sand"),
-    ("DAMPING_GAIN", "grass"), ("SINKAGE_GAIN", "dry_sand"), ("SINKAGE_GAIN", "wet_sand"),
-)
-# Bounds keep the terrains physical (and the energy floor below the targets).
-KNOB_RANGE = {"IRREGULARITY": (0.02, 0.7), "HARDNESS_GAIN": (0.5, 2.0),
-              "SINKAGE_GAIN": (0.6, 2.5), "DAMPING_GAIN": (0.6, 2.5),
-              "STANCE_CURRENT_A": (0.3, 3.0)}
-
-
-def _get(table: str, terrain: str, j: int) -> float:
-    return float(getattr(P, table)[terrain][j])
-
-
-def _set(table: str, terrain: str, j: int, value: float) -> None:
-    row = list(getattr(P, table)[terrain])
-    row[j] = round(float(np.clip(value, *KNOB_RANGE[table])), 4)
-    getattr(P, table)[terrain] = tuple(row)
-
-
-def evaluate_fc(fc: float, seeds: list[int], cache: dict) -> dict[str, tuple[float, float]]:
-    """(d', accuracy) per pair, and at 1.332 Hz the four-terrain accuracy as ("four")."""
-
-    j = FC_HZ.index(fc)
-    data = {}
-    for t in THESIS_TERRAINS:
-        key = (t, fc) + tuple(_get(tab, t, j) for tab in
-                              ("IRREGULARITY", "HARDNESS_GAIN", "SINKAGE_GAIN", "DAMPING_GAIN"))
-        if key not in cache:
-            cache[key] = terrain_packets(t, fc, seeds)
-        data[t] = cache[key]
-    out: dict[str, tuple[float, float]] = {}
-    for pair in PAIR_TARGETS:
-        a, b = pair.split("|")
-        (xa, ga), (xb, gb) = data[a], data[b]
-        out[pair] = lda_dprime(np.concatenate([xa, xb]),
-                               np.r_[np.zeros(len(xa)), np.ones(len(xb))].astype(int),
-                               np.r_[ga, gb])
-    if fc == 1.332:
-        x = np.concatenate([data[t][0] for t in THESIS_TERRAINS])
-        y = np.concatenate([np.full(len(data[t][0]), i) for i, t in enumerate(THESIS_TERRAINS)])
-        g = np.concatenate([data[t][1] for t in THESIS_TERRAINS])
-        four = lda_accuracy(x, y, g)
-        out["four"] = (four, four)
-    return out
-
-
-def _residuals(ev: dict[str, tuple[float, float]], fc: float) -> NDArray[np.float64]:
-    """Misfit per pair in d' units (target d' = 2 Phi^-1(target accuracy)), and four-terrain."""
-
-    j = FC_HZ.index(fc)
-    r = [ev[p][0] - 2.0 * norm.ppf(t[j]) for p, t in PAIR_TARGETS.items()]
-    if "four" in ev:
-        r.append(30.0 * (ev["four"][0] - FOUR_TERRAIN_TARGET))
-    return np.asarray(r)
-
-
-def fit_separability(seeds: list[int], passes: int = 3, verbose: bool = True,
-                     fcs: tuple[float, ...] = FC_HZ) -> None:
-    """Levenberg-Marquardt on the log of the irregularity and signature gains, per fc.
-
-    Only a knot's own values matter at a knot fc, so each fc is fitted on its own.
-    """
-    h = math.log(1.25)
-    for fc in fcs:
-        j = FC_HZ.index(fc)
-        cache: dict = {}
-        lam = 1.0
-        ev = evaluate_fc(fc, seeds, cache)
-        r = _residuals(ev, fc)
-        for it in range(passes):
-            base = np.array([_get(tab, t, j) for tab, t in KNOBS])
-            jac = np.empty((len(r), len(KNOBS)))
-            for k, (tab, t) in enumerate(KNOBS):
-                _set(tab, t, j, base[k] * math.exp(h))
-                jac[:, k] = (_residuals(evaluate_fc(fc, seeds, cache), fc) - r) / h
-                _set(tab, t, j, base[k])
-            for _ in range(4):
-                a = jac.T @ jac + lam * np.eye(len(KNOBS))
-                step = np.clip(np.linalg.solve(a, -jac.T @ r), -0.7, 0.7)
-                for k, (tab, t) in enumerate(KNOBS):
-                    _set(tab, t, j, base[k] * math.exp(step[k]))
-                ev_new = evaluate_fc(fc, seeds, cache)
-                r_new = _residuals(ev_new, fc)
-                if r_new @ r_new < r @ r:
-                    ev, r, lam = ev_new, r_new, lam * 0.5
-                    break
-                lam *= 4.0
-                for k, (tab, t) in enumerate(KNOBS):
-                    _set(tab, t, j, base[k])
-            if verbose:
-                print(f"fc {fc} it {it}: |r|^2 {r @ r:.3f} " + " ".join(
-                    f"{k}={v[1]:.3f}" for k, v in ev.items()), flush=True)
-
-
 def write_params(path: Path | None = None) -> None:
-    """Rewrite the fitted tables in params.py (the frozen constants)."""
+    """Rewrite the fitted tables (``FITTED_TABLES``) in params.py."""
 
     path = path or Path(P.__file__)
     text = path.read_text()
-    for name in ("SLIP", "STANCE_CURRENT_A", "DRIVE_LOSS", "IRREGULARITY", "HARDNESS_GAIN",
-                 "SINKAGE_GAIN", "DAMPING_GAIN"):
+    for name in FITTED_TABLES:
         text, n = re.subn(rf"^{name}: dict\[str, tuple\[float, \.\.\.\]\] = \{{.*?^\}}",
                           _fmt(name, getattr(P, name)), text, flags=re.S | re.M)
         if n != 1:
@@ -194,26 +115,25 @@ def _fmt(name: str, table: dict[str, tuple[float, ...]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m backend.sim.fit", description=__doc__)
-    ap.add_argument("--seeds", type=int, default=10, help="fit trials per setting")
+    ap = argparse.ArgumentParser(prog="python -m backend.sim.fit", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=10,
+                    help=f"fit trials per setting (seeds {FIT_FIRST_SEED}..)")
     ap.add_argument("--iters", type=int, default=4)
-    ap.add_argument("--sep-passes", type=int, default=0, help="separability passes")
     ap.add_argument("--write", action="store_true", help="rewrite the tables in params.py")
-    ap.add_argument("--sep-seeds", type=int, default=5)
-    ap.add_argument("--fc", type=float, action="append", help="fit separability at this fc")
     args = ap.parse_args(argv)
-    seeds = list(range(100, 100 + args.seeds))
-    if args.sep_passes:
-        fit_separability(list(range(100, 100 + args.sep_seeds)), args.sep_passes,
-                         fcs=tuple(args.fc) if args.fc else FC_HZ)
-        for name in ("IRREGULARITY", "HARDNESS_GAIN", "SINKAGE_GAIN", "DAMPING_GAIN"):
-            print(_fmt(name, getattr(P, name)))
+    seeds = list(range(FIT_FIRST_SEED, FIT_FIRST_SEED + args.seeds))
     if args.iters:
         fit_speed_energy(seeds, args.iters)
+    errors = measure_errors(seeds)
+    worst_v = max(abs(ev) for rows in errors.values() for ev, _ in rows)
+    worst_e = max(abs(ee) for rows in errors.values() for _, ee in rows)
+    print(f"after the fit, on the fit seeds: worst speed error {100 * worst_v:.2f} %, "
+          f"worst J/m error {100 * worst_e:.2f} %")
     if args.write:
         write_params()
-    print(_fmt("SLIP", P.SLIP))
-    print(_fmt("STANCE_CURRENT_A", P.STANCE_CURRENT_A))
+    for name in FITTED_TABLES:
+        print(_fmt(name, getattr(P, name)))
     return 0
 
 

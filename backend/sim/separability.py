@@ -2,9 +2,9 @@
 
 A reference packetizer (one packet per cycle of the reference leg, leg 0: 13 sensors x 30
 samples resampled over the cycle), standardisation, the top-2 PCA features and a supervised
-LDA scored with leave-one-trial-out cross-validation. Used by the fit (``backend.sim.fit``)
-to tune the per-terrain irregularity and signature tables; the tests carry their own,
-independent packetizer.
+LDA scored with leave-one-trial-out cross-validation. ``gaitwise calibrate --separability``
+reports it; it is a measurement of the simulator, never a fit target (``backend.sim.fit``
+fits speed and energy only). The tests carry their own, independent packetizer.
 """
 
 from __future__ import annotations
@@ -68,26 +68,6 @@ def lda_accuracy(x: NDArray[np.float64], y: NDArray[np.int64], groups: NDArray[n
     n_groups = len(np.unique(groups))
     return float(cross_val_score(model, x, y, groups=groups,
                                  cv=GroupKFold(n_splits=n_groups)).mean())
-
-
-def lda_dprime(x: NDArray[np.float64], y: NDArray[np.int64], groups: NDArray[np.int64]
-                ) -> tuple[float, float]:
-    """(d', accuracy) of standardise -> PCA(2) -> LDA, leave-one-trial-out, two classes.
-
-    d' is the distance between the class means of the held-out LDA scores over their pooled
-    standard deviation: unlike accuracy it keeps growing when the classes stop overlapping,
-    which is what a fit needs (accuracy ~ Phi(d'/2) for Gaussian classes).
-    """
-    model = make_pipeline(StandardScaler(), PCA(n_components=2), LinearDiscriminantAnalysis())
-    scores = np.empty(len(y))
-    pred = np.empty(len(y), dtype=np.int64)
-    for train, test in GroupKFold(n_splits=len(np.unique(groups))).split(x, y, groups):
-        model.fit(x[train], y[train])
-        scores[test] = model.decision_function(x[test])
-        pred[test] = model.predict(x[test])
-    s0, s1 = scores[y == 0], scores[y == 1]
-    pooled = math.sqrt(0.5 * (s0.var() + s1.var())) or 1e-9
-    return float((s1.mean() - s0.mean()) / pooled), float(np.mean(pred == y))
 
 
 def separability(terrains: Sequence[str], fcs: Sequence[float], seeds: Sequence[int],
