@@ -18,6 +18,13 @@ from numpy.typing import NDArray
 GRAVITY_MPS2 = 9.81
 BODY_MASS_KG = 16.4  # facts.json robot.mass_kg
 BODY_SIZE_M: tuple[float, float, float] = (0.64, 0.21, 0.12)  # facts.json robot.body_size_m
+# Hip positions along the body (m, forward of the body centre) of the front, middle and rear
+# leg pairs: just inside the 0.64 m shell. The one home of the body's geometry: the
+# simulator puts each foot on the ground under its hip (a boundary reaches the front legs
+# 0.48 m before the rear ones), the 3D view draws the legs there.
+HIP_X_BY_ROW_M: tuple[float, float, float] = (0.24, 0.0, -0.24)
+# Per leg in facts.json leg order (left front, left middle, left rear, right front, ...).
+LEG_X_M: tuple[float, ...] = HIP_X_BY_ROW_M + HIP_X_BY_ROW_M
 LEG_TYPES: tuple[str, ...] = ("rhex", "ninja")
 
 

@@ -1,22 +1,25 @@
-"""Calibrated constants of the simulated robot, frozen here.
+"""Constants of the simulated robot: what is fitted to the thesis, and what is set by hand.
 
-Tables are given at the thesis's five cycle frequencies ``FC_KNOTS_HZ`` (facts.json
-cycle_frequencies) and interpolated linearly in fc (clamped outside). How they were made:
+Fitted (fit targets: the thesis's speed and energy tables, facts.json
+``calibration_ground_speed_mps`` and ``calibration_energy_per_metre_j``, which also carry
+Table 3-1 and Table 5-2): ``SLIP`` and ``DRIVE_LOSS``, at the thesis's five cycle frequencies
+``FC_KNOTS_HZ`` and interpolated linearly in fc (clamped outside), and where needed
+``STANCE_CURRENT_A`` (below). They are written by
+``python -m backend.sim.fit --iters 8 --write`` (simulate -> measure -> correct on seeds
+100..109, which the tests, the experiments and ``gaitwise calibrate`` never use). ``SLIP``
+sets the speed and touches no signal the terrain classifier sees beyond the body's forward
+sway; ``DRIVE_LOSS`` sets the battery power and touches none.
 
-1. ``python -m backend.sim.fit --iters 12 --write`` (simulate -> measure -> correct on
-   seeds 100..109, which the tests and ``gaitwise calibrate`` never use) against facts.json
-   ``calibration_ground_speed_mps`` (SLIP) and ``calibration_energy_per_metre_j`` (first
-   STANCE_CURRENT_A, later frozen; then DRIVE_LOSS, which leaves the frames untouched).
-2. ``python -m backend.sim.fit --iters 12 --sep-passes 2 --sep-seeds 10 --write``:
-   Levenberg-Marquardt on IRREGULARITY and the signature gains against the thesis's
-   separability (Fig 5-6 best fc per pair; 92.11 % four-terrain success at 1.332 Hz), then by
-   hand at two knots (checked on seeds 100..109): 1.187 Hz concrete irregularity 0.2, grass
-   hardness gain 0.5 and damping gain 2.5 (grass vs concrete best at 1.187 Hz); 1.332 Hz
-   concrete irregularity 0.35 (four-terrain accuracy into 90-96 %).
-3. ``python -m backend.sim.fit --iters 6 --write`` again (energy via DRIVE_LOSS only).
+Set by hand (physical, documented here and in ``terrains.py``; nothing is fitted to a
+classification accuracy): ``IRREGULARITY``, the terrains' hardness, damping and sinkage, the
+battery and motor constants. ``STANCE_CURRENT_A`` (the load a terrain puts on a leg in
+stance) was fitted to energy per metre in an earlier version and is kept; the fit scales it
+only where energy per metre would otherwise need a drive loss below 1 (dry sand, wet sand at
+2.05 Hz, grass at 1.146 Hz in the fit of issue 10). How well the terrains can then be told
+apart is measured, not chosen: ``gaitwise calibrate --separability``, ``gaitwise experiments``.
 
-Re-run the fit to change them; ``tests/backend/sim/test_sim_calibration.py`` checks the
-result on held-out seeds 0..4.
+Re-run the fit to change the fitted tables; ``tests/backend/sim/test_sim_calibration.py``
+checks the result on held-out seeds 0..4.
 """
 
 from __future__ import annotations
@@ -38,13 +41,13 @@ SLIP: dict[str, tuple[float, ...]] = {
 }
 
 # Stance current (A per leg at mid-stance, full body weight on the tripod): the load the
-# terrain puts on a leg in stance, per terrain and fc. First fitted to energy per metre,
-# then frozen; the energy fit now adjusts DRIVE_LOSS only.
+# terrain puts on a leg in stance, per terrain and fc. Fitted to energy per metre (module
+# docstring): lowered by the fit only where a drive loss would have to fall below 1.
 STANCE_CURRENT_A: dict[str, tuple[float, ...]] = {
     'concrete': (1.7743, 1.6843, 1.9162, 2.2325, 2.0112),
-    'grass': (1.7889, 1.6903, 1.8442, 1.9175, 1.3483),
-    'dry_sand': (0.9997, 1.0318, 1.244, 1.4484, 1.9621),
-    'wet_sand': (1.1996, 1.2678, 1.3643, 1.3326, 1.4962),
+    'grass': (1.769, 1.6903, 1.8442, 1.9175, 1.3483),
+    'dry_sand': (0.9077, 0.9915, 1.122, 1.3112, 1.7653),
+    'wet_sand': (1.1996, 1.2678, 1.3643, 1.3326, 1.3731),
 }
 
 # Drive losses: battery power per unit of motor electrical power, per terrain and fc (>= 1).
@@ -54,44 +57,33 @@ STANCE_CURRENT_A: dict[str, tuple[float, ...]] = {
 # fc). This is the table the energy-per-metre calibration adjusts, so that calibrating energy
 # does not change the signals the terrain classifier sees.
 DRIVE_LOSS: dict[str, tuple[float, ...]] = {
-    'concrete': (1.0, 1.039, 1.0248, 1.0, 1.0),
-    'grass': (1.0, 0.887, 1.0, 1.0, 1.0),
-    'dry_sand': (0.9999, 1.0001, 1.0, 1.0, 1.0),
-    'wet_sand': (1.0, 1.0, 1.0, 1.0, 1.0),
+    'concrete': (1.0638, 1.1814, 1.0055, 1.1319, 1.1668),
+    'grass': (1.0051, 1.0942, 1.0745, 1.0682, 1.2595),
+    'dry_sand': (1.0285, 1.0125, 1.0366, 1.0315, 1.0427),
+    'wet_sand': (1.0473, 1.0244, 1.0464, 1.1289, 1.0127),
 }
 
-# Per-cycle terrain irregularity (standard deviation of the cycle-to-cycle variation of
-# hardness, sinkage and load, relative units) per terrain and fc: how much the terrain's
-# signature varies from one leg cycle to the next. Lowest at 1.332 Hz for most terrains,
-# which makes 1.332 Hz the most separable fc (thesis Fig 5-6).
-IRREGULARITY: dict[str, tuple[float, ...]] = {
-    'concrete': (0.6601, 0.2, 0.35, 0.5473, 0.7),
-    'grass': (0.7, 0.7, 0.4148, 0.4467, 0.1717),
-    'dry_sand': (0.1857, 0.4461, 0.0579, 0.1118, 0.1968),
-    'wet_sand': (0.3384, 0.0903, 0.0433, 0.2228, 0.2106),
+# Ground irregularity per terrain: the standard deviation of the stance-to-stance variation
+# of hardness, sinkage and load (relative units; hardness and sinkage vary by irr * (0.3 +
+# 0.7 * property), load by 0.4 * irr), drawn for every touchdown of every leg. Set by hand
+# from what the ground is like, one value per terrain at every fc, never fitted: poured
+# concrete and tile are even (joints, grit); wet sand is firm and fairly even; dry sand is
+# loose, rippled and full of footprints; grass hides tufts, roots and holes; the surf's
+# bottom is scoured and moved by every wave. Deep water has no ground to vary.
+IRREGULARITY: dict[str, float] = {
+    "concrete": 0.10,
+    "tile": 0.05,
+    "grass": 0.35,
+    "dry_sand": 0.30,
+    "wet_sand": 0.20,
+    "surf": 0.40,
+    "water": 0.0,
 }
 
-# Signature gains: how strongly each terrain's hardness, sinkage and damping show in the
-# signals at each fc (rate-dependent ground response: sand resists a fast leg differently
-# from a slow one, grass damps a fast leg more).
-HARDNESS_GAIN: dict[str, tuple[float, ...]] = {
-    'concrete': (1.0801, 2.0, 0.7036, 1.5655, 1.3116),
-    'grass': (0.779, 0.5, 1.0383, 1.5473, 2.0),
-    'dry_sand': (1.0, 1.0, 1.0, 1.0, 1.0),
-    'wet_sand': (1.4937, 2.0, 0.7783, 1.6169, 0.5),
-}
-SINKAGE_GAIN: dict[str, tuple[float, ...]] = {
-    'concrete': (1.0, 1.0, 1.0, 1.0, 1.0),
-    'grass': (1.0, 1.0, 1.0, 1.0, 1.0),
-    'dry_sand': (0.6, 0.7838, 0.6, 0.6, 0.6),
-    'wet_sand': (1.1245, 0.6, 1.5793, 1.6908, 0.6286),
-}
-DAMPING_GAIN: dict[str, tuple[float, ...]] = {
-    'concrete': (1.0, 1.0, 1.0, 1.0, 1.0),
-    'grass': (0.6, 2.5, 1.5324, 1.2114, 1.5315),
-    'dry_sand': (1.0, 1.0, 1.0, 1.0, 1.0),
-    'wet_sand': (1.0, 1.0, 1.0, 1.0, 1.0),
-}
+# Version of the signal model in physics.py: part of the training-recipe fingerprint (every
+# UPPER_CASE constant here is), so a changed physics retrains the cached default model.
+# 2: each leg feels the ground under its own foot; ground drawn per leg and stance.
+PHYSICS_VERSION = 2
 
 # Which thesis terrain's tables the extra terrains borrow (then modified by their physics).
 BORROW: dict[str, str] = {"tile": "concrete", "surf": "wet_sand", "water": "wet_sand"}

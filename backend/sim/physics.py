@@ -1,12 +1,16 @@
-"""The physical story that turns gait + terrain + leg type into sensor signals.
+"""The physical story that turns gait + ground under each foot + leg type into sensor signals.
 
 Everything here is vectorised over frames (and legs): one call makes a whole segment of
-frames with one gait on one terrain. Values at frame ``k`` depend only on ``k``, the gait
-clock, the terrain, the seed and the distance at the segment start, never on how a run is cut
-into segments, so chunked and batch runs agree to the byte.
+frames with one gait and one terrain under each of the six feet. Values at frame ``k``
+depend only on ``k``, the gait clock, the terrains, the seed and the distance at the segment
+start, never on how a run is cut into segments, so chunked and batch runs agree to the byte.
 
-The story (issue 2 sec. 3):
+The story (issue 2 sec. 3, issue 10 sec. 4):
 
+- Each leg feels the ground under its own foot. The feet are under the hips, 0.24 m ahead of
+  and behind the body centre (``backend.sim.legs.LEG_X_M``), so a boundary between terrains
+  reaches the front legs first and the rear legs 0.48 m (about a stride) later; the body's
+  signals (bounce, speed, waves) blend the legs' grounds.
 - Each leg is in ground contact from touchdown (its compliant arc meets the ground, earlier
   on sand where it sinks) until lift-off at the end of the Buehler stance. Stance current
   follows the body weight on the tripod (less in water: buoyancy) and ramps up as the leg digs
@@ -23,13 +27,20 @@ The story (issue 2 sec. 3):
   surf waves heave the body; only a swim gait makes progress in deep water.
 - Battery power = electronics + drive loss x sum of the motors' electrical power
   I * (I R + ke * omega) (no regeneration); touchdown spikes enter it as frame averages.
-- Cycle-to-cycle terrain irregularity (per leg cycle of the reference leg) and white sensor
-  noise are seeded.
+- Ground irregularity: every touchdown of every leg meets its own patch of ground (harder or
+  softer, deeper or shallower, more or less load; ``params.IRREGULARITY``, hand-set per
+  terrain), drawn per leg and per stance. A leg's stance index turns over in mid-swing, while
+  that foot is in the air, so the draws follow each leg's own steps, not the reference leg's
+  encoder wrap where the packetizer cuts (tripod B's stances straddle every packet boundary).
+- White sensor noise is seeded. ``noise_scale`` and ``irregularity_scale`` multiply both for
+  robustness runs (1 = nominal).
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,7 +81,13 @@ SWIM_ON_LAND_MPS = 0.01
 
 # Noise stream widths: 6 currents, 3 accel, 3 gyro, 6 encoders, 2 battery.
 NOISE_WIDTH = 20
-LATENT_WIDTH = 3
+# Ground draws per stance: (hardness, sinkage, load) for each of the 6 legs.
+LATENT_PER_LEG = 3
+LATENT_WIDTH = 6 * LATENT_PER_LEG
+# A leg's stance index turns over at this fraction of its own cycle: in the Buehler clock's
+# swing (lift-off at duty 0.62, the earliest touchdown, a sunk Ninja leg, at 0.94) and in the
+# airborne part of the wheel-mode tripod's turn, so no stance is ever split between two draws.
+STANCE_CUT_CYCLES = 0.78
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +120,7 @@ class Streams:
     """The seeded random streams of one run."""
 
     noise: BlockedNormal  # per frame
-    latent: BlockedNormal  # per reference-leg cycle
+    latent: BlockedNormal  # per stance index, each leg in its own columns
 
     @staticmethod
     def for_seed(seed: int) -> Streams:
@@ -180,12 +197,26 @@ def _waves(t_s: NDArray[np.float64], terrain: Terrain, trial: TrialDraw
     return heave, -amp * w * w * np.sin(ph), 0.15 * amp * w * np.cos(ph)
 
 
+def _ground_waves(t_s: NDArray[np.float64], ground: Sequence[Terrain], trial: TrialDraw
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The waves each foot's ground would give the body, averaged over the six legs.
+
+    Straddling the surf line, the body is only partly in the breaking waves.
+    """
+    out = [np.zeros_like(t_s), np.zeros_like(t_s), np.zeros_like(t_s)]
+    for terrain, count in Counter(ground).items():
+        for acc, part in zip(out, _waves(t_s, terrain, trial), strict=True):
+            acc += part * (count / len(ground))
+    return out[0], out[1], out[2]
+
+
 def synthesize(
-    *, k0: int, n: int, run_k0: int, clock: LegClock, gait: Gait, terrain: Terrain,
+    *, k0: int, n: int, run_k0: int, clock: LegClock, gait: Gait, ground: Sequence[Terrain],
     leg: LegType, trial: TrialDraw, streams: Streams, x0_m: float,
     halted: bool = False, halt_angles: NDArray[np.float64] | None = None,
+    noise_scale: float = 1.0, irregularity_scale: float = 1.0,
 ) -> Segment:
-    """Synthesize frames ``k0 .. k0+n-1`` with one gait on one terrain.
+    """Synthesize frames ``k0 .. k0+n-1`` with one gait and one terrain under each foot.
 
     Parameters
     ----------
@@ -195,24 +226,30 @@ def synthesize(
         Gait-clock frame count at ``k0`` (frames spent walking, halts excluded).
     clock : LegClock
         Gait clock in gait time ``run_k * DT_S`` (s).
+    ground : sequence of 6 Terrain
+        The terrain under each leg's foot, in leg order.
     x0_m : float
-        Distance travelled at frame ``k0`` (m).
+        Distance travelled by the body centre at frame ``k0`` (m).
     halted : bool
         Legs stopped at ``halt_angles`` (shape (6,), rad unwrapped); the robot stands.
+    noise_scale, irregularity_scale : float
+        Multipliers (>= 0) on the white sensor noise and on the ground irregularity.
     """
+    if len(ground) != 6:
+        raise ValueError(f"ground must give the terrain under each of 6 legs, got {len(ground)}")
     t_s = np.asarray((k0 + np.arange(n, dtype=np.int64)) * DT_S, dtype=np.float64)
-    noise = streams.noise.rows(k0, k0 + n)
-    heave, wave_az, wave_pitch = _waves(t_s, terrain, trial)
-    buoy = terrain.buoyancy
-    g_eff = GRAVITY_MPS2
+    noise = streams.noise.rows(k0, k0 + n) * noise_scale
+    heave, wave_az, wave_pitch = _ground_waves(t_s, ground, trial)
+    buoy = np.array([t.buoyancy for t in ground])
+    touch = np.array([t.ground_contact for t in ground])
     accel = np.zeros((n, 3))
     gyro = np.zeros((n, 3))
     if halted:
         assert halt_angles is not None
         theta = np.broadcast_to(halt_angles, (n, 6)).copy()
         omega = np.zeros((n, 6))
-        idle = idle_current_a(leg) * (1.0 - buoy) if terrain.ground_contact else 0.0
-        current = np.full((n, 6), idle)
+        idle = np.where(touch, idle_current_a(leg) * (1.0 - buoy), 0.0)
+        current = np.broadcast_to(idle, (n, 6)).copy()
         spike_fix = None
         speed = np.zeros(n)
     else:
@@ -220,12 +257,12 @@ def synthesize(
         p = clock.phase(tg)
         theta = clock.angles(tg)
         if gait.mode == "walk":
-            current, omega, speed, spike_fix = _walk(p, theta, gait, terrain, leg, trial,
-                                                     streams, accel, gyro)
+            current, omega, speed, spike_fix = _walk(p, theta, gait, ground, leg, trial,
+                                                     streams, accel, gyro, irregularity_scale)
         else:
-            current, omega, speed = _swim(p, theta, gait, terrain, trial, accel, gyro)
+            current, omega, speed = _swim(p, theta, gait, ground, trial, accel, gyro)
             spike_fix = None
-    accel[:, 2] += g_eff + wave_az
+    accel[:, 2] += GRAVITY_MPS2 + wave_az
     gyro[:, 1] += wave_pitch
     # Sensor noise and the trial's biases.
     # The battery sensor averages over the sample period, the motor-current estimate does
@@ -237,11 +274,12 @@ def synthesize(
     gyro += trial.gyro_bias + NOISE_GYRO_RADPS * noise[:, 9:12]
     enc = theta + NOISE_ENCODER_RAD * noise[:, 12:18]
     leg_angle = np.mod(enc + math.pi, _TWO_PI) - math.pi
-    # Battery: electronics plus each motor's electrical power I * (I R + ke * omega), no regen.
+    # Battery: electronics plus each motor's electrical power I * (I R + ke * omega), no regen,
+    # through the drive losses of the ground that motor's leg is on.
     i_power = i_power + trial.current_bias
     motor_w = np.maximum(i_power * (P.MOTOR_R_OHM * i_power + P.MOTOR_KE_V_S_PER_RAD * omega),
-                         0.0).sum(axis=1)
-    power_w = P.ELECTRONICS_POWER_W + motor_w * _drive_loss(gait, terrain, halted)
+                         0.0)
+    power_w = P.ELECTRONICS_POWER_W + (motor_w * _drive_loss(gait, ground, halted)).sum(axis=1)
     v_oc = P.BATTERY_OPEN_V
     # V = Voc - R * P / V  ->  the positive root of V^2 - Voc V + R P = 0.
     battery_v = 0.5 * (v_oc + np.sqrt(np.maximum(v_oc * v_oc - 4 * P.BATTERY_R_OHM * power_w, 0.0)))
@@ -256,80 +294,95 @@ def synthesize(
                    float(xs[n]), heave)
 
 
-def _drive_loss(gait: Gait, terrain: Terrain, halted: bool) -> float:
-    """Battery power per unit of motor power (params.DRIVE_LOSS; 1 when halted)."""
+def _drive_loss(gait: Gait, ground: Sequence[Terrain], halted: bool) -> NDArray[np.float64]:
+    """Battery power per unit of motor power of each leg (params.DRIVE_LOSS; 1 when halted)."""
     if halted:
-        return 1.0
-    return P.interp_table(P.DRIVE_LOSS[_table_terrain(terrain)], gait.fc_hz)
+        return np.ones(len(ground))
+    return np.array([P.interp_table(P.DRIVE_LOSS[_table_terrain(t)], gait.fc_hz)
+                     for t in ground])
 
 
-def _cycle_latent(theta0: NDArray[np.float64], streams: Streams) -> NDArray[np.float64]:
-    """Per-cycle terrain variation, constant over one encoder cycle of the reference leg.
+def stance_index(p: NDArray[np.float64]) -> NDArray[np.int64]:
+    """Each leg's stance count at clock phase ``p`` (cycles, shape (n,)): shape (n, 6), >= 0.
 
-    The reference leg's encoder wraps at +-pi; its cycle count is ``floor((theta + pi)/2pi)``.
-    Returns shape (n, LATENT_WIDTH) standard normals.
+    Leg ``i`` starts a new stance index when its own cycle passes ``STANCE_CUT_CYCLES``
+    (mid-swing, foot in the air), so one index covers exactly one ground contact.
     """
-    cyc = np.floor((theta0 + math.pi) / _TWO_PI).astype(np.int64)
-    return streams.latent.take(np.maximum(cyc, 0))
+    q = np.asarray(p, dtype=np.float64)[:, None] - _LAG - STANCE_CUT_CYCLES
+    return np.floor(q).astype(np.int64) + 2  # >= 0 from phase 0 on (lag 0.5 + cut 0.78 < 2)
 
 
-def _walk(p: NDArray[np.float64], theta: NDArray[np.float64], gait: Gait, terrain: Terrain,
-          leg: LegType, trial: TrialDraw, streams: Streams, accel: NDArray[np.float64],
-          gyro: NDArray[np.float64]
+def _stance_latent(p: NDArray[np.float64], streams: Streams) -> NDArray[np.float64]:
+    """Ground draws of each leg's current stance: standard normals, shape (n, 6, 3).
+
+    Row ``s`` of the latent stream holds stance ``s`` of every leg (leg ``i`` in columns
+    ``3i .. 3i+2``: hardness, sinkage, load).
+    """
+    idx = stance_index(p)
+    n = idx.shape[0]
+    rows = streams.latent.take(idx.ravel()).reshape(n, 6, 6, LATENT_PER_LEG)
+    legs = np.arange(6)
+    return rows[:, legs, legs, :]
+
+
+def _walk(p: NDArray[np.float64], theta: NDArray[np.float64], gait: Gait,
+          ground: Sequence[Terrain], leg: LegType, trial: TrialDraw, streams: Streams,
+          accel: NDArray[np.float64], gyro: NDArray[np.float64], irregularity_scale: float
           ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                      NDArray[np.float64]]:
     """Walking gait: (leg currents (n, 6) A, leg speeds (n, 6) rad/s, body speed (n,) m/s,
-    battery-side spike correction (n, 6) A); adds to ``accel`` and ``gyro`` in place."""
+    battery-side spike correction (n, 6) A); adds to ``accel`` and ``gyro`` in place.
+
+    Per-leg quantities (shape (6,) or (n, 6)) use the terrain under that leg; body
+    quantities average over the legs.
+    """
     fc = gait.fc_hz
     n = p.shape[0]
     q = p[:, None] - _LAG
     f = q - np.floor(q)
     d, sweep = gait.duty_factor, gait.sweep_rad
-    if gait.pattern == "wheel_tripod":
+    wheel = gait.pattern == "wheel_tripod"
+    if wheel:
         omega = np.full((n, 6), _TWO_PI * fc)
         w_st = w_sw = _TWO_PI * fc
     else:
         w_st = sweep * fc / d
         w_sw = (_TWO_PI - sweep) * fc / (1 - d)
         omega = np.where(f < d, w_st, w_sw)
-    tname = _table_terrain(terrain)
-    irr = P.interp_table(P.IRREGULARITY[tname], fc)
-    g_hard = P.interp_table(P.HARDNESS_GAIN[tname], fc)
-    g_sink = P.interp_table(P.SINKAGE_GAIN[tname], fc)
-    damping = terrain.damping * P.interp_table(P.DAMPING_GAIN[tname], fc)
-    z = _cycle_latent(theta[:, 0], streams)
-    # Each cycle the leg meets a slightly different patch of ground: harder or softer, deeper
-    # or shallower, more or less load. ``irr`` scales that variation (params.IRREGULARITY).
-    # Gaussian variation keeps the classes' packets roughly Gaussian (as LDA assumes); the
-    # clip at 0 only bites in rare cycles on soft ground.
-    hard_c = np.maximum(terrain.hardness * g_hard
-                        + irr * (0.3 + 0.7 * terrain.hardness) * z[:, 0], 0.0)
-    sink_c = np.maximum(terrain.sinkage * g_sink
-                        + irr * (0.3 + 0.7 * terrain.sinkage) * z[:, 1], 0.0)
-    hard_c, sink_c = hard_c[:, None], sink_c[:, None]
-    load_c = np.maximum(1.0 + 0.4 * irr * z[:, 2], 0.2)[:, None]
+    names = [_table_terrain(t) for t in ground]
+    hard = np.array([t.hardness for t in ground])
+    sink = np.array([t.sinkage for t in ground])
+    damping = np.array([t.damping for t in ground])
+    buoy = np.array([t.buoyancy for t in ground])
+    drag = np.array([t.drag for t in ground])
+    touch = np.array([t.ground_contact for t in ground])
+    irr = np.array([P.IRREGULARITY[t.name] for t in ground]) * irregularity_scale
+    # Each stance the leg meets its own patch of ground: harder or softer, deeper or
+    # shallower, more or less load (params.IRREGULARITY). Gaussian variation, clipped at 0
+    # only in rare stances on soft ground.
+    z = _stance_latent(p, streams)
+    hard_c = np.maximum(hard + irr * (0.3 + 0.7 * hard) * z[:, :, 0], 0.0)  # (n, 6)
+    sink_c = np.maximum(sink + irr * (0.3 + 0.7 * sink) * z[:, :, 1], 0.0)
+    load_c = np.maximum(1.0 + 0.4 * irr * z[:, :, 2], 0.2)
 
-    speed_m = mean_walk_speed_mps(gait, terrain, leg) * trial.speed_factor
-    # Ground contact window: from touchdown of the compliant arc (earlier when sinking) to
-    # lift-off at the end of the Buehler stance (wheel mode: the arc's far end).
-    half_span = 0.5 * leg.compliance_span_rad * (1.0 + 0.3 * terrain.sinkage)
-    f_td = _frac_at_angle(-half_span, gait)
-    if gait.pattern == "wheel_tripod":
-        f_lo = _frac_at_angle(half_span, gait)
-    else:
-        f_lo = d
+    speed_m = float(np.mean([mean_walk_speed_mps(gait, t, leg) for t in ground]))
+    speed_m *= trial.speed_factor
+    # Ground contact window of each leg: from touchdown of the compliant arc (earlier when
+    # sinking) to lift-off at the end of the Buehler stance (wheel mode: the arc's far end).
+    half_span = 0.5 * leg.compliance_span_rad * (1.0 + 0.3 * sink)  # (6,)
+    f_td = np.array([_frac_at_angle(-h, gait) for h in half_span])
+    f_lo = np.array([_frac_at_angle(h, gait) for h in half_span]) if wheel else np.full(6, d)
     contact_frac = (f_lo - f_td) % 1.0
-    w_td = w_sw if (gait.pattern == "wheel_tripod" or f_td >= d) else w_st
-    brake = (w_sw - w_st) if gait.pattern != "wheel_tripod" and f_td >= d else 0.0
+    late = f_td >= d  # touchdown at the end of the fast swing (Buehler clock)
+    w_td = np.where(wheel | late, w_sw, w_st)
+    brake = np.where(~wheel & late, w_sw - w_st, 0.0)
     tau_f = np.mod(f - f_td, 1.0)
-    contact = tau_f < contact_frac
-    if not terrain.ground_contact:
-        contact = np.zeros_like(contact)
+    contact = (tau_f < contact_frac) & touch
     u = np.where(contact, tau_f / contact_frac, 0.0)
     tau_s = tau_f / fc
 
-    stance_a = P.interp_table(P.STANCE_CURRENT_A[tname], fc) * leg.current_scale
-    stance_a *= trial.current_factor * (1.0 - buoy_of(terrain))
+    stance_a = np.array([P.interp_table(P.STANCE_CURRENT_A[nm], fc) for nm in names])
+    stance_a = stance_a * leg.current_scale * trial.current_factor * (1.0 - buoy)
     profile = (0.55 + 0.9 * np.sin(np.pi * u)) * (1.0 + 1.2 * sink_c * (u - 0.35))
     i_stance = np.where(contact, stance_a * load_c * profile, 0.0)
     ring = np.exp(-tau_s / SPIKE_DECAY_S) * np.cos(_TWO_PI * tau_s / SPIKE_RING_S)
@@ -340,31 +393,35 @@ def _walk(p: NDArray[np.float64], theta: NDArray[np.float64], gait: Gait, terrai
     near_ground = contact | (np.abs(psi) < 1.5 * half_span)
     i_damp = np.where(near_ground, damping * DAMP_A_PER_RADPS * omega, 0.0)
     i_motor = FRICTION_A + VISCOUS_A_PER_RADPS * omega
-    i_water = WATER_DRAG_A * terrain.drag * omega * omega * (~contact)
+    i_water = WATER_DRAG_A * drag * omega * omega * (~contact)
     current = i_stance + i_spike + i_damp + i_motor + i_water
 
-    # Body: bounce at 2*fc (tripods alternate), roll at fc, impulses at touchdown.
+    # Body: bounce at 2*fc (tripods alternate), roll at fc, impulses at touchdown; the body
+    # rides on all six legs, so it feels the mean of their grounds.
     rhythm = 2.0 * _TWO_PI * p
-    bounce_gain = (fc / 1.332) ** 2 * (0.5 + 0.5 * hard_c[:, 0] - 0.3 * sink_c[:, 0])
-    bounce_gain *= max(1.0 - 0.5 * damping, 0.1) * (1.0 - buoy_of(terrain))
-    if not terrain.ground_contact:
-        bounce_gain = bounce_gain * 0.1
+    on_ground = touch.astype(np.float64)
+    bounce_gain = (fc / 1.332) ** 2 * (0.5 + 0.5 * hard_c.mean(axis=1) - 0.3 * sink_c.mean(axis=1))
+    bounce_gain *= max(1.0 - 0.5 * float(damping.mean()), 0.1) * (1.0 - float(buoy.mean()))
+    bounce_gain *= 0.1 + 0.9 * float(on_ground.mean())  # afloat, the legs barely bounce it
     impulse_leg = np.where(contact, hard_c * IMPACT_MPS2_PER_RADPS * w_td
                            * np.exp(-tau_s / 0.03), 0.0)
     # Over a steady cycle the body does not accelerate on average: the touchdown impulses
     # and the sag are felt relative to their cycle means (the legs' average push holds g).
-    impulse = (impulse_leg - hard_c * IMPACT_MPS2_PER_RADPS * w_td * 0.03 * fc).sum(axis=1)
+    impulse = (impulse_leg - on_ground * hard_c * IMPACT_MPS2_PER_RADPS * w_td * 0.03 * fc
+               ).sum(axis=1)
     sag = SAG_MPS2 * (np.where(contact, sink_c * np.sin(np.pi * u), 0.0)
-                      - sink_c * contact_frac * 2.0 / np.pi).sum(axis=1) / 3.0
+                      - on_ground * sink_c * contact_frac * 2.0 / np.pi).sum(axis=1) / 3.0
+    damp_body = float(damping.mean())
     accel[:, 2] += BOUNCE_MPS2 * bounce_gain * np.cos(rhythm) + impulse - sag
     accel[:, 0] += (-speed_m * 0.25 * 2 * _TWO_PI * fc * np.sin(rhythm) + 0.3 * impulse)
-    accel[:, 1] += 0.5 * max(1.0 - 0.4 * damping, 0.1) * np.sin(_TWO_PI * p)
+    accel[:, 1] += 0.5 * max(1.0 - 0.4 * damp_body, 0.1) * np.sin(_TWO_PI * p)
     gyro[:, 0] += 0.12 * np.cos(_TWO_PI * p) + 0.01 * (i_spike * _LEFT).sum(axis=1)
     gyro[:, 1] += 0.08 * np.cos(rhythm + 0.6) + 0.01 * impulse
     gyro[:, 2] += 0.03 * np.sin(_TWO_PI * p) + 0.004 * (i_stance * _TRIPOD_SIGN).sum(axis=1)
 
-    speed = speed_m * (1.0 + 0.25 * np.cos(rhythm))
-    if not terrain.ground_contact:
+    if touch.any():
+        speed = speed_m * (1.0 + 0.25 * np.cos(rhythm))
+    else:
         speed = np.full(n, speed_m)
     return current, omega, speed, i_spike_avg - i_spike
 
@@ -380,13 +437,9 @@ def _ring_frame_mean(tau_s: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(val.real / DT_S)
 
 
-def buoy_of(terrain: Terrain) -> float:
-    """Fraction of the weight the water carries at this terrain."""
-    return terrain.buoyancy
-
-
-def _swim(p: NDArray[np.float64], theta: NDArray[np.float64], gait: Gait, terrain: Terrain,
-          trial: TrialDraw, accel: NDArray[np.float64], gyro: NDArray[np.float64]
+def _swim(p: NDArray[np.float64], theta: NDArray[np.float64], gait: Gait,
+          ground: Sequence[Terrain], trial: TrialDraw, accel: NDArray[np.float64],
+          gyro: NDArray[np.float64]
           ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     fc = gait.fc_hz
     n = p.shape[0]
@@ -396,15 +449,15 @@ def _swim(p: NDArray[np.float64], theta: NDArray[np.float64], gait: Gait, terrai
             lag = 0.5 if i in (2, 5) else 0.0
             omega[:, i] = -gait.swim_amplitude_rad * _TWO_PI * fc * np.sin(
                 _TWO_PI * (p - lag))
-    speed_m = mean_swim_speed_mps(gait, terrain) * trial.speed_factor
-    if terrain.depth_m > 0:
-        # Water pushes back on the flippers: current ~ omega^2 (thrust), sign of motion.
-        current = 0.05 * omega * np.abs(omega) * max(terrain.drag, 0.3) + FRICTION_A * np.sign(
-            omega)
-    else:
-        # On land the flippers scrape the ground: friction, no thrust.
-        current = 0.4 * np.sign(omega) * (np.abs(omega) > 0.05) + 0.02 * omega
-    current = current * trial.current_factor
+    speed_m = float(np.mean([mean_swim_speed_mps(gait, t) for t in ground]))
+    speed_m *= trial.speed_factor
+    wet = np.array([t.depth_m > 0 for t in ground])
+    drag = np.array([max(t.drag, 0.3) for t in ground])
+    # In water the flippers push water: current ~ omega^2 (thrust), sign of motion. On land
+    # they scrape the ground: friction, no thrust. Each flipper by the ground under it.
+    in_water = 0.05 * omega * np.abs(omega) * drag + FRICTION_A * np.sign(omega)
+    on_land = 0.4 * np.sign(omega) * (np.abs(omega) > 0.05) + 0.02 * omega
+    current = np.where(wet, in_water, on_land) * trial.current_factor
     stroke = 2.0 * _TWO_PI * p
     accel[:, 0] += 0.3 * np.sin(stroke) * (speed_m / 0.5)
     accel[:, 2] += 0.2 * np.cos(_TWO_PI * p)

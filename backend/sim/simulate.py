@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from backend.sim.courses import Course, get_course
-from backend.sim.legs import get_leg_type
+from backend.sim.legs import LEG_X_M, get_leg_type
 from backend.sim.physics import (
     DT_S,
     Streams,
@@ -26,11 +26,13 @@ from backend.sim.physics import (
     trial_draw,
 )
 from backend.sim.runs import SimRun, TruthBlock
-from backend.sim.terrains import terrain_by_code
+from backend.sim.terrains import Terrain, terrain_by_code
 from pipeline.frames import FRAME_PERIOD_NS, SENSOR_RATE_HZ, FrameBlock
 from pipeline.gaits import Gait, LegClock, get_gait
 
 # A distance-limited run gives up after this many frames (10 h).
+_LEG_X = np.asarray(LEG_X_M)
+_ROW_X = tuple(sorted(set(LEG_X_M)))
 MAX_DISTANCE_RUN_FRAMES = 1_800_000
 HALT = "halt"  # gait name reported while the legs are stopped
 GaitLike = Gait | str
@@ -66,12 +68,19 @@ class Simulator:
     leg_type : {"rhex", "ninja"}
     t0_ns : int
         Time stamp of frame 0.
+    noise_scale, irregularity_scale : float
+        Multipliers (>= 0; 1 = nominal) on the white sensor noise and on the ground's
+        stance-to-stance irregularity (``params.IRREGULARITY``): the robustness knob of the
+        course experiments (e.g. both 1.5 for a rougher, noisier world).
     """
 
     def __init__(self, course: Course | str, gait: GaitLike, *, seed: int = 0,
-                 leg_type: str = "rhex", t0_ns: int = 0) -> None:
+                 leg_type: str = "rhex", t0_ns: int = 0, noise_scale: float = 1.0,
+                 irregularity_scale: float = 1.0) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self.noise_scale = _scale("noise_scale", noise_scale)
+        self.irregularity_scale = _scale("irregularity_scale", irregularity_scale)
         self.course = _as_course(course)
         self.leg_type = get_leg_type(leg_type).name
         self._leg = get_leg_type(leg_type)
@@ -138,13 +147,18 @@ class Simulator:
             self._last = None
 
     def expected_speed_mps(self) -> float:
-        """Cycle-averaged speed of the current gait on the current terrain (m/s)."""
+        """Cycle-averaged speed of the current gait on the ground under the feet (m/s)."""
         if self._halted:
             return 0.0
-        terrain = terrain_by_code(int(self.course.terrain_code_at(self._x)))
+        ground = self._ground(self._x)
         if self._gait.mode == "swim":
-            return mean_swim_speed_mps(self._gait, terrain)
-        return mean_walk_speed_mps(self._gait, terrain, self._leg)
+            return float(np.mean([mean_swim_speed_mps(self._gait, t) for t in ground]))
+        return float(np.mean([mean_walk_speed_mps(self._gait, t, self._leg) for t in ground]))
+
+    def _ground(self, x_m: float) -> tuple[Terrain, ...]:
+        """The terrain under each foot with the body centre at ``x_m``, in leg order."""
+        codes = self.course.terrain_code_at(x_m + _LEG_X)
+        return tuple(terrain_by_code(int(c)) for c in codes)
 
     def advance(self, n_frames: int) -> tuple[FrameBlock, TruthBlock]:
         """Make the next ``n_frames`` frames.
@@ -196,7 +210,8 @@ class Simulator:
 
     def _segment_length(self, remaining: int) -> int:
         """Frames to synthesize before checking for a terrain boundary again."""
-        boundary = self.course.next_boundary_m(self._x)
+        # The first boundary any foot reaches (front feet first).
+        boundary = min(self.course.next_boundary_m(self._x + dx) - dx for dx in _ROW_X)
         v = self.expected_speed_mps()
         if math.isinf(boundary) or v <= 0.0 or remaining <= 64:
             return remaining
@@ -204,14 +219,19 @@ class Simulator:
         return int(min(remaining, max(64, math.ceil(est))))
 
     def _segment(self, m: int) -> tuple[NDArray[Any], ...]:
+        # Truth is the terrain under the body centre (the middle legs' hips); the signals
+        # come from the terrain under each foot. A segment ends where any foot's changes.
         code = int(self.course.terrain_code_at(self._x))
         terrain = terrain_by_code(code)
+        feet = self.course.terrain_code_at(self._x + _LEG_X)
         seg = synthesize(k0=self._k, n=m, run_k0=self._run_k, clock=self._clock,
-                         gait=self._gait, terrain=terrain, leg=self._leg, trial=self._trial,
-                         streams=self._streams, x0_m=self._x, halted=self._halted,
-                         halt_angles=self._halt_angles)
-        codes = self.course.terrain_code_at(seg.x_m)
-        changed = np.flatnonzero(codes != code)
+                         gait=self._gait, ground=tuple(terrain_by_code(int(c)) for c in feet),
+                         leg=self._leg, trial=self._trial, streams=self._streams,
+                         x0_m=self._x, halted=self._halted, halt_angles=self._halt_angles,
+                         noise_scale=self.noise_scale,
+                         irregularity_scale=self.irregularity_scale)
+        codes = self.course.terrain_code_at(seg.x_m[:, None] + _LEG_X[None, :])
+        changed = np.flatnonzero(np.any(codes != feet[None, :], axis=1))
         keep = int(changed[0]) if changed.size else m
         x_next = float(seg.x_m[keep]) if keep < m else seg.x_next_m
         k0 = self._k
@@ -241,6 +261,13 @@ class Simulator:
                            yaw_rad=cols[10], speed_mps=cols[11], depth_m=cols[12],
                            heave_m=cols[13], gait=cols[14])
         return frames, truth
+
+
+def _scale(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
+            value) or value < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
 
 
 def _parse_schedule(gait_or_schedule: GaitLike | Schedule
@@ -277,7 +304,8 @@ def _parse_schedule(gait_or_schedule: GaitLike | Schedule
 
 def simulate(course: Course | str, gait_or_schedule: GaitLike | Schedule, *, seed: int,
              duration_s: float | None = None, distance_m: float | None = None,
-             leg_type: str = "rhex", t0_ns: int = 0) -> SimRun:
+             leg_type: str = "rhex", t0_ns: int = 0, noise_scale: float = 1.0,
+             irregularity_scale: float = 1.0) -> SimRun:
     """A whole simulated run, vectorised.
 
     Parameters
@@ -293,6 +321,8 @@ def simulate(course: Course | str, gait_or_schedule: GaitLike | Schedule, *, see
         Stop at the first frame whose distance travelled reaches ``distance_m``.
         At least one of duration_s and distance_m is needed; with both, whichever comes first.
     leg_type : {"rhex", "ninja"}
+    noise_scale, irregularity_scale : float
+        Multipliers on sensor noise and ground irregularity (``Simulator``; 1 = nominal).
 
     Returns
     -------
@@ -307,7 +337,8 @@ def simulate(course: Course | str, gait_or_schedule: GaitLike | Schedule, *, see
     schedule = _parse_schedule(gait_or_schedule)
     first = schedule[0][1]
     assert first is not None
-    sim = Simulator(course, first, seed=seed, leg_type=leg_type, t0_ns=t0_ns)
+    sim = Simulator(course, first, seed=seed, leg_type=leg_type, t0_ns=t0_ns,
+                    noise_scale=noise_scale, irregularity_scale=irregularity_scale)
     max_frames = (int(math.ceil(duration_s * SENSOR_RATE_HZ - 1e-9)) if duration_s is not None
                   else None)
     switches = schedule[1:]

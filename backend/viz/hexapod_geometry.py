@@ -19,18 +19,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from backend.sim.legs import BODY_SIZE_M, HIP_X_BY_ROW_M
 from pipeline.gaits import LEG_NAMES
 
 Mesh = tuple[NDArray[np.float32], NDArray[np.uint32]]
 
-# facts.json robot.body_size_m: the Aqua shell.
-BODY_SIZE_M: tuple[float, float, float] = (0.64, 0.21, 0.12)
+# The Aqua shell (facts.json robot.body_size_m) and the hips' places along it live with the
+# simulated robot (backend.sim.legs), so the view draws the legs where the simulator puts them.
+
 # Reach of a leg from its hip axis to the foot (both shapes reach the same ground).
 LEG_REACH_M = 0.17
 LEG_WIDTH_M = 0.035
 LEG_THICKNESS_M = 0.012
 # Hips sit just outside the shell, a little below its centre line.
-_HIP_X_M = (0.24, 0.0, -0.24)
+_HIP_X_M = HIP_X_BY_ROW_M
 _HIP_Y_M = BODY_SIZE_M[1] / 2 + LEG_WIDTH_M / 2 + 0.01
 _HIP_Z_M = -0.02
 # Body centre height above the ground with a leg straight down.

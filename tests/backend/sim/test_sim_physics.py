@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from backend.sim import params as P
+from backend.sim import physics as PH
 from backend.sim.calibrate import idle_current_measured_a, spike_amplitude_a
 from backend.sim.courses import Course
-from backend.sim.legs import get_leg_type, sit_to_stand
+from backend.sim.legs import LEG_X_M, get_leg_type, sit_to_stand
+from backend.sim.physics import _frac_at_angle
 from backend.sim.simulate import SimRun, simulate
-from pipeline.gaits import get_gait
+from pipeline.gaits import Gait, get_gait
 
 
 def _run(terrain: str, gait: str, seconds: float = 20.0, seed: int = 0,
@@ -195,3 +197,83 @@ def test_beach_course_crosses_every_terrain_and_turns_back() -> None:
     seen = list(dict.fromkeys(run.truth.terrain))
     assert seen[:6] == ["concrete", "grass", "dry_sand", "wet_sand", "surf", "water"]
     assert run.truth.yaw_rad[-1] == pytest.approx(math.pi)
+
+
+# -- ground under each foot, drawn per leg and stance (issue 10 sec. 4) ---------------------
+
+def test_each_leg_feels_the_ground_under_its_own_foot() -> None:
+    # Without noise and irregularity a leg's current at a frame depends only on the clock and
+    # the ground under that foot: it is the pure-concrete run's until the foot is on the
+    # sand, then the pure-sand run's (same seed, same clock).
+    kw = {"seed": 0, "duration_s": 16.0, "noise_scale": 0.0, "irregularity_scale": 0.0}
+    mixed = simulate(Course(name="edge", patches=(("concrete", 5.0), ("dry_sand", 50.0))),
+                     "speed_0.4", **kw)
+    conc = simulate(Course.single("concrete", 100.0), "speed_0.4", **kw)
+    sand = simulate(Course.single("dry_sand", 100.0), "speed_0.4", **kw)
+    foot_x = mixed.truth.x_m[:, None] + np.asarray(LEG_X_M)[None, :]
+    on_sand = foot_x >= 5.0
+    assert on_sand[-1].all() and not on_sand[0].any()
+    want = np.where(on_sand, sand.frames.motor_current_a, conc.frames.motor_current_a)
+    np.testing.assert_array_equal(mixed.frames.motor_current_a, want)
+    # The front legs are on the sand first, the rear legs 0.48 m later: about a second at
+    # these speeds, more than a leg cycle (0.75 s) with the body on two grounds.
+    first = on_sand.argmax(axis=0)
+    assert first[0] == first[3] < first[1] == first[4] < first[2] == first[5]
+    dt_s = (first[2] - first[0]) * 0.02
+    v = float(mixed.truth.speed_mps[first[0]:first[2]].mean())
+    assert dt_s == pytest.approx(0.48 / v, rel=0.05)
+    assert dt_s > 0.75
+    # Ground truth names the terrain under the body centre (the middle hips).
+    change = int(np.flatnonzero(mixed.truth.terrain == "dry_sand")[0])
+    assert change == first[1]
+
+
+def test_ground_draws_turn_over_in_each_legs_own_swing_not_at_the_reference_wrap() -> None:
+    d = get_gait("A").duty_factor
+    # Cycle fraction where leg 0's encoder wraps (+pi -> -pi), where the packetizer cuts.
+    wrap = _frac_at_angle(math.pi, get_gait("A"))
+    assert d < PH.STANCE_CUT_CYCLES < wrap < 1.0
+    p = np.arange(0, 4, 0.001)
+    idx = PH.stance_index(p)
+    turns = {leg: p[1:][np.diff(idx[:, leg]) != 0] for leg in range(6)}
+    # Tripod A's draws turn over at 0.78 of its cycle, tripod B's half a cycle later, in
+    # the middle of every packet of the reference leg.
+    np.testing.assert_allclose(turns[0] % 1.0, PH.STANCE_CUT_CYCLES, atol=2e-3)
+    np.testing.assert_allclose(turns[1] % 1.0, PH.STANCE_CUT_CYCLES - 0.5, atol=2e-3)
+    for t in turns[1]:
+        assert wrap < t % 1.0 + 1.0 < wrap + 1.0  # strictly inside a packet
+    # The cut never falls inside a ground contact: every leg type, sinkage and walking gait.
+    for leg_name in ("rhex", "ninja"):
+        leg = get_leg_type(leg_name)
+        for gait in ("A", "B", "C", "D", "wheel_0.4"):
+            g = get_gait(gait)
+            for sinkage in (0.0, 1.0):
+                half = 0.5 * leg.compliance_span_rad * (1 + 0.3 * sinkage)
+                f_td = _frac_at_angle(-half, g)
+                f_lo = _frac_at_angle(half, g) if g.pattern == "wheel_tripod" else d
+                assert f_lo < PH.STANCE_CUT_CYCLES < f_td, (leg_name, gait, sinkage)
+
+
+def _stance_peaks(run: SimRun, leg: int) -> np.ndarray:
+    """Largest current of ``leg`` in each of its own cycles (angle wrap to wrap)."""
+    ang, cur = run.frames.leg_angle_rad[:, leg], run.frames.motor_current_a[:, leg]
+    wraps = np.flatnonzero(np.diff(ang) < -math.pi) + 1
+    return np.array([cur[a:b].max() for a, b in zip(wraps[:-1], wraps[1:], strict=True)])
+
+
+def test_irregularity_scale_scales_the_stance_to_stance_variation() -> None:
+    # fc 1.25 Hz: 40 frames per cycle, so every cycle is sampled at the same phases and
+    # only the ground can make one stance differ from the next.
+    gait = Gait(name="g1.25", mode="walk", pattern="buehler_tripod", fc_hz=1.25)
+
+    def spread(scale: float) -> float:
+        run = simulate(Course.single("concrete", 1000.0), gait, seed=0, duration_s=60.0,
+                       noise_scale=0.0, irregularity_scale=scale)
+        return float(np.std(_stance_peaks(run, 1)))
+
+    assert spread(0.0) < 1e-9  # every stance alike: no ground variation, no noise
+    nominal, rough = spread(1.0), spread(1.5)
+    assert nominal > 0.05
+    assert rough / nominal == pytest.approx(1.5, rel=0.05)  # linear in the draws on concrete
+    with pytest.raises(ValueError, match="noise_scale must be a finite number >= 0"):
+        simulate(Course.single("concrete", 10.0), "A", seed=0, duration_s=1.0, noise_scale=-1)
