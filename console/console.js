@@ -24,10 +24,28 @@ const HEAVE_S = 40;       // seconds of heave on the wave plot
 const LOG_MAX = 300;
 
 const $ = (id) => document.getElementById(id);
-const params = new URLSearchParams(location.search);
-if (params.get("token")) sessionStorage.setItem("gaitwise.token", params.get("token"));
+const TOKEN_KEY = "gaitwise.token";
+
+/* The operator token arrives once, in the URL `gaitwise serve` prints. Keep it in this tab's
+   session storage (a reload keeps working) and take it out of the address bar at once, so it
+   does not stay in the history, a screenshot or a shared link; other parameters stay. */
+function takeTokenFromUrl() {
+  const url = new URL(location.href);
+  const fromUrl = url.searchParams.get("token");
+  let stored = null;
+  try {
+    if (fromUrl) sessionStorage.setItem(TOKEN_KEY, fromUrl);
+    stored = sessionStorage.getItem(TOKEN_KEY);
+  } catch (_) { /* storage disabled: the token lasts as long as this page */ }
+  if (fromUrl !== null) {
+    url.searchParams.delete("token");
+    history.replaceState(history.state, "", url.pathname + url.search + url.hash);
+  }
+  return fromUrl || stored || "";
+}
+
 const ui = {
-  token: params.get("token") || sessionStorage.getItem("gaitwise.token") || "",
+  token: takeTokenFromUrl(),
   leaseId: sessionStorage.getItem("gaitwise.lease") || null,
   leaseTimeoutS: 10,
   state: null,
@@ -224,8 +242,10 @@ function onState(s) {
     while (ui.heaveHist.length && ui.heaveHist[0][0] < ts - HEAVE_S) ui.heaveHist.shift();
     if (ui.heaveHist.length > 1 && ui.heaveHist[ui.heaveHist.length - 2][0] > ts) ui.heaveHist = [ui.heaveHist.at(-1)];
   }
-  $("source").textContent = `source: ${s.source}${s.running ? "" : " (stopped)"}`;
+  const badSensors = (s.failed_sensors || []).length ? ` — FAILED SENSORS: ${s.failed_sensors.join(", ")}` : "";
+  $("source").textContent = `source: ${s.source}${s.running ? "" : " (stopped)"}${badSensors}`;
   $("stall-banner").hidden = !s.stalled;
+  $("stall-banner").textContent = `SENSOR STALL: ${s.stall_message || "no frames"}`;
   $("terrain-now").textContent = pretty(s.terrain);
   $("terrain-now").style.color = s.terrain ? terrainColor(s.terrain) : "";
   $("terrain-conf").textContent = s.terrain_confidence == null ? "–" : `${Math.round(100 * s.terrain_confidence)}%`;
@@ -258,11 +278,67 @@ function onState(s) {
   $("disarm-switch").hidden = !s.wave_switch_armed;
   $("halt").disabled = false;
   $("resume").hidden = s.control !== "halted";
-  $("rec-now").textContent = s.recording || "not recording";
+  const failed = s.recorder && s.recorder.status === "failed" ? s.recorder : null;
+  $("rec-now").textContent = s.recording || (failed ? `FAILED: ${failed.path}: ${failed.reason}; ${failed.messages_kept} messages kept (Start records to a new file)` : "not recording");
+  $("rec-now").classList.toggle("rec-failed", !!failed);
   renderReplay(s.replay);
+  renderLink(s.link, s.control);
   if (!prev || JSON.stringify(prev.lease) !== JSON.stringify(s.lease)) renderLease();
   else renderModeButtons();
   if (ui.leaseId && prev && prev.lease && !s.lease) { toast("The control lease expired", true); dropLease(); }
+}
+
+/* The live robot link: "commanded B (seq 41) · robot walks B, ack 23 ms", or NOT
+   ACKNOWLEDGED in red after the ack timeout; an override or surf entry/exit is shown as done
+   only once the robot acked it (the state says pending ack until then). */
+function renderLink(link, control) {
+  $("link-card").hidden = !link;
+  const pendingTag = $("control-now");
+  if (!link) return;
+  const up = $("link-up");
+  up.textContent = link.up ? "link up" : "LINK LOST";
+  up.className = "pill " + (link.up ? "pill-good" : "pill-bad");
+  const c = link.command;
+  const r = link.robot;
+  const box = $("link-command");
+  // Rebuilt only when it changes (states come at 20 Hz): the text stays selectable.
+  const key = JSON.stringify([c.seq, c.kind, c.gait, c.status, c.ack_latency_ms, r && r.gait]);
+  if (box.dataset.key !== key) {
+    box.dataset.key = key;
+    renderLinkCommand(box, c, r);
+  }
+  $("link-offset").textContent = fmt(link.clock_offset_ms, 1);
+  $("link-jitter").textContent = fmt(link.jitter_ms, 1);
+  const sum = (o) => Object.values(o || {}).reduce((a, b) => a + b, 0);
+  $("link-received").textContent = `${sum(link.received)} messages` + (sum(link.malformed) ? ` · ${sum(link.malformed)} malformed` : "");
+  const d = link.dropped || {};
+  $("link-dropped").textContent = `${d.late || 0} late · ${d.duplicate || 0} duplicate · ${d.out_of_order || 0} out of order`;
+  $("link-robot").textContent = r
+    ? `walks ${r.gait} (${r.mode})${r.deadman ? " · DEAD-MAN: holding its safe gait" : ""} · heard the console ${r.heard_age_s < 0 ? "never" : fmt(r.heard_age_s, 2) + " s ago"}`
+    : "no status from the robot yet";
+  // An operator command on its way to the robot is not done until the robot acks it.
+  if (c.command && c.command !== "halt" && c.status !== "acknowledged" && control !== "auto") {
+    pendingTag.textContent = `${control} (pending ack)`;
+    pendingTag.className = "tag tag-pending";
+  }
+}
+
+function renderLinkCommand(box, c, r) {
+  box.replaceChildren();
+  if (c.seq <= 0) { box.textContent = "no command yet"; return; }
+  const what = c.kind === "gait" ? c.gait : c.kind.toUpperCase();
+  box.append(document.createTextNode(`commanded ${what} (seq ${c.seq})`));
+  const walks = r ? ` · robot walks ${r.gait}` : "";
+  if (c.status === "acknowledged") {
+    const ms = c.ack_latency_ms == null ? "" : `, ack ${Math.round(c.ack_latency_ms)} ms`;
+    box.append(document.createTextNode(`${walks}${ms}`));
+    return;
+  }
+  box.append(document.createTextNode(walks + " · "));
+  const flag = document.createElement("span");
+  flag.className = c.status === "not_acknowledged" ? "nack" : "pending";
+  flag.textContent = c.status === "not_acknowledged" ? "NOT ACKNOWLEDGED" : "pending ack";
+  box.append(flag);
 }
 
 function renderModeButtons() {
@@ -355,10 +431,17 @@ function logLine(cls, t_ns, text) {
 function onCommand(c) {
   // Lease heartbeats are audited server-side; listing every one would drown the log.
   if (c.accepted && c.command === "lease" && c.args && c.args.heartbeat) return;
+  if (c.command === "ack") {  // the robot's answer to an operator command on the link
+    const nack = c.ack === "not_acknowledged";
+    logLine(nack ? "cmd nack" : "cmd ok", c.t_ns, `[robot] ${c.reason}`);
+    if (nack) toast(c.reason, true);
+    return;
+  }
   const change = c.from_state !== c.to_state ? ` ${c.from_state} → ${c.to_state}` : ` (${c.from_state})`;
   const args = Object.keys(c.args || {}).length ? " " + JSON.stringify(c.args) : "";
   const reason = c.reason ? ` — “${c.reason}”` : "";
-  const result = c.accepted ? "accepted" : `REFUSED ${c.http_status}: ${c.refusal}`;
+  const sent = c.link_seq != null ? ` · sent as seq ${c.link_seq}, waiting for the robot's ack` : "";
+  const result = c.accepted ? "accepted" + sent : `REFUSED ${c.http_status}: ${c.refusal}`;
   logLine(c.accepted ? "cmd ok" : "cmd refused", c.t_ns, `[audit] ${c.operator}: ${c.command}${args}${change}${reason} · ${result}`);
 }
 

@@ -32,6 +32,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--host", default=None,
                    help="bind address for the console, viser and rerun (GAITWISE_HOST; "
                    "default 127.0.0.1: only this machine)")
+    p.add_argument("--allowed-host", dest="allowed_hosts", action="append", default=None,
+                   metavar="NAME",
+                   help="another name (or address) the console answers to, e.g. a LAN name; "
+                   "repeat for more (GAITWISE_ALLOWED_HOSTS=a,b). Always answered: 127.0.0.1, "
+                   "localhost, [::1] and --host; bound to 0.0.0.0, also any IP address. Other "
+                   "Host headers are refused (DNS rebinding)")
     p.add_argument("--port", type=int, default=None, help="console port (GAITWISE_PORT, 8000)")
     p.add_argument("--viser-port", type=int, default=None,
                    help="viser 3D view port (GAITWISE_VISER_PORT, 8081)")
@@ -39,8 +45,21 @@ def register(subparsers: Any) -> None:
                    help="rerun port (GAITWISE_RERUN_PORT, 9876)")
     p.add_argument("--rerun-web-port", type=int, default=None,
                    help="rerun web viewer port (GAITWISE_RERUN_WEB_PORT, 9090)")
-    p.add_argument("--source", choices=("sim", "replay"), default=None,
-                   help="simulator or replay of --recording (GAITWISE_SOURCE, sim)")
+    p.add_argument("--source", choices=("sim", "replay", "robot"), default=None,
+                   help="simulator, replay of --recording, or the live robot over Zenoh "
+                   "(GAITWISE_SOURCE, sim)")
+    p.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                   help="robot link: Zenoh endpoint to connect to, repeatable "
+                   "(GAITWISE_CONNECT; default tcp/127.0.0.1:7447, where robot-sim listens)")
+    p.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                   help="robot link: Zenoh endpoint to listen on instead, e.g. "
+                   "tcp/0.0.0.0:7447 — an explicit opt-in to leave loopback (GAITWISE_LISTEN)")
+    p.add_argument("--robot-profile", default=None, metavar="FILE",
+                   help="robot profile TOML: topics, joint names, rates, timeouts "
+                   "(GAITWISE_ROBOT_PROFILE; default: Aqua/RHex, see README)")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="Zenoh config file (json5) for access control / TLS on the robot link "
+                   "(GAITWISE_ZENOH_CONFIG)")
     p.add_argument("--recording", default=None,
                    help="recording to replay: a path or a name in --recordings-dir "
                    "(GAITWISE_RECORDING)")
@@ -65,9 +84,9 @@ def register(subparsers: Any) -> None:
 
 def settings_from_args(args: argparse.Namespace) -> Settings:
     """Flags over GAITWISE_* over defaults (None = flag not given)."""
-    names = ("host", "port", "viser_port", "rerun_port", "rerun_web_port", "source",
-             "recording", "course", "seed", "leg_type", "token", "recordings_dir", "record",
-             "viser", "rerun")
+    names = ("host", "allowed_hosts", "port", "viser_port", "rerun_port", "rerun_web_port",
+             "source", "recording", "course", "seed", "leg_type", "token", "recordings_dir",
+             "record", "viser", "rerun", "connect", "listen", "robot_profile", "zenoh_config")
     # load_settings raises a one-line ValueError naming the field, which cli.main prints.
     return load_settings(**{n: getattr(args, n, None) for n in names})
 
@@ -90,8 +109,14 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     if settings.source == "replay":
         from backend.api.app import resolve_replay_path
+        from backend.sources.replay import check_replay_file
 
-        resolve_replay_path(settings)  # a missing file is an error now, not in the lifespan
+        # A missing or bad file is an error now (one line, exit 2), not in the lifespan.
+        check_replay_file(resolve_replay_path(settings))
+    if settings.source == "robot":
+        from backend.sources.robot_profile import load_profile
+
+        load_profile(settings.robot_profile)  # a bad profile is an error now, not later
     token = settings.token or secrets.token_urlsafe(16)
     return serve(settings.model_copy(update={"token": token}))
 
@@ -101,19 +126,24 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
     import uvicorn
 
     from backend.api.app import create_app
+    from backend.api.guards import Allowed
+    from backend.api.wsserver import server_config
 
     token = settings.token or secrets.token_urlsafe(16)
     settings = settings.model_copy(update={"token": token})
     if not _is_loopback(settings.host):
         print(f"gaitwise: warning: binding {settings.host}: anyone on that network can watch "
               "(commands still need the token)", file=sys.stderr)
+        # The Host check refuses names it does not know: say which it knows, so a LAN name
+        # that gets "not a name of this console" is one --allowed-host away.
+        print(f"gaitwise: answering to {Allowed(settings).describe()}; add a name with "
+              "--allowed-host NAME", file=sys.stderr)
     # The loop, the sources and the server share one interpreter: a shorter GIL switch
     # interval (default 5 ms) keeps the event loop's sends and the loop's frames on time.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = create_app(settings)
-    server = uvicorn.Server(uvicorn.Config(app, host=settings.host, port=settings.port,
-                                           log_level="warning", lifespan="on"))
-    recorded: list[str] = []
+    server = uvicorn.Server(server_config(app, host=settings.host, port=settings.port))
+    runtimes: list[Any] = []  # the app's runtime, kept for the shutdown summary
 
     def tell() -> None:
         while not server.started and not server.should_exit:
@@ -124,8 +154,7 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
         ctx = app.state.ctx
         links = ""
         if ctx is not None:
-            if ctx.runtime.recorder_sink is not None and ctx.runtime.recorder_sink.path:
-                recorded.append(str(ctx.runtime.recorder_sink.path))
+            runtimes.append(ctx.runtime)
             for sink in ctx.runtime.sinks:
                 url = getattr(sink, "url", None)
                 if url:
@@ -145,6 +174,18 @@ def serve(settings: Settings, *, announce: bool = True) -> int:
               file=sys.stderr)
         return 2
     if announce:
-        print("gaitwise: stopped" + (f"; recording finished: {recorded[0]}" if recorded else ""),
-              flush=True)
+        lines = shutdown_lines(runtimes[0]) if runtimes else []
+        print("gaitwise: stopped" + (f"; {lines[0]}" if lines else ""), flush=True)
+        for line in lines[1:]:
+            print(f"gaitwise: {line}", flush=True)
     return 0
+
+
+def shutdown_lines(runtime: Any) -> list[str]:
+    """What became of this run's recordings, one line each, after ``runtime.stop()``:
+    "recording finished: PATH (N messages)" for the one the stop finished, and for every one
+    that failed "recording PATH failed: REASON; N messages up to T s kept" (what
+    ``gaitwise recover`` would get), so a failed recording is never reported as finished."""
+    from backend.recording.writer import describe_outcome  # start-up time, as in serve()
+
+    return [describe_outcome(status) for status in runtime.recording_outcomes()]

@@ -30,6 +30,7 @@ class ModelFileError(GaitwiseError, ValueError):
 # Refusal codes and the HTTP status the API answers each with.
 HTTP_STATUS: dict[str, int] = {
     "unauthenticated": 401,   # no or wrong operator token
+    "cross_origin": 403,      # sent by a web page that is not the console (backend/api/guards.py)
     "invalid": 422,           # a value out of range, an unknown gait or mode
     "no_lease": 409,          # nobody holds the control lease
     "lease_held": 409,        # another operator holds it
@@ -43,6 +44,7 @@ HTTP_STATUS: dict[str, int] = {
     "no_replay": 409,         # replay controls with no replay loaded
     "not_available": 409,     # the source cannot do it (seek a live run)
     "not_found": 404,
+    "link_lost": 409,         # the live robot link is down: only HALT is accepted
 }
 
 

@@ -110,6 +110,9 @@ CommandName = Literal[
 ]
 
 
+AckStatus = Literal["pending", "acknowledged", "not_acknowledged", "superseded"]
+
+
 class OperatorCommandMsg(_Model):
     """/operator/command: the audit record of one operator command, accepted or refused."""
 
@@ -126,6 +129,15 @@ class OperatorCommandMsg(_Model):
     code: str = Field("ok", description="``ok``, or the refusal code (``lease_held``, "
                       "``needs_confirmation``, ...: backend.core.errors.HTTP_STATUS)")
     http_status: int = 200
+    # The live robot link (additive): a command that went out to the robot carries its seq
+    # and ``pending``; the robot's answer is a later record (``command="ack"``, operator
+    # ``robot``, ``args.of`` = this record's command_id) with the outcome and the latency.
+    link_seq: int | None = Field(None, description="the command's seq on the robot link")
+    ack: AckStatus | None = Field(None, description="``pending`` (sent, no ack yet); on an "
+                                  "ack record: ``acknowledged``, ``not_acknowledged`` (none "
+                                  "within the ack timeout, 0.5 s; an ack may still follow) or "
+                                  "``superseded`` (a later command was acked first)")
+    ack_latency_ms: float | None = Field(None, description="command sent -> robot ack seen")
 
 
 Severity = Literal["info", "warning", "error"]
@@ -163,6 +175,73 @@ class LeaseInfo(_Model):
     expires_ns: int
 
 
+class RecorderStatusMsg(_Model):
+    """The recording now, or the last one that failed (until a new one starts)."""
+
+    status: Literal["recording", "finished", "failed"]
+    path: str
+    reason: str | None = Field(None, description="why it failed, e.g. ``write failed: No "
+                               "space left on device (ENOSPC)``")
+    messages: int = 0
+    messages_kept: int = Field(0, description="messages in complete chunks on disk: what "
+                               "``gaitwise recover`` gets from an unfinished file")
+    kept_until_s: float | None = Field(None, description="the last kept message, seconds "
+                                       "after the recording's first")
+
+
+class LinkCommandMsg(_Model):
+    """The latest command sent to the robot over the link, and its acknowledgement."""
+
+    seq: int = Field(description="its sequence number (0: none sent yet)")
+    kind: Literal["gait", "halt", "resume"]
+    gait: str
+    command: str | None = Field(None, description="the operator command that sent it "
+                                "(``override``, ``mode``, ``halt``...); None: the pipeline "
+                                "or the initial gait")
+    command_id: str | None = Field(None, description="the audit record of that command")
+    acked_seq: int = Field(description="the latest seq the robot acknowledged")
+    status: Literal["acknowledged", "pending_ack", "not_acknowledged"] = Field(
+        description="``not_acknowledged``: no ack after the profile's ack timeout (0.5 s)")
+    acknowledged: bool
+    not_acknowledged: bool
+    ack_latency_ms: float | None = Field(None, description="send -> ack seen, of the latest "
+                                         "acknowledged command")
+    sent_age_s: float | None = None
+
+
+class LinkRobotMsg(_Model):
+    """The robot's own view, from its last GaitStatus."""
+
+    gait: str = Field(description="the gait the legs walk (``halt``: they stand)")
+    mode: str
+    halted: bool
+    deadman: bool = Field(description="the robot's dead-man fired: it holds its safe gait")
+    heard_age_s: float = Field(description="since the robot last heard the console (-1: "
+                               "never)")
+    heartbeats: int
+    status_age_s: float
+
+
+class LinkMsg(_Model):
+    """The live robot link (source=robot): up or lost, the robot's clock, counters, the
+    latest command with its ack, the robot's view (``backend/sources/robot.py``)."""
+
+    up: bool
+    ever_up: bool
+    last_message_age_s: float | None = None
+    clock_offset_ms: float | None = Field(None, description="robot stamp -> receipt, the "
+                                          "minimum over the last seconds")
+    jitter_ms: float | None = Field(None, description="the 5-95 % spread of stamp -> receipt")
+    received: dict[str, int] = Field(default_factory=dict, description="messages per topic")
+    malformed: dict[str, int] = Field(default_factory=dict, description="per topic")
+    dropped: dict[str, int] = Field(default_factory=dict, description="per reason: late, "
+                                    "duplicate, out_of_order")
+    gap_frames: int = 0
+    queue_dropped: int = 0
+    command: LinkCommandMsg
+    robot: LinkRobotMsg | None = None
+
+
 class StateMsg(_Model):
     """WebSocket ``state`` (>= 10 Hz) and GET /api/v1/state: everything the console shows."""
 
@@ -198,6 +277,19 @@ class StateMsg(_Model):
     seq: int = 0
     wall_ns: int | None = None
     refused_unauthenticated: int = 0
+    # Data faults (additive): the recorder's status (``recording`` is only the name of one
+    # that is writing; a failed one stays here until a new recording starts), sensors gone
+    # bad (backend/live/sensor_health.py), and what a sensor stall really did.
+    recorder: RecorderStatusMsg | None = None
+    failed_sensors: list[str] = Field(default_factory=list, description="sensors that have "
+                                      "read NaN or infinity for longer than one leg cycle, "
+                                      "e.g. ``motor_current_a[left_front]``")
+    stall_message: str | None = Field(None, description="while ``stalled``: what the stall "
+                                      "did (safe halt commanded; in a replay, where the "
+                                      "recording stalled, nothing halted)")
+    # The live robot link (source=robot): up/lost, clock offset and jitter, counters, the
+    # latest command with its ack, the robot's view (backend/sources/robot.py link_info).
+    link: LinkMsg | None = None
 
 
 CHANNELS: dict[str, type[_Model]] = {

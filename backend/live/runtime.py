@@ -9,6 +9,7 @@
            │                   │ auto decision ─▶ Control ─▶ source.command_gait          │
            │                   │ heave trough ─▶ armed surf switch                        │
            │                   │ no frame for stall_timeout_s ─▶ stalled, safe halt       │
+           │                   │   (a replay: says where the recording stalled; no halt)  │
            │                   │ every 1/state_rate_hz ─▶ StateMsg                        │
            │                   └─────────────────────────────────────────────────────────┘
            └── command_gait / halt / resume ◀── Control ◀── REST (event-loop thread)
@@ -18,7 +19,8 @@ so this loop always wakes in time to publish state and to notice a stall. Operat
 run on the caller's thread under ``Control``'s lock: they tell the source at once (it applies
 the gait from its next frame), queue the gait for the engine (applied by this loop before its
 next step, so the engine is only touched from here) and publish a fresh state immediately.
-Sink calls are serialised by one lock; a sink that raises is logged, reported and dropped.
+Sink calls are serialised by one lock; a message a sink cannot take is skipped and counted, a
+sink that keeps failing is reported and dropped.
 
 Locks, always taken in this order: Control's lock (commands, state publishing) ->
 ``_engine_lock`` (stepping, seek, source switch) -> the fan-out's lock (sink calls). The loop
@@ -43,18 +45,26 @@ from typing import Any
 from pydantic import BaseModel
 
 from backend.core.errors import Refused
-from backend.core.schemas import OperatorCommandMsg, OperatorEventMsg, StateMsg, from_event
+from backend.core.schemas import (
+    LinkMsg,
+    OperatorCommandMsg,
+    OperatorEventMsg,
+    StateMsg,
+    from_event,
+)
 from backend.core.settings import Settings
 from backend.live.control import Control
-from backend.live.fanout import LoopStats, SinkFanout
+from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
 from backend.live.feed import END, SampleFeed
 from backend.live.ledger import RunLedger
+from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.models.engines import Engine
-from backend.recording.writer import Recorder
+from backend.recording.writer import Recorder, describe_outcome
 from backend.replay.rewind import PipelineRewinder
-from backend.sources.base import Haltable, Pausable, Seekable, SensorSource
+from backend.sources.base import Haltable, Linked, Pausable, Seekable, SensorSource
 from pipeline.events import GaitDecision, TerrainEstimate
+from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait
 from pipeline.heave import HeaveTracker
 
@@ -97,8 +107,10 @@ class Runtime:
         self._source = source
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
-                               clock=control_clock or clock)
-        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped)
+                               clock=control_clock or clock, link_check=self.link_refusal,
+                               link=self)
+        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
+                                  on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
         # Control's lock -> _engine_lock -> the fan-out's lock; the loop calls Control only
         # after releasing _engine_lock.
@@ -108,9 +120,18 @@ class Runtime:
             "source_failed", "error", f"the source failed: {exc}", {}))
         self._thread: threading.Thread | None = None
         self.recorder_sink: RecorderSink | None = None
+        # Recording failures: a recorder's on_error only sets this flag (it is called under the
+        # recorder's lock, from the loop or the recorder's flush thread: taking the fan-out's
+        # lock there could deadlock); the loop, or the next start, detaches the recorder.
+        self._recorder_failed = threading.Event()
+        self._recording_lock = threading.Lock()  # recorder_sink changes; before the fan-out's
+        self.failed_recording: dict[str, Any] | None = None  # until a new recording starts
+        self.recorders: list[Recorder] = []  # every recording of this run, oldest first
+        self._finished_at_stop: Recorder | None = None
         self._rewinder: PipelineRewinder | None = None  # replay seek (one per track x engine)
         self.heave = HeaveTracker()
         self.ledger = RunLedger()
+        self.sensor_health = SensorHealth()
         self.loop_stats = LoopStats()
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
         self._reset_run()
@@ -122,6 +143,9 @@ class Runtime:
         self.running = False
         self.ended = False
         self.stalled = False
+        self.stall_message: str | None = None
+        self._link_was_up = False
+        self._raw_warned = False
         self.frames = 0
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
@@ -130,6 +154,7 @@ class Runtime:
         self._auto_gait: str | None = None
         self.ledger.reset()
         self.heave.reset()
+        self.sensor_health.reset()
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -139,6 +164,12 @@ class Runtime:
         self._feed.start(self._source)
         self._thread = threading.Thread(target=self._run, name="gaitwise-runtime", daemon=True)
         self._thread.start()
+        self._tell_source_notes(self._source)
+
+    def _tell_source_notes(self, source: SensorSource) -> None:
+        """A source's notes (e.g. a replay's unusable frames) as warning events."""
+        for note in getattr(source, "notes", None) or ():
+            self.notify("source_note", "warning", str(note), {})
 
     def stop(self) -> None:
         """Stop the loop, exit the source, close every sink (finishing the recording)."""
@@ -148,6 +179,8 @@ class Runtime:
             self._source.__exit__(None, None, None)
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        sink = self.recorder_sink
+        self._finished_at_stop = sink.recorder if sink is not None else None
         self._fanout.close_all()
         self.recorder_sink = None
 
@@ -178,6 +211,7 @@ class Runtime:
                 self.engine.reset()
             self._feed.start(source, new_source=True)
         self.notify("source_changed", "info", f"now playing {source_name}", {})
+        self._tell_source_notes(source)
         self.publish_state()
 
     def replace_engine(self, engine: Engine) -> None:
@@ -204,6 +238,7 @@ class Runtime:
             self._terrain, self._auto_gait = None, None
             self.ledger.gap()
             self.heave.reset()
+            self.sensor_health.reset()
             if self.engine is not None:
                 self._rewind(source.track, index)
         self.publish_state()
@@ -244,6 +279,8 @@ class Runtime:
                 elif item is not None:
                     self._on_sample(*item)
                 self._check_stall(stall_ns)
+                self._reap_failed_recorder()
+                self._check_link()
                 self.control.tick()
             except Exception:  # the loop must survive a bad frame or a pipeline bug
                 log.exception("runtime step failed")
@@ -278,6 +315,8 @@ class Runtime:
         self.frames += 1
         for topic, msg in self.ledger.messages(frame, truth, walked):
             self.emit(topic, msg, t)
+        for change in self.sensor_health.update(frame, cycle_ns(walked)):
+            self._sensor_changed(change, walked)
         decisions: list[str] = []
         if self.engine is not None:
             self._sync_engine()
@@ -304,6 +343,26 @@ class Runtime:
             engine.set_gait(name, source=by)
         engine.auto = self.control.control == "auto"
 
+    def _sensor_changed(self, change: SensorChange, walked: str) -> None:
+        names = ", ".join(change.sensors)
+        several = len(change.sensors) > 1
+        details = {"sensors": list(change.sensors), "bad_s": round(change.bad_s, 3)}
+        if change.failed:
+            frozen = (f"the terrain estimate ({self._terrain[0]}) is frozen" if self._terrain
+                      else "no terrain estimate can be made")
+            self.notify("sensor_failed", "warning",
+                        f"sensor{'s' if several else ''} {names} read {change.value} for "
+                        f"{change.bad_s:.2f} s, longer than one leg cycle of gait {walked} "
+                        f"({cycle_ns(walked) / 1e9:.2f} s): marked failed; the pipeline cannot "
+                        f"close a leg cycle, so {frozen} until "
+                        f"{'they read' if several else 'it reads'} finite values again",
+                        {**details, "value": change.value, "cycle_s": cycle_ns(walked) / 1e9})
+        else:
+            self.notify("sensor_recovered", "info",
+                        f"sensor{'s' if several else ''} {names} read{'' if several else 's'} "
+                        f"finite values again after {change.bad_s:.2f} s; the pipeline goes on "
+                        "from the next leg cycle", details)
+
     def _check_stall(self, stall_ns: int) -> None:
         if (self.stalled or self._last_frame_mono is None or self.ended
                 or (isinstance(self._source, Pausable) and self._source.paused)):
@@ -312,21 +371,115 @@ class Runtime:
             return
         self.stalled = True
         source = self._source
+        details: dict[str, Any] = {"stall_timeout_s": self.settings.stall_timeout_s}
         if isinstance(source, Haltable):
             halted = self._source_call("halt", source.halt)
             done = "safe halt commanded" if halted else "the safe halt failed (see the log)"
-        else:  # say what really happened: a replay or a log has no legs to stop
+            message = f"sensor stall: no frame for {self.settings.stall_timeout_s:.2f} s; {done}"
+        elif isinstance(source, Seekable):  # a replay: no robot to halt, nothing was
             halted = False
-            done = (f"{self.source_name} cannot be halted, so nothing was commanded; the "
-                    "estimate holds until frames return")
-        self.notify("stall", "error", f"sensor stall: no frame for "
-                    f"{self.settings.stall_timeout_s:.2f} s; {done}",
-                    {"stall_timeout_s": self.settings.stall_timeout_s, "halt_commanded": halted})
+            message = self._replay_stall(source, details)
+        else:  # say what really happened: a log has no legs to stop
+            halted = False
+            message = (f"sensor stall: no frame for {self.settings.stall_timeout_s:.2f} s; "
+                       f"{self.source_name} cannot be halted, so nothing was commanded; the "
+                       "estimate holds until frames return")
+        self.stall_message = message
+        self.notify("stall", "error", message, {**details, "halt_commanded": halted})
         self.publish_state()
+
+    def _replay_stall(self, source: Seekable, details: dict[str, Any]) -> str:
+        """What a stall during a replay really is: a gap in the recording (its robot's sensors
+        stalled then), or a replay that could not keep up; either way nothing is halted."""
+        at_s: float | None = None
+        gap_s: float | None = None
+        with contextlib.suppress(Exception):  # an odd track: say less, never fail the loop
+            info = source.info()
+            at_s = int(info["position_ns"]) / 1e9
+            t = source.track.block.t_ns
+            i = int(info["next_index"])  # the frame the replay waits to deliver
+            if 0 < i < len(t):
+                gap_s = (int(t[i]) - int(t[i - 1])) / 1e9
+        details.update(replay_t_s=at_s, recorded_gap_s=gap_s)
+        at = f"t={at_s:.2f} s" if at_s is not None else "an unknown time"
+        if at_s is not None and gap_s is not None and gap_s > 2 * FRAME_PERIOD_NS / 1e9:
+            return (f"sensor stall in the recording at {at}: it has no frame for {gap_s:.2f} s "
+                    f"(the recorded run's sensors stalled); replay goes on at "
+                    f"t={at_s + gap_s:.2f} s (nothing to halt)")
+        return (f"replay stalled at {at}: no frame for {self.settings.stall_timeout_s:.2f} s, "
+                "though the recording has its next frame right after (the replay cannot keep "
+                "up: is this machine overloaded?); nothing to halt")
+
+    def _check_link(self) -> None:
+        """Link lost / back and the link's warnings, into the event log (a live robot)."""
+        source = self._source
+        if not isinstance(source, Linked):
+            return
+        for text in source.take_warnings():
+            self.notify("link_warning", "warning", text, {})
+        self._record_raw(source)
+        acks = source.take_acks()
+        for ack in acks:
+            audited = self.control.link_ack(ack.seq, ack.status, ack.latency_ms)
+            if audited is None and ack.status == "not_acknowledged":  # a pipeline decision
+                self.notify("command_not_acknowledged", "warning",
+                            f"NOT ACKNOWLEDGED: gait command seq {ack.seq} has no ack from "
+                            "the robot", {"seq": ack.seq})
+        if acks:
+            self.publish_state()
+        up = bool(source.link_up)
+        if up == self._link_was_up:
+            return
+        self._link_was_up = up
+        if up:
+            self.notify("link_back", "info", f"the robot link is back ({self.source_name})", {})
+        else:
+            self.notify("link_lost", "error", f"robot link lost: nothing heard for "
+                        f"{source.link_info().last_message_age_s or 0:.2f} s; gait "
+                        "commands are refused, HALT is queued until the robot acks it", {})
+        self.publish_state()
+
+    def _record_raw(self, source: Linked) -> None:
+        """The link's ROS 2 messages as received into the recording (CDR, ``ros2msg``
+        schemas; publish time = robot stamp, log time = receipt)."""
+        raw = source.take_raw()
+        sink = self.recorder_sink
+        if sink is None or not raw:
+            return
+        recorder = sink.recorder
+        for m in raw:
+            try:
+                if not recorder.write_ros2(m.topic, m.type_name, m.msgdef, m.data,
+                                           log_time_ns=m.received_wall_ns,
+                                           publish_time_ns=m.stamp_ns):
+                    return
+            except ValueError as exc:  # a robot stamp MCAP cannot hold: say so once, go on
+                if not self._raw_warned:
+                    self._raw_warned = True
+                    self.notify("link_warning", "warning", f"a ROS 2 message was not "
+                                f"recorded: {exc}; further ones are skipped silently", {})
+
+    def link_command_seq(self) -> int | None:
+        """The seq of the latest command sent to the robot; None without a link."""
+        source = self._source
+        return int(source.command_seq) if isinstance(source, Linked) else None
+
+    def label_link_command(self, seq: int, command: str, command_id: str) -> None:
+        source = self._source
+        if isinstance(source, Linked):
+            source.label_command(seq, command, command_id)
+
+    def link_refusal(self) -> str | None:
+        """Why gait commands are refused now (the robot link is down), or None."""
+        source = self._source
+        if isinstance(source, Linked) and not source.link_up:
+            return "robot link down (nothing heard from the robot)"
+        return None
 
     def _end_stall(self, now: int) -> None:
         gap_s = (now - (self._last_frame_mono or now)) / 1e9
         self.stalled = False
+        self.stall_message = None
         source = self._source
         resumed = ""
         if self.control.control != "halted" and isinstance(source, Haltable):
@@ -369,15 +522,36 @@ class Runtime:
         return self._fanout.recent
 
     def emit(self, topic: str, msg: BaseModel, t_ns: int) -> None:
-        """Hand one message to every sink; a sink that raises is reported and dropped."""
+        """Hand one message to every sink; one a sink cannot take is skipped and counted, a
+        sink that keeps failing is reported and dropped (``backend/live/fanout.py``)."""
         self._fanout.emit(topic, msg, t_ns)
 
-    def _sink_dropped(self, sink: Sink, error: Exception) -> None:
+    @property
+    def sink_failures(self) -> dict[str, SinkFailures]:
+        """Messages each sink could not take (skipped), by sink name."""
+        return self._fanout.failures
+
+    @property
+    def dropped_sinks(self) -> list[dict[str, Any]]:
+        """Sinks dropped because they kept failing: name, messages failed, last error."""
+        return list(self._fanout.dropped)
+
+    def _sink_skipped(self, sink: Sink, failures: SinkFailures) -> None:
+        self.notify("sink_skipped", "warning",
+                    f"sink {failures.name} could not take a {failures.last_topic} message: "
+                    f"skipped it and goes on (GET /api/v1/health counts them): "
+                    f"{failures.last_error}",
+                    {"sink": failures.name, "topic": failures.last_topic,
+                     "error": failures.last_error})
+
+    def _sink_dropped(self, sink: Sink, failures: SinkFailures) -> None:
         if sink is self.recorder_sink:
             self.recorder_sink = None
         self.notify("sink_failed", "error",
-                    f"sink {getattr(sink, 'name', '?')} failed and was dropped: {error}",
-                    {"sink": getattr(sink, "name", "?"), "error": repr(error)})
+                    f"sink {failures.name} failed on every message for {BROKEN_AFTER_S:.0f} s "
+                    f"({failures.consecutive} in a row) and was dropped: {failures.last_error}",
+                    {"sink": failures.name, "error": failures.last_error,
+                     "failed": failures.failed})
 
     # -- Plant (what Control acts on) -------------------------------------------------------------
 
@@ -463,11 +637,20 @@ class Runtime:
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
             lease=control.lease_info(),
             recording=recorder.path.name if recorder and recorder.path else None,
+            recorder=self.recorder_status(), failed_sensors=self.sensor_health.failed,
+            stall_message=self.stall_message if self.stalled else None,
             replay=self._replay_info(),
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
             wall_ns=time.time_ns(), refused_unauthenticated=control.refusals.total,
+            link=self._link_info(),
         )
+
+    def _link_info(self) -> LinkMsg | None:
+        if isinstance(self._source, Linked):
+            with contextlib.suppress(Exception):
+                return self._source.link_info()
+        return None
 
     def _replay_info(self) -> dict[str, Any] | None:
         if isinstance(self._source, Seekable):
@@ -490,27 +673,72 @@ class Runtime:
     # -- recording ------------------------------------------------------------------------------
 
     def start_recording(self, path: Path, metadata: dict[str, Any]) -> RecorderSink:
-        """Record from now on to ``path`` (a new MCAP file); refuses if already recording."""
+        """Record from now on to ``path`` (a new MCAP file); refuses if already recording.
 
-        if self.recorder_sink is not None:
-            raise RuntimeError(f"already recording to {self.recorder_sink.path}")
-        recorder = Recorder(path, metadata=metadata, on_error=lambda m: self.notify(
-            "recording_failed", "error", f"recording stopped: {m}", {"path": str(path)}))
-        recorder.open()
-        if recorder.error:
-            raise OSError(recorder.error)
-        sink = RecorderSink(recorder, path=Path(path))
-        self.recorder_sink = sink
-        self.add_sink(sink)
+        A recording that failed (disk full...) does not count as one running: it is detached
+        first, so a new one can start at once (to another folder if the disk is full).
+        """
+        self._reap_failed_recorder()
+        with self._recording_lock:
+            if self.recorder_sink is not None:
+                raise RuntimeError(f"already recording to {self.recorder_sink.path}")
+            recorder = Recorder(path, metadata=metadata, on_error=self._on_recorder_error)
+            recorder.open()
+            if recorder.error:
+                raise OSError(recorder.error)
+            sink = RecorderSink(recorder, path=Path(path))
+            self.recorder_sink, self.failed_recording = sink, None
+            self.recorders.append(recorder)
+            self.add_sink(sink)
         return sink
 
     def stop_recording(self) -> Path | None:
         """Finish the current recording; its path, or None if none was running."""
-        sink, self.recorder_sink = self.recorder_sink, None
+        with self._recording_lock:
+            sink, self.recorder_sink = self.recorder_sink, None
         if sink is None:
             return None
         self.remove_sink(sink)
+        if sink.recorder.error is not None:  # the disk filled up while finishing it
+            self._recording_failed(sink)
         return sink.path
+
+    def recorder_status(self) -> dict[str, Any] | None:
+        """The recording now (``Recorder.status()``), else the last one that failed."""
+        sink = self.recorder_sink
+        if sink is not None:
+            return dict(sink.recorder.status())
+        return self.failed_recording
+
+    def recording_outcomes(self) -> list[dict[str, Any]]:
+        """After ``stop``: what became of the recordings the operator may not know about —
+        each one that failed, and the one finished by the stop (``Recorder.status()``)."""
+        return [r.status() for r in self.recorders
+                if r.error is not None or r is self._finished_at_stop]
+
+    def _on_recorder_error(self, message: str) -> None:
+        self._recorder_failed.set()
+
+    def _reap_failed_recorder(self) -> None:
+        """Detach a recorder that stopped writing, tell the operator what the file holds."""
+        if not self._recorder_failed.is_set():
+            return
+        with self._recording_lock:
+            self._recorder_failed.clear()
+            sink = self.recorder_sink
+            if sink is None or sink.recorder.error is None:
+                return
+            self.recorder_sink = None
+        self.remove_sink(sink)
+        self._recording_failed(sink)
+
+    def _recording_failed(self, sink: RecorderSink) -> None:
+        status = dict(sink.recorder.status())
+        self.failed_recording = status
+        self.notify("recording_failed", "error",
+                    f"{describe_outcome(status)}. The run goes on unrecorded; "
+                    "Start records to a new file", status)
+        self.publish_state()
 
 
 def _wanted(decision: GaitDecision) -> str:

@@ -25,9 +25,21 @@ class UnfinishedRecordingError(RecordingError):
     """
 
 
+class DamagedRecordingError(UnfinishedRecordingError):
+    """Part of the file failed its checks (a bad chunk, bit rot) and was skipped.
+
+    Like an unfinished file it is read only when asked (``allow_unfinished``); ``gaitwise
+    recover IN OUT`` saves every readable part and reports the gaps.
+    """
+
+
 class MissingChannelError(RecordingError):
     """A channel the operation needs (e.g. /robot/sensors) is not in the recording."""
 
 
 class MissingTopicError(RecordingError):
     """A ROS 2 bag lacks a required topic; the message lists the topics it does have."""
+
+
+class OutputExistsError(RecordingError):
+    """An output file exists already or is one of the inputs; nothing is ever replaced."""

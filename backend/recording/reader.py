@@ -7,8 +7,10 @@ decoder manages about 100 k. Sensors become columns (``SensorTrack``) ready for 
 batch pipeline runs.
 
 An unfinished file (crash, kill -9, disk full) raises ``UnfinishedRecordingError`` that says
-how to recover it, unless ``allow_unfinished=True`` (then its complete part is read and
-``problem`` says what is missing). Channels gaitwise does not know are ignored with a note.
+how to recover it, and a damaged one (a stretch that fails its checks was skipped)
+``DamagedRecordingError``, unless ``allow_unfinished=True`` (then its readable part is read
+and ``problem`` says what is missing). A recovered file whose summary lists gaps gets a note;
+channels gaitwise does not know are ignored with a note.
 """
 
 from __future__ import annotations
@@ -24,12 +26,14 @@ import numpy as np
 from backend.core.samples import Truth
 from backend.core.schemas import CHANNELS
 from backend.recording.errors import (
+    DamagedRecordingError,
     MissingChannelError,
     NotMcapError,
     RecordingError,
     UnfinishedRecordingError,
 )
-from backend.recording.scan import MAGIC, ChannelData, ScanResult, scan
+from backend.recording.frame_check import forward_in_time, frame_problems, problems_note
+from backend.recording.scan import MAGIC, ChannelData, Damage, ScanResult, scan
 from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
 from pipeline.frames import FrameBlock
 
@@ -58,6 +62,21 @@ def read_file_bytes(path: Path | str, *, what: str = "recording") -> bytes:
             "with `gaitwise import-ros2`)"
         )
     return buf
+
+
+def damage_text(damaged: Sequence[Damage]) -> str:
+    """One line on skipped stretches: how many, and the time between the kept messages."""
+    spans = ", ".join(
+        _gap_span({"after_ns": d.after_ns, "before_ns": d.before_ns}) for d in damaged[:5])
+    more = f" and {len(damaged) - 5} more" if len(damaged) > 5 else ""
+    return f"{len(damaged)} damaged stretch(es) skipped, nothing read {spans}{more}"
+
+
+def _gap_span(gap: dict[str, Any]) -> str:
+    a, b = gap.get("after_ns"), gap.get("before_ns")
+    left = "the start" if a is None else f"{a / 1e9:.3f} s"
+    right = "the end" if b is None else f"{b / 1e9:.3f} s"
+    return f"between {left} and {right}"
 
 
 def decode_json_payloads(payloads: Sequence[bytes], *, topic: str) -> list[dict[str, Any]]:
@@ -89,10 +108,25 @@ class SensorTrack:
         n frames in time order.
     gaits : list of str, length n
         The gait each frame was walked with.
+    problems : dict[str, int]
+        Frames the pipeline cannot use, by reason (``backend.recording.frame_check``);
+        ``time_backwards`` ones are not in ``block``.
+    unusable : int
+        Frames with any of those problems.
+    file_frames : int
+        Frames in the recording, dropped ones included.
     """
 
     block: FrameBlock
     gaits: list[str]
+    problems: dict[str, int] = field(default_factory=dict)
+    unusable: int = 0
+    file_frames: int = 0
+
+    def problems_note(self) -> str | None:
+        """One line on the frames that cannot be used, or None when every frame can."""
+        return problems_note(self.problems, self.unusable, self.file_frames or len(self),
+                             gaits=self.gaits)
 
     def __len__(self) -> int:
         return len(self.block)
@@ -100,6 +134,22 @@ class SensorTrack:
     def index_at(self, t_ns: int) -> int:
         """Index of the first frame at or after ``t_ns``."""
         return int(np.searchsorted(self.block.t_ns, t_ns, side="left"))
+
+
+INT64_MAX = (1 << 63) - 1
+
+
+def check_times_ns(times: Sequence[Any], *, topic: str) -> None:
+    """RecordingError naming the first ``t_ns`` that is not an integer in 0..2**63-1.
+
+    Times become int64 columns; a value past int64 (a corrupt or hand-made file) would
+    otherwise surface as an OverflowError deep inside numpy.
+    """
+    for i, t in enumerate(times):
+        if type(t) is not int or not 0 <= t <= INT64_MAX:
+            raise RecordingError(
+                f"{topic} message {i} has t_ns {t!r}; expected integer nanoseconds within "
+                f"0..{INT64_MAX} (int64)")
 
 
 def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
@@ -116,23 +166,32 @@ def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
         flat = np.array([r["leg_angle_rad"] + r["motor_current_a"] + r["accel_mps2"]
                          + r["gyro_radps"] + [r["battery_v"], r["battery_a"]] for r in rows],
                         dtype=np.float64).reshape(n, 20)
-        t_ns = np.fromiter((r["t_ns"] for r in rows), dtype=np.int64, count=n)
+        times = [r["t_ns"] for r in rows]
+        check_times_ns(times, topic=SENSORS)
+        t_ns = np.array(times, dtype=np.int64)
         gaits = [r["gait"] for r in rows]
+    except RecordingError:
+        raise
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordingError(
             f"/robot/sensors messages do not match SensorsMsg ({type(exc).__name__}: {exc}); "
             "expected t_ns, leg_angle_rad[6], motor_current_a[6], accel_mps2[3], "
             "gyro_radps[3], battery_v, battery_a, gait"
         ) from None
-    order = np.argsort(t_ns, kind="stable") if n > 1 and np.any(np.diff(t_ns) < 0) else None
-    if order is not None:
-        t_ns, flat, gaits = t_ns[order], flat[order], [gaits[i] for i in order]
+    # Frames that go back in time are dropped, never re-sorted (frame_check explains why).
+    keep = forward_in_time(t_ns)
+    backwards = n - int(np.count_nonzero(keep))
+    if backwards:
+        t_ns, flat = t_ns[keep], flat[keep]
+        gaits = [g for g, k in zip(gaits, keep.tolist(), strict=True) if k]
+    problems, unusable = frame_problems(flat[:, :18], gaits, backwards=backwards)
     block = FrameBlock(
         t_ns=t_ns, leg_angle_rad=flat[:, 0:6], motor_current_a=flat[:, 6:12],
         accel_mps2=flat[:, 12:15], gyro_radps=flat[:, 15:18], battery_v=flat[:, 18],
         battery_a=flat[:, 19],
     )
-    return SensorTrack(block=block, gaits=gaits)
+    return SensorTrack(block=block, gaits=gaits, problems=problems, unusable=unusable,
+                       file_frames=n)
 
 
 @dataclass
@@ -170,16 +229,31 @@ class Recording:
         p = Path(path)
         buf = read_file_bytes(p)
         result = scan(buf, topics=topics)
+        fix = f"`gaitwise recover {p} {p.with_name(p.stem + '-recovered.mcap')}`"
         if not result.complete and not allow_unfinished:
             raise UnfinishedRecordingError(
                 f"recording {p} is unfinished or truncated ({result.problem}); its "
-                f"{result.message_count} complete messages can be saved with "
-                f"`gaitwise recover {p} {p.with_name(p.stem + '-recovered.mcap')}`"
+                f"{result.message_count} complete messages can be saved with {fix}"
             )
-        rec = cls(path=p, complete=result.complete, problem=result.problem,
+        if result.damaged and not allow_unfinished:
+            first = result.damaged[0]
+            raise DamagedRecordingError(
+                f"recording {p} is damaged: {len(result.damaged)} stretch(es) fail their "
+                f"checks, the first at bytes {first.start_byte}..{first.end_byte} "
+                f"({first.reason}); {fix} saves the rest and reports the gaps"
+            )
+        problem = result.problem
+        if result.damaged:
+            problem = "; ".join([*([problem] if problem else []), damage_text(result.damaged)])
+        rec = cls(path=p, complete=result.complete, problem=problem,
                   metadata=decode_metadata(result.metadata.get(META_RUN, {})),
                   summary=decode_metadata(result.metadata.get(META_SUMMARY, {})),
                   _scan=result)
+        gaps = rec.summary.get("gaps")
+        if gaps and isinstance(gaps, list):
+            rec.notes.append(
+                f"recovered recording: {len(gaps)} stretch(es) were damaged and skipped, so "
+                "its data has gaps: " + ", ".join(_gap_span(g) for g in gaps[:5]))
         rec._note_unknown()
         return rec
 
@@ -228,14 +302,24 @@ class Recording:
                 f"recording {self.path} has no {SENSORS} messages (topics: "
                 f"{sorted(self.topics) or 'none'}); replay needs the sensor channel"
             )
-        return sensors_from_dicts(rows)
+        try:
+            return sensors_from_dicts(rows)
+        except RecordingError as exc:
+            raise RecordingError(f"recording {self.path}: {exc}") from None
 
     def truth(self) -> list[Truth]:
         """Ground truth samples (empty for real or imported runs)."""
         fields = Truth.__dataclass_fields__
+        rows = self.messages(TRUTH)
         try:
-            return [Truth(**{k: v for k, v in row.items() if k in fields})
-                    for row in self.messages(TRUTH)]
+            check_times_ns([row["t_ns"] for row in rows], topic=TRUTH)
+        except RecordingError as exc:
+            raise RecordingError(f"recording {self.path}: {exc}") from None
+        except (KeyError, TypeError) as exc:
+            raise RecordingError(f"recording {self.path}: {TRUTH} messages do not match "
+                                 f"TruthMsg: {exc!r}") from None
+        try:
+            return [Truth(**{k: v for k, v in row.items() if k in fields}) for row in rows]
         except TypeError as exc:
             raise RecordingError(f"{TRUTH} messages do not match TruthMsg: {exc}") from None
 

@@ -165,9 +165,14 @@ class Recorder:
     Attributes
     ----------
     error : str or None
-        Why recording stopped, once it has.
+        Why recording stopped, once it has (a sentence for the operator).
+    reason : str or None
+        The short cause of ``error`` (``"write failed: No space left on device (ENOSPC)"``).
     message_count : int
         Messages accepted.
+    messages_kept : int
+        Messages in complete chunks on disk: what ``gaitwise recover`` gets back if the file
+        is never finished (every accepted message once ``close`` succeeded).
     """
 
     def __init__(self, path: Path | str, *, metadata: Mapping[str, Any],
@@ -200,7 +205,10 @@ class Recorder:
         self._stop_flusher = threading.Event()
         self._flusher: threading.Thread | None = None
         self.error: str | None = None
+        self.reason: str | None = None
         self.message_count = 0
+        self.messages_kept = 0
+        self._kept_last_ns: int | None = None
         self.closed = False
         self.first_ns: int | None = None
         self.last_ns: int | None = None
@@ -312,6 +320,51 @@ class Recorder:
                 return False
         return True
 
+    def write_ros2(self, topic: str, type_name: str, msgdef: str, data: bytes, *,
+                   log_time_ns: int, publish_time_ns: int) -> bool:
+        """Record one ROS 2 message as received: CDR bytes on a ``cdr`` channel with its
+        ``ros2msg`` schema, so the file opens in Foxglove as ROS data and ``import-ros2``
+        reads it like a bag. Returns False once recording has stopped.
+
+        Parameters
+        ----------
+        topic : str
+            The ROS topic (``/imu/data``); must not be one of the JSON ``CHANNELS``.
+        type_name, msgdef : str
+            ``sensor_msgs/msg/Imu`` and its full definition (dependencies included).
+        log_time_ns, publish_time_ns : int
+            Receipt (this machine's wall clock) and the message's own stamp (robot clock).
+        """
+        if topic in CHANNELS:
+            raise ValueError(f"ROS 2 topic {topic!r} would shadow the gaitwise channel")
+        for what, t in (("log", log_time_ns), ("publish", publish_time_ns)):
+            if not 0 <= int(t) < 1 << 64:
+                raise ValueError(f"MCAP {what} time must be within 0..2**64-1 ns, got {t}")
+        with self._lock:
+            writer = self._writer
+            if writer is None:
+                return False
+            try:
+                cid = self._channel_ids.get(topic)
+                if cid is None:
+                    sid = writer.register_schema(type_name, encoding="ros2msg",
+                                                 data=msgdef.encode())
+                    cid = writer.register_channel(topic, message_encoding="cdr",
+                                                  schema_id=sid)
+                    self._channel_ids[topic] = cid
+                writer.add_message(cid, log_time=int(log_time_ns),
+                                   publish_time=int(publish_time_ns),
+                                   sequence=self.message_count, data=bytes(data))
+                self.message_count += 1
+                self._dirty = True
+                if self._clock() - self._last_flush >= self.flush_interval_s:
+                    writer.flush()
+                    self._push()
+            except OSError as exc:
+                self._fail(exc, "write failed")
+                return False
+        return True
+
     def record_sample(self, sample: Any) -> None:
         """Record a ``backend.sources.base.Sample``: /robot/sensors and, if known, /robot/truth."""
         self.write("/robot/sensors", sensors_msg(sample.frame, sample.gait))
@@ -338,6 +391,25 @@ class Recorder:
             "gaits": self._gaits, "gait_switches": self._gait_switches,
             "operator_commands": self._operator_commands,
         }
+
+    def status(self) -> dict[str, Any]:
+        """Where this recording stands, for the console state, health and the shutdown line.
+
+        ``status`` is ``recording``, ``finished`` or ``failed`` (``reason`` says why);
+        ``messages_kept`` and ``kept_until_s`` (seconds since its first message) are what the
+        file holds in complete chunks, i.e. what ``gaitwise recover`` would get from it.
+        """
+        if self.error is not None:
+            status = "failed"
+        elif self.closed:
+            status = "finished"
+        else:
+            status = "recording"
+        first, last = self.first_ns, self._kept_last_ns
+        until = (last - first) / 1e9 if first is not None and last is not None else None
+        return {"status": status, "path": str(self.path), "reason": self.reason,
+                "messages": self.message_count, "messages_kept": self.messages_kept,
+                "kept_until_s": until}
 
     # -- internals ------------------------------------------------------------------------
     def _register(self, writer: Writer, topic: str, model: type[BaseModel]) -> int:
@@ -369,7 +441,11 @@ class Recorder:
 
     def _push(self) -> None:
         assert self._stream is not None
+        # Every accepted message is in a closed chunk by now (callers flush or finish the
+        # writer first), so once the push succeeds they are all recoverable.
+        accepted, last_ns = self.message_count, self.last_ns
         self._stream.push(fsync=self.fsync)
+        self.messages_kept, self._kept_last_ns = accepted, last_ns
         self._last_flush = self._clock()
         self._dirty = False
 
@@ -402,6 +478,7 @@ class Recorder:
         reason = exc.strerror or str(exc)
         code = errno.errorcode.get(exc.errno or 0, "")
         kept = self._stream.on_disk if self._stream else 0
+        self.reason = f"{what}: {reason}" + (f" ({code})" if code else "")
         self.error = (
             f"recording to {self.path} stopped: {what}: {reason}"
             f"{f' ({code})' if code else ''}. The live run continues unrecorded; the "
@@ -415,3 +492,17 @@ class Recorder:
                 self.on_error(self.error)
             except Exception:  # a failing callback must not take the loop down either
                 log.exception("recorder on_error callback failed")
+
+
+def describe_outcome(status: Mapping[str, Any]) -> str:
+    """One line for the operator on a ``Recorder.status()``: finished, or failed with what
+    the file still holds (what ``gaitwise recover`` would get)."""
+    path, kept = status["path"], int(status.get("messages_kept") or 0)
+    if status["status"] == "failed":
+        until = status.get("kept_until_s")
+        held = (f"{kept} messages up to {until:.1f} s kept (`gaitwise recover {path} OUT.mcap` "
+                "makes them a valid file)" if kept and until is not None else "nothing kept")
+        return f"recording {path} failed: {status.get('reason') or 'unknown error'}; {held}"
+    if status["status"] == "finished":
+        return f"recording finished: {path} ({kept} messages)"
+    return f"recording {path}: {int(status.get('messages') or 0)} messages so far"

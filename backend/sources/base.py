@@ -7,7 +7,8 @@ protocols it implements, checked with ``isinstance`` (never by probing attribute
 - ``Haltable``: a robot (or the simulator) that can stop its legs and start again;
 - ``Pausable``: playback that can pause (a paused replay is not a stall);
 - ``Seekable``: playback with a position, a speed and a seek (replays);
-- ``Describable``: metadata of the run it plays (course, seed, model hash...).
+- ``Describable``: metadata of the run it plays (course, seed, model hash...);
+- ``Linked``: a live link to a robot (up or lost, ack, clock; ``backend.sources.robot``).
 """
 
 from __future__ import annotations
@@ -17,9 +18,11 @@ from typing import Any, Protocol, runtime_checkable
 
 from backend.core.errors import SourceError
 from backend.core.samples import Sample
+from backend.core.schemas import LinkMsg
 from pipeline.gaits import Gait
 
-__all__ = ["Describable", "Haltable", "Pausable", "Seekable", "SensorSource", "SourceError"]
+__all__ = ["Describable", "Haltable", "Linked", "Pausable", "Seekable", "SensorSource",
+           "SourceError"]
 
 
 @runtime_checkable
@@ -89,3 +92,26 @@ class Describable(Protocol):
 
     @property
     def metadata(self) -> dict[str, Any]: ...
+
+
+@runtime_checkable
+class Linked(Protocol):
+    """A source on a link to a robot: whether it is up, what the console shows of it,
+    warnings (malformed messages...) for the event log, and the fate of each command sent
+    (acknowledged, with latency, or not), each handed out once."""
+
+    @property
+    def link_up(self) -> bool: ...
+
+    def link_info(self) -> LinkMsg: ...
+
+    def take_warnings(self) -> list[str]: ...
+
+    @property
+    def command_seq(self) -> int: ...  # the latest command's sequence number (0: none)
+
+    def label_command(self, seq: int, command: str, command_id: str) -> None: ...
+
+    def take_acks(self) -> list[Any]: ...  # backend.sources.robot.Ack, each handed out once
+
+    def take_raw(self) -> list[Any]: ...  # backend.sources.robot.RawMessage, for the recording
