@@ -366,7 +366,10 @@ def simulate(course: Course | str, gait_or_schedule: GaitLike | Schedule, *, see
             break
         if switches and sim.frame_index >= switches[0][0]:
             sim.command_gait(switches.pop(0)[1])
-        if max_frames is None and sim.frame_index >= MAX_DISTANCE_RUN_FRAMES:
+        # Halted for good (no switch left): the distance is never reached; say so now
+        # rather than after 10 h of simulated standing still.
+        stuck = not switches and sim.expected_speed_mps() <= 0.0
+        if max_frames is None and (stuck or sim.frame_index >= MAX_DISTANCE_RUN_FRAMES):
             raise ValueError(f"distance_m={distance_m} m not reached within "
                              f"{MAX_DISTANCE_RUN_FRAMES * DT_S / 3600:.0f} h of simulated time "
                              "(is the robot halted or walking in deep water?)")
