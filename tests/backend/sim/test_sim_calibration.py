@@ -21,6 +21,7 @@ from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
 from sklearn.model_selection import LeaveOneGroupOut, cross_val_score
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
+from threadpoolctl import threadpool_limits
 
 from backend.cli import main as cli_main
 from backend.sim import fit
@@ -155,40 +156,72 @@ def reference_packets(run: SimRun) -> np.ndarray:
     return np.asarray(packets)
 
 
+Key = tuple[str, float, float]  # (terrain, fc_hz, noise and irregularity scale)
+
+
 @pytest.fixture(scope="module")
-def packets() -> dict[tuple[str, float], tuple[np.ndarray, np.ndarray]]:
-    """Held-out trials at 1.332 Hz, nominal (scale 1) and with noise and irregularity x3."""
+def packets() -> dict[Key, tuple[np.ndarray, np.ndarray]]:
+    """Held-out 20 m trials (seeds 0..4) of every terrain at every fc, nominal, and at
+    1.332 Hz with noise and irregularity x3: packets (n, 390) and each packet's seed.
+
+    Simulating them costs a few seconds; the classifier fits below are the expensive part.
+    """
     out = {}
+    keys = [(fc, 1.0) for fc in FCS] + [(1.332, 3.0)]
     for terrain in TERRAINS:
-        for scale in (1.0, 3.0):
-            runs = [simulate(Course.single(terrain, 25.0), speed_gait(1.332), seed=s,
+        for fc, scale in keys:
+            runs = [simulate(Course.single(terrain, 25.0), speed_gait(fc), seed=s,
                              distance_m=20.0, noise_scale=scale, irregularity_scale=scale)
                     for s in SEEDS]
             xs = [reference_packets(r) for r in runs]
             trial = [np.full(len(x), s) for s, x in zip(SEEDS, xs, strict=True)]
-            out[(terrain, scale)] = (np.concatenate(xs), np.concatenate(trial))
+            out[(terrain, fc, scale)] = (np.concatenate(xs), np.concatenate(trial))
     return out
 
 
-def _accuracy(data: dict, terrains: tuple[str, ...], key: float) -> float:
-    x = np.concatenate([data[(t, key)][0] for t in terrains])
-    y = np.concatenate([np.full(len(data[(t, key)][0]), i) for i, t in enumerate(terrains)])
-    trial = np.concatenate([data[(t, key)][1] for t in terrains])
+def _accuracy(data: dict[Key, tuple[np.ndarray, np.ndarray]], terrains: tuple[str, ...],
+              fc: float, scale: float = 1.0, folds: int = 5) -> float:
+    """Supervised LDA on PCA-2, leave one trial out: train on four trials of every
+    terrain, score the fifth; the mean over the five (``folds=1``: train on trials 0..2,
+    score 3 and 4)."""
+    x = np.concatenate([data[(t, fc, scale)][0] for t in terrains])
+    y = np.concatenate([np.full(len(data[(t, fc, scale)][0]), i)
+                        for i, t in enumerate(terrains)])
+    trial = np.concatenate([data[(t, fc, scale)][1] for t in terrains])
     model = make_pipeline(StandardScaler(), PCA(n_components=2), LinearDiscriminantAnalysis())
-    # Held-out trial: train on four trials of every terrain, test on the fifth.
-    return float(cross_val_score(model, x, y, groups=trial, cv=LeaveOneGroupOut()).mean())
+    # One BLAS thread: these matrices are small, and on a busy 2-core machine threaded BLAS
+    # made each fit about 7x slower (measured 4.8 s vs 0.65 s for one pair); the sweep took
+    # 392 s of a loaded suite run before.
+    with threadpool_limits(1):
+        if folds == 1:
+            train = trial <= 2
+            return float(model.fit(x[train], y[train]).score(x[~train], y[~train]))
+        return float(cross_val_score(model, x, y, groups=trial, cv=LeaveOneGroupOut()).mean())
 
 
 def test_separability_is_measured_on_held_out_trials_and_falls_on_rougher_ground(
         packets: dict) -> None:
     # Nothing in the simulator is fitted to an accuracy (backend/sim/fit.py fits speed and
-    # J/m only): this is what the hand-set terrains give. Measured on seeds 0..4 (held-out):
-    # 99.6 % nominal, 82.8 % with noise and irregularity x3 (supervised LDA on PCA-2, an
-    # upper bound for the unsupervised methods, not the thesis's 92.11 %).
-    nominal, rough = _accuracy(packets, TERRAINS, 1.0), _accuracy(packets, TERRAINS, 3.0)
+    # J/m only): this is what the hand-set terrains give on held-out seeds (supervised LDA
+    # on PCA-2, an upper bound for the unsupervised methods, not the thesis's 92.11 %).
+    nominal = _accuracy(packets, TERRAINS, 1.332)
+    rough = _accuracy(packets, TERRAINS, 1.332, scale=3.0)
     assert nominal >= 0.90, nominal
     assert rough <= nominal - 0.05, (nominal, rough)
     assert rough > 0.5, rough  # still far above chance (25 %)
+
+
+def test_every_terrain_pair_separable_at_its_best_fc(packets: dict) -> None:
+    # Held-out, not fitted (fit.py fits speed and J/m only). Fig 5-6's ordering of the best
+    # fc per pair (grass/dry sand at 2.05 Hz, grass/concrete at 1.187 Hz, 1.332 Hz for
+    # most) was an output of the old separability fit; on this simulator supervised LDA
+    # separates every pair at 98-100 % at every fc (measured, seeds 0..4, also with noise
+    # and irregularity x3), so there is no best fc to check, and the report says so. What
+    # still holds, and is checked here on one held-out split (trials 0..2 -> 3, 4; 1 fit
+    # per pair and fc instead of 5): two-class success at the best fc >= 85 %.
+    table = {pair: [_accuracy(packets, pair, fc, folds=1) for fc in FCS]
+             for pair in itertools.combinations(TERRAINS, 2)}
+    assert all(max(v) >= 0.85 for v in table.values()), table
 
 
 def test_fit_targets_are_speed_and_energy_only() -> None:
