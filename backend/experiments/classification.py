@@ -214,17 +214,19 @@ def four_terrains(*, seed: int = 0, quick: bool = False, fc_hz: float = 1.332,
     """Fig 5-7: four terrains at 1.332 Hz, PCA-2, unsupervised, with baselines.
 
     The experiment is repeated for ``n_seeds`` seeds (``seed``, ``seed + 1``, ...; default 1
-    quick, 3 full): other training and test walks, other clustering starts. The accuracy
-    reported is the mean; the figure shows the first seed.
+    quick, 5 full, so a headline number is a mean over 5 seeds with its spread): other
+    training and test walks, other clustering starts. The accuracy reported is the mean;
+    the figure shows the first seed.
 
     Returns
     -------
     Table ``fig_5_7``: the first seed's test packets with f1, f2, terrain (true), predicted.
-    meta: accuracy (mean over seeds), accuracy_per_seed, confusion (4 x 4, rows true, first
-    seed), baselines (name -> mean accuracy), baselines_per_seed, terrains.
+    meta: accuracy (mean over seeds), accuracy_per_seed, accuracy_std, baselines_std,
+    confusion (4 x 4, rows true, first seed), baselines (name -> mean accuracy),
+    baselines_per_seed, terrains.
     """
     n_patches = 10 if quick else 16
-    n_seeds = (1 if quick else 3) if n_seeds is None else n_seeds
+    n_seeds = (1 if quick else 5) if n_seeds is None else n_seeds
     if n_seeds < 1:
         raise ValueError(f"n_seeds must be >= 1, got {n_seeds}")
     gait = SPEED_GAITS[fc_hz]
@@ -244,6 +246,10 @@ def four_terrains(*, seed: int = 0, quick: bool = False, fc_hz: float = 1.332,
     bl_seeds: list[dict[str, float]] = [r["baselines"] for r in results]  # type: ignore[misc]
     meta = {"seed": seed, "n_seeds": n_seeds, "fc_hz": fc_hz, "n_train_test": sizes,
             "accuracy": float(np.mean(per_seed)), "accuracy_per_seed": per_seed,
+            # spread over seeds (sample sd; 0 with one seed)
+            "accuracy_std": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else 0.0,
+            "baselines_std": {k: float(np.std([b[k] for b in bl_seeds], ddof=1))
+                              if len(bl_seeds) > 1 else 0.0 for k in bl_seeds[0]},
             "confusion": np.asarray(res["confusion"]).tolist(),
             "baselines": {k: float(np.mean([b[k] for b in bl_seeds])) for k in bl_seeds[0]},
             "baselines_per_seed": bl_seeds, "terrains": list(TERRAINS)}

@@ -134,7 +134,8 @@ def _engine(trained: GaitAdaptation, strategy: str, initial_gait: str, *,
 
 def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
                 engine: GaitAdaptation | None = None, max_time_s: float = 1800.0,
-                utility: str = "speed") -> RunResult:
+                utility: str = "speed", noise_scale: float = 1.0,
+                irregularity_scale: float = 1.0) -> RunResult:
     """Drive one run over ``course`` until its end (or ``max_time_s`` of simulated time).
 
     Parameters
@@ -146,6 +147,8 @@ def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
         The oracle's utility (``OraclePolicy``); also the reference of
         ``wrong_gait_fraction`` and ``median_latency_cycles`` (the gait that oracle walks on
         the true terrain), so a run is judged against the oracle of its own utility.
+    noise_scale, irregularity_scale : float
+        The simulator's robustness knobs (``Simulator``; 1 = nominal).
     """
 
     if utility not in UTILITIES:
@@ -158,7 +161,8 @@ def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
         oracle if is_oracle else RuleReference(utility, initial_gait=initial_gait))
     length = float(course.length_m)
     fixed = run.removeprefix("fixed ") if run.startswith("fixed ") else None
-    sim = Simulator(course, fixed or initial_gait, seed=seed)
+    sim = Simulator(course, fixed or initial_gait, seed=seed, noise_scale=noise_scale,
+                    irregularity_scale=irregularity_scale)
     energy, frames, switches, wrong, off = 0.0, 0, 0, 0, 0
     max_frames = int(max_time_s / DT_S)
     x = 0.0

@@ -28,10 +28,11 @@ from pipeline.config import PipelineConfig
 from pipeline.identify.trust import fit_temperature
 from pipeline.identify.window import identify_sequence, max_appearance
 
-METHODS: tuple[str, ...] = ("thesis_block", "thesis_block_walked", "thesis", "ours")
-CAUSAL: dict[str, bool] = {"thesis_block": False, "thesis_block_walked": True, "thesis": True,
-                           "ours": True}
+METHODS: tuple[str, ...] = ("raw", "thesis_block", "thesis_block_walked", "thesis", "ours")
+CAUSAL: dict[str, bool] = {"raw": True, "thesis_block": False, "thesis_block_walked": True,
+                           "thesis": True, "ours": True}
 LABELS: dict[str, str] = {
+    "raw": "raw per-packet label (DPs = 1): the baseline every rule must beat",
     "thesis_block": "thesis rule, thesis's protocol (blocks of DPs, labelled after the block)",
     "thesis_block_walked": "thesis rule in blocks of DPs as walked (held until the next block)",
     "thesis": "thesis rule on line (last DPs packets)",
@@ -69,7 +70,8 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
 
     Parameters
     ----------
-    method : {"thesis_block", "thesis_block_walked", "thesis", "ours"}
+    method : {"raw", "thesis_block", "thesis_block_walked", "thesis", "ours"}
+        ``"raw"`` is each packet's own most likely terrain (DPs = 1, no filter).
     proba : ndarray, shape (n, n_terrains)
         Each packet's terrain posterior from the classifier (rows sum to 1).
     dps : int
@@ -90,6 +92,8 @@ def decide(method: str, proba: NDArray[np.float64], *, dps: int = 3,
         raise ValueError(f"dps must be >= 1, got {dps}")
     n, k = proba.shape
     labels = np.argmax(proba, axis=1).astype(np.int64)
+    if method == "raw":
+        return labels
     if method == "thesis_block":
         out = np.empty(n, dtype=np.int64)
         for start in range(0, n, dps):

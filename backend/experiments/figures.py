@@ -19,6 +19,7 @@ TERRAIN_COLOURS = {"concrete": "tab:gray", "grass": "tab:green", "dry_sand": "go
                    "water": "navy"}
 METHOD_STYLE = {"thesis_block": dict(color="tab:red", marker="o"),
                 "thesis_block_walked": dict(color="tab:brown", marker="D"),
+                "raw": dict(color="tab:gray", marker="x"),
                 "thesis": dict(color="tab:orange", marker="s"),
                 "ours": dict(color="tab:blue", marker="^"),
                 "oracle": dict(color="black", marker="*"),

@@ -15,6 +15,7 @@ from typing import Any
 from backend.experiments import figures as fig
 from backend.experiments import figures_sim as fs
 from backend.experiments.decide import LABELS
+from backend.experiments.provenance import LEGEND, NOTES
 from backend.experiments.semisynthetic import TERRAIN_NAMES, errors_by_method
 from backend.experiments.suite import REPORT_PARTS, headline_from, run_tables, targets
 from backend.experiments.tables import Table, to_plain
@@ -182,7 +183,9 @@ def _robot(tables: dict[str, Table], out: Path) -> list[str]:
                     names=list(m["pair"]), title="Fig 5-15: simulated dry sand / grass packets")
     fig.fig_timelines(t, out / "fig_5_16_18.png", names=("dry sand", "grass"),
                       title="simulated robot data, kNN k = 3,")
-    md = ["## Robot sensor data: dry sand / grass, kNN k = 3 (Figs 5-15 .. 5-18)", "",
+    md = ["## SIMULATED \"robot data\": dry sand / grass, kNN k = 3 (Figs 5-15 .. 5-18)", "",
+          "The thesis ran this on its robot's logs, which are not available: these are "
+          "simulated walks (kind: held-out).", "",
           _img("fig_5_15.png", "Fig 5-15: PCA features of the two terrains"),
           _img("fig_5_16_18.png", "Figs 5-16 .. 5-18: Ts = 22, 3, 2 (first 40 packets)"),
           f"Per-packet classification error {_pct(m['classification_error'])}; gait "
@@ -232,19 +235,40 @@ _SECTIONS: list[Callable[[dict[str, Table], Path], list[str]]] = [
 
 
 
+def _kind(h: dict[str, Any], key: str) -> str:
+    p = h.get("provenance", {}).get(key)
+    return p["kind"] if p else "held-out"
+
+
+def _provenance_md(h: dict[str, Any]) -> list[str]:
+    md = ["## What each number is", "",
+          "Every number below is one of (column *kind*):", ""]
+    md += [f"- **{k}**: {v}" for k, v in h.get("provenance_legend", LEGEND).items()]
+    md += ["", "No number in this report is *independent* unless marked so: the simulator "
+           "and the semi-synthetic data are this project's own.", ""]
+    md += [f"- {n}" for n in h.get("notes", NOTES)]
+    return md + [""]
+
+
 def _headline_md(h: dict[str, Any]) -> list[str]:
     rows = [("four-terrain accuracy at 1.332 Hz (unsupervised)", "four_terrain_accuracy",
              THESIS["four_terrain_accuracy"]),
             ("two-class accuracy at the best fc", "two_class_accuracy_best_fc",
              THESIS["two_class_accuracy_best_fc"])]
-    md = ["## Headline numbers", "", "| quantity | thesis | ours |", "|---|---|---|"]
+    md = ["## Headline numbers", "", "| quantity | kind | thesis | ours |", "|---|---|---|---|"]
     for label, key, tv in rows:
         if key in h:
-            md.append(f"| {label} | {_pct(tv.value)} ({tv.where}) | {_pct(h[key])} |")
+            extra = " (may be Garcia Bermudez et al.'s rate)" if key == (
+                "four_terrain_accuracy") else ""
+            md.append(f"| {label} | {_kind(h, key)} | {_pct(tv.value)} ({tv.where}){extra} | "
+                      f"{_pct(h[key])} |")
     if "gait_choice_error" in h:
         e = h["gait_choice_error"]
-        md.append(f"| gait-choice error at Ts = 2 (semi-synthetic): thesis's rule / ours | "
-                  f"fails when Ts < DPs (Fig 5-13) | {_pct(e['thesis_block'][2])} / "
+        raw = f"raw {_pct(e['raw'][2])} / " if "raw" in e else ""
+        who = "raw per-packet / " if raw else ""
+        md.append(f"| gait-choice error at Ts = 2 (semi-synthetic): {who}thesis's rule "
+                  f"/ ours | {_kind(h, 'gait_choice_error')} | "
+                  f"fails when Ts < DPs (Fig 5-13) | {raw}{_pct(e['thesis_block'][2])} / "
                   f"{_pct(e['ours'][2])} |")
     for course, ratios in h.get("courses_vs_oracle", {}).items():
         runs = h.get("courses", {}).get(course, {})
@@ -252,12 +276,19 @@ def _headline_md(h: dict[str, Any]) -> list[str]:
             util = runs.get(meth, {}).get("utility") or "speed"
             base = meth.split()[0]
             md.append(f"| {course}: {LABELS.get(base, base)}, optimising {util}, time / "
-                      f"energy vs the {util} oracle | (beyond the thesis) | "
-                      f"x{r['time']:.3f} / x{r['energy']:.3f} |")
+                      f"energy vs the {util} oracle | {_kind(h, 'courses_vs_oracle')} | "
+                      f"(beyond the thesis) | x{r['time']:.3f} / x{r['energy']:.3f} |")
     if "decision_latency_cycles" in h:
         for meth, v in h["decision_latency_cycles"].items():
-            md.append(f"| median decision latency, {LABELS.get(meth, meth)} | "
+            md.append(f"| median decision latency (semi-synthetic), {LABELS.get(meth, meth)} | "
+                      f"{_kind(h, 'decision_latency_cycles')} | "
                       f"thesis rule needs >= 2 cycles (DPs = 3 majority) | {v:g} cycles |")
+    for course, per in h.get("course_switch_latency_cycles", {}).items():
+        for run, v in per.items():
+            if run.split()[0] in ("thesis", "ours"):
+                md.append(f"| median decision latency in closed loop, {course}: {run} | "
+                          f"{_kind(h, 'course_switch_latency_cycles')} | (beyond the thesis) | "
+                          f"{v:g} cycles |")
     md.append("")
     return md
 
@@ -322,10 +353,12 @@ def write_report(out: Path, *, seed: int = 0, quick: bool = False, progress: boo
     h["targets"] = targets(h)
     md = ["# gaitwise: the thesis's experiments reproduced", "",
           "S. Manjanna, *Efficient Robotic Walking by Learning Gaits and Terrain Properties*, "
-          "McGill 2013, beside this implementation. Thesis values read off a plot are marked "
-          "~. Every decision figure shows the thesis's rule (maximum appearance over DPs = 3 "
-          "packets) and ours (Bayesian terrain filter) on the same data.", "",
+          "McGill 2013, beside this implementation, on its simulator (not a robot). Thesis "
+          "values read off a plot are marked ~. Every decision figure shows the thesis's rule "
+          "(maximum appearance over DPs = 3 packets) and ours (Bayesian terrain filter) on "
+          "the same data.", "",
           f"Generated by `gaitwise report --seed {seed}{' --quick' if quick else ''}`.", ""]
+    md += _provenance_md(h)
     md += _headline_md(h)
     md += _targets_md(h["targets"])
     md += METHOD_MD

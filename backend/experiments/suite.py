@@ -19,6 +19,7 @@ from backend.experiments import courses as co
 from backend.experiments import robot_data as rd
 from backend.experiments import semisynthetic as ss
 from backend.experiments import speed_energy as si
+from backend.experiments.provenance import LEGEND, NOTES, label_headline
 from backend.experiments.semisynthetic import errors_by_method
 from backend.experiments.tables import Table, to_plain
 from backend.experiments.thesis_values import THESIS
@@ -141,10 +142,14 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
         m = tables["fig_5_7"].meta
         out["four_terrain_accuracy"] = m["accuracy"]
         out["four_terrain_baselines"] = m.get("baselines", {})
+        out["four_terrain_over_seeds"] = {
+            "seeds": m["n_seeds"], "mean": m["accuracy"], "std": m.get("accuracy_std", 0.0),
+            "per_seed": m["accuracy_per_seed"], "baselines_std": m.get("baselines_std", {})}
     if "fig_5_6" in tables:
         m = tables["fig_5_6"].meta
         out["two_class_accuracy_best_fc"] = m["best_mean_accuracy"]
         out["two_class_best_fc_hz"] = m["best_fc_hz"]
+        out["best_fc_per_pair"] = m["best_fc_per_pair"]
     if "fig_5_13" in tables:
 
         t = tables["fig_5_13"]
@@ -178,6 +183,9 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
         }
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
+    out["provenance"] = label_headline(out)
+    out["provenance_legend"] = dict(LEGEND)
+    out["notes"] = list(NOTES)
     return out
 
 
@@ -305,30 +313,40 @@ def _pct(v: Any) -> str:
 def format_headline(h: dict[str, Any]) -> str:
     """Plain-text form of ``headline`` for the terminal."""
     lines = [f"gaitwise experiments (seed {h['seed']}{', quick' if h['quick'] else ''})"]
+    prov = h.get("provenance", {})
+
+    def tag(key: str) -> str:
+        p = prov.get(key)
+        return f"  [{p['kind']}: {p['data']}]" if p else ""
     if "four_terrain_accuracy" in h:
+        sd = h.get("four_terrain_over_seeds", {})
         lines.append(f"four-terrain accuracy at 1.332 Hz: {_pct(h['four_terrain_accuracy'])}"
-                     f"   (thesis {_pct(THESIS['four_terrain_accuracy'].value)})")
+                     f" (mean of {sd.get('seeds', 1)} seeds, sd {_pct(sd.get('std', 0.0))})"
+                     f"   (thesis {_pct(THESIS['four_terrain_accuracy'].value)}, maybe Garcia "
+                     f"Bermudez et al.'s){tag('four_terrain_accuracy')}")
         for k, v in h.get("four_terrain_baselines", {}).items():
             lines.append(f"    baseline {k:<12} {_pct(v)}")
     if "two_class_accuracy_best_fc" in h:
         lines.append(f"two-class accuracy at the best fc ({h['two_class_best_fc_hz']} Hz): "
-                     f"{_pct(h['two_class_accuracy_best_fc'])}   (thesis ~90 %)")
+                     f"{_pct(h['two_class_accuracy_best_fc'])}   (thesis ~90 %)"
+                     f"{tag('two_class_accuracy_best_fc')}")
     if "gait_choice_error" in h:
         for label, key in (("aligned changes", "gait_choice_error"),
                            ("random phase", "gait_choice_error_random_phase")):
-            lines.append(f"gait-choice error vs Ts ({label}):")
+            lines.append(f"gait-choice error vs Ts ({label}):{tag(key)}")
             for m, per in h[key].items():
                 row = "  ".join(f"{ts}:{100 * e:4.1f}" for ts, e in per.items())
                 lines.append(f"    {m:<13} {row}")
         lines.append("median decision latency (leg cycles): " + ", ".join(
             f"{m} {v:g}" for m, v in h["decision_latency_cycles"].items()))
     if "robot_data_gait_choice_error" in h:
-        lines.append("robot data (dry sand / grass, kNN k=3) gait-choice error:")
+        lines.append("SIMULATED robot data (dry sand / grass, kNN k=3) gait-choice error:"
+                     + tag("robot_data_gait_choice_error"))
         for m, per in h["robot_data_gait_choice_error"].items():
             lines.append(f"    {m:<13} " + "  ".join(f"Ts {ts}: {100 * e:.1f} %"
                                                     for ts, e in per.items()))
     for course, runs in h.get("courses", {}).items():
-        lines.append(f"course {course}: time / energy to cover it")
+        lines.append(f"course {course}: time / energy to cover it{tag('courses')}")
         for r, v in runs.items():
             if v["time_s"] is None:
                 lines.append(f"    {r:<16} did not finish")
@@ -340,6 +358,8 @@ def format_headline(h: dict[str, Any]) -> str:
             util = runs.get(m, {}).get("utility") or "speed"
             lines.append(f"    {m} vs the {util} oracle: time x{ratio['time']:.3f}, "
                          f"energy x{ratio['energy']:.3f}")
+    for note in h.get("notes", []):
+        lines.append(f"note: {note}")
     for t in h.get("targets", []):
         mark = "reference" if t["met"] is None else "met" if t["met"] else "NOT MET"
         lines.append(f"[{mark}] {t['target']}: {t['measured']}")

@@ -17,10 +17,18 @@ def test_experiments_json_has_the_headline_keys(capsys: pytest.CaptureFixture[st
     out = json.loads(capsys.readouterr().out)
     assert out["seed"] == 1 and out["quick"] is True
     gce = out["gait_choice_error"]
-    assert set(gce) == {"thesis_block", "thesis_block_walked", "thesis", "ours"}
+    # The raw per-packet label (DPs = 1) is the baseline every rule is shown beside.
+    assert set(gce) == {"raw", "thesis_block", "thesis_block_walked", "thesis", "ours"}
     assert set(gce["ours"]) == {"1", "2", "3", "5", "10", "20", "30", "50", "80", "100"}
     assert all(0.0 <= v <= 1.0 for per in gce.values() for v in per.values())
-    assert set(out["decision_latency_cycles"]) == {"thesis_block_walked", "thesis", "ours"}
+    assert set(out["decision_latency_cycles"]) == {"raw", "thesis_block_walked", "thesis",
+                                                   "ours"}
+    # Every number says what it is; none of the semi-synthetic ones is a fit target or real.
+    prov = out["provenance"]
+    assert {"gait_choice_error", "decision_latency_cycles"} <= set(prov)
+    assert all(p["kind"] == "held-out" for p in prov.values()), prov
+    assert set(out["provenance_legend"]) == {"fit target", "held-out", "independent"}
+    assert any("Garcia Bermudez" in n for n in out["notes"])
 
 
 def test_experiments_rejects_an_unknown_part(capsys: pytest.CaptureFixture[str]) -> None:

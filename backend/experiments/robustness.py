@@ -1,0 +1,108 @@
+"""Does adapting pay on the simulator, seed after seed, nominal and in a rougher world?
+
+For each seed and each world (nominal; sensor noise and ground irregularity both x1.5) the
+beach course is walked by every fixed gait and by our engine (Bayesian filter) with the
+speed utility and with the energy utility. Each adaptive run is judged at what it
+optimises: the speed run's time against the fastest fixed gait's, the energy run's energy
+against the most frugal fixed gait's. Issue 10 sec. 4's target: the adaptive run beats the
+best fixed gait on >= 4 of 5 seeds and never loses by more than 1 %.
+
+The engine is trained on the nominal simulated training set (other seeds) in both worlds:
+the rougher world is unseen ground, not retrained on. Every number is held-out simulation.
+
+``python -m backend.experiments.robustness [--seeds 5] [--quick]`` prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from backend.experiments import courses as co
+from backend.experiments.tables import Table, to_plain
+
+SCALES: tuple[float, ...] = (1.0, 1.5)
+WIN_SEEDS_NEEDED = 4  # of 5
+MAX_LOSS = 0.01
+
+
+def adaptive_vs_fixed(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), scales: tuple[float, ...]
+                      = SCALES, course: str = "beach", quick: bool = False) -> Table:
+    """One row per (scale, seed, utility): ours and the best fixed gait at that utility.
+
+    Returns
+    -------
+    Table ``robustness``: columns scale, seed, utility ("speed" -> time_s, "energy" ->
+    energy_j), ours, best_fixed (value), best_fixed_gait, margin (ours / best fixed - 1;
+    negative = adaptive better). meta: per (scale, utility) wins, seeds, worst_margin,
+    mean_margin, std_margin, met (the issue's target).
+    """
+    cols: dict[str, list[object]] = {k: [] for k in (
+        "scale", "seed", "utility", "ours", "best_fixed", "best_fixed_gait", "margin")}
+    for seed in seeds:
+        trained = co.train_engine(seed=seed, quick=quick)
+        c = co._course(course, seed=seed, quick=quick)
+        gmap = co._gait_map()
+        terrains = tuple(dict.fromkeys(t for t, _ in c.patches))
+        walking = sorted({gmap[t] for t in terrains if t in gmap and t not in co.WATER})
+        first = gmap.get(terrains[0], "A")
+        for scale in scales:
+            kw = {"seed": seed, "noise_scale": scale, "irregularity_scale": scale}
+            fixed = [co.closed_loop(c, f"fixed {g}", **kw) for g in walking]  # type: ignore[arg-type]
+            fixed = [r for r in fixed if r.finished]
+            for utility, attr in (("speed", "time_s"), ("energy", "energy_j")):
+                ours = co.closed_loop(c, co.run_name("ours", utility), initial_gait=first,
+                                      utility=utility, engine=co._engine(
+                                          trained, "bayes", first, utility=utility),
+                                      **kw)  # type: ignore[arg-type]
+                best = min(fixed, key=lambda r: getattr(r, attr))
+                v, b = getattr(ours, attr), getattr(best, attr)
+                cols["scale"].append(scale)
+                cols["seed"].append(seed)
+                cols["utility"].append(utility)
+                cols["ours"].append(v)
+                cols["best_fixed"].append(b)
+                cols["best_fixed_gait"].append(best.run)
+                cols["margin"].append(None if v is None else v / b - 1.0)
+    t = Table("robustness", cols, {"course": course, "quick": quick, "seeds": list(seeds)})
+    summary = {}
+    for scale in scales:
+        for utility in ("speed", "energy"):
+            sub = t.where(scale=scale, utility=utility)
+            m = np.array([np.inf if x is None else x for x in sub.columns["margin"]], float)
+            wins = int(np.sum(m < 0))
+            summary[f"x{scale:g} {utility}"] = {
+                "wins": wins, "seeds": len(m), "worst_margin": float(m.max()),
+                "mean_margin": float(m.mean()), "std_margin": float(m.std(ddof=1))
+                if len(m) > 1 else 0.0,
+                "met": bool(wins >= min(WIN_SEEDS_NEEDED, len(m)) and m.max() <= MAX_LOSS)}
+    t.meta["summary"] = summary
+    return t
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m backend.experiments.robustness",
+                                 description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    if a.seeds < 1:
+        ap.error("--seeds must be >= 1")
+    t = adaptive_vs_fixed(seeds=tuple(range(a.seeds)), quick=a.quick)
+    if a.json:
+        print(json.dumps(to_plain(t.to_dict()), indent=1))
+    else:
+        print(t.to_markdown())
+        for k, v in t.meta["summary"].items():
+            print(f"{k}: wins {v['wins']}/{v['seeds']}, margin mean {100 * v['mean_margin']:+.2f} %"
+                  f" (sd {100 * v['std_margin']:.2f}), worst {100 * v['worst_margin']:+.2f} %,"
+                  f" target {'met' if v['met'] else 'NOT MET'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
