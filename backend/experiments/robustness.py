@@ -11,6 +11,12 @@ The engine is trained on the nominal simulated training set (other seeds) in bot
 the rougher world is unseen ground, not retrained on. Every number is held-out simulation.
 
 ``python -m backend.experiments.robustness [--seeds 5] [--quick]`` prints the table.
+
+Measured (full beach, seeds 0..4, per-foot simulator of issue 10): the energy run beats fixed
+B on 5/5 seeds in both worlds (mean -0.94 % sd 0.32 nominal, -1.17 % sd 0.47 at x1.5; worst
+-0.46 %). The speed run does NOT meet the target: it beats fixed D on 2/5 seeds nominal and
+3/5 at x1.5 (mean +0.32 % sd 0.94, +0.28 % sd 0.67), and loses by up to +1.31 % (seed 2
+nominal, seed 4 at x1.5).
 """
 
 from __future__ import annotations
