@@ -111,7 +111,7 @@ def fake_training(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
     run = simulate("thesis-trials", "B", seed=0, duration_s=140)
     holder: dict[str, Any] = {"t": run.truth.t_ns, "terrain": [str(x) for x in run.truth.terrain]}
     monkeypatch.setattr(store, "default_model",
-                        lambda settings: TruthBank(holder["t"], holder["terrain"]))
+                        lambda settings, **_: TruthBank(holder["t"], holder["terrain"]))
     return holder
 
 

@@ -93,7 +93,7 @@ class _Bank:
 def test_the_replay_cli_says_how_many_frames_and_why(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.setattr(store, "default_model", lambda settings: _Bank())
+    monkeypatch.setattr(store, "default_model", lambda settings, **_: _Bank())
     path = write_bad_run(tmp_path / "bad.mcap")
     assert main(["replay", str(path), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
