@@ -128,7 +128,7 @@ def test_energy_utility_uses_less_energy_than_every_fixed_gait(beach) -> None:  
     # The issue's bound (issue 10 §4): never more than 1 % worse than the most frugal fixed
     # gait. Seed 0, full beach, measured: 3455 J without the unknown-terrain test and 3489 J
     # with it (default; it holds the gait on packets that straddle a boundary) vs fixed B
-    # 3471 J. Without the test, seeds 0-4 won: 3385 / 3472 / 3485 / 3469 / 3549 J vs B
-    # 3424 / 3501 / 3518 / 3529 / 3562 J.
+    # 3471 J. (Without the test, `python -m backend.experiments.robustness --seeds 5` had the
+    # energy run beat fixed B on all 5 seeds, by 0.46-1.4 %.)
     ours = dict(zip(beach.columns["run"], beach.columns["energy_j"], strict=True))["ours energy"]
     assert ours <= 1.01 * _fixed_best(beach, "energy_j")
