@@ -129,6 +129,6 @@ def test_energy_utility_uses_less_energy_than_every_fixed_gait(beach) -> None:  
     # gait. Seed 0, full beach, measured: 3455 J without the unknown-terrain test and 3489 J
     # with it (default; it holds the gait on packets that straddle a boundary) vs fixed B
     # 3471 J. (Without the test, `python -m backend.experiments.robustness --seeds 5` had the
-    # energy run beat fixed B on all 5 seeds, by 0.46-1.4 %.)
+    # energy run beat fixed B on all 5 seeds: by 0.94 % on average, 0.46 % at the least.)
     ours = dict(zip(beach.columns["run"], beach.columns["energy_j"], strict=True))["ours energy"]
     assert ours <= 1.01 * _fixed_best(beach, "energy_j")
