@@ -312,8 +312,10 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
         # and interpolated by the import: both from the recorded messages around t.
         # Live holds the last one received when the frame was made: the newest stamped at or
         # before t, or (it arrived after the frame, on a loaded machine) the one before it.
+        # Before the second recorded message the held one may predate the recording.
         i = int(np.searchsorted(bat_t, t, side="right"))
-        assert a["battery_v"] in bat_v[max(0, i - 2):i]
+        if i >= 2:
+            assert a["battery_v"] in bat_v[i - 2:i]
         around = bat_v[i - 1:i + 1]
         assert around.min() - 1e-6 <= b["battery_v"] <= around.max() + 1e-6
 
