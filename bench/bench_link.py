@@ -104,7 +104,7 @@ def bench_decode_align() -> tuple[float, float, float]:
         per[k] = time.perf_counter_ns() - s0
         joint = msgs[-1][1]
         s0 = time.perf_counter_ns()
-        rosmsg.decode(joint, rosmsg.JOINT_TYPE)
+        rosmsg.decode_rosbags(joint, rosmsg.JOINT_TYPE)
         base[k] = time.perf_counter_ns() - s0
     assert sum(src.malformed.values()) == 0, src.malformed
     assert src._frames.qsize() >= N_FRAMES - 60, src._frames.qsize()  # frames came out

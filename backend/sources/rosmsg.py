@@ -14,6 +14,8 @@ from typing import Any
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
+from backend.sources import cdr
+
 IMU_TYPE = "sensor_msgs/msg/Imu"
 JOINT_TYPE = "sensor_msgs/msg/JointState"
 BATTERY_TYPE = "sensor_msgs/msg/BatteryState"
@@ -21,8 +23,8 @@ COMMAND_TYPE = "gaitwise_msgs/msg/GaitCommand"
 STATUS_TYPE = "gaitwise_msgs/msg/GaitStatus"
 KIND_GAIT, KIND_HALT, KIND_RESUME = 1, 2, 3
 
-__all__ = ["COMMAND_TYPE", "STATUS_TYPE", "CdrError", "decode", "encode", "msg_text", "msgdef",
-           "stamp_ns", "time_msg", "typestore"]
+__all__ = ["COMMAND_TYPE", "STATUS_TYPE", "CdrError", "decode", "decode_rosbags", "encode",
+           "msg_text", "msgdef", "stamp_ns", "time_msg", "typestore"]
 
 
 class CdrError(ValueError):
@@ -83,8 +85,30 @@ def encode(msg: Any) -> bytes:
     return bytes(typestore().serialize_cdr(msg, msg.__msgtype__))
 
 
+@functools.cache
+def _fast_classes() -> dict[str, Any]:
+    return cdr.classes(typestore().types)
+
+
 def decode(data: bytes, type_name: str) -> Any:
-    """Raises CdrError (never anything else) for a payload that is not a ``type_name``."""
+    """Raises CdrError (never anything else) for a payload that is not a ``type_name``.
+
+    The link's own types are read by ``backend.sources.cdr`` (a few times faster); whatever
+    it does not handle or cannot read goes to rosbags, which decides (and words the error).
+    """
+    if type_name in cdr.FAST_TYPES:
+        try:
+            msg = cdr.read(data, type_name, _fast_classes())
+        except Exception:  # never decided here: rosbags reads it again and words the error
+            msg = None
+        if msg is not None:
+            return msg
+    return decode_rosbags(data, type_name)
+
+
+def decode_rosbags(data: bytes, type_name: str) -> Any:
+    """``decode`` by rosbags alone (the reference the fast reader is tested and benched
+    against); raises CdrError likewise."""
     try:
         return typestore().deserialize_cdr(data, type_name)
     except (SerdeError, ValueError, TypeError, IndexError, KeyError, UnicodeDecodeError,

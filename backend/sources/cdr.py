@@ -1,0 +1,190 @@
+"""A fast CDR reader for the few fixed message types the live link receives.
+
+rosbags' generated deserialisers spend most of the link's per-frame budget (issue 11 sec. 6)
+on one ``struct`` call per field and a type-store lookup per nested message. The layouts of
+``sensor_msgs/Imu``, ``JointState``, ``BatteryState`` and ``gaitwise_msgs/GaitStatus`` are
+fixed, so this module reads each with a few precompiled ``struct`` runs and one
+``numpy.frombuffer`` per array, and builds the very same rosbags message classes.
+
+CDR as read here (little-endian only, encapsulation header ``0x00 0x01``): every primitive is
+aligned to its size relative to the start after the 4-byte header; a string is a uint32 length
+counting its NUL, then the bytes and the NUL; a sequence is a uint32 count, then the items.
+The checks are rosbags' own (string length >= 1 and NUL-terminated, UTF-8, a sequence count
+that fits the bytes left, at most 3 bytes of padding after the message), so a payload is
+accepted here exactly when rosbags accepts it.
+
+``read`` returns None for anything it does not handle (another type, a big-endian or unknown
+header) and raises ``ValueError`` / ``struct.error`` for a payload it cannot read; the caller
+(``backend.sources.rosmsg.decode``) then asks rosbags, so correctness never rests on this path.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FAST_TYPES", "classes", "read"]
+
+_U32 = struct.Struct("<I").unpack_from
+_TIME = struct.Struct("<iI").unpack_from
+_IMU_BODY = struct.Struct("<37d")  # quaternion 4, covariance 9, vector 3, 9, 3, 9
+_IMU_BODY_UNPACK = _IMU_BODY.unpack_from
+_IMU_BODY_N = _IMU_BODY.size
+_BATTERY_BODY = struct.Struct("<7f3B?")
+_BATTERY_BODY_UNPACK = _BATTERY_BODY.unpack_from
+_STATUS_HEAD = struct.Struct("<iII").unpack_from  # stamp sec, nanosec, ack_seq
+_F32 = struct.Struct("<f").unpack_from
+_BOOL2 = struct.Struct("<??").unpack_from
+_STATUS_TAIL = struct.Struct("<fI").unpack_from  # heard_age_s, heartbeats
+_F64 = np.dtype("<f8")
+_F32_DT = np.dtype("<f4")
+
+
+_TYPE_NAMES = {"Time": "builtin_interfaces/msg/Time", "Header": "std_msgs/msg/Header",
+               "Quaternion": "geometry_msgs/msg/Quaternion", "Vector3": "geometry_msgs/msg/Vector3",
+               "Imu": "sensor_msgs/msg/Imu", "JointState": "sensor_msgs/msg/JointState",
+               "BatteryState": "sensor_msgs/msg/BatteryState",
+               "GaitStatus": "gaitwise_msgs/msg/GaitStatus"}
+
+
+def classes(types: Mapping[str, Any]) -> dict[str, Any]:
+    """The message classes the readers build, by short name, from a type store's ``types``."""
+    return {short: types[full] for short, full in _TYPE_NAMES.items() if full in types}
+
+
+def _string(buf: memoryview, pos: int) -> tuple[str, int]:
+    """The string at ``pos`` (aligned to 4 first): (text, position after its NUL)."""
+    pos = (pos + 3) & -4
+    size = _U32(buf, pos)[0]
+    end = pos + 4 + size
+    if size < 1 or end > len(buf):
+        raise ValueError(f"invalid string length {size} at offset {pos}")
+    if buf[end - 1] != 0:
+        raise ValueError(f"missing string terminator at offset {end - 1}")
+    return bytes(buf[pos + 4:end - 1]).decode(), end
+
+
+def _header(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
+    sec, nanosec = _TIME(buf, 0)
+    frame_id, pos = _string(buf, 8)
+    return c["Header"](c["Time"](sec, nanosec), frame_id), pos
+
+
+def _f64_seq(buf: memoryview, pos: int) -> tuple[Any, int]:
+    pos = (pos + 3) & -4
+    size = _U32(buf, pos)[0]
+    pos += 4
+    if pos + size * 8 > len(buf):
+        raise ValueError(f"invalid sequence length {size} at offset {pos}")
+    if size:
+        pos = (pos + 7) & -8
+    return np.frombuffer(buf, dtype=_F64, count=size, offset=pos), pos + size * 8
+
+
+def _f32_seq(buf: memoryview, pos: int) -> tuple[Any, int]:
+    pos = (pos + 3) & -4
+    size = _U32(buf, pos)[0]
+    pos += 4
+    if pos + size * 4 > len(buf):
+        raise ValueError(f"invalid sequence length {size} at offset {pos}")
+    return np.frombuffer(buf, dtype=_F32_DT, count=size, offset=pos), pos + size * 4
+
+
+def _imu(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
+    header, pos = _header(buf, c)
+    pos = (pos + 7) & -8
+    v = _IMU_BODY_UNPACK(buf, pos)
+    arr = np.frombuffer(buf, dtype=_F64, count=37, offset=pos)
+    vec = c["Vector3"]
+    msg = c["Imu"](header, c["Quaternion"](v[0], v[1], v[2], v[3]), arr[4:13],
+                   vec(v[13], v[14], v[15]), arr[16:25], vec(v[25], v[26], v[27]), arr[28:37])
+    return msg, pos + _IMU_BODY_N
+
+
+# The joint names of the latest JointState: (where they start, their bytes, the names, where
+# they end). A robot sends the same names every time; bytes equal at the same offset parse
+# to the same names, so a match skips parsing them (rosbags' checks hold for those bytes).
+_last_names: tuple[int, bytes, tuple[str, ...], int] = (-1, b"", (), 0)
+
+
+def _joint_state(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
+    global _last_names
+    header, start = _header(buf, c)
+    last_start, block, cached, end = _last_names
+    if start == last_start and buf[start:end] == block:
+        names, pos = list(cached), end
+    else:
+        names, pos = _names(buf, start)
+        _last_names = (start, bytes(buf[start:pos]), tuple(names), pos)
+    position, pos = _f64_seq(buf, pos)
+    velocity, pos = _f64_seq(buf, pos)
+    effort, pos = _f64_seq(buf, pos)
+    return c["JointState"](header, names, position, velocity, effort), pos
+
+
+def _names(buf: memoryview, pos: int) -> tuple[list[str], int]:
+    """A sequence of strings at ``pos``: (the strings, position after the last)."""
+    pos = (pos + 3) & -4
+    size = _U32(buf, pos)[0]
+    pos += 4
+    if pos + size * 5 > len(buf):
+        raise ValueError(f"invalid sequence length {size} at offset {pos}")
+    names = []
+    for _ in range(size):
+        name, pos = _string(buf, pos)
+        names.append(name)
+    return names, pos
+
+
+def _battery_state(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
+    header, pos = _header(buf, c)
+    pos = (pos + 3) & -4
+    body = _BATTERY_BODY_UNPACK(buf, pos)
+    cell_voltage, pos = _f32_seq(buf, pos + 32)
+    cell_temperature, pos = _f32_seq(buf, pos)
+    location, pos = _string(buf, pos)
+    serial, pos = _string(buf, pos)
+    return c["BatteryState"](header, *body, cell_voltage, cell_temperature, location,
+                             serial), pos
+
+
+def _gait_status(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
+    sec, nanosec, ack_seq = _STATUS_HEAD(buf, 0)
+    gait, pos = _string(buf, 12)
+    pos = (pos + 3) & -4
+    fc_hz = _F32(buf, pos)[0]
+    mode, pos = _string(buf, pos + 4)
+    halted, deadman = _BOOL2(buf, pos)
+    pos = (pos + 2 + 3) & -4
+    heard_age_s, heartbeats = _STATUS_TAIL(buf, pos)
+    return c["GaitStatus"](c["Time"](sec, nanosec), ack_seq, gait, fc_hz, mode, halted,
+                           deadman, heard_age_s, heartbeats), pos + 8
+
+
+_READERS: dict[str, Callable[[memoryview, dict[str, Any]], tuple[Any, int]]] = {
+    "sensor_msgs/msg/Imu": _imu,
+    "sensor_msgs/msg/JointState": _joint_state,
+    "sensor_msgs/msg/BatteryState": _battery_state,
+    "gaitwise_msgs/msg/GaitStatus": _gait_status,
+}
+FAST_TYPES = frozenset(_READERS)
+
+
+def read(data: bytes, type_name: str, cls: dict[str, Any]) -> Any | None:
+    """The message in ``data`` as rosbags' class of ``type_name`` (``cls``: ``classes(...)``
+    of the type store), or None when this reader does not handle it (another type, not
+    little-endian CDR).
+
+    Raises ValueError or struct.error for a payload that is not a valid ``type_name``.
+    """
+    reader = _READERS.get(type_name)
+    if reader is None or data[:2] != b"\x00\x01":
+        return None
+    buf = memoryview(data)[4:]
+    msg, pos = reader(buf, cls)
+    if pos + 3 < len(buf):
+        raise ValueError(f"{len(buf) - pos} bytes after the message")
+    return msg
