@@ -95,6 +95,7 @@ class GridAligner:
         self.max_gap_ns = max_gap_ns
         self.specs = list(specs)
         self._streams = {s.name: _Stream(s) for s in specs}
+        self._waited = [st for st in self._streams.values() if st.spec.wait]
         self._next: int | None = None  # the next grid time to hand out
         self.last_grid_ns: int | None = None
         self.dropped: dict[str, dict[str, int]] = {n: dict.fromkeys(DROP_REASONS, 0)
@@ -121,7 +122,10 @@ class GridAligner:
         Raises KeyError for an unknown stream and ValueError for values of the wrong width.
         """
         st = self._streams[name]
-        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+            v = values  # what asarray + reshape would give, without their two calls
+        else:
+            v = np.asarray(values, dtype=np.float64).reshape(-1)
         if v.shape[0] != st.spec.width:
             raise ValueError(f"stream {name} takes {st.spec.width} values, got {v.shape[0]}")
         t = int(t_ns)
@@ -139,7 +143,9 @@ class GridAligner:
             if st.last_raw is None or st.last_unwrapped is None:
                 unwrapped = v.copy()
             else:
-                unwrapped = st.last_unwrapped + wrap_angle(v - st.last_raw)
+                # last_unwrapped + wrap_angle(v - last_raw), in one array
+                unwrapped = _wrap_inplace(v - st.last_raw)
+                unwrapped += st.last_unwrapped
             st.last_raw, st.last_unwrapped = v, unwrapped
             st.msgs.append((t, unwrapped))
         else:
@@ -156,8 +162,11 @@ class GridAligner:
         return t0
 
     def _covered(self, g: int) -> bool:
-        return all(st.last_t is not None and st.last_t >= g
-                   for st in self._streams.values() if st.spec.wait)
+        for st in self._waited:  # a loop, not all(genexpr): this runs once per message
+            t = st.last_t
+            if t is None or t < g:
+                return False
+        return True
 
     def _value(self, st: _Stream, g: int) -> NDArray[np.float64] | None:
         """The stream's value at ``g`` (None inside a gap); drops messages no longer needed."""
@@ -166,13 +175,15 @@ class GridAligner:
             msgs.popleft()
         t_a, v_a = msgs[0]
         if t_a == g or len(msgs) == 1:
-            out = v_a  # exact, or held (only a stream the grid does not wait for)
-        else:
-            t_b, v_b = msgs[1]
-            if self.max_gap_ns is not None and t_b - t_a > self.max_gap_ns:
-                return None
-            out = v_a + (v_b - v_a) * ((g - t_a) / (t_b - t_a))
-        return wrap_angle(out) if st.spec.kind == "angle" else out
+            # exact, or held (only a stream the grid does not wait for); v_a stays stored
+            return wrap_angle(v_a) if st.spec.kind == "angle" else v_a
+        t_b, v_b = msgs[1]
+        if self.max_gap_ns is not None and t_b - t_a > self.max_gap_ns:
+            return None
+        out = v_b - v_a  # v_a + (v_b - v_a) * frac, in one array
+        out *= (g - t_a) / (t_b - t_a)
+        out += v_a
+        return _wrap_inplace(out) if st.spec.kind == "angle" else out
 
     def ready(self) -> list[tuple[int, dict[str, NDArray[np.float64]]]]:
         """Grid points every waited-for stream now covers, in time order, with each stream's
@@ -200,6 +211,17 @@ class GridAligner:
             self.frames += 1
             out.append((g, values))
         return out
+
+
+_TWO_PI = 2 * np.pi
+
+
+def _wrap_inplace(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``pipeline.gaits.wrap_angle`` (the same operations, so the same bits) into ``a``."""
+    a += np.pi
+    np.mod(a, _TWO_PI, out=a)
+    a -= np.pi
+    return a
 
 
 # The streams of a ROS 2 robot (import and live link): IMU accel + gyro, JointState position

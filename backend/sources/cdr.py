@@ -29,7 +29,7 @@ import numpy as np
 __all__ = ["FAST_TYPES", "classes", "read"]
 
 _U32 = struct.Struct("<I").unpack_from
-_TIME = struct.Struct("<iI").unpack_from
+_HEADER = struct.Struct("<iII").unpack_from  # stamp sec, nanosec, frame_id length
 _IMU_BODY = struct.Struct("<37d")  # quaternion 4, covariance 9, vector 3, 9, 3, 9
 _IMU_BODY_UNPACK = _IMU_BODY.unpack_from
 _IMU_BODY_N = _IMU_BODY.size
@@ -68,9 +68,15 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
 
 
 def _header(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
-    sec, nanosec = _TIME(buf, 0)
-    frame_id, pos = _string(buf, 8)
-    return c["Header"](c["Time"](sec, nanosec), frame_id), pos
+    """std_msgs/Header at 0: stamp and frame_id (``_string`` inlined: every message has one)."""
+    sec, nanosec, size = _HEADER(buf, 0)
+    end = 12 + size
+    if size < 1 or end > len(buf):
+        raise ValueError(f"invalid string length {size} at offset 8")
+    if buf[end - 1] != 0:
+        raise ValueError(f"missing string terminator at offset {end - 1}")
+    frame_id = "" if size == 1 else bytes(buf[12:end - 1]).decode()
+    return c["Header"](c["Time"](sec, nanosec), frame_id), end
 
 
 def _f64_seq(buf: memoryview, pos: int) -> tuple[Any, int]:

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from backend.core.errors import SourceError
 from backend.core.samples import Sample
@@ -147,6 +148,9 @@ class RobotSource:
         # recorder to drain them the oldest go.
         self._raw: deque[RawMessage] = deque(maxlen=raw_queue)
         self._wall_minus_mono = time.time_ns() - time.monotonic_ns()
+        # The latest JointState's names and where the profile's joints are among them.
+        self._joint_idx: tuple[list[str] | None, NDArray[np.intp]] = (
+            None, np.zeros(0, dtype=np.intp))
 
     # -- protocol -------------------------------------------------------------------------------
 
@@ -423,10 +427,13 @@ class RobotSource:
     def _on_joints(self, topic: str, m: Any, recv: int) -> None:
         j = self.profile.joints
         names = list(m.name)
-        missing = [n for n in j.names if n not in names]
-        if missing:
-            raise rosmsg.CdrError(f"JointState lacks joints {missing}; it names {names}")
-        idx = [names.index(n) for n in j.names]
+        known, idx = self._joint_idx  # one tuple: read and replaced whole (Zenoh's threads)
+        if names != known:  # a robot names its joints the same way every time
+            missing = [n for n in j.names if n not in names]
+            if missing:
+                raise rosmsg.CdrError(f"JointState lacks joints {missing}; it names {names}")
+            idx = np.array([names.index(n) for n in j.names], dtype=np.intp)
+            self._joint_idx = (names, idx)
         angle = np.asarray(getattr(m, j.angle_field), dtype=np.float64)
         effort = np.asarray(m.effort, dtype=np.float64)
         if len(angle) < len(names) or len(effort) < len(names):

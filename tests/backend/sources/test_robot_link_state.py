@@ -10,6 +10,9 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from backend.core.schemas import LinkMsg, StateMsg
 from backend.core.settings import Settings
 from backend.live.runtime import Runtime
@@ -189,3 +192,29 @@ def test_a_command_repeated_before_its_ack_is_acknowledged_by_the_repeat_s_ack()
     rt._check_link()
     acks = [(m.link_seq, m.ack) for m in sink.of("/operator/command") if m.command == "ack"]
     assert acks == [(1, "acknowledged")]  # seq 2 was no operator command: not audited
+
+
+def _joints(src: RobotSource, t_ns: int, names: list[str], position: list[float]) -> None:
+    msg = rosmsg.msg_class(rosmsg.JOINT_TYPE)(
+        header=rosmsg.header(t_ns), name=names, position=np.array(position),
+        velocity=np.zeros(0), effort=np.array(position) * 10)
+    topic = src.profile.topics.joint_states
+    src._callback(topic, rosmsg.JOINT_TYPE, src._on_joints)(_Sample(_Payload(rosmsg.encode(msg))))
+
+
+def test_joint_order_is_followed_when_the_robot_changes_it() -> None:
+    src, _ = make()
+    for t in (0, 20_000_000, 40_000_000):  # the grid waits for the IMU too
+        src._aligner.push("imu", t, [0.0] * 6)
+    src._aligner.push("battery", 0, [24.0, 1.0])  # every stream once before the grid starts
+    names = list(src.profile.joints.names)
+    _joints(src, 0, names, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    # the same joints in reverse order: the index into them must follow
+    _joints(src, 20_000_000, names[::-1], [0.6, 0.5, 0.4, 0.3, 0.2, 0.1])
+    _joints(src, 40_000_000, names[1:], [0.0] * 5)  # one joint missing: malformed
+    frames = [src._frames.get_nowait().frame for _ in range(src._frames.qsize())]
+    assert [f.t_ns for f in frames] == [0, 20_000_000]
+    for f in frames:
+        assert list(f.leg_angle_rad) == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+        assert list(f.motor_current_a) == pytest.approx([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    assert src.link_info().malformed == {src.profile.topics.joint_states: 1}
