@@ -1,9 +1,10 @@
 """The live robot link (issue 11 sec. 6): decoding + alignment per frame, command -> ack, and
 robot publish -> frame out of the link, each beside a baseline measured in the same run.
 
-- decode + align: the RobotSource callback path (CDR decode with rosbags, clock estimate,
-  aligner, frame hand-out) for one 50 Hz frame's messages (2 Imu, 1 JointState, a
-  BatteryState every 50th frame); baseline: one rosbags JointState decode alone.
+- decode + align: the RobotSource callback path (CDR decode by ``backend.sources.cdr``,
+  clock estimate, aligner, frame hand-out) for one 50 Hz frame's messages (2 Imu, 1
+  JointState, a BatteryState every 50th frame); baseline: one rosbags JointState decode
+  alone. Below it the decoding alone, against rosbags decoding the same messages.
 - command -> ack: ``gaitwise robot-sim`` as its own process on loopback, a RobotSource
   commanding gaits and waiting for each ack (``ack_latency_ms``); baseline: a raw Zenoh
   ping-pong between two sessions of one process.
@@ -85,8 +86,28 @@ def _payloads(n: int) -> list[list[tuple[str, bytes]]]:
     return out
 
 
+_TYPES = {"imu": rosmsg.IMU_TYPE, "joint": rosmsg.JOINT_TYPE, "bat": rosmsg.BATTERY_TYPE}
+
+
+def bench_decode(frames: list[list[tuple[str, bytes]]]) -> tuple[float, float]:
+    """Decoding alone, per frame's messages: (median ns with ``rosmsg.decode`` (the fast CDR
+    reader), median ns with rosbags alone), interleaved frame by frame."""
+    fast = np.empty(len(frames), dtype=np.int64)
+    ref = np.empty(len(frames), dtype=np.int64)
+    for k, msgs in enumerate(frames):
+        s0 = time.perf_counter_ns()
+        for kind, data in msgs:
+            rosmsg.decode(data, _TYPES[kind])
+        fast[k] = time.perf_counter_ns() - s0
+        s0 = time.perf_counter_ns()
+        for kind, data in msgs:
+            rosmsg.decode_rosbags(data, _TYPES[kind])
+        ref[k] = time.perf_counter_ns() - s0
+    return float(np.median(fast)), float(np.median(ref))
+
+
 def bench_decode_align() -> tuple[float, float, float]:
-    """(median ns per frame: link path, JointState decode alone; p99 link path)."""
+    """(median ns per frame: link path, JointState decode by rosbags alone; p99 link path)."""
     frames = _payloads(N_FRAMES)
     clock_t = [0]
     src = RobotSource(clock=lambda: clock_t[0], queue_frames=N_FRAMES + 10)
@@ -202,6 +223,7 @@ def bench_link_process() -> tuple[list[float], list[float]]:
 
 def main() -> None:
     link_med, base_med, link_p99 = bench_decode_align()
+    dec_fast, dec_ref = bench_decode(_payloads(N_FRAMES))
     one50, one99, rt50, rt99 = bench_raw_zenoh()
     acks, delivery = bench_link_process()
     a, d = np.asarray(acks), np.asarray(delivery)
@@ -209,6 +231,9 @@ def main() -> None:
     print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
           f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
           f"({link_med / base_med:.1f}x; p99 {link_p99 / 1e3:.0f} µs)")
+    print(f"{'  of it: CDR decode of the frame (median)':<44} {dec_fast / 1e3:>19.1f} µs "
+          f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
+          f"({dec_fast / dec_ref:.2f}x)")
     a50, a99 = np.median(a), np.percentile(a, 99)
     # robot-sim's clock epoch is taken before its start-up, so stamp -> receipt holds a
     # constant offset: the latency shown is above the fastest frame of the run.

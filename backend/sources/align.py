@@ -192,6 +192,8 @@ class GridAligner:
             self._next = self._start()
             if self._next is None:
                 return []
+        elif not self._covered(self._next):
+            return []  # the common case on a live link: called for every message
         out: list[tuple[int, dict[str, NDArray[np.float64]]]] = []
         while self._covered(self._next):
             g = self._next

@@ -415,6 +415,8 @@ class RobotSource:
             for name, v in more:
                 self._aligner.push(name, stamp, v)
             rows = self._aligner.ready()
+            if not rows:  # most messages complete no frame
+                return
             executing = self._executing()
         for t, vals in rows:
             self._deliver(t, vals, executing)
