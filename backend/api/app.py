@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import importlib
 import logging
 import secrets
@@ -220,6 +221,12 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         except Exception as exc:
             log.exception("the pipeline could not be built")
             engine_error = f"{type(exc).__name__}: {exc}"
+        # The model, the modules and the settings live as long as the process: move them out
+        # of the cyclic collector's view, so its full collections (which stall the event
+        # loop that answers /ws and /api/v1/health) scan only what the run allocates.
+        # `python -m bench ws`, health p99 with 100 clients: 93-106 ms with, 132-152 without.
+        gc.collect()
+        gc.freeze()
         hub = Hub(queue_size=settings.ws_queue_size, stall_s=settings.ws_stall_s)
         hub.attach(asyncio.get_running_loop())
         kwargs: dict[str, Any] = {} if clock is None else {"control_clock": clock}
