@@ -285,3 +285,19 @@ class _FillableFile:
 
     def close(self) -> None:
         self._f.close()
+
+
+def unlabelled_bank(gaits: tuple[str, ...] = ("B", "D")) -> Any:
+    """A hand-made bank of two unnamed clusters ("terrain 1", "terrain 2") per gait: a
+    stand-in for one trained from unlabelled logs, with no training needed. ``trust`` and
+    ``training`` are left for the test to set."""
+    from pipeline.bank import ClassifierBank, GaitModel
+
+    bank = ClassifierBank()
+    rng = np.random.default_rng(0)
+    for g in gaits:
+        bank.models[g] = GaitModel(
+            gait=g, kind="linear", matrix=rng.normal(size=(390, 2)), offset=np.zeros(2),
+            class_names=["terrain 1", "terrain 2"], terrains=["terrain 1", "terrain 2"],
+            coef=np.eye(2), intercept=np.zeros(2))
+    return bank

@@ -9,8 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
+from runtime_doubles import unlabelled_bank
 
 from backend.api.app import source_profile
 from backend.cli import main
@@ -19,19 +19,13 @@ from backend.core.settings import Settings
 from backend.models import store
 from backend.models.training_sets import robot_profile
 from backend.recording.synthetic import write_run
-from pipeline.bank import ClassifierBank, GaitModel
+from pipeline.bank import ClassifierBank
 
 OTHER_JOINTS = ["fl", "ml", "rl", "fr", "mr", "rr"]
 
 
 def _bank(joints: list[str] | None = None) -> ClassifierBank:
-    bank = ClassifierBank()
-    rng = np.random.default_rng(0)
-    for g in ("B", "D"):
-        bank.models[g] = GaitModel(
-            gait=g, kind="linear", matrix=rng.normal(size=(390, 2)), offset=np.zeros(2),
-            class_names=["terrain 1", "terrain 2"], terrains=["terrain 1", "terrain 2"],
-            coef=np.eye(2), intercept=np.zeros(2))
+    bank = unlabelled_bank()
     bank.trust = {}  # type: ignore[attr-defined]
     meta: dict[str, Any] = {"joint_names": joints} if joints else {}
     bank.training = {"source": "recordings", "profile": robot_profile(meta)}  # type: ignore[attr-defined]

@@ -7,28 +7,21 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from api_harness import AUTH, Harness, make_settings
 from fastapi.testclient import TestClient
-from runtime_doubles import FakeSource
+from runtime_doubles import FakeSource, unlabelled_bank
 
 from backend.api.app import create_app
 from backend.models import store
-from pipeline.bank import ClassifierBank, GaitModel
+from pipeline.bank import ClassifierBank
 from pipeline.engine import GaitAdaptation
 from pipeline.identify.trust import GaitTrust
 
 
 def _bank() -> ClassifierBank:
     """Two unlabelled clusters per gait (B, D), hand-made: no training needed."""
-    bank = ClassifierBank()
-    rng = np.random.default_rng(0)
-    for g in ("B", "D"):
-        bank.models[g] = GaitModel(
-            gait=g, kind="linear", matrix=rng.normal(size=(390, 2)), offset=np.zeros(2),
-            class_names=["terrain 1", "terrain 2"], terrains=["terrain 1", "terrain 2"],
-            coef=np.eye(2), intercept=np.zeros(2))
+    bank = unlabelled_bank()
     bank.trust = {g: GaitTrust(1.0, {"terrain 1": 0.5, "terrain 2": 0.5},  # type: ignore[attr-defined]
                                {"terrain 1": {"terrain 1": 0.9, "terrain 2": 0.1},
                                 "terrain 2": {"terrain 1": 0.1, "terrain 2": 0.9}})
