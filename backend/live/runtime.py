@@ -646,7 +646,10 @@ class Runtime:
             heave_m=self.heave.heave_m,
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
             lease=control.lease_info(),
-            recording=recorder.path.name if recorder and recorder.path else None,
+            # Only a recording that is writing: a failed one is None at once, not only after
+            # the loop's next turn detaches it (``recorder`` says what became of it).
+            recording=(recorder.path.name if recorder and recorder.path
+                       and recorder.recorder.error is None else None),
             recorder=self.recorder_status(), failed_sensors=self.sensor_health.failed,
             stall_message=self.stall_message if self.stalled else None,
             replay=self._replay_info(),

@@ -40,9 +40,11 @@ def test_disk_full_shows_the_recorder_failed_a_new_recording_starts_and_shutdown
         recorder = rt.recorder_sink.recorder  # type: ignore[union-attr]
         wait_for(lambda: recorder.messages_kept > 0)  # one flush (1 s) reached the file
         disk.fill()
-        wait_for(lambda: rt.state().recorder is not None
-                 and rt.state().recorder.status == "failed")  # type: ignore[union-attr]
+        # The recorder reports itself failed at once; the loop detaches it (recording None)
+        # and tells the operator on its next turn: wait for that.
+        wait_for(lambda: len(failed_events(sink)) == 1)
         state = rt.state()
+        assert state.recorder is not None and state.recorder.status == "failed"
         assert state.recording is None and state.recorder is not None
         assert state.recorder.path == str(first)
         assert state.recorder.reason is not None and "ENOSPC" in state.recorder.reason
@@ -85,5 +87,7 @@ def test_a_recording_that_cannot_be_finished_at_shutdown_is_reported_failed(
         # Filled between two flushes: the stop's finish is the write that fails.
         disk.fill()
     (line,) = shutdown_lines(rt)
-    assert line.startswith(f"recording {path} failed: cannot finish the recording: No space")
+    # Usually the stop's finish; on a loaded machine the flush thread may get there first.
+    assert re.match(rf"recording {re.escape(str(path))} failed: (cannot finish the recording|"
+                    r"flush failed): No space", line), line
     assert "messages up to" in line and "gaitwise recover" in line
