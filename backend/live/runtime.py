@@ -237,6 +237,12 @@ class Runtime:
         with self._engine_lock:
             index = int(source.seek(t_ns))
             self._feed.seeked(source.seek_count)
+            if getattr(source, "last_seek_revived", False):
+                # The replay had reached its end and its reader is gone: read it again. The
+                # old reader's END (maybe not queued yet) belongs to an older generation.
+                self._feed.invalidate()
+                self._feed.start(source)
+                self.ended, self._last_frame_mono = False, None
             self._terrain, self._auto_gait = None, None
             self._terrain_unknown = None
             self.ledger.gap()

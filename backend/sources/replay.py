@@ -37,6 +37,7 @@ from backend.core.samples import Sample, Truth
 from backend.recording.reader import Recording, SensorTrack
 from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait, get_gait
+from pipeline.packets import Packetizer
 
 SPEED_RANGE = (0.1, 20.0)
 
@@ -101,6 +102,9 @@ class ReplaySource:
         self._loop_index = 0
         self._paused = False
         self._closed = False
+        self._ended = False  # the iterator stopped at the end (no loop): a seek revives it
+        self.last_seek_revived = False  # whether the latest seek was made after the end
+        self._boundaries: np.ndarray | None = None  # leg-cycle boundaries (ns), lazily
         self._anchor: tuple[float, int] | None = None  # (wall s, recording t_ns) for pacing
         self.seek_count = 0
         self._delivered_seek = 0  # seek_count when the last delivered frame was chosen
@@ -140,6 +144,7 @@ class ReplaySource:
                 i = self._next
                 if i >= n:
                     if not self.loop:
+                        self._ended = True
                         return
                     self._next, self._loop_index, self._anchor = 0, self._loop_index + 1, None
                     continue
@@ -188,6 +193,18 @@ class ReplaySource:
     @property
     def paused(self) -> bool:
         return self._paused
+
+    @property
+    def ended(self) -> bool:
+        """The iterator stopped at the end of the recording (not looping); a seek revives
+        the source (``last_seek_revived``), and the consumer iterates it again."""
+        return self._ended
+
+    def set_loop(self, on: bool) -> None:
+        """Start again at the end (from the next time the end is reached)."""
+        with self._cond:
+            self.loop = bool(on)
+            self._cond.notify_all()
 
     @property
     def position_ns(self) -> int:
@@ -242,9 +259,40 @@ class ReplaySource:
         with self._cond:
             self._next, self._anchor = index, None
             self.seek_count += 1
+            self.last_seek_revived, self._ended = self._ended, False
             self._last_t_ns = int(self.track.block.t_ns[min(index, len(self.track) - 1)])
             self._cond.notify_all()
         return index
+
+    def cycle_boundaries_ns(self) -> np.ndarray:
+        """Where the reference leg's cycles start and end (ns since the recording start),
+        sorted, found once by the pipeline's packetizer over the whole track."""
+        if self._boundaries is None:
+            try:
+                packets = Packetizer().push_block(self.track.block, list(self.track.gaits))
+            except Exception:  # an odd track (unknown gaits): step by the gait's period
+                packets = []
+            edges = {p.t_start_ns for p in packets} | {p.t_end_ns for p in packets}
+            self._boundaries = np.array(sorted(edges), dtype=np.int64) - self.start_ns
+        return self._boundaries
+
+    def step_target_ns(self, cycles: int) -> int:
+        """The time ``cycles`` leg cycles from the current position (ns since the start):
+        the next (+) or previous (-) cycle boundary, clamped to 0..duration. Where the
+        recording has no boundary to go to (a leg that never turned), one cycle of the
+        recorded gait's period."""
+        pos = self.position_ns
+        edges = self.cycle_boundaries_ns()
+        if cycles > 0:
+            ahead = edges[edges > pos]
+            target = (int(ahead[min(cycles, len(ahead)) - 1]) if len(ahead)
+                      else pos + cycles * _period_ns(self._last_gait))
+        else:
+            # The current frame is at or just after its boundary: that one is not "back".
+            behind = edges[edges <= pos - FRAME_PERIOD_NS]
+            target = (int(behind[max(len(behind) + cycles, 0)]) if len(behind)
+                      else pos + cycles * _period_ns(self._last_gait))
+        return max(0, min(self.duration_ns, target))
 
     def info(self) -> dict[str, Any]:
         """Replay state for the console (``StateMsg.replay``)."""
@@ -254,8 +302,14 @@ class ReplaySource:
             "loop": self.loop, "frames": len(self.track), "next_index": self._next,
             "seek_count": self.seek_count, "loop_index": self._loop_index,
             "finished": self._next >= len(self.track) and not self.loop,
+            "ended": self._ended,
             "unusable_frames": self.track.unusable, "frame_problems": dict(self.track.problems),
         }
+
+
+def _period_ns(gait: str) -> int:
+    g = CATALOGUE.get(gait)
+    return int(g.period_s * 1e9) if g is not None else int(1e9)
 
 
 def _shift(obj: Any, offset_ns: int) -> Any:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import logging
 import math
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
 from backend.api.fields import CleanStr
@@ -54,11 +54,22 @@ class LoadRequest(_Body):
     speed: MaybeSpeed = Field(1.0, description="0.1..20 x real time, or null for as fast as "
                               "possible")
     paused: bool = Field(False, description="load paused at the start")
+    loop: bool = Field(False, description="start again at the end (POST /replay/loop "
+                       "changes it)")
 
 
 class SeekRequest(_Body):
     t_s: Seconds = Field(description="seconds since the start of the recording, 0..its "
                          "duration")
+
+
+class LoopRequest(_Body):
+    on: StrictBool = Field(description="true: the replay starts again at its end")
+
+
+class StepRequest(_Body):
+    cycles: Literal[-1, 1] = Field(description="+1: the next leg cycle boundary, -1: the "
+                                   "previous one")
 
 
 class SpeedRequest(_Body):
@@ -94,7 +105,7 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
         except HTTPException as exc:
             raise Refused("invalid", str(exc.detail), field="name") from None
         try:
-            source = ReplaySource(path, speed=body.speed)
+            source = ReplaySource(path, speed=body.speed, loop=body.loop)
         except (ValueError, SourceError, OSError) as exc:
             raise Refused("invalid", f"cannot replay {body.name}: {exc}", field="name") from None
         except Exception as exc:  # the file is untrusted input: its faults are a refusal
@@ -113,12 +124,42 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
 @router.post("/play", response_model=CommandResult, summary="Play (resume) the replay")
 @command("replay_play")
 def play(ctx: CtxDep, auth: AuthDep) -> CommandResult:
+    """A replay at its end (not looping) plays again from the start."""
     def act() -> dict[str, Any]:
         src = _replay(ctx)
+        if src.info()["finished"]:
+            ctx.runtime.seek_replay(0)
         src.resume()
-        return src.info()
+        return _replay(ctx).info()
 
     return run_command(ctx.runtime, auth, "replay_play", act)
+
+
+@router.post("/loop", response_model=CommandResult, summary="Loop the replay, or not")
+@command("replay_loop")
+def loop(body: LoopRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
+    """With ``on`` the replay starts again at its end (the pipeline goes on, it is not
+    rebuilt); a replay that already ended plays again on ``POST /replay/play``."""
+    def act() -> dict[str, Any]:
+        src = _replay(ctx)
+        src.set_loop(body.on)
+        return src.info()
+
+    return run_command(ctx.runtime, auth, "replay_loop", act, args=body.model_dump())
+
+
+@router.post("/step", response_model=CommandResult, summary="Step one leg cycle")
+@command("replay_step")
+def step(body: StepRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
+    """Pauses the replay and seeks to the next (+1) or previous (-1) boundary of the
+    reference leg's cycle (one packet), rebuilding the pipeline there as a seek does."""
+    def act() -> dict[str, Any]:
+        src = _replay(ctx)
+        src.pause()
+        ctx.runtime.seek_replay(src.step_target_ns(body.cycles))
+        return _replay(ctx).info()
+
+    return run_command(ctx.runtime, auth, "replay_step", act, args=body.model_dump())
 
 
 @router.post("/pause", response_model=CommandResult, summary="Pause the replay")
