@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import os
 import re
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -15,7 +16,7 @@ from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, 
 from backend.api.fields import CleanStr
 from backend.core.errors import Refused
 from backend.models.engines import model_hash_of as model_hash
-from backend.recording.catalogue import list_recordings
+from backend.recording.catalogue import describe
 from backend.recording.writer import recording_path
 
 router = APIRouter(prefix="/recordings", tags=["recordings"])
@@ -72,23 +73,53 @@ def resolve_recording(folder: Path, name: str) -> Path:
     raise HTTPException(404, f"no recording {name!r} in {folder}")
 
 
-@router.get("", summary="List recorded runs")
-def list_runs(ctx: CtxDep) -> list[dict[str, Any]]:
-    """Every *.mcap in the recordings folder with course, seed, duration, terrains, gaits,
-    switches and operator commands; ``status`` is ok, unfinished or broken."""
+_STAMP = re.compile(r"^\d{8}T\d{6}Z")
+
+
+def _started(path: Path) -> str:
+    """Sort key: the UTC start stamp a recording's name begins with (``recording_path``);
+    for other names (imports, copies) the file's modification time in the same format."""
+    m = _STAMP.match(path.name)
+    if m:
+        return m.group(0)
+    try:
+        mtime = path.stat().st_mtime
+    except OSError:
+        return ""
+    return datetime.fromtimestamp(mtime, UTC).strftime("%Y%m%dT%H%M%SZ")
+
+
+def recording_files(folder: Path) -> list[Path]:
+    """Every *.mcap in ``folder`` and its direct subfolders (as ``list_recordings`` finds
+    them), newest first."""
+    files = [f for f in {*folder.glob("*.mcap"), *folder.glob("*/*.mcap")} if f.is_file()]
+    return sorted(files, key=lambda q: (_started(q), q.name, str(q)), reverse=True)
+
+
+@router.get("", summary="List recorded runs, newest first")
+def list_runs(ctx: CtxDep,
+              limit: Annotated[int, Query(ge=1, le=500, description="rows per page, 1..500")] = 50,
+              offset: Annotated[int, Query(ge=0, description="rows to skip (0 = newest)")] = 0,
+              ) -> dict[str, Any]:
+    """One page of the *.mcap files in the recordings folder, newest first (by the start
+    time in the name, else the file's time), each with course, seed, duration, terrains,
+    gaits, switches and operator commands; ``status`` is ok, unfinished or broken.
+    ``{"items": [...], "total": N, "offset": k, "limit": n}``; only the page's files are
+    read (their summaries), so a large folder lists as fast as a small one."""
 
     folder = ctx.settings.recordings_dir
-    if not folder.is_dir():
-        return []
+    files = recording_files(folder) if folder.is_dir() else []
     current = ctx.runtime.recorder_sink
     rows = []
-    for info in list_recordings(folder):
+    for path in files[offset:offset + limit]:
+        info = describe(path)
         row = info.to_dict()
-        row["recording_now"] = bool(current and current.path and current.path.name == info.name)
-        rrd = Path(info.path).with_suffix(".rrd")
+        row["recording_now"] = bool(current and current.path
+                                    and Path(current.path).resolve() == path.resolve())
+        rrd = path.with_suffix(".rrd")
         row["rrd"] = rrd.name if rrd.is_file() else None
         rows.append(row)
-    return rows
+    return {"items": rows, "total": len(files), "offset": offset, "limit": limit}
 
 
 @router.post("/start", response_model=CommandResult, responses=REFUSALS,

@@ -100,7 +100,7 @@ def record_a_run(h: Harness, frames: int = 60) -> tuple[str, dict[str, str]]:
 
 def test_recordings_start_stop_list_and_download(h: Harness, tmp_path: Path) -> None:
     name, _ = record_a_run(h)
-    rows = {r["name"]: r for r in h.client.get("/api/v1/recordings").json()}
+    rows = {r["name"]: r for r in h.client.get("/api/v1/recordings").json()["items"]}
     row = rows[name]
     assert row["status"] == "ok" and row["channels"]["/robot/sensors"] > 60
     assert row["channels"]["/operator/command"] >= 2  # lease + start (+ stop)
