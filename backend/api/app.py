@@ -37,7 +37,17 @@ from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_r
 from backend.api.fields import ACCEPTED
 from backend.api.guards import Allowed, CommandRoutes, HostGuard, OriginGuard
 from backend.api.hub import Hub
-from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
+from backend.api.routes import (
+    catalogue,
+    control,
+    health,
+    history,
+    recordings,
+    replay,
+    state,
+    training,
+    ws,
+)
 from backend.core.errors import Refused
 from backend.core.settings import Settings
 from backend.core.text import safe_args
@@ -280,8 +290,8 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
     )
     # DNS rebinding and cross-origin commands (backend/api/guards.py): Host checked first,
     # then the Origin of mutating requests; /ws checks its Origin itself.
-    routers = [m.router for m in (state, catalogue, control, recordings, replay, training,
-                                  health)]
+    routers = [m.router for m in (state, history, catalogue, control, recordings, replay,
+                                  training, health)]
     allowed = Allowed(settings)
     app.state.allowed = allowed
     app.add_middleware(OriginGuard, allowed=allowed,

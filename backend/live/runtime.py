@@ -56,6 +56,7 @@ from backend.core.settings import Settings
 from backend.live.control import Control
 from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
 from backend.live.feed import END, SampleFeed
+from backend.live.history import HistoryRing
 from backend.live.ledger import RunLedger
 from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
@@ -109,7 +110,9 @@ class Runtime:
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
                                clock=control_clock or clock, link_check=self.link_refusal,
                                link=self)
-        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
+        # The last minutes of /ws messages, for a page that opens mid-run (GET /api/v1/history).
+        self.history = HistoryRing()
+        self._fanout = SinkFanout((*sinks, self.history), on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
         # Control's lock -> _engine_lock -> the fan-out's lock; the loop calls Control only
