@@ -242,6 +242,7 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         kwargs: dict[str, Any] = {} if clock is None else {"control_clock": clock}
         runtime = Runtime(settings, source, engine=engine, token=token,
                           source_name=source_name, sinks=(hub,), **kwargs)
+        runtime.client_count = hub.client_count
         ctx = AppContext(settings=settings, runtime=runtime, hub=hub, token=token)
         ctx.services["model_hash"] = model_hash_of(engine)
         # Where names given in the console are saved (the file the model came from), and

@@ -401,6 +401,10 @@ class Hub:
 
     # -- introspection -----------------------------------------------------------------------
 
+    def client_count(self) -> int:
+        """/ws connections now (any thread: the state's ``presence``)."""
+        return len(self._clients)
+
     def stats(self) -> dict[str, Any]:
         """Clients connected, messages published, per-client sent / dropped counts, clients
         dropped for not reading (and how long their queue was full), bad client frames."""

@@ -253,6 +253,16 @@ class LinkMsg(_Model):
     robot: LinkRobotMsg | None = None
 
 
+class PresenceMsg(_Model):
+    """Who is here: the lease holder and how many /ws connections watch."""
+
+    holder: str | None = Field(None, description="the operator holding the control lease")
+    watchers: int = Field(0, description="/ws connections besides the lease holder's one "
+                          "(clients - 1 while a lease is held: /ws carries no identity, so "
+                          "the holder is counted as one page)")
+    clients: int = Field(0, description="/ws connections now")
+
+
 class StateMsg(_Model):
     """WebSocket ``state`` (>= 10 Hz) and GET /api/v1/state: everything the console shows."""
 
@@ -305,6 +315,8 @@ class StateMsg(_Model):
     # The live robot link (source=robot): up/lost, clock offset and jitter, counters, the
     # latest command with its ack, the robot's view (backend/sources/robot.py link_info).
     link: LinkMsg | None = None
+    # Who is here (additive): the lease holder and the /ws watchers.
+    presence: PresenceMsg = Field(default_factory=PresenceMsg)
 
 
 CHANNELS: dict[str, type[_Model]] = {

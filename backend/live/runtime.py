@@ -49,6 +49,7 @@ from backend.core.schemas import (
     LinkMsg,
     OperatorCommandMsg,
     OperatorEventMsg,
+    PresenceMsg,
     StateMsg,
     from_event,
 )
@@ -136,6 +137,8 @@ class Runtime:
         self.ledger = RunLedger()
         self.sensor_health = SensorHealth()
         self.loop_stats = LoopStats()
+        # /ws connections now, for the state's presence (the app sets the hub's count).
+        self.client_count: Callable[[], int] = lambda: 0
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
         self._reset_run()
         self._gait = source.gait.name
@@ -635,6 +638,7 @@ class Runtime:
         frame, truth = (sample.frame, sample.truth) if sample is not None else (None, None)
         gait = CATALOGUE.get(self._gait)
         armed = control.armed
+        lease = control.lease_info()
         recorder = self.recorder_sink
         power = float(frame.battery_v) * float(frame.battery_a) if frame is not None else 0.0
         return StateMsg(
@@ -654,7 +658,7 @@ class Runtime:
             battery_a=float(frame.battery_a) if frame is not None else 0.0,
             heave_m=self.heave.heave_m,
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
-            lease=control.lease_info(),
+            lease=lease,
             # Only a recording that is writing: a failed one is None at once, not only after
             # the loop's next turn detaches it (``recorder`` says what became of it).
             recording=(recorder.path.name if recorder and recorder.path
@@ -665,8 +669,17 @@ class Runtime:
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
             wall_ns=time.time_ns(), refused_unauthenticated=control.refusals.total,
-            link=self._link_info(),
+            link=self._link_info(), presence=self._presence(lease),
         )
+
+    def _presence(self, lease: Any) -> PresenceMsg:
+        try:
+            clients = max(0, int(self.client_count()))
+        except Exception:  # a presence count must never cost the state
+            clients = 0
+        holder = lease.holder if lease is not None else None
+        return PresenceMsg(holder=holder, clients=clients,
+                           watchers=max(0, clients - (1 if holder else 0)))
 
     def _link_info(self) -> LinkMsg | None:
         if isinstance(self._source, Linked):
