@@ -317,6 +317,11 @@ class StateMsg(_Model):
     link: LinkMsg | None = None
     # Who is here (additive): the lease holder and the /ws watchers.
     presence: PresenceMsg = Field(default_factory=PresenceMsg)
+    # While a wave switch is armed (additive): seconds to the next wave trough, from the
+    # period of the latest troughs (run time); None until two troughs were seen.
+    wave_switch_eta_s: float | None = Field(None, description="while a wave switch is "
+                                            "armed: seconds to the next wave trough (when "
+                                            "it fires); null until waves are detected")
 
 
 CHANNELS: dict[str, type[_Model]] = {

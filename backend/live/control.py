@@ -33,7 +33,7 @@ from backend.core.errors import Refused
 from backend.core.schemas import LeaseInfo, OperatorCommandMsg
 from backend.core.text import safe, safe_args
 from backend.live.lease import Lease, LeaseKeeper
-from backend.live.modes import ArmedSwitch, GaitModes, Plant
+from backend.live.modes import ARM_TIMEOUT_S, ArmedSwitch, GaitModes, Plant, waves_seen
 
 UNAUTHENTICATED = "unauthenticated"
 # Refusals checked before the token, so kept as they are for a caller without one.
@@ -208,11 +208,18 @@ class Control:
                 if lease is not None:
                     self.leases.renew(lease)  # any command renews the lease
             except Refused as exc:
+                self.modes.notices.clear()
                 msg = self._audit(command, who, args, reason, before, before, exc)
                 raise CommandRefused(exc, msg) from None
             msg = self._audit(command, who, args, reason, before, self.describe(), None,
                               emit=not quiet, link_seq_before=sent)
+            self._tell_notices()
             return msg, result
+
+    def _tell_notices(self) -> None:
+        notices, self.modes.notices = self.modes.notices, []
+        for kind, severity, message, details in notices:
+            self.plant.notify(kind, severity, message, details)
 
     def refuse(self, command: str, refused: Refused, *, token: str | None = None,
                lease_id: str | None = None, operator: str | None = None,
@@ -342,6 +349,16 @@ class Control:
             if gait is not None:
                 self._audit("auto", "system", {"expired_override": gait}, "override expired",
                             before, self.describe(), None, link_seq_before=sent)
+            expired = self.modes.expire_armed()
+            if expired is not None:
+                self.plant.notify(
+                    "wave_switch_expired", "warning",
+                    f"wave switch to {expired.mode} ({expired.gait}) disarmed: no wave trough "
+                    f"within {ARM_TIMEOUT_S:.0f} s of arming it"
+                    + ("" if waves_seen(self.plant) is not False else " (no waves detected)")
+                    + "; arm it again in the surf",
+                    {"mode": expired.mode, "gait": expired.gait, "operator": expired.operator,
+                     "timeout_s": ARM_TIMEOUT_S})
             lease = self.leases.expire()
             if lease is not None:
                 self.plant.notify("lease_expired", "warning",

@@ -31,6 +31,8 @@ SWIM_GAIT = "swim"
 # Walking out of the surf lands on wet sand: its Table 5-1 gait unless the estimate says else.
 SURF_EXIT_GAIT = "D"
 MAX_OVERRIDE_S = 3600.0
+# An armed wave switch that saw no trough for this long is disarmed, with the reason.
+ARM_TIMEOUT_S = 60.0
 
 
 class Plant(Protocol):
@@ -63,6 +65,13 @@ class ArmedSwitch:
     gait: str
     operator: str
     reason: str
+    expires_ns: int | None = None  # monotonic: disarmed then, with the reason
+
+
+def waves_seen(plant: Any) -> bool | None:
+    """Whether the plant's heave tracker has found waves lately (None: it cannot tell)."""
+    probe = getattr(plant, "waves_detected", None)
+    return bool(probe()) if callable(probe) else None
 
 
 def check_gait(name: Any) -> Gait:
@@ -102,6 +111,8 @@ class GaitModes:
         self.override_gait: str | None = None
         self.override_expires_ns: int | None = None  # monotonic
         self.armed: ArmedSwitch | None = None
+        # Events a command gave rise to, told after its audit record (``Control.execute``).
+        self.notices: list[tuple[str, str, str, dict[str, Any]]] = []
 
     def describe(self) -> str:
         """The control state as audit text, e.g. ``auto:A``, ``override:swim``, ``halted``."""
@@ -166,7 +177,15 @@ class GaitModes:
         self._link_ok()
         self._not_halted()
         self._check_mode_change(target.mode, confirm)
-        self.armed = ArmedSwitch(target.mode, target.name, operator, reason)
+        self.armed = ArmedSwitch(target.mode, target.name, operator, reason,
+                                 expires_ns=self._clock() + int(ARM_TIMEOUT_S * 1e9))
+        if waves_seen(self.plant) is False:  # said at once, after the command's own record
+            self.notices.append(("wave_switch_no_waves", "warning",
+                                 f"armed {target.mode} ({target.name}), but no waves detected: "
+                                 "it fires at the next wave trough; with none within "
+                                 f"{ARM_TIMEOUT_S:.0f} s it is disarmed",
+                                 {"mode": target.mode, "gait": target.name,
+                                  "timeout_s": ARM_TIMEOUT_S}))
         return self.armed
 
     def disarm(self) -> None:
@@ -201,6 +220,14 @@ class GaitModes:
             self._back_to_auto()
             return gait
         return None
+
+    def expire_armed(self) -> ArmedSwitch | None:
+        """Disarm a wave switch whose time is up; it, or None."""
+        armed = self.armed
+        if armed is None or armed.expires_ns is None or self._clock() < armed.expires_ns:
+            return None
+        self.armed = None
+        return armed
 
     def fire_armed(self) -> ArmedSwitch | None:
         """At a wave trough: apply the armed switch; it, or None if nothing fired."""

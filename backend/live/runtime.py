@@ -61,6 +61,7 @@ from backend.live.history import HistoryRing
 from backend.live.ledger import RunLedger
 from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
+from backend.live.warnfilter import WarningFilter
 from backend.models.engines import Engine
 from backend.recording.writer import Recorder, describe_outcome
 from backend.replay.rewind import PipelineRewinder
@@ -72,6 +73,9 @@ from pipeline.heave import HeaveTracker
 
 log = logging.getLogger(__name__)
 
+# Waves count as detected while the heave tracker found a trough this recently (frame time);
+# surf waves come every few seconds.
+WAVE_FRESH_S = 20.0
 
 
 class Runtime:
@@ -136,6 +140,7 @@ class Runtime:
         self.heave = HeaveTracker()
         self.ledger = RunLedger()
         self.sensor_health = SensorHealth()
+        self._warnings = WarningFilter()  # which pipeline warnings are news (bug 8)
         self.loop_stats = LoopStats()
         # /ws connections now, for the state's presence (the app sets the hub's count).
         self.client_count: Callable[[], int] = lambda: 0
@@ -163,6 +168,8 @@ class Runtime:
         self.ledger.reset()
         self.heave.reset()
         self.sensor_health.reset()
+        self._warnings.reset()
+        self._troughs: deque[int] = deque(maxlen=4)  # frame times of the latest wave troughs
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -253,6 +260,7 @@ class Runtime:
             self._terrain_unknown = None
             self.ledger.gap()
             self.heave.reset()
+            self._troughs.clear()
             self.sensor_health.reset()
             if self.engine is not None:
                 self._rewind(source.track, index)
@@ -340,7 +348,13 @@ class Runtime:
         decisions: list[str] = []
         if self.engine is not None:
             self._sync_engine()
-            for event in self.engine.step(frame, walked):
+            quiet = self._warnings
+            quiet.walked(walked)
+            halted = self.control.control == "halted"
+            for raw in self.engine.step(frame, walked):
+                event = quiet.admit(raw, gait=walked, halted=halted)
+                if event is None:  # not news (a halt's cut cycle, a repeated warning)
+                    continue
                 topic, msg = from_event(event)
                 self.emit(topic, msg, int(event.t_ns))
                 if isinstance(event, TerrainEstimate):
@@ -351,7 +365,26 @@ class Runtime:
                         decisions.append(event.chosen_gait)
         heave_truth = float(truth.heave_m) if truth is not None else None
         trough = self.heave.update(t, float(frame.accel_mps2[2]), heave_truth)
+        if trough:
+            self._troughs.append(t)
         return decisions, trough
+
+    def waves_detected(self) -> bool:
+        """Whether the heave tracker found a wave trough in the last ``WAVE_FRESH_S``."""
+        troughs = self._troughs
+        return bool(troughs) and self._last_t_ns - troughs[-1] <= WAVE_FRESH_S * 1e9
+
+    def next_trough_in_s(self) -> float | None:
+        """Seconds (frame time) to the next wave trough, from the period of the latest
+        troughs; None until two troughs were seen or when the waves stopped."""
+        troughs = tuple(self._troughs)
+        if len(troughs) < 2 or not self.waves_detected():
+            return None
+        period = (troughs[-1] - troughs[0]) / (len(troughs) - 1)
+        if period <= 0:
+            return None
+        since = self._last_t_ns - troughs[-1]
+        return (period - since % period) / 1e9
 
     def _sync_engine(self) -> None:
         """Hand the engine the gait commanded since its last step, and whether it decides."""
@@ -393,6 +426,7 @@ class Runtime:
         source = self._source
         details: dict[str, Any] = {"stall_timeout_s": self.settings.stall_timeout_s}
         if isinstance(source, Haltable):
+            self._warnings.halted()
             halted = self._source_call("halt", source.halt)
             done = "safe halt commanded" if halted else "the safe halt failed (see the log)"
             message = f"sensor stall: no frame for {self.settings.stall_timeout_s:.2f} s; {done}"
@@ -604,6 +638,7 @@ class Runtime:
     def apply_halt(self) -> None:
         source = self._source
         if isinstance(source, Haltable):
+            self._warnings.halted()  # the cycle this cuts is not a sensor fault
             self._source_call("halt", source.halt)
         elif isinstance(source, Pausable):  # a replay cannot stop a robot: it pauses
             self._source_call("pause", source.pause)
@@ -658,6 +693,7 @@ class Runtime:
             battery_a=float(frame.battery_a) if frame is not None else 0.0,
             heave_m=self.heave.heave_m,
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
+            wave_switch_eta_s=self.next_trough_in_s() if armed else None,
             lease=lease,
             # Only a recording that is writing: a failed one is None at once, not only after
             # the loop's next turn detaches it (``recorder`` says what became of it).
