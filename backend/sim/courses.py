@@ -4,7 +4,9 @@ The robot's path is modelled as distance along the course: ``x_m`` is the distan
 and ``terrain_at(x_m)`` is the patch under the robot. A course that comes back the way it
 went (``beach``: out into the water and back; ``surf-drill``: the short surf entry and exit
 drill) marks where it turns (``turn_at_m``); after the
-turn the robot's yaw is flipped by pi. Past the last patch the last terrain continues.
+turn the robot's yaw is flipped by pi. Past the last patch the last terrain continues, unless
+the course loops (``loop``: ``surf-drill``): then the distance wraps round the course length,
+and a course that came back to its start walks it again, lap after lap.
 """
 
 from __future__ import annotations
@@ -23,6 +25,9 @@ TRIAL_LENGTH_M = 20.0  # the thesis's flag-post runs (sec. 3.3)
 # Metres per leg cycle for terrains without a thesis speed table (patchwork lengths).
 STRIDE_M_PER_CYCLE = 0.38
 PATCH_FC_HZ = 1.332  # default fc for turning a patch length in leg cycles into metres
+# The surf drill's way out (it comes back the same way, then loops).
+SURF_DRILL_OUT: tuple[tuple[str, float], ...] = (
+    ("dry_sand", 3.0), ("wet_sand", 5.0), ("surf", 10.0), ("water", 10.0))
 
 
 def stride_m_per_cycle(terrain: str, fc_hz: float = PATCH_FC_HZ) -> float:
@@ -49,11 +54,14 @@ class Course:
         ``(terrain, length_m)`` in the order the robot meets them; lengths > 0.
     turn_at_m : float or None
         Distance (m) at which the robot turns round and walks back (yaw + pi); None = never.
+    loop : bool
+        Start again at the end: every query takes the distance modulo ``length_m``.
     """
 
     name: str
     patches: tuple[tuple[str, float], ...]
     turn_at_m: float | None = None
+    loop: bool = False
     _ends: tuple[float, ...] = field(init=False, repr=False, compare=False)
     _codes: tuple[int, ...] = field(init=False, repr=False, compare=False)
 
@@ -101,9 +109,15 @@ class Course:
         """Total length of all patches (m)."""
         return self._ends[-1]
 
-    def patch_index(self, x_m: ArrayLike) -> NDArray[np.intp]:
-        """Patch index under distance ``x_m`` (m); past the end the last patch continues."""
+    def _lap(self, x_m: ArrayLike) -> NDArray[np.float64]:
+        """Distance into the current lap (m): ``x_m`` itself unless the course loops."""
         x = np.asarray(x_m, dtype=np.float64)
+        return np.mod(x, self.length_m) if self.loop else x
+
+    def patch_index(self, x_m: ArrayLike) -> NDArray[np.intp]:
+        """Patch index under distance ``x_m`` (m); past the end the last patch continues
+        (or, on a looping course, the first one comes again)."""
+        x = self._lap(x_m)
         idx = np.searchsorted(np.asarray(self._ends), x, side="right")
         return np.minimum(idx, len(self._ends) - 1)
 
@@ -120,20 +134,23 @@ class Course:
     def next_boundary_m(self, x_m: float) -> float:
         """Distance (m) where the patch under ``x_m`` ends (inf on the last patch)."""
         i = int(self.patch_index(x_m))
+        if self.loop:
+            lap_start = float(x_m) - float(self._lap(x_m))
+            return lap_start + self._ends[i]
         return math.inf if i == len(self._ends) - 1 else self._ends[i]
 
     def yaw_at(self, x_m: ArrayLike) -> NDArray[np.float64]:
         """Heading (rad): 0 on the way out, pi after ``turn_at_m``."""
-        x = np.asarray(x_m, dtype=np.float64)
+        x = self._lap(x_m)
         if self.turn_at_m is None:
             return np.zeros_like(x)
         return np.where(x >= self.turn_at_m, math.pi, 0.0)
 
     def position_at(self, x_m: ArrayLike) -> NDArray[np.float64]:
         """World position (m) along the course axis: folds back after the turn."""
-        x = np.asarray(x_m, dtype=np.float64)
+        x = self._lap(x_m)
         if self.turn_at_m is None:
-            return x.copy()
+            return np.array(x, copy=True)
         return np.where(x >= self.turn_at_m, 2 * self.turn_at_m - x, x)
 
     @staticmethod
@@ -171,9 +188,10 @@ def get_course(
         of ``terrains`` (default the thesis four), each ``transition_cycles`` leg cycles long
         (default 20; the distance per cycle of each terrain at ``fc_hz``, see
         ``stride_m_per_cycle``), no terrain twice in a row, drawn with ``seed``.
-        ``surf-drill``: practice for surf entry and exit — wet sand 3 m, surf 10 m, water
-        10 m, turn, water 10 m, surf 10 m, wet sand 3 m (46 m, back where it started; the
-        surf is reached within seconds, where ``beach`` has ~40 s of land first).
+        ``surf-drill``: practice for surf entry and exit — dry sand 3 m, wet sand 5 m, surf
+        10 m, water 10 m, turn, water 10 m, surf 10 m, wet sand 5 m, dry sand 3 m (56 m,
+        back where it started), and round again (it loops): the surf is reached after
+        12.5 s (gait D) to 19 s (gait A) of walking, where ``beach`` has ~40 s of land.
     seed : int
         Seed of the patchwork draw (other courses ignore it).
     transition_cycles : float, optional
@@ -201,12 +219,13 @@ def get_course(
         return Course(name="beach", patches=out + tuple(reversed(out)),
                       turn_at_m=sum(ln for _, ln in out))
     if name == "surf-drill":
-        # Out through the surf into the water and back over the same ground (the turn is
-        # half-way through the water, so the way back retraces the way out): one surf entry
-        # and one exit per lap.
-        out = (("wet_sand", 3.0), ("surf", 10.0), ("water", 10.0))
+        # From the beach (a stretch of walking first, so the surf comes after the console is
+        # up and the operator ready) out through the surf into the water and back over the
+        # same ground (the turn is half-way through the water), then again: one surf entry
+        # and one exit per lap, lap after lap, to practise.
+        out = SURF_DRILL_OUT
         return Course(name="surf-drill", patches=out + tuple(reversed(out)),
-                      turn_at_m=sum(ln for _, ln in out))
+                      turn_at_m=sum(ln for _, ln in out), loop=True)
     if name == "patchwork":
         cycles = _positive("transition_cycles", 20.0 if transition_cycles is None
                            else transition_cycles)

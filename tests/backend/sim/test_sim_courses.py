@@ -10,6 +10,8 @@ import pytest
 
 from backend.sim.courses import COURSES, Course, get_course, stride_m_per_cycle
 from backend.sim.terrains import TERRAINS, get_terrain
+from backend.sources.sim import SimSource
+from pipeline.gaits import get_gait
 
 
 def test_terrain_names_and_lookup() -> None:
@@ -86,15 +88,42 @@ def test_the_way_back_retraces_the_way_out(name: str) -> None:
     assert float(course.position_at(course.length_m)) == pytest.approx(0.0)
 
 
-def test_surf_drill_goes_through_the_surf_and_back() -> None:
+def test_surf_drill_starts_on_the_beach_goes_through_the_surf_and_back_and_loops() -> None:
     drill = get_course("surf-drill")
-    assert drill.patches == (("wet_sand", 3.0), ("surf", 10.0), ("water", 10.0),
-                             ("water", 10.0), ("surf", 10.0), ("wet_sand", 3.0))
-    assert drill.turn_at_m == pytest.approx(23.0)  # half-way through the water
-    assert drill.terrain_at(2.9) == "wet_sand" and drill.terrain_at(3.0) == "surf"
-    assert drill.terrain_at(13.0) == "water" and drill.terrain_at(33.0) == "surf"
-    assert drill.terrain_at(46.0) == "wet_sand"  # back on the beach, and it stays there
+    assert drill.patches == (("dry_sand", 3.0), ("wet_sand", 5.0), ("surf", 10.0),
+                             ("water", 10.0), ("water", 10.0), ("surf", 10.0),
+                             ("wet_sand", 5.0), ("dry_sand", 3.0))
+    assert drill.loop and drill.length_m == pytest.approx(56.0)
+    assert drill.turn_at_m == pytest.approx(28.0)  # half-way through the water
+    assert drill.terrain_at(2.9) == "dry_sand" and drill.terrain_at(7.9) == "wet_sand"
+    assert drill.terrain_at(8.0) == "surf" and drill.terrain_at(18.0) == "water"
+    assert drill.terrain_at(40.0) == "surf" and drill.terrain_at(55.0) == "dry_sand"
     assert float(drill.yaw_at(30.0)) == pytest.approx(math.pi)
+    # The second lap is the first again: terrain, heading, place.
+    for x in np.arange(0.25, 56.0, 0.5):
+        assert drill.terrain_at(float(x) + 56.0) == drill.terrain_at(float(x)), x
+        assert float(drill.yaw_at(x + 56.0)) == float(drill.yaw_at(x))
+        assert float(drill.position_at(x + 56.0)) == pytest.approx(float(drill.position_at(x)))
+    assert drill.next_boundary_m(55.0) == pytest.approx(56.0)  # the lap's end, not inf
+    assert drill.next_boundary_m(57.0) == pytest.approx(59.0)
+
+
+def test_the_simulated_robot_reaches_the_surf_after_a_walk_and_comes_round_again() -> None:
+    # An operator's drill: the wet-sand gait on land, swim in the surf and the water.
+    src = SimSource("surf-drill", "D", seed=0, realtime=False, duration_s=170)
+    entries: list[float] = []
+    prev = None
+    for sample in src:
+        terrain = sample.truth.terrain
+        if terrain != prev:
+            if terrain == "surf" and prev == "wet_sand" and sample.truth.yaw_rad == 0.0:
+                entries.append(sample.frame.t_ns / 1e9)
+            src.command_gait(get_gait("swim" if terrain in ("surf", "water") else "D"))
+        prev = terrain
+    # After the console is up (first state ~1.6 s, README) and a walk: 12.5 s at gait D;
+    # then the lap comes round and the surf again (~145 s later).
+    assert len(entries) == 2, entries
+    assert 10.0 <= entries[0] <= 30.0 and entries[1] > entries[0] + 60.0
 
 
 def test_patchwork_is_seeded_and_uses_transition_cycles() -> None:
