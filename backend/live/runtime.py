@@ -59,6 +59,7 @@ from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFan
 from backend.live.feed import END, SampleFeed
 from backend.live.history import HistoryRing
 from backend.live.ledger import RunLedger
+from backend.live.logtext import LogBook
 from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.live.warnfilter import WarningFilter
@@ -117,6 +118,7 @@ class Runtime:
                                link=self)
         # The last minutes of /ws messages, for a page that opens mid-run (GET /api/v1/history).
         self.history = HistoryRing()
+        self.logbook = LogBook()  # commands and events with their wall time (GET /api/v1/log)
         self._fanout = SinkFanout((*sinks, self.history), on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
@@ -578,6 +580,7 @@ class Runtime:
     def emit(self, topic: str, msg: BaseModel, t_ns: int) -> None:
         """Hand one message to every sink; one a sink cannot take is skipped and counted, a
         sink that keeps failing is reported and dropped (``backend/live/fanout.py``)."""
+        self.logbook.add(topic, msg)
         self._fanout.emit(topic, msg, t_ns)
 
     @property
