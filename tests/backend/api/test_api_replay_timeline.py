@@ -28,8 +28,8 @@ def _replay(h: Harness) -> dict[str, Any]:
 
 def test_a_finished_replay_plays_again_from_the_start(h: Harness, tmp_path: Path) -> None:
     headers = _load(h, tmp_path)
-    wait(lambda: _replay(h)["ended"] is True)
-    assert h.state()["running"] is False
+    # The source ends first, then the loop takes the end: both, before pressing Play.
+    wait(lambda: _replay(h)["ended"] is True and h.state()["running"] is False)
     frames = h.runtime.frames
     r = h.client.post("/api/v1/replay/play", headers=headers)
     assert r.status_code == 200 and r.json()["accepted"] is True, r.text
