@@ -127,7 +127,7 @@ def play(ctx: CtxDep, auth: AuthDep) -> CommandResult:
     """A replay at its end (not looping) plays again from the start."""
     def act() -> dict[str, Any]:
         src = _replay(ctx)
-        if src.info()["finished"]:
+        if src.ended or src.info()["finished"]:  # (ended: also if loop was set after)
             ctx.runtime.seek_replay(0)
         src.resume()
         return _replay(ctx).info()

@@ -50,6 +50,15 @@ def test_a_seek_after_the_end_plays_on_from_there(h: Harness, tmp_path: Path) ->
     assert h.state()["running"] or _replay(h)["ended"]
 
 
+def test_loop_set_after_the_end_then_play_plays_and_loops(h: Harness, tmp_path: Path) -> None:
+    headers = _load(h, tmp_path)
+    wait(lambda: _replay(h)["ended"] is True and h.state()["running"] is False)
+    assert h.client.post("/api/v1/replay/loop", json={"on": True},
+                         headers=headers).status_code == 200
+    assert h.client.post("/api/v1/replay/play", headers=headers).status_code == 200
+    wait(lambda: _replay(h)["loop_index"] >= 1)
+
+
 def test_loop_starts_the_replay_again_at_its_end(h: Harness, tmp_path: Path) -> None:
     headers = _load(h, tmp_path)
     r = h.client.post("/api/v1/replay/loop", json={"on": True}, headers=headers)
