@@ -162,6 +162,10 @@ class Runtime:
         self.frames = 0
         self._last_frame_mono: int | None = None
         self._last_t_ns = 0
+        # now_ns never steps back between frames: extrapolating past a late frame overshoots
+        # the next frame's stamp (~30 ms under load), and clients reset their plots when the
+        # state's time goes back. A seek or a new run (> 1 s back) resets it.
+        self._now_floor_ns = 0
         self._last_sample: Any = None
         self._terrain: tuple[str, float] | None = None
         # On "unknown" terrain: (what the classifiers would name, why it is unknown).
@@ -258,6 +262,7 @@ class Runtime:
                 self._feed.invalidate()
                 self._feed.start(source)
                 self.ended, self._last_frame_mono = False, None
+            self._now_floor_ns = 0  # a seek may go back in time
             self._terrain, self._auto_gait = None, None
             self._terrain_unknown = None
             self.ledger.gap()
@@ -616,7 +621,10 @@ class Runtime:
         """The runtime's time base: the latest frame's time plus wall time since it arrived."""
         if self._last_frame_mono is None:
             return self._last_t_ns
-        return self._last_t_ns + max(0, self._clock() - self._last_frame_mono)
+        now = self._last_t_ns + max(0, self._clock() - self._last_frame_mono)
+        if now >= self._now_floor_ns or now < self._now_floor_ns - 1_000_000_000:
+            self._now_floor_ns = now
+        return self._now_floor_ns
 
     def current_gait(self) -> str:
         return self._gait

@@ -275,3 +275,20 @@ def test_replay_seek_rebuilds_the_engine_of_a_straight_run_and_goes_on_from_ther
     assert got == expected_next and len(got) > 50
     sensors = [m.t_ns for m in sink.of("/robot/sensors")]
     assert sensors == source.track.block.t_ns[k:].tolist()  # not one frame lost
+
+
+def test_now_never_steps_back_for_a_late_frame_but_follows_a_seek_back() -> None:
+    # Extrapolating past a late frame overshoots the next frame's stamp; clients drop their
+    # plots when the state's time goes back, so now_ns holds until the frames catch up.
+    clock = [0]
+    rt = Runtime(settings(), FakeSource(), engine=FakeEngine(), token=TOKEN,
+                 source_name="fake", clock=lambda: clock[0])
+    rt._last_t_ns, rt._last_frame_mono = 1_000_000_000, 0
+    clock[0] = 60_000_000                                   # 60 ms without a frame
+    assert rt.now_ns() == 1_060_000_000
+    rt._last_t_ns, rt._last_frame_mono = 1_020_000_000, clock[0]   # the late frame
+    assert rt.now_ns() == 1_060_000_000                     # held, not 1.020 s
+    clock[0] += 50_000_000
+    assert rt.now_ns() == 1_070_000_000                     # moves on once past it
+    rt._last_t_ns, rt._last_frame_mono = 10_000_000, clock[0]      # a run 1 s back: follow
+    assert rt.now_ns() == 10_000_000
