@@ -38,7 +38,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.frames import FRAME_PERIOD_NS
-from pipeline.gaits import wrap_angle
 
 DROP_REASONS = ("out_of_order", "duplicate", "late")
 
@@ -55,14 +54,19 @@ class StreamSpec:
 
 
 class _Stream:
+    # Values are tuples of Python floats, not numpy arrays: for six numbers the arithmetic of
+    # the unwrap and the interpolation is a few times cheaper per message than numpy's
+    # per-call overhead, and IEEE double + - * / and fmod-based % give the very same bits
+    # (Python's float % and numpy's mod both take fmod and add the divisor when the signs
+    # differ). tests/backend/sources/test_align.py holds it bit-identical to the numpy maths.
     __slots__ = ("spec", "msgs", "last_t", "last_raw", "last_unwrapped")
 
     def __init__(self, spec: StreamSpec) -> None:
         self.spec = spec
-        self.msgs: deque[tuple[int, NDArray[np.float64]]] = deque()
+        self.msgs: deque[tuple[int, tuple[float, ...]]] = deque()
         self.last_t: int | None = None
-        self.last_raw: NDArray[np.float64] | None = None
-        self.last_unwrapped: NDArray[np.float64] | None = None
+        self.last_raw: tuple[float, ...] | None = None
+        self.last_unwrapped: tuple[float, ...] | None = None
 
 
 class GridAligner:
@@ -121,31 +125,35 @@ class GridAligner:
 
         Raises KeyError for an unknown stream and ValueError for values of the wrong width.
         """
-        st = self._streams[name]
         if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
-            v = values  # what asarray + reshape would give, without their two calls
+            v = tuple(values.tolist())  # what asarray + reshape would give, as floats
         else:
-            v = np.asarray(values, dtype=np.float64).reshape(-1)
-        if v.shape[0] != st.spec.width:
-            raise ValueError(f"stream {name} takes {st.spec.width} values, got {v.shape[0]}")
+            v = tuple(np.asarray(values, dtype=np.float64).reshape(-1).tolist())
+        return self.push_floats(name, t_ns, v)
+
+    def push_floats(self, name: str, t_ns: int, v: tuple[float, ...]) -> str | None:
+        """``push`` of values already a tuple of Python floats (the live link's hot path)."""
+        st = self._streams[name]
+        if len(v) != st.spec.width:
+            raise ValueError(f"stream {name} takes {st.spec.width} values, got {len(v)}")
         t = int(t_ns)
-        reason: str | None = None
-        if st.last_t is not None and t < st.last_t:
-            reason = "out_of_order"
-        elif st.last_t is not None and t == st.last_t:
-            reason = "duplicate"
-        elif st.spec.wait and self.last_grid_ns is not None and t <= self.last_grid_ns:
-            reason = "late"  # cannot happen while the grid waits for the stream; kept as a guard
-        if reason is not None:
+        last_t = st.last_t
+        if last_t is not None and t <= last_t:
+            reason = "out_of_order" if t < last_t else "duplicate"
             self.dropped[name][reason] += 1
             return reason
+        if st.spec.wait and self.last_grid_ns is not None and t <= self.last_grid_ns:
+            # cannot happen while the grid waits for the stream; kept as a guard
+            self.dropped[name]["late"] += 1
+            return "late"
         if st.spec.kind == "angle":
-            if st.last_raw is None or st.last_unwrapped is None:
-                unwrapped = v.copy()
+            raw, prev = st.last_raw, st.last_unwrapped
+            if raw is None or prev is None:
+                unwrapped = v
             else:
-                # last_unwrapped + wrap_angle(v - last_raw), in one array
-                unwrapped = _wrap_inplace(v - st.last_raw)
-                unwrapped += st.last_unwrapped
+                # last_unwrapped + wrap_angle(v - last_raw), element by element
+                unwrapped = tuple([u + ((x - r + _PI) % _TWO_PI - _PI)
+                                   for x, r, u in zip(v, raw, prev, strict=True)])
             st.last_raw, st.last_unwrapped = v, unwrapped
             st.msgs.append((t, unwrapped))
         else:
@@ -174,16 +182,22 @@ class GridAligner:
         while len(msgs) > 1 and msgs[1][0] <= g:
             msgs.popleft()
         t_a, v_a = msgs[0]
+        angle = st.spec.kind == "angle"
         if t_a == g or len(msgs) == 1:
             # exact, or held (only a stream the grid does not wait for); v_a stays stored
-            return wrap_angle(v_a) if st.spec.kind == "angle" else v_a
+            out = [(a + _PI) % _TWO_PI - _PI for a in v_a] if angle else v_a
+            return np.array(out, dtype=np.float64)
         t_b, v_b = msgs[1]
         if self.max_gap_ns is not None and t_b - t_a > self.max_gap_ns:
             return None
-        out = v_b - v_a  # v_a + (v_b - v_a) * frac, in one array
-        out *= (g - t_a) / (t_b - t_a)
-        out += v_a
-        return _wrap_inplace(out) if st.spec.kind == "angle" else out
+        frac = (g - t_a) / (t_b - t_a)
+        # v_a + (v_b - v_a) * frac, the operations in numpy's order (same bits)
+        if angle:
+            out = [((b - a) * frac + a + _PI) % _TWO_PI - _PI
+                   for a, b in zip(v_a, v_b, strict=True)]
+        else:
+            out = [(b - a) * frac + a for a, b in zip(v_a, v_b, strict=True)]
+        return np.array(out, dtype=np.float64)
 
     def ready(self) -> list[tuple[int, dict[str, NDArray[np.float64]]]]:
         """Grid points every waited-for stream now covers, in time order, with each stream's
@@ -215,15 +229,8 @@ class GridAligner:
         return out
 
 
-_TWO_PI = 2 * np.pi
-
-
-def _wrap_inplace(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``pipeline.gaits.wrap_angle`` (the same operations, so the same bits) into ``a``."""
-    a += np.pi
-    np.mod(a, _TWO_PI, out=a)
-    a -= np.pi
-    return a
+_PI = float(np.pi)
+_TWO_PI = 2 * _PI
 
 
 # The streams of a ROS 2 robot (import and live link): IMU accel + gyro, JointState position

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FAST_TYPES", "classes", "read"]
+__all__ = ["FAST_TYPES", "battery_values", "classes", "imu_values", "joint_values", "read"]
 
 _U32 = struct.Struct("<I").unpack_from
 _HEADER = struct.Struct("<iII").unpack_from  # stamp sec, nanosec, frame_id length
@@ -67,8 +67,9 @@ def _string(buf: memoryview, pos: int) -> tuple[str, int]:
     return bytes(buf[pos + 4:end - 1]).decode(), end
 
 
-def _header(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
-    """std_msgs/Header at 0: stamp and frame_id (``_string`` inlined: every message has one)."""
+def _header_raw(buf: memoryview) -> tuple[int, int, str, int]:
+    """std_msgs/Header at 0: (sec, nanosec, frame_id, position after it); ``_string``
+    inlined: every message has one."""
     sec, nanosec, size = _HEADER(buf, 0)
     end = 12 + size
     if size < 1 or end > len(buf):
@@ -76,6 +77,11 @@ def _header(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
     if buf[end - 1] != 0:
         raise ValueError(f"missing string terminator at offset {end - 1}")
     frame_id = "" if size == 1 else bytes(buf[12:end - 1]).decode()
+    return sec, nanosec, frame_id, end
+
+
+def _header(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
+    sec, nanosec, frame_id, end = _header_raw(buf)
     return c["Header"](c["Time"](sec, nanosec), frame_id), end
 
 
@@ -117,18 +123,31 @@ _last_names: tuple[int, bytes, tuple[str, ...], int] = (-1, b"", (), 0)
 
 
 def _joint_state(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
-    global _last_names
-    header, start = _header(buf, c)
-    last_start, block, cached, end = _last_names
-    if start == last_start and buf[start:end] == block:
-        names, pos = list(cached), end
-    else:
-        names, pos = _names(buf, start)
-        _last_names = (start, bytes(buf[start:pos]), tuple(names), pos)
+    sec, nanosec, frame_id, start = _header_raw(buf)
+    names, position, velocity, effort, pos = _joint_body(buf, start)
+    return c["JointState"](c["Header"](c["Time"](sec, nanosec), frame_id), list(names),
+                           position, velocity, effort), pos
+
+
+def _joint_body(buf: memoryview, start: int) -> tuple[tuple[str, ...], Any, Any, Any, int]:
+    """JointState after its header: (names, position, velocity, effort, position after)."""
+    names, pos = _cached_names(buf, start)
     position, pos = _f64_seq(buf, pos)
     velocity, pos = _f64_seq(buf, pos)
     effort, pos = _f64_seq(buf, pos)
-    return c["JointState"](header, names, position, velocity, effort), pos
+    return names, position, velocity, effort, pos
+
+
+def _cached_names(buf: memoryview, start: int) -> tuple[tuple[str, ...], int]:
+    """The JointState names at ``start`` (``_last_names`` when the bytes are the same)."""
+    global _last_names
+    last_start, block, cached, end = _last_names
+    if start == last_start and buf[start:end] == block:
+        return cached, end
+    listed, pos = _names(buf, start)
+    names = tuple(listed)
+    _last_names = (start, bytes(buf[start:pos]), names, pos)
+    return names, pos
 
 
 def _names(buf: memoryview, pos: int) -> tuple[list[str], int]:
@@ -147,14 +166,19 @@ def _names(buf: memoryview, pos: int) -> tuple[list[str], int]:
 
 def _battery_state(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
     header, pos = _header(buf, c)
+    body, cell_voltage, cell_temperature, location, serial, pos = _battery_body(buf, pos)
+    return c["BatteryState"](header, *body, cell_voltage, cell_temperature, location,
+                             serial), pos
+
+
+def _battery_body(buf: memoryview, pos: int) -> tuple[tuple[Any, ...], Any, Any, str, str, int]:
     pos = (pos + 3) & -4
     body = _BATTERY_BODY_UNPACK(buf, pos)
     cell_voltage, pos = _f32_seq(buf, pos + 32)
     cell_temperature, pos = _f32_seq(buf, pos)
     location, pos = _string(buf, pos)
     serial, pos = _string(buf, pos)
-    return c["BatteryState"](header, *body, cell_voltage, cell_temperature, location,
-                             serial), pos
+    return body, cell_voltage, cell_temperature, location, serial, pos
 
 
 def _gait_status(buf: memoryview, c: dict[str, Any]) -> tuple[Any, int]:
@@ -194,3 +218,78 @@ def read(data: bytes, type_name: str, cls: dict[str, Any]) -> Any | None:
     if pos + 3 < len(buf):
         raise ValueError(f"{len(buf) - pos} bytes after the message")
     return msg
+
+
+# -- the link's hot path: only the values it aligns, no message objects ---------------------
+# Each accepts exactly the payloads ``read`` accepts (the same checks, in the same order)
+# and returns None where ``read`` would; the values are the very ones of ``read``'s message,
+# as tuples of Python floats (a ``struct`` run is cheaper than ``numpy.frombuffer`` for a
+# handful of numbers, and the aligner works in floats).
+
+_F64_RUNS: dict[int, Callable[[memoryview, int], tuple[float, ...]]] = {}
+
+
+def _f64_run(buf: memoryview, pos: int) -> tuple[tuple[float, ...], int]:
+    """``_f64_seq`` as a tuple of floats."""
+    pos = (pos + 3) & -4
+    size = _U32(buf, pos)[0]
+    pos += 4
+    if pos + size * 8 > len(buf):
+        raise ValueError(f"invalid sequence length {size} at offset {pos}")
+    if not size:
+        return (), pos
+    pos = (pos + 7) & -8
+    unpack = _F64_RUNS.get(size)
+    if unpack is None:
+        unpack = struct.Struct(f"<{size}d").unpack_from
+        if len(_F64_RUNS) < 64:  # a hostile robot could send every size
+            _F64_RUNS[size] = unpack
+    return unpack(buf, pos), pos + size * 8
+
+
+def _checked(data: bytes) -> memoryview | None:
+    return memoryview(data)[4:] if data[:2] == b"\x00\x01" else None
+
+
+def _end(buf: memoryview, pos: int) -> None:
+    if pos + 3 < len(buf):
+        raise ValueError(f"{len(buf) - pos} bytes after the message")
+
+
+def imu_values(data: bytes) -> tuple[int, tuple[float, ...]] | None:
+    """sensor_msgs/Imu: (stamp ns, (accel x y z, gyro x y z))."""
+    buf = _checked(data)
+    if buf is None:
+        return None
+    sec, nanosec, _frame, pos = _header_raw(buf)
+    pos = (pos + 7) & -8
+    v = _IMU_BODY_UNPACK(buf, pos)
+    _end(buf, pos + _IMU_BODY_N)
+    return sec * 1_000_000_000 + nanosec, (v[25], v[26], v[27], v[13], v[14], v[15])
+
+
+def joint_values(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...],
+                                        tuple[float, ...], tuple[float, ...]] | None:
+    """sensor_msgs/JointState: (stamp ns, names, position, velocity, effort); the names are
+    the very tuple of the previous call when the robot sent the same ones."""
+    buf = _checked(data)
+    if buf is None:
+        return None
+    sec, nanosec, _frame, start = _header_raw(buf)
+    names, pos = _cached_names(buf, start)
+    position, pos = _f64_run(buf, pos)
+    velocity, pos = _f64_run(buf, pos)
+    effort, pos = _f64_run(buf, pos)
+    _end(buf, pos)
+    return sec * 1_000_000_000 + nanosec, names, position, velocity, effort
+
+
+def battery_values(data: bytes) -> tuple[int, float, float] | None:
+    """sensor_msgs/BatteryState: (stamp ns, voltage V, current A as sent)."""
+    buf = _checked(data)
+    if buf is None:
+        return None
+    sec, nanosec, _frame, pos = _header_raw(buf)
+    body, *_rest, pos = _battery_body(buf, pos)
+    _end(buf, pos)
+    return sec * 1_000_000_000 + nanosec, body[0], body[2]

@@ -31,12 +31,11 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
 
 from backend.core.errors import SourceError
 from backend.core.samples import Sample
 from backend.core.schemas import LinkCommandMsg, LinkMsg, LinkRobotMsg
-from backend.sources import rosmsg
+from backend.sources import cdr, rosmsg
 from backend.sources.align import GridAligner, live_streams
 from backend.sources.robot_profile import RobotProfile
 from backend.sources.zenoh_link import DEFAULT_ENDPOINT, open_session
@@ -59,8 +58,18 @@ class ClockEstimate:
     def add(self, delta_ns: int) -> None:
         self._d.append(delta_ns)
         self._n += 1
-        if self._offset is None or delta_ns < self._offset or self._n % 50 == 0:
-            self._offset = min(self._d)
+        if self._offset is None or delta_ns < self._offset:
+            self._offset = delta_ns  # the new minimum (what min() of the window would give)
+        elif self._n % 50 == 0:
+            self._offset = min(self._d)  # the old minimum may have left the window
+
+    def late_then_add(self, delta_ns: int, late_after_ns: int) -> bool:
+        """Whether ``delta_ns`` is more than ``late_after_ns`` above the offset as it was;
+        then ``add`` it (one call on the link's hot path)."""
+        off = self._offset
+        late = off is not None and delta_ns - off > late_after_ns
+        self.add(delta_ns)
+        return late
 
     @property
     def offset_ns(self) -> int | None:
@@ -114,7 +123,9 @@ class RobotSource:
         self._aligner = GridAligner(live_streams(battery=bool(p.topics.battery)),
                                     anchor="period", max_gap_ns=int(p.link.max_gap_s * 1e9))
         self._clock_est = ClockEstimate()
-        self._frames: queue.Queue[Sample] = queue.Queue(maxsize=queue_frames)
+        # SimpleQueue (C, no Condition): the put is on Zenoh's thread for every frame.
+        self._frames: queue.SimpleQueue[Sample] = queue.SimpleQueue()
+        self._queue_max = queue_frames
         self._stop = threading.Event()
         self._session: Any = None
         self._decl: list[Any] = []
@@ -149,8 +160,7 @@ class RobotSource:
         self._raw: deque[RawMessage] = deque(maxlen=raw_queue)
         self._wall_minus_mono = time.time_ns() - time.monotonic_ns()
         # The latest JointState's names and where the profile's joints are among them.
-        self._joint_idx: tuple[list[str] | None, NDArray[np.intp]] = (
-            None, np.zeros(0, dtype=np.intp))
+        self._joint_idx: tuple[tuple[str, ...] | None, tuple[int, ...]] = (None, ())
 
     # -- protocol -------------------------------------------------------------------------------
 
@@ -364,6 +374,10 @@ class RobotSource:
 
     def _callback(self, topic: str, type_name: str, handler: Callable[[str, Any, int], None]
                   ) -> Callable[[Any], None]:
+        fast = self._fast_paths().get(handler.__name__)
+        if fast is not None:
+            return self._sensor_callback(topic, type_name, handler, *fast)
+
         def on_sample(sample: Any) -> None:
             recv = self._clock()
             wall = time.time_ns()
@@ -380,6 +394,44 @@ class RobotSource:
                                         stamp, wall))
         return on_sample
 
+    def _fast_paths(self) -> dict[str, tuple[Callable[[bytes], Any], Callable[..., int]]]:
+        """Per sensor handler: the CDR reader of only the values it needs, and what takes
+        them (returns the stamp)."""
+        return {"_on_imu": (cdr.imu_values, self._imu_values),
+                "_on_joints": (cdr.joint_values, self._joint_values),
+                "_on_battery": (cdr.battery_values, self._battery_values)}
+
+    def _sensor_callback(self, topic: str, type_name: str,
+                         handler: Callable[[str, Any, int], None],
+                         read: Callable[[bytes], Any], take: Callable[..., int]
+                         ) -> Callable[[Any], None]:
+        """The hot path (a sensor message, hundreds a second): ``read`` takes out only the
+        values the frame needs, without message objects; a payload it does not handle or
+        cannot read goes the general way (rosbags decides and words the error)."""
+        msgdef = rosmsg.msgdef(type_name)
+        clock, raw = self._clock, self._raw
+
+        def on_sample(sample: Any) -> None:
+            recv = clock()
+            wall = time.time_ns()
+            data = sample.payload.to_bytes()
+            try:
+                got = read(data)
+            except Exception:  # never decided here: the general path reads it again
+                got = None
+            try:
+                if got is None:
+                    msg = rosmsg.decode(data, type_name)
+                    handler(topic, msg, recv)
+                    stamp = rosmsg.stamp_ns(msg.header.stamp)
+                else:
+                    stamp = take(topic, recv, *got)
+            except Exception as exc:  # hostile or broken payload: count it, warn once
+                self._malformed(topic, type_name, exc)
+                return
+            raw.append(RawMessage(topic, type_name, msgdef, data, stamp, wall))
+        return on_sample
+
     def _malformed(self, topic: str, type_name: str, exc: Exception) -> None:
         with self._lock:
             n = self.malformed.get(topic, 0) + 1
@@ -394,27 +446,29 @@ class RobotSource:
         self._ever_up = True
 
     def _sensor(self, topic: str, stream: str, stamp: int, recv: int,
-                values: Any, *more: tuple[str, Any]) -> None:
+                values: tuple[float, ...], effort: tuple[float, ...] | None) -> None:
+        """One sensor message's values (``effort`` beside a JointState's leg angles) to
+        the clock estimate and the aligner; the frames it completes go out."""
         with self._lock:
-            self._seen(topic, recv)
-            last = self._aligner.last_grid_ns
+            self.received[topic] = self.received.get(topic, 0) + 1
+            self._last_msg_mono = recv
+            self._ever_up = True
+            aligner = self._aligner
+            last = aligner.last_grid_ns
             if last is not None and stamp < last - _RESTART_NS:
                 # The robot's clock went back by seconds: it restarted. Start a new grid.
                 self._warnings.append(f"the robot's clock went back {(last - stamp) / 1e9:.1f} s "
                                       "(robot restarted?): re-aligning from now")
-                self._aligner = GridAligner(self._aligner.specs, anchor="period",
-                                            max_gap_ns=self._aligner.max_gap_ns)
+                aligner = self._aligner = GridAligner(aligner.specs, anchor="period",
+                                                      max_gap_ns=aligner.max_gap_ns)
                 self._clock_est = ClockEstimate()
-            delta = recv - stamp
-            late = self._clock_est.lateness_ns(delta) > self._late_ns
-            self._clock_est.add(delta)
-            if late:
-                self._aligner.dropped[stream]["late"] += 1
+            if self._clock_est.late_then_add(recv - stamp, self._late_ns):
+                aligner.dropped[stream]["late"] += 1
                 return
-            self._aligner.push(stream, stamp, values)
-            for name, v in more:
-                self._aligner.push(name, stamp, v)
-            rows = self._aligner.ready()
+            aligner.push_floats(stream, stamp, values)
+            if effort is not None:
+                aligner.push_floats("effort", stamp, effort)
+            rows = aligner.ready()
             if not rows:  # most messages complete no frame
                 return
             executing = self._executing()
@@ -423,34 +477,51 @@ class RobotSource:
 
     def _on_imu(self, topic: str, m: Any, recv: int) -> None:
         a, w = m.linear_acceleration, m.angular_velocity
-        self._sensor(topic, "imu", rosmsg.stamp_ns(m.header.stamp), recv,
-                     (a.x, a.y, a.z, w.x, w.y, w.z))
+        self._imu_values(topic, recv, rosmsg.stamp_ns(m.header.stamp),
+                         tuple(map(float, (a.x, a.y, a.z, w.x, w.y, w.z))))
+
+    def _imu_values(self, topic: str, recv: int, stamp: int, values: tuple[float, ...]) -> int:
+        self._sensor(topic, "imu", stamp, recv, values, None)
+        return stamp
 
     def _on_joints(self, topic: str, m: Any, recv: int) -> None:
+        self._joint_values(topic, recv, rosmsg.stamp_ns(m.header.stamp), tuple(m.name),
+                           *(tuple(np.asarray(x, dtype=np.float64).tolist())
+                             for x in (m.position, m.velocity, m.effort)))
+
+    def _joint_values(self, topic: str, recv: int, stamp: int, names: tuple[str, ...],
+                      position: tuple[float, ...], velocity: tuple[float, ...],
+                      effort: tuple[float, ...]) -> int:
         j = self.profile.joints
-        names = list(m.name)
         known, idx = self._joint_idx  # one tuple: read and replaced whole (Zenoh's threads)
-        if names != known:  # a robot names its joints the same way every time
+        if names is not known and names != known:  # a robot names its joints the same way
             missing = [n for n in j.names if n not in names]
             if missing:
-                raise rosmsg.CdrError(f"JointState lacks joints {missing}; it names {names}")
-            idx = np.array([names.index(n) for n in j.names], dtype=np.intp)
+                raise rosmsg.CdrError(f"JointState lacks joints {missing}; it names "
+                                      f"{list(names)}")
+            idx = tuple(names.index(n) for n in j.names)
             self._joint_idx = (names, idx)
-        angle = np.asarray(getattr(m, j.angle_field), dtype=np.float64)
-        effort = np.asarray(m.effort, dtype=np.float64)
+        angle = (position if j.angle_field == "position" else
+                 velocity if j.angle_field == "velocity" else effort)
         if len(angle) < len(names) or len(effort) < len(names):
             raise rosmsg.CdrError(f"JointState has {len(angle)} {j.angle_field} and "
                                   f"{len(effort)} effort values for {len(names)} joints")
-        current = effort[idx]
+        current = tuple([effort[i] for i in idx])
         if j.effort == "torque":
-            current = current / j.torque_constant_nm_per_a
-        self._sensor(topic, "leg_angle", rosmsg.stamp_ns(m.header.stamp), recv, angle[idx],
-                     ("effort", current))
+            k = j.torque_constant_nm_per_a
+            current = tuple([c / k for c in current])
+        self._sensor(topic, "leg_angle", stamp, recv, tuple([angle[i] for i in idx]), current)
+        return stamp
 
     def _on_battery(self, topic: str, m: Any, recv: int) -> None:
+        self._battery_values(topic, recv, rosmsg.stamp_ns(m.header.stamp), float(m.voltage),
+                             float(m.current))
+
+    def _battery_values(self, topic: str, recv: int, stamp: int, voltage: float,
+                        current: float) -> int:
         sign = 1.0 if self.profile.battery.discharge_positive else -1.0
-        self._sensor(topic, "battery", rosmsg.stamp_ns(m.header.stamp), recv,
-                     (float(m.voltage), sign * float(m.current)))
+        self._sensor(topic, "battery", stamp, recv, (voltage, sign * current), None)
+        return stamp
 
     def _on_status(self, topic: str, m: Any, recv: int) -> None:
         with self._lock:
@@ -479,15 +550,14 @@ class RobotSource:
         return HALT if self._halted else self._gait.name
 
     def _deliver(self, t: int, vals: dict[str, Any], executing: str) -> None:
-        bat = vals.get("battery", (0.0, 0.0))
-        frame = SensorFrame(t_ns=int(t), leg_angle_rad=vals["leg_angle"],
-                            motor_current_a=vals["effort"], accel_mps2=vals["imu"][:3],
-                            gyro_radps=vals["imu"][3:], battery_v=float(bat[0]),
-                            battery_a=float(bat[1]))
-        try:
-            self._frames.put_nowait(Sample(frame=frame, truth=None, gait=executing))
-        except queue.Full:  # the consumer is gone or stuck: never block Zenoh's thread
-            self.queue_dropped += 1
+        if self._frames.qsize() >= self._queue_max:
+            self.queue_dropped += 1  # the consumer is gone or stuck: never block Zenoh's thread
+            return
+        imu, bat = vals["imu"], vals.get("battery")
+        volts, amps = (0.0, 0.0) if bat is None else bat.tolist()
+        frame = SensorFrame(int(t), vals["leg_angle"], vals["effort"], imu[:3], imu[3:],
+                            volts, amps)
+        self._frames.put(Sample(frame, None, executing))
 
 
 class RawMessage(NamedTuple):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numpy.typing import NDArray
 
 from backend.sources.align import GridAligner, StreamSpec, align_arrays
 from pipeline.gaits import wrap_angle
@@ -121,3 +122,51 @@ def test_batch_matches_np_interp_and_streaming_matches_batch(seed: int, n_x: int
     assert [g for g, _ in rows] == list(grid)
     if rows:
         np.testing.assert_allclose(np.stack([r["x"] for _, r in rows]), out["x"], atol=1e-12)
+
+
+def _numpy_aligner_maths(t: NDArray[np.int64], v: NDArray[np.float64], grid: list[int], *,
+                         angle: bool) -> NDArray[np.float64]:
+    """The aligner's maths as it was done in numpy arrays (before it moved to Python floats
+    for speed): the unwrap, the interpolation and the wrap, operation by operation."""
+    def wrap(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        a = a + np.pi
+        np.mod(a, 2 * np.pi, out=a)
+        return a - np.pi
+
+    u = v.copy()
+    if angle:
+        for i in range(1, len(v)):
+            d = wrap(v[i] - v[i - 1])
+            d += u[i - 1]
+            u[i] = d
+    out = []
+    for g in grid:
+        i = int(np.searchsorted(t, g, side="right")) - 1
+        if t[i] == g:
+            out.append(wrap(u[i]) if angle else u[i])
+            continue
+        o = u[i + 1] - u[i]
+        o *= (g - int(t[i])) / (int(t[i + 1]) - int(t[i]))
+        o += u[i]
+        out.append(wrap(o) if angle else o)
+    return np.array(out)
+
+
+@settings(max_examples=60, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 60), scale=st.sampled_from([0.1, 3.0, 50.0]))
+def test_aligner_maths_are_bit_identical_to_the_numpy_maths(seed: int, n: int,
+                                                           scale: float) -> None:
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.choice(5000, n, replace=False)).astype(np.int64)
+    v = rng.normal(scale=scale, size=(n, 6))
+    for kind in ("linear", "angle"):
+        a = GridAligner([StreamSpec("x", 6, kind)], period_ns=7)  # type: ignore[arg-type]
+        rows = []
+        for ti, vi in zip(t, v, strict=True):
+            a.push("x", int(ti), vi)
+            rows.extend(a.ready())
+        grid = [g for g, _ in rows]
+        assert grid == list(range(int(t[0]), int(t[-1]) + 1, 7))
+        want = _numpy_aligner_maths(t, v, grid, angle=kind == "angle")
+        got = np.array([r["x"] for _, r in rows])
+        assert got.tobytes() == want.tobytes()  # the same bits, not merely close

@@ -133,24 +133,27 @@ def _outcome(fn: Any, data: bytes, type_name: str) -> Any:
         return exc
 
 
+def _damage(raw: bytes, data: st.DataObject) -> bytes:
+    how = data.draw(st.sampled_from(["truncate", "flip", "unzero", "append", "garbage"]))
+    if how == "truncate":
+        return raw[:data.draw(st.integers(0, len(raw) - 1))]
+    if how == "flip":
+        i = data.draw(st.integers(4, len(raw) - 1))
+        return raw[:i] + bytes([data.draw(st.integers(0, 255))]) + raw[i + 1:]
+    if how == "unzero":  # a NUL terminator, padding, a zero count or value made nonzero
+        zeros = [i for i in range(4, len(raw)) if raw[i] == 0] or [len(raw) - 1]
+        i = data.draw(st.sampled_from(zeros))
+        return raw[:i] + bytes([data.draw(st.integers(1, 255))]) + raw[i + 1:]
+    if how == "append":
+        return raw + data.draw(st.binary(min_size=1, max_size=12))
+    return b"\x00\x01\x00\x00" + data.draw(st.binary(max_size=80))
+
+
 @given(MESSAGES, st.data())
 def test_damaged_payload_is_accepted_exactly_when_rosbags_accepts_it(
         msg: tuple[bytes, str], data: st.DataObject) -> None:
     raw, type_name = msg
-    how = data.draw(st.sampled_from(["truncate", "flip", "unzero", "append", "garbage"]))
-    if how == "truncate":
-        bad = raw[:data.draw(st.integers(0, len(raw) - 1))]
-    elif how == "flip":
-        i = data.draw(st.integers(4, len(raw) - 1))
-        bad = raw[:i] + bytes([data.draw(st.integers(0, 255))]) + raw[i + 1:]
-    elif how == "unzero":  # a NUL terminator, padding, a zero count or value made nonzero
-        zeros = [i for i in range(4, len(raw)) if raw[i] == 0] or [len(raw) - 1]
-        i = data.draw(st.sampled_from(zeros))
-        bad = raw[:i] + bytes([data.draw(st.integers(1, 255))]) + raw[i + 1:]
-    elif how == "append":
-        bad = raw + data.draw(st.binary(min_size=1, max_size=12))
-    else:
-        bad = b"\x00\x01\x00\x00" + data.draw(st.binary(max_size=80))
+    bad = _damage(raw, data)
     ref = _outcome(_ref, bad, type_name)
     fast = _outcome(_fast, bad, type_name)
     if isinstance(ref, Exception):
@@ -230,3 +233,53 @@ def test_every_single_byte_change_and_truncation_agrees_with_rosbags(
         else:
             assert _same(got, ref), bad
             assert _same(_fast(bad, type_name), ref), bad
+
+
+def _values_of(msg: Any, type_name: str) -> tuple[Any, ...]:
+    """What the link's value readers give, taken from the full message."""
+    t = rosmsg.stamp_ns(msg.header.stamp)
+    if type_name == rosmsg.IMU_TYPE:
+        a, w = msg.linear_acceleration, msg.angular_velocity
+        return t, (a.x, a.y, a.z, w.x, w.y, w.z)
+    if type_name == rosmsg.JOINT_TYPE:
+        return (t, tuple(msg.name), *(tuple(x.tolist())
+                                      for x in (msg.position, msg.velocity, msg.effort)))
+    return t, msg.voltage, msg.current
+
+
+VALUE_READERS = {rosmsg.IMU_TYPE: cdr.imu_values, rosmsg.JOINT_TYPE: cdr.joint_values,
+                 rosmsg.BATTERY_TYPE: cdr.battery_values}
+SENSOR_MESSAGES = st.one_of(
+    imu().map(lambda d: (d, rosmsg.IMU_TYPE)),
+    joint_state().map(lambda d: (d, rosmsg.JOINT_TYPE)),
+    battery_state().map(lambda d: (d, rosmsg.BATTERY_TYPE)))
+
+
+def _same_values(a: tuple[Any, ...], b: tuple[Any, ...]) -> bool:
+    """Equal, NaN included, and every number a Python float (the aligner's input)."""
+    flat_a = [x for v in a for x in (v if isinstance(v, tuple) else (v,))]
+    flat_b = [x for v in b for x in (v if isinstance(v, tuple) else (v,))]
+    return len(flat_a) == len(flat_b) and all(
+        type(x) is type(y) and (x == y or (isinstance(x, float) and x != x and y != y))
+        for x, y in zip(flat_a, flat_b, strict=True))
+
+
+@given(SENSOR_MESSAGES, st.data())
+def test_value_readers_accept_what_the_reader_accepts_and_give_its_values(
+        msg: tuple[bytes, str], data: st.DataObject) -> None:
+    raw, type_name = msg
+    for payload in (raw, _damage(raw, data)):
+        full = _outcome(_fast, payload, type_name)
+        got = _outcome(lambda d, _t: VALUE_READERS[type_name](d), payload, type_name)
+        if full is None or isinstance(full, Exception):
+            assert got is None if full is None else isinstance(got, ValueError | struct.error)
+        else:
+            assert not isinstance(got, Exception) and got is not None
+            assert _same_values(got, _values_of(full, type_name))
+
+
+def test_value_readers_leave_other_encapsulations_to_the_full_reader() -> None:
+    for data, type_name in _samples()[:3]:
+        assert VALUE_READERS[type_name](b"\x00\x00" + data[2:]) is None
+        assert _same_values(VALUE_READERS[type_name](data),  # type: ignore[arg-type]
+                            _values_of(_fast(data, type_name), type_name))

@@ -218,3 +218,50 @@ def test_joint_order_is_followed_when_the_robot_changes_it() -> None:
         assert list(f.leg_angle_rad) == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
         assert list(f.motor_current_a) == pytest.approx([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     assert src.link_info().malformed == {src.profile.topics.joint_states: 1}
+
+
+def test_a_payload_the_fast_reader_leaves_alone_gives_the_same_frames() -> None:
+    """Big-endian CDR goes the general way (rosbags); the frames are the very same."""
+    names = list(RobotSource().profile.joints.names)
+    out = []
+    for little in (True, False):
+        src, _ = make()
+        p = src.profile.topics
+        ts = rosmsg.typestore()
+        on = {rosmsg.IMU_TYPE: src._callback(p.imu, rosmsg.IMU_TYPE, src._on_imu),
+              rosmsg.JOINT_TYPE: src._callback(p.joint_states, rosmsg.JOINT_TYPE,
+                                               src._on_joints),
+              rosmsg.BATTERY_TYPE: src._callback(p.battery, rosmsg.BATTERY_TYPE,
+                                                 src._on_battery)}
+        vec = rosmsg.msg_class("geometry_msgs/msg/Vector3")
+        for k, t in enumerate((0, 20_000_000, 40_000_000)):
+            msgs = [rosmsg.msg_class(rosmsg.IMU_TYPE)(
+                header=rosmsg.header(t), orientation=rosmsg.msg_class(
+                    "geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=np.zeros(9),
+                angular_velocity=vec(x=0.1 * k, y=0.2, z=0.3),
+                angular_velocity_covariance=np.zeros(9),
+                linear_acceleration=vec(x=1.0, y=2.0 + k, z=9.8),
+                linear_acceleration_covariance=np.zeros(9)),
+                rosmsg.msg_class(rosmsg.JOINT_TYPE)(
+                header=rosmsg.header(t), name=names, position=np.linspace(-3.1, 3.1, 6) + k,
+                velocity=np.zeros(0), effort=np.arange(6.0) * k)]
+            if k == 0:
+                msgs.append(rosmsg.msg_class(rosmsg.BATTERY_TYPE)(
+                    header=rosmsg.header(t), voltage=24.5, temperature=0.0, current=-2.0,
+                    charge=0.0, capacity=0.0, design_capacity=0.0, percentage=0.5,
+                    power_supply_status=2, power_supply_health=1, power_supply_technology=0,
+                    present=True, cell_voltage=np.zeros(0, dtype=np.float32),
+                    cell_temperature=np.zeros(0, dtype=np.float32), location="",
+                    serial_number=""))
+            for m in msgs:
+                data = bytes(ts.serialize_cdr(m, m.__msgtype__, little_endian=little))
+                on[m.__msgtype__](_Sample(_Payload(data)))
+        assert not src.link_info().malformed
+        out.append([src._frames.get_nowait().frame for _ in range(src._frames.qsize())])
+    fast, general = out
+    assert [f.t_ns for f in fast] == [f.t_ns for f in general] == [0, 20_000_000, 40_000_000]
+    for a, b in zip(fast, general, strict=True):
+        for key in ("leg_angle_rad", "motor_current_a", "accel_mps2", "gyro_radps"):
+            assert getattr(a, key).tobytes() == getattr(b, key).tobytes(), key
+        assert (a.battery_v, a.battery_a) == (b.battery_v, b.battery_a) == (24.5, 2.0)
