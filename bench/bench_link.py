@@ -10,16 +10,30 @@ robot publish -> frame out of the link, each beside a baseline measured in the s
   ping-pong between two sessions of one process.
 - publish -> frame: ``time.time_ns() - t_ns`` per frame out of the RobotSource, minus the
   run's smallest (robot-sim's clock epoch is taken before its start-up: a constant offset),
-  so it is the delay above the fastest frame; baseline: raw Zenoh pub -> sub one way. Not
-  measured here: the /ws leg with 25 console clients.
+  so it is the delay above the fastest frame; baseline: raw Zenoh pub -> sub one way.
+- publish -> /ws with 25 console clients (``bench_ws_clients``): robot-sim and a real
+  ``gaitwise serve --source robot`` (recording on, viser and rerun off) as two processes,
+  and a third with 25 websocket clients reading ``/ws?types=state,sensors`` plus a raw Zenoh
+  subscriber on the robot's joint_states. A frame's time on /ws is the client's receipt
+  (wall clock, one machine) minus the raw subscriber's receipt of the JointState that
+  completes that frame (robot-sim publishes it last), i.e. above a raw Zenoh hop; the raw
+  pub -> sub one way of the same run is the baseline, and their p99s added bound the
+  publish -> /ws p99. The per-frame message on /ws is ``sensors`` (the state message goes
+  out at 10 Hz and carries the newest of them). Lost: grid points the raw subscriber saw
+  that a client did not get, per client. ``--minutes M`` (default 0.5): ``python -m bench
+  link --minutes 10`` is the issue's 10-minute zero-loss run.
 """
 
 from __future__ import annotations
 
+import argparse
+import asyncio
 import json
+import os
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -27,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from backend.sources import rosmsg
+from backend.sources import cdr, rosmsg
 from backend.sources.robot import RobotSource
 from backend.sources.zenoh_link import open_session
 from pipeline.frames import FRAME_PERIOD_NS
@@ -221,32 +235,170 @@ def bench_link_process() -> tuple[list[float], list[float]]:
         proc.wait(timeout=10)
 
 
-def main() -> None:
-    link_med, base_med, link_p99 = bench_decode_align()
-    dec_fast, dec_ref = bench_decode(_payloads(N_FRAMES))
-    one50, one99, rt50, rt99 = bench_raw_zenoh()
-    acks, delivery = bench_link_process()
-    a, d = np.asarray(acks), np.asarray(delivery)
+N_CLIENTS = 25
+
+
+def ws_clients(port: int, robot_port: int, seconds: float, settle_s: float) -> None:
+    """Child: ``N_CLIENTS`` /ws readers and a raw Zenoh subscriber of joint_states for
+    ``seconds`` (the first ``settle_s`` not counted); prints one JSON line: latencies (ms,
+    every frame of every client), and per client the frames the raw subscriber saw that the
+    client did not get."""
+    from websockets.asyncio.client import connect
+
+    raw: dict[int, int] = {}  # joint stamp (= grid time) -> raw receipt, wall ns
+    session = open_session(connect=[f"tcp/127.0.0.1:{robot_port}"])
+
+    def on_joint(sample: Any) -> None:
+        got = cdr.joint_values(sample.payload.to_bytes())
+        if got is not None:
+            raw[got[0]] = time.time_ns()
+
+    sub = session.declare_subscriber("joint_states", on_joint)
+    seen: list[dict[int, int]] = [{} for _ in range(N_CLIENTS)]
+    errors = [0]
+
+    async def client(i: int, start: float, end: float) -> None:
+        url = f"ws://127.0.0.1:{port}/ws?types=state,sensors"
+        while time.monotonic() < end:
+            try:
+                async with connect(url, open_timeout=20, max_size=None) as ws:
+                    while time.monotonic() < end:
+                        try:
+                            text = await asyncio.wait_for(ws.recv(), timeout=1.0)
+                        except TimeoutError:
+                            continue
+                        now = time.time_ns()
+                        if time.monotonic() >= start and isinstance(text, str) \
+                                and text.startswith('{"type":"sensors"'):
+                            seen[i][int(json.loads(text)["data"]["t_ns"])] = now
+            except Exception:  # counted: a client that lost its connection reconnects
+                errors[0] += 1
+                await asyncio.sleep(0.2)
+
+    async def run() -> None:
+        t0 = time.monotonic()
+        await asyncio.gather(*(client(i, t0 + settle_s, t0 + seconds)
+                               for i in range(N_CLIENTS)))
+
+    w0 = time.time_ns() + int(settle_s * 1e9)
+    asyncio.run(run())
+    sub.undeclare()
+    session.close()
+    # Count only what the raw subscriber saw well inside the window: a frame at the very end
+    # may still be on its way to /ws when the clients stop.
+    window = sorted(t for t, r in raw.items() if w0 + 1_000_000_000 <= r
+                    <= w0 + int((seconds - settle_s - 1.0) * 1e9))
+    lat: list[float] = []
+    lost: list[int] = []
+    for got in seen:
+        missing = 0
+        for t in window:
+            r = got.get(t)
+            if r is None:
+                missing += 1
+            else:
+                lat.append((r - raw[t]) / 1e6)
+        lost.append(missing)
+    print(json.dumps({"latency_ms": lat, "lost": lost, "frames": len(window),
+                      "client_errors": errors[0]}), flush=True)
+
+
+def _wait_port(port: int, proc: subprocess.Popen[Any], timeout_s: float = 120.0) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise RuntimeError(f"serve exited with {proc.returncode}")
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.1)
+    raise RuntimeError(f"serve did not listen on {port} within {timeout_s} s")
+
+
+def _stop(proc: subprocess.Popen[Any]) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def bench_ws_clients(minutes: float) -> dict[str, Any]:
+    """robot-sim + serve --source robot + the clients' process (``ws_clients``)."""
+    robot_port, port = _free_port(), _free_port()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    robot = subprocess.Popen([sys.executable, "-m", "backend.cli", "robot-sim", "--listen",
+                              f"tcp/127.0.0.1:{robot_port}", "--json"], cwd=ROOT, env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    with tempfile.TemporaryDirectory() as rec:
+        try:
+            assert robot.stdout is not None
+            json.loads(robot.stdout.readline())
+            serve = subprocess.Popen(
+                [sys.executable, "-m", "backend.cli", "serve", "--source", "robot",
+                 "--connect", f"tcp/127.0.0.1:{robot_port}", "--port", str(port),
+                 "--no-viser", "--no-rerun", "--recordings-dir", rec, "--token", "bench"],
+                cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            try:
+                _wait_port(port, serve)
+                settle = 5.0
+                code = (f"from bench.bench_link import ws_clients; ws_clients({port}, "
+                        f"{robot_port}, {minutes * 60 + settle}, {settle})")
+                out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
+                                     capture_output=True, text=True, check=True,
+                                     timeout=minutes * 60 + 300)
+                return dict(json.loads(out.stdout.strip().splitlines()[-1]))
+            finally:
+                _stop(serve)
+        finally:
+            robot.kill()
+            robot.wait(timeout=10)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench link")
+    ap.add_argument("--minutes", type=float, default=0.5,
+                    help="length of the /ws run with 25 clients (10 for the issue's run)")
+    ap.add_argument("--only-ws", action="store_true", help="only the /ws run")
+    args = ap.parse_args(argv or [])
     print(f"{'what':<44} {'measured':>22} {'target':>10} {'baseline (same run)':>32}")
-    print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
-          f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
-          f"({link_med / base_med:.1f}x; p99 {link_p99 / 1e3:.0f} µs)")
-    print(f"{'  of it: CDR decode of the frame (median)':<44} {dec_fast / 1e3:>19.1f} µs "
-          f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
-          f"({dec_fast / dec_ref:.2f}x)")
-    a50, a99 = np.median(a), np.percentile(a, 99)
-    # robot-sim's clock epoch is taken before its start-up, so stamp -> receipt holds a
-    # constant offset: the latency shown is above the fastest frame of the run.
-    d = d - d.min()
-    print(f"{'command -> ack seen, p50 / p99':<44} {a50:>9.1f} / {a99:>6.1f} ms "
-          f"{'<= 30 ms':>10} {'raw Zenoh round trip ' + f'{rt50:.2f} / {rt99:.2f} ms':>32} "
-          f"(n={len(a)})")
-    print(f"{'publish -> frame, above the fastest, p50/p99':<44} {np.median(d):>9.1f} / "
-          f"{np.percentile(d, 99):>6.1f} ms {'<= 25 ms*':>10} "
-          f"{'raw Zenoh one way ' + f'{one50:.2f} / {one99:.2f} ms':>32} (n={len(d)})")
-    print("* the issue's 25 ms is robot publish -> console state on /ws with 25 clients; "
-          "the /ws leg is not measured here")
+    one50, one99, rt50, rt99 = bench_raw_zenoh()
+    if not args.only_ws:
+        link_med, base_med, link_p99 = bench_decode_align()
+        dec_fast, dec_ref = bench_decode(_payloads(N_FRAMES))
+        acks, delivery = bench_link_process()
+        a, d = np.asarray(acks), np.asarray(delivery)
+        print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
+              f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
+              f"({link_med / base_med:.2f}x; p99 {link_p99 / 1e3:.0f} µs)")
+        print(f"{'  of it: CDR decode of the frame (median)':<44} {dec_fast / 1e3:>19.1f} µs "
+              f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
+              f"({dec_fast / dec_ref:.2f}x)")
+        a50, a99 = np.median(a), np.percentile(a, 99)
+        # robot-sim's clock epoch is taken before its start-up, so stamp -> receipt holds a
+        # constant offset: the latency shown is above the fastest frame of the run.
+        d = d - d.min()
+        print(f"{'command -> ack seen, p50 / p99':<44} {a50:>9.1f} / {a99:>6.1f} ms "
+              f"{'<= 30 ms':>10} {'raw Zenoh round trip ' + f'{rt50:.2f} / {rt99:.2f} ms':>32} "
+              f"(n={len(a)})")
+        print(f"{'publish -> frame, above the fastest, p50/p99':<44} {np.median(d):>9.1f} / "
+              f"{np.percentile(d, 99):>6.1f} ms {'':>10} "
+              f"{'raw Zenoh one way ' + f'{one50:.2f} / {one99:.2f} ms':>32} (n={len(d)})")
+    ws = bench_ws_clients(args.minutes)
+    lat = np.asarray(ws["latency_ms"])
+    w50, w99 = (np.median(lat), np.percentile(lat, 99)) if len(lat) else (np.nan, np.nan)
+    print(f"{'raw sub -> /ws, 25 clients, p50 / p99':<44} {w50:>9.1f} / {w99:>6.1f} ms "
+          f"{'<= 25 ms':>10} {'raw Zenoh one way ' + f'{one50:.2f} / {one99:.2f} ms':>32} "
+          f"(bound publish -> /ws p99 {w99 + one99:.1f} ms; max {lat.max():.1f} ms; "
+          f"n={len(lat)})")
+    lost = ws["lost"]
+    print(f"{'frames lost per client over ' + f'{args.minutes:g} min':<44} "
+          f"{max(lost):>19d} max {'0':>10} {'':>32} ({ws['frames']} frames each, "
+          f"{N_CLIENTS} clients, total lost {sum(lost)}, client reconnects "
+          f"{ws['client_errors']})")
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])
