@@ -143,6 +143,9 @@ class RobotSource:
         self._sent_what: dict[int, tuple[int, str]] = {}  # seq -> (kind, gait)
         self._labels: dict[int, tuple[str, str]] = {}  # seq -> (operator command, its id)
         self._acked_seq = 0
+        # When this console first sent: a status whose robot last heard a console before
+        # then acks a previous console's seqs (serve restarted), never ours.
+        self._first_sent_mono: int | None = None
         self._acks: list[Ack] = []  # for take_acks
         self._overdue_told: set[int] = set()
         self._ack_latency_ms: float | None = None
@@ -348,6 +351,8 @@ class RobotSource:
         self._send(heartbeat=False)
 
     def _send(self, *, heartbeat: bool) -> None:
+        if self._first_sent_mono is None:
+            self._first_sent_mono = self._clock()
         pub = self._pub
         if pub is None:
             return
@@ -528,7 +533,14 @@ class RobotSource:
             self._seen(topic, recv)  # the robot is heard: the link is up
             self._status, self._status_mono = m, recv
             ack = int(m.ack_seq)
-            if ack > self._acked_seq:
+            # The robot's ack_seq counts the commands of the console it last heard. Until
+            # that is this one (it heard something after our first send), or for a seq we
+            # never sent, the ack is a previous console's: a new console counts from 1 again
+            # and would take it for its own.
+            first, heard_s = self._first_sent_mono, float(m.heard_age_s)
+            ours = (first is not None and heard_s >= 0.0 and ack <= self._seq
+                    and recv - int(heard_s * 1e9) >= first)
+            if ours and ack > self._acked_seq:
                 sent = self._sent_ns.get(ack)
                 latency = None if sent is None else (recv - sent) / 1e6
                 if latency is not None:

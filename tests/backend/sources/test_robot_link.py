@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import time
+import urllib.request
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -350,3 +352,77 @@ def test_the_robot_dead_man_fires_when_the_console_is_killed(shared_robot: Robot
             console.wait(timeout=10)
         sub.undeclare()
         watch.close()
+
+
+class ServeProc:
+    """``gaitwise serve --source robot`` as its own process, driven over REST."""
+
+    def __init__(self, robot: RobotProc) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "backend.cli", "serve", "--source", "robot", "--connect",
+             robot.endpoint, "--host", "127.0.0.1", "--port", "0", "--no-viser", "--no-rerun",
+             "--no-record", "--token", "t"], cwd=ROOT, stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+        assert self.proc.stdout is not None
+        self.url = ""
+        for line in self.proc.stdout:  # until it prints its URL (or exits: the loop ends)
+            m = re.search(r"(http://127\.0\.0\.1:\d+)/\?token=t", line)
+            if m:
+                self.url = m.group(1)
+                break
+        assert self.url, "serve did not start"
+        self.lease = ""
+
+    def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
+        req = urllib.request.Request(
+            self.url + "/api/v1" + path, method=method,
+            data=None if body is None else json.dumps(body).encode(),
+            headers={"Authorization": "Bearer t", "X-Lease-Id": self.lease,
+                     "X-Operator": "test", "Content-Type": "application/json"})
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return json.loads(r.read())
+
+    def link(self) -> dict[str, Any]:
+        return dict(self.call("GET", "/state")["link"])
+
+    def override(self, gait: str) -> int:
+        """Override to ``gait``; waits for the robot to walk it. Returns the command's seq."""
+        if not self.lease:
+            took = self.call("POST", "/control/lease", {"operator": "test"})
+            self.lease = took["result"]["lease_id"]
+        self.call("POST", "/control/override", {"gait": gait})
+        link = _wait(lambda: (k := self.link())["command"]["gait"] == gait
+                     and k["command"]["acknowledged"] and (k.get("robot") or {}).get("gait")
+                     == gait and k, f"the robot walking {gait}, acknowledged")
+        return int(link["command"]["seq"])
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_commands_still_work_after_the_console_restarts(
+        robot: Callable[..., RobotProc]) -> None:
+    """serve killed and started again against the same robot-sim: the new console counts its
+    heartbeats and command seqs from 1 again, and the robot must take them as new."""
+    r = robot()
+    first = ServeProc(r)
+    try:
+        _wait(lambda: first.link()["up"], "the first console's link")
+        seqs = [first.override(g) for g in ("B", "C", "D")]
+        assert seqs == sorted(seqs) and seqs[-1] >= 3  # the robot has applied seq >= 3
+    finally:
+        first.kill()
+    second = ServeProc(r)
+    try:
+        _wait(lambda: second.link()["up"], "the second console's link")
+        seq = second.override("B")  # a gait the robot is not walking (it was left on D)
+        assert seq < seqs[-1]  # a fresh count: an older robot would ignore it as stale
+        link = second.link()
+        assert link["command"]["status"] == "acknowledged"
+        assert link["command"]["acked_seq"] == seq and link["command"]["ack_latency_ms"] > 0
+        assert not link["robot"]["deadman"]  # the robot hears the new console's heartbeat
+    finally:
+        second.kill()

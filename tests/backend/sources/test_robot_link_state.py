@@ -47,11 +47,12 @@ class _Sample:
     payload: _Payload
 
 
-def status(src: RobotSource, *, ack_seq: int, gait: str = "B", halted: bool = False) -> None:
-    """The robot's GaitStatus arriving now."""
+def status(src: RobotSource, *, ack_seq: int, gait: str = "B", halted: bool = False,
+           heard_age_s: float = 0.0) -> None:
+    """The robot's GaitStatus arriving now (it heard a console ``heard_age_s`` ago)."""
     msg = rosmsg.msg_class(rosmsg.STATUS_TYPE)(
         stamp=rosmsg.time_msg(5_000_000_000), ack_seq=ack_seq, gait=gait, fc_hz=1.0,
-        mode="walk", halted=halted, deadman=False, heard_age_s=0.05, heartbeats=7)
+        mode="walk", halted=halted, deadman=False, heard_age_s=heard_age_s, heartbeats=7)
     topic = src.profile.topics.status
     src._callback(topic, rosmsg.STATUS_TYPE, src._on_status)(  # as Zenoh calls it
         _Sample(_Payload(rosmsg.encode(msg))))
@@ -265,3 +266,21 @@ def test_a_payload_the_fast_reader_leaves_alone_gives_the_same_frames() -> None:
         for key in ("leg_angle_rad", "motor_current_a", "accel_mps2", "gyro_radps"):
             assert getattr(a, key).tobytes() == getattr(b, key).tobytes(), key
         assert (a.battery_v, a.battery_a) == (b.battery_v, b.battery_a) == (24.5, 2.0)
+
+
+def test_a_previous_console_s_ack_is_not_taken_for_this_one_s() -> None:
+    """serve restarted: the robot still reports the old console's ack_seq until it hears
+    the new one, whose seqs start at 1 again."""
+    src, clock = make()
+    status(src, ack_seq=3, gait="D", heard_age_s=2.0)  # the old console's last, 2 s ago
+    src.command_gait("B")  # seq 1
+    clock.advance(0.01)
+    status(src, ack_seq=3, gait="D", heard_age_s=2.01)  # not heard us yet: seq 3 is not ours
+    status(src, ack_seq=1, gait="D", heard_age_s=1.0)  # heard someone before our first send
+    assert src.link_info().command.status == "pending_ack"
+    assert src.take_acks() == []
+    clock.advance(0.01)
+    status(src, ack_seq=1, gait="B", heard_age_s=0.005)  # heard us (after our first send)
+    info = src.link_info().command
+    assert (info.status, info.acked_seq, info.ack_latency_ms) == ("acknowledged", 1, 20.0)
+    assert [(a.seq, a.status) for a in src.take_acks()] == [(1, "acknowledged")]
