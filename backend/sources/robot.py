@@ -108,7 +108,8 @@ class RobotSource:
                  initial_gait: str = "A", clock: Callable[[], int] = time.monotonic_ns,
                  queue_frames: int = 500, raw_queue: int = 5000) -> None:
         self.profile = profile or RobotProfile()
-        if not connect and not listen:
+        self._defaulted = not connect and not listen  # a --zenoh-config file's own win
+        if self._defaulted:
             connect = [DEFAULT_ENDPOINT]
         self.connect, self.listen = list(connect), list(listen)
         self.zenoh_config = zenoh_config
@@ -175,7 +176,7 @@ class RobotSource:
         # callbacks back for seconds and every message queued meanwhile would arrive late.
         rosmsg.typestore()
         self._session = open_session(connect=self.connect, listen=self.listen,
-                                     config_file=self.zenoh_config)
+                                     config_file=self.zenoh_config, defaulted=self._defaulted)
         subs: list[tuple[str, str, Callable[[str, Any, int], None]]] = [
             (p.topics.imu, rosmsg.IMU_TYPE, self._on_imu),
             (p.topics.joint_states, rosmsg.JOINT_TYPE, self._on_joints),

@@ -122,7 +122,8 @@ class RobotSim:
                 raise ValueError(f"{name} must be > 0 s, got {v}")
         self.profile = profile or RobotProfile()
         self.sim = Simulator(course, gait, seed=seed, leg_type=leg_type)
-        self.listen = list(listen) if listen or connect else [DEFAULT_ENDPOINT]
+        self._defaulted = not listen and not connect  # a --zenoh-config file's own win
+        self.listen = [DEFAULT_ENDPOINT] if self._defaulted else list(listen)
         self.connect = list(connect)
         self.zenoh_config = zenoh_config
         self.offset_ns = int(round(offset_s * 1e9))
@@ -228,7 +229,7 @@ class RobotSim:
         p = self.profile
         rosmsg.typestore()  # built before the clock starts (it takes a while)
         session = open_session(connect=self.connect, listen=self.listen,
-                               config_file=self.zenoh_config)
+                               config_file=self.zenoh_config, defaulted=self._defaulted)
         try:
             import zenoh  # start-up time, as in zenoh_link
 

@@ -5,7 +5,9 @@ Both ends run Zenoh in peer mode: one listens (``--listen``, robot-sim's default
 endpoint) and keeps retrying, so either side may start first and a restarted robot is found
 again without restarting serve. Zenoh's own access control and TLS are configured in a Zenoh
 config file (``--zenoh-config FILE``, json5), applied first; the endpoints given as flags are
-then set over it.
+then set over it. Without flags, endpoints the file sets itself (``listen`` / ``connect``)
+are used as written; a file that sets none gets the loopback default. Mode, retries and
+``exit_on_failure`` are always gaitwise's.
 """
 
 from __future__ import annotations
@@ -42,8 +44,9 @@ def is_loopback_endpoint(endpoint: str) -> bool:
 
 
 def session_config(*, connect: Sequence[str] = (), listen: Sequence[str] = (),
-                   config_file: Path | str | None = None) -> Any:
-    """A ``zenoh.Config`` for the link (see the module docstring)."""
+                   config_file: Path | str | None = None, defaulted: bool = False) -> Any:
+    """A ``zenoh.Config`` for the link (see the module docstring). ``defaulted``: the
+    endpoints are the caller's defaults, not flags, so a config file's own win."""
     import zenoh  # start-up time: only the robot link needs it
 
     connect = [check_endpoint(e) for e in connect]
@@ -58,8 +61,9 @@ def session_config(*, connect: Sequence[str] = (), listen: Sequence[str] = (),
         conf.insert_json5("scouting/multicast/enabled", "false")
         conf.insert_json5("scouting/gossip/enabled", "false")
     conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("listen/endpoints", json.dumps(listen))
-    conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if not (defaulted and config_file is not None and _sets_endpoints(conf)):
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
     # Keep retrying a robot that is not up (yet, or again) instead of failing to open.
     conf.insert_json5("connect/exit_on_failure", '{"client": false, "peer": false}')
     conf.insert_json5("connect/retry",
@@ -67,12 +71,21 @@ def session_config(*, connect: Sequence[str] = (), listen: Sequence[str] = (),
     return conf
 
 
+def _sets_endpoints(conf: Any) -> bool:
+    import zenoh  # start-up time: only the robot link needs it
+
+    base = zenoh.Config()
+    return any(conf.get_json(k) != base.get_json(k)
+               for k in ("listen/endpoints", "connect/endpoints"))
+
+
 def open_session(*, connect: Sequence[str] = (), listen: Sequence[str] = (),
-                 config_file: Path | str | None = None) -> Any:
+                 config_file: Path | str | None = None, defaulted: bool = False) -> Any:
     """Open the session; a port in use or a bad endpoint is a GaitwiseError."""
     import zenoh  # start-up time: only the robot link needs it
 
-    conf = session_config(connect=connect, listen=listen, config_file=config_file)
+    conf = session_config(connect=connect, listen=listen, config_file=config_file,
+                          defaulted=defaulted)
     try:
         return zenoh.open(conf)
     except Exception as exc:  # zenoh.ZError: a listen port in use, an unusable address
