@@ -1,10 +1,10 @@
 """The live robot link (issue 11 sec. 6): decoding + alignment per frame, command -> ack, and
 robot publish -> frame out of the link, each beside a baseline measured in the same run.
 
-- decode + align: the RobotSource callback path (CDR decode by ``backend.sources.cdr``,
+- decode + align: the RobotSource callback path (the values read by ``backend.sources.cdr``,
   clock estimate, aligner, frame hand-out) for one 50 Hz frame's messages (2 Imu, 1
   JointState, a BatteryState every 50th frame); baseline: one rosbags JointState decode
-  alone. Below it the decoding alone, against rosbags decoding the same messages.
+  alone. Below it the reading alone, against rosbags decoding the same messages.
 - command -> ack: ``gaitwise robot-sim`` as its own process on loopback, a RobotSource
   commanding gaits and waiting for each ack (``ack_latency_ms``); baseline: a raw Zenoh
   ping-pong between two sessions of one process.
@@ -36,6 +36,7 @@ import sys
 import tempfile
 import threading
 import time
+import urllib.request
 from pathlib import Path
 from typing import Any
 
@@ -103,15 +104,19 @@ def _payloads(n: int) -> list[list[tuple[str, bytes]]]:
 _TYPES = {"imu": rosmsg.IMU_TYPE, "joint": rosmsg.JOINT_TYPE, "bat": rosmsg.BATTERY_TYPE}
 
 
+_VALUES = {"imu": cdr.imu_values, "joint": cdr.joint_values, "bat": cdr.battery_values}
+
+
 def bench_decode(frames: list[list[tuple[str, bytes]]]) -> tuple[float, float]:
-    """Decoding alone, per frame's messages: (median ns with ``rosmsg.decode`` (the fast CDR
-    reader), median ns with rosbags alone), interleaved frame by frame."""
+    """Decoding alone, per frame's messages: (median ns with the link's value readers
+    (``cdr.imu_values`` ...: the values the frame needs, no message objects), median ns with
+    rosbags alone), interleaved frame by frame."""
     fast = np.empty(len(frames), dtype=np.int64)
     ref = np.empty(len(frames), dtype=np.int64)
     for k, msgs in enumerate(frames):
         s0 = time.perf_counter_ns()
         for kind, data in msgs:
-            rosmsg.decode(data, _TYPES[kind])
+            _VALUES[kind](data)
         fast[k] = time.perf_counter_ns() - s0
         s0 = time.perf_counter_ns()
         for kind, data in msgs:
@@ -349,7 +354,14 @@ def bench_ws_clients(minutes: float) -> dict[str, Any]:
                 out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
                                      capture_output=True, text=True, check=True,
                                      timeout=minutes * 60 + 300)
-                return dict(json.loads(out.stdout.strip().splitlines()[-1]))
+                result = dict(json.loads(out.stdout.strip().splitlines()[-1]))
+                # Where lost frames went, by the console's own counters.
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/state",
+                                            timeout=30) as r:
+                    link = json.loads(r.read())["link"]
+                result["console"] = {k: link[k] for k in ("dropped", "gap_frames",
+                                                          "queue_dropped", "malformed")}
+                return result
             finally:
                 _stop(serve)
         finally:
@@ -373,7 +385,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
               f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
               f"({link_med / base_med:.2f}x; p99 {link_p99 / 1e3:.0f} µs)")
-        print(f"{'  of it: CDR decode of the frame (median)':<44} {dec_fast / 1e3:>19.1f} µs "
+        print(f"{'  of it: reading the CDR values (median)':<44} {dec_fast / 1e3:>19.1f} µs "
               f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
               f"({dec_fast / dec_ref:.2f}x)")
         a50, a99 = np.median(a), np.percentile(a, 99)
@@ -397,7 +409,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'frames lost per client over ' + f'{args.minutes:g} min':<44} "
           f"{max(lost):>19d} max {'0':>10} {'':>32} ({ws['frames']} frames each, "
           f"{N_CLIENTS} clients, total lost {sum(lost)}, client reconnects "
-          f"{ws['client_errors']})")
+          f"{ws['client_errors']}; the console's own count since its start: "
+          f"{ws['console']})")
 
 
 if __name__ == "__main__":
