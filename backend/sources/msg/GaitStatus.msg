@@ -7,5 +7,7 @@ float32 fc_hz
 string mode                    # walk | swim
 bool halted                    # the legs stand
 bool deadman                   # the dead-man fired: the robot holds its safe gait
-float32 heard_age_s            # since the robot last heard the console (-1: never)
+float32 heard_age_s            # since the robot last heard the console (-1: never); the
+                               # console takes ack_seq as its own only once this says the
+                               # robot heard it (a restarted console counts from 1 again)
 uint32 heartbeats              # console messages heard in total
