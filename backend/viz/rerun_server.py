@@ -10,8 +10,20 @@ So we run the CLI binary that ships in the ``rerun_cli`` wheel directly (not the
 and read the ports it actually bound from its log (port 0 picks free ones). The SDK then
 streams to ``rerun+http://HOST:GRPC/proxy`` and a browser opens ``http://HOST:WEB/?url=...``.
 
-The child gets a private config folder with rerun's analytics switched off, so a field robot
-does not phone home and the user's own rerun settings are left alone.
+The child gets a private config folder with rerun's analytics switched off (and
+``RERUN_ANALYTICS=0`` in its environment only), so a field robot does not phone home and the
+user's own rerun settings are left alone.
+
+The web viewer runs in the browser, and there it reached outside by itself (checked in
+headless Chromium, rerun 0.41): Google Fonts from its ``index.html``, api.github.com (update
+check), app.rerun.io (examples manifest) and tel.rerun.io (its analytics: the wasm build posts
+them with no switch to turn them off, ``re_analytics/src/web/pipeline.rs``). So the browser is
+not sent to the child's own web server: ``ViewerFront`` (``backend/viz/rerun_front.py``, a
+small HTTP server of ours on the web port) serves the child's viewer files with the page
+rewritten (no font links; no welcome screen; the update check off; a local, empty examples
+manifest) and a Content-Security-Policy that lets the page talk to its own origin and the
+gRPC port only, so whatever else the wasm tries never leaves the browser. The child's own web
+server listens on a free port of ``host`` that nothing links to.
 
 The child dies with gaitwise, also on ``kill -9`` (``backend/viz/processes.py``: the
 parent-death signal). Its environment names the gaitwise process that started it
@@ -38,6 +50,7 @@ from urllib.parse import quote
 import rerun_cli
 
 from backend.viz import processes
+from backend.viz.rerun_front import ViewerFront
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +103,8 @@ class RerunServer:
         self._lines: deque[str] = deque(maxlen=200)
         self._reader: threading.Thread | None = None
         self._config_dir: str | None = None
+        self._child_web_port: int | None = None
+        self._front: ViewerFront | None = None
 
     @property
     def pid(self) -> int | None:
@@ -103,7 +118,7 @@ class RerunServer:
             if port:
                 self._free_port(what, port)
         cmd = [str(rerun_binary()), "--serve-web", "--bind", self.host,
-               "--port", str(self._want[0]), "--web-viewer-port", str(self._want[1]),
+               "--port", str(self._want[0]), "--web-viewer-port", "0",
                "--server-memory-limit", self.memory_limit]
         self._config_dir = tempfile.mkdtemp(prefix=_CONFIG_PREFIX)
         cfg = Path(self._config_dir) / "rerun"
@@ -113,6 +128,7 @@ class RerunServer:
             "config_file_path": str(cfg / "analytics.json"),
             "data_dir_path": str(cfg / "analytics")}))
         env = {**os.environ, "NO_COLOR": "1", "RUST_LOG": "info", "TELEMETRY_ENABLED": "false",
+               "RERUN_ANALYTICS": "0",
                "XDG_CONFIG_HOME": self._config_dir, "XDG_DATA_HOME": self._config_dir,
                OWNER_ENV: str(os.getpid())}
         # A session of its own: Ctrl-C in the terminal reaches only gaitwise, which then
@@ -123,12 +139,22 @@ class RerunServer:
         self._reader = threading.Thread(target=self._read, name="rerun-server-log",
                                         daemon=True)
         self._reader.start()
-        if not self._ready.wait(timeout_s) or self.grpc_port is None or self.web_port is None:
+        if not self._ready.wait(timeout_s) or self.grpc_port is None or \
+                self._child_web_port is None:
             tail = "\n".join(self._lines)
             self.stop()
             raise RerunServerError(
                 f"rerun --serve-web on {self.host} did not report its ports within "
                 f"{timeout_s} s (ports in use?); its output:\n{tail}")
+        try:
+            self._front = ViewerFront(self.host, self._want[1], upstream_port=self._child_web_port,
+                                      grpc_port=self.grpc_port).start()
+        except OSError as exc:
+            self.stop()
+            raise RerunServerError(
+                f"rerun web viewer port {self._want[1]} on {self.host}: {exc.strerror or exc}; "
+                f"choose a free one with {_PORT_FLAGS['web viewer']}") from None
+        self.web_port = self._front.port
         log.info("rerun viewer at %s", self.viewer_url)
         return self
 
@@ -177,8 +203,8 @@ class RerunServer:
             if m := _GRPC_RE.search(line):
                 self.grpc_port = int(m.group(2))
             if m := _WEB_RE.search(line):
-                self.web_port = int(m.group(2))
-            if self.grpc_port is not None and self.web_port is not None:
+                self._child_web_port = int(m.group(2))
+            if self.grpc_port is not None and self._child_web_port is not None:
                 self._ready.set()
         self._ready.set()  # exited: unblock start(), which then reports the output
 
@@ -204,6 +230,9 @@ class RerunServer:
     def stop(self, *, timeout_s: float = 5.0) -> None:
         """Terminate the child by its PID (kill it if it does not go), idempotent."""
         proc, self._proc = self._proc, None
+        front, self._front = self._front, None
+        if front is not None:
+            front.stop()
         if self._config_dir is not None:
             shutil.rmtree(self._config_dir, ignore_errors=True)
             self._config_dir = None

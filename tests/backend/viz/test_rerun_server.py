@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import pytest
 from backend.core.schemas import OperatorEventMsg
 from backend.core.settings import Settings
 from backend.viz import processes
+from backend.viz.rerun_front import rewrite_index
 from backend.viz.rerun_server import (
     OWNER_ENV,
     RerunServer,
@@ -139,3 +141,42 @@ def test_wildcard_hosts_are_linked_by_loopback() -> None:
     assert _url_host("0.0.0.0") == "127.0.0.1"
     assert _url_host("::1") == "[::1]"
     assert _url_host("192.168.1.20") == "192.168.1.20"
+
+
+def test_the_viewer_page_is_served_offline() -> None:
+    """Issue 12: the browser gets the viewer from our front: no font links, no welcome
+    screen or update check, a policy that keeps its fetches on the page's own origin and the
+    gRPC port; the viewer's files are passed through; bad requests get a clear status."""
+    server = RerunServer("127.0.0.1", grpc_port=0, web_port=0).start()
+    try:
+        base = f"http://127.0.0.1:{server.web_port}"
+        with urllib.request.urlopen(server.viewer_url, timeout=10) as r:
+            page = r.read().decode()
+            csp = r.headers["Content-Security-Policy"]
+        assert "fonts.googleapis.com" not in page and "fonts.gstatic.com" not in page
+        assert "hide_welcome_screen: true" in page
+        assert "check_for_updates_on_startup: false" in page
+        assert "connect-src 'self'" in csp and f":{server.grpc_port}" in csp
+        assert "default-src 'self'" in csp
+        with urllib.request.urlopen(f"{base}/examples_manifest.json", timeout=10) as r:
+            assert r.read() == b"[]"
+        with urllib.request.urlopen(f"{base}/re_viewer.js", timeout=10) as r:
+            assert r.status == 200 and b"WebHandle" in r.read()
+            assert "Content-Security-Policy" in r.headers
+        for bad, status in (("/../etc/passwd", 400), ("/%2e%2e/x", 400)):
+            with pytest.raises(urllib.error.HTTPError) as err:
+                urllib.request.urlopen(base + bad, timeout=10)
+            assert err.value.code == status, bad
+        req = urllib.request.Request(base + "/", data=b"x", method="POST")
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(req, timeout=10)
+        assert err.value.code == 501
+    finally:
+        server.stop()
+
+
+def test_rewriting_the_viewer_page_says_what_it_could_not_rewrite() -> None:
+    html, missing = rewrite_index('<html><link href="https://fonts.googleapis.com/css2?x" '
+                                  'rel="stylesheet" /><body></body></html>')
+    assert "googleapis" not in html
+    assert missing == ["hide_welcome_screen", "manifest_url"]
