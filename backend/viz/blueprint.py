@@ -12,6 +12,11 @@ Entity paths written by ``RerunStream`` (``backend/viz/rerun_stream.py``)::
     /robot/speed_mps, heave_m   Scalars   simulator truth
     /power/<quantity>           Scalars   voltage_v, current_a, power_w, energy_per_metre_jpm
     /operator/commands, events  TextLog   the audit trail and operator events
+
+The live viewer gets fewer entities (``rerun_stream._LIVE_GROUPS``): ``/power/electric``
+(power, energy per metre), ``/power/battery`` (V, A), ``/robot/motion`` (speed, heave) and
+``/classifier/posterior`` (a scalar per terrain) carry a batch of series each; the views
+list both layouts, so one blueprint serves the viewer and the .rrd.
 """
 
 from __future__ import annotations
@@ -46,9 +51,11 @@ def build_blueprint() -> rrb.Blueprint:
     )
     right = rrb.Vertical(
         rrb.TimeSeriesView(origin="/power", name="Power (W), energy per metre (J/m)",
-                           contents=["/power/power_w", "/power/energy_per_metre_jpm"]),
+                           contents=["/power/power_w", "/power/energy_per_metre_jpm",
+                                     "/power/electric"]),
         rrb.TimeSeriesView(origin="/power", name="Battery (V, A)",
-                           contents=["/power/voltage_v", "/power/current_a"]),
+                           contents=["/power/voltage_v", "/power/current_a",
+                                     "/power/battery"]),
         rrb.TimeSeriesView(origin="/robot", name="Speed and heave (truth)"),
         rrb.TextLogView(origin="/operator", name="Operator commands and events"),
     )

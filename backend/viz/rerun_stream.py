@@ -5,6 +5,18 @@
 ``rerun --serve-web`` child bound to ``settings.host`` (``RerunServer``). The layout is the
 declared blueprint of ``backend/viz/blueprint.py`` (entity paths listed there).
 
+The live viewer gets what a person can see, the .rrd everything. Measured (``python -m bench
+rerun``): the old full-rate stream sent the viewer 383 rows/s in ~30 chunks/s (17 entities, a
+chunk each per batch) but only 6.6 kB/s of payload; the web viewer in headless software
+rendering drew 0.3-1 frames/s on this loaded machine and took in about one chunk a frame (a
+single 10 Hz entity at 2 chunks/s fell behind too), so it is the viewer, counted in chunks,
+that is the bottleneck, not the bytes. So when serving, a second ``RecordingStream`` (same
+application and recording id) goes to the viewer alone with fewer chunks: sensor-rate
+entities (50 Hz truth and power, 20 Hz fc) at ``live_rate_hz`` (10 Hz: the first row of each
+100 ms), the series one view shows together as one entity (``_LIVE_GROUPS``), text logs
+batched too, every ``live_flush_s`` of run time. ``live_rate_hz=None`` is the old single
+stream (viewer and file from one stream, full rate): the bench's baseline.
+
 Bulk data (sensors-rate power, truth, fc, packets) is buffered per entity and sent with
 ``send_columns`` by a flush thread every ``flush_interval_s`` of run time (and at least every
 0.5 s of wall time), so ``handle`` costs microseconds inside the runtime's loop; rare,
@@ -39,6 +51,19 @@ APPLICATION_ID = "gaitwise"
 # t_ns above this (1973 in Unix ns) is wall-clock time, below it time since the run started.
 _EPOCH_NS = 10**17
 _LEVEL = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
+# The live viewer ingests about one chunk (one entity's batch) per frame when its frames are
+# slow (software rendering): it gets fewer entities. Series that one view shows together are
+# one entity there, a batch of scalars per row (names and colours in its SeriesLines); the
+# .rrd keeps one entity per series. Live entity -> the .rrd entities it carries, in order.
+_LIVE_GROUPS = {
+    "/power/electric": ("/power/power_w", "/power/energy_per_metre_jpm"),
+    "/power/battery": ("/power/voltage_v", "/power/current_a"),
+    "/robot/motion": ("/robot/speed_mps", "/robot/heave_m"),
+}
+_MOTION_LABELS = {"/robot/speed_mps": "speed m/s", "/robot/heave_m": "heave m"}
+_LIVE_POSTERIOR = "/classifier/posterior"  # one batch per packet, a scalar per known terrain
+# Sensor-rate entities (50 Hz truth and power, 20 Hz state): decimated for the live viewer.
+_DECIMATED = frozenset({"/terrain/truth", "/gait/fc_hz", *_LIVE_GROUPS})
 _POWER_SERIES = {
     "/power/voltage_v": ("battery V", (80, 160, 255)),
     "/power/current_a": ("battery A", (255, 160, 60)),
@@ -66,6 +91,48 @@ class _Buffer:
         self.cycles: list[int] = []
 
 
+class _Lane:
+    """One ``RecordingStream`` and what waits to be sent on it (the file, or the viewer).
+
+    ``period_ns`` > 0 keeps at most one row per entity of ``_DECIMATED`` per period (the
+    first); ``stats`` counts per entity [rows, payload bytes, chunks] sent.
+    """
+
+    def __init__(self, name: str, rec: rr.RecordingStream, *, flush_ns: int,
+                 period_ns: int = 0) -> None:
+        self.name = name
+        self.rec = rec
+        self.on = False  # has a sink: log to it (else rerun would buffer in memory)
+        self.flush_ns = flush_ns
+        self.period_ns = period_ns
+        self.buffers: dict[str, _Buffer] = defaultdict(_Buffer)
+        self.texts: dict[str, _Buffer] = defaultdict(_Buffer)  # batched TextLog (live only)
+        self.buffered = 0
+        self.last_flush_ns: int | None = None
+        self.last_row_ns: dict[str, int] = {}
+        self.due = False
+        self.stats: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
+
+    def take(self, entity: str, t_ns: int) -> bool:
+        """Whether a row of ``entity`` at ``t_ns`` goes on this lane (decimation)."""
+        if not self.on:
+            return False
+        if self.period_ns and entity in _DECIMATED:
+            last = self.last_row_ns.get(entity)
+            if last is not None and 0 <= t_ns - last < self.period_ns:
+                return False
+            self.last_row_ns[entity] = t_ns
+        return True
+
+    def tick(self, t_ns: int) -> None:
+        """Mark a batch due once ``flush_ns`` of run time passed (or many rows wait)."""
+        if self.last_flush_ns is None or t_ns < self.last_flush_ns:
+            self.last_flush_ns = t_ns  # first row, or a replay seek backwards
+        if t_ns - self.last_flush_ns >= self.flush_ns or self.buffered >= 20_000:
+            self.last_flush_ns = t_ns
+            self.due = True
+
+
 class RerunStream:
     """A runtime sink that streams the run to rerun and saves it as .rrd.
 
@@ -80,9 +147,15 @@ class RerunStream:
     recording_id : str, optional
         Rerun recording id (defaults to the .rrd's stem, else a random one).
     flush_interval_s : float
-        Run time between two ``send_columns`` batches, s. Each batch costs a chunk per
-        entity, so this sets the .rrd size (measured on a synthetic 50 Hz run: 3.2 MB/min at
-        0.25 s, 1.3 MB/min at 1 s) against how far the live viewer lags.
+        Run time between two ``send_columns`` batches to the .rrd, s. Each batch costs a
+        chunk per entity, so this sets the .rrd size (measured on a synthetic 50 Hz run:
+        3.2 MB/min at 0.25 s, 1.3 MB/min at 1 s).
+    live_rate_hz : float or None
+        Rows per second of each sensor-rate entity sent to the live viewer; None = the
+        viewer gets the .rrd's own full-rate stream (the old behaviour; the bench baseline).
+    live_flush_s : float
+        Run time between two batches to the live viewer, s (how far it lags at most, plus
+        its own ingestion).
     flush_in_thread : bool
         Send batches from a thread of the sink's own (default) or inside ``handle``.
     follow_recordings : bool
@@ -94,20 +167,35 @@ class RerunStream:
 
     def __init__(self, settings: Settings, *, rrd_path: Path | str | None, serve: bool = True,
                  recording_id: str | None = None, flush_interval_s: float = 1.0,
+                 live_rate_hz: float | None = 10.0, live_flush_s: float = 0.5,
                  follow_recordings: bool = True, flush_in_thread: bool = True) -> None:
         if rrd_path is None and not serve and not follow_recordings:
             raise ValueError("RerunStream needs rrd_path, serve=True or follow_recordings=True "
                              "(it would log nowhere)")
-        if not flush_interval_s > 0:
-            raise ValueError(f"flush_interval_s must be > 0, got {flush_interval_s}")
+        for what, value in (("flush_interval_s", flush_interval_s),
+                            ("live_flush_s", live_flush_s), ("live_rate_hz", live_rate_hz)):
+            if value is not None and not value > 0:
+                raise ValueError(f"{what} must be > 0, got {value}")
         self.rrd_path = None if rrd_path is None else Path(rrd_path)
         rid = recording_id or (self.rrd_path.stem if self.rrd_path else uuid.uuid4().hex)
-        self._rec = rr.RecordingStream(APPLICATION_ID, recording_id=rid)
+        self._file = _Lane("file", rr.RecordingStream(APPLICATION_ID, recording_id=rid),
+                           flush_ns=int(flush_interval_s * 1e9))
+        self._rec = self._file.rec
+        self._live: _Lane | None = None
         self.server: RerunServer | None = None
         if serve:
             web_port = getattr(settings, "rerun_web_port", 0)
             self.server = RerunServer(settings.host, grpc_port=settings.rerun_port,
                                       web_port=web_port).start()
+            if live_rate_hz is not None:
+                self._live = _Lane("live", rr.RecordingStream(APPLICATION_ID, recording_id=rid),
+                                   flush_ns=int(live_flush_s * 1e9),
+                                   period_ns=int(1e9 / live_rate_hz))
+                self._live.rec.set_sinks(rr.GrpcSink(self.server.grpc_url),
+                                         default_blueprint=build_blueprint())
+                self._live.on = True
+            else:
+                self._file.name = "viewer+file"
         self._lock = threading.Lock()  # the buffers (handle's thread vs the flush thread)
         self._send_lock = threading.Lock()  # one sender at a time; sink switches wait for it
         self._recordings_dir = Path(settings.recordings_dir) if follow_recordings else None
@@ -115,10 +203,6 @@ class RerunStream:
         self.saved: list[Path] = []
         self.finished: list[Path] = []  # .rrd files written to the end and closed
         self._open_sinks(self.rrd_path)
-        self._flush_ns = int(flush_interval_s * 1e9)
-        self._buffers: dict[str, _Buffer] = defaultdict(_Buffer)
-        self._buffered = 0
-        self._last_flush_ns: int | None = None
         self._timestamp: bool | None = None
         self._terrains = _known_terrains()
         self._gait: str | None = None
@@ -132,6 +216,10 @@ class RerunStream:
             self._worker = threading.Thread(target=self._flush_loop, name="rerun-flush",
                                             daemon=True)
             self._worker.start()
+
+    @property
+    def _lanes(self) -> list[_Lane]:
+        return [self._file] if self._live is None else [self._file, self._live]
 
     # -- public ----------------------------------------------------------------------------
 
@@ -147,6 +235,14 @@ class RerunStream:
             return {"grpc": None, "web": None}
         return {"grpc": self.server.grpc_port, "web": self.server.web_port}
 
+    def stats(self) -> dict[str, dict[str, tuple[int, int, int]]]:
+        """Per sink (``file``, ``live``; ``viewer+file`` for the single full-rate stream) and
+        entity: (rows, payload bytes, chunks) sent so far. Payload bytes are the Arrow
+        columns' (values and time columns), before rerun's own framing and metadata."""
+        with self._lock:
+            return {lane.name: {e: (v[0], v[1], v[2]) for e, v in lane.stats.items()}
+                    for lane in self._lanes}
+
     def handle(self, topic: str, msg: BaseModel, t_ns: int) -> None:
         """Buffer or log one runtime message (see the module docstring)."""
         if self._closed:
@@ -154,47 +250,67 @@ class RerunStream:
         t = int(getattr(msg, "t_ns", t_ns))
         if self._timestamp is None:
             self._timestamp = t >= _EPOCH_NS
-        if self._last_flush_ns is None:
-            self._last_flush_ns = t
-        elif t < self._last_flush_ns:
-            self._last_flush_ns = t  # replay seek backwards: batches start over
         handler = _HANDLERS.get(topic)
-        if handler is not None and (self._active or topic == "state"):
+        if handler is not None and (any(lane.on for lane in self._lanes) or topic == "state"):
             handler(self, msg, t)
-        if t - self._last_flush_ns >= self._flush_ns or self._buffered >= 20_000:
-            self._last_flush_ns = t
+        due = False
+        for lane in self._lanes:
+            lane.tick(t)
+            due = due or lane.due
+        if due:
             if self._worker is not None:
                 self._due.set()
             else:
-                self.flush()
+                self.flush(due_only=True)
 
     def _flush_loop(self) -> None:
-        """Flush when ``handle`` says a batch is due, and at least every 0.5 s of wall time
-        (so a paused or stalled source still shows what it sent)."""
+        """Flush the lanes whose batch is due when ``handle`` says so, and every lane at
+        least every 0.5 s of wall time (so a paused or stalled source still shows what it
+        sent)."""
         while not self._closed:
-            self._due.wait(0.5)
+            woken = self._due.wait(0.5)
             self._due.clear()
             if self._closed:
                 return
             try:
-                self.flush()
+                self.flush(due_only=woken)
             except Exception:  # never let the thread die silently; close() flushes again
                 log.exception("rerun flush failed")
 
-    def flush(self) -> None:
-        """Send every buffered entity with one ``send_columns`` call each."""
+    def flush(self, *, due_only: bool = False) -> None:
+        """Send every buffered entity with one ``send_columns`` call each (``due_only``:
+        only on the lanes whose batch is due)."""
         with self._send_lock:
-            self._flush_locked()
+            for lane in self._lanes:
+                if lane.due or not due_only:
+                    self._flush_lane(lane)
 
     def _flush_locked(self) -> None:
+        for lane in self._lanes:
+            self._flush_lane(lane)
+
+    def _flush_lane(self, lane: _Lane) -> None:
         with self._lock:
-            buffers, self._buffers, self._buffered = self._buffers, defaultdict(_Buffer), 0
+            buffers, lane.buffers, lane.buffered, lane.due = lane.buffers, defaultdict(
+                _Buffer), 0, False
+            texts, lane.texts = lane.texts, defaultdict(_Buffer)
+        for entity, buf in texts.items():
+            rr.send_columns(entity, indexes=[self._time_column(buf.t_ns)],
+                            columns=rr.TextLog.columns(text=[v[0] for v in buf.values],
+                                                       level=[v[1] for v in buf.values]),
+                            recording=lane.rec)
+            with self._lock:
+                counted = lane.stats[entity]
+                counted[0] += len(buf.t_ns)
+                counted[1] += sum(len(v[0].encode()) + 8 for v in buf.values)
+                counted[2] += 1
         for entity, buf in buffers.items():
             if not buf.t_ns:
                 continue
             indexes = [self._time_column(buf.t_ns)]
             if buf.cycles:
                 indexes.append(rr.TimeColumn("cycle", sequence=buf.cycles))
+            n = len(buf.t_ns)
             if entity.startswith("/features/"):
                 pos = np.asarray([v[0] for v in buf.values], dtype=np.float32)
                 ids = np.asarray([v[1] for v in buf.values], dtype=np.uint16)
@@ -203,10 +319,25 @@ class RerunStream:
                 columns = rr.Points2D.columns(positions=pos, class_ids=ids,
                                               radii=np.full(len(ids), 0.5, np.float32),
                                               show_labels=[False] * len(ids))
+                nbytes = pos.nbytes + ids.nbytes + 5 * n
+            elif entity == _LIVE_POSTERIOR:  # rows of {terrain: p}: one column a terrain
+                values = np.full((n, len(self._terrains)), np.nan)
+                for row, posteriors in enumerate(buf.values):
+                    for terrain, prob in posteriors.items():
+                        values[row, self._terrains.index(terrain)] = prob
+                columns = rr.Scalars.columns(scalars=values)
             else:
-                columns = rr.Scalars.columns(scalars=np.asarray(buf.values, dtype=np.float64))
-            rr.send_columns(entity, indexes=indexes, columns=columns, recording=self._rec)
-            self.rows_sent += len(buf.t_ns)
+                values = np.asarray(buf.values, dtype=np.float64)
+                columns = rr.Scalars.columns(scalars=values)
+                nbytes = values.nbytes
+            rr.send_columns(entity, indexes=indexes, columns=columns, recording=lane.rec)
+            with self._lock:
+                counted = lane.stats[entity]
+                counted[0] += n
+                counted[1] += nbytes + 8 * n * len(indexes)
+                counted[2] += 1
+            if lane is self._file:
+                self.rows_sent += n
 
     def close(self) -> None:
         """Send what is buffered, finish the .rrd and stop the viewer child (idempotent)."""
@@ -218,8 +349,9 @@ class RerunStream:
             self._worker.join(timeout=5.0)
         try:
             self.flush()
-            self._rec.flush(timeout_sec=5.0)
-            self._rec.disconnect()
+            for lane in self._lanes:
+                lane.rec.flush(timeout_sec=5.0)
+                lane.rec.disconnect()
             if self.rrd_path is not None:
                 self.finished.append(self.rrd_path)
         finally:
@@ -235,9 +367,10 @@ class RerunStream:
     # -- helpers ---------------------------------------------------------------------------
 
     def _open_sinks(self, rrd_path: Path | None) -> None:
-        """(Re)point the stream: the live viewer (if serving) and the .rrd file (if any)."""
+        """(Re)point the file stream: the .rrd file (if any) and, with the single full-rate
+        stream, the live viewer too."""
         sinks: list[Any] = []
-        if self.server is not None:
+        if self.server is not None and self._live is None:
             sinks.append(rr.GrpcSink(self.server.grpc_url))
         if rrd_path is not None:
             rrd_path.parent.mkdir(parents=True, exist_ok=True)
@@ -251,7 +384,7 @@ class RerunStream:
         self.rrd_path = rrd_path
         # With nowhere to send (not serving, between recordings) the stream would buffer in
         # memory without bound: drop messages instead until a recording starts.
-        self._active = bool(sinks)
+        self._file.on = bool(sinks)
         if sinks:
             self._rec.set_sinks(*sinks, default_blueprint=build_blueprint())
         else:
@@ -269,7 +402,7 @@ class RerunStream:
         # The MCAP stopped or a new one started: finish this .rrd (a new sink replaces the
         # file sink, which closes it) and start the next one beside its MCAP.
         with self._send_lock:
-            self._flush_locked()
+            self._flush_lane(self._file)
             previous = self.rrd_path
             if previous is not None:
                 # Everything logged so far must reach this file before its sink is replaced.
@@ -277,8 +410,8 @@ class RerunStream:
             self._open_sinks(target)
             if previous is not None:
                 self.finished.append(previous)
-            if self._active:
-                self._log_static()  # a new file needs the legend and series styles again
+            if self._file.on:
+                self._log_static(lanes=[self._file])  # a new file needs the legend and styles
 
     def _time_column(self, t_ns: list[int]) -> rr.TimeColumn:
         arr = np.asarray(t_ns, dtype=np.int64)
@@ -286,22 +419,40 @@ class RerunStream:
             return rr.TimeColumn(TIMELINE, timestamp=arr.astype("datetime64[ns]"))
         return rr.TimeColumn(TIMELINE, duration=arr.astype("timedelta64[ns]"))
 
-    def _set_time(self, t_ns: int) -> None:
+    def _set_time(self, rec: rr.RecordingStream, t_ns: int) -> None:
         if self._timestamp:
-            self._rec.set_time(TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
+            rec.set_time(TIMELINE, timestamp=np.datetime64(t_ns, "ns"))
         else:
-            self._rec.set_time(TIMELINE, duration=np.timedelta64(t_ns, "ns"))
+            rec.set_time(TIMELINE, duration=np.timedelta64(t_ns, "ns"))
 
-    def _push(self, entity: str, t_ns: int, value: Any, *, cycle: int | None = None) -> None:
-        if not self._active:
-            return
+    def _push(self, entity: str, t_ns: int, value: Any, *, cycle: int | None = None,
+              lanes: list[_Lane] | None = None) -> None:
         with self._lock:
-            buf = self._buffers[entity]
-            buf.t_ns.append(t_ns)
-            buf.values.append(value)
-            if cycle is not None:
-                buf.cycles.append(cycle)
-            self._buffered += 1
+            for lane in self._lanes if lanes is None else lanes:
+                if not lane.take(entity, t_ns):
+                    continue
+                buf = lane.buffers[entity]
+                buf.t_ns.append(t_ns)
+                buf.values.append(value)
+                if cycle is not None:
+                    buf.cycles.append(cycle)
+                lane.buffered += 1
+
+    def _push_series(self, values: dict[str, float | None], t_ns: int, *, live: str,
+                     cycle: int | None = None) -> None:
+        """Series that one view shows: an entity each in the .rrd, one entity ``live`` with
+        a scalar per series (NaN where one has no value) for the live viewer."""
+        lane = self._live
+        for entity, value in values.items():
+            if value is not None:
+                self._push(entity, t_ns, value, cycle=cycle, lanes=[self._file])
+        if lane is not None:
+            row: Any
+            if live in _LIVE_GROUPS:
+                row = [np.nan if values[e] is None else values[e] for e in _LIVE_GROUPS[live]]
+            else:  # the posteriors: {terrain: p}, laid out at flush time
+                row = {e.rsplit("/", 1)[1]: v for e, v in values.items()}
+            self._push(live, t_ns, row, cycle=cycle, lanes=[lane])
 
     def _class_id(self, terrain: str | None) -> int:
         """Class id of a terrain (1-based; 0 = no label); new names extend the legend."""
@@ -309,42 +460,82 @@ class RerunStream:
             return 0
         if terrain not in self._terrains:
             self._terrains.append(terrain)
-            self._log_classes()
+            self._log_classes(self._lanes)
+            self._log_live_styles()
         return self._terrains.index(terrain) + 1
 
-    def _log_classes(self) -> None:
+    def _log_classes(self, lanes: list[_Lane]) -> None:
         classes = [rr.ClassDescription(info=(0, "unlabelled", UNKNOWN_COLOR))]
         classes += [rr.ClassDescription(info=(i + 1, t, TERRAIN_COLORS.get(t, UNKNOWN_COLOR)))
                     for i, t in enumerate(self._terrains)]
-        self._rec.log("/features", rr.AnnotationContext(classes), static=True)
         legend = "  \n".join(f"{i + 1} {t}" for i, t in enumerate(self._terrains))
-        self._rec.log("/terrain/classes", rr.TextDocument(
-            "**y = class**  \n" + legend, media_type="text/markdown"), static=True)
+        for lane in lanes:
+            if not lane.on:
+                continue
+            lane.rec.log("/features", rr.AnnotationContext(classes), static=True)
+            lane.rec.log("/terrain/classes", rr.TextDocument(
+                "**y = class**  \n" + legend, media_type="text/markdown"), static=True)
 
-    def _log_static(self) -> None:
-        self._log_classes()
-        rec = self._rec
-        rec.log("/terrain/estimate", rr.SeriesLines(names="estimate", colors=(255, 200, 0),
-                                                     widths=2.0), static=True)
-        rec.log("/terrain/truth", rr.SeriesLines(names="truth", colors=(120, 200, 255),
-                                                  widths=1.0), static=True)
-        rec.log("/terrain/confidence", rr.SeriesLines(names="confidence"), static=True)
-        rec.log("/gait/fc_hz", rr.SeriesLines(names="fc Hz"), static=True)
-        rec.log("/robot/speed_mps", rr.SeriesLines(names="speed m/s"), static=True)
-        rec.log("/robot/heave_m", rr.SeriesLines(names="heave m"), static=True)
-        for entity, (label, color) in _POWER_SERIES.items():
-            rec.log(entity, rr.SeriesLines(names=label, colors=color), static=True)
-        for terrain in self._terrains:
-            rec.log(f"/classifier/posterior/{terrain}",
-                    rr.SeriesLines(names=terrain, colors=TERRAIN_COLORS.get(terrain,
-                                                                            UNKNOWN_COLOR)),
-                    static=True)
+    def _log_live_styles(self) -> None:
+        """Names and colours of the live viewer's grouped series (``_LIVE_GROUPS``)."""
+        lane = self._live
+        if lane is None or not lane.on:
+            return
+        for live, entities in _LIVE_GROUPS.items():
+            styles = [_POWER_SERIES.get(e, (_MOTION_LABELS.get(e, e), None)) for e in entities]
+            names = [label for label, _ in styles]
+            colors = [c for _, c in styles if c is not None]
+            lane.rec.log(live, rr.SeriesLines(
+                names=names, colors=colors if len(colors) == len(names) else None),
+                static=True)
+        lane.rec.log(_LIVE_POSTERIOR, rr.SeriesLines(
+            names=self._terrains,
+            colors=[TERRAIN_COLORS.get(t, UNKNOWN_COLOR) for t in self._terrains]), static=True)
+
+    def _log_static(self, lanes: list[_Lane] | None = None) -> None:
+        lanes = self._lanes if lanes is None else lanes
+        self._log_classes(lanes)
+        if self._live in lanes:
+            self._log_live_styles()
+        for lane in lanes:
+            if not lane.on:
+                continue
+            rec = lane.rec
+            rec.log("/terrain/estimate", rr.SeriesLines(names="estimate", colors=(255, 200, 0),
+                                                         widths=2.0), static=True)
+            rec.log("/terrain/truth", rr.SeriesLines(names="truth", colors=(120, 200, 255),
+                                                      widths=1.0), static=True)
+            rec.log("/terrain/confidence", rr.SeriesLines(names="confidence"), static=True)
+            rec.log("/gait/fc_hz", rr.SeriesLines(names="fc Hz"), static=True)
+            if lane is self._live:
+                continue  # its grouped series: _log_live_styles
+            rec.log("/robot/speed_mps", rr.SeriesLines(names="speed m/s"), static=True)
+            rec.log("/robot/heave_m", rr.SeriesLines(names="heave m"), static=True)
+            for entity, (label, color) in _POWER_SERIES.items():
+                rec.log(entity, rr.SeriesLines(names=label, colors=color), static=True)
+            for terrain in self._terrains:
+                rec.log(f"/classifier/posterior/{terrain}",
+                        rr.SeriesLines(names=terrain,
+                                       colors=TERRAIN_COLORS.get(terrain, UNKNOWN_COLOR)),
+                        static=True)
 
     def _text(self, entity: str, t_ns: int, text: str, level: str) -> None:
-        if not self._active:
-            return
-        self._set_time(t_ns)
-        self._rec.log(entity, rr.TextLog(text, level=level))
+        for lane in self._lanes:
+            if not lane.on:
+                continue
+            if lane is self._live:  # batched with the lane's next flush (fewer chunks)
+                with self._lock:
+                    buf = lane.texts[entity]
+                    buf.t_ns.append(t_ns)
+                    buf.values.append((text, level))
+                continue
+            self._set_time(lane.rec, t_ns)
+            lane.rec.log(entity, rr.TextLog(text, level=level))
+            with self._lock:
+                counted = lane.stats[entity]
+                counted[0] += 1
+                counted[1] += len(text.encode()) + 8
+                counted[2] += 1
 
     # -- per topic -------------------------------------------------------------------------
 
@@ -355,24 +546,27 @@ class RerunStream:
 
     def _on_truth(self, msg: Any, t: int) -> None:
         self._push("/terrain/truth", t, float(self._class_id(msg.terrain)))
-        self._push("/robot/speed_mps", t, msg.speed_mps)
-        self._push("/robot/heave_m", t, msg.heave_m)
+        self._push_series({"/robot/speed_mps": msg.speed_mps, "/robot/heave_m": msg.heave_m},
+                          t, live="/robot/motion")
 
     def _on_power(self, msg: Any, t: int) -> None:
-        self._push("/power/voltage_v", t, msg.battery_v)
-        self._push("/power/current_a", t, msg.battery_a)
-        self._push("/power/power_w", t, msg.power_w)
-        if msg.energy_per_metre_j is not None:
-            self._push("/power/energy_per_metre_jpm", t, msg.energy_per_metre_j)
+        self._push_series({"/power/voltage_v": msg.battery_v,
+                           "/power/current_a": msg.battery_a}, t, live="/power/battery")
+        self._push_series({"/power/power_w": msg.power_w,
+                           "/power/energy_per_metre_jpm": msg.energy_per_metre_j}, t,
+                          live="/power/electric")
 
     def _on_packet(self, msg: Any, t: int) -> None:
         if msg.usable and len(msg.features) >= 2:
             self._push(f"/features/{msg.gait}", t,
                        ((msg.features[0], msg.features[1]), self._class_id(msg.label)),
                        cycle=msg.cycle_index)
-        for terrain, p in msg.posteriors.items():
+        for terrain in msg.posteriors:
             self._class_id(terrain)
-            self._push(f"/classifier/posterior/{terrain}", t, float(p), cycle=msg.cycle_index)
+        if msg.posteriors:
+            self._push_series({f"/classifier/posterior/{k}": float(p)
+                               for k, p in msg.posteriors.items()}, t, live=_LIVE_POSTERIOR,
+                              cycle=msg.cycle_index)
 
     def _on_terrain(self, msg: Any, t: int) -> None:
         self._push("/terrain/estimate", t, float(self._class_id(msg.terrain)))

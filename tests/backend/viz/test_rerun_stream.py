@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import rerun as rr
 from rerun.chunk import RrdReader
 
 from backend.core.schemas import (
@@ -204,6 +205,8 @@ def test_needs_somewhere_to_log(settings: Settings) -> None:
         RerunStream(settings, rrd_path=None, serve=False, follow_recordings=False)
     with pytest.raises(ValueError, match="flush_interval_s"):
         RerunStream(settings, rrd_path=None, serve=False, flush_interval_s=0)
+    with pytest.raises(ValueError, match="live_rate_hz"):
+        RerunStream(settings, rrd_path=None, serve=False, live_rate_hz=0)
 
 
 def test_make_sink_saves_beside_the_mcap(tmp_path: Path) -> None:
@@ -218,3 +221,65 @@ def test_make_sink_saves_beside_the_mcap(tmp_path: Path) -> None:
     finally:
         sink.close()
     assert (tmp_path / "x.rrd").is_file()
+
+
+def test_the_live_viewer_gets_10_hz_and_the_rrd_every_frame(tmp_path: Path) -> None:
+    """Issue 12: the full 50 Hz stream made the web viewer fall behind; the live view gets
+    sensor-rate entities at 10 Hz in batches, the .rrd still every frame."""
+    stream = RerunStream(Settings(rerun_port=0, rerun_web_port=0, recordings_dir=tmp_path),
+                         rrd_path=tmp_path / "run.rrd", serve=True, flush_in_thread=False)
+    try:
+        # What goes to the viewer, caught in a file instead (same stream, other sink).
+        assert stream._live is not None
+        stream._live.rec.set_sinks(rr.FileSink(str(tmp_path / "live.rrd"), write_footer=False))
+        stream._log_static(lanes=[stream._live])
+        _run(stream, 250)  # 5 s of run time at 50 Hz
+    finally:
+        stream.close()
+    full, live = _read(tmp_path / "run.rrd"), _read(tmp_path / "live.rrd")
+    for entity in ("/power/power_w", "/power/voltage_v", "/terrain/truth", "/robot/speed_mps"):
+        assert _rows(full[entity]) == 250, entity  # the .rrd: every frame
+    # The viewer: 10 Hz, one row per 100 ms, series of one view in one entity.
+    for entity, first in (("/terrain/truth", None), ("/power/electric", [48.0, np.nan]),
+                          ("/power/battery", [24.0, 2.0]), ("/robot/motion", [0.5, 0.0])):
+        assert _rows(live[entity]) == 50, entity
+        times = [int(np.timedelta64(v, "ns").astype(np.int64))
+                 for v in _column(live[entity], "time")]
+        assert times[:3] == [0, 100_000_000, 200_000_000], entity
+        if first is not None:
+            np.testing.assert_equal(_column(live[entity], "Scalars:scalars")[0], first)
+    assert "/power/power_w" not in live and "/robot/speed_mps" not in live
+    assert _rows(full["/gait/fc_hz"]) == 50 and _rows(live["/gait/fc_hz"]) == 50  # 10 Hz
+    # Leg-cycle entities reach the viewer in full; the posteriors as one batch per packet.
+    for entity in ("/features/B", "/terrain/estimate"):
+        assert _rows(live[entity]) == _rows(full[entity]) > 0, entity
+    posteriors = _column(live["/classifier/posterior"], "Scalars:scalars")
+    assert len(posteriors) == 10 == _rows(full["/classifier/posterior/grass"]) + _rows(
+        full["/classifier/posterior/wet_sand"])
+    grass = stream._terrains.index("grass")
+    assert posteriors[0][grass] == pytest.approx(0.9) and len(posteriors[0]) == len(
+        stream._terrains)
+    # Text logs too, batched.
+    changes = [text for batch in _column(live["/gait/changes"], "TextLog:text") for text in batch]
+    assert changes == ["gait - -> B", "gait B -> D"]
+    assert _rows(live["/gait/decisions"]) == 10
+    # Batched: a chunk per entity every 0.5 s of run time, not one per row.
+    assert len([b for b in live["/power/electric"] if "time" in b.schema.names]) <= 11
+    assert "/features" in live  # legend and styles (static) went to the viewer too
+    stats = stream.stats()
+    assert stats["live"]["/power/battery"][0] == 50 and stats["file"]["/power/power_w"][0] == 250
+    # Fewer entities (a chunk each a batch) to the viewer than in the .rrd.
+    temporal = [[e for e, b in d.items() if _rows(b)] for d in (full, live)]
+    assert len(temporal[1]) <= len(temporal[0]) - 4, temporal
+
+
+def test_without_live_rate_the_viewer_shares_the_full_stream(tmp_path: Path) -> None:
+    stream = RerunStream(Settings(rerun_port=0, rerun_web_port=0, recordings_dir=tmp_path),
+                         rrd_path=tmp_path / "run.rrd", serve=True, live_rate_hz=None,
+                         flush_in_thread=False)
+    try:
+        _run(stream, 50)
+    finally:
+        stream.close()
+    assert set(stream.stats()) == {"viewer+file"}
+    assert _rows(_read(tmp_path / "run.rrd")["/power/power_w"]) == 50

@@ -1,0 +1,294 @@
+"""The rerun web viewer keeps up with the live stream (issue 12): its lag after minutes.
+
+A recorded run (``recordings/sample/beach-seed0-adaptive.mcap``, 90 s, looped with its times
+shifted) is fed to a ``RerunStream`` at real time, the way the runtime feeds it (sensors,
+truth and power at 50 Hz, state at 20 Hz, packets, terrain and gait decisions per leg cycle),
+and the web viewer the console links to is open in headless Chromium (``/usr/bin/chromium``,
+software rendering: SwiftShader) at 1280x800.
+
+*Lag* = the run's time now (wall seconds since the feed started, the feed is paced to it)
+minus the newest ``time`` the viewer holds. The newest time is read from the viewer itself:
+the page's ``window._handle.viewer_state()`` (rerun's Viewer Control ``GetStateResponse``,
+protobuf) lists each open recording's timelines with their first and last time; this file
+decodes the few fields it needs (see ``_timeline_end_ns``). Sampled every second; the table
+prints the lag at 1, 2 and 5 minutes and its maximum over the last minute.
+
+Rows, bytes and chunks per entity are what ``RerunStream`` handed to each sink
+(``RerunStream.stats()``: Arrow bytes of the columns, before rerun's own framing), per second
+of run time; the child's received and sent bytes are from ``/proc/PID/io`` (its gRPC input
+from the SDK, its output to the browser).
+
+Baseline, in the same run: the old stream, which sent the viewer the full rate
+(``live_rate_hz=None``). Each mode gets a fresh viewer child and a fresh browser.
+``python -m bench rerun [--minutes 5] [--modes full,live]``; about 11 minutes in all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import shutil
+import tempfile
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+from backend.core.settings import Settings
+from backend.recording.reader import Recording
+from backend.viz.rerun_stream import RerunStream
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "recordings" / "sample" / "beach-seed0-adaptive.mcap"
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        "--no-first-run"]
+STATE_HZ = 20.0
+TOPICS = ("/robot/sensors", "/robot/truth", "/power", "/pipeline/packet", "/pipeline/terrain",
+          "/pipeline/gait")
+MODES = {"full": ("full rate to the viewer (the old stream)", {"live_rate_hz": None}),
+         "live": ("live view: 10 Hz, batched", {})}
+
+
+# -- the feed ----------------------------------------------------------------------------
+
+def load_run(path: Path = SAMPLE) -> tuple[list[tuple[int, str, Any]], int]:
+    """Every message of the recording in time order, with state messages at 20 Hz added;
+    and the run's length in ns."""
+    rec = Recording.open(path)
+    items: list[tuple[int, str, Any]] = []
+    for topic in TOPICS:
+        items += [(m.t_ns, topic, m) for m in rec.models(topic)]
+    end = int(rec.end_ns or 0)
+    step = int(1e9 / STATE_HZ)
+    items += [(t, "state", SimpleNamespace(t_ns=t, fc_hz=1.332, recording=None))
+              for t in range(0, end, step)]
+    items.sort(key=lambda x: x[0])
+    return items, end + step
+
+
+def _shifted(msg: Any, dt: int, dcycle: int) -> Any:
+    if isinstance(msg, SimpleNamespace):
+        return SimpleNamespace(**{**vars(msg), "t_ns": msg.t_ns + dt})
+    update: dict[str, Any] = {"t_ns": msg.t_ns + dt}
+    if hasattr(msg, "cycle_index"):
+        update["cycle_index"] = msg.cycle_index + dcycle
+    return msg.model_copy(update=update)
+
+
+def feed(stream: RerunStream, items: list[tuple[int, str, Any]], length_ns: int,
+         stop: threading.Event, t0: float) -> None:
+    """Hand the messages to ``stream`` at real time (run time = wall time since ``t0``)."""
+    loop = 0
+    while not stop.is_set():
+        dt, dcycle = loop * length_ns, loop * 10_000
+        for t, topic, msg in items:
+            due = t0 + (t + dt) / 1e9
+            wait = due - time.perf_counter()
+            if wait > 0 and stop.wait(wait):
+                return
+            stream.handle(topic, _shifted(msg, dt, dcycle), t + dt)
+        loop += 1
+
+
+# -- reading the viewer --------------------------------------------------------------------
+
+def _varint(b: bytes, i: int) -> tuple[int, int]:
+    shift = value = 0
+    while True:
+        byte = b[i]
+        i += 1
+        value |= (byte & 0x7F) << shift
+        shift += 7
+        if byte < 0x80:
+            return value, i
+
+
+def _fields(b: bytes) -> list[tuple[int, int | bytes]]:
+    """One protobuf message's (field number, varint or bytes); ValueError if not one."""
+    out: list[tuple[int, int | bytes]] = []
+    i = 0
+    while i < len(b):
+        key, i = _varint(b, i)
+        number, wire = key >> 3, key & 7
+        if number == 0:
+            raise ValueError("field 0")
+        if wire == 0:
+            v, i = _varint(b, i)
+            out.append((number, v))
+        elif wire == 2:
+            n, i = _varint(b, i)
+            if i + n > len(b):
+                raise ValueError("truncated")
+            out.append((number, b[i:i + n]))
+            i += n
+        elif wire in (1, 5):
+            i += 8 if wire == 1 else 4
+        else:
+            raise ValueError(f"wire type {wire}")
+    return out
+
+
+def _timeline_end_ns(state: bytes, name: bytes = b"time") -> int | None:
+    """The last time on timeline ``name`` in a ``GetStateResponse`` (largest over recordings).
+
+    As this viewer (0.41) encodes it: ``Recording.timelines`` holds messages whose field 1 is
+    ``{1: name}``, field 2 the time type and field 3 the range ``{1: start, 2: end}`` (a
+    zero start is left out, as protobuf does). Rather than hard-code the nesting, every
+    message of that shape is a candidate.
+    """
+    best: int | None = None
+    stack = [state]
+    while stack:
+        b = stack.pop()
+        try:
+            fields = _fields(b)
+        except (ValueError, IndexError):
+            continue
+        if fields and fields[0] == (1, _encode_field1(name)):
+            for number, value in fields[1:]:
+                if number == 3 and isinstance(value, bytes):
+                    with contextlib.suppress(ValueError, IndexError):
+                        ends = [v for n, v in _fields(value) if n == 2 and isinstance(v, int)]
+                        if ends:
+                            best = max(best or 0, ends[0])
+        stack += [v for _, v in fields if isinstance(v, bytes) and v]
+    return best
+
+
+def _encode_field1(name: bytes) -> bytes:
+    """``{1: name}`` as protobuf bytes (field 1, length-delimited)."""
+    return bytes([0x0A, len(name)]) + name
+
+
+class Viewer:
+    """The web viewer in headless Chromium, polled for the newest time it holds."""
+
+    def __init__(self, url: str) -> None:
+        from playwright.sync_api import sync_playwright  # heavy; only the bench needs it
+
+        self._profile = tempfile.mkdtemp(prefix="gw-bench-rerun-")
+        self._pw = sync_playwright().start()
+        self._ctx = self._pw.chromium.launch_persistent_context(
+            self._profile, executable_path=CHROMIUM, headless=True, args=ARGS,
+            viewport={"width": 1280, "height": 800})
+        self.page = self._ctx.new_page()
+        self.page.goto(url)
+        # Polled by hand: wait_for_function evaluates a string, which the viewer page's
+        # Content-Security-Policy refuses (no 'unsafe-eval').
+        deadline = time.monotonic() + 180
+        while not self.page.evaluate("() => window._handle !== undefined"):
+            if time.monotonic() > deadline:
+                raise RuntimeError("the rerun web viewer did not start within 180 s")
+            time.sleep(0.5)
+
+    def newest_ns(self) -> int | None:
+        raw = self.page.evaluate("() => Array.from(window._handle.viewer_state())")
+        return _timeline_end_ns(bytes(raw))
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self._ctx.close()
+        with contextlib.suppress(Exception):
+            self._pw.stop()
+        shutil.rmtree(self._profile, ignore_errors=True)
+
+
+def _io(pid: int | None) -> tuple[int, int]:
+    try:
+        text = Path(f"/proc/{pid}/io").read_text()
+    except OSError:
+        return 0, 0
+    kv = dict(line.split(": ") for line in text.splitlines())
+    return int(kv["rchar"]), int(kv["wchar"])
+
+
+def run_mode(key: str, minutes: float, items: list[tuple[int, str, Any]],
+             length_ns: int) -> dict[str, Any]:
+    label, options = MODES[key]
+    tmp = Path(tempfile.mkdtemp(prefix="gw-bench-rerun-rec-"))
+    settings = Settings(host="127.0.0.1", rerun_port=0, rerun_web_port=0, recordings_dir=tmp)
+    stream = RerunStream(settings, rrd_path=tmp / "bench.rrd", serve=True,
+                         follow_recordings=False, **options)
+    assert stream.url is not None and stream.server is not None
+    viewer = Viewer(stream.url)
+    stop = threading.Event()
+    t0 = time.perf_counter()
+    io0 = _io(stream.server.pid)
+    feeder = threading.Thread(target=feed, args=(stream, items, length_ns, stop, t0),
+                              daemon=True)
+    feeder.start()
+    samples: list[tuple[float, float | None]] = []
+    try:
+        while (now := time.perf_counter() - t0) < minutes * 60:
+            newest = viewer.newest_ns()
+            run_s = time.perf_counter() - t0
+            samples.append((run_s, None if newest is None else run_s - newest / 1e9))
+            if len(samples) % 30 == 0:
+                print(f"  [{key}] {now:5.0f} s  lag {samples[-1][1]}", flush=True)
+            time.sleep(max(0.0, 1.0 - (time.perf_counter() - t0 - now)))
+        io1 = _io(stream.server.pid)
+        elapsed = time.perf_counter() - t0
+    finally:
+        stop.set()
+        feeder.join(timeout=5)
+        viewer.close()
+        stats = stream.stats()
+        stream.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"label": label, "samples": samples, "stats": stats, "elapsed": elapsed,
+            "io": (io1[0] - io0[0], io1[1] - io0[1])}
+
+
+def _lag_at(samples: list[tuple[float, float | None]], t: float) -> str:
+    near = [lag for s, lag in samples if abs(s - t) <= 1.5 and lag is not None]
+    return f"{near[-1]:.1f} s" if near else "-"
+
+
+def _print(results: dict[str, dict[str, Any]], minutes: float) -> None:
+    print(f"\n{'mode':44} {'lag 1 min':>10} {'2 min':>8} {f'{minutes:g} min':>8} "
+          f"{'max last min':>13}")
+    for r in results.values():
+        end = r["samples"][-1][0]
+        last = [lag for s, lag in r["samples"] if s >= end - 60 and lag is not None]
+        worst = f"{max(last):.1f} s" if last else "no data"
+        print(f"{r['label']:44} {_lag_at(r['samples'], 60):>10} {_lag_at(r['samples'], 120):>8}"
+              f" {_lag_at(r['samples'], end):>8} {worst:>13}")
+    for key, r in results.items():
+        secs = r["elapsed"]
+        rx, tx = r["io"]
+        print(f"\n[{key}] {r['label']}: rerun child read {rx / secs / 1e3:.1f} kB/s "
+              f"(from the SDK), wrote {tx / secs / 1e3:.1f} kB/s (to the viewer)")
+        print(f"  {'sink / entity':42} {'rows/s':>8} {'kB/s':>8} {'chunks/s':>9}")
+        for sink, entities in r["stats"].items():
+            total = [0.0, 0.0, 0.0]
+            for entity, (rows, nbytes, chunks) in sorted(entities.items()):
+                print(f"  {sink + ' ' + entity:42} {rows / secs:8.1f} "
+                      f"{nbytes / secs / 1e3:8.2f} {chunks / secs:9.2f}")
+                total = [total[0] + rows, total[1] + nbytes, total[2] + chunks]
+            print(f"  {sink + ' total':42} {total[0] / secs:8.1f} "
+                  f"{total[1] / secs / 1e3:8.2f} {total[2] / secs:9.2f}")
+    if len(results) == 2:
+        a, b = (r["samples"][-1][1] for r in results.values())
+        if a and b:
+            print(f"\nlag at the end, baseline / live view: {a / b:.0f}x")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench rerun")
+    parser.add_argument("--minutes", type=float, default=5.0)
+    parser.add_argument("--modes", default="full,live",
+                        help=f"comma-separated, of {', '.join(MODES)} (baseline first)")
+    args = parser.parse_args(argv or [])
+    items, length_ns = load_run()
+    results = {}
+    for key in args.modes.split(","):
+        print(f"{key}: {MODES[key][0]}, {args.minutes:g} min ...", flush=True)
+        results[key] = run_mode(key, args.minutes, items, length_ns)
+    _print(results, args.minutes)
+
+
+if __name__ == "__main__":
+    main()
