@@ -21,6 +21,12 @@ from the SDK, its output to the browser).
 Baseline, in the same run: the old stream, which sent the viewer the full rate
 (``live_rate_hz=None``). Each mode gets a fresh viewer child and a fresh browser.
 ``python -m bench rerun [--minutes 5] [--modes full,live]``; about 11 minutes in all.
+
+One run (2026-12-17, load average 20-33 on the 2 cores from other work): after 5 minutes the
+viewer held 9 s of the run with the full-rate stream (lag 291 s; 384 rows/s, 29.9 chunks/s,
+6.6 kB/s of payload, the child wrote 45 kB/s to the browser) and 16 s with the live view
+(lag 283 s; 58 rows/s, 18.2 chunks/s, 1.6 kB/s, 25 kB/s): both fell behind, in proportion to
+the chunks sent (~1 chunk ingested per second). The target, lag <= 1 s, is not met.
 """
 
 from __future__ import annotations

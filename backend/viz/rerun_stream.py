@@ -285,10 +285,6 @@ class RerunStream:
                 if lane.due or not due_only:
                     self._flush_lane(lane)
 
-    def _flush_locked(self) -> None:
-        for lane in self._lanes:
-            self._flush_lane(lane)
-
     def _flush_lane(self, lane: _Lane) -> None:
         with self._lock:
             buffers, lane.buffers, lane.buffered, lane.due = lane.buffers, defaultdict(
