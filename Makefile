@@ -32,10 +32,15 @@ test: $(STAMP) browser
 bench: $(STAMP)
 	$(BIN)/python -m bench
 
+# The console's ES modules are checked by tsc (typescript from the npm registry, pinned in
+# package-lock.json) against console/js/wire.d.ts, generated from the wire schemas.
 lint: $(STAMP)
-	$(BIN)/ruff check pipeline backend tests bench
+	$(BIN)/ruff check pipeline backend tests bench console/tools
 	$(BIN)/mypy
 	$(BIN)/lint-imports
+	$(BIN)/python console/tools/gen_types.py --check
+	@test -d node_modules || npm ci --silent
+	npx tsc -p console
 
 report: $(STAMP)
 	$(BIN)/gaitwise report
