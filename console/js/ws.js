@@ -13,7 +13,8 @@ export const BACKOFF_MAX_MS = 8000;
 /** Values are stale after this long without a state (states come at >= 10 Hz). */
 export const STALE_MS = 700;
 /** An open socket silent this long is treated as dead: closed and reconnected. */
-export const DEAD_MS = 5000;
+export const DEAD_MS = 10000;
+const WATCH_MS = 250;
 
 const TYPES = "state,command,event,gait,terrain,packet";
 
@@ -101,7 +102,14 @@ function connect() {
 
 /* Four times a second: is the feed fresh? Stale values grey out within a second of the feed
    stopping; a socket silent for DEAD_MS is closed (the reconnect follows). */
+let lastWatch = 0;
 function watch() {
+  const now = performance.now();
+  // A late tick means this page was frozen (a busy renderer), not that the server went
+  // quiet: messages may be waiting behind this timer. Judge the feed on the next tick.
+  const late = lastWatch && now - lastWatch > 4 * WATCH_MS;
+  lastWatch = now;
+  if (late) return;
   const ws = socket;
   if (!ws || ws.readyState !== WebSocket.OPEN) {
     if (conn.status === "lost") setStatus("lost");  // refresh the age
@@ -114,5 +122,5 @@ function watch() {
 
 export function start() {
   connect();
-  setInterval(watch, 250);
+  setInterval(watch, WATCH_MS);
 }

@@ -9,6 +9,8 @@ import { $, button, iframe, setText } from "../util.js";
 const COLLAPSED_KEY = "gaitwise.view3d.collapsed";
 /** @type {number} */
 let retry = 0;
+/** when the server started (s since the epoch, from /health uptime_s): a restart changes it */
+let serverStart = NaN;
 
 /** Services bind the same host as the console: point links at the host this page came from.
  * @param {string} url */
@@ -33,6 +35,11 @@ export async function loadHealth(reload = false) {
   let h;
   try { h = await request("GET", "health", undefined, { timeoutMs: 5000 }); }
   catch (_) { return; /* health is optional for the console */ }
+  const start = typeof h.uptime_s === "number" ? Date.now() / 1000 - h.uptime_s : NaN;
+  // A reconnect to the same server (a socket that was only quiet) keeps the view it has;
+  // a restarted one (or one that does not say) gets the view loaded again.
+  if (reload && Number.isFinite(start) && Number.isFinite(serverStart) && Math.abs(start - serverStart) < 3) reload = false;
+  if (Number.isFinite(start)) serverStart = start;
   const frame = iframe("viser-frame");
   if (h.viser_url) {
     const url = sameHost(h.viser_url);
