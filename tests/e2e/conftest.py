@@ -8,6 +8,7 @@ aborted and remembered, so a test can assert that the console loads nothing from
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -19,6 +20,7 @@ import time
 import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -279,3 +281,29 @@ def browser(chromium: _Chromium) -> Iterator[Browser]:
     finally:
         b.close()
         chromium.current = None
+
+
+class _QuietStatic(SimpleHTTPRequestHandler):
+    def log_message(self, *args: Any) -> None:  # no request log on the test's stderr
+        pass
+
+
+@pytest.fixture
+def static_console() -> Iterator[str]:
+    """The console's static files from a plain local HTTP server (no backend): a test routes
+    /api/v1 and /ws itself (``FakeBackend`` in test_console_v2.py).
+
+    ``GAITWISE_E2E_CONSOLE=DIR`` serves another console instead (e.g. an older one checked
+    out from git, to see that a bug's test fails on it)."""
+    folder = os.environ.get("GAITWISE_E2E_CONSOLE") or str(ROOT / "console")
+    handler = functools.partial(_QuietStatic, directory=folder)
+    server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1},
+                              daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}"
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=5)

@@ -216,11 +216,12 @@ def test_watch_only_without_token_and_tablet_layout(browser: Browser,
         "src", re.compile(r"^http://127\.0\.0\.1:\d+"), timeout=WAIT_MS)
     expect(page.locator("#rerun-link")).to_have_attribute("href", re.compile(r"url=rerun"))
     page.set_viewport_size({"width": 1024, "height": 768})
-    expect(page.locator("#toast")).to_contain_text("watching only")
-    # Without a token a command is refused with a hint where the token comes from.
-    page.click("#halt")
-    expect(page.locator("#toast")).to_contain_text("gaitwise serve", timeout=WAIT_MS)
-    # ... and kept out of everyone's event log (the hardening issue): no REFUSED 401 there.
+    expect(page.locator("#notices")).to_contain_text("watching only")
+    # Without a token HALT is disabled and says why (never a 401 after pressing) ...
+    expect(page.locator("#halt")).to_be_disabled()
+    expect(page.locator("#halt-note")).to_have_text("needs the operator token")
+    page.keyboard.press("Space")
+    # ... and nothing lands in everyone's event log (the hardening issue): no REFUSED 401.
     expect(_log(page).filter(has_text="REFUSED 401")).to_have_count(0)
     # Tablet: the HALT button and the surf controls are on screen without scrolling.
     for sel in ("#halt", "#surf-enter", "#viser-frame"):
@@ -404,7 +405,8 @@ def test_surf_entry_and_exit_in_the_surf(browser: Browser, surf_drill_server: Li
     expect(page.locator("#mode-now")).to_have_text("swim", timeout=WAIT_MS)
     expect(page.locator("#gait-now")).to_have_text("swim")
     expect(page.locator("#confirm")).to_be_hidden()  # no confirmation was asked
-    expect(page.locator("#toast")).to_have_text("surf entry (walk → swim): accepted")
+    expect(page.locator("#notices .notice", has_text="surf entry (walk → swim): accepted")
+           ).to_be_visible()
     entry = _log(page).filter(has_text="alice: mode").filter(has_text="override:D → override:swim")
     expect(entry.first).to_contain_text("accepted", timeout=WAIT_MS)
     expect(entry.first).to_contain_text("surf entry")
@@ -420,7 +422,8 @@ def test_surf_entry_and_exit_in_the_surf(browser: Browser, surf_drill_server: Li
     expect(page.locator("#mode-now")).to_have_text("walk", timeout=WAIT_MS)
     expect(page.locator("#gait-now")).to_have_text("D")  # wet sand's gait, the way out
     expect(page.locator("#confirm")).to_be_hidden()
-    expect(page.locator("#toast")).to_have_text("surf exit (swim → walk): accepted")
+    expect(page.locator("#notices .notice", has_text="surf exit (swim → walk): accepted")
+           ).to_be_visible()
     exit_ = _log(page).filter(has_text="alice: mode").filter(has_text="override:swim → override:D")
     expect(exit_.first).to_contain_text("accepted", timeout=WAIT_MS)
 
