@@ -159,23 +159,23 @@ def test_bug2_releasing_the_lease_does_not_say_it_expired(browser: Any, static_c
     fake.send("state", state(2.1))
     expect(page.locator("#lease-status")).to_have_text("no lease", timeout=WAIT_MS)
     fake.held.pop().fulfill(status=200, content_type="application/json", body='{"result": {}}')
+    expect(page.locator("#lease-release")).to_be_hidden(timeout=WAIT_MS)
+    expect(page.locator("body")).not_to_contain_text("lease expired")
     expect(notices(page).filter(has_text="lease released")).to_be_visible(timeout=WAIT_MS)
-    expect(notices(page).filter(has_text="expired")).to_have_count(0)
     assert page.errors == []  # type: ignore[attr-defined]
 
 
 def test_bug3_replay_buttons_follow_the_lease_without_refresh(browser: Any,
                                                               static_console: str) -> None:
     def setup(fake: FakeBackend) -> None:
-        fake.replies[("GET", "/recordings")] = (200, {"items": [
-            {"name": "new.mcap", "recording_now": False, "rrd": None},
-            {"name": "old.mcap", "recording_now": False, "rrd": None}], "total": 2,
-            "offset": 0, "limit": 50})
+        # The list as today's server sends it: oldest first.
+        fake.replies[("GET", "/recordings")] = (200, [
+            {"name": "old.mcap", "recording_now": False, "rrd": None},
+            {"name": "new.mcap", "recording_now": False, "rrd": None}])
 
     page, fake = open_console(browser, static_console, setup=setup)
     buttons = page.locator("#rec-list button.replay-load")
     expect(buttons).to_have_count(2, timeout=WAIT_MS)
-    expect(page.locator("#rec-list li").first).to_contain_text("new.mcap")  # newest first
     expect(buttons.first).to_be_disabled()
     page.fill("#operator", "ana")
     page.click("#lease-take")
@@ -185,6 +185,19 @@ def test_bug3_replay_buttons_follow_the_lease_without_refresh(browser: Any,
     expect(buttons.nth(1)).to_be_enabled()
     fake.send("state", state(2.1, lease=lease("bob")))  # taken over: disabled again
     expect(buttons.first).to_be_disabled(timeout=WAIT_MS)
+    expect(page.locator("#rec-list li").first).to_contain_text("new.mcap")  # newest first
+
+
+def test_recordings_page_with_more(browser: Any, static_console: str) -> None:
+    def setup(fake: FakeBackend) -> None:
+        fake.replies[("GET", "/recordings")] = (200, {"items": [
+            {"name": f"run{i}.mcap", "recording_now": i == 9, "rrd": None}
+            for i in range(9, 7, -1)], "total": 10, "offset": 0, "limit": 50})
+
+    page, _ = open_console(browser, static_console, setup=setup)
+    expect(page.locator("#rec-list li")).to_have_count(2, timeout=WAIT_MS)
+    expect(page.locator("#rec-list li").first).to_contain_text("run9.mcap (recording)")
+    expect(page.locator("#rec-more")).to_have_text("more (2 of 10)")
 
 
 def test_bug5_the_3d_view_reloads_when_the_page_reconnects(browser: Any, static_console: str
@@ -207,9 +220,9 @@ def test_bug5_the_3d_view_reloads_when_the_page_reconnects(browser: Any, static_
                                                                          timeout=WAIT_MS)
     assert len(loads) == 1
     fake.cut()
-    expect(page.locator("#link-banner")).to_be_visible(timeout=WAIT_MS)
+    expect(page.locator("#conn")).to_have_text("offline: reconnecting", timeout=WAIT_MS)
     fake.down = False  # the server is back (a restart): the page reconnects by itself
-    expect(page.locator("#link-banner")).to_be_hidden(timeout=WAIT_MS)
+    expect(page.locator("#conn")).not_to_have_text("offline: reconnecting", timeout=WAIT_MS)
     _until(page, lambda: len(loads) >= 2, "the 3D view reloaded")
 
 
@@ -228,8 +241,9 @@ def test_bug6_halt_while_unreachable_says_not_delivered_and_retries(
     expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
     fake.cut()
     page.click("#halt")
+    expect(page.locator("body")).to_contain_text("HALT NOT DELIVERED", timeout=WAIT_MS)
     status = page.locator("#halt-status")
-    expect(status).to_contain_text("HALT NOT DELIVERED", timeout=WAIT_MS)
+    expect(status).to_contain_text("HALT NOT DELIVERED")
     expect(status).to_have_css("background-color", "rgb(229, 72, 77)")  # --bad: red
     expect(page.locator("body")).not_to_contain_text("Failed to fetch")
     expect(page.locator("#lease-status")).not_to_have_text("you hold the lease")
