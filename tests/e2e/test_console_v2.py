@@ -345,8 +345,8 @@ def test_stale_values_grey_out_with_their_age(browser: Any, static_console: str)
     age = page.locator("#terrain-card .age")
     expect(age).to_have_text(re.compile(r"^\d+\.\d s old$"), timeout=1500)
     expect(page.locator("body")).to_have_class(re.compile(r"\bstale\b"))
-    assert page.locator("#terrain-now").evaluate("el => getComputedStyle(el.parentElement)"
-                                                 ".filter").startswith("grayscale")
+    assert float(page.locator("#terrain-now").evaluate(
+        "el => getComputedStyle(el.parentElement).opacity")) < 0.5  # greyed out
     fake.send("state", state(2.5))
     expect(age).to_be_hidden(timeout=WAIT_MS)
 
