@@ -22,6 +22,7 @@ import * as surf from "./views/surf.js";
 import * as terrain from "./views/terrain.js";
 import * as theme from "./views/theme.js";
 import * as view3d from "./views/view3d.js";
+import * as plots from "./views/plots.js";
 
 async function loadTerrains() {
   try { useTerrainList(await request("GET", "terrains")); } catch (_) { /* the built-in palette */ }
@@ -30,6 +31,7 @@ async function loadTerrains() {
 async function main() {
   for (const view of [theme, header, halt, lease, gait, terrain, surf, power, link, log,
     recordings, replay, presence, view3d]) view.init();
+  plots.init();
   if (!session.token) {
     notify("No operator token: watching only. Open the URL printed by `gaitwise serve` to control.", "warning");
   }
