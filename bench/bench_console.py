@@ -12,6 +12,21 @@
 The servers (ours: the real app on the paced simulator with the pipeline if a model is
 available; viser and rerun off) run in child processes so the clients here do not share their
 interpreter. Targets: state p99 <= 50 ms with 0 missed deadlines; command p99 <= 20 ms.
+
+3. The browser console in headless Chromium (1024x768, the tablet layout) on the real app at
+   the default 20 Hz state (issue 12), with the plots on, against the same page with the
+   plots off (``?plots=0``) in the same run:
+   - state message -> DOM updated: from the /ws ``onmessage`` of a state (an init script wraps
+     the handler ws.js sets) to the end of its handling (every view's DOM writes are
+     synchronous; the plots only mark themselves dirty); p99 target <= 16 ms. Beside it:
+     onmessage -> the next frame's rAF callbacks done (the plots redraw there) and -> after
+     that frame (a MessageChannel task queued in rAF: the frame painted, approximately), and
+     the server's ``wall_ns`` -> DOM updated (includes waiting behind a plot redraw).
+   - first usable state: navigation start (``performance.timeOrigin``) -> the header shows
+     the first state's gait, on a warm server (one page opened and closed first); target
+     <= 3 s. Beside it: -> /ws live.
+
+``python -m bench console --browser-only`` runs part 3 alone; ``--no-browser`` skips it.
 """
 
 from __future__ import annotations
@@ -49,14 +64,14 @@ def _p(values: list[float], q: float) -> float:
 
 # -- child processes ------------------------------------------------------------------------
 
-def serve_console(port: int, recordings: str) -> None:
+def serve_console(port: int, recordings: str, state_hz: float = STATE_HZ) -> None:
     """Child: the real console on the paced simulator (pipeline if a model is available),
     started the way ``gaitwise serve`` starts it."""
     from backend.commands.serve import serve
     from backend.core.settings import Settings
 
     settings = Settings(host="127.0.0.1", port=port, token=TOKEN, viser=False, rerun=False,
-                        record=True, recordings_dir=Path(recordings), state_rate_hz=STATE_HZ)
+                        record=True, recordings_dir=Path(recordings), state_rate_hz=state_hz)
     serve(settings, announce=False)
 
 
@@ -212,7 +227,15 @@ def _health(port: int) -> dict[str, Any]:
     return data
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    args = set(argv or [])
+    if "--browser-only" not in args:
+        backend_main()
+    if "--no-browser" not in args:
+        browser_main()
+
+
+def backend_main() -> None:
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as rec_dir:
         port = _free_port()
@@ -269,3 +292,152 @@ def main() -> None:
           f"{loop['max_frame_latency_ms']:10.2f}")
     print(f"{'ws messages dropped (slow clients)':44s} {after['ws']['dropped']:10d}")
     print("baselines: bare websockets broadcast (state) and bare websockets echo (command)")
+
+
+# -- 3. the browser console --------------------------------------------------------------------
+
+BROWSER_STATE_HZ = 20.0  # the default (Settings.state_rate_hz): what a console gets
+BROWSER_MEASURE_S = 10.0  # per round and variant
+BROWSER_ROUNDS = 3  # variants interleaved round by round: machine load hits both alike
+BROWSER_SETTLE_S = 3.0
+N_OPENS = 8
+CHROMIUM = "/usr/bin/chromium"
+LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+               "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+# Runs before the console's modules: times each state's handling and the first state shown.
+_PAGE_HOOKS = r"""
+(() => {
+  const B = window.__bench = { dom: [], raf: [], paint: [], server: [], first: null, live: null };
+  const STATE = /^\{"type": ?"state"/, WALL = /"wall_ns": ?(\d+)/;
+  const desc = Object.getOwnPropertyDescriptor(WebSocket.prototype, "onmessage");
+  Object.defineProperty(WebSocket.prototype, "onmessage", {
+    configurable: true,
+    get() { return desc.get.call(this); },
+    set(fn) {
+      desc.set.call(this, fn && function (ev) {
+        const t0 = performance.now();
+        const out = fn.call(this, ev);
+        if (typeof ev.data === "string" && STATE.test(ev.data)) {
+          const t1 = performance.now();
+          B.dom.push(t1 - t0);
+          const w = WALL.exec(ev.data);
+          if (w) B.server.push(performance.timeOrigin + t1 - Number(w[1]) / 1e6);
+          requestAnimationFrame(() => {
+            // Registered after the handler: runs after the plots' rAF redraw of this frame.
+            B.raf.push(performance.now() - t0);
+            const ch = new MessageChannel();
+            ch.port1.onmessage = () => B.paint.push(performance.now() - t0);
+            ch.port2.postMessage(0);
+          });
+        }
+        return out;
+      });
+    },
+  });
+  const mo = new MutationObserver(() => {
+    const gait = document.getElementById("strip-gait"), conn = document.getElementById("conn");
+    const shown = gait && gait.textContent && gait.textContent !== "?";
+    if (B.first === null && shown) B.first = performance.now();
+    if (B.live === null && conn && /^live/.test(conn.textContent || "")) B.live = performance.now();
+    if (B.first !== null && B.live !== null) mo.disconnect();
+  });
+  mo.observe(document, { subtree: true, childList: true, characterData: true });
+})();
+"""
+
+
+def _page_latencies(context: Any, url: str) -> dict[str, list[float]]:
+    page = context.new_page()
+    try:
+        page.goto(url, wait_until="domcontentloaded")
+        page.wait_for_function("() => window.__bench.live !== null", timeout=30_000)
+        time.sleep(BROWSER_SETTLE_S)  # not a check: let history and the first plots settle
+        page.evaluate("() => { const B = window.__bench; B.dom.length = B.raf.length = "
+                      "B.paint.length = B.server.length = 0; "
+                      "if (window.__plotsBench) window.__plotsBench.length = 0; }")
+        time.sleep(BROWSER_MEASURE_S)
+        out: dict[str, list[float]] = page.evaluate(
+            "() => ({...window.__bench, plots: window.__plotsBench || []})")
+        return out
+    finally:
+        page.close()
+
+
+def _first_state(context: Any, url: str) -> tuple[float, float]:
+    page = context.new_page()
+    try:
+        page.goto(url, wait_until="domcontentloaded")
+        page.wait_for_function(
+            "() => window.__bench.first !== null && window.__bench.live !== null",
+            timeout=30_000)
+        first, live = page.evaluate("() => [window.__bench.first, window.__bench.live]")
+        return float(first), float(live)
+    finally:
+        page.close()
+
+
+def browser_main() -> None:
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory() as rec_dir, tempfile.TemporaryDirectory() as profile:
+        port = _free_port()
+        proc = _spawn(f"from bench.bench_console import serve_console; "
+                      f"serve_console({port}, {rec_dir!r}, {BROWSER_STATE_HZ})")
+        try:
+            _wait_port(port, proc)
+            base = f"http://127.0.0.1:{port}/?bench=1"
+            variants = {"plots on": base, "plots off (baseline)": base + "&plots=0"}
+            with sync_playwright() as p:
+                context = p.chromium.launch_persistent_context(
+                    profile, executable_path=CHROMIUM, headless=True, args=LAUNCH_ARGS,
+                    viewport={"width": 1024, "height": 768})
+                context.add_init_script(_PAGE_HOOKS)
+                try:
+                    _first_state(context, base)  # warm: server caches, the browser's cache
+                    firsts: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
+                    for _ in range(N_OPENS):  # interleaved: drift hits both alike
+                        for name, url in variants.items():
+                            firsts[name].append(_first_state(context, url))
+                    lat: dict[str, dict[str, list[float]]] = {
+                        k: {"dom": [], "raf": [], "paint": [], "server": [], "plots": []}
+                        for k in variants}
+                    for _ in range(BROWSER_ROUNDS):
+                        for name, url in variants.items():
+                            got = _page_latencies(context, url)
+                            for key, values in lat[name].items():
+                                values.extend(got[key])
+                finally:
+                    context.close()
+        finally:
+            _stop(proc)
+
+    on, off = "plots on", "plots off (baseline)"
+    print(f"\nbrowser console: headless chromium 1024x768, state {BROWSER_STATE_HZ:.0f} Hz, "
+          f"{BROWSER_ROUNDS} x {BROWSER_MEASURE_S:.0f} s per variant, "
+          f"{N_OPENS} page opens per variant; "
+          f"states timed: {len(lat[on]['dom'])} / {len(lat[off]['dom'])}")
+    print(f"{'measure':44s} {'plots on':>10s} {'baseline':>10s} {'ratio':>7s} {'target':>10s}")
+
+    def row(label: str, a: float, b: float, target: str = "") -> None:
+        ratio = a / b if b else float("nan")
+        print(f"{label:44s} {a:10.2f} {b:10.2f} {ratio:7.1f} {target:>10s}")
+
+    for key, label, target in (("dom", "state onmessage -> DOM updated", "<= 16"),
+                               ("raf", "state onmessage -> next frame's rAF done", ""),
+                               ("paint", "state onmessage -> after that frame", ""),
+                               ("server", "server wall_ns -> DOM updated", "")):
+        row(f"{label} p50 (ms)", _p(lat[on][key], 0.5), _p(lat[off][key], 0.5))
+        row(f"{label} p99 (ms)", _p(lat[on][key], 0.99), _p(lat[off][key], 0.99), target)
+    first_on = [f for f, _ in firsts[on]]
+    first_off = [f for f, _ in firsts[off]]
+    row("first state shown p50 (ms from navigation)", _p(first_on, 0.5), _p(first_off, 0.5))
+    row("first state shown max (ms from navigation)", max(first_on), max(first_off), "<= 3000")
+    row("/ws live max (ms from navigation)", max(v for _, v in firsts[on]),
+        max(v for _, v in firsts[off]))
+    redraws = lat[on]["plots"]
+    if redraws:
+        print(f"{'plots redraw (4 charts) p50 / p99 / max (ms)':44s} {_p(redraws, 0.5):10.2f} "
+              f"{_p(redraws, 0.99):10.2f} {max(redraws):7.2f}   ({len(redraws)} redraws, "
+              f"{len(redraws) / (BROWSER_ROUNDS * BROWSER_MEASURE_S):.1f} Hz)")
+    print("baseline: the same page with the plots off (?plots=0), same server, same run")

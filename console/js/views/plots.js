@@ -44,11 +44,13 @@ export const STATE_ROWS = 6000;
 
 /** @typedef {{opts: uPlot.Options, data: uPlot.AlignedData, key: string}} Built  key: the series set */
 /** @typedef {{name: string, chart: uPlot | null, box: HTMLElement, key: string,
- *   build: (box: HTMLElement) => Built}} Plot */
+ *   build: (box: HTMLElement) => Built, dirty: boolean}} Plot */
 
 /** @type {Plot[]} */
 const plots = [];
-let dirty = false;
+/** Box widths from the ResizeObserver (reading clientWidth at redraw would force a layout).
+ * @type {Map<HTMLElement, number>} */
+const widths = new Map();
 let scheduled = false;
 let lastDraw = -Infinity;
 let threshold = BATTERY_DEFAULT_V;
@@ -89,7 +91,7 @@ function axisColors() {
 
 /** @param {HTMLElement} box */
 function size(box) {
-  return { width: Math.max(160, Math.floor(box.clientWidth)), height: 120 };
+  return { width: Math.max(160, Math.floor(widths.get(box) ?? box.clientWidth)), height: 120 };
 }
 
 /** @param {number} v */
@@ -235,8 +237,11 @@ function drawThreshold(u, box, color) {
 
 // -- redraw scheduling ------------------------------------------------------------------------
 
-function markDirty() {
-  dirty = true;
+/** Mark the named plots (all if none) for the next redraw: each redraws only when its own
+ * data came (PCA: packets, posteriors: terrain, motion and battery: states).
+ * @param {...string} names */
+function markDirty(...names) {
+  for (const p of plots) if (!names.length || names.includes(p.name)) p.dirty = true;
   if (scheduled) return;
   scheduled = true;
   const wait = Math.max(0, lastDraw + 1000 / REDRAW_HZ - performance.now());
@@ -246,12 +251,12 @@ function markDirty() {
 
 function redraw() {
   scheduled = false;
-  if (!dirty) return;
-  dirty = false;
   const t0 = performance.now();
   lastDraw = t0;
   for (const p of plots) {
-    if (!p.box.isConnected || p.box.clientWidth === 0) continue;  // hidden: nothing to draw
+    if (!p.dirty) continue;
+    if (!widths.get(p.box)) continue;  // hidden (no size yet): drawn when it gets one
+    p.dirty = false;
     const { opts, data, key } = p.build(p.box);
     if (!p.chart || key !== p.key) {
       // A new set of series (terrains seen): a new chart; otherwise only new data.
@@ -309,7 +314,7 @@ function addPlot(root, name, title, build) {
   box.innerHTML = `<h3></h3><div class="plot-area"></div>`;
   setTitle(box, title);
   root.append(box);
-  plots.push({ name, chart: null, box, key: "", build });
+  plots.push({ name, chart: null, box, key: "", build, dirty: true });
   return box;
 }
 
@@ -338,22 +343,27 @@ export function init() {
     if (v === null) return;  // typing "2" on the way to "21": keep the last good one
     threshold = v;
     try { localStorage.setItem(BATTERY_KEY, String(v)); } catch (_) { /* not kept */ }
-    markDirty();  // new data re-ranges the plot, so the line stays on it
+    markDirty("battery");  // new data re-ranges the plot, so the line stays on it
     if (battery) checkBattery({ battery_v: battery.voltage_v });
   });
   region.hidden = false;
   // Resizes (layout, rotation): new sizes at the next redraw.
-  const ro = new ResizeObserver(() => {
-    for (const p of plots) if (p.chart && p.box.clientWidth) p.chart.setSize(size(p.box));
+  const ro = new ResizeObserver((entries) => {
+    for (const e of entries) widths.set(/** @type {HTMLElement} */ (e.target), e.contentRect.width);
+    for (const p of plots) {
+      if (!widths.get(p.box)) continue;
+      if (p.chart) p.chart.setSize(size(p.box));
+      else markDirty(p.name);
+    }
   });
   for (const p of plots) ro.observe(p.box);
   subscribe("state", (s, meta) => {
     states.push(s.t_ns / 1e9, [s.speed_mps, s.power_w, s.energy_per_metre_j,
       s.battery_v > 0 ? s.battery_v : null]);
     if (!meta.history) checkBattery(s);
-    markDirty();
+    markDirty("motion", "battery");
   });
-  subscribe("terrain", markDirty);
-  subscribe("packet", markDirty);
+  subscribe("terrain", () => markDirty("posteriors"));
+  subscribe("packet", () => markDirty("pca"));
   markDirty();
 }
