@@ -2,10 +2,11 @@
 
 On a new beach run (concrete, then grass, same gait): the four plots fill with data at
 1024x768 and 1440x900; the PCA scatter has points in the colours of more than one terrain
-(read from the chart's canvas, not only from its data); the battery's low-threshold line moves
-when the input changes, the value is kept across a reload, a bad value is refused, and a
-threshold above the voltage publishes ``battery`` {low: true} in the store. Screenshots go to
-tests/e2e/artifacts/. Waits are bounded expectations, never wall-clock assertions.
+(read from the chart's canvas, not only from its data), and the light theme redraws them;
+the battery's low-threshold line moves when the input changes, the value is kept across a
+reload, a bad value is refused, and a threshold above the voltage publishes ``battery``
+{low: true} in the store. Screenshots go to tests/e2e/artifacts/. Waits are bounded
+expectations, never wall-clock assertions.
 """
 
 from __future__ import annotations
@@ -102,6 +103,15 @@ def test_plots_fill_at_both_layouts_and_the_scatter_shows_two_terrains(
         assert width >= 190, (name, width)
     _wait_points(page, "pca", 3)
     _shot(page, "plots-1440x900.png")
+
+    # The light theme rebuilds the charts in its colours (one chart per plot, none lost).
+    page.locator("#theme-toggle").click()
+    expect(page.locator("html")).to_have_attribute("data-theme", "light")
+    for name in PLOTS:
+        expect(page.locator(f"#plot-{name} canvas")).to_have_count(1, timeout=WAIT_MS)
+    _shot(page, "plots-light-1440x900.png")
+    page.locator("#theme-toggle").click()  # the theme is kept: leave the shared profile dark
+    expect(page.locator("html")).not_to_have_attribute("data-theme", "light")
     assert page.errors == []  # type: ignore[attr-defined]
 
 

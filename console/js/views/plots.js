@@ -363,6 +363,11 @@ export function init() {
     if (!meta.history) checkBattery(s);
     markDirty("motion", "battery");
   });
+  // The theme's colours are read when a chart is built: a theme switch builds them again.
+  new MutationObserver(() => {
+    for (const p of plots) { p.chart?.destroy(); p.chart = null; }
+    markDirty();
+  }).observe(document.documentElement, { attributes: true, attributeFilter: ["data-theme"] });
   subscribe("terrain", () => markDirty("posteriors"));
   subscribe("packet", () => markDirty("pca"));
   markDirty();
