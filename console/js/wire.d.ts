@@ -112,6 +112,9 @@ export interface StateMsg {
   /** while ``stalled``: what the stall did (safe halt commanded; in a replay, where the recording stalled, nothing halted) */
   stall_message?: string | null;
   link?: LinkMsg | null;
+  presence?: PresenceMsg;
+  /** while a wave switch is armed: seconds to the next wave trough (when it fires); null until waves are detected */
+  wave_switch_eta_s?: number | null;
 }
 
 /** /pipeline/terrain: the terrain estimate after a decision strategy. */
@@ -230,6 +233,16 @@ export interface LinkRobotMsg {
   heard_age_s: number;
   heartbeats: number;
   status_age_s: number;
+}
+
+/** Who is here: the lease holder and how many /ws connections watch. */
+export interface PresenceMsg {
+  /** the operator holding the control lease */
+  holder?: string | null;
+  /** /ws connections besides the lease holder's one (clients - 1 while a lease is held: /ws carries no identity, so the holder is counted as one page) */
+  watchers?: number;
+  /** /ws connections now */
+  clients?: number;
 }
 
 /** The recording now, or the last one that failed (until a new one starts). */
