@@ -54,12 +54,39 @@ TERRAIN_COLORS: dict[str, tuple[int, int, int]] = {
 }
 UNKNOWN_COLOR: tuple[int, int, int] = (110, 110, 120)
 
+# Trail colours per gait: the four Table 5-1 gaits distinct and bright against the ground
+# colours, the other walking gaits (speed_*, wheel_*) by family, swimming in cyan/teal.
+GAIT_COLORS: dict[str, tuple[int, int, int]] = {
+    "A": (240, 90, 60),
+    "B": (250, 200, 40),
+    "C": (220, 90, 220),
+    "D": (90, 130, 255),
+    "swim": (0, 230, 230),
+    "swim_slow": (60, 200, 170),
+    "halt": (255, 40, 40),
+}
+_GAIT_FAMILY_COLORS: dict[str, tuple[int, int, int]] = {
+    "speed_": (255, 150, 40), "wheel_": (170, 120, 255)}
+
 
 def terrain_color(terrain: str | None) -> tuple[int, int, int]:
     """Display colour of a terrain name; a neutral grey for unknown or None."""
     if terrain is None:
         return UNKNOWN_COLOR
     return TERRAIN_COLORS.get(terrain, UNKNOWN_COLOR)
+
+
+def gait_color(gait: str | None) -> tuple[int, int, int]:
+    """Trail colour of a gait name (``GAIT_COLORS``, then by family); white if unknown."""
+    if not gait:
+        return (230, 230, 230)
+    name = "halt" if gait.lower() in ("halt", "halted") else gait
+    if name in GAIT_COLORS:
+        return GAIT_COLORS[name]
+    for prefix, color in _GAIT_FAMILY_COLORS.items():
+        if name.startswith(prefix):
+            return color
+    return (230, 230, 230)
 
 
 def hip_positions() -> NDArray[np.float64]:
@@ -179,16 +206,38 @@ def leg_mesh(leg_type: str) -> Mesh:
     raise ValueError(f"leg_type must be one of ['rhex', 'ninja'], got {leg_type!r}")
 
 
-def body_height_m(*, terrain: str | None, depth_m: float, heave_m: float) -> float:
-    """Height of the body centre above the ground (z of the body frame), metres.
+CLEARANCE_SAMPLES = 720  # 0.5 degree steps: the table is off by < 0.1 mm for these legs
 
-    On land and in the surf (the legs still touch the bottom) the body rides on its legs; in
-    deep water it floats with its top at the surface. Waves heave it either way
-    (``heave_m``, positive up).
+
+def clearance_table(leg_vertices: NDArray[np.float32], *,
+                    n: int = CLEARANCE_SAMPLES) -> NDArray[np.float64]:
+    """Depth (m) of one leg's lowest point below the body centre, at ``n`` angles over a turn.
+
+    ``leg_vertices`` ``(V, 3)`` is the leg's mesh in its hip frame (``leg_mesh``). A leg
+    turns about its hip's y axis, so a vertex (x, z) goes to z' = -sin(a) x + cos(a) z;
+    entry k is for a = 2 pi k / n. Returns ``(n + 1,)`` (the first repeated at the end).
     """
-    if terrain == "water" and depth_m > RIDE_HEIGHT_M:
-        return depth_m - BODY_SIZE_M[2] / 2 + heave_m
-    return RIDE_HEIGHT_M + heave_m
+    a = np.linspace(0.0, 2 * math.pi, n + 1)[:, None]
+    x = leg_vertices[:, 0].astype(np.float64)[None, :]
+    z = leg_vertices[:, 2].astype(np.float64)[None, :]
+    return -(_HIP_Z_M + np.min(-np.sin(a) * x + np.cos(a) * z, axis=1))
+
+
+def body_clearance_m(table: NDArray[np.float64], leg_angle_rad: Sequence[float]) -> float:
+    """Height (m) of the body centre above the ground on which its lowest foot stands.
+
+    ``table`` from ``clearance_table``; ``leg_angle_rad`` ``(6,)``. The lowest of the six
+    legs touches the ground (or, every leg up, the belly): a leg straight down gives about
+    ``RIDE_HEIGHT_M``, legs turned away lower the body, so the feet in stance meet the
+    ground instead of floating over it.
+    """
+    a = np.asarray(leg_angle_rad, dtype=np.float64)
+    if a.size == 0 or not np.all(np.isfinite(a)):
+        return RIDE_HEIGHT_M
+    n = len(table) - 1
+    lowest = float(np.max(np.interp(np.mod(a, 2 * math.pi),
+                                    np.linspace(0, 2 * math.pi, n + 1), table)))
+    return max(lowest, BODY_SIZE_M[2] / 2)  # all legs up: it lies on its belly
 
 
 def wave_surface(x_m: NDArray[np.floating[Any]], *, level_m: float, amplitude_m: float,

@@ -7,32 +7,48 @@ connect, so the bandwidth stays bounded. All handles are created once and mutate
 one tick's changes go out together inside ``server.atomic()``. What is drawn (scene, trail,
 waves) is ``backend.viz.viser_world``; this module keeps it up to date.
 
-Scene tree (x forward along the course, z up)::
+Scene tree (x forward along the course axis, z up, sea level z = 0)::
 
-    /world                 shifted by -robot x/y when "follow robot" is on
-    /world/ground/patch_i  course patches coloured by true terrain (when the course is known)
-    /world/ground/trail_i  tiles along the path: truth if known, else the estimate
-    /world/belief/tile_i   narrow strip along the path coloured by the terrain estimate
-    /world/water/surface_i wave surface over surf and water (sea level z = 0, the seabed
-                           of a water patch lies at -depth)
-    /world/robot           body pose (x, y, yaw, heave); body box, legs, labels below it
+    /world/grid            infinite grid just above the land; a sky gradient behind it all
+    /world/ground/tiles    the ground window around the robot (``viser_world.Ground``)
+    /world/water/surface   the sea over the water in view, with its waves
+    /world/trail/...       path coloured by gait, gait-switch posts, estimate band
+    /world/robot           body pose (x, y, yaw, height); body box, legs, labels below it
+
+The simulator's ``x_m`` is distance travelled; the world position comes from the course
+(``Course.position_at``: a course that turns comes back over the same ground). The body
+stands on its lowest foot (``hexapod_geometry.body_clearance_m``) on land and in the surf,
+and floats at the waves' height in deep water. "Follow robot" (on by default) moves each
+browser's camera with the robot, keeping the user's own angle and zoom: the look-at point
+is pinned to the robot, the camera translated with it.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import viser
 from pydantic import BaseModel
 
 from backend.core.settings import Settings
 from backend.sim.courses import get_course
 from backend.viz import hexapod_geometry as geo
-from backend.viz.viser_world import TRAIL_STEP_M, Trail, Waves, build_scene, default_depth
+from backend.viz.viser_trail import TRAIL_STEP_M, PathTrail
+from backend.viz.viser_world import (
+    Ground,
+    GroundMap,
+    Water,
+    add_backdrop,
+    default_depth,
+    grid_origin,
+    ground_top_m,
+)
 from pipeline.adapt import WATER_TERRAINS
 
 log = logging.getLogger(__name__)
@@ -41,6 +57,12 @@ MAX_RATE_HZ = 50.0
 MIN_RATE_HZ = 5.0
 FULL_RATE_CLIENTS = 3
 IDLE_RATE_HZ = 2.0  # nobody watching: keep the scene state fresh for the next browser
+WATER_RATE_HZ = 10.0  # the wave mesh is a few kB: not at the full pose rate
+CAMERA_RATE_HZ = 20.0
+# Where a browser's camera starts, relative to the robot: behind, to its left, above.
+CAMERA_OFFSET_M = (-2.6, 1.9, 1.35)
+CAMERA_AIM_M = (0.35, 0.0, 0.0)  # look a little ahead of the body
+FLOAT_SUBMERGED = 0.35  # share of the body under the surface when it floats
 
 
 def update_rate_hz(n_clients: int) -> float:
@@ -88,7 +110,8 @@ class ViserScene:
         ``host`` and ``viser_port`` (0 picks a free port), ``leg_type``.
     course : object, optional
         A course with ``patches`` (each ``terrain`` and ``length_m``, laid end to end from
-        x = 0); without one the ground is painted along the path as the robot goes.
+        x = 0) and optionally ``turn_at_m`` and ``position_at``; without one the ground is
+        painted along the path as the robot goes.
     leg_type : {"rhex", "ninja"}, optional
         Overrides ``settings.leg_type``.
     """
@@ -99,7 +122,9 @@ class ViserScene:
                  leg_type: str | None = None) -> None:
         self._settings = settings
         self._leg_type = leg_type or settings.leg_type
-        geo.leg_mesh(self._leg_type)  # validate early, with the clear error
+        # leg_mesh validates the leg type, with a clear error.
+        self._clearance = geo.clearance_table(geo.leg_mesh(self._leg_type)[0])
+        self._course = course
         self._patches = (geo.patch_extents(course.patches,
                                            turn_at_m=getattr(course, "turn_at_m", None))
                          if course is not None else [])
@@ -110,10 +135,16 @@ class ViserScene:
         self._thread: threading.Thread | None = None
         self._server: viser.ViserServer | None = None
         self._h: dict[str, Any] = {}
-        self._trail = Trail(paint_ground=not self._patches)
-        self._waves: Waves | None = None
+        self._map = GroundMap(self._patches)
+        self._ground: Ground | None = None
+        self._water: Water | None = None
+        self._path: PathTrail | None = None
         self._shown: dict[str, Any] = {}
         self._run_shown = 0
+        self._next_water = 0.0
+        self._next_camera = 0.0
+        self._cameras: dict[int, bool] = {}  # client id -> camera placed (the first time)
+        self.robot_position: tuple[float, float, float] = (0.0, 0.0, geo.RIDE_HEIGHT_M)
         self.ticks = 0
         self.errors = 0
         self.url: str | None = None
@@ -135,14 +166,59 @@ class ViserScene:
         # A small floating panel keeps the scene visible when embedded in the console.
         server.gui.main_panel.float(x=-10, y=10, width=210)
         self._server = server
-        self._h = build_scene(server, self._patches, self._leg_type)
-        self._waves = Waves(self._patches, self._h)
+        self._h = self._build(server)
         port = server.get_port()
         self.url = f"http://{self._settings.host}:{port}"
         if run_thread:
             self._thread = threading.Thread(target=self._run, name="viser-scene", daemon=True)
             self._thread.start()
         return port
+
+    def _build(self, server: viser.ViserServer) -> dict[str, Any]:
+        """Add every node once (then only mutated); the handles by key."""
+        scene = server.scene
+        x0 = self._world_xy(0.0)[0]
+        server.initial_camera.position = tuple(
+            np.add((x0, 0.0, geo.RIDE_HEIGHT_M), CAMERA_OFFSET_M))
+        server.initial_camera.look_at = (x0 + CAMERA_AIM_M[0], 0.0, geo.RIDE_HEIGHT_M)
+        h: dict[str, Any] = {"world": scene.add_frame("/world", show_axes=False)}
+        h["grid"] = add_backdrop(server)
+        self._ground = Ground(scene, self._map)
+        self._water = Water(scene, self._map)
+        self._path = PathTrail(scene)
+        self._ground.update(x0)
+        h["robot"] = scene.add_frame("/world/robot", show_axes=False,
+                                     position=(x0, 0.0, geo.RIDE_HEIGHT_M))
+        scene.add_box("/world/robot/body", color=(230, 180, 40), dimensions=geo.BODY_SIZE_M)
+        # A dark stripe on the front face shows which way the robot faces.
+        scene.add_box("/world/robot/front", color=(40, 40, 40),
+                      dimensions=(0.01, geo.BODY_SIZE_M[1] * 0.8, geo.BODY_SIZE_M[2] * 0.5),
+                      position=(geo.BODY_SIZE_M[0] / 2 + 0.005, 0.0, 0.0))
+        verts, faces = geo.leg_mesh(self._leg_type)
+        for i, hip in enumerate(geo.hip_positions()):
+            h[f"leg_{i}"] = scene.add_frame(f"/world/robot/leg_{i}", show_axes=False,
+                                            position=tuple(hip))
+            scene.add_mesh_simple(f"/world/robot/leg_{i}/shape", verts, faces,
+                                  color=(50, 50, 55), side="double")
+        h["label_terrain"] = scene.add_label("/world/robot/label_terrain", "terrain: ?",
+                                             position=(0.0, 0.0, 0.45),
+                                             anchor="bottom-center")
+        h["label_gait"] = scene.add_label("/world/robot/label_gait", "gait: ?",
+                                          position=(0.0, 0.0, 0.33), anchor="bottom-center")
+        h["follow"] = server.gui.add_checkbox("Follow robot", initial_value=True)
+        reset = server.gui.add_button("Reset view")
+
+        @reset.on_click
+        def _(event: Any) -> None:
+            if event.client is not None:
+                self._cameras.pop(event.client.client_id, None)  # placed afresh next tick
+
+        h["legend"] = server.gui.add_markdown(
+            "Trail colour = gait; posts mark gait switches. Ground = terrain "
+            + ("(course truth)" if self._map.known else "(as walked)")
+            + "; the strip on the robot's left = the pipeline's estimate.")
+        h["rate"] = server.gui.add_markdown("")
+        return h
 
     @property
     def port(self) -> int | None:
@@ -223,49 +299,102 @@ class ViserScene:
             self._render(server)
         self.ticks += 1
 
+    def _world_xy(self, x_m: float) -> tuple[float, float]:
+        """World (x, y) of distance ``x_m`` along the course (folded back after a turn)."""
+        position_at = getattr(self._course, "position_at", None)
+        if position_at is None or not math.isfinite(x_m):
+            return x_m, 0.0
+        return float(position_at(x_m)), 0.0
+
     def _render(self, server: viser.ViserServer) -> None:
         with self._lock:
             d = _Latest(**{k: getattr(self._latest, k) for k in _Latest.__dataclass_fields__})
+        assert self._ground is not None and self._water is not None and self._path is not None
         h = self._h
-        x = d.x_m if d.has_truth else d.distance_m
-        y = d.y_m if d.has_truth else 0.0
-        terrain_here = self._terrain_at(x, d)
-        depth = self._depth_here(x, d) if terrain_here in WATER_TERRAINS else 0.0
-        # Sea level is z = 0: under water the ground lies at -depth.
-        z = -depth + geo.body_height_m(terrain=terrain_here, depth_m=depth, heave_m=d.heave_m)
+        now = time.monotonic()
+        if d.has_truth:
+            x, y = self._world_xy(d.x_m)
+            y += d.y_m
+            yaw = d.yaw_rad
+        else:
+            x, y, yaw = d.distance_m, 0.0, 0.0
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+            return  # a bad message: keep the last good picture
+        underfoot = d.truth_terrain if d.has_truth else d.estimate
+        terrain_here = underfoot if underfoot is not None else self._map.terrain_at(x)
+        ground_z = ground_top_m(terrain_here)
+        heave = d.heave_m if math.isfinite(d.heave_m) else 0.0
+        if terrain_here == "water" and default_depth("water") > geo.RIDE_HEIGHT_M:
+            # Deep water: it floats, heaving with the waves; the legs paddle free.
+            z = heave + geo.BODY_SIZE_M[2] * (0.5 - FLOAT_SUBMERGED)
+        else:
+            # On land and in the surf it stands on its lowest foot: the legs meet the ground.
+            # A surf crest lifts it off the bottom (the simulator's heave is the body's);
+            # in a trough it stands, so the legs never sink into the seabed.
+            lift = max(0.0, heave) if terrain_here in WATER_TERRAINS else 0.0
+            z = ground_z + geo.body_clearance_m(self._clearance, d.leg_angle_rad) + lift
+        self.robot_position = (x, y, z)
         with server.atomic():
             if d.run != self._run_shown:
                 self._run_shown = d.run
-                self._trail.clear()
+                self._path.clear()
+                self._map.clear()
+            self._map.paint(x, underfoot)
             h["robot"].position = (x, y, z)
-            h["robot"].wxyz = geo.quat_about_z(d.yaw_rad)
+            h["robot"].wxyz = geo.quat_about_z(yaw)
             for i, a in enumerate(d.leg_angle_rad):
                 h[f"leg_{i}"].wxyz = geo.quat_about_y(a)
-            follow = bool(h["follow"].value)
-            self._set("world", h["world"], "position", (-x, -y, 0.0) if follow else (0, 0, 0))
             conf = "" if d.confidence is None else f" {100 * d.confidence:.0f}%"
             truth = f" (truth {d.truth_terrain})" if d.truth_terrain else ""
             self._set("lt", h["label_terrain"], "text",
                       f"terrain: {d.estimate or '?'}{conf}{truth}")
             self._set("lg", h["label_gait"], "text", f"gait: {d.gait} · {d.mode} · {d.control}")
-            self._trail.update(server.scene, x, y, -depth, yaw_rad=d.yaw_rad,
-                               estimate=d.estimate,
-                               ground=d.truth_terrain if d.has_truth else d.estimate)
-            if self._waves is not None:
-                self._waves.update(x, d.heave_m, in_water=terrain_here in WATER_TERRAINS)
+            self._ground.update(x)
+            self._set("grid", h["grid"], "position", grid_origin(x))
+            self._path.update(x, y, ground_z, yaw_rad=yaw, gait=d.gait if d.gait != "?" else None,
+                              estimate=d.estimate, t_s=now)
+            if now >= self._next_water:
+                self._next_water = now + 1.0 / WATER_RATE_HZ
+                self._water.update(x, heave, in_water=terrain_here in WATER_TERRAINS,
+                                   t_s=d.t_ns / 1e9)
+            self._follow(server, now)
 
-    def _terrain_at(self, x: float, d: _Latest) -> str | None:
-        if d.has_truth:
-            return d.truth_terrain
-        for terrain, x0, x1 in self._patches:
-            if x0 <= x < x1:
-                return terrain
-        return d.estimate
+    def follow_cameras(self) -> None:
+        """Move the browsers' cameras with the robot now (the update thread calls this each
+        tick, new messages or not, so a browser that just connected is placed at once)."""
+        server = self._server
+        if server is None:
+            raise RuntimeError("ViserScene.follow_cameras needs start() first")
+        with self._render_lock, server.atomic():
+            self._follow(server, time.monotonic())
 
-    def _depth_here(self, x: float, d: _Latest) -> float:
-        if d.has_truth and d.depth_m > 0:
-            return d.depth_m
-        return default_depth(self._terrain_at(x, d))
+    def _follow(self, server: viser.ViserServer, now: float) -> None:
+        """Keep each browser's camera on the robot (its own angle and zoom kept), at most
+        ``CAMERA_RATE_HZ``."""
+        if now < self._next_camera:
+            return
+        self._next_camera = now + 1.0 / CAMERA_RATE_HZ
+        follow = bool(self._h["follow"].value)
+        robot = self.robot_position
+        target = np.asarray(robot, dtype=np.float64) + CAMERA_AIM_M
+        clients = server.get_clients()
+        for cid in [c for c in self._cameras if c not in clients]:
+            del self._cameras[cid]  # gone
+        for cid, client in clients.items():
+            cam = client.camera
+            if cam.update_timestamp == 0.0:
+                continue  # no camera message from this browser yet: nothing to move
+            if not self._cameras.get(cid):
+                cam.position = tuple(np.asarray(robot) + CAMERA_OFFSET_M)
+                cam.look_at = tuple(target)
+                self._cameras[cid] = True
+                continue
+            if not follow:
+                continue
+            delta = target - np.asarray(cam.look_at, dtype=np.float64)
+            if float(np.linalg.norm(delta)) > 0.005:
+                # Setting the position moves the look-at point with it (viser 1.1).
+                cam.position = tuple(np.asarray(cam.position, dtype=np.float64) + delta)
 
     # -- thread ----------------------------------------------------------------------------
 
@@ -282,6 +411,8 @@ class ViserScene:
                 if self._latest.version != last_version:
                     last_version = self._latest.version
                     self.render_once()
+                else:
+                    self.follow_cameras()
                 self._set("rate", self._h["rate"], "content",
                           f"{n} viewer(s) · {rate:.0f} Hz updates")
             except Exception:  # a rendering bug must not kill the view's thread silently
@@ -320,5 +451,5 @@ def make_sink(settings: Settings, *, runtime_info: Any) -> ViserScene | None:
     return scene
 
 
-# TRAIL_STEP_M moved to viser_world with the trail; re-exported because callers import it here.
+# TRAIL_STEP_M lives with the trail (viser_trail); re-exported because callers import it here.
 __all__ = ["ViserScene", "make_sink", "update_rate_hz", "TRAIL_STEP_M"]

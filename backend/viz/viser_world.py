@@ -1,16 +1,28 @@
-"""What the viser view draws around the robot: the static scene, the trail, the waves.
+"""What the viser view draws around the robot: ground, water, grid and sky.
 
-``build_scene`` adds every handle once (``ViserScene`` then mutates them in place);
-``Trail`` lays tiles along the path as the robot goes (the belief strip, and the ground
-itself when no course is known); ``Waves`` moves the water surface of surf and water patches
-so it meets the robot at its measured heave. All are called by ``ViserScene`` from inside
-``server.atomic()``.
+Every piece is a fixed set of scene nodes made once and then mutated in place, so a run of
+any length keeps the scene (and viser's message buffer, which keeps the last message of
+every node for late clients) bounded:
+
+- ``Ground``: one batched mesh of ``GROUND_TILES`` boxes, a window from ``GROUND_BEHIND_M``
+  behind the robot to ``GROUND_AHEAD_M`` ahead of it along the course axis. When the robot
+  crosses a tile the window slides: the tiles are re-placed and recoloured (no node is added
+  or removed). Each tile's top is the ground at its x (0 on land, the seabed -depth under
+  surf and water) and its colour the terrain there: the course's truth when the course is
+  known, else what was underfoot when the robot passed (truth, or the pipeline's estimate).
+- ``Water``: one wave mesh over the water (surf and water) in the window, moved so that the
+  wave at the robot is at its measured heave, rising or falling as it does.
+- a grid (viser's infinite grid) and a sky gradient as the background image.
+
+``ViserScene`` calls them from inside ``server.atomic()``; the trail and the estimate band
+are ``backend.viz.viser_trail``.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
-from collections import deque
+from collections import OrderedDict
 from typing import Any
 
 import numpy as np
@@ -20,16 +32,23 @@ from backend.sim.terrains import get_terrain
 from backend.viz import hexapod_geometry as geo
 from pipeline.adapt import WATER_TERRAINS
 
-TRAIL_STEP_M = 0.25
-TRAIL_MAX_TILES = 400
-MAX_TILES_PER_TICK = 40
-WATER_WIDTH_M = 4.0
-GROUND_WIDTH_M = 3.0
+TILE_M = 0.5
+GROUND_BEHIND_M = 18.0
+GROUND_AHEAD_M = 30.0
+GROUND_TILES = int(round((GROUND_BEHIND_M + GROUND_AHEAD_M) / TILE_M))
+GROUND_WIDTH_M = 24.0
+GROUND_FLOOR_Z_M = -4.0  # bottom of every ground box: below the deepest water's seabed
+PAINTED_MAX_TILES = 8000  # ground remembered from the path when no course is known (4 km)
+WATER_NX = 121
+GRID_SNAP_M = 5.0
+WAVE_LENGTH_M = 6.0
+IDLE_WAVE_AMPLITUDE_M = 0.03  # the sea still moves while the robot is on land
+IDLE_WAVE_PERIOD_S = 7.0
 # Water depth when no ground truth says otherwise (the simulator's terrains).
 DEFAULT_DEPTH_M = {"surf": 0.5, "water": 3.0}
-WAVE_LENGTH_M = 6.0
-_LOCAL_WATER_HALF_M = 3.0  # the sheet that travels with the robot when no course is known
-_LOCAL_WATER_NX = 25
+WATER_COLOR = (10, 60, 130)
+SKY_TOP = (22, 34, 58)
+SKY_HORIZON = (120, 150, 180)
 
 Patch = tuple[str, float, float]  # terrain, x0, x1 (m along the course)
 
@@ -39,149 +58,145 @@ def default_depth(terrain: str | None) -> float:
     if terrain not in WATER_TERRAINS:
         return 0.0
     try:
-
         return float(get_terrain(terrain).depth_m)  # type: ignore[arg-type]
     except (ImportError, ValueError):
         return DEFAULT_DEPTH_M[terrain]  # type: ignore[index]
 
 
-def build_scene(server: viser.ViserServer, patches: list[Patch],
-                leg_type: str) -> dict[str, Any]:
-    """Add the whole scene (ground, water, robot, labels, GUI) once; the handles by key.
-
-    Keys: ``world``, ``robot``, ``leg_0`` .. ``leg_5``, ``label_terrain``, ``label_gait``,
-    ``follow`` (checkbox), ``rate`` (markdown), ``water_<i>`` per water patch, or
-    ``water_local`` without a course.
-    """
-    scene = server.scene
-    h: dict[str, Any] = {}
-    server.initial_camera.position = (-1.6, -1.5, 1.0)
-    server.initial_camera.look_at = (0.3, 0.0, 0.2)
-    h["world"] = scene.add_frame("/world", show_axes=False)
-    length = patches[-1][2] if patches else 0.0
-    scene.add_grid("/world/grid", width=max(20.0, length + 10.0), height=GROUND_WIDTH_M * 4,
-                   position=(length / 2, 0.0, -0.002), cell_size=0.5, section_size=5.0,
-                   cell_color=(70, 70, 80), section_color=(100, 100, 110))
-    for i, (terrain, x0, x1) in enumerate(patches):
-        ground_z = -default_depth(terrain)
-        scene.add_box(f"/world/ground/patch_{i}", color=geo.terrain_color(terrain),
-                      dimensions=(x1 - x0, GROUND_WIDTH_M, 0.02),
-                      position=((x0 + x1) / 2, 0.0, ground_z - 0.01), cast_shadow=False)
-        scene.add_label(f"/world/ground/patch_{i}/name", terrain.replace("_", " "),
-                        position=(-(x1 - x0) / 2 + 0.3, GROUND_WIDTH_M / 2, 0.05),
-                        font_screen_scale=0.8)
-        if terrain in WATER_TERRAINS:
-            v, f = geo.grid_mesh(x0, x1, WATER_WIDTH_M, nx=max(8, int((x1 - x0) / 0.25)))
-            h[f"water_{i}"] = scene.add_mesh_simple(
-                f"/world/water/surface_{i}", v, f, color=(60, 140, 200), opacity=0.55,
-                side="double", cast_shadow=False, receive_shadow=False)
-    if not patches:
-        # No course: one water sheet that travels with the robot when it is in the water.
-        v, f = geo.grid_mesh(-_LOCAL_WATER_HALF_M, _LOCAL_WATER_HALF_M, WATER_WIDTH_M,
-                             nx=_LOCAL_WATER_NX)
-        h["water_local"] = scene.add_mesh_simple(
-            "/world/water/surface_local", v, f, color=(60, 140, 200), opacity=0.55,
-            side="double", cast_shadow=False, receive_shadow=False, visible=False)
-    h["robot"] = scene.add_frame("/world/robot", show_axes=False,
-                                 position=(0.0, 0.0, geo.RIDE_HEIGHT_M))
-    scene.add_box("/world/robot/body", color=(230, 180, 40), dimensions=geo.BODY_SIZE_M)
-    # A dark stripe on the front face shows which way the robot faces.
-    scene.add_box("/world/robot/front", color=(40, 40, 40),
-                  dimensions=(0.01, geo.BODY_SIZE_M[1] * 0.8, geo.BODY_SIZE_M[2] * 0.5),
-                  position=(geo.BODY_SIZE_M[0] / 2 + 0.005, 0.0, 0.0))
-    verts, faces = geo.leg_mesh(leg_type)
-    for i, hip in enumerate(geo.hip_positions()):
-        h[f"leg_{i}"] = scene.add_frame(f"/world/robot/leg_{i}", show_axes=False,
-                                        position=tuple(hip))
-        scene.add_mesh_simple(f"/world/robot/leg_{i}/shape", verts, faces,
-                              color=(50, 50, 55), side="double")
-    h["label_terrain"] = scene.add_label("/world/robot/label_terrain", "terrain: ?",
-                                         position=(0.0, 0.0, 0.45), anchor="bottom-center")
-    h["label_gait"] = scene.add_label("/world/robot/label_gait", "gait: ?",
-                                      position=(0.0, 0.0, 0.33), anchor="bottom-center")
-    h["follow"] = server.gui.add_checkbox("Follow robot", initial_value=True)
-    h["rate"] = server.gui.add_markdown("")
-    return h
+def ground_top_m(terrain: str | None) -> float:
+    """Height (m) of the ground of ``terrain``: 0 on land, the seabed under water."""
+    return -default_depth(terrain)
 
 
-class Trail:
-    """Tiles along the path: a belief strip coloured by the terrain estimate, plus ground
-    tiles coloured by the terrain underfoot when there is no course to draw.
+class GroundMap:
+    """The terrain at a world x (m along the course axis).
 
-    ``tiles`` holds (belief tile, [ground tile]) handles, oldest first, at most
-    ``TRAIL_MAX_TILES``. Once full, the oldest tile is moved and recoloured in place to be
-    the newest: viser keeps every scene message a late client needs, and a removed node
-    leaves its remove message there for good, so laying a new tile and removing the oldest
-    grew the server's memory with every tile (about 0.6 MB/min, idle, bench/bench_soak.py).
-    Tile names are slot numbers, so a new run after ``clear`` reuses them too.
+    With course ``patches`` (laid from x = 0) the course is the truth; before its start the
+    first terrain and past its end the last one continue (as the simulator does). Without a
+    course, ``paint`` records what was underfoot tile by tile as the robot goes (at most
+    ``PAINTED_MAX_TILES``, the oldest forgotten first) and unvisited ground is None.
     """
 
-    def __init__(self, *, paint_ground: bool) -> None:
-        self.paint_ground = paint_ground
-        self.tiles: deque[tuple[Any, ...]] = deque()
-        self._last = (math.nan, math.nan)
+    def __init__(self, patches: list[Patch]) -> None:
+        self.patches = patches
+        self._starts = [p[1] for p in patches]
+        self._painted: OrderedDict[int, str] = OrderedDict()
+        self.version = 0
+
+    @property
+    def known(self) -> bool:
+        return bool(self.patches)
+
+    def terrain_at(self, x_m: float) -> str | None:
+        if self.patches:
+            i = bisect.bisect_right(self._starts, x_m) - 1
+            return self.patches[min(max(i, 0), len(self.patches) - 1)][0]
+        return self._painted.get(math.floor(x_m / TILE_M))
+
+    def paint(self, x_m: float, terrain: str | None) -> None:
+        """Record ``terrain`` under ``x_m`` (no-op with a course, or for None)."""
+        if self.patches or terrain is None or not math.isfinite(x_m):
+            return
+        i = math.floor(x_m / TILE_M)
+        if self._painted.get(i) != terrain:
+            self._painted[i] = terrain
+            self.version += 1
+        self._painted.move_to_end(i)
+        while len(self._painted) > PAINTED_MAX_TILES:
+            self._painted.popitem(last=False)
 
     def clear(self) -> None:
-        """Remove every tile (a new run: the old path is stale)."""
-        while self.tiles:
-            for old in self.tiles.popleft():
-                old.remove()
-        self._last = (math.nan, math.nan)
+        self._painted.clear()
+        self.version += 1
 
-    def update(self, scene: Any, x: float, y: float, ground_z: float, *, yaw_rad: float,
-               estimate: str | None, ground: str | None) -> None:
-        """Lay a tile every ``TRAIL_STEP_M`` of travel since the last one (m, world frame).
-
-        Tiles fill the whole way since the last call (the idle rate is slow), up to
-        ``MAX_TILES_PER_TICK``; a longer jump (a seek) starts the trail again where it lands.
-        """
-        if not (math.isfinite(x) and math.isfinite(y)):
-            return
-        lx, ly = self._last
-        dist = math.hypot(x - lx, y - ly) if math.isfinite(lx) else math.inf
-        if dist < TRAIL_STEP_M:
-            return
-        if dist > TRAIL_STEP_M * MAX_TILES_PER_TICK:
-            points = [(x, y)]
+    def water_spans(self, lo_m: float, hi_m: float) -> list[tuple[float, float]]:
+        """The water (surf or water) stretches within [lo, hi], merged where they touch."""
+        spans: list[tuple[float, float]] = []
+        if self.patches:
+            n = len(self.patches)
+            for i, (terrain, x0, x1) in enumerate(self.patches):
+                if terrain in WATER_TERRAINS:  # the end patches continue past the course
+                    spans.append((-math.inf if i == 0 else x0, math.inf if i == n - 1 else x1))
         else:
-            n = int(dist // TRAIL_STEP_M)
-            points = [(lx + (x - lx) * k * TRAIL_STEP_M / dist,
-                       ly + (y - ly) * k * TRAIL_STEP_M / dist) for k in range(1, n + 1)]
-        self._last = points[-1]
-        yaw = geo.quat_about_z(yaw_rad)
-        belief, under = geo.terrain_color(estimate), geo.terrain_color(ground)
-        for px, py in points:
-            belief_at, ground_at = (px, py, ground_z + 0.006), (px, py, ground_z - 0.01)
-            if len(self.tiles) >= TRAIL_MAX_TILES:  # full: the oldest becomes the newest
-                handles = self.tiles.popleft()
-                for h, color, at in zip(handles, (belief, under), (belief_at, ground_at),
-                                        strict=False):
-                    h.position, h.wxyz, h.color = at, yaw, color
-                self.tiles.append(handles)
+            i0, i1 = math.floor(lo_m / TILE_M), math.floor(hi_m / TILE_M)
+            for i in range(i0, i1 + 1):
+                if self._painted.get(i) in WATER_TERRAINS:
+                    spans.append((i * TILE_M, (i + 1) * TILE_M))
+        merged: list[tuple[float, float]] = []
+        for a, b in spans:
+            a, b = max(a, lo_m), min(b, hi_m)
+            if b - a <= 1e-6:
                 continue
-            n = len(self.tiles)
-            new = [scene.add_box(
-                f"/world/belief/tile_{n}", color=belief,
-                dimensions=(TRAIL_STEP_M, 0.12, 0.01), wxyz=yaw, position=belief_at,
-                cast_shadow=False)]
-            if self.paint_ground:
-                new.append(scene.add_box(
-                    f"/world/ground/trail_{n}", color=under,
-                    dimensions=(TRAIL_STEP_M, GROUND_WIDTH_M, 0.02), wxyz=yaw,
-                    position=ground_at, cast_shadow=False))
-            self.tiles.append(tuple(new))
+            if merged and a <= merged[-1][1] + 1e-6:
+                merged[-1] = (merged[-1][0], max(b, merged[-1][1]))
+            else:
+                merged.append((a, b))
+        return merged
 
 
-class Waves:
-    """The water surface of the course's water patches (or of the local sheet), moved so
-    the wave under the robot is at its measured heave, rising or falling as it does."""
+def _unit_box() -> geo.Mesh:
+    return geo.box_mesh((1.0, 1.0, 1.0))
 
-    def __init__(self, patches: list[Patch], handles: dict[str, Any]) -> None:
-        self._patches = patches
-        self._h = handles
-        self._amp_m = 0.05
+
+class Ground:
+    """The ground under and around the robot: ``GROUND_TILES`` boxes in one batched mesh."""
+
+    def __init__(self, scene: Any, ground: GroundMap) -> None:
+        self.map = ground
+        self._shown: tuple[int, int] | None = None
+        n = GROUND_TILES
+        v, f = _unit_box()
+        self.handle = scene.add_batched_meshes_simple(
+            "/world/ground/tiles", v, f,
+            batched_wxyzs=np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (n, 1)),
+            batched_positions=np.zeros((n, 3), np.float32),
+            batched_scales=np.zeros((n, 3), np.float32),
+            batched_colors=np.zeros((n, 3), np.uint8), lod="off",
+            cast_shadow=False, receive_shadow=False, flat_shading=True)
+        self.first_tile = 0
+        self.terrains: list[str | None] = [None] * n
+
+    def update(self, x_m: float) -> bool:
+        """Slide the window to the robot at world ``x_m`` (m); True if anything was sent."""
+        if not math.isfinite(x_m):
+            return False
+        first = math.floor(x_m / TILE_M) - int(round(GROUND_BEHIND_M / TILE_M))
+        key = (first, self.map.version)
+        if key == self._shown:
+            return False
+        self._shown = key
+        self.first_tile = first
+        xs = (first + np.arange(GROUND_TILES) + 0.5) * TILE_M
+        self.terrains = [self.map.terrain_at(float(x)) for x in xs]
+        tops = np.array([ground_top_m(t) for t in self.terrains])
+        pos = np.stack([xs, np.zeros_like(xs), (tops + GROUND_FLOOR_Z_M) / 2], axis=1)
+        scales = np.stack([np.full_like(xs, TILE_M), np.full_like(xs, GROUND_WIDTH_M),
+                           tops - GROUND_FLOOR_Z_M], axis=1)
+        colors = np.array([geo.terrain_color(t) for t in self.terrains], dtype=np.uint8)
+        self.handle.batched_positions = pos.astype(np.float32)
+        self.handle.batched_scales = scales.astype(np.float32)
+        self.handle.batched_colors = colors
+        return True
+
+
+class Water:
+    """The sea surface over the water in the ground window (sea level z = 0).
+
+    One mesh of ``WATER_NX`` x 2 vertices re-laid over the nearest water stretch in view;
+    hidden when there is none. The wave under the robot is at its heave (the phase is chosen
+    so, and rises or falls with it); on land the sea keeps a gentle swell of its own.
+    """
+
+    def __init__(self, scene: Any, ground: GroundMap) -> None:
+        self.map = ground
+        v, f = geo.grid_mesh(0.0, 1.0, GROUND_WIDTH_M, nx=WATER_NX)
+        self.handle = scene.add_mesh_simple(
+            "/world/water/surface", v, f, color=WATER_COLOR, opacity=0.6, side="double",
+            cast_shadow=False, receive_shadow=False, visible=False)
+        self._visible = False
+        self._amp_m = IDLE_WAVE_AMPLITUDE_M
         self._last_heave = 0.0
-        self._local_visible: bool | None = None
+        self.span: tuple[float, float] | None = None
 
     def _phase(self, x: float, heave_m: float) -> float:
         """Phase (rad) that puts the surface at ``heave_m`` (m) at ``x`` (m)."""
@@ -191,30 +206,56 @@ class Waves:
         self._last_heave = heave_m
         return base - 2 * math.pi / WAVE_LENGTH_M * x
 
-    def update(self, x: float, heave_m: float, *, in_water: bool) -> None:
-        """Move the surfaces near the robot at ``x`` (m), heave ``heave_m`` (m)."""
-        phase = self._phase(x, heave_m) if in_water else 0.0
-        for i, (terrain, x0, x1) in enumerate(self._patches):
-            if terrain not in WATER_TERRAINS:
-                continue
-            if not (in_water and x0 - 3.0 <= x < x1 + 3.0):
-                continue
-            handle = self._h[f"water_{i}"]
-            v = np.array(handle.vertices, dtype=np.float32)
-            v[:, 2] = geo.wave_surface(v[:, 0], level_m=0.0, amplitude_m=self._amp_m,
-                                       phase_rad=phase)
-            handle.vertices = v
-        local = self._h.get("water_local")
-        if local is None:
+    def update(self, x_m: float, heave_m: float, *, in_water: bool, t_s: float) -> None:
+        """Lay the surface near the robot at world ``x_m`` (m) with heave ``heave_m`` (m)."""
+        spans = self.map.water_spans(x_m - GROUND_BEHIND_M, x_m + GROUND_AHEAD_M)
+        if not spans:
+            if self._visible:
+                self.handle.visible = self._visible = False
+            self.span = None
             return
-        if self._local_visible != in_water:  # each assignment is a message: only on change
-            local.visible = in_water
-            self._local_visible = in_water
+        # The stretch the robot is in, else the nearest one.
+        self.span = min(spans, key=lambda s: 0.0 if s[0] <= x_m <= s[1]
+                        else min(abs(s[0] - x_m), abs(s[1] - x_m)))
         if in_water:
-            v = np.array(local.vertices, dtype=np.float32)
-            xs = np.linspace(-_LOCAL_WATER_HALF_M, _LOCAL_WATER_HALF_M,
-                             _LOCAL_WATER_NX).repeat(2) + x
-            v[:, 0] = xs
-            v[:, 2] = geo.wave_surface(xs, level_m=0.0, amplitude_m=self._amp_m,
-                                       phase_rad=phase)
-            local.vertices = v
+            phase = self._phase(x_m, heave_m)
+            amp = self._amp_m
+        else:
+            amp = IDLE_WAVE_AMPLITUDE_M
+            phase = 2 * math.pi * t_s / IDLE_WAVE_PERIOD_S
+        xs = np.linspace(self.span[0], self.span[1], WATER_NX).repeat(2)
+        v = np.array(self.handle.vertices, dtype=np.float32)
+        v[:, 0] = xs
+        v[:, 2] = geo.wave_surface(xs, level_m=0.0, amplitude_m=amp, phase_rad=phase,
+                                   wavelength_m=WAVE_LENGTH_M)
+        self.handle.vertices = v
+        if not self._visible:
+            self.handle.visible = self._visible = True
+
+
+def sky_image(height: int = 64) -> np.ndarray:
+    """A vertical sky gradient ``(height, 2, 3) uint8``: dark at the top, haze at the horizon."""
+    t = np.linspace(0.0, 1.0, height)[:, None] ** 1.5
+    col = (1 - t) * np.array(SKY_TOP) + t * np.array(SKY_HORIZON)
+    return np.repeat(col[:, None, :], 2, axis=1).astype(np.uint8)
+
+
+def add_backdrop(server: viser.ViserServer) -> Any:
+    """The sky (background image), the lights and the grid (just above the land).
+
+    Shadows are off: in software rendering (a laptop without a GPU driver, the tests'
+    headless Chromium) the shadow pass costs more than the rest of the frame.
+    """
+    server.scene.set_background_image(sky_image(), format="png")
+    server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+    return server.scene.add_grid(
+        "/world/grid", plane="xy", width=GROUND_WIDTH_M, height=GROUND_WIDTH_M,
+        cell_size=1.0, section_size=5.0,
+        cell_color=(70, 70, 70), section_color=(35, 35, 35), cell_thickness=0.8,
+        section_thickness=1.4, position=(0.0, 0.0, 0.004), shadow_opacity=0.0)
+
+
+def grid_origin(x_m: float) -> tuple[float, float, float]:
+    """Where the grid goes for the robot at world ``x_m``: under it, snapped to whole
+    ``GRID_SNAP_M`` so its lines stay put on the ground as it moves."""
+    return (GRID_SNAP_M * round(x_m / GRID_SNAP_M), 0.0, 0.004)

@@ -110,13 +110,31 @@ def test_patch_extents_of_the_beach_course() -> None:
     assert ext[-1][2] == pytest.approx(course.turn_at_m)
 
 
-def test_body_height_rides_on_land_floats_in_deep_water() -> None:
-    assert geo.body_height_m(terrain="grass", depth_m=0.0, heave_m=0.0) == geo.RIDE_HEIGHT_M
-    assert geo.body_height_m(terrain="surf", depth_m=0.5, heave_m=0.2) == pytest.approx(
-        geo.RIDE_HEIGHT_M + 0.2)
-    # Deep water: top of the body at the surface (depth above the seabed), plus heave.
-    assert geo.body_height_m(terrain="water", depth_m=3.0, heave_m=-0.1) == pytest.approx(
-        3.0 - geo.BODY_SIZE_M[2] / 2 - 0.1)
+@pytest.mark.parametrize("leg_type", ["rhex", "ninja"])
+def test_body_clearance_is_the_lowest_point_of_the_turned_legs(leg_type: str) -> None:
+    verts = geo.leg_mesh(leg_type)[0].astype(np.float64)
+    table = geo.clearance_table(geo.leg_mesh(leg_type)[0])
+    # Every leg straight down: the foot's outer face, LEG_REACH + half the thickness below
+    # the hip, which is _HIP_Z below the centre.
+    assert geo.body_clearance_m(table, [0.0] * 6) == pytest.approx(
+        geo.LEG_REACH_M + geo.LEG_THICKNESS_M / 2 - geo._HIP_Z_M, abs=1e-4)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        angles = rng.uniform(-4.0, 4.0, 6)
+        by_hand = max(-(geo._HIP_Z_M + geo.rotate_y(verts, a)[:, 2].min()) for a in angles)
+        assert geo.body_clearance_m(table, angles) == pytest.approx(
+            max(by_hand, geo.BODY_SIZE_M[2] / 2), abs=5e-4)
+    # Every leg pointing up: the body lies on its belly, not under the ground.
+    assert geo.body_clearance_m(table, [math.pi] * 6) == pytest.approx(geo.BODY_SIZE_M[2] / 2)
+    assert geo.body_clearance_m(table, [math.nan] * 6) == geo.RIDE_HEIGHT_M
+
+
+def test_gait_colors_tell_the_table_gaits_and_swimming_apart() -> None:
+    named = [geo.gait_color(g) for g in ("A", "B", "C", "D", "swim")]
+    assert len(set(named)) == 5
+    assert geo.gait_color("speed_3") == geo.gait_color("speed_1")  # one colour per family
+    assert geo.gait_color("halt") == geo.gait_color("HALT")
+    assert geo.gait_color(None) == geo.gait_color("no-such-gait")
 
 
 def test_wave_surface_hand_values() -> None:
