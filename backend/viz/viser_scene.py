@@ -145,6 +145,7 @@ class ViserScene:
         self._next_camera = 0.0
         self._cameras: dict[int, bool] = {}  # client id -> camera placed (the first time)
         self.robot_position: tuple[float, float, float] = (0.0, 0.0, geo.RIDE_HEIGHT_M)
+        self._yaw = 0.0
         self.ticks = 0
         self.errors = 0
         self.url: str | None = None
@@ -334,6 +335,7 @@ class ViserScene:
             lift = max(0.0, heave) if terrain_here in WATER_TERRAINS else 0.0
             z = ground_z + geo.body_clearance_m(self._clearance, d.leg_angle_rad) + lift
         self.robot_position = (x, y, z)
+        self._yaw = yaw
         with server.atomic():
             if d.run != self._run_shown:
                 self._run_shown = d.run
@@ -385,7 +387,10 @@ class ViserScene:
             if cam.update_timestamp == 0.0:
                 continue  # no camera message from this browser yet: nothing to move
             if not self._cameras.get(cid):
-                cam.position = tuple(np.asarray(robot) + CAMERA_OFFSET_M)
+                # Behind the robot as it faces now (after a turn, from the other side).
+                c, s_ = math.cos(self._yaw), math.sin(self._yaw)
+                ox, oy, oz = CAMERA_OFFSET_M
+                cam.position = tuple(np.asarray(robot) + (c * ox - s_ * oy, s_ * ox + c * oy, oz))
                 cam.look_at = tuple(target)
                 self._cameras[cid] = True
                 continue

@@ -46,11 +46,14 @@ IDLE_WAVE_AMPLITUDE_M = 0.03  # the sea still moves while the robot is on land
 IDLE_WAVE_PERIOD_S = 7.0
 # Water depth when no ground truth says otherwise (the simulator's terrains).
 DEFAULT_DEPTH_M = {"surf": 0.5, "water": 3.0}
-WATER_COLOR = (10, 60, 130)
+WATER_COLOR = (50, 130, 200)
 SKY_TOP = (22, 34, 58)
 SKY_HORIZON = (120, 150, 180)
 
 Patch = tuple[str, float, float]  # terrain, x0, x1 (m along the course)
+# The sun from behind-left and above (a directional light shines along its -z axis): a
+# rotation of about 40 degrees about an axis between +x and -y tilts it.
+_SUN_WXYZ = (0.94, 0.24, -0.24, 0.0)
 
 
 def default_depth(terrain: str | None) -> float:
@@ -191,7 +194,7 @@ class Water:
         self.map = ground
         v, f = geo.grid_mesh(0.0, 1.0, GROUND_WIDTH_M, nx=WATER_NX)
         self.handle = scene.add_mesh_simple(
-            "/world/water/surface", v, f, color=WATER_COLOR, opacity=0.6, side="double",
+            "/world/water/surface", v, f, color=WATER_COLOR, opacity=0.5, side="double",
             cast_shadow=False, receive_shadow=False, visible=False)
         self._visible = False
         self._amp_m = IDLE_WAVE_AMPLITUDE_M
@@ -247,11 +250,20 @@ def add_backdrop(server: viser.ViserServer) -> Any:
     headless Chromium) the shadow pass costs more than the rest of the frame.
     """
     server.scene.set_background_image(sky_image(), format="png")
-    server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+    # Lights of our own instead of viser's image-based "warehouse" environment: that loads
+    # (and, rendered in software, processes) an HDR image after the page opens, and the
+    # scene sat dim for a minute or more until it had; a sky/ground hemisphere and a sun
+    # light it the same from the first frame.
+    server.scene.configure_environment_map(hdri=None)
+    server.scene.configure_default_lights(enabled=False, cast_shadow=False)
+    server.scene.add_light_hemisphere("/lights/sky", sky_color=(200, 220, 255),
+                                      ground_color=(110, 100, 90), intensity=2.2)
+    server.scene.add_light_directional("/lights/sun", intensity=2.4, cast_shadow=False,
+                                       wxyz=_SUN_WXYZ)
     return server.scene.add_grid(
         "/world/grid", plane="xy", width=GROUND_WIDTH_M, height=GROUND_WIDTH_M,
         cell_size=1.0, section_size=5.0,
-        cell_color=(70, 70, 70), section_color=(35, 35, 35), cell_thickness=0.8,
+        cell_color=(90, 90, 90), section_color=(50, 50, 50), cell_thickness=0.8,
         section_thickness=1.4, position=(0.0, 0.0, 0.004), shadow_opacity=0.0)
 
 

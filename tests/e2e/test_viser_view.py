@@ -31,8 +31,10 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 ARTIFACTS = Path(__file__).parent / "artifacts"  # git-ignored
 ESTIMATE_LAG_S = 1.5
-# surf-drill: D on the wet sand, swim from the surf, D again back on the sand.
-SCHEDULE = [(0.0, "D"), (6.0, "swim"), (46.0, "D"), (62.0, "swim"), (100.0, "D")]
+# surf-drill: D on the wet sand, swim from the surf (6 s) until back in it on the way home
+# (100 s), D again; the lap ends at 116 s (46 m) and the robot walks on past its start.
+SCHEDULE = [(0.0, "D"), (6.0, "swim"), (100.0, "D")]
+MOMENTS = ((25.0, "surf"), (123.0, "after_lap"))
 SIZES = [(1024, 768), (1440, 900)]
 VIEW_MS = 120_000
 DARK = 24  # max channel value of a "black void" pixel (viser's dark background is ~ 8)
@@ -73,7 +75,7 @@ def _drive(scene: Any, run: Any, until_s: float, *, every: int = 5) -> None:
 
 @pytest.fixture(scope="module")
 def drill_run() -> Any:
-    return simulate("surf-drill", SCHEDULE, seed=0, duration_s=110.0)
+    return simulate("surf-drill", SCHEDULE, seed=0, duration_s=130.0)
 
 
 @pytest.fixture
@@ -140,7 +142,7 @@ def test_the_view_shows_ground_not_a_black_void(browser: Any, scene: Any,
     expect(page.locator("canvas").first).to_be_visible(timeout=VIEW_MS)
     ARTIFACTS.mkdir(exist_ok=True)
     failures = []
-    for moment_s, where, sizes in ((25.0, "surf", SIZES), (104.0, "after_lap", SIZES[::-1])):
+    for (moment_s, where), sizes in zip(MOMENTS, (SIZES, SIZES[::-1]), strict=True):
         _drive(scene, drill_run, moment_s)
         for w, h in sizes:
             page.set_viewport_size({"width": w, "height": h})
