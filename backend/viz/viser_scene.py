@@ -4,8 +4,10 @@
 handed (``handle`` only copies numbers, so the loop never waits on it) and a thread of its own
 pushes them to viser at ``update_rate_hz(clients)``: 50 Hz for a few browsers, less as more
 connect, so the bandwidth stays bounded. All handles are created once and mutated in place;
-one tick's changes go out together inside ``server.atomic()``. What is drawn (scene, trail,
-waves) is ``backend.viz.viser_world``; this module keeps it up to date.
+one tick's changes go out together inside ``server.atomic()``. What is drawn is
+``backend.viz.viser_world`` (ground, water, grid, sky) and ``backend.viz.viser_trail`` (the
+gait trail, switch posts, estimate band); this module keeps it up to date, and the heavier
+parts are rate-limited (ground on crossing a tile, waves 10 Hz, trail 2 Hz, cameras 20 Hz).
 
 Scene tree (x forward along the course axis, z up, sea level z = 0)::
 
