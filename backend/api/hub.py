@@ -77,6 +77,14 @@ STALL_S = 0.5  # a queue full this long: the client is not reading; drop it
 SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop the client
 MAX_BAD_FRAMES = 8  # text frames /ws does not take, per connection, before closing
 KEEP_DROP_TIMES = 200  # queue-full -> drop times kept for stats()
+# The raw 50 Hz streams do not wake the event loop by themselves: they wait (at most this
+# long) for the next flush, which the state (>= 10 Hz) or any event triggers at once. Each
+# flush is one write per client, so the readers of ``types=all`` cost the loop ~10 writes a
+# second each instead of ~60 (issue 9 §2: health p99 with 100 clients); the state and the
+# events, what a console shows, are never delayed.
+LAZY_TYPES: frozenset[str] = frozenset({"sensors", "truth", "power"})
+LAZY_FLUSH_S = 0.1
+_IDLE, _LATER, _NOW = 0, 1, 2  # Hub._scheduled: no flush due, a timed one, one at once
 
 
 def encode(ws_type: str, msg: BaseModel) -> str:
@@ -186,11 +194,15 @@ class Hub:
         A client whose queue stayed full this long is dropped (settings.ws_stall_s).
     clock : callable () -> float
         Monotonic seconds (tests drive stalls with it).
+    lazy_flush_s : float
+        How long a message of the raw streams (``LAZY_TYPES``) may wait for the next flush.
     """
 
     def __init__(self, *, queue_size: int = 256, stall_s: float = STALL_S, name: str = "hub",
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 lazy_flush_s: float = LAZY_FLUSH_S) -> None:
         self.name = name
+        self.lazy_flush_s = lazy_flush_s
         self.queue_size = queue_size
         self.stall_s = stall_s
         self._clock = clock
@@ -198,10 +210,12 @@ class Hub:
         self._clients: set[Client] = set()
         self._lock = threading.Lock()
         self._pending: list[Out] = []
-        self._scheduled = False
+        self._scheduled = _IDLE  # under _lock
+        self._timer: asyncio.TimerHandle | None = None  # event loop only
         self._closed = False
         self.last_state: str | None = None
         self.published = 0
+        self.flushes = 0  # batches handed to the clients (each one write per client)
         self._wanted: frozenset[str] = frozenset()  # types some client asked for
         self._gone_sent = 0  # counters of clients that have disconnected
         self._gone_dropped = 0
@@ -230,18 +244,19 @@ class Hub:
             if ws_type == "state":
                 self.last_state = text  # no client can be connected yet: nothing to order
             return
+        due = _LATER if ws_type in LAZY_TYPES else _NOW
         with self._lock:
             self._pending.append(Out(ws_type, text))
             self.published += 1
-            if self._scheduled:
+            if self._scheduled >= due:  # a flush soon enough is already on its way
                 return
-            self._scheduled = True
+            self._scheduled = due
         try:
-            loop.call_soon_threadsafe(self._flush)
+            loop.call_soon_threadsafe(self._flush if due == _NOW else self._flush_later)
         except RuntimeError:  # the loop is closed: the server is going down
             with self._lock:
                 self._pending.clear()
-                self._scheduled = False
+                self._scheduled = _IDLE
 
     def close(self) -> None:
         self._closed = True
@@ -252,10 +267,23 @@ class Hub:
 
     # -- event-loop side --------------------------------------------------------------------
 
+    def _flush_later(self) -> None:
+        """Arm the timed flush of lazy messages (unless a flush already took them)."""
+        with self._lock:
+            due = self._scheduled == _LATER and self._timer is None
+        if due and self._loop is not None:
+            self._timer = self._loop.call_later(self.lazy_flush_s, self._flush)
+
     def _flush(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
         with self._lock:
             batch, self._pending = self._pending, []
-            self._scheduled = False
+            self._scheduled = _IDLE
+        if not batch:
+            return
+        self.flushes += 1
         clients = tuple(self._clients)
         now = self._clock()
         # The state a new client is greeted with is the newest one already handed to the
@@ -409,6 +437,7 @@ class Hub:
         return {
             "clients": len(clients),
             "published": self.published,
+            "flushes": self.flushes,
             "sent": self._gone_sent + sum(c.sent for c in clients),
             "dropped": self._gone_dropped + sum(c.dropped for c in clients),
             "queue_size": self.queue_size,
