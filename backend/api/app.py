@@ -32,6 +32,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.websockets import WebSocket
 
 from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_response
 from backend.api.fields import ACCEPTED
@@ -54,6 +56,7 @@ log = logging.getLogger(__name__)
 
 CONSOLE_DIR = Path(__file__).resolve().parents[2] / "console"
 API_PREFIX = "/api/v1"
+WS_PATH = "/ws"  # routes/ws.py
 INITIAL_GAIT = "A"
 VIZ_SINKS: dict[str, str] = {"viser": "backend.viz.viser_scene",
                              "rerun": "backend.viz.rerun_stream"}
@@ -287,6 +290,7 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
     app.add_middleware(OriginGuard, allowed=allowed,
                        commands=CommandRoutes(routers, prefix=API_PREFIX))
     app.add_middleware(HostGuard, allowed=allowed)
+    app.add_middleware(WsLane, allowed=allowed)  # outermost: /ws skips the rest
     for router in routers:
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(ws.router)
@@ -298,6 +302,34 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         def _no_console() -> RedirectResponse:
             return RedirectResponse("/api/docs")
     return app
+
+
+class WsLane:
+    """/ws straight to its endpoint (``routes/ws.py``), behind the same Host check.
+
+    A /ws handshake through the whole stack (every middleware, then the router matching
+    the path against every route, then FastAPI's dependency solving) was ~60 % of the
+    event loop's cost of a connection; clients that reconnect in a loop (issue 9 §2's 20
+    of 100) made it the largest single cost of the loop that also answers
+    ``/api/v1/health``. The route it skips to is the one the router would pick, and
+    ``HostGuard`` answers its Host first as it does for every request; the Origin check is
+    the endpoint's own. Everything else goes down the whole stack.
+    """
+
+    def __init__(self, app: ASGIApp, *, allowed: Allowed) -> None:
+        self.app = app
+        self._ws = HostGuard(self._endpoint, allowed=allowed)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "websocket" and scope["path"] == WS_PATH \
+                and not scope.get("root_path"):
+            await self._ws(scope, receive, send)
+        else:
+            await self.app(scope, receive, send)
+
+    @staticmethod
+    async def _endpoint(scope: Scope, receive: Receive, send: Send) -> None:
+        await ws.ws(WebSocket(scope, receive, send))
 
 
 def _install_handlers(app: FastAPI) -> None:
