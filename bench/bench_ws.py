@@ -366,6 +366,8 @@ def main() -> None:
     print(f"{'reader kB/s (min / median)':44s} {rates[0]:10.1f} {_p(rates, 0.5):10.1f}")
     published = (ws["published"] - before["ws"]["published"]) / LOAD_S
     print(f"{'messages published / s (all types)':44s} {published:10.1f}")
+    flushes = (ws.get("flushes", 0) - before["ws"].get("flushes", 0)) / LOAD_S
+    print(f"{'flushes / s (one write per client each)':44s} {flushes:10.1f}")
     print(f"{'messages dropped from client queues':44s} "
           f"{ws['dropped'] - before['ws']['dropped']:10d}")
     print(f"{'reader connection errors':44s} {load['reader_errors']:10d}")

@@ -217,6 +217,7 @@ class Hub:
         self.published = 0
         self.flushes = 0  # batches handed to the clients (each one write per client)
         self._wanted: frozenset[str] = frozenset()  # types some client asked for
+        self._type_count: dict[str, int] = {}  # clients asking for each type
         self._gone_sent = 0  # counters of clients that have disconnected
         self._gone_dropped = 0
         self.slow_dropped = 0  # clients dropped for not reading
@@ -312,18 +313,27 @@ class Hub:
                 continue
             self.slow_dropped += 1
             c.drop_reason = why
-            self._clients.discard(c)
+            self._remove(c)
             c.gone.set()
             log.warning("/ws client %s dropped: not reading (%s; %d messages dropped)",
                         c.peer, why, c.dropped)
-        if len(clients) != len(self._clients):
-            self._update_wanted()
 
-    def _update_wanted(self) -> None:
-        wanted: set[str] = set()
-        for c in self._clients:
-            wanted |= c.types if c.types is not None else ALL_TYPES
-        self._wanted = frozenset(wanted)
+    def _add(self, client: Client) -> None:
+        self._clients.add(client)
+        for t in client.types if client.types is not None else ALL_TYPES:
+            self._type_count[t] = self._type_count.get(t, 0) + 1
+        self._wanted = frozenset(t for t, n in self._type_count.items() if n > 0)
+
+    def _remove(self, client: Client) -> None:
+        """Forget ``client`` (once; a dropped client is removed again when it ends)."""
+        if client not in self._clients:
+            return
+        self._clients.discard(client)
+        for t in client.types if client.types is not None else ALL_TYPES:
+            self._type_count[t] -= 1
+        # Counted per type, not recomputed over every client: clients that reconnect in a
+        # loop made that a cost per connection growing with the number connected.
+        self._wanted = frozenset(t for t, n in self._type_count.items() if n > 0)
 
     def _wake_all(self) -> None:
         for client in self._clients:
@@ -339,8 +349,7 @@ class Hub:
         client = Client(websocket, self.queue_size, DEFAULT_TYPES if types is None else types)
         if self.last_state is not None and "state" in client.types:  # type: ignore[operator]
             client.push(Out("state", self.last_state), self._clock())
-        self._clients.add(client)
-        self._update_wanted()
+        self._add(client)
         fast = websocket.scope.get("extensions", {}).get(FAST_PATH)
         if fast is not None:
             client.try_write = fast["try_write"]
@@ -351,8 +360,7 @@ class Hub:
         try:
             await asyncio.wait({sender, receiver, gone}, return_when=asyncio.FIRST_COMPLETED)
         finally:
-            self._clients.discard(client)
-            self._update_wanted()
+            self._remove(client)
             self._gone_sent += client.sent
             self._gone_dropped += client.dropped
             for task in (sender, receiver, gone):

@@ -306,3 +306,25 @@ def test_any_client_frame_is_described_in_one_clean_line(message: dict[str, Any]
     what, close = describe_client_frame(message)
     assert what and "\n" not in what and is_clean(what) and len(what) < 120
     assert close == (1003 if "bytes" in message else None)
+
+
+def test_only_types_a_connected_client_wants_are_encoded() -> None:
+    async def go() -> list[frozenset[str]]:
+        hub = Hub()
+        hub.attach(asyncio.get_running_loop())
+        seen = [hub._wanted]
+        a, b = FakeWebSocket(), FakeWebSocket()
+        ta = asyncio.create_task(hub.serve(a, types=frozenset({"state", "sensors"})))
+        tb = asyncio.create_task(hub.serve(b, types=frozenset({"state", "event"})))
+        await _until(lambda: hub.stats()["clients"] == 2)
+        seen.append(hub._wanted)
+        await a.close()
+        await ta
+        seen.append(hub._wanted)
+        await b.close()
+        await tb
+        seen.append(hub._wanted)
+        return seen
+
+    assert asyncio.run(go()) == [frozenset(), frozenset({"state", "sensors", "event"}),
+                                 frozenset({"state", "event"}), frozenset()]
