@@ -214,6 +214,7 @@ class Hub:
         self._timer: asyncio.TimerHandle | None = None  # event loop only
         self._closed = False
         self.last_state: str | None = None
+        self._greeting: Out | None = None  # last_state as sent: its frame built once
         self.published = 0
         self.flushes = 0  # batches handed to the clients (each one write per client)
         self._wanted: frozenset[str] = frozenset()  # types some client asked for
@@ -292,7 +293,7 @@ class Hub:
         # publish and flush got the newer state first and the older after it.
         for out in reversed(batch):
             if out.ws_type == "state":
-                self.last_state = out.text
+                self.last_state, self._greeting = out.text, out
                 break
         for client in clients:
             client.push_many(batch, now)
@@ -348,7 +349,10 @@ class Hub:
         """
         client = Client(websocket, self.queue_size, DEFAULT_TYPES if types is None else types)
         if self.last_state is not None and "state" in client.types:  # type: ignore[operator]
-            client.push(Out("state", self.last_state), self._clock())
+            greeting = self._greeting
+            if greeting is None or greeting.text is not self.last_state:
+                greeting = self._greeting = Out("state", self.last_state)
+            client.push(greeting, self._clock())
         self._add(client)
         fast = websocket.scope.get("extensions", {}).get(FAST_PATH)
         if fast is not None:
