@@ -108,6 +108,23 @@ class Out:
         return self._frame
 
 
+class Shared:
+    """Part of one flush for the clients of one set of types: the messages, and the bytes of
+    their frames joined once (on first use) for all of those clients."""
+
+    __slots__ = ("outs", "_data")
+
+    def __init__(self, outs: list[Out]) -> None:
+        self.outs = outs
+        self._data: bytes | None = None
+
+    @property
+    def data(self) -> bytes:
+        if self._data is None:
+            self._data = b"".join(o.frame for o in self.outs)
+        return self._data
+
+
 @dataclass(eq=False)
 class Client:
     """One connected WebSocket and its bounded queue of encoded messages.
@@ -149,29 +166,36 @@ class Client:
         self.queue.append(out)
         self.ready.set()
 
-    def push_many(self, batch: list[Out], now: float) -> None:
-        """``push`` for each of ``batch``, in one pass, then ``kick``."""
-        types = self.types
-        wanted = batch if types is None else [o for o in batch if o.ws_type in types]
+    def push_many(self, batch: list[Out], now: float, shared: Shared | None = None) -> None:
+        """``push`` for each of ``batch``, in one pass, then ``kick``. ``shared``: the part
+        of ``batch`` this client's types take, already filtered and framed (``Shared``)."""
+        if shared is None:
+            types = self.types
+            shared = Shared(batch if types is None else [o for o in batch if o.ws_type in types])
+        wanted = shared.outs
         if not wanted:
             return
+        was_empty = not self.queue
         overflow = len(self.queue) + len(wanted) - self.queue_size
         if overflow > 0:
             self.dropped += overflow
             if self.full_since is None:
                 self.full_since = now
         self.queue.extend(wanted)
-        self.kick()
+        # The usual case, nothing left over from before: the bytes to write are the same
+        # for every client of these types, joined once per flush.
+        self.kick(shared if was_empty and overflow <= 0 else None)
 
-    def kick(self) -> None:
+    def kick(self, shared: Shared | None = None) -> None:
         """Send what is queued: written at once when the socket takes it and no write is in
         progress (no task switch: the loop's cost per client and flush is one write), else
-        by the sender task once the socket drains."""
+        by the sender task once the socket drains. ``shared``: what is queued, framed."""
         if self.try_write is not None and self.sending_since is None and self.queue:
-            batch = list(self.queue)
-            if self.try_write([o.frame for o in batch]):
+            n = len(self.queue)
+            data = shared.data if shared is not None else b"".join(o.frame for o in self.queue)
+            if self.try_write([data]):
                 self.take()
-                self.sent += len(batch)
+                self.sent += n
                 return
         self.ready.set()
 
@@ -295,8 +319,14 @@ class Hub:
             if out.ws_type == "state":
                 self.last_state, self._greeting = out.text, out
                 break
+        shared: dict[frozenset[str] | None, Shared] = {}
         for client in clients:
-            client.push_many(batch, now)
+            part = shared.get(client.types)
+            if part is None:
+                types = client.types
+                part = shared[types] = Shared(
+                    batch if types is None else [o for o in batch if o.ws_type in types])
+            client.push_many(batch, now, part)
         self._drop_stalled(clients, now)
 
     def _drop_stalled(self, clients: tuple[Client, ...], now: float) -> None:

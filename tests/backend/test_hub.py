@@ -12,7 +12,7 @@ from typing import Any
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from backend.api.hub import ALL_TYPES, LAZY_TYPES, Client, Hub, Out, encode
+from backend.api.hub import ALL_TYPES, FAST_PATH, LAZY_TYPES, Client, Hub, Out, encode
 from backend.api.wsframes import CLOSE_POLICY, describe_client_frame, text_frame
 from backend.core.schemas import OperatorEventMsg, WsMessage
 from backend.core.text import is_clean
@@ -328,3 +328,50 @@ def test_only_types_a_connected_client_wants_are_encoded() -> None:
 
     assert asyncio.run(go()) == [frozenset(), frozenset({"state", "sensors", "event"}),
                                  frozenset({"state", "event"}), frozenset()]
+
+
+class FastWebSocket(FakeWebSocket):
+    """A socket with the fast path (``wsserver.HubWebSocketProtocol``'s extension): records
+    the bytes of each write; ``writable`` cleared: the socket takes nothing now."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.writes: list[bytes] = []
+        self.writable = True
+        self.scope = {"extensions": {FAST_PATH: {
+            "try_write": self._try_write, "send_frames": self._send_frames,
+            "abort": lambda: None}}}
+
+    def _try_write(self, frames: list[bytes]) -> bool:
+        if self.writable:
+            self.writes.append(b"".join(frames))
+        return self.writable
+
+    async def _send_frames(self, frames: list[bytes]) -> None:
+        self.writes.append(b"".join(frames))
+
+
+def test_clients_of_the_same_types_get_the_same_bytes_and_a_late_one_its_backlog() -> None:
+    async def go() -> tuple[FastWebSocket, FastWebSocket, FastWebSocket]:
+        hub = Hub()
+        hub.attach(asyncio.get_running_loop())
+        a, b, late = FastWebSocket(), FastWebSocket(), FastWebSocket()
+        late.writable = False
+        tasks = [asyncio.create_task(hub.serve(ws, types=frozenset({"event"})))
+                 for ws in (a, b, late)]
+        await _until(lambda: hub.stats()["clients"] == 3)
+        hub.publish("event", '"e1"')
+        await _until(lambda: len(a.writes) == 1 and len(b.writes) == 1)
+        late.writable = True  # it takes writes again: its backlog comes with the next one
+        hub.publish("state", '"s"')  # a type none of them takes
+        hub.publish("event", '"e2"')
+        await _until(lambda: len(a.writes) == 2 and bool(late.writes))
+        for ws in (a, b, late):
+            await ws.close()
+        await asyncio.gather(*tasks)
+        return a, b, late
+
+    a, b, late = asyncio.run(go())
+    frames = {t: text_frame(t.encode()) for t in ('"e1"', '"e2"')}
+    assert a.writes == b.writes == [frames['"e1"'], frames['"e2"']]
+    assert b"".join(late.writes) == frames['"e1"'] + frames['"e2"']
