@@ -25,8 +25,32 @@ __all__ = ["Describable", "Haltable", "Linked", "Pausable", "Seekable", "SensorS
            "SourceError"]
 
 
+class _Capability(type(Protocol)):  # type: ignore[misc]
+    """``isinstance`` against a capability, answered once per class.
+
+    The typing module's check (Python 3.11) walks the names of every base class on every
+    call, 10-30 us, and the runtime asks several times a frame: py-spy found it a third of
+    the runtime thread's time holding the GIL, which the event loop answering /ws and
+    ``/api/v1/health`` then waits for (issue 9 section 2). A capability is what a class
+    declares (methods, properties, attributes its ``__init__`` sets), so the answer for
+    one instance is the answer for its class.
+    """
+
+    def __instancecheck__(cls, instance: object) -> bool:
+        key = (cls, type(instance))
+        known = _KNOWN.get(key)
+        if known is None:
+            known = _KNOWN[key] = super().__instancecheck__(instance)
+        return known
+
+
+# (capability, class) -> isinstance. Not an attribute of _Capability: typing counts the
+# metaclass's annotations among a protocol's members.
+_KNOWN: dict[tuple[type, type], bool] = {}
+
+
 @runtime_checkable
-class SensorSource(Protocol):
+class SensorSource(Protocol, metaclass=_Capability):
     """Iterates ``Sample``s in time order; ``command_gait`` applies from the next frame on."""
 
     def __enter__(self) -> SensorSource: ...
@@ -42,7 +66,7 @@ class SensorSource(Protocol):
 
 
 @runtime_checkable
-class Haltable(Protocol):
+class Haltable(Protocol, metaclass=_Capability):
     """Stops the legs (``halt``) until ``resume``; frames keep coming while halted."""
 
     def halt(self) -> None: ...
@@ -51,7 +75,7 @@ class Haltable(Protocol):
 
 
 @runtime_checkable
-class Pausable(Protocol):
+class Pausable(Protocol, metaclass=_Capability):
     """Playback that can pause: no frames while ``paused``, which is not a sensor stall."""
 
     @property
@@ -63,7 +87,7 @@ class Pausable(Protocol):
 
 
 @runtime_checkable
-class Seekable(Protocol):
+class Seekable(Protocol, metaclass=_Capability):
     """A recorded run with a position: seek, and what the console shows of the playback.
 
     ``seek_count`` counts seeks asked for; ``delivered_seek_count`` is the seek count of the
@@ -87,7 +111,7 @@ class Seekable(Protocol):
 
 
 @runtime_checkable
-class Describable(Protocol):
+class Describable(Protocol, metaclass=_Capability):
     """A source that knows about the run it plays (a recording's metadata)."""
 
     @property
@@ -95,7 +119,7 @@ class Describable(Protocol):
 
 
 @runtime_checkable
-class Linked(Protocol):
+class Linked(Protocol, metaclass=_Capability):
     """A source on a link to a robot: whether it is up, what the console shows of it,
     warnings (malformed messages...) for the event log, and the fate of each command sent
     (acknowledged, with latency, or not), each handed out once."""
