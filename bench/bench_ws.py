@@ -19,6 +19,7 @@ Target: health p99 <= 100 ms; a stalled client dropped within 1 s of its queue f
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import base64
 import http.client
@@ -86,10 +87,10 @@ def probe_health(port: int, seconds: float) -> None:
     print(json.dumps(out), flush=True)
 
 
-def _spawn(code: str, *, stdout: int = subprocess.DEVNULL,
-           stderr: Any = subprocess.DEVNULL) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env,
+def _spawn(code: str, *, stdout: int = subprocess.DEVNULL, stderr: Any = subprocess.DEVNULL,
+           root: Path = ROOT) -> subprocess.Popen[bytes]:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    return subprocess.Popen([sys.executable, "-c", code], cwd=root, env=env,
                             stdout=stdout, stderr=stderr)
 
 
@@ -311,14 +312,16 @@ def _merge(procs: list[subprocess.Popen[bytes]]) -> dict[str, Any]:
     return total
 
 
-def main() -> None:
+def measure(root: Path = ROOT) -> dict[str, Any]:
+    """One run: the console of the code in ``root`` (this tree, or ``--before TREE``) under
+    the 100 clients, and the 0-client baseline before and after, on the same server."""
     with tempfile.TemporaryDirectory() as rec_dir:
         port = _free_port()
         # The server's log goes to a file: a pipe nobody reads would block it once full.
         log = Path(rec_dir) / "server.log"
         with log.open("wb") as log_file:
             proc = _spawn(f"from bench.bench_ws import serve_console; "
-                          f"serve_console({port}, {rec_dir!r})", stderr=log_file)
+                          f"serve_console({port}, {rec_dir!r})", stderr=log_file, root=root)
         try:
             _wait_port(port, proc, log)
             time.sleep(2.0)  # first frames, pipeline warm-up
@@ -340,6 +343,15 @@ def main() -> None:
         finally:
             _stop(proc)
         lines = log.read_text(errors="replace").splitlines()
+    return {"health": health, "before": before, "base": base, "loaded": loaded, "load": load,
+            "lines": lines, "load_avg": load_avg, "cpu": (cpu0, t0, cpu1, t1, cpu2, t2)}
+
+
+def report(r: dict[str, Any], label: str = "ours") -> None:
+    health, before, base, loaded, load, lines = (r[k] for k in (
+        "health", "before", "base", "loaded", "load", "lines"))
+    load_avg = r["load_avg"]
+    cpu0, t0, cpu1, t1, cpu2, t2 = r["cpu"]
     ws = health["ws"]
     pipeline = "pipeline on" if health.get("pipeline") else "pipeline OFF (no model)"
     print(f"console: {health['source']} ({pipeline}); {N_READERS} readers (types=all), "
@@ -347,7 +359,7 @@ def main() -> None:
           f" under load, baseline 2 x {BASE_S:.0f} s with 0 clients (before and after); "
           f"machine load average "
           f"{load_avg:.1f} on {os.cpu_count()} cores")
-    print(f"{'measure':44s} {'ours':>10s} {'baseline':>10s} {'ratio':>7s} {'target':>10s}")
+    print(f"{'measure':44s} {label:>10s} {'baseline':>10s} {'ratio':>7s} {'target':>10s}")
     for name, q, target in (("health p50 (ms)", 0.5, ""), ("health p99 (ms)", 0.99, "<= 100"),
                             ("health max (ms)", 1.0, "")):
         ours, b = _p(loaded, q), _p(base, q)
@@ -366,8 +378,9 @@ def main() -> None:
     print(f"{'reader kB/s (min / median)':44s} {rates[0]:10.1f} {_p(rates, 0.5):10.1f}")
     published = (ws["published"] - before["ws"]["published"]) / LOAD_S
     print(f"{'messages published / s (all types)':44s} {published:10.1f}")
-    flushes = (ws.get("flushes", 0) - before["ws"].get("flushes", 0)) / LOAD_S
-    print(f"{'flushes / s (one write per client each)':44s} {flushes:10.1f}")
+    if "flushes" in ws:  # not counted before the lazy flush
+        flushes = (ws["flushes"] - before["ws"]["flushes"]) / LOAD_S
+        print(f"{'flushes / s (one write per client each)':44s} {flushes:10.1f}")
     print(f"{'messages dropped from client queues':44s} "
           f"{ws['dropped'] - before['ws']['dropped']:10d}")
     print(f"{'reader connection errors':44s} {load['reader_errors']:10d}")
@@ -388,6 +401,21 @@ def main() -> None:
         print(f"  server log x{n}: {key}")
     print("baseline: the same health probe on the same server with 0 /ws clients, before and"
           " after the load")
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="python -m bench ws")
+    p.add_argument("--before", type=Path, default=None, metavar="TREE",
+                   help="also run the same load on the console of the code in TREE (e.g. "
+                   "`git archive COMMIT | tar -x -C TREE`), in this run: a baseline row set")
+    p.add_argument("--runs", type=int, default=1, help="runs of each (alternating)")
+    a = p.parse_args(argv or [])
+    for i in range(a.runs):
+        if a.before is not None:
+            print(f"-- run {i + 1}: baseline code {a.before}")
+            report(measure(a.before), label="before")
+        print(f"-- run {i + 1}: this tree")
+        report(measure())
 
 
 if __name__ == "__main__":
