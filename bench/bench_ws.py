@@ -403,6 +403,25 @@ def report(r: dict[str, Any], label: str = "ours") -> None:
           " after the load")
 
 
+def capability_checks() -> None:
+    """``isinstance(source, Linked)``-style checks the runtime makes several times a frame,
+    holding the GIL the event loop waits for: cached per class (``sources/base.py``) against
+    typing's own check (baseline) on the same objects, in this process."""
+    import timeit
+
+    from backend.sources import base
+    from backend.sources.sim import SimSource
+
+    src = SimSource("thesis-trials", "speed_0.4", seed=1, duration_s=2.0)
+    caps = (base.Haltable, base.Pausable, base.Seekable, base.Linked)
+    plain = type(base.Pausable).__mro__[1].__instancecheck__  # typing's, uncached
+    n = 2000
+    ours = timeit.timeit(lambda: [isinstance(src, c) for c in caps], number=n) / n / 4 * 1e6
+    theirs = timeit.timeit(lambda: [plain(c, src) for c in caps], number=n) / n / 4 * 1e6
+    print(f"{'capability isinstance per check (us)':44s} {ours:10.2f} {theirs:10.2f} "
+          f"{ours / theirs:7.3f}   (baseline: typing's check)")
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m bench ws")
     p.add_argument("--before", type=Path, default=None, metavar="TREE",
@@ -416,6 +435,7 @@ def main(argv: list[str] | None = None) -> None:
             report(measure(a.before), label="before")
         print(f"-- run {i + 1}: this tree")
         report(measure())
+    capability_checks()
 
 
 if __name__ == "__main__":
