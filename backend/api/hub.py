@@ -77,6 +77,14 @@ STALL_S = 0.5  # a queue full this long: the client is not reading; drop it
 SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop the client
 MAX_BAD_FRAMES = 8  # text frames /ws does not take, per connection, before closing
 KEEP_DROP_TIMES = 200  # queue-full -> drop times kept for stats()
+# The raw 50 Hz streams do not wake the event loop by themselves: they wait (at most this
+# long) for the next flush, which the state (>= 10 Hz) or any event triggers at once. Each
+# flush is one write per client, so the readers of ``types=all`` cost the loop ~10 writes a
+# second each instead of ~60 (issue 9 §2: health p99 with 100 clients); the state and the
+# events, what a console shows, are never delayed.
+LAZY_TYPES: frozenset[str] = frozenset({"sensors", "truth", "power"})
+LAZY_FLUSH_S = 0.1
+_IDLE, _LATER, _NOW = 0, 1, 2  # Hub._scheduled: no flush due, a timed one, one at once
 
 
 def encode(ws_type: str, msg: BaseModel) -> str:
@@ -98,6 +106,23 @@ class Out:
         if self._frame is None:  # built by the first client that needs it, shared after
             self._frame = text_frame(self.text.encode())
         return self._frame
+
+
+class Shared:
+    """Part of one flush for the clients of one set of types: the messages, and the bytes of
+    their frames joined once (on first use) for all of those clients."""
+
+    __slots__ = ("outs", "_data")
+
+    def __init__(self, outs: list[Out]) -> None:
+        self.outs = outs
+        self._data: bytes | None = None
+
+    @property
+    def data(self) -> bytes:
+        if self._data is None:
+            self._data = b"".join(o.frame for o in self.outs)
+        return self._data
 
 
 @dataclass(eq=False)
@@ -141,29 +166,36 @@ class Client:
         self.queue.append(out)
         self.ready.set()
 
-    def push_many(self, batch: list[Out], now: float) -> None:
-        """``push`` for each of ``batch``, in one pass, then ``kick``."""
-        types = self.types
-        wanted = batch if types is None else [o for o in batch if o.ws_type in types]
+    def push_many(self, batch: list[Out], now: float, shared: Shared | None = None) -> None:
+        """``push`` for each of ``batch``, in one pass, then ``kick``. ``shared``: the part
+        of ``batch`` this client's types take, already filtered and framed (``Shared``)."""
+        if shared is None:
+            types = self.types
+            shared = Shared(batch if types is None else [o for o in batch if o.ws_type in types])
+        wanted = shared.outs
         if not wanted:
             return
+        was_empty = not self.queue
         overflow = len(self.queue) + len(wanted) - self.queue_size
         if overflow > 0:
             self.dropped += overflow
             if self.full_since is None:
                 self.full_since = now
         self.queue.extend(wanted)
-        self.kick()
+        # The usual case, nothing left over from before: the bytes to write are the same
+        # for every client of these types, joined once per flush.
+        self.kick(shared if was_empty and overflow <= 0 else None)
 
-    def kick(self) -> None:
+    def kick(self, shared: Shared | None = None) -> None:
         """Send what is queued: written at once when the socket takes it and no write is in
         progress (no task switch: the loop's cost per client and flush is one write), else
-        by the sender task once the socket drains."""
+        by the sender task once the socket drains. ``shared``: what is queued, framed."""
         if self.try_write is not None and self.sending_since is None and self.queue:
-            batch = list(self.queue)
-            if self.try_write([o.frame for o in batch]):
+            n = len(self.queue)
+            data = shared.data if shared is not None else b"".join(o.frame for o in self.queue)
+            if self.try_write([data]):
                 self.take()
-                self.sent += len(batch)
+                self.sent += n
                 return
         self.ready.set()
 
@@ -186,11 +218,15 @@ class Hub:
         A client whose queue stayed full this long is dropped (settings.ws_stall_s).
     clock : callable () -> float
         Monotonic seconds (tests drive stalls with it).
+    lazy_flush_s : float
+        How long a message of the raw streams (``LAZY_TYPES``) may wait for the next flush.
     """
 
     def __init__(self, *, queue_size: int = 256, stall_s: float = STALL_S, name: str = "hub",
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 lazy_flush_s: float = LAZY_FLUSH_S) -> None:
         self.name = name
+        self.lazy_flush_s = lazy_flush_s
         self.queue_size = queue_size
         self.stall_s = stall_s
         self._clock = clock
@@ -198,11 +234,15 @@ class Hub:
         self._clients: set[Client] = set()
         self._lock = threading.Lock()
         self._pending: list[Out] = []
-        self._scheduled = False
+        self._scheduled = _IDLE  # under _lock
+        self._timer: asyncio.TimerHandle | None = None  # event loop only
         self._closed = False
         self.last_state: str | None = None
+        self._greeting: Out | None = None  # last_state as sent: its frame built once
         self.published = 0
+        self.flushes = 0  # batches handed to the clients (each one write per client)
         self._wanted: frozenset[str] = frozenset()  # types some client asked for
+        self._type_count: dict[str, int] = {}  # clients asking for each type
         self._gone_sent = 0  # counters of clients that have disconnected
         self._gone_dropped = 0
         self.slow_dropped = 0  # clients dropped for not reading
@@ -230,18 +270,19 @@ class Hub:
             if ws_type == "state":
                 self.last_state = text  # no client can be connected yet: nothing to order
             return
+        due = _LATER if ws_type in LAZY_TYPES else _NOW
         with self._lock:
             self._pending.append(Out(ws_type, text))
             self.published += 1
-            if self._scheduled:
+            if self._scheduled >= due:  # a flush soon enough is already on its way
                 return
-            self._scheduled = True
+            self._scheduled = due
         try:
-            loop.call_soon_threadsafe(self._flush)
+            loop.call_soon_threadsafe(self._flush if due == _NOW else self._flush_later)
         except RuntimeError:  # the loop is closed: the server is going down
             with self._lock:
                 self._pending.clear()
-                self._scheduled = False
+                self._scheduled = _IDLE
 
     def close(self) -> None:
         self._closed = True
@@ -252,10 +293,23 @@ class Hub:
 
     # -- event-loop side --------------------------------------------------------------------
 
+    def _flush_later(self) -> None:
+        """Arm the timed flush of lazy messages (unless a flush already took them)."""
+        with self._lock:
+            due = self._scheduled == _LATER and self._timer is None
+        if due and self._loop is not None:
+            self._timer = self._loop.call_later(self.lazy_flush_s, self._flush)
+
     def _flush(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
         with self._lock:
             batch, self._pending = self._pending, []
-            self._scheduled = False
+            self._scheduled = _IDLE
+        if not batch:
+            return
+        self.flushes += 1
         clients = tuple(self._clients)
         now = self._clock()
         # The state a new client is greeted with is the newest one already handed to the
@@ -263,10 +317,16 @@ class Hub:
         # publish and flush got the newer state first and the older after it.
         for out in reversed(batch):
             if out.ws_type == "state":
-                self.last_state = out.text
+                self.last_state, self._greeting = out.text, out
                 break
+        shared: dict[frozenset[str] | None, Shared] = {}
         for client in clients:
-            client.push_many(batch, now)
+            part = shared.get(client.types)
+            if part is None:
+                types = client.types
+                part = shared[types] = Shared(
+                    batch if types is None else [o for o in batch if o.ws_type in types])
+            client.push_many(batch, now, part)
         self._drop_stalled(clients, now)
 
     def _drop_stalled(self, clients: tuple[Client, ...], now: float) -> None:
@@ -284,18 +344,27 @@ class Hub:
                 continue
             self.slow_dropped += 1
             c.drop_reason = why
-            self._clients.discard(c)
+            self._remove(c)
             c.gone.set()
             log.warning("/ws client %s dropped: not reading (%s; %d messages dropped)",
                         c.peer, why, c.dropped)
-        if len(clients) != len(self._clients):
-            self._update_wanted()
 
-    def _update_wanted(self) -> None:
-        wanted: set[str] = set()
-        for c in self._clients:
-            wanted |= c.types if c.types is not None else ALL_TYPES
-        self._wanted = frozenset(wanted)
+    def _add(self, client: Client) -> None:
+        self._clients.add(client)
+        for t in client.types if client.types is not None else ALL_TYPES:
+            self._type_count[t] = self._type_count.get(t, 0) + 1
+        self._wanted = frozenset(t for t, n in self._type_count.items() if n > 0)
+
+    def _remove(self, client: Client) -> None:
+        """Forget ``client`` (once; a dropped client is removed again when it ends)."""
+        if client not in self._clients:
+            return
+        self._clients.discard(client)
+        for t in client.types if client.types is not None else ALL_TYPES:
+            self._type_count[t] -= 1
+        # Counted per type, not recomputed over every client: clients that reconnect in a
+        # loop made that a cost per connection growing with the number connected.
+        self._wanted = frozenset(t for t, n in self._type_count.items() if n > 0)
 
     def _wake_all(self) -> None:
         for client in self._clients:
@@ -310,9 +379,11 @@ class Hub:
         """
         client = Client(websocket, self.queue_size, DEFAULT_TYPES if types is None else types)
         if self.last_state is not None and "state" in client.types:  # type: ignore[operator]
-            client.push(Out("state", self.last_state), self._clock())
-        self._clients.add(client)
-        self._update_wanted()
+            greeting = self._greeting
+            if greeting is None or greeting.text is not self.last_state:
+                greeting = self._greeting = Out("state", self.last_state)
+            client.push(greeting, self._clock())
+        self._add(client)
         fast = websocket.scope.get("extensions", {}).get(FAST_PATH)
         if fast is not None:
             client.try_write = fast["try_write"]
@@ -323,8 +394,7 @@ class Hub:
         try:
             await asyncio.wait({sender, receiver, gone}, return_when=asyncio.FIRST_COMPLETED)
         finally:
-            self._clients.discard(client)
-            self._update_wanted()
+            self._remove(client)
             self._gone_sent += client.sent
             self._gone_dropped += client.dropped
             for task in (sender, receiver, gone):
@@ -413,6 +483,7 @@ class Hub:
         return {
             "clients": len(clients),
             "published": self.published,
+            "flushes": self.flushes,
             "sent": self._gone_sent + sum(c.sent for c in clients),
             "dropped": self._gone_dropped + sum(c.dropped for c in clients),
             "queue_size": self.queue_size,
