@@ -64,15 +64,18 @@ def _truth_timeline(rec: Any) -> Any:
 
 def _load_model(args: argparse.Namespace, metadata: dict[str, Any]) -> Any:
     """The model to replay with (``--model`` or the default), checked against the robot
-    profile the recording was made with (``ModelFileError``: exit 2, one line)."""
+    profile and the packet kind the recording was made with (``ModelFileError``: exit 2,
+    one line)."""
     from backend.core.settings import load_settings
-    from backend.models.store import console_model
+    from backend.models.store import check_recording, console_model
     from backend.models.training_sets import robot_profile
 
     settings = load_settings(models_dir=args.models_dir, model=args.model)
     # Progress (if the default model must be trained first) goes to stderr: a bar on a
     # terminal, else a line every ~10 %.
-    bank, _ = console_model(settings, profile=robot_profile(metadata), progress=True)
+    bank, path = console_model(settings, profile=robot_profile(metadata), progress=True)
+    check_recording(bank, metadata, where=f"file {path}" if path.exists()
+                    else "(the simulated training set's)")
     return bank
 
 
@@ -121,11 +124,16 @@ def run(args: argparse.Namespace) -> int:
     frames_note = track.problems_note()
     if frames_note:
         notes.append(frames_note)
+    model = _load_model(args, rec.metadata)
     base, note = recorded_config(rec.metadata)
     if note:
         notes.append(note)
+        # A recording that does not state its pipeline is cut the way the model was trained.
+        from backend.models.store import model_packets
+
+        kind, window_s = model_packets(model)
+        base = with_overrides(base, {"packets": kind, "window_s": window_s})
     alt = with_overrides(base, load_config_file(args.config)) if args.config else base
-    model = _load_model(args, rec.metadata)
     show = not args.json and sys.stderr.isatty()
     h = model_hash(model)
     if h and rec.metadata.get("model_hash") and h != rec.metadata["model_hash"]:

@@ -50,6 +50,22 @@ def register(subparsers: Any) -> None:
         "(default 1st), e.g. 30:55=dry_sand; repeatable",
     )
     p.add_argument(
+        "--packets",
+        choices=("cycle", "window"),
+        default=None,
+        help="one packet per leg cycle (default; needs the reference leg's encoder) or per "
+        "time window of --window-s seconds, for robots without a leg phase (wheeled, "
+        "IMU-only logs such as import-csv's); the model stores it and the console cuts "
+        "packets the same way (--recordings only)",
+    )
+    p.add_argument(
+        "--window-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="window length in seconds for --packets window, in (0, 60] (default 1.0)",
+    )
+    p.add_argument(
         "--single-gait",
         action="store_true",
         help="accept recordings that walk one gait only (the model can identify terrain "
@@ -110,8 +126,11 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(seed=args.seed, models_dir=args.models_dir)
     from backend.models.learn import parse_label
 
-    if not args.recordings and (args.terrains is not None or args.label or args.single_gait):
-        raise ValueError("--terrains, --label and --single-gait need --recordings")
+    if not args.recordings and (args.terrains is not None or args.label or args.single_gait
+                                or args.packets is not None or args.window_s is not None):
+        raise ValueError("--terrains, --label, --single-gait, --packets and --window-s need "
+                         "--recordings")
+    packets, window_s = _packet_options(args)
     labels = [parse_label(t) for t in args.label]
     if args.recordings:
         missing = [r for r in args.recordings if not Path(r).is_file()]
@@ -131,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
             n_components=args.components,
             n_terrains=args.terrains,
             labels=labels,
+            packets=packets,
+            window_s=window_s,
         )
         source = "recordings"
         _check_gaits(bank, single_gait=args.single_gait)
@@ -151,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
         "source": source,
         "classifier": args.classifier,
         "n_components": args.components,
+        "packets": packets,
+        "window_s": window_s if packets == "window" else None,
         "seed": settings.seed,
         "train_s": round(elapsed, 2),
         "gaits": {
@@ -196,6 +219,20 @@ def run(args: argparse.Namespace) -> int:
         _print_unsupervised(console, bank, notes)
     console.print(f"saved {out}  (model hash {digest[:12]})")
     return 0
+
+
+def _packet_options(args: argparse.Namespace) -> tuple[str, float]:
+    """(packets, window_s) from --packets / --window-s, checked with the flags' names."""
+    packets = args.packets or "cycle"
+    if args.window_s is None:
+        return packets, 1.0
+    if packets != "window":
+        raise ValueError("--window-s needs --packets window (leg-cycle packets have no "
+                         "window length)")
+    w = float(args.window_s)
+    if not (w == w and 0.0 < w <= 60.0):  # NaN fails the first test
+        raise ValueError(f"--window-s must be in (0, 60] seconds, got {args.window_s:g}")
+    return packets, w
 
 
 def _check_gaits(bank: Any, *, single_gait: bool) -> None:

@@ -13,7 +13,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 from backend.core.settings import Settings
-from backend.models.store import console_model
+from backend.models.store import check_packets, console_model, model_packets
+from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FrameBlock, SensorFrame
@@ -63,12 +64,20 @@ def _bank_of(model: Any) -> Any:
     return model.bank if isinstance(model, GaitAdaptation) else model
 
 
+def model_config(model: Any) -> PipelineConfig:
+    """The default pipeline configuration for a trained model: its packet kind (leg cycles or
+    time windows of the length it was trained on), everything else the defaults."""
+    packets, window_s = model_packets(_bank_of(model))
+    return PipelineConfig(packets=packets, window_s=window_s)
+
+
 def engine_for(model: Any, *, initial_gait: str = INITIAL_GAIT) -> Any:
-    """A stepping engine for a trained model (a ClassifierBank, or an engine already)."""
+    """A stepping engine for a trained model (a ClassifierBank, or an engine already), cutting
+    packets the way the model was trained (``model_config``)."""
     if isinstance(model, Engine):
         return model
     # The Bayes filter's per-gait trust travels with the bank.
-    return GaitAdaptation(model, initial_gait=initial_gait,
+    return GaitAdaptation(model, model_config(model), initial_gait=initial_gait,
                           trust=getattr(model, "trust", None))
 
 
@@ -76,12 +85,17 @@ def engine_factory(model: Any) -> Callable[[Any, str], GaitAdaptation]:
     """``(config, initial_gait) -> GaitAdaptation`` for a trained model (bank or engine).
 
     An engine's bank and per-gait trust are reused, so a what-if runs the same classifiers
-    with another configuration.
+    with another configuration. A configuration asking for another packet kind than the
+    model was trained on is refused (``ModelFileError``: its classifiers cannot read them).
     """
     bank = _bank_of(model)
     trust = getattr(model, "trust", None)
 
     def make(config: Any, initial_gait: str) -> GaitAdaptation:
+        packets = getattr(config, "packets", None)
+        if packets is not None:
+            check_packets(bank, packets, float(config.window_s), where="(the one replayed)",
+                          theirs="the configuration asks for")
         gait = initial_gait if initial_gait in CATALOGUE else INITIAL_GAIT
         return GaitAdaptation(bank, config, initial_gait=gait, trust=trust)
 

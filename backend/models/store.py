@@ -130,6 +130,54 @@ def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str =
                 "`gaitwise train --recordings ...`")
 
 
+def model_packets(bank: Any) -> tuple[str, float]:
+    """(packets, window_s) the bank was trained on: "cycle" (leg cycles, the default and
+    every model saved before the option) or "window" with its window length in seconds."""
+    notes = getattr(bank, "training", None) or {}
+    kind = str(notes.get("packets") or "cycle")
+    window_s = notes.get("window_s")
+    return kind, float(window_s) if isinstance(window_s, (int, float)) and window_s > 0 else 1.0
+
+
+def _packets_text(kind: str, window_s: float) -> str:
+    return "leg-cycle packets" if kind == "cycle" else f"{window_s:g} s window packets"
+
+
+def check_packets(bank: Any, packets: str, window_s: float, *, where: str = "",
+                  theirs: str = "the pipeline asks for") -> None:
+    """ModelFileError unless the bank was trained on this packet kind (and window length):
+    its matrices are laid out for one kind (13 x 30 samples over phase, or 13 x 3 window
+    statistics), so the other cannot be classified."""
+    kind, ws = model_packets(bank)
+    if kind != packets or (kind == "window" and abs(ws - window_s) > 1e-9):
+        raise ModelFileError(
+            f"model {where or 'file'} was trained on {_packets_text(kind, ws)}, but {theirs} "
+            f"{_packets_text(packets, window_s)}; train one for them with "
+            "`gaitwise train --recordings ... --packets "
+            f"{packets}{f' --window-s {window_s:g}' if packets == 'window' else ''}`")
+
+
+def recording_packets(metadata: dict[str, Any]) -> tuple[str, float] | None:
+    """(packets, window_s) of the pipeline a recording was made with, if its metadata says."""
+    cfg = metadata.get("config")
+    table = cfg.get("pipeline", cfg) if isinstance(cfg, dict) else None
+    if not isinstance(table, dict) or "packets" not in table:
+        return None
+    window_s = table.get("window_s", 1.0)
+    return str(table["packets"]), float(window_s) if isinstance(window_s, (int, float)) \
+        else 1.0
+
+
+def check_recording(bank: Any, metadata: dict[str, Any], *, where: str = "") -> None:
+    """ModelFileError unless ``bank`` can run on a recording with this metadata: the same
+    robot profile (sensors, joint names) and, when the recording states the pipeline it was
+    made with, the same packet kind. Each message names the model's and the recording's."""
+    check_profile(bank, robot_profile(metadata), where=where)
+    made = recording_packets(metadata)
+    if made is not None:
+        check_packets(bank, *made, where=where, theirs="the recording was made with")
+
+
 def load_bank(path: Path | str, *, profile: dict[str, Any] | None = None) -> ClassifierBank:
     """Read a model file written by ``save_bank``; ``ModelFileError`` says what is wrong.
 

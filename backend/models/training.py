@@ -122,12 +122,17 @@ def train_from_recordings(
     n_terrains: int | None = None,
     labels: Sequence[learn.Label] = (),
     min_packets: int = 20,
+    packets: str = "cycle",
+    window_s: float = 1.0,
 ) -> ClassifierBank:
     """Train on any recordings without ground truth (thesis sec. 5.1.3, unsupervised).
 
     Per gait the packets are clustered by the time-dependent cost into ``n_terrains``
     clusters (None: K chosen per gait, ``pipeline.clustering.choose_k``), named
-    "terrain 1..K" unless ``labels`` name them. The bank's training notes hold the K scan,
+    "terrain 1..K" unless ``labels`` name them. ``packets``/``window_s`` are
+    ``PipelineConfig``'s: one packet per leg cycle, or per time window (robots without a leg
+    phase); the model stores them, and an engine built from it cuts packets the same way.
+    The bank's training notes hold the K scan,
     the labelling, the measured terrain properties per (gait, cluster), the robot profile,
     and, when a recording has /robot/truth, the score against it (never used to train).
 
@@ -141,6 +146,9 @@ def train_from_recordings(
         raise ValueError("give at least one recording to train from")
     if n_terrains is not None and n_terrains < 2:
         raise ValueError(f"--terrains must be >= 2, got {n_terrains}")
+    # The same checks as the pipeline's (window_s in (0, 60] s, a known packet kind).
+    PipelineConfig(packets=packets, window_s=window_s)
+    unit = "leg cycles" if packets == "cycle" else f"{window_s:g} s windows"
     with _progress(progress) as report:
         report(0.0, f"reading {len(paths)} recording(s)")
         runs = logged_runs(paths)
@@ -154,18 +162,23 @@ def train_from_recordings(
         report(0.15, f"read {len(runs)} recording(s)")
         per_run = []
         for i, r in enumerate(runs):
-            per_run.append(packetize_unlabelled([(r.block, r.gaits)]))
-            report(0.15 + 0.15 * (i + 1) / len(runs), f"cut {r.path.name} into leg cycles")
-        packets = [p for pk in per_run for p in pk]
-        if not packets:
-            raise ValueError("the recordings gave no usable leg cycles (too short, or the "
-                             "legs never turned)")
+            per_run.append(packetize_unlabelled([(r.block, r.gaits)], packets=packets,
+                                                window_s=window_s))
+            report(0.15 + 0.15 * (i + 1) / len(runs), f"cut {r.path.name} into {unit}")
+        found = [p for pk in per_run for p in pk]
+        if not found:
+            raise ValueError(
+                "the recordings gave no usable leg cycles (too short, or the legs never "
+                "turned; a robot without a leg encoder trains with --packets window)"
+                if packets == "cycle" else
+                f"the recordings gave no usable {window_s:g} s windows (shorter than a window, "
+                "or every window has gaps or bad samples)")
 
         def on_gait(done: float, total: int, gait: str) -> None:
             what = "clustered" if done == int(done) else "clustering"
             report(0.3 + 0.6 * done / max(total, 1), f"{what} the {gait} cycles")
 
-        bank = ClassifierBank().fit(packets, classifier=classifier, n_classes=n_terrains,
+        bank = ClassifierBank().fit(found, classifier=classifier, n_classes=n_terrains,
                                     random_state=seed, progress=on_gait,
                                     n_components=n_components, min_packets=min_packets)
         report(0.9, "matching clusters across gait switches")
@@ -174,7 +187,7 @@ def train_from_recordings(
         named = learn.apply_labels(bank, labels, runs, per_run)
         propagated = learn.propagate_names(bank, match)
         floor = PipelineConfig().likelihood_floor
-        bank.trust = measure_trust(bank, *self_labels(bank, packets), floor=floor)  # type: ignore[attr-defined]
+        bank.trust = measure_trust(bank, *self_labels(bank, found), floor=floor)  # type: ignore[attr-defined]
         report(0.92, "measuring terrain properties")
         properties = learn.measure_properties(bank, runs, per_run)
         score = learn.score_against_truth(bank, runs, per_run, seed=seed)
@@ -191,6 +204,8 @@ def train_from_recordings(
         "n_runs": len(runs),
         "n_components": n_components,
         "n_terrains": n_terrains,
+        "packets": packets,
+        "window_s": window_s if packets == "window" else None,
         "k_criterion": "largest K before the first whose shortest cluster dwell is under "
                        "3 consecutive cycles (or a cluster under 2 % of the cycles)",
         "k_scan": {g: bank.model(g).info.get("k_scan") for g in bank.gaits},

@@ -13,7 +13,8 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictFloat
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
 from backend.api.fields import CleanStr
 from backend.api.routes.recordings import resolve_recording
-from backend.core.errors import Refused, SourceError
+from backend.core.errors import ModelFileError, Refused, SourceError
+from backend.models.store import check_recording
 from backend.sources.replay import SPEED_RANGE, ReplaySource, check_speed
 
 log = logging.getLogger(__name__)
@@ -69,6 +70,19 @@ def _audit_number(value: float | None) -> float | str | None:
     return value if value is None or math.isfinite(value) else str(value)
 
 
+def _check_model(ctx: Any, metadata: dict[str, Any], name: str) -> None:
+    """Refuse (409) a recording the running model cannot classify: another robot profile or
+    packet kind; the message names the model's and the recording's (as ``gaitwise replay``)."""
+    bank = getattr(ctx.runtime.engine, "bank", None)
+    if bank is None:
+        return
+    try:
+        check_recording(bank, metadata, where="the console runs")
+    except ModelFileError as exc:
+        raise Refused("not_available", f"cannot replay {name} with the running model: {exc}",
+                      field="name") from None
+
+
 def _replay(ctx: Any) -> Any:
 
     src = ctx.runtime.source
@@ -101,6 +115,7 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
             log.exception("reading %s for replay failed", path)
             raise Refused("invalid", f"cannot replay {body.name}: {type(exc).__name__}: {exc}",
                           field="name") from None
+        _check_model(ctx, source.metadata, body.name)
         if body.paused:
             source.pause()
         ctx.runtime.switch_source(source, source_name=f"replay:{path.name}")

@@ -1,0 +1,105 @@
+"""``gaitwise train --packets window``: a robot without a leg phase trains on time windows,
+the model says so, and whatever runs it (engine, replay) cuts packets the same way or refuses.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from learn_helpers import record_walk  # noqa: E402
+
+from backend.cli import main  # noqa: E402
+from backend.core.errors import ModelFileError  # noqa: E402
+from backend.models import store  # noqa: E402
+from backend.models.engines import engine_factory, engine_for  # noqa: E402
+from backend.recording.reader import Recording  # noqa: E402
+from pipeline.config import PipelineConfig  # noqa: E402
+from pipeline.windows import WINDOW_STATS  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("wlogs")
+    out: dict[str, Path] = {}
+    for gait, seed in (("B", 1), ("D", 2)):
+        out[gait] = record_walk(d / f"{gait}.mcap", gait, seed=seed, n_patches=6,
+                                truth=False)[0]
+    # A recording that states the pipeline it was made with (leg cycles), like serve's.
+    out["cycle-run"] = record_walk(d / "cycle-run.mcap", "B", seed=3, n_patches=2, truth=False,
+                                   metadata={"config": PipelineConfig().to_dict()})[0]
+    return out
+
+
+@pytest.fixture(scope="module")
+def window_model(logs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("wmodel") / "w.json"
+    assert main(["train", "--recordings", str(logs["B"]), str(logs["D"]), "--packets",
+                 "window", "--window-s", "0.5", "--terrains", "2", "-o", str(out),
+                 "--json"]) == 0
+    return out
+
+
+def test_train_on_windows_stores_the_packet_kind_and_the_engine_cuts_windows(
+        window_model: Path, logs: dict[str, Path]) -> None:
+    bank = store.load_bank(window_model)
+    assert store.model_packets(bank) == ("window", 0.5)
+    assert bank.gaits == ["B", "D"]
+    # Window packets: 13 sensors x 3 statistics, not 13 x 30 samples over phase.
+    assert bank.model("B").matrix.shape[0] == 13 * len(WINDOW_STATS)
+    engine = engine_for(bank)
+    assert (engine.config.packets, engine.config.window_s) == ("window", 0.5)
+    track = Recording.open(logs["B"]).sensors()
+    events = engine.step_block(track.block, track.gaits)
+    classified = [e for e in events if type(e).__name__ == "PacketClassified"]
+    assert len(classified) > 10  # one per 0.5 s, none refused for its size
+
+
+def test_window_options_are_checked_with_the_flags_names(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rec = ["--recordings", str(logs["B"]), str(logs["D"]), "-o", str(tmp_path / "x.json")]
+    for extra, says in ((["--window-s", "0.5"], "--window-s needs --packets window"),
+                        (["--packets", "window", "--window-s", "0"], "(0, 60]"),
+                        (["--packets", "window", "--window-s", "nan"], "(0, 60]"),
+                        (["--packets", "window", "--window-s", "61"], "got 61")):
+        assert main(["train", *rec, *extra]) == 2
+        err = capsys.readouterr().err
+        assert says in err and err.count("\n") == 1 and "Traceback" not in err, err
+    assert main(["train", "--packets", "window", "-o", str(tmp_path / "y.json")]) == 2
+    assert "need --recordings" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_help_names_the_window_options(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--packets {cycle,window}" in text and "--window-s S" in text
+
+
+def test_replay_refuses_a_model_of_another_packet_kind(
+        window_model: Path, logs: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    bank = store.load_bank(window_model)
+    meta = Recording.open(logs["cycle-run"], topics=set()).metadata
+    with pytest.raises(ModelFileError, match="trained on 0.5 s window packets, but the "
+                       "recording was made with leg-cycle packets"):
+        store.check_recording(bank, meta)
+    assert main(["replay", str(logs["cycle-run"]), "--model", str(window_model),
+                 "--json"]) == 2
+    err = capsys.readouterr().err
+    assert "0.5 s window packets" in err and "leg-cycle packets" in err, err
+    # A what-if configuration asking the model for packets it cannot read is refused too.
+    with pytest.raises(ModelFileError, match="the configuration asks for leg-cycle"):
+        engine_factory(bank)(PipelineConfig(), "B")
+
+
+def test_replay_of_a_log_that_states_no_pipeline_uses_the_models_packets(
+        window_model: Path, logs: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(logs["B"]), "--model", str(window_model), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["config"]["packets"] == "window" and out["config"]["window_s"] == 0.5
+    assert out["terrain_estimates"] > 10 and not out["pipeline_warnings"], out
