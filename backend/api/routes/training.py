@@ -1,10 +1,13 @@
 """Training from the console: start a job, watch its progress, read its result.
 
 One job at a time runs in a background thread (training takes seconds to minutes and must not
-hold up the loop or the server). The job calls ``backend.models.store.train_default`` (retrains
-the default model on the simulated set and saves it; ``progress(fraction, message)``); when
-it is done the live pipeline switches to the new model (an ``/operator/event``
-``model_updated`` says so, with the model hash).
+hold up the loop or the server). ``POST /training/start`` calls
+``backend.models.store.train_default`` (retrains the default model on the simulated set and
+saves it; ``progress(fraction, message)``); ``POST /training/name-stretch`` names a stretch of
+a recording (the one the pipeline called unknown) as a terrain and retrains the running model
+with it (``backend.models.stretch``), saved to the model file the console loaded. When a job
+is done the live pipeline switches to the new model (an ``/operator/event`` ``model_updated``
+says so, with the model hash). ``GET /training/status`` (or ``/progress``) follows the job.
 """
 
 from __future__ import annotations
@@ -18,15 +21,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fastapi import APIRouter
-from pydantic import BaseModel, ConfigDict, Field
+from fastapi import APIRouter, HTTPException
+from pydantic import BaseModel, ConfigDict, Field, StrictFloat
 
 from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
 from backend.api.fields import CleanStr
+from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import Refused
 from backend.models import store as training
 from backend.models.engines import engine_for, model_hash_of
 from backend.models.learn import measured_utility, rename_terrain
+from backend.models.stretch import read_stretch, retrain_with_stretch, stretch_share_unknown
+from backend.sources.replay import ReplaySource
 from pipeline.bank import ClassifierBank
 from pipeline.engine import GaitAdaptation
 
@@ -53,7 +59,22 @@ class NameRequest(BaseModel):
     reason: CleanStr = Field("", max_length=500)
 
 
+class StretchRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: CleanStr = Field(min_length=1, max_length=40, description="the terrain the stretch "
+                           "is, e.g. gravel (a letter, then letters, digits, '_', '-', spaces); "
+                           "a new name adds a terrain, a known one adds the stretch to it")
+    start_s: StrictFloat = Field(description="start of the stretch, seconds since the "
+                                 "recording's first sensor frame")
+    end_s: StrictFloat = Field(description="its end (after start_s)")
+    recording: CleanStr | None = Field(None, max_length=200, description="a recording name "
+                                       "from GET /api/v1/recordings (default: the replay "
+                                       "loaded, else the run being recorded)")
+    reason: CleanStr = Field("", max_length=500)
+
+
 class TrainingStatus(BaseModel):
+    job: str = Field("train", description="train (the simulated set) or name_stretch")
     state: str = Field(description="idle, running, done or failed")
     progress: float = Field(0.0, description="0..1")
     message: str = ""
@@ -86,9 +107,10 @@ class TrainingJob:
     """One background training run and what the console may ask about it."""
 
     def __init__(self, work: Callable[[Callable[[float, str], None]], Any], *,
-                 on_done: Callable[[Any], None] | None = None) -> None:
+                 on_done: Callable[[Any], None] | None = None, kind: str = "train") -> None:
         self._work = work
         self._on_done = on_done
+        self.kind = kind
         self._lock = threading.Lock()
         self.state = "idle"
         self.progress = 0.0
@@ -136,7 +158,8 @@ class TrainingJob:
 
     def status(self) -> TrainingStatus:
         end = self._t1 if self._t1 is not None else time.monotonic()
-        return TrainingStatus(state=self.state, progress=self.progress, message=self.message,
+        return TrainingStatus(job=self.kind, state=self.state, progress=self.progress,
+                              message=self.message,
                               started_s=self._t0,
                               elapsed_s=None if self._t0 is None else end - self._t0,
                               error=self.error)
@@ -184,18 +207,34 @@ def _job(ctx: Any) -> TrainingJob:
     return job
 
 
+def _default_job(ctx: Any) -> TrainingJob:
+    """The simulated-set training job (the last job may have been another kind)."""
+    job = _job(ctx)
+    if job.kind != "train" and not job.running:
+        job = ctx.services["training"] = TrainingJob(default_training_work(ctx.settings),
+                                                     on_done=_put_to_use(ctx))
+    return job
+
+
 @router.post("/start", response_model=CommandResult, responses=REFUSALS,
              summary="Start training")
 @command("training_start")
 def start(ctx: CtxDep, auth: AuthDep, body: TrainingRequest | None = None) -> CommandResult:
     """Trains the per-gait classifiers (409 if a job already runs)."""
-    job = _job(ctx)
+    job = _default_job(ctx)
     return run_command(ctx.runtime, auth, "training_start", job.start,
                        reason=body.reason if body else "")
 
 
 @router.get("/progress", response_model=TrainingStatus, summary="Training progress")
 def progress(ctx: CtxDep) -> TrainingStatus:
+    return _job(ctx).status()
+
+
+@router.get("/status", response_model=TrainingStatus, summary="Training status")
+def status(ctx: CtxDep) -> TrainingStatus:
+    """The running or last job (the same as ``/progress``): which job, its state, progress
+    0..1 and message, and the error of a failed one."""
     return _job(ctx).status()
 
 
@@ -280,4 +319,83 @@ def name_terrain(ctx: CtxDep, auth: AuthDep, body: NameRequest) -> CommandResult
     from the next frame. Needs the token and the lease; audited."""
     args = body.model_dump(exclude={"reason"}, exclude_none=True)
     return run_command(ctx.runtime, auth, "name_terrain", lambda: _rename(ctx, body),
+                       args=args, reason=body.reason)
+
+
+# -- naming a stretch (the unknown terrain) as a terrain, and retraining -----------------------
+
+
+def _stretch_recording(ctx: Any, name: str | None) -> Path:
+    """The recording that holds the stretch: ``name``, else the replay, else the recording."""
+    if name is not None:
+        try:
+            return resolve_recording(ctx.settings.recordings_dir, name)
+        except HTTPException as exc:
+            raise Refused("invalid", str(exc.detail), field="recording") from None
+    source = ctx.runtime.source
+    if isinstance(source, ReplaySource):
+        return Path(source.path)
+    sink = ctx.runtime.recorder_sink
+    if sink is not None and sink.path is not None:
+        sink.recorder.flush()  # the stretch just walked is in the file
+        return Path(sink.path)
+    raise Refused("not_available", "no recording holds the stretch: load a replay, record "
+                  "the run, or give 'recording' (GET /api/v1/recordings)", field="recording")
+
+
+def _name_stretch(ctx: Any, body: StretchRequest) -> dict[str, Any]:
+    engine = ctx.runtime.engine
+    bank = getattr(engine, "bank", None)
+    if not isinstance(bank, ClassifierBank):
+        raise Refused("not_available", "the running pipeline has no trained classifier bank "
+                      "to teach a terrain")
+    job = _job(ctx)
+    if job.running:
+        raise Refused("busy", "a training job is already running; watch "
+                      "GET /api/v1/training/status")
+    path = _stretch_recording(ctx, body.recording)
+    try:
+        stretch = read_stretch(bank, path, body.start_s, body.end_s, body.name)
+    except ValueError as exc:
+        raise Refused("invalid", str(exc)) from None
+    except Exception as exc:  # the recording is untrusted input: its faults are a refusal
+        log.exception("reading the stretch of %s failed", path)
+        raise Refused("invalid", f"cannot read {path.name}: {type(exc).__name__}: {exc}",
+                      field="recording") from None
+    model_path = ctx.services.get("model_path")
+    seed = int(getattr(ctx.settings, "seed", 0) or 0)
+
+    def work(progress: Callable[[float, str], None]) -> Any:
+        return retrain_with_stretch(bank, stretch, seed=seed, progress=progress)
+
+    def use(model: Any) -> None:
+        if model_path is not None:  # the model file the console loaded keeps the terrain
+            _check_unchanged(Path(model_path), bank)
+            training.save_bank(model, model_path)
+            model.model_path = model_path
+        _put_to_use(ctx)(model)
+
+    new_job = TrainingJob(work, on_done=use, kind="name_stretch")
+    ctx.services["training"] = new_job
+    new_job.start()
+    return {"name": stretch.name, "recording": path.name, "start_s": stretch.start_s,
+            "end_s": stretch.end_s, "packets": stretch.gaits(),
+            "flagged_unknown": stretch_share_unknown(bank, stretch),
+            "saves_to": None if model_path is None else str(model_path),
+            "status": "GET /api/v1/training/status"}
+
+
+@router.post("/name-stretch", response_model=CommandResult, responses=REFUSALS,
+             summary="Name a stretch (e.g. the unknown one) and retrain")
+@command("name_stretch")
+def name_stretch(ctx: CtxDep, auth: AuthDep, body: StretchRequest) -> CommandResult:
+    """Names seconds ``start_s..end_s`` of a recording (default: the replay loaded, else the
+    run being recorded) as terrain ``name`` and retrains the running model with it in the
+    background: the model's own training packets keep its names, the stretch gets ``name``.
+    The stretch is checked now (422: bad name or times, too few packets; 409: a job runs or
+    no recording holds it); the job's progress is ``GET /training/status``. When it is done
+    the model is saved to the file the console loaded (with the stretch in its training
+    notes) and the live pipeline runs it. Needs the token and the lease; audited."""
+    args = body.model_dump(exclude={"reason"}, exclude_none=True)
+    return run_command(ctx.runtime, auth, "name_stretch", lambda: _name_stretch(ctx, body),
                        args=args, reason=body.reason)
