@@ -166,7 +166,13 @@ class PipelineConfig:
         is held (or ``unknown_gait`` is walked) instead of switching on a wrong name.
     unknown_window, unknown_min_flagged : int
         The stretch is unknown once ``unknown_min_flagged`` of the last ``unknown_window``
-        usable packets are flagged (1 <= min_flagged <= window).
+        usable packets are flagged (1 <= min_flagged <= window). Default 3 of 3: the flag must
+        outlast a boundary straddle. The feet span 0.48 m front to rear and a walking gait
+        (1.52-2.05 Hz) covers 0.28-0.59 m per cycle (facts.json's calibration), so crossing
+        from one known terrain to another mixes them for 0.8-1.7 cycles, at most 2 packets
+        in a row; those look like no trained terrain and were flagged. With 2 of 3 such a
+        crossing held the gait (beach seed 0, energy utility: 3489 J vs 3455 J without the
+        test); 3 of 3 costs a new, truly unknown ground one packet of delay.
     unknown_gait : str
         A catalogue gait to walk on unknown terrain (a safe gait); "" (default) holds the
         gait walked.
@@ -188,7 +194,7 @@ class PipelineConfig:
     utility_source: str = "table"
     unknown_test: bool = True
     unknown_window: int = 3
-    unknown_min_flagged: int = 2
+    unknown_min_flagged: int = 3
     unknown_gait: str = ""
     packets: str = "cycle"
     window_s: float = 1.0

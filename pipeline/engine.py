@@ -23,7 +23,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -397,9 +397,15 @@ class GaitAdaptation:
                 novel=novel,
             )
         )
-        # The filter still sees every packet, so it is up to date when known ground returns.
+        s = self._stretch
+        was_unknown = novelty is not None and s.seen > 0 and s.flagged >= s.min_flagged
+        unknown = novelty is not None and s.update(novel)
+        if was_unknown and not unknown:
+            # Known ground again: what the filter gathered on the unknown stretch was the
+            # classifiers' names for ground they do not know, no evidence of a trained
+            # terrain, so it starts afresh (else it would switch on that name on exit).
+            self._ident.reset()
         ident = self._ident.update(post, label=label, gait=packet.gait)
-        unknown = novelty is not None and self._stretch.update(novel)
         if novelty is not None:
             self._last_novelty = novelty
         if ident is None:
@@ -440,6 +446,8 @@ class GaitAdaptation:
                 cycles_since_switch=self._since_switch,
                 auto=self._auto,
             )
+            if novel and dec.switched:
+                dec = self._hold_on_flagged(dec, novelty)
         decision = GaitDecision(
             t_ns=t,
             current_gait=dec.current_gait,
@@ -480,6 +488,20 @@ class GaitAdaptation:
         if not (math.isfinite(score) and math.isfinite(threshold)):
             return None
         return score, threshold
+
+    def _hold_on_flagged(self, dec: Any, novelty: tuple[float, float] | None) -> Any:
+        """No switch on a packet that fits no trained terrain, before the stretch is called
+        unknown: it is a boundary straddle (a known packet follows, and the switch with it)
+        or the start of unknown ground (then the gait is held anyway); either way the name
+        the classifiers give it is not to be acted on."""
+        score, threshold = novelty if novelty is not None else (float("nan"),) * 2
+        s = self._stretch
+        reason = (f"kept {dec.current_gait}: would switch to {dec.chosen_gait} "
+                  f"({dec.explanation.reason}), but the latest packet fits no trained "
+                  f"terrain (score {score:.2f} > threshold {threshold:.2f}; {s.flagged} of "
+                  f"the last {s.seen} flagged, {s.min_flagged} of {s.window} make it unknown)")
+        return replace(dec, chosen_gait=dec.current_gait, switched=False,
+                       explanation=replace(dec.explanation, reason=reason))
 
     def _unknown_why(self) -> str:
         s = self._stretch

@@ -7,9 +7,9 @@ terrains at gait ``speed_0.4`` (1.332 Hz); it is tested on another seed's patchw
 all four thesis terrains and tile, and on a walk on *injected gravel* (concrete with random
 stone strikes added to the frames, ``inject_gravel``: the simulator has no gravel). Scored:
 AUROC of the test's score, unknown (held-out terrain, tile, gravel) vs known packets, per
-packet and per stretch (the second largest score of the last 3 packets: what the engine's
-"2 of the last 3 flagged" rule thresholds), and the fraction of known packets (and stretches)
-flagged at the calibrated threshold.
+packet and per stretch (the ``min_flagged``-th largest score of the last ``window`` packets:
+what the engine's stretch rule thresholds, ``PipelineConfig``'s default 3 of 3), and the
+fraction of known packets (and stretches) flagged at the calibrated threshold.
 
 Real data (``real_unknown``): the DogSurf runs (a Unitree Go1's leg IMU on five surfaces,
 /work/shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are 1 s
@@ -32,6 +32,7 @@ from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
 from pipeline.bank import ClassifierBank
 from pipeline.clustering.estimator import TimeDependentClustering
+from pipeline.config import PipelineConfig
 from pipeline.features import GaitFeatures
 from pipeline.frames import FrameBlock
 from pipeline.identify.unknown import fit_unknown_test
@@ -42,6 +43,7 @@ GAIT = "speed_0.4"
 PATCH_CYCLES = 15.0
 DOGSURF = Path("/work/shared/data/dogsurf")
 WINDOW = 50  # samples (1 s at ~50 Hz)
+_RULE = PipelineConfig()  # the engine's stretch rule (unknown_window, unknown_min_flagged)
 
 
 # ---------------------------------------------------------------- scoring
@@ -64,8 +66,9 @@ def auroc(unknown: NDArray[np.float64], known: NDArray[np.float64]) -> float:
     return float((r_u - u.size * (u.size + 1) / 2) / (u.size * k.size))
 
 
-def stretch_scores(scores: NDArray[np.float64], groups: NDArray[np.int64], *, window: int = 3,
-                   min_flagged: int = 2) -> NDArray[np.float64]:
+def stretch_scores(scores: NDArray[np.float64], groups: NDArray[np.int64], *,
+                   window: int = _RULE.unknown_window,
+                   min_flagged: int = _RULE.unknown_min_flagged) -> NDArray[np.float64]:
     """Per packet, the ``min_flagged``-th largest score of the last ``window`` (same group):
     above the threshold exactly when ``UnknownStretch`` says unknown."""
     out = np.empty_like(scores)
@@ -320,7 +323,8 @@ def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
                     f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds)",
                     a["mean"] >= 0.9))
         out.append((f"unknown terrain ({where}): known-terrain packets flagged <= 5 %",
-                    f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretch rule 2 of 3)",
+                    f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretch rule "
+                    f"{_RULE.unknown_min_flagged} of {_RULE.unknown_window})",
                     f["mean"] <= 0.05))
     return out
 

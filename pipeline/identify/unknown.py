@@ -16,8 +16,9 @@ score exceeds ``threshold``: the ``quantile`` of the scores of *held-out* traini
 calibrated on data the test has not seen.
 
 ``UnknownStretch`` turns per-packet flags into a decision over a stretch: unknown once at
-least ``min_flagged`` of the last ``window`` usable packets are flagged, so one odd cycle (a
-boundary, a stumble) does not stop the gait adaptation.
+least ``min_flagged`` of the last ``window`` usable packets are flagged, so odd cycles (a
+boundary straddled for up to 2 packets, a stumble) do not stop the gait adaptation
+(``PipelineConfig.unknown_min_flagged``: 3 of 3 by default).
 """
 
 from __future__ import annotations
@@ -270,7 +271,7 @@ def _fit_scorer(A: NDArray[np.float64], y: NDArray[np.int64], n_components: int,
 class UnknownStretch:
     """Unknown once ``min_flagged`` of the last ``window`` usable packets were flagged."""
 
-    def __init__(self, window: int = 3, min_flagged: int = 2) -> None:
+    def __init__(self, window: int = 3, min_flagged: int = 3) -> None:
         if window < 1 or not 1 <= min_flagged <= window:
             raise ValueError(f"need 1 <= min_flagged <= window, got {min_flagged}, {window}")
         self.window = int(window)

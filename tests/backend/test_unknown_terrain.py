@@ -48,7 +48,10 @@ def test_gravel_is_unknown_and_the_gait_is_held(bank: ClassifierBank) -> None:
     events = _run(bank, PipelineConfig(), gravel=True, seed=11)
     estimates = [e for e in events if isinstance(e, TerrainEstimate)]
     assert estimates
-    assert np.mean([e.terrain == "unknown" for e in estimates]) > 0.9
+    # Unknown once 3 packets in a row fit no terrain (the rule outlasts a boundary straddle):
+    # the first two estimates of the walk cannot say it yet.
+    assert not any(e.terrain == "unknown" for e in estimates[:2])
+    assert np.mean([e.terrain == "unknown" for e in estimates[2:]]) > 0.9
     decisions = [e for e in events if isinstance(e, GaitDecision)]
     assert decisions and not any(d.switched for d in decisions)
     assert all("unknown terrain" in d.explanation.reason

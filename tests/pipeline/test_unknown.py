@@ -132,6 +132,16 @@ def test_unknown_terrain_holds_the_gait_and_says_why() -> None:
     assert not any(p.novel for p in _after(events, PacketClassified, 0.0, 6.0))
 
 
+def test_a_boundary_straddle_is_not_unknown_by_default() -> None:
+    # Crossing between two known terrains mixes them in up to 2 consecutive packets (feet
+    # span 0.48 m, 0.28-0.59 m per cycle): those may be flagged; only a third in a row says
+    # the ground itself is unknown.
+    cfg = PipelineConfig()
+    s = UnknownStretch(cfg.unknown_window, cfg.unknown_min_flagged)
+    assert [s.update(f) for f in (False, True, True, False, False)] == [False] * 5
+    assert [s.update(f) for f in (True, True, True)] == [False, False, True]
+
+
 def test_one_odd_packet_is_not_a_stretch() -> None:
     s = UnknownStretch(window=3, min_flagged=2)
     assert [s.update(f) for f in (True, False, False, True, True, False, False)] == [

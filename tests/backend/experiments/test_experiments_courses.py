@@ -125,10 +125,10 @@ def test_our_gait_adaptation_never_loses_more_than_1_percent_to_the_fastest_fixe
 
 @pytest.mark.slow
 def test_energy_utility_uses_less_energy_than_every_fixed_gait(beach) -> None:  # type: ignore[no-untyped-def]
-    # The issue's bound (issue 10 §4): never more than 1 % worse than the most frugal fixed
-    # gait. Seed 0, full beach, measured: 3455 J without the unknown-terrain test and 3489 J
-    # with it (default; it holds the gait on packets that straddle a boundary) vs fixed B
-    # 3471 J. (Without the test, `python -m backend.experiments.robustness --seeds 5` had the
-    # energy run beat fixed B on all 5 seeds: by 0.94 % on average, 0.46 % at the least.)
+    # Seed 0, full beach, measured: fixed B 3471 J; the energy run 3455 J without the
+    # unknown-terrain test, 3455 J with it under the default 3-of-3 stretch rule, 3489 J under
+    # the old 2 of 3 (two packets straddling a boundary were "unknown" and the gait held).
+    # (Without the test, `python -m backend.experiments.robustness --seeds 5` had the energy
+    # run beat fixed B on all 5 seeds: by 0.94 % on average, 0.46 % at the least.)
     ours = dict(zip(beach.columns["run"], beach.columns["energy_j"], strict=True))["ours energy"]
-    assert ours <= 1.01 * _fixed_best(beach, "energy_j")
+    assert ours < _fixed_best(beach, "energy_j")

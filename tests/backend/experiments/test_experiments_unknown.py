@@ -29,10 +29,12 @@ def test_auroc_by_hand() -> None:
 def test_stretch_score_is_the_second_largest_of_the_last_three_in_a_run() -> None:
     s = np.array([5.0, 1.0, 4.0, 0.0, 9.0, 8.0])
     g = np.array([0, 0, 0, 0, 1, 1])
-    out = stretch_scores(s, g)
+    out = stretch_scores(s, g, window=3, min_flagged=2)
     # Packet 0 alone: no second score; 1: (5, 1) -> 1; 2: (5, 1, 4) -> 4; 3: (1, 4, 0) -> 1;
     # a new run starts at 4: alone, then (9, 8) -> 8.
     assert out.tolist() == [-np.inf, 1.0, 4.0, 1.0, -np.inf, 8.0]
+    # The engine's default rule, 3 of 3: the smallest of the last three.
+    assert stretch_scores(s, g).tolist() == [-np.inf, -np.inf, 1.0, 0.0, -np.inf, -np.inf]
 
 
 def test_window_features_shape() -> None:
