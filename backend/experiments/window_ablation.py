@@ -1,0 +1,100 @@
+"""Which window statistics carry the ground, on real and on simulated data (issue 10 §2).
+
+``python -m backend.experiments.window_ablation [--variant base|nomean] [--where real|sim]``
+
+On DogSurf held-out (``backend.experiments.real``'s protocol, 5 seeds) the time-dependent
+clustering beats k-means and GMM on the sequence it clustered but not on the other run of each
+surface. One suspect: a window's *mean* of an IMU axis is the sensor's bias plus gravity
+projected on how the IMU is mounted (DogSurf's is strapped to a leg), which can change from
+run to run without the ground changing, and the time-dependency cost rewards exactly such
+slowly drifting directions. ``nomean`` zeroes the six IMU means (their spread and rate stay),
+the way the reference leg's mean is already zeroed; ``sim`` checks the same on the
+simulator's held-out seeds 100-104 (window packets, gait B, the four land terrains, fitted on
+seed s, scored on seed s + 50). Prints mean +- sd of held-out accuracy per method and the
+seeds on which each TDC variant beats both k-means and GMM.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from numpy.typing import NDArray
+
+from backend.experiments import real
+from backend.models.training_sets import LAND_TERRAINS
+from backend.sim.courses import get_course
+from backend.sim.simulate import simulate
+from pipeline.features import GaitFeatures
+from pipeline.learning import packet_terrain
+from pipeline.packets import SENSOR_NAMES
+from pipeline.windows import WindowPacketizer
+
+IMU_ROWS = [SENSOR_NAMES.index(s) for s in ("accel_x", "accel_y", "accel_z", "gyro_x",
+                                            "gyro_y", "gyro_z")]
+METHODS = ("tdc_linear", "tdc_knn", "kmeans", "gmm")
+
+
+def apply(X: NDArray[np.float64], variant: str) -> NDArray[np.float64]:
+    """Window packets (n, 13, 3) under ``variant`` (a copy)."""
+    out = np.array(X, dtype=np.float64)
+    if variant == "nomean":
+        out[:, IMU_ROWS, 0] = 0.0
+    elif variant != "base":
+        raise ValueError(f"variant must be base or nomean, got {variant!r}")
+    return out
+
+
+def _sim_walk(seed: int, gait: str) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    course = get_course("patchwork", seed=seed, transition_cycles=15, n_patches=16,
+                        terrains=LAND_TERRAINS)
+    run = simulate(course, gait, seed=seed, distance_m=course.length_m)
+    t = np.asarray(run.frames.t_ns)
+    terr = [str(x) for x in run.truth.terrain]
+    names = sorted(LAND_TERRAINS)
+    kept = [(p, packet_terrain(p, t, terr)) for p in
+            WindowPacketizer(window_s=1.0).push_block(run.frames, gait) if p.usable]
+    pairs = [(p, lab) for p, lab in kept if lab is not None]
+    return (np.stack([p.data for p, _ in pairs]),
+            np.array([names.index(lab) for _, lab in pairs], dtype=np.int64))
+
+
+def sim_scores(variant: str, *, gait: str = "B", seeds: range = range(100, 105)
+               ) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {m: [] for m in METHODS}
+    for seed in seeds:
+        (X, y), (Xt, yt) = _sim_walk(seed, gait), _sim_walk(seed + 50, gait)
+        A, At = apply(X, variant), apply(Xt, variant)
+        feats = GaitFeatures(4).fit(A)
+        F, Ft = feats.transform(A), feats.transform(At)
+        for m in METHODS:
+            fit = real.fit_method(m, F, y, Ft, len(LAND_TERRAINS), seed)
+            out[m].append(float(np.mean(np.argmax(fit.test_proba, axis=1) == yt)))
+    return out
+
+
+def real_scores(variant: str, *, seeds: range = range(5)) -> dict[str, list[float]]:
+    windows = {k: [apply(r, variant) for r in runs] for k, runs in real.load_windows().items()}
+    out: dict[str, list[float]] = {m: [] for m in METHODS}
+    for seed in seeds:
+        r = real.run_seed(seed, windows, methods=METHODS)
+        for m in METHODS:
+            out[m].append(float(r[m]["accuracy"]))  # type: ignore[arg-type]
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--variant", choices=("base", "nomean"), default="base")
+    ap.add_argument("--where", choices=("real", "sim"), default="real")
+    args = ap.parse_args()
+    res = real_scores(args.variant) if args.where == "real" else sim_scores(args.variant)
+    n = len(res["kmeans"])
+    wins = {m: sum(all(res[m][i] > res[b][i] for b in ("kmeans", "gmm")) for i in range(n))
+            for m in ("tdc_linear", "tdc_knn")}
+    print(args.where, args.variant, {m: f"{100 * np.mean(v):.1f} +- {100 * np.std(v):.1f}"
+                                     for m, v in res.items()}, "wins of", n, wins)
+
+
+if __name__ == "__main__":
+    main()
