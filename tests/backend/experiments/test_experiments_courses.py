@@ -118,7 +118,9 @@ def test_our_gait_adaptation_never_loses_more_than_1_percent_to_the_fastest_fixe
         beach) -> None:  # type: ignore[no-untyped-def]
     # Issue 10 sec. 4: beat the best fixed gait on >= 4 of 5 seeds (measured over seeds by
     # backend.experiments.robustness, too slow for a test) and never lose by more than 1 %.
-    # On the per-foot simulator seed 0 loses narrowly: 160.4 s vs fixed D 159.4 s (+0.6 %).
+    # On the per-foot simulator seed 0 loses narrowly: 160.4 s vs fixed D 159.4 s (+0.6 %),
+    # as without the unknown-terrain test (the old 2-of-3 rule's boundary holds happened to
+    # give 156.2 s).
     ours = dict(zip(beach.columns["run"], beach.columns["time_s"], strict=True))["ours"]
     assert ours <= 1.01 * _fixed_best(beach, "time_s")
 
@@ -126,7 +128,7 @@ def test_our_gait_adaptation_never_loses_more_than_1_percent_to_the_fastest_fixe
 @pytest.mark.slow
 def test_energy_utility_uses_less_energy_than_every_fixed_gait(beach) -> None:  # type: ignore[no-untyped-def]
     # Seed 0, full beach, measured: fixed B 3471 J; the energy run 3455 J without the
-    # unknown-terrain test, 3455 J with it under the default 3-of-3 stretch rule, 3489 J under
+    # unknown-terrain test, 3457 J with it under the default 3-of-3 stretch rule, 3489 J under
     # the old 2 of 3 (two packets straddling a boundary were "unknown" and the gait held).
     # (Without the test, `python -m backend.experiments.robustness --seeds 5` had the energy
     # run beat fixed B on all 5 seeds: by 0.94 % on average, 0.46 % at the least.)
