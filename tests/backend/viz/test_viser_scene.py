@@ -143,14 +143,17 @@ def test_the_world_stays_put_and_the_ground_is_under_the_robot(scene: ViserScene
 
 
 def test_after_the_turn_and_the_lap_the_robot_walks_on_ground() -> None:
-    """surf-drill turns at 23 m and ends at 46 m where it began; the old view put the robot
-    at x = distance, past the end of the drawn ground, facing backwards."""
+    """surf-drill turns at 28 m, is back where it began at 56 m and loops; the old view put
+    the robot at x = distance, past the end of the drawn ground, facing backwards."""
     course = get_course("surf-drill")
+    assert course.length_m == pytest.approx(56.0)
     s = ViserScene(Settings(viser_port=0), course=course)
     s.start(run_thread=False)
     try:
-        for k, (x, terrain) in enumerate([(20.0, "water"), (44.0, "wet_sand"),
-                                          (52.0, "wet_sand")]):
+        # Out in the water, in the surf on the way back, wet sand, and dry sand on lap two.
+        for k, (x, terrain) in enumerate([(25.0, "water"), (44.0, "surf"), (50.0, "wet_sand"),
+                                          (58.0, "dry_sand")]):
+            assert course.terrain_at(x) == terrain
             t = k * 20_000_000
             yaw = float(course.yaw_at(x))
             s.handle("/robot/truth", _truth(t, x, terrain=terrain, yaw=yaw), t)
