@@ -37,7 +37,17 @@ from backend.api.deps import AppContext, RefusedHTTP, auth_of_request, refusal_r
 from backend.api.fields import ACCEPTED
 from backend.api.guards import Allowed, CommandRoutes, HostGuard, OriginGuard
 from backend.api.hub import Hub
-from backend.api.routes import catalogue, control, health, recordings, replay, state, training, ws
+from backend.api.routes import (
+    catalogue,
+    control,
+    health,
+    history,
+    recordings,
+    replay,
+    state,
+    training,
+    ws,
+)
 from backend.core.errors import Refused
 from backend.core.settings import Settings
 from backend.core.text import safe_args
@@ -232,6 +242,7 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         kwargs: dict[str, Any] = {} if clock is None else {"control_clock": clock}
         runtime = Runtime(settings, source, engine=engine, token=token,
                           source_name=source_name, sinks=(hub,), **kwargs)
+        runtime.client_count = hub.client_count
         ctx = AppContext(settings=settings, runtime=runtime, hub=hub, token=token)
         ctx.services["model_hash"] = model_hash_of(engine)
         # Where names given in the console are saved (the file the model came from), and
@@ -280,8 +291,8 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
     )
     # DNS rebinding and cross-origin commands (backend/api/guards.py): Host checked first,
     # then the Origin of mutating requests; /ws checks its Origin itself.
-    routers = [m.router for m in (state, catalogue, control, recordings, replay, training,
-                                  health)]
+    routers = [m.router for m in (state, history, catalogue, control, recordings, replay,
+                                  training, health)]
     allowed = Allowed(settings)
     app.state.allowed = allowed
     app.add_middleware(OriginGuard, allowed=allowed,

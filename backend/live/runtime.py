@@ -49,6 +49,7 @@ from backend.core.schemas import (
     LinkMsg,
     OperatorCommandMsg,
     OperatorEventMsg,
+    PresenceMsg,
     StateMsg,
     from_event,
 )
@@ -56,9 +57,12 @@ from backend.core.settings import Settings
 from backend.live.control import Control
 from backend.live.fanout import BROKEN_AFTER_S, LoopStats, SinkFailures, SinkFanout
 from backend.live.feed import END, SampleFeed
+from backend.live.history import HistoryRing
 from backend.live.ledger import RunLedger
+from backend.live.logtext import LogBook
 from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
+from backend.live.warnfilter import WarningFilter
 from backend.models.engines import Engine
 from backend.recording.writer import Recorder, describe_outcome
 from backend.replay.rewind import PipelineRewinder
@@ -70,6 +74,9 @@ from pipeline.heave import HeaveTracker
 
 log = logging.getLogger(__name__)
 
+# Waves count as detected while the heave tracker found a trough this recently (frame time);
+# surf waves come every few seconds.
+WAVE_FRESH_S = 20.0
 
 
 class Runtime:
@@ -109,7 +116,10 @@ class Runtime:
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
                                clock=control_clock or clock, link_check=self.link_refusal,
                                link=self)
-        self._fanout = SinkFanout(sinks, on_drop=self._sink_dropped,
+        # The last minutes of /ws messages, for a page that opens mid-run (GET /api/v1/history).
+        self.history = HistoryRing()
+        self.logbook = LogBook()  # commands and events with their wall time (GET /api/v1/log)
+        self._fanout = SinkFanout((*sinks, self.history), on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
         # Control's lock -> _engine_lock -> the fan-out's lock; the loop calls Control only
@@ -132,7 +142,10 @@ class Runtime:
         self.heave = HeaveTracker()
         self.ledger = RunLedger()
         self.sensor_health = SensorHealth()
+        self._warnings = WarningFilter()  # which pipeline warnings are news (bug 8)
         self.loop_stats = LoopStats()
+        # /ws connections now, for the state's presence (the app sets the hub's count).
+        self.client_count: Callable[[], int] = lambda: 0
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
         self._reset_run()
         self._gait = source.gait.name
@@ -157,6 +170,8 @@ class Runtime:
         self.ledger.reset()
         self.heave.reset()
         self.sensor_health.reset()
+        self._warnings.reset()
+        self._troughs: deque[int] = deque(maxlen=4)  # frame times of the latest wave troughs
 
     # -- lifecycle ------------------------------------------------------------------------------
 
@@ -237,10 +252,17 @@ class Runtime:
         with self._engine_lock:
             index = int(source.seek(t_ns))
             self._feed.seeked(source.seek_count)
+            if getattr(source, "last_seek_revived", False):
+                # The replay had reached its end and its reader is gone: read it again. The
+                # old reader's END (maybe not queued yet) belongs to an older generation.
+                self._feed.invalidate()
+                self._feed.start(source)
+                self.ended, self._last_frame_mono = False, None
             self._terrain, self._auto_gait = None, None
             self._terrain_unknown = None
             self.ledger.gap()
             self.heave.reset()
+            self._troughs.clear()
             self.sensor_health.reset()
             if self.engine is not None:
                 self._rewind(source.track, index)
@@ -328,7 +350,13 @@ class Runtime:
         decisions: list[str] = []
         if self.engine is not None:
             self._sync_engine()
-            for event in self.engine.step(frame, walked):
+            quiet = self._warnings
+            quiet.walked(walked)
+            halted = self.control.control == "halted"
+            for raw in self.engine.step(frame, walked):
+                event = quiet.admit(raw, gait=walked, halted=halted)
+                if event is None:  # not news (a halt's cut cycle, a repeated warning)
+                    continue
                 topic, msg = from_event(event)
                 self.emit(topic, msg, int(event.t_ns))
                 if isinstance(event, TerrainEstimate):
@@ -339,7 +367,26 @@ class Runtime:
                         decisions.append(event.chosen_gait)
         heave_truth = float(truth.heave_m) if truth is not None else None
         trough = self.heave.update(t, float(frame.accel_mps2[2]), heave_truth)
+        if trough:
+            self._troughs.append(t)
         return decisions, trough
+
+    def waves_detected(self) -> bool:
+        """Whether the heave tracker found a wave trough in the last ``WAVE_FRESH_S``."""
+        troughs = self._troughs
+        return bool(troughs) and self._last_t_ns - troughs[-1] <= WAVE_FRESH_S * 1e9
+
+    def next_trough_in_s(self) -> float | None:
+        """Seconds (frame time) to the next wave trough, from the period of the latest
+        troughs; None until two troughs were seen or when the waves stopped."""
+        troughs = tuple(self._troughs)
+        if len(troughs) < 2 or not self.waves_detected():
+            return None
+        period = (troughs[-1] - troughs[0]) / (len(troughs) - 1)
+        if period <= 0:
+            return None
+        since = self._last_t_ns - troughs[-1]
+        return (period - since % period) / 1e9
 
     def _sync_engine(self) -> None:
         """Hand the engine the gait commanded since its last step, and whether it decides."""
@@ -381,6 +428,7 @@ class Runtime:
         source = self._source
         details: dict[str, Any] = {"stall_timeout_s": self.settings.stall_timeout_s}
         if isinstance(source, Haltable):
+            self._warnings.halted()
             halted = self._source_call("halt", source.halt)
             done = "safe halt commanded" if halted else "the safe halt failed (see the log)"
             message = f"sensor stall: no frame for {self.settings.stall_timeout_s:.2f} s; {done}"
@@ -532,6 +580,7 @@ class Runtime:
     def emit(self, topic: str, msg: BaseModel, t_ns: int) -> None:
         """Hand one message to every sink; one a sink cannot take is skipped and counted, a
         sink that keeps failing is reported and dropped (``backend/live/fanout.py``)."""
+        self.logbook.add(topic, msg)
         self._fanout.emit(topic, msg, t_ns)
 
     @property
@@ -592,6 +641,7 @@ class Runtime:
     def apply_halt(self) -> None:
         source = self._source
         if isinstance(source, Haltable):
+            self._warnings.halted()  # the cycle this cuts is not a sensor fault
             self._source_call("halt", source.halt)
         elif isinstance(source, Pausable):  # a replay cannot stop a robot: it pauses
             self._source_call("pause", source.pause)
@@ -626,6 +676,7 @@ class Runtime:
         frame, truth = (sample.frame, sample.truth) if sample is not None else (None, None)
         gait = CATALOGUE.get(self._gait)
         armed = control.armed
+        lease = control.lease_info()
         recorder = self.recorder_sink
         power = float(frame.battery_v) * float(frame.battery_a) if frame is not None else 0.0
         return StateMsg(
@@ -645,7 +696,8 @@ class Runtime:
             battery_a=float(frame.battery_a) if frame is not None else 0.0,
             heave_m=self.heave.heave_m,
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
-            lease=control.lease_info(),
+            wave_switch_eta_s=self.next_trough_in_s() if armed else None,
+            lease=lease,
             # Only a recording that is writing: a failed one is None at once, not only after
             # the loop's next turn detaches it (``recorder`` says what became of it).
             recording=(recorder.path.name if recorder and recorder.path
@@ -656,8 +708,17 @@ class Runtime:
             override_remaining_s=control.override_remaining_s(),
             auto_gait=self._auto_gait, frames=self.frames, seq=self._seq,
             wall_ns=time.time_ns(), refused_unauthenticated=control.refusals.total,
-            link=self._link_info(),
+            link=self._link_info(), presence=self._presence(lease),
         )
+
+    def _presence(self, lease: Any) -> PresenceMsg:
+        try:
+            clients = max(0, int(self.client_count()))
+        except Exception:  # a presence count must never cost the state
+            clients = 0
+        holder = lease.holder if lease is not None else None
+        return PresenceMsg(holder=holder, clients=clients,
+                           watchers=max(0, clients - (1 if holder else 0)))
 
     def _link_info(self) -> LinkMsg | None:
         if isinstance(self._source, Linked):
