@@ -13,7 +13,7 @@ import * as halt from "./views/halt.js";
 import * as header from "./views/header.js";
 import * as lease from "./views/lease.js";
 import * as link from "./views/link.js";
-import * as log from "./views/log.js";
+import * as log from "./views/eventlog.js";
 import * as power from "./views/power.js";
 import * as presence from "./views/presence.js";
 import * as recordings from "./views/recordings.js";
@@ -22,6 +22,8 @@ import * as surf from "./views/surf.js";
 import * as terrain from "./views/terrain.js";
 import * as theme from "./views/theme.js";
 import * as view3d from "./views/view3d.js";
+import * as alarms from "./views/alarms.js";
+import * as timeline from "./views/timeline.js";
 
 async function loadTerrains() {
   try { useTerrainList(await request("GET", "terrains")); } catch (_) { /* the built-in palette */ }
@@ -30,6 +32,7 @@ async function loadTerrains() {
 async function main() {
   for (const view of [theme, header, halt, lease, gait, terrain, surf, power, link, log,
     recordings, replay, presence, view3d]) view.init();
+  for (const view of [alarms, timeline]) view.init();
   if (!session.token) {
     notify("No operator token: watching only. Open the URL printed by `gaitwise serve` to control.", "warning");
   }
