@@ -209,8 +209,9 @@ function build() {
   badgeEl.className = "pill alarm-badge muted";
   badgeEl.title = "Alarms (click: show or hide the list and the sound switch)";
   badgeEl.onclick = () => { opened = !opened; badge(); if (!box.hidden) box.scrollIntoView({ block: "nearest" }); };
-  // Beside the connection pill: the header's status row is there at every width.
-  $("conn").after(badgeEl);
+  // In the header's controls row (it wraps; the status row does not, and Resume must stay
+  // far from HALT), before the theme switch.
+  $("theme-toggle").before(badgeEl);
   Object.assign(el, {
     list: box.querySelector(".alarm-list"), sound: box.querySelector(".alarm-sound"),
     empty: box.querySelector(".alarm-empty"), badge: badgeEl,
