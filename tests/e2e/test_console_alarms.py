@@ -7,6 +7,7 @@ from typing import Any
 
 import pytest
 from playwright.sync_api import expect
+from test_console import _screenshot
 from test_console_v2 import open_console, state
 
 pytestmark = [pytest.mark.e2e]
@@ -36,6 +37,7 @@ def test_sensor_failure_and_low_battery_are_raised_acknowledged_and_cleared(
     battery = region.locator('.alarm[data-alarm="battery"]')
     expect(battery).to_contain_text("20.2 V, below 21 V", timeout=WAIT_MS)
     expect(badge).to_have_text("⚠ 2 alarms")
+    _screenshot(page, "console_alarms.png")
 
     # Acknowledged: greyed, still listed while active; it no longer counts.
     alarm.locator("button.alarm-ack").click()

@@ -4,6 +4,7 @@ end. Waits are Playwright expectations or bounded polls on a condition, never fi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import time
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 from conftest import Browser, LiveServer
 from playwright.sync_api import Page, expect
+from test_console import ARTIFACTS, _screenshot
 from test_console_v2 import LEASE_ID, FakeBackend, lease, open_console, state
 
 from backend.recording.synthetic import write_run
@@ -46,13 +48,19 @@ def _posts(page: Page) -> list[tuple[str, Any]]:
     return posts
 
 
-def _until(pred: Callable[[], Any], what: str, timeout_s: float = 20.0) -> Any:
+def _until(pred: Callable[[], Any], what: str, timeout_s: float = 20.0,
+           page: Page | None = None) -> Any:
+    """Poll ``pred``; with ``page`` the poll hands control to Playwright (its request
+    events only reach ``_posts`` while Playwright runs, never during a sleep)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = pred()
         if value:
             return value
-        time.sleep(0.05)
+        if page is not None:
+            page.wait_for_timeout(50)
+        else:
+            time.sleep(0.05)
     pytest.fail(f"{what}: not within {timeout_s} s")
 
 
@@ -95,19 +103,20 @@ def test_timeline_bands_markers_steps_and_loop(browser: Any, static_console: str
 
     # A marker is a jump there; the steps are one leg cycle each; loop toggles.
     event.click()
-    _until(lambda: ("/replay/seek", {"t_s": 12.5}) in posts, "seek to the event")
+    _until(lambda: ("/replay/seek", {"t_s": 12.5}) in posts, "seek to the event", page=page)
     page.click("#replay-timeline button:has-text('1 cycle ▶')")
     page.click("#replay-timeline button:has-text('◀ 1 cycle')")
     _until(lambda: [p for p in posts if p[0] == "/replay/step"] == [
-        ("/replay/step", {"cycles": 1}), ("/replay/step", {"cycles": -1})], "two steps")
+        ("/replay/step", {"cycles": 1}), ("/replay/step", {"cycles": -1})], "two steps", page=page)
     loop = card.locator("button", has_text="loop")
     expect(loop).to_have_attribute("aria-pressed", "false")
     loop.click()
-    _until(lambda: ("/replay/loop", {"on": True}) in posts, "loop on")
+    _until(lambda: ("/replay/loop", {"on": True}) in posts, "loop on", page=page)
     fake.send("state", replay_state(20.5, replay={"loop": True}, gait="D"))
     expect(loop).to_have_attribute("aria-pressed", "true", timeout=WAIT_MS)
 
     # Drag the track to 30 s: one seek on release.
+    card.locator(".tl-track").scroll_into_view_if_needed()
     box = card.locator(".tl-track").bounding_box()
     assert box is not None
     page.mouse.move(box["x"] + box["width"] * 0.35, box["y"] + box["height"] / 2)
@@ -116,7 +125,7 @@ def test_timeline_bands_markers_steps_and_loop(browser: Any, static_console: str
     expect(page.locator("#tl-pos")).to_contain_text("release to seek")
     page.mouse.up()
     seek = _until(lambda: [p for p in posts if p[0] == "/replay/seek" and p[1]["t_s"] != 12.5],
-                  "seek by drag")
+                  "seek by drag", page=page)
     assert abs(seek[0][1]["t_s"] - 30.0) < 0.5, seek
 
     # Back to a live source: the timeline goes away.
@@ -178,6 +187,9 @@ def test_replay_to_its_end_then_a_marker_seeks_and_steps_move_one_cycle(
     # The override switched the gait: a gait-switch marker at the same place, drawn on top.
     marker = card.locator(".tl-marker.tl-gait", has_text="").last
     expect(marker).to_have_attribute("aria-label", re.compile(f"→ {gait}"))
+    _screenshot(page, "console_timeline_ended.png")
+    with contextlib.suppress(Exception):  # a picture for people, never a check
+        card.screenshot(path=str(ARTIFACTS / "console_timeline_card.png"), timeout=10_000)
     t_marker = float(marker.get_attribute("data-t") or "nan")
     assert 2.5 < t_marker < 9.0, t_marker
     seeks = _replay(live)["seek_count"]

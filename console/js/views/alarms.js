@@ -70,6 +70,8 @@ function set(id, on, title, detailText = "") {
     a.active = false;
     a.clearedMs = Date.now();
     if (a.acked) remove(a); else render(a);
+  } else {
+    return;  // nothing changed (states come at 20 Hz: no DOM work then)
   }
   badge();
 }
@@ -123,16 +125,21 @@ export function acknowledge(id) {
   badge();
 }
 
+let badgeKey = "";
 function badge() {
   const unacked = [...alarms.values()].filter((a) => a.active && !a.acked).length;
   const active = [...alarms.values()].filter((a) => a.active).length;
+  const key = `${unacked}|${active}|${alarms.size}|${opened}`;
+  if (key === badgeKey) return;
+  badgeKey = key;
   setText(el.badge, unacked ? `⚠ ${unacked} alarm${unacked > 1 ? "s" : ""}` : (active ? `${active} acknowledged` : "no alarms"));
   el.badge.className = "pill alarm-badge " + (unacked ? "pill-bad" : (active ? "pill-warn" : "muted"));
   el.badge.dataset.count = String(unacked);
   el.empty.hidden = alarms.size > 0;
   // Shown while an alarm is listed, or opened from the badge: no space taken when all is well.
-  $("alarms").hidden = alarms.size === 0 && !opened;
-  el.badge.setAttribute("aria-expanded", String(!$("alarms").hidden));
+  const hidden = alarms.size === 0 && !opened;
+  $("alarms").hidden = hidden;
+  el.badge.setAttribute("aria-expanded", String(!hidden));
   document.body.classList.toggle("alarmed", unacked > 0);
 }
 

@@ -96,7 +96,8 @@ function addMarker(m) {
 function onState(s) {
   const r = s.replay;
   replay = r && (r.duration_ns ?? 0) > 0 ? r : null;
-  $("replay-timeline").hidden = !replay;
+  const card = $("replay-timeline");
+  if (card.hidden !== !replay) card.hidden = !replay;
   if (!r || !replay) { if (run.key) reset("", 0); return; }
   const key = `${r.path || r.name}|${r.duration_ns}`;
   if (key !== run.key) reset(key, /** @type {number} */ (r.duration_ns) / 1e9);
@@ -277,13 +278,17 @@ function build() {
     schedule();
   };
   track.onpointermove = (e) => { if (dragS !== null) { dragS = pointerS(e); schedule(); } };
-  track.onpointerup = (e) => {
+  /** Release: seek to where the drag ended. @param {number | null} t */
+  const release = (t) => {
     if (dragS === null) return;
-    const t = pointerS(e);
+    const to = t ?? dragS;
     dragS = null;
-    seekTo(t);
+    seekTo(to);
     schedule();
   };
+  track.onpointerup = (e) => release(pointerS(e));
+  // Capture lost without a pointerup (the element changed under it): still the drop point.
+  track.onlostpointercapture = () => release(null);
   track.onpointercancel = () => { dragS = null; schedule(); };
   track.onkeydown = (e) => {
     if (!mine || (e.key !== "ArrowLeft" && e.key !== "ArrowRight")) return;
@@ -302,6 +307,13 @@ function build() {
 function step(cycles) {
   return command(/** @type {any} */ ("/replay/step"), { cycles },
     cycles > 0 ? "one leg cycle forward" : "one leg cycle back");
+}
+
+/** Redraw everything now (the bench times it). */
+export function redraw() {
+  dirty = true;
+  drawnMarkers = -1;
+  draw();
 }
 
 /** The timeline's data (for tests and other views): read only. */
