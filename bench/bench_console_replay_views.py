@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = "9dacab2"  # c-tl's start: the ES-module console before the timeline, alarms, eventlog
+BASE = "dba4ea4"  # main with c-con and c-plots merged: the console before the timeline, alarms, eventlog
 N_STATES = 2000
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

@@ -22,6 +22,7 @@ import * as surf from "./views/surf.js";
 import * as terrain from "./views/terrain.js";
 import * as theme from "./views/theme.js";
 import * as view3d from "./views/view3d.js";
+import * as plots from "./views/plots.js";
 import * as alarms from "./views/alarms.js";
 import * as timeline from "./views/timeline.js";
 
@@ -32,6 +33,7 @@ async function loadTerrains() {
 async function main() {
   for (const view of [theme, header, halt, lease, gait, terrain, surf, power, link, log,
     recordings, replay, presence, view3d]) view.init();
+  plots.init();
   for (const view of [alarms, timeline]) view.init();
   if (!session.token) {
     notify("No operator token: watching only. Open the URL printed by `gaitwise serve` to control.", "warning");

@@ -12,7 +12,7 @@ from typing import Any
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from backend.api.hub import Client, Hub, Out, encode
+from backend.api.hub import ALL_TYPES, FAST_PATH, LAZY_TYPES, Client, Hub, Out, encode
 from backend.api.wsframes import CLOSE_POLICY, describe_client_frame, text_frame
 from backend.core.schemas import OperatorEventMsg, WsMessage
 from backend.core.text import is_clean
@@ -240,6 +240,48 @@ def test_a_client_connecting_between_publish_and_flush_gets_states_in_order() ->
     assert [json.loads(t)["data"]["t_ns"] for t in ws.sent] == [2, 3, 4]
 
 
+def test_raw_streams_wait_for_the_next_flush_and_an_event_takes_them_at_once_in_order(
+) -> None:
+    # A timed flush this test never reaches: the raw streams go out only with the event.
+    # Each ``sleep(0)`` lets the loop run what was scheduled (once, a flush per message).
+    async def go() -> tuple[list[str], FakeWebSocket, int]:
+        hub = Hub(lazy_flush_s=3600.0)
+        hub.attach(asyncio.get_running_loop())
+        ws = FakeWebSocket()
+        task = asyncio.create_task(hub.serve(ws, types=ALL_TYPES))
+        await _until(lambda: hub.stats()["clients"] == 1)
+        for i in range(20):
+            hub.publish(sorted(LAZY_TYPES)[i % len(LAZY_TYPES)], f'"raw{i}"')
+            await asyncio.sleep(0)
+        before = list(ws.sent)
+        hub.publish("event", '"e"')
+        await _until(lambda: len(ws.sent) >= 21)
+        await ws.close()
+        await task
+        return before, ws, hub.flushes
+
+    before, ws, flushes = asyncio.run(go())
+    assert before == [] and flushes == 1
+    assert ws.sent == [f'"raw{i}"' for i in range(20)] + ['"e"']
+
+
+def test_raw_streams_alone_are_flushed_after_lazy_flush_s() -> None:
+    async def go() -> FakeWebSocket:
+        hub = Hub(lazy_flush_s=0.01)
+        hub.attach(asyncio.get_running_loop())
+        ws = FakeWebSocket()
+        task = asyncio.create_task(hub.serve(ws, types=ALL_TYPES))
+        await _until(lambda: hub.stats()["clients"] == 1)
+        for i in range(3):
+            hub.publish("sensors", f'"s{i}"')
+        await _until(lambda: len(ws.sent) >= 3)
+        await ws.close()
+        await task
+        return ws
+
+    assert asyncio.run(go()).sent == ['"s0"', '"s1"', '"s2"']
+
+
 def test_publish_before_attach_or_after_close_is_harmless() -> None:
     hub = Hub()
     hub.handle("/operator/event", event(1), 1)
@@ -264,3 +306,72 @@ def test_any_client_frame_is_described_in_one_clean_line(message: dict[str, Any]
     what, close = describe_client_frame(message)
     assert what and "\n" not in what and is_clean(what) and len(what) < 120
     assert close == (1003 if "bytes" in message else None)
+
+
+def test_only_types_a_connected_client_wants_are_encoded() -> None:
+    async def go() -> list[frozenset[str]]:
+        hub = Hub()
+        hub.attach(asyncio.get_running_loop())
+        seen = [hub._wanted]
+        a, b = FakeWebSocket(), FakeWebSocket()
+        ta = asyncio.create_task(hub.serve(a, types=frozenset({"state", "sensors"})))
+        tb = asyncio.create_task(hub.serve(b, types=frozenset({"state", "event"})))
+        await _until(lambda: hub.stats()["clients"] == 2)
+        seen.append(hub._wanted)
+        await a.close()
+        await ta
+        seen.append(hub._wanted)
+        await b.close()
+        await tb
+        seen.append(hub._wanted)
+        return seen
+
+    assert asyncio.run(go()) == [frozenset(), frozenset({"state", "sensors", "event"}),
+                                 frozenset({"state", "event"}), frozenset()]
+
+
+class FastWebSocket(FakeWebSocket):
+    """A socket with the fast path (``wsserver.HubWebSocketProtocol``'s extension): records
+    the bytes of each write; ``writable`` cleared: the socket takes nothing now."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.writes: list[bytes] = []
+        self.writable = True
+        self.scope = {"extensions": {FAST_PATH: {
+            "try_write": self._try_write, "send_frames": self._send_frames,
+            "abort": lambda: None}}}
+
+    def _try_write(self, frames: list[bytes]) -> bool:
+        if self.writable:
+            self.writes.append(b"".join(frames))
+        return self.writable
+
+    async def _send_frames(self, frames: list[bytes]) -> None:
+        self.writes.append(b"".join(frames))
+
+
+def test_clients_of_the_same_types_get_the_same_bytes_and_a_late_one_its_backlog() -> None:
+    async def go() -> tuple[FastWebSocket, FastWebSocket, FastWebSocket]:
+        hub = Hub()
+        hub.attach(asyncio.get_running_loop())
+        a, b, late = FastWebSocket(), FastWebSocket(), FastWebSocket()
+        late.writable = False
+        tasks = [asyncio.create_task(hub.serve(ws, types=frozenset({"event"})))
+                 for ws in (a, b, late)]
+        await _until(lambda: hub.stats()["clients"] == 3)
+        hub.publish("event", '"e1"')
+        await _until(lambda: len(a.writes) == 1 and len(b.writes) == 1)
+        late.writable = True  # it takes writes again: its backlog comes with the next one
+        hub.publish("state", '"s"')  # a type none of them takes
+        hub.publish("event", '"e2"')
+        await _until(lambda: len(a.writes) == 2 and bool(late.writes))
+        for ws in (a, b, late):
+            await ws.close()
+        await asyncio.gather(*tasks)
+        return a, b, late
+
+    a, b, late = asyncio.run(go())
+    frames = {t: text_frame(t.encode()) for t in ('"e1"', '"e2"')}
+    assert a.writes == b.writes == [frames['"e1"'], frames['"e2"']]
+    assert b"".join(late.writes) == frames['"e1"'] + frames['"e2"']

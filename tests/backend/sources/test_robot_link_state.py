@@ -47,11 +47,12 @@ class _Sample:
     payload: _Payload
 
 
-def status(src: RobotSource, *, ack_seq: int, gait: str = "B", halted: bool = False) -> None:
-    """The robot's GaitStatus arriving now."""
+def status(src: RobotSource, *, ack_seq: int, gait: str = "B", halted: bool = False,
+           heard_age_s: float = 0.0) -> None:
+    """The robot's GaitStatus arriving now (it heard a console ``heard_age_s`` ago)."""
     msg = rosmsg.msg_class(rosmsg.STATUS_TYPE)(
         stamp=rosmsg.time_msg(5_000_000_000), ack_seq=ack_seq, gait=gait, fc_hz=1.0,
-        mode="walk", halted=halted, deadman=False, heard_age_s=0.05, heartbeats=7)
+        mode="walk", halted=halted, deadman=False, heard_age_s=heard_age_s, heartbeats=7)
     topic = src.profile.topics.status
     src._callback(topic, rosmsg.STATUS_TYPE, src._on_status)(  # as Zenoh calls it
         _Sample(_Payload(rosmsg.encode(msg))))
@@ -218,3 +219,68 @@ def test_joint_order_is_followed_when_the_robot_changes_it() -> None:
         assert list(f.leg_angle_rad) == pytest.approx([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
         assert list(f.motor_current_a) == pytest.approx([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     assert src.link_info().malformed == {src.profile.topics.joint_states: 1}
+
+
+def test_a_payload_the_fast_reader_leaves_alone_gives_the_same_frames() -> None:
+    """Big-endian CDR goes the general way (rosbags); the frames are the very same."""
+    names = list(RobotSource().profile.joints.names)
+    out = []
+    for little in (True, False):
+        src, _ = make()
+        p = src.profile.topics
+        ts = rosmsg.typestore()
+        on = {rosmsg.IMU_TYPE: src._callback(p.imu, rosmsg.IMU_TYPE, src._on_imu),
+              rosmsg.JOINT_TYPE: src._callback(p.joint_states, rosmsg.JOINT_TYPE,
+                                               src._on_joints),
+              rosmsg.BATTERY_TYPE: src._callback(p.battery, rosmsg.BATTERY_TYPE,
+                                                 src._on_battery)}
+        vec = rosmsg.msg_class("geometry_msgs/msg/Vector3")
+        for k, t in enumerate((0, 20_000_000, 40_000_000)):
+            msgs = [rosmsg.msg_class(rosmsg.IMU_TYPE)(
+                header=rosmsg.header(t), orientation=rosmsg.msg_class(
+                    "geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=np.zeros(9),
+                angular_velocity=vec(x=0.1 * k, y=0.2, z=0.3),
+                angular_velocity_covariance=np.zeros(9),
+                linear_acceleration=vec(x=1.0, y=2.0 + k, z=9.8),
+                linear_acceleration_covariance=np.zeros(9)),
+                rosmsg.msg_class(rosmsg.JOINT_TYPE)(
+                header=rosmsg.header(t), name=names, position=np.linspace(-3.1, 3.1, 6) + k,
+                velocity=np.zeros(0), effort=np.arange(6.0) * k)]
+            if k == 0:
+                msgs.append(rosmsg.msg_class(rosmsg.BATTERY_TYPE)(
+                    header=rosmsg.header(t), voltage=24.5, temperature=0.0, current=-2.0,
+                    charge=0.0, capacity=0.0, design_capacity=0.0, percentage=0.5,
+                    power_supply_status=2, power_supply_health=1, power_supply_technology=0,
+                    present=True, cell_voltage=np.zeros(0, dtype=np.float32),
+                    cell_temperature=np.zeros(0, dtype=np.float32), location="",
+                    serial_number=""))
+            for m in msgs:
+                data = bytes(ts.serialize_cdr(m, m.__msgtype__, little_endian=little))
+                on[m.__msgtype__](_Sample(_Payload(data)))
+        assert not src.link_info().malformed
+        out.append([src._frames.get_nowait().frame for _ in range(src._frames.qsize())])
+    fast, general = out
+    assert [f.t_ns for f in fast] == [f.t_ns for f in general] == [0, 20_000_000, 40_000_000]
+    for a, b in zip(fast, general, strict=True):
+        for key in ("leg_angle_rad", "motor_current_a", "accel_mps2", "gyro_radps"):
+            assert getattr(a, key).tobytes() == getattr(b, key).tobytes(), key
+        assert (a.battery_v, a.battery_a) == (b.battery_v, b.battery_a) == (24.5, 2.0)
+
+
+def test_a_previous_console_s_ack_is_not_taken_for_this_one_s() -> None:
+    """serve restarted: the robot still reports the old console's ack_seq until it hears
+    the new one, whose seqs start at 1 again."""
+    src, clock = make()
+    status(src, ack_seq=3, gait="D", heard_age_s=2.0)  # the old console's last, 2 s ago
+    src.command_gait("B")  # seq 1
+    clock.advance(0.01)
+    status(src, ack_seq=3, gait="D", heard_age_s=2.01)  # not heard us yet: seq 3 is not ours
+    status(src, ack_seq=1, gait="D", heard_age_s=1.0)  # heard someone before our first send
+    assert src.link_info().command.status == "pending_ack"
+    assert src.take_acks() == []
+    clock.advance(0.01)
+    status(src, ack_seq=1, gait="B", heard_age_s=0.005)  # heard us (after our first send)
+    info = src.link_info().command
+    assert (info.status, info.acked_seq, info.ack_latency_ms) == ("acknowledged", 1, 20.0)
+    assert [(a.seq, a.status) for a in src.take_acks()] == [(1, "acknowledged")]
