@@ -1,6 +1,6 @@
 """Console in the browser: what the replay timeline, alarms and event log (issue 12 part 2b)
 cost per state message, against the console without them (baseline: the same page from the
-commit before they came, ``BASE``), both measured in this run in headless Chromium.
+commit before them, ``BASE``: main with c-con and c-plots), both measured in this run in headless Chromium.
 
 Each page is the console's static files with /api/v1 and /ws answered by Playwright (no
 backend); in the page, ``publish("state", s)`` of store.js is called for N replay states
@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE = "dba4ea4"  # main with c-con and c-plots merged: the console before the timeline, alarms, eventlog
+BASE = "dba4ea4"  # main (c-con, c-plots merged): the console before these three views
 N_STATES = 2000
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
