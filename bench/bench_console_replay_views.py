@@ -1,6 +1,6 @@
 """Console in the browser: what the replay timeline, alarms and event log (issue 12 part 2b)
-cost per state message, against the console without them (baseline: the same page from the
-commit before them, ``BASE``: main with c-con and c-plots), both measured in this run in headless Chromium.
+cost per state message, against the console without them (baseline: the same page at
+``BASE``, main with c-con and c-plots merged), both measured in this run in headless Chromium.
 
 Each page is the console's static files with /api/v1 and /ws answered by Playwright (no
 backend); in the page, ``publish("state", s)`` of store.js is called for N replay states
