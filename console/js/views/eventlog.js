@@ -1,5 +1,5 @@
 // @ts-check
-/* The event log a person can read (replaces views/log.js): per record the wall-clock time,
+/* The event log a person can read: per record the wall-clock time,
    the run time, the record in plain words (the server's ``text`` from GET /api/v1/log; for a
    record that came over /ws without it, the same wording made here from command and args,
    never raw JSON) and a short "who: command · from → to · outcome" line. Filters: all,
