@@ -10,15 +10,30 @@ import { $, button, canvas, cssVar, fmt, setText } from "../util.js";
 export const HEAVE_S = 40;
 let mine = false;
 
+/** The countdown beside an armed switch: ``wave_switch_eta_s`` is the seconds to the next
+ * wave trough (when the switch fires), null until the server has seen waves; a server that
+ * does not send it at all gets the plain "at the next trough".
+ * @param {import("../contracts").State} s */
+export function etaText(s) {
+  if (!("wave_switch_eta_s" in s)) return "at the next trough";
+  const eta = s.wave_switch_eta_s;
+  if (typeof eta !== "number" || !Number.isFinite(eta)) return "waiting for a wave";
+  return eta <= 0.05 ? "fires now, at this trough" : `fires in ${eta.toFixed(1)} s, at the next trough`;
+}
+
 /** @param {import("../contracts").State} s */
 function render(s) {
   setText($("heave-now"), fmt(s.heave_m, 2));
+  const eta = $("wave-eta");
   let armed = "not armed";
   if (s.wave_switch_armed) {
-    armed = `armed: ${s.wave_switch_armed} at the next trough`;
+    armed = `armed: ${s.wave_switch_armed}`;
+    let when = etaText(s);
     // On land there are no waves: say so instead of waiting in silence.
-    if (s.heave_m == null || Math.abs(s.heave_m) < 0.005) armed += " (no waves here: it fires only in the surf)";
+    if (s.heave_m == null || Math.abs(s.heave_m) < 0.005) when += " (no waves here: it fires only in the surf)";
+    setText(eta, when);
   }
+  eta.hidden = !s.wave_switch_armed;
   setText($("armed"), armed);
   $("disarm-switch").hidden = !s.wave_switch_armed;
   buttons();
