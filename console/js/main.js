@@ -14,6 +14,7 @@ import * as header from "./views/header.js";
 import * as lease from "./views/lease.js";
 import * as link from "./views/link.js";
 import * as log from "./views/eventlog.js";
+import * as namestretch from "./views/namestretch.js";
 import * as power from "./views/power.js";
 import * as presence from "./views/presence.js";
 import * as recordings from "./views/recordings.js";
@@ -32,7 +33,7 @@ async function loadTerrains() {
 
 async function main() {
   for (const view of [theme, header, halt, lease, gait, terrain, surf, power, link, log,
-    recordings, replay, presence, view3d]) view.init();
+    recordings, replay, presence, view3d, namestretch]) view.init();
   plots.init();
   for (const view of [alarms, timeline]) view.init();
   if (!session.token) {

@@ -4,11 +4,13 @@ states it needs. Waits are Playwright expectations (bounded), never fixed sleeps
 
 from __future__ import annotations
 
+import json
 from typing import Any
+from urllib.parse import urlparse
 
 import pytest
 from playwright.sync_api import expect
-from test_console_v2 import WAIT_MS, open_console, state
+from test_console_v2 import LEASE_ID, WAIT_MS, FakeBackend, lease, open_console, state
 
 pytestmark = [pytest.mark.e2e]
 
@@ -32,3 +34,96 @@ def test_armed_switch_counts_down_to_the_trough(browser: Any, static_console: st
     expect(page.locator("#armed")).to_have_text("not armed", timeout=WAIT_MS)
     expect(eta).to_be_hidden()
     assert page.errors == []  # type: ignore[attr-defined]
+
+
+STRETCH = "/training/name-stretch"
+STATUS = "/training/status"
+
+
+def _bodies(fake: FakeBackend) -> list[Any]:
+    """Record the JSON bodies of POST name-stretch (the scripted backend keeps paths only)."""
+    bodies: list[Any] = []
+
+    def spy(route: Any) -> None:
+        req = route.request
+        if req.method == "POST" and urlparse(req.url).path.endswith(STRETCH):
+            bodies.append(json.loads(req.post_data or "null"))
+        route.fallback()
+
+    fake.page.route("**/api/v1/training/**", spy)  # added last: runs first, then falls back
+    return bodies
+
+
+def _walk_unknown_replay(fake: FakeBackend) -> None:
+    """A replay: grass until 10 s, unknown 10.0..12.5 s, grass again (t_ns is the recorded
+    time, 1000 s ahead of the replay position, which is what the endpoint counts)."""
+    for i in range(90, 141, 5):
+        pos = i / 10
+        fake.send("state", state(1000 + pos, lease=lease(),
+                                 terrain="unknown" if 10.0 <= pos <= 12.5 else "grass",
+                                 replay={"name": "beach.mcap", "position_ns": int(pos * 1e9),
+                                         "duration_ns": int(60e9)}))
+
+
+def test_naming_unknown_ground_sends_the_stretch_and_shows_progress(
+        browser: Any, static_console: str) -> None:
+    page, fake = open_console(browser, static_console, lease_id=LEASE_ID)
+    bodies = _bodies(fake)
+    fake.replies[("POST", STRETCH)] = (200, {"result": {"name": "gravel"}})
+    fake.replies[("GET", STATUS)] = (200, {"job": "name_stretch", "state": "running",
+                                          "progress": 0.4, "message": "training gait B",
+                                          "error": None})
+    _walk_unknown_replay(fake)
+    expect(page.locator("#name-stretch-span")).to_have_text("unknown ground 10.0–12.5 s",
+                                                           timeout=WAIT_MS)
+    expect(page.locator("#name-stretch")).to_be_enabled()
+    page.click("#name-stretch")
+    expect(page.locator("#name-start")).to_have_value("10.00")
+    expect(page.locator("#name-end")).to_have_value("12.50")
+    page.fill("#name-name", "gravel")
+    page.fill("#name-start", "9.5")  # editable
+    page.click("#name-send")
+    expect(page.locator("#name-dialog")).to_be_hidden(timeout=WAIT_MS)
+    assert bodies == [{"name": "gravel", "start_s": 9.5, "end_s": 12.5}]
+    expect(page.locator("#training-text")).to_have_text("retraining 40%: training gait B",
+                                                        timeout=WAIT_MS)
+    expect(page.locator("#name-stretch")).to_be_disabled()  # one job at a time
+    fake.replies[("GET", STATUS)] = (200, {"job": "name_stretch", "state": "done",
+                                          "progress": 1.0, "message": "done", "error": None})
+    expect(page.locator("#training-text")).to_have_text(
+        "retrained: the pipeline runs the new model", timeout=WAIT_MS)
+    expect(page.locator("#training-bar")).to_have_js_property("value", 1)
+    expect(page.locator("#name-stretch")).to_be_enabled(timeout=WAIT_MS)  # the job ended
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
+def test_a_refused_stretch_shows_the_servers_message(browser: Any, static_console: str
+                                                     ) -> None:
+    page, fake = open_console(browser, static_console, lease_id=LEASE_ID)
+    message = ("the stretch 10..12.5 s of beach.mcap holds too few usable leg cycles of a "
+               "trained gait (2 of gait B; gaits ['B']) to learn a terrain from: it needs at "
+               "least 6")
+    fake.replies[("POST", STRETCH)] = (422, {"detail": message, "code": "invalid"})
+    _walk_unknown_replay(fake)
+    page.click("#name-stretch")
+    page.fill("#name-name", "gravel")
+    page.click("#name-send")
+    expect(page.locator("#name-error")).to_have_text(message, timeout=WAIT_MS)
+    expect(page.locator("#name-dialog")).to_be_visible()  # kept open to correct it
+    assert fake.count("GET", STATUS) <= 1  # the page's one look on open; no job polled
+    page.fill("#name-name", "")
+    page.click("#name-send")  # checked in the page, not sent
+    expect(page.locator("#name-error")).to_contain_text("give the ground a name")
+    assert fake.count("POST", STRETCH) == 1
+
+
+def test_watchers_see_naming_disabled_and_why(browser: Any, static_console: str) -> None:
+    page, fake = open_console(browser, static_console)  # a token, no lease
+    _walk_unknown_replay(fake)
+    expect(page.locator("#name-stretch-span")).to_contain_text("unknown ground",
+                                                               timeout=WAIT_MS)
+    expect(page.locator("#name-stretch")).to_be_disabled()
+    expect(page.locator("#name-stretch-note")).to_have_text("take the lease to name ground")
+    page2, _ = open_console(browser, static_console, token=False)
+    expect(page2.locator("#name-stretch")).to_be_disabled()
+    expect(page2.locator("#name-stretch-note")).to_have_text("needs the operator token")
