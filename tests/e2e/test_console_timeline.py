@@ -195,7 +195,8 @@ def test_replay_to_its_end_then_a_marker_seeks_and_steps_move_one_cycle(
     seeks = _replay(live)["seek_count"]
     page.select_option("#replay-speed", "0.25")  # slow: the position stays near the marker
     marker.click()
-    after = _until(lambda: (r := _replay(live))["seek_count"] > seeks and r, "the marker's seek")
+    after = _until(lambda: (r := _replay(live))["seek_count"] > seeks and r, "the marker's seek",
+                   page=page)
     assert after["ended"] is False
     assert abs(after["position_ns"] / S - t_marker) < 0.5, after
     expect(page.locator("#tl-pos")).not_to_contain_text("ended", timeout=WAIT_MS)
@@ -206,7 +207,7 @@ def test_replay_to_its_end_then_a_marker_seeks_and_steps_move_one_cycle(
         before = _replay(live)
         page.click(f"#replay-timeline button:has-text('{label}')")
         r = _until(lambda b=before: (x := _replay(live))["seek_count"] > b["seek_count"] and x,
-                   f"step {cycles}")
+                   f"step {cycles}", page=page)
         assert r["paused"] is True
         pos, old = r["position_ns"], before["position_ns"]
         edge = int(edges[edges <= pos][-1])  # the boundary it landed on (first frame at it)

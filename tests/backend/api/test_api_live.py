@@ -24,7 +24,9 @@ from backend.core.schemas import StateMsg, WsMessage
 class LiveServer:
     def __init__(self, tmp_path: Path) -> None:
         self.source = FakeSource(period_s=0.02)  # 50 Hz, like the paced simulator
-        settings = make_settings(tmp_path, state_rate_hz=20.0, ws_queue_size=64)
+        # The default queue (256): the raw 50 Hz streams go out in bursts with the next flush
+        # (<= 0.1 s), and reader threads sharing this process with the server lag under load.
+        settings = make_settings(tmp_path, state_rate_hz=20.0, ws_queue_size=256)
         self.app = create_app(settings, source_factory=lambda s: (self.source, "fake"),
                               engine_factory=lambda s: FakeEngine("grass"))
         self.server = uvicorn.Server(uvicorn.Config(self.app, host="127.0.0.1", port=0,
