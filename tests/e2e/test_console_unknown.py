@@ -1,8 +1,8 @@
 """The console on unknown terrain, in a real headless Chromium (issue 10 §3).
 
-The console's static files from a plain local HTTP server, and its /ws replaced by
-Playwright's WebSocket route feeding state and gait messages as the backend sends them
-(``StateMsg`` with ``terrain`` "unknown", ``terrain_nearest`` and the reason; a
+The console's static files from a plain local HTTP server (conftest's ``static_console``),
+and its /ws replaced by Playwright's WebSocket route feeding state and gait messages as the
+backend sends them (``StateMsg`` with ``terrain`` "unknown", ``terrain_nearest`` and the reason; a
 ``GaitDecisionMsg`` holding the gait): the terrain card says "unknown terrain" with what the
 classifiers would have said, and the "why" card says the gait was held on unknown terrain.
 No simulator runs, so the test does not wait for real ground to be unfamiliar.
@@ -10,12 +10,7 @@ No simulator runs, so the test does not wait for real ground to be unfamiliar.
 
 from __future__ import annotations
 
-import functools
 import json
-import threading
-from collections.abc import Iterator
-from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -23,29 +18,8 @@ from playwright.sync_api import expect
 
 pytestmark = [pytest.mark.e2e]
 
-CONSOLE = Path(__file__).resolve().parents[2] / "console"
 WAIT_MS = 20_000
 REASON = "3 of the last 3 packets fit no trained terrain (latest score 9.10, threshold 3.20)"
-
-
-class _Quiet(SimpleHTTPRequestHandler):
-    def log_message(self, *args: Any) -> None:  # no request log on the test's stderr
-        pass
-
-
-@pytest.fixture
-def static_console() -> Iterator[str]:
-    handler = functools.partial(_Quiet, directory=str(CONSOLE))
-    server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.1},
-                              daemon=True)
-    thread.start()
-    try:
-        yield f"http://127.0.0.1:{server.server_address[1]}"
-    finally:
-        server.shutdown()
-        server.server_close()
-        thread.join(timeout=5)
 
 
 def _state(t_s: float, terrain: str, **extra: Any) -> dict[str, Any]:
