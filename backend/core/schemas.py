@@ -450,3 +450,62 @@ def from_event(event: Any) -> tuple[str, _Model]:
         f"from_event: unsupported event type {type(event).__name__}; accepted: "
         "PacketClassified, TerrainEstimate, GaitDecision, PipelineWarning"
     )
+
+
+# --- the replay timeline's index of a recording (GET /api/v1/replay/index), additive -------
+
+class IndexStretchMsg(_Model):
+    """One terrain from ``start_s`` to ``end_s`` (seconds since the replay's first frame)."""
+
+    start_s: float
+    end_s: float
+    terrain: str
+
+
+class IndexMarkerMsg(_Model):
+    """A gait switch, operator command or event at ``t_s`` (seconds since the first frame)."""
+
+    t_s: float
+    kind: Literal["gait", "command", "event"]
+    label: str
+    severity: Severity = "info"
+
+
+class ReplayIndexMsg(_Model):
+    """The whole loaded recording as the replay timeline draws it, built once per file."""
+
+    name: str
+    path: str
+    duration_s: float = Field(description="first to last sensor frame: the replay's length")
+    start_ns: int = Field(description="t_ns of the first sensor frame (the replay's 0)")
+    truth: list[IndexStretchMsg] = Field(description="ground-truth terrain (simulated runs; "
+                                         "empty for real ones)")
+    estimate: list[IndexStretchMsg] = Field(description="the terrain estimated when the run "
+                                            "was recorded (/pipeline/terrain)")
+    markers: list[IndexMarkerMsg]
+    truth_total: int = Field(description="truth stretches in the recording, before thinning")
+    estimate_total: int = Field(description="estimate stretches in the recording, before "
+                                "thinning")
+    markers_total: int = Field(description="markers in the recording, before thinning")
+    thinned: bool = Field(description="stretches or markers were thinned (``notes`` says how)")
+    max_bands: int = Field(description="at most this many stretches per terrain row")
+    complete: bool = Field(description="false: the file is damaged or unfinished and the "
+                           "index holds what the scan kept (``problem`` says what is missing)")
+    problem: str | None = None
+    notes: list[str] = Field(default_factory=list)
+    build_s: float = Field(description="seconds the index took to build (once per file)")
+    cached: bool = Field(False, description="served from the cache (built before)")
+
+
+# --- shared alarm acknowledgements (POST /api/v1/alarms/ack), additive ----------------------
+
+class AlarmAckMsg(_Model):
+    """An alarm acknowledged by an operator: every console greys it while it is active."""
+
+    alarm: str = Field(description="the console's alarm id, e.g. ``battery``, "
+                       "``sensor:imu``, ``robot-link``")
+    raised_at_ns: int | None = Field(None, description="run time the acknowledging page saw "
+                                     "it raised")
+    t_ns: int = Field(description="run time of the acknowledgement")
+    operator: str
+    command_id: str

@@ -5,21 +5,45 @@ from __future__ import annotations
 import json
 import logging
 import math
+import threading
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictBool, StrictFloat
 
-from backend.api.deps import REFUSALS, AuthDep, CommandResult, CtxDep, command, run_command
+from backend.api.deps import (
+    REFUSALS,
+    AuthDep,
+    CommandResult,
+    CtxDep,
+    RefusedHTTP,
+    command,
+    run_command,
+)
 from backend.api.fields import CleanStr
 from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import ModelFileError, Refused, SourceError
+from backend.core.schemas import ReplayIndexMsg
+from backend.recording.errors import RecordingError
+from backend.recording.index import IndexCache
 from backend.models.store import check_recording
 from backend.sources.replay import SPEED_RANGE, ReplaySource, check_speed
 
 log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/replay", tags=["replay"], responses=REFUSALS)
+
+# Built indexes of recordings, by (path, size, mtime): one build per file per process.
+INDEXES = IndexCache(size=4)
+
+
+def _prewarm(path: Path) -> None:
+    """Build the index of a replay just loaded, so the timeline's first GET finds it."""
+    try:
+        INDEXES.get(path)
+    except Exception:  # the GET says what is wrong; a failed warm-up is only logged
+        log.warning("indexing %s for the timeline failed", path, exc_info=True)
 
 
 class _Body(BaseModel):
@@ -130,6 +154,8 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
         if body.paused:
             source.pause()
         ctx.runtime.switch_source(source, source_name=f"replay:{path.name}")
+        threading.Thread(target=_prewarm, args=(path,), name="replay-index",
+                         daemon=True).start()
         return source.info()
 
     args = {**body.model_dump(), "speed": _audit_number(body.speed)}
@@ -223,3 +249,30 @@ def speed(body: SpeedRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
         return src.info()
 
     return run_command(ctx.runtime, auth, "replay_speed", act, args={"x": _audit_number(body.x)})
+
+
+@router.get("/index", response_model=ReplayIndexMsg, summary="The loaded recording's index")
+def index(ctx: CtxDep) -> ReplayIndexMsg:
+    """The whole loaded recording for the timeline: its duration, terrain stretches (truth
+    where the recording has it, and the estimate it recorded), gait switches, operator
+    commands and events, in seconds since its first frame (the replay's position). Built once
+    per file (cached by path, size and mtime) and bounded: at most ``max_bands`` stretches a
+    row and 2000 markers (``thinned`` and ``notes`` say when). A damaged file is indexed as
+    far as it can be read (``complete``: false, ``problem``). 409 ``no_replay`` when no
+    replay is loaded. Anyone may read it."""
+    src = ctx.runtime.source
+    if not isinstance(src, ReplaySource):
+        raise RefusedHTTP(Refused("no_replay", "no replay is loaded, so there is no recording "
+                                  "to index: POST /api/v1/replay/load first"))
+    builds = INDEXES.builds
+    try:
+        built = INDEXES.get(src.path)
+    except FileNotFoundError:
+        raise RefusedHTTP(Refused("not_available", f"the loaded recording {src.path.name} is "
+                                  "no longer on disk; load it again")) from None
+    except Exception as exc:  # the file is untrusted input: its faults are a refusal
+        if not isinstance(exc, RecordingError | OSError | ValueError):
+            log.exception("indexing %s failed", src.path)
+        raise RefusedHTTP(Refused("not_available", f"cannot index {src.path.name}: {exc}")) \
+            from None
+    return ReplayIndexMsg.model_validate({**built.to_dict(), "cached": INDEXES.builds == builds})
