@@ -218,3 +218,59 @@ def test_replay_to_its_end_then_a_marker_seeks_and_steps_move_one_cycle(
             assert edge < old and int(edges[edges < old - 20_000_000][-1]) == edge, (old, edge)
     expect(page.locator("#tl-pos")).to_contain_text("paused", timeout=WAIT_MS)
     assert errors == []
+
+
+def _run_with_late_markers(path: Any) -> None:
+    """20 s at 50 Hz: gait switches at 5 s and 18 s, a warning event at 12 s."""
+    from backend.core.schemas import OperatorEventMsg
+    from backend.recording.synthetic import decision, synthetic_samples
+    from backend.recording.writer import Recorder
+
+    metadata = {"course": "beach", "seed": 0, "leg_type": "rhex",
+                "config": {"strategy": "bayes", "dps": 3}, "model_hash": "abc123"}
+    with Recorder(path, metadata=metadata) as rec:
+        for i, s in enumerate(synthetic_samples(1000)):
+            rec.record_sample(s)
+            t = s.frame.t_ns
+            if i == 250:
+                rec.write("/pipeline/gait", decision(t, "A", "D"))
+            if i == 600:
+                rec.write("/operator/event", OperatorEventMsg(
+                    t_ns=t, kind="note", severity="warning", message="surf ahead"))
+            if i == 900:
+                rec.write("/pipeline/gait", decision(t, "D", "C"))
+
+
+def test_a_replay_just_loaded_shows_the_whole_runs_markers_and_the_last_one_seeks(
+        browser: Browser, console_server: LiveServer) -> None:
+    live = console_server
+    _run_with_late_markers(live.recordings_dir / "late.mcap")
+    page = browser.new_page()
+    page.set_viewport_size({"width": 1280, "height": 800})
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    lease_id = _take_lease(page, live)
+    _post(live, "/replay/load", {"name": "late.mcap", "speed": 1.0, "paused": True}, lease_id)
+    card = page.locator("#replay-timeline")
+    expect(card).to_be_visible(timeout=WAIT_MS)
+    # Nothing played yet, and every marker of the run is there at once, from the index.
+    expect(card.locator(".tl-note")).to_contain_text("the whole recording", timeout=WAIT_MS)
+    markers = card.locator(".tl-marker")
+    expect(markers).to_have_count(3, timeout=WAIT_MS)
+    assert sorted(float(m.get_attribute("data-t") or "nan") for m in markers.all()) == [
+        5.0, 12.0, 18.0]
+    assert _replay(live)["position_ns"] < 1 * S
+    # The truth row is drawn for the whole run: concrete early, wet sand late (not grey).
+    colours = page.evaluate("""() => {
+        const c = document.querySelector('#replay-timeline .tl-bands');
+        const g = c.getContext('2d'), y = Math.round(c.height * 0.15);
+        const px = (f) => g.getImageData(Math.round(c.width * f), y, 1, 1).data;
+        return [0.1, 0.9].map(f => Array.from(px(f).slice(0, 3)).join(','));
+    }""")
+    assert colours == ["150,150,150", "166,136,90"], colours
+    last = card.locator(".tl-marker[data-t='18.000']")
+    expect(last).to_be_enabled(timeout=WAIT_MS)
+    last.click()
+    _until(lambda: abs(_replay(live)["position_ns"] - 18 * S) < 0.5 * S, "the seek to 18 s",
+           page=page)
+    assert errors == []

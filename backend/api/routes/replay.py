@@ -25,9 +25,9 @@ from backend.api.fields import CleanStr
 from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import ModelFileError, Refused, SourceError
 from backend.core.schemas import ReplayIndexMsg
+from backend.models.store import check_recording
 from backend.recording.errors import RecordingError
 from backend.recording.index import IndexCache
-from backend.models.store import check_recording
 from backend.sources.replay import SPEED_RANGE, ReplaySource, check_speed
 
 log = logging.getLogger(__name__)

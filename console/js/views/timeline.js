@@ -4,13 +4,18 @@
    there), one-leg-cycle steps back and forward, and the loop toggle. Drag the track to seek.
    Shown only while a replay is loaded.
 
-   The server has no index of a recording's terrain and events yet, so the bands and markers
-   are what this console has seen of the replay (its states, gait decisions, commands and
-   events, live and from GET /history): a part not played yet is empty (grey), and a run played
-   once through is complete. Message times are put on the recording's clock with the latest
+   When a replay is loaded the bands and markers come at once from the server's index of the
+   whole recording (GET /api/v1/replay/index: truth, the estimate recorded with the run, gait
+   switches, commands and events), so markers ahead of the position can be clicked. Until the
+   index arrives, and whenever the server has none (an older server, a live run), they are
+   what this console has seen of the replay (its states, gait decisions, commands and events,
+   live and from GET /history): a part not played yet is empty (grey). With the index, the
+   page still adds the markers of this session (an override during the replay; a gait switch
+   of a what-if pipeline unless the recording has one within 1.5 s). Message times are put on the recording's clock with the latest
    state: position = t_ns - (state.t_ns - replay.position_ns) (the replay shifts t_ns by a
    loop's length on each pass, so the offset, not t_ns, says where a message is). */
 
+import { request } from "../api.js";
 import { command } from "../commands.js";
 import { store, subscribe } from "../store.js";
 import { terrainColor } from "../terrains.js";
@@ -24,6 +29,10 @@ const MAX_FILL_BINS = 30;
 /** A gait change seen in the states within this of a gait decision's marker is that one. */
 const SAME_MARK_S = 1.5;
 const MAX_MARKERS = 400;
+/** The index's markers (the server bounds them to 2000). */
+const MAX_INDEX_MARKERS = 2000;
+/** Tries to fetch the index of one replay (it is built once, the first try may wait). */
+const INDEX_TRIES = 4;
 /** Commands that move the replay itself or keep the lease: not events on its timeline. */
 const QUIET_COMMANDS = /^(replay_|lease$|heartbeat$|release$|ack$)/;
 
@@ -44,12 +53,16 @@ const run = {
   /** @type {string | null} */ lastGait: null,
   /** messages that came before this run's first state */
   /** @type {{kind: string, data: any}[]} */ pending: [],
+  /** where the bands and markers come from: "seen" (this page's messages) or "index" */
+  /** @type {"seen" | "index"} */ source: "seen",
+  /** the index's notes (thinned, damaged file), shown under the track */
+  /** @type {string[]} */ notes: [],
 };
 
 let mine = false;
 /** The card's parts (made by build(); not in the page until then). */
 const el = /** @type {{pos: HTMLElement, track: HTMLElement, bands: HTMLCanvasElement, markers: HTMLElement,
-  needle: HTMLElement, labels: HTMLElement, back: HTMLButtonElement, fwd: HTMLButtonElement,
+  needle: HTMLElement, labels: HTMLElement, note: HTMLElement, back: HTMLButtonElement, fwd: HTMLButtonElement,
   loop: HTMLButtonElement}} */ ({});
 let dirty = false;
 /** @type {number | null} seconds shown while dragging */
@@ -69,7 +82,56 @@ function reset(key, durationS) {
   run.lastSeek = run.lastLoop = -1;
   run.lastGait = null;
   run.pending = [];
+  run.source = "seen";
+  run.notes = [];
   dirty = true;
+  if (key) loadIndex(key, 0);
+}
+
+/** Fill bins from stretches: each bin takes the stretch over its middle.
+ * @param {{start_s: number, end_s: number, terrain: string}[]} stretches */
+function binsOf(stretches) {
+  /** @type {(string | null)[]} */
+  const bins = new Array(BINS).fill(null);
+  let j = 0;
+  for (let i = 0; i < BINS; i++) {
+    const mid = (i + 0.5) / BINS * run.duration_s;
+    while (j < stretches.length && stretches[j].end_s <= mid) j++;
+    const st = stretches[j];
+    if (st && st.start_s <= mid) bins[i] = st.terrain;
+  }
+  return bins;
+}
+
+/** Fetch the index of the replay ``key`` and draw from it (from the page's messages
+ * meanwhile, and for good if the server has no index). @param {string} key @param {number} tries */
+async function loadIndex(key, tries) {
+  /** @type {import("../wire").ReplayIndexMsg | null} */
+  let ix = null;
+  try {
+    ix = await request("GET", "/replay/index", undefined, { timeoutMs: 30000 });
+  } catch (err) {
+    const code = /** @type {any} */ (err).code;
+    // 404: a server without the index; no_replay: the replay went (a reset follows).
+    if (run.key === key && tries + 1 < INDEX_TRIES && code !== "not_found" && code !== "no_replay") {
+      setTimeout(() => { if (run.key === key) loadIndex(key, tries + 1); }, 1000 * (tries + 1));
+    }
+    return;
+  }
+  // The answer is for the replay still loaded (the same length) or it is dropped.
+  if (run.key !== key || !ix || Math.abs(ix.duration_s - run.duration_s) > 0.001) return;
+  run.truth = binsOf(ix.truth || []);
+  run.estimate = binsOf(ix.estimate || []);
+  const seenMarkers = run.markers;
+  run.markers = (ix.markers || []).slice(0, MAX_INDEX_MARKERS).map((m) => ({
+    p_s: m.t_s, kind: m.kind, label: String(m.label), severity: m.severity || "info" }));
+  run.source = "index";
+  // What happened in this session (an override during the replay) stays on the timeline.
+  for (const m of seenMarkers) addMarker(m);
+  run.notes = [...(ix.notes || []), ...(ix.problem ? [`recording: ${ix.problem}`] : [])];
+  dirty = true;
+  drawnMarkers = -1;
+  schedule();
 }
 
 /** @param {number} pS */
@@ -88,7 +150,7 @@ function addMarker(m) {
   if (run.markers.some((o) => o.kind === m.kind && o.label === m.label && Math.abs(o.p_s - m.p_s) < 0.05)) return;
   if (m.kind === "gait" && run.markers.some((o) => o.kind === "gait" && Math.abs(o.p_s - m.p_s) < SAME_MARK_S)) return;
   run.markers.push(m);
-  if (run.markers.length > MAX_MARKERS) run.markers.shift();
+  if (run.markers.length > MAX_MARKERS + (run.source === "index" ? MAX_INDEX_MARKERS : 0)) run.markers.shift();
   dirty = true;
 }
 
@@ -111,12 +173,13 @@ function onState(s) {
     && b >= run.lastBin && b - run.lastBin <= MAX_FILL_BINS;
   // Between two states the terrain is the earlier one's until this one's bin.
   const from = onward ? run.lastBin + 1 : b;
-  for (let i = from; i < b; i++) {
+  const seen = run.source === "seen";
+  for (let i = from; seen && i < b; i++) {
     run.truth[i] = run.truth[i] ?? run.truth[run.lastBin];
     run.estimate[i] = run.estimate[i] ?? run.estimate[run.lastBin];
   }
-  if (s.truth_terrain) run.truth[b] = s.truth_terrain;
-  if (s.terrain) run.estimate[b] = s.terrain;
+  if (seen && s.truth_terrain) run.truth[b] = s.truth_terrain;
+  if (seen && s.terrain) run.estimate[b] = s.terrain;
   if (onward && run.lastGait && s.gait && s.gait !== run.lastGait) {
     addMarker({ p_s: pS, kind: "gait", label: `gait ${run.lastGait} → ${s.gait}`, severity: "info" });
   }
@@ -134,7 +197,7 @@ function onMessage(kind, d) {
   if (run.offsetNs === null) { if (run.pending.length < 200) run.pending.push({ kind, data: d }); return; }
   const p = placeOf(d.t_ns);
   if (p === null) return;
-  if (kind === "terrain" && d.terrain) {
+  if (kind === "terrain" && d.terrain && run.source === "seen") {
     run.estimate[binOf(p)] = d.terrain;
     dirty = true;
   } else if (kind === "gait" && d.switched) {
@@ -233,6 +296,9 @@ function draw() {
   if (!dirty) return;
   dirty = false;
   drawBands();
+  setText(el.note, "top: truth · bottom: estimate · ▲ gait switch · ● event — " + (run.source === "index"
+    ? "the whole recording (its index)" + (run.notes.length ? " · " + run.notes.join(" · ") : "")
+    : "what this console has seen of the replay (grey: not played yet)"));
   if (drawnKey !== run.key) { drawLabels(); drawnKey = run.key; }
   if (drawnMarkers !== run.markers.length || drawnMine !== mine) {
     drawMarkers();
@@ -263,12 +329,12 @@ function build() {
       <button id="tl-fwd" class="btn" title="Pause and go on one leg cycle">1 cycle ▶</button>
       <button id="tl-loop" class="btn" aria-pressed="false" title="Start again at the end">loop: off</button>
     </div>
-    <div class="muted tl-note">top: truth · bottom: estimate · ▲ gait switch · ● event — what this
-      console has seen of the replay (grey: not played yet)</div>`;
+    <div id="tl-note" class="muted tl-note"></div>`;
   /** @param {string} id */
   const part = (id) => /** @type {any} */ (card.querySelector("#" + id));
   Object.assign(el, { pos: part("tl-pos"), track: part("tl-track"), bands: part("tl-bands"),
     markers: part("tl-markers"), needle: part("tl-needle"), labels: part("tl-labels"),
+    note: part("tl-note"),
     back: part("tl-back"), fwd: part("tl-fwd"), loop: part("tl-loop") });
   const track = el.track;
   track.onpointerdown = (e) => {
