@@ -40,6 +40,7 @@ from backend.api.fields import ACCEPTED
 from backend.api.guards import Allowed, CommandRoutes, HostGuard, OriginGuard
 from backend.api.hub import Hub
 from backend.api.routes import (
+    alarms,
     catalogue,
     control,
     health,
@@ -295,7 +296,7 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
     # DNS rebinding and cross-origin commands (backend/api/guards.py): Host checked first,
     # then the Origin of mutating requests; /ws checks its Origin itself.
     routers = [m.router for m in (state, history, catalogue, control, recordings, replay,
-                                  training, health)]
+                                  training, health, alarms)]
     allowed = Allowed(settings)
     app.state.allowed = allowed
     app.add_middleware(OriginGuard, allowed=allowed,
