@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+from conftest import Browser, LiveServer
 from playwright.sync_api import expect
 from test_console import _screenshot
 from test_console_v2 import open_console, state
@@ -16,9 +17,15 @@ WAIT_MS = 20_000
 SENSOR = "motor_current_a[left_front]"
 
 
+def _ack_ok(fake: Any) -> None:
+    fake.replies[("POST", "/alarms/ack")] = (200, {
+        "accepted": True, "command_id": "c1", "command": "alarm_ack", "operator": "op",
+        "from_state": "", "to_state": "", "result": {}})
+
+
 def test_sensor_failure_and_low_battery_are_raised_acknowledged_and_cleared(
         browser: Any, static_console: str) -> None:
-    page, fake = open_console(browser, static_console)
+    page, fake = open_console(browser, static_console, setup=_ack_ok)
     region, badge = page.locator("#alarms"), page.locator(".alarm-badge")
     expect(badge).to_have_text("no alarms", timeout=WAIT_MS)
     expect(region).to_be_hidden()  # nothing wrong: no space taken
@@ -103,3 +110,42 @@ def test_the_beep_is_off_by_default_and_its_switch_is_kept(browser: Any, static_
     page.locator("#alarms .alarm-sound").click()
     assert page.evaluate("localStorage.getItem('gaitwise.alarmSound')") == "off"
     assert page.errors == []  # type: ignore[attr-defined]
+
+
+def test_an_alarm_acked_in_one_page_is_greyed_in_another_and_watchers_cannot_ack(
+        browser: Browser, console_server: LiveServer) -> None:
+    """A real server: the operator's page acknowledges low battery (a threshold above any
+    battery, kept in localStorage, so every page raises it); the watcher's page greys it, and
+    a page opened afterwards shows it acknowledged too."""
+    live = console_server
+
+    def page_of(token: bool) -> Any:
+        page = browser.new_page()
+        page.set_viewport_size({"width": 1280, "height": 800})
+        page.add_init_script("localStorage.setItem('gaitwise.batteryLowV', '500')")
+        errors: list[str] = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        page.errors = errors
+        page.goto(f"{live.base_url}/" + (f"?token={live.token}" if token else ""),
+                  wait_until="domcontentloaded")
+        return page
+
+    operator, watcher = page_of(True), page_of(False)
+    operator.fill("#operator", "ana")
+    alarm_op = operator.locator('#alarms .alarm[data-alarm="battery"]')
+    alarm_w = watcher.locator('#alarms .alarm[data-alarm="battery"]')
+    expect(alarm_op).to_have_class("alarm active", timeout=WAIT_MS)
+    expect(alarm_w).to_have_class("alarm active", timeout=WAIT_MS)
+    watch_button = alarm_w.locator("button.alarm-ack")
+    expect(watch_button).to_be_disabled()
+    expect(watch_button).to_have_attribute("title", "needs the operator token")
+    alarm_op.locator("button.alarm-ack").click()
+    expect(alarm_op).to_have_class("alarm acked", timeout=WAIT_MS)
+    expect(alarm_w).to_have_class("alarm acked", timeout=WAIT_MS)  # via /ws, no reload
+    expect(alarm_w).to_contain_text("acknowledged by ana")
+    expect(watcher.locator(".alarm-badge")).to_have_text("1 acknowledged")
+    late = page_of(False)  # opened after: GET /alarms/acks
+    expect(late.locator('#alarms .alarm[data-alarm="battery"]')).to_have_class(
+        "alarm acked", timeout=WAIT_MS)
+    for p in (operator, watcher, late):
+        assert p.errors == []

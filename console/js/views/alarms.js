@@ -11,8 +11,20 @@
    Low battery: the plots view's "battery" store event ({low, voltage_v, threshold_v}) when
    it publishes one; until then state.battery_v below the kept threshold (the plots' key
    "gaitwise.batteryLowV", default 21 V), with the same 0.1 V hysteresis. Alarms come from
-   live states only (GET /history replays the past: nothing in it is "now"). */
+   live states only (GET /history replays the past: nothing in it is "now").
 
+   Acknowledging is shared by every page: "acknowledge" sends POST /api/v1/alarms/ack (the
+   operator token, not the lease; watchers see the button disabled), the server audits it as
+   an ``alarm_ack`` command, and every page greys that alarm when the command reaches it on
+   /ws ("acknowledged by ana"). A page that opens later reads GET /api/v1/alarms/acks. An
+   acknowledgement covers the alarm as it was when acknowledged: one this page saw raised
+   later than that (it cleared and came back) stays red. A page that opens while the alarm is
+   already on takes the latest acknowledgement for it (it cannot see whether the alarm came
+   back in between). Local only: "dismiss" of a cleared alarm, and the console-connection
+   alarm (it is about this page's own link, and the server cannot be reached then). */
+
+import { explain, request, session } from "../api.js";
+import { notify } from "../notices.js";
 import { store, subscribe } from "../store.js";
 import { $, clock, pretty, setText } from "../util.js";
 
@@ -22,7 +34,19 @@ export const BATTERY_DEFAULT_V = 21.0;
 const BATTERY_HYSTERESIS_V = 0.1;
 
 /** @typedef {{id: string, title: string, detail: string, raisedMs: number, raisedRunNs: number | null,
- *   active: boolean, acked: boolean, clearedMs: number | null, count: number, li: HTMLLIElement | null}} Alarm */
+ *   active: boolean, acked: boolean, clearedMs: number | null, count: number, li: HTMLLIElement | null,
+ *   ackedBy: string | null, fromStart: boolean}} Alarm */
+/** @typedef {{alarm: string, t_ns: number, operator: string}} Ack */
+
+/** Alarms whose acknowledgement is this page's alone. */
+const LOCAL_ONLY = new Set(["console-link"]);
+/** An acknowledgement covers an alarm this page saw raised up to this long after it (pages
+ * see a state a little apart). */
+const ACK_SLACK_NS = 1_000_000_000;
+/** The latest shared acknowledgement of each alarm id. @type {Map<string, Ack>} */
+const acks = new Map();
+/** Live states seen: alarms raised on the first one were on before this page opened. */
+let liveStates = 0;
 
 /** Listed alarms by id, in the order raised. @type {Map<string, Alarm>} */
 const alarms = new Map();
@@ -55,20 +79,26 @@ function set(id, on, title, detailText = "") {
     }
     const now = Date.now();
     const run = store.state?.t_ns ?? null;
+    /** @type {Alarm} */
+    let raised;
     if (a) {  // listed (cleared, not acknowledged): active again, counted
-      Object.assign(a, { active: true, acked: false, clearedMs: null, raisedMs: now, raisedRunNs: run,
-        detail: detailText, count: a.count + 1 });
-      render(a);
+      Object.assign(a, { active: true, acked: false, ackedBy: null, clearedMs: null, raisedMs: now,
+        raisedRunNs: run, detail: detailText, count: a.count + 1, fromStart: false });
+      raised = a;
     } else {
-      const fresh = /** @type {Alarm} */ ({ id, title, detail: detailText, raisedMs: now, raisedRunNs: run,
-        active: true, acked: false, clearedMs: null, count: 1, li: null });
-      alarms.set(id, fresh);
-      render(fresh);
+      raised = /** @type {Alarm} */ ({ id, title, detail: detailText, raisedMs: now, raisedRunNs: run,
+        active: true, acked: false, clearedMs: null, count: 1, li: null, ackedBy: null,
+        fromStart: liveStates === 0 && !LOCAL_ONLY.has(id) });
+      alarms.set(id, raised);
     }
-    beep();
+    const known = acks.get(id);
+    if (known && covers(raised, known)) { raised.acked = true; raised.ackedBy = known.operator; }
+    render(raised);
+    if (!raised.acked) beep();
   } else if (a && a.active) {
     a.active = false;
     a.clearedMs = Date.now();
+    acks.delete(id);  // spent: if it comes back it is a new alarm
     if (a.acked) remove(a); else render(a);
   } else {
     return;  // nothing changed (states come at 20 Hz: no DOM work then)
@@ -101,7 +131,8 @@ function render(a) {
   const info = document.createElement("span");
   info.className = "alarm-info";
   const run = a.raisedRunNs == null ? "" : ` (run ${clock(a.raisedRunNs)})`;
-  const state = a.active ? (a.acked ? "active · acknowledged" : "ACTIVE") : `cleared ${wall(/** @type {number} */ (a.clearedMs))}`;
+  const by = a.ackedBy ? ` by ${a.ackedBy}` : "";
+  const state = a.active ? (a.acked ? `active · acknowledged${by}` : "ACTIVE") : `cleared ${wall(/** @type {number} */ (a.clearedMs))}`;
   info.textContent = `${a.detail ? a.detail + " · " : ""}raised ${wall(a.raisedMs)}${run}${a.count > 1 ? ` · ${a.count}×` : ""} · ${state}`;
   const parts = /** @type {(Node | string)[]} */ ([title, " ", info]);
   if (!a.acked) {
@@ -109,20 +140,61 @@ function render(a) {
     ack.type = "button";
     ack.className = "btn btn-small alarm-ack";
     ack.textContent = a.active ? "acknowledge" : "dismiss";
-    ack.onclick = () => acknowledge(a.id);
+    ack.onclick = () => { acknowledge(a.id); };
+    if (a.active && !LOCAL_ONLY.has(a.id) && !session.token) {
+      ack.disabled = true;
+      ack.title = "needs the operator token";
+    }
     parts.push(" ", ack);
   }
   li.replaceChildren(...parts);
 }
 
-/** @param {string} id */
-export function acknowledge(id) {
+/** Whether a shared acknowledgement covers this page's alarm. @param {Alarm} a @param {Ack} k */
+function covers(a, k) {
+  return a.fromStart || a.raisedRunNs === null || a.raisedRunNs <= k.t_ns + ACK_SLACK_NS;
+}
+
+/** A shared acknowledgement (from /ws, the server's list or our own POST). @param {Ack} k */
+function applyAck(k) {
+  if (!k || typeof k.alarm !== "string" || typeof k.t_ns !== "number") return;
+  const old = acks.get(k.alarm);
+  if (!old || old.t_ns <= k.t_ns) acks.set(k.alarm, k);
+  const a = alarms.get(k.alarm);
+  if (!a || !a.active || a.acked || !covers(a, k)) return;
+  a.acked = true;
+  a.ackedBy = k.operator || null;
+  render(a);
+  badge();
+}
+
+/** Acknowledge for every page (the console-connection alarm: this page only); a cleared
+ * alarm is dismissed here. @param {string} id */
+export async function acknowledge(id) {
   const a = alarms.get(id);
   if (!a) return;
   if (!a.active) { remove(a); return; }
-  a.acked = true;
-  render(a);
-  badge();
+  if (LOCAL_ONLY.has(id)) {
+    a.acked = true;
+    render(a);
+    badge();
+    return;
+  }
+  const t = store.state?.t_ns ?? a.raisedRunNs ?? 0;
+  try {
+    const r = await request("POST", "/alarms/ack", { alarm: id, raised_at_ns: a.raisedRunNs });
+    applyAck({ alarm: id, t_ns: t, operator: String(r?.operator || "you") });
+  } catch (err) {
+    notify(`acknowledge ${a.title.toLowerCase()}: ${explain(err)}`, "error");
+  }
+}
+
+/** The server's latest acknowledgements (on open and after a reconnect). */
+async function loadAcks() {
+  try {
+    const list = await request("GET", "/alarms/acks");
+    if (Array.isArray(list)) for (const k of list) applyAck(k);
+  } catch (_) { /* an older server has none: acknowledgements stay this page's */ }
 }
 
 let badgeKey = "";
@@ -233,7 +305,14 @@ export function init() {
   // Kept "on": the beep needs one click on the page first (the browser's rule), any click.
   setSound(on);
   if (on) addEventListener("pointerdown", () => setSound(sound), { once: true });
-  subscribe("state", (s, meta) => { if (!meta.history) onState(s); });
+  subscribe("state", (s, meta) => { if (!meta.history) { onState(s); liveStates++; } });
+  subscribe("command", (/** @type {any} */ d) => {
+    if (d && d.command === "alarm_ack" && d.accepted && d.args && typeof d.args.alarm === "string") {
+      applyAck({ alarm: d.args.alarm, t_ns: d.t_ns, operator: d.operator });
+    }
+  });
+  subscribe("reconnected", () => { loadAcks(); });
+  loadAcks();
   subscribe("conn", onConn);
   subscribe("battery", (/** @type {{low: boolean, voltage_v: number, threshold_v: number}} */ b) => {
     batteryEvent = b;

@@ -34,7 +34,7 @@ const MAX_INDEX_MARKERS = 2000;
 /** Tries to fetch the index of one replay (it is built once, the first try may wait). */
 const INDEX_TRIES = 4;
 /** Commands that move the replay itself or keep the lease: not events on its timeline. */
-const QUIET_COMMANDS = /^(replay_|lease$|heartbeat$|release$|ack$)/;
+const QUIET_COMMANDS = /^(replay_|lease$|heartbeat$|release$|ack$|alarm_ack$)/;
 
 /** @typedef {{p_s: number, kind: "gait" | "event" | "command", label: string, severity: string}} Marker */
 
