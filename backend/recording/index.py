@@ -26,17 +26,24 @@ message, else it falls back to decoding). The other channels are small and bulk-
 from __future__ import annotations
 
 import re
+import struct
 import threading
+import zlib
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from io import BytesIO
 from typing import Any
+
+import numpy as np
+import zstandard
+from mcap.reader import SeekingReader
 
 from backend.recording.errors import MissingChannelError, RecordingError
 from backend.recording.reader import damage_text, decode_json_payloads, read_file_bytes
-from backend.recording.scan import scan
+from backend.recording.scan import ChannelData, scan
 
 SENSORS = "/robot/sensors"
 TRUTH = "/robot/truth"
@@ -166,7 +173,7 @@ def _short(text: Any) -> str:
     return s if len(s) <= _LABEL_CHARS else s[:_LABEL_CHARS - 1] + "…"
 
 
-def _markers(scanned: Any, origin: int, end_s: float) -> list[Marker]:
+def _markers(data: dict[str, ChannelData], origin: int, end_s: float) -> list[Marker]:
     out: list[Marker] = []
 
     def place(t: Any) -> float | None:
@@ -175,14 +182,14 @@ def _markers(scanned: Any, origin: int, end_s: float) -> list[Marker]:
         s = (t - origin) / 1e9
         return min(max(s, 0.0), end_s) if -0.05 <= s <= end_s + 0.05 else None
 
-    gait = scanned.topic_data(GAIT)
+    gait = data[GAIT]
     switched = [p for p in gait.payload if b'"switched":true' in p]
     for d in decode_json_payloads(switched, topic=GAIT):
         t = place(d.get("t_ns")) if isinstance(d, dict) else None
         if t is not None and d.get("switched") is True:
             out.append(Marker(t, "gait", _short(f"gait {d.get('current_gait')} → "
                                                 f"{d.get('chosen_gait')}")))
-    for d in decode_json_payloads(scanned.topic_data(COMMAND).payload, topic=COMMAND):
+    for d in decode_json_payloads(data[COMMAND].payload, topic=COMMAND):
         if not isinstance(d, dict) or _QUIET.match(str(d.get("command", ""))):
             continue
         t = place(d.get("t_ns"))
@@ -191,7 +198,7 @@ def _markers(scanned: Any, origin: int, end_s: float) -> list[Marker]:
         what = str(d.get("command", "?")).replace("_", " ")
         sev = "info" if d.get("accepted") else "warning"
         out.append(Marker(t, "command", _short(f"{d.get('operator', '?')}: {what}"), sev))
-    for d in decode_json_payloads(scanned.topic_data(EVENT).payload, topic=EVENT):
+    for d in decode_json_payloads(data[EVENT].payload, topic=EVENT):
         t = place(d.get("t_ns")) if isinstance(d, dict) else None
         if t is not None:
             sev = str(d.get("severity", "info"))
@@ -220,6 +227,87 @@ def _thin_markers(markers: list[Marker], max_markers: int) -> list[Marker]:
     return kept[:max_markers]
 
 
+_REC = struct.Struct("<BQ")
+_MSG_INDEX = struct.Struct("<HI")  # channel id, length of the (log time, offset) pairs
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression len
+
+
+def _chunk_records(buf: bytes, offset: int, dctx: zstandard.ZstdDecompressor) -> bytes:
+    """The uncompressed records of the chunk at ``offset``; ValueError if it fails a check."""
+    op, length = _REC.unpack_from(buf, offset)
+    if op != 0x06:
+        raise ValueError(f"no chunk at byte {offset}")
+    body = offset + 9
+    _start, _end, size, crc, clen = _CHUNK_HEAD.unpack_from(buf, body)
+    p = body + _CHUNK_HEAD.size
+    compression = bytes(buf[p:p + clen]).decode()
+    (rlen,) = struct.unpack_from("<Q", buf, p + clen)
+    p += clen + 8
+    if p + rlen > body + length:
+        raise ValueError(f"chunk at byte {offset} is cut short")
+    if compression == "zstd":
+        data = dctx.decompress(buf[p:p + rlen], max_output_size=size)
+    elif compression == "":
+        data = bytes(buf[p:p + rlen])
+    else:  # lz4 and others: the tolerant scan reads them
+        raise ValueError(f"chunk compression {compression!r}")
+    if len(data) != size or (crc and zlib.crc32(data) != crc):
+        raise ValueError(f"chunk at byte {offset} fails its size/CRC check")
+    return data
+
+
+def _indexed(buf: bytes) -> dict[str, ChannelData] | None:
+    """The index's channels of a finished file, read by the file's own message indexes.
+
+    Only the messages of ``TOPICS`` are touched (the scanner walks every record, which is
+    most of its time); each chunk still passes its CRC and each message record is checked
+    against its index (opcode, channel, bounds). None when the file has no usable summary
+    or anything fails a check: then the tolerant scan reads it and says what is wrong.
+    """
+    try:
+        summary = SeekingReader(BytesIO(buf), validate_crcs=False).get_summary()
+        if summary is None or not summary.chunk_indexes:
+            return None
+        want = {cid: ch.topic for cid, ch in summary.channels.items()
+                if ch.topic in TOPICS and ch.message_encoding == "json"}
+        out = {t: ChannelData() for t in TOPICS}
+        dctx = zstandard.ZstdDecompressor()
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            ids = [cid for cid in ci.message_index_offsets if cid in want]
+            if not ids:
+                continue
+            data = _chunk_records(buf, ci.chunk_start_offset, dctx)
+            arr = np.frombuffer(data, np.uint8)
+            for cid in ids:
+                pos = ci.message_index_offsets[cid]
+                op, _length = _REC.unpack_from(buf, pos)
+                ch, n = _MSG_INDEX.unpack_from(buf, pos + 9)
+                if op != 0x07 or ch != cid or n % 16:
+                    return None
+                offs = np.frombuffer(buf, "<u8", count=n // 8,
+                                     offset=pos + 15).reshape(-1, 2)[:, 1].astype(np.int64)
+                if not len(offs):
+                    continue
+                if want[cid] == SENSORS:  # only the first and the last frame are needed
+                    offs = offs[[0, -1]]
+                if offs.max() + 31 > len(data) or (arr[offs] != 0x05).any():
+                    return None
+                head = arr[offs[:, None] + np.arange(1, 31)]  # length, channel, seq, times
+                lens = head[:, 0:8].copy().view("<u8").ravel().astype(np.int64)
+                chans = head[:, 8:10].copy().view("<u2").ravel()
+                logs = head[:, 14:22].copy().view("<u8").ravel()
+                ends = offs + 9 + lens
+                if (chans != cid).any() or (lens < 22).any() or ends.max() > len(data):
+                    return None
+                d = out[want[cid]]
+                d.log_time_ns.extend(logs.tolist())
+                d.payload.extend([data[a:b] for a, b in
+                                  zip((offs + 31).tolist(), ends.tolist(), strict=True)])
+        return out
+    except Exception:  # untrusted bytes: the tolerant scan decides what is wrong
+        return None
+
+
 def _first_t_ns(payload: bytes) -> int:
     m = _T_NS.search(payload)
     if m is None:
@@ -237,27 +325,34 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
     """
     t0 = time.perf_counter()
     p = Path(path)
-    scanned = scan(read_file_bytes(p), topics=TOPICS)
-    sensors = scanned.topic_data(SENSORS)
+    buf = read_file_bytes(p)
+    data = _indexed(buf)  # a finished file: straight to its messages, by its own index
+    complete, problem = True, None
+    if data is None:  # unfinished, damaged or unindexed: what the tolerant scan keeps
+        scanned = scan(buf, topics=TOPICS)
+        data = {t: scanned.topic_data(t) for t in TOPICS}
+        complete = scanned.complete and not scanned.damaged
+        problem = scanned.problem
+        if scanned.damaged:
+            problem = "; ".join([*([problem] if problem else []),
+                                 damage_text(scanned.damaged)])
+    sensors = data[SENSORS]
     if not sensors.payload:
         raise MissingChannelError(f"recording {p} has no {SENSORS} messages: no replay to index")
     origin = _first_t_ns(sensors.payload[0])
     duration_s = max(0.0, (max(_first_t_ns(sensors.payload[-1]), origin) - origin) / 1e9)
-    truth = scanned.topic_data(TRUTH)
+    truth = data[TRUTH]
     truth_all = _stretches(truth.log_time_ns, _truth_names(truth.payload), origin, duration_s)
-    est = decode_json_payloads(scanned.topic_data(TERRAIN).payload, topic=TERRAIN)
+    est = decode_json_payloads(data[TERRAIN].payload, topic=TERRAIN)
     est_rows = [(d["t_ns"], str(d.get("terrain"))) for d in est
                 if isinstance(d, dict) and type(d.get("t_ns")) is int and d.get("terrain")]
     est_rows.sort(key=lambda r: r[0])
     est_all = _stretches([r[0] for r in est_rows], [r[1] for r in est_rows], origin,
                          duration_s)
-    markers_all = _markers(scanned, origin, duration_s)
+    markers_all = _markers(data, origin, duration_s)
     truth_b = thin(truth_all, duration_s, max_bands)
     est_b = thin(est_all, duration_s, max_bands)
     markers = _thin_markers(markers_all, max_markers)
-    problem = scanned.problem
-    if scanned.damaged:
-        problem = "; ".join([*([problem] if problem else []), damage_text(scanned.damaged)])
     notes = []
     if len(truth_b) < len(truth_all) or len(est_b) < len(est_all):
         notes.append(f"terrain stretches thinned to at most {max_bands} bands of "
@@ -270,7 +365,7 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
         truth=truth_b, estimate=est_b, markers=markers,
         truth_total=len(truth_all), estimate_total=len(est_all),
         markers_total=len(markers_all), thinned=bool(notes), max_bands=max_bands,
-        complete=scanned.complete and not scanned.damaged, problem=problem, notes=notes,
+        complete=complete, problem=problem, notes=notes,
         build_s=time.perf_counter() - t0,
     )
 

@@ -120,3 +120,26 @@ def test_the_cache_builds_once_per_file_version(tmp_path: Path) -> None:
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000_000))
     assert cache.get(path).duration_s == pytest.approx(199 * FRAME_PERIOD_NS / 1e9)
     assert cache.builds == 2
+
+
+def test_a_finished_file_read_by_its_own_index_gives_what_the_tolerant_scan_gives(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import backend.recording.index as index
+
+    sample = Path(__file__).resolve().parents[3] / "recordings" / "sample" / \
+        "beach-seed0-adaptive.mcap"
+    path = tmp_path / "run.mcap"
+    _run(path, synthetic_samples(300))
+    for f in (sample, path):
+        assert index._indexed(f.read_bytes()) is not None  # the fast path is taken
+        fast = build_index(f)
+        monkeypatch.setattr(index, "_indexed", lambda buf: None)
+        slow = build_index(f)
+        monkeypatch.undo()
+        assert (fast.truth, fast.estimate, fast.markers, fast.duration_s) == (
+            slow.truth, slow.estimate, slow.markers, slow.duration_s)
+    whole = path.read_bytes()
+    assert index._indexed(whole[:-40]) is None  # no footer: the tolerant scan's job
+    flipped = bytearray(whole)
+    flipped[len(whole) // 2] ^= 0xFF  # a chunk fails its CRC: not read by the fast path
+    assert index._indexed(bytes(flipped)) is None
