@@ -28,13 +28,13 @@ from __future__ import annotations
 import re
 import struct
 import threading
-import zlib
 import time
+import zlib
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from io import BytesIO
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -57,7 +57,8 @@ MAX_BANDS = 2000
 MAX_MARKERS = 2000
 # Commands that move the replay or keep the lease, and the robot's acks: not events of a run.
 _QUIET = re.compile(r"^(replay_|lease$|heartbeat$|release$|ack$|alarm_ack$)")
-_TRUTH_TERRAIN = re.compile(rb'"terrain":"((?:[^"\\]|\\.)*)"')
+# No escapes: a name with one does not match, the count differs and the payloads are decoded.
+_TRUTH_TERRAIN = re.compile(rb'"terrain":"([^"\\]*)"')
 _T_NS = re.compile(rb'"t_ns":(-?\d+)')
 _LABEL_CHARS = 160
 
@@ -162,8 +163,9 @@ def _truth_names(payloads: list[bytes]) -> list[str]:
     """The terrain of each truth message: one regex over all (TruthMsg has no other string)."""
     joined = b"\n".join(payloads)
     found = _TRUTH_TERRAIN.findall(joined)
-    if len(found) == len(payloads) and b'\\' not in b"".join(found):
-        return [f.decode("utf-8", "replace") for f in found]
+    if len(found) == len(payloads):
+        names = {f: f.decode("utf-8", "replace") for f in set(found)}
+        return [names[f] for f in found]
     rows = decode_json_payloads(payloads, topic=TRUTH)  # foreign layout: decode them all
     return [str(r.get("terrain", "?")) if isinstance(r, dict) else "?" for r in rows]
 
