@@ -17,10 +17,15 @@ stretches is thinned to ``max_bands`` equal bins (each the terrain that covers m
 then neighbours of one terrain merged), markers beyond ``max_markers`` are thinned evenly per
 kind; the result says both (``thinned``, ``*_total``).
 
-Speed: the truth channel (one message per frame) is not JSON-decoded: its only string field
+Speed: a finished file is read through its own summary (chunk indexes and message indexes,
+``_indexed``): only the index's channels' messages are touched, each chunk still passes its
+CRC and each message record is checked against its index; an unfinished, damaged or unindexed
+file (or any failed check) goes through the tolerant scanner instead, which walks every
+record. The truth channel (one message per frame) is not JSON-decoded: its only string field
 is the terrain, so one regex over the joined payloads finds them all (checked: one per
 message, else it falls back to decoding). The other channels are small and bulk-decoded.
-``IndexCache`` keeps built indexes by (path, size, mtime).
+Decompressing the chunks is most of what is left. ``IndexCache`` keeps built indexes by
+(path, size, mtime).
 """
 
 from __future__ import annotations
