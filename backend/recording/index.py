@@ -47,8 +47,14 @@ import zstandard
 from mcap.reader import SeekingReader
 
 from backend.recording.errors import MissingChannelError, RecordingError
-from backend.recording.reader import damage_text, decode_json_payloads, read_file_bytes
+from backend.recording.reader import (
+    _gap_span,
+    damage_text,
+    decode_json_payloads,
+    read_file_bytes,
+)
 from backend.recording.scan import ChannelData, scan
+from backend.recording.writer import META_SUMMARY, decode_metadata
 
 SENSORS = "/robot/sensors"
 TRUTH = "/robot/truth"
@@ -315,6 +321,30 @@ def _indexed(buf: bytes) -> dict[str, ChannelData] | None:
         return None
 
 
+def _summary_metadata(buf: bytes) -> dict[str, str]:
+    """The ``gaitwise_summary`` metadata of a finished file (by its index), {} if none."""
+    try:
+        for meta in SeekingReader(BytesIO(buf), validate_crcs=False).iter_metadata():
+            if meta.name == META_SUMMARY:
+                return dict(meta.metadata)
+    except Exception:  # a damaged summary: no note, the data still counts
+        pass
+    return {}
+
+
+def _gaps_note(raw: dict[str, str]) -> str | None:
+    """One line on the stretches ``gaitwise recover`` skipped, from the file's summary."""
+    try:
+        gaps = decode_metadata(raw).get("gaps")
+    except Exception:
+        return None
+    if not gaps or not isinstance(gaps, list):
+        return None
+    spans = ", ".join(_gap_span(g) for g in gaps[:5] if isinstance(g, dict))
+    return (f"recovered recording: {len(gaps)} damaged stretch(es) were skipped, the "
+            f"timeline has gaps {spans}")
+
+
 def _first_t_ns(payload: bytes) -> int:
     m = _T_NS.search(payload)
     if m is None:
@@ -335,8 +365,10 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
     buf = read_file_bytes(p)
     data = _indexed(buf)  # a finished file: straight to its messages, by its own index
     complete, problem = True, None
+    gaps = _gaps_note(_summary_metadata(buf)) if data is not None else None
     if data is None:  # unfinished, damaged or unindexed: what the tolerant scan keeps
         scanned = scan(buf, topics=TOPICS)
+        gaps = _gaps_note(scanned.metadata.get(META_SUMMARY, {}))
         data = {t: scanned.topic_data(t) for t in TOPICS}
         complete = scanned.complete and not scanned.damaged
         problem = scanned.problem
@@ -360,7 +392,7 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
     truth_b = thin(truth_all, duration_s, max_bands)
     est_b = thin(est_all, duration_s, max_bands)
     markers = _thin_markers(markers_all, max_markers)
-    notes = []
+    notes = [gaps] if gaps else []
     if len(truth_b) < len(truth_all) or len(est_b) < len(est_all):
         notes.append(f"terrain stretches thinned to at most {max_bands} bands of "
                      f"{duration_s / max_bands:.2f} s (truth {len(truth_all)}, estimate "
@@ -371,7 +403,9 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
         name=p.name, path=str(p), duration_s=duration_s, start_ns=origin,
         truth=truth_b, estimate=est_b, markers=markers,
         truth_total=len(truth_all), estimate_total=len(est_all),
-        markers_total=len(markers_all), thinned=bool(notes), max_bands=max_bands,
+        markers_total=len(markers_all), max_bands=max_bands,
+        thinned=len(truth_b) < len(truth_all) or len(est_b) < len(est_all)
+        or len(markers) < len(markers_all),
         complete=complete, problem=problem, notes=notes,
         build_s=time.perf_counter() - t0,
     )

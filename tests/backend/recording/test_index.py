@@ -143,3 +143,18 @@ def test_a_finished_file_read_by_its_own_index_gives_what_the_tolerant_scan_give
     flipped = bytearray(whole)
     flipped[len(whole) // 2] ^= 0xFF  # a chunk fails its CRC: not read by the fast path
     assert index._indexed(bytes(flipped)) is None
+
+
+def test_a_recovered_file_is_indexed_with_its_gaps_said(tmp_path: Path) -> None:
+    from backend.recording.recover import recover
+
+    src = tmp_path / "broken.mcap"
+    write_run(src, n=1500, chunk_size=32 * 1024)
+    buf = bytearray(src.read_bytes())
+    buf[len(buf) // 3] ^= 0xFF  # one chunk fails its CRC
+    src.write_bytes(bytes(buf[: len(buf) * 3 // 4]))  # and the end is cut off
+    report = recover(src, tmp_path / "fixed.mcap")
+    assert report.gaps
+    ix = build_index(tmp_path / "fixed.mcap")
+    assert ix.complete and ix.truth and ix.duration_s > 0
+    assert ix.notes and "recovered recording: 1 damaged stretch(es)" in ix.notes[0]
