@@ -54,6 +54,23 @@ def mcap_reader_index(path: Path) -> tuple[int, int, int]:
     return runs[TRUTH], runs[TERRAIN], markers
 
 
+def decompress_floor(path: Path) -> None:
+    """Only decompress and CRC-check every chunk: the part of the build no index can skip."""
+    from io import BytesIO
+
+    import zstandard
+    from mcap.reader import SeekingReader
+
+    from backend.recording.index import _chunk_records
+
+    buf = path.read_bytes()
+    summary = SeekingReader(BytesIO(buf), validate_crcs=False).get_summary()
+    assert summary is not None
+    dctx = zstandard.ZstdDecompressor()
+    for ci in summary.chunk_indexes:
+        _chunk_records(buf, ci.chunk_start_offset, dctx)
+
+
 def _timed(fn: Any) -> tuple[Any, float, float]:
     t0, c0 = time.perf_counter(), time.process_time()
     out = fn()
@@ -66,6 +83,7 @@ def bench_file(path: Path) -> list[tuple[str, float, str, float | None]]:
         ix, w, c = _timed(lambda: build_index(path))
         wall.append(w)
         cpu.append(c)
+    floor = [_timed(lambda: decompress_floor(path))[2] for _ in range(3)]
     (bt, be, bm), bw, bc = _timed(lambda: mcap_reader_index(path))
     w, c = statistics.median(wall), statistics.median(cpu)
     name = f"{path.name} ({ix.duration_s:.0f} s, {path.stat().st_size / 1e6:.1f} MB)"
@@ -73,6 +91,7 @@ def bench_file(path: Path) -> list[tuple[str, float, str, float | None]]:
         (f"{name}: index build, wall", w, "s", bw / w),
         ("  index build, process CPU", c, "s", bc / c),
         ("  mcap reader baseline, wall", bw, "s", None),
+        ("  floor: read + decompress + CRC only, CPU", statistics.median(floor), "s", None),
         ("  stretches truth/estimate, markers (ours)", float(ix.truth_total), "truth", None),
         ("", float(ix.estimate_total), "estimate", None),
         ("", float(ix.markers_total), "markers", None),
