@@ -11,9 +11,10 @@
    what this console has seen of the replay (its states, gait decisions, commands and events,
    live and from GET /history): a part not played yet is empty (grey). With the index, the
    page still adds the markers of this session (an override during the replay; a gait switch
-   of a what-if pipeline unless the recording has one within 1.5 s). Message times are put on the recording's clock with the latest
-   state: position = t_ns - (state.t_ns - replay.position_ns) (the replay shifts t_ns by a
-   loop's length on each pass, so the offset, not t_ns, says where a message is). */
+   of a what-if pipeline unless the recording has one within 1.5 s). Message times are put
+   on the recording's clock with the latest state: position = t_ns - (state.t_ns -
+   replay.position_ns) (the replay shifts t_ns by a loop's length on each pass, so the offset,
+   not t_ns, says where a message is). */
 
 import { request } from "../api.js";
 import { command } from "../commands.js";
