@@ -134,6 +134,38 @@ def test_timeline_bands_markers_steps_and_loop(browser: Any, static_console: str
     assert page.errors == []  # type: ignore[attr-defined]
 
 
+def test_a_page_opened_mid_replay_draws_the_whole_run_from_the_index(
+        browser: Any, static_console: str) -> None:
+    index = {"name": "run1.mcap", "path": "/r/run1.mcap", "duration_s": 60.0, "start_ns": 0,
+             "truth": [{"start_s": 0, "end_s": 30, "terrain": "concrete"},
+                       {"start_s": 30, "end_s": 60, "terrain": "wet_sand"}],
+             "estimate": [{"start_s": 1, "end_s": 60, "terrain": "concrete"}],
+             "markers": [{"t_s": 5.0, "kind": "gait", "label": "gait A → B", "severity": "info"},
+                         {"t_s": 55.0, "kind": "event", "label": "surf ahead",
+                          "severity": "warning"}],
+             "truth_total": 2, "estimate_total": 1, "markers_total": 2, "thinned": False,
+             "max_bands": 2000, "complete": True, "problem": None, "notes": [],
+             "build_s": 0.01, "cached": True}
+
+    def setup(fake: FakeBackend) -> None:
+        fake.replies[("GET", "/replay/index")] = (200, index)
+
+    page, fake = open_console(browser, static_console, lease_id=LEASE_ID, setup=setup)
+    fake.send("state", replay_state(40.0, terrain="wet_sand", truth_terrain="wet_sand"))
+    card = page.locator("#replay-timeline")
+    expect(card.locator(".tl-note")).to_contain_text("the whole recording", timeout=WAIT_MS)
+    expect(card.locator(".tl-marker")).to_have_count(2, timeout=WAIT_MS)
+    expect(card.locator(".tl-marker.tl-event")).to_have_attribute("data-t", "55.000")
+    colours = page.evaluate("""() => {
+        const c = document.querySelector('#replay-timeline .tl-bands');
+        const g = c.getContext('2d'), y = Math.round(c.height * 0.15);
+        const px = (f) => g.getImageData(Math.round(c.width * f), y, 1, 1).data;
+        return [0.1, 0.9].map(f => Array.from(px(f).slice(0, 3)).join(','));
+    }""")
+    assert colours == ["150,150,150", "166,136,90"], colours  # before and after 40 s
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
 # ---- a real server ---------------------------------------------------------------------------
 
 
