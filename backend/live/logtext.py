@@ -62,6 +62,8 @@ def _what(cmd: str, a: dict[str, Any]) -> str:
         return f"replay loop {'on' if a.get('on') else 'off'}"
     if cmd == "replay_step":
         return f"step the replay one leg cycle {'forward' if a.get('cycles', 1) > 0 else 'back'}"
+    if cmd == "alarm_ack":
+        return f"acknowledge the {str(a.get('alarm', '?')).replace('_', ' ')} alarm"
     if cmd == "ack":
         latency = a.get("latency_ms")
         return f"robot ack of {a.get('of', 'a command')}" + (

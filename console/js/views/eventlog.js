@@ -66,6 +66,7 @@ export function commandWords(cmd, a) {
     case "replay_speed": return `replay speed ${num(a.x)}x`;
     case "replay_loop": return `replay loop ${a.on ? "on" : "off"}`;
     case "replay_step": return `step the replay one leg cycle ${(a.cycles ?? 1) > 0 ? "forward" : "back"}`;
+    case "alarm_ack": return `acknowledge the ${String(a.alarm ?? "?").replace(/_/g, " ")} alarm`;
     default: break;
   }
   /** @type {Record<string, string>} */

@@ -38,3 +38,10 @@ def test_the_latest_ack_per_alarm_is_kept_and_bounded(h: Harness) -> None:
     acks = h.client.get("/api/v1/alarms/acks").json()
     assert len(acks) == 64 and acks[-1]["alarm"] == "sensor:s69"
     assert len({a["alarm"] for a in acks}) == 64
+
+
+def test_the_event_log_says_which_alarm_was_acknowledged(h: Harness) -> None:
+    h.client.post("/api/v1/alarms/ack", json={"alarm": "sensor:imu", "raised_at_ns": 5},
+                  headers={**AUTH, "X-Operator": "ana"})
+    texts = [r["text"] for r in h.client.get("/api/v1/log").json()]
+    assert "acknowledge the sensor:imu alarm by ana - accepted" in texts
