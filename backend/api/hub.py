@@ -58,6 +58,7 @@ from backend.api.wsframes import (
 )
 from backend.core.schemas import TOPIC_TO_WS
 from backend.live.sinks import STATE_TOPIC
+from pipeline.frames import FRAME_PERIOD_NS
 
 log = logging.getLogger(__name__)
 
@@ -77,13 +78,30 @@ STALL_S = 0.5  # a queue full this long: the client is not reading; drop it
 SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop the client
 MAX_BAD_FRAMES = 8  # text frames /ws does not take, per connection, before closing
 KEEP_DROP_TIMES = 200  # queue-full -> drop times kept for stats()
-# The raw 50 Hz streams do not wake the event loop by themselves: they wait (at most this
-# long) for the next flush, which the state (>= 10 Hz) or any event triggers at once. Each
-# flush is one write per client, so the readers of ``types=all`` cost the loop ~10 writes a
-# second each instead of ~60 (issue 9 §2: health p99 with 100 clients); the state and the
-# events, what a console shows, are never delayed.
+# The raw 50 Hz streams (sensors, truth, power) cost the loop one write per reader and flush.
+# Few readers take them (a console's plots, a logger): they go out at once, one flush per
+# frame, so a frame is on /ws within a loop turn of its publish (issue 11 §6: publish -> /ws
+# p99 <= 25 ms). Many readers (issue 9 §2: 40 readers of ``types=all`` and 30 stalled ones
+# at ~60 flushes a second were the loop's largest cost, beside /api/v1/health): the raw
+# messages wait for the next flush, which the state (>= 10 Hz) or any event triggers at
+# once, or a timer of ``raw_delay_s`` (readers / RAW_WRITES_PER_S, at most ``lazy_flush_s``):
+# their writes stay about RAW_WRITES_PER_S a second whatever the number of readers. The
+# state and the events, what a console shows, are never delayed.
 LAZY_TYPES: frozenset[str] = frozenset({"sensors", "truth", "power"})
 LAZY_FLUSH_S = 0.1
+RAW_WRITES_PER_S = 1500.0  # 30 readers at 50 Hz; issue 9's overload was ~2400 (40 x 60)
+RAW_PERIOD_S = FRAME_PERIOD_NS / 1e9  # a delay this short is a flush per frame anyway
+
+
+def raw_delay_s(raw_clients: int, *, writes_per_s: float = RAW_WRITES_PER_S,
+                cap_s: float = LAZY_FLUSH_S) -> float:
+    """How long (s) a raw-stream message may wait for a flush with ``raw_clients`` readers
+    of the raw streams: 0 (at once) while a flush per frame costs at most ``writes_per_s``
+    writes a second, else ``raw_clients / writes_per_s``, never more than ``cap_s``."""
+    delay = raw_clients / writes_per_s
+    return 0.0 if delay <= RAW_PERIOD_S else min(delay, cap_s)
+
+
 _IDLE, _LATER, _NOW = 0, 1, 2  # Hub._scheduled: no flush due, a timed one, one at once
 
 
@@ -219,14 +237,22 @@ class Hub:
     clock : callable () -> float
         Monotonic seconds (tests drive stalls with it).
     lazy_flush_s : float
-        How long a message of the raw streams (``LAZY_TYPES``) may wait for the next flush.
+        The longest a message of the raw streams (``LAZY_TYPES``) may wait for a flush.
+    raw_writes_per_s : float
+        The writes a second the raw streams may cost the loop before they wait
+        (``raw_delay_s``).
     """
 
     def __init__(self, *, queue_size: int = 256, stall_s: float = STALL_S, name: str = "hub",
                  clock: Callable[[], float] = time.monotonic,
-                 lazy_flush_s: float = LAZY_FLUSH_S) -> None:
+                 lazy_flush_s: float = LAZY_FLUSH_S,
+                 raw_writes_per_s: float = RAW_WRITES_PER_S) -> None:
         self.name = name
         self.lazy_flush_s = lazy_flush_s
+        self.raw_writes_per_s = raw_writes_per_s
+        self._raw_clients = 0  # clients taking any of LAZY_TYPES (event loop only)
+        # raw_delay_s of them: written on the loop, read by publish (a float: no lock).
+        self._raw_delay = 0.0
         self.queue_size = queue_size
         self.stall_s = stall_s
         self._clock = clock
@@ -270,7 +296,7 @@ class Hub:
             if ws_type == "state":
                 self.last_state = text  # no client can be connected yet: nothing to order
             return
-        due = _LATER if ws_type in LAZY_TYPES else _NOW
+        due = _LATER if ws_type in LAZY_TYPES and self._raw_delay > 0.0 else _NOW
         with self._lock:
             self._pending.append(Out(ws_type, text))
             self.published += 1
@@ -298,7 +324,7 @@ class Hub:
         with self._lock:
             due = self._scheduled == _LATER and self._timer is None
         if due and self._loop is not None:
-            self._timer = self._loop.call_later(self.lazy_flush_s, self._flush)
+            self._timer = self._loop.call_later(self._raw_delay, self._flush)
 
     def _flush(self) -> None:
         if self._timer is not None:
@@ -354,6 +380,7 @@ class Hub:
         for t in client.types if client.types is not None else ALL_TYPES:
             self._type_count[t] = self._type_count.get(t, 0) + 1
         self._wanted = frozenset(t for t, n in self._type_count.items() if n > 0)
+        self._count_raw(client, 1)
 
     def _remove(self, client: Client) -> None:
         """Forget ``client`` (once; a dropped client is removed again when it ends)."""
@@ -365,6 +392,13 @@ class Hub:
         # Counted per type, not recomputed over every client: clients that reconnect in a
         # loop made that a cost per connection growing with the number connected.
         self._wanted = frozenset(t for t, n in self._type_count.items() if n > 0)
+        self._count_raw(client, -1)
+
+    def _count_raw(self, client: Client, step: int) -> None:
+        if client.types is None or not client.types.isdisjoint(LAZY_TYPES):
+            self._raw_clients += step
+            self._raw_delay = raw_delay_s(self._raw_clients, writes_per_s=self.raw_writes_per_s,
+                                          cap_s=self.lazy_flush_s)
 
     def _wake_all(self) -> None:
         for client in self._clients:

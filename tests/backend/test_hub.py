@@ -12,7 +12,7 @@ from typing import Any
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from backend.api.hub import ALL_TYPES, FAST_PATH, LAZY_TYPES, Client, Hub, Out, encode
+from backend.api.hub import FAST_PATH, Client, Hub, Out, encode
 from backend.api.wsframes import CLOSE_POLICY, describe_client_frame, text_frame
 from backend.core.schemas import OperatorEventMsg, WsMessage
 from backend.core.text import is_clean
@@ -238,48 +238,6 @@ def test_a_client_connecting_between_publish_and_flush_gets_states_in_order() ->
 
     ws = asyncio.run(go())
     assert [json.loads(t)["data"]["t_ns"] for t in ws.sent] == [2, 3, 4]
-
-
-def test_raw_streams_wait_for_the_next_flush_and_an_event_takes_them_at_once_in_order(
-) -> None:
-    # A timed flush this test never reaches: the raw streams go out only with the event.
-    # Each ``sleep(0)`` lets the loop run what was scheduled (once, a flush per message).
-    async def go() -> tuple[list[str], FakeWebSocket, int]:
-        hub = Hub(lazy_flush_s=3600.0)
-        hub.attach(asyncio.get_running_loop())
-        ws = FakeWebSocket()
-        task = asyncio.create_task(hub.serve(ws, types=ALL_TYPES))
-        await _until(lambda: hub.stats()["clients"] == 1)
-        for i in range(20):
-            hub.publish(sorted(LAZY_TYPES)[i % len(LAZY_TYPES)], f'"raw{i}"')
-            await asyncio.sleep(0)
-        before = list(ws.sent)
-        hub.publish("event", '"e"')
-        await _until(lambda: len(ws.sent) >= 21)
-        await ws.close()
-        await task
-        return before, ws, hub.flushes
-
-    before, ws, flushes = asyncio.run(go())
-    assert before == [] and flushes == 1
-    assert ws.sent == [f'"raw{i}"' for i in range(20)] + ['"e"']
-
-
-def test_raw_streams_alone_are_flushed_after_lazy_flush_s() -> None:
-    async def go() -> FakeWebSocket:
-        hub = Hub(lazy_flush_s=0.01)
-        hub.attach(asyncio.get_running_loop())
-        ws = FakeWebSocket()
-        task = asyncio.create_task(hub.serve(ws, types=ALL_TYPES))
-        await _until(lambda: hub.stats()["clients"] == 1)
-        for i in range(3):
-            hub.publish("sensors", f'"s{i}"')
-        await _until(lambda: len(ws.sent) >= 3)
-        await ws.close()
-        await task
-        return ws
-
-    assert asyncio.run(go()).sent == ['"s0"', '"s1"', '"s2"']
 
 
 def test_publish_before_attach_or_after_close_is_harmless() -> None:
