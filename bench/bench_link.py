@@ -21,7 +21,10 @@ robot publish -> frame out of the link, each beside a baseline measured in the s
   publish -> /ws p99. The per-frame message on /ws is ``sensors`` (the state message goes
   out at 10 Hz and carries the newest of them). Lost: grid points the raw subscriber saw
   that a client did not get, per client. ``--minutes M`` (default 0.5): ``python -m bench
-  link --minutes 10`` is the issue's 10-minute zero-loss run.
+  link --minutes 10`` is the issue's 10-minute zero-loss run. ``--before TREE`` runs the same
+  /ws leg first with the console of the code in TREE (``git archive main | tar -x -C TREE``;
+  robot-sim and the clients stay this tree's), the named baseline of the same run; each /ws
+  row says the load average (1 min) at its start and end and the hub's flushes a second.
 """
 
 from __future__ import annotations
@@ -330,10 +333,17 @@ def _stop(proc: subprocess.Popen[Any]) -> None:
         proc.wait()
 
 
-def bench_ws_clients(minutes: float) -> dict[str, Any]:
-    """robot-sim + serve --source robot + the clients' process (``ws_clients``)."""
+def _ws_stats(port: int) -> dict[str, Any]:
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/health", timeout=30) as r:
+        return dict(json.loads(r.read())["ws"])
+
+
+def bench_ws_clients(minutes: float, root: Path = ROOT) -> dict[str, Any]:
+    """robot-sim + serve --source robot (the code in ``root``) + the clients' process
+    (``ws_clients``)."""
     robot_port, port = _free_port(), _free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    serve_env = {**os.environ, "PYTHONPATH": str(root)}
     robot = subprocess.Popen([sys.executable, "-m", "backend.cli", "robot-sim", "--listen",
                               f"tcp/127.0.0.1:{robot_port}", "--json"], cwd=ROOT, env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -345,16 +355,21 @@ def bench_ws_clients(minutes: float) -> dict[str, Any]:
                 [sys.executable, "-m", "backend.cli", "serve", "--source", "robot",
                  "--connect", f"tcp/127.0.0.1:{robot_port}", "--port", str(port),
                  "--no-viser", "--no-rerun", "--recordings-dir", rec, "--token", "bench"],
-                cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                cwd=root, env=serve_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             try:
                 _wait_port(port, serve)
                 settle = 5.0
+                load0, ws0, t0 = os.getloadavg()[0], _ws_stats(port), time.monotonic()
                 code = (f"from bench.bench_link import ws_clients; ws_clients({port}, "
                         f"{robot_port}, {minutes * 60 + settle}, {settle})")
                 out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
                                      capture_output=True, text=True, check=True,
                                      timeout=minutes * 60 + 300)
                 result = dict(json.loads(out.stdout.strip().splitlines()[-1]))
+                ws1, t1 = _ws_stats(port), time.monotonic()
+                result["load"] = (load0, os.getloadavg()[0])
+                result["flushes_per_s"] = ((ws1.get("flushes", 0) - ws0.get("flushes", 0))
+                                           / (t1 - t0))
                 # Where lost frames went, by the console's own counters.
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/state",
                                             timeout=30) as r:
@@ -374,6 +389,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--minutes", type=float, default=0.5,
                     help="length of the /ws run with 25 clients (10 for the issue's run)")
     ap.add_argument("--only-ws", action="store_true", help="only the /ws run")
+    ap.add_argument("--before", type=Path, default=None, metavar="TREE",
+                    help="first the same /ws run on the console of the code in TREE "
+                    "(`git archive main | tar -x -C TREE`): the baseline of this run")
     args = ap.parse_args(argv or [])
     print(f"{'what':<44} {'measured':>22} {'target':>10} {'baseline (same run)':>32}")
     one50, one99, rt50, rt99 = bench_raw_zenoh()
@@ -398,7 +416,15 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{'publish -> frame, above the fastest, p50/p99':<44} {np.median(d):>9.1f} / "
               f"{np.percentile(d, 99):>6.1f} ms {'':>10} "
               f"{'raw Zenoh one way ' + f'{one50:.2f} / {one99:.2f} ms':>32} (n={len(d)})")
-    ws = bench_ws_clients(args.minutes)
+    runs = [("before", args.before)] if args.before is not None else []
+    for label, root in [*runs, ("this tree", ROOT)]:
+        _report_ws(label, bench_ws_clients(args.minutes, root), args.minutes, one50, one99)
+
+
+def _report_ws(label: str, ws: dict[str, Any], minutes: float, one50: float,
+               one99: float) -> None:
+    print(f"-- /ws leg, {label}: load average {ws['load'][0]:.1f} -> {ws['load'][1]:.1f} on "
+          f"{os.cpu_count()} cores; hub flushes {ws['flushes_per_s']:.1f} / s")
     lat = np.asarray(ws["latency_ms"])
     w50, w99 = (np.median(lat), np.percentile(lat, 99)) if len(lat) else (np.nan, np.nan)
     print(f"{'raw sub -> /ws, 25 clients, p50 / p99':<44} {w50:>9.1f} / {w99:>6.1f} ms "
@@ -406,7 +432,7 @@ def main(argv: list[str] | None = None) -> None:
           f"(bound publish -> /ws p99 {w99 + one99:.1f} ms; max {lat.max():.1f} ms; "
           f"n={len(lat)})")
     lost = ws["lost"]
-    print(f"{'frames lost per client over ' + f'{args.minutes:g} min':<44} "
+    print(f"{'frames lost per client over ' + f'{minutes:g} min':<44} "
           f"{max(lost):>19d} max {'0':>10} {'':>32} ({ws['frames']} frames each, "
           f"{N_CLIENTS} clients, total lost {sum(lost)}, client reconnects "
           f"{ws['client_errors']}; the console's own count since its start: "
