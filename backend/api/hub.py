@@ -510,14 +510,18 @@ class Hub:
         return len(self._clients)
 
     def stats(self) -> dict[str, Any]:
-        """Clients connected, messages published, per-client sent / dropped counts, clients
-        dropped for not reading (and how long their queue was full), bad client frames."""
+        """Clients connected, messages published, flushes, the raw streams' readers and
+        delay, sent / dropped counts, clients dropped for not reading (and how long their
+        queue was full), bad client frames."""
         clients = list(self._clients)
         waits = sorted(self.full_to_drop_s)
         return {
             "clients": len(clients),
             "published": self.published,
             "flushes": self.flushes,
+            # The flush policy now: readers of the raw streams, how long those may wait.
+            "raw_clients": self._raw_clients,
+            "raw_delay_ms": round(self._raw_delay * 1e3, 1),
             "sent": self._gone_sent + sum(c.sent for c in clients),
             "dropped": self._gone_dropped + sum(c.dropped for c in clients),
             "queue_size": self.queue_size,

@@ -129,6 +129,8 @@ def test_many_raw_readers_wait_at_most_their_delay_and_a_few_again_go_at_once() 
         await _turns_until(lambda: hub._timer is not None)
         timer = hub._timer
         assert timer is not None
+        stats = hub.stats()
+        assert (stats["raw_clients"], stats["raw_delay_ms"]) == (40, round(40 / 1.5, 1))
         armed_for, left = timer.when() - t0, timer.when() - loop.time()
         not_yet = hub.flushes  # the timer has not fired in a few loop turns...
         await _until(lambda: hub.flushes == 1)  # ...and does
