@@ -25,6 +25,12 @@ robot publish -> frame out of the link, each beside a baseline measured in the s
   /ws leg first with the console of the code in TREE (``git archive main | tar -x -C TREE``;
   robot-sim and the clients stay this tree's), the named baseline of the same run; each /ws
   row says the load average (1 min) at its start and end and the hub's flushes a second.
+- the hub alone (``bench_hub_deferral``, in this process, ``--hub-only`` for just it): a
+  thread publishing like the runtime (``sensors`` at 50 Hz, the state with every 5th) to N
+  clients of ``state,sensors`` (no sockets: what the hub hands each client's send, stamped),
+  sensors publish -> send p50 / p99 and flushes a second, with 25 readers (the /ws leg's) and
+  70 (issue 9's 40 readers + 30 stalled); baseline: main's policy in the same run, every raw
+  message waiting for the state or 0.1 s (``Hub(raw_writes_per_s=1e-9)``).
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from backend.api.hub import Hub
 from backend.sources import cdr, rosmsg
 from backend.sources.robot import RobotSource
 from backend.sources.zenoh_link import open_session
@@ -244,6 +251,82 @@ def bench_link_process() -> tuple[list[float], list[float]]:
 
 
 N_CLIENTS = 25
+HUB_S = 8.0  # per policy and client count
+
+
+class _Sink:
+    """A hub client's websocket without a socket: stamps what it is handed."""
+
+    def __init__(self, lat: list[float]) -> None:
+        self.lat, self.scope = lat, {}
+        self.closed = asyncio.Event()
+
+    async def send_text(self, text: str) -> None:
+        if text.startswith('{"type":"sensors"'):
+            self.lat.append((time.perf_counter_ns() - int(text[30:-2])) / 1e6)
+
+    async def receive(self) -> dict[str, Any]:
+        await self.closed.wait()
+        return {"type": "websocket.disconnect"}
+
+    async def close(self, code: int = 1000, reason: str = "") -> None:
+        self.closed.set()
+
+
+def bench_hub_deferral(n_clients: int, writes_per_s: float | None) -> tuple[float, float,
+                                                                            float]:
+    """(sensors publish -> send p50, p99 ms; flushes a second) for ``n_clients`` readers of
+    ``state,sensors``; ``writes_per_s`` None: the hub's own policy."""
+    lat: list[float] = []
+
+    async def run() -> float:
+        hub = Hub() if writes_per_s is None else Hub(raw_writes_per_s=writes_per_s)
+        hub.attach(asyncio.get_running_loop())
+        sinks = [_Sink(lat) for _ in range(n_clients)]
+        tasks = [asyncio.create_task(hub.serve(w, types=frozenset({"state", "sensors"})))
+                 for w in sinks]  # type: ignore[arg-type]
+        while hub.client_count() < n_clients:
+            await asyncio.sleep(0.01)
+        stop = threading.Event()
+
+        def publisher() -> None:
+            nxt, k = time.perf_counter(), 0
+            while not stop.is_set():
+                hub.publish("sensors", '{"type":"sensors","data":{"t":'
+                            f'{time.perf_counter_ns():019d}' + "}}")
+                if k % 5 == 0:
+                    hub.publish("state", '{"type":"state","data":{}}')
+                k += 1
+                nxt += FRAME_PERIOD_NS / 1e9
+                time.sleep(max(0.0, nxt - time.perf_counter()))
+
+        th = threading.Thread(target=publisher, daemon=True)
+        f0, t0 = hub.flushes, time.monotonic()
+        th.start()
+        await asyncio.sleep(HUB_S)
+        stop.set()
+        th.join()
+        rate = (hub.flushes - f0) / (time.monotonic() - t0)
+        await asyncio.sleep(0.2)
+        for w in sinks:
+            await w.close()
+        await asyncio.gather(*tasks)
+        return rate
+
+    rate = asyncio.run(run())
+    a = np.asarray(lat)
+    return float(np.median(a)), float(np.percentile(a, 99)), rate
+
+
+def report_hub() -> None:
+    print(f"-- the hub alone, in this process, {HUB_S:g} s each; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    for n in (N_CLIENTS, 70):
+        b50, b99, brate = bench_hub_deferral(n, 1e-9)
+        o50, o99, orate = bench_hub_deferral(n, None)
+        print(f"{f'hub: sensors publish -> send, {n} readers':<44} {o50:>9.1f} / {o99:>6.1f} ms "
+              f"{'':>10} {'main policy ' + f'{b50:.1f} / {b99:.1f} ms':>32} "
+              f"(p99 {o99 / b99:.2f}x; flushes/s {orate:.1f} vs {brate:.1f})")
 
 
 def ws_clients(port: int, robot_port: int, seconds: float, settle_s: float) -> None:
@@ -389,11 +472,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--minutes", type=float, default=0.5,
                     help="length of the /ws run with 25 clients (10 for the issue's run)")
     ap.add_argument("--only-ws", action="store_true", help="only the /ws run")
+    ap.add_argument("--hub-only", action="store_true", help="only the hub alone")
     ap.add_argument("--before", type=Path, default=None, metavar="TREE",
                     help="first the same /ws run on the console of the code in TREE "
                     "(`git archive main | tar -x -C TREE`): the baseline of this run")
     args = ap.parse_args(argv or [])
     print(f"{'what':<44} {'measured':>22} {'target':>10} {'baseline (same run)':>32}")
+    report_hub()
+    if args.hub_only:
+        return
     one50, one99, rt50, rt99 = bench_raw_zenoh()
     if not args.only_ws:
         link_med, base_med, link_p99 = bench_decode_align()

@@ -79,27 +79,27 @@ SEND_TIMEOUT_S = 5.0  # one write waiting this long (socket buffer full): drop t
 MAX_BAD_FRAMES = 8  # text frames /ws does not take, per connection, before closing
 KEEP_DROP_TIMES = 200  # queue-full -> drop times kept for stats()
 # The raw 50 Hz streams (sensors, truth, power) cost the loop one write per reader and flush.
-# Few readers take them (a console's plots, a logger): they go out at once, one flush per
-# frame, so a frame is on /ws within a loop turn of its publish (issue 11 §6: publish -> /ws
-# p99 <= 25 ms). Many readers (issue 9 §2: 40 readers of ``types=all`` and 30 stalled ones
-# at ~60 flushes a second were the loop's largest cost, beside /api/v1/health): the raw
-# messages wait for the next flush, which the state (>= 10 Hz) or any event triggers at
-# once, or a timer of ``raw_delay_s`` (readers / RAW_WRITES_PER_S, at most ``lazy_flush_s``):
-# their writes stay about RAW_WRITES_PER_S a second whatever the number of readers. The
-# state and the events, what a console shows, are never delayed.
+# While a flush per frame costs at most RAW_WRITES_PER_S writes a second (up to 30 readers:
+# a console's plots, a logger, the link bench's 25), they go out at once, so a frame is on
+# /ws within a loop turn of its publish (issue 11 §6: publish -> /ws p99 <= 25 ms). Beyond
+# that (issue 9 §2: 40 readers of ``types=all`` and 30 stalled ones at ~60 flushes a second
+# were the loop's largest cost, beside /api/v1/health) they wait for the next flush, which
+# the state (>= 10 Hz) or any event triggers at once, at most ``lazy_flush_s``: no wake-up
+# of their own (a delay growing with the readers instead made 70 of them cost the loop twice
+# the flushes of issue 9's measured fix). The state and the events, what a console shows,
+# are never delayed.
 LAZY_TYPES: frozenset[str] = frozenset({"sensors", "truth", "power"})
 LAZY_FLUSH_S = 0.1
 RAW_WRITES_PER_S = 1500.0  # 30 readers at 50 Hz; issue 9's overload was ~2400 (40 x 60)
-RAW_PERIOD_S = FRAME_PERIOD_NS / 1e9  # a delay this short is a flush per frame anyway
+RAW_HZ = 1e9 / FRAME_PERIOD_NS
 
 
 def raw_delay_s(raw_clients: int, *, writes_per_s: float = RAW_WRITES_PER_S,
                 cap_s: float = LAZY_FLUSH_S) -> float:
     """How long (s) a raw-stream message may wait for a flush with ``raw_clients`` readers
     of the raw streams: 0 (at once) while a flush per frame costs at most ``writes_per_s``
-    writes a second, else ``raw_clients / writes_per_s``, never more than ``cap_s``."""
-    delay = raw_clients / writes_per_s
-    return 0.0 if delay <= RAW_PERIOD_S else min(delay, cap_s)
+    writes a second, else ``cap_s`` (the next state or event flush takes it sooner)."""
+    return 0.0 if raw_clients * RAW_HZ <= writes_per_s else cap_s
 
 
 _IDLE, _LATER, _NOW = 0, 1, 2  # Hub._scheduled: no flush due, a timed one, one at once

@@ -10,8 +10,6 @@ import asyncio
 import time
 from typing import Any
 
-import pytest
-
 from backend.api.hub import ALL_TYPES, LAZY_FLUSH_S, LAZY_TYPES, RAW_WRITES_PER_S, Hub, raw_delay_s
 
 
@@ -67,13 +65,12 @@ async def _hang_up(clients: list[tuple[FakeWebSocket, asyncio.Task[None]]]) -> N
         await task
 
 
-def test_raw_delay_is_zero_for_few_readers_and_grows_to_the_cap_under_many() -> None:
+def test_raw_delay_is_zero_while_a_flush_per_frame_is_in_budget_else_the_cap() -> None:
     assert RAW_WRITES_PER_S == 1500.0 and LAZY_FLUSH_S == 0.1
-    assert [raw_delay_s(n) for n in (0, 1, 25, 30)] == [0.0, 0.0, 0.0, 0.0]  # <= 1 frame
-    assert raw_delay_s(40) == pytest.approx(40 / 1500)  # 26.7 ms: ~1500 writes a second
-    assert raw_delay_s(70) == pytest.approx(70 / 1500)
-    assert raw_delay_s(150) == raw_delay_s(10_000) == 0.1  # never more than the cap
-    assert raw_delay_s(3, writes_per_s=10.0, cap_s=0.2) == 0.2
+    assert [raw_delay_s(n) for n in (0, 1, 25, 30)] == [0.0] * 4  # 30 x 50 Hz = 1500
+    assert [raw_delay_s(n) for n in (31, 40, 70, 10_000)] == [0.1] * 4
+    assert raw_delay_s(1, writes_per_s=50.0) == 0.0
+    assert raw_delay_s(2, writes_per_s=50.0, cap_s=0.2) == 0.2
 
 
 def test_a_few_raw_readers_get_each_raw_message_within_loop_turns_of_its_publish() -> None:
@@ -130,7 +127,7 @@ def test_many_raw_readers_wait_at_most_their_delay_and_a_few_again_go_at_once() 
         timer = hub._timer
         assert timer is not None
         stats = hub.stats()
-        assert (stats["raw_clients"], stats["raw_delay_ms"]) == (40, round(40 / 1.5, 1))
+        assert (stats["raw_clients"], stats["raw_delay_ms"]) == (40, 100.0)
         armed_for, left = timer.when() - t0, timer.when() - loop.time()
         not_yet = hub.flushes  # the timer has not fired in a few loop turns...
         await _until(lambda: hub.flushes == 1)  # ...and does
@@ -141,7 +138,7 @@ def test_many_raw_readers_wait_at_most_their_delay_and_a_few_again_go_at_once() 
         return armed_for, left, not_yet, turns, len(few[0][0].sent)
 
     armed_for, left, not_yet, turns, got = asyncio.run(go())
-    assert armed_for >= 40 / RAW_WRITES_PER_S and left <= 40 / RAW_WRITES_PER_S
+    assert armed_for >= LAZY_FLUSH_S and left <= LAZY_FLUSH_S
     assert not_yet == 0 and turns <= 3 and got == 2
 
 
