@@ -381,6 +381,9 @@ def report(r: dict[str, Any], label: str = "ours") -> None:
     if "flushes" in ws:  # not counted before the lazy flush
         flushes = (ws["flushes"] - before["ws"]["flushes"]) / LOAD_S
         print(f"{'flushes / s (one write per client each)':44s} {flushes:10.1f}")
+    if "raw_delay_ms" in ws:  # the flush policy at the end of the load (not before c-ws)
+        print(f"{'raw-stream readers / their max wait (ms)':44s} {ws['raw_clients']:10d} "
+              f"{ws['raw_delay_ms']:10.1f}")
     print(f"{'messages dropped from client queues':44s} "
           f"{ws['dropped'] - before['ws']['dropped']:10d}")
     print(f"{'reader connection errors':44s} {load['reader_errors']:10d}")
