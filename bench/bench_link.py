@@ -416,6 +416,12 @@ def _stop(proc: subprocess.Popen[Any]) -> None:
         proc.wait()
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) process ``pid`` has used (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _ws_stats(port: int) -> dict[str, Any]:
     with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/health", timeout=30) as r:
         return dict(json.loads(r.read())["ws"])
@@ -443,13 +449,15 @@ def bench_ws_clients(minutes: float, root: Path = ROOT) -> dict[str, Any]:
                 _wait_port(port, serve)
                 settle = 5.0
                 load0, ws0, t0 = os.getloadavg()[0], _ws_stats(port), time.monotonic()
+                cpu0 = _cpu_s(serve.pid)
                 code = (f"from bench.bench_link import ws_clients; ws_clients({port}, "
                         f"{robot_port}, {minutes * 60 + settle}, {settle})")
                 out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
                                      capture_output=True, text=True, check=True,
                                      timeout=minutes * 60 + 300)
                 result = dict(json.loads(out.stdout.strip().splitlines()[-1]))
-                ws1, t1 = _ws_stats(port), time.monotonic()
+                ws1, t1, cpu1 = _ws_stats(port), time.monotonic(), _cpu_s(serve.pid)
+                result["serve_cores"] = (cpu1 - cpu0) / (t1 - t0)
                 result["load"] = (load0, os.getloadavg()[0])
                 result["flushes_per_s"] = ((ws1.get("flushes", 0) - ws0.get("flushes", 0))
                                            / (t1 - t0))
@@ -511,7 +519,8 @@ def main(argv: list[str] | None = None) -> None:
 def _report_ws(label: str, ws: dict[str, Any], minutes: float, one50: float,
                one99: float) -> None:
     print(f"-- /ws leg, {label}: load average {ws['load'][0]:.1f} -> {ws['load'][1]:.1f} on "
-          f"{os.cpu_count()} cores; hub flushes {ws['flushes_per_s']:.1f} / s")
+          f"{os.cpu_count()} cores; hub flushes {ws['flushes_per_s']:.1f} / s; serve "
+          f"process {ws['serve_cores']:.2f} cores busy")
     lat = np.asarray(ws["latency_ms"])
     w50, w99 = (np.median(lat), np.percentile(lat, 99)) if len(lat) else (np.nan, np.nan)
     print(f"{'raw sub -> /ws, 25 clients, p50 / p99':<44} {w50:>9.1f} / {w99:>6.1f} ms "
