@@ -21,7 +21,16 @@ robot publish -> frame out of the link, each beside a baseline measured in the s
   publish -> /ws p99. The per-frame message on /ws is ``sensors`` (the state message goes
   out at 10 Hz and carries the newest of them). Lost: grid points the raw subscriber saw
   that a client did not get, per client. ``--minutes M`` (default 0.5): ``python -m bench
-  link --minutes 10`` is the issue's 10-minute zero-loss run.
+  link --minutes 10`` is the issue's 10-minute zero-loss run. ``--before TREE`` runs the same
+  /ws leg first with the console of the code in TREE (``git archive main | tar -x -C TREE``;
+  robot-sim and the clients stay this tree's), the named baseline of the same run; each /ws
+  row says the load average (1 min) at its start and end and the hub's flushes a second.
+- the hub alone (``bench_hub_deferral``, in this process, ``--hub-only`` for just it): a
+  thread publishing like the runtime (``sensors`` at 50 Hz, the state with every 5th) to N
+  clients of ``state,sensors`` (no sockets: what the hub hands each client's send, stamped),
+  sensors publish -> send p50 / p99 and flushes a second, with 25 readers (the /ws leg's) and
+  70 (issue 9's 40 readers + 30 stalled); baseline: main's policy in the same run, every raw
+  message waiting for the state or 0.1 s (``Hub(raw_writes_per_s=1e-9)``).
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from backend.api.hub import Hub
 from backend.sources import cdr, rosmsg
 from backend.sources.robot import RobotSource
 from backend.sources.zenoh_link import open_session
@@ -241,6 +251,82 @@ def bench_link_process() -> tuple[list[float], list[float]]:
 
 
 N_CLIENTS = 25
+HUB_S = 8.0  # per policy and client count
+
+
+class _Sink:
+    """A hub client's websocket without a socket: stamps what it is handed."""
+
+    def __init__(self, lat: list[float]) -> None:
+        self.lat, self.scope = lat, {}
+        self.closed = asyncio.Event()
+
+    async def send_text(self, text: str) -> None:
+        if text.startswith('{"type":"sensors"'):
+            self.lat.append((time.perf_counter_ns() - int(text[30:-2])) / 1e6)
+
+    async def receive(self) -> dict[str, Any]:
+        await self.closed.wait()
+        return {"type": "websocket.disconnect"}
+
+    async def close(self, code: int = 1000, reason: str = "") -> None:
+        self.closed.set()
+
+
+def bench_hub_deferral(n_clients: int, writes_per_s: float | None) -> tuple[float, float,
+                                                                            float]:
+    """(sensors publish -> send p50, p99 ms; flushes a second) for ``n_clients`` readers of
+    ``state,sensors``; ``writes_per_s`` None: the hub's own policy."""
+    lat: list[float] = []
+
+    async def run() -> float:
+        hub = Hub() if writes_per_s is None else Hub(raw_writes_per_s=writes_per_s)
+        hub.attach(asyncio.get_running_loop())
+        sinks = [_Sink(lat) for _ in range(n_clients)]
+        tasks = [asyncio.create_task(hub.serve(w, types=frozenset({"state", "sensors"})))
+                 for w in sinks]  # type: ignore[arg-type]
+        while hub.client_count() < n_clients:
+            await asyncio.sleep(0.01)
+        stop = threading.Event()
+
+        def publisher() -> None:
+            nxt, k = time.perf_counter(), 0
+            while not stop.is_set():
+                hub.publish("sensors", '{"type":"sensors","data":{"t":'
+                            f'{time.perf_counter_ns():019d}' + "}}")
+                if k % 5 == 0:
+                    hub.publish("state", '{"type":"state","data":{}}')
+                k += 1
+                nxt += FRAME_PERIOD_NS / 1e9
+                time.sleep(max(0.0, nxt - time.perf_counter()))
+
+        th = threading.Thread(target=publisher, daemon=True)
+        f0, t0 = hub.flushes, time.monotonic()
+        th.start()
+        await asyncio.sleep(HUB_S)
+        stop.set()
+        th.join()
+        rate = (hub.flushes - f0) / (time.monotonic() - t0)
+        await asyncio.sleep(0.2)
+        for w in sinks:
+            await w.close()
+        await asyncio.gather(*tasks)
+        return rate
+
+    rate = asyncio.run(run())
+    a = np.asarray(lat)
+    return float(np.median(a)), float(np.percentile(a, 99)), rate
+
+
+def report_hub() -> None:
+    print(f"-- the hub alone, in this process, {HUB_S:g} s each; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    for n in (N_CLIENTS, 70):
+        b50, b99, brate = bench_hub_deferral(n, 1e-9)
+        o50, o99, orate = bench_hub_deferral(n, None)
+        print(f"{f'hub: sensors publish -> send, {n} readers':<44} {o50:>9.1f} / {o99:>6.1f} ms "
+              f"{'':>10} {'main policy ' + f'{b50:.1f} / {b99:.1f} ms':>32} "
+              f"(p99 {o99 / b99:.2f}x; flushes/s {orate:.1f} vs {brate:.1f})")
 
 
 def ws_clients(port: int, robot_port: int, seconds: float, settle_s: float) -> None:
@@ -330,10 +416,23 @@ def _stop(proc: subprocess.Popen[Any]) -> None:
         proc.wait()
 
 
-def bench_ws_clients(minutes: float) -> dict[str, Any]:
-    """robot-sim + serve --source robot + the clients' process (``ws_clients``)."""
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) process ``pid`` has used (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _ws_stats(port: int) -> dict[str, Any]:
+    with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/health", timeout=30) as r:
+        return dict(json.loads(r.read())["ws"])
+
+
+def bench_ws_clients(minutes: float, root: Path = ROOT) -> dict[str, Any]:
+    """robot-sim + serve --source robot (the code in ``root``) + the clients' process
+    (``ws_clients``)."""
     robot_port, port = _free_port(), _free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    serve_env = {**os.environ, "PYTHONPATH": str(root)}
     robot = subprocess.Popen([sys.executable, "-m", "backend.cli", "robot-sim", "--listen",
                               f"tcp/127.0.0.1:{robot_port}", "--json"], cwd=ROOT, env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
@@ -345,16 +444,23 @@ def bench_ws_clients(minutes: float) -> dict[str, Any]:
                 [sys.executable, "-m", "backend.cli", "serve", "--source", "robot",
                  "--connect", f"tcp/127.0.0.1:{robot_port}", "--port", str(port),
                  "--no-viser", "--no-rerun", "--recordings-dir", rec, "--token", "bench"],
-                cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                cwd=root, env=serve_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             try:
                 _wait_port(port, serve)
                 settle = 5.0
+                load0, ws0, t0 = os.getloadavg()[0], _ws_stats(port), time.monotonic()
+                cpu0 = _cpu_s(serve.pid)
                 code = (f"from bench.bench_link import ws_clients; ws_clients({port}, "
                         f"{robot_port}, {minutes * 60 + settle}, {settle})")
                 out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env,
                                      capture_output=True, text=True, check=True,
                                      timeout=minutes * 60 + 300)
                 result = dict(json.loads(out.stdout.strip().splitlines()[-1]))
+                ws1, t1, cpu1 = _ws_stats(port), time.monotonic(), _cpu_s(serve.pid)
+                result["serve_cores"] = (cpu1 - cpu0) / (t1 - t0)
+                result["load"] = (load0, os.getloadavg()[0])
+                result["flushes_per_s"] = ((ws1.get("flushes", 0) - ws0.get("flushes", 0))
+                                           / (t1 - t0))
                 # Where lost frames went, by the console's own counters.
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/v1/state",
                                             timeout=30) as r:
@@ -374,8 +480,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--minutes", type=float, default=0.5,
                     help="length of the /ws run with 25 clients (10 for the issue's run)")
     ap.add_argument("--only-ws", action="store_true", help="only the /ws run")
+    ap.add_argument("--hub-only", action="store_true", help="only the hub alone")
+    ap.add_argument("--before", type=Path, default=None, metavar="TREE",
+                    help="first the same /ws run on the console of the code in TREE "
+                    "(`git archive main | tar -x -C TREE`): the baseline of this run")
     args = ap.parse_args(argv or [])
     print(f"{'what':<44} {'measured':>22} {'target':>10} {'baseline (same run)':>32}")
+    report_hub()
+    if args.hub_only:
+        return
     one50, one99, rt50, rt99 = bench_raw_zenoh()
     if not args.only_ws:
         link_med, base_med, link_p99 = bench_decode_align()
@@ -398,7 +511,16 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{'publish -> frame, above the fastest, p50/p99':<44} {np.median(d):>9.1f} / "
               f"{np.percentile(d, 99):>6.1f} ms {'':>10} "
               f"{'raw Zenoh one way ' + f'{one50:.2f} / {one99:.2f} ms':>32} (n={len(d)})")
-    ws = bench_ws_clients(args.minutes)
+    runs = [("before", args.before)] if args.before is not None else []
+    for label, root in [*runs, ("this tree", ROOT)]:
+        _report_ws(label, bench_ws_clients(args.minutes, root), args.minutes, one50, one99)
+
+
+def _report_ws(label: str, ws: dict[str, Any], minutes: float, one50: float,
+               one99: float) -> None:
+    print(f"-- /ws leg, {label}: load average {ws['load'][0]:.1f} -> {ws['load'][1]:.1f} on "
+          f"{os.cpu_count()} cores; hub flushes {ws['flushes_per_s']:.1f} / s; serve "
+          f"process {ws['serve_cores']:.2f} cores busy")
     lat = np.asarray(ws["latency_ms"])
     w50, w99 = (np.median(lat), np.percentile(lat, 99)) if len(lat) else (np.nan, np.nan)
     print(f"{'raw sub -> /ws, 25 clients, p50 / p99':<44} {w50:>9.1f} / {w99:>6.1f} ms "
@@ -406,7 +528,7 @@ def main(argv: list[str] | None = None) -> None:
           f"(bound publish -> /ws p99 {w99 + one99:.1f} ms; max {lat.max():.1f} ms; "
           f"n={len(lat)})")
     lost = ws["lost"]
-    print(f"{'frames lost per client over ' + f'{args.minutes:g} min':<44} "
+    print(f"{'frames lost per client over ' + f'{minutes:g} min':<44} "
           f"{max(lost):>19d} max {'0':>10} {'':>32} ({ws['frames']} frames each, "
           f"{N_CLIENTS} clients, total lost {sum(lost)}, client reconnects "
           f"{ws['client_errors']}; the console's own count since its start: "
