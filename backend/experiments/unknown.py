@@ -17,6 +17,17 @@ windows with simple features (per axis: mean, std, mean absolute difference, and
 in 3 frequency bands). Per held-out surface and per direction (train on run 0, test on run 1
 and the reverse): clusters from TimeDependentClustering on the four known surfaces' windows
 (no labels), the test fitted and calibrated on them, scored on the other run of all five.
+
+A stretch of real windows is scored too (issue 10 §3's "a packet or a stretch"): the
+running mean of the test's score over the last ``n`` windows of one run
+(``STRETCH_WINDOWS``), thresholded at the per-window threshold (calibrated on held-out
+training windows only). Its cost is detection latency: on every known -> unknown sequence
+(the end of a known surface's test run, then the held-out surface's), the windows (= s)
+from the change until the stretch is flagged, summarised over the folds where it is flagged
+on at least half the unknown windows. As a reference, not the method: a *supervised*
+logistic regression trained with the labels of the held-out surface and of each known one
+(one run), scored on the other run; the smallest of these AUROCs says how far apart the
+features put the held-out surface from its nearest known one at all.
 """
 
 from __future__ import annotations
@@ -26,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+from sklearn.linear_model import LogisticRegression
 
 from backend.experiments.tables import Table
 from backend.sim.courses import Course, get_course
@@ -44,6 +56,7 @@ PATCH_CYCLES = 15.0
 DOGSURF = Path("/work/shared/data/dogsurf")
 WINDOW = 50  # samples (1 s at ~50 Hz)
 _RULE = PipelineConfig()  # the engine's stretch rule (unknown_window, unknown_min_flagged)
+STRETCH_WINDOWS: tuple[int, ...] = (5, 10)  # running-mean stretches on real data (windows)
 
 
 # ---------------------------------------------------------------- scoring
@@ -79,6 +92,46 @@ def stretch_scores(scores: NDArray[np.float64], groups: NDArray[np.int64], *,
         last = np.sort(scores[lo:i + 1])[::-1]
         out[i] = last[min_flagged - 1] if last.size >= min_flagged else -np.inf
     return out
+
+
+def running_mean(scores: NDArray[np.float64], groups: NDArray[np.int64], n: int
+                 ) -> NDArray[np.float64]:
+    """Per packet, the mean score of the last ``n`` packets of its group (-inf before ``n``)."""
+    s = np.asarray(scores, dtype=np.float64)
+    g = np.asarray(groups)
+    out = np.full(s.shape, -np.inf)
+    start = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    for a, b in zip(start, np.r_[start[1:], s.size], strict=True):
+        if b - a >= n:
+            c = np.cumsum(np.r_[0.0, s[a:b]])
+            out[a + n - 1:b] = (c[n:] - c[:-n]) / n
+    return out
+
+
+def detection_latency(before: NDArray[np.float64], after: NDArray[np.float64],
+                      threshold: float, *, n: int = 1, window: int = 1, min_flagged: int = 1,
+                      ) -> float:
+    """Packets after a change to unknown ground until the stretch is flagged (nan: never).
+
+    ``before`` are the known packets' scores up to the change, ``after`` the unknown ones';
+    the stretch is the running mean of ``n`` (``n > 1``) or the ``min_flagged`` of
+    ``window`` rule, spanning the change. 1 = flagged on the first unknown packet.
+    """
+    tail = max(n, window) - 1
+    seq = np.concatenate([np.asarray(before, dtype=float)[len(before) - tail:] if tail else
+                          np.empty(0), np.asarray(after, dtype=float)])
+    g = np.zeros(seq.size, dtype=np.int64)
+    st = (running_mean(seq, g, n) if n > 1 else
+          stretch_scores(seq, g, window=window, min_flagged=min_flagged))
+    hit = np.flatnonzero(st[seq.size - len(after):] > threshold)
+    return float(hit[0] + 1) if hit.size else float("nan")
+
+
+def _median_finite(values: Sequence[float]) -> float:
+    """Median of the finite values (nan when none is: never detected)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if v.size else float("nan")
 
 
 def _summary(values: Sequence[float]) -> dict[str, float]:
@@ -248,27 +301,68 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             st = stretch_scores(s_, gte)
             is_known = names != held
             thr = test.threshold
-            rows.append({
+            row: dict[str, object] = {
                 "held_out": held, "train_run": train_run, "threshold": thr,
                 "auroc": auroc(s_[~is_known], s_[is_known]),
                 "auroc_stretch": auroc(st[~is_known], st[is_known]),
                 "known_flagged": float(np.mean(s_[is_known] > thr)),
                 "known_flagged_stretch": float(np.mean(st[is_known] > thr)),
                 "unknown_flagged_stretch": float(np.mean(st[~is_known] > thr)),
-            })
+            }
+            unk = s_[~is_known]
+            row["latency_stretch"] = _median_finite([
+                detection_latency(s_[names == k], unk, thr, window=_RULE.unknown_window,
+                                  min_flagged=_RULE.unknown_min_flagged) for k in known])
+            for n in STRETCH_WINDOWS:
+                rm = running_mean(s_, gte, n)
+                ok = np.isfinite(rm)
+                row[f"auroc_mean{n}"] = auroc(rm[ok & ~is_known], rm[ok & is_known])
+                row[f"known_flagged_mean{n}"] = float(np.mean(rm[ok & is_known] > thr))
+                row[f"unknown_flagged_mean{n}"] = float(np.mean(rm[ok & ~is_known] > thr))
+                row[f"latency_mean{n}"] = _median_finite(
+                    [detection_latency(s_[names == k], unk, thr, n=n) for k in known])
+            row["auroc_supervised_nearest"] = min(
+                _supervised_pair_auroc(feats[held], feats[k], train_run) for k in known)
+            rows.append(row)
     cols = {k: [r[k] for r in rows] for k in rows[0]}
     meta: dict[str, object] = {
         "data": "DogSurf (Unitree Go1 leg IMU, arXiv 2402.03156), 2 runs per surface",
         "window_s": 1.0, "features": "per axis mean, std, mean |diff|, 3 band log-energies",
         "protocol": "train on one run of 4 surfaces (TDC clusters, no labels), test on the "
                     "other run of all 5"}
-    for key in ("auroc", "auroc_stretch", "known_flagged", "known_flagged_stretch",
-                "unknown_flagged_stretch"):
+    meta["stretch_windows"] = list(STRETCH_WINDOWS)
+    keys = ["auroc", "auroc_stretch", "known_flagged", "known_flagged_stretch",
+            "unknown_flagged_stretch"]
+    for n in STRETCH_WINDOWS:
+        keys += [f"auroc_mean{n}", f"known_flagged_mean{n}", f"unknown_flagged_mean{n}"]
+    keys.append("auroc_supervised_nearest")
+    for key in keys:
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
+    # Latency means something only where the stretch is detected at all (a fold whose
+    # unknown windows are mostly not flagged "detects" on a stray high window).
+    for lat, hit in [("latency_stretch", "unknown_flagged_stretch")] + [
+            (f"latency_mean{n}", f"unknown_flagged_mean{n}") for n in STRETCH_WINDOWS]:
+        meta[f"{lat}_where_detected"] = _summary(
+            [float(r[lat]) for r in rows if float(r[hit]) >= 0.5])  # type: ignore[arg-type]
     for held in surfaces:
         meta[f"auroc_{held}"] = _summary(
             [float(r["auroc"]) for r in rows if r["held_out"] == held])  # type: ignore[arg-type]
     return Table("unknown_real", cols, meta=meta)
+
+
+def _supervised_pair_auroc(a: list[NDArray[np.float64]], b: list[NDArray[np.float64]],
+                           train_run: int) -> float:
+    """AUROC of a logistic regression trained *with labels* on surface a vs b (run
+    ``train_run``), scored on the other run: how separable the two are in these features."""
+    test_run = 1 - train_run
+    X = np.concatenate([a[train_run], b[train_run]])
+    y = np.r_[np.ones(len(a[train_run])), np.zeros(len(b[train_run]))]
+    mean, sd = X.mean(axis=0), X.std(axis=0)
+    sd = np.where(sd > 1e-12, sd, 1.0)
+    model = LogisticRegression(max_iter=2000).fit((X - mean) / sd, y)
+    pa = model.decision_function((a[test_run] - mean) / sd)
+    pb = model.decision_function((b[test_run] - mean) / sd)
+    return auroc(pa, pb)
 
 
 def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) -> Table:
@@ -306,7 +400,8 @@ def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
     if real is not None:
         m = real.meta
         out["real"] = ({"skipped": m["skipped"]} if "skipped" in m else
-                       {k: v for k, v in m.items() if k.startswith(("auroc", "known", "unknown"))})
+                       {k: v for k, v in m.items()
+                        if k.startswith(("auroc", "known", "unknown", "latency"))})
     return out
 
 
@@ -325,6 +420,20 @@ def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
         out.append((f"unknown terrain ({where}): known-terrain packets flagged <= 5 %",
                     f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretch rule "
                     f"{_RULE.unknown_min_flagged} of {_RULE.unknown_window})",
+                    f["mean"] <= 0.05))
+    # Real data, a stretch: the running mean over the longest STRETCH_WINDOWS.
+    n = STRETCH_WINDOWS[-1]
+    m = u.get("real")
+    if isinstance(m, dict) and f"auroc_mean{n}" in m:
+        a, f = m[f"auroc_mean{n}"], m[f"known_flagged_mean{n}"]
+        lat = m.get(f"latency_mean{n}_where_detected", {})
+        out.append((f"unknown terrain (real, stretch: mean of {n} windows): AUROC >= 0.9",
+                    f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds; "
+                    f"latency {lat.get('mean', float('nan')):.1f} windows where detected, "
+                    f"{lat.get('n', 0)} folds)",
+                    a["mean"] >= 0.9))
+        out.append((f"unknown terrain (real, stretch: mean of {n} windows): known flagged "
+                    "<= 5 %", f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f}",
                     f["mean"] <= 0.05))
     return out
 

@@ -10,8 +10,10 @@ import pytest
 from backend.experiments.suite import PARTS, experiments
 from backend.experiments.unknown import (
     auroc,
+    detection_latency,
     format_lines,
     real_unknown_or_skip,
+    running_mean,
     stretch_scores,
     targets,
     window_features,
@@ -56,3 +58,23 @@ def test_targets_and_part() -> None:
     assert [met for _, _, met in rows] == [True, True]
     assert "unknown" in PARTS
     assert [e.key for e in experiments(("unknown",))] == ["unknown_sim", "unknown_real"]
+
+
+def test_running_mean_by_hand_restarts_with_each_run() -> None:
+    s = np.array([1.0, 3.0, 5.0, 7.0, 2.0, 4.0, 6.0])
+    g = np.array([0, 0, 0, 0, 1, 1, 1])
+    out = running_mean(s, g, 2)
+    assert out.tolist() == [-np.inf, 2.0, 4.0, 6.0, -np.inf, 3.0, 5.0]
+    assert running_mean(s, g, 4).tolist() == [-np.inf] * 3 + [4.0] + [-np.inf] * 3
+
+
+def test_detection_latency_counts_windows_from_the_change() -> None:
+    before = np.zeros(10)
+    after = np.array([3.0, 3.0, 3.0, 3.0])
+    # Per packet: flagged on the first unknown one.
+    assert detection_latency(before, after, 1.0) == 1.0
+    # Mean of 3 spanning the change: (0 + 0 + 3) / 3 = 1 (not above), then 2 > 1.
+    assert detection_latency(before, after, 1.0, n=3) == 2.0
+    # 3 of 3: all three must be unknown packets.
+    assert detection_latency(before, after, 1.0, window=3, min_flagged=3) == 3.0
+    assert np.isnan(detection_latency(before, after, 5.0, n=2))
