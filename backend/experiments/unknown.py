@@ -9,7 +9,8 @@ stone strikes added to the frames, ``inject_gravel``: the simulator has no grave
 AUROC of the test's score, unknown (held-out terrain, tile, gravel) vs known packets, per
 packet and per stretch (the ``min_flagged``-th largest score of the last ``window`` packets:
 what the engine's stretch rule thresholds, ``PipelineConfig``'s default 3 of 3), and the
-fraction of known packets (and stretches) flagged at the calibrated threshold.
+fraction of known packets (and stretches) flagged at the calibrated threshold. As a
+reference for tile, a *supervised* tile-vs-concrete classifier's AUROC (``tile_vs_concrete``).
 
 Real data (``real_unknown``): the DogSurf runs (a Unitree Go1's leg IMU on five surfaces,
 /work/shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are 1 s
@@ -220,6 +221,21 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
     return out
 
 
+def tile_vs_concrete(seed: int, *, distance_m: float = 40.0) -> float:
+    """AUROC of a *supervised* tile-vs-concrete classifier at ``GAIT`` (trained on seed
+    ``seed``'s walks, scored on seed ``seed + 1``'s): whether the simulator's tile differs
+    from concrete at all in the packets, however the reject test weighs it."""
+    walks: dict[tuple[int, str], NDArray[np.float64]] = {}
+    for sd in (seed, seed + 1):
+        for ter in ("tile", "concrete"):
+            run = simulate(Course.single(ter, distance_m), GAIT, seed=sd, distance_m=distance_m)
+            walks[(sd, ter)] = np.stack([p.data.reshape(-1) for p in
+                                         Packetizer().push_block(run.frames, GAIT) if p.usable])
+    tr = [walks[(seed, "tile")], walks[(seed, "concrete")]]
+    te = [walks[(seed + 1, "tile")], walks[(seed + 1, "concrete")]]
+    return _supervised_pair_auroc([tr[0], te[0]], [tr[1], te[1]], 0)
+
+
 def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None = None
                       ) -> Table:
     """Leave-one-terrain-out on the simulator (see the module docstring); one row per fold."""
@@ -239,6 +255,8 @@ def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None
     for held in THESIS_FOUR:
         meta[f"auroc_held_out_{held}"] = _summary(
             [float(r["auroc_held_out"]) for r in rows if r["held_out"] == held])  # type: ignore[arg-type]
+    meta["auroc_supervised_tile_vs_concrete"] = _summary(
+        [tile_vs_concrete(seed + s) for s in range(n_seeds)])
     return Table("unknown_sim", cols, meta=meta)
 
 
@@ -379,7 +397,8 @@ def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path = DOG
 _SIM_KEYS = ("auroc_held_out", "auroc_stretch_held_out", "auroc_tile", "auroc_gravel",
              "known_flagged", "known_flagged_stretch", "flagged_stretch_held_out",
              "flagged_stretch_gravel", "auroc_held_out_concrete", "auroc_held_out_grass",
-             "auroc_held_out_dry_sand", "auroc_held_out_wet_sand")
+             "auroc_held_out_dry_sand", "auroc_held_out_wet_sand",
+             "auroc_supervised_tile_vs_concrete")
 
 
 def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
