@@ -4,7 +4,9 @@ Two engines on the same bank and the same frames, one frame at a time (the live 
 stepped alternately so machine load hits both alike: the baseline with
 ``PipelineConfig(unknown_test=False)`` (the on-line step without the test), ours with it.
 Per packet (the frames that complete a leg cycle): median and p99 of each, and the median of
-the per-packet difference. Also the bare ``UnknownTest.score`` call on one packet.
+the per-packet difference. Also the test's own call inside the live step (the engine's novelty
+hook timed as it runs: matrices cold in the cache between packets) and the bare
+``UnknownTest.score`` call repeated on one packet (hot).
 
 Run with ``python -m bench unknown``.
 """
@@ -41,6 +43,15 @@ def main() -> None:
     without = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
     with_test = GaitAdaptation(bank, PipelineConfig(), initial_gait="B")
     clock = time.perf_counter_ns
+    in_step: list[int] = []
+    hook = with_test._novelty  # the bank's novelty(packet), timed where the engine calls it
+    if hook is not None:
+        def timed(packet: object) -> object:
+            t0 = clock()
+            out = hook(packet)
+            in_step.append(clock() - t0)
+            return out
+        with_test._novelty = timed
     base: list[int] = []
     ours: list[int] = []
     diff: list[int] = []
@@ -69,7 +80,9 @@ def main() -> None:
     print(f"{'ours: step with the test':40s} {_us(ours, 50):10.1f} {_us(ours, 99):8.1f}")
     print(f"{'added (median of per-packet diffs)':40s} {_us(diff, 50):10.1f}"
           f" {'':8s}  target <= 50 us")
-    print(f"{'UnknownTest.score alone':40s} {_us(calls, 50):10.1f} {_us(calls, 99):8.1f}")
+    print(f"{'the test inside the step (cold)':40s} {_us(in_step, 50):10.1f}"
+          f" {_us(in_step, 99):8.1f}")
+    print(f"{'UnknownTest.score alone (hot)':40s} {_us(calls, 50):10.1f} {_us(calls, 99):8.1f}")
 
 
 if __name__ == "__main__":

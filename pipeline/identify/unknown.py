@@ -89,33 +89,37 @@ class UnknownTest:
         self._mean_s = self.mean * self._inv_scale
         # The on-line score in a few numpy calls (issue 10 §5: <= 50 µs per packet). With
         # xs = x / scale: one product B @ xs gives xs . mean_s (for ||z||^2 =
-        # ||xs||^2 - 2 xs . mean_s + ||mean_s||^2), the projection y and every cluster's
-        # whitened offset L_c (y - centers[c]); a second sums the squares per block.
+        # ||xs||^2 - 2 xs . mean_s + ||mean_s||^2) and the projection y; a small one gives
+        # every cluster's whitened offset L_c (y - centers[c]) from y, a third sums the squares
+        # per cluster. B is only (1 + k) x d: in the live step the matrices are cold in the
+        # cache between packets, and reading a (1 + k + C k) x d matrix (every cluster's
+        # whitener applied to x) cost twice what the bare call costs when hot.
         if self.whiteners.ndim == 3 and self.centers.ndim == 2 and self.matrix.ndim == 2:
             c = self.centers.shape[0]
-            lt = np.concatenate(list(np.transpose(self.whiteners, (0, 2, 1))), axis=1)
-            shift = np.einsum("cij,cj->ci", self.whiteners, self.centers).reshape(-1)
+            lt = np.concatenate(list(self.whiteners), axis=0)          # (C k, k)
             proj = self.matrix * self.scale[:, None]           # acts on xs, (d, k)
-            self._b = np.ascontiguousarray(
-                np.concatenate([self._mean_s[:, None], proj, proj @ lt], axis=1).T)
-            self._b_offset = np.concatenate([[0.0], self.offset, self.offset @ lt + shift])
-            blocks = np.zeros((k + c * k, 1 + c))
-            blocks[:k, 0] = 1.0
+            self._b = np.ascontiguousarray(np.concatenate([self._mean_s[:, None], proj],
+                                                          axis=1).T)
+            self._b_offset = np.concatenate([[0.0], self.offset])
+            self._lt = np.ascontiguousarray(lt)
+            self._shift = np.einsum("cij,cj->ci", self.whiteners, self.centers).reshape(-1)
+            blocks = np.zeros((c, c * k))
             for j in range(c):
-                blocks[k + j * k: k + (j + 1) * k, 1 + j] = 1.0
-            self._blocks = np.ascontiguousarray(blocks.T)
+                blocks[j, j * k: (j + 1) * k] = 1.0
+            self._blocks = blocks
             self._mm = float(self._mean_s @ self._mean_s)
 
     def score(self, x: NDArray[np.float64]) -> float:
         """Novelty of one flattened packet, shape (d,) (dimensionless; larger = stranger)."""
         xs = x * self._inv_scale
         v = self._b @ xs - self._b_offset
+        y = v[1:]
+        w = self._lt @ y - self._shift
+        w *= w
+        d2 = float((self._blocks @ w).min())                   # min over clusters
         zz = float(xs @ xs) - 2.0 * float(v[0]) + self._mm    # ||z||^2
-        u = v[1:]
-        u *= u
-        sums = self._blocks @ u                                # ||y||^2, d2 per cluster
-        resid = max(zz - float(sums[0]), 0.0)
-        return float(sums[1:].min()) / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
+        resid = max(zz - float(y @ y), 0.0)
+        return d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
 
     def scores(self, X: ArrayLike) -> NDArray[np.float64]:
         """Novelty of many packets, shape (n, d) or (n, 13, m) -> (n,)."""

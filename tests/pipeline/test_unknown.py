@@ -305,3 +305,18 @@ def test_a_version_1_bank_loads_without_the_test_and_says_so() -> None:
     d["version"] = 3
     with pytest.raises(ValueError, match="versions \\[1, 2\\]"):
         ClassifierBank.from_dict(d)
+
+
+def test_the_online_score_is_the_batch_score_for_every_packet() -> None:
+    # score() (one packet, the live path) and scores() (many) compute the same number by
+    # different products; four clusters, packets near and far from them.
+    rng = np.random.default_rng(3)
+    centers = rng.normal(0.0, 3.0, (4, 13 * 6))
+    y = np.repeat(np.arange(4), 60)
+    X = centers[y] + rng.normal(0.0, 1.0, (240, 13 * 6))
+    test = fit_unknown_test(X, y)
+    fresh = np.concatenate([centers[rng.integers(0, 4, 30)] + rng.normal(0.0, 1.0, (30, 78)),
+                            rng.normal(0.0, 6.0, (30, 78))])
+    batch = test.scores(fresh)
+    one = np.array([test.score(x) for x in fresh])
+    np.testing.assert_allclose(one, batch, rtol=1e-9, atol=1e-12)
