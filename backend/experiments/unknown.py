@@ -48,7 +48,7 @@ from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.config import PipelineConfig
 from pipeline.features import GaitFeatures
 from pipeline.frames import FrameBlock
-from pipeline.identify.unknown import fit_unknown_test
+from pipeline.identify.unknown import UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, Packetizer
 
 THESIS_FOUR: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
@@ -106,6 +106,24 @@ def running_mean(scores: NDArray[np.float64], groups: NDArray[np.int64], n: int
         if b - a >= n:
             c = np.cumsum(np.r_[0.0, s[a:b]])
             out[a + n - 1:b] = (c[n:] - c[:-n]) / n
+    return out
+
+
+def stretch_mean_scores(test: UnknownTest, data: NDArray[np.float64],
+                        groups: NDArray[np.int64], n: int) -> NDArray[np.float64]:
+    """A stretch test of the *mean* (offline, not what the engine runs): per packet, the
+    projection's mean over the last ``n`` packets of its group, its Mahalanobis distance to
+    the nearest cluster with that cluster's covariance over ``n`` (a mean of n is n times
+    surer), over k. Ground a little off a trained cluster but inside its spread (tile by
+    concrete) moves the mean of a stretch, not single packets. -inf before ``n``."""
+    A = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
+    Y = A @ test.matrix - test.offset
+    M = np.stack([running_mean(Y[:, j], groups, n) for j in range(Y.shape[1])], axis=1)
+    out = np.full(len(A), -np.inf)
+    ok = np.all(np.isfinite(M), axis=1)
+    diff = M[ok][:, None, :] - test.centers[None, :, :]
+    W = np.einsum("cij,ncj->nci", test.whiteners, diff)
+    out[ok] = n * np.einsum("nci,nci->nc", W, W).min(axis=1) / test.centers.shape[1]
     return out
 
 
@@ -214,6 +232,12 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
         out[f"flagged_stretch_{key}"] = float(np.mean(st[sel] > thr))
     out["known_flagged"] = float(np.mean(s[is_known] > thr))
     out["known_flagged_stretch"] = float(np.mean(st[is_known] > thr))
+    n = STRETCH_WINDOWS[-1]
+    sm = stretch_mean_scores(test_unknown, data, groups, n)
+    ok = np.isfinite(sm)
+    for kind in (held, "tile", "gravel"):
+        key = "held_out" if kind == held else kind
+        out[f"auroc_mean_stretch_{key}"] = auroc(sm[ok & (names == kind)], sm[ok & is_known])
     # What the classifier said about the never-trained terrains (today: concrete, confident).
     _, Q, named = bank.classify_batch(GAIT, data[names == "tile"])
     out["tile_named_mostly"] = max(set(named), key=named.count) if named else None
@@ -250,7 +274,8 @@ def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None
     for key in ("auroc_held_out", "auroc_tile", "auroc_gravel", "auroc_stretch_held_out",
                 "auroc_stretch_tile", "auroc_stretch_gravel", "known_flagged",
                 "known_flagged_stretch", "flagged_stretch_held_out", "flagged_stretch_tile",
-                "flagged_stretch_gravel"):
+                "flagged_stretch_gravel", "auroc_mean_stretch_held_out",
+                "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel"):
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
     for held in THESIS_FOUR:
         meta[f"auroc_held_out_{held}"] = _summary(
@@ -339,6 +364,10 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
                 row[f"unknown_flagged_mean{n}"] = float(np.mean(rm[ok & ~is_known] > thr))
                 row[f"latency_mean{n}"] = _median_finite(
                     [detection_latency(s_[names == k], unk, thr, n=n) for k in known])
+            n = STRETCH_WINDOWS[-1]
+            sm = stretch_mean_scores(test, Xte, gte, n)
+            ok = np.isfinite(sm)
+            row["auroc_mean_stretch"] = auroc(sm[ok & ~is_known], sm[ok & is_known])
             row["auroc_supervised_nearest"] = min(
                 _supervised_pair_auroc(feats[held], feats[k], train_run) for k in known)
             rows.append(row)
@@ -353,7 +382,7 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             "unknown_flagged_stretch"]
     for n in STRETCH_WINDOWS:
         keys += [f"auroc_mean{n}", f"known_flagged_mean{n}", f"unknown_flagged_mean{n}"]
-    keys.append("auroc_supervised_nearest")
+    keys += ["auroc_mean_stretch", "auroc_supervised_nearest"]
     for key in keys:
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
     # Latency means something only where the stretch is detected at all (a fold whose
@@ -398,7 +427,8 @@ _SIM_KEYS = ("auroc_held_out", "auroc_stretch_held_out", "auroc_tile", "auroc_gr
              "known_flagged", "known_flagged_stretch", "flagged_stretch_held_out",
              "flagged_stretch_gravel", "auroc_held_out_concrete", "auroc_held_out_grass",
              "auroc_held_out_dry_sand", "auroc_held_out_wet_sand",
-             "auroc_supervised_tile_vs_concrete")
+             "auroc_supervised_tile_vs_concrete", "auroc_mean_stretch_held_out",
+             "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel")
 
 
 def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
@@ -416,6 +446,11 @@ def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
             [float(a) for h, a in rows if h == "concrete"])
         out["simulator"]["auroc_tile_concrete_trained"] = _summary(  # type: ignore[index]
             [float(a) for h, a in rows if h != "concrete"])
+        if "auroc_mean_stretch_tile" in sim.columns:
+            out["simulator"]["auroc_mean_stretch_tile_concrete_trained"] = _summary(  # type: ignore[index]
+                [float(a) for h, a in zip(sim.columns["held_out"],
+                                          sim.columns["auroc_mean_stretch_tile"], strict=True)
+                 if h != "concrete"])
     if real is not None:
         m = real.meta
         out["real"] = ({"skipped": m["skipped"]} if "skipped" in m else

@@ -14,10 +14,12 @@ from backend.experiments.unknown import (
     format_lines,
     real_unknown_or_skip,
     running_mean,
+    stretch_mean_scores,
     stretch_scores,
     targets,
     window_features,
 )
+from pipeline.identify.unknown import fit_unknown_test
 
 
 def test_auroc_by_hand() -> None:
@@ -78,3 +80,20 @@ def test_detection_latency_counts_windows_from_the_change() -> None:
     # 3 of 3: all three must be unknown packets.
     assert detection_latency(before, after, 1.0, window=3, min_flagged=3) == 3.0
     assert np.isnan(detection_latency(before, after, 5.0, n=2))
+
+
+def test_a_stretch_mean_finds_a_small_shift_inside_a_clusters_spread() -> None:
+    rng = np.random.default_rng(0)
+    known = rng.normal(0.0, 1.0, (400, 20))
+    test = fit_unknown_test(known, np.zeros(400, dtype=np.int64))
+    shifted = rng.normal(0.0, 1.0, (200, 20)) + 0.6  # 0.6 sd on every axis
+    fresh = rng.normal(0.0, 1.0, (200, 20))
+    data = np.concatenate([fresh, shifted])
+    groups = np.r_[np.zeros(200, dtype=np.int64), np.ones(200, dtype=np.int64)]
+    per_packet = test.scores(data)
+    mean10 = stretch_mean_scores(test, data, groups, 10)
+    assert np.isinf(mean10[:9]).all() and np.isfinite(mean10[9:200]).all()
+    ok = np.isfinite(mean10)
+    a_packet = auroc(per_packet[200:], per_packet[:200])
+    a_mean = auroc(mean10[ok & (groups == 1)], mean10[ok & (groups == 0)])
+    assert a_mean > 0.95 and a_mean > a_packet + 0.1
