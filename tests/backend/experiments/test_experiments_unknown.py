@@ -10,12 +10,16 @@ import pytest
 from backend.experiments.suite import PARTS, experiments
 from backend.experiments.unknown import (
     auroc,
+    detection_latency,
     format_lines,
     real_unknown_or_skip,
+    running_mean,
+    stretch_mean_scores,
     stretch_scores,
     targets,
     window_features,
 )
+from pipeline.identify.unknown import fit_unknown_test
 
 
 def test_auroc_by_hand() -> None:
@@ -56,3 +60,40 @@ def test_targets_and_part() -> None:
     assert [met for _, _, met in rows] == [True, True]
     assert "unknown" in PARTS
     assert [e.key for e in experiments(("unknown",))] == ["unknown_sim", "unknown_real"]
+
+
+def test_running_mean_by_hand_restarts_with_each_run() -> None:
+    s = np.array([1.0, 3.0, 5.0, 7.0, 2.0, 4.0, 6.0])
+    g = np.array([0, 0, 0, 0, 1, 1, 1])
+    out = running_mean(s, g, 2)
+    assert out.tolist() == [-np.inf, 2.0, 4.0, 6.0, -np.inf, 3.0, 5.0]
+    assert running_mean(s, g, 4).tolist() == [-np.inf] * 3 + [4.0] + [-np.inf] * 3
+
+
+def test_detection_latency_counts_windows_from_the_change() -> None:
+    before = np.zeros(10)
+    after = np.array([3.0, 3.0, 3.0, 3.0])
+    # Per packet: flagged on the first unknown one.
+    assert detection_latency(before, after, 1.0) == 1.0
+    # Mean of 3 spanning the change: (0 + 0 + 3) / 3 = 1 (not above), then 2 > 1.
+    assert detection_latency(before, after, 1.0, n=3) == 2.0
+    # 3 of 3: all three must be unknown packets.
+    assert detection_latency(before, after, 1.0, window=3, min_flagged=3) == 3.0
+    assert np.isnan(detection_latency(before, after, 5.0, n=2))
+
+
+def test_a_stretch_mean_finds_a_small_shift_inside_a_clusters_spread() -> None:
+    rng = np.random.default_rng(0)
+    known = rng.normal(0.0, 1.0, (400, 20))
+    test = fit_unknown_test(known, np.zeros(400, dtype=np.int64))
+    shifted = rng.normal(0.0, 1.0, (200, 20)) + 0.6  # 0.6 sd on every axis
+    fresh = rng.normal(0.0, 1.0, (200, 20))
+    data = np.concatenate([fresh, shifted])
+    groups = np.r_[np.zeros(200, dtype=np.int64), np.ones(200, dtype=np.int64)]
+    per_packet = test.scores(data)
+    mean10 = stretch_mean_scores(test, data, groups, 10)
+    assert np.isinf(mean10[:9]).all() and np.isfinite(mean10[9:200]).all()
+    ok = np.isfinite(mean10)
+    a_packet = auroc(per_packet[200:], per_packet[:200])
+    a_mean = auroc(mean10[ok & (groups == 1)], mean10[ok & (groups == 0)])
+    assert a_mean > 0.95 and a_mean > a_packet + 0.1
