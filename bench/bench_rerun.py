@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import shutil
 import tempfile
 import threading
@@ -55,7 +56,8 @@ STATE_HZ = 20.0
 TOPICS = ("/robot/sensors", "/robot/truth", "/power", "/pipeline/packet", "/pipeline/terrain",
           "/pipeline/gait")
 MODES = {"full": ("full rate to the viewer (the old stream)", {"live_rate_hz": None}),
-         "live": ("live view: 10 Hz, batched", {})}
+         "live": ("live view: an entity a view, 0.5 s batches", {}),
+         "live-1s": ("live view: an entity a view, 1 s batches", {"live_flush_s": 1.0})}
 
 
 # -- the feed ----------------------------------------------------------------------------
@@ -169,6 +171,15 @@ def _encode_field1(name: bytes) -> bytes:
     return bytes([0x0A, len(name)]) + name
 
 
+_COUNT_FRAMES = """
+(() => {
+  const raf = window.requestAnimationFrame.bind(window);
+  window.__gwFrames = 0;
+  window.requestAnimationFrame = (cb) => raf((t) => { window.__gwFrames++; cb(t); });
+})();
+"""
+
+
 class Viewer:
     """The web viewer in headless Chromium, polled for the newest time it holds."""
 
@@ -181,6 +192,10 @@ class Viewer:
             self._profile, executable_path=CHROMIUM, headless=True, args=ARGS,
             viewport={"width": 1280, "height": 800})
         self.page = self._ctx.new_page()
+        # Count the page's animation frames: eframe paints in requestAnimationFrame
+        # callbacks, so the calls it makes are its frames (an init script: the page's
+        # Content-Security-Policy does not apply to it).
+        self.page.add_init_script(_COUNT_FRAMES)
         self.page.goto(url)
         # Polled by hand: wait_for_function evaluates a string, which the viewer page's
         # Content-Security-Policy refuses (no 'unsafe-eval').
@@ -189,6 +204,10 @@ class Viewer:
             if time.monotonic() > deadline:
                 raise RuntimeError("the rerun web viewer did not start within 180 s")
             time.sleep(0.5)
+
+    def frames(self) -> int:
+        """Animation frames the page asked for so far."""
+        return int(self.page.evaluate("() => window.__gwFrames || 0"))
 
     def newest_ns(self) -> int | None:
         raw = self.page.evaluate("() => Array.from(window._handle.viewer_state())")
@@ -226,14 +245,19 @@ def run_mode(key: str, minutes: float, items: list[tuple[int, str, Any]],
     feeder = threading.Thread(target=feed, args=(stream, items, length_ns, stop, t0),
                               daemon=True)
     feeder.start()
-    samples: list[tuple[float, float | None]] = []
+    samples: list[tuple[float, float | None, int]] = []
+    load0 = os.getloadavg()[0]
     try:
         while (now := time.perf_counter() - t0) < minutes * 60:
             newest = viewer.newest_ns()
+            frames = viewer.frames()
             run_s = time.perf_counter() - t0
-            samples.append((run_s, None if newest is None else run_s - newest / 1e9))
+            samples.append((run_s, None if newest is None else run_s - newest / 1e9, frames))
             if len(samples) % 30 == 0:
-                print(f"  [{key}] {now:5.0f} s  lag {samples[-1][1]}", flush=True)
+                lag = samples[-1][1]
+                print(f"  [{key}] {now:5.0f} s  lag {'-' if lag is None else f'{lag:.2f}'} s"
+                      f"  {_fps(samples, now - 30, now):.1f} frames/s"
+                      f"  load {os.getloadavg()[0]:.1f}", flush=True)
             time.sleep(max(0.0, 1.0 - (time.perf_counter() - t0 - now)))
         io1 = _io(stream.server.pid)
         elapsed = time.perf_counter() - t0
@@ -245,23 +269,34 @@ def run_mode(key: str, minutes: float, items: list[tuple[int, str, Any]],
         stream.close()
         shutil.rmtree(tmp, ignore_errors=True)
     return {"label": label, "samples": samples, "stats": stats, "elapsed": elapsed,
-            "io": (io1[0] - io0[0], io1[1] - io0[1])}
+            "io": (io1[0] - io0[0], io1[1] - io0[1]), "load": (load0, os.getloadavg()[0])}
 
 
-def _lag_at(samples: list[tuple[float, float | None]], t: float) -> str:
-    near = [lag for s, lag in samples if abs(s - t) <= 1.5 and lag is not None]
-    return f"{near[-1]:.1f} s" if near else "-"
+def _fps(samples: list[tuple[float, float | None, int]], start: float, end: float) -> float:
+    """The page's animation frames per second between run times ``start`` and ``end``."""
+    inside = [(s, f) for s, _, f in samples if start <= s <= end]
+    if len(inside) < 2 or inside[-1][0] <= inside[0][0]:
+        return 0.0
+    return (inside[-1][1] - inside[0][1]) / (inside[-1][0] - inside[0][0])
+
+
+def _lag_at(samples: list[tuple[float, float | None, int]], t: float) -> str:
+    near = [lag for s, lag, _ in samples if abs(s - t) <= 1.5 and lag is not None]
+    return f"{near[-1]:.2f} s" if near else "-"
 
 
 def _print(results: dict[str, dict[str, Any]], minutes: float) -> None:
     print(f"\n{'mode':44} {'lag 1 min':>10} {'2 min':>8} {f'{minutes:g} min':>8} "
-          f"{'max last min':>13}")
+          f"{'max last min':>13} {'mean last min':>14} {'frames/s':>9} {'load':>10}")
     for r in results.values():
         end = r["samples"][-1][0]
-        last = [lag for s, lag in r["samples"] if s >= end - 60 and lag is not None]
-        worst = f"{max(last):.1f} s" if last else "no data"
+        last = [lag for s, lag, _ in r["samples"] if s >= end - 60 and lag is not None]
+        worst = f"{max(last):.2f} s" if last else "no data"
+        mean = f"{sum(last) / len(last):.2f} s" if last else "no data"
+        load = "{:.1f}-{:.1f}".format(*r["load"])
         print(f"{r['label']:44} {_lag_at(r['samples'], 60):>10} {_lag_at(r['samples'], 120):>8}"
-              f" {_lag_at(r['samples'], end):>8} {worst:>13}")
+              f" {_lag_at(r['samples'], end):>8} {worst:>13} {mean:>14}"
+              f" {_fps(r['samples'], end - 60, end):9.1f} {load:>10}")
     for key, r in results.items():
         secs = r["elapsed"]
         rx, tx = r["io"]
@@ -276,10 +311,11 @@ def _print(results: dict[str, dict[str, Any]], minutes: float) -> None:
                 total = [total[0] + rows, total[1] + nbytes, total[2] + chunks]
             print(f"  {sink + ' total':42} {total[0] / secs:8.1f} "
                   f"{total[1] / secs / 1e3:8.2f} {total[2] / secs:9.2f}")
-    if len(results) == 2:
-        a, b = (r["samples"][-1][1] for r in results.values())
-        if a and b:
-            print(f"\nlag at the end, baseline / live view: {a / b:.0f}x")
+    if len(results) >= 2:
+        lags = [r["samples"][-1][1] for r in results.values()]
+        if all(lags):
+            print("\nlag at the end, baseline / each: " + ", ".join(
+                f"{key} {lags[0] / lag:.0f}x" for key, lag in zip(results, lags, strict=True)))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -13,10 +13,18 @@ Entity paths written by ``RerunStream`` (``backend/viz/rerun_stream.py``)::
     /power/<quantity>           Scalars   voltage_v, current_a, power_w, energy_per_metre_jpm
     /operator/commands, events  TextLog   the audit trail and operator events
 
-The live viewer gets fewer entities (``rerun_stream._LIVE_GROUPS``): ``/power/electric``
-(power, energy per metre), ``/power/battery`` (V, A), ``/robot/motion`` (speed, heave) and
-``/classifier/posterior`` (a scalar per terrain) carry a batch of series each; the views
-list both layouts, so one blueprint serves the viewer and the .rrd.
+The live viewer gets a layout of its own (``build_live_blueprint``) over one entity per view
+(``rerun_stream._LIVE_VIEWS``), each row a batch of series::
+
+    /live/terrain      Scalars   estimate, truth (class index)
+    /live/classifier   Scalars   confidence, then p(terrain | packet) per known terrain
+    /live/motion       Scalars   speed m/s, heave m, gait fc Hz
+    /live/power        Scalars   power W, energy per metre J/m, battery V, battery A
+    /gait/*, /operator/*  TextLog  gait changes and switches, operator commands and events
+
+It has no feature space (a spatial view) and shows the last ``LIVE_WINDOW_S`` of each plot,
+so a frame costs the same after an hour as after a minute: in software rendering (headless
+Chromium, SwiftShader) the viewer's frames are what limit how fast it takes data in.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ from __future__ import annotations
 import rerun.blueprint as rrb
 
 TIMELINE = "time"
+LIVE_WINDOW_S = 60.0
 
 
 def build_blueprint() -> rrb.Blueprint:
@@ -51,16 +60,47 @@ def build_blueprint() -> rrb.Blueprint:
     )
     right = rrb.Vertical(
         rrb.TimeSeriesView(origin="/power", name="Power (W), energy per metre (J/m)",
-                           contents=["/power/power_w", "/power/energy_per_metre_jpm",
-                                     "/power/electric"]),
+                           contents=["/power/power_w", "/power/energy_per_metre_jpm"]),
         rrb.TimeSeriesView(origin="/power", name="Battery (V, A)",
-                           contents=["/power/voltage_v", "/power/current_a",
-                                     "/power/battery"]),
+                           contents=["/power/voltage_v", "/power/current_a"]),
         rrb.TimeSeriesView(origin="/robot", name="Speed and heave (truth)"),
         rrb.TextLogView(origin="/operator", name="Operator commands and events"),
     )
     return rrb.Blueprint(
         rrb.Horizontal(left, middle, right, column_shares=[4, 4, 3]),
+        rrb.TimePanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        collapse_panels=False,
+    )
+
+
+def build_live_blueprint() -> rrb.Blueprint:
+    """The live viewer's layout: four plots of the last minute and one log, panels
+    collapsed (see the module docstring)."""
+    window = [rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+        end=rrb.TimeRangeBoundary.cursor_relative())]
+    left = rrb.Vertical(
+        rrb.Horizontal(
+            rrb.TimeSeriesView(origin="/live/terrain", name="Terrain: estimate vs truth",
+                               time_ranges=window),
+            rrb.TextDocumentView(origin="/terrain/classes", name="Terrain classes"),
+            column_shares=[3, 1],
+        ),
+        rrb.TimeSeriesView(origin="/live/classifier", name="Confidence and posteriors",
+                           time_ranges=window),
+    )
+    right = rrb.Vertical(
+        rrb.TimeSeriesView(origin="/live/motion", name="Speed, heave (truth), gait fc",
+                           time_ranges=window),
+        rrb.TimeSeriesView(origin="/live/power", name="Power, energy per metre, battery",
+                           time_ranges=window),
+        rrb.TextLogView(origin="/", contents=["/gait/**", "/operator/**"],
+                        name="Gait switches, operator commands and events"),
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(left, right, column_shares=[1, 1]),
         rrb.TimePanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.BlueprintPanel(state="collapsed"),

@@ -29,7 +29,9 @@ since the run's start for simulated and replayed runs, a timestamp when ``t_ns``
 from __future__ import annotations
 
 import logging
+import math
 import threading
+import time
 import uuid
 from collections import defaultdict
 from pathlib import Path
@@ -41,7 +43,7 @@ from pydantic import BaseModel
 
 from backend.core.settings import Settings
 from backend.sim.terrains import TERRAINS
-from backend.viz.blueprint import TIMELINE, build_blueprint
+from backend.viz.blueprint import TIMELINE, build_blueprint, build_live_blueprint
 from backend.viz.hexapod_geometry import TERRAIN_COLORS, UNKNOWN_COLOR
 from backend.viz.rerun_server import RerunServer
 
@@ -51,19 +53,27 @@ APPLICATION_ID = "gaitwise"
 # t_ns above this (1973 in Unix ns) is wall-clock time, below it time since the run started.
 _EPOCH_NS = 10**17
 _LEVEL = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
-# The live viewer ingests about one chunk (one entity's batch) per frame when its frames are
-# slow (software rendering): it gets fewer entities. Series that one view shows together are
-# one entity there, a batch of scalars per row (names and colours in its SeriesLines); the
-# .rrd keeps one entity per series. Live entity -> the .rrd entities it carries, in order.
-_LIVE_GROUPS = {
-    "/power/electric": ("/power/power_w", "/power/energy_per_metre_jpm"),
-    "/power/battery": ("/power/voltage_v", "/power/current_a"),
-    "/robot/motion": ("/robot/speed_mps", "/robot/heave_m"),
+# The live viewer ingests one chunk (one entity's batch) per frame once a chunk takes more
+# than its 10 ms budget (re_viewer ``App::receive_messages``), and draws few frames in software
+# rendering: it gets one entity per view, each a row per live period holding every series'
+# latest value (``RerunStream._sample``), sent once a ``live_flush_s``. Live entity -> its
+# series (key filled by the handlers, label, colour).
+_LIVE_VIEWS: dict[str, tuple[tuple[str, str, tuple[int, int, int]], ...]] = {
+    "/live/terrain": (("estimate", "estimate", (255, 200, 0)),
+                      ("truth", "truth", (120, 200, 255))),
+    "/live/motion": (("speed", "speed m/s", (120, 200, 255)), ("heave", "heave m", (60, 110, 255)),
+                     ("fc", "gait fc Hz", (255, 200, 0))),
+    "/live/power": (("power", "power W", (230, 80, 80)),
+                    ("energy", "energy per metre J/m", (140, 220, 120)),
+                    ("volt", "battery V", (80, 160, 255)), ("amp", "battery A", (255, 160, 60))),
 }
-_MOTION_LABELS = {"/robot/speed_mps": "speed m/s", "/robot/heave_m": "heave m"}
-_LIVE_POSTERIOR = "/classifier/posterior"  # one batch per packet, a scalar per known terrain
-# Sensor-rate entities (50 Hz truth and power, 20 Hz state): decimated for the live viewer.
-_DECIMATED = frozenset({"/terrain/truth", "/gait/fc_hz", *_LIVE_GROUPS})
+# The classifier's view: the estimate's confidence, then p(terrain | packet) per known terrain.
+_LIVE_CLASSIFIER = "/live/classifier"
+# How long a value stands for "now" in the live rows: sensor-rate values a few of their
+# periods, leg-cycle values (estimate, confidence, posteriors) a few cycles; older = a gap.
+_HOLD_SENSOR_NS = 500_000_000
+_HOLD_CYCLE_NS = 3_000_000_000
+_CYCLE_KEYS = frozenset({"estimate", "confidence"})
 _POWER_SERIES = {
     "/power/voltage_v": ("battery V", (80, 160, 255)),
     "/power/current_a": ("battery A", (255, 160, 60)),
@@ -94,35 +104,21 @@ class _Buffer:
 class _Lane:
     """One ``RecordingStream`` and what waits to be sent on it (the file, or the viewer).
 
-    ``period_ns`` > 0 keeps at most one row per entity of ``_DECIMATED`` per period (the
-    first); ``stats`` counts per entity [rows, payload bytes, chunks] sent.
+    ``stats`` counts per entity [rows, payload bytes, chunks] sent.
     """
 
-    def __init__(self, name: str, rec: rr.RecordingStream, *, flush_ns: int,
-                 period_ns: int = 0) -> None:
+    def __init__(self, name: str, rec: rr.RecordingStream, *, flush_ns: int) -> None:
         self.name = name
         self.rec = rec
         self.on = False  # has a sink: log to it (else rerun would buffer in memory)
         self.flush_ns = flush_ns
-        self.period_ns = period_ns
         self.buffers: dict[str, _Buffer] = defaultdict(_Buffer)
         self.texts: dict[str, _Buffer] = defaultdict(_Buffer)  # batched TextLog (live only)
         self.buffered = 0
         self.last_flush_ns: int | None = None
-        self.last_row_ns: dict[str, int] = {}
+        self.sent_at = 0.0  # time.monotonic() of the last flush (the idle flush's clock)
         self.due = False
         self.stats: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
-
-    def take(self, entity: str, t_ns: int) -> bool:
-        """Whether a row of ``entity`` at ``t_ns`` goes on this lane (decimation)."""
-        if not self.on:
-            return False
-        if self.period_ns and entity in _DECIMATED:
-            last = self.last_row_ns.get(entity)
-            if last is not None and 0 <= t_ns - last < self.period_ns:
-                return False
-            self.last_row_ns[entity] = t_ns
-        return True
 
     def tick(self, t_ns: int) -> None:
         """Mark a batch due once ``flush_ns`` of run time passed (or many rows wait)."""
@@ -151,11 +147,12 @@ class RerunStream:
         chunk per entity, so this sets the .rrd size (measured on a synthetic 50 Hz run:
         3.2 MB/min at 0.25 s, 1.3 MB/min at 1 s).
     live_rate_hz : float or None
-        Rows per second of each sensor-rate entity sent to the live viewer; None = the
-        viewer gets the .rrd's own full-rate stream (the old behaviour; the bench baseline).
+        Rows per second of each live view's entity (the latest value of each of its series);
+        None = the viewer gets the .rrd's own full-rate stream and layout (the old
+        behaviour; the bench baseline).
     live_flush_s : float
-        Run time between two batches to the live viewer, s (how far it lags at most, plus
-        its own ingestion).
+        Run time between two batches to the live viewer, s: a chunk per live entity each.
+        How far the viewer lags at most, plus its own ingestion.
     flush_in_thread : bool
         Send batches from a thread of the sink's own (default) or inside ``handle``.
     follow_recordings : bool
@@ -189,10 +186,9 @@ class RerunStream:
                                       web_port=web_port).start()
             if live_rate_hz is not None:
                 self._live = _Lane("live", rr.RecordingStream(APPLICATION_ID, recording_id=rid),
-                                   flush_ns=int(live_flush_s * 1e9),
-                                   period_ns=int(1e9 / live_rate_hz))
+                                   flush_ns=int(live_flush_s * 1e9))
                 self._live.rec.set_sinks(rr.GrpcSink(self.server.grpc_url),
-                                         default_blueprint=build_blueprint())
+                                         default_blueprint=build_live_blueprint())
                 self._live.on = True
             else:
                 self._file.name = "viewer+file"
@@ -205,6 +201,10 @@ class RerunStream:
         self._open_sinks(self.rrd_path)
         self._timestamp: bool | None = None
         self._terrains = _known_terrains()
+        # The live rows (_sample): series key -> (t_ns, latest value); one row per period.
+        self._latest: dict[str, tuple[int, float]] = {}
+        self._sample_period_ns = int(1e9 / live_rate_hz) if live_rate_hz else 0
+        self._last_sample_ns: int | None = None
         self._gait: str | None = None
         self._closed = False
         self.rows_sent = 0
@@ -253,6 +253,8 @@ class RerunStream:
         handler = _HANDLERS.get(topic)
         if handler is not None and (any(lane.on for lane in self._lanes) or topic == "state"):
             handler(self, msg, t)
+        if self._live is not None and self._live.on:
+            self._sample(t)
         due = False
         for lane in self._lanes:
             lane.tick(t)
@@ -264,28 +266,32 @@ class RerunStream:
                 self.flush(due_only=True)
 
     def _flush_loop(self) -> None:
-        """Flush the lanes whose batch is due when ``handle`` says so, and every lane at
-        least every 0.5 s of wall time (so a paused or stalled source still shows what it
-        sent)."""
+        """Flush the lanes whose batch is due when ``handle`` says so, and a lane whose last
+        batch is older than its period in wall time too (so a paused or stalled source still
+        shows what it sent; not sooner: each batch is a chunk per entity for the viewer)."""
         while not self._closed:
             woken = self._due.wait(0.5)
             self._due.clear()
             if self._closed:
                 return
             try:
-                self.flush(due_only=woken)
+                self.flush(due_only=True, idle_after=not woken)
             except Exception:  # never let the thread die silently; close() flushes again
                 log.exception("rerun flush failed")
 
-    def flush(self, *, due_only: bool = False) -> None:
+    def flush(self, *, due_only: bool = False, idle_after: bool = False) -> None:
         """Send every buffered entity with one ``send_columns`` call each (``due_only``:
-        only on the lanes whose batch is due)."""
+        only on the lanes whose batch is due, or with ``idle_after`` whose last batch went
+        out longer ago than their period of run time, in wall time)."""
+        now = time.monotonic()
         with self._send_lock:
             for lane in self._lanes:
-                if lane.due or not due_only:
+                idle = idle_after and now - lane.sent_at >= max(lane.flush_ns / 1e9, 0.5)
+                if lane.due or idle or not due_only:
                     self._flush_lane(lane)
 
     def _flush_lane(self, lane: _Lane) -> None:
+        lane.sent_at = time.monotonic()
         with self._lock:
             buffers, lane.buffers, lane.buffered, lane.due = lane.buffers, defaultdict(
                 _Buffer), 0, False
@@ -316,12 +322,13 @@ class RerunStream:
                                               radii=np.full(len(ids), 0.5, np.float32),
                                               show_labels=[False] * len(ids))
                 nbytes = pos.nbytes + ids.nbytes + 5 * n
-            elif entity == _LIVE_POSTERIOR:  # rows of {terrain: p}: one column a terrain
-                values = np.full((n, len(self._terrains)), np.nan)
-                for row, posteriors in enumerate(buf.values):
-                    for terrain, prob in posteriors.items():
-                        values[row, self._terrains.index(terrain)] = prob
+            elif entity.startswith("/live/"):  # rows of a scalar per series (NaN: none)
+                width = max(len(row) for row in buf.values)
+                values = np.full((n, width), np.nan)
+                for i, row in enumerate(buf.values):
+                    values[i, :len(row)] = row
                 columns = rr.Scalars.columns(scalars=values)
+                nbytes = values.nbytes
             else:
                 values = np.asarray(buf.values, dtype=np.float64)
                 columns = rr.Scalars.columns(scalars=values)
@@ -421,34 +428,59 @@ class RerunStream:
         else:
             rec.set_time(TIMELINE, duration=np.timedelta64(t_ns, "ns"))
 
-    def _push(self, entity: str, t_ns: int, value: Any, *, cycle: int | None = None,
-              lanes: list[_Lane] | None = None) -> None:
+    def _push(self, entity: str, t_ns: int, value: Any, *, cycle: int | None = None) -> None:
+        """A row for the file lane (the .rrd at full rate; the viewer too without a live
+        lane). The live lane gets rows from ``_sample`` instead."""
+        lane = self._file
+        if not lane.on:
+            return
         with self._lock:
-            for lane in self._lanes if lanes is None else lanes:
-                if not lane.take(entity, t_ns):
+            buf = lane.buffers[entity]
+            buf.t_ns.append(t_ns)
+            buf.values.append(value)
+            if cycle is not None:
+                buf.cycles.append(cycle)
+            lane.buffered += 1
+
+    def _note(self, t_ns: int, values: dict[str, float | None]) -> None:
+        """The latest value of live series (``_LIVE_VIEWS`` keys; ``p:<terrain>``)."""
+        if self._live is None or not self._live.on:
+            return
+        with self._lock:
+            for key, value in values.items():
+                if value is not None and math.isfinite(value):
+                    self._latest[key] = (t_ns, float(value))
+
+    def _held(self, key: str, t_ns: int) -> float:
+        """A series' value "now" for a live row: its latest, unless too old (NaN: a gap)."""
+        got = self._latest.get(key)
+        if got is None:
+            return math.nan
+        hold = _HOLD_CYCLE_NS if key in _CYCLE_KEYS or key.startswith("p:") else _HOLD_SENSOR_NS
+        age = t_ns - got[0]
+        return got[1] if 0 <= age <= hold else math.nan
+
+    def _sample(self, t_ns: int) -> None:
+        """Once a live period: a row per live view's entity with its series' latest values
+        (an entity none of whose series has a value gets no row)."""
+        last = self._last_sample_ns
+        if last is not None and 0 <= t_ns - last < self._sample_period_ns:
+            return
+        self._last_sample_ns = t_ns
+        lane = self._live
+        assert lane is not None
+        with self._lock:
+            rows = {entity: [self._held(key, t_ns) for key, _, _ in series]
+                    for entity, series in _LIVE_VIEWS.items()}
+            rows[_LIVE_CLASSIFIER] = [self._held("confidence", t_ns)] + [
+                self._held(f"p:{terrain}", t_ns) for terrain in self._terrains]
+            for entity, row in rows.items():
+                if all(math.isnan(v) for v in row):
                     continue
                 buf = lane.buffers[entity]
                 buf.t_ns.append(t_ns)
-                buf.values.append(value)
-                if cycle is not None:
-                    buf.cycles.append(cycle)
+                buf.values.append(row)
                 lane.buffered += 1
-
-    def _push_series(self, values: dict[str, float | None], t_ns: int, *, live: str,
-                     cycle: int | None = None) -> None:
-        """Series that one view shows: an entity each in the .rrd, one entity ``live`` with
-        a scalar per series (NaN where one has no value) for the live viewer."""
-        lane = self._live
-        for entity, value in values.items():
-            if value is not None:
-                self._push(entity, t_ns, value, cycle=cycle, lanes=[self._file])
-        if lane is not None:
-            row: Any
-            if live in _LIVE_GROUPS:
-                row = [np.nan if values[e] is None else values[e] for e in _LIVE_GROUPS[live]]
-            else:  # the posteriors: {terrain: p}, laid out at flush time
-                row = {e.rsplit("/", 1)[1]: v for e, v in values.items()}
-            self._push(live, t_ns, row, cycle=cycle, lanes=[lane])
 
     def _class_id(self, terrain: str | None) -> int:
         """Class id of a terrain (1-based; 0 = no label); new names extend the legend."""
@@ -468,25 +500,25 @@ class RerunStream:
         for lane in lanes:
             if not lane.on:
                 continue
-            lane.rec.log("/features", rr.AnnotationContext(classes), static=True)
+            if lane is not self._live:  # the live layout has no feature space
+                lane.rec.log("/features", rr.AnnotationContext(classes), static=True)
             lane.rec.log("/terrain/classes", rr.TextDocument(
                 "**y = class**  \n" + legend, media_type="text/markdown"), static=True)
 
     def _log_live_styles(self) -> None:
-        """Names and colours of the live viewer's grouped series (``_LIVE_GROUPS``)."""
+        """Names and colours of the live views' series (``_LIVE_VIEWS``)."""
         lane = self._live
         if lane is None or not lane.on:
             return
-        for live, entities in _LIVE_GROUPS.items():
-            styles = [_POWER_SERIES.get(e, (_MOTION_LABELS.get(e, e), None)) for e in entities]
-            names = [label for label, _ in styles]
-            colors = [c for _, c in styles if c is not None]
-            lane.rec.log(live, rr.SeriesLines(
-                names=names, colors=colors if len(colors) == len(names) else None),
-                static=True)
-        lane.rec.log(_LIVE_POSTERIOR, rr.SeriesLines(
-            names=self._terrains,
-            colors=[TERRAIN_COLORS.get(t, UNKNOWN_COLOR) for t in self._terrains]), static=True)
+        for entity, series in _LIVE_VIEWS.items():
+            lane.rec.log(entity, rr.SeriesLines(names=[label for _, label, _ in series],
+                                                colors=[color for _, _, color in series]),
+                         static=True)
+        lane.rec.log(_LIVE_CLASSIFIER, rr.SeriesLines(
+            names=["confidence", *self._terrains],
+            colors=[(255, 255, 255)] + [TERRAIN_COLORS.get(t, UNKNOWN_COLOR)
+                                        for t in self._terrains],
+            widths=[2.0] + [1.0] * len(self._terrains)), static=True)
 
     def _log_static(self, lanes: list[_Lane] | None = None) -> None:
         lanes = self._lanes if lanes is None else lanes
@@ -494,7 +526,7 @@ class RerunStream:
         if self._live in lanes:
             self._log_live_styles()
         for lane in lanes:
-            if not lane.on:
+            if not lane.on or lane is self._live:
                 continue
             rec = lane.rec
             rec.log("/terrain/estimate", rr.SeriesLines(names="estimate", colors=(255, 200, 0),
@@ -503,8 +535,6 @@ class RerunStream:
                                                       widths=1.0), static=True)
             rec.log("/terrain/confidence", rr.SeriesLines(names="confidence"), static=True)
             rec.log("/gait/fc_hz", rr.SeriesLines(names="fc Hz"), static=True)
-            if lane is self._live:
-                continue  # its grouped series: _log_live_styles
             rec.log("/robot/speed_mps", rr.SeriesLines(names="speed m/s"), static=True)
             rec.log("/robot/heave_m", rr.SeriesLines(names="heave m"), static=True)
             for entity, (label, color) in _POWER_SERIES.items():
@@ -515,15 +545,19 @@ class RerunStream:
                                        colors=TERRAIN_COLORS.get(terrain, UNKNOWN_COLOR)),
                         static=True)
 
-    def _text(self, entity: str, t_ns: int, text: str, level: str) -> None:
+    def _text(self, entity: str, t_ns: int, text: str, level: str, *,
+              live: bool = True) -> None:
+        """A text log entry: at once to the file lane; batched with the live lane's next
+        flush (fewer chunks), unless ``live`` is False (the .rrd only)."""
         for lane in self._lanes:
             if not lane.on:
                 continue
-            if lane is self._live:  # batched with the lane's next flush (fewer chunks)
-                with self._lock:
-                    buf = lane.texts[entity]
-                    buf.t_ns.append(t_ns)
-                    buf.values.append((text, level))
+            if lane is self._live:
+                if live:
+                    with self._lock:
+                        buf = lane.texts[entity]
+                        buf.t_ns.append(t_ns)
+                        buf.values.append((text, level))
                 continue
             self._set_time(lane.rec, t_ns)
             lane.rec.log(entity, rr.TextLog(text, level=level))
@@ -541,16 +575,23 @@ class RerunStream:
             self._text("/gait/changes", t, f"gait {prev or '-'} -> {msg.gait}", "INFO")
 
     def _on_truth(self, msg: Any, t: int) -> None:
-        self._push("/terrain/truth", t, float(self._class_id(msg.terrain)))
-        self._push_series({"/robot/speed_mps": msg.speed_mps, "/robot/heave_m": msg.heave_m},
-                          t, live="/robot/motion")
+        truth = float(self._class_id(msg.terrain))
+        self._push("/terrain/truth", t, truth)
+        for entity, value in (("/robot/speed_mps", msg.speed_mps),
+                              ("/robot/heave_m", msg.heave_m)):
+            if value is not None:
+                self._push(entity, t, value)
+        self._note(t, {"truth": truth, "speed": msg.speed_mps, "heave": msg.heave_m})
 
     def _on_power(self, msg: Any, t: int) -> None:
-        self._push_series({"/power/voltage_v": msg.battery_v,
-                           "/power/current_a": msg.battery_a}, t, live="/power/battery")
-        self._push_series({"/power/power_w": msg.power_w,
-                           "/power/energy_per_metre_jpm": msg.energy_per_metre_j}, t,
-                          live="/power/electric")
+        values = {"volt": msg.battery_v, "amp": msg.battery_a, "power": msg.power_w,
+                  "energy": msg.energy_per_metre_j}
+        for entity, key in (("/power/voltage_v", "volt"), ("/power/current_a", "amp"),
+                            ("/power/power_w", "power"),
+                            ("/power/energy_per_metre_jpm", "energy")):
+            if values[key] is not None:
+                self._push(entity, t, values[key])
+        self._note(t, values)
 
     def _on_packet(self, msg: Any, t: int) -> None:
         if msg.usable and len(msg.features) >= 2:
@@ -559,14 +600,16 @@ class RerunStream:
                        cycle=msg.cycle_index)
         for terrain in msg.posteriors:
             self._class_id(terrain)
-        if msg.posteriors:
-            self._push_series({f"/classifier/posterior/{k}": float(p)
-                               for k, p in msg.posteriors.items()}, t, live=_LIVE_POSTERIOR,
-                              cycle=msg.cycle_index)
+        for terrain, prob in msg.posteriors.items():
+            self._push(f"/classifier/posterior/{terrain}", t, float(prob),
+                       cycle=msg.cycle_index)
+        self._note(t, {f"p:{k}": float(p) for k, p in msg.posteriors.items()})
 
     def _on_terrain(self, msg: Any, t: int) -> None:
-        self._push("/terrain/estimate", t, float(self._class_id(msg.terrain)))
+        estimate = float(self._class_id(msg.terrain))
+        self._push("/terrain/estimate", t, estimate)
         self._push("/terrain/confidence", t, msg.confidence)
+        self._note(t, {"estimate": estimate, "confidence": msg.confidence})
 
     def _on_gait(self, msg: Any, t: int) -> None:
         e = msg.explanation
@@ -574,7 +617,9 @@ class RerunStream:
         text = (f"{msg.current_gait} -> {msg.chosen_gait} ({verb}): {e.rule}; {e.utility} "
                 f"value {e.value:.3f} vs threshold {e.threshold:.3f} on {e.terrain} "
                 f"({e.confidence:.0%}, {e.strategy}, {e.packets_used} packets). {e.reason}")
-        self._text("/gait/decisions", t, text, "INFO" if msg.switched else "DEBUG")
+        # Every leg cycle's "stay" is in the .rrd; the live viewer shows the switches.
+        self._text("/gait/decisions", t, text, "INFO" if msg.switched else "DEBUG",
+                   live=msg.switched)
 
     def _on_command(self, msg: Any, t: int) -> None:
         result = "accepted" if msg.accepted else f"REFUSED ({msg.http_status}): {msg.refusal}"
@@ -590,6 +635,7 @@ class RerunStream:
 
     def _on_state(self, msg: Any, t: int) -> None:
         self._push("/gait/fc_hz", t, msg.fc_hz)
+        self._note(t, {"fc": msg.fc_hz})
         self._follow_recording(msg.recording)
 
 

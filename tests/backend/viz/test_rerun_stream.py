@@ -223,54 +223,81 @@ def test_make_sink_saves_beside_the_mcap(tmp_path: Path) -> None:
     assert (tmp_path / "x.rrd").is_file()
 
 
-def test_the_live_viewer_gets_10_hz_and_the_rrd_every_frame(tmp_path: Path) -> None:
-    """Issue 12: the full 50 Hz stream made the web viewer fall behind; the live view gets
-    sensor-rate entities at 10 Hz in batches, the .rrd still every frame."""
+def _live_run(tmp_path: Path, frames: int, **options: Any) -> tuple[RerunStream, Path]:
+    """A served stream fed ``frames`` frames, what goes to the viewer caught in a file
+    (same stream, other sink); flushed in ``handle`` (no thread: batches by run time)."""
     stream = RerunStream(Settings(rerun_port=0, rerun_web_port=0, recordings_dir=tmp_path),
-                         rrd_path=tmp_path / "run.rrd", serve=True, flush_in_thread=False)
+                         rrd_path=tmp_path / "run.rrd", serve=True, flush_in_thread=False,
+                         **options)
     try:
-        # What goes to the viewer, caught in a file instead (same stream, other sink).
         assert stream._live is not None
         stream._live.rec.set_sinks(rr.FileSink(str(tmp_path / "live.rrd"), write_footer=False))
         stream._log_static(lanes=[stream._live])
-        _run(stream, 250)  # 5 s of run time at 50 Hz
+        _run(stream, frames)
     finally:
         stream.close()
-    full, live = _read(tmp_path / "run.rrd"), _read(tmp_path / "live.rrd")
+    return stream, tmp_path / "live.rrd"
+
+
+def test_the_live_viewer_gets_a_row_per_view_at_10_hz_and_the_rrd_every_frame(
+        tmp_path: Path) -> None:
+    """Issue 12: the full 50 Hz stream made the web viewer fall behind; the live view gets
+    one entity per view, a row every 100 ms with each series' latest value; the .rrd keeps
+    every frame."""
+    stream, live_path = _live_run(tmp_path, 250)  # 5 s of run time at 50 Hz
+    full, live = _read(tmp_path / "run.rrd"), _read(live_path)
     for entity in ("/power/power_w", "/power/voltage_v", "/terrain/truth", "/robot/speed_mps"):
         assert _rows(full[entity]) == 250, entity  # the .rrd: every frame
-    # The viewer: 10 Hz, one row per 100 ms, series of one view in one entity.
-    for entity, first in (("/terrain/truth", None), ("/power/electric", [48.0, np.nan]),
-                          ("/power/battery", [24.0, 2.0]), ("/robot/motion", [0.5, 0.0])):
-        assert _rows(live[entity]) == 50, entity
+    assert _rows(full["/gait/fc_hz"]) == 50
+    assert _rows(full["/gait/decisions"]) == 10  # every decision, "stay" too
+    temporal = sorted(e for e, b in live.items() if _rows(b))
+    assert temporal == ["/gait/changes", "/gait/decisions", "/live/classifier",
+                        "/live/motion", "/live/power", "/live/terrain"], temporal
+    # A row each 100 ms, from the first sample that has a value (at t=0 it was taken after
+    # the sensors, before truth and power came).
+    for entity in ("/live/terrain", "/live/motion", "/live/power"):
+        assert _rows(live[entity]) == 49, entity
         times = [int(np.timedelta64(v, "ns").astype(np.int64))
                  for v in _column(live[entity], "time")]
-        assert times[:3] == [0, 100_000_000, 200_000_000], entity
-        if first is not None:
-            np.testing.assert_equal(_column(live[entity], "Scalars:scalars")[0], first)
-    assert "/power/power_w" not in live and "/robot/speed_mps" not in live
-    assert _rows(full["/gait/fc_hz"]) == 50 and _rows(live["/gait/fc_hz"]) == 50  # 10 Hz
-    # Leg-cycle entities reach the viewer in full; the posteriors as one batch per packet.
-    for entity in ("/features/B", "/terrain/estimate"):
-        assert _rows(live[entity]) == _rows(full[entity]) > 0, entity
-    posteriors = _column(live["/classifier/posterior"], "Scalars:scalars")
-    assert len(posteriors) == 10 == _rows(full["/classifier/posterior/grass"]) + _rows(
-        full["/classifier/posterior/wet_sand"])
+        assert times[:3] == [100_000_000, 200_000_000, 300_000_000], entity
+    first = {e: _column(live[e], "Scalars:scalars")[0] for e in ("/live/terrain",
+                                                                 "/live/motion",
+                                                                 "/live/power")}
     grass = stream._terrains.index("grass")
-    assert posteriors[0][grass] == pytest.approx(0.9) and len(posteriors[0]) == len(
-        stream._terrains)
-    # Text logs too, batched.
+    np.testing.assert_equal(first["/live/terrain"], [np.nan, grass + 1.0])  # no estimate yet
+    np.testing.assert_equal(first["/live/motion"], [0.5, 0.0, 1.703])
+    np.testing.assert_equal(first["/live/power"], [48.0, 96.0, 24.0, 2.0])
+    # The classifier: [confidence, p per terrain], from the first packet (0.48 s) on: 0.5 s.
+    rows = _column(live["/live/classifier"], "Scalars:scalars")
+    assert len(rows) == 45 and len(rows[0]) == 1 + len(stream._terrains)
+    assert rows[0][0] == pytest.approx(0.9) and rows[0][1 + grass] == pytest.approx(0.9)
+    # Texts: the gait changes, and only the decisions that switch (the first half).
     changes = [text for batch in _column(live["/gait/changes"], "TextLog:text") for text in batch]
     assert changes == ["gait - -> B", "gait B -> D"]
-    assert _rows(live["/gait/decisions"]) == 10
-    # Batched: a chunk per entity every 0.5 s of run time, not one per row.
-    assert len([b for b in live["/power/electric"] if "time" in b.schema.names]) <= 11
-    assert "/features" in live  # legend and styles (static) went to the viewer too
+    assert _rows(live["/gait/decisions"]) == 5
+    assert "/terrain/classes" in live  # the legend and styles (static) went to the viewer too
     stats = stream.stats()
-    assert stats["live"]["/power/battery"][0] == 50 and stats["file"]["/power/power_w"][0] == 250
-    # Fewer entities (a chunk each a batch) to the viewer than in the .rrd.
-    temporal = [[e for e, b in d.items() if _rows(b)] for d in (full, live)]
-    assert len(temporal[1]) <= len(temporal[0]) - 4, temporal
+    assert stats["live"]["/live/power"][0] == 49 and stats["file"]["/power/power_w"][0] == 250
+
+
+def test_a_value_that_stops_coming_leaves_a_gap_in_the_live_rows(tmp_path: Path) -> None:
+    """Held values stand for "now" only briefly: power that stops is not drawn as flat."""
+    stream = RerunStream(Settings(rerun_port=0, rerun_web_port=0, recordings_dir=tmp_path),
+                         rrd_path=None, serve=True, follow_recordings=False,
+                         flush_in_thread=False)
+    try:
+        stream.handle("/power", PowerMsg(t_ns=0, battery_v=24.0, battery_a=2.0, power_w=48.0,
+                                         energy_j=0.0, distance_m=0.0), 0)
+        for i in range(1, 20):  # 2 s of state messages only
+            t = i * 100_000_000
+            stream.handle("state", StateMsg(t_ns=t, source="sim", running=True, stalled=False,
+                                            gait="B", mode="walk", fc_hz=1.7, control="auto",
+                                            recording=None), t)
+    finally:
+        stream.close()
+    live = stream.stats()["live"]
+    assert live["/live/motion"][0] == 19  # fc every 100 ms from 0.1 s
+    assert live["/live/power"][0] == 6  # held 0 .. 0.5 s, then a gap (no row: no value)
 
 
 def test_without_live_rate_the_viewer_shares_the_full_stream(tmp_path: Path) -> None:
