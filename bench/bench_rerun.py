@@ -38,6 +38,7 @@ import shutil
 import tempfile
 import threading
 import time
+from collections import defaultdict
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -183,14 +184,14 @@ _COUNT_FRAMES = """
 class Viewer:
     """The web viewer in headless Chromium, polled for the newest time it holds."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, viewport: tuple[int, int] = (1280, 800)) -> None:
         from playwright.sync_api import sync_playwright  # heavy; only the bench needs it
 
         self._profile = tempfile.mkdtemp(prefix="gw-bench-rerun-")
         self._pw = sync_playwright().start()
         self._ctx = self._pw.chromium.launch_persistent_context(
             self._profile, executable_path=CHROMIUM, headless=True, args=ARGS,
-            viewport={"width": 1280, "height": 800})
+            viewport={"width": viewport[0], "height": viewport[1]})
         self.page = self._ctx.new_page()
         # Count the page's animation frames: eframe paints in requestAnimationFrame
         # callbacks, so the calls it makes are its frames (an init script: the page's
@@ -213,6 +214,38 @@ class Viewer:
         raw = self.page.evaluate("() => Array.from(window._handle.viewer_state())")
         return _timeline_end_ns(bytes(raw))
 
+    def cpu_s(self) -> dict[str, float]:
+        """CPU seconds used so far by this browser's processes, by kind (``renderer``: the
+        page, its wasm and JavaScript; ``gpu-process``: SwiftShader drawing; ``browser``;
+        ``other``): the processes whose command line names our profile, and their children."""
+        procs: dict[int, tuple[int, list[bytes], float]] = {}
+        tick = os.sysconf("SC_CLK_TCK")
+        for proc in Path("/proc").iterdir():
+            if not proc.name.isdigit():
+                continue
+            try:
+                # Chromium rewrites its children's command lines as one space-separated string.
+                cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").split()
+                fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            procs[int(proc.name)] = (int(fields[1]), cmd,
+                                     (int(fields[11]) + int(fields[12])) / tick)
+        ours = {pid for pid, (_, cmd, _) in procs.items()
+                if any(self._profile.encode() in part for part in cmd)}
+        grew = True
+        while grew:
+            more = {pid for pid, (ppid, _, _) in procs.items() if ppid in ours} - ours
+            ours |= more
+            grew = bool(more)
+        out: dict[str, float] = defaultdict(float)
+        for pid in ours:
+            _, cmd, cpu = procs[pid]
+            kind = next((part.decode()[7:] for part in cmd if part.startswith(b"--type=")),
+                        "browser")
+            out[kind if kind in ("renderer", "gpu-process", "browser") else "other"] += cpu
+        return dict(out)
+
     def close(self) -> None:
         with contextlib.suppress(Exception):
             self._ctx.close()
@@ -231,14 +264,16 @@ def _io(pid: int | None) -> tuple[int, int]:
 
 
 def run_mode(key: str, minutes: float, items: list[tuple[int, str, Any]],
-             length_ns: int) -> dict[str, Any]:
+             length_ns: int, query: str = "", screenshot: str = "",
+             viewport: tuple[int, int] = (1280, 800)) -> dict[str, Any]:
     label, options = MODES[key]
     tmp = Path(tempfile.mkdtemp(prefix="gw-bench-rerun-rec-"))
     settings = Settings(host="127.0.0.1", rerun_port=0, rerun_web_port=0, recordings_dir=tmp)
     stream = RerunStream(settings, rrd_path=tmp / "bench.rrd", serve=True,
                          follow_recordings=False, **options)
     assert stream.url is not None and stream.server is not None
-    viewer = Viewer(stream.url)
+    viewer = Viewer(stream.url + (f"&{query}" if query else ""), viewport)
+    cpu0 = viewer.cpu_s()
     stop = threading.Event()
     t0 = time.perf_counter()
     io0 = _io(stream.server.pid)
@@ -261,15 +296,21 @@ def run_mode(key: str, minutes: float, items: list[tuple[int, str, Any]],
             time.sleep(max(0.0, 1.0 - (time.perf_counter() - t0 - now)))
         io1 = _io(stream.server.pid)
         elapsed = time.perf_counter() - t0
+        cpu1 = viewer.cpu_s()
+        stats = stream.stats()  # now: the rates below are per second of this elapsed time
+        if screenshot:
+            Path(screenshot).mkdir(parents=True, exist_ok=True)
+            viewer.page.screenshot(path=str(Path(screenshot) / f"rerun-{key}.png"),
+                                   timeout=120_000)
     finally:
         stop.set()
         feeder.join(timeout=5)
         viewer.close()
-        stats = stream.stats()
         stream.close()
         shutil.rmtree(tmp, ignore_errors=True)
     return {"label": label, "samples": samples, "stats": stats, "elapsed": elapsed,
-            "io": (io1[0] - io0[0], io1[1] - io0[1]), "load": (load0, os.getloadavg()[0])}
+            "io": (io1[0] - io0[0], io1[1] - io0[1]), "load": (load0, os.getloadavg()[0]),
+            "cpu": {k: (cpu1.get(k, 0.0) - cpu0.get(k, 0.0)) / elapsed for k in cpu1}}
 
 
 def _fps(samples: list[tuple[float, float | None, int]], start: float, end: float) -> float:
@@ -301,7 +342,8 @@ def _print(results: dict[str, dict[str, Any]], minutes: float) -> None:
         secs = r["elapsed"]
         rx, tx = r["io"]
         print(f"\n[{key}] {r['label']}: rerun child read {rx / secs / 1e3:.1f} kB/s "
-              f"(from the SDK), wrote {tx / secs / 1e3:.1f} kB/s (to the viewer)")
+              f"(from the SDK), wrote {tx / secs / 1e3:.1f} kB/s (to the viewer); browser "
+              "CPU s/s: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(r["cpu"].items())))
         print(f"  {'sink / entity':42} {'rows/s':>8} {'kB/s':>8} {'chunks/s':>9}")
         for sink, entities in r["stats"].items():
             total = [0.0, 0.0, 0.0]
@@ -321,6 +363,11 @@ def _print(results: dict[str, dict[str, Any]], minutes: float) -> None:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench rerun")
     parser.add_argument("--minutes", type=float, default=5.0)
+    parser.add_argument("--query", default="",
+                        help="added to the viewer's URL, e.g. renderer=webgl")
+    parser.add_argument("--viewport", default="1280x800", help="the page's size, WxH")
+    parser.add_argument("--screenshot", default="",
+                        help="a folder: save the viewer at the end of each mode there")
     parser.add_argument("--modes", default="full,live",
                         help=f"comma-separated, of {', '.join(MODES)} (baseline first)")
     args = parser.parse_args(argv or [])
@@ -328,7 +375,9 @@ def main(argv: list[str] | None = None) -> None:
     results = {}
     for key in args.modes.split(","):
         print(f"{key}: {MODES[key][0]}, {args.minutes:g} min ...", flush=True)
-        results[key] = run_mode(key, args.minutes, items, length_ns)
+        width, height = (int(v) for v in args.viewport.split("x"))
+        results[key] = run_mode(key, args.minutes, items, length_ns, args.query,
+                                args.screenshot, (width, height))
     _print(results, args.minutes)
 
 

@@ -13,14 +13,16 @@ Entity paths written by ``RerunStream`` (``backend/viz/rerun_stream.py``)::
     /power/<quantity>           Scalars   voltage_v, current_a, power_w, energy_per_metre_jpm
     /operator/commands, events  TextLog   the audit trail and operator events
 
-The live viewer gets a layout of its own (``build_live_blueprint``) over one entity per view
-(``rerun_stream._LIVE_VIEWS``), each row a batch of series::
+The live viewer gets a layout of its own (``build_live_blueprint``) whose four plots all read
+one entity, ``/live``: a component per plot (``LIVE_SERIES``), each row a batch of series, so
+a batch to the viewer is one chunk for all of them (each plot's SeriesLines visualizer is
+mapped to its component, rerun's "plot any scalar")::
 
-    /live/terrain      Scalars   estimate, truth (class index)
-    /live/classifier   Scalars   confidence, then p(terrain | packet) per known terrain
-    /live/motion       Scalars   speed m/s, heave m, gait fc Hz
-    /live/power        Scalars   power W, energy per metre J/m, battery V, battery A
-    /gait/*, /operator/*  TextLog  gait changes and switches, operator commands and events
+    /live  gaitwise_live:terrain     estimate, truth (class index)
+           gaitwise_live:classifier  confidence, then p(terrain | packet) per known terrain
+           gaitwise_live:motion      speed m/s, heave m, gait fc Hz
+           gaitwise_live:power       power W, energy per metre J/m, battery V, battery A
+    /gait/*, /operator/*  TextLog    gait changes and switches, operator commands and events
 
 It has no feature space (a spatial view) and shows the last ``LIVE_WINDOW_S`` of each plot,
 so a frame costs the same after an hour as after a minute: in software rendering (headless
@@ -29,10 +31,26 @@ Chromium, SwiftShader) the viewer's frames are what limit how fast it takes data
 
 from __future__ import annotations
 
+import rerun as rr
 import rerun.blueprint as rrb
+
+from backend.viz.hexapod_geometry import TERRAIN_COLORS, UNKNOWN_COLOR
 
 TIMELINE = "time"
 LIVE_WINDOW_S = 60.0
+# The live viewer's plots: components of one entity (one chunk a batch for all of them);
+# component -> its series (key filled by RerunStream's handlers, label, colour). The
+# classifier's component is the confidence, then p(terrain | packet) per known terrain.
+LIVE_ENTITY = "/live"
+LIVE_ARCHETYPE = "gaitwise_live"
+LIVE_SERIES: dict[str, tuple[tuple[str, str, tuple[int, int, int]], ...]] = {
+    "terrain": (("estimate", "estimate", (255, 200, 0)), ("truth", "truth", (120, 200, 255))),
+    "motion": (("speed", "speed m/s", (120, 200, 255)), ("heave", "heave m", (60, 110, 255)),
+               ("fc", "gait fc Hz", (255, 200, 0))),
+    "power": (("power", "power W", (230, 80, 80)),
+              ("energy", "energy per metre J/m", (140, 220, 120)),
+              ("volt", "battery V", (80, 160, 255)), ("amp", "battery A", (255, 160, 60))),
+}
 
 
 def build_blueprint() -> rrb.Blueprint:
@@ -75,27 +93,44 @@ def build_blueprint() -> rrb.Blueprint:
     )
 
 
-def build_live_blueprint() -> rrb.Blueprint:
-    """The live viewer's layout: four plots of the last minute and one log, panels
-    collapsed (see the module docstring)."""
+def _live_plot(component: str, names: list[str], colors: list[tuple[int, int, int]],
+               name: str, window: list[rrb.VisibleTimeRange]) -> rrb.TimeSeriesView:
+    """A plot of one component of ``LIVE_ENTITY`` (its SeriesLines reads that component)."""
+    lines = rr.SeriesLines(names=names, colors=colors).visualizer(mappings=[
+        rrb.components.VisualizerComponentMapping(
+            target="Scalars:scalars", source_kind=rrb.encodings.ComponentSourceKind.SourceComponent,
+            source_component=f"{LIVE_ARCHETYPE}:{component}")])
+    return rrb.TimeSeriesView(origin=LIVE_ENTITY, contents=LIVE_ENTITY, name=name,
+                              overrides={LIVE_ENTITY: [lines]}, time_ranges=window)
+
+
+def build_live_blueprint(terrains: list[str]) -> rrb.Blueprint:
+    """The live viewer's layout: four plots of the last minute, all from the one entity
+    ``LIVE_ENTITY``, and one log; panels collapsed (see the module docstring)."""
     window = [rrb.VisibleTimeRange(
         TIMELINE, start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
         end=rrb.TimeRangeBoundary.cursor_relative())]
+
+    def plot(component: str, name: str) -> rrb.TimeSeriesView:
+        series = LIVE_SERIES[component]
+        return _live_plot(component, [label for _, label, _ in series],
+                          [color for _, _, color in series], name, window)
+
+    classifier = _live_plot(
+        "classifier", ["confidence", *terrains],
+        [(90, 90, 90)] + [TERRAIN_COLORS.get(t, UNKNOWN_COLOR) for t in terrains],
+        "Confidence and posteriors", window)
     left = rrb.Vertical(
         rrb.Horizontal(
-            rrb.TimeSeriesView(origin="/live/terrain", name="Terrain: estimate vs truth",
-                               time_ranges=window),
+            plot("terrain", "Terrain: estimate vs truth"),
             rrb.TextDocumentView(origin="/terrain/classes", name="Terrain classes"),
             column_shares=[3, 1],
         ),
-        rrb.TimeSeriesView(origin="/live/classifier", name="Confidence and posteriors",
-                           time_ranges=window),
+        classifier,
     )
     right = rrb.Vertical(
-        rrb.TimeSeriesView(origin="/live/motion", name="Speed, heave (truth), gait fc",
-                           time_ranges=window),
-        rrb.TimeSeriesView(origin="/live/power", name="Power, energy per metre, battery",
-                           time_ranges=window),
+        plot("motion", "Speed, heave (truth), gait fc"),
+        plot("power", "Power, energy per metre, battery"),
         rrb.TextLogView(origin="/", contents=["/gait/**", "/operator/**"],
                         name="Gait switches, operator commands and events"),
     )

@@ -34,6 +34,7 @@ import threading
 import time
 import uuid
 from collections import defaultdict
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +44,14 @@ from pydantic import BaseModel
 
 from backend.core.settings import Settings
 from backend.sim.terrains import TERRAINS
-from backend.viz.blueprint import TIMELINE, build_blueprint, build_live_blueprint
+from backend.viz.blueprint import (
+    LIVE_ARCHETYPE,
+    LIVE_ENTITY,
+    LIVE_SERIES,
+    TIMELINE,
+    build_blueprint,
+    build_live_blueprint,
+)
 from backend.viz.hexapod_geometry import TERRAIN_COLORS, UNKNOWN_COLOR
 from backend.viz.rerun_server import RerunServer
 
@@ -55,20 +63,9 @@ _EPOCH_NS = 10**17
 _LEVEL = {"info": "INFO", "warning": "WARN", "error": "ERROR"}
 # The live viewer ingests one chunk (one entity's batch) per frame once a chunk takes more
 # than its 10 ms budget (re_viewer ``App::receive_messages``), and draws few frames in software
-# rendering: it gets one entity per view, each a row per live period holding every series'
-# latest value (``RerunStream._sample``), sent once a ``live_flush_s``. Live entity -> its
-# series (key filled by the handlers, label, colour).
-_LIVE_VIEWS: dict[str, tuple[tuple[str, str, tuple[int, int, int]], ...]] = {
-    "/live/terrain": (("estimate", "estimate", (255, 200, 0)),
-                      ("truth", "truth", (120, 200, 255))),
-    "/live/motion": (("speed", "speed m/s", (120, 200, 255)), ("heave", "heave m", (60, 110, 255)),
-                     ("fc", "gait fc Hz", (255, 200, 0))),
-    "/live/power": (("power", "power W", (230, 80, 80)),
-                    ("energy", "energy per metre J/m", (140, 220, 120)),
-                    ("volt", "battery V", (80, 160, 255)), ("amp", "battery A", (255, 160, 60))),
-}
-# The classifier's view: the estimate's confidence, then p(terrain | packet) per known terrain.
-_LIVE_CLASSIFIER = "/live/classifier"
+# rendering: its plots all read one entity (``LIVE_ENTITY``, a component per plot), a row per
+# live period holding every series' latest value (``RerunStream._sample``), sent once a
+# ``live_flush_s``: one chunk a batch.
 # How long a value stands for "now" in the live rows: sensor-rate values a few of their
 # periods, leg-cycle values (estimate, confidence, posteriors) a few cycles; older = a gap.
 _HOLD_SENSOR_NS = 500_000_000
@@ -188,7 +185,8 @@ class RerunStream:
                 self._live = _Lane("live", rr.RecordingStream(APPLICATION_ID, recording_id=rid),
                                    flush_ns=int(live_flush_s * 1e9))
                 self._live.rec.set_sinks(rr.GrpcSink(self.server.grpc_url),
-                                         default_blueprint=build_live_blueprint())
+                                         default_blueprint=build_live_blueprint(
+                                             _known_terrains()))
                 self._live.on = True
             else:
                 self._file.name = "viewer+file"
@@ -313,6 +311,7 @@ class RerunStream:
             if buf.cycles:
                 indexes.append(rr.TimeColumn("cycle", sequence=buf.cycles))
             n = len(buf.t_ns)
+            columns: Iterable[rr.ComponentColumn]
             if entity.startswith("/features/"):
                 pos = np.asarray([v[0] for v in buf.values], dtype=np.float32)
                 ids = np.asarray([v[1] for v in buf.values], dtype=np.uint16)
@@ -322,13 +321,8 @@ class RerunStream:
                                               radii=np.full(len(ids), 0.5, np.float32),
                                               show_labels=[False] * len(ids))
                 nbytes = pos.nbytes + ids.nbytes + 5 * n
-            elif entity.startswith("/live/"):  # rows of a scalar per series (NaN: none)
-                width = max(len(row) for row in buf.values)
-                values = np.full((n, width), np.nan)
-                for i, row in enumerate(buf.values):
-                    values[i, :len(row)] = row
-                columns = rr.Scalars.columns(scalars=values)
-                nbytes = values.nbytes
+            elif entity == LIVE_ENTITY:  # rows of {component: a scalar per series}
+                columns, nbytes = _live_columns(buf.values)
             else:
                 values = np.asarray(buf.values, dtype=np.float64)
                 columns = rr.Scalars.columns(scalars=values)
@@ -443,7 +437,7 @@ class RerunStream:
             lane.buffered += 1
 
     def _note(self, t_ns: int, values: dict[str, float | None]) -> None:
-        """The latest value of live series (``_LIVE_VIEWS`` keys; ``p:<terrain>``)."""
+        """The latest value of live series (``LIVE_SERIES`` keys; ``p:<terrain>``)."""
         if self._live is None or not self._live.on:
             return
         with self._lock:
@@ -461,8 +455,8 @@ class RerunStream:
         return got[1] if 0 <= age <= hold else math.nan
 
     def _sample(self, t_ns: int) -> None:
-        """Once a live period: a row per live view's entity with its series' latest values
-        (an entity none of whose series has a value gets no row)."""
+        """Once a live period: a row of ``LIVE_ENTITY`` with every plot's series' latest
+        values (none while no series has a value)."""
         last = self._last_sample_ns
         if last is not None and 0 <= t_ns - last < self._sample_period_ns:
             return
@@ -470,17 +464,16 @@ class RerunStream:
         lane = self._live
         assert lane is not None
         with self._lock:
-            rows = {entity: [self._held(key, t_ns) for key, _, _ in series]
-                    for entity, series in _LIVE_VIEWS.items()}
-            rows[_LIVE_CLASSIFIER] = [self._held("confidence", t_ns)] + [
+            row = {component: [self._held(key, t_ns) for key, _, _ in series]
+                   for component, series in LIVE_SERIES.items()}
+            row["classifier"] = [self._held("confidence", t_ns)] + [
                 self._held(f"p:{terrain}", t_ns) for terrain in self._terrains]
-            for entity, row in rows.items():
-                if all(math.isnan(v) for v in row):
-                    continue
-                buf = lane.buffers[entity]
-                buf.t_ns.append(t_ns)
-                buf.values.append(row)
-                lane.buffered += 1
+            if all(math.isnan(v) for values in row.values() for v in values):
+                return
+            buf = lane.buffers[LIVE_ENTITY]
+            buf.t_ns.append(t_ns)
+            buf.values.append(row)
+            lane.buffered += 1
 
     def _class_id(self, terrain: str | None) -> int:
         """Class id of a terrain (1-based; 0 = no label); new names extend the legend."""
@@ -489,7 +482,6 @@ class RerunStream:
         if terrain not in self._terrains:
             self._terrains.append(terrain)
             self._log_classes(self._lanes)
-            self._log_live_styles()
         return self._terrains.index(terrain) + 1
 
     def _log_classes(self, lanes: list[_Lane]) -> None:
@@ -505,26 +497,9 @@ class RerunStream:
             lane.rec.log("/terrain/classes", rr.TextDocument(
                 "**y = class**  \n" + legend, media_type="text/markdown"), static=True)
 
-    def _log_live_styles(self) -> None:
-        """Names and colours of the live views' series (``_LIVE_VIEWS``)."""
-        lane = self._live
-        if lane is None or not lane.on:
-            return
-        for entity, series in _LIVE_VIEWS.items():
-            lane.rec.log(entity, rr.SeriesLines(names=[label for _, label, _ in series],
-                                                colors=[color for _, _, color in series]),
-                         static=True)
-        lane.rec.log(_LIVE_CLASSIFIER, rr.SeriesLines(
-            names=["confidence", *self._terrains],
-            colors=[(255, 255, 255)] + [TERRAIN_COLORS.get(t, UNKNOWN_COLOR)
-                                        for t in self._terrains],
-            widths=[2.0] + [1.0] * len(self._terrains)), static=True)
-
     def _log_static(self, lanes: list[_Lane] | None = None) -> None:
         lanes = self._lanes if lanes is None else lanes
         self._log_classes(lanes)
-        if self._live in lanes:
-            self._log_live_styles()
         for lane in lanes:
             if not lane.on or lane is self._live:
                 continue
@@ -637,6 +612,23 @@ class RerunStream:
         self._push("/gait/fc_hz", t, msg.fc_hz)
         self._note(t, {"fc": msg.fc_hz})
         self._follow_recording(msg.recording)
+
+
+def _live_columns(rows: list[dict[str, list[float]]]) -> tuple[list[rr.ComponentColumn], int]:
+    """``LIVE_ENTITY``'s rows as a column per component (``LIVE_ARCHETYPE:<component>``,
+    Scalar batches; a row's batch may grow with new terrains); and their payload bytes."""
+    columns: list[rr.ComponentColumn] = []
+    nbytes = 0
+    for component in rows[0]:
+        batches = [row[component] for row in rows]
+        flat = np.asarray([v for batch in batches for v in batch], dtype=np.float64)
+        descriptor = rr.ComponentDescriptor(f"{LIVE_ARCHETYPE}:{component}",
+                                            archetype=LIVE_ARCHETYPE,
+                                            component_type="rerun.components.Scalar")
+        columns.append(rr.ComponentColumn(descriptor, rr.components.ScalarBatch(flat),
+                                       lengths=np.asarray([len(b) for b in batches])))
+        nbytes += flat.nbytes
+    return columns, nbytes
 
 
 _HANDLERS = {

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
@@ -239,11 +239,11 @@ def _live_run(tmp_path: Path, frames: int, **options: Any) -> tuple[RerunStream,
     return stream, tmp_path / "live.rrd"
 
 
-def test_the_live_viewer_gets_a_row_per_view_at_10_hz_and_the_rrd_every_frame(
+def test_the_live_viewer_gets_one_entity_at_10_hz_and_the_rrd_every_frame(
         tmp_path: Path) -> None:
     """Issue 12: the full 50 Hz stream made the web viewer fall behind; the live view gets
-    one entity per view, a row every 100 ms with each series' latest value; the .rrd keeps
-    every frame."""
+    one entity for all its plots (a component each), a row every 100 ms with each series'
+    latest value; the .rrd keeps every frame."""
     stream, live_path = _live_run(tmp_path, 250)  # 5 s of run time at 50 Hz
     full, live = _read(tmp_path / "run.rrd"), _read(live_path)
     for entity in ("/power/power_w", "/power/voltage_v", "/terrain/truth", "/robot/speed_mps"):
@@ -251,33 +251,59 @@ def test_the_live_viewer_gets_a_row_per_view_at_10_hz_and_the_rrd_every_frame(
     assert _rows(full["/gait/fc_hz"]) == 50
     assert _rows(full["/gait/decisions"]) == 10  # every decision, "stay" too
     temporal = sorted(e for e, b in live.items() if _rows(b))
-    assert temporal == ["/gait/changes", "/gait/decisions", "/live/classifier",
-                        "/live/motion", "/live/power", "/live/terrain"], temporal
+    assert temporal == ["/gait/changes", "/gait/decisions", "/live"], temporal
     # A row each 100 ms, from the first sample that has a value (at t=0 it was taken after
     # the sensors, before truth and power came).
-    for entity in ("/live/terrain", "/live/motion", "/live/power"):
-        assert _rows(live[entity]) == 49, entity
-        times = [int(np.timedelta64(v, "ns").astype(np.int64))
-                 for v in _column(live[entity], "time")]
-        assert times[:3] == [100_000_000, 200_000_000, 300_000_000], entity
-    first = {e: _column(live[e], "Scalars:scalars")[0] for e in ("/live/terrain",
-                                                                 "/live/motion",
-                                                                 "/live/power")}
+    assert _rows(live["/live"]) == 49
+    times = [int(np.timedelta64(v, "ns").astype(np.int64)) for v in _column(live["/live"], "time")]
+    assert times[:3] == [100_000_000, 200_000_000, 300_000_000]
+    first = {c: _column(live["/live"], f"gaitwise_live:{c}")[0]
+             for c in ("terrain", "motion", "power", "classifier")}
     grass = stream._terrains.index("grass")
-    np.testing.assert_equal(first["/live/terrain"], [np.nan, grass + 1.0])  # no estimate yet
-    np.testing.assert_equal(first["/live/motion"], [0.5, 0.0, 1.703])
-    np.testing.assert_equal(first["/live/power"], [48.0, 96.0, 24.0, 2.0])
-    # The classifier: [confidence, p per terrain], from the first packet (0.48 s) on: 0.5 s.
-    rows = _column(live["/live/classifier"], "Scalars:scalars")
-    assert len(rows) == 45 and len(rows[0]) == 1 + len(stream._terrains)
-    assert rows[0][0] == pytest.approx(0.9) and rows[0][1 + grass] == pytest.approx(0.9)
+    np.testing.assert_equal(first["terrain"], [np.nan, grass + 1.0])  # no estimate yet
+    np.testing.assert_equal(first["motion"], [0.5, 0.0, 1.703])
+    np.testing.assert_equal(first["power"], [48.0, 96.0, 24.0, 2.0])
+    # The classifier: [confidence, p per terrain], from the first packet (0.48 s) on.
+    rows = _column(live["/live"], "gaitwise_live:classifier")
+    assert len(rows) == 49 and len(rows[0]) == 1 + len(stream._terrains)
+    assert np.isnan(rows[3]).all() and rows[4][0] == pytest.approx(0.9)
+    assert rows[4][1 + grass] == pytest.approx(0.9)
     # Texts: the gait changes, and only the decisions that switch (the first half).
     changes = [text for batch in _column(live["/gait/changes"], "TextLog:text") for text in batch]
     assert changes == ["gait - -> B", "gait B -> D"]
     assert _rows(live["/gait/decisions"]) == 5
-    assert "/terrain/classes" in live  # the legend and styles (static) went to the viewer too
+    assert "/terrain/classes" in live  # the legend (static) went to the viewer too
     stats = stream.stats()
-    assert stats["live"]["/live/power"][0] == 49 and stats["file"]["/power/power_w"][0] == 250
+    assert stats["live"]["/live"][0] == 49 and stats["file"]["/power/power_w"][0] == 250
+
+
+@pytest.mark.parametrize("live_flush_s", [0.5, 1.0])
+def test_the_live_lane_sends_a_chunk_per_view_and_batch(tmp_path: Path, live_flush_s: float,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 12: the viewer takes in about a chunk a frame; the old live lane sent it 18.2
+    chunks per second of run (bench/bench_rerun.py). Counted at the SDK: every
+    ``send_columns`` call is a chunk."""
+    calls: Counter[int] = Counter()
+    send = rr.send_columns
+
+    def counting(entity: str, *args: Any, recording: Any = None, **kwargs: Any) -> None:
+        calls[id(recording)] += 1
+        send(entity, *args, recording=recording, **kwargs)
+
+    monkeypatch.setattr(rr, "send_columns", counting)
+    run_s = 60.0
+    stream, _ = _live_run(tmp_path / "run", int(run_s * 1e9 / FRAME_NS),
+                          live_flush_s=live_flush_s)
+    assert stream._live is not None
+    live = calls[id(stream._live.rec)]
+    batches = run_s / live_flush_s + 1
+    # One entity a batch for all plots, plus the rare texts (this run switches gait every
+    # packet for 30 s: a decision text in every batch of the first half).
+    assert live <= batches + batches / 2 + 2, live
+    assert live / run_s <= 1.5 / live_flush_s + 0.1
+    assert sum(v[2] for v in stream.stats()["live"].values()) == live
+    # The .rrd still gets every frame.
+    assert stream.stats()["file"]["/power/power_w"][0] == run_s * 1e9 / FRAME_NS
 
 
 def test_a_value_that_stops_coming_leaves_a_gap_in_the_live_rows(tmp_path: Path) -> None:
@@ -285,7 +311,10 @@ def test_a_value_that_stops_coming_leaves_a_gap_in_the_live_rows(tmp_path: Path)
     stream = RerunStream(Settings(rerun_port=0, rerun_web_port=0, recordings_dir=tmp_path),
                          rrd_path=None, serve=True, follow_recordings=False,
                          flush_in_thread=False)
+    live_path = tmp_path / "live.rrd"
     try:
+        assert stream._live is not None
+        stream._live.rec.set_sinks(rr.FileSink(str(live_path), write_footer=False))
         stream.handle("/power", PowerMsg(t_ns=0, battery_v=24.0, battery_a=2.0, power_w=48.0,
                                          energy_j=0.0, distance_m=0.0), 0)
         for i in range(1, 20):  # 2 s of state messages only
@@ -295,9 +324,10 @@ def test_a_value_that_stops_coming_leaves_a_gap_in_the_live_rows(tmp_path: Path)
                                             recording=None), t)
     finally:
         stream.close()
-    live = stream.stats()["live"]
-    assert live["/live/motion"][0] == 19  # fc every 100 ms from 0.1 s
-    assert live["/live/power"][0] == 6  # held 0 .. 0.5 s, then a gap (no row: no value)
+    assert stream.stats()["live"]["/live"][0] == 20  # a row every 100 ms
+    rows = _column(_read(live_path)["/live"], "gaitwise_live:power")
+    assert [r[0] for r in rows[:6]] == [48.0] * 6  # held 0 .. 0.5 s,
+    assert np.isnan(rows[6]).all()  # then a gap: power that stops is not drawn flat
 
 
 def test_without_live_rate_the_viewer_shares_the_full_stream(tmp_path: Path) -> None:
