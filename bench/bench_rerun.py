@@ -56,9 +56,14 @@ ARGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsaf
 STATE_HZ = 20.0
 TOPICS = ("/robot/sensors", "/robot/truth", "/power", "/pipeline/packet", "/pipeline/terrain",
           "/pipeline/gait")
-MODES = {"full": ("full rate to the viewer (the old stream)", {"live_rate_hz": None}),
-         "live": ("live view: an entity a view, 0.5 s batches", {}),
-         "live-1s": ("live view: an entity a view, 1 s batches", {"live_flush_s": 1.0})}
+# key: (label, RerunStream options, viewer URL query). The baseline is the old behaviour
+# whole: full-rate stream and layout, drawn at the page's full resolution.
+MODES: dict[str, tuple[str, dict[str, Any], str]] = {
+    "full": ("old: full rate, full resolution", {"live_rate_hz": None}, "render_scale=1"),
+    "live": ("live entity, 0.5 s batches, half res", {}, ""),
+    "live-1s": ("live entity, 1 s batches, half res", {"live_flush_s": 1.0}, ""),
+    "live-fullres": ("live entity, 0.5 s batches, full res", {}, "render_scale=1"),
+}
 
 
 # -- the feed ----------------------------------------------------------------------------
@@ -266,7 +271,8 @@ def _io(pid: int | None) -> tuple[int, int]:
 def run_mode(key: str, minutes: float, items: list[tuple[int, str, Any]],
              length_ns: int, query: str = "", screenshot: str = "",
              viewport: tuple[int, int] = (1280, 800)) -> dict[str, Any]:
-    label, options = MODES[key]
+    label, options, mode_query = MODES[key]
+    query = "&".join(q for q in (mode_query, query) if q)
     tmp = Path(tempfile.mkdtemp(prefix="gw-bench-rerun-rec-"))
     settings = Settings(host="127.0.0.1", rerun_port=0, rerun_web_port=0, recordings_dir=tmp)
     stream = RerunStream(settings, rrd_path=tmp / "bench.rrd", serve=True,

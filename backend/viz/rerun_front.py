@@ -43,13 +43,56 @@ _OPTIONS = (
 )
 
 
+# Run before the viewer starts: on a software rasterizer (no GPU: SwiftShader, llvmpipe) the
+# viewer draws at SOFTWARE_RENDER_SCALE of the page's resolution (the same layout, in fewer
+# pixels, stretched by the browser). Its frames there cost in proportion to the pixels
+# (bench/bench_rerun.py: 0.1-0.2 frames/s at 1280x800, 0.7-0.8 at 640x400 under load), and it
+# takes in data only between frames. ``?render_scale=`` (0.25-1) overrides it; a GPU: 1.
+SOFTWARE_RENDER_SCALE = 0.5
+_RENDER_SCALE = """<script>
+(() => {
+  const asked = parseFloat(new URLSearchParams(location.search).get("render_scale") || "");
+  let scale = asked >= 0.25 && asked <= 1 ? asked : 1;
+  if (!(asked >= 0.25 && asked <= 1)) {
+    try {
+      const gl = document.createElement("canvas").getContext("webgl2")
+        || document.createElement("canvas").getContext("webgl");
+      const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+      const name = gl ? String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL
+                                                    : gl.RENDERER)) : "";
+      if (/swiftshader|llvmpipe|softpipe|software/i.test(name)) scale = SCALE;
+    } catch (e) { /* no WebGL here: leave the resolution alone */ }
+  }
+  if (scale !== 1) {
+    // A canvas of scale x the page, stretched back to the page (the browser's own scaling),
+    // and a viewer told its pixels are that much larger: the same layout in fewer pixels.
+    const native = window.devicePixelRatio || 1;
+    Object.defineProperty(window, "devicePixelRatio",
+                          {get: () => native * scale, configurable: true});
+    const style = document.createElement("style");
+    style.textContent = `canvas#the_canvas_id { width: ${100 * scale}% !important;
+      height: ${100 * scale}% !important; transform: scale(${1 / scale});
+      transform-origin: 0 0; }`;
+    document.head.appendChild(style);
+  }
+  window.gaitwiseRenderScale = scale;
+})();
+</script>
+""".replace("SCALE", repr(SOFTWARE_RENDER_SCALE))
+
+
 def rewrite_index(html: str) -> tuple[str, list[str]]:
-    """The viewer's page without outside fetches; and what could not be rewritten (a rerun
-    whose page changed: the Content-Security-Policy still stops those requests)."""
+    """The viewer's page without outside fetches, drawing at a lower resolution on a
+    software rasterizer (``_RENDER_SCALE``); and what could not be rewritten (a rerun whose
+    page changed: the Content-Security-Policy still stops those requests)."""
     missing: list[str] = []
     html, n = _FONT_LINKS.subn("", html)
     if not n:
         missing.append("font links")
+    html, n = re.subn(r"<head\b[^>]*>", lambda m: m.group(0) + "\n" + _RENDER_SCALE, html,
+                      count=1)
+    if not n:
+        missing.append("head")
     for old, new in _OPTIONS:
         if old in html:
             html = html.replace(old, new)

@@ -6,21 +6,25 @@
 declared blueprint of ``backend/viz/blueprint.py`` (entity paths listed there).
 
 The live viewer gets what a person can see, the .rrd everything. Measured (``python -m bench
-rerun``): the old full-rate stream sent the viewer 383 rows/s in ~30 chunks/s (17 entities, a
+rerun``): the old full-rate stream sent the viewer 384 rows/s in ~30 chunks/s (17 entities, a
 chunk each per batch) but only 6.6 kB/s of payload; the web viewer in headless software
-rendering drew 0.3-1 frames/s on this loaded machine and took in about one chunk a frame (a
-single 10 Hz entity at 2 chunks/s fell behind too), so it is the viewer, counted in chunks,
-that is the bottleneck, not the bytes. So when serving, a second ``RecordingStream`` (same
-application and recording id) goes to the viewer alone with fewer chunks: sensor-rate
-entities (50 Hz truth and power, 20 Hz fc) at ``live_rate_hz`` (10 Hz: the first row of each
-100 ms), the series one view shows together as one entity (``_LIVE_GROUPS``), text logs
-batched too, every ``live_flush_s`` of run time. ``live_rate_hz=None`` is the old single
-stream (viewer and file from one stream, full rate): the bench's baseline.
+rendering drew 0.1-0.2 frames/s at 1280x800 on this loaded machine and takes data in only at
+the start of a frame, about one chunk a frame once a chunk costs more than its 10 ms budget
+(re_viewer ``App::receive_messages``): the viewer, counted in chunks and frames, is the
+bottleneck, not the bytes. So when serving, a second ``RecordingStream`` (same application
+and recording id) goes to the viewer alone, with its own layout
+(``blueprint.build_live_blueprint``): its four plots all read one entity (``LIVE_ENTITY``, a
+component per plot), a row every 1/``live_rate_hz`` s with each series' latest value (held
+briefly: a value that stops coming leaves a gap), sent every ``live_flush_s`` of run time as
+one chunk; no feature space; text logs batched, and of the per-cycle gait decisions only the
+switches. Frames cost in proportion to pixels there, so the viewer page draws at half
+resolution on a software rasterizer (``rerun_front._RENDER_SCALE``). ``live_rate_hz=None``
+is the old single stream (viewer and file from one stream, full rate): the bench's baseline.
 
 Bulk data (sensors-rate power, truth, fc, packets) is buffered per entity and sent with
-``send_columns`` by a flush thread every ``flush_interval_s`` of run time (and at least every
-0.5 s of wall time), so ``handle`` costs microseconds inside the runtime's loop; rare,
-human-read entries (gait decisions, operator commands and events, gait changes) are logged at
+``send_columns`` by a flush thread every ``flush_interval_s`` of run time (and after that
+much wall time without a batch), so ``handle`` costs microseconds inside the runtime's loop;
+rare, human-read entries (gait decisions, operator commands and events, gait changes) are logged at
 once so they show up without delay. Time line ``time`` is the runtime's ``t_ns``: a duration
 since the run's start for simulated and replayed runs, a timestamp when ``t_ns`` is Unix time
 (a live robot). Packets also carry a ``cycle`` sequence.

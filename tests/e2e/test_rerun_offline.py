@@ -64,3 +64,13 @@ def test_the_rerun_viewer_asks_nothing_outside_127_0_0_1(browser: Browser,
     assert "connect-src 'self'" in csp, csp
     _until(lambda: _has_recording(viewer), VIEWER_S, "the rerun viewer showing the live run")
     assert browser.outside == [], browser.outside
+    # On a software rasterizer the page draws at half resolution (rerun_front._RENDER_SCALE).
+    scale, renderer = viewer.evaluate("""() => {
+        const gl = document.createElement("canvas").getContext("webgl2");
+        const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+        return [window.gaitwiseRenderScale,
+                gl ? String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL
+                                                 : gl.RENDERER)) : ""];
+    }""")
+    software = bool(re.search(r"swiftshader|llvmpipe|softpipe|software", renderer, re.I))
+    assert scale == (0.5 if software else 1), (scale, renderer)

@@ -16,7 +16,7 @@ import pytest
 from backend.core.schemas import OperatorEventMsg
 from backend.core.settings import Settings
 from backend.viz import processes
-from backend.viz.rerun_front import rewrite_index
+from backend.viz.rerun_front import SOFTWARE_RENDER_SCALE, rewrite_index
 from backend.viz.rerun_server import (
     OWNER_ENV,
     RerunServer,
@@ -179,4 +179,17 @@ def test_rewriting_the_viewer_page_says_what_it_could_not_rewrite() -> None:
     html, missing = rewrite_index('<html><link href="https://fonts.googleapis.com/css2?x" '
                                   'rel="stylesheet" /><body></body></html>')
     assert "googleapis" not in html
-    assert missing == ["hide_welcome_screen", "manifest_url"]
+    assert missing == ["head", "hide_welcome_screen", "manifest_url"]
+
+
+def test_the_viewer_page_draws_at_a_lower_resolution_on_a_software_rasterizer() -> None:
+    """Issue 12: in software rendering the viewer's frames cost in proportion to its pixels
+    and it takes in data only between frames; the page lowers its resolution there (the
+    script runs first in <head>, before the viewer reads devicePixelRatio)."""
+    html, missing = rewrite_index('<html><head lang="en"><script src="re_viewer.js"></script>'
+                                  "</head><body></body></html>")
+    head = html.index('<head lang="en">')
+    script = html.index("devicePixelRatio")
+    assert head < script < html.index("re_viewer.js")
+    assert "swiftshader|llvmpipe" in html and f"scale = {SOFTWARE_RENDER_SCALE};" in html
+    assert "head" not in missing
