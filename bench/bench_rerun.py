@@ -16,17 +16,37 @@ prints the lag at 1, 2 and 5 minutes and its maximum over the last minute.
 Rows, bytes and chunks per entity are what ``RerunStream`` handed to each sink
 (``RerunStream.stats()``: Arrow bytes of the columns, before rerun's own framing), per second
 of run time; the child's received and sent bytes are from ``/proc/PID/io`` (its gRPC input
-from the SDK, its output to the browser).
+from the SDK, its output to the browser). *frames/s* counts the page's animation frames (an
+init script wraps ``requestAnimationFrame``; eframe paints in its callbacks), over the last
+minute; *browser CPU* is CPU seconds per second of the browser's processes by kind (the
+page's ``renderer``: wasm and JavaScript; ``gpu-process``: SwiftShader's drawing).
 
-Baseline, in the same run: the old stream, which sent the viewer the full rate
-(``live_rate_hz=None``). Each mode gets a fresh viewer child and a fresh browser.
-``python -m bench rerun [--minutes 5] [--modes full,live]``; about 11 minutes in all.
+Modes, each with a fresh viewer child and a fresh browser: ``full``, the baseline, is the old
+behaviour whole (the full-rate stream and layout, the page at full resolution:
+``render_scale=1``); ``live`` is the default (one live entity, 0.5 s batches, half resolution
+on a software rasterizer); ``live-1s`` and ``live-fullres`` take one lever back each.
+``python -m bench rerun [--minutes 5] [--modes full,live] [--viewport 1280x800] [--query
+render_scale=1] [--screenshot DIR]``; about 13 minutes for the two default modes.
 
-One run (2026-12-17, load average 20-33 on the 2 cores from other work): after 5 minutes the
-viewer held 9 s of the run with the full-rate stream (lag 291 s; 384 rows/s, 29.9 chunks/s,
-6.6 kB/s of payload, the child wrote 45 kB/s to the browser) and 16 s with the live view
-(lag 283 s; 58 rows/s, 18.2 chunks/s, 1.6 kB/s, 25 kB/s): both fell behind, in proportion to
-the chunks sent (~1 chunk ingested per second). The target, lag <= 1 s, is not met.
+One run (2026-12-17 14:23-14:40, ``--modes full,live,live-fullres``, load average 15-8 from
+other work on the 2 cores; lag at 1 / 2 / 5 min, then over the last minute):
+
+======================================  =============================  ==============  =====
+mode                                    lag 1 / 2 / 5 min (s)          last min: mean  frm/s
+                                                                       / max (s)
+======================================  =============================  ==============  =====
+full (old stream, full resolution)      59.6 / 117.6 / 263.9           243.9 / 263.9   0.4
+live (one entity, 0.5 s, half res)      1.88 / 0.97 / 0.53             0.85 / 1.58     1.0
+live-fullres (one entity, full res)     19.9 / 35.5 / 21.6             34.2 / 46.0     0.3
+======================================  =============================  ==============  =====
+
+The old stream sent 383 rows/s in 17.4 chunks/s (6.6 kB/s; the child wrote 30 kB/s to the
+browser); the live lane 10.1 rows/s in 2.2 chunks/s (1.5 kB/s; 4.5 kB/s). Fewer chunks alone
+(``live-fullres``) kept the lag from growing with the run but not under a frame's time: at
+full resolution the viewer drew 0.3 frames/s, its gpu-process (SwiftShader) using 0.55 CPU
+s/s against the page's 0.05, so frames cost in proportion to pixels; at half resolution it
+drew 1.0 frames/s. The lag at 5 minutes, 0.53 s, meets <= 1 s; its maximum over the last
+minute (1.58 s, about a frame plus a batch) does not, on this loaded machine.
 """
 
 from __future__ import annotations

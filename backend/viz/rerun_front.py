@@ -7,7 +7,8 @@ and, for each request:
 
 - ``/`` and ``/index.html``: the child's page, rewritten — the Google Fonts ``<link>``\\ s
   removed (the page falls back to the system's sans-serif), the welcome screen hidden, the
-  update check off (``check_for_updates_on_startup``), the examples manifest pointed here;
+  update check off (``check_for_updates_on_startup``), the examples manifest pointed here, and
+  on a software rasterizer a lower drawing resolution (``_RENDER_SCALE``);
 - ``/examples_manifest.json``: an empty list (the welcome screen's examples);
 - any other plain path: passed through to the child, streamed.
 
