@@ -11,6 +11,16 @@ blown up to unit variance; it is there for data where that matters. Values that 
 keep scale 1 (they stay exactly zero). Scaling and projection fold into one matrix
 (``matrix_``, ``offset_``), so the on-line path is a single matrix-vector product.
 
+Which principal axes are kept (``select=``): ``"variance"`` (default, the thesis) keeps the
+top ``n_components`` by variance. ``"persistence"`` keeps the ``n_components`` axes whose
+scores change least from one packet to the next, in time order: the lag-1 autocorrelation
+``sum z_t z_{t+1} / sum (z_t^2 + z_{t+1}^2) / 2`` over consecutive pairs inside a run
+(``groups``), in [-1, 1]. It is the time-dependent clustering's own assumption (the terrain is
+piecewise constant in time, so a direction that carries it persists while noise does not),
+needs no labels, and matters where the ground shows in a low-variance axis: on DogSurf's 1 s
+windows the sixth axis by variance (eigenvalue ~0.7 of 18) is the second most persistent
+(r ~0.67) and separates firm from slippery floors, and PCA-by-variance to 4 dropped it.
+
 ``single_angle_features`` are the thesis's (I0, Az) at one leg angle (Fig 5-4/5-5), and
 ``best_sampling_angle`` finds the angle where terrain classes lie farthest apart.
 """
@@ -25,10 +35,12 @@ from numpy.typing import ArrayLike, NDArray
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from pipeline.clustering.cost import pair_mask
 from pipeline.packets import ANGLE_ROW, AZ_ROW, CURRENT_ROW0, N_SENSORS, Packet
 from pipeline.threads import single_thread
 
 SCALINGS = ("sensor", "feature")
+SELECTIONS = ("variance", "persistence")
 
 
 def _as_array(packets: Sequence[Packet] | ArrayLike) -> NDArray[np.float64]:
@@ -47,6 +59,10 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
     scaling : {"feature", "sensor"}
         "feature" (default): one scale per value (also for arbitrary (n, d) input);
         "sensor": one scale per sensor row (input must be 13 x m packets).
+    select : {"variance", "persistence"}
+        Which principal axes to keep (module docstring): the top ``n_components`` by
+        variance (default), or by lag-1 autocorrelation in time order (``fit`` takes the
+        packets in time order, ``groups`` marks separate runs).
 
     Attributes
     ----------
@@ -57,14 +73,19 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
     components_ : ndarray, shape (n_components, d)
         Principal axes in the standardised space (sign fixed: largest |loading| positive).
     explained_variance_ratio_ : ndarray, shape (n_components,)
+    persistence_ : ndarray, shape (n_components,)
+        Lag-1 autocorrelation of each kept axis on the training packets (NaN where the
+        packets have no consecutive pair in one run).
     matrix_ : ndarray, shape (d, n_components)
         ``features = x @ matrix_ - offset_`` for flattened packets x.
     offset_ : ndarray, shape (n_components,)
     """
 
-    def __init__(self, n_components: int = 2, *, scaling: str = "feature") -> None:
+    def __init__(self, n_components: int = 2, *, scaling: str = "feature",
+                 select: str = "variance") -> None:
         self.n_components = n_components
         self.scaling = scaling
+        self.select = select
 
     def _flatten(self, X: ArrayLike, *, fitting: bool) -> NDArray[np.float64]:
         """Packets (n, 13, m) or a list of Packet -> (n, 13*m); (n, d) passes through.
@@ -91,10 +112,17 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
                                                ensure_min_samples=3 if fitting else 1)
         return A
 
-    def fit(self, X: ArrayLike, y: object = None) -> GaitFeatures:
-        """Fit on packets, shape (n, 13, m) or flattened (n, 13*m) (or (n, d) for "feature")."""
+    def fit(self, X: ArrayLike, y: object = None, groups: ArrayLike | None = None
+            ) -> GaitFeatures:
+        """Fit on packets, shape (n, 13, m) or flattened (n, 13*m) (or (n, d) for "feature").
+
+        ``groups`` (shape (n,), ``select="persistence"`` only) marks separate runs: no pair
+        of packets across a change of group counts towards an axis's persistence.
+        """
         if self.scaling not in SCALINGS:
             raise ValueError(f"scaling must be one of {list(SCALINGS)}, got {self.scaling!r}")
+        if self.select not in SELECTIONS:
+            raise ValueError(f"select must be one of {list(SELECTIONS)}, got {self.select!r}")
         A = self._flatten(X, fitting=True)
         n, d = A.shape
         if not isinstance(self.n_components, (int, np.integer)) or self.n_components < 1:
@@ -120,16 +148,28 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
         Z = (A - mean) / scale
         with single_thread():
             _, s, vt = np.linalg.svd(Z, full_matrices=False)
-        comps = vt[: self.n_components]
+        var = s**2 / max(n - 1, 1)
+        if self.select == "persistence":
+            # Only axes with variance (a direction of constant values has no scores to rank).
+            live = np.flatnonzero(s > 1e-9 * max(float(s[0]), 1e-300))
+            pers = persistence(Z @ vt[live].T, pair_mask(n, groups))
+            # Most persistent first; NaN (no pairs) ranks last, ties keep variance order.
+            order = live[np.argsort(-np.nan_to_num(pers, nan=-np.inf), kind="stable")]
+            if order.size < self.n_components:  # too few live axes: fill by variance
+                order = np.concatenate([order, np.setdiff1d(np.arange(vt.shape[0]), order)])
+            keep = order[: self.n_components]
+        else:
+            keep = np.arange(self.n_components)
+        comps = vt[keep]
         # Deterministic signs (like sklearn's svd_flip): the largest loading is positive.
         signs = np.sign(comps[np.arange(comps.shape[0]), np.argmax(np.abs(comps), axis=1)])
         comps = comps * np.where(signs == 0, 1.0, signs)[:, None]
-        var = s**2 / max(n - 1, 1)
         self.mean_ = mean
         self.scale_ = scale
         self.components_ = comps
-        self.explained_variance_ = var[: self.n_components]
-        self.explained_variance_ratio_ = var[: self.n_components] / max(var.sum(), 1e-300)
+        self.explained_variance_ = var[keep]
+        self.explained_variance_ratio_ = var[keep] / max(var.sum(), 1e-300)
+        self.persistence_ = persistence(Z @ comps.T, pair_mask(n, groups))
         self.matrix_ = np.ascontiguousarray((comps / scale).T)
         self.offset_ = (mean / scale) @ comps.T
         self.n_features_in_ = d
@@ -141,6 +181,22 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
         A = self._flatten(X, fitting=False)
         out: NDArray[np.float64] = A @ self.matrix_ - self.offset_
         return out
+
+
+def persistence(F: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Lag-1 autocorrelation of each column of F (n, d) over the consecutive pairs (t, t+1)
+    with ``mask[t]`` (``pipeline.clustering.cost.pair_mask``): ``sum z_t z_{t+1} /
+    sum (z_t^2 + z_{t+1}^2) / 2`` with z the column centred on its mean; in [-1, 1], NaN
+    for a column that is constant on the pairs or when there is no pair."""
+    Fa = np.asarray(F, dtype=np.float64)
+    Z = Fa - Fa.mean(axis=0)
+    a, b = Z[:-1][mask], Z[1:][mask]
+    num = np.sum(a * b, axis=0)
+    den = 0.5 * np.sum(a * a + b * b, axis=0)
+    out: NDArray[np.float64] = np.full(Fa.shape[1], np.nan)
+    ok = den > 1e-300
+    out[ok] = num[ok] / den[ok]
+    return out
 
 
 def _sample_at_angle(data: NDArray[np.float64], angle_rad: float) -> NDArray[np.float64]:

@@ -119,7 +119,8 @@ def test_too_many_components_and_not_fitted() -> None:
     with pytest.raises(NotFittedError):
         GaitFeatures().transform(packets_array(4))
     g = GaitFeatures(3, scaling="feature")
-    assert clone(g).get_params() == {"n_components": 3, "scaling": "feature"}
+    assert clone(g).get_params() == {"n_components": 3, "scaling": "feature",
+                                     "select": "variance"}
     f = GaitFeatures().fit(packets_array(10))
     with pytest.raises(ValueError, match="expecting 390 features"):
         f.transform(np.zeros((3, 13, 29)))
@@ -175,3 +176,59 @@ def test_scikit_learn_estimator_checks() -> None:
 
     results = check_estimator(GaitFeatures(1), on_fail=None)
     assert [r["check_name"] for r in results if r["status"] == "failed"] == []
+
+
+# -- select="persistence": keep the principal axes that persist in time ---------------------
+
+# Two orthogonal signals over 8 packets: ALT flips every packet (no persistence), STEP holds
+# for four packets then flips once. ALT is in two columns, so by variance it is the first axis
+# (eigenvalue 2 of the standardised data against STEP's 1).
+ALT = np.array([1.0, -1, 1, -1, 1, -1, 1, -1])
+STEP = np.array([1.0, 1, 1, 1, -1, -1, -1, -1])
+
+
+def _alt_step() -> np.ndarray:
+    return np.column_stack([ALT, ALT, STEP])
+
+
+def test_persistence_by_hand() -> None:
+    from pipeline.clustering.cost import pair_mask
+    from pipeline.features import persistence
+
+    F = np.column_stack([ALT, STEP])
+    # 7 pairs; ALT: every product -1 -> -7 / 7; STEP: six products +1, one -1 -> 5 / 7.
+    np.testing.assert_allclose(persistence(F, pair_mask(8, None)), [-1.0, 5 / 7])
+    # Runs 0-3 and 4-7: the flip of STEP falls between runs, so all 6 pairs agree -> 1.
+    np.testing.assert_allclose(persistence(F, pair_mask(8, [0] * 4 + [1] * 4)), [-1.0, 1.0])
+    # A constant column or no pair at all: NaN, not a division by zero.
+    out = persistence(np.column_stack([np.ones(8), STEP]), np.zeros(7, dtype=bool))
+    assert np.isnan(out).all()
+
+
+def test_persistence_keeps_the_slow_axis_that_variance_drops() -> None:
+    X = _alt_step()
+    by_var = GaitFeatures(1).fit(X)
+    by_pers = GaitFeatures(1, select="persistence").fit(X)
+    # Variance keeps ALT's axis (eigenvalue 2 of 3), persistence STEP's (r = 5/7 vs -1).
+    np.testing.assert_allclose(np.abs(by_var.components_[0]), [2**-0.5, 2**-0.5, 0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(by_pers.components_[0]), [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(by_pers.explained_variance_ratio_, [1 / 3])
+    np.testing.assert_allclose(by_pers.persistence_, [5 / 7])
+    np.testing.assert_allclose(np.abs(by_pers.transform(X)[:, 0]), np.ones(8), atol=1e-12)
+    # With groups the flip is between runs: persistence 1.
+    g = GaitFeatures(1, select="persistence").fit(X, groups=[0] * 4 + [1] * 4)
+    np.testing.assert_allclose(g.persistence_, [1.0])
+    # Two axes: the most persistent first, then the next.
+    both = GaitFeatures(2, select="persistence").fit(X)
+    np.testing.assert_allclose(both.persistence_, [5 / 7, -1.0])
+
+
+def test_persistence_keeps_each_axis_once_and_refuses_bad_select() -> None:
+    X = packets_array(60)
+    a = GaitFeatures(50, select="persistence").fit(X.reshape(60, -1)[:, :50])
+    assert a.components_.shape == (50, 50)  # n_components = all axes: every one kept once
+    assert len({tuple(np.round(np.abs(c), 9)) for c in a.components_}) == 50
+    with pytest.raises(ValueError, match="select must be one of"):
+        GaitFeatures(2, select="slowest").fit(X)
+    with pytest.raises(ValueError, match=r"groups must have shape \(60,\)"):
+        GaitFeatures(2, select="persistence").fit(X, groups=[0, 1])
