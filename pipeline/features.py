@@ -54,8 +54,10 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
 
     Parameters
     ----------
-    n_components : int
-        Number of features Nf (thesis: 2).
+    n_components : int or float
+        Number of features Nf (thesis: 2); a float in (0, 1) is a fraction of variance, as
+        in scikit-learn's PCA: the fewest principal axes whose explained variance ratios sum
+        to more than it (that many axes are kept, chosen by ``select``; ``n_components_``).
     scaling : {"feature", "sensor"}
         "feature" (default): one scale per value (also for arbitrary (n, d) input);
         "sensor": one scale per sensor row (input must be 13 x m packets).
@@ -73,6 +75,8 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
     components_ : ndarray, shape (n_components, d)
         Principal axes in the standardised space (sign fixed: largest |loading| positive).
     explained_variance_ratio_ : ndarray, shape (n_components,)
+    n_components_ : int
+        Number of axes kept.
     persistence_ : ndarray, shape (n_components,)
         Lag-1 autocorrelation of each kept axis on the training packets (NaN where the
         packets have no consecutive pair in one run).
@@ -81,7 +85,7 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
     offset_ : ndarray, shape (n_components,)
     """
 
-    def __init__(self, n_components: int = 2, *, scaling: str = "feature",
+    def __init__(self, n_components: int | float = 2, *, scaling: str = "feature",
                  select: str = "variance") -> None:
         self.n_components = n_components
         self.scaling = scaling
@@ -125,9 +129,13 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
             raise ValueError(f"select must be one of {list(SELECTIONS)}, got {self.select!r}")
         A = self._flatten(X, fitting=True)
         n, d = A.shape
-        if not isinstance(self.n_components, (int, np.integer)) or self.n_components < 1:
-            raise ValueError(f"n_components must be an int >= 1, got {self.n_components!r}")
-        if self.n_components > min(n, d):
+        fraction = isinstance(self.n_components, (float, np.floating))
+        if isinstance(self.n_components, bool) or not (
+                (isinstance(self.n_components, (int, np.integer)) and self.n_components >= 1)
+                or (fraction and 0.0 < float(self.n_components) < 1.0)):
+            raise ValueError(f"n_components must be an int >= 1 or a fraction of variance in "
+                             f"(0, 1), got {self.n_components!r}")
+        if not fraction and self.n_components > min(n, d):
             raise ValueError(
                 f"n_components={self.n_components} exceeds min(n_samples, n_values) = "
                 f"{min(n, d)}")
@@ -149,17 +157,23 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
         with single_thread():
             _, s, vt = np.linalg.svd(Z, full_matrices=False)
         var = s**2 / max(n - 1, 1)
+        if fraction:
+            ratio = np.cumsum(var) / max(float(var.sum()), 1e-300)
+            n_keep = int(min(np.searchsorted(ratio, float(self.n_components), side="right") + 1,
+                             len(var)))
+        else:
+            n_keep = int(self.n_components)
         if self.select == "persistence":
             # Only axes with variance (a direction of constant values has no scores to rank).
             live = np.flatnonzero(s > 1e-9 * max(float(s[0]), 1e-300))
             pers = persistence(Z @ vt[live].T, pair_mask(n, groups))
             # Most persistent first; NaN (no pairs) ranks last, ties keep variance order.
             order = live[np.argsort(-np.nan_to_num(pers, nan=-np.inf), kind="stable")]
-            if order.size < self.n_components:  # too few live axes: fill by variance
+            if order.size < n_keep:  # too few live axes: fill by variance
                 order = np.concatenate([order, np.setdiff1d(np.arange(vt.shape[0]), order)])
-            keep = order[: self.n_components]
+            keep = order[:n_keep]
         else:
-            keep = np.arange(self.n_components)
+            keep = np.arange(n_keep)
         comps = vt[keep]
         # Deterministic signs (like sklearn's svd_flip): the largest loading is positive.
         signs = np.sign(comps[np.arange(comps.shape[0]), np.argmax(np.abs(comps), axis=1)])
@@ -167,6 +181,7 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
         self.mean_ = mean
         self.scale_ = scale
         self.components_ = comps
+        self.n_components_ = n_keep
         self.explained_variance_ = var[keep]
         self.explained_variance_ratio_ = var[keep] / max(var.sum(), 1e-300)
         self.persistence_ = persistence(Z @ comps.T, pair_mask(n, groups))

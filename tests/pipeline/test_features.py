@@ -232,3 +232,18 @@ def test_persistence_keeps_each_axis_once_and_refuses_bad_select() -> None:
         GaitFeatures(2, select="slowest").fit(X)
     with pytest.raises(ValueError, match=r"groups must have shape \(60,\)"):
         GaitFeatures(2, select="persistence").fit(X, groups=[0, 1])
+
+
+def test_fraction_of_variance_picks_the_fewest_axes_by_hand() -> None:
+    # Standardised ALT, ALT, STEP: eigenvalues 2, 1, 0 -> ratios 2/3, 1/3, 0.
+    X = _alt_step()
+    assert GaitFeatures(0.5).fit(X).n_components_ == 1   # 2/3 > 0.5
+    assert GaitFeatures(0.7).fit(X).n_components_ == 2   # 2/3 < 0.7 < 1
+    g = GaitFeatures(0.5, select="persistence").fit(X)   # one axis, the persistent one
+    np.testing.assert_allclose(g.persistence_, [5 / 7])
+    ours = GaitFeatures(0.9).fit(packets_array(80)).n_components_
+    assert ours == PCA(0.9, svd_solver="full").fit(
+        StandardScaler().fit_transform(packets_array(80).reshape(80, -1))).n_components_
+    for bad in (0.0, 1.0, 1.5, True, -2):
+        with pytest.raises(ValueError, match="fraction of variance"):
+            GaitFeatures(bad).fit(X)
