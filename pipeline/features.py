@@ -159,8 +159,8 @@ class GaitFeatures(TransformerMixin, BaseEstimator):  # type: ignore[misc]
         var = s**2 / max(n - 1, 1)
         if fraction:
             ratio = np.cumsum(var) / max(float(var.sum()), 1e-300)
-            n_keep = int(min(np.searchsorted(ratio, float(self.n_components), side="right") + 1,
-                             len(var)))
+            reach = int(np.searchsorted(ratio, float(self.n_components), side="right"))
+            n_keep = min(reach + 1, len(var))
         else:
             n_keep = int(self.n_components)
         if self.select == "persistence":
