@@ -14,7 +14,12 @@ Per seed:
   ended, until a run is used up. Test runs are never seen in training: the scores are on a
   recording the model did not learn from.
 - features: ``GaitFeatures`` (standardise the 39 window values, PCA) fitted on the training
-  sequence, as the classifier bank does; K = the number of surfaces for every method.
+  sequence; K = the number of surfaces for every method. The 4 principal axes kept are the
+  most *persistent* in time order (``select="persistence"``, lag-1 autocorrelation), not the
+  largest by variance (the classifier bank's default): the time-dependent clustering assumes
+  the ground is piecewise constant in time, and on these windows the axis that separates
+  firm from slippery floors is only the 6th by variance (r ~0.67, 2nd most persistent), so
+  PCA-by-variance to 4 dropped it. Unsupervised, no constant fitted to DogSurf.
 - every method is fitted on the training sequence without labels (the supervised logistic
   regression with them: the upper bound); clusters are named by Hungarian matching on the
   training sequence (the thesis's semi-supervised step), then applied to the test sequence.
@@ -26,6 +31,12 @@ over the test posteriors), ``gait_error`` (fraction of test windows whose decide
 to another gait than the true one, ``ASSUMED_GAIT_MAP``), and ``unknown_auroc`` when a reject
 option is given (``reject`` hook; None: not measured). The HMM's posteriors are
 forward-backward smoothed over the whole sequence (it sees the future; the others do not).
+
+Measured (held-out accuracy, 5 seeds, mean +- sd; wins = seeds on which the TDC variant beats
+both k-means and GMM): PCA by variance (before, commit ec60e4f): TDC linear 42.4 +- 4.9 (2/5),
+TDC kNN 42.9 +- 1.7 (2/5), k-means 38.6 +- 5.9, GMM 40.3 +- 6.6. By persistence (commit
+41bc2f0 and after, ``run_seed(select="persistence")``): TDC linear 52.1 +- 5.1 (5/5), TDC kNN
+46.3 +- 6.5 (5/5), k-means 41.9 +- 3.1, GMM 41.3 +- 4.3.
 """
 
 from __future__ import annotations
@@ -61,6 +72,9 @@ ASSUMED_GAIT_MAP: dict[str, str] = {"concreat": "A", "tiles_for_blind_people": "
                                     "wood": "A", "ice": "D", "wet_floor": "D"}
 WINDOW_S = 1.0
 SEG_RANGE = (10, 40)
+# Which principal axes the features keep (``GaitFeatures(select=...)``): the most persistent in
+# time order, the clustering's own assumption, instead of the largest by variance.
+SELECT = "persistence"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
 _CACHE: dict[tuple[str, float, int | None], dict[str, list[NDArray[np.float64]]]] = {}
@@ -176,8 +190,8 @@ def fit_method(method: str, F: NDArray[np.float64], y: NDArray[np.int64],
 
 def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
              methods: tuple[str, ...] = METHODS, n_components: int = 4,
-             max_windows: int | None = None, reject: RejectHook | None = None
-             ) -> dict[str, dict[str, float | None]]:
+             select: str = SELECT, max_windows: int | None = None,
+             reject: RejectHook | None = None) -> dict[str, dict[str, float | None]]:
     """All methods on one seed's training and test sequences -> method -> scores."""
     rng = np.random.default_rng(seed)
     names = sorted(windows)
@@ -186,7 +200,7 @@ def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
                                   max_windows=max_windows)
     test, yt = switching_sequence({n: windows[n][1] for n in names}, rng,
                                   max_windows=max_windows)
-    feats = GaitFeatures(n_components).fit(train)
+    feats = GaitFeatures(n_components, select=select).fit(train)
     F, Ft = feats.transform(train), feats.transform(test)
     gait = np.array([ASSUMED_GAIT_MAP.get(n, n) for n in names] + ["-"])
     out: dict[str, dict[str, float | None]] = {}
@@ -220,7 +234,7 @@ def _auroc(reject: RejectHook, F: NDArray[np.float64], y: NDArray[np.int64],
 
 def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | None = None,
                    methods: tuple[str, ...] = METHODS, max_windows: int | None = None,
-                   n_components: int = 4, max_rows: int | None = None,
+                   n_components: int = 4, select: str = SELECT, max_rows: int | None = None,
                    reject: RejectHook | None = None) -> Table:
     """Every method on every seed: Table ``real_switching`` (one row per method x seed),
     meta ``summary``: method -> score -> {mean, std, min, max}, and ``wins``: seeds on which
@@ -232,7 +246,7 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
     per: dict[int, dict[str, dict[str, float | None]]] = {}
     for seed in seeds:
         per[seed] = run_seed(seed, windows, methods=methods, max_windows=max_windows,
-                             n_components=n_components, reject=reject)
+                             n_components=n_components, select=select, reject=reject)
         for m, r in per[seed].items():
             cols["method"].append(m)
             cols["seed"].append(seed)
@@ -258,7 +272,7 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                    for key in ("fit_accuracy", "accuracy")}
     any_seed = per[seeds[0]][methods[0]]
     meta = {"seeds": list(seeds), "window_s": WINDOW_S, "segment_windows": list(SEG_RANGE),
-            "n_components": n_components, "surfaces": sorted(windows),
+            "n_components": n_components, "select": select, "surfaces": sorted(windows),
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
             "assumed_gait_map": ASSUMED_GAIT_MAP, "summary": summary, "wins": wins,
             "unknown_detection": ("not measured: no reject option on main yet (the reject "

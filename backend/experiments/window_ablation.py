@@ -1,6 +1,7 @@
 """Which window statistics carry the ground, on real and on simulated data (issue 10 §2).
 
-``python -m backend.experiments.window_ablation [--variant base|nomean] [--where real|sim]``
+``python -m backend.experiments.window_ablation [--variant base|nomean] [--where real|sim]
+[--select variance|persistence]``
 
 On DogSurf held-out (``backend.experiments.real``'s protocol, 5 seeds) the time-dependent
 clustering beats k-means and GMM on the sequence it clustered but not on the other run of each
@@ -11,7 +12,8 @@ slowly drifting directions. ``nomean`` zeroes the six IMU means (their spread an
 the way the reference leg's mean is already zeroed; ``sim`` checks the same on the
 simulator's held-out seeds 100-104 (window packets, gait B, the four land terrains, fitted on
 seed s, scored on seed s + 50). Prints mean +- sd of held-out accuracy per method and the
-seeds on which each TDC variant beats both k-means and GMM.
+seeds on which each TDC variant beats both k-means and GMM. ``--select`` is which principal
+axes ``GaitFeatures`` keeps (``real.SELECT`` by default; ``variance`` was the protocol before).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from backend.experiments import real
 from backend.models.training_sets import LAND_TERRAINS
 from backend.sim.courses import get_course
 from backend.sim.simulate import simulate
-from pipeline.features import GaitFeatures
+from pipeline.features import SELECTIONS, GaitFeatures
 from pipeline.learning import packet_terrain
 from pipeline.packets import SENSOR_NAMES
 from pipeline.windows import WindowPacketizer
@@ -59,13 +61,13 @@ def _sim_walk(seed: int, gait: str) -> tuple[NDArray[np.float64], NDArray[np.int
             np.array([names.index(lab) for _, lab in pairs], dtype=np.int64))
 
 
-def sim_scores(variant: str, *, gait: str = "B", seeds: range = range(100, 105)
-               ) -> dict[str, list[float]]:
+def sim_scores(variant: str, *, gait: str = "B", seeds: range = range(100, 105),
+               select: str = real.SELECT) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {m: [] for m in METHODS}
     for seed in seeds:
         (X, y), (Xt, yt) = _sim_walk(seed, gait), _sim_walk(seed + 50, gait)
         A, At = apply(X, variant), apply(Xt, variant)
-        feats = GaitFeatures(4).fit(A)
+        feats = GaitFeatures(4, select=select).fit(A)
         F, Ft = feats.transform(A), feats.transform(At)
         for m in METHODS:
             fit = real.fit_method(m, F, y, Ft, len(LAND_TERRAINS), seed)
@@ -73,11 +75,12 @@ def sim_scores(variant: str, *, gait: str = "B", seeds: range = range(100, 105)
     return out
 
 
-def real_scores(variant: str, *, seeds: range = range(5)) -> dict[str, list[float]]:
+def real_scores(variant: str, *, seeds: range = range(5), select: str = real.SELECT
+                ) -> dict[str, list[float]]:
     windows = {k: [apply(r, variant) for r in runs] for k, runs in real.load_windows().items()}
     out: dict[str, list[float]] = {m: [] for m in METHODS}
     for seed in seeds:
-        r = real.run_seed(seed, windows, methods=METHODS)
+        r = real.run_seed(seed, windows, methods=METHODS, select=select)
         for m in METHODS:
             out[m].append(float(r[m]["accuracy"]))  # type: ignore[arg-type]
     return out
@@ -87,13 +90,16 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--variant", choices=("base", "nomean"), default="base")
     ap.add_argument("--where", choices=("real", "sim"), default="real")
+    ap.add_argument("--select", choices=SELECTIONS, default=real.SELECT)
     args = ap.parse_args()
-    res = real_scores(args.variant) if args.where == "real" else sim_scores(args.variant)
+    res = (real_scores(args.variant, select=args.select) if args.where == "real"
+           else sim_scores(args.variant, select=args.select))
     n = len(res["kmeans"])
     wins = {m: sum(all(res[m][i] > res[b][i] for b in ("kmeans", "gmm")) for i in range(n))
             for m in ("tdc_linear", "tdc_knn")}
-    print(args.where, args.variant, {m: f"{100 * np.mean(v):.1f} +- {100 * np.std(v):.1f}"
-                                     for m, v in res.items()}, "wins of", n, wins)
+    print(args.where, args.variant, args.select,
+          {m: f"{100 * np.mean(v):.1f} +- {100 * np.std(v):.1f}" for m, v in res.items()},
+          "wins of", n, wins)
 
 
 if __name__ == "__main__":

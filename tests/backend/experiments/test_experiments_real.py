@@ -54,3 +54,41 @@ def test_cli_says_where_to_put_missing_data(tmp_path: Path, monkeypatch: pytest.
     monkeypatch.setenv("GAITWISE_SHARED", str(tmp_path / "nowhere"))
     assert_refused(["experiments", "--only", "real"], capsys, "nowhere", "GAITWISE_SHARED",
                    "nothing is downloaded")
+
+
+def _wins_from_rows(table: object, method: str, key: str) -> int:
+    cols = table.columns  # type: ignore[attr-defined]
+    by = {(m, s): v for m, s, v in zip(cols["method"], cols["seed"], cols[key], strict=True)}
+    seeds = sorted(set(cols["seed"]))
+    return sum(all(by[(method, s)] > by[(b, s)] for b in ("kmeans", "gmm")) for s in seeds)
+
+
+def test_wins_are_counted_from_the_per_seed_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Seeded synthetic windows (no ../shared needed): three surfaces that differ in one
+    sensor's spread, two runs each; the wins in meta are the per-seed comparisons."""
+    rng = np.random.default_rng(7)
+    windows = {}
+    for i, name in enumerate(("a", "b", "c")):
+        runs = []
+        for _ in range(2):
+            X = rng.normal(size=(120, 13, 3))
+            X[:, 2, 1] += 3.0 * i
+            runs.append(X)
+        windows[name] = runs
+    monkeypatch.setattr(real, "load_windows", lambda *a, **k: windows)
+    table = real.real_switching(seeds=(0, 1, 2), methods=("tdc_linear", "kmeans", "gmm"),
+                                max_windows=200)
+    assert table.meta["select"] == real.SELECT == "persistence"
+    wins = table.meta["wins"]["tdc_linear"]
+    for key in ("fit_accuracy", "accuracy"):
+        assert wins[key] == _wins_from_rows(table, "tdc_linear", key)
+        assert 0 <= wins[key] <= 3
+    assert "tdc_knn" not in table.meta["wins"]  # not run: no count made up for it
+
+
+@needs_data
+def test_real_wins_match_the_rows_on_dogsurf() -> None:
+    table = real.real_switching(seeds=(0, 1), max_rows=6000, max_windows=200,
+                                methods=("tdc_linear", "kmeans", "gmm"))
+    for key in ("fit_accuracy", "accuracy"):
+        assert table.meta["wins"]["tdc_linear"][key] == _wins_from_rows(table, "tdc_linear", key)
