@@ -33,10 +33,11 @@ option is given (``reject`` hook; None: not measured). The HMM's posteriors are
 forward-backward smoothed over the whole sequence (it sees the future; the others do not).
 
 Measured (held-out accuracy, 5 seeds, mean +- sd; wins = seeds on which the TDC variant beats
-both k-means and GMM): PCA by variance (before, commit ec60e4f): TDC linear 42.4 +- 4.9 (2/5),
-TDC kNN 42.9 +- 1.7 (2/5), k-means 38.6 +- 5.9, GMM 40.3 +- 6.6. By persistence (commit
-41bc2f0 and after, ``run_seed(select="persistence")``): TDC linear 52.1 +- 5.1 (5/5), TDC kNN
-46.3 +- 6.5 (5/5), k-means 41.9 +- 3.1, GMM 41.3 +- 4.3.
+both k-means and GMM): PCA by variance (before, ec60e4f): TDC linear 42.4 +- 4.9 (2/5), TDC
+kNN 42.9 +- 1.7 (2/5), k-means 38.6 +- 5.9, GMM 40.3 +- 6.6. By persistence
+(``gaitwise experiments --only real`` on bf5b024): TDC linear 52.1 +- 5.1 (5/5), TDC kNN
+46.3 +- 6.5 (5/5; on the sequence it clustered 4/5), k-means 41.9 +- 3.1, GMM 41.3 +- 4.3,
+HMM (smoothed) 50.1 +- 4.7, supervised logistic 57.8 +- 5.7.
 """
 
 from __future__ import annotations
