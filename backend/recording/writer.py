@@ -13,6 +13,11 @@ zstd chunks. Durability comes from two choices:
   recorder records ``error``, calls ``on_error`` (the runtime turns it into an operator event),
   and stops writing. Bytes already on disk are never rewritten, so they stay recoverable.
 
+Memory stays flat however long the run: the writer's chunk index (one entry per chunk, i.e.
+per flush, ~600 B as Python objects: ~38 kB a minute) goes to an anonymous temporary file
+beside the recording as the records the summary will hold (``_SpilledChunkIndexes``), and is
+read back once, when ``close`` writes the summary.
+
 Metadata record ``"gaitwise"`` (written first) holds version, full config (JSON), model hash,
 course, seed and leg type; ``"gaitwise_summary"`` (written on close) holds what the catalogue
 lists without reading messages: terrains, gait switches, operator commands, duration.
@@ -24,15 +29,18 @@ import errno
 import json
 import logging
 import os
+import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import IO, Any
 
+from mcap.data_stream import RecordBuilder
+from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel
 
@@ -136,6 +144,58 @@ class _BufferStream:
             os.fsync(self.raw.fileno())
 
 
+class _RawRecord:
+    """One record already serialized: what ``Writer.finish`` asks of a chunk index."""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def write(self, stream: RecordBuilder) -> None:
+        stream.write(self.data)
+
+
+class _SpilledChunkIndexes:
+    """The mcap writer's list of chunk indexes, kept in a file instead of memory.
+
+    ``Writer`` appends one ``ChunkIndex`` per chunk it closes and iterates them once, in
+    ``finish``, writing each into the summary. This stands in for that list: ``append``
+    serializes the record (the very bytes the summary gets, ~150 B) to ``file``; iterating
+    reads them back in order. The file is scratch: a crash loses nothing with it (``gaitwise
+    recover`` rebuilds indexes from the data section), so it is buffered and never fsynced.
+    """
+
+    def __init__(self, file: IO[bytes]) -> None:
+        self._file = file
+        self.count = 0
+
+    def append(self, index: ChunkIndex) -> None:
+        builder = RecordBuilder()
+        index.write(builder)
+        self._file.write(builder.end())
+        self.count += 1
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[_RawRecord]:
+        self._file.flush()
+        self._file.seek(0)
+        while True:
+            head = self._file.read(9)  # opcode (1) + record length (8, little-endian)
+            if not head:
+                return
+            length = int.from_bytes(head[1:9], "little")
+            body = self._file.read(length)
+            if len(head) < 9 or len(body) < length:
+                raise OSError(errno.EIO, "chunk index scratch file is truncated")
+            yield _RawRecord(head + body)
+
+    def close(self) -> None:
+        self._file.close()
+
+
 class Recorder:
     """Records a run to MCAP; a context manager and a runtime sink.
 
@@ -198,6 +258,7 @@ class Recorder:
         self._raw: IO[bytes] | None = None
         self._stream: _BufferStream | None = None
         self._writer: Writer | None = None
+        self._index_file: _SpilledChunkIndexes | None = None
         self._channel_ids: dict[str, int] = {}
         self._last_flush = 0.0
         self._dirty = False
@@ -243,6 +304,7 @@ class Recorder:
             self._writer = Writer(self._stream,  # type: ignore[arg-type]  # duck-typed IO
                                   chunk_size=self.chunk_size,
                                   compression=CompressionType.ZSTD)
+            self._spill_chunk_index(self._writer)
             self._writer.start(profile=PROFILE, library=f"gaitwise {gaitwise_version()}")
             self._writer.add_metadata(META_RUN, self.metadata)
             self._push()
@@ -274,6 +336,22 @@ class Recorder:
                     self._fail(exc, "cannot finish the recording")
             self._writer = None
             self._close_raw()
+
+    def _spill_chunk_index(self, writer: Writer) -> None:
+        """Swap the writer's in-memory chunk index list for ``_SpilledChunkIndexes``.
+
+        ``Writer`` keeps it in a private attribute (mcap 1.6: ``__chunk_indices``); if a
+        future mcap renames it, the list stays in memory (correct files, growing memory),
+        which ``tests/backend/recording/test_recording_memory.py`` would report.
+        """
+        attr = "_Writer__chunk_indices"
+        current = getattr(writer, attr, None)
+        if not isinstance(current, list) or current:
+            log.warning("mcap Writer has no empty %s list; its chunk index stays in memory", attr)
+            return
+        scratch = tempfile.TemporaryFile(dir=self.path.parent, prefix=f".{self.path.name}.")
+        self._index_file = _SpilledChunkIndexes(scratch)
+        setattr(writer, attr, self._index_file)
 
     # -- writing --------------------------------------------------------------------------
     def write(self, topic: str, model: BaseModel, log_time_ns: int | None = None) -> bool:
@@ -465,6 +543,12 @@ class Recorder:
                         return
 
     def _close_raw(self) -> None:
+        index, self._index_file = self._index_file, None
+        if index is not None:
+            try:
+                index.close()
+            except OSError:
+                log.debug("closing the chunk index scratch file failed", exc_info=True)
         raw, self._raw = self._raw, None
         if raw is not None:
             try:
