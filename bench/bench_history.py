@@ -5,7 +5,9 @@ feeds every pipeline event and a state per state period into the ring on a clock
 the run's time (the ring is wall-clocked; here the run's time stands in for it). Measured: the
 text kept (bytes) and the messages kept for the full 600 s, and the ring's time per message.
 Baseline in the same run: the same stream with the state kept at the state rate (20 Hz, no
-decimation), what a ring of the plain /ws stream would hold.
+decimation), what a ring of the plain /ws stream would hold. Both rings here get 32 MiB, so
+the baseline is not clipped; the shipped ring's ``HISTORY_MAX_BYTES`` must exceed the first
+row (it is allocated up front whatever it holds).
 """
 
 from __future__ import annotations
@@ -51,7 +53,10 @@ def main(argv: list[str] | None = None) -> None:
     for label, every_s in (("ring, state at 2 Hz (shipped)", 0.5),
                            ("baseline: state at 20 Hz, undecimated", 0.05)):
         clock = [0]
-        ring = HistoryRing(keep_s=RUN_S + 1, state_every_s=every_s, clock=lambda c=clock: c[0])
+        # Bounds large enough for the undecimated baseline too (the shipped ring's 6 MiB
+        # would clip it), so both rows show the whole 600 s.
+        ring = HistoryRing(keep_s=RUN_S + 1, state_every_s=every_s, clock=lambda c=clock: c[0],
+                           max_bytes=32 * 1024 * 1024, max_messages=50_000)
         n, spent = _feed(ring, clock, 50_000_000)
         rows.append((label, ring.bytes_kept, len(ring), spent / max(n, 1) * 1e6))
     base = rows[1][1]

@@ -11,10 +11,23 @@ the least-squares slope in MB/min). Rows:
 - baseline ``idle interpreter``: a child that imports the same app and sleeps — the growth a
   process that does nothing shows on this machine (allocator, page cache noise).
 
+Each row gives the growth over the whole measured span (last sample minus first) and its
+slope, and the same over the last ``--tail`` minutes (20 by default): what a bounded buffer
+still filling early on cannot hide, a leak shows there as well. The load average at start and
+end is printed with the table (the machine is shared; numbers from a loaded run are noisier).
+
+Warm-up (2 min by default, counted from frames flowing): start-up allocations, the loop's
+latency window (3000 frames: 60 s) and the first viser/rerun messages. It need not cover the
+``/api/v1/history`` ring's 600 s any more: that ring allocates all its memory up front
+(``backend/live/history.py``), and the recorder's chunk index lives in a scratch file
+(``backend/recording/writer.py``), the two growers found with ``--trace``.
+
 Target: <= 5 MB over 30 minutes after warm-up (``python -m bench soak --minutes 30``). The
-default run is short (4 minutes) so ``make bench`` stays usable. ``--trace`` also runs the
-no-viz console under tracemalloc and prints the source lines whose allocations grew most
-between the end of warm-up and the end (how the grower was found).
+default run is short (3 minutes) so ``make bench`` stays usable; ``--modes neither`` (or
+``viser``, ``rerun``, ``both``; comma-separated) runs only those rows, always with the
+baseline. ``--trace`` also runs the no-viz console under tracemalloc (started once frames
+flow) and prints the source lines whose allocations grew most between the end of warm-up and
+the end (how the growers were found).
 """
 
 from __future__ import annotations
@@ -52,10 +65,11 @@ def child_console(recordings: str, viser: bool, rerun: bool, port: int, trace_ou
     from backend.core.settings import Settings
 
     if trace_out:
-        tracemalloc.start(8)
-
         def snapshots() -> None:
             _wait_ready(port, None, 3600.0)
+            # Started here, not at import: tracing the start-up (a model trained on first
+            # use) would slow it many times over and trace nothing of the soak.
+            tracemalloc.start(8)
             time.sleep(warmup_s)
             first = tracemalloc.take_snapshot()
             while True:
@@ -163,16 +177,34 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
         proc.wait()
 
 
-def run(minutes: float, warmup_min: float, trace: bool) -> None:
+MODES = {
+    "both": ("console + viser + rerun", "child_console({tmp!r}, True, True, {port})"),
+    "viser": ("console + viser", "child_console({tmp!r}, True, False, {port})"),
+    "rerun": ("console + rerun", "child_console({tmp!r}, False, True, {port})"),
+    "neither": ("console (no viser, no rerun)", "child_console({tmp!r}, False, False, {port})"),
+}
+BOTH = MODES["both"][0]
+
+
+def tail_points(pts: list[tuple[float, float]], tail_min: float) -> list[tuple[float, float]]:
+    """The samples of the last ``tail_min`` minutes of ``pts`` ((seconds, MB), in order)."""
+    if not pts:
+        return []
+    since = pts[-1][0] - tail_min * 60.0
+    return [p for p in pts if p[0] >= since]
+
+
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f"{one:.2f} {five:.2f} {fifteen:.2f}"
+
+
+def run(minutes: float, warmup_min: float, trace: bool, *, modes: list[str] | None = None,
+        tail_min: float = 20.0) -> None:
     tmp = tempfile.mkdtemp(prefix="gaitwise-soak-")
     trace_out = str(Path(tmp) / "tracemalloc.txt")
-    calls = {
-        "console + viser + rerun": "child_console({tmp!r}, True, True, {port})",
-        "console + viser": "child_console({tmp!r}, True, False, {port})",
-        "console + rerun": "child_console({tmp!r}, False, True, {port})",
-        "console (no viser, no rerun)": "child_console({tmp!r}, False, False, {port})",
-        "baseline: idle interpreter": "child_idle({port})",
-    }
+    calls = dict(MODES[m] for m in (modes or list(MODES)))
+    calls["baseline: idle interpreter"] = "child_idle({port})"
     if trace:
         calls["no-viz console, tracemalloc"] = (
             "child_console({tmp!r}, False, False, {port}, {trace_out!r}, {warm})")
@@ -190,36 +222,46 @@ def run(minutes: float, warmup_min: float, trace: bool) -> None:
             _wait_ready(ports[name], proc, 600.0)
             ready_at[name] = time.monotonic()
         t0 = max(ready_at.values()) + warmup_min * 60.0
+        load_start = ""
         end = t0 + minutes * 60.0
         while time.monotonic() < end:
             now = time.monotonic()
+            if now >= t0 and not load_start:
+                load_start = _load()
             for name, proc in procs.items():
                 if proc.poll() is not None:
                     raise RuntimeError(f"{name}: exited with {proc.returncode}")
                 rss = rss_mb(proc.pid)
                 if rss is not None and now >= t0:
                     samples[name].append((now - t0, rss))
-            kids = children_of(procs["console + viser + rerun"].pid)
+            kids = children_of(procs[BOTH].pid) if BOTH in procs else []
             if kids and now >= t0:
                 rerun_rss.append(sum(rss_mb(k) or 0.0 for k in kids))
             time.sleep(SAMPLE_S)
+        load_end = _load()
     finally:
         for proc in procs.values():
             _stop(proc)
+    tail = min(tail_min, minutes)
     print(f"RSS over {minutes:g} min after {warmup_min:g} min warm-up (from frames flowing), "
-          f"no clients, sampled every {SAMPLE_S:g} s:")
-    print(f"{'process':34s} {'after warm-up':>14s} {'end':>9s} {'growth':>10s} {'slope':>14s}")
+          f"no clients, sampled every {SAMPLE_S:g} s; load average (1/5/15 min) "
+          f"{load_start} at start, {load_end} at end:")
+    print(f"{'process':30s} {'after warm-up':>13s} {'end':>8s} {'growth':>9s} {'slope':>13s} "
+          f"{f'last {tail:g} min':>10s} {'its slope':>13s}")
     base = None
     for name, pts in samples.items():
-        if len(pts) < 2:
-            print(f"{name:34s} (too few samples)")
+        last = tail_points(pts, tail)
+        if len(pts) < 2 or len(last) < 2:
+            print(f"{name:30s} (too few samples)")
             continue
         ts, ys = [t for t, _ in pts], [y for _, y in pts]
         growth, slope = ys[-1] - ys[0], slope_mb_per_min(ts, ys)
+        t_growth = last[-1][1] - last[0][1]
+        t_slope = slope_mb_per_min([t for t, _ in last], [y for _, y in last])
         if name.startswith("baseline"):
             base = slope
-        print(f"{name:34s} {ys[0]:11.1f} MB {ys[-1]:6.1f} MB {growth:+7.2f} MB "
-              f"{slope:+8.3f} MB/min")
+        print(f"{name:30s} {ys[0]:10.1f} MB {ys[-1]:5.1f} MB {growth:+6.2f} MB "
+              f"{slope:+7.3f} MB/min {t_growth:+7.2f} MB {t_slope:+7.3f} MB/min")
     if base is not None:
         print(f"(baseline slope {base:+.3f} MB/min; target: growth <= 5 MB over 30 min)")
     if rerun_rss:
@@ -233,10 +275,23 @@ def run(minutes: float, warmup_min: float, trace: bool) -> None:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m bench soak")
     p.add_argument("--minutes", type=float, default=3.0, help="measured minutes (30: full soak)")
-    p.add_argument("--warmup", type=float, default=1.0, help="warm-up minutes, not measured")
+    p.add_argument("--warmup", type=float, default=2.0,
+                   help="warm-up minutes, not measured (from frames flowing)")
+    p.add_argument("--tail", type=float, default=20.0,
+                   help="minutes at the end also reported on their own (default 20)")
+    p.add_argument("--modes", default=",".join(MODES),
+                   help=f"rows to run, comma-separated, of {', '.join(MODES)} (default all; "
+                   "the idle-interpreter baseline always runs)")
     p.add_argument("--trace", action="store_true", help="also run one child under tracemalloc")
     a = p.parse_args(argv or [])
-    run(a.minutes, a.warmup, a.trace)
+    modes = [m.strip() for m in a.modes.split(",") if m.strip()]
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+        p.error(f"--modes: unknown {', '.join(bad) or '(none given)'}; "
+                f"choose from {', '.join(MODES)}")
+    if not (a.minutes > 0 and a.warmup >= 0 and a.tail > 0):
+        p.error("--minutes and --tail must be > 0 and --warmup >= 0")
+    run(a.minutes, a.warmup, a.trace, modes=modes, tail_min=a.tail)
 
 
 if __name__ == "__main__":
