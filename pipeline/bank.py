@@ -152,6 +152,7 @@ class ClassifierBank:
         k: int = 3,
         n_restarts: int | None = None,
         min_packets: int = 20,
+        select: str = "variance",
     ) -> ClassifierBank:
         """Train one classifier per gait found in ``packets`` (time order, unusable skipped).
 
@@ -177,6 +178,9 @@ class ClassifierBank:
             Passed to ``GaitFeatures`` and ``TimeDependentClustering`` (Nf, kNN k, starts).
         min_packets : int
             Gaits with fewer usable packets are skipped (listed in ``skipped``).
+        select : {"variance", "persistence"}
+            Which principal axes ``GaitFeatures`` keeps: the largest by variance (the thesis)
+            or the most persistent in time order within runs (``pipeline.features``).
 
         Raises
         ------
@@ -204,7 +208,7 @@ class ClassifierBank:
             reason = self._fit_gait(
                 gait, [packets[j] for j in idx], labels, classifier=classifier,
                 n_classes=n_classes, seed=random_state + i, n_components=n_components, k=k,
-                n_restarts=n_restarts, min_packets=min_packets, tick=tick)
+                n_restarts=n_restarts, min_packets=min_packets, select=select, tick=tick)
             if reason is not None:
                 self.skipped[gait] = reason
             if progress is not None:
@@ -216,7 +220,7 @@ class ClassifierBank:
 
     def _fit_gait(self, gait: str, packets: list[Packet], labels: list[str] | None, *,
                   classifier: str, n_classes: int | None, seed: int, n_components: int,
-                  k: int, n_restarts: int | None, min_packets: int,
+                  k: int, n_restarts: int | None, min_packets: int, select: str = "variance",
                   tick: Callable[[float], None] | None = None) -> str | None:
         terrains_seen = sorted(set(labels)) if labels is not None else []
         C = n_classes if n_classes is not None else len(terrains_seen)
@@ -237,9 +241,9 @@ class ClassifierBank:
         if not np.any(np.ptp(flat, axis=0) > 1e-12):
             return (f"its {len(packets)} cycles are all identical (constant signals): "
                     "nothing to cluster; check the sensors")
-        feats = GaitFeatures(n_components).fit(data)
-        F = feats.transform(data)
         groups = run_groups(packets)
+        feats = GaitFeatures(n_components, select=select).fit(data, groups=groups)
+        F = feats.transform(data)
         fitted: dict[int, TimeDependentClustering] = {}
 
         def fit(c: int) -> NDArray[np.int64]:
@@ -268,7 +272,7 @@ class ClassifierBank:
             names = [UNNAMED.format(c + 1) for c in range(C)]
         terrains = list(dict.fromkeys(names))
         info: dict[str, Any] = {
-            "n_train": len(packets), "cost": float(model.cost_),
+            "n_train": len(packets), "cost": float(model.cost_), "axes": select,
             "explained_variance_ratio": feats.explained_variance_ratio_.tolist(),
             "n_classes": C,
         }

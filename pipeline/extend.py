@@ -85,7 +85,9 @@ def _refit(old: GaitModel, data: np.ndarray, y: np.ndarray, names: list[str], *,
 
     from pipeline.features import GaitFeatures
 
-    feats = GaitFeatures(old.matrix.shape[1]).fit(data)
+    # The same kind of axes as the model being refitted (older models: by variance).
+    select = str((old.info or {}).get("axes", "variance"))
+    feats = GaitFeatures(old.matrix.shape[1], select=select).fit(data)
     F = feats.transform(data)
     C = len(names)
     coef = intercept = fit_X = fit_labels = None

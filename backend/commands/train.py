@@ -85,9 +85,18 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--components",
         type=int,
-        default=2,
+        default=None,
         metavar="NF",
-        help="PCA features per gait (thesis: 2; the default)",
+        help="PCA features per gait (default: 2 for leg-cycle packets, the thesis; 4 for "
+        "--packets window)",
+    )
+    p.add_argument(
+        "--axes",
+        choices=("variance", "persistence"),
+        default=None,
+        help="which principal axes the features keep: the largest by variance (the thesis) "
+        "or the most persistent in time within runs (default: variance for leg-cycle packets, "
+        "persistence for --packets window, as measured on real IMU windows)",
     )
     p.add_argument(
         "--seed",
@@ -121,15 +130,16 @@ def run(args: argparse.Namespace) -> int:
 
     if args.recordings and args.simulated:
         raise ValueError("give either --recordings or --simulated, not both")
-    if args.components < 1:
+    if args.components is not None and args.components < 1:
         raise ValueError(f"--components must be >= 1, got {args.components}")
     settings = load_settings(seed=args.seed, models_dir=args.models_dir)
     from backend.models.learn import parse_label
 
     if not args.recordings and (args.terrains is not None or args.label or args.single_gait
-                                or args.packets is not None or args.window_s is not None):
-        raise ValueError("--terrains, --label, --single-gait, --packets and --window-s need "
-                         "--recordings")
+                                or args.packets is not None or args.window_s is not None
+                                or args.axes is not None):
+        raise ValueError("--terrains, --label, --single-gait, --packets, --window-s and --axes "
+                         "need --recordings")
     packets, window_s = _packet_options(args)
     labels = [parse_label(t) for t in args.label]
     if args.recordings:
@@ -152,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
             labels=labels,
             packets=packets,
             window_s=window_s,
+            select=args.axes,
         )
         source = "recordings"
         _check_gaits(bank, single_gait=args.single_gait)
@@ -160,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
             classifier=args.classifier,
             seed=settings.seed,
             progress=show_bar,
-            n_components=args.components,
+            n_components=2 if args.components is None else args.components,
         )
         source = "simulated"
     elapsed = time.perf_counter() - t0
@@ -171,7 +182,8 @@ def run(args: argparse.Namespace) -> int:
         "model_hash": digest,
         "source": source,
         "classifier": args.classifier,
-        "n_components": args.components,
+        "n_components": getattr(bank, "training", {}).get("n_components", args.components),
+        "axes": getattr(bank, "training", {}).get("axes", "variance"),
         "packets": packets,
         "window_s": window_s if packets == "window" else None,
         "seed": settings.seed,

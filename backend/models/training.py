@@ -44,6 +44,15 @@ __all__ = ["ProgressCallback", "fingerprint_parts", "train_bank", "train_from_re
 # bank format).
 RECIPE_VERSION = 1
 
+# Features per packet kind when the caller does not say: (principal axes kept, which ones).
+# Leg-cycle packets keep the thesis's two largest axes. Time windows (robots without a leg
+# phase) keep the four most persistent in time: on real IMU windows the axis that tells firm
+# from slippery floors was 6th by variance, and these are the settings the real switching
+# sequences were measured with (backend.experiments.real: both TDC variants above k-means and
+# GMM on 5/5 seeds, against 2/5 with the four largest).
+FEATURES_BY_PACKETS: dict[str, tuple[int, str]] = {"cycle": (2, "variance"),
+                                                   "window": (4, "persistence")}
+
 
 def train_bank(
     runs: Sequence[Run],
@@ -118,12 +127,13 @@ def train_from_recordings(
     classifier: str = "linear",
     seed: int = 0,
     progress: bool | ProgressCallback = True,
-    n_components: int = 2,
+    n_components: int | None = None,
     n_terrains: int | None = None,
     labels: Sequence[learn.Label] = (),
     min_packets: int = 20,
     packets: str = "cycle",
     window_s: float = 1.0,
+    select: str | None = None,
 ) -> ClassifierBank:
     """Train on any recordings without ground truth (thesis sec. 5.1.3, unsupervised).
 
@@ -132,6 +142,9 @@ def train_from_recordings(
     "terrain 1..K" unless ``labels`` name them. ``packets``/``window_s`` are
     ``PipelineConfig``'s: one packet per leg cycle, or per time window (robots without a leg
     phase); the model stores them, and an engine built from it cuts packets the same way.
+    ``n_components``/``select`` (None: by packet kind, ``FEATURES_BY_PACKETS``): cycles keep the
+    thesis's 2 largest principal axes; windows the 4 most persistent ones, the setting measured
+    on real switching sequences (``backend.experiments.real``).
     The bank's training notes hold the K scan,
     the labelling, the measured terrain properties per (gait, cluster), the robot profile,
     and, when a recording has /robot/truth, the score against it (never used to train).
@@ -148,6 +161,9 @@ def train_from_recordings(
         raise ValueError(f"--terrains must be >= 2, got {n_terrains}")
     # The same checks as the pipeline's (window_s in (0, 60] s, a known packet kind).
     PipelineConfig(packets=packets, window_s=window_s)
+    default_nc, default_select = FEATURES_BY_PACKETS[packets]
+    n_components = default_nc if n_components is None else n_components
+    select = default_select if select is None else select
     unit = "leg cycles" if packets == "cycle" else f"{window_s:g} s windows"
     with _progress(progress) as report:
         report(0.0, f"reading {len(paths)} recording(s)")
@@ -180,7 +196,8 @@ def train_from_recordings(
 
         bank = ClassifierBank().fit(found, classifier=classifier, n_classes=n_terrains,
                                     random_state=seed, progress=on_gait,
-                                    n_components=n_components, min_packets=min_packets)
+                                    n_components=n_components, min_packets=min_packets,
+                                    select=select)
         report(0.9, "matching clusters across gait switches")
         match = learn.match_across_gaits(bank, per_run)
         learn.unify_names(bank, match)
@@ -203,6 +220,7 @@ def train_from_recordings(
         "seed": seed,
         "n_runs": len(runs),
         "n_components": n_components,
+        "axes": select,
         "n_terrains": n_terrains,
         "packets": packets,
         "window_s": window_s if packets == "window" else None,

@@ -59,6 +59,20 @@ def test_train_on_windows_stores_the_packet_kind_and_the_engine_cuts_windows(
     assert len(classified) > 10  # one per 0.5 s, none refused for its size
 
 
+def test_windows_keep_four_persistent_axes_unless_told(
+        window_model: Path, logs: dict[str, Path], tmp_path: Path) -> None:
+    # The defaults the real switching sequences were measured with (experiments.real).
+    bank = store.load_bank(window_model)
+    assert bank.training["n_components"] == 4 and bank.training["axes"] == "persistence"
+    assert bank.model("B").matrix.shape[1] == 4
+    out = tmp_path / "v.json"
+    assert main(["train", "--recordings", str(logs["B"]), str(logs["D"]), "--packets",
+                 "window", "--window-s", "0.5", "--terrains", "2", "--axes", "variance",
+                 "--components", "3", "-o", str(out), "--json"]) == 0
+    told = store.load_bank(out)
+    assert told.training["axes"] == "variance" and told.model("D").matrix.shape[1] == 3
+
+
 def test_window_options_are_checked_with_the_flags_names(
         logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = ["--recordings", str(logs["B"]), str(logs["D"]), "-o", str(tmp_path / "x.json")]
@@ -71,6 +85,8 @@ def test_window_options_are_checked_with_the_flags_names(
         assert says in err and err.count("\n") == 1 and "Traceback" not in err, err
     assert main(["train", "--packets", "window", "-o", str(tmp_path / "y.json")]) == 2
     assert "need --recordings" in capsys.readouterr().err
+    assert main(["train", "--axes", "persistence", "-o", str(tmp_path / "y.json")]) == 2
+    assert "need --recordings" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
 
 
@@ -79,6 +95,7 @@ def test_help_names_the_window_options(capsys: pytest.CaptureFixture[str]) -> No
         main(["train", "--help"])
     text = " ".join(capsys.readouterr().out.split())
     assert "--packets {cycle,window}" in text and "--window-s S" in text
+    assert "--axes {variance,persistence}" in text
 
 
 def test_replay_refuses_a_model_of_another_packet_kind(
