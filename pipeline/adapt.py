@@ -48,6 +48,20 @@ WATER_TERRAINS: frozenset[str] = frozenset({"surf", "water"})
 FORCED_VALUE = 1000.0
 # The terrain name of a stretch that fits no trained terrain (pipeline/identify/unknown.py).
 UNKNOWN_TERRAIN = "unknown"
+# How GaitSwitcher picks the gait to switch to (PipelineConfig.decision).
+DECISION_RULES: tuple[str, ...] = ("map", "expected")
+
+
+def _belief(posteriors: Mapping[str, float] | None) -> dict[str, float] | None:
+    """``posteriors`` normalised to sum 1 (finite, non-negative entries only), or None."""
+    if not posteriors:
+        return None
+    clean = {str(t): float(p) for t, p in posteriors.items()
+             if isinstance(p, (int, float)) and np.isfinite(p) and p > 0.0}
+    total = sum(clean.values())
+    if not clean or not np.isfinite(total) or total <= 0.0:
+        return None
+    return {t: p / total for t, p in clean.items()}
 
 
 def _floats(values: object, what: str) -> tuple[float, ...]:
@@ -259,6 +273,16 @@ class GaitSwitcher:
         Gaits the rule may switch to (the engine passes the gaits its bank can classify:
         switching into a gait without a classifier would leave the robot unable to tell
         the terrain, so it could never switch back). None = any.
+    rule : {"map", "expected"}
+        "map" (the thesis's Algorithm 1): the target is ``gait_map[terrain]`` of the
+        identified terrain. "expected": the target is the candidate gait with the highest
+        expected utility over the identifier's terrain posterior, ``EU(g) = sum_t p(t)
+        U(g, t)``, and the value of switch is ``EU(target) / EU(current)`` (see
+        ``expected_utilities``). With a certain posterior it is the thesis's value of
+        switch towards the fastest (cheapest) gait on the identified terrain; while the
+        identifier is unsure (a boundary, a classifier that confuses two terrains) a gait
+        that is good on both is kept instead of chasing the arg-max terrain's gait. Walk
+        or swim is still the identified terrain's (``_decide_expected``).
     """
 
     def __init__(
@@ -272,9 +296,13 @@ class GaitSwitcher:
         table: UtilityTable | MeasuredUtility | None = None,
         candidates: Sequence[str] | None = None,
         allowed: Collection[str] | None = None,
+        rule: str = "map",
     ) -> None:
         if utility not in _UNITS:
             raise ValueError(f"utility must be one of {list(_UNITS)}, got {utility!r}")
+        if rule not in DECISION_RULES:
+            raise ValueError(f"rule must be one of {list(DECISION_RULES)}, got {rule!r}")
+        self.rule = rule
         for terrain, g in gait_map.items():
             if g not in CATALOGUE:
                 raise ValueError(
@@ -311,6 +339,14 @@ class GaitSwitcher:
         return u
 
     def rule_text(self) -> str:
+        if self.rule == "expected":
+            return (
+                "switch to the gait g of highest expected utility EU(g) = sum_t p(t) U(g, t) "
+                "over the terrain posterior when EU(g) / EU(current) >= "
+                f"{self.switch_threshold:g} and >= {self.min_dwell_cycles} leg cycles since "
+                f"the last switch; U = {_UNITS[self.utility]}"
+                + (f", w = {self.tradeoff_weight:g}" if self.utility == "tradeoff" else "")
+            )
         return (
             f"switch to map[terrain] when U(mapped) / U(current) >= {self.switch_threshold:g} "
             f"and >= {self.min_dwell_cycles} leg cycles since the last switch; "
@@ -328,6 +364,7 @@ class GaitSwitcher:
         current_gait: str,
         cycles_since_switch: int,
         auto: bool = True,
+        posteriors: Mapping[str, float] | None = None,
     ) -> SwitchDecision:
         """The gait decision after a terrain estimate.
 
@@ -342,7 +379,16 @@ class GaitSwitcher:
         auto : bool
             False while the operator holds the gait: the rule is evaluated and explained,
             but the gait is kept.
+        posteriors : mapping terrain -> probability, optional
+            The identifier's belief over terrains (``Identification.posteriors``); used by
+            the "expected" rule (without it, or with no mass on any terrain, that rule
+            takes ``terrain`` as certain).
         """
+        if self.rule == "expected":
+            return self._decide_expected(
+                terrain, confidence, _belief(posteriors) or {terrain: 1.0}, strategy=strategy,
+                packets_used=packets_used, current_gait=current_gait,
+                cycles_since_switch=cycles_since_switch, auto=auto)
         u_cur = self.utility_of(current_gait, terrain) if current_gait in CATALOGUE else 0.0
         names = (
             self.candidates if current_gait in self.candidates else (*self.candidates, current_gait)
@@ -411,6 +457,104 @@ class GaitSwitcher:
         return SwitchDecision(
             current_gait=current_gait,
             chosen_gait=chosen,
+            switched=switched,
+            explanation=explanation,
+        )
+
+    def expected_utilities(self, belief: Mapping[str, float],
+                           gaits: Sequence[str]) -> dict[str, float]:
+        """``EU(g) = sum_t p(t) U(g, t)`` for each of ``gaits`` (catalogue names; others 0).
+
+        ``belief`` maps terrain -> probability (summing to 1); a terrain the table does not
+        know contributes 0 for every walking gait, as in ``utility``.
+        """
+        return {g: float(sum(p * self.utility_of(g, t) for t, p in belief.items()))
+                if g in CATALOGUE else 0.0 for g in gaits}
+
+    def _decide_expected(
+        self,
+        terrain: str,
+        confidence: float,
+        belief: dict[str, float],
+        *,
+        strategy: str,
+        packets_used: int,
+        current_gait: str,
+        cycles_since_switch: int,
+        auto: bool,
+    ) -> SwitchDecision:
+        """The "expected" rule: switch to the gait of highest expected utility.
+
+        The mode (walk or swim) is the identified terrain's, as in the "map" rule: a swim
+        gait's utility (1 where it is the only way to move) is not on the scale of a walking
+        gait's speed or inverse energy, so the two cannot be traded in one expectation.
+        Within the mode, ``belief`` is conditioned on that mode's terrains.
+        """
+        names = (
+            self.candidates if current_gait in self.candidates else (*self.candidates, current_gait)
+        )
+        water = terrain in WATER_TERRAINS
+        cond = {t: p for t, p in belief.items() if (t in WATER_TERRAINS) == water}
+        mass = sum(cond.values())
+        belief = {t: p / mass for t, p in cond.items()} if mass > 0.0 else {terrain: 1.0}
+        eu = self.expected_utilities(belief, names)
+        u_cur = eu.get(current_gait, 0.0)
+        alternatives = tuple(Alternative(gait=g, utility=u, value=value_of_switch(u, u_cur))
+                             for g, u in eu.items())
+        # Only gaits the bank can classify are targets; ties keep the current gait, then go
+        # to the identified terrain's mapped gait (the thesis's choice), then to map order.
+        mapped = self.gait_map.get(terrain)
+        targets = [g for g in names if g in CATALOGUE
+                   and (self.allowed is None or g in self.allowed or g == current_gait)]
+        best = max(targets, key=lambda g: (eu[g], g == current_gait, g == mapped),
+                   default=current_gait)
+        top = ", ".join(f"{t} {p:.2f}" for t, p in sorted(
+            belief.items(), key=lambda tp: -tp[1])[:3] if p >= 0.005)
+        switched = False
+        wanted = current_gait
+        if best == current_gait or eu[best] <= 0.0:
+            value = 1.0
+            reason = (f"kept {current_gait}: the best gait in expectation over the terrain "
+                      f"posterior ({top}), EU {u_cur:.3g}")
+        else:
+            value = value_of_switch(eu[best], u_cur)
+            worth = value >= self.switch_threshold
+            why = (f"{best} is {value:.3f}x {current_gait} in expected utility over the "
+                   f"terrain posterior ({top}) ({'>=' if worth else '<'} threshold "
+                   f"{self.switch_threshold:g})")
+            if value == FORCED_VALUE:
+                why = (f"{current_gait} cannot move on the likely terrains ({top}), "
+                       f"{best} can")
+            if not worth:
+                reason = f"kept {current_gait}: {why}"
+            else:
+                wanted = best
+                if not auto:
+                    reason = (f"kept {current_gait} (operator holds the gait): auto would "
+                              f"switch to {best}: {why}")
+                elif cycles_since_switch < self.min_dwell_cycles:
+                    reason = (f"kept {current_gait}: would switch to {best} ({why}), but only "
+                              f"{cycles_since_switch} of {self.min_dwell_cycles} dwell cycles "
+                              "since the last switch")
+                else:
+                    switched = True
+                    reason = f"switched {current_gait} -> {best}: {why}"
+        explanation = DecisionExplanation(
+            terrain=terrain,
+            confidence=float(confidence),
+            strategy=strategy,
+            packets_used=int(packets_used),
+            rule=self.rule_text(),
+            utility=self.utility,
+            value=float(value),
+            threshold=self.switch_threshold,
+            alternatives=alternatives,
+            reason=reason,
+            wanted_gait=wanted,
+        )
+        return SwitchDecision(
+            current_gait=current_gait,
+            chosen_gait=best if switched else current_gait,
             switched=switched,
             explanation=explanation,
         )

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from pipeline.adapt import DECISION_RULES
 from pipeline.adapt import utility as gait_utility
 from pipeline.gaits import CATALOGUE
 
@@ -176,6 +177,13 @@ class PipelineConfig:
     unknown_gait : str
         A catalogue gait to walk on unknown terrain (a safe gait); "" (default) holds the
         gait walked.
+    decision : {"map", "expected"}
+        Which gait the value of switch compares with the current one. "map": the mapped
+        gait of the identified terrain (``gait_map``; the thesis's Algorithm 1). "expected":
+        the gait of highest expected utility over the identifier's terrain posterior,
+        among the map's gaits (``pipeline.adapt.GaitSwitcher``): the fastest (cheapest)
+        gait on the identified terrain once the identifier is sure, and a gait good on
+        every likely terrain while it is not.
     """
 
     classifier: str = "linear"
@@ -198,6 +206,7 @@ class PipelineConfig:
     unknown_gait: str = ""
     packets: str = "cycle"
     window_s: float = 1.0
+    decision: str = "map"
 
     def __post_init__(self) -> None:
         _choice("packets", self.packets, PACKETS)
@@ -209,6 +218,7 @@ class PipelineConfig:
         _choice("strategy", self.strategy, STRATEGIES)
         _choice("utility", self.utility, UTILITIES)
         _choice("likelihood", self.likelihood, LIKELIHOODS)
+        _choice("decision", self.decision, DECISION_RULES)
         if _integer("dps", self.dps) < 1:
             raise ValueError(f"PipelineConfig.dps must be >= 1, got {self.dps}")
         if _integer("min_dwell_cycles", self.min_dwell_cycles) < 0:

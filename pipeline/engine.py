@@ -153,6 +153,7 @@ class GaitAdaptation:
             min_dwell_cycles=c.min_dwell_cycles,
             table=table,
             allowed=self._bank_gaits,
+            rule=c.decision,
         )
         self._packetizer = (packetizer if packetizer is not None
                             else make_packetizer(c.packets, c.window_s))
@@ -445,6 +446,7 @@ class GaitAdaptation:
                 current_gait=self._gait,
                 cycles_since_switch=self._since_switch,
                 auto=self._auto,
+                posteriors=ident.posteriors,
             )
             if novel and dec.switched:
                 dec = self._hold_on_flagged(dec, novelty)

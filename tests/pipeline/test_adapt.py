@@ -172,3 +172,83 @@ def test_never_switches_into_a_gait_without_a_classifier() -> None:
     assert not dec.switched and dec.chosen_gait == "B"
     assert "no trained classifier for C" in dec.explanation.reason
     assert _decide(sw, "wet_sand", "B").switched
+
+
+# ---------------------------------------------------------------- the "expected" rule
+
+
+def _expected(terrain: str, current: str, belief: dict[str, float] | None,
+              *, utility_kind: str = "speed", cycles: int = 10):
+    sw = GaitSwitcher(DEFAULT_GAIT_MAP, utility=utility_kind, rule="expected")
+    return sw.decide(terrain, 0.9, strategy="bayes", packets_used=2, current_gait=current,
+                     cycles_since_switch=cycles, posteriors=belief)
+
+
+def test_expected_rule_switches_to_the_fastest_gait_on_a_certain_terrain() -> None:
+    # Dry sand, walking B: Table 5-1 maps C (0.535 / 0.47 = 1.138), but D walks it
+    # fastest: 0.60 / 0.47 = 1.277 >= 1.05.
+    dec = _expected("dry_sand", "B", {"dry_sand": 1.0})
+    assert dec.switched and dec.chosen_gait == "D"
+    assert dec.explanation.value == pytest.approx(0.60 / 0.47)
+    assert "expected utility" in dec.explanation.rule
+    # The map rule on the same input goes to Table 5-1's C.
+    m = GaitSwitcher(DEFAULT_GAIT_MAP, rule="map").decide(
+        "dry_sand", 0.9, strategy="bayes", packets_used=2, current_gait="B",
+        cycles_since_switch=10, posteriors={"dry_sand": 1.0})
+    assert m.chosen_gait == "C"
+
+
+def test_expected_rule_holds_when_the_expected_gain_is_below_the_threshold() -> None:
+    # Filter 0.64 grass / 0.36 wet sand, walking D. The arg-max terrain's gait B would be
+    # 0.816 / 0.717 = 1.138x D on grass, but in expectation
+    #   EU(B) = 0.64 * 0.816 + 0.36 * 0.516 = 0.70800
+    #   EU(C) = 0.64 * 0.7665 + 0.36 * 0.591 = 0.70332
+    #   EU(D) = 0.64 * 0.717 + 0.36 * 0.666 = 0.69864
+    # so the best gait gains only 0.708 / 0.69864 = 1.0134 < 1.05: D is kept.
+    dec = _expected("grass", "D", {"grass": 0.64, "wet_sand": 0.36})
+    assert not dec.switched and dec.chosen_gait == "D"
+    assert dec.explanation.value == pytest.approx(0.708 / 0.69864)
+    assert dec.explanation.wanted_gait == "D"
+    alts = {a.gait: a.utility for a in dec.explanation.alternatives}
+    assert alts["B"] == pytest.approx(0.708)
+    assert alts["C"] == pytest.approx(0.70332)
+    assert alts["D"] == pytest.approx(0.69864)
+    assert "kept D" in dec.explanation.reason and "1.013" in dec.explanation.reason
+    # Surer of grass (0.9 / 0.1): EU(B) = 0.786, EU(D) = 0.7119, 1.104 >= 1.05: switch.
+    dec = _expected("grass", "D", {"grass": 0.9, "wet_sand": 0.1})
+    assert dec.switched and dec.chosen_gait == "B"
+    assert dec.explanation.value == pytest.approx(0.786 / 0.7119)
+
+
+def test_expected_rule_energy_and_dwell() -> None:
+    # Energy, 0.5 dry sand / 0.5 wet sand, walking B: EU = 1 / (J/m) averaged:
+    # B 0.5 / 52 + 0.5 / 46 = 0.020485, D 0.5 / 65 + 0.5 / 38 = 0.020850: 1.018 < 1.05.
+    dec = _expected("wet_sand", "B", {"dry_sand": 0.5, "wet_sand": 0.5}, utility_kind="energy")
+    assert not dec.switched
+    assert dec.explanation.value == pytest.approx((0.5 / 65 + 0.5 / 38) / (0.5 / 52 + 0.5 / 46))
+    # Sure of wet sand: D (38 J/m) over B (46 J/m) is 1.21 — but not within the dwell.
+    dec = _expected("wet_sand", "B", {"wet_sand": 1.0}, utility_kind="energy", cycles=1)
+    assert not dec.switched and dec.explanation.wanted_gait == "D"
+    assert "dwell" in dec.explanation.reason
+
+
+def test_expected_rule_takes_walk_or_swim_from_the_identified_terrain() -> None:
+    # A swim gait's utility (1, the only way to move) is not on a walking gait's scale:
+    # the identified terrain says swim or walk, the expectation picks the gait within it.
+    dec = _expected("surf", "D", {"surf": 0.7, "wet_sand": 0.3})
+    assert dec.switched and dec.chosen_gait == "swim"
+    assert dec.explanation.value == FORCED_VALUE
+    dec = _expected("wet_sand", "swim", {"wet_sand": 0.55, "surf": 0.45})
+    assert dec.switched and dec.chosen_gait == "D"
+    # A 3 % chance of surf does not make a walking robot swim.
+    dec = _expected("grass", "B", {"grass": 0.97, "surf": 0.03})
+    assert not dec.switched and dec.chosen_gait == "B"
+
+
+def test_expected_rule_without_a_posterior_takes_the_terrain_as_certain() -> None:
+    for belief in (None, {}, {"grass": float("nan")}):
+        dec = _expected("concrete", "A", belief)
+        # B walks concrete fastest: 0.90 / 0.77.
+        assert dec.switched and dec.chosen_gait == "B"
+    with pytest.raises(ValueError, match="rule must be one of"):
+        GaitSwitcher(DEFAULT_GAIT_MAP, rule="greedy")

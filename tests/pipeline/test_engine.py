@@ -520,3 +520,35 @@ def test_pipeline_config_validation_and_toml() -> None:
         PipelineConfig.from_dict({"speed": 1})
     with pytest.raises(ValueError, match="must be an integer"):
         PipelineConfig(dps=2.5)  # type: ignore[arg-type]
+
+
+def test_expected_decision_walks_the_fastest_gait_where_the_map_does_not() -> None:
+    class DryBank(FakeBank):
+        """The high-spread terrain is dry sand, where Table 5-1 maps C but D is fastest."""
+
+        terrains = ("grass", "dry_sand")
+
+        def classify(self, packet: Packet) -> tuple[np.ndarray, dict[str, float], str]:
+            f, post, label = super().classify(packet)
+            ren = {"wet_sand": "dry_sand"}
+            return f, {ren.get(k, k): v for k, v in post.items()}, ren.get(label, label)
+
+    got = {}
+    for decision in ("map", "expected"):
+        engine = GaitAdaptation(DryBank(sure=0.99), PipelineConfig(decision=decision),
+                                initial_gait="B")
+        robot = ToyRobot("B", [(0.0, "grass"), (6.0, "wet_sand")])
+        switches = [d for d in run_closed_loop(engine, robot, 14.0)
+                    if isinstance(d, GaitDecision) and d.switched]
+        got[decision] = [(d.current_gait, d.chosen_gait) for d in switches]
+        if decision == "expected":
+            # D's expected speed over B's reaches 1.05 once p(dry sand) >= 0.568
+            # ((0.6 p + 0.717 (1 - p)) / (0.47 p + 0.816 (1 - p)); sure of dry sand it is
+            # 0.60 / 0.47 = 1.28, where Table 5-1's C would be 0.535 / 0.47).
+            assert 1.05 <= switches[0].explanation.value <= 0.60 / 0.47 + 1e-9
+            assert "expected utility" in switches[0].explanation.rule
+    assert got == {"map": [("B", "C")], "expected": [("B", "D")]}
+    with pytest.raises(ValueError, match="decision must be one of"):
+        PipelineConfig(decision="greedy")
+    assert PipelineConfig.from_dict(PipelineConfig(decision="expected").to_dict()).decision \
+        == "expected"
