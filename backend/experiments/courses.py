@@ -8,8 +8,12 @@ same course and seed:
 - ``fixed <gait>``: one walking gait all the way. Where only swimming moves the robot (surf,
   deep water) it swims, switched on the true terrain as the operator does by hand in the
   thesis (sec. 4.1), so a fixed gait can finish a course with water at all.
-- ``thesis``: the engine with the thesis's rule (maximum appearance over DPs = 3 packets).
-- ``ours``: the engine with the Bayesian terrain filter (``PipelineConfig`` defaults).
+- ``thesis``: the engine with the thesis's rule (maximum appearance over DPs = 3 packets,
+  then Table 5-1's map and the value of switch: ``decision="map"``).
+- ``ours``: the engine with the Bayesian terrain filter and the expected-utility decision
+  (``PipelineConfig(decision=OURS_DECISION)``, the rest defaults): the gait of highest
+  expected utility over the filter's terrain posterior, so the fastest (cheapest) gait on
+  the identified terrain once the filter is sure, and no switch on a near-tie.
 - ``oracle``: knows the true terrain at every chunk and walks the best gait on it by the
   utility (ground speed).
 
@@ -47,6 +51,8 @@ CHUNK_FRAMES = 5  # a decision applies from the next chunk: 0.1 s, well below a 
 DT_S = FRAME_PERIOD_NS / 1e9
 WATER = frozenset({"surf", "water"})
 UTILITIES: tuple[str, ...] = ("speed", "energy", "tradeoff")
+# Our engine's decision rule (PipelineConfig.decision). The thesis's run keeps "map".
+OURS_DECISION = "expected"
 
 
 def run_name(method: str, utility: str) -> str:
@@ -123,11 +129,12 @@ def train_engine(*, seed: int, quick: bool) -> GaitAdaptation:
 
 
 def _engine(trained: GaitAdaptation, strategy: str, initial_gait: str, *,
-            utility: str = "speed") -> GaitAdaptation:
-    """An engine with ``trained``'s bank and trust, the given decision strategy and
-    value-of-switch utility (the rest ``PipelineConfig`` defaults)."""
+            utility: str = "speed", decision: str = "map") -> GaitAdaptation:
+    """An engine with ``trained``'s bank and trust, the given terrain strategy, decision
+    rule (``PipelineConfig.decision``) and value-of-switch utility (the rest
+    ``PipelineConfig`` defaults)."""
 
-    cfg = PipelineConfig(strategy=strategy, utility=utility)
+    cfg = PipelineConfig(strategy=strategy, utility=utility, decision=decision)
     return GaitAdaptation(trained.bank, cfg, initial_gait=initial_gait,
                           trust=trained.trust)
 
@@ -135,7 +142,8 @@ def _engine(trained: GaitAdaptation, strategy: str, initial_gait: str, *,
 def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
                 engine: GaitAdaptation | None = None, max_time_s: float = 1800.0,
                 utility: str = "speed", noise_scale: float = 1.0,
-                irregularity_scale: float = 1.0) -> RunResult:
+                irregularity_scale: float = 1.0,
+                trace: list[tuple[float, float, str, str, float]] | None = None) -> RunResult:
     """Drive one run over ``course`` until its end (or ``max_time_s`` of simulated time).
 
     Parameters
@@ -149,6 +157,10 @@ def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
         the true terrain), so a run is judged against the oracle of its own utility.
     noise_scale, irregularity_scale : float
         The simulator's robustness knobs (``Simulator``; 1 = nominal).
+    trace : list, optional
+        If given, one ``(time_s, x_m, true terrain, gait walked, energy_j)`` tuple per chunk
+        (its last frame; time and energy since the start) is appended: where a run spends
+        its time and energy, patch by patch.
     """
 
     if utility not in UTILITIES:
@@ -158,7 +170,9 @@ def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
     # What the run should walk if its identification were perfect: the oracle walks its own
     # policy; the others the switching rule of their utility fed the true terrain.
     reference: OraclePolicy | RuleReference = (
-        oracle if is_oracle else RuleReference(utility, initial_gait=initial_gait))
+        oracle if is_oracle else RuleReference(
+            utility, initial_gait=initial_gait,
+            decision=engine.config.decision if engine is not None else "map"))
     length = float(course.length_m)
     fixed = run.removeprefix("fixed ") if run.startswith("fixed ") else None
     sim = Simulator(course, fixed or initial_gait, seed=seed, noise_scale=noise_scale,
@@ -180,6 +194,8 @@ def closed_loop(course: Course, run: str, *, seed: int, initial_gait: str = "A",
         off += sum(g != b for g, b in zip(walked, best, strict=True))
         lat.feed(refs, walked)
         x = float(tb.x_m[-1])
+        if trace is not None:
+            trace.append((frames * DT_S, x, terrain, walked[-1], energy))
         if x >= length:
             break
         new: str | None = None
@@ -209,20 +225,22 @@ class RuleReference:
     walk if it identified every terrain at once and without error.
 
     On each change of the true terrain it applies ``pipeline.adapt.GaitSwitcher`` (Table
-    5-1's map, the value of switch with that utility and ``PipelineConfig``'s threshold) to
-    the gait it walks, so it keeps a gait the rule would keep (e.g. B on concrete under the
+    5-1's map, the value of switch with that utility and ``PipelineConfig``'s threshold;
+    with ``decision="expected"`` the fastest or cheapest gait on the terrain) to the gait it
+    walks, so it keeps a gait the rule would keep (e.g. B on concrete under the
     speed utility, where A is slower). Against it, ``wrong_gait_fraction`` and the switch
     latency measure identification only; against ``OraclePolicy`` (``off_oracle_fraction``)
     they would also count what the map itself gives away.
     """
 
-    def __init__(self, utility: str = "speed", *, initial_gait: str = "A") -> None:
+    def __init__(self, utility: str = "speed", *, initial_gait: str = "A",
+                 decision: str = "map") -> None:
 
-        cfg = PipelineConfig(utility=utility)
+        cfg = PipelineConfig(utility=utility, decision=decision)
         self._switcher = GaitSwitcher(cfg.gait_map, utility=utility,
                                       tradeoff_weight=cfg.tradeoff_weight,
                                       switch_threshold=cfg.switch_threshold,
-                                      min_dwell_cycles=0)
+                                      min_dwell_cycles=0, rule=cfg.decision)
         self._gait = initial_gait
         self._terrain: str | None = None
 
@@ -303,10 +321,12 @@ def course_comparison(name: str, *, seed: int = 0, quick: bool = False,
     results = [closed_loop(course, f"fixed {g}", seed=seed) for g in walking]
     row_utility: list[str | None] = [None] * len(results)
     for u in utilities:
-        for strategy, method in (("max_appearance", "thesis"), ("bayes", "ours")):
+        for strategy, method, decision in (("max_appearance", "thesis", "map"),
+                                           ("bayes", "ours", OURS_DECISION)):
             results.append(closed_loop(course, run_name(method, u), seed=seed,
                                        initial_gait=first, utility=u,
-                                       engine=_engine(trained, strategy, first, utility=u)))
+                                       engine=_engine(trained, strategy, first, utility=u,
+                                                      decision=decision)))
             row_utility.append(u)
         results.append(closed_loop(course, run_name("oracle", u), seed=seed,
                                    initial_gait=first, utility=u))

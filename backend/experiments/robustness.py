@@ -61,7 +61,8 @@ def adaptive_vs_fixed(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), scales: tuple
             for utility, attr in (("speed", "time_s"), ("energy", "energy_j")):
                 ours = co.closed_loop(c, co.run_name("ours", utility), initial_gait=first,
                                       utility=utility, engine=co._engine(
-                                          trained, "bayes", first, utility=utility),
+                                          trained, "bayes", first, utility=utility,
+                                          decision=co.OURS_DECISION),
                                       **kw)  # type: ignore[arg-type]
                 best = min(fixed, key=lambda r: getattr(r, attr))
                 v, b = getattr(ours, attr), getattr(best, attr)

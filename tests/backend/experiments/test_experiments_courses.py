@@ -47,6 +47,11 @@ def test_rule_reference_keeps_what_the_switching_rule_keeps() -> None:
     eref = co.RuleReference("energy", initial_gait="A")
     assert [eref.gait(t, "A") for t in walk] == ["A", "B", "B", "D", "swim", "D", "B", "B",
                                                   "B"]
+    # Our expected-utility rule fed the true terrain walks the fastest gait on each: B on
+    # concrete (0.90 / 0.77 = 1.17 >= 1.05) at once, D on dry sand (0.60 vs C's 0.535).
+    xref = co.RuleReference("speed", initial_gait="A", decision="expected")
+    assert [xref.gait(t, "A") for t in walk] == ["B", "B", "D", "D", "swim", "D", "D", "B",
+                                                  "B"]
 
 
 def test_oracle_policy_picks_the_best_gait_of_its_utility() -> None:
@@ -118,9 +123,9 @@ def test_our_gait_adaptation_never_loses_more_than_1_percent_to_the_fastest_fixe
         beach) -> None:  # type: ignore[no-untyped-def]
     # Issue 10 sec. 4: beat the best fixed gait on >= 4 of 5 seeds (measured over seeds by
     # backend.experiments.robustness, too slow for a test) and never lose by more than 1 %.
-    # On the per-foot simulator seed 0 loses narrowly: 160.4 s vs fixed D 159.4 s (+0.6 %),
-    # as without the unknown-terrain test (the old 2-of-3 rule's boundary holds happened to
-    # give 156.2 s).
+    # On the per-foot simulator seed 0, measured: 154.7 s vs fixed D 159.4 s (-2.9 %) with
+    # the expected-utility decision; Table 5-1's map (decision="map") lost: 160.4 s (+0.6 %),
+    # C on dry sand being slower than D.
     ours = dict(zip(beach.columns["run"], beach.columns["time_s"], strict=True))["ours"]
     assert ours <= 1.01 * _fixed_best(beach, "time_s")
 
