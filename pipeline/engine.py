@@ -436,6 +436,7 @@ class GaitAdaptation:
                 cycles_since_switch=self._since_switch,
                 auto=self._auto,
                 safe_gait=self.config.unknown_gait,
+                posteriors=ident.posteriors,
             )
         else:
             dec = self._switcher.decide(
