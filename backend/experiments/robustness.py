@@ -12,11 +12,26 @@ the rougher world is unseen ground, not retrained on. Every number is held-out s
 
 ``python -m backend.experiments.robustness [--seeds 5] [--quick]`` prints the table.
 
-Measured (full beach, seeds 0..4, per-foot simulator of issue 10): the energy run beats fixed
-B on 5/5 seeds in both worlds (mean -0.94 % sd 0.32 nominal, -1.17 % sd 0.47 at x1.5; worst
--0.46 %). The speed run does NOT meet the target: it beats fixed D on 2/5 seeds nominal and
-3/5 at x1.5 (mean +0.32 % sd 0.94, +0.28 % sd 0.67), and loses by up to +1.31 % (seed 2
-nominal, seed 4 at x1.5).
+Measured at bcd6f36 (full beach, seeds 0..4, ``co.closed_loop`` with ``co.train_engine(seed)``
+as here, run seed by seed; margin = ours / fixed - 1 against fixed D for speed and fixed B
+for energy, the best fixed gaits of the calibration table; A and C were not re-run). Main
+before (ec60e4f: Table 5-1's map, unknown terrain holds the gait) -> now (ours with
+``decision="expected"``):
+
+- nominal, speed: +0.63 -0.87 -0.37 -0.82 +1.00 % (3/5) -> -2.95 -2.62 -1.31 -2.70 -0.56 %
+  (5/5, met). The map sent the robot to C on dry sand, where D is 12 % faster (+1.8 s a
+  pass on seed 0), and after a split posterior to the arg-max terrain's gait.
+- nominal, energy: -0.41 +0.56 -1.31 -0.04 -0.98 % (4/5) -> -0.41 -0.76 -1.31 -0.48 -0.98 %
+  (5/5, met).
+- x1.5, speed: +19.5 +940 +135 +43 +414 % (0/5) -> +3.20 -0.19 +0.68 +0.13 +1.12 % (1/5,
+  NOT met, worst seed 0). Before, the unknown-terrain test (calibrated on nominal ground)
+  flagged the rougher world as unknown, and holding the gait left the robot swimming on
+  the wet sand after the surf (seed 0: 75 s). Now walk or swim follows the nearest
+  terrain and an unknown stretch walks the best gait over a flat belief; what is still
+  lost is the identification the unknown test discards on known, rougher ground (seed 0:
+  B kept over dry and wet sand, +6 s).
+- x1.5, energy: +62 +305 +148 +55 +62 % (0/5) -> +1.31 +1.77 +1.10 +1.14 +0.85 % (0/5, NOT
+  met), for the same reason.
 """
 
 from __future__ import annotations
