@@ -32,6 +32,10 @@ before (ec60e4f: Table 5-1's map, unknown terrain holds the gait) -> now (ours w
   B kept over dry and wet sand, +6 s).
 - x1.5, energy: +62 +305 +148 +55 +62 % (0/5) -> +1.31 +1.77 +1.10 +1.14 +0.85 % (0/5, NOT
   met), for the same reason.
+- x1.5 with ``unknown_test=False`` (the same engine otherwise): speed -2.95 -2.68 -1.37 -3.08
+  -0.81 %, energy -0.44 -1.06 -1.33 -0.94 -1.88 %: 5/5 each, both met. The rougher world
+  needs an unknown-terrain test that does not call known ground under more noise unknown
+  (pipeline/identify/unknown.py's calibration), not another decision rule.
 """
 
 from __future__ import annotations
