@@ -36,6 +36,9 @@ before (ec60e4f: Table 5-1's map, unknown terrain holds the gait) -> now (ours w
   -0.81 %, energy -0.44 -1.06 -1.33 -0.94 -1.88 %: 5/5 each, both met. The rougher world
   needs an unknown-terrain test that does not call known ground under more noise unknown
   (pipeline/identify/unknown.py's calibration), not another decision rule.
+- ``--quick --seeds 1`` (half beach, small training set), seed 0, main -> now: speed x1
+  -0.87 -> -0.87 %, x1.5 +90.4 -> +2.25 %; energy x1 +2.54 -> +3.17 % (worse, not yet
+  understood), x1.5 +95.5 -> +3.26 %.
 """
 
 from __future__ import annotations
