@@ -178,7 +178,10 @@ class PipelineConfig:
         A catalogue gait to walk on unknown terrain (a safe gait); "" (default) holds the
         gait walked.
     decision : {"map", "expected"}
-        Which gait the value of switch compares with the current one. "map": the mapped
+        Which gait the value of switch compares with the current one (default "expected":
+        on the simulator's beach course it beats the best fixed gait on 5/5 seeds for speed
+        and for energy, where "map" did on 3/5 and 4/5; ``backend.experiments.robustness``).
+        "map": the mapped
         gait of the identified terrain (``gait_map``; the thesis's Algorithm 1). "expected":
         the gait of highest expected utility over the identifier's terrain posterior,
         among the map's gaits (``pipeline.adapt.GaitSwitcher``): the fastest (cheapest)
@@ -206,7 +209,7 @@ class PipelineConfig:
     unknown_gait: str = ""
     packets: str = "cycle"
     window_s: float = 1.0
-    decision: str = "map"
+    decision: str = "expected"
 
     def __post_init__(self) -> None:
         _choice("packets", self.packets, PACKETS)

@@ -105,7 +105,8 @@ def block_of(robot: ToyRobot, n: int) -> tuple[FrameBlock, list[str]]:
 
 
 def test_events_per_packet_and_switch_to_mapped_gait() -> None:
-    cfg = PipelineConfig(strategy="max_appearance", dps=3, min_dwell_cycles=2)
+    cfg = PipelineConfig(strategy="max_appearance", dps=3, min_dwell_cycles=2,
+                         decision="map")
     engine = GaitAdaptation(FakeBank(), cfg, initial_gait="B")
     robot = ToyRobot("B", [(0.0, "grass"), (8.0, "wet_sand")])
     events = run_closed_loop(engine, robot, 16.0)

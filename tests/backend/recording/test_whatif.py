@@ -158,9 +158,10 @@ def test_a_fixed_gait_run_shows_where_the_pipeline_would_have_switched(
     c = json.loads(capsys.readouterr().out)["compare"]
     assert c["terrain_differences"] == [] and c["recorded_switches"] == 0
     # B beats A on concrete by speed (Table 5-2 utility), B is grass's gait; dry sand (from
-    # ~48 s) is where the pipeline would have switched, to C.
+    # ~48 s) is where the pipeline would have switched: to D, the fastest gait there on the
+    # calibration (the default expected-utility decision; Table 5-1's map says C).
     diffs = [(d["recorded"], d["alternative"]) for d in c["gait_differences"]]
-    assert diffs == [("B", "C")] and c["gait_differences"][0]["start_s"] > 40
+    assert diffs == [("B", "D")] and c["gait_differences"][0]["start_s"] > 40
     assert c["time_difference_s"] != 0.0
 
 
