@@ -59,7 +59,7 @@ from pipeline.frames import FRAME_PERIOD_NS
 
 ROOT = Path(__file__).resolve().parents[1]
 N_FRAMES = 3000
-N_COMMANDS = 60
+N_COMMANDS = 200  # p99 then lies between the 2nd and 3rd worst, not at the worst alone
 N_PINGS = 300
 
 

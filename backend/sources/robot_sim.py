@@ -5,7 +5,9 @@ It behaves like the robot: its own clock (wall time, plus ``offset_s``, running
 above 50 Hz are interpolated linearly between the simulator's 50 Hz frames, so aligning them
 back onto the 50 Hz grid gives the simulator's frames; the battery every ``1/battery_hz``
 s), commands in (``GaitCommand``, applied when their seq is new), status out
-(``GaitStatus`` at ``status_hz`` and at once after a command), and the dead-man rule: having
+(``GaitStatus`` at ``status_hz`` and at once after a command: the subscriber wakes the
+publishing loop, which applies the command and answers between its frames rather than on its
+next 50 Hz tick), and the dead-man rule: having
 heard the console once, silence for ``deadman_s`` makes it hold its safe gait (``stop``:
 stand; ``keep``: keep walking) until the console is heard again, when it applies the
 console's latest command.
@@ -132,6 +134,9 @@ class RobotSim:
         self.duration_s = duration_s
         self._outbox = _Outbox(loss=loss, delay_ms=delay_ms, seed=seed)
         self._stop = threading.Event()
+        # Set by the command subscriber: the loop, idle until its next frame, wakes at once
+        # (the simulator stays on the loop's thread; only the answer is not held to a tick).
+        self._wake = threading.Event()
         self._lock = threading.Lock()
         self._latest_cmd: Any = None  # the newest GaitCommand heard
         self._applied_seq = 0
@@ -146,6 +151,7 @@ class RobotSim:
 
     def stop(self) -> None:
         self._stop.set()
+        self._wake.set()
 
     # -- commands in --------------------------------------------------------------------------
 
@@ -169,6 +175,7 @@ class RobotSim:
                 self._latest_cmd = msg
             elif last is None or msg.seq >= last.seq:
                 self._latest_cmd = msg
+        self._wake.set()
 
     def _apply(self, cmd: Any) -> None:
         gait = CATALOGUE.get(str(cmd.gait))
@@ -275,7 +282,7 @@ class RobotSim:
                 prev = None
                 continue
             if due > now_s:
-                time.sleep(due - now_s)
+                self._idle_until(due, pubs, start)
             now = time.monotonic_ns()
             elapsed = now / 1e9 - start
             cut = self.pause_after_s is not None and elapsed >= self.pause_after_s and (
@@ -309,6 +316,20 @@ class RobotSim:
             prev = (cur, f)
             self.frames += 1
             j += 1
+
+    def _idle_until(self, due: float, pubs: dict[str, Any], start: float) -> None:
+        """Wait until ``due`` (monotonic s); a command heard meanwhile is applied and its
+        status put at once, stamped with the robot's time now (``start``: slot 0's time)."""
+        while not self._stop.is_set():
+            left = due - time.monotonic()
+            if left <= 0 or not self._wake.wait(left):
+                return
+            self._wake.clear()
+            if self._cut:  # the link is cut: nothing goes out before the next frame
+                continue
+            now = time.monotonic_ns()
+            if self._commands(now):
+                self._status(pubs["status"], self._stamp((now / 1e9 - start) / _PERIOD_S), now)
 
     def _publish(self, pubs: dict[str, Any], f: Any, cur: tuple[Any, Any],
                  prev: tuple[Any, Any] | None, stamp: int, j: int, imu_n: int, joint_n: int,
