@@ -59,10 +59,13 @@ class _Stream:
     # per-call overhead, and IEEE double + - * / and fmod-based % give the very same bits
     # (Python's float % and numpy's mod both take fmod and add the divisor when the signs
     # differ). tests/backend/sources/test_align.py holds it bit-identical to the numpy maths.
-    __slots__ = ("spec", "msgs", "last_t", "last_raw", "last_unwrapped")
+    __slots__ = ("spec", "width", "wait", "angle", "msgs", "last_t", "last_raw",
+                 "last_unwrapped")
 
     def __init__(self, spec: StreamSpec) -> None:
         self.spec = spec
+        # the spec's fields as slots: read for every message (no attribute chain)
+        self.width, self.wait, self.angle = spec.width, spec.wait, spec.kind == "angle"
         self.msgs: deque[tuple[int, tuple[float, ...]]] = deque()
         self.last_t: int | None = None
         self.last_raw: tuple[float, ...] | None = None
@@ -134,19 +137,20 @@ class GridAligner:
     def push_floats(self, name: str, t_ns: int, v: tuple[float, ...]) -> str | None:
         """``push`` of values already a tuple of Python floats (the live link's hot path)."""
         st = self._streams[name]
-        if len(v) != st.spec.width:
-            raise ValueError(f"stream {name} takes {st.spec.width} values, got {len(v)}")
-        t = int(t_ns)
+        if len(v) != st.width:
+            raise ValueError(f"stream {name} takes {st.width} values, got {len(v)}")
+        t = t_ns if type(t_ns) is int else int(t_ns)
         last_t = st.last_t
         if last_t is not None and t <= last_t:
             reason = "out_of_order" if t < last_t else "duplicate"
             self.dropped[name][reason] += 1
             return reason
-        if st.spec.wait and self.last_grid_ns is not None and t <= self.last_grid_ns:
+        last_grid = self.last_grid_ns
+        if st.wait and last_grid is not None and t <= last_grid:
             # cannot happen while the grid waits for the stream; kept as a guard
             self.dropped[name]["late"] += 1
             return "late"
-        if st.spec.kind == "angle":
+        if st.angle:
             raw, prev = st.last_raw, st.last_unwrapped
             if raw is None or prev is None:
                 unwrapped = v
@@ -176,42 +180,45 @@ class GridAligner:
                 return False
         return True
 
-    def _value(self, st: _Stream, g: int) -> NDArray[np.float64] | None:
-        """The stream's value at ``g`` (None inside a gap); drops messages no longer needed."""
+    def _value(self, st: _Stream, g: int) -> Sequence[float] | None:
+        """The stream's value at ``g`` as Python floats (None inside a gap); drops messages
+        no longer needed."""
         msgs = st.msgs
         while len(msgs) > 1 and msgs[1][0] <= g:
             msgs.popleft()
         t_a, v_a = msgs[0]
-        angle = st.spec.kind == "angle"
         if t_a == g or len(msgs) == 1:
             # exact, or held (only a stream the grid does not wait for); v_a stays stored
-            out = [(a + _PI) % _TWO_PI - _PI for a in v_a] if angle else v_a
-            return np.array(out, dtype=np.float64)
+            return [(a + _PI) % _TWO_PI - _PI for a in v_a] if st.angle else v_a
         t_b, v_b = msgs[1]
         if self.max_gap_ns is not None and t_b - t_a > self.max_gap_ns:
             return None
         frac = (g - t_a) / (t_b - t_a)
         # v_a + (v_b - v_a) * frac, the operations in numpy's order (same bits)
-        if angle:
-            out = [((b - a) * frac + a + _PI) % _TWO_PI - _PI
-                   for a, b in zip(v_a, v_b, strict=True)]
-        else:
-            out = [(b - a) * frac + a for a, b in zip(v_a, v_b, strict=True)]
-        return np.array(out, dtype=np.float64)
+        if st.angle:
+            return [((b - a) * frac + a + _PI) % _TWO_PI - _PI
+                    for a, b in zip(v_a, v_b, strict=True)]
+        return [(b - a) * frac + a for a, b in zip(v_a, v_b, strict=True)]
 
     def ready(self) -> list[tuple[int, dict[str, NDArray[np.float64]]]]:
         """Grid points every waited-for stream now covers, in time order, with each stream's
         value there: ``[(t_ns, {name: values (width,)})]``."""
+        return [(g, {name: np.array(v, dtype=np.float64) for name, v in values.items()})
+                for g, values in self.ready_floats()]
+
+    def ready_floats(self) -> list[tuple[int, dict[str, Sequence[float]]]]:
+        """``ready`` with each value a sequence of Python floats, not an array (the live
+        link builds one array per frame from them)."""
         if self._next is None:
             self._next = self._start()
             if self._next is None:
                 return []
         elif not self._covered(self._next):
             return []  # the common case on a live link: called for every message
-        out: list[tuple[int, dict[str, NDArray[np.float64]]]] = []
+        out: list[tuple[int, dict[str, Sequence[float]]]] = []
         while self._covered(self._next):
             g = self._next
-            values: dict[str, NDArray[np.float64]] = {}
+            values: dict[str, Sequence[float]] = {}
             gap = False
             for name, st in self._streams.items():
                 val = self._value(st, g)

@@ -256,32 +256,79 @@ def _end(buf: memoryview, pos: int) -> None:
         raise ValueError(f"{len(buf) - pos} bytes after the message")
 
 
+# The Imu body with only the six values the link takes unpacked, the rest skipped as pad
+# bytes (any 8 bytes are a double, so skipping them accepts exactly what unpacking did):
+# quaternion 4 + covariance 9, gyro 3, covariance 9, accel 3, covariance 9.
+_IMU_SIX = struct.Struct("<104x3d72x3d72x").unpack_from
+assert struct.calcsize("<104x3d72x3d72x") == _IMU_BODY_N
+
+
 def imu_values(data: bytes) -> tuple[int, tuple[float, ...]] | None:
-    """sensor_msgs/Imu: (stamp ns, (accel x y z, gyro x y z))."""
-    buf = _checked(data)
-    if buf is None:
+    """sensor_msgs/Imu: (stamp ns, (accel x y z, gyro x y z)). ``_header_raw`` and
+    ``_end`` inlined on the bytes at offset 4, no memoryview (two a call cost more than
+    the rest of the header): the IMU is the link's most frequent message."""
+    if data[:2] != b"\x00\x01":
         return None
-    sec, nanosec, _frame, pos = _header_raw(buf)
-    pos = (pos + 7) & -8
-    v = _IMU_BODY_UNPACK(buf, pos)
-    _end(buf, pos + _IMU_BODY_N)
-    return sec * 1_000_000_000 + nanosec, (v[25], v[26], v[27], v[13], v[14], v[15])
+    n = len(data) - 4
+    sec, nanosec, size = _HEADER(data, 4)
+    end = 12 + size
+    if size < 1 or end > n:
+        raise ValueError(f"invalid string length {size} at offset 8")
+    if data[3 + end] != 0:
+        raise ValueError(f"missing string terminator at offset {end - 1}")
+    if size > 1:
+        data[16:3 + end].decode()  # frame_id: not used, but it must be UTF-8 (rosbags)
+    pos = (end + 7) & -8
+    wx, wy, wz, ax, ay, az = _IMU_SIX(data, 4 + pos)
+    if pos + _IMU_BODY_N + 3 < n:
+        raise ValueError(f"{n - pos - _IMU_BODY_N} bytes after the message")
+    return sec * 1_000_000_000 + nanosec, (ax, ay, az, wx, wy, wz)
 
 
 def joint_values(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...],
                                         tuple[float, ...], tuple[float, ...]] | None:
     """sensor_msgs/JointState: (stamp ns, names, position, velocity, effort); the names are
     the very tuple of the previous call when the robot sent the same ones."""
-    buf = _checked(data)
-    if buf is None:
+    if data[:2] != b"\x00\x01":
         return None
-    sec, nanosec, _frame, start = _header_raw(buf)
-    names, pos = _cached_names(buf, start)
-    position, pos = _f64_run(buf, pos)
-    velocity, pos = _f64_run(buf, pos)
-    effort, pos = _f64_run(buf, pos)
-    _end(buf, pos)
+    # as imu_values: on the bytes at offset 4 (positions are the message's, after the
+    # encapsulation header), no memoryview unless the names changed
+    n = len(data) - 4
+    sec, nanosec, size = _HEADER(data, 4)
+    start = 12 + size
+    if size < 1 or start > n:
+        raise ValueError(f"invalid string length {size} at offset 8")
+    if data[3 + start] != 0:
+        raise ValueError(f"missing string terminator at offset {start - 1}")
+    if size > 1:
+        data[16:3 + start].decode()  # frame_id: not used, but it must be UTF-8 (rosbags)
+    last_start, block, names, pos = _last_names
+    if start != last_start or data[4 + start:4 + pos] != block:
+        names, pos = _cached_names(memoryview(data)[4:], start)
+    position, pos = _f64_run_at4(data, pos, n)
+    velocity, pos = _f64_run_at4(data, pos, n)
+    effort, pos = _f64_run_at4(data, pos, n)
+    if pos + 3 < n:
+        raise ValueError(f"{n - pos} bytes after the message")
     return sec * 1_000_000_000 + nanosec, names, position, velocity, effort
+
+
+def _f64_run_at4(data: bytes, pos: int, n: int) -> tuple[tuple[float, ...], int]:
+    """``_f64_run`` on the whole payload (``n`` bytes after its 4-byte header)."""
+    pos = (pos + 3) & -4
+    size = _U32(data, 4 + pos)[0]
+    pos += 4
+    if pos + size * 8 > n:
+        raise ValueError(f"invalid sequence length {size} at offset {pos}")
+    if not size:
+        return (), pos
+    pos = (pos + 7) & -8
+    unpack = _F64_RUNS.get(size)
+    if unpack is None:
+        unpack = struct.Struct(f"<{size}d").unpack_from
+        if len(_F64_RUNS) < 64:  # a hostile robot could send every size
+            _F64_RUNS[size] = unpack
+    return unpack(data, 4 + pos), pos + size * 8
 
 
 def battery_values(data: bytes) -> tuple[int, float, float] | None:

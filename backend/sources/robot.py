@@ -67,9 +67,15 @@ class ClockEstimate:
         """Whether ``delta_ns`` is more than ``late_after_ns`` above the offset as it was;
         then ``add`` it (one call on the link's hot path)."""
         off = self._offset
-        late = off is not None and delta_ns - off > late_after_ns
-        self.add(delta_ns)
-        return late
+        # ``add``, inlined (once per message)
+        self._d.append(delta_ns)
+        self._n += 1
+        if off is None or delta_ns < off:
+            self._offset = delta_ns
+            return False  # a new minimum is never late
+        if self._n % 50 == 0:
+            self._offset = min(self._d)
+        return delta_ns - off > late_after_ns
 
     @property
     def offset_ns(self) -> int | None:
@@ -164,7 +170,7 @@ class RobotSource:
         self._raw: deque[RawMessage] = deque(maxlen=raw_queue)
         self._wall_minus_mono = time.time_ns() - time.monotonic_ns()
         # The latest JointState's names and where the profile's joints are among them.
-        self._joint_idx: tuple[tuple[str, ...] | None, tuple[int, ...]] = (None, ())
+        self._joint_idx: tuple[tuple[str, ...] | None, tuple[int, ...] | None] = (None, ())
 
     # -- protocol -------------------------------------------------------------------------------
 
@@ -415,11 +421,12 @@ class RobotSource:
         values the frame needs, without message objects; a payload it does not handle or
         cannot read goes the general way (rosbags decides and words the error)."""
         msgdef = rosmsg.msgdef(type_name)
-        clock, raw = self._clock, self._raw
+        clock, raw, wall_ns = self._clock, self._raw, time.time_ns
+        new_raw = tuple.__new__  # RawMessage(...) without the namedtuple's Python __new__
 
         def on_sample(sample: Any) -> None:
             recv = clock()
-            wall = time.time_ns()
+            wall = wall_ns()
             data = sample.payload.to_bytes()
             try:
                 got = read(data)
@@ -435,7 +442,7 @@ class RobotSource:
             except Exception as exc:  # hostile or broken payload: count it, warn once
                 self._malformed(topic, type_name, exc)
                 return
-            raw.append(RawMessage(topic, type_name, msgdef, data, stamp, wall))
+            raw.append(new_raw(RawMessage, (topic, type_name, msgdef, data, stamp, wall)))
         return on_sample
 
     def _malformed(self, topic: str, type_name: str, exc: Exception) -> None:
@@ -456,7 +463,8 @@ class RobotSource:
         """One sensor message's values (``effort`` beside a JointState's leg angles) to
         the clock estimate and the aligner; the frames it completes go out."""
         with self._lock:
-            self.received[topic] = self.received.get(topic, 0) + 1
+            received = self.received
+            received[topic] = received.get(topic, 0) + 1
             self._last_msg_mono = recv
             self._ever_up = True
             aligner = self._aligner
@@ -474,7 +482,7 @@ class RobotSource:
             aligner.push_floats(stream, stamp, values)
             if effort is not None:
                 aligner.push_floats("effort", stamp, effort)
-            rows = aligner.ready()
+            rows = aligner.ready_floats()
             if not rows:  # most messages complete no frame
                 return
             executing = self._executing()
@@ -499,24 +507,35 @@ class RobotSource:
                       position: tuple[float, ...], velocity: tuple[float, ...],
                       effort: tuple[float, ...]) -> int:
         j = self.profile.joints
-        known, idx = self._joint_idx  # one tuple: read and replaced whole (Zenoh's threads)
+        # one tuple: read and replaced whole (Zenoh's threads); ``idx`` None: the profile's
+        # joints are the message's, in its order (the common case: no reordering copy)
+        known, idx = self._joint_idx
         if names is not known and names != known:  # a robot names its joints the same way
             missing = [n for n in j.names if n not in names]
             if missing:
                 raise rosmsg.CdrError(f"JointState lacks joints {missing}; it names "
                                       f"{list(names)}")
-            idx = tuple(names.index(n) for n in j.names)
+            order = tuple(names.index(n) for n in j.names)
+            idx = None if order == tuple(range(len(names))) else order
             self._joint_idx = (names, idx)
-        angle = (position if j.angle_field == "position" else
-                 velocity if j.angle_field == "velocity" else effort)
-        if len(angle) < len(names) or len(effort) < len(names):
-            raise rosmsg.CdrError(f"JointState has {len(angle)} {j.angle_field} and "
-                                  f"{len(effort)} effort values for {len(names)} joints")
-        current = tuple([effort[i] for i in idx])
+        field = j.angle_field
+        angle = (position if field == "position" else
+                 velocity if field == "velocity" else effort)
+        n = len(names)
+        if len(angle) < n or len(effort) < n:
+            raise rosmsg.CdrError(f"JointState has {len(angle)} {field} and "
+                                  f"{len(effort)} effort values for {n} joints")
+        if idx is None:
+            if len(angle) > n:
+                angle = angle[:n]
+            current = effort if len(effort) == n else effort[:n]
+        else:
+            angle = tuple([angle[i] for i in idx])
+            current = tuple([effort[i] for i in idx])
         if j.effort == "torque":
             k = j.torque_constant_nm_per_a
             current = tuple([c / k for c in current])
-        self._sensor(topic, "leg_angle", stamp, recv, tuple([angle[i] for i in idx]), current)
+        self._sensor(topic, "leg_angle", stamp, recv, angle, current)
         return stamp
 
     def _on_battery(self, topic: str, m: Any, recv: int) -> None:
@@ -562,14 +581,16 @@ class RobotSource:
             return HALT if st.halted else str(st.gait)
         return HALT if self._halted else self._gait.name
 
-    def _deliver(self, t: int, vals: dict[str, Any], executing: str) -> None:
+    def _deliver(self, t: int, vals: dict[str, Sequence[float]], executing: str) -> None:
         if self._frames.qsize() >= self._queue_max:
             self.queue_dropped += 1  # the consumer is gone or stuck: never block Zenoh's thread
             return
-        imu, bat = vals["imu"], vals.get("battery")
-        volts, amps = (0.0, 0.0) if bat is None else bat.tolist()
-        frame = SensorFrame(int(t), vals["leg_angle"], vals["effort"], imu[:3], imu[3:],
-                            volts, amps)
+        bat = vals.get("battery")
+        volts, amps = (0.0, 0.0) if bat is None else (float(bat[0]), float(bat[1]))
+        # One array for the frame's 18 numbers, the four fields views of it: one numpy call
+        # per frame instead of one per stream (its overhead, not the copying, is the cost).
+        a = np.array([*vals["imu"], *vals["leg_angle"], *vals["effort"]], dtype=np.float64)
+        frame = SensorFrame(t, a[6:12], a[12:18], a[0:3], a[3:6], volts, amps)
         self._frames.put(Sample(frame, None, executing))
 
 
