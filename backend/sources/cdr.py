@@ -226,7 +226,7 @@ def read(data: bytes, type_name: str, cls: dict[str, Any]) -> Any | None:
 # as tuples of Python floats (a ``struct`` run is cheaper than ``numpy.frombuffer`` for a
 # handful of numbers, and the aligner works in floats).
 
-_F64_RUNS: dict[int, Callable[[memoryview, int], tuple[float, ...]]] = {}
+_F64_RUNS: dict[int, Callable[[memoryview | bytes, int], tuple[float, ...]]] = {}
 
 
 def _f64_run(buf: memoryview, pos: int) -> tuple[tuple[float, ...], int]:
