@@ -209,12 +209,17 @@ class GridAligner:
     def ready_floats(self) -> list[tuple[int, dict[str, Sequence[float]]]]:
         """``ready`` with each value a sequence of Python floats, not an array (the live
         link builds one array per frame from them)."""
-        if self._next is None:
+        nxt = self._next
+        if nxt is None:
             self._next = self._start()
             if self._next is None:
                 return []
-        elif not self._covered(self._next):
-            return []  # the common case on a live link: called for every message
+        else:
+            # ``_covered``, inlined: the common case on a live link, called for every message
+            for st in self._waited:
+                t = st.last_t
+                if t is None or t < nxt:
+                    return []
         out: list[tuple[int, dict[str, Sequence[float]]]] = []
         while self._covered(self._next):
             g = self._next
