@@ -211,8 +211,8 @@ class GridAligner:
         link builds one array per frame from them)."""
         nxt = self._next
         if nxt is None:
-            self._next = self._start()
-            if self._next is None:
+            nxt = self._next = self._start()
+            if nxt is None:
                 return []
         else:
             # ``_covered``, inlined: the common case on a live link, called for every message
@@ -221,8 +221,8 @@ class GridAligner:
                 if t is None or t < nxt:
                     return []
         out: list[tuple[int, dict[str, Sequence[float]]]] = []
-        while self._covered(self._next):
-            g = self._next
+        g = nxt
+        while self._covered(g):
             values: dict[str, Sequence[float]] = {}
             gap = False
             for name, st in self._streams.items():
@@ -235,9 +235,10 @@ class GridAligner:
             self.last_grid_ns = g
             if gap:
                 self.gap_frames += 1
-                continue
-            self.frames += 1
-            out.append((g, values))
+            else:
+                self.frames += 1
+                out.append((g, values))
+            g = self._next
         return out
 
 
