@@ -426,20 +426,9 @@ class GaitSwitcher:
                     f"no trained classifier for {mapped}, so the terrain could not be "
                     "told after the switch"
                 )
-            elif not auto:
-                reason = (
-                    f"kept {current_gait} (operator holds the gait): auto would switch to "
-                    f"{mapped}: {why}"
-                )
-            elif cycles_since_switch < self.min_dwell_cycles:
-                reason = (
-                    f"kept {current_gait}: would switch to {mapped} ({why}), but only "
-                    f"{cycles_since_switch} of {self.min_dwell_cycles} dwell cycles since the "
-                    "last switch"
-                )
             else:
-                switched = True
-                reason = f"switched {current_gait} -> {mapped}: {why}"
+                switched, reason = self._gate(current_gait, mapped, why, auto=auto,
+                                              cycles_since_switch=cycles_since_switch)
         explanation = DecisionExplanation(
             terrain=terrain,
             confidence=float(confidence),
@@ -460,6 +449,19 @@ class GaitSwitcher:
             switched=switched,
             explanation=explanation,
         )
+
+    def _gate(self, current_gait: str, target: str, why: str, *, auto: bool,
+              cycles_since_switch: int) -> tuple[bool, str]:
+        """A switch worth making, past the last two checks both rules share: the operator
+        holding the gait, and the dwell since the last switch -> (switched, reason)."""
+        if not auto:
+            return False, (f"kept {current_gait} (operator holds the gait): auto would switch "
+                           f"to {target}: {why}")
+        if cycles_since_switch < self.min_dwell_cycles:
+            return False, (f"kept {current_gait}: would switch to {target} ({why}), but only "
+                           f"{cycles_since_switch} of {self.min_dwell_cycles} dwell cycles "
+                           "since the last switch")
+        return True, f"switched {current_gait} -> {target}: {why}"
 
     def expected_utilities(self, belief: Mapping[str, float],
                            gaits: Sequence[str]) -> dict[str, float]:
@@ -529,16 +531,8 @@ class GaitSwitcher:
                 reason = f"kept {current_gait}: {why}"
             else:
                 wanted = best
-                if not auto:
-                    reason = (f"kept {current_gait} (operator holds the gait): auto would "
-                              f"switch to {best}: {why}")
-                elif cycles_since_switch < self.min_dwell_cycles:
-                    reason = (f"kept {current_gait}: would switch to {best} ({why}), but only "
-                              f"{cycles_since_switch} of {self.min_dwell_cycles} dwell cycles "
-                              "since the last switch")
-                else:
-                    switched = True
-                    reason = f"switched {current_gait} -> {best}: {why}"
+                switched, reason = self._gate(current_gait, best, why, auto=auto,
+                                              cycles_since_switch=cycles_since_switch)
         explanation = DecisionExplanation(
             terrain=terrain,
             confidence=float(confidence),
