@@ -8,23 +8,43 @@ the per-packet difference. Also the test's own call inside the live step (the en
 hook timed as it runs: matrices cold in the cache between packets) and the bare
 ``UnknownTest.score`` call repeated on one packet (hot).
 
-Run with ``python -m bench unknown``.
+Run with ``python -m bench unknown``. ``--before TREE`` measures the code in TREE too (``git
+archive <commit> | tar -x -C TREE``; the same measurement, this file, run with TREE's pipeline
+and backend), ``--rounds N`` times each in turn (before, this tree, before, ...: one process
+per measurement, so machine load is shared alike), and prints every round's numbers and
+their median beside each other, with the load average (1 min) at each start.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
+import os
+import subprocess
+import sys
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 LIVE_S = 240.0
+ROOT = Path(__file__).resolve().parents[1]
+ROWS = [  # key, label, with a p99
+    ("base", "baseline: step without the test", True),
+    ("ours", "ours: step with the test", True),
+    ("added", "added (median of per-packet diffs)", False),
+    ("in_step", "the test inside the step (cold)", True),
+    ("hot", "UnknownTest.score alone (hot)", True),
+]
 
 
 def _us(values: list[int] | np.ndarray, q: float) -> float:
     return float(np.percentile(np.asarray(values, dtype=np.float64), q)) / 1e3  # ns -> µs
 
 
-def main() -> None:
+def measure() -> dict[str, Any]:
+    """The numbers of one run (µs), of the code this process imports."""
     from backend.models.training import train_bank
     from backend.models.training_sets import simulated_training_runs
     from backend.sim.courses import get_course
@@ -74,16 +94,79 @@ def main() -> None:
         t0 = clock()
         test.score(packet)
         calls.append(clock() - t0)
-    print(f"unknown-terrain test, {len(ours)} packets (gait B, {LIVE_S:.0f} s patchwork walk)")
-    print(f"{'per packet':40s} {'median us':>10s} {'p99 us':>8s}")
-    print(f"{'baseline: step without the test':40s} {_us(base, 50):10.1f} {_us(base, 99):8.1f}")
-    print(f"{'ours: step with the test':40s} {_us(ours, 50):10.1f} {_us(ours, 99):8.1f}")
-    print(f"{'added (median of per-packet diffs)':40s} {_us(diff, 50):10.1f}"
-          f" {'':8s}  target <= 50 us")
-    print(f"{'the test inside the step (cold)':40s} {_us(in_step, 50):10.1f}"
-          f" {_us(in_step, 99):8.1f}")
-    print(f"{'UnknownTest.score alone (hot)':40s} {_us(calls, 50):10.1f} {_us(calls, 99):8.1f}")
+    out: dict[str, Any] = {"packets": len(ours), "load": os.getloadavg()[0]}
+    for key, values in (("base", base), ("ours", ours), ("added", diff), ("in_step", in_step),
+                        ("hot", calls)):
+        out[key] = (_us(values, 50), _us(values, 99))
+    return out
+
+
+def _table(header: str, columns: list[tuple[str, dict[str, Any]]]) -> None:
+    print(header)
+    print(f"{'per packet, median (p99) us':40s} " + " ".join(f"{n:>16s}" for n, _ in columns))
+    for key, label, p99 in ROWS:
+        cells = []
+        for _, r in columns:
+            med, q99 = r[key]
+            cells.append(f"{med:8.1f} ({q99:5.0f})" if p99 else f"{med:16.1f}")
+        target = "  target <= 50 us" if key == "added" else ""
+        print(f"{label:40s} " + " ".join(f"{c:>16s}" for c in cells) + target)
+
+
+def _run_tree(root: Path) -> dict[str, Any]:
+    """measure() in a child process that imports the pipeline and backend of ``root``."""
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    done = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker"],
+                          cwd=root, env=env, capture_output=True, text=True, timeout=600,
+                          check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"the measurement in {root} failed: {done.stderr.strip()[-500:]}")
+    result: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
+    if not str(result.get("pipeline", "")).startswith(str(root.resolve())):
+        raise RuntimeError(f"the child imported {result.get('pipeline')}, not {root}'s code")
+    return result
+
+
+def _median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    return {key: (float(np.median([r[key][0] for r in runs])),
+                  float(np.median([r[key][1] for r in runs]))) for key, _, _ in ROWS}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench unknown")
+    ap.add_argument("--before", type=Path, default=None, metavar="TREE",
+                    help="also measure the code in TREE (`git archive <commit> | tar -x -C "
+                    "TREE`), in turn with this tree's")
+    ap.add_argument("--rounds", type=int, default=1, help="measurements of each tree")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv or [])
+    if args.worker:
+        import pipeline
+        print(json.dumps({**measure(), "pipeline": str(Path(pipeline.__file__).resolve())}))
+        return
+    desc = f"unknown-terrain test (gait B, {LIVE_S:.0f} s patchwork walk)"
+    if args.before is None and args.rounds == 1:
+        r = measure()
+        _table(f"{desc}, {r['packets']} packets; load {r['load']:.1f} on {os.cpu_count()} "
+               "cores", [("this tree", r)])
+        return
+    trees = [("before", args.before)] if args.before is not None else []
+    trees.append(("this tree", ROOT))
+    runs: dict[str, list[dict[str, Any]]] = {label: [] for label, _ in trees}
+    for _ in range(max(1, args.rounds)):
+        for label, root in trees:
+            runs[label].append(_run_tree(root))
+    columns = []
+    for label, _ in trees:
+        for i, r in enumerate(runs[label]):
+            columns.append((f"{label} {i + 1}", r))
+    loads = ", ".join(f"{label} {i + 1}: {r['load']:.1f}" for label, _ in trees
+                      for i, r in enumerate(runs[label]))
+    _table(f"{desc}, {runs['this tree'][0]['packets']} packets; load at each start "
+           f"({os.cpu_count()} cores): {loads}", columns)
+    _table("medians of the rounds", [(f"{label} (median)", _median_of(runs[label]))
+                                     for label, _ in trees])
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -26,6 +26,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
+from threading import Lock, get_ident
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,8 @@ _SHRINK = 0.1
 # Weight of the off-axes residual in the score (chosen on seed 0's folds of the
 # leave-one-terrain-out experiment, backend/experiments/unknown.py).
 RESIDUAL_WEIGHT = 1.0
+# Taken once per test: which thread may use its score buffers.
+_CLAIM = Lock()
 
 
 @dataclass
@@ -87,39 +90,72 @@ class UnknownTest:
         self._k = float(k)
         self._inv_scale = 1.0 / self.scale
         self._mean_s = self.mean * self._inv_scale
-        # The on-line score in a few numpy calls (issue 10 §5: <= 50 µs per packet). With
-        # xs = x / scale: one product B @ xs gives xs . mean_s (for ||z||^2 =
-        # ||xs||^2 - 2 xs . mean_s + ||mean_s||^2) and the projection y; a small one gives
-        # every cluster's whitened offset L_c (y - centers[c]) from y, a third sums the squares
-        # per cluster. B is only (1 + k) x d: in the live step the matrices are cold in the
-        # cache between packets, and reading a (1 + k + C k) x d matrix (every cluster's
-        # whitener applied to x) cost twice what the bare call costs when hot.
-        if self.whiteners.ndim == 3 and self.centers.ndim == 2 and self.matrix.ndim == 2:
-            c = self.centers.shape[0]
-            lt = np.concatenate(list(self.whiteners), axis=0)          # (C k, k)
-            proj = self.matrix * self.scale[:, None]           # acts on xs, (d, k)
-            self._b = np.ascontiguousarray(np.concatenate([self._mean_s[:, None], proj],
-                                                          axis=1).T)
-            self._b_offset = np.concatenate([[0.0], self.offset])
-            self._lt = np.ascontiguousarray(lt)
-            self._shift = np.einsum("cij,cj->ci", self.whiteners, self.centers).reshape(-1)
-            blocks = np.zeros((c, c * k))
+        # The on-line score in few numpy calls (issue 10 §5: <= 50 µs per packet, with the
+        # engine's bookkeeping). In the live step each numpy call runs cold (its code out of
+        # the caches between packets: ~3-6 µs each, the product over d ~9), so the count of
+        # calls is the cost. With z = x / scale - mean / scale (two in-place ufuncs: z from
+        # x directly; ||x/scale||^2 - 2 x/scale . mean/scale + ||mean/scale||^2 cancels to
+        # far worse than 1e-9 relative near the training mean) into the last row of Q:
+        #   v = Q z = [P z; z.z], then 1      (P = comps, k x d: the only product over d)
+        #   u = E v = [L_c (y - centers[c]) for each c; y; z.z]   (the last column of E
+        #             holds -L_c centers[c]), the first C k + k entries squared in place
+        #   s = S u = [d2_c for each c; z.z - y.y]   (S sums blocks of k)
+        # into buffers made here, used by one thread (the first caller's; another gets
+        # fresh arrays, the same maths).
+        c = self.centers.shape[0] if self.centers.ndim == 2 else -1
+        d = self.matrix.shape[0]
+        # (from_dict names inconsistent shapes; the buffers are made for consistent ones)
+        if (self.matrix.ndim == 2 and self.centers.shape == (c, k)
+                and self.whiteners.shape == (c, k, k) and self.mean.shape == (d,)
+                and self.scale.shape == (d,)):
+            n = (c + 1) * k                        # the entries of u that are squared
+            self._q = np.zeros((k + 1, d))
+            self._q[:k] = (self.matrix * self.scale[:, None]).T
+            self._p = self._q[:k]
+            self._z = self._q[k]
+            e = np.zeros((n + 1, k + 2))
+            e[:c * k, :k] = np.concatenate(list(self.whiteners), axis=0)
+            e[:c * k, k + 1] = -np.einsum("cij,cj->ci", self.whiteners,
+                                          self.centers).reshape(-1)
+            e[c * k:n, :k] = np.eye(k)
+            e[n, k] = 1.0
+            self._e = e
+            sums = np.zeros((c + 1, n + 1))
             for j in range(c):
-                blocks[j, j * k: (j + 1) * k] = 1.0
-            self._blocks = blocks
-            self._mm = float(self._mean_s @ self._mean_s)
+                sums[j, j * k: (j + 1) * k] = 1.0
+            sums[c, c * k:n] = -1.0
+            sums[c, n] = 1.0
+            self._sums = sums
+            self._v = np.ones(k + 2)               # [y; z.z; 1]: the last entry stays 1
+            self._v_head = self._v[:k + 1]
+            self._u = np.empty(n + 1)
+            self._u_sq = self._u[:n]
+            self._s = np.empty(c + 1)
+            self._owner: int | None = None
 
     def score(self, x: NDArray[np.float64]) -> float:
         """Novelty of one flattened packet, shape (d,) (dimensionless; larger = stranger)."""
-        xs = x * self._inv_scale
-        v = self._b @ xs - self._b_offset
-        y = v[1:]
-        w = self._lt @ y - self._shift
-        w *= w
-        d2 = float((self._blocks @ w).min())                   # min over clusters
-        zz = float(xs @ xs) - 2.0 * float(v[0]) + self._mm    # ||z||^2
-        resid = max(zz - float(y @ y), 0.0)
-        return d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
+        me = get_ident()
+        owner = self._owner
+        if owner is None:  # the first caller's thread owns the buffers from now on
+            with _CLAIM:
+                if self._owner is None:
+                    self._owner = me
+            owner = self._owner
+        if me == owner:
+            z = np.multiply(x, self._inv_scale, out=self._z)
+            np.subtract(z, self._mean_s, out=z)
+            np.dot(self._q, z, out=self._v_head)
+            np.dot(self._e, self._v, out=self._u)
+            np.multiply(self._u_sq, self._u_sq, out=self._u_sq)
+            s = np.dot(self._sums, self._u, out=self._s).tolist()
+        else:  # another thread: its own arrays
+            z = x * self._inv_scale - self._mean_s
+            u = self._e @ np.concatenate([self._p @ z, [float(z @ z), 1.0]])
+            u[:-1] *= u[:-1]
+            s = (self._sums @ u).tolist()
+        resid = max(s.pop(), 0.0)                      # ||z||^2 - ||y||^2
+        return min(s) / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
 
     def scores(self, X: ArrayLike) -> NDArray[np.float64]:
         """Novelty of many packets, shape (n, d) or (n, 13, m) -> (n,)."""

@@ -10,9 +10,12 @@ named wet sand with confidence 0.95 — the confident wrong name the test must c
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.bank import ClassifierBank
 from pipeline.config import PipelineConfig
@@ -320,3 +323,32 @@ def test_the_online_score_is_the_batch_score_for_every_packet() -> None:
     batch = test.scores(fresh)
     one = np.array([test.score(x) for x in fresh])
     np.testing.assert_allclose(one, batch, rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_clusters=st.integers(1, 5),
+       width=st.integers(2, 8), spread=st.floats(0.1, 8.0), level=st.floats(-50.0, 50.0))
+def test_one_packet_scores_as_in_the_batch_on_random_fitted_tests(
+        seed: int, n_clusters: int, width: int, spread: float, level: float) -> None:
+    # The live score (in-place buffers, every cluster in one product) is the batch score up
+    # to rounding, for packets at the training mean (where ||z||^2 is small and a formula
+    # through ||x / scale||^2 cancels), near the clusters and far away; and the score of
+    # another thread than the buffers' owner is the same number.
+    rng = np.random.default_rng(seed)
+    d = 13 * width
+    centers = level + rng.normal(0.0, spread, (n_clusters, d))
+    y = np.repeat(np.arange(n_clusters), 48)
+    X = centers[y] + rng.normal(0.0, 1.0, (y.size, d)) * rng.uniform(0.2, 3.0, d)
+    test = fit_unknown_test(X, y, n_components=int(rng.integers(1, 13)))
+    fresh = np.concatenate([
+        X.mean(axis=0) + 1e-6 * rng.normal(0.0, 1.0, (3, d)),
+        centers[rng.integers(0, n_clusters, 5)] + rng.normal(0.0, 1.0, (5, d)),
+        level + rng.normal(0.0, 10.0 * spread, (4, d))])
+    batch = test.scores(fresh)
+    one = np.array([test.score(x) for x in fresh])
+    np.testing.assert_allclose(one, batch, rtol=1e-9, atol=1e-12)
+    box: list[float] = []
+    worker = threading.Thread(target=lambda: box.extend(test.score(x) for x in fresh))
+    worker.start()
+    worker.join(timeout=30)
+    np.testing.assert_allclose(box, batch, rtol=1e-9, atol=1e-12)
