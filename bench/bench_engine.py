@@ -10,11 +10,17 @@
    Baseline: the same packetizer, then the scikit-learn pipeline's ``predict`` per packet.
 3. Training the default bank (the simulated training set, linear), for reference.
 
-Run with ``python -m bench engine``.
+Run with ``python -m bench engine``. ``--variants``: only the live per-packet median of the
+default config beside ``decision="map"`` (the default before 8803987), ``unknown_test=False``
+and both, stepped in turn packet by packet on the same frames (each engine steps the frames up
+to and including the one that completes a packet, the order rotating, so each one's packet
+step follows its own frames, not another engine's packet), with the sklearn baseline of the
+same run.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import Any
 
@@ -46,7 +52,79 @@ def _baseline(packets: list[Any], labels: list[str]) -> Any:
     ).fit(X, labels)
 
 
-def main() -> None:
+VARIANTS: dict[str, dict[str, Any]] = {
+    "default (expected, test)": {},
+    'decision="map"': {"decision": "map"},
+    "unknown_test=False": {"unknown_test": False},
+    'map, no test': {"decision": "map", "unknown_test": False},
+}
+
+
+def variants(rounds: int = 3) -> None:
+    """Per-packet step median of each config in VARIANTS beside the sklearn baseline."""
+    from backend.models.training import train_bank
+    from backend.models.training_sets import simulated_training_runs
+    from backend.sim.courses import get_course
+    from backend.sim.simulate import simulate
+    from pipeline.config import PipelineConfig
+    from pipeline.engine import GaitAdaptation
+    from pipeline.events import PacketClassified
+    from pipeline.learning import packetize_runs
+    from pipeline.packets import Packetizer
+
+    runs = simulated_training_runs(seed=0)
+    bank = train_bank(runs, seed=0)
+    train_packets, train_labels = packetize_runs(runs)
+    base = _baseline(
+        [p for p in train_packets if p.gait == "B"],
+        [lab for p, lab in zip(train_packets, train_labels, strict=True) if p.gait == "B"],
+    )
+    course = get_course("patchwork", seed=42, transition_cycles=20, n_patches=40)
+    live = simulate(course, "B", seed=42, duration_s=LIVE_S)
+    frames = [live.frames.frame(i) for i in range(len(live.frames))]
+    gaits = live.truth.gait.tolist()
+    scout = GaitAdaptation(bank, PipelineConfig(), initial_gait="B")
+    ends = [i for i, (f, g) in enumerate(zip(frames, gaits, strict=True))
+            if any(isinstance(e, PacketClassified) for e in scout.step(f, g))]
+    flat = [p.data.reshape(1, -1) for p in Packetizer().push_block(live.frames, gaits)
+            if p.usable]
+    names = list(VARIANTS)
+    times: dict[str, list[int]] = {n: [] for n in names}
+    base_packet: list[int] = []
+    clock = time.perf_counter_ns
+    for _ in range(rounds):
+        engines = {n: GaitAdaptation(bank, PipelineConfig(**VARIANTS[n]), initial_gait="B")
+                   for n in names}
+        start = 0
+        for j, end in enumerate(ends):
+            order = names[j % len(names):] + names[:j % len(names)]
+            for n in order:
+                eng = engines[n]
+                for i in range(start, end):
+                    eng.step(frames[i], gaits[i])
+                s = clock()
+                eng.step(frames[end], gaits[end])
+                times[n].append(clock() - s)
+            start = end + 1
+        for x in flat:
+            s = clock()
+            base.predict(x)
+            base_packet.append(clock() - s)
+    b50 = _pct(base_packet, 50)
+    print(f"live per packet, {len(ends)} packets x {rounds} rounds; sklearn predict median "
+          f"{b50:.1f} µs (the baseline, same run)")
+    print(f"{'config':<34} {'median µs':>12} {'p99 µs':>12} {'ratio':>9}")
+    for n in names:
+        print(f"{n:<34} {_pct(times[n], 50):12.1f} {_pct(times[n], 99):12.1f} "
+              f"{b50 / _pct(times[n], 50):8.1f}x")
+
+
+def main(argv: list[str] | None = None) -> None:
+    if argv and "--variants" in argv:
+        variants()
+        return
+    if argv:
+        raise SystemExit(f"bench engine: unknown options {argv} (only --variants)")
     from backend.models.training import train_bank
     from backend.models.training_sets import simulated_training_runs
     from backend.sim.courses import get_course
@@ -125,4 +203,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -1,12 +1,20 @@
 """Cost of the unknown-terrain test on the on-line step (issue 10 §5: <= 50 µs per packet).
 
-Two engines on the same bank and the same frames, one frame at a time (the live path),
-stepped alternately so machine load hits both alike: the baseline with
-``PipelineConfig(unknown_test=False)`` (the on-line step without the test), ours with it.
-Per packet (the frames that complete a leg cycle): median and p99 of each, and the median of
-the per-packet difference. Also the test's own call inside the live step (the engine's novelty
-hook timed as it runs: matrices cold in the cache between packets) and the bare
-``UnknownTest.score`` call repeated on one packet (hot).
+Two engines on the same bank and the same frames, one frame at a time (the live path): the
+baseline with ``PipelineConfig(unknown_test=False)`` (the on-line step without the test), ours
+with it. They take turns packet by packet: each steps the frames up to and including the one
+that completes the next packet (the order swapping every packet), so each engine's packet step
+follows its own ~30 frames without a packet, as in the live loop, and never the other
+engine's packet step (whose numpy and BLAS code it would find warm). Per packet: median and p99
+of each, and the median of the per-packet difference, over PASSES passes of the walk.
+
+The row "added, frame-alternated" is the measure this bench printed before: the engines took
+turns frame by frame, so on a packet's frame one of them stepped it right after the other had
+(warm): the second is ~100-200 µs faster, and the median of the differences depended on how
+many packets each engine happened to get first (it moved 3 -> 47 µs between runs of one tree).
+
+Also the test's own call inside the live step (the engine's novelty hook timed as it runs:
+cold between packets) and the bare ``UnknownTest.score`` call repeated on one packet (hot).
 
 Run with ``python -m bench unknown``. ``--before TREE`` measures the code in TREE too (``git
 archive <commit> | tar -x -C TREE``; the same measurement, this file, run with TREE's pipeline
@@ -29,11 +37,13 @@ from typing import Any
 import numpy as np
 
 LIVE_S = 240.0
+PASSES = 2
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = [  # key, label, with a p99
     ("base", "baseline: step without the test", True),
     ("ours", "ours: step with the test", True),
     ("added", "added (median of per-packet diffs)", False),
+    ("added_frames", "added, frame-alternated (old measure)", False),
     ("in_step", "the test inside the step (cold)", True),
     ("hot", "UnknownTest.score alone (hot)", True),
 ]
@@ -62,6 +72,7 @@ def measure() -> dict[str, Any]:
     frames = [live.frames.frame(i) for i in range(len(live.frames))]
     without = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
     with_test = GaitAdaptation(bank, PipelineConfig(), initial_gait="B")
+    scout = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
     clock = time.perf_counter_ns
     in_step: list[int] = []
     hook = with_test._novelty  # the bank's novelty(packet), timed where the engine calls it
@@ -72,9 +83,7 @@ def measure() -> dict[str, Any]:
             in_step.append(clock() - t0)
             return out
         with_test._novelty = timed
-    base: list[int] = []
-    ours: list[int] = []
-    diff: list[int] = []
+    old_diff: list[int] = []
     for i, f in enumerate(frames):
         first, second = (without, with_test) if i % 2 else (with_test, without)
         t0 = clock()
@@ -84,10 +93,30 @@ def measure() -> dict[str, Any]:
         t2 = clock()
         if any(isinstance(e, PacketClassified) for e in out_a):
             a, b = t1 - t0, t2 - t1
-            t_with, t_without = (a, b) if first is with_test else (b, a)
-            ours.append(t_with)
-            base.append(t_without)
-            diff.append(t_with - t_without)
+            old_diff.append(a - b if first is with_test else b - a)
+    ends = [i for i, f in enumerate(frames)
+            if any(isinstance(e, PacketClassified) for e in scout.step(f, "B"))]
+    in_step.clear()
+    base: list[int] = []
+    ours: list[int] = []
+    diff: list[int] = []
+    for _ in range(PASSES):
+        without.reset()
+        with_test.reset()
+        start = 0
+        for j, end in enumerate(ends):
+            pair = (without, with_test) if j % 2 else (with_test, without)
+            took = {}
+            for eng in pair:
+                for f in frames[start:end]:
+                    eng.step(f, "B")
+                t0 = clock()
+                eng.step(frames[end], "B")
+                took[id(eng)] = clock() - t0
+            start = end + 1
+            ours.append(took[id(with_test)])
+            base.append(took[id(without)])
+            diff.append(took[id(with_test)] - took[id(without)])
     packet = np.zeros(test.matrix.shape[0]) + test.mean
     calls = []
     for _ in range(2000):
@@ -95,8 +124,8 @@ def measure() -> dict[str, Any]:
         test.score(packet)
         calls.append(clock() - t0)
     out: dict[str, Any] = {"packets": len(ours), "load": os.getloadavg()[0]}
-    for key, values in (("base", base), ("ours", ours), ("added", diff), ("in_step", in_step),
-                        ("hot", calls)):
+    for key, values in (("base", base), ("ours", ours), ("added", diff),
+                        ("added_frames", old_diff), ("in_step", in_step), ("hot", calls)):
         out[key] = (_us(values, 50), _us(values, 99))
     return out
 
@@ -144,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
         import pipeline
         print(json.dumps({**measure(), "pipeline": str(Path(pipeline.__file__).resolve())}))
         return
-    desc = f"unknown-terrain test (gait B, {LIVE_S:.0f} s patchwork walk)"
+    desc = f"unknown-terrain test (gait B, {LIVE_S:.0f} s patchwork walk x {PASSES})"
     if args.before is None and args.rounds == 1:
         r = measure()
         _table(f"{desc}, {r['packets']} packets; load {r['load']:.1f} on {os.cpu_count()} "
