@@ -58,6 +58,8 @@ from pipeline.learning import (
 from pipeline.packets import Packet, Packetizer
 from pipeline.windows import WindowPacketizer, make_packetizer
 
+_isfinite = math.isfinite  # one lookup per call on the per-packet path
+
 
 class Bank(Protocol):
     """What the engine needs from a classifier bank (pipeline/bank.py ``ClassifierBank``)."""
@@ -382,8 +384,15 @@ class GaitAdaptation:
             self._drop(packet, "classifier_error", events, f"{type(exc).__name__}: {exc}")
             return
         t = packet.t_end_ns
-        novelty = self._check_unknown(packet, events)
-        novel = novelty is not None and novelty[0] > novelty[1]
+        # The unknown-terrain test (issue 10 §5: its cost per packet is budgeted): one branch
+        # for an engine without it, plain locals for one with it.
+        novelty = None if self._novelty is None else self._check_unknown(packet, events)
+        if novelty is None:
+            score = threshold = None
+            novel = was_unknown = unknown = False
+        else:
+            score, threshold = novelty
+            novel = score > threshold
         events.append(
             PacketClassified(
                 t_ns=t,
@@ -393,14 +402,15 @@ class GaitAdaptation:
                 features=tuple(float(x) for x in np.ravel(features)),
                 posteriors={k: float(v) for k, v in posteriors.items()},
                 label=label,
-                novelty=None if novelty is None else novelty[0],
-                novelty_threshold=None if novelty is None else novelty[1],
+                novelty=score,
+                novelty_threshold=threshold,
                 novel=novel,
             )
         )
-        s = self._stretch
-        was_unknown = novelty is not None and s.seen > 0 and s.flagged >= s.min_flagged
-        unknown = novelty is not None and s.update(novel)
+        if novelty is not None:
+            s = self._stretch
+            was_unknown = s.seen > 0 and s.flagged >= s.min_flagged
+            unknown = s.update(novel)
         if was_unknown and not unknown:
             # Known ground again: what the filter gathered on the unknown stretch was the
             # classifiers' names for ground they do not know, no evidence of a trained
@@ -474,23 +484,27 @@ class GaitAdaptation:
         try:
             out = self._novelty(packet)
         except Exception as exc:  # a broken test must not stop the classification
-            out = None
-            detail = f"the unknown-terrain test failed ({type(exc).__name__}: {exc})"
-        else:
-            detail = ("the model has no unknown-terrain test for this gait (an older model "
-                      "file): unfamiliar ground is named as a trained terrain; retrain to "
-                      "get the reject option")
+            self._no_test(packet, events, "the unknown-terrain test failed "
+                          f"({type(exc).__name__}: {exc})")
+            return None
         if out is None:
-            if packet.gait not in self._no_test_warned:
-                self._no_test_warned.add(packet.gait)
-                events.append(PipelineWarning(
-                    t_ns=packet.t_end_ns, code="no_unknown_test",
-                    message=f"gait {packet.gait}: {detail}"))
+            self._no_test(packet, events, (
+                "the model has no unknown-terrain test for this gait (an older model file): "
+                "unfamiliar ground is named as a trained terrain; retrain to get the reject "
+                "option"))
             return None
         score, threshold = float(out[0]), float(out[1])
-        if not (math.isfinite(score) and math.isfinite(threshold)):
+        if not (_isfinite(score) and _isfinite(threshold)):
             return None
         return score, threshold
+
+    def _no_test(self, packet: Packet, events: list[PipelineEvent], detail: str) -> None:
+        """No score for this packet: warned once per gait (the warning is all it costs)."""
+        if packet.gait not in self._no_test_warned:
+            self._no_test_warned.add(packet.gait)
+            events.append(PipelineWarning(
+                t_ns=packet.t_end_ns, code="no_unknown_test",
+                message=f"gait {packet.gait}: {detail}"))
 
     def _hold_on_flagged(self, dec: Any, novelty: tuple[float, float] | None) -> Any:
         """No switch on a packet that fits no trained terrain, before the stretch is called
