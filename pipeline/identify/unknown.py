@@ -25,8 +25,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass
-from threading import Lock, get_ident
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -44,8 +43,8 @@ _SHRINK = 0.1
 # Weight of the off-axes residual in the score (chosen on seed 0's folds of the
 # leave-one-terrain-out experiment, backend/experiments/unknown.py).
 RESIDUAL_WEIGHT = 1.0
-# Taken once per test: which thread may use its score buffers.
-_CLAIM = Lock()
+# The live score's numpy calls, looked up once (UnknownTest.score runs cold per packet).
+_multiply, _subtract, _dot = np.multiply, np.subtract, np.dot
 
 
 @dataclass
@@ -100,8 +99,7 @@ class UnknownTest:
         #   u = E v = [L_c (y - centers[c]) for each c; y; z.z]   (the last column of E
         #             holds -L_c centers[c]), the first C k + k entries squared in place
         #   s = S u = [d2_c for each c; z.z - y.y]   (S sums blocks of k)
-        # into buffers made here, used by one thread (the first caller's; another gets
-        # fresh arrays, the same maths).
+        # into buffers made here.
         c = self.centers.shape[0] if self.centers.ndim == 2 else -1
         d = self.matrix.shape[0]
         # (from_dict names inconsistent shapes; the buffers are made for consistent ones)
@@ -126,34 +124,44 @@ class UnknownTest:
             sums[c, c * k:n] = -1.0
             sums[c, n] = 1.0
             self._sums = sums
-            self._v = np.ones(k + 2)               # [y; z.z; 1]: the last entry stays 1
-            self._v_head = self._v[:k + 1]
-            self._u = np.empty(n + 1)
-            self._u_sq = self._u[:n]
-            self._s = np.empty(c + 1)
-            self._owner: int | None = None
+            v = np.ones(k + 2)                     # [y; z.z; 1]: the last entry stays 1
+            u = np.empty(n + 1)
+            # One set of buffers, taken and put back by each call (list.pop / append are
+            # atomic): a second thread scoring meanwhile finds none and makes its own.
+            self._buffers = [(self._inv_scale, self._mean_s, self._z, self._q, v[:k + 1],
+                              self._e, v, u, u[:n], self._sums, np.empty(c + 1))]
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The fields only: the score's buffers are views of each other (z is the last row of
+        # Q, [y; z.z] the head of v), which a copy or a pickle would split into stale arrays.
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.__post_init__()
 
     def score(self, x: NDArray[np.float64]) -> float:
         """Novelty of one flattened packet, shape (d,) (dimensionless; larger = stranger)."""
-        me = get_ident()
-        owner = self._owner
-        if owner is None:  # the first caller's thread owns the buffers from now on
-            with _CLAIM:
-                if self._owner is None:
-                    self._owner = me
-            owner = self._owner
-        if me == owner:
-            z = np.multiply(x, self._inv_scale, out=self._z)
-            np.subtract(z, self._mean_s, out=z)
-            np.dot(self._q, z, out=self._v_head)
-            np.dot(self._e, self._v, out=self._u)
-            np.multiply(self._u_sq, self._u_sq, out=self._u_sq)
-            s = np.dot(self._sums, self._u, out=self._s).tolist()
-        else:  # another thread: its own arrays
+        pool = self._buffers
+        try:
+            buf = pool.pop()
+        except IndexError:  # in use by another thread: the same maths in fresh arrays
             z = x * self._inv_scale - self._mean_s
             u = self._e @ np.concatenate([self._p @ z, [float(z @ z), 1.0]])
             u[:-1] *= u[:-1]
             s = (self._sums @ u).tolist()
+        else:
+            inv_scale, mean_s, z, q, v_head, e, v, u, u_sq, sums, out = buf
+            try:
+                # positional out= arguments: each numpy call here runs cold in the live step
+                _multiply(x, inv_scale, z)
+                _subtract(z, mean_s, z)
+                _dot(q, z, v_head)
+                _dot(e, v, u)
+                _multiply(u_sq, u_sq, u_sq)
+                s = _dot(sums, u, out).tolist()
+            finally:
+                pool.append(buf)
         resid = max(s.pop(), 0.0)                      # ||z||^2 - ||y||^2
         return min(s) / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
 

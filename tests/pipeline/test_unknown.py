@@ -9,8 +9,9 @@ named wet sand with confidence 0.95 — the confident wrong name the test must c
 
 from __future__ import annotations
 
+import copy
 import math
-import threading
+import pickle
 
 import numpy as np
 import pytest
@@ -332,8 +333,7 @@ def test_one_packet_scores_as_in_the_batch_on_random_fitted_tests(
         seed: int, n_clusters: int, width: int, spread: float, level: float) -> None:
     # The live score (in-place buffers, every cluster in one product) is the batch score up
     # to rounding, for packets at the training mean (where ||z||^2 is small and a formula
-    # through ||x / scale||^2 cancels), near the clusters and far away; and the score of
-    # another thread than the buffers' owner is the same number.
+    # through ||x / scale||^2 cancels), near the clusters and far away.
     rng = np.random.default_rng(seed)
     d = 13 * width
     centers = level + rng.normal(0.0, spread, (n_clusters, d))
@@ -347,8 +347,27 @@ def test_one_packet_scores_as_in_the_batch_on_random_fitted_tests(
     batch = test.scores(fresh)
     one = np.array([test.score(x) for x in fresh])
     np.testing.assert_allclose(one, batch, rtol=1e-9, atol=1e-12)
-    box: list[float] = []
-    worker = threading.Thread(target=lambda: box.extend(test.score(x) for x in fresh))
-    worker.start()
-    worker.join(timeout=30)
-    np.testing.assert_allclose(box, batch, rtol=1e-9, atol=1e-12)
+    # While another thread holds the buffers (mid-call), a call makes its own arrays.
+    held = test._buffers.pop()
+    try:
+        np.testing.assert_allclose([test.score(x) for x in fresh], batch, rtol=1e-9,
+                                   atol=1e-12)
+    finally:
+        test._buffers.append(held)
+    # A packet of the wrong size is refused and leaves the buffers in place.
+    with pytest.raises(ValueError):
+        test.score(np.zeros(d + 1))
+    assert len(test._buffers) == 1 and test.score(fresh[0]) == pytest.approx(batch[0], rel=1e-9)
+
+
+def test_a_copied_test_scores_as_the_original() -> None:
+    # The bank is deep-copied to be extended (pipeline/extend.py) or retrained; the score's
+    # buffers are views of each other, which a copy must not turn into stale arrays.
+    X, y = _two_clusters()
+    test = fit_unknown_test(X, y, n_components=3)
+    rng = np.random.default_rng(5)
+    fresh = np.concatenate([_points(5, 0.0, rng), _points(5, 8.0, rng)])
+    want = test.scores(fresh)
+    for other in (copy.deepcopy(test), pickle.loads(pickle.dumps(test))):
+        np.testing.assert_allclose([other.score(x) for x in fresh], want, rtol=1e-9)
+        np.testing.assert_array_equal(other.scores(fresh), want)
