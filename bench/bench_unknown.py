@@ -21,6 +21,13 @@ archive <commit> | tar -x -C TREE``; the same measurement, this file, run with T
 and backend), ``--rounds N`` times each in turn (before, this tree, before, ...: one process
 per measurement, so machine load is shared alike), and prints every round's numbers and
 their median beside each other, with the load average (1 min) at each start.
+
+``--ab TREE`` (one process, the closest comparison on a noisy machine): TREE's
+``pipeline/engine.py`` and ``pipeline/identify/unknown.py`` loaded beside this tree's (every
+other module this tree's; the bank's tests rebuilt as TREE's ``UnknownTest`` from their
+``to_dict``), four engines (before / this tree, each without and with the test) taking turns
+packet by packet in rotating order on the same frames, ``--rounds`` passes; per packet the
+added cost of each tree is its with-test step minus its own without-test step.
 """
 
 from __future__ import annotations
@@ -161,17 +168,101 @@ def _median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
                   float(np.median([r[key][1] for r in runs]))) for key, _, _ in ROWS}
 
 
+def _load(root: Path, rel: str, name: str) -> Any:
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, root / rel)
+    if spec is None or spec.loader is None:
+        raise RuntimeError(f"cannot load {root / rel}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+def ab(root: Path, passes: int) -> None:
+    """Before (TREE's engine and unknown test) and this tree in one process; see --ab."""
+    import copy
+
+    from backend.models.training import train_bank
+    from backend.models.training_sets import simulated_training_runs
+    from backend.sim.courses import get_course
+    from backend.sim.simulate import simulate
+    from pipeline.config import PipelineConfig
+    from pipeline.engine import GaitAdaptation
+    from pipeline.events import PacketClassified
+
+    old_unknown = _load(root, "pipeline/identify/unknown.py", "_before_unknown")
+    old_engine = _load(root, "pipeline/engine.py", "_before_engine")
+    runs = simulated_training_runs(seed=0, gaits=("B",), swim=False, wade=False)
+    bank = train_bank(runs, seed=0)
+    old_bank = copy.deepcopy(bank)
+    for m in old_bank.models.values():
+        if m.unknown is not None:
+            m.unknown = old_unknown.UnknownTest.from_dict(m.unknown.to_dict())
+    course = get_course("patchwork", seed=42, transition_cycles=20, n_patches=40)
+    live = simulate(course, "B", seed=42, duration_s=LIVE_S)
+    frames = [live.frames.frame(i) for i in range(len(live.frames))]
+    scout = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
+    ends = [i for i, f in enumerate(frames)
+            if any(isinstance(e, PacketClassified) for e in scout.step(f, "B"))]
+    engines = {
+        ("before", False): old_engine.GaitAdaptation(old_bank, PipelineConfig(unknown_test=False),
+                                                     initial_gait="B"),
+        ("before", True): old_engine.GaitAdaptation(old_bank, PipelineConfig(),
+                                                    initial_gait="B"),
+        ("this tree", False): GaitAdaptation(bank, PipelineConfig(unknown_test=False),
+                                             initial_gait="B"),
+        ("this tree", True): GaitAdaptation(bank, PipelineConfig(), initial_gait="B"),
+    }
+    keys = list(engines)
+    took: dict[tuple[str, bool], list[int]] = {key: [] for key in keys}
+    clock = time.perf_counter_ns
+    load0 = os.getloadavg()[0]
+    for _ in range(max(1, passes)):
+        for eng in engines.values():
+            eng.reset()
+        start = 0
+        for j, end in enumerate(ends):
+            for key in keys[j % 4:] + keys[:j % 4]:
+                eng = engines[key]
+                for f in frames[start:end]:
+                    eng.step(f, "B")
+                t0 = clock()
+                eng.step(frames[end], "B")
+                took[key].append(clock() - t0)
+            start = end + 1
+    load1 = os.getloadavg()[0]
+    print(f"unknown-terrain test, in one process: {len(ends)} packets x {passes} passes (gait B, "
+          f"{LIVE_S:.0f} s patchwork walk); before = {root}'s engine.py and unknown.py; load "
+          f"{load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores")
+    print(f"{'per packet':34s} {'before':>16s} {'this tree':>16s}")
+    rows = {}
+    for tree in ("before", "this tree"):
+        w = np.asarray(took[(tree, True)], dtype=np.float64)
+        wo = np.asarray(took[(tree, False)], dtype=np.float64)
+        rows[tree] = (np.median(wo) / 1e3, np.median(w) / 1e3, np.median(w - wo) / 1e3)
+    for i, label in enumerate(("step without the test, median", "step with the test, median",
+                               "added (median of per-packet diffs)")):
+        print(f"{label:34s} {rows['before'][i]:13.1f} us {rows['this tree'][i]:13.1f} us"
+              + ("  target <= 50 us" if i == 2 else ""))
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench unknown")
     ap.add_argument("--before", type=Path, default=None, metavar="TREE",
                     help="also measure the code in TREE (`git archive <commit> | tar -x -C "
                     "TREE`), in turn with this tree's")
+    ap.add_argument("--ab", type=Path, default=None, metavar="TREE",
+                    help="TREE's engine and unknown test beside this tree's, in one process")
     ap.add_argument("--rounds", type=int, default=1, help="measurements of each tree")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv or [])
     if args.worker:
         import pipeline
         print(json.dumps({**measure(), "pipeline": str(Path(pipeline.__file__).resolve())}))
+        return
+    if args.ab is not None:
+        ab(args.ab, max(args.rounds, 1))
         return
     desc = f"unknown-terrain test (gait B, {LIVE_S:.0f} s patchwork walk x {PASSES})"
     if args.before is None and args.rounds == 1:
