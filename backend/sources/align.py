@@ -5,9 +5,9 @@ time, each with its own time stamp, and hands out grid points ``t0 + k * period`
 stream that the grid waits for has a message at or after that point:
 
 - a ``linear`` stream is interpolated linearly between the messages either side;
-- an ``angle`` stream (leg angles) is unwrapped as it arrives (each step taken the short way
-  round, as ``np.unwrap``), interpolated and wrapped again, so a leg passing +-pi does not
-  swing through zero;
+- an ``angle`` stream (leg angles) is interpolated along the step between the two messages
+  either side taken the short way round (as ``np.unwrap`` takes each step), and wrapped
+  again, so a leg passing +-pi does not swing through zero;
 - a stream with ``wait=False`` (a 1 Hz battery on a live link) never holds the grid back:
   when no message after the grid point has arrived yet, its latest value is held; one that
   arrives after its grid point was handed out is held from the next grid point on.
@@ -55,12 +55,11 @@ class StreamSpec:
 
 class _Stream:
     # Values are tuples of Python floats, not numpy arrays: for six numbers the arithmetic of
-    # the unwrap and the interpolation is a few times cheaper per message than numpy's
-    # per-call overhead, and IEEE double + - * / and fmod-based % give the very same bits
+    # the interpolation is a few times cheaper per message than numpy's per-call overhead
     # (Python's float % and numpy's mod both take fmod and add the divisor when the signs
-    # differ). tests/backend/sources/test_align.py holds it bit-identical to the numpy maths.
-    __slots__ = ("spec", "width", "wait", "angle", "msgs", "last_t", "last_raw",
-                 "last_unwrapped")
+    # differ). tests/backend/sources/test_align.py holds it to the numpy maths of np.unwrap
+    # + interpolation + wrap within rounding.
+    __slots__ = ("spec", "width", "wait", "angle", "msgs", "last_t")
 
     def __init__(self, spec: StreamSpec) -> None:
         self.spec = spec
@@ -68,8 +67,6 @@ class _Stream:
         self.width, self.wait, self.angle = spec.width, spec.wait, spec.kind == "angle"
         self.msgs: deque[tuple[int, tuple[float, ...]]] = deque()
         self.last_t: int | None = None
-        self.last_raw: tuple[float, ...] | None = None
-        self.last_unwrapped: tuple[float, ...] | None = None
 
 
 class GridAligner:
@@ -103,7 +100,12 @@ class GridAligner:
         self.specs = list(specs)
         self._streams = {s.name: _Stream(s) for s in specs}
         self._waited = [st for st in self._streams.values() if st.spec.wait]
-        self._next: int | None = None  # the next grid time to hand out
+        self._stream_list = list(self._streams.values())
+        # where each stream's values start and end in a ``ready_flat`` row
+        self._cuts = [0, *np.cumsum([s.width for s in specs]).tolist()]
+        # The next grid time to hand out (None before the grid starts); public so the live
+        # link can tell, without the aligner's lock, whether a message may complete a frame.
+        self.next_grid_ns: int | None = None
         self.last_grid_ns: int | None = None
         self.dropped: dict[str, dict[str, int]] = {n: dict.fromkeys(DROP_REASONS, 0)
                                                    for n in names}
@@ -132,37 +134,29 @@ class GridAligner:
             v = tuple(values.tolist())  # what asarray + reshape would give, as floats
         else:
             v = tuple(np.asarray(values, dtype=np.float64).reshape(-1).tolist())
-        return self.push_floats(name, t_ns, v)
+        return self.push_floats(name, int(t_ns), v)
 
     def push_floats(self, name: str, t_ns: int, v: tuple[float, ...]) -> str | None:
-        """``push`` of values already a tuple of Python floats (the live link's hot path)."""
+        """``push`` of values already a tuple of Python floats and an int time (the live
+        link's hot path)."""
         st = self._streams[name]
         if len(v) != st.width:
             raise ValueError(f"stream {name} takes {st.width} values, got {len(v)}")
-        t = t_ns if type(t_ns) is int else int(t_ns)
         last_t = st.last_t
-        if last_t is not None and t <= last_t:
-            reason = "out_of_order" if t < last_t else "duplicate"
+        if last_t is not None and t_ns <= last_t:
+            reason = "out_of_order" if t_ns < last_t else "duplicate"
             self.dropped[name][reason] += 1
             return reason
         last_grid = self.last_grid_ns
-        if st.wait and last_grid is not None and t <= last_grid:
+        if last_grid is not None and t_ns <= last_grid and st.wait:
             # cannot happen while the grid waits for the stream; kept as a guard
             self.dropped[name]["late"] += 1
             return "late"
-        if st.angle:
-            raw, prev = st.last_raw, st.last_unwrapped
-            if raw is None or prev is None:
-                unwrapped = v
-            else:
-                # last_unwrapped + wrap_angle(v - last_raw), element by element
-                unwrapped = tuple([u + ((x - r + _PI) % _TWO_PI - _PI)
-                                   for x, r, u in zip(v, raw, prev, strict=True)])
-            st.last_raw, st.last_unwrapped = v, unwrapped
-            st.msgs.append((t, unwrapped))
-        else:
-            st.msgs.append((t, v))
-        st.last_t = t
+        # An angle stream keeps its values as sent: ``_value`` takes the step between the
+        # two messages either side of a grid point the short way round (what unwrapping
+        # every message as it came did, for the one step that is used).
+        st.msgs.append((t_ns, v))
+        st.last_t = t_ns
         return None
 
     def _start(self) -> int | None:
@@ -173,33 +167,6 @@ class GridAligner:
             t0 = -(-t0 // self.period_ns) * self.period_ns
         return t0
 
-    def _covered(self, g: int) -> bool:
-        for st in self._waited:  # a loop, not all(genexpr): this runs once per message
-            t = st.last_t
-            if t is None or t < g:
-                return False
-        return True
-
-    def _value(self, st: _Stream, g: int) -> Sequence[float] | None:
-        """The stream's value at ``g`` as Python floats (None inside a gap); drops messages
-        no longer needed."""
-        msgs = st.msgs
-        while len(msgs) > 1 and msgs[1][0] <= g:
-            msgs.popleft()
-        t_a, v_a = msgs[0]
-        if t_a == g or len(msgs) == 1:
-            # exact, or held (only a stream the grid does not wait for); v_a stays stored
-            return [(a + _PI) % _TWO_PI - _PI for a in v_a] if st.angle else v_a
-        t_b, v_b = msgs[1]
-        if self.max_gap_ns is not None and t_b - t_a > self.max_gap_ns:
-            return None
-        frac = (g - t_a) / (t_b - t_a)
-        # v_a + (v_b - v_a) * frac, the operations in numpy's order (same bits)
-        if st.angle:
-            return [((b - a) * frac + a + _PI) % _TWO_PI - _PI
-                    for a, b in zip(v_a, v_b, strict=True)]
-        return [(b - a) * frac + a for a, b in zip(v_a, v_b, strict=True)]
-
     def ready(self) -> list[tuple[int, dict[str, NDArray[np.float64]]]]:
         """Grid points every waited-for stream now covers, in time order, with each stream's
         value there: ``[(t_ns, {name: values (width,)})]``."""
@@ -207,39 +174,65 @@ class GridAligner:
                 for g, values in self.ready_floats()]
 
     def ready_floats(self) -> list[tuple[int, dict[str, Sequence[float]]]]:
-        """``ready`` with each value a sequence of Python floats, not an array (the live
-        link builds one array per frame from them)."""
-        nxt = self._next
+        """``ready`` with each value a sequence of Python floats, not an array."""
+        cuts, names = self._cuts, list(self._streams)
+        return [(g, {name: row[a:b] for name, a, b in zip(names, cuts, cuts[1:], strict=False)})
+                for g, row in self.ready_flat()]
+
+    def ready_flat(self) -> list[tuple[int, list[float]]]:
+        """``ready`` with each grid point's values one list of Python floats, the streams'
+        values one after the other in ``specs`` order (the live link's hot path: it builds
+        one array per frame from them)."""
+        nxt = self.next_grid_ns
         if nxt is None:
-            nxt = self._next = self._start()
+            nxt = self.next_grid_ns = self._start()
             if nxt is None:
                 return []
-        else:
-            # ``_covered``, inlined: the common case on a live link, called for every message
-            for st in self._waited:
-                t = st.last_t
-                if t is None or t < nxt:
-                    return []
-        out: list[tuple[int, dict[str, Sequence[float]]]] = []
+        # every stream the grid waits for has reached nxt? (the common case on a live link:
+        # not yet)
+        for st in self._waited:
+            t = st.last_t
+            if t is None or t < nxt:
+                return []
+        out: list[tuple[int, list[float]]] = []
+        streams, gap_ns, period = self._stream_list, self.max_gap_ns, self.period_ns
         g = nxt
-        while self._covered(g):
-            values: dict[str, Sequence[float]] = {}
-            gap = False
-            for name, st in self._streams.items():
-                val = self._value(st, g)
-                if val is None:
-                    gap = True
-                    break
-                values[name] = val
-            self._next = g + self.period_ns
-            self.last_grid_ns = g
-            if gap:
-                self.gap_frames += 1
+        while True:  # g is covered
+            row: list[float] = []
+            for st in streams:
+                # The stream's value at g (messages no longer needed dropped), added to row;
+                # inline (a call per stream and frame cost more than the arithmetic).
+                msgs = st.msgs
+                while len(msgs) > 1 and msgs[1][0] <= g:
+                    msgs.popleft()
+                t_a, v_a = msgs[0]
+                if t_a == g or len(msgs) == 1:
+                    # exact, or held (only a stream the grid does not wait for)
+                    row += [(a + _PI) % _TWO_PI - _PI for a in v_a] if st.angle else v_a
+                    continue
+                t_b, v_b = msgs[1]
+                if gap_ns is not None and t_b - t_a > gap_ns:
+                    break  # a link cut: no frame at g
+                frac = (g - t_a) / (t_b - t_a)
+                # v_a + (v_b - v_a) * frac; for an angle the step v_b - v_a wrapped to
+                # [-pi, pi) first (the short way round) and the result wrapped (push checked
+                # the widths)
+                if st.angle:
+                    row += [(((b - a + _PI) % _TWO_PI - _PI) * frac + a + _PI) % _TWO_PI - _PI
+                            for a, b in zip(v_a, v_b, strict=False)]
+                else:
+                    row += [(b - a) * frac + a for a, b in zip(v_a, v_b, strict=False)]
             else:
                 self.frames += 1
-                out.append((g, values))
-            g = self._next
-        return out
+                out.append((g, row))
+            if not out or out[-1][0] != g:
+                self.gap_frames += 1
+            self.last_grid_ns = g
+            g = self.next_grid_ns = g + period
+            for st in self._waited:  # and the next one?
+                t = st.last_t
+                if t is None or t < g:
+                    return out
 
 
 _PI = float(np.pi)

@@ -21,6 +21,7 @@ command without ack after ``ack_timeout_s`` is shown NOT ACKNOWLEDGED.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import threading
@@ -28,7 +29,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -51,30 +52,36 @@ class ClockEstimate:
     """Robot clock vs console clock from (receipt - stamp) over a sliding window."""
 
     def __init__(self, window: int = 400) -> None:
+        self._window = window
         self._d: deque[int] = deque(maxlen=window)
         self._offset: int | None = None
-        self._n = 0
+        self._n = 0  # messages seen
+        self._at = 0  # which one the offset (the window's minimum) came from
 
     def add(self, delta_ns: int) -> None:
-        self._d.append(delta_ns)
-        self._n += 1
-        if self._offset is None or delta_ns < self._offset:
-            self._offset = delta_ns  # the new minimum (what min() of the window would give)
-        elif self._n % 50 == 0:
-            self._offset = min(self._d)  # the old minimum may have left the window
+        self.late_then_add(delta_ns, 0)
 
     def late_then_add(self, delta_ns: int, late_after_ns: int) -> bool:
         """Whether ``delta_ns`` is more than ``late_after_ns`` above the offset as it was;
-        then ``add`` it (one call on the link's hot path)."""
+        then add it to the window (one call on the link's hot path)."""
         off = self._offset
-        # ``add``, inlined (once per message)
-        self._d.append(delta_ns)
-        self._n += 1
-        if off is None or delta_ns < off:
-            self._offset = delta_ns
-            return False  # a new minimum is never late
-        if self._n % 50 == 0:
-            self._offset = min(self._d)
+        d = self._d
+        d.append(delta_ns)
+        n = self._n = self._n + 1
+        if off is None or delta_ns <= off:
+            self._offset, self._at = delta_ns, n  # the (latest) minimum is never late
+            return False
+        if n - self._at >= self._window:
+            # The minimum has left the window: the window's new one, its latest occurrence
+            # (rarely: a minimum stays for up to ``window`` messages; ``min`` over them all
+            # every time cost more than the rest of the link's work on a message).
+            m = min(d)
+            back = 0
+            for x in reversed(d):
+                if x == m:
+                    break
+                back += 1
+            self._offset, self._at = m, n - back
         return delta_ns - off > late_after_ns
 
     @property
@@ -424,6 +431,11 @@ class RobotSource:
         clock, raw, wall_ns = self._clock, self._raw, time.time_ns
         new_raw = tuple.__new__  # RawMessage(...) without the namedtuple's Python __new__
 
+        # the IMU's values need no more checks: to ``_sensor`` at once (a Python call less
+        # for the link's most frequent message)
+        imu = take == self._imu_values
+        sensor = self._sensor
+
         def on_sample(sample: Any) -> None:
             recv = clock()
             wall = wall_ns()
@@ -437,6 +449,9 @@ class RobotSource:
                     msg = rosmsg.decode(data, type_name)
                     handler(topic, msg, recv)
                     stamp = rosmsg.stamp_ns(msg.header.stamp)
+                elif imu:
+                    stamp = got[0]
+                    sensor(topic, "imu", stamp, recv, got[1], None)
                 else:
                     stamp = take(topic, recv, *got)
             except Exception as exc:  # hostile or broken payload: count it, warn once
@@ -482,12 +497,15 @@ class RobotSource:
             aligner.push_floats(stream, stamp, values)
             if effort is not None:
                 aligner.push_floats("effort", stamp, effort)
-            rows = aligner.ready_floats()
+            g = aligner.next_grid_ns
+            if g is not None and stamp < g:
+                return  # this stream is still short of the next grid time: no frame yet
+            rows = aligner.ready_flat()
             if not rows:  # most messages complete no frame
                 return
             executing = self._executing()
-        for t, vals in rows:
-            self._deliver(t, vals, executing)
+        for t, row in rows:
+            self._deliver(t, row, executing)
 
     def _on_imu(self, topic: str, m: Any, recv: int) -> None:
         a, w = m.linear_acceleration, m.angular_velocity
@@ -581,17 +599,60 @@ class RobotSource:
             return HALT if st.halted else str(st.gait)
         return HALT if self._halted else self._gait.name
 
-    def _deliver(self, t: int, vals: dict[str, Sequence[float]], executing: str) -> None:
+    def _deliver(self, t: int, row: list[float], executing: str) -> None:
+        """One frame from the aligner's ``ready_flat`` row: imu (accel, gyro), leg angles,
+        effort, then the battery if the profile has one (``live_streams``' order)."""
         if self._frames.qsize() >= self._queue_max:
             self.queue_dropped += 1  # the consumer is gone or stuck: never block Zenoh's thread
             return
-        bat = vals.get("battery")
-        volts, amps = (0.0, 0.0) if bat is None else (float(bat[0]), float(bat[1]))
-        # One array for the frame's 18 numbers, the four fields views of it: one numpy call
+        volts, amps = (row[18], row[19]) if len(row) >= 20 else (0.0, 0.0)
+        # One array for the frame's numbers, the four fields views of it: one numpy call
         # per frame instead of one per stream (its overhead, not the copying, is the cost).
-        a = np.array([*vals["imu"], *vals["leg_angle"], *vals["effort"]], dtype=np.float64)
-        frame = SensorFrame(t, a[6:12], a[12:18], a[0:3], a[3:6], volts, amps)
-        self._frames.put(Sample(frame, None, executing))
+        a = np.array(row, dtype=np.float64)
+        frame = _new_frame(t, a[6:12], a[12:18], a[0:3], a[3:6], volts, amps)
+        self._frames.put(_new_sample(frame, None, executing))
+
+
+_T = TypeVar("_T")
+
+
+def _slot_builder(cls: type[_T]) -> Callable[..., _T]:
+    """``cls(*values)`` of a frozen slots dataclass without its ``__init__``.
+
+    A frozen dataclass's ``__init__`` sets each field with ``object.__setattr__`` (its own
+    ``__setattr__`` refuses): for the frame and the sample that was a tenth of the link's
+    per-frame cost. Writing the slots through their descriptors gives the very same object
+    (``tests/backend/sources/test_robot_link_state.py`` compares them) for a third of it.
+    The fields are taken positionally, in declaration order, no defaults, no validation: for
+    the classes here, whose ``__init__`` does nothing else (no ``__post_init__``).
+    """
+    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    slots = list(getattr(cls, "__slots__", ()))
+    if getattr(cls, "__post_init__", None) is not None or slots != names:
+        raise TypeError(f"{cls.__name__} is not a plain frozen slots dataclass")
+    sets = tuple(getattr(cls, n).__set__ for n in names)
+    new = object.__new__
+    if len(names) == 7:
+        s0, s1, s2, s3, s4, s5, s6 = sets
+
+        def build7(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any) -> _T:
+            obj = new(cls)
+            s0(obj, a), s1(obj, b), s2(obj, c), s3(obj, d), s4(obj, e), s5(obj, f), s6(obj, g)
+            return obj
+        return build7
+    if len(names) == 3:
+        s0, s1, s2 = sets
+
+        def build3(a: Any, b: Any, c: Any) -> _T:
+            obj = new(cls)
+            s0(obj, a), s1(obj, b), s2(obj, c)
+            return obj
+        return build3
+    raise TypeError(f"{cls.__name__}: no builder for {len(names)} fields")
+
+
+_new_frame = _slot_builder(SensorFrame)
+_new_sample = _slot_builder(Sample)
 
 
 class RawMessage(NamedTuple):

@@ -154,8 +154,10 @@ def _numpy_aligner_maths(t: NDArray[np.int64], v: NDArray[np.float64], grid: lis
 
 @settings(max_examples=60, derandomize=True, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(2, 60), scale=st.sampled_from([0.1, 3.0, 50.0]))
-def test_aligner_maths_are_bit_identical_to_the_numpy_maths(seed: int, n: int,
-                                                           scale: float) -> None:
+def test_aligner_maths_are_the_numpy_maths(seed: int, n: int, scale: float) -> None:
+    """The unwrap of every message and the interpolation of the unwrapped values (as
+    import-ros2 did in numpy), within rounding: the aligner takes only the step it uses the
+    short way round, so it adds its rounding to the message's value, not to a sum of steps."""
     rng = np.random.default_rng(seed)
     t = np.sort(rng.choice(5000, n, replace=False)).astype(np.int64)
     v = rng.normal(scale=scale, size=(n, 6))
@@ -169,4 +171,6 @@ def test_aligner_maths_are_bit_identical_to_the_numpy_maths(seed: int, n: int,
         assert grid == list(range(int(t[0]), int(t[-1]) + 1, 7))
         want = _numpy_aligner_maths(t, v, grid, angle=kind == "angle")
         got = np.array([r["x"] for _, r in rows])
-        assert got.tobytes() == want.tobytes()  # the same bits, not merely close
+        if kind == "angle":  # compare on the circle: -pi and +pi are the same angle
+            got, want = np.exp(1j * got), np.exp(1j * want)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(scale, 1.0))
