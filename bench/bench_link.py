@@ -76,7 +76,10 @@ class _S:
         self.payload = _P(data)
 
 
-def _payloads(n: int) -> list[list[tuple[str, bytes]]]:
+def _payloads(n: int, skew_ns: int = 0) -> list[list[tuple[str, bytes]]]:
+    """``n`` frames' messages; ``skew_ns`` > 0 puts every stamp that far after the 50 Hz
+    grid (the IMU another 1/3 of it), so each grid point is interpolated, not hit exactly,
+    as on a robot whose clock is not the grid's."""
     names = RobotSource().profile.joints.names
     q = rosmsg.msg_class("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0)
     vec = rosmsg.msg_class("geometry_msgs/msg/Vector3")
@@ -88,7 +91,7 @@ def _payloads(n: int) -> list[list[tuple[str, bytes]]]:
     t0 = 10**18 // FRAME_PERIOD_NS * FRAME_PERIOD_NS
     for k in range(n):
         msgs = []
-        t = t0 + k * FRAME_PERIOD_NS
+        t = t0 + k * FRAME_PERIOD_NS + skew_ns
         if k % 50 == 0:
             msgs.append(("bat", rosmsg.encode(bat_cls(
                 header=rosmsg.header(t), voltage=24.0, temperature=0.0, current=-2.0,
@@ -100,7 +103,7 @@ def _payloads(n: int) -> list[list[tuple[str, bytes]]]:
         for h in (FRAME_PERIOD_NS // 2, FRAME_PERIOD_NS):
             a = rng.normal(size=3)
             msgs.append(("imu", rosmsg.encode(imu_cls(
-                header=rosmsg.header(t - FRAME_PERIOD_NS + h), orientation=q,
+                header=rosmsg.header(t - FRAME_PERIOD_NS + h + skew_ns // 3), orientation=q,
                 orientation_covariance=cov, angular_velocity=vec(x=a[0], y=a[1], z=a[2]),
                 angular_velocity_covariance=cov, linear_acceleration=vec(x=a[0], y=a[1], z=a[2]),
                 linear_acceleration_covariance=cov))))
@@ -135,9 +138,9 @@ def bench_decode(frames: list[list[tuple[str, bytes]]]) -> tuple[float, float]:
     return float(np.median(fast)), float(np.median(ref))
 
 
-def bench_decode_align() -> tuple[float, float, float]:
+def bench_decode_align(skew_ns: int = 0) -> tuple[float, float, float]:
     """(median ns per frame: link path, JointState decode by rosbags alone; p99 link path)."""
-    frames = _payloads(N_FRAMES)
+    frames = _payloads(N_FRAMES, skew_ns)
     clock_t = [0]
     src = RobotSource(clock=lambda: clock_t[0], queue_frames=N_FRAMES + 10)
     p = src.profile.topics
@@ -496,12 +499,17 @@ def main(argv: list[str] | None = None) -> None:
     one50, one99, rt50, rt99 = bench_raw_zenoh()
     if not args.only_ws:
         link_med, base_med, link_p99 = bench_decode_align()
+        skew_med, skew_base, _ = bench_decode_align(skew_ns=7_300_000)
         dec_fast, dec_ref = bench_decode(_payloads(N_FRAMES))
         acks, delivery = bench_link_process()
         a, d = np.asarray(acks), np.asarray(delivery)
         print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
               f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
               f"({link_med / base_med:.2f}x; p99 {link_p99 / 1e3:.0f} µs)")
+        print(f"{'  the same, stamps off the grid (interpolated)':<44} "
+              f"{skew_med / 1e3:>19.1f} µs {'<= 100 µs':>10} "
+              f"{'JointState decode ' + f'{skew_base / 1e3:.1f} µs':>32} "
+              f"({skew_med / skew_base:.2f}x)")
         print(f"{'  of it: reading the CDR values (median)':<44} {dec_fast / 1e3:>19.1f} µs "
               f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
               f"({dec_fast / dec_ref:.2f}x)")
