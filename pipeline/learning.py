@@ -32,14 +32,17 @@ def bank_terrains(bank: Any) -> tuple[str, ...]:
     """All terrain names a bank can output (the identifier's state space).
 
     ``bank.terrains`` if it has one, else the union of its per-gait models' terrains
-    (``ClassifierBank.model(g).terrains``) in gait order.
+    (``ClassifierBank.model(g).terrains``) in gait-name order. The order is the identifier's
+    state order, and so the key order of every posterior in the events and the order the
+    filter sums in: it must not come from iterating a set (``bank_gaits`` is a frozenset),
+    whose order changes with PYTHONHASHSEED.
     """
     names = getattr(bank, "terrains", None)
     if callable(names):
         names = names()
     if not names and callable(getattr(bank, "model", None)):
         found: dict[str, None] = {}
-        for g in bank_gaits(bank) or ():
+        for g in sorted(bank_gaits(bank) or ()):
             for t in bank.model(g).terrains:
                 found[str(t)] = None
         names = tuple(found)
