@@ -510,8 +510,11 @@ class GaitSwitcher:
                    and (self.allowed is None or g in self.allowed or g == current_gait)]
         best = max(targets, key=lambda g: (eu[g], g == current_gait, g == mapped),
                    default=current_gait)
+        # Most probable first, ties by name: not by the posterior's key order (a flat belief
+        # over surf and water ties exactly), so the text is the same whatever order the
+        # terrains came in.
         top = ", ".join(f"{t} {p:.2f}" for t, p in sorted(
-            belief.items(), key=lambda tp: -tp[1])[:3] if p >= 0.005)
+            belief.items(), key=lambda tp: (-tp[1], tp[0]))[:3] if p >= 0.005)
         switched = False
         wanted = current_gait
         if best == current_gait or eu[best] <= 0.0:
