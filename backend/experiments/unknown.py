@@ -240,7 +240,8 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
         out[f"auroc_mean_stretch_{key}"] = auroc(sm[ok & (names == kind)], sm[ok & is_known])
     # What the classifier said about the never-trained terrains (today: concrete, confident).
     _, Q, named = bank.classify_batch(GAIT, data[names == "tile"])
-    out["tile_named_mostly"] = max(set(named), key=named.count) if named else None
+    # sorted: a tie in the counts goes to the first name, not to the set's (hash seed) order.
+    out["tile_named_mostly"] = max(sorted(set(named)), key=named.count) if named else None
     out["tile_mean_max_posterior"] = float(Q.max(axis=1).mean()) if len(named) else float("nan")
     return out
 
