@@ -104,7 +104,7 @@ class GridAligner:
         # where each stream's values start and end in a ``ready_flat`` row
         self._cuts = [0, *np.cumsum([s.width for s in specs]).tolist()]
         # The next grid time to hand out (None before the grid starts); public so the live
-        # link can tell, without the aligner's lock, whether a message may complete a frame.
+        # link can tell, before asking ``ready_flat``, whether a message may complete a frame.
         self.next_grid_ns: int | None = None
         self.last_grid_ns: int | None = None
         self.dropped: dict[str, dict[str, int]] = {n: dict.fromkeys(DROP_REASONS, 0)

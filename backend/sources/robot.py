@@ -504,8 +504,10 @@ class RobotSource:
             if not rows:  # most messages complete no frame
                 return
             executing = self._executing()
-        for t, row in rows:
-            self._deliver(t, row, executing)
+            # Under the lock: two Zenoh threads completing frames at once must not put them
+            # in the queue out of time order (the put never blocks: a SimpleQueue).
+            for t, row in rows:
+                self._deliver(t, row, executing)
 
     def _on_imu(self, topic: str, m: Any, recv: int) -> None:
         a, w = m.linear_acceleration, m.angular_velocity
@@ -622,13 +624,16 @@ def _slot_builder(cls: type[_T]) -> Callable[..., _T]:
     A frozen dataclass's ``__init__`` sets each field with ``object.__setattr__`` (its own
     ``__setattr__`` refuses): for the frame and the sample that was a tenth of the link's
     per-frame cost. Writing the slots through their descriptors gives the very same object
-    (``tests/backend/sources/test_robot_link_state.py`` compares them) for a third of it.
+    (``tests/backend/sources/test_robot_fast_path.py`` compares them) for a third of it.
     The fields are taken positionally, in declaration order, no defaults, no validation: for
-    the classes here, whose ``__init__`` does nothing else (no ``__post_init__``).
+    the classes here, whose ``__init__`` does nothing else (no ``__post_init__``); a class
+    that stops being one fails here, at import.
     """
-    names = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
+    names = [f.name for f in fields]
     slots = list(getattr(cls, "__slots__", ()))
-    if getattr(cls, "__post_init__", None) is not None or slots != names:
+    if (getattr(cls, "__post_init__", None) is not None or slots != names
+            or any(f.kw_only for f in fields)):
         raise TypeError(f"{cls.__name__} is not a plain frozen slots dataclass")
     sets = tuple(getattr(cls, n).__set__ for n in names)
     new = object.__new__

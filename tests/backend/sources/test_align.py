@@ -174,3 +174,16 @@ def test_aligner_maths_are_the_numpy_maths(seed: int, n: int, scale: float) -> N
         if kind == "angle":  # compare on the circle: -pi and +pi are the same angle
             got, want = np.exp(1j * got), np.exp(1j * want)
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(scale, 1.0))
+
+
+def test_a_nan_angle_spoils_only_the_frames_it_is_interpolated_into() -> None:
+    """Angle steps are taken between the two messages either side of a grid point, so one
+    NaN leg angle is not carried into every later frame (as an unwrap of each message was)."""
+    a = GridAligner([StreamSpec("x", 1, "angle")], period_ns=10)
+    rows = []
+    for k, v in enumerate((0.1, float("nan"), 0.2, 0.3, 0.4)):
+        a.push("x", 10 * k, [v])
+        rows.extend(a.ready())
+    got = [float(r["x"][0]) for _, r in rows]
+    assert got[0] == pytest.approx(0.1) and np.isnan(got[1])
+    np.testing.assert_allclose(got[2:], [0.2, 0.3, 0.4], atol=1e-12)
