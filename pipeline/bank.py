@@ -344,6 +344,11 @@ class ClassifierBank:
         m = self.models.get(gait)
         return m is not None and m.unknown is not None
 
+    def unknown_test(self, gait: str) -> UnknownTest | None:
+        """``gait``'s unknown-terrain test (None: no classifier or no test for it)."""
+        m = self.models.get(gait)
+        return None if m is None else m.unknown
+
     def novelty(self, packet: Packet) -> tuple[float, float] | None:
         """(score, threshold) of the unknown-terrain test for one packet, or None if its
         gait's model has no test (an old model file). ``score > threshold`` flags it."""

@@ -22,6 +22,7 @@ STRATEGIES: tuple[str, ...] = ("max_appearance", "certainty", "consecutive_simil
 UTILITIES: tuple[str, ...] = ("speed", "energy", "tradeoff")
 UTILITY_SOURCES: tuple[str, ...] = ("table", "measured")
 PACKETS: tuple[str, ...] = ("cycle", "window")
+UNKNOWN_RULES: tuple[str, ...] = ("shift", "count")
 
 # Thesis Table 5-1 (facts.json table_5_1_gait_map), extended: tile is a hard floor like
 # concrete (facts.json extra_terrains.tile); in surf and deep water the robot swims (sec. 4.1).
@@ -177,6 +178,20 @@ class PipelineConfig:
     unknown_gait : str
         A catalogue gait to walk on unknown terrain (a safe gait); "" (default) holds the
         gait walked.
+    unknown_rule : {"shift", "count"}
+        How a stretch becomes unknown. "shift" (default): the test of the last W packets of
+        one gait (``pipeline.identify.unknown.ShiftStretch``; W is the model's
+        ``stretch_window``): its mean lies off every trained terrain by more than its own
+        spread explains, or it strays ``unknown_spread_factor`` times as far as training
+        packets; a packet is flagged against the per-packet threshold times the stretch's
+        level (so a rougher world's known ground is not unknown: with noise and
+        irregularity x1.5, 91 % of known packets exceeded the nominal threshold, 1-2 % of
+        stretches are flagged). A model without a calibrated stretch test falls back to
+        "count": ``unknown_min_flagged`` of the last ``unknown_window`` per-packet flags.
+    unknown_spread_factor : float
+        > 1: a stretch whose packets score this many times the training packets' median is
+        unknown whatever its mean (default 4: noise amplitude up to about 2x the training
+        ground's is still that ground; loose gravel scored about 19x).
     decision : {"map", "expected"}
         Which gait the value of switch compares with the current one (default "expected":
         on the simulator's beach course it beats the best fixed gait on 5/5 seeds for speed
@@ -207,6 +222,8 @@ class PipelineConfig:
     unknown_window: int = 3
     unknown_min_flagged: int = 3
     unknown_gait: str = ""
+    unknown_rule: str = "shift"
+    unknown_spread_factor: float = 4.0
     packets: str = "cycle"
     window_s: float = 1.0
     decision: str = "expected"
@@ -239,6 +256,12 @@ class PipelineConfig:
             raise ValueError(
                 "PipelineConfig.unknown_min_flagged must be in [1, unknown_window = "
                 f"{self.unknown_window}], got {self.unknown_min_flagged}")
+        _choice("unknown_rule", self.unknown_rule, UNKNOWN_RULES)
+        f = self.unknown_spread_factor
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not math.isfinite(f) \
+                or f <= 1.0:
+            raise ValueError(
+                f"PipelineConfig.unknown_spread_factor must be a finite number > 1, got {f!r}")
         if self.unknown_gait != "" and self.unknown_gait not in CATALOGUE:
             raise ValueError(
                 f"PipelineConfig.unknown_gait must be \"\" (hold the gait) or one of "

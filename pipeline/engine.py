@@ -47,7 +47,7 @@ from pipeline.events import (
 from pipeline.frames import FrameBlock, SensorFrame
 from pipeline.gaits import CATALOGUE
 from pipeline.identify.trust import GaitTrust
-from pipeline.identify.unknown import UnknownStretch
+from pipeline.identify.unknown import ShiftStretch, StretchVerdict, UnknownStretch
 from pipeline.identify.window import TrustedIdentifier
 from pipeline.learning import (
     Run,
@@ -165,6 +165,12 @@ class GaitAdaptation:
         novelty = getattr(bank, "novelty", None) if c.unknown_test else None
         self._novelty = novelty if callable(novelty) else None
         self._stretch = UnknownStretch(c.unknown_window, c.unknown_min_flagged)
+        # The stretch test of the "shift" rule: the gait's fitted test (None for a bank
+        # without ``unknown_test`` or a model fitted before the stretch calibration, which
+        # then count per-packet flags).
+        tests = getattr(bank, "unknown_test", None) if c.unknown_rule == "shift" else None
+        self._tests = tests if callable(tests) else None
+        self._shift = ShiftStretch(c.unknown_spread_factor)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -184,6 +190,11 @@ class GaitAdaptation:
         self._last_estimate: TerrainEstimate | None = None
         self._last_decision: GaitDecision | None = None
         self._stretch.reset()
+        self._shift.reset()
+        self._shift_unknown = False
+        self._shift_active = False
+        self._verdict: StretchVerdict | None = None
+        self._unknown_verdict: StretchVerdict | None = None
         self._last_novelty: tuple[float, float] | None = None
         self._no_test_warned: set[str] = set()
 
@@ -383,6 +394,13 @@ class GaitAdaptation:
             return
         t = packet.t_end_ns
         novelty = self._check_unknown(packet, events)
+        test = self._tests(packet.gait) if self._tests is not None and novelty else None
+        if test is not None and not test.stretch_window:
+            test = None
+        if test is not None and novelty is not None:
+            # Judged against the ground walked: threshold x the stretch's level so far.
+            novelty = (novelty[0],
+                       novelty[1] * self._shift.level_before(packet.gait, test))
         novel = novelty is not None and novelty[0] > novelty[1]
         events.append(
             PacketClassified(
@@ -399,8 +417,23 @@ class GaitAdaptation:
             )
         )
         s = self._stretch
-        was_unknown = novelty is not None and s.seen > 0 and s.flagged >= s.min_flagged
-        unknown = novelty is not None and s.update(novel)
+        self._shift_active = test is not None and novelty is not None
+        if test is not None and novelty is not None:
+            was_unknown = self._shift_unknown
+            self._verdict = self._shift.update(packet.gait, packet.data.reshape(-1),
+                                               novelty[0], test)
+            # While a new gait's stretch fills (W - 1 packets after a switch) the ground is
+            # what it was: a switch on unknown ground (the safe gait, walk or swim) does not
+            # make it known.
+            unknown = was_unknown if self._verdict is None else self._verdict.unknown
+            self._shift_unknown = unknown
+            if self._verdict is not None and self._verdict.unknown:
+                self._unknown_verdict = self._verdict
+        else:
+            self._verdict = None
+            self._shift_unknown = False
+            was_unknown = novelty is not None and s.seen > 0 and s.flagged >= s.min_flagged
+            unknown = novelty is not None and s.update(novel)
         if was_unknown and not unknown:
             # Known ground again: what the filter gathered on the unknown stretch was the
             # classifiers' names for ground they do not know, no evidence of a trained
@@ -499,14 +532,38 @@ class GaitAdaptation:
         the classifiers give it is not to be acted on."""
         score, threshold = novelty if novelty is not None else (float("nan"),) * 2
         s = self._stretch
-        reason = (f"kept {dec.current_gait}: would switch to {dec.chosen_gait} "
-                  f"({dec.explanation.reason}), but the latest packet fits no trained "
-                  f"terrain (score {score:.2f} > threshold {threshold:.2f}; {s.flagged} of "
-                  f"the last {s.seen} flagged, {s.min_flagged} of {s.window} make it unknown)")
+        v = self._verdict
+        if self._shift_active:
+            state = ("" if v is None else
+                     f"; the last {v.window} packets: shift {v.ratio:.2f} of its threshold, "
+                     f"level {v.level:.2f} of {v.spread_factor:g}")
+            reason = (f"kept {dec.current_gait}: would switch to {dec.chosen_gait} "
+                      f"({dec.explanation.reason}), but the latest packet fits no trained "
+                      f"terrain (score {score:.2f} > threshold {threshold:.2f} at the "
+                      f"ground's level{state})")
+        else:
+            reason = (f"kept {dec.current_gait}: would switch to {dec.chosen_gait} "
+                      f"({dec.explanation.reason}), but the latest packet fits no trained "
+                      f"terrain (score {score:.2f} > threshold {threshold:.2f}; {s.flagged} "
+                      f"of the last {s.seen} flagged, {s.min_flagged} of {s.window} make it "
+                      "unknown)")
         return replace(dec, chosen_gait=dec.current_gait, switched=False,
                        explanation=replace(dec.explanation, reason=reason))
 
     def _unknown_why(self) -> str:
+        v = self._verdict
+        if self._shift_active and (v is None or not v.unknown) and self._unknown_verdict:
+            u = self._unknown_verdict
+            return (f"the ground was unknown before the switch (the last {u.window} packets "
+                    f"then: shift {u.ratio:.2f} of its threshold, level {u.level:.1f} of "
+                    f"{u.spread_factor:g}); this gait's stretch test needs {u.window} packets")
+        if v is not None and v.unknown:
+            if v.ratio > 1.0:
+                return (f"the mean of the last {v.window} packets lies off every trained "
+                        f"terrain by {v.ratio:.2f} times what their spread explains "
+                        f"(threshold 1)")
+            return (f"the last {v.window} packets stray {v.level:.1f} times as far from every "
+                    f"trained terrain as training packets did (limit {v.spread_factor:g})")
         s = self._stretch
         score, threshold = self._last_novelty if self._last_novelty else (float("nan"),) * 2
         return (f"{s.flagged} of the last {s.seen} packets fit no trained terrain "

@@ -48,7 +48,7 @@ from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.config import PipelineConfig
 from pipeline.features import GaitFeatures
 from pipeline.frames import FrameBlock
-from pipeline.identify.unknown import UnknownTest, fit_unknown_test
+from pipeline.identify.unknown import DEFAULT_STRETCH, UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, Packetizer
 
 THESIS_FOUR: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
@@ -124,6 +124,29 @@ def stretch_mean_scores(test: UnknownTest, data: NDArray[np.float64],
     diff = M[ok][:, None, :] - test.centers[None, :, :]
     W = np.einsum("cij,ncj->nci", test.whiteners, diff)
     out[ok] = n * np.einsum("nci,nci->nc", W, W).min(axis=1) / test.centers.shape[1]
+    return out
+
+
+def shift_stretch_scores(test: UnknownTest, data: NDArray[np.float64],
+                         groups: NDArray[np.int64], *,
+                         spread_factor: float = _RULE.unknown_spread_factor
+                         ) -> NDArray[np.float64]:
+    """The engine's default stretch rule ("shift", ``ShiftStretch``) as one score per packet:
+    over the last ``test.stretch_window`` packets of its group, the larger of the shift
+    ratio over the test's ``stretch_threshold`` and the level over ``spread_factor``; above 1
+    exactly when the engine calls the stretch unknown. -inf before a full stretch (or for a
+    test without a stretch calibration)."""
+    A = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
+    g = np.asarray(groups)
+    w = int(test.stretch_window)
+    out = np.full(len(A), -np.inf)
+    if w < 2:
+        return out
+    for i in range(w - 1, len(A)):
+        if g[i - w + 1] != g[i]:
+            continue
+        ratio, level = test.stretch_score(A[i - w + 1:i + 1])
+        out[i] = max(ratio / test.stretch_threshold, level / spread_factor)
     return out
 
 
@@ -232,6 +255,14 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
         out[f"flagged_stretch_{key}"] = float(np.mean(st[sel] > thr))
     out["known_flagged"] = float(np.mean(s[is_known] > thr))
     out["known_flagged_stretch"] = float(np.mean(st[is_known] > thr))
+    sh = shift_stretch_scores(test_unknown, data, groups)
+    ok = np.isfinite(sh)
+    for kind in (held, "tile", "gravel"):
+        key = "held_out" if kind == held else kind
+        sel = ok & (names == kind)
+        out[f"auroc_shift_{key}"] = auroc(sh[sel], sh[ok & is_known])
+        out[f"flagged_shift_{key}"] = float(np.mean(sh[sel] > 1.0))
+    out["known_flagged_shift"] = float(np.mean(sh[ok & is_known] > 1.0))
     n = STRETCH_WINDOWS[-1]
     sm = stretch_mean_scores(test_unknown, data, groups, n)
     ok = np.isfinite(sm)
@@ -275,7 +306,10 @@ def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None
                 "auroc_stretch_tile", "auroc_stretch_gravel", "known_flagged",
                 "known_flagged_stretch", "flagged_stretch_held_out", "flagged_stretch_tile",
                 "flagged_stretch_gravel", "auroc_mean_stretch_held_out",
-                "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel"):
+                "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel",
+                "auroc_shift_held_out", "auroc_shift_tile", "auroc_shift_gravel",
+                "flagged_shift_held_out", "flagged_shift_tile", "flagged_shift_gravel",
+                "known_flagged_shift"):
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
     for held in THESIS_FOUR:
         meta[f"auroc_held_out_{held}"] = _summary(
@@ -352,6 +386,11 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
                 "known_flagged_stretch": float(np.mean(st[is_known] > thr)),
                 "unknown_flagged_stretch": float(np.mean(st[~is_known] > thr)),
             }
+            sh = shift_stretch_scores(test, Xte, gte)
+            ok = np.isfinite(sh)
+            row["auroc_shift"] = auroc(sh[ok & ~is_known], sh[ok & is_known])
+            row["known_flagged_shift"] = float(np.mean(sh[ok & is_known] > 1.0))
+            row["unknown_flagged_shift"] = float(np.mean(sh[ok & ~is_known] > 1.0))
             unk = s_[~is_known]
             row["latency_stretch"] = _median_finite([
                 detection_latency(s_[names == k], unk, thr, window=_RULE.unknown_window,
@@ -382,7 +421,8 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             "unknown_flagged_stretch"]
     for n in STRETCH_WINDOWS:
         keys += [f"auroc_mean{n}", f"known_flagged_mean{n}", f"unknown_flagged_mean{n}"]
-    keys += ["auroc_mean_stretch", "auroc_supervised_nearest"]
+    keys += ["auroc_mean_stretch", "auroc_supervised_nearest", "auroc_shift",
+             "known_flagged_shift", "unknown_flagged_shift"]
     for key in keys:
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
     # Latency means something only where the stretch is detected at all (a fold whose
@@ -428,7 +468,9 @@ _SIM_KEYS = ("auroc_held_out", "auroc_stretch_held_out", "auroc_tile", "auroc_gr
              "flagged_stretch_gravel", "auroc_held_out_concrete", "auroc_held_out_grass",
              "auroc_held_out_dry_sand", "auroc_held_out_wet_sand",
              "auroc_supervised_tile_vs_concrete", "auroc_mean_stretch_held_out",
-             "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel")
+             "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel",
+             "auroc_shift_held_out", "auroc_shift_tile", "auroc_shift_gravel",
+             "flagged_shift_held_out", "flagged_shift_gravel", "known_flagged_shift")
 
 
 def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
@@ -475,6 +517,19 @@ def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
                     f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretch rule "
                     f"{_RULE.unknown_min_flagged} of {_RULE.unknown_window})",
                     f["mean"] <= 0.05))
+    # The engine's default rule ("shift", W packets of one gait).
+    for where, key, flag in (("simulator", "auroc_shift_held_out", "known_flagged_shift"),
+                             ("real", "auroc_shift", "known_flagged_shift")):
+        m = u.get(where)
+        if not isinstance(m, dict) or key not in m or flag not in m:
+            continue
+        a, f = m[key], m[flag]
+        out.append((f"unknown terrain ({where}, the engine's stretch test): AUROC >= 0.9",
+                    f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds)",
+                    a["mean"] >= 0.9))
+        out.append((f"unknown terrain ({where}, the engine's stretch test): known flagged "
+                    "<= 5 %", f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretches "
+                    f"of {DEFAULT_STRETCH} packets)", f["mean"] <= 0.05))
     # Real data, a stretch: the running mean over the longest STRETCH_WINDOWS.
     n = STRETCH_WINDOWS[-1]
     m = u.get("real")

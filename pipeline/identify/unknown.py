@@ -18,11 +18,23 @@ calibrated on data the test has not seen.
 ``UnknownStretch`` turns per-packet flags into a decision over a stretch: unknown once at
 least ``min_flagged`` of the last ``window`` usable packets are flagged, so odd cycles (a
 boundary straddled for up to 2 packets, a stumble) do not stop the gait adaptation
-(``PipelineConfig.unknown_min_flagged``: 3 of 3 by default).
+(``PipelineConfig.unknown_min_flagged``: 3 of 3), the "count" rule.
+
+The per-packet score grows with the variance of the ground's noise, so known ground in a
+rougher world (sensor noise and irregularity x1.5: 91 % of gait B's known packets above the
+nominal threshold) is called unknown by any rule that counts per-packet flags. The engine's
+default rule ("shift", ``ShiftStretch``) tests a stretch of W consecutive packets of one
+gait instead (``UnknownTest.stretch_score``): how far its *mean* lies off the nearest trained
+cluster, over what the stretch's own spread explains (noise averages out of the mean and
+widens the spread alike, a new terrain moves the mean), calibrated on held-out training
+stretches the same cross-fitted way; or a stretch that strays ``spread_factor`` times as
+far from every trained terrain as training packets (ground that adds only variance). A
+packet's own flag is judged against the threshold times the stretch's level so far.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -35,6 +47,11 @@ from pipeline.threads import single_thread
 
 DEFAULT_COMPONENTS = 12
 DEFAULT_QUANTILE = 0.95
+# W = 5 packets: 6 stretches per held-out block of 10. The stretch quantile is 0.99, not
+# 0.95: at 0.95, 7.7 % of the simulator's and 8.6 % of DogSurf's known test stretches were
+# flagged (leave-one-terrain-out; backend/experiments/unknown.py).
+DEFAULT_STRETCH = 5
+DEFAULT_STRETCH_QUANTILE = 0.99
 # Blocks of HOLDOUT_BLOCK consecutive packets are held out in turn (HOLDOUT_EVERY folds) for
 # the threshold: neighbouring cycles are alike, so single held-out packets would be too easy.
 HOLDOUT_BLOCK = 10
@@ -67,6 +84,15 @@ class UnknownTest:
     quantile : float
     info : dict
         Counts: packets fitted, held out, held-out flagged fraction.
+    stretch_window : int
+        W, the packets of the stretch test (``stretch_score``); 0: not calibrated (a model
+        fitted before it), the engine then counts per-packet flags.
+    stretch_threshold : float
+        The shift ratio of a stretch above it says "not a trained terrain" (``quantile`` of
+        the ratios of held-out training stretches).
+    score_median : float
+        Median per-packet score of held-out training packets: the unit of the stretch's
+        level (``stretch_score``).
     """
 
     matrix: NDArray[np.float64]
@@ -79,6 +105,9 @@ class UnknownTest:
     threshold: float
     quantile: float = DEFAULT_QUANTILE
     info: dict[str, Any] | None = None
+    stretch_window: int = 0
+    stretch_threshold: float = float("inf")
+    score_median: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("matrix", "offset", "mean", "scale", "centers", "whiteners"):
@@ -134,6 +163,43 @@ class UnknownTest:
         out: NDArray[np.float64] = d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
         return out
 
+    def stretch_score(self, X: ArrayLike) -> tuple[float, float]:
+        """(shift ratio, level) of a stretch of W consecutive packets, shape (W, d), W >= 2.
+
+        The shift ratio is the stretch mean's distance to the nearest cluster (its
+        Mahalanobis distance on the axes over k plus the mean's residual off them over
+        ``residual_ref``, as in ``score``) over the same distance of the packets to their own
+        mean, divided by W - 1 (the spread of a mean of W). Sensor noise and irregularity
+        average out of the mean and grow the spread with it, so known ground under more noise
+        keeps its ratio, while new ground moves the mean away from every trained cluster.
+        The level is the stretch's median per-packet score over ``score_median``: how much
+        more the packets stray from every trained terrain than training packets did (a
+        ground that only adds variance, loose gravel, has a large level and no shift); the
+        median, so one odd packet (a gait switch's first cycle, a stumble) is not a level.
+        """
+        A = np.asarray(X, dtype=np.float64)
+        A = A.reshape(A.shape[0], -1)
+        n = A.shape[0]
+        if n < 2:
+            raise ValueError(f"a stretch needs at least 2 packets, got {n}")
+        Y = A @ self.matrix - self.offset                     # (W, k)
+        Z = A * self._inv_scale - self._mean_s                 # (W, d)
+        yb, zb = Y.mean(axis=0), Z.mean(axis=0)
+        wc = np.einsum("cij,cj->ci", self.whiteners, yb[None, :] - self.centers)
+        d2 = np.einsum("ci,ci->c", wc, wc)
+        c = int(d2.argmin())
+        shift = (float(d2[c]) / self._k
+                 + RESIDUAL_WEIGHT * max(float(zb @ zb - yb @ yb), 0.0) / self.residual_ref)
+        dY, dZ = Y - yb, Z - zb
+        dW = dY @ self.whiteners[c].T
+        rs = np.maximum(np.einsum("nd,nd->n", dZ, dZ) - np.einsum("nk,nk->n", dY, dY), 0.0)
+        spread = (float(np.einsum("nk,nk->", dW, dW)) / self._k
+                  + RESIDUAL_WEIGHT * float(rs.sum()) / self.residual_ref) / (n - 1)
+        ratio = shift / max(spread / n, 1e-12)
+        level = (float(np.median(self.scores(A))) / self.score_median
+                 if self.score_median > 0 else float("nan"))
+        return ratio, level
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "matrix": self.matrix.tolist(), "offset": self.offset.tolist(),
@@ -141,6 +207,10 @@ class UnknownTest:
             "centers": self.centers.tolist(), "whiteners": self.whiteners.tolist(),
             "residual_ref": float(self.residual_ref), "threshold": float(self.threshold),
             "quantile": float(self.quantile), "info": dict(self.info or {}),
+            "stretch_window": int(self.stretch_window),
+            "stretch_threshold": (float(self.stretch_threshold)
+                                  if np.isfinite(self.stretch_threshold) else None),
+            "score_median": float(self.score_median),
         }
 
     @classmethod
@@ -157,6 +227,9 @@ class UnknownTest:
                 residual_ref=float(d["residual_ref"]), threshold=float(d["threshold"]),
                 quantile=float(d.get("quantile", DEFAULT_QUANTILE)),
                 info=dict(d.get("info") or {}),
+                stretch_window=int(d.get("stretch_window", 0)),
+                stretch_threshold=float(d.get("stretch_threshold") or float("inf")),
+                score_median=float(d.get("score_median", 0.0)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"malformed unknown-terrain test: {exc}") from None
@@ -165,7 +238,9 @@ class UnknownTest:
         ok = (dd > 0 and test.offset.shape == (k,) and test.mean.shape == (dd,)
               and test.scale.shape == (dd,) and test.centers.shape == (c, k) and c > 0
               and test.whiteners.shape == (c, k, k) and test.residual_ref > 0
-              and np.isfinite(test.threshold) and np.all(test.scale > 0))
+              and np.isfinite(test.threshold) and np.all(test.scale > 0)
+              and test.stretch_window >= 0 and test.score_median >= 0
+              and not np.isnan(test.stretch_threshold))
         if not ok:
             raise ValueError("malformed unknown-terrain test: array shapes do not agree")
         return test
@@ -186,6 +261,8 @@ def fit_unknown_test(
     *,
     n_components: int = DEFAULT_COMPONENTS,
     quantile: float = DEFAULT_QUANTILE,
+    stretch_window: int = DEFAULT_STRETCH,
+    stretch_quantile: float = DEFAULT_STRETCH_QUANTILE,
 ) -> UnknownTest:
     """Fit the reject test of one gait on its training packets and calibrate its threshold.
 
@@ -199,6 +276,10 @@ def fit_unknown_test(
         Principal axes k (capped by the data).
     quantile : float
         In (0.5, 1): the threshold is this quantile of held-out training scores.
+    stretch_window : int
+        W of the stretch test (``UnknownTest.stretch_score``), 2 <= W <= ``HOLDOUT_BLOCK``.
+    stretch_quantile : float
+        In (0.5, 1): the stretch threshold is this quantile of held-out stretches' ratios.
 
     Raises
     ------
@@ -207,6 +288,11 @@ def fit_unknown_test(
     """
     if not 0.5 < quantile < 1.0:
         raise ValueError(f"quantile must be in (0.5, 1), got {quantile!r}")
+    if not 0.5 < stretch_quantile < 1.0:
+        raise ValueError(f"stretch_quantile must be in (0.5, 1), got {stretch_quantile!r}")
+    if not 2 <= stretch_window <= HOLDOUT_BLOCK:
+        raise ValueError(f"stretch_window must be in [2, {HOLDOUT_BLOCK}], got "
+                         f"{stretch_window!r}")
     A = np.asarray(data, dtype=np.float64)
     A = A.reshape(A.shape[0], -1)
     y = np.asarray(labels).astype(np.int64)
@@ -222,18 +308,31 @@ def fit_unknown_test(
     # every HOLDOUT_EVERY) is scored by a test fitted without it, so every training packet
     # gets an out-of-fold score. One held-out fold alone is a few blocks of one or two
     # terrains: its quantile said more about which terrains it caught than about the test.
+    # The stretch test is calibrated the same way, on the stretches of stretch_window
+    # consecutive packets inside each held-out block (a stretch never spans two blocks).
     blocks = np.arange(A.shape[0]) // HOLDOUT_BLOCK
     oof = np.empty(A.shape[0])
+    ratios: list[float] = []
     for o in range(HOLDOUT_EVERY):
         fold = (blocks % HOLDOUT_EVERY) == o
         if not fold.any():
             continue
-        oof[fold] = _fit_scorer(A[~fold], y[~fold], n_components, quantile).scores(A[fold])
+        scorer = _fit_scorer(A[~fold], y[~fold], n_components, quantile)
+        oof[fold] = scorer.scores(A[fold])
+        for b in np.unique(blocks[fold]):
+            idx = np.flatnonzero(blocks == b)
+            for i in range(idx.size - stretch_window + 1):
+                ratios.append(scorer.stretch_score(A[idx[i:i + stretch_window]])[0])
     test = _fit_scorer(A, y, n_components, quantile)
     test.threshold = float(np.quantile(oof, quantile))
+    test.score_median = float(max(np.median(oof), 1e-12))
+    if len(ratios) >= 20:
+        test.stretch_window = int(stretch_window)
+        test.stretch_threshold = float(np.quantile(ratios, stretch_quantile))
     test.info = {"n_fit": int(A.shape[0]), "n_held_out": int(A.shape[0]),
                  "n_components": int(test.centers.shape[1]), "calibration": "cross-fitted",
-                 "held_out_flagged": float(np.mean(oof > test.threshold))}
+                 "held_out_flagged": float(np.mean(oof > test.threshold)),
+                 "n_held_out_stretches": len(ratios)}
     return test
 
 
@@ -309,3 +408,80 @@ class UnknownStretch:
     def set_state(self, state: list[bool]) -> None:
         self._flags = deque((bool(f) for f in state), maxlen=self.window)
         self._count = sum(self._flags)
+
+
+DEFAULT_SPREAD_FACTOR = 4.0
+
+
+@dataclass(frozen=True)
+class StretchVerdict:
+    """What the stretch test said about the last W packets of one gait.
+
+    ``ratio`` is the shift ratio over the test's ``stretch_threshold``, ``level`` the
+    stretch's median score over ``score_median``; unknown when ratio > 1 or level >
+    ``spread_factor``.
+    """
+
+    unknown: bool
+    ratio: float
+    level: float
+    window: int
+    spread_factor: float
+
+
+class ShiftStretch:
+    """The on-line stretch test: the last W packets of one gait (``UnknownTest.stretch_score``).
+
+    Unknown when the stretch's mean lies farther from every trained cluster than its own
+    spread explains (shift ratio above the calibrated ``stretch_threshold``), or when its
+    packets stray ``spread_factor`` times as far from every trained terrain as training
+    packets did (ground that adds only variance). Noisier known ground does neither below
+    that factor: its noise averages out of the mean and widens the spread alike.
+
+    A gait change starts the stretch afresh (each gait's test has its own axes), so the
+    first W - 1 packets after a switch are not tested as a stretch.
+    """
+
+    def __init__(self, spread_factor: float = DEFAULT_SPREAD_FACTOR) -> None:
+        if not (math.isfinite(spread_factor) and spread_factor > 1.0):
+            raise ValueError(f"spread_factor must be a finite number > 1, got {spread_factor!r}")
+        self.spread_factor = float(spread_factor)
+        self._gait: str | None = None
+        self._rows: list[NDArray[np.float64]] = []
+        self._scores: list[float] = []
+
+    def reset(self) -> None:
+        self._gait = None
+        self._rows = []
+        self._scores = []
+
+    def level_before(self, gait: str, test: UnknownTest) -> float:
+        """The stretch's level so far (median score of the packets held, over the test's
+        ``score_median``), at least 1; 1 with none of ``gait``. A packet's own score is
+        judged against ``threshold`` times this: a packet stranger than the ground the
+        robot is on, not merely noisier than the training ground."""
+        if gait != self._gait or not self._scores or test.score_median <= 0:
+            return 1.0
+        return max(1.0, min(float(np.median(self._scores)) / test.score_median,
+                            self.spread_factor))
+
+    def update(self, gait: str, x: NDArray[np.float64], score: float, test: UnknownTest
+               ) -> StretchVerdict | None:
+        """Add one packet (flattened data ``x`` and its score); the verdict once the stretch
+        holds ``test.stretch_window`` packets of ``gait``, else None."""
+        w = int(test.stretch_window)
+        if gait != self._gait:
+            self.reset()
+            self._gait = gait
+        self._rows.append(np.asarray(x, dtype=np.float64).reshape(-1))
+        self._scores.append(float(score))
+        if len(self._rows) > w:
+            del self._rows[0], self._scores[0]
+        if w < 2 or len(self._rows) < w:
+            return None
+        ratio, level = test.stretch_score(np.stack(self._rows))
+        r = ratio / test.stretch_threshold
+        if not (math.isfinite(r) and math.isfinite(level)):
+            return None
+        return StretchVerdict(unknown=bool(r > 1.0 or level > self.spread_factor), ratio=r,
+                              level=level, window=w, spread_factor=self.spread_factor)

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.bank import ClassifierBank
 from pipeline.config import PipelineConfig
@@ -21,14 +23,17 @@ from pipeline.events import GaitDecision, PacketClassified, PipelineWarning, Ter
 from pipeline.frames import FRAME_PERIOD_NS, SensorFrame
 from pipeline.gaits import LegClock, get_gait, wrap_angle
 from pipeline.identify.unknown import (
+    ShiftStretch,
     UnknownStretch,
     UnknownTest,
     fit_unknown_test,
     holdout_mask,
 )
-from pipeline.packets import AZ_ROW, Packet
+from pipeline.packets import AZ_ROW, Packet, Packetizer
 
-AMPLITUDE = {"grass": 0.5, "wet_sand": 3.0, "gravel": 2.2}
+AMPLITUDE = {"grass": 0.5, "wet_sand": 3.0, "gravel": 2.2, "pebbles": 2.2}
+# Pebbles bounce like gravel and load the motors more: a new mean in the currents.
+CURRENT_OFFSET = {"pebbles": 1.0}
 SPREAD = {t: 2 * a for t, a in AMPLITUDE.items()}  # peak-to-peak of the Az bounce
 
 
@@ -59,11 +64,14 @@ class NoveltyBank:
 class ToyRobot:
     """Frames at 50 Hz from a LegClock; terrain by time from a schedule [(t_s, terrain)]."""
 
-    def __init__(self, gait: str, schedule: list[tuple[float, str]]) -> None:
+    def __init__(self, gait: str, schedule: list[tuple[float, str]], *, noise: float = 0.0,
+                 seed: int = 0) -> None:
         self.clock = LegClock(get_gait(gait))
         self.gait = gait
         self.schedule = schedule
         self.i = 0
+        self.noise = noise  # sd of white noise on the accelerations and currents
+        self.rng = np.random.default_rng(seed)
 
     def terrain(self, t_s: float) -> str:
         return [name for start, name in self.schedule if t_s >= start][-1]
@@ -73,17 +81,19 @@ class ToyRobot:
         phase = float(self.clock.phase(t_s))
         amp = AMPLITUDE[self.terrain(t_s)]
         self.i += 1
+        n = self.rng.normal(0.0, self.noise, 9) if self.noise else np.zeros(9)
         return SensorFrame(
             t_ns=(self.i - 1) * FRAME_PERIOD_NS,
             leg_angle_rad=wrap_angle(self.clock.angles([t_s])[0]),
-            motor_current_a=np.full(6, 1.0 + amp * math.sin(2 * math.pi * phase)),
-            accel_mps2=np.array([0.1, 0.0, 9.81 + amp * math.cos(4 * math.pi * phase)]),
+            motor_current_a=np.full(6, 1.0 + CURRENT_OFFSET.get(self.terrain(t_s), 0.0)
+                                    + amp * math.sin(2 * math.pi * phase)) + n[:6],
+            accel_mps2=np.array([0.1, 0.0, 9.81 + amp * math.cos(4 * math.pi * phase)]) + n[6:],
             gyro_radps=np.zeros(3), battery_v=24.0, battery_a=3.0)
 
 
 def walk(engine: GaitAdaptation, schedule: list[tuple[float, str]], seconds: float,
-         gait: str = "B") -> list:
-    robot = ToyRobot(gait, schedule)
+         gait: str = "B", *, noise: float = 0.0, seed: int = 0) -> list:
+    robot = ToyRobot(gait, schedule, noise=noise, seed=seed)
     events: list = []
     for _ in range(int(seconds * 50)):
         out = engine.step(robot.frame(), robot.gait)
@@ -320,3 +330,163 @@ def test_the_online_score_is_the_batch_score_for_every_packet() -> None:
     batch = test.scores(fresh)
     one = np.array([test.score(x) for x in fresh])
     np.testing.assert_allclose(one, batch, rtol=1e-9, atol=1e-12)
+
+
+# ---------------------------------------------------------------- the stretch ("shift") test
+
+
+D2 = 20  # more dimensions than the test's 12 axes, so the off-axes residual counts too
+AXIS2 = np.ones(D2) / math.sqrt(D2)
+ACROSS = np.r_[1.0, -1.0, np.zeros(D2 - 2)] / math.sqrt(2)  # orthogonal to AXIS2
+
+
+def _clusters20(n: int = 400, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    y = (np.arange(n) // 20) % 2  # blocks of 20, in time order
+    return rng.normal(0.0, 1.0, (n, D2)) + 16.0 * y[:, None] * AXIS2, y
+
+
+def _stretch_flags(test: UnknownTest, X: np.ndarray, spread_factor: float = 4.0
+                   ) -> list[bool]:
+    s = ShiftStretch(spread_factor)
+    out = []
+    for x in X:
+        v = s.update("B", x, test.score(x), test)
+        if v is not None:
+            out.append(v.unknown)
+    return out
+
+
+def test_fit_calibrates_the_stretch_test_on_held_out_stretches() -> None:
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    assert test.stretch_window == 5 and 1.0 < test.stretch_threshold < 10.0
+    assert test.score_median > 0 and test.info is not None
+    assert test.info["n_held_out_stretches"] >= 100
+    with pytest.raises(ValueError, match="stretch_window"):
+        fit_unknown_test(X, y, stretch_window=11)
+
+
+def test_the_stretch_test_flags_a_shifted_mean_not_a_noisier_known_cluster() -> None:
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    rng = np.random.default_rng(5)
+    noisier = 1.5 * rng.normal(0.0, 1.0, (200, D2))         # cluster 0, noise x1.5
+    shifted = rng.normal(0.0, 1.0, (200, D2)) + 4.0 * ACROSS  # a new mean, same noise
+    # The per-packet flags call most of the noisier known cluster unknown (the bug)...
+    per_packet = np.mean([test.score(x) > test.threshold for x in noisier])
+    assert per_packet > 0.5
+    # ... the stretch test hardly ever, and it flags the shifted mean nearly always.
+    assert np.mean(_stretch_flags(test, noisier)) < 0.1
+    assert np.mean(_stretch_flags(test, shifted)) > 0.9
+
+
+def test_a_stretch_far_noisier_than_any_trained_terrain_is_unknown() -> None:
+    # Loose gravel adds variance and no shift: caught by the level, not by the mean.
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    wild = 3.0 * np.random.default_rng(6).normal(0.0, 1.0, (100, D2))
+    assert np.mean(_stretch_flags(test, wild)) > 0.9
+    assert np.mean(_stretch_flags(test, wild, spread_factor=20.0)) < 0.2
+
+
+def test_a_gait_change_starts_the_stretch_afresh() -> None:
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    s = ShiftStretch()
+    out = [s.update(g, x, test.score(x), test) is None
+           for g, x in zip("BBBBBBDDDDD", X[:11], strict=True)]
+    assert out == [True] * 4 + [False] * 2 + [True] * 4 + [False]
+    with pytest.raises(ValueError, match="spread_factor"):
+        ShiftStretch(1.0)
+
+
+@settings(max_examples=15, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.5, 1.6))
+def test_known_ground_under_more_or_less_noise_is_rarely_unknown(seed: int, scale: float
+                                                                   ) -> None:
+    X, y = _clusters20(seed=seed)
+    test = fit_unknown_test(X, y)
+    rng = np.random.default_rng(seed + 1)
+    walk_ = scale * rng.normal(0.0, 1.0, (120, D2)) + 16.0 * AXIS2  # cluster 1
+    assert np.mean(_stretch_flags(test, walk_)) <= 0.2
+
+
+def test_the_stretch_fields_round_trip_and_an_old_test_has_none() -> None:
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    back = UnknownTest.from_dict(test.to_dict())
+    assert back.stretch_window == test.stretch_window
+    assert back.stretch_threshold == test.stretch_threshold
+    assert back.score_median == test.score_median
+    old = {k: v for k, v in test.to_dict().items()
+           if k not in ("stretch_window", "stretch_threshold", "score_median")}
+    was = UnknownTest.from_dict(old)
+    assert was.stretch_window == 0 and math.isinf(was.stretch_threshold)
+    assert UnknownTest.from_dict(was.to_dict()).stretch_window == 0
+
+
+class FittedBank(NoveltyBank):
+    """NoveltyBank's names, with a real fitted test (the same for every gait)."""
+
+    def __init__(self, test: UnknownTest) -> None:
+        super().__init__()
+        self.test = test
+
+    def novelty(self, packet: Packet) -> tuple[float, float] | None:
+        return self.test.score(packet.data.reshape(-1)), self.test.threshold
+
+    def unknown_test(self, gait: str) -> UnknownTest | None:
+        return self.test
+
+
+TOY_NOISE = 0.3
+
+
+@pytest.fixture(scope="module")
+def toy_test() -> UnknownTest:
+    # Gait B walked on grass and wet sand in turns of 8 s, nominal noise.
+    schedule = [(8.0 * i, ("grass", "wet_sand")[i % 2]) for i in range(8)]
+    robot = ToyRobot("B", schedule, noise=TOY_NOISE, seed=1)
+    packetizer = Packetizer()
+    packets = [p for _ in range(64 * 50) for p in packetizer.push(robot.frame(), "B")
+               if p.usable]
+    names = [NoveltyBank().classify(p)[2] for p in packets]
+    X = np.stack([p.data.reshape(-1) for p in packets])
+    return fit_unknown_test(X, np.array([n == "wet_sand" for n in names]))
+
+
+def _unknown_share(events: list, t0_s: float, t1_s: float) -> float:
+    est = _after(events, TerrainEstimate, t0_s, t1_s)
+    assert est
+    return float(np.mean([e.unknown for e in est]))
+
+
+def test_noisier_known_ground_stays_known_and_gravel_is_unknown(toy_test: UnknownTest
+                                                                 ) -> None:
+    grass = [(0.0, "grass")]
+    rough = 1.5 * TOY_NOISE
+    # The per-packet rule calls the rougher grass unknown ...
+    count = GaitAdaptation(FittedBank(toy_test), PipelineConfig(unknown_rule="count"),
+                           initial_gait="B")
+    assert _unknown_share(walk(count, grass, 30.0, noise=rough, seed=2), 5.0, 30.0) > 0.5
+    # ... the stretch test does not, and still names grass.
+    shift = GaitAdaptation(FittedBank(toy_test), PipelineConfig(), initial_gait="B")
+    events = walk(shift, grass, 30.0, noise=rough, seed=2)
+    assert _unknown_share(events, 5.0, 30.0) < 0.1
+    assert all(e.terrain == "grass" for e in _after(events, TerrainEstimate, 5.0, 30.0)
+               if not e.unknown)
+    # Pebbles (a new mean) are unknown at nominal noise, and the gait is held.
+    shift.reset()
+    events = walk(shift, PEBBLES_AFTER_GRASS, 20.0, noise=TOY_NOISE, seed=3)
+    assert _unknown_share(events, 0.0, 6.0) == 0.0
+    assert _unknown_share(events, 10.0, 14.0) == 1.0
+    assert _unknown_share(events, 18.0, 20.0) == 0.0
+    assert not [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    on_pebbles = _after(events, GaitDecision, 10.0, 14.0)
+    assert on_pebbles and all("unknown terrain" in d.explanation.reason for d in on_pebbles)
+    assert any("off every trained terrain" in d.explanation.reason
+               or "stray" in d.explanation.reason for d in on_pebbles)
+
+
+PEBBLES_AFTER_GRASS = [(0.0, "grass"), (6.0, "pebbles"), (14.0, "grass")]

@@ -14,12 +14,13 @@ from backend.experiments.unknown import (
     format_lines,
     real_unknown_or_skip,
     running_mean,
+    shift_stretch_scores,
     stretch_mean_scores,
     stretch_scores,
     targets,
     window_features,
 )
-from pipeline.identify.unknown import fit_unknown_test
+from pipeline.identify.unknown import ShiftStretch, fit_unknown_test
 
 
 def test_auroc_by_hand() -> None:
@@ -97,3 +98,22 @@ def test_a_stretch_mean_finds_a_small_shift_inside_a_clusters_spread() -> None:
     a_packet = auroc(per_packet[200:], per_packet[:200])
     a_mean = auroc(mean10[ok & (groups == 1)], mean10[ok & (groups == 0)])
     assert a_mean > 0.95 and a_mean > a_packet + 0.1
+
+
+def test_the_offline_shift_score_is_the_engines_stretch_verdict() -> None:
+    rng = np.random.default_rng(1)
+    known = rng.normal(0.0, 1.0, (400, 20))
+    test = fit_unknown_test(known, np.zeros(400, dtype=np.int64))
+    data = np.concatenate([1.5 * rng.normal(0.0, 1.0, (40, 20)),       # noisier known
+                           rng.normal(0.0, 1.0, (40, 20)) + 1.5])      # a new mean
+    groups = np.r_[np.zeros(40, dtype=np.int64), np.ones(40, dtype=np.int64)]
+    sh = shift_stretch_scores(test, data, groups)
+    w = test.stretch_window
+    assert np.isinf(sh[:w - 1]).all() and np.isinf(sh[40:40 + w - 1]).all()
+    online = ShiftStretch()
+    for i, x in enumerate(data):
+        v = online.update(f"g{groups[i]}", x, test.score(x), test)
+        assert (v is None) == bool(np.isinf(sh[i]))
+        if v is not None:
+            assert v.unknown == bool(sh[i] > 1.0)
+    assert np.mean(sh[40 + w - 1:] > 1.0) > 0.9 and np.mean(sh[w - 1:40] > 1.0) < 0.1
