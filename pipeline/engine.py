@@ -29,6 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from pipeline.adapt import (
+    FORCED_VALUE,
     UNKNOWN_TERRAIN,
     GaitSwitcher,
     MeasuredUtility,
@@ -422,10 +423,12 @@ class GaitAdaptation:
             was_unknown = self._shift_unknown
             self._verdict = self._shift.update(packet.gait, packet.data.reshape(-1),
                                                novelty[0], test)
-            # While a new gait's stretch fills (W - 1 packets after a switch) the ground is
-            # what it was: a switch on unknown ground (the safe gait, walk or swim) does not
-            # make it known.
-            unknown = was_unknown if self._verdict is None else self._verdict.unknown
+            # While a new gait's stretch fills (W - 1 packets after a switch), unknown ground
+            # stays unknown as long as its packets are flagged one by one: a switch on
+            # unknown ground (the safe gait, walk or swim) does not make it known, and known
+            # ground after it (wet sand after the surf) is known at its first fitting packet.
+            unknown = (was_unknown and novel if self._verdict is None
+                       else self._verdict.unknown)
             self._shift_unknown = unknown
             if self._verdict is not None and self._verdict.unknown:
                 self._unknown_verdict = self._verdict
@@ -482,7 +485,10 @@ class GaitAdaptation:
                 auto=self._auto,
                 posteriors=ident.posteriors,
             )
-            if novel and dec.switched:
+            # A forced switch (the gait walked cannot move where the classifiers say the
+            # robot is: walking into the surf, swimming ashore) is made on a flagged packet
+            # too, as on an unknown stretch (``decide_unknown``): holding would stall.
+            if novel and dec.switched and dec.explanation.value != FORCED_VALUE:
                 dec = self._hold_on_flagged(dec, novelty)
         decision = GaitDecision(
             t_ns=t,

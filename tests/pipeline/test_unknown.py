@@ -490,3 +490,28 @@ def test_noisier_known_ground_stays_known_and_gravel_is_unknown(toy_test: Unknow
 
 
 PEBBLES_AFTER_GRASS = [(0.0, "grass"), (6.0, "pebbles"), (14.0, "grass")]
+
+
+class SurfBank(NoveltyBank):
+    """Names the gravel-like bounce "surf" (confident), and flags it as fitting nothing."""
+
+    terrains = ("grass", "wet_sand", "surf")
+    gaits = ("A", "B", "C", "D", "swim")
+
+    def classify(self, packet: Packet) -> tuple[np.ndarray, dict[str, float], str]:
+        spread = float(np.ptp(packet.data[AZ_ROW]))
+        label = "surf" if spread > SPREAD["grass"] + 1.5 else "grass"
+        other = "grass" if label == "surf" else "surf"
+        return np.array([spread, 0.0]), {label: 0.95, other: 0.05, "wet_sand": 0.0}, label
+
+
+def test_a_forced_switch_is_made_on_a_flagged_packet() -> None:
+    # Walking where the classifiers say surf: B cannot move there, so swim at once, even
+    # though the packet fits no trained terrain (before, it was held until the stretch
+    # was unknown, 2 packets later).
+    engine = GaitAdaptation(SurfBank(), PipelineConfig(), initial_gait="B")
+    events = walk(engine, [(0.0, "grass"), (6.0, "gravel")], 12.0)
+    surf = [e for e in events if isinstance(e, TerrainEstimate) and e.nearest == "surf"]
+    switches = [d for d in events if isinstance(d, GaitDecision) and d.switched]
+    assert surf and switches and switches[0].chosen_gait == "swim"
+    assert switches[0].t_ns == surf[0].t_ns and not surf[0].unknown
