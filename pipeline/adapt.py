@@ -553,38 +553,6 @@ class GaitSwitcher:
             explanation=explanation,
         )
 
-    def _decide_unknown_expected(
-        self,
-        why: str,
-        *,
-        nearest: str,
-        confidence: float,
-        strategy: str,
-        packets_used: int,
-        current_gait: str,
-        cycles_since_switch: int,
-        auto: bool,
-        posteriors: Mapping[str, float] | None,
-    ) -> SwitchDecision:
-        """The "expected" rule on unknown terrain: the names are not trusted, so every
-        trained terrain of the nearest one's mode (land, or surf and water) is taken as
-        equally likely, and the gait of highest expected utility under that flat belief is
-        walked (value of switch and threshold as usual). On the calibration table that is
-        D for speed and B for energy: the best fixed gait of each utility."""
-        water = nearest in WATER_TERRAINS
-        known = [t for t in dict.fromkeys([*(posteriors or {}), nearest])
-                 if (t in WATER_TERRAINS) == water]
-        flat = {t: 1.0 / len(known) for t in known}
-        dec = self._decide_expected(
-            nearest, confidence, flat, strategy=strategy, packets_used=packets_used,
-            current_gait=current_gait, cycles_since_switch=cycles_since_switch, auto=auto)
-        said = f"the classifiers would say {nearest} ({confidence:.2f}), not trusted"
-        reason = (f"unknown terrain: {why}; {said}, so every trained terrain counts alike: "
-                  f"{dec.explanation.reason}")
-        return replace(dec, explanation=replace(
-            dec.explanation, terrain=UNKNOWN_TERRAIN, reason=reason,
-            rule=dec.explanation.rule + "; on unknown terrain: the same over a flat belief"))
-
     def decide_unknown(
         self,
         why: str,
@@ -599,10 +567,11 @@ class GaitSwitcher:
         safe_gait: str = "",
         posteriors: Mapping[str, float] | None = None,
     ) -> SwitchDecision:
-        """The gait decision on unknown terrain: hold the gait, or walk ``safe_gait``.
-
-        With the "expected" rule and no ``safe_gait``, the gait of highest expected utility
-        over a flat belief (``_decide_unknown_expected``) instead of the gait walked.
+        """The gait decision on unknown terrain: hold the gait, or walk ``safe_gait``, under
+        either rule: the classifiers' names are not acted on (issue 10 sec. 3). (The
+        "expected" rule walked the best gait over a flat belief here while the test called
+        the rougher world's known ground unknown; with the stretch test it does not, and
+        holding is as good on the robustness runs: backend/experiments/robustness.py.)
 
         Except where the gait walked cannot move at all on the nearest trained terrain
         (swimming where the classifiers name land, walking where they name surf or water):
@@ -619,11 +588,6 @@ class GaitSwitcher:
         safe_gait : str
             A catalogue gait to walk on unknown terrain; "" holds the current gait.
         """
-        if self.rule == "expected" and not safe_gait:
-            return self._decide_unknown_expected(
-                why, nearest=nearest, confidence=confidence, strategy=strategy,
-                packets_used=packets_used, current_gait=current_gait,
-                cycles_since_switch=cycles_since_switch, auto=auto, posteriors=posteriors)
         if current_gait in CATALOGUE and self.utility_of(current_gait, nearest) <= 0.0:
             dec = self.decide(nearest, confidence, strategy=strategy, packets_used=packets_used,
                               current_gait=current_gait, cycles_since_switch=cycles_since_switch,

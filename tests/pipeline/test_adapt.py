@@ -280,32 +280,29 @@ def test_unknown_terrain_holds_the_gait_unless_it_cannot_move_on_the_nearest_ter
         assert dec.switched and dec.chosen_gait == "swim"
 
 
-def test_expected_rule_on_unknown_terrain_walks_the_best_gait_over_a_flat_belief() -> None:
-    why = "3 of the last 3 packets fit no trained terrain"
+def test_expected_rule_on_unknown_terrain_holds_the_gait_unless_it_cannot_move() -> None:
+    why = "the mean of the last 5 packets lies off every trained terrain"
     names = ("concrete", "grass", "dry_sand", "wet_sand", "surf", "water")
     post = {t: (1.0 if t == "grass" else 0.0) for t in names}  # the name is not trusted
 
-    def unknown(current: str, kind: str, nearest: str = "grass"):
-        sw = GaitSwitcher(DEFAULT_GAIT_MAP if kind == "speed" else
-                          {"concrete": "A", "grass": "B", "dry_sand": "B", "wet_sand": "D",
-                           "surf": "swim", "water": "swim"}, utility=kind, rule="expected")
+    def unknown(current: str, kind: str, nearest: str = "grass", safe: str = ""):
+        sw = GaitSwitcher(DEFAULT_GAIT_MAP, utility=kind, rule="expected")
         return sw.decide_unknown(why, nearest=nearest, confidence=1.0, strategy="bayes",
                                  packets_used=3, current_gait=current, cycles_since_switch=10,
-                                 posteriors=post)
+                                 posteriors=post, safe_gait=safe)
 
-    # Energy, each land terrain 1/4 (J/m from the calibration): EU(B) = (1/46 + 1/45 +
-    # 1/52 + 1/46) / 4 = 0.0212328, EU(D) = (1/54 + 1/49 + 1/65 + 1/38) / 4 = 0.0201568:
-    # 1.0534 >= 1.05, so D (the wet-sand gait) gives way to B, the best fixed gait.
-    dec = unknown("D", "energy")
-    assert dec.switched and dec.chosen_gait == "B"
-    assert dec.explanation.value == pytest.approx(0.0212328 / 0.0201568, rel=1e-5)
-    assert dec.explanation.terrain == "unknown" and why in dec.explanation.reason
-    # Speed: EU(D) = (0.78 + 0.717 + 0.60 + 0.666) / 4 = 0.69075, EU(B) = 0.6755: only
-    # 1.0226 < 1.05 from B, so B is held; from A (EU 0.58025) D is 1.19x: switch.
-    dec = unknown("B", "speed")
-    assert not dec.switched and dec.explanation.value == pytest.approx(0.69075 / 0.6755)
-    dec = unknown("A", "speed")
-    assert dec.switched and dec.chosen_gait == "D"
-    # An unknown stretch whose nearest terrain is surf: swim (surf and water alike).
+    # From A or D, whatever the utility: the gait is held (the rule walked D from A for
+    # speed and B from D for energy over a flat belief before), and the reason says so.
+    for current in ("A", "D"):
+        for kind in ("speed", "energy"):
+            dec = unknown(current, kind)
+            assert not dec.switched and dec.chosen_gait == current
+            assert dec.explanation.terrain == "unknown"
+            assert f"kept {current}: unknown terrain" in dec.explanation.reason
+            assert "hold the gait" in dec.explanation.rule
+    # A safe gait is walked.
+    dec = unknown("D", "speed", safe="A")
+    assert dec.switched and dec.chosen_gait == "A"
+    # Walking where the nearest terrain is surf: the robot cannot move, so swim.
     dec = unknown("D", "speed", nearest="surf")
     assert dec.switched and dec.chosen_gait == "swim"
