@@ -6,7 +6,9 @@ stepped alternately so machine load hits both alike: the baseline with
 Per packet (the frames that complete a leg cycle): median and p99 of each, and the median of
 the per-packet difference. Also the test's own call inside the live step (the engine's novelty
 hook timed as it runs: matrices cold in the cache between packets) and the bare
-``UnknownTest.score`` call repeated on one packet (hot).
+``UnknownTest.score`` call repeated on one packet (hot). And what the default stretch rule
+("shift": the last 5 packets' mean and spread, ``ShiftStretch``) adds over the per-packet
+count rule (``PipelineConfig(unknown_rule="count")``, a third engine stepped in turn).
 
 Run with ``python -m bench unknown``.
 """
@@ -42,6 +44,9 @@ def main() -> None:
     frames = [live.frames.frame(i) for i in range(len(live.frames))]
     without = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
     with_test = GaitAdaptation(bank, PipelineConfig(), initial_gait="B")
+    count = GaitAdaptation(bank, PipelineConfig(unknown_rule="count"), initial_gait="B")
+    by_count: list[int] = []
+    over_count: list[int] = []
     clock = time.perf_counter_ns
     in_step: list[int] = []
     hook = with_test._novelty  # the bank's novelty(packet), timed where the engine calls it
@@ -62,12 +67,16 @@ def main() -> None:
         t1 = clock()
         second.step(f, "B")
         t2 = clock()
+        count.step(f, "B")
+        t3 = clock()
         if any(isinstance(e, PacketClassified) for e in out_a):
             a, b = t1 - t0, t2 - t1
             t_with, t_without = (a, b) if first is with_test else (b, a)
             ours.append(t_with)
             base.append(t_without)
             diff.append(t_with - t_without)
+            by_count.append(t3 - t2)
+            over_count.append(t_with - (t3 - t2))
     packet = np.zeros(test.matrix.shape[0]) + test.mean
     calls = []
     for _ in range(2000):
@@ -80,6 +89,9 @@ def main() -> None:
     print(f"{'ours: step with the test':40s} {_us(ours, 50):10.1f} {_us(ours, 99):8.1f}")
     print(f"{'added (median of per-packet diffs)':40s} {_us(diff, 50):10.1f}"
           f" {'':8s}  target <= 50 us")
+    print(f"{'count rule: step with the test':40s} {_us(by_count, 50):10.1f}"
+          f" {_us(by_count, 99):8.1f}")
+    print(f"{'shift over count (median of diffs)':40s} {_us(over_count, 50):10.1f}")
     print(f"{'the test inside the step (cold)':40s} {_us(in_step, 50):10.1f}"
           f" {_us(in_step, 99):8.1f}")
     print(f"{'UnknownTest.score alone (hot)':40s} {_us(calls, 50):10.1f} {_us(calls, 99):8.1f}")

@@ -183,11 +183,12 @@ class PipelineConfig:
         one gait (``pipeline.identify.unknown.ShiftStretch``; W is the model's
         ``stretch_window``): its mean lies off every trained terrain by more than its own
         spread explains, or it strays ``unknown_spread_factor`` times as far as training
-        packets; a packet is flagged against the per-packet threshold times the stretch's
-        level (so a rougher world's known ground is not unknown: with noise and
-        irregularity x1.5, 91 % of known packets exceeded the nominal threshold, 1-2 % of
-        stretches are flagged). A model without a calibrated stretch test falls back to
-        "count": ``unknown_min_flagged`` of the last ``unknown_window`` per-packet flags.
+        packets; a stretch the classifiers name differently spans a change of terrain and
+        is not tested. A packet is flagged against the per-packet threshold times the level
+        of the known ground walked. So a rougher world's known ground is not unknown: with
+        noise and irregularity x1.5, 91 % of gait B's known packets exceeded the nominal
+        threshold. A model without a calibrated stretch test falls back to "count":
+        ``unknown_min_flagged`` of the last ``unknown_window`` per-packet flags.
     unknown_spread_factor : float
         > 1: a stretch whose packets score this many times the training packets' median is
         unknown whatever its mean (default 4: noise amplitude up to about 2x the training

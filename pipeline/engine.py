@@ -399,9 +399,9 @@ class GaitAdaptation:
         if test is not None and not test.stretch_window:
             test = None
         if test is not None and novelty is not None:
-            # Judged against the ground walked: threshold x the stretch's level so far.
+            # Judged against the ground walked: threshold x its level as last known.
             novelty = (novelty[0],
-                       novelty[1] * self._shift.level_before(packet.gait, test))
+                       novelty[1] * self._shift.level_before())
         novel = novelty is not None and novelty[0] > novelty[1]
         events.append(
             PacketClassified(
@@ -422,8 +422,9 @@ class GaitAdaptation:
         if test is not None and novelty is not None:
             was_unknown = self._shift_unknown
             self._verdict = self._shift.update(packet.gait, packet.data.reshape(-1),
-                                               novelty[0], test)
-            # While a new gait's stretch fills (W - 1 packets after a switch), unknown ground
+                                               novelty[0], test, label=label)
+            # While a new gait's stretch fills (W - 1 packets after a switch) or the stretch
+            # spans a change of the classifiers' names (not tested), unknown ground
             # stays unknown as long as its packets are flagged one by one: a switch on
             # unknown ground (the safe gait, walk or swim) does not make it known, and known
             # ground after it (wet sand after the surf) is known at its first fitting packet.

@@ -129,13 +129,15 @@ def stretch_mean_scores(test: UnknownTest, data: NDArray[np.float64],
 
 def shift_stretch_scores(test: UnknownTest, data: NDArray[np.float64],
                          groups: NDArray[np.int64], *,
+                         labels: Sequence[object] | None = None,
                          spread_factor: float = _RULE.unknown_spread_factor
                          ) -> NDArray[np.float64]:
     """The engine's default stretch rule ("shift", ``ShiftStretch``) as one score per packet:
     over the last ``test.stretch_window`` packets of its group, the larger of the shift
     ratio over the test's ``stretch_threshold`` and the level over ``spread_factor``; above 1
-    exactly when the engine calls the stretch unknown. -inf before a full stretch (or for a
-    test without a stretch calibration)."""
+    exactly when the engine calls the stretch unknown. -inf before a full stretch, for a
+    stretch whose ``labels`` (the classifier's names) differ (the engine does not test it),
+    or for a test without a stretch calibration."""
     A = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
     g = np.asarray(groups)
     w = int(test.stretch_window)
@@ -144,6 +146,8 @@ def shift_stretch_scores(test: UnknownTest, data: NDArray[np.float64],
         return out
     for i in range(w - 1, len(A)):
         if g[i - w + 1] != g[i]:
+            continue
+        if labels is not None and len(set(labels[i - w + 1:i + 1])) > 1:
             continue
         ratio, level = test.stretch_score(A[i - w + 1:i + 1])
         out[i] = max(ratio / test.stretch_threshold, level / spread_factor)
@@ -255,7 +259,8 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
         out[f"flagged_stretch_{key}"] = float(np.mean(st[sel] > thr))
     out["known_flagged"] = float(np.mean(s[is_known] > thr))
     out["known_flagged_stretch"] = float(np.mean(st[is_known] > thr))
-    sh = shift_stretch_scores(test_unknown, data, groups)
+    _, _, named_all = bank.classify_batch(GAIT, data)
+    sh = shift_stretch_scores(test_unknown, data, groups, labels=named_all)
     ok = np.isfinite(sh)
     for kind in (held, "tile", "gravel"):
         key = "held_out" if kind == held else kind
@@ -386,7 +391,8 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
                 "known_flagged_stretch": float(np.mean(st[is_known] > thr)),
                 "unknown_flagged_stretch": float(np.mean(st[~is_known] > thr)),
             }
-            sh = shift_stretch_scores(test, Xte, gte)
+            named = tdc.predict(GaitFeatures(min(4, Xtr.shape[1])).fit(Xtr).transform(Xte))
+            sh = shift_stretch_scores(test, Xte, gte, labels=list(named))
             ok = np.isfinite(sh)
             row["auroc_shift"] = auroc(sh[ok & ~is_known], sh[ok & is_known])
             row["known_flagged_shift"] = float(np.mean(sh[ok & is_known] > 1.0))

@@ -29,7 +29,7 @@ cluster, over what the stretch's own spread explains (noise averages out of the 
 widens the spread alike, a new terrain moves the mean), calibrated on held-out training
 stretches the same cross-fitted way; or a stretch that strays ``spread_factor`` times as
 far from every trained terrain as training packets (ground that adds only variance). A
-packet's own flag is judged against the threshold times the stretch's level so far.
+packet's own flag is judged against the threshold times the level of the known ground walked.
 """
 
 from __future__ import annotations
@@ -163,8 +163,10 @@ class UnknownTest:
         out: NDArray[np.float64] = d2 / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
         return out
 
-    def stretch_score(self, X: ArrayLike) -> tuple[float, float]:
-        """(shift ratio, level) of a stretch of W consecutive packets, shape (W, d), W >= 2.
+    def stretch_score(self, X: ArrayLike, scores: ArrayLike | None = None
+                      ) -> tuple[float, float]:
+        """(shift ratio, level) of a stretch of W consecutive packets, shape (W, d), W >= 2
+        (``scores``: their per-packet scores if known, else computed).
 
         The shift ratio is the stretch mean's distance to the nearest cluster (its
         Mahalanobis distance on the axes over k plus the mean's residual off them over
@@ -196,7 +198,8 @@ class UnknownTest:
         spread = (float(np.einsum("nk,nk->", dW, dW)) / self._k
                   + RESIDUAL_WEIGHT * float(rs.sum()) / self.residual_ref) / (n - 1)
         ratio = shift / max(spread / n, 1e-12)
-        level = (float(np.median(self.scores(A))) / self.score_median
+        per = self.scores(A) if scores is None else np.asarray(scores, dtype=np.float64)
+        level = (float(np.median(per)) / self.score_median
                  if self.score_median > 0 else float("nan"))
         return ratio, level
 
@@ -449,39 +452,52 @@ class ShiftStretch:
         self._gait: str | None = None
         self._rows: list[NDArray[np.float64]] = []
         self._scores: list[float] = []
+        self._labels: list[str | None] = []
+        self._known_level = 1.0
 
     def reset(self) -> None:
         self._gait = None
         self._rows = []
         self._scores = []
+        self._labels = []
+        self._known_level = 1.0
 
-    def level_before(self, gait: str, test: UnknownTest) -> float:
-        """The stretch's level so far (median score of the packets held, over the test's
-        ``score_median``), at least 1; 1 with none of ``gait``. A packet's own score is
-        judged against ``threshold`` times this: a packet stranger than the ground the
-        robot is on, not merely noisier than the training ground."""
-        if gait != self._gait or not self._scores or test.score_median <= 0:
-            return 1.0
-        return max(1.0, min(float(np.median(self._scores)) / test.score_median,
-                            self.spread_factor))
+    def level_before(self) -> float:
+        """The level of the ground as last confirmed known (the last tested stretch that was
+        not unknown; 1 before one), in [1, ``spread_factor``]. A packet's own score is judged
+        against ``threshold`` times this: a packet stranger than the known ground the robot
+        is on, not merely noisier than the training ground. Kept across gait changes (the
+        level is relative to each gait's training median, so it carries the world's noise);
+        never raised by the packets of a stretch not yet found known, so new ground does not
+        excuse its own packets."""
+        return max(1.0, min(self._known_level, self.spread_factor))
 
-    def update(self, gait: str, x: NDArray[np.float64], score: float, test: UnknownTest
-               ) -> StretchVerdict | None:
-        """Add one packet (flattened data ``x`` and its score); the verdict once the stretch
-        holds ``test.stretch_window`` packets of ``gait``, else None."""
+    def update(self, gait: str, x: NDArray[np.float64], score: float, test: UnknownTest,
+               label: str | None = None) -> StretchVerdict | None:
+        """Add one packet (flattened data ``x``, its score and the classifier's name for it);
+        the verdict once the stretch holds ``test.stretch_window`` packets of ``gait`` that
+        the classifier names alike, else None.
+
+        A stretch named differently spans a change of terrain: its mean is a mixture of two
+        trained terrains, off both (on the simulator's patchworks 78 of 79 known stretches
+        flagged spanned a change), so it is not tested."""
         w = int(test.stretch_window)
         if gait != self._gait:
-            self.reset()
+            self._rows, self._scores, self._labels = [], [], []
             self._gait = gait
         self._rows.append(np.asarray(x, dtype=np.float64).reshape(-1))
         self._scores.append(float(score))
+        self._labels.append(label)
         if len(self._rows) > w:
-            del self._rows[0], self._scores[0]
-        if w < 2 or len(self._rows) < w:
+            del self._rows[0], self._scores[0], self._labels[0]
+        if w < 2 or len(self._rows) < w or len(set(self._labels)) > 1:
             return None
-        ratio, level = test.stretch_score(np.stack(self._rows))
+        ratio, level = test.stretch_score(np.stack(self._rows), self._scores)
         r = ratio / test.stretch_threshold
         if not (math.isfinite(r) and math.isfinite(level)):
             return None
-        return StretchVerdict(unknown=bool(r > 1.0 or level > self.spread_factor), ratio=r,
-                              level=level, window=w, spread_factor=self.spread_factor)
+        unknown = bool(r > 1.0 or level > self.spread_factor)
+        if not unknown:
+            self._known_level = level
+        return StretchVerdict(unknown=unknown, ratio=r, level=level, window=w,
+                              spread_factor=self.spread_factor)

@@ -515,3 +515,21 @@ def test_a_forced_switch_is_made_on_a_flagged_packet() -> None:
     switches = [d for d in events if isinstance(d, GaitDecision) and d.switched]
     assert surf and switches and switches[0].chosen_gait == "swim"
     assert switches[0].t_ns == surf[0].t_ns and not surf[0].unknown
+
+
+def test_a_stretch_the_classifier_names_differently_is_not_tested() -> None:
+    # Half one trained cluster, half the other: the mean lies between, off both; a change
+    # of terrain, not a new one (the classifier names the two halves differently).
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    rng = np.random.default_rng(7)
+    a = rng.normal(0.0, 1.0, (3, D2))
+    b = rng.normal(0.0, 1.0, (2, D2)) + 16.0 * AXIS2
+    mixed = np.concatenate([a, b])
+    s = ShiftStretch()
+    out = [s.update("B", x, test.score(x), test, label=n)
+           for x, n in zip(mixed, ["c0", "c0", "c0", "c1", "c1"], strict=True)]
+    assert out == [None] * 5
+    s.reset()
+    same = [s.update("B", x, test.score(x), test, label="c1") for x in mixed]
+    assert same[:4] == [None] * 4 and same[4] is not None
