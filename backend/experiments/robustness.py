@@ -37,27 +37,26 @@ before (ec60e4f: Table 5-1's map, unknown terrain holds the gait) -> now (ours w
   needs an unknown-terrain test that does not call known ground under more noise unknown
   (pipeline/identify/unknown.py's calibration), not another decision rule.
 
-Measured at c7a3cbc (the same driver: ``adaptive_vs_fixed(seeds=(s,))`` per seed, full beach;
-``unknown_rule="shift"``, the stretch test of pipeline/identify/unknown.py, now the default;
-on unknown terrain the gait is held, walk or swim still following the nearest terrain):
+Measured at bf9499d (the same driver: ``adaptive_vs_fixed(seeds=(s,))`` per seed, full
+beach, 2 seeds at a time under nice): ``unknown_rule="shift"``, the stretch test of
+pipeline/identify/unknown.py, now the default; on unknown terrain the gait is held (walk or
+swim still follows the nearest terrain):
 
-- nominal, speed: -2.95 -2.62 -1.31 -3.08 -0.56 % (5/5, met); energy: -0.63 -0.96 -1.37
-  -0.70 -0.98 % (5/5, met).
-- x1.5, speed: -2.57 -2.56 -1.31 -3.08 +0.00 % (4/5 and a tie, worst 0.00 %: met); energy:
-  -0.44 -0.93 -1.33 -0.95 -1.87 % (5/5, met). Still trained on the nominal world only.
-- What got it there: the per-packet score grows with the noise's variance (gait B, known
-  terrains: 3.1 % of nominal packets vs 91 % of x1.5 packets above the nominal threshold);
-  the stretch test of 5 packets (their mean's shift over their own spread) flags 5.1 % vs
-  1.3 % of their stretches. Seed 4 x1.5 speed ties: no stretch is unknown, but a flagged
-  packet at a boundary held B -> D one packet (40.9 s vs 40.3 s with the test off).
-- Two engine fixes this needed, each seen on a seed: a forced switch (walking into the surf)
-  was held one packet when that packet was flagged (seed 1 energy, x1: 3528 J, +0.19 %,
-  -> 3495 J, -0.74 %, with the walk/swim switch passed and the next fix); and after a
-  switch on unknown ground the new gait's stretch (empty) kept it unknown only while its
-  packets are flagged one by one, not for W - 1 packets regardless.
-- The expected rule's flat-belief walk on unknown terrain (the row above) against holding
-  the gait, all else as here: the same on speed and x1.5 energy; nominal energy -0.63 -0.74
-  -1.23 -0.66 -0.73 % (flat) vs the holding numbers above.
+- nominal, speed: -2.95 -2.62 -1.31 -3.08 -0.94 % (5/5, met); energy: -0.41 -0.96 -1.37
+  -0.93 -0.92 % (5/5, met).
+- x1.5, speed: -3.26 -2.00 -1.12 -2.77 -0.81 % (5/5, met); energy: -0.44 -1.05 -1.09 -0.95
+  -1.76 % (5/5, met). Still trained on the nominal world only.
+- Why: the per-packet score grows with the noise's variance (gait B's known terrains, a
+  patchwork walk: 3.1 % of nominal packets vs 91 % of x1.5 packets above the nominal
+  threshold); the stretch test of 5 packets (their mean's shift over their own spread)
+  does not, and a packet is judged against the level of the known ground walked.
+- Steps on the way (seeds 0-4, same driver): the stretch test alone, a forced switch held
+  on a flagged packet (walking into the surf: seed 1 nominal energy +0.19 %, 3528 J vs
+  3495 J once passed) -> fixed; the expected rule's flat-belief walk on unknown terrain vs
+  holding the gait: same speed, nominal energy -0.63 -0.74 -1.23 -0.66 -0.73 % (flat) vs
+  -0.63 -0.96 -1.37 -0.70 -0.98 % (hold), so it holds; x1.5 speed seed 4 was a tie (0.00 %)
+  until stretches the classifiers name differently (a change of terrain) were no longer
+  tested and packets stopped being excused by the level of not-yet-known ground.
 
 - ``--quick --seeds 1`` (half beach, small training set), seed 0, main -> now: speed x1
   -0.87 -> -0.87 %, x1.5 +90.4 -> +2.25 %; energy x1 +2.54 -> +3.17 % (worse, not yet

@@ -29,6 +29,25 @@ on at least half the unknown windows. As a reference, not the method: a *supervi
 logistic regression trained with the labels of the held-out surface and of each known one
 (one run), scored on the other run; the smallest of these AUROCs says how far apart the
 features put the held-out surface from its nearest known one at all.
+
+The engine's default stretch rule ("shift", ``ShiftStretch``: the last 5 packets' mean
+against their own spread, or their median score ``unknown_spread_factor`` x the training
+median; a stretch the classifier names differently is not tested) is scored on both:
+``auroc_shift*`` (tested stretches), ``flagged_shift_*``, and ``known_flagged_shift``: the
+fraction of known packets the rule, stateful as in the engine (``shift_stretch_flags``),
+calls unknown. Measured after bf9499d (``simulator_unknown(seed=0)``, ``real_unknown(seed=0)``;
+5 seeds x 4 held-out terrains, and 5 surfaces x 2 directions), mean +- sd over folds:
+
+- simulator: held-out terrain AUROC 0.973 +- 0.043 (min 0.799; per packet 0.937 +- 0.096,
+  min 0.749), tile 0.830 +- 0.132 (per packet 0.480), injected gravel 0.998; held-out
+  stretches flagged 89 % (3 of 3: 60 %); known packets called unknown 2.4 % +- 2.3 (3 of 3:
+  0.9 %; per packet 6.1 %).
+- real DogSurf: AUROC 0.750 +- 0.135 (min 0.573; per window 0.675, 3 of 3 0.690, mean of 10
+  0.718); known windows called unknown 3.6 % +- 2.0 (per window 6.6 %, 3 of 3 3.2 %).
+- Before the stretch quantile 0.99 and the named-alike condition (a check at quick sizes,
+  2 seeds): at quantile 0.95, 7.7 %
+  (sim) and 8.6 % (real) of known stretches were flagged; nearly all flagged known
+  stretches on the simulator spanned a change of terrain (78 of 79, 2 seeds x 4 folds).
 """
 
 from __future__ import annotations
@@ -154,6 +173,28 @@ def shift_stretch_scores(test: UnknownTest, data: NDArray[np.float64],
     return out
 
 
+def shift_stretch_flags(test: UnknownTest, data: NDArray[np.float64],
+                        groups: NDArray[np.int64], labels: Sequence[object],
+                        shift: NDArray[np.float64] | None = None) -> NDArray[np.bool_]:
+    """Per packet, whether the engine's "shift" rule calls the ground unknown there: the
+    verdict of a tested stretch (``shift_stretch_scores`` > 1); where the stretch is not
+    tested (filling, or named differently) the state before, kept only while the packet is
+    flagged on its own (score > threshold; the engine's level factor, >= 1, is taken as 1,
+    so this flags at least as often). ``shift``: the scores if already computed."""
+    A = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
+    g = np.asarray(groups)
+    sh = shift_stretch_scores(test, A, g, labels=labels) if shift is None else shift
+    s = test.scores(A)
+    out = np.zeros(len(A), dtype=bool)
+    state = False
+    for i in range(len(A)):
+        if i == 0 or g[i] != g[i - 1]:
+            state = False
+        state = bool(sh[i] > 1.0) if np.isfinite(sh[i]) else state and bool(s[i] > test.threshold)
+        out[i] = state
+    return out
+
+
 def detection_latency(before: NDArray[np.float64], after: NDArray[np.float64],
                       threshold: float, *, n: int = 1, window: int = 1, min_flagged: int = 1,
                       ) -> float:
@@ -267,7 +308,8 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
         sel = ok & (names == kind)
         out[f"auroc_shift_{key}"] = auroc(sh[sel], sh[ok & is_known])
         out[f"flagged_shift_{key}"] = float(np.mean(sh[sel] > 1.0))
-    out["known_flagged_shift"] = float(np.mean(sh[ok & is_known] > 1.0))
+    out["known_flagged_shift"] = float(np.mean(
+        shift_stretch_flags(test_unknown, data, groups, named_all, sh)[is_known]))
     n = STRETCH_WINDOWS[-1]
     sm = stretch_mean_scores(test_unknown, data, groups, n)
     ok = np.isfinite(sm)
@@ -395,7 +437,8 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             sh = shift_stretch_scores(test, Xte, gte, labels=list(named))
             ok = np.isfinite(sh)
             row["auroc_shift"] = auroc(sh[ok & ~is_known], sh[ok & is_known])
-            row["known_flagged_shift"] = float(np.mean(sh[ok & is_known] > 1.0))
+            row["known_flagged_shift"] = float(np.mean(
+                shift_stretch_flags(test, Xte, gte, list(named), sh)[is_known]))
             row["unknown_flagged_shift"] = float(np.mean(sh[ok & ~is_known] > 1.0))
             unk = s_[~is_known]
             row["latency_stretch"] = _median_finite([
@@ -534,8 +577,9 @@ def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
                     f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds)",
                     a["mean"] >= 0.9))
         out.append((f"unknown terrain ({where}, the engine's stretch test): known flagged "
-                    "<= 5 %", f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretches "
-                    f"of {DEFAULT_STRETCH} packets)", f["mean"] <= 0.05))
+                    "<= 5 %", f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (known packets "
+                    f"the rule calls unknown; stretches of {DEFAULT_STRETCH})",
+                    f["mean"] <= 0.05))
     # Real data, a stretch: the running mean over the longest STRETCH_WINDOWS.
     n = STRETCH_WINDOWS[-1]
     m = u.get("real")

@@ -184,23 +184,31 @@ class UnknownTest:
         n = A.shape[0]
         if n < 2:
             raise ValueError(f"a stretch needs at least 2 packets, got {n}")
-        Y = A @ self.matrix - self.offset                     # (W, k)
-        Z = A * self._inv_scale - self._mean_s                 # (W, d)
-        yb, zb = Y.mean(axis=0), Z.mean(axis=0)
-        wc = np.einsum("cij,cj->ci", self.whiteners, yb[None, :] - self.centers)
-        d2 = np.einsum("ci,ci->c", wc, wc)
+        # Few numpy calls, none of the slow wrappers (mean, median, einsum): it runs on every
+        # packet. The residual spread is summed over the stretch, not per packet (each
+        # packet's residual is >= 0 already: y is z's orthonormal projection).
+        Y = A @ self.matrix
+        Y -= self.offset                                       # (W, k)
+        Z = A * self._inv_scale
+        Z -= self._mean_s                                      # (W, d)
+        inv_n = 1.0 / n
+        yb = Y.sum(axis=0) * inv_n
+        zb = Z.sum(axis=0) * inv_n
+        yy, zz = float(yb @ yb), float(zb @ zb)
+        wc = self.whiteners @ (yb - self.centers)[:, :, None]  # (C, k, 1)
+        d2 = (wc * wc).sum(axis=(1, 2))
         c = int(d2.argmin())
         shift = (float(d2[c]) / self._k
-                 + RESIDUAL_WEIGHT * max(float(zb @ zb - yb @ yb), 0.0) / self.residual_ref)
-        dY, dZ = Y - yb, Z - zb
-        dW = dY @ self.whiteners[c].T
-        rs = np.maximum(np.einsum("nd,nd->n", dZ, dZ) - np.einsum("nk,nk->n", dY, dY), 0.0)
-        spread = (float(np.einsum("nk,nk->", dW, dW)) / self._k
-                  + RESIDUAL_WEIGHT * float(rs.sum()) / self.residual_ref) / (n - 1)
-        ratio = shift / max(spread / n, 1e-12)
-        per = self.scores(A) if scores is None else np.asarray(scores, dtype=np.float64)
-        level = (float(np.median(per)) / self.score_median
-                 if self.score_median > 0 else float("nan"))
+                 + RESIDUAL_WEIGHT * max(zz - yy, 0.0) / self.residual_ref)
+        dW = (Y - yb) @ self.whiteners[c].T
+        rs = (float(np.vdot(Z, Z)) - n * zz) - (float(np.vdot(Y, Y)) - n * yy)
+        spread = (float(np.vdot(dW, dW)) / self._k
+                  + RESIDUAL_WEIGHT * max(rs, 0.0) / self.residual_ref) / (n - 1)
+        ratio = shift / max(spread * inv_n, 1e-12)
+        per = sorted((self.scores(A) if scores is None else
+                      np.asarray(scores, dtype=np.float64)).tolist())
+        med = per[n // 2] if n % 2 else 0.5 * (per[n // 2 - 1] + per[n // 2])
+        level = med / self.score_median if self.score_median > 0 else float("nan")
         return ratio, level
 
     def to_dict(self) -> dict[str, Any]:
@@ -450,14 +458,16 @@ class ShiftStretch:
             raise ValueError(f"spread_factor must be a finite number > 1, got {spread_factor!r}")
         self.spread_factor = float(spread_factor)
         self._gait: str | None = None
-        self._rows: list[NDArray[np.float64]] = []
+        self._buf: NDArray[np.float64] | None = None
+        self._rows_n = 0
         self._scores: list[float] = []
         self._labels: list[str | None] = []
         self._known_level = 1.0
 
     def reset(self) -> None:
         self._gait = None
-        self._rows = []
+        self._buf = None
+        self._rows_n = 0
         self._scores = []
         self._labels = []
         self._known_level = 1.0
@@ -482,17 +492,22 @@ class ShiftStretch:
         trained terrains, off both (on the simulator's patchworks 78 of 79 known stretches
         flagged spanned a change), so it is not tested."""
         w = int(test.stretch_window)
-        if gait != self._gait:
-            self._rows, self._scores, self._labels = [], [], []
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        if gait != self._gait or self._buf is None or self._buf.shape != (w, x.size):
+            # A ring of the last w packets (the stretch's sums do not depend on the order).
+            self._buf = np.empty((max(w, 1), x.size))
+            self._rows_n = 0
+            self._scores, self._labels = [], []
             self._gait = gait
-        self._rows.append(np.asarray(x, dtype=np.float64).reshape(-1))
+        self._buf[self._rows_n % self._buf.shape[0]] = x
+        self._rows_n += 1
         self._scores.append(float(score))
         self._labels.append(label)
-        if len(self._rows) > w:
-            del self._rows[0], self._scores[0], self._labels[0]
-        if w < 2 or len(self._rows) < w or len(set(self._labels)) > 1:
+        if len(self._scores) > w:
+            del self._scores[0], self._labels[0]
+        if w < 2 or self._rows_n < w or len(set(self._labels)) > 1:
             return None
-        ratio, level = test.stretch_score(np.stack(self._rows), self._scores)
+        ratio, level = test.stretch_score(self._buf, self._scores)
         r = ratio / test.stretch_threshold
         if not (math.isfinite(r) and math.isfinite(level)):
             return None

@@ -14,6 +14,7 @@ from backend.experiments.unknown import (
     format_lines,
     real_unknown_or_skip,
     running_mean,
+    shift_stretch_flags,
     shift_stretch_scores,
     stretch_mean_scores,
     stretch_scores,
@@ -117,3 +118,25 @@ def test_the_offline_shift_score_is_the_engines_stretch_verdict() -> None:
         if v is not None:
             assert v.unknown == bool(sh[i] > 1.0)
     assert np.mean(sh[40 + w - 1:] > 1.0) > 0.9 and np.mean(sh[w - 1:40] > 1.0) < 0.1
+
+
+def test_the_engine_rule_offline_keeps_unknown_only_while_untested_packets_are_flagged() -> None:
+    rng = np.random.default_rng(2)
+    known = rng.normal(0.0, 1.0, (400, 20))
+    test = fit_unknown_test(known, np.zeros(400, dtype=np.int64))
+    data = np.concatenate([rng.normal(0.0, 1.0, (10, 20)) + 3.0,   # new ground
+                           rng.normal(0.0, 1.0, (10, 20))])        # known again
+    groups = np.zeros(20, dtype=np.int64)
+    labels = ["a"] * 20
+    sh = shift_stretch_scores(test, data, groups, labels=labels)
+    flags = shift_stretch_flags(test, data, groups, labels, sh)
+    assert not flags[:4].any() and flags[4:10].all()   # tested from the 5th packet on
+    # The names change at packet 12 (not tested for 4 packets): unknown only while flagged.
+    labels2 = ["a"] * 12 + ["b"] * 8
+    sh2 = shift_stretch_scores(test, data, groups, labels=labels2)
+    assert np.isinf(sh2[12:16]).all()
+    f2 = shift_stretch_flags(test, data, groups, labels2, sh2)
+    alone = test.scores(data) > test.threshold
+    for i in range(12, 16):
+        assert f2[i] == (f2[i - 1] and alone[i])
+    assert f2[16:].tolist() == (sh2[16:] > 1.0).tolist()
