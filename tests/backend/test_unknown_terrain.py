@@ -48,10 +48,19 @@ def test_gravel_is_unknown_and_the_gait_is_held(bank: ClassifierBank) -> None:
     events = _run(bank, PipelineConfig(), gravel=True, seed=11)
     estimates = [e for e in events if isinstance(e, TerrainEstimate)]
     assert estimates
-    # Unknown once 3 packets in a row fit no terrain (the rule outlasts a boundary straddle):
-    # the first two estimates of the walk cannot say it yet.
-    assert not any(e.terrain == "unknown" for e in estimates[:2])
-    assert np.mean([e.terrain == "unknown" for e in estimates[2:]]) > 0.9
+    # The default rule tests a stretch of 5 packets (the model's stretch_window): the first
+    # 4 packets of the walk cannot say it yet, every estimate after them does.
+    w = bank.model(GAIT).unknown.stretch_window  # type: ignore[union-attr]
+    used = [e.packets_used for e in estimates]
+    first = next(i for i, e in enumerate(estimates) if e.terrain == "unknown")
+    assert w == 5 and first <= w - 1 and not any(e.unknown for e in estimates[:first])
+    assert np.mean([e.terrain == "unknown" for e in estimates[first:]]) > 0.9, used
+    # The count rule: once 3 packets in a row fit no terrain (it outlasts a boundary
+    # straddle): the first two estimates of the walk cannot say it yet.
+    count = [e for e in _run(bank, PipelineConfig(unknown_rule="count"), gravel=True, seed=11)
+             if isinstance(e, TerrainEstimate)]
+    assert not any(e.terrain == "unknown" for e in count[:2])
+    assert np.mean([e.terrain == "unknown" for e in count[2:]]) > 0.9
     decisions = [e for e in events if isinstance(e, GaitDecision)]
     assert decisions and not any(d.switched for d in decisions)
     assert all("unknown terrain" in d.explanation.reason
