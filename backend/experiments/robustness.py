@@ -37,10 +37,10 @@ before (ec60e4f: Table 5-1's map, unknown terrain holds the gait) -> now (ours w
   needs an unknown-terrain test that does not call known ground under more noise unknown
   (pipeline/identify/unknown.py's calibration), not another decision rule.
 
-Measured at bf9499d (the same driver: ``adaptive_vs_fixed(seeds=(s,))`` per seed, full
-beach, 2 seeds at a time under nice): ``unknown_rule="shift"``, the stretch test of
-pipeline/identify/unknown.py, now the default; on unknown terrain the gait is held (walk or
-swim still follows the nearest terrain):
+Measured at bf9499d and again at 9683e80, identical (the same driver:
+``adaptive_vs_fixed(seeds=(s,))`` per seed, full beach, 2 seeds at a time under nice):
+``unknown_rule="shift"``, the stretch test of pipeline/identify/unknown.py, now the default;
+on unknown terrain the gait is held (walk or swim still follows the nearest terrain):
 
 - nominal, speed: -2.95 -2.62 -1.31 -3.08 -0.94 % (5/5, met); energy: -0.41 -0.96 -1.37
   -0.93 -0.92 % (5/5, met).
