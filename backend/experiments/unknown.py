@@ -29,6 +29,25 @@ on at least half the unknown windows. As a reference, not the method: a *supervi
 logistic regression trained with the labels of the held-out surface and of each known one
 (one run), scored on the other run; the smallest of these AUROCs says how far apart the
 features put the held-out surface from its nearest known one at all.
+
+The engine's default stretch rule ("shift", ``ShiftStretch``: the last 5 packets' mean
+against their own spread, or their median score ``unknown_spread_factor`` x the training
+median; a stretch the classifier names differently is not tested) is scored on both:
+``auroc_shift*`` (tested stretches), ``flagged_shift_*``, and ``known_flagged_shift``: the
+fraction of known packets the rule, stateful as in the engine (``shift_stretch_flags``),
+calls unknown. Measured after bf9499d (``simulator_unknown(seed=0)``, ``real_unknown(seed=0)``;
+5 seeds x 4 held-out terrains, and 5 surfaces x 2 directions), mean +- sd over folds:
+
+- simulator: held-out terrain AUROC 0.973 +- 0.043 (min 0.799; per packet 0.937 +- 0.096,
+  min 0.749), tile 0.830 +- 0.132 (per packet 0.480), injected gravel 0.998; held-out
+  stretches flagged 89 % (3 of 3: 60 %); known packets called unknown 2.4 % +- 2.3 (3 of 3:
+  0.9 %; per packet 6.1 %).
+- real DogSurf: AUROC 0.750 +- 0.135 (min 0.573; per window 0.675, 3 of 3 0.690, mean of 10
+  0.718); known windows called unknown 3.6 % +- 2.0 (per window 6.6 %, 3 of 3 3.2 %).
+- Before the stretch quantile 0.99 and the named-alike condition (a check at quick sizes,
+  2 seeds): at quantile 0.95, 7.7 %
+  (sim) and 8.6 % (real) of known stretches were flagged; nearly all flagged known
+  stretches on the simulator spanned a change of terrain (78 of 79, 2 seeds x 4 folds).
 """
 
 from __future__ import annotations
@@ -48,7 +67,7 @@ from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.config import PipelineConfig
 from pipeline.features import GaitFeatures
 from pipeline.frames import FrameBlock
-from pipeline.identify.unknown import UnknownTest, fit_unknown_test
+from pipeline.identify.unknown import DEFAULT_STRETCH, UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, Packetizer
 
 THESIS_FOUR: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
@@ -124,6 +143,55 @@ def stretch_mean_scores(test: UnknownTest, data: NDArray[np.float64],
     diff = M[ok][:, None, :] - test.centers[None, :, :]
     W = np.einsum("cij,ncj->nci", test.whiteners, diff)
     out[ok] = n * np.einsum("nci,nci->nc", W, W).min(axis=1) / test.centers.shape[1]
+    return out
+
+
+def shift_stretch_scores(test: UnknownTest, data: NDArray[np.float64],
+                         groups: NDArray[np.int64], *,
+                         labels: Sequence[object] | None = None,
+                         spread_factor: float = _RULE.unknown_spread_factor
+                         ) -> NDArray[np.float64]:
+    """The engine's default stretch rule ("shift", ``ShiftStretch``) as one score per packet:
+    over the last ``test.stretch_window`` packets of its group, the larger of the shift
+    ratio over the test's ``stretch_threshold`` and the level over ``spread_factor``; above 1
+    exactly when the engine calls the stretch unknown. -inf before a full stretch, for a
+    stretch whose ``labels`` (the classifier's names) differ (the engine does not test it),
+    or for a test without a stretch calibration."""
+    A = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
+    g = np.asarray(groups)
+    w = int(test.stretch_window)
+    out = np.full(len(A), -np.inf)
+    if w < 2:
+        return out
+    for i in range(w - 1, len(A)):
+        if g[i - w + 1] != g[i]:
+            continue
+        if labels is not None and len(set(labels[i - w + 1:i + 1])) > 1:
+            continue
+        ratio, level = test.stretch_score(A[i - w + 1:i + 1])
+        out[i] = max(ratio / test.stretch_threshold, level / spread_factor)
+    return out
+
+
+def shift_stretch_flags(test: UnknownTest, data: NDArray[np.float64],
+                        groups: NDArray[np.int64], labels: Sequence[object],
+                        shift: NDArray[np.float64] | None = None) -> NDArray[np.bool_]:
+    """Per packet, whether the engine's "shift" rule calls the ground unknown there: the
+    verdict of a tested stretch (``shift_stretch_scores`` > 1); where the stretch is not
+    tested (filling, or named differently) the state before, kept only while the packet is
+    flagged on its own (score > threshold; the engine's level factor, >= 1, is taken as 1,
+    so this flags at least as often). ``shift``: the scores if already computed."""
+    A = np.asarray(data, dtype=np.float64).reshape(len(data), -1)
+    g = np.asarray(groups)
+    sh = shift_stretch_scores(test, A, g, labels=labels) if shift is None else shift
+    s = test.scores(A)
+    out = np.zeros(len(A), dtype=bool)
+    state = False
+    for i in range(len(A)):
+        if i == 0 or g[i] != g[i - 1]:
+            state = False
+        state = bool(sh[i] > 1.0) if np.isfinite(sh[i]) else state and bool(s[i] > test.threshold)
+        out[i] = state
     return out
 
 
@@ -232,6 +300,16 @@ def _fold(held: str, seed: int, *, n_patches: int, quick: bool) -> dict[str, obj
         out[f"flagged_stretch_{key}"] = float(np.mean(st[sel] > thr))
     out["known_flagged"] = float(np.mean(s[is_known] > thr))
     out["known_flagged_stretch"] = float(np.mean(st[is_known] > thr))
+    _, _, named_all = bank.classify_batch(GAIT, data)
+    sh = shift_stretch_scores(test_unknown, data, groups, labels=named_all)
+    ok = np.isfinite(sh)
+    for kind in (held, "tile", "gravel"):
+        key = "held_out" if kind == held else kind
+        sel = ok & (names == kind)
+        out[f"auroc_shift_{key}"] = auroc(sh[sel], sh[ok & is_known])
+        out[f"flagged_shift_{key}"] = float(np.mean(sh[sel] > 1.0))
+    out["known_flagged_shift"] = float(np.mean(
+        shift_stretch_flags(test_unknown, data, groups, named_all, sh)[is_known]))
     n = STRETCH_WINDOWS[-1]
     sm = stretch_mean_scores(test_unknown, data, groups, n)
     ok = np.isfinite(sm)
@@ -276,7 +354,10 @@ def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None
                 "auroc_stretch_tile", "auroc_stretch_gravel", "known_flagged",
                 "known_flagged_stretch", "flagged_stretch_held_out", "flagged_stretch_tile",
                 "flagged_stretch_gravel", "auroc_mean_stretch_held_out",
-                "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel"):
+                "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel",
+                "auroc_shift_held_out", "auroc_shift_tile", "auroc_shift_gravel",
+                "flagged_shift_held_out", "flagged_shift_tile", "flagged_shift_gravel",
+                "known_flagged_shift"):
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
     for held in THESIS_FOUR:
         meta[f"auroc_held_out_{held}"] = _summary(
@@ -353,6 +434,13 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
                 "known_flagged_stretch": float(np.mean(st[is_known] > thr)),
                 "unknown_flagged_stretch": float(np.mean(st[~is_known] > thr)),
             }
+            named = tdc.predict(GaitFeatures(min(4, Xtr.shape[1])).fit(Xtr).transform(Xte))
+            sh = shift_stretch_scores(test, Xte, gte, labels=list(named))
+            ok = np.isfinite(sh)
+            row["auroc_shift"] = auroc(sh[ok & ~is_known], sh[ok & is_known])
+            row["known_flagged_shift"] = float(np.mean(
+                shift_stretch_flags(test, Xte, gte, list(named), sh)[is_known]))
+            row["unknown_flagged_shift"] = float(np.mean(sh[ok & ~is_known] > 1.0))
             unk = s_[~is_known]
             row["latency_stretch"] = _median_finite([
                 detection_latency(s_[names == k], unk, thr, window=_RULE.unknown_window,
@@ -383,7 +471,8 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             "unknown_flagged_stretch"]
     for n in STRETCH_WINDOWS:
         keys += [f"auroc_mean{n}", f"known_flagged_mean{n}", f"unknown_flagged_mean{n}"]
-    keys += ["auroc_mean_stretch", "auroc_supervised_nearest"]
+    keys += ["auroc_mean_stretch", "auroc_supervised_nearest", "auroc_shift",
+             "known_flagged_shift", "unknown_flagged_shift"]
     for key in keys:
         meta[key] = _summary([float(r[key]) for r in rows])  # type: ignore[arg-type]
     # Latency means something only where the stretch is detected at all (a fold whose
@@ -429,7 +518,9 @@ _SIM_KEYS = ("auroc_held_out", "auroc_stretch_held_out", "auroc_tile", "auroc_gr
              "flagged_stretch_gravel", "auroc_held_out_concrete", "auroc_held_out_grass",
              "auroc_held_out_dry_sand", "auroc_held_out_wet_sand",
              "auroc_supervised_tile_vs_concrete", "auroc_mean_stretch_held_out",
-             "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel")
+             "auroc_mean_stretch_tile", "auroc_mean_stretch_gravel",
+             "auroc_shift_held_out", "auroc_shift_tile", "auroc_shift_gravel",
+             "flagged_shift_held_out", "flagged_shift_gravel", "known_flagged_shift")
 
 
 def headline(sim: Table | None, real: Table | None) -> dict[str, object]:
@@ -475,6 +566,20 @@ def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
         out.append((f"unknown terrain ({where}): known-terrain packets flagged <= 5 %",
                     f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (stretch rule "
                     f"{_RULE.unknown_min_flagged} of {_RULE.unknown_window})",
+                    f["mean"] <= 0.05))
+    # The engine's default rule ("shift", W packets of one gait).
+    for where, key, flag in (("simulator", "auroc_shift_held_out", "known_flagged_shift"),
+                             ("real", "auroc_shift", "known_flagged_shift")):
+        m = u.get(where)
+        if not isinstance(m, dict) or key not in m or flag not in m:
+            continue
+        a, f = m[key], m[flag]
+        out.append((f"unknown terrain ({where}, the engine's stretch test): AUROC >= 0.9",
+                    f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds)",
+                    a["mean"] >= 0.9))
+        out.append((f"unknown terrain ({where}, the engine's stretch test): known flagged "
+                    "<= 5 %", f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f} (known packets "
+                    f"the rule calls unknown; stretches of {DEFAULT_STRETCH})",
                     f["mean"] <= 0.05))
     # Real data, a stretch: the running mean over the longest STRETCH_WINDOWS.
     n = STRETCH_WINDOWS[-1]

@@ -113,11 +113,11 @@ def test_seeded_beach_run_gives_the_same_events_for_every_hash_seed(
 @pytest.mark.parametrize("order", [("surf", "water"), ("water", "surf")])
 def test_unknown_terrain_explanation_does_not_depend_on_the_posterior_key_order(
         order: tuple[str, str]) -> None:
-    # On unknown terrain with a water-side nearest terrain, the "expected" rule takes surf
-    # and water as equally likely: an exact 0.50 tie, which the text orders by name.
+    # On unknown terrain with a water-side nearest terrain, the "expected" rule names the
+    # likely terrains: an exact 0.50 tie between surf and water is ordered by name.
     sw = GaitSwitcher(PipelineConfig().gait_map, rule="expected")
-    posteriors = {order[0]: 0.6, order[1]: 0.4, "concrete": 0.0}
+    posteriors = {order[0]: 0.5, order[1]: 0.5, "concrete": 0.0}
     dec = sw.decide_unknown("3 of the last 3 packets fit no trained terrain", nearest="surf",
-                            confidence=0.6, strategy="bayes", packets_used=3,
+                            confidence=0.5, strategy="bayes", packets_used=3,
                             current_gait="A", cycles_since_switch=10, posteriors=posteriors)
     assert "(surf 0.50, water 0.50)" in dec.explanation.reason, dec.explanation.reason
