@@ -82,14 +82,16 @@ def measure() -> dict[str, Any]:
     scout = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
     clock = time.perf_counter_ns
     in_step: list[int] = []
-    hook = with_test._novelty  # the bank's novelty(packet), timed where the engine calls it
-    if hook is not None:
-        def timed(packet: object) -> object:
-            t0 = clock()
-            out = hook(packet)
-            in_step.append(clock() - t0)
-            return out
-        with_test._novelty = timed
+    # the engine's per-packet score (the bank's novelty, or the stretch rule's terms), timed
+    # where the engine calls it
+    hook = with_test._check_unknown
+
+    def timed(*args: Any) -> Any:
+        t0 = clock()
+        out = hook(*args)
+        in_step.append(clock() - t0)
+        return out
+    with_test._check_unknown = timed  # type: ignore[method-assign]
     old_diff: list[int] = []
     for i, f in enumerate(frames):
         first, second = (without, with_test) if i % 2 else (with_test, without)

@@ -79,7 +79,7 @@ class EngineSnapshot:
 # is, through its own get_state / set_state.)
 _FIXED_ATTRS = frozenset({
     "bank", "config", "_switcher", "_packetizer_template", "trust", "terrains",
-    "_bank_gaits", "initial_gait", "_ident", "_novelty",
+    "_bank_gaits", "initial_gait", "_ident", "_novelty", "_tests",
 })
 
 
@@ -194,6 +194,7 @@ class GaitAdaptation:
         self._last_decision: GaitDecision | None = None
         self._stretch.reset()
         self._shift.reset()
+        self._terms: list[float] | None = None
         self._shift_unknown = False
         self._shift_active = False
         self._verdict: StretchVerdict | None = None
@@ -398,9 +399,14 @@ class GaitAdaptation:
         t = packet.t_end_ns
         # The unknown-terrain test (issue 10 §5: its cost per packet is budgeted): one branch
         # for an engine without it, plain locals for one with it.
-        novelty = None if self._novelty is None else self._check_unknown(packet, events)
-        test = self._tests(packet.gait) if self._tests is not None and novelty else None
-        if test is not None and not test.stretch_window:
+        test = None
+        if self._novelty is not None and self._tests is not None:
+            test = self._tests(packet.gait)
+            if test is not None and not test.stretch_window:
+                test = None  # a model fitted before the stretch calibration: the count rule
+        novelty = (None if self._novelty is None
+                   else self._check_unknown(packet, events, test))
+        if novelty is None:
             test = None
         if novelty is None:
             score = threshold = None
@@ -431,7 +437,8 @@ class GaitAdaptation:
         if test is not None and novelty is not None:
             was_unknown = self._shift_unknown
             self._verdict = self._shift.update(packet.gait, packet.data.reshape(-1),
-                                               novelty[0], test, label=label)
+                                               novelty[0], test, label=label,
+                                               terms=self._terms)
             # While a new gait's stretch fills (W - 1 packets after a switch) or the stretch
             # spans a change of the classifiers' names (not tested), unknown ground
             # stays unknown as long as its packets are flagged one by one: a switch on
@@ -514,14 +521,21 @@ class GaitAdaptation:
         events.append(decision)
 
     def _check_unknown(
-        self, packet: Packet, events: list[PipelineEvent]
+        self, packet: Packet, events: list[PipelineEvent], test: Any = None
     ) -> tuple[float, float] | None:
         """(score, threshold) of the unknown-terrain test, or None without one (said once
-        per gait as a warning, so an old model's missing reject option is not silent)."""
+        per gait as a warning, so an old model's missing reject option is not silent).
+
+        With the gait's ``test`` (the stretch rule) the score comes from its terms, kept in
+        ``_terms`` for the stretch (which would otherwise compute them again)."""
         if self._novelty is None:
             return None
         try:
-            out = self._novelty(packet)
+            if test is not None:
+                self._terms = test.score_terms(packet.data.reshape(-1))
+                out = (test.combine(self._terms), test.threshold)
+            else:
+                out = self._novelty(packet)
         except Exception as exc:  # a broken test must not stop the classification
             self._no_test(packet, events, "the unknown-terrain test failed "
                           f"({type(exc).__name__}: {exc})")

@@ -171,6 +171,18 @@ class UnknownTest:
 
     def score(self, x: NDArray[np.float64]) -> float:
         """Novelty of one flattened packet, shape (d,) (dimensionless; larger = stranger)."""
+        return self.combine(self.score_terms(x))
+
+    def combine(self, terms: list[float]) -> float:
+        """The score from ``score_terms``."""
+        return (min(terms[:-1]) / self._k
+                + RESIDUAL_WEIGHT * max(terms[-1], 0.0) / self.residual_ref)
+
+    def score_terms(self, x: NDArray[np.float64]) -> list[float]:
+        """The parts of ``score(x)``: each cluster's squared Mahalanobis distance d2_c on the
+        axes, then the squared residual off them (``||z||^2 - ||y||^2``, not clipped). They
+        are affine-quadratic in x, so a stretch's spread follows from its packets' terms and
+        the terms of its mean (``stretch_ratio``)."""
         pool = self._buffers
         try:
             buf = pool.pop()
@@ -191,8 +203,7 @@ class UnknownTest:
                 s = _dot(sums, u, out).tolist()
             finally:
                 pool.append(buf)
-        resid = max(s.pop(), 0.0)                      # ||z||^2 - ||y||^2
-        return min(s) / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref
+        return s
 
     def scores(self, X: ArrayLike) -> NDArray[np.float64]:
         """Novelty of many packets, shape (n, d) or (n, 13, m) -> (n,)."""
@@ -254,6 +265,22 @@ class UnknownTest:
         med = per[n // 2] if n % 2 else 0.5 * (per[n // 2 - 1] + per[n // 2])
         level = med / self.score_median if self.score_median > 0 else float("nan")
         return ratio, level
+
+    def stretch_ratio(self, mean_x: NDArray[np.float64], terms: list[list[float]]) -> float:
+        """``stretch_score``'s shift ratio from the stretch's mean packet ``mean_x`` and its
+        packets' ``score_terms`` (the live path: one score of the mean instead of the
+        stretch's products again). The projection of the mean is the mean of the packets'
+        projections, so with c the cluster nearest the mean, sum_i ||L_c (y_i - y_mean)||^2
+        = sum_i d2_ic - n d2_c(mean), and the residual spread likewise."""
+        m = self.score_terms(mean_x)
+        r_mean = m.pop()
+        c = min(range(len(m)), key=m.__getitem__)
+        n = len(terms)
+        shift = m[c] / self._k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / self.residual_ref
+        axes = max(sum(t[c] for t in terms) - n * m[c], 0.0)
+        resid = max(sum(t[-1] for t in terms) - n * r_mean, 0.0)
+        spread = (axes / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref) / (n - 1)
+        return shift / max(spread / n, 1e-12)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -506,6 +533,7 @@ class ShiftStretch:
         self._rows_n = 0
         self._scores: list[float] = []
         self._labels: list[str | None] = []
+        self._terms: list[list[float]] = []
         self._known_level = 1.0
 
     def reset(self) -> None:
@@ -514,6 +542,7 @@ class ShiftStretch:
         self._rows_n = 0
         self._scores = []
         self._labels = []
+        self._terms = []
         self._known_level = 1.0
 
     def level_before(self) -> float:
@@ -527,31 +556,42 @@ class ShiftStretch:
         return max(1.0, min(self._known_level, self.spread_factor))
 
     def update(self, gait: str, x: NDArray[np.float64], score: float, test: UnknownTest,
-               label: str | None = None) -> StretchVerdict | None:
+               label: str | None = None, terms: list[float] | None = None
+               ) -> StretchVerdict | None:
         """Add one packet (flattened data ``x``, its score and the classifier's name for it);
         the verdict once the stretch holds ``test.stretch_window`` packets of ``gait`` that
         the classifier names alike, else None.
 
         A stretch named differently spans a change of terrain: its mean is a mixture of two
         trained terrains, off both (on the simulator's patchworks 78 of 79 known stretches
-        flagged spanned a change), so it is not tested."""
+        flagged spanned a change), so it is not tested.
+
+        ``terms``: the packet's ``test.score_terms`` if the caller has them (the engine
+        does), else computed. The verdict is ``stretch_score``'s on the same packets (within
+        rounding), in one score of the stretch's mean (``stretch_ratio``)."""
         w = int(test.stretch_window)
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         if gait != self._gait or self._buf is None or self._buf.shape != (w, x.size):
             # A ring of the last w packets (the stretch's sums do not depend on the order).
             self._buf = np.empty((max(w, 1), x.size))
             self._rows_n = 0
-            self._scores, self._labels = [], []
+            self._scores, self._labels, self._terms = [], [], []
             self._gait = gait
         self._buf[self._rows_n % self._buf.shape[0]] = x
         self._rows_n += 1
         self._scores.append(float(score))
         self._labels.append(label)
+        self._terms.append(test.score_terms(x) if terms is None else terms)
         if len(self._scores) > w:
-            del self._scores[0], self._labels[0]
+            del self._scores[0], self._labels[0], self._terms[0]
         if w < 2 or self._rows_n < w or len(set(self._labels)) > 1:
             return None
-        ratio, level = test.stretch_score(self._buf, self._scores)
+        mean_x = np.add.reduce(self._buf, axis=0)
+        mean_x *= 1.0 / w
+        ratio = test.stretch_ratio(mean_x, self._terms)
+        per = sorted(self._scores)
+        med = per[w // 2] if w % 2 else 0.5 * (per[w // 2 - 1] + per[w // 2])
+        level = med / test.score_median if test.score_median > 0 else float("nan")
         r = ratio / test.stretch_threshold
         if not (math.isfinite(r) and math.isfinite(level)):
             return None
