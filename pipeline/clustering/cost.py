@@ -98,20 +98,53 @@ def linear_objective(
     ``theta`` = [V (d x C) row-major, b (C)]; W = steepness * Vc / ||Vc||_F with Vc = V centred
     across classes (the softmax ignores a shift common to all classes).
     """
-    d = X.shape[1]
-    V = theta[: d * n_classes].reshape(d, n_classes)
-    b = theta[d * n_classes:]
+    return linear_objective_t(theta, np.ascontiguousarray(X.T), mask.astype(np.float64),
+                              n_classes, steepness)
+
+
+def linear_objective_t(
+    theta: NDArray[np.float64], Xt: NDArray[np.float64], maskf: NDArray[np.float64],
+    n_classes: int, steepness: float,
+) -> tuple[float, NDArray[np.float64]]:
+    """``linear_objective`` on prepared data: ``Xt`` = X.T (d, n) C-contiguous, ``maskf`` the
+    pair mask as floats (n - 1,). What the optimiser calls thousands of times.
+
+    The same formula as ``cost_and_grad`` chained through the softmax, laid out class-major
+    (C, n): every reduction over the C classes is then an element-wise operation across C
+    contiguous rows and every one over time a contiguous row sum, where the (n, C) layout
+    reduced along a short strided axis (about 2.5x the time per call on 13 500 cycles).
+    """
+    d, n = Xt.shape
+    C = n_classes
+    V = theta[: d * C].reshape(d, C)
+    b = theta[d * C:]
     Vc = V - V.mean(axis=1, keepdims=True)
     norm = float(np.sqrt(np.sum(Vc * Vc))) + 1e-300
     W = steepness * Vc / norm
-    P = softmax(X @ W + b)
-    cost, GP = cost_and_grad(P, mask, reg=1.0 / X.shape[0])
-    GZ = softmax_back(P, GP)
-    GW = X.T @ GZ
+    Z = W.T @ Xt
+    Z += b[:, None]
+    Z -= Z.max(axis=0)
+    P = np.exp(Z, out=Z)
+    P /= P.sum(axis=0)
+    # cost_and_grad, class-major.
+    D = P[:, 1:] - P[:, :-1]
+    D *= maskf
+    S = np.einsum("ct,ct->c", D, D) + 1.0 / n
+    R = P - P.mean(axis=1, keepdims=True)
+    Vr = np.einsum("ct,ct->c", R, R) / n + _VAR_EPS
+    cost = float(np.sum(S / Vr**2))
+    G = R * (-4.0 * S / (n * Vr**3))[:, None]
+    D *= (2.0 / Vr**2)[:, None]
+    G[:, 1:] += D
+    G[:, :-1] -= D
+    # softmax_back, class-major.
+    G -= np.einsum("ct,ct->t", G, P)
+    G *= P
+    GW = Xt @ G.T
     Vhat = Vc / norm
     GVc = (steepness / norm) * (GW - np.sum(GW * Vhat) * Vhat)
     GV = GVc - GVc.mean(axis=1, keepdims=True)
-    return cost, np.concatenate([GV.ravel(), GZ.sum(axis=0)])
+    return cost, np.concatenate([GV.ravel(), G.sum(axis=1)])
 
 
 def knn_graph(X: NDArray[np.float64], k: int) -> sparse.csr_matrix:

@@ -52,6 +52,7 @@ from pipeline.clustering.cost import (
     knn_graph,
     knn_objective,
     linear_objective,
+    linear_objective_t,
     pair_mask,
     softmax,
     time_dependent_cost,
@@ -184,6 +185,8 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         Xs = (X - mean) / scale
         d = Xs.shape[1]
         stages = tuple(float(s) for s in self.steepness)
+        # The objective's class-major inputs, made once for all restarts and stages.
+        Xt, maskf = np.ascontiguousarray(Xs.T), mask.astype(np.float64)
         results = []
         for r in range(self._restarts()):
             if r == 0:
@@ -206,7 +209,7 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
                 theta = np.concatenate([rng.normal(size=d * C), np.zeros(C)])
             cost, nit = np.inf, 0
             for s in run:
-                res = minimize(linear_objective, theta, args=(Xs, mask, C, s), jac=True,
+                res = minimize(linear_objective_t, theta, args=(Xt, maskf, C, s), jac=True,
                                method="L-BFGS-B", options={"maxiter": int(self.max_iter)})
                 theta, cost, nit = res.x, float(res.fun), nit + int(res.nit)
             W, b = self._linear_weights(theta, d, C, stages[-1])
