@@ -130,6 +130,36 @@ def packet_terrain(packet: Packet, t_ns: NDArray[np.int64], terrains: Sequence[s
     return str(names[best]) if counts[best] >= 0.8 * (hi - lo) else None
 
 
+def packet_terrains(packets: Sequence[Packet], t_ns: NDArray[np.int64],
+                    terrains: Sequence[str]) -> list[str | None]:
+    """``packet_terrain`` of every packet of one run, in a few numpy calls.
+
+    The same rule and the same answers: per terrain a running count of its frames, so a
+    packet's count per terrain is a difference at its two ends; the most frequent terrain
+    (the first in sorted name order on a tie, as ``np.unique`` orders them) if it covers at
+    least 80 % of the packet's frames.
+    """
+    if not packets:
+        return []
+    t = np.asarray(t_ns, dtype=np.int64)
+    names = sorted(set(terrains))
+    code = {name: i for i, name in enumerate(names)}
+    codes = np.fromiter((code[x] for x in terrains), dtype=np.int64, count=len(terrains))
+    starts = np.fromiter((p.t_start_ns for p in packets), dtype=np.int64, count=len(packets))
+    ends = np.fromiter((p.t_end_ns for p in packets), dtype=np.int64, count=len(packets))
+    lo = np.searchsorted(t, starts, side="left")
+    hi = np.searchsorted(t, ends, side="right")
+    cum = np.zeros((len(names), codes.shape[0] + 1), dtype=np.int64)
+    for i in range(len(names)):
+        np.cumsum(codes == i, out=cum[i, 1:])
+    counts = cum[:, hi] - cum[:, lo]
+    best = np.argmax(counts, axis=0)
+    top = counts[best, np.arange(len(packets))]
+    n = hi - lo
+    ok = (n > 0) & (top >= 0.8 * n)
+    return [names[b] if k else None for b, k in zip(best.tolist(), ok.tolist(), strict=True)]
+
+
 def packetize_runs(runs: Sequence[Run], *, packets: str = "cycle", window_s: float = 1.0
                    ) -> tuple[list[Packet], list[str]]:
     """Usable, unambiguously labelled packets of labelled runs, in time order per run

@@ -26,7 +26,7 @@ from backend.models.training_sets import LoggedRun
 from pipeline.adapt import MeasuredUtility
 from pipeline.bank import UNNAMED, ClassifierBank
 from pipeline.identify.trust import GaitTrust
-from pipeline.learning import packet_terrain
+from pipeline.learning import packet_terrains
 from pipeline.packets import Packet
 
 if TYPE_CHECKING:
@@ -329,8 +329,8 @@ def score_links(bank: ClassifierBank, runs: Sequence[LoggedRun],
         if run.terrain is None:
             continue
         t = np.asarray(run.block.t_ns, dtype=np.int64)
-        for p, c in zip(pk, _clusters(bank, pk), strict=True):
-            name = packet_terrain(p, t, run.terrain)
+        for p, c, name in zip(pk, _clusters(bank, pk), packet_terrains(pk, t, run.terrain),
+                              strict=True):
             if name is not None and c >= 0:
                 row = votes.setdefault((p.gait, c), {})
                 row[name] = row.get(name, 0) + 1
@@ -358,8 +358,7 @@ def score_against_truth(bank: ClassifierBank, runs: Sequence[LoggedRun],
         if run.terrain is None:
             continue
         t = np.asarray(run.block.t_ns, dtype=np.int64)
-        for p in pk:
-            name = packet_terrain(p, t, run.terrain)
+        for p, name in zip(pk, packet_terrains(pk, t, run.terrain), strict=True):
             if name is not None and bank.has_gait(p.gait):
                 ps, ys = per_gait.setdefault(p.gait, ([], []))
                 ps.append(p)
