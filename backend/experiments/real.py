@@ -276,8 +276,10 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
             "n_components": n_components, "select": select, "surfaces": sorted(windows),
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
             "assumed_gait_map": ASSUMED_GAIT_MAP, "summary": summary, "wins": wins,
-            "unknown_detection": ("not measured: no reject option on main yet (the reject "
-                                  "hook of backend.experiments.real)") if reject is None
+            "unknown_detection": ("not in this table: `gaitwise experiments --only unknown` "
+                                  "measures the product's unknown-terrain test on these runs "
+                                  "(leave one surface out, backend.experiments.unknown)")
+            if reject is None
             else "leave-one-surface-out AUROC (unknown_auroc)",
             "data": "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"}
     return Table("real_switching", cols, meta)

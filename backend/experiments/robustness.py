@@ -58,6 +58,17 @@ on unknown terrain the gait is held (walk or swim still follows the nearest terr
   until stretches the classifiers name differently (a change of terrain) were no longer
   tested and packets stopped being excused by the level of not-yet-known ground.
 
+Measured again on main 2544bf3 (the merged stop: the stretch rule scored in one score of the
+stretch's mean, the bank's terrain order independent of PYTHONHASHSEED, the exact per-packet
+score, the class-major TDC objective: trained models differ in the last bits, so the runs
+differ), 2026-12-17 18:05-18:11, the same driver (``/tmp``-free: ``adaptive_vs_fixed(seeds=
+(s,))`` for s in 0..4, two processes at a time):
+
+- nominal, speed: -0.44 -2.62 -2.30 -3.77 -0.94 % (5/5, met, worst -0.44 %); energy: -1.41
+  -0.96 -1.40 -2.28 -0.92 % (5/5, met).
+- x1.5, speed: -1.88 -2.56 -2.11 -3.08 -0.56 % (5/5, met); energy: -1.02 -0.87 -1.34 -2.28
+  -0.91 % (5/5, met).
+
 - ``--quick --seeds 1`` (half beach, small training set), seed 0, main -> now: speed x1
   -0.87 -> -0.87 %, x1.5 +90.4 -> +2.25 %; energy x1 +2.54 -> +3.17 % (worse, not yet
   understood), x1.5 +95.5 -> +3.26 %.
