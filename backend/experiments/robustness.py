@@ -61,7 +61,7 @@ on unknown terrain the gait is held (walk or swim still follows the nearest terr
 Measured again on main 2544bf3 (the merged stop: the stretch rule scored in one score of the
 stretch's mean, the bank's terrain order independent of PYTHONHASHSEED, the exact per-packet
 score, the class-major TDC objective: trained models differ in the last bits, so the runs
-differ), 2026-12-17 18:05-18:11, the same driver (``/tmp``-free: ``adaptive_vs_fixed(seeds=
+differ), 2026-12-17 18:05-18:11, the same driver (``adaptive_vs_fixed(seeds=
 (s,))`` for s in 0..4, two processes at a time):
 
 - nominal, speed: -0.44 -2.62 -2.30 -3.77 -0.94 % (5/5, met, worst -0.44 %); energy: -1.41
