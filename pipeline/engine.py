@@ -408,7 +408,6 @@ class GaitAdaptation:
                    else self._check_unknown(packet, events, test))
         if novelty is None:
             test = None
-        if novelty is None:
             score = threshold = None
             novel = False
         else:
