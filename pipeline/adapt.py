@@ -429,25 +429,35 @@ class GaitSwitcher:
             else:
                 switched, reason = self._gate(current_gait, mapped, why, auto=auto,
                                               cycles_since_switch=cycles_since_switch)
-        explanation = DecisionExplanation(
-            terrain=terrain,
-            confidence=float(confidence),
-            strategy=strategy,
-            packets_used=int(packets_used),
-            rule=self.rule_text(),
-            utility=self.utility,
-            value=float(value),
-            threshold=self.switch_threshold,
-            alternatives=alternatives,
-            reason=reason,
-            wanted_gait=wanted,
-        )
         chosen = mapped if switched and mapped is not None else current_gait
+        return self._decision(current_gait, chosen, switched, terrain=terrain,
+                              confidence=confidence, strategy=strategy,
+                              packets_used=packets_used, value=value,
+                              alternatives=alternatives, reason=reason, wanted=wanted)
+
+    def _decision(self, current_gait: str, chosen: str, switched: bool, *, terrain: str,
+                  confidence: float, strategy: str, packets_used: int, value: float,
+                  alternatives: tuple[Alternative, ...], reason: str, wanted: str | None,
+                  rule: str | None = None) -> SwitchDecision:
+        """The decision and its explanation, as every rule words them (the rule text, the
+        utility and the threshold are the switcher's)."""
         return SwitchDecision(
             current_gait=current_gait,
             chosen_gait=chosen,
             switched=switched,
-            explanation=explanation,
+            explanation=DecisionExplanation(
+                terrain=terrain,
+                confidence=float(confidence),
+                strategy=strategy,
+                packets_used=int(packets_used),
+                rule=self.rule_text() if rule is None else rule,
+                utility=self.utility,
+                value=float(value),
+                threshold=self.switch_threshold,
+                alternatives=alternatives,
+                reason=reason,
+                wanted_gait=wanted,
+            ),
         )
 
     def _gate(self, current_gait: str, target: str, why: str, *, auto: bool,
@@ -536,25 +546,10 @@ class GaitSwitcher:
                 wanted = best
                 switched, reason = self._gate(current_gait, best, why, auto=auto,
                                               cycles_since_switch=cycles_since_switch)
-        explanation = DecisionExplanation(
-            terrain=terrain,
-            confidence=float(confidence),
-            strategy=strategy,
-            packets_used=int(packets_used),
-            rule=self.rule_text(),
-            utility=self.utility,
-            value=float(value),
-            threshold=self.switch_threshold,
-            alternatives=alternatives,
-            reason=reason,
-            wanted_gait=wanted,
-        )
-        return SwitchDecision(
-            current_gait=current_gait,
-            chosen_gait=best if switched else current_gait,
-            switched=switched,
-            explanation=explanation,
-        )
+        return self._decision(current_gait, best if switched else current_gait, switched,
+                              terrain=terrain, confidence=confidence, strategy=strategy,
+                              packets_used=packets_used, value=value,
+                              alternatives=alternatives, reason=reason, wanted=wanted)
 
     def decide_unknown(
         self,
@@ -623,23 +618,9 @@ class GaitSwitcher:
                 switched = True
                 reason = (f"switched {current_gait} -> {safe_gait} (safe gait): unknown "
                           f"terrain: {why}")
-        explanation = DecisionExplanation(
-            terrain=UNKNOWN_TERRAIN,
-            confidence=float(confidence),
-            strategy=strategy,
-            packets_used=int(packets_used),
-            rule=self.rule_text() + "; on unknown terrain: "
-            + (f"walk the safe gait {safe_gait}" if safe_gait else "hold the gait"),
-            utility=self.utility,
-            value=1.0,
-            threshold=self.switch_threshold,
-            alternatives=(),
-            reason=reason,
-            wanted_gait=wanted,
-        )
-        return SwitchDecision(
-            current_gait=current_gait,
-            chosen_gait=safe_gait if switched else current_gait,
-            switched=switched,
-            explanation=explanation,
-        )
+        rule = self.rule_text() + "; on unknown terrain: " + (
+            f"walk the safe gait {safe_gait}" if safe_gait else "hold the gait")
+        return self._decision(current_gait, safe_gait if switched else current_gait,
+                              switched, terrain=UNKNOWN_TERRAIN, confidence=confidence,
+                              strategy=strategy, packets_used=packets_used, value=1.0,
+                              alternatives=(), reason=reason, wanted=wanted, rule=rule)
