@@ -194,7 +194,13 @@ def ab(root: Path, passes: int) -> None:
     from pipeline.events import PacketClassified
 
     old_unknown = _load(root, "pipeline/identify/unknown.py", "_before_unknown")
-    old_engine = _load(root, "pipeline/engine.py", "_before_engine")
+    # TREE's engine imports TREE's stretch classes (ShiftStretch), not this tree's.
+    ours = sys.modules["pipeline.identify.unknown"]
+    sys.modules["pipeline.identify.unknown"] = old_unknown
+    try:
+        old_engine = _load(root, "pipeline/engine.py", "_before_engine")
+    finally:
+        sys.modules["pipeline.identify.unknown"] = ours
     runs = simulated_training_runs(seed=0, gaits=("B",), swim=False, wade=False)
     bank = train_bank(runs, seed=0)
     old_bank = copy.deepcopy(bank)

@@ -194,7 +194,7 @@ class GaitAdaptation:
         self._last_decision: GaitDecision | None = None
         self._stretch.reset()
         self._shift.reset()
-        self._terms: list[float] | None = None
+        self._step_verdict: StretchVerdict | None = None
         self._shift_unknown = False
         self._shift_active = False
         self._verdict: StretchVerdict | None = None
@@ -404,8 +404,11 @@ class GaitAdaptation:
             test = self._tests(packet.gait)
             if test is not None and not test.stretch_window:
                 test = None  # a model fitted before the stretch calibration: the count rule
+        # Judged against the ground walked: threshold x its level as last known (read
+        # before this packet's stretch verdict may change it).
+        level = self._shift.level_before() if test is not None else 1.0
         novelty = (None if self._novelty is None
-                   else self._check_unknown(packet, events, test))
+                   else self._check_unknown(packet, events, test, label))
         if novelty is None:
             test = None
             score = threshold = None
@@ -413,8 +416,7 @@ class GaitAdaptation:
         else:
             score, threshold = novelty
             if test is not None:
-                # Judged against the ground walked: threshold x its level as last known.
-                threshold *= self._shift.level_before()
+                threshold *= level
                 novelty = (score, threshold)
             novel = score > threshold
         events.append(
@@ -435,9 +437,7 @@ class GaitAdaptation:
         self._shift_active = test is not None and novelty is not None
         if test is not None and novelty is not None:
             was_unknown = self._shift_unknown
-            self._verdict = self._shift.update(packet.gait, packet.data.reshape(-1),
-                                               novelty[0], test, label=label,
-                                               terms=self._terms)
+            self._verdict = self._step_verdict
             # While a new gait's stretch fills (W - 1 packets after a switch) or the stretch
             # spans a change of the classifiers' names (not tested), unknown ground
             # stays unknown as long as its packets are flagged one by one: a switch on
@@ -520,19 +520,22 @@ class GaitAdaptation:
         events.append(decision)
 
     def _check_unknown(
-        self, packet: Packet, events: list[PipelineEvent], test: Any = None
+        self, packet: Packet, events: list[PipelineEvent], test: Any = None,
+        label: str | None = None,
     ) -> tuple[float, float] | None:
         """(score, threshold) of the unknown-terrain test, or None without one (said once
         per gait as a warning, so an old model's missing reject option is not silent).
 
-        With the gait's ``test`` (the stretch rule) the score comes from its terms, kept in
-        ``_terms`` for the stretch (which would otherwise compute them again)."""
+        With the gait's ``test`` (the stretch rule) the packet goes to the stretch, which
+        scores it with its stretch in one go; its verdict is kept in ``_step_verdict``."""
         if self._novelty is None:
             return None
+        self._step_verdict = None
         try:
             if test is not None:
-                self._terms = test.score_terms(packet.data.reshape(-1))
-                out = (test.combine(self._terms), test.threshold)
+                score, self._step_verdict = self._shift.step(
+                    packet.gait, packet.data.reshape(-1), test, label)
+                out = (score, test.threshold)
             else:
                 out = self._novelty(packet)
         except Exception as exc:  # a broken test must not stop the classification

@@ -34,11 +34,12 @@ packet's own flag is judged against the threshold times the level of the known g
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -268,19 +269,45 @@ class UnknownTest:
 
     def stretch_ratio(self, mean_x: NDArray[np.float64], terms: list[list[float]]) -> float:
         """``stretch_score``'s shift ratio from the stretch's mean packet ``mean_x`` and its
-        packets' ``score_terms`` (the live path: one score of the mean instead of the
-        stretch's products again). The projection of the mean is the mean of the packets'
-        projections, so with c the cluster nearest the mean, sum_i ||L_c (y_i - y_mean)||^2
-        = sum_i d2_ic - n d2_c(mean), and the residual spread likewise."""
-        m = self.score_terms(mean_x)
-        r_mean = m.pop()
-        c = min(range(len(m)), key=m.__getitem__)
+        packets' ``score_terms`` (``ratio_from_terms`` of the mean's terms)."""
+        return self.ratio_from_terms(self.score_terms(mean_x), terms)
+
+    def ratio_from_terms(self, mean_terms: list[float], terms: list[list[float]]) -> float:
+        """``stretch_score``'s shift ratio from the ``score_terms`` of the stretch's mean
+        packet and of its packets (the live path: no product over the stretch again). The
+        projection of the mean is the mean of the packets' projections, so with c the cluster
+        nearest the mean, sum_i ||L_c (y_i - y_mean)||^2 = sum_i d2_ic - n d2_c(mean), and the
+        residual spread likewise."""
+        r_mean = mean_terms[-1]
+        d2 = min(mean_terms[:-1])
+        c = mean_terms.index(d2)
         n = len(terms)
-        shift = m[c] / self._k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / self.residual_ref
-        axes = max(sum(t[c] for t in terms) - n * m[c], 0.0)
-        resid = max(sum(t[-1] for t in terms) - n * r_mean, 0.0)
+        shift = d2 / self._k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / self.residual_ref
+        axes = max(sum([t[c] for t in terms]) - n * d2, 0.0)
+        resid = max(sum([t[-1] for t in terms]) - n * r_mean, 0.0)
         spread = (axes / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref) / (n - 1)
         return shift / max(spread / n, 1e-12)
+
+    def stretch_matrices(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The constant matrices of the live stretch path (``_StretchRing``), made once:
+        ``head`` (k + 1, d + 1) = [P 0; 0 1], so ``head @ [z, 1]`` = [y, 1]; ``whiten``
+        ((C + 1) k, k + 1) maps [y, 1] to [L_c (y - centers[c]) for each c, y]."""
+        cached = self.__dict__.get("_live")
+        if cached is not None:
+            return cached  # type: ignore[no-any-return]
+        d, k = self.matrix.shape
+        c = self.centers.shape[0]
+        head = np.zeros((k + 1, d + 1))
+        head[:k, :d] = (self.matrix * self.scale[:, None]).T   # P, with y = P z
+        head[k, d] = 1.0
+        whiten = np.zeros(((c + 1) * k, k + 1))
+        for j in range(c):
+            whiten[j * k:(j + 1) * k, :k] = self.whiteners[j]
+            whiten[j * k:(j + 1) * k, k] = -(self.whiteners[j] @ self.centers[j])
+        whiten[c * k:, :k] = np.eye(k)
+        out = (head, whiten)
+        self.__dict__["_live"] = out
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -495,13 +522,13 @@ class UnknownStretch:
 DEFAULT_SPREAD_FACTOR = 4.0
 
 
-@dataclass(frozen=True)
-class StretchVerdict:
+class StretchVerdict(NamedTuple):
     """What the stretch test said about the last W packets of one gait.
 
     ``ratio`` is the shift ratio over the test's ``stretch_threshold``, ``level`` the
     stretch's median score over ``score_median``; unknown when ratio > 1 or level >
-    ``spread_factor``.
+    ``spread_factor``. (A named tuple, not a frozen dataclass: one is made per packet, and
+    a frozen dataclass's __init__ costs five object.__setattr__ calls.)
     """
 
     unknown: bool
@@ -509,6 +536,106 @@ class StretchVerdict:
     level: float
     window: int
     spread_factor: float
+
+
+class _StretchRing:
+    """The last W packets of one gait's stretch, kept so that a packet costs eight small
+    numpy calls for its own ``score_terms`` and its stretch mean's (issue 10 §5), all of them
+    elementwise ufuncs and matrix-vector products. In the live step each call runs cold, on
+    data out of the caches since the packet before: ~2 µs for a small ufunc, ~10 µs for the
+    product over the packet's d values, far more for a matrix-matrix product (BLAS gemm, code
+    the classifier has not just run). Before, the packet's terms, a ring of the packets, their
+    mean and the mean's ``score_terms`` took seventeen.
+
+    - ``q`` holds the ring's W rows [z 1] (z = (x - mean) / scale, written in place at the
+      packet's slot), then ``head`` = [P 0; 0 1] (``UnknownTest.stretch_matrices``): one
+      product ``q @ [z 1]`` gives the packet's Gram row with the ring (z . z_j + 1), its
+      projection y and a 1.
+    - ``whiten @ [y 1]`` gives its whitened blocks L_c (y - centers[c]) and y, before the
+      square, into row ``slot`` of ``u``; row W is the mean of rows 0..W-1: the mean
+      packet's blocks (they are affine in the packet).
+    - all of ``u`` squared, and each block of k summed in one product with ones: every
+      row's squared Mahalanobis distance to each cluster and y . y.
+    - z . z is the packet's own Gram entry; the mean packet's z . z the mean of the window's
+      Gram matrix, kept in ``gram`` from the Gram rows.
+
+    Rows not written since the last restart hold stale values, computed with the rest and
+    never read; the products mix no row into another (a NaN packet spoils only its row and,
+    if it completed a window, the mean row, wiped on restart).
+    """
+
+    def __init__(self, test: UnknownTest, w: int) -> None:
+        self.test = test
+        self.w = w
+        head, self._whiten = test.stretch_matrices()
+        self.q = np.zeros((w + head.shape[0], head.shape[1]))
+        self.q[:w, -1] = 1.0
+        self.q[w:] = head
+        self.u = np.zeros((w + 1, self._whiten.shape[0]))
+        self._views()
+        self.gram = [0.0] * (w * w)  # the window's Gram matrix, row-major
+        self.filled = 0
+
+    def _views(self) -> None:
+        w, k = self.w, self.q.shape[0] - self.w - 1
+        self._z = [self.q[i, :-1] for i in range(w)]
+        self._u = [self.u[i] for i in range(w)]
+        n_v = self.q.shape[0]
+        blocks = self.u.size // k
+        # the products' outputs side by side, read by one tolist: [Gram row, y, 1 | sums]
+        self._out = np.empty(n_v + blocks)
+        self._v, self._sums = self._out[:n_v], self._out[n_v:]
+        self._y1 = self._v[w:]
+        self._ring, self._mean = self.u[:w], self.u[w]
+        self._sq = np.empty((blocks, k))
+        self._sq_flat = self._sq.reshape(-1)
+        self._u_flat = self.u.reshape(-1)
+        self._ones = np.ones(k)
+        self._wvec = np.full(w, 1.0 / w)
+        self._per_row = blocks // (w + 1)
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> _StretchRing:
+        # An engine snapshot: the rows copied, the (read-only) test shared, and the views
+        # made afresh (a deep copy of a view is no view of the copied matrix).
+        other = copy.copy(self)
+        other.q, other.u = self.q.copy(), self.u.copy()
+        other._views()
+        other.gram = list(self.gram)
+        return other
+
+    def restart(self) -> None:
+        """Start the stretch afresh (the rows before are no longer read)."""
+        self.filled = 0
+        self._mean[...] = 0.0
+
+    def terms(self, slot: int, x: NDArray[np.float64]
+              ) -> tuple[list[float], list[float] | None]:
+        """Put packet ``x`` (flattened) in ring slot ``slot``: its ``score_terms`` and, once
+        the ring holds W packets since the last restart, the terms of their mean packet."""
+        z = self._z[slot]
+        t = self.test
+        _multiply(x, t._inv_scale, z)
+        _subtract(z, t._mean_s, z)
+        _dot(self.q, self.q[slot], self._v)
+        _dot(self._whiten, self._y1, self._u[slot])
+        w = self.w
+        self.filled = filled = min(self.filled + 1, w)
+        if filled == w:
+            _dot(self._wvec, self._ring, self._mean)
+        _multiply(self._u_flat, self._u_flat, self._sq_flat)
+        _dot(self._sq, self._ones, self._sums)
+        out = self._out.tolist()
+        n_v, r = len(self._v), self._per_row
+        own = out[n_v + slot * r: n_v + (slot + 1) * r]
+        own[-1] = out[slot] - 1.0 - own[-1]                   # z . z - y . y
+        gram = self.gram
+        gram[slot * w:(slot + 1) * w] = out[:w]             # the row, then the column
+        gram[slot::w] = out[:w]
+        if filled < w:
+            return own, None
+        mean = out[n_v + w * r:]
+        mean[-1] = sum(gram) / (w * w) - 1.0 - mean[-1]
+        return own, mean
 
 
 class ShiftStretch:
@@ -521,28 +648,25 @@ class ShiftStretch:
     that factor: its noise averages out of the mean and widens the spread alike.
 
     A gait change starts the stretch afresh (each gait's test has its own axes), so the
-    first W - 1 packets after a switch are not tested as a stretch.
+    first W - 1 packets after a switch are not tested as a stretch; so does a packet the
+    test cannot score (not finite).
     """
 
     def __init__(self, spread_factor: float = DEFAULT_SPREAD_FACTOR) -> None:
         if not (math.isfinite(spread_factor) and spread_factor > 1.0):
             raise ValueError(f"spread_factor must be a finite number > 1, got {spread_factor!r}")
         self.spread_factor = float(spread_factor)
-        self._gait: str | None = None
-        self._buf: NDArray[np.float64] | None = None
-        self._rows_n = 0
-        self._scores: list[float] = []
-        self._labels: list[str | None] = []
-        self._terms: list[list[float]] = []
-        self._known_level = 1.0
+        self._rings: dict[str, _StretchRing] = {}  # per gait: its buffers, kept across resets
+        self.reset()
 
     def reset(self) -> None:
-        self._gait = None
-        self._buf = None
+        self._gait: str | None = None
+        self._ring: _StretchRing | None = None
         self._rows_n = 0
-        self._scores = []
-        self._labels = []
-        self._terms = []
+        self._scores: list[float] = []
+        self._terms: list[list[float]] = []
+        self._same = 0
+        self._label: str | None = None
         self._known_level = 1.0
 
     def level_before(self) -> float:
@@ -555,48 +679,61 @@ class ShiftStretch:
         excuse its own packets."""
         return max(1.0, min(self._known_level, self.spread_factor))
 
-    def update(self, gait: str, x: NDArray[np.float64], score: float, test: UnknownTest,
-               label: str | None = None, terms: list[float] | None = None
-               ) -> StretchVerdict | None:
-        """Add one packet (flattened data ``x``, its score and the classifier's name for it);
-        the verdict once the stretch holds ``test.stretch_window`` packets of ``gait`` that
-        the classifier names alike, else None.
+    def update(self, gait: str, x: NDArray[np.float64], test: UnknownTest,
+               label: str | None = None) -> StretchVerdict | None:
+        """``step``'s verdict."""
+        return self.step(gait, x, test, label)[1]
+
+    def step(self, gait: str, x: NDArray[np.float64], test: UnknownTest,
+             label: str | None = None) -> tuple[float, StretchVerdict | None]:
+        """Add one packet (flattened data ``x`` and the classifier's name for it): its
+        ``test.score`` and the verdict once the stretch holds ``test.stretch_window`` packets
+        of ``gait`` that the classifier names alike, else None.
 
         A stretch named differently spans a change of terrain: its mean is a mixture of two
         trained terrains, off both (on the simulator's patchworks 78 of 79 known stretches
         flagged spanned a change), so it is not tested.
 
-        ``terms``: the packet's ``test.score_terms`` if the caller has them (the engine
-        does), else computed. The verdict is ``stretch_score``'s on the same packets (within
-        rounding), in one score of the stretch's mean (``stretch_ratio``)."""
+        The verdict is ``stretch_score``'s on the same packets (within rounding), from the
+        packets' terms and their mean's (``UnknownTest.ratio_from_terms``)."""
         w = int(test.stretch_window)
-        x = np.asarray(x, dtype=np.float64).reshape(-1)
-        if gait != self._gait or self._buf is None or self._buf.shape != (w, x.size):
-            # A ring of the last w packets (the stretch's sums do not depend on the order).
-            self._buf = np.empty((max(w, 1), x.size))
+        if w < 2:  # a test without a stretch calibration: the packet's score only
+            return test.score(x), None
+        ring = self._ring
+        if gait != self._gait or ring is None or ring.test is not test:
+            ring = self._rings.get(gait)
+            if ring is None or ring.test is not test or ring.w != w:
+                ring = self._rings[gait] = _StretchRing(test, w)
+            ring.restart()
+            self._ring, self._gait, self._rows_n = ring, gait, 0
+            self._scores, self._terms, self._same = [], [], 0
+        n = self._rows_n
+        terms, mean_terms = ring.terms(n % w, x)
+        score = test.combine(terms)
+        if not math.isfinite(score):
+            ring.restart()
             self._rows_n = 0
-            self._scores, self._labels, self._terms = [], [], []
-            self._gait = gait
-        self._buf[self._rows_n % self._buf.shape[0]] = x
-        self._rows_n += 1
-        self._scores.append(float(score))
-        self._labels.append(label)
-        self._terms.append(test.score_terms(x) if terms is None else terms)
-        if len(self._scores) > w:
-            del self._scores[0], self._labels[0], self._terms[0]
-        if w < 2 or self._rows_n < w or len(set(self._labels)) > 1:
-            return None
-        mean_x = np.add.reduce(self._buf, axis=0)
-        mean_x *= 1.0 / w
-        ratio = test.stretch_ratio(mean_x, self._terms)
+            self._scores, self._terms, self._same = [], [], 0
+            return score, None
+        self._rows_n = n + 1
+        self._scores.append(score)
+        self._terms.append(terms)
+        if n >= w:
+            del self._scores[0], self._terms[0]
+        # the packets in a row the classifier names as this one (the stretch is tested when
+        # all W are named alike)
+        self._same = self._same + 1 if label == self._label else 1
+        self._label = label
+        if mean_terms is None or self._same < w:
+            return score, None
+        ratio = test.ratio_from_terms(mean_terms, self._terms)
         per = sorted(self._scores)
         med = per[w // 2] if w % 2 else 0.5 * (per[w // 2 - 1] + per[w // 2])
         level = med / test.score_median if test.score_median > 0 else float("nan")
         r = ratio / test.stretch_threshold
         if not (math.isfinite(r) and math.isfinite(level)):
-            return None
+            return score, None
         unknown = bool(r > 1.0 or level > self.spread_factor)
         if not unknown:
             self._known_level = level
-        return StretchVerdict(unknown=unknown, ratio=r, level=level, window=w,
-                              spread_factor=self.spread_factor)
+        return score, StretchVerdict(unknown, r, level, w, self.spread_factor)

@@ -400,7 +400,7 @@ def _stretch_flags(test: UnknownTest, X: np.ndarray, spread_factor: float = 4.0
     s = ShiftStretch(spread_factor)
     out = []
     for x in X:
-        v = s.update("B", x, test.score(x), test)
+        v = s.update("B", x, test)
         if v is not None:
             out.append(v.unknown)
     return out
@@ -443,7 +443,7 @@ def test_a_gait_change_starts_the_stretch_afresh() -> None:
     X, y = _clusters20()
     test = fit_unknown_test(X, y)
     s = ShiftStretch()
-    out = [s.update(g, x, test.score(x), test) is None
+    out = [s.update(g, x, test) is None
            for g, x in zip("BBBBBBDDDDD", X[:11], strict=True)]
     assert out == [True] * 4 + [False] * 2 + [True] * 4 + [False]
     with pytest.raises(ValueError, match="spread_factor"):
@@ -576,11 +576,11 @@ def test_a_stretch_the_classifier_names_differently_is_not_tested() -> None:
     b = rng.normal(0.0, 1.0, (2, D2)) + 16.0 * AXIS2
     mixed = np.concatenate([a, b])
     s = ShiftStretch()
-    out = [s.update("B", x, test.score(x), test, label=n)
+    out = [s.update("B", x, test, label=n)
            for x, n in zip(mixed, ["c0", "c0", "c0", "c1", "c1"], strict=True)]
     assert out == [None] * 5
     s.reset()
-    same = [s.update("B", x, test.score(x), test, label="c1") for x in mixed]
+    same = [s.update("B", x, test, label="c1") for x in mixed]
     assert same[:4] == [None] * 4 and same[4] is not None
 
 
@@ -599,6 +599,63 @@ def test_the_live_stretch_ratio_is_the_batch_one(seed: int, shift: float, noise:
     assert got == pytest.approx(want, rel=1e-6, abs=1e-9)
     s = ShiftStretch(4.0)
     for x in S:
-        v = s.update("B", x, test.score(x), test)
+        v = s.update("B", x, test)
     assert v is not None and v.ratio == pytest.approx(want / test.stretch_threshold, rel=1e-6)
     assert v.level == pytest.approx(level, rel=1e-12)
+
+
+@settings(max_examples=25, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 10_000), shift=st.floats(0.0, 30.0), noise=st.floats(0.3, 3.0),
+       gaits=st.lists(st.sampled_from("BD"), min_size=12, max_size=12))
+def test_the_stretchs_own_packet_scores_and_verdicts_are_the_tests(
+        seed: int, shift: float, noise: float, gaits: list[str]) -> None:
+    """ShiftStretch.step scores each packet from its ring (the packet's row beside the
+    stretch's): the same score as ``UnknownTest.score`` and the same verdict as
+    ``stretch_score`` on the last W packets of the gait, across gait changes and after a
+    packet it cannot score (which restarts the stretch)."""
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    other = fit_unknown_test(*_clusters20(seed=3))
+    tests = {"B": test, "D": other}
+    rng = np.random.default_rng(seed)
+    S = rng.normal(0.0, noise, (12, X.shape[1])) + shift * AXIS2 + X[:5].mean(axis=0)
+    S[7] = np.nan if seed % 3 == 0 else S[7]
+    s = ShiftStretch(4.0)
+    run: list[np.ndarray] = []
+    w = test.stretch_window
+    last: str | None = None
+    for g, x in zip(gaits, S, strict=True):
+        if run and (g != last or not np.isfinite(run[-1]).all()):
+            run = []
+        last = g
+        run.append(x)
+        score, v = s.step(g, x, tests[g])
+        if not np.isfinite(x).all():
+            assert v is None and not np.isfinite(score)
+            continue
+        assert score == pytest.approx(tests[g].score(x), rel=1e-9, abs=1e-9)
+        if len(run) < w:
+            assert v is None
+        else:
+            want, level = tests[g].stretch_score(np.array(run[-w:]))
+            assert v is not None
+            assert v.ratio == pytest.approx(want / tests[g].stretch_threshold, rel=1e-6)
+            assert v.level == pytest.approx(level, rel=1e-9)
+
+
+def test_a_copied_stretch_goes_on_as_the_original() -> None:
+    """An engine snapshot deep-copies the stretch: the copy's ring is its own (views of its
+    own matrix, not of the original's), and both give the same verdicts from there on."""
+    import copy
+
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    rng = np.random.default_rng(4)
+    S = rng.normal(0.0, 1.0, (9, X.shape[1])) + X[:5].mean(axis=0)
+    s = ShiftStretch()
+    for x in S[:3]:
+        s.step("B", x, test)
+    c = copy.deepcopy(s)
+    a = [s.step("B", x, test) for x in S[3:]]
+    b = [c.step("B", x, test) for x in S[3:]]
+    assert a == b and a[-1][1] is not None
