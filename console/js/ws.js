@@ -1,6 +1,7 @@
 // @ts-check
 /* The /ws feed: connect, reconnect with backoff (0.5 s doubling to 8 s), history on open, and
-   staleness. Publishes "conn" events: {status, ageS, attempt, everConnected}. */
+   staleness. Publishes "conn" events: {status, ageS, attempt, everConnected}, and
+   "connected" {again} / "reconnected" {downS} once a socket is live with its history fed. */
 
 import { publish, store } from "./store.js";
 import { request } from "./api.js";
@@ -35,13 +36,78 @@ function setStatus(status) {
   if (changed) publish("conn", { ...conn });
 }
 
-/** @param {string} raw @param {boolean} history */
-function dispatch(raw, history) {
+/* History + live without loss or repeats. A record has an identity (a command its
+   command_id; an event its time, kind and message): it is never cut by time, because the time
+   does not order the feed. A command and the states around it share one t_ns while the
+   simulator's frames come late (the runtime's clock holds its floor), packets carry their leg
+   cycle's time, and /ws greets a page with the newest state already sent, older than what was
+   published between it and the socket joining: a cut "history stops at the first live t_ns"
+   lost a command that was in GET /history only (the flaky e2e
+   test_csv_export_downloads_the_servers_log). So a record from the history is fed unless this
+   page already has it (live, or from an earlier history: the history is fed again after every
+   reconnect); one that also waits in the socket's queue is given at its place in the history
+   but as live (records keep the server's order, a live warning still raises its notice); a
+   live record the history already gave is dropped (its frame can come after the history's
+   answer). The other messages (state, packet, terrain, gait: a stream per type) keep the cut
+   by time. */
+
+/** Identities remembered (oldest forgotten first): far more than the 120 s of history holds
+ * of commands and events, and than the log shows (LOG_MAX). */
+export const SEEN_MAX = 5000;
+/** @type {Map<string, "history" | "live">} the records this page was fed, and how */
+const seen = new Map();
+
+/** The identity of a command or an event (null: any other message).
+ * @param {string} type @param {any} d @returns {string | null} */
+export function recordKey(type, d) {
+  if (!d || typeof d !== "object") return null;
+  if (type === "command") return `c:${d.command_id}`;
+  if (type === "event") return `e:${d.t_ns}:${d.kind}:${d.message}`;
+  return null;
+}
+
+/** @param {string} key @param {"history" | "live"} how */
+function remember(key, how) {
+  seen.delete(key);
+  seen.set(key, how);
+  if (seen.size > SEEN_MAX) seen.delete(/** @type {string} */ (seen.keys().next().value));
+}
+
+/** @param {string} raw @returns {any} the message, or null if it is not one */
+function parse(raw) {
   /** @type {any} */
   let m;
-  try { m = typeof raw === "string" ? JSON.parse(raw) : raw; } catch (_) { return; }
-  if (!m || typeof m.type !== "string" || m.data === undefined) return;
-  publish(m.type, m.data, { history });
+  try { m = typeof raw === "string" ? JSON.parse(raw) : raw; } catch (_) { return null; }
+  if (!m || typeof m.type !== "string" || m.data === undefined) return null;
+  return m;
+}
+
+/** Hand one message to the store, once per record.
+ * @param {any} m a parsed message @param {boolean} history  from GET /history
+ * @param {boolean} [queued]  a history record that also waits in the socket's queue: given
+ *   (as live) at its place in the history, so records keep the server's order; its queued
+ *   copy is dropped then */
+function feed(m, history, queued = false) {
+  const key = recordKey(m.type, m.data);
+  if (key !== null) {
+    if (history) {
+      const known = seen.has(key);
+      // "history": the next live copy is one the page has (for a queued record, that copy).
+      if (!known || queued) remember(key, "history");
+      if (known) return;
+    } else {
+      const given = seen.get(key) === "history";
+      remember(key, "live");
+      if (given) return;
+    }
+  }
+  publish(m.type, m.data, { history: history && !queued });
+}
+
+/** @param {string} raw @param {boolean} history */
+function dispatch(raw, history) {
+  const m = parse(raw);
+  if (m) feed(m, history);
 }
 
 /** The last 120 s from the server (GET /history), fed before the live messages that arrived
@@ -51,14 +117,28 @@ async function feedHistory(queued) {
   try {
     const h = await request("GET", "history", undefined, { timeoutMs: 5000 });
     const items = Array.isArray(h?.messages) ? h.messages : [];
-    // Live messages queued meanwhile win: history stops where they start.
+    // The records waiting in the queue (given as live at their place in the history); the
+    // other messages' history stops where the first queued one of them starts.
+    /** @type {Set<string>} */
+    const waiting = new Set();
     let firstLive = Infinity;
     for (const raw of queued) {
-      try { const t = JSON.parse(raw)?.data?.t_ns; if (typeof t === "number") { firstLive = t; break; } } catch (_) { /* skip */ }
+      const m = parse(raw);
+      if (!m) continue;
+      const key = recordKey(m.type, m.data);
+      if (key !== null) waiting.add(key);
+      else if (firstLive === Infinity && typeof m.data?.t_ns === "number") firstLive = m.data.t_ns;
     }
+    let cut = false;
     for (const m of items) {
-      if (typeof m?.data?.t_ns === "number" && m.data.t_ns >= firstLive) break;
-      dispatch(m, true);
+      if (!m || typeof m.type !== "string" || m.data === undefined) continue;
+      const key = recordKey(m.type, m.data);
+      if (key !== null) {
+        feed(m, true, waiting.has(key));
+        continue;
+      }
+      if (cut || (typeof m.data?.t_ns === "number" && m.data.t_ns >= firstLive)) { cut = true; continue; }
+      feed(m, true);
     }
   } catch (_) { /* no history: the panels fill from the live feed */ }
 }
@@ -80,6 +160,7 @@ function connect() {
     queue = null;
     for (const raw of held) dispatch(raw, false);
     setStatus("live");
+    publish("connected", { again });
     if (again) publish("reconnected", { downS: lostSince ? (performance.now() - lostSince) / 1000 : 0 });
     lostSince = 0;
   };

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from conftest import Browser, LiveServer
 from playwright.sync_api import Page, expect
-from test_console_v2 import FakeBackend, open_console
+from test_console_v2 import FakeBackend, _until, open_console, state
 
 pytestmark = [pytest.mark.e2e]
 
@@ -41,6 +41,125 @@ RECORDS = [
 
 def rows(page: Page) -> Any:
     return page.locator("#log li:visible")
+
+
+# -- history + live: the seam (the flaky test_csv_export_downloads_the_servers_log) ---------
+#
+# A page asks GET /log when it starts, then opens /ws; /ws greets it with the newest state
+# already sent, and GET /history brings what was published before the socket joined. On the
+# real server a command and the states around it share one ``t_ns`` while the simulator's
+# frames come late (``Runtime.now_ns`` holds its floor), so the page must not cut history from
+# live by time: it lost a command that was in /history only. These tests play that seam.
+
+T_NS = 100_000_000_000
+
+
+def _store(page: Page, expr: str) -> Any:
+    """``expr`` evaluated over the page's own store module (the same instance main.js uses)."""
+    return page.evaluate("async () => { const {store, ring} = await import("
+                         "new URL('js/store.js', document.baseURI).href); return " + expr + "; }")
+
+
+def _send_and_wait(page: Page, fake: FakeBackend, kind: str, data: dict[str, Any]) -> None:
+    """Send one /ws message and wait until the page has taken it off the socket."""
+    before = _store(page, "store.lastMessageMs")
+    fake.send(kind, data)
+    _until(page, lambda: _store(page, "store.lastMessageMs") > before, f"the page got {kind}")
+
+
+def _answer_history(page: Page, fake: FakeBackend, messages: list[dict[str, Any]]) -> None:
+    _until(page, lambda: fake.held, "the page asked for /history")
+    fake.held.pop().fulfill(status=200, content_type="application/json",
+                            body=json.dumps({"now_ns": T_NS, "messages": messages}))
+
+
+def _command_ids(page: Page) -> list[str]:
+    return _store(page, "ring('command').map((c) => c.command_id)")  # type: ignore[no-any-return]
+
+
+def _hold_history(fake: FakeBackend) -> None:
+    fake.replies[("GET", "/log")] = (200, [])  # served before the command was made
+    fake.hold.add(("GET", "/history"))
+
+
+def test_a_command_only_in_history_at_the_greetings_time_is_listed(
+        browser: Any, static_console: str) -> None:
+    """The lease taken while the socket was connecting: the command is in GET /history only,
+    and /ws greets the page with the state published with it (the same ``t_ns``)."""
+    page, fake = open_console(browser, static_console, setup=_hold_history)
+    lease_cmd = command("c7", "alice", "lease", args={"operator": "alice"}, t_ns=T_NS)
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9))  # the greeting
+    _answer_history(page, fake, [{"type": "state", "data": state(T_NS / 1e9 - 0.5)},
+                                 {"type": "command", "data": lease_cmd},
+                                 {"type": "state", "data": state(T_NS / 1e9)}])
+    expect(page.locator("#log li").filter(has_text="take the control lease by alice")
+           ).to_have_count(1, timeout=WAIT_MS)
+    assert _command_ids(page) == ["c7"]
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
+def test_history_and_live_give_each_record_once_also_across_a_reconnect(
+        browser: Any, static_console: str) -> None:
+    """A record in both GET /history and the socket's queue, one that comes live after the
+    history gave it, and the history again after a reconnect: each record once in the store
+    (plots, timeline and alarms read it) and in the log; what was made while the page was
+    away is there."""
+    page, fake = open_console(browser, static_console, setup=_hold_history)
+    a = command("a1", "ana", "override", args={"gait": "D", "expires_s": 30}, t_ns=T_NS)
+    b = command("b2", "ana", "auto", t_ns=T_NS)
+    warn = {**WARNING, "t_ns": T_NS}
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9 - 1))  # an older greeting
+    _send_and_wait(page, fake, "command", a)  # live, and in the history below
+    _answer_history(page, fake, [{"type": "command", "data": a}, {"type": "event", "data": warn},
+                                 {"type": "command", "data": b}])
+    fake.send("command", b)  # its frame came after the history's answer
+    fake.send("event", warn)
+    expect(page.locator("#log li")).to_have_count(3, timeout=WAIT_MS)
+    _until(page, lambda: _store(page, "ring('event').length") >= 1, "the warning stored")
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9 + 0.1))
+    assert _command_ids(page) == ["a1", "b2"]
+    assert _store(page, "ring('event').length") == 1
+
+    fake.cut()  # the server goes away; made meanwhile: one more command
+    expect(page.locator("#conn")).to_have_text("offline: reconnecting", timeout=WAIT_MS)
+    c = command("c3", "ana", "halt", t_ns=T_NS + 10**9, to_state="halted")
+    fake.down = False
+    _until(page, lambda: fake.sockets, "the page reconnected")
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9 + 2))
+    _answer_history(page, fake, [{"type": "command", "data": a}, {"type": "event", "data": warn},
+                                 {"type": "command", "data": b}, {"type": "command", "data": c}])
+    expect(page.locator("#log li").filter(has_text="HALT by ana")).to_have_count(1,
+                                                                              timeout=WAIT_MS)
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9 + 2.1))
+    assert _command_ids(page) == ["a1", "b2", "c3"]
+    assert _store(page, "ring('event').length") == 1
+    expect(page.locator("#log li")).to_have_count(4)
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
+def test_the_log_asks_the_server_again_once_the_socket_is_live(
+        browser: Any, static_console: str) -> None:
+    """GET /history failed (a timeout under load): what the server logged between the page's
+    first GET /log and the socket joining still reaches the log, from GET /log."""
+    page, fake = open_console(browser, static_console, setup=_hold_history)
+    _until(page, lambda: fake.count("GET", "/log") >= 1, "the first GET /log")
+    lease_rec = {"type": "command", "wall_ns": WALL_NS, "text": "take the control lease by "
+                 "alice - accepted", "data": command("c8", "alice", "lease", t_ns=T_NS)}
+    fake.replies[("GET", "/log")] = (200, [lease_rec])
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9))
+    _until(page, lambda: fake.held, "the page asked for /history")
+    fake.held.pop().fulfill(status=503, content_type="application/json", body="{}")
+    shown = page.locator("#log li").filter(has_text="take the control lease by alice")
+    t = [T_NS / 1e9]
+
+    def listed() -> bool:  # states keep coming (a silent socket would be reconnected)
+        t[0] += 0.05
+        fake.send("state", state(t[0]))
+        return shown.count() == 1
+
+    _until(page, listed, "the lease command in the log")
+    assert len(fake.sockets) == 1 and fake.count("GET", "/history") == 1  # no reconnect
+    assert page.errors == []  # type: ignore[attr-defined]
 
 
 def test_records_in_plain_words_with_times_and_filters(browser: Any, static_console: str

@@ -11,6 +11,7 @@ import { API, request, session } from "../api.js";
 import { notify } from "../notices.js";
 import { store, subscribe } from "../store.js";
 import { $, clock } from "../util.js";
+import { recordKey } from "../ws.js";
 
 export const LOG_MAX = 300;
 /** @typedef {"all" | "commands" | "warnings" | "mine"} Filter */
@@ -113,9 +114,10 @@ export function passes(e, how) {
   return e.type === "command" && !!session.operator && d.operator === session.operator;
 }
 
-/** @param {any} d @param {"command" | "event"} type */
+/** One entry per record, however often it comes (GET /log, /history, live): the feed's own
+ * identity of a record (ws.js). @param {any} d @param {"command" | "event"} type */
 function keyOf(type, d) {
-  return type === "command" ? `c:${d.command_id}` : `e:${d.t_ns}:${d.kind}:${d.message}`;
+  return /** @type {string} */ (recordKey(type, d));
 }
 
 /** @param {Entry} e */
@@ -260,7 +262,8 @@ async function exportCsv(ev) {
   download(new Blob([clientCsv()], { type: "text/csv;charset=utf-8" }));
 }
 
-/** The server's records (with text and wall-clock time) for what this page has missed. */
+/** The server's records (with text and wall-clock time) for what this page has missed: on
+ * open, and each time the socket is live (the first time too). */
 export async function load() {
   try {
     const recs = await request("GET", "/log?limit=300");
@@ -328,7 +331,10 @@ export function init() {
   build();
   subscribe("command", onCommand);
   subscribe("event", onEvent);
-  subscribe("reconnected", () => { load(); });
+  // Again once the socket is live (every time it is): what the server logged between this
+  // load and the socket joining reaches the page in GET /history, unless that failed (its
+  // 5 s timeout under load) or was cut; GET /log has every record with its text.
+  subscribe("connected", () => { load(); });
   // "mine" follows the operator name as it is typed.
   $("operator").addEventListener("input", () => { if (filter === "mine") setFilter("mine"); });
   load();
