@@ -162,6 +162,11 @@ class OperatorEventMsg(_Model):
     severity: Severity = "info"
     message: str
     details: dict[str, Any] = Field(default_factory=dict)
+    # Set by the runtime as it publishes the event (None in older recordings and headless
+    # runs): names this one event, as command_id does a command, so a console that gets it
+    # from GET /history, GET /log and /ws lists it once, and two events alike at one t_ns
+    # (the runtime's clock holds while frames are late) stay two.
+    event_id: str | None = None
 
 
 class PowerMsg(_Model):

@@ -34,7 +34,9 @@ sensors/truth/power messages and the energy and distance integrals are ``backend
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
+import secrets
 import threading
 import time
 from collections import deque
@@ -119,6 +121,10 @@ class Runtime:
         # The last minutes of /ws messages, for a page that opens mid-run (GET /api/v1/history).
         self.history = HistoryRing()
         self.logbook = LogBook()  # commands and events with their wall time (GET /api/v1/log)
+        # Event ids: a count (atomic under the GIL: events come from several threads) and a
+        # tag of this runtime, so a restarted console never reuses an earlier one's ids.
+        self._event_seq = itertools.count(1)
+        self._event_tag = secrets.token_hex(3)
         self._fanout = SinkFanout((*sinks, self.history), on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
@@ -584,7 +590,11 @@ class Runtime:
 
     def emit(self, topic: str, msg: BaseModel, t_ns: int) -> None:
         """Hand one message to every sink; one a sink cannot take is skipped and counted, a
-        sink that keeps failing is reported and dropped (``backend/live/fanout.py``)."""
+        sink that keeps failing is reported and dropped (``backend/live/fanout.py``). An
+        operator event gets its ``event_id`` here (every sink sees the same one)."""
+        if isinstance(msg, OperatorEventMsg) and msg.event_id is None:
+            msg = msg.model_copy(update={"event_id": f"e{next(self._event_seq):06d}-"
+                                                     f"{self._event_tag}"})
         self.logbook.add(topic, msg)
         self._fanout.emit(topic, msg, t_ns)
 

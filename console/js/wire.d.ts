@@ -52,6 +52,7 @@ export interface OperatorEventMsg {
   severity?: "info" | "warning" | "error";
   message: string;
   details?: { [key: string]: unknown };
+  event_id?: string | null;
 }
 
 /** /pipeline/packet: one leg cycle, its features, posteriors and label. */

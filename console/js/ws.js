@@ -37,7 +37,8 @@ function setStatus(status) {
 }
 
 /* History + live without loss or repeats. A record has an identity (a command its
-   command_id; an event its time, kind and message): it is never cut by time, because the time
+   command_id; an event its event_id, from an older server its time, kind and message): it
+   is never cut by time, because the time
    does not order the feed. A command and the states around it share one t_ns while the
    simulator's frames come late (the runtime's clock holds its floor), packets carry their leg
    cycle's time, and /ws greets a page with the newest state already sent, older than what was
@@ -62,7 +63,8 @@ const seen = new Map();
 export function recordKey(type, d) {
   if (!d || typeof d !== "object") return null;
   if (type === "command") return `c:${d.command_id}`;
-  if (type === "event") return `e:${d.t_ns}:${d.kind}:${d.message}`;
+  // event_id: the server's (since it has one); an older server's: its time, kind and message.
+  if (type === "event") return typeof d.event_id === "string" ? `e:${d.event_id}` : `e:${d.t_ns}:${d.kind}:${d.message}`;
   return null;
 }
 

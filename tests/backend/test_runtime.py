@@ -3,6 +3,7 @@ auto decisions and overrides reaching source and engine, wave-timed switch, clea
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -292,3 +293,28 @@ def test_now_never_steps_back_for_a_late_frame_but_follows_a_seek_back() -> None
     assert rt.now_ns() == 1_070_000_000                     # moves on once past it
     rt._last_t_ns, rt._last_frame_mono = 10_000_000, clock[0]      # a run 1 s back: follow
     assert rt.now_ns() == 10_000_000
+
+
+def test_every_event_gets_one_id_that_every_sink_and_the_log_share() -> None:
+    # Two events alike while the clock holds (one t_ns): a console tells them apart, and
+    # knows each one again in GET /history, GET /log and on /ws, by event_id alone.
+    clock = [0]
+    sink = ListSink()
+    rt = Runtime(settings(), FakeSource(), engine=FakeEngine(), token=TOKEN,
+                 source_name="fake", sinks=(sink,), clock=lambda: clock[0])
+    rt._last_t_ns, rt._last_frame_mono = 1_000_000_000, 0
+    for _ in range(2):
+        rt.notify("sink_skipped", "warning", "sink x could not take a message", {})
+    sent = events(sink, "sink_skipped")
+    assert [e.t_ns for e in sent] == [1_000_000_000] * 2
+    ids = [e.event_id for e in sent]
+    assert all(ids) and len(set(ids)) == 2, ids
+    logged = [r["data"]["event_id"] for r in rt.logbook.records(limit=10)
+              if r["type"] == "event"]
+    history = [json.loads(t)["data"]["event_id"] for t in rt.history.since(60)
+               if json.loads(t)["type"] == "event"]
+    assert logged == ids and history == ids
+    other = Runtime(settings(), FakeSource(), engine=FakeEngine(), token=TOKEN,
+                    source_name="fake", sinks=(ListSink(),), clock=lambda: clock[0])
+    other.notify("sink_skipped", "warning", "sink x could not take a message", {})
+    assert other.logbook.records(limit=1)[0]["data"]["event_id"] not in ids  # a restart

@@ -137,6 +137,24 @@ def test_history_and_live_give_each_record_once_also_across_a_reconnect(
     assert page.errors == []  # type: ignore[attr-defined]
 
 
+def test_two_events_alike_at_one_time_are_two_by_their_event_id(
+        browser: Any, static_console: str) -> None:
+    """The server names each event (``event_id``): two warnings with the same words at one
+    ``t_ns`` are two records, each once though it came in the history and live."""
+    page, fake = open_console(browser, static_console, setup=_hold_history)
+    first, second = ({**WARNING, "t_ns": T_NS, "event_id": f"e00000{i}-abc"} for i in (1, 2))
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9))
+    _send_and_wait(page, fake, "event", second)
+    _answer_history(page, fake, [{"type": "event", "data": first},
+                                 {"type": "event", "data": second}])
+    fake.send("event", first)  # its frame after the history's answer
+    _send_and_wait(page, fake, "state", state(T_NS / 1e9 + 0.1))
+    expect(page.locator("#log li").filter(has_text="packet dropped")).to_have_count(2)
+    assert _store(page, "ring('event').map((e) => e.event_id)") == ["e000001-abc",
+                                                                     "e000002-abc"]
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
 def test_the_log_asks_the_server_again_once_the_socket_is_live(
         browser: Any, static_console: str) -> None:
     """GET /history failed (a timeout under load): what the server logged between the page's
