@@ -58,11 +58,11 @@ export const SEEN_MAX = 5000;
 /** @type {Map<string, "history" | "live">} the records this page was fed, and how */
 const seen = new Map();
 
-/** The identity of a command or an event (null: any other message).
+/** The identity of a command or an event (null: any other message, a command without an id).
  * @param {string} type @param {any} d @returns {string | null} */
 export function recordKey(type, d) {
   if (!d || typeof d !== "object") return null;
-  if (type === "command") return `c:${d.command_id}`;
+  if (type === "command") return typeof d.command_id === "string" ? `c:${d.command_id}` : null;
   // event_id: the server's (since it has one); an older server's: its time, kind and message.
   if (type === "event") return typeof d.event_id === "string" ? `e:${d.event_id}` : `e:${d.t_ns}:${d.kind}:${d.message}`;
   return null;

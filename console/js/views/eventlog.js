@@ -117,7 +117,7 @@ export function passes(e, how) {
 /** One entry per record, however often it comes (GET /log, /history, live): the feed's own
  * identity of a record (ws.js). @param {any} d @param {"command" | "event"} type */
 function keyOf(type, d) {
-  return /** @type {string} */ (recordKey(type, d));
+  return recordKey(type, d) ?? `c:${d.command_id}`;
 }
 
 /** @param {Entry} e */
