@@ -267,3 +267,40 @@ def test_csv_export_downloads_the_servers_log(browser: Browser, console_server: 
     table = list(csv.DictReader(io.StringIO(text)))
     assert table and all(r["type"] == "command" for r in table), json.dumps(table)[:400]
     assert any(r["text"].startswith("take the control lease by alice") for r in table), table
+
+
+def test_the_real_server_a_lease_taken_while_the_page_connects_is_listed(
+        browser: Browser, console_server: LiveServer) -> None:
+    """The flaky test's race on the real server, made certain: the page's GET /log is served,
+    then the lease is taken while its socket is not yet open, with the runtime's clock held
+    (as while frames come late: the command and the states after it share one t_ns); then
+    the socket opens (greeted with such a state) and GET /history answers."""
+    import urllib.request
+
+    live = console_server
+    runtime = live.app.state.ctx.runtime  # type: ignore[attr-defined]
+    page = browser.new_page()
+    held: dict[str, list[Any]] = {"terrains": [], "history": []}
+    page.route("**/api/v1/terrains", lambda r: held["terrains"].append(r))  # holds ws.start
+    page.route("**/api/v1/history**", lambda r: held["history"].append(r))
+    with page.expect_response(lambda r: "/api/v1/log?" in r.url, timeout=WAIT_MS):
+        page.goto(f"{live.base_url}/?token={live.token}", wait_until="domcontentloaded")
+    t_held = runtime.now_ns()
+    runtime.now_ns = lambda: t_held  # the clock holding its floor
+    try:
+        req = urllib.request.Request(
+            f"{live.base_url}/api/v1/control/lease", json.dumps({"operator": "alice"}).encode(),
+            {"Authorization": f"Bearer {live.token}", "Content-Type": "application/json"},
+            method="POST")
+        with urllib.request.urlopen(req, timeout=30) as r:
+            assert r.status == 200
+        _until(page, lambda: held["terrains"], "the page asked for /terrains")
+        held["terrains"].pop().continue_()
+        _until(page, lambda: held["history"], "the socket opened and asked for /history")
+        seen = _store(page, "store.lastMessageMs")
+        _until(page, lambda: _store(page, "store.lastMessageMs") > seen, "the greeting")
+        held["history"].pop().continue_()
+        expect(page.locator("#log li").filter(has_text="take the control lease by alice")
+               ).to_have_count(1, timeout=WAIT_MS)
+    finally:
+        del runtime.now_ns
