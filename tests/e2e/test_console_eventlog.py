@@ -8,6 +8,7 @@ import csv
 import io
 import json
 import re
+import urllib.request
 from typing import Any
 
 import pytest
@@ -275,8 +276,6 @@ def test_the_real_server_a_lease_taken_while_the_page_connects_is_listed(
     then the lease is taken while its socket is not yet open, with the runtime's clock held
     (as while frames come late: the command and the states after it share one t_ns); then
     the socket opens (greeted with such a state) and GET /history answers."""
-    import urllib.request
-
     live = console_server
     runtime = live.app.state.ctx.runtime  # type: ignore[attr-defined]
     page = browser.new_page()
