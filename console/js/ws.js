@@ -37,20 +37,19 @@ function setStatus(status) {
 }
 
 /* History + live without loss or repeats. A record has an identity (a command its
-   command_id; an event its event_id, from an older server its time, kind and message): it
-   is never cut by time, because the time
-   does not order the feed. A command and the states around it share one t_ns while the
-   simulator's frames come late (the runtime's clock holds its floor), packets carry their leg
-   cycle's time, and /ws greets a page with the newest state already sent, older than what was
-   published between it and the socket joining: a cut "history stops at the first live t_ns"
-   lost a command that was in GET /history only (the flaky e2e
-   test_csv_export_downloads_the_servers_log). So a record from the history is fed unless this
-   page already has it (live, or from an earlier history: the history is fed again after every
+   command_id; an event its event_id, from an older server its time, kind and message), and
+   it is never cut from the history by time, because time does not order the feed: /ws greets
+   a page with the newest state already sent, a command published before the socket joined
+   is not live but is in GET /history, and it shares its t_ns with that state while the
+   simulator's frames come late (the runtime's clock holds its floor). The old cut, "history
+   stops at the first queued t_ns", lost that command (the flaky e2e
+   test_csv_export_downloads_the_servers_log). So a history record is fed unless the page
+   already has it (live, or from an earlier history: the history is fed again after every
    reconnect); one that also waits in the socket's queue is given at its place in the history
    but as live (records keep the server's order, a live warning still raises its notice); a
    live record the history already gave is dropped (its frame can come after the history's
-   answer). The other messages (state, packet, terrain, gait: a stream per type) keep the cut
-   by time. */
+   answer). The other messages (state, packet, terrain, gait: one stream per type) keep the
+   cut by time. */
 
 /** Identities remembered (oldest forgotten first): far more than the 120 s of history holds
  * of commands and events, and than the log shows (LOG_MAX). */
