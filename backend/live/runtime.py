@@ -121,10 +121,12 @@ class Runtime:
         # The last minutes of /ws messages, for a page that opens mid-run (GET /api/v1/history).
         self.history = HistoryRing()
         self.logbook = LogBook()  # commands and events with their wall time (GET /api/v1/log)
-        # Event ids: a count (atomic under the GIL: events come from several threads) and a
-        # tag of this runtime, so a restarted console never reuses an earlier one's ids.
+        # Names this runtime (GET /api/v1/history says it: a page that reconnects knows a
+        # restarted server, whose run time starts again, from the same one). Event ids: a
+        # count (atomic under the GIL: events come from several threads) and this tag, so a
+        # restarted console never reuses an earlier one's ids.
+        self.instance_id = secrets.token_hex(6)
         self._event_seq = itertools.count(1)
-        self._event_tag = secrets.token_hex(3)
         self._fanout = SinkFanout((*sinks, self.history), on_drop=self._sink_dropped,
                                   on_skip=self._sink_skipped)
         # Held while the engine steps or is rebuilt (seek, source switch). Lock order:
@@ -594,7 +596,7 @@ class Runtime:
         operator event gets its ``event_id`` here (every sink sees the same one)."""
         if isinstance(msg, OperatorEventMsg) and msg.event_id is None:
             msg = msg.model_copy(update={"event_id": f"e{next(self._event_seq):06d}-"
-                                                     f"{self._event_tag}"})
+                                                     f"{self.instance_id}"})
         self.logbook.add(topic, msg)
         self._fanout.emit(topic, msg, t_ns)
 

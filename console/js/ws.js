@@ -48,8 +48,15 @@ function setStatus(status) {
    reconnect); one that also waits in the socket's queue is given at its place in the history
    but as live (records keep the server's order, a live warning still raises its notice); a
    live record the history already gave is dropped (its frame can come after the history's
-   answer). The other messages (state, packet, terrain, gait: one stream per type) keep the
-   cut by time. */
+   answer).
+
+   The pipeline's streams (packet, terrain, gait: one message a leg cycle, each type's t_ns
+   rising within a run) are cut per type: a type's history stops where its first queued
+   message starts, a live one at or before the newest its history gave is dropped (until one
+   passes it), and after a reconnect to the same server (GET /history's server_id) a type's
+   history is fed from just after the newest one the page had, if the history still holds
+   that one (else, a restarted server or a long gap, all of it). The state keeps the cut by
+   time. */
 
 /** Identities remembered (oldest forgotten first): far more than the 120 s of history holds
  * of commands and events, and than the log shows (LOG_MAX). */
@@ -66,6 +73,15 @@ export function recordKey(type, d) {
   if (type === "event") return typeof d.event_id === "string" ? `e:${d.event_id}` : `e:${d.t_ns}:${d.kind}:${d.message}`;
   return null;
 }
+
+/** The pipeline's streams, cut per type. */
+export const STREAMS = new Set(["packet", "terrain", "gait"]);
+/** @type {Map<string, number>} per stream: the newest t_ns fed (live or history) */
+const lastT = new Map();
+/** @type {Map<string, number>} per stream: the newest t_ns the last history gave */
+const histT = new Map();
+/** GET /history's server_id last time (null: not said, an older server) */
+let historyServer = /** @type {string | null} */ (null);
 
 /** @param {string} key @param {"history" | "live"} how */
 function remember(key, how) {
@@ -102,6 +118,16 @@ function feed(m, history, queued = false) {
       if (given) return;
     }
   }
+  const t = m.data?.t_ns;
+  if (STREAMS.has(m.type) && typeof t === "number") {
+    const given = histT.get(m.type);
+    if (history) histT.set(m.type, Math.max(given ?? t, t));
+    else if (given !== undefined) {
+      if (t <= given) return;  // the history gave it: its frame came after the answer
+      histT.delete(m.type);
+    }
+    lastT.set(m.type, t);
+  }
   publish(m.type, m.data, { history: history && !queued });
 }
 
@@ -115,30 +141,56 @@ function dispatch(raw, history) {
  * while it loaded. A server without the route: nothing to feed.
  * @param {string[]} queued */
 async function feedHistory(queued) {
+  histT.clear();  // of an earlier socket
   try {
     const h = await request("GET", "history", undefined, { timeoutMs: 5000 });
     const items = Array.isArray(h?.messages) ? h.messages : [];
-    // The records waiting in the queue (given as live at their place in the history); the
-    // other messages' history stops where the first queued one of them starts.
+    // The records waiting in the queue (given as live at their place in the history); per
+    // stream, where its queued messages start; the state's history stops where the first
+    // other queued message starts.
     /** @type {Set<string>} */
     const waiting = new Set();
+    /** @type {Map<string, number>} */
+    const firstLiveOf = new Map();
     let firstLive = Infinity;
     for (const raw of queued) {
       const m = parse(raw);
       if (!m) continue;
       const key = recordKey(m.type, m.data);
+      const t = m.data?.t_ns;
       if (key !== null) waiting.add(key);
-      else if (firstLive === Infinity && typeof m.data?.t_ns === "number") firstLive = m.data.t_ns;
+      else if (typeof t !== "number") continue;
+      else if (STREAMS.has(m.type)) { if (!firstLiveOf.has(m.type)) firstLiveOf.set(m.type, t); }
+      else if (firstLive === Infinity) firstLive = t;
+    }
+    // After a reconnect to the same server (a restarted one's run time starts again, and a
+    // simulator with the same seed makes the same t_ns): per stream, the place of the newest
+    // message the page has.
+    const server = typeof h?.server_id === "string" ? h.server_id : null;
+    const same = server !== null && server === historyServer;
+    historyServer = server;
+    /** @type {Map<string, number>} */
+    const resumeAt = new Map();
+    if (same) {
+      items.forEach((/** @type {any} */ m, /** @type {number} */ i) => {
+        if (STREAMS.has(m?.type) && m.data?.t_ns === lastT.get(m.type)) resumeAt.set(m.type, i);
+      });
     }
     let cut = false;
-    for (const m of items) {
+    for (const [i, m] of items.entries()) {
       if (!m || typeof m.type !== "string" || m.data === undefined) continue;
       const key = recordKey(m.type, m.data);
       if (key !== null) {
         feed(m, true, waiting.has(key));
         continue;
       }
-      if (cut || (typeof m.data?.t_ns === "number" && m.data.t_ns >= firstLive)) { cut = true; continue; }
+      const t = m.data?.t_ns;
+      if (STREAMS.has(m.type)) {
+        if (i <= (resumeAt.get(m.type) ?? -1) || (typeof t === "number" && t >= (firstLiveOf.get(m.type) ?? Infinity))) continue;
+        feed(m, true);
+        continue;
+      }
+      if (cut || (typeof t === "number" && t >= firstLive)) { cut = true; continue; }
       feed(m, true);
     }
   } catch (_) { /* no history: the panels fill from the live feed */ }

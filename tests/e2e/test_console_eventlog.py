@@ -68,10 +68,18 @@ def _send_and_wait(page: Page, fake: FakeBackend, kind: str, data: dict[str, Any
     _until(page, lambda: _store(page, "store.lastMessageMs") > before, f"the page got {kind}")
 
 
-def _answer_history(page: Page, fake: FakeBackend, messages: list[dict[str, Any]]) -> None:
+def _answer_history(page: Page, fake: FakeBackend, messages: list[dict[str, Any]], *,
+                    server: str = "s1") -> None:
     _until(page, lambda: fake.held, "the page asked for /history")
-    fake.held.pop().fulfill(status=200, content_type="application/json",
-                            body=json.dumps({"now_ns": T_NS, "messages": messages}))
+    fake.held.pop().fulfill(status=200, content_type="application/json", body=json.dumps(
+        {"now_ns": T_NS, "server_id": server, "messages": messages}))
+
+
+def _reconnect(page: Page, fake: FakeBackend) -> None:
+    fake.cut()
+    expect(page.locator("#conn")).to_have_text("offline: reconnecting", timeout=WAIT_MS)
+    fake.down = False
+    _until(page, lambda: fake.sockets, "the page reconnected")
 
 
 def _command_ids(page: Page) -> list[str]:
@@ -121,11 +129,8 @@ def test_history_and_live_give_each_record_once_also_across_a_reconnect(
     assert _command_ids(page) == ["a1", "b2"]
     assert _store(page, "ring('event').length") == 1
 
-    fake.cut()  # the server goes away; made meanwhile: one more command
-    expect(page.locator("#conn")).to_have_text("offline: reconnecting", timeout=WAIT_MS)
     c = command("c3", "ana", "halt", t_ns=T_NS + 10**9, to_state="halted")
-    fake.down = False
-    _until(page, lambda: fake.sockets, "the page reconnected")
+    _reconnect(page, fake)  # the server went away; made meanwhile: one more command
     _send_and_wait(page, fake, "state", state(T_NS / 1e9 + 2))
     _answer_history(page, fake, [{"type": "command", "data": a}, {"type": "event", "data": warn},
                                  {"type": "command", "data": b}, {"type": "command", "data": c}])
@@ -153,6 +158,57 @@ def test_two_events_alike_at_one_time_are_two_by_their_event_id(
     expect(page.locator("#log li").filter(has_text="packet dropped")).to_have_count(2)
     assert _store(page, "ring('event').map((e) => e.event_id)") == ["e000001-abc",
                                                                      "e000002-abc"]
+    assert page.errors == []  # type: ignore[attr-defined]
+
+
+def _packet(t_s: float) -> dict[str, Any]:
+    return {"t_ns": int(t_s * 1e9), "t_start_ns": int((t_s - 0.6) * 1e9), "cycle_index": 0,
+            "gait": "B", "features": [0.1, 0.2], "posteriors": {"grass": 0.9},
+            "label": "grass", "usable": True}
+
+
+def _terrain(t_s: float) -> dict[str, Any]:
+    return {"t_ns": int(t_s * 1e9), "terrain": "grass", "confidence": 0.9,
+            "strategy": "bayes", "packets_used": 3, "posteriors": {"grass": 0.9}}
+
+
+def test_the_pipelines_streams_once_each_across_history_live_and_a_reconnect(
+        browser: Any, static_console: str) -> None:
+    """Packets and terrain estimates (the plots, the timeline): one published after the
+    greeting's state but before the socket joined (its t_ns past the greeting's) is not cut;
+    one the history gave whose frame comes after the answer is not doubled; after a reconnect
+    the history gives only what the page had not."""
+    page, fake = open_console(browser, static_console, setup=_hold_history)
+    t = T_NS / 1e9
+    p0, p1, p2, p3 = (_packet(t + d) for d in (-0.6, 0.1, 0.7, 1.3))
+    e1 = _terrain(t - 0.3)
+    _send_and_wait(page, fake, "state", state(t))  # the greeting
+    _send_and_wait(page, fake, "packet", p2)        # live, and in the history
+    _answer_history(page, fake, [{"type": "packet", "data": p0}, {"type": "state",
+                                 "data": state(t)}, {"type": "packet", "data": p1},
+                                 {"type": "terrain", "data": e1},
+                                 {"type": "packet", "data": p2}])
+    fake.send("terrain", e1)  # its frame after the history's answer
+    _send_and_wait(page, fake, "state", state(t + 0.1))
+    packets = "ring('packet').map((p) => p.t_ns)"
+    assert _store(page, packets) == [p0["t_ns"], p1["t_ns"], p2["t_ns"]]
+    assert _store(page, "ring('terrain').length") == 1
+
+    _reconnect(page, fake)
+    _send_and_wait(page, fake, "state", state(t + 2))
+    _answer_history(page, fake, [{"type": "packet", "data": p} for p in (p0, p1, p2, p3)]
+                    + [{"type": "terrain", "data": e1}])
+    _send_and_wait(page, fake, "state", state(t + 2.1))
+    assert _store(page, packets) == [p["t_ns"] for p in (p0, p1, p2, p3)]
+    assert _store(page, "ring('terrain').length") == 1
+    # A restarted server (another server_id) on the same seed: the same t_ns again, but a
+    # new run, all of it fed (the plots start it over).
+    _reconnect(page, fake)
+    _send_and_wait(page, fake, "state", state(t + 3))
+    _answer_history(page, fake, [{"type": "packet", "data": p} for p in (p0, p1, p2, p3)],
+                    server="s2")
+    _send_and_wait(page, fake, "state", state(t + 3.1))
+    assert _store(page, packets) == [p["t_ns"] for p in (p0, p1, p2, p3)] * 2
     assert page.errors == []  # type: ignore[attr-defined]
 
 

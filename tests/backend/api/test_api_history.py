@@ -25,7 +25,8 @@ def test_history_holds_the_ws_messages_of_the_run_oldest_first(h: Harness) -> No
     h.runtime.notify("note", "info", "hello", {})
     wait(lambda: h.engine.steps > 40)  # the fake engine: terrain + gait every 10 frames
     body = _history(h)
-    assert set(body) == {"now_ns", "messages"} and isinstance(body["now_ns"], int)
+    assert set(body) == {"now_ns", "server_id", "messages"} and isinstance(body["now_ns"], int)
+    assert body["server_id"] == h.runtime.instance_id == _history(h)["server_id"]
     msgs = body["messages"]
     types = {m["type"] for m in msgs}
     assert {"state", "terrain", "gait", "command", "event"} <= types
