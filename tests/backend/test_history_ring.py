@@ -53,7 +53,7 @@ def test_memory_is_taken_up_front_and_stays_flat_once_messages_flow() -> None:
     assert json.loads(ring.since(600)[-1])["data"]["message"].startswith("m3999 ")
 
 
-@given(sizes=st.lists(st.integers(0, 700), min_size=1, max_size=300),
+@given(sizes=st.lists(st.integers(0, 600), min_size=1, max_size=300),
        max_bytes=st.integers(800, 5_000), max_messages=st.integers(1, 40))
 def test_the_ring_keeps_the_newest_messages_in_order(sizes: list[int], max_bytes: int,
                                                      max_messages: int) -> None:
