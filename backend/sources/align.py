@@ -30,7 +30,7 @@ With ``max_gap_ns`` a grid point between two messages further apart than that is
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -51,6 +51,25 @@ class StreamSpec:
     width: int
     kind: Literal["linear", "angle"] = "linear"
     wait: bool = True
+    # An ``angle`` stream whose first ``angle_values`` values are angles and the rest linear
+    # (None: all angles): the live link's JointState, six leg angles then six efforts with
+    # one stamp, is one stream, so one message is one push and one interpolation.
+    angle_values: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.width < 1:
+            raise ValueError(f"stream {self.name}: width must be >= 1, got {self.width}")
+        n = self.angle_values
+        if n is not None and (self.kind != "angle" or not 0 <= n <= self.width):
+            raise ValueError(f"stream {self.name}: angle_values {n} needs kind 'angle' and "
+                             f"0 <= angle_values <= width {self.width}")
+
+    @property
+    def angles(self) -> int:
+        """How many of the values (the first ones) are angles."""
+        if self.kind != "angle":
+            return 0
+        return self.width if self.angle_values is None else self.angle_values
 
 
 class _Stream:
@@ -59,14 +78,73 @@ class _Stream:
     # (Python's float % and numpy's mod both take fmod and add the divisor when the signs
     # differ). tests/backend/sources/test_align.py holds it to the numpy maths of np.unwrap
     # + interpolation + wrap within rounding.
-    __slots__ = ("spec", "width", "wait", "angle", "msgs", "last_t")
+    __slots__ = ("spec", "width", "wait", "msgs", "last_t", "lerp", "at")
 
     def __init__(self, spec: StreamSpec) -> None:
         self.spec = spec
         # the spec's fields as slots: read for every message (no attribute chain)
-        self.width, self.wait, self.angle = spec.width, spec.wait, spec.kind == "angle"
+        self.width, self.wait = spec.width, spec.wait
         self.msgs: deque[tuple[int, tuple[float, ...]]] = deque()
         self.last_t: int | None = None
+        # the value between two messages, and at one (None: the message's values as sent)
+        self.lerp, self.at = _kernels(spec.angles, spec.width)
+
+
+_PI = float(np.pi)
+_TWO_PI = 2 * _PI
+_Values = Sequence[float]
+_Lerp = Callable[[_Values, _Values, float], _Values]
+_At = Callable[[_Values], _Values]
+
+# One value of a stream between messages a and b at ``f`` = (g - t_a) / (t_b - t_a): linear
+# a + (b - a) * f; an angle takes the step b - a wrapped to [-pi, pi) first (the short way
+# round), and the result is wrapped. At a message (or held) an angle is wrapped.
+_LERP = {False: "(b{i} - a{i}) * f + a{i}",
+         True: "(((b{i} - a{i} + P) % T - P) * f + a{i} + P) % T - P"}
+_AT = {False: "a{i}", True: "(a{i} + P) % T - P"}
+_UNROLL_MAX = 64  # wider streams (none of the robot's) take the loops of _loop_kernels
+
+
+def _kernels(angles: int, width: int) -> tuple[_Lerp, _At | None]:
+    """The functions computing a stream's values between two messages and at one, for
+    ``width`` values of which the first ``angles`` are angles.
+
+    Generated as straight-line code (``a0, a1, ... = v_a`` and one expression a value,
+    _LERP's text): for the link's six-value streams that is a third of the cost of the same
+    arithmetic in a comprehension (its loop, zip and the comprehension's own function call),
+    and the arithmetic is the very same, operation by operation, so the results are
+    bit-identical (tests/backend/sources/test_align.py compares them with _loop_kernels).
+    Only ints go into the text, never a client's input.
+    """
+    if width > _UNROLL_MAX:
+        return _loop_kernels(angles, width)
+    idx = range(width)
+    a = ", ".join(f"a{i}" for i in idx) + ","
+    b = ", ".join(f"b{i}" for i in idx) + ","
+    lerp = ", ".join(_LERP[i < angles].format(i=i) for i in idx)
+    at = ", ".join(_AT[i < angles].format(i=i) for i in idx)
+    src = (f"def lerp(v_a, v_b, f):\n    {a} = v_a\n    {b} = v_b\n    return ({lerp},)\n"
+           f"def at(v_a):\n    {a} = v_a\n    return ({at},)\n")
+    space: dict[str, object] = {"P": _PI, "T": _TWO_PI}
+    exec(compile(src, f"<align kernels {angles}/{width}>", "exec"), space)
+    return space["lerp"], space["at"] if angles else None  # type: ignore[return-value]
+
+
+def _loop_kernels(angles: int, width: int) -> tuple[_Lerp, _At | None]:
+    """``_kernels`` as loops (any width; the reference the generated code is tested
+    against)."""
+    n = angles
+    pi, two_pi = _PI, _TWO_PI
+
+    def lerp(v_a: _Values, v_b: _Values, f: float) -> _Values:
+        return ([(((b - a + pi) % two_pi - pi) * f + a + pi) % two_pi - pi
+                 for a, b in zip(v_a[:n], v_b[:n], strict=True)]
+                + [(b - a) * f + a for a, b in zip(v_a[n:], v_b[n:], strict=True)])
+
+    def at(v_a: _Values) -> _Values:
+        return [(a + pi) % two_pi - pi for a in v_a[:n]] + list(v_a[n:])
+
+    return lerp, at if angles else None
 
 
 class GridAligner:
@@ -201,27 +279,20 @@ class GridAligner:
             row: list[float] = []
             for st in streams:
                 # The stream's value at g (messages no longer needed dropped), added to row;
-                # inline (a call per stream and frame cost more than the arithmetic).
+                # inline (a call per stream and frame cost more than the rest of it).
                 msgs = st.msgs
                 while len(msgs) > 1 and msgs[1][0] <= g:
                     msgs.popleft()
                 t_a, v_a = msgs[0]
                 if t_a == g or len(msgs) == 1:
                     # exact, or held (only a stream the grid does not wait for)
-                    row += [(a + _PI) % _TWO_PI - _PI for a in v_a] if st.angle else v_a
+                    at = st.at
+                    row += v_a if at is None else at(v_a)
                     continue
                 t_b, v_b = msgs[1]
                 if gap_ns is not None and t_b - t_a > gap_ns:
                     break  # a link cut: no frame at g
-                frac = (g - t_a) / (t_b - t_a)
-                # v_a + (v_b - v_a) * frac; for an angle the step v_b - v_a wrapped to
-                # [-pi, pi) first (the short way round) and the result wrapped (push checked
-                # the widths)
-                if st.angle:
-                    row += [(((b - a + _PI) % _TWO_PI - _PI) * frac + a + _PI) % _TWO_PI - _PI
-                            for a, b in zip(v_a, v_b, strict=False)]
-                else:
-                    row += [(b - a) * frac + a for a, b in zip(v_a, v_b, strict=False)]
+                row += st.lerp(v_a, v_b, (g - t_a) / (t_b - t_a))  # push checked the widths
             else:
                 self.frames += 1
                 out.append((g, row))
@@ -234,9 +305,6 @@ class GridAligner:
                 if t is None or t < g:
                     return out
 
-
-_PI = float(np.pi)
-_TWO_PI = 2 * _PI
 
 
 # The streams of a ROS 2 robot (import and live link): IMU accel + gyro, JointState position

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from backend.sources.align import GridAligner, StreamSpec, align_arrays
+from backend.sources.align import GridAligner, StreamSpec, _kernels, _loop_kernels, align_arrays
 from pipeline.gaits import wrap_angle
 
 MS = 1_000_000
@@ -187,3 +187,42 @@ def test_a_nan_angle_spoils_only_the_frames_it_is_interpolated_into() -> None:
     got = [float(r["x"][0]) for _, r in rows]
     assert got[0] == pytest.approx(0.1) and np.isnan(got[1])
     np.testing.assert_allclose(got[2:], [0.2, 0.3, 0.4], atol=1e-12)
+
+
+@settings(max_examples=60, derandomize=True, deadline=None)
+@given(seed=st.integers(0, 10_000), width=st.integers(1, 13), data=st.data())
+def test_generated_kernels_are_bit_identical_to_the_loops(seed: int, width: int,
+                                                          data: st.DataObject) -> None:
+    """The straight-line interpolation code (``_kernels``) computes exactly what the loops
+    of the comprehensions did, value by value, angles across +-pi and far beyond."""
+    angles = data.draw(st.integers(0, width))
+    rng = np.random.default_rng(seed)
+    fast, ref = _kernels(angles, width), _loop_kernels(angles, width)
+    for _ in range(20):
+        v_a = tuple(rng.normal(scale=5.0, size=width).tolist())
+        v_b = tuple(rng.normal(scale=5.0, size=width).tolist())
+        f = float(rng.uniform())
+        assert list(fast[0](v_a, v_b, f)) == list(ref[0](v_a, v_b, f))
+        if angles:
+            assert fast[1] is not None and ref[1] is not None
+            assert list(fast[1](v_a)) == list(ref[1](v_a))
+        else:
+            assert fast[1] is None and ref[1] is None
+
+
+def test_a_wide_stream_takes_the_loops_and_a_mixed_stream_wraps_only_its_angles() -> None:
+    a = GridAligner([StreamSpec("w", 100, "angle", angle_values=50)], period_ns=10)
+    a.push("w", 0, [3.0] * 100)
+    a.push("w", 20, [-3.0] * 100)  # angles: 0.283 rad the short way round, across pi
+    (g0, r0), (g1, r1), (g2, _) = a.ready()
+    assert (g0, g1, g2) == (0, 10, 20)
+    assert r0["w"] == pytest.approx([3.0] * 100)
+    assert r1["w"][:50] == pytest.approx([-np.pi] * 50)  # half way: at +-pi
+    assert r1["w"][50:] == pytest.approx([0.0] * 50)  # linear: half way to -3
+
+
+@pytest.mark.parametrize("spec", [dict(width=0), dict(width=3, angle_values=2),
+                                  dict(width=3, kind="angle", angle_values=4)])
+def test_a_bad_stream_spec_is_a_clear_error(spec: dict[str, object]) -> None:
+    with pytest.raises(ValueError, match="stream s:"):
+        StreamSpec("s", **spec)  # type: ignore[arg-type]
