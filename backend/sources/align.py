@@ -317,8 +317,10 @@ ROS_STREAMS: tuple[StreamSpec, ...] = (
 
 
 def live_streams(*, battery: bool = True) -> list[StreamSpec]:
-    """``ROS_STREAMS`` for a live link: the battery is held, not waited for."""
-    out = [s for s in ROS_STREAMS if s.name != "battery"]
+    """``ROS_STREAMS`` for a live link: the leg angles and efforts of a JointState, one
+    stamp, as one stream ``joint_state`` (angles, then efforts: the same ``ready_flat`` row,
+    one push and one interpolation a message); the battery is held, not waited for."""
+    out = [StreamSpec("imu", 6), StreamSpec("joint_state", 12, "angle", angle_values=6)]
     if battery:
         out.append(StreamSpec("battery", 2, wait=False))
     return out

@@ -451,7 +451,7 @@ class RobotSource:
                     stamp = rosmsg.stamp_ns(msg.header.stamp)
                 elif imu:
                     stamp = got[0]
-                    sensor(topic, "imu", stamp, recv, got[1], None)
+                    sensor(topic, "imu", stamp, recv, got[1])
                 else:
                     stamp = take(topic, recv, *got)
             except Exception as exc:  # hostile or broken payload: count it, warn once
@@ -474,9 +474,9 @@ class RobotSource:
         self._ever_up = True
 
     def _sensor(self, topic: str, stream: str, stamp: int, recv: int,
-                values: tuple[float, ...], effort: tuple[float, ...] | None) -> None:
-        """One sensor message's values (``effort`` beside a JointState's leg angles) to
-        the clock estimate and the aligner; the frames it completes go out."""
+                values: tuple[float, ...]) -> None:
+        """One sensor message's values to the clock estimate and the aligner; the frames it
+        completes go out."""
         with self._lock:
             received = self.received
             received[topic] = received.get(topic, 0) + 1
@@ -495,8 +495,6 @@ class RobotSource:
                 aligner.dropped[stream]["late"] += 1
                 return
             aligner.push_floats(stream, stamp, values)
-            if effort is not None:
-                aligner.push_floats("effort", stamp, effort)
             g = aligner.next_grid_ns
             if g is not None and stamp < g:
                 return  # this stream is still short of the next grid time: no frame yet
@@ -515,7 +513,7 @@ class RobotSource:
                          tuple(map(float, (a.x, a.y, a.z, w.x, w.y, w.z))))
 
     def _imu_values(self, topic: str, recv: int, stamp: int, values: tuple[float, ...]) -> int:
-        self._sensor(topic, "imu", stamp, recv, values, None)
+        self._sensor(topic, "imu", stamp, recv, values)
         return stamp
 
     def _on_joints(self, topic: str, m: Any, recv: int) -> None:
@@ -555,7 +553,7 @@ class RobotSource:
         if j.effort == "torque":
             k = j.torque_constant_nm_per_a
             current = tuple([c / k for c in current])
-        self._sensor(topic, "leg_angle", stamp, recv, angle, current)
+        self._sensor(topic, "joint_state", stamp, recv, angle + current)
         return stamp
 
     def _on_battery(self, topic: str, m: Any, recv: int) -> None:
@@ -565,7 +563,7 @@ class RobotSource:
     def _battery_values(self, topic: str, recv: int, stamp: int, voltage: float,
                         current: float) -> int:
         sign = 1.0 if self.profile.battery.discharge_positive else -1.0
-        self._sensor(topic, "battery", stamp, recv, (voltage, sign * current), None)
+        self._sensor(topic, "battery", stamp, recv, (voltage, sign * current))
         return stamp
 
     def _on_status(self, topic: str, m: Any, recv: int) -> None:

@@ -221,6 +221,16 @@ def test_joint_order_is_followed_when_the_robot_changes_it() -> None:
     assert src.link_info().malformed == {src.profile.topics.joint_states: 1}
 
 
+def test_a_joint_state_dropped_is_counted_once() -> None:
+    """Its leg angles and efforts are one message: a duplicate or out-of-order JointState is
+    one drop (they were counted as two streams' drops)."""
+    src, _ = make()
+    names = list(src.profile.joints.names)
+    for t in (20_000_000, 20_000_000, 0):  # then a duplicate, then one out of order
+        _joints(src, t, names, [0.1] * 6)
+    assert src.link_info().dropped == {"out_of_order": 1, "duplicate": 1, "late": 0}
+
+
 def test_a_payload_the_fast_reader_leaves_alone_gives_the_same_frames() -> None:
     """Big-endian CDR goes the general way (rosbags); the frames are the very same."""
     names = list(RobotSource().profile.joints.names)
