@@ -303,14 +303,57 @@ def joint_values(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...],
     if size > 1:
         data[16:3 + start].decode()  # frame_id: not used, but it must be UTF-8 (rosbags)
     last_start, block, names, pos = _last_names
-    if start != last_start or data[4 + start:4 + pos] != block:
+    if start != last_start or not data.startswith(block, 4 + start):  # no slice copied
         names, pos = _cached_names(memoryview(data)[4:], start)
-    position, pos = _f64_run_at4(data, pos, n)
-    velocity, pos = _f64_run_at4(data, pos, n)
-    effort, pos = _f64_run_at4(data, pos, n)
+    at, counts, unpack, end = _last_arrays
+    got = None
+    if at == pos:
+        try:
+            v = unpack(data, 4 + pos)
+        except struct.error:  # too short for the latest layout: read step by step
+            v = ()
+        n_p, n_v, n_e = counts
+        # the counts read are the layout's: the values are where the steps would read them
+        if v and v[0] == n_p and v[1 + n_p] == n_v and v[2 + n_p + n_v] == n_e:
+            got = v[1:1 + n_p], v[2 + n_p:2 + n_p + n_v], v[3 + n_p + n_v:]
+            pos = end
+    if got is None:
+        start_arrays = pos
+        position, pos = _f64_run_at4(data, pos, n)
+        velocity, pos = _f64_run_at4(data, pos, n)
+        effort, pos = _f64_run_at4(data, pos, n)
+        got = position, velocity, effort
+        _remember_arrays(start_arrays, (len(position), len(velocity), len(effort)), pos)
     if pos + 3 < n:
         raise ValueError(f"{n - pos} bytes after the message")
-    return sec * 1_000_000_000 + nanosec, names, position, velocity, effort
+    return (sec * 1_000_000_000 + nanosec, names, *got)
+
+
+# The layout of the latest JointState's three float64 sequences (position, velocity,
+# effort): (where they start, their counts, one ``struct`` run reading the three counts and
+# all the values with the alignment padding between them skipped, where they end). A robot
+# sends the same layout every time, so one unpack replaces three counted steps; the counts
+# it reads are checked against the layout's, and anything else (another layout, a payload
+# too short) takes the steps, which also check the bounds and then remember the new layout.
+_last_arrays: tuple[int, tuple[int, int, int], Callable[[bytes, int], tuple[Any, ...]], int] = (
+    -1, (0, 0, 0), struct.Struct("<").unpack_from, 0)
+
+
+def _remember_arrays(start: int, counts: tuple[int, int, int], end: int) -> None:
+    global _last_arrays
+    if sum(counts) > 256:  # a hostile robot's huge arrays: no struct format that long
+        return
+    fmt, pos = "<", start
+    for size in counts:
+        pad = ((pos + 3) & -4) - pos
+        fmt += f"{pad}xI"
+        pos += pad + 4
+        if size:
+            pad = ((pos + 7) & -8) - pos
+            fmt += f"{pad}x{size}d"
+            pos += pad + 8 * size
+    assert pos == end, (pos, end)  # the steps' own arithmetic
+    _last_arrays = (start, counts, struct.Struct(fmt).unpack_from, end)
 
 
 def _f64_run_at4(data: bytes, pos: int, n: int) -> tuple[tuple[float, ...], int]:

@@ -283,3 +283,26 @@ def test_value_readers_leave_other_encapsulations_to_the_full_reader() -> None:
         assert VALUE_READERS[type_name](b"\x00\x00" + data[2:]) is None
         assert _same_values(VALUE_READERS[type_name](data),  # type: ignore[arg-type]
                             _values_of(_fast(data, type_name), type_name))
+
+
+def test_joint_layout_remembered_agrees_on_every_damage_of_the_next_message() -> None:
+    """The latest JointState's array layout is read in one unpack: after a good message of
+    that layout, every truncation, byte change and appended byte of it is accepted exactly
+    when the full reader accepts it, with its values (and a new layout is taken on)."""
+    raw = _samples()[1][0]
+    other = rosmsg.encode(rosmsg.msg_class(rosmsg.JOINT_TYPE)(  # names the same, arrays not
+        header=rosmsg.header(5, "b"), name=["left_front", "lm", "rear"],
+        position=np.array([0.1, 0.2]), velocity=np.array([7.0]), effort=np.zeros(0)))
+    damaged = [raw[:n] for n in range(len(raw))] + [raw + b"\x00" * n for n in range(1, 6)]
+    for i in range(4, len(raw)):
+        for b in (0x00, 0x01, 0x02, 0x03, 0x80, 0xFF):
+            if raw[i] != b:
+                damaged.append(raw[:i] + bytes([b]) + raw[i + 1:])
+    for bad in [*damaged, other, raw, other, other]:
+        assert cdr.joint_values(raw) is not None  # the layout of raw remembered
+        full = _outcome(_fast, bad, rosmsg.JOINT_TYPE)
+        got = _outcome(lambda d, _t: cdr.joint_values(d), bad, rosmsg.JOINT_TYPE)
+        if full is None or isinstance(full, Exception):
+            assert got is None if full is None else isinstance(got, ValueError | struct.error)
+        else:
+            assert _same_values(got, _values_of(full, rosmsg.JOINT_TYPE)), bad
