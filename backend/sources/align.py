@@ -93,6 +93,7 @@ class _Stream:
 _PI = float(np.pi)
 _TWO_PI = 2 * _PI
 _Values = Sequence[float]
+_NO_GAP = 2**63  # max_gap_ns None: no two int64 stamps are further apart
 _Lerp = Callable[[_Values, _Values, float], _Values]
 _At = Callable[[_Values], _Values]
 
@@ -273,7 +274,8 @@ class GridAligner:
             if t is None or t < nxt:
                 return []
         out: list[tuple[int, list[float]]] = []
-        streams, gap_ns, period = self._stream_list, self.max_gap_ns, self.period_ns
+        streams, period = self._stream_list, self.period_ns
+        gap_ns = self.max_gap_ns if self.max_gap_ns is not None else _NO_GAP
         g = nxt
         while True:  # g is covered
             row: list[float] = []
@@ -290,14 +292,13 @@ class GridAligner:
                     row += v_a if at is None else at(v_a)
                     continue
                 t_b, v_b = msgs[1]
-                if gap_ns is not None and t_b - t_a > gap_ns:
-                    break  # a link cut: no frame at g
+                if t_b - t_a > gap_ns:
+                    self.gap_frames += 1  # a link cut: no frame at g
+                    break
                 row += st.lerp(v_a, v_b, (g - t_a) / (t_b - t_a))  # push checked the widths
             else:
                 self.frames += 1
                 out.append((g, row))
-            if not out or out[-1][0] != g:
-                self.gap_frames += 1
             self.last_grid_ns = g
             g = self.next_grid_ns = g + period
             for st in self._waited:  # and the next one?

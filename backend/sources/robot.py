@@ -609,10 +609,12 @@ class RobotSource:
         # One array for the frame's numbers, the four fields views of it: one numpy call
         # per frame instead of one per stream (its overhead, not the copying, is the cost).
         a = np.array(row, dtype=np.float64)
-        frame = _new_frame(t, a[6:12], a[12:18], a[0:3], a[3:6], volts, amps)
+        frame = _new_frame(t, a[_LEG], a[_EFFORT], a[_ACCEL], a[_GYRO], volts, amps)
         self._frames.put(_new_sample(frame, None, executing))
 
 
+# where the frame's fields are in a ``ready_flat`` row (slice objects made once)
+_ACCEL, _GYRO, _LEG, _EFFORT = slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 18)
 _T = TypeVar("_T")
 
 
