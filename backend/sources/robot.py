@@ -623,37 +623,30 @@ def _slot_builder(cls: type[_T]) -> Callable[..., _T]:
 
     A frozen dataclass's ``__init__`` sets each field with ``object.__setattr__`` (its own
     ``__setattr__`` refuses): for the frame and the sample that was a tenth of the link's
-    per-frame cost. Writing the slots through their descriptors gives the very same object
-    (``tests/backend/sources/test_robot_fast_path.py`` compares them) for a third of it.
-    The fields are taken positionally, in declaration order, no defaults, no validation: for
-    the classes here, whose ``__init__`` does nothing else (no ``__post_init__``); a class
-    that stops being one fails here, at import.
+    per-frame cost. The builder fills an instance of a plain class with the very same slots
+    (a plain attribute store a field, the interpreter's fastest) and then makes it a ``cls``
+    (``__class__`` assignment, allowed between classes of the same slots): the very same
+    object as ``cls(...)`` gives (``tests/backend/sources/test_robot_fast_path.py`` compares
+    them) for a sixth of the cost of ``cls(...)``. The fields are taken positionally, in
+    declaration order, no defaults, no validation: for the classes here, whose ``__init__``
+    does nothing else (no ``__post_init__``); a class that stops being one fails here, at
+    import. Generated code: only the dataclass's field names go into the text.
     """
     fields = dataclasses.fields(cls)  # type: ignore[arg-type]
     names = [f.name for f in fields]
     slots = list(getattr(cls, "__slots__", ()))
     if (getattr(cls, "__post_init__", None) is not None or slots != names
-            or any(f.kw_only for f in fields)):
+            or any(f.kw_only for f in fields) or not all(n.isidentifier() for n in names)):
         raise TypeError(f"{cls.__name__} is not a plain frozen slots dataclass")
-    sets = tuple(getattr(cls, n).__set__ for n in names)
-    new = object.__new__
-    if len(names) == 7:
-        s0, s1, s2, s3, s4, s5, s6 = sets
-
-        def build7(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any) -> _T:
-            obj = new(cls)
-            s0(obj, a), s1(obj, b), s2(obj, c), s3(obj, d), s4(obj, e), s5(obj, f), s6(obj, g)
-            return obj
-        return build7
-    if len(names) == 3:
-        s0, s1, s2 = sets
-
-        def build3(a: Any, b: Any, c: Any) -> _T:
-            obj = new(cls)
-            s0(obj, a), s1(obj, b), s2(obj, c)
-            return obj
-        return build3
-    raise TypeError(f"{cls.__name__}: no builder for {len(names)} fields")
+    twin = type(f"_{cls.__name__}Slots", (), {"__slots__": tuple(names)})
+    stores = "".join(f"    o.{n} = {n}\n" for n in names)
+    src = (f"def build({', '.join(names)}):\n    o = new(twin)\n{stores}"
+           "    set_class(o, '__class__', cls)\n    return o\n")
+    space: dict[str, Any] = {"new": object.__new__, "twin": twin, "cls": cls,
+                             "set_class": object.__setattr__}
+    exec(compile(src, f"<{cls.__name__} builder>", "exec"), space)
+    build: Callable[..., _T] = space["build"]
+    return build
 
 
 _new_frame = _slot_builder(SensorFrame)
