@@ -482,6 +482,23 @@ def bench_ws_clients(minutes: float, root: Path = ROOT) -> dict[str, Any]:
             robot.wait(timeout=10)
 
 
+def report_align() -> None:
+    """The decode + align rows: stamps on the grid, off it, and the reading alone."""
+    link_med, base_med, link_p99 = bench_decode_align()
+    skew_med, skew_base, _ = bench_decode_align(skew_ns=7_300_000)
+    dec_fast, dec_ref = bench_decode(_payloads(N_FRAMES))
+    print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
+          f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
+          f"({link_med / base_med:.2f}x; p99 {link_p99 / 1e3:.0f} µs)")
+    print(f"{'  the same, stamps off the grid (interpolated)':<44} "
+          f"{skew_med / 1e3:>19.1f} µs {'<= 100 µs':>10} "
+          f"{'JointState decode ' + f'{skew_base / 1e3:.1f} µs':>32} "
+          f"({skew_med / skew_base:.2f}x)")
+    print(f"{'  of it: reading the CDR values (median)':<44} {dec_fast / 1e3:>19.1f} µs "
+          f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
+          f"({dec_fast / dec_ref:.2f}x)")
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench link")
     ap.add_argument("--minutes", type=float, default=0.5,
@@ -491,28 +508,21 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--before", type=Path, default=None, metavar="TREE",
                     help="first the same /ws run on the console of the code in TREE "
                     "(`git archive main | tar -x -C TREE`): the baseline of this run")
+    ap.add_argument("--align-only", action="store_true",
+                    help="only decode + align (in this process, no Zenoh, a few seconds)")
     args = ap.parse_args(argv or [])
     print(f"{'what':<44} {'measured':>22} {'target':>10} {'baseline (same run)':>32}")
+    if args.align_only:
+        report_align()
+        return
     report_hub()
     if args.hub_only:
         return
     one50, one99, rt50, rt99 = bench_raw_zenoh()
     if not args.only_ws:
-        link_med, base_med, link_p99 = bench_decode_align()
-        skew_med, skew_base, _ = bench_decode_align(skew_ns=7_300_000)
-        dec_fast, dec_ref = bench_decode(_payloads(N_FRAMES))
+        report_align()
         acks, delivery = bench_link_process()
         a, d = np.asarray(acks), np.asarray(delivery)
-        print(f"{'decode + align, per 50 Hz frame (median)':<44} {link_med / 1e3:>19.1f} µs "
-              f"{'<= 100 µs':>10} {'JointState decode ' + f'{base_med / 1e3:.1f} µs':>32} "
-              f"({link_med / base_med:.2f}x; p99 {link_p99 / 1e3:.0f} µs)")
-        print(f"{'  the same, stamps off the grid (interpolated)':<44} "
-              f"{skew_med / 1e3:>19.1f} µs {'<= 100 µs':>10} "
-              f"{'JointState decode ' + f'{skew_base / 1e3:.1f} µs':>32} "
-              f"({skew_med / skew_base:.2f}x)")
-        print(f"{'  of it: reading the CDR values (median)':<44} {dec_fast / 1e3:>19.1f} µs "
-              f"{'':>10} {'rosbags decode ' + f'{dec_ref / 1e3:.1f} µs':>32} "
-              f"({dec_fast / dec_ref:.2f}x)")
         a50, a99 = np.median(a), np.percentile(a, 99)
         # robot-sim's clock epoch is taken before its start-up, so stamp -> receipt holds a
         # constant offset: the latency shown is above the fastest frame of the run.
