@@ -7,7 +7,8 @@ stream that the grid waits for has a message at or after that point:
 - a ``linear`` stream is interpolated linearly between the messages either side;
 - an ``angle`` stream (leg angles) is interpolated along the step between the two messages
   either side taken the short way round (as ``np.unwrap`` takes each step), and wrapped
-  again, so a leg passing +-pi does not swing through zero;
+  again, so a leg passing +-pi does not swing through zero (``angle_values``: only the
+  first so many of its values are angles, the rest linear);
 - a stream with ``wait=False`` (a 1 Hz battery on a live link) never holds the grid back:
   when no message after the grid point has arrived yet, its latest value is held; one that
   arrives after its grid point was handed out is held from the next grid point on.
