@@ -451,7 +451,7 @@ class RobotSource:
                     stamp = rosmsg.stamp_ns(msg.header.stamp)
                 elif imu:
                     stamp = got[0]
-                    sensor(topic, "imu", stamp, recv, got[1], None)
+                    sensor(topic, "imu", stamp, recv, got[1])
                 else:
                     stamp = take(topic, recv, *got)
             except Exception as exc:  # hostile or broken payload: count it, warn once
@@ -474,9 +474,9 @@ class RobotSource:
         self._ever_up = True
 
     def _sensor(self, topic: str, stream: str, stamp: int, recv: int,
-                values: tuple[float, ...], effort: tuple[float, ...] | None) -> None:
-        """One sensor message's values (``effort`` beside a JointState's leg angles) to
-        the clock estimate and the aligner; the frames it completes go out."""
+                values: tuple[float, ...]) -> None:
+        """One sensor message's values to the clock estimate and the aligner; the frames it
+        completes go out."""
         with self._lock:
             received = self.received
             received[topic] = received.get(topic, 0) + 1
@@ -495,8 +495,6 @@ class RobotSource:
                 aligner.dropped[stream]["late"] += 1
                 return
             aligner.push_floats(stream, stamp, values)
-            if effort is not None:
-                aligner.push_floats("effort", stamp, effort)
             g = aligner.next_grid_ns
             if g is not None and stamp < g:
                 return  # this stream is still short of the next grid time: no frame yet
@@ -515,7 +513,7 @@ class RobotSource:
                          tuple(map(float, (a.x, a.y, a.z, w.x, w.y, w.z))))
 
     def _imu_values(self, topic: str, recv: int, stamp: int, values: tuple[float, ...]) -> int:
-        self._sensor(topic, "imu", stamp, recv, values, None)
+        self._sensor(topic, "imu", stamp, recv, values)
         return stamp
 
     def _on_joints(self, topic: str, m: Any, recv: int) -> None:
@@ -555,7 +553,7 @@ class RobotSource:
         if j.effort == "torque":
             k = j.torque_constant_nm_per_a
             current = tuple([c / k for c in current])
-        self._sensor(topic, "leg_angle", stamp, recv, angle, current)
+        self._sensor(topic, "joint_state", stamp, recv, angle + current)
         return stamp
 
     def _on_battery(self, topic: str, m: Any, recv: int) -> None:
@@ -565,7 +563,7 @@ class RobotSource:
     def _battery_values(self, topic: str, recv: int, stamp: int, voltage: float,
                         current: float) -> int:
         sign = 1.0 if self.profile.battery.discharge_positive else -1.0
-        self._sensor(topic, "battery", stamp, recv, (voltage, sign * current), None)
+        self._sensor(topic, "battery", stamp, recv, (voltage, sign * current))
         return stamp
 
     def _on_status(self, topic: str, m: Any, recv: int) -> None:
@@ -611,10 +609,12 @@ class RobotSource:
         # One array for the frame's numbers, the four fields views of it: one numpy call
         # per frame instead of one per stream (its overhead, not the copying, is the cost).
         a = np.array(row, dtype=np.float64)
-        frame = _new_frame(t, a[6:12], a[12:18], a[0:3], a[3:6], volts, amps)
+        frame = _new_frame(t, a[_LEG], a[_EFFORT], a[_ACCEL], a[_GYRO], volts, amps)
         self._frames.put(_new_sample(frame, None, executing))
 
 
+# where the frame's fields are in a ``ready_flat`` row (slice objects made once)
+_ACCEL, _GYRO, _LEG, _EFFORT = slice(0, 3), slice(3, 6), slice(6, 12), slice(12, 18)
 _T = TypeVar("_T")
 
 
@@ -623,37 +623,30 @@ def _slot_builder(cls: type[_T]) -> Callable[..., _T]:
 
     A frozen dataclass's ``__init__`` sets each field with ``object.__setattr__`` (its own
     ``__setattr__`` refuses): for the frame and the sample that was a tenth of the link's
-    per-frame cost. Writing the slots through their descriptors gives the very same object
-    (``tests/backend/sources/test_robot_fast_path.py`` compares them) for a third of it.
-    The fields are taken positionally, in declaration order, no defaults, no validation: for
-    the classes here, whose ``__init__`` does nothing else (no ``__post_init__``); a class
-    that stops being one fails here, at import.
+    per-frame cost. The builder fills an instance of a plain class with the very same slots
+    (a plain attribute store a field, the interpreter's fastest) and then makes it a ``cls``
+    (``__class__`` assignment, allowed between classes of the same slots): the very same
+    object as ``cls(...)`` gives (``tests/backend/sources/test_robot_fast_path.py`` compares
+    them) for a sixth of the cost of ``cls(...)``. The fields are taken positionally, in
+    declaration order, no defaults, no validation: for the classes here, whose ``__init__``
+    does nothing else (no ``__post_init__``); a class that stops being one fails here, at
+    import. Generated code: only the dataclass's field names go into the text.
     """
     fields = dataclasses.fields(cls)  # type: ignore[arg-type]
     names = [f.name for f in fields]
     slots = list(getattr(cls, "__slots__", ()))
     if (getattr(cls, "__post_init__", None) is not None or slots != names
-            or any(f.kw_only for f in fields)):
+            or any(f.kw_only for f in fields) or not all(n.isidentifier() for n in names)):
         raise TypeError(f"{cls.__name__} is not a plain frozen slots dataclass")
-    sets = tuple(getattr(cls, n).__set__ for n in names)
-    new = object.__new__
-    if len(names) == 7:
-        s0, s1, s2, s3, s4, s5, s6 = sets
-
-        def build7(a: Any, b: Any, c: Any, d: Any, e: Any, f: Any, g: Any) -> _T:
-            obj = new(cls)
-            s0(obj, a), s1(obj, b), s2(obj, c), s3(obj, d), s4(obj, e), s5(obj, f), s6(obj, g)
-            return obj
-        return build7
-    if len(names) == 3:
-        s0, s1, s2 = sets
-
-        def build3(a: Any, b: Any, c: Any) -> _T:
-            obj = new(cls)
-            s0(obj, a), s1(obj, b), s2(obj, c)
-            return obj
-        return build3
-    raise TypeError(f"{cls.__name__}: no builder for {len(names)} fields")
+    twin = type(f"_{cls.__name__}Slots", (), {"__slots__": tuple(names)})
+    stores = "".join(f"    o.{n} = {n}\n" for n in names)
+    src = (f"def build({', '.join(names)}):\n    o = new(twin)\n{stores}"
+           "    set_class(o, '__class__', cls)\n    return o\n")
+    space: dict[str, Any] = {"new": object.__new__, "twin": twin, "cls": cls,
+                             "set_class": object.__setattr__}
+    exec(compile(src, f"<{cls.__name__} builder>", "exec"), space)
+    build: Callable[..., _T] = space["build"]
+    return build
 
 
 _new_frame = _slot_builder(SensorFrame)
