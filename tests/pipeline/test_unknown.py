@@ -656,6 +656,7 @@ def test_a_copied_stretch_goes_on_as_the_original() -> None:
     for x in S[:3]:
         s.step("B", x, test)
     c = copy.deepcopy(s)
+    assert c._ring is c._rings["B"] and c._ring is not s._ring and c._ring.test is test
     a = [s.step("B", x, test) for x in S[3:]]
     b = [c.step("B", x, test) for x in S[3:]]
     assert a == b and a[-1][1] is not None
