@@ -194,7 +194,6 @@ class GaitAdaptation:
         self._last_decision: GaitDecision | None = None
         self._stretch.reset()
         self._shift.reset()
-        self._step_verdict: StretchVerdict | None = None
         self._shift_unknown = False
         self._shift_active = False
         self._verdict: StretchVerdict | None = None
@@ -434,10 +433,9 @@ class GaitAdaptation:
             )
         )
         s = self._stretch
-        self._shift_active = test is not None and novelty is not None
-        if test is not None and novelty is not None:
+        self._shift_active = test is not None  # (test is None also when it gave no score)
+        if self._shift_active:
             was_unknown = self._shift_unknown
-            self._verdict = self._step_verdict
             # While a new gait's stretch fills (W - 1 packets after a switch) or the stretch
             # spans a change of the classifiers' names (not tested), unknown ground
             # stays unknown as long as its packets are flagged one by one: a switch on
@@ -527,13 +525,13 @@ class GaitAdaptation:
         per gait as a warning, so an old model's missing reject option is not silent).
 
         With the gait's ``test`` (the stretch rule) the packet goes to the stretch, which
-        scores it with its stretch in one go; its verdict is kept in ``_step_verdict``."""
+        scores it with its stretch in one go; its verdict goes to ``_verdict``."""
         if self._novelty is None:
             return None
-        self._step_verdict = None
+        self._verdict = None
         try:
             if test is not None:
-                score, self._step_verdict = self._shift.step(
+                score, self._verdict = self._shift.step(
                     packet.gait, packet.data.reshape(-1), test, label)
                 out = (score, test.threshold)
             else:

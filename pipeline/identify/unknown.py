@@ -183,7 +183,7 @@ class UnknownTest:
         """The parts of ``score(x)``: each cluster's squared Mahalanobis distance d2_c on the
         axes, then the squared residual off them (``||z||^2 - ||y||^2``, not clipped). They
         are affine-quadratic in x, so a stretch's spread follows from its packets' terms and
-        the terms of its mean (``stretch_ratio``)."""
+        the terms of its mean (``ratio_from_terms``)."""
         pool = self._buffers
         try:
             buf = pool.pop()
@@ -261,16 +261,17 @@ class UnknownTest:
         spread = (float(np.vdot(dW, dW)) / self._k
                   + RESIDUAL_WEIGHT * max(rs, 0.0) / self.residual_ref) / (n - 1)
         ratio = shift / max(spread * inv_n, 1e-12)
-        per = sorted((self.scores(A) if scores is None else
-                      np.asarray(scores, dtype=np.float64)).tolist())
-        med = per[n // 2] if n % 2 else 0.5 * (per[n // 2 - 1] + per[n // 2])
-        level = med / self.score_median if self.score_median > 0 else float("nan")
-        return ratio, level
+        per = (self.scores(A) if scores is None else
+               np.asarray(scores, dtype=np.float64)).tolist()
+        return ratio, self.level(per)
 
-    def stretch_ratio(self, mean_x: NDArray[np.float64], terms: list[list[float]]) -> float:
-        """``stretch_score``'s shift ratio from the stretch's mean packet ``mean_x`` and its
-        packets' ``score_terms`` (``ratio_from_terms`` of the mean's terms)."""
-        return self.ratio_from_terms(self.score_terms(mean_x), terms)
+    def level(self, scores: list[float]) -> float:
+        """A stretch's level: the median of its packets' scores over ``score_median`` (NaN
+        for a test without one)."""
+        per = sorted(scores)
+        n = len(per)
+        med = per[n // 2] if n % 2 else 0.5 * (per[n // 2 - 1] + per[n // 2])
+        return med / self.score_median if self.score_median > 0 else float("nan")
 
     def ratio_from_terms(self, mean_terms: list[float], terms: list[list[float]]) -> float:
         """``stretch_score``'s shift ratio from the ``score_terms`` of the stretch's mean
@@ -574,7 +575,6 @@ class _StretchRing:
         self.u = np.zeros((w + 1, self._whiten.shape[0]))
         self._views()
         self.gram = [0.0] * (w * w)  # the window's Gram matrix, row-major
-        self.filled = 0
 
     def _views(self) -> None:
         w, k = self.w, self.q.shape[0] - self.w - 1
@@ -604,14 +604,14 @@ class _StretchRing:
         return other
 
     def restart(self) -> None:
-        """Start the stretch afresh (the rows before are no longer read)."""
-        self.filled = 0
+        """Start the stretch afresh: the rows before are no longer read, and the mean's row,
+        which a NaN packet completing a window would spoil, is wiped."""
         self._mean[...] = 0.0
 
-    def terms(self, slot: int, x: NDArray[np.float64]
+    def terms(self, slot: int, x: NDArray[np.float64], full: bool
               ) -> tuple[list[float], list[float] | None]:
-        """Put packet ``x`` (flattened) in ring slot ``slot``: its ``score_terms`` and, once
-        the ring holds W packets since the last restart, the terms of their mean packet."""
+        """Put packet ``x`` (flattened) in ring slot ``slot``: its ``score_terms`` and, if
+        ``full`` (every slot written since the last restart), the terms of their mean packet."""
         z = self._z[slot]
         t = self.test
         _multiply(x, t._inv_scale, z)
@@ -619,8 +619,7 @@ class _StretchRing:
         _dot(self.q, self.q[slot], self._v)
         _dot(self._whiten, self._y1, self._u[slot])
         w = self.w
-        self.filled = filled = min(self.filled + 1, w)
-        if filled == w:
+        if full:
             _dot(self._wvec, self._ring, self._mean)
         _multiply(self._u_flat, self._u_flat, self._sq_flat)
         _dot(self._sq, self._ones, self._sums)
@@ -631,7 +630,7 @@ class _StretchRing:
         gram = self.gram
         gram[slot * w:(slot + 1) * w] = out[:w]             # the row, then the column
         gram[slot::w] = out[:w]
-        if filled < w:
+        if not full:
             return own, None
         mean = out[n_v + w * r:]
         mean[-1] = sum(gram) / (w * w) - 1.0 - mean[-1]
@@ -708,7 +707,7 @@ class ShiftStretch:
             self._ring, self._gait, self._rows_n = ring, gait, 0
             self._scores, self._terms, self._same = [], [], 0
         n = self._rows_n
-        terms, mean_terms = ring.terms(n % w, x)
+        terms, mean_terms = ring.terms(n % w, x, n + 1 >= w)
         score = test.combine(terms)
         if not math.isfinite(score):
             ring.restart()
@@ -727,9 +726,7 @@ class ShiftStretch:
         if mean_terms is None or self._same < w:
             return score, None
         ratio = test.ratio_from_terms(mean_terms, self._terms)
-        per = sorted(self._scores)
-        med = per[w // 2] if w % 2 else 0.5 * (per[w // 2 - 1] + per[w // 2])
-        level = med / test.score_median if test.score_median > 0 else float("nan")
+        level = test.level(self._scores)
         r = ratio / test.stretch_threshold
         if not (math.isfinite(r) and math.isfinite(level)):
             return score, None

@@ -595,7 +595,7 @@ def test_the_live_stretch_ratio_is_the_batch_one(seed: int, shift: float, noise:
     S = rng.normal(0.0, noise, (5, X.shape[1])) + shift * AXIS2 + X[:5].mean(axis=0)
     want, level = test.stretch_score(S)
     mean = S.mean(axis=0)
-    got = test.stretch_ratio(mean, [test.score_terms(x) for x in S])
+    got = test.ratio_from_terms(test.score_terms(mean), [test.score_terms(x) for x in S])
     assert got == pytest.approx(want, rel=1e-6, abs=1e-9)
     s = ShiftStretch(4.0)
     for x in S:
