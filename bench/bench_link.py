@@ -5,11 +5,9 @@ robot publish -> frame out of the link, each beside a baseline measured in the s
   clock estimate, aligner, frame hand-out) for one 50 Hz frame's messages (2 Imu, 1
   JointState, a BatteryState every 50th frame); baseline: one rosbags JointState decode
   alone. Below it the reading alone, against rosbags decoding the same messages.
-  ``--align-only`` runs just these rows (a few seconds, in this process). Measured
-  2026-12-17 20:01-20:02, load 2.2, five runs alternating with main e98bb05 (this file
-  copied into it): off the grid 49.7-50.4 µs, 1.39-1.40x the baseline (main 59.7-61.3 µs,
-  1.67-1.71x); on the grid 46.2-48.9 µs, 1.29-1.32x (main 1.38-1.40x); the baseline
-  35.1-37.2 µs. What it took: the interpolation as straight-line code per stream
+  ``--align-only`` runs just these rows (a few seconds, in this process). The numbers
+  measured are in the README's performance table. What it took: the interpolation as
+  straight-line code per stream
   (``backend.sources.align._kernels``), a JointState's angles and efforts one stream, its
   arrays one ``struct`` run, the frame built by slot stores.
 - command -> ack: ``gaitwise robot-sim`` as its own process on loopback, a RobotSource

@@ -124,7 +124,7 @@ class Runtime:
         # Names this runtime (GET /api/v1/history says it: a page that reconnects knows a
         # restarted server, whose run time starts again, from the same one). Event ids: a
         # count (atomic under the GIL: events come from several threads) and this tag, so a
-        # restarted console never reuses an earlier one's ids.
+        # restarted server never reuses an earlier one's ids.
         self.instance_id = secrets.token_hex(6)
         self._event_seq = itertools.count(1)
         self._fanout = SinkFanout((*sinks, self.history), on_drop=self._sink_dropped,

@@ -74,11 +74,10 @@ class StreamSpec:
 
 
 class _Stream:
-    # Values are tuples of Python floats, not numpy arrays: for six numbers the arithmetic of
-    # the interpolation is a few times cheaper per message than numpy's per-call overhead
-    # (Python's float % and numpy's mod both take fmod and add the divisor when the signs
-    # differ). tests/backend/sources/test_align.py holds it to the numpy maths of np.unwrap
-    # + interpolation + wrap within rounding.
+    # Values are tuples of Python floats, not numpy arrays: for a dozen numbers or fewer the
+    # arithmetic of the interpolation is a few times cheaper per message than numpy's
+    # per-call overhead. tests/backend/sources/test_align.py holds it to the numpy maths of
+    # np.unwrap + interpolation + wrap within rounding (linear values to the bit).
     __slots__ = ("spec", "width", "wait", "msgs", "last_t", "lerp", "at")
 
     def __init__(self, spec: StreamSpec) -> None:
@@ -112,7 +111,7 @@ def _kernels(angles: int, width: int) -> tuple[_Lerp, _At | None]:
     ``width`` values of which the first ``angles`` are angles.
 
     Generated as straight-line code (``a0, a1, ... = v_a`` and one expression a value,
-    _LERP's text): for the link's six-value streams that is a third of the cost of the same
+    _LERP's text): for the link's streams (6 and 12 values) that is a third of the cost of the same
     arithmetic in a comprehension (its loop, zip and the comprehension's own function call),
     and the arithmetic is the very same, operation by operation, so the results are
     bit-identical (tests/backend/sources/test_align.py compares them with _loop_kernels).
@@ -232,7 +231,7 @@ class GridAligner:
             # cannot happen while the grid waits for the stream; kept as a guard
             self.dropped[name]["late"] += 1
             return "late"
-        # An angle stream keeps its values as sent: ``_value`` takes the step between the
+        # An angle stream keeps its values as sent: ``ready_flat`` takes the step between the
         # two messages either side of a grid point the short way round (what unwrapping
         # every message as it came did, for the one step that is used).
         st.msgs.append((t_ns, v))
@@ -309,9 +308,9 @@ class GridAligner:
 
 
 
-# The streams of a ROS 2 robot (import and live link): IMU accel + gyro, JointState position
-# (leg angles) and effort, BatteryState voltage and current. ``live_streams`` lets the 1 Hz
-# battery not hold the grid back.
+# The streams of a ROS 2 robot as import-ros2 aligns them: IMU accel + gyro, JointState
+# position (leg angles) and effort, BatteryState voltage and current. The live link's are
+# ``live_streams``.
 ROS_STREAMS: tuple[StreamSpec, ...] = (
     StreamSpec("imu", 6), StreamSpec("leg_angle", 6, "angle"), StreamSpec("effort", 6),
     StreamSpec("battery", 2),
@@ -319,10 +318,11 @@ ROS_STREAMS: tuple[StreamSpec, ...] = (
 
 
 def live_streams(*, battery: bool = True) -> list[StreamSpec]:
-    """``ROS_STREAMS`` for a live link: the leg angles and efforts of a JointState, one
-    stamp, as one stream ``joint_state`` (angles, then efforts: the same ``ready_flat`` row,
-    one push and one interpolation a message); the battery is held, not waited for."""
-    out = [StreamSpec("imu", 6), StreamSpec("joint_state", 12, "angle", angle_values=6)]
+    """The streams of a live link: ``ROS_STREAMS`` with the leg angles and efforts of a
+    JointState, one stamp, as one stream ``joint_state`` (angles, then efforts: the same
+    ``ready_flat`` row, one push and one interpolation a message); the 1 Hz battery is held,
+    not waited for (it would hold the grid back)."""
+    out = [ROS_STREAMS[0], StreamSpec("joint_state", 12, "angle", angle_values=6)]
     if battery:
         out.append(StreamSpec("battery", 2, wait=False))
     return out

@@ -131,10 +131,10 @@ function feed(m, history, queued = false) {
   publish(m.type, m.data, { history: history && !queued });
 }
 
-/** @param {string} raw @param {boolean} history */
-function dispatch(raw, history) {
+/** A live message off the socket. @param {string} raw */
+function dispatch(raw) {
   const m = parse(raw);
-  if (m) feed(m, history);
+  if (m) feed(m, false);
 }
 
 /** The last 120 s from the server (GET /history), fed before the live messages that arrived
@@ -173,12 +173,14 @@ async function feedHistory(queued) {
     const resumeAt = new Map();
     if (same) {
       items.forEach((/** @type {any} */ m, /** @type {number} */ i) => {
-        if (STREAMS.has(m?.type) && m.data?.t_ns === lastT.get(m.type)) resumeAt.set(m.type, i);
+        const t = m?.data?.t_ns;
+        if (STREAMS.has(m?.type) && typeof t === "number" && t === lastT.get(m.type)) resumeAt.set(m.type, i);
       });
     }
     let cut = false;
-    for (const [i, m] of items.entries()) {
-      if (!m || typeof m.type !== "string" || m.data === undefined) continue;
+    for (const [i, item] of items.entries()) {
+      const m = parse(item);
+      if (!m) continue;
       const key = recordKey(m.type, m.data);
       if (key !== null) {
         feed(m, true, waiting.has(key));
@@ -211,7 +213,7 @@ function connect() {
     await feedHistory(queue || []);
     const held = queue || [];
     queue = null;
-    for (const raw of held) dispatch(raw, false);
+    for (const raw of held) dispatch(raw);
     setStatus("live");
     publish("connected", { again });
     if (again) publish("reconnected", { downS: lostSince ? (performance.now() - lostSince) / 1000 : 0 });
@@ -220,7 +222,7 @@ function connect() {
   ws.onmessage = (ev) => {
     store.lastMessageMs = performance.now();
     if (queue) { queue.push(ev.data); return; }
-    dispatch(ev.data, false);
+    dispatch(ev.data);
     // Fresh again: say so at once, not at the next watch tick.
     if (conn.status === "stale" && performance.now() - store.lastStateMs < STALE_MS) setStatus("live");
   };

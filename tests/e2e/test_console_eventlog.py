@@ -357,5 +357,10 @@ def test_the_real_server_a_lease_taken_while_the_page_connects_is_listed(
         held["history"].pop().continue_()
         expect(page.locator("#log li").filter(has_text="take the control lease by alice")
                ).to_have_count(1, timeout=WAIT_MS)
+        # The list also reloads GET /log once the socket is live, which would list the lease
+        # even if the merge had lost it: the store holds only what /history and /ws fed.
+        _until(page, lambda: _store(page, "ring('command').filter((c) => c.operator === "
+                                          "'alice').length") == 1,
+               "the lease command in the store, once")
     finally:
         del runtime.now_ns

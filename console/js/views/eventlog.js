@@ -333,7 +333,8 @@ export function init() {
   subscribe("event", onEvent);
   // Again once the socket is live (every time it is): what the server logged between this
   // load and the socket joining reaches the page in GET /history, unless that failed (its
-  // 5 s timeout under load) or was cut; GET /log has every record with its text.
+  // 5 s timeout under load) or the record was evicted from its ring; GET /log has every
+  // record with its text.
   subscribe("connected", () => { load(); });
   // "mine" follows the operator name as it is typed.
   $("operator").addEventListener("input", () => { if (filter === "mine") setFilter("mine"); });

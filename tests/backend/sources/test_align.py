@@ -171,9 +171,11 @@ def test_aligner_maths_are_the_numpy_maths(seed: int, n: int, scale: float) -> N
         assert grid == list(range(int(t[0]), int(t[-1]) + 1, 7))
         want = _numpy_aligner_maths(t, v, grid, angle=kind == "angle")
         got = np.array([r["x"] for _, r in rows])
-        if kind == "angle":  # compare on the circle: -pi and +pi are the same angle
+        if kind == "linear":  # the same operations as numpy's: the same bits
+            assert got.tobytes() == want.tobytes()
+        else:  # compare on the circle: -pi and +pi are the same angle
             got, want = np.exp(1j * got), np.exp(1j * want)
-        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(scale, 1.0))
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(scale, 1.0))
 
 
 def test_a_nan_angle_spoils_only_the_frames_it_is_interpolated_into() -> None:
@@ -187,6 +189,16 @@ def test_a_nan_angle_spoils_only_the_frames_it_is_interpolated_into() -> None:
     got = [float(r["x"][0]) for _, r in rows]
     assert got[0] == pytest.approx(0.1) and np.isnan(got[1])
     np.testing.assert_allclose(got[2:], [0.2, 0.3, 0.4], atol=1e-12)
+    # between messages too: grid points 5 ns apart, every other one interpolated
+    a = GridAligner([StreamSpec("x", 1, "angle")], period_ns=5)
+    rows = []
+    for k, v in enumerate((0.1, float("nan"), 0.2, 0.3, 0.4)):
+        a.push("x", 10 * k, [v])
+        rows.extend(a.ready())
+    got = {g: float(r["x"][0]) for g, r in rows}
+    assert all(np.isnan(got[g]) for g in (5, 10, 15))
+    np.testing.assert_allclose([got[g] for g in (20, 25, 30, 35, 40)],
+                               [0.2, 0.25, 0.3, 0.35, 0.4], atol=1e-12)
 
 
 @settings(max_examples=60, derandomize=True, deadline=None)
