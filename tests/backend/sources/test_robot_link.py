@@ -276,7 +276,13 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
         _wait(lambda: rt.frames > 5, "frames")
         rt.start_recording(run, {"source": "robot"})
         start = rt.frames
-        _wait(lambda: rt.frames >= start + 150, "3 s of frames")
+        bat = src.profile.topics.battery
+        b0 = src.received.get(bat, 0)
+        # The import spans the recording's first to last battery message (1 Hz): 3 s of
+        # frames alone could put them 1 s apart (51 frames in common, once in CI); three
+        # battery messages after the start put the first and the last >= 2 s apart.
+        _wait(lambda: rt.frames >= start + 150 and src.received.get(bat, 0) >= b0 + 3,
+              "3 s of frames and three battery messages")
         rt.stop_recording()
     with run.open("rb") as f:
         reader = make_reader(f)
