@@ -91,7 +91,6 @@ def measure() -> dict[str, Any]:
         out = hook(*args)
         in_step.append(clock() - t0)
         return out
-    with_test._check_unknown = timed  # type: ignore[method-assign]
     old_diff: list[int] = []
     for i, f in enumerate(frames):
         first, second = (without, with_test) if i % 2 else (with_test, without)
@@ -105,11 +104,14 @@ def measure() -> dict[str, Any]:
             old_diff.append(a - b if first is with_test else b - a)
     ends = [i for i, f in enumerate(frames)
             if any(isinstance(e, PacketClassified) for e in scout.step(f, "B"))]
-    in_step.clear()
     base: list[int] = []
     ours: list[int] = []
     diff: list[int] = []
-    for _ in range(PASSES):
+    # PASSES passes for the step's cost, then one with the hook timed (its timer, two clock
+    # reads and an append, is not the engine's cost, so it is out of the passes before)
+    for p in range(PASSES + 1):
+        if p == PASSES:
+            with_test._check_unknown = timed  # type: ignore[method-assign]
         without.reset()
         with_test.reset()
         start = 0
@@ -123,6 +125,8 @@ def measure() -> dict[str, Any]:
                 eng.step(frames[end], "B")
                 took[id(eng)] = clock() - t0
             start = end + 1
+            if p == PASSES:
+                continue
             ours.append(took[id(with_test)])
             base.append(took[id(without)])
             diff.append(took[id(with_test)] - took[id(without)])

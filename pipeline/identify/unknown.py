@@ -63,6 +63,7 @@ _SHRINK = 0.1
 RESIDUAL_WEIGHT = 1.0
 # The live score's numpy calls, looked up once (UnknownTest.score runs cold per packet).
 _multiply, _subtract, _dot = np.multiply, np.subtract, np.dot
+_isfinite = math.isfinite
 
 
 @dataclass
@@ -183,7 +184,7 @@ class UnknownTest:
         """The parts of ``score(x)``: each cluster's squared Mahalanobis distance d2_c on the
         axes, then the squared residual off them (``||z||^2 - ||y||^2``, not clipped). They
         are affine-quadratic in x, so a stretch's spread follows from its packets' terms and
-        the terms of its mean (``ratio_from_terms``)."""
+        the terms of its mean (``ShiftStretch.step``)."""
         pool = self._buffers
         try:
             buf = pool.pop()
@@ -272,22 +273,6 @@ class UnknownTest:
         n = len(per)
         med = per[n // 2] if n % 2 else 0.5 * (per[n // 2 - 1] + per[n // 2])
         return med / self.score_median if self.score_median > 0 else float("nan")
-
-    def ratio_from_terms(self, mean_terms: list[float], terms: list[list[float]]) -> float:
-        """``stretch_score``'s shift ratio from the ``score_terms`` of the stretch's mean
-        packet and of its packets (the live path: no product over the stretch again). The
-        projection of the mean is the mean of the packets' projections, so with c the cluster
-        nearest the mean, sum_i ||L_c (y_i - y_mean)||^2 = sum_i d2_ic - n d2_c(mean), and the
-        residual spread likewise."""
-        r_mean = mean_terms[-1]
-        d2 = min(mean_terms[:-1])
-        c = mean_terms.index(d2)
-        n = len(terms)
-        shift = d2 / self._k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / self.residual_ref
-        axes = max(sum([t[c] for t in terms]) - n * d2, 0.0)
-        resid = max(sum([t[-1] for t in terms]) - n * r_mean, 0.0)
-        spread = (axes / self._k + RESIDUAL_WEIGHT * resid / self.residual_ref) / (n - 1)
-        return shift / max(spread / n, 1e-12)
 
     def stretch_matrices(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The constant matrices of the live stretch path (``_StretchRing``), made once:
@@ -541,12 +526,11 @@ class StretchVerdict(NamedTuple):
 
 class _StretchRing:
     """The last W packets of one gait's stretch, kept so that a packet costs eight small
-    numpy calls for its own ``score_terms`` and its stretch mean's (issue 10 §5), all of them
+    numpy calls for its own score terms and its stretch mean's (issue 10 §5), all of them
     elementwise ufuncs and matrix-vector products. In the live step each call runs cold, on
     data out of the caches since the packet before: ~2 µs for a small ufunc, ~10 µs for the
     product over the packet's d values, far more for a matrix-matrix product (BLAS gemm, code
-    the classifier has not just run). Before, the packet's terms, a ring of the packets, their
-    mean and the mean's ``score_terms`` took seventeen.
+    the classifier has not just run).
 
     - ``q`` holds the ring's W rows [z 1] (z = (x - mean) / scale, written in place at the
       packet's slot), then ``head`` = [P 0; 0 1] (``UnknownTest.stretch_matrices``): one
@@ -556,7 +540,7 @@ class _StretchRing:
       square, into row ``slot`` of ``u``; row W is the mean of rows 0..W-1: the mean
       packet's blocks (they are affine in the packet).
     - all of ``u`` squared, and each block of k summed in one product with ones: every
-      row's squared Mahalanobis distance to each cluster and y . y.
+      row's squared Mahalanobis distance to each cluster and y . y (``product``'s list).
     - z . z is the packet's own Gram entry; the mean packet's z . z the mean of the window's
       Gram matrix, kept in ``gram`` from the Gram rows.
 
@@ -575,6 +559,7 @@ class _StretchRing:
         self.u = np.zeros((w + 1, self._whiten.shape[0]))
         self._views()
         self.gram = [0.0] * (w * w)  # the window's Gram matrix, row-major
+        self.scores = [0.0] * w      # the packets' scores, by slot
 
     def _views(self) -> None:
         w, k = self.w, self.q.shape[0] - self.w - 1
@@ -592,7 +577,12 @@ class _StretchRing:
         self._u_flat = self.u.reshape(-1)
         self._ones = np.ones(k)
         self._wvec = np.full(w, 1.0 / w)
-        self._per_row = blocks // (w + 1)
+        # where ``product``'s list holds what: row j's sums (C distances, then y . y) start
+        # at sums0 + j * per_row; the mean packet's at mean0
+        self.clusters = blocks // (w + 1) - 1
+        self.per_row = self.clusters + 1
+        self.sums0 = n_v
+        self.mean0 = n_v + w * self.per_row
 
     def __deepcopy__(self, memo: dict[int, Any]) -> _StretchRing:
         # An engine snapshot: the rows copied, the (read-only) test shared, and the views
@@ -601,6 +591,7 @@ class _StretchRing:
         other.q, other.u = self.q.copy(), self.u.copy()
         other._views()
         other.gram = list(self.gram)
+        other.scores = list(self.scores)
         return other
 
     def restart(self) -> None:
@@ -608,33 +599,27 @@ class _StretchRing:
         which a NaN packet completing a window would spoil, is wiped."""
         self._mean[...] = 0.0
 
-    def terms(self, slot: int, x: NDArray[np.float64], full: bool
-              ) -> tuple[list[float], list[float] | None]:
-        """Put packet ``x`` (flattened) in ring slot ``slot``: its ``score_terms`` and, if
-        ``full`` (every slot written since the last restart), the terms of their mean packet."""
+    def product(self, slot: int, x: NDArray[np.float64], full: bool) -> list[float]:
+        """Put packet ``x`` (flattened) in ring slot ``slot``; the list [its Gram row + 1
+        (W), y, 1 | per ring row its C squared distances and y . y | the same of the mean
+        packet, when ``full`` (every slot written since the last restart)]."""
         z = self._z[slot]
         t = self.test
         _multiply(x, t._inv_scale, z)
         _subtract(z, t._mean_s, z)
         _dot(self.q, self.q[slot], self._v)
         _dot(self._whiten, self._y1, self._u[slot])
-        w = self.w
         if full:
             _dot(self._wvec, self._ring, self._mean)
         _multiply(self._u_flat, self._u_flat, self._sq_flat)
         _dot(self._sq, self._ones, self._sums)
-        out = self._out.tolist()
-        n_v, r = len(self._v), self._per_row
-        own = out[n_v + slot * r: n_v + (slot + 1) * r]
-        own[-1] = out[slot] - 1.0 - own[-1]                   # z . z - y . y
+        out: list[float] = self._out.tolist()
+        w = self.w
+        row = out[:w]
         gram = self.gram
-        gram[slot * w:(slot + 1) * w] = out[:w]             # the row, then the column
-        gram[slot::w] = out[:w]
-        if not full:
-            return own, None
-        mean = out[n_v + w * r:]
-        mean[-1] = sum(gram) / (w * w) - 1.0 - mean[-1]
-        return own, mean
+        gram[slot * w:(slot + 1) * w] = row               # the row, then the column
+        gram[slot::w] = row
+        return out
 
 
 class ShiftStretch:
@@ -662,8 +647,6 @@ class ShiftStretch:
         self._gait: str | None = None
         self._ring: _StretchRing | None = None
         self._rows_n = 0
-        self._scores: list[float] = []
-        self._terms: list[list[float]] = []
         self._same = 0
         self._label: str | None = None
         self._known_level = 1.0
@@ -693,44 +676,63 @@ class ShiftStretch:
         trained terrains, off both (on the simulator's patchworks 78 of 79 known stretches
         flagged spanned a change), so it is not tested.
 
-        The verdict is ``stretch_score``'s on the same packets (within rounding), from the
-        packets' terms and their mean's (``UnknownTest.ratio_from_terms``)."""
-        w = int(test.stretch_window)
-        if w < 2:  # a test without a stretch calibration: the packet's score only
-            return test.score(x), None
+        The verdict is ``stretch_score``'s on the same packets (within rounding): with c
+        the cluster nearest the stretch's mean, sum_i ||L_c (y_i - y_mean)||^2 = sum_i d2_ic
+        - W d2_c(mean) (the projection of the mean is the mean of the projections), and the
+        residual spread likewise; every term is in the ring's one list (``product``). The
+        arithmetic is written out here, not in helpers: each Python call costs ~1 µs cold in
+        the live step."""
         ring = self._ring
         if gait != self._gait or ring is None or ring.test is not test:
+            w = int(test.stretch_window)
+            if w < 2:  # a test without a stretch calibration: the packet's score only
+                self._ring = self._gait = None
+                return test.score(x), None
             ring = self._rings.get(gait)
             if ring is None or ring.test is not test or ring.w != w:
                 ring = self._rings[gait] = _StretchRing(test, w)
             ring.restart()
-            self._ring, self._gait, self._rows_n = ring, gait, 0
-            self._scores, self._terms, self._same = [], [], 0
+            self._ring, self._gait, self._rows_n, self._same = ring, gait, 0, 0
+        w = ring.w
         n = self._rows_n
-        terms, mean_terms = ring.terms(n % w, x, n + 1 >= w)
-        score = test.combine(terms)
-        if not math.isfinite(score):
+        slot = n % w
+        full = n + 1 >= w
+        out = ring.product(slot, x, full)
+        c = ring.clusters
+        a = ring.sums0 + slot * ring.per_row
+        # the packet's score, as UnknownTest.combine
+        score = (min(out[a:a + c]) / test._k
+                 + RESIDUAL_WEIGHT * max(out[slot] - 1.0 - out[a + c], 0.0) / test.residual_ref)
+        if not _isfinite(score):
             ring.restart()
-            self._rows_n = 0
-            self._scores, self._terms, self._same = [], [], 0
+            self._rows_n = self._same = 0
             return score, None
         self._rows_n = n + 1
-        self._scores.append(score)
-        self._terms.append(terms)
-        if n >= w:
-            del self._scores[0], self._terms[0]
+        ring.scores[slot] = score
         # the packets in a row the classifier names as this one (the stretch is tested when
         # all W are named alike)
-        self._same = self._same + 1 if label == self._label else 1
-        self._label = label
-        if mean_terms is None or self._same < w:
+        same = self._same + 1 if label == self._label else 1
+        self._same, self._label = same, label
+        if not full or same < w:
             return score, None
-        ratio = test.ratio_from_terms(mean_terms, self._terms)
-        level = test.level(self._scores)
-        r = ratio / test.stretch_threshold
-        if not (math.isfinite(r) and math.isfinite(level)):
+        m = ring.mean0
+        mean = out[m:m + c]
+        d2 = min(mean)
+        nearest = mean.index(d2)
+        gram = ring.gram
+        r_mean = sum(gram) / (w * w) - 1.0 - out[m + c]
+        k, ref = test._k, test.residual_ref
+        shift = d2 / k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / ref
+        s0, per = ring.sums0, ring.per_row
+        axes = max(sum(out[s0 + nearest:m:per]) - w * d2, 0.0)
+        # the packets' residuals z.z - y.y summed: the Gram diagonal less W (its 1s) less y.y
+        resid = max(sum(gram[::w + 1]) - w - sum(out[s0 + c:m:per]) - w * r_mean, 0.0)
+        spread = (axes / k + RESIDUAL_WEIGHT * resid / ref) / (w - 1)
+        r = shift / max(spread / w, 1e-12) / test.stretch_threshold
+        level = test.level(ring.scores)
+        if not (_isfinite(r) and _isfinite(level)):
             return score, None
-        unknown = bool(r > 1.0 or level > self.spread_factor)
+        unknown = r > 1.0 or level > self.spread_factor
         if not unknown:
             self._known_level = level
         return score, StretchVerdict(unknown, r, level, w, self.spread_factor)

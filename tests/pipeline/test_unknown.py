@@ -587,16 +587,13 @@ def test_a_stretch_the_classifier_names_differently_is_not_tested() -> None:
 @settings(max_examples=25, derandomize=True, deadline=None)
 @given(seed=st.integers(0, 10_000), shift=st.floats(0.0, 30.0), noise=st.floats(0.3, 3.0))
 def test_the_live_stretch_ratio_is_the_batch_one(seed: int, shift: float, noise: float) -> None:
-    """ShiftStretch's ratio (one score of the stretch's mean and its packets' terms) is
+    """ShiftStretch's ratio (from the terms of the stretch's mean and its packets') is
     stretch_score's (the stretch's own products), on known, noisier and shifted ground."""
     X, y = _clusters20()
     test = fit_unknown_test(X, y)
     rng = np.random.default_rng(seed)
     S = rng.normal(0.0, noise, (5, X.shape[1])) + shift * AXIS2 + X[:5].mean(axis=0)
     want, level = test.stretch_score(S)
-    mean = S.mean(axis=0)
-    got = test.ratio_from_terms(test.score_terms(mean), [test.score_terms(x) for x in S])
-    assert got == pytest.approx(want, rel=1e-6, abs=1e-9)
     s = ShiftStretch(4.0)
     for x in S:
         v = s.update("B", x, test)
