@@ -13,8 +13,9 @@ turns frame by frame, so on a packet's frame one of them stepped it right after 
 (warm): the second is ~100-200 µs faster, and the median of the differences depended on how
 many packets each engine happened to get first (it moved 3 -> 47 µs between runs of one tree).
 
-Also the test's own call inside the live step (the engine's novelty hook timed as it runs:
-cold between packets) and the bare ``UnknownTest.score`` call repeated on one packet (hot).
+Also the test's own calls inside the live step (the stretch's ``project``, which also gives
+the classifier's features, and ``judge``, timed as they run in a pass of their own: cold
+between packets) and the bare ``UnknownTest.score`` call repeated on one packet (hot).
 
 Run with ``python -m bench unknown``. ``--before TREE`` measures the code in TREE too (``git
 archive <commit> | tar -x -C TREE``; the same measurement, this file, run with TREE's pipeline
@@ -51,7 +52,7 @@ ROWS = [  # key, label, with a p99
     ("ours", "ours: step with the test", True),
     ("added", "added (median of per-packet diffs)", False),
     ("added_frames", "added, frame-alternated (old measure)", False),
-    ("in_step", "the test inside the step (cold)", True),
+    ("in_step", "the test's calls in the step (cold)", True),
     ("hot", "UnknownTest.score alone (hot)", True),
 ]
 
@@ -82,15 +83,36 @@ def measure() -> dict[str, Any]:
     scout = GaitAdaptation(bank, PipelineConfig(unknown_test=False), initial_gait="B")
     clock = time.perf_counter_ns
     in_step: list[int] = []
-    # the engine's per-packet score (the bank's novelty, or the stretch rule's terms), timed
-    # where the engine calls it
-    hook = with_test._check_unknown
+    # the test's own calls, timed where the engine makes them: the stretch's project and
+    # judge (one packet's two halves), or in a tree before them (--before) the engine's
+    # novelty hook
+    shift = with_test._shift
+    timed_at: list[tuple[str, Any]] = []
+    if hasattr(shift, "project"):
+        project, judge = shift.project, shift.judge
+        took = [0]
 
-    def timed(*args: Any) -> Any:
-        t0 = clock()
-        out = hook(*args)
-        in_step.append(clock() - t0)
-        return out
+        def timed_project(*args: Any) -> Any:
+            t0 = clock()
+            out = project(*args)
+            took[0] = clock() - t0
+            return out
+
+        def timed_judge(*args: Any) -> Any:
+            t0 = clock()
+            out = judge(*args)
+            in_step.append(took[0] + clock() - t0)
+            return out
+        timed_at = [("project", timed_project), ("judge", timed_judge)]
+    else:
+        hook = with_test._check_unknown
+
+        def timed(*args: Any) -> Any:
+            t0 = clock()
+            out = hook(*args)
+            in_step.append(clock() - t0)
+            return out
+        timed_at = [("_check_unknown", timed)]
     old_diff: list[int] = []
     for i, f in enumerate(frames):
         first, second = (without, with_test) if i % 2 else (with_test, without)
@@ -111,7 +133,8 @@ def measure() -> dict[str, Any]:
     # reads and an append, is not the engine's cost, so it is out of the passes before)
     for p in range(PASSES + 1):
         if p == PASSES:
-            with_test._check_unknown = timed  # type: ignore[method-assign]
+            for name, fn in timed_at:
+                setattr(shift if name != "_check_unknown" else with_test, name, fn)
         without.reset()
         with_test.reset()
         start = 0

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -77,6 +78,7 @@ class GaitModel:
             value = getattr(self, name)
             if value is not None:
                 setattr(self, name, np.ascontiguousarray(value, dtype=np.float64))
+        self._projection = (self.matrix, self.offset)  # one object, for live_test
         self._to_terrain = np.zeros((len(self.class_names), len(self.terrains)))
         for c, name in enumerate(self.class_names):
             self._to_terrain[c, self.terrains.index(name)] = 1.0
@@ -321,8 +323,25 @@ class ClassifierBank:
         if x.shape[0] != m.matrix.shape[0]:
             raise ValueError(f"packet has {x.shape[0]} values, the {packet.gait!r} classifier "
                              f"expects {m.matrix.shape[0]}")
-        f = x @ m.matrix - m.offset
-        if not np.isfinite(f).all():
+        return self._posteriors(m, x @ m.matrix - m.offset)
+
+    def classify_features(self, gait: str, f: NDArray[np.float64],
+                          values: Sequence[float] | None = None
+                          ) -> tuple[tuple[float, ...], dict[str, float], str]:
+        """``classify`` of a packet whose features ``f`` = x @ matrix - offset (shape (Nf,))
+        were computed elsewhere: the engine's unknown-terrain test reads the packet in one
+        product with the classifier's projection (``ShiftStretch.project``). ``values``: the
+        same features as Python floats, if at hand (the product's list has them)."""
+        return self._posteriors(self.model(gait), f, values)
+
+    @staticmethod
+    def _posteriors(m: GaitModel, f: NDArray[np.float64], values: Sequence[float] | None = None
+                    ) -> tuple[tuple[float, ...], dict[str, float], str]:
+        if values is None:
+            if not np.isfinite(f).all():
+                raise ValueError("packet data contain NaN or Inf; classify usable packets only")
+            values = f.tolist()
+        elif not all(map(math.isfinite, values)):
             raise ValueError("packet data contain NaN or Inf; classify usable packets only")
         if m.kind == "linear":
             assert m.coef is not None and m.intercept is not None
@@ -337,7 +356,7 @@ class ClassifierBank:
                             minlength=len(m.class_names)) / k
         q = p @ m._to_terrain
         post = dict(zip(m.terrains, q.tolist(), strict=True))
-        return tuple(f.tolist()), post, m.terrains[int(np.argmax(q))]
+        return tuple(values), post, m.terrains[int(np.argmax(q))]
 
     def has_unknown_test(self, gait: str) -> bool:
         """Whether ``gait``'s classifier carries an unknown-terrain test."""
@@ -348,6 +367,17 @@ class ClassifierBank:
         """``gait``'s unknown-terrain test (None: no classifier or no test for it)."""
         m = self.models.get(gait)
         return None if m is None else m.unknown
+
+    def live_test(self, gait: str
+                  ) -> tuple[UnknownTest, tuple[NDArray[np.float64], NDArray[np.float64]]] | None:
+        """``gait``'s unknown-terrain test and its classifier's projection (matrix, offset), in
+        one lookup: the engine's on-line step computes the test's product and the classifier's
+        features in one (``ShiftStretch.project``, then ``classify_features``). None: no
+        classifier or no test for it."""
+        m = self.models.get(gait)
+        if m is None or m.unknown is None:
+            return None
+        return m.unknown, m._projection
 
     def novelty(self, packet: Packet) -> tuple[float, float] | None:
         """(score, threshold) of the unknown-terrain test for one packet, or None if its

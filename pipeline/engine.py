@@ -79,7 +79,8 @@ class EngineSnapshot:
 # is, through its own get_state / set_state.)
 _FIXED_ATTRS = frozenset({
     "bank", "config", "_switcher", "_packetizer_template", "trust", "terrains",
-    "_bank_gaits", "initial_gait", "_ident", "_novelty", "_tests",
+    "_bank_gaits", "initial_gait", "_ident", "_novelty", "_tests", "_live",
+    "_classify_features",
 })
 
 
@@ -174,6 +175,14 @@ class GaitAdaptation:
         tests = getattr(bank, "unknown_test", None) if c.unknown_rule == "shift" else None
         self._tests = tests if callable(tests) else None
         self._shift = ShiftStretch(c.unknown_spread_factor)
+        # A bank whose classifiers take features computed elsewhere (``classify_features``)
+        # and that gives each gait's test with its classifier's projection (``live_test``):
+        # the stretch's product computes the features too.
+        by_features = getattr(bank, "classify_features", None)
+        live = getattr(bank, "live_test", None)
+        fused = self._tests is not None and callable(by_features) and callable(live)
+        self._classify_features: Any = by_features if fused else None
+        self._live: Any = live if fused else None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -387,8 +396,38 @@ class GaitAdaptation:
         if self._bank_gaits is not None and packet.gait not in self._bank_gaits:
             self._drop(packet, "no_classifier", events, f"gait {packet.gait!r}")
             return
+        # The unknown-terrain test (issue 10 §5: its cost per packet is budgeted): one branch
+        # for an engine without it, plain locals for one with it.
+        test = fused = projection = None
+        tested = self._novelty is not None
+        if tested and self._tests is not None:
+            if self._live is not None:
+                live = self._live(packet.gait)
+                if live is not None:
+                    test, projection = live
+            else:
+                test = self._tests(packet.gait)
+            if test is not None and not test.stretch_window:
+                test = None  # a model fitted before the stretch calibration: the count rule
+            if test is not None:
+                # The packet into the stretch first: the same product gives the
+                # classifier's features (the packet read once for both).
+                x = packet.data.reshape(-1)
+                if x.shape[0] != test.mean.shape[0] or (
+                        projection is not None and x.shape[0] != projection[0].shape[0]):
+                    test = None  # the wrong size: classify() names it, and drops the packet
+            if test is not None:
+                try:
+                    fused = self._shift.project(packet.gait, x, test, projection)
+                except Exception as exc:  # a broken test must not stop the classification
+                    self._test_failed(packet, events, exc)
+                    test, tested = None, False
         try:
-            features, posteriors, label = self.bank.classify(packet)
+            if fused is not None:
+                f, values = fused
+                features, posteriors, label = self._classify_features(packet.gait, f, values)
+            else:
+                features, posteriors, label = self.bank.classify(packet)
             post = np.array([float(posteriors.get(t, 0.0)) for t in self.terrains])
             if not np.all(np.isfinite(post)):
                 raise ValueError("non-finite posteriors")
@@ -396,28 +435,31 @@ class GaitAdaptation:
             self._drop(packet, "classifier_error", events, f"{type(exc).__name__}: {exc}")
             return
         t = packet.t_end_ns
-        # The unknown-terrain test (issue 10 §5: its cost per packet is budgeted): one branch
-        # for an engine without it, plain locals for one with it.
-        test = None
-        if self._novelty is not None and self._tests is not None:
-            test = self._tests(packet.gait)
-            if test is not None and not test.stretch_window:
-                test = None  # a model fitted before the stretch calibration: the count rule
-        # Judged against the ground walked: threshold x its level as last known (read
-        # before this packet's stretch verdict may change it).
-        level = self._shift.level_before() if test is not None else 1.0
-        novelty = (None if self._novelty is None
-                   else self._check_unknown(packet, events, test, label))
+        novelty: tuple[float, float] | None = None
+        if test is not None:
+            # The stretch's judgement. The packet's own score is judged against the ground
+            # walked: threshold x its level as last known (read before this packet's verdict
+            # may change it).
+            shift = self._shift
+            level = shift.known_level
+            try:
+                score, self._verdict = shift.judge(label)
+            except Exception as exc:
+                self._verdict = None
+                self._test_failed(packet, events, exc)
+                score = math.nan
+            threshold = test.threshold * level
+            if _isfinite(score) and _isfinite(threshold):
+                novelty = (score, threshold)
+        elif tested:
+            novelty = self._check_unknown(packet, events)
+        novel = False
         if novelty is None:
             test = None
-            score = threshold = None
-            novel = False
+            shown: tuple[float | None, float | None] = (None, None)
         else:
-            score, threshold = novelty
-            if test is not None:
-                threshold *= level
-                novelty = (score, threshold)
-            novel = score > threshold
+            shown = novelty
+            novel = novelty[0] > novelty[1]
         events.append(
             PacketClassified(
                 t_ns=t,
@@ -427,8 +469,8 @@ class GaitAdaptation:
                 features=tuple(float(x) for x in np.ravel(features)),
                 posteriors={k: float(v) for k, v in posteriors.items()},
                 label=label,
-                novelty=score,
-                novelty_threshold=threshold,
+                novelty=shown[0],
+                novelty_threshold=shown[1],
                 novel=novel,
             )
         )
@@ -517,28 +559,18 @@ class GaitAdaptation:
         self._last_decision = decision
         events.append(decision)
 
-    def _check_unknown(
-        self, packet: Packet, events: list[PipelineEvent], test: Any = None,
-        label: str | None = None,
-    ) -> tuple[float, float] | None:
-        """(score, threshold) of the unknown-terrain test, or None without one (said once
-        per gait as a warning, so an old model's missing reject option is not silent).
-
-        With the gait's ``test`` (the stretch rule) the packet goes to the stretch, which
-        scores it with its stretch in one go; its verdict goes to ``_verdict``."""
+    def _check_unknown(self, packet: Packet, events: list[PipelineEvent]
+                       ) -> tuple[float, float] | None:
+        """(score, threshold) of the bank's per-packet unknown-terrain test (the count rule),
+        or None without one (said once per gait as a warning, so an old model's missing reject
+        option is not silent). The stretch rule's path is in ``_on_packet``."""
         if self._novelty is None:
             return None
         self._verdict = None
         try:
-            if test is not None:
-                score, self._verdict = self._shift.step(
-                    packet.gait, packet.data.reshape(-1), test, label)
-                out = (score, test.threshold)
-            else:
-                out = self._novelty(packet)
+            out = self._novelty(packet)
         except Exception as exc:  # a broken test must not stop the classification
-            self._no_test(packet, events, "the unknown-terrain test failed "
-                          f"({type(exc).__name__}: {exc})")
+            self._test_failed(packet, events, exc)
             return None
         if out is None:
             self._no_test(packet, events, (
@@ -550,6 +582,11 @@ class GaitAdaptation:
         if not (_isfinite(score) and _isfinite(threshold)):
             return None
         return score, threshold
+
+    def _test_failed(self, packet: Packet, events: list[PipelineEvent], exc: Exception
+                     ) -> None:
+        self._no_test(packet, events, "the unknown-terrain test failed "
+                      f"({type(exc).__name__}: {exc})")
 
     def _no_test(self, packet: Packet, events: list[PipelineEvent], detail: str) -> None:
         """No score for this packet: warned once per gait (the warning is all it costs)."""

@@ -64,6 +64,7 @@ RESIDUAL_WEIGHT = 1.0
 # The live score's numpy calls, looked up once (UnknownTest.score runs cold per packet).
 _multiply, _subtract, _dot = np.multiply, np.subtract, np.dot
 _isfinite = math.isfinite
+_tuple_new = tuple.__new__
 
 
 @dataclass
@@ -549,28 +550,41 @@ class _StretchRing:
     if it completed a window, the mean row, wiped on restart).
     """
 
-    def __init__(self, test: UnknownTest, w: int) -> None:
+    def __init__(self, test: UnknownTest, w: int,
+                 features: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+                 ) -> None:
         self.test = test
         self.w = w
         head, self._whiten = test.stretch_matrices()
-        self.q = np.zeros((w + head.shape[0], head.shape[1]))
+        # The classifier's projection (matrix (d, j), offset (j,)), if given, rides in the
+        # same product: f = matrix^T x - offset = [matrix^T diag(scale), matrix^T mean -
+        # offset] @ [z 1], so the engine reads the packet once for both (``features``).
+        self.matrix = None if features is None else features[0]
+        rows = [head]
+        if features is not None:
+            matrix, offset = features
+            rows.append(np.column_stack([(matrix * test.scale[:, None]).T,
+                                         matrix.T @ test.mean - offset]))
+        self.q = np.zeros((w + sum(r.shape[0] for r in rows), head.shape[1]))
         self.q[:w, -1] = 1.0
-        self.q[w:] = head
+        self.q[w:] = np.concatenate(rows)
         self.u = np.zeros((w + 1, self._whiten.shape[0]))
         self._views()
         self.gram = [0.0] * (w * w)  # the window's Gram matrix, row-major
         self.scores = [0.0] * w      # the packets' scores, by slot
 
     def _views(self) -> None:
-        w, k = self.w, self.q.shape[0] - self.w - 1
+        w, k = self.w, self._whiten.shape[1] - 1
         self._z = [self.q[i, :-1] for i in range(w)]
         self._u = [self.u[i] for i in range(w)]
         n_v = self.q.shape[0]
         blocks = self.u.size // k
-        # the products' outputs side by side, read by one tolist: [Gram row, y, 1 | sums]
+        # the products' outputs side by side, read by one tolist: [Gram row, y, 1, f | sums]
         self._out = np.empty(n_v + blocks)
         self._v, self._sums = self._out[:n_v], self._out[n_v:]
-        self._y1 = self._v[w:]
+        self._y1 = self._v[w:w + k + 1]
+        self.f0 = w + k + 1
+        self.features = self._v[self.f0:]  # the classifier's f (empty without one)
         self._ring, self._mean = self.u[:w], self.u[w]
         self._sq = np.empty((blocks, k))
         self._sq_flat = self._sq.reshape(-1)
@@ -578,11 +592,13 @@ class _StretchRing:
         self._ones = np.ones(k)
         self._wvec = np.full(w, 1.0 / w)
         # where ``product``'s list holds what: row j's sums (C distances, then y . y) start
-        # at sums0 + j * per_row; the mean packet's at mean0
-        self.clusters = blocks // (w + 1) - 1
-        self.per_row = self.clusters + 1
-        self.sums0 = n_v
-        self.mean0 = n_v + w * self.per_row
+        # at n_v + j (C + 1); the mean packet's after the W rows
+        c = blocks // (w + 1) - 1
+        t = self.test
+        # read by ShiftStretch.judge in one go: W, C, where row 0's sums start, their stride,
+        # where the mean packet's start, and the test's constants
+        self.layout = (w, c, n_v, c + 1, n_v + w * (c + 1), t._k, t.residual_ref,
+                       t.stretch_threshold, t.score_median)
 
     def __deepcopy__(self, memo: dict[int, Any]) -> _StretchRing:
         # An engine snapshot: the rows copied, the (read-only) test shared, and the views
@@ -649,7 +665,10 @@ class ShiftStretch:
         self._rows_n = 0
         self._same = 0
         self._label: str | None = None
-        self._known_level = 1.0
+        self.known_level = 1.0  # level_before()
+        # what ``project`` left for ``judge``: the ring's list (or, without a ring, the
+        # packet) and the test
+        self._pending: tuple[Any, UnknownTest] | None = None
 
     def level_before(self) -> float:
         """The level of the ground as last confirmed known (the last tested stretch that was
@@ -658,8 +677,9 @@ class ShiftStretch:
         is on, not merely noisier than the training ground. Kept across gait changes (the
         level is relative to each gait's training median, so it carries the world's noise);
         never raised by the packets of a stretch not yet found known, so new ground does not
-        excuse its own packets."""
-        return max(1.0, min(self._known_level, self.spread_factor))
+        excuse its own packets. (Also the attribute ``known_level``, read on line without a
+        call.)"""
+        return self.known_level
 
     def update(self, gait: str, x: NDArray[np.float64], test: UnknownTest,
                label: str | None = None) -> StretchVerdict | None:
@@ -682,57 +702,93 @@ class ShiftStretch:
         residual spread likewise; every term is in the ring's one list (``product``). The
         arithmetic is written out here, not in helpers: each Python call costs ~1 µs cold in
         the live step."""
+        self.project(gait, x, test)
+        return self.judge(label)
+
+    def project(self, gait: str, x: NDArray[np.float64], test: UnknownTest,
+                features: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+                ) -> tuple[NDArray[np.float64], list[float]] | None:
+        """``step``'s first half: put the packet in the stretch of ``gait``. With the
+        classifier's ``features`` = (matrix, offset), its features x @ matrix - offset
+        (within rounding) from the same product, as an array (valid until the next packet)
+        and as floats; else None. ``judge`` with the classifier's name for the packet
+        completes the step."""
         ring = self._ring
-        if gait != self._gait or ring is None or ring.test is not test:
+        matrix = None if features is None else features[0]
+        if (gait != self._gait or ring is None or ring.test is not test
+                or ring.matrix is not matrix):
             w = int(test.stretch_window)
             if w < 2:  # a test without a stretch calibration: the packet's score only
                 self._ring = self._gait = None
-                return test.score(x), None
+                self._pending = (x, test)
+                return None
             ring = self._rings.get(gait)
-            if ring is None or ring.test is not test or ring.w != w:
-                ring = self._rings[gait] = _StretchRing(test, w)
+            if (ring is None or ring.test is not test or ring.w != w
+                    or ring.matrix is not matrix):
+                ring = self._rings[gait] = _StretchRing(test, w, features)
             ring.restart()
             self._ring, self._gait, self._rows_n, self._same = ring, gait, 0, 0
-        w = ring.w
         n = self._rows_n
+        w = ring.w
         slot = n % w
         full = n + 1 >= w
         out = ring.product(slot, x, full)
-        c = ring.clusters
-        a = ring.sums0 + slot * ring.per_row
+        self._pending = (out, test)
+        if matrix is None:
+            return None
+        f = ring.features
+        return f, out[ring.f0:ring.f0 + f.shape[0]]
+
+    def judge(self, label: str | None = None) -> tuple[float, StretchVerdict | None]:
+        """``step``'s second half, for the packet ``project`` put in last."""
+        pending = self._pending
+        if pending is None:
+            raise RuntimeError("judge() needs a packet put in by project() first")
+        self._pending = None
+        out, test = pending
+        ring = self._ring
+        if ring is None:
+            return test.score(out), None
+        w, c, s0, per, m, k, ref, thr, unit = ring.layout
+        n = self._rows_n
+        slot = n % w
+        a = s0 + slot * per
         # the packet's score, as UnknownTest.combine
-        score = (min(out[a:a + c]) / test._k
-                 + RESIDUAL_WEIGHT * max(out[slot] - 1.0 - out[a + c], 0.0) / test.residual_ref)
+        score = (min(out[a:a + c]) / k
+                 + RESIDUAL_WEIGHT * max(out[slot] - 1.0 - out[a + c], 0.0) / ref)
         if not _isfinite(score):
             ring.restart()
             self._rows_n = self._same = 0
             return score, None
         self._rows_n = n + 1
-        ring.scores[slot] = score
+        scores = ring.scores
+        scores[slot] = score
         # the packets in a row the classifier names as this one (the stretch is tested when
         # all W are named alike)
         same = self._same + 1 if label == self._label else 1
         self._same, self._label = same, label
-        if not full or same < w:
+        if n + 1 < w or same < w:
             return score, None
-        m = ring.mean0
         mean = out[m:m + c]
         d2 = min(mean)
-        nearest = mean.index(d2)
         gram = ring.gram
         r_mean = sum(gram) / (w * w) - 1.0 - out[m + c]
-        k, ref = test._k, test.residual_ref
         shift = d2 / k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / ref
-        s0, per = ring.sums0, ring.per_row
-        axes = max(sum(out[s0 + nearest:m:per]) - w * d2, 0.0)
+        axes = max(sum(out[s0 + mean.index(d2):m:per]) - w * d2, 0.0)
         # the packets' residuals z.z - y.y summed: the Gram diagonal less W (its 1s) less y.y
         resid = max(sum(gram[::w + 1]) - w - sum(out[s0 + c:m:per]) - w * r_mean, 0.0)
         spread = (axes / k + RESIDUAL_WEIGHT * resid / ref) / (w - 1)
-        r = shift / max(spread / w, 1e-12) / test.stretch_threshold
-        level = test.level(ring.scores)
+        r = shift / max(spread / w, 1e-12) / thr
+        # UnknownTest.level, written out (the test of the live ratio holds the two together)
+        ranked = sorted(scores)
+        h = w // 2
+        med = ranked[h] if w % 2 else 0.5 * (ranked[h - 1] + ranked[h])
+        level = med / unit if unit > 0 else math.nan
         if not (_isfinite(r) and _isfinite(level)):
             return score, None
         unknown = r > 1.0 or level > self.spread_factor
         if not unknown:
-            self._known_level = level
-        return score, StretchVerdict(unknown, r, level, w, self.spread_factor)
+            self.known_level = max(1.0, min(level, self.spread_factor))
+        # tuple.__new__ directly: a named tuple's own __new__ is a Python function (~1 µs
+        # cold); the fields in their order
+        return score, _tuple_new(StretchVerdict, (unknown, r, level, w, self.spread_factor))

@@ -107,3 +107,68 @@ def test_model_file_keeps_the_test_and_old_files_say_they_have_none(
         loaded = load_bank(old)
     assert not loaded.has_unknown_test(GAIT)
     assert "no unknown-terrain test" in caplog.text and "old.json" in caplog.text
+
+
+class _Apart:
+    """The bank without ``classify_features`` / ``live_test``: the engine then computes the
+    classifier's features in ``classify`` and the test's product on its own."""
+
+    def __init__(self, bank: ClassifierBank) -> None:
+        self._bank = bank
+
+    def __getattr__(self, name: str) -> object:
+        if name in ("classify_features", "live_test"):
+            raise AttributeError(name)
+        return getattr(self._bank, name)
+
+
+def test_reading_the_packet_once_for_test_and_classifier_changes_nothing(
+        bank: ClassifierBank) -> None:
+    """The engine takes the classifier's features from the stretch's product (issue 10 §5:
+    the packet read once): the same events as computing the two apart, on known ground and
+    on gravel (unknown), the features within rounding."""
+    cfg = PipelineConfig()
+    assert GaitAdaptation(bank, cfg, initial_gait=GAIT)._live is not None
+    assert GaitAdaptation(_Apart(bank), cfg, initial_gait=GAIT)._live is None  # type: ignore[arg-type]
+    for gravel in (False, True):
+        fused = _run(bank, cfg, gravel=gravel, seed=11)
+        apart = _run(_Apart(bank), cfg, gravel=gravel, seed=11)  # type: ignore[arg-type]
+        assert [type(e) for e in fused] == [type(e) for e in apart]
+        unknown = 0
+        for a, b in zip(fused, apart, strict=True):
+            if isinstance(a, PacketClassified):
+                assert (a.label, a.novel, a.usable) == (b.label, b.novel, b.usable)
+                assert a.features == pytest.approx(b.features, rel=1e-9, abs=1e-9)
+                assert a.posteriors == pytest.approx(b.posteriors, rel=1e-9, abs=1e-12)
+                assert a.novelty == pytest.approx(b.novelty, rel=1e-9)
+            elif isinstance(a, TerrainEstimate):
+                assert (a.terrain, a.unknown) == (b.terrain, b.unknown)
+                unknown += a.unknown
+            elif isinstance(a, GaitDecision):
+                assert (a.chosen_gait, a.switched) == (b.chosen_gait, b.switched)
+                assert a.explanation.reason == b.explanation.reason
+        assert (unknown > 0) == gravel
+
+
+def test_a_packet_of_the_wrong_size_is_dropped_without_a_test_warning(
+        bank: ClassifierBank) -> None:
+    """The classifier names a packet of the wrong size and drops it; the unknown-terrain
+    test, whose product would fail on it first, does not also warn."""
+    from dataclasses import replace
+
+    from pipeline.events import PipelineWarning
+    from pipeline.packets import Packet
+
+    engine = GaitAdaptation(bank, PipelineConfig(), initial_gait=GAIT)
+    good = Packet(t_start_ns=0, t_end_ns=10**9, cycle_index=0, gait=GAIT,
+                  data=np.zeros((13, bank.model(GAIT).matrix.shape[0] // 13)), usable=True,
+                  reason=None, n_frames=30)
+    events: list = []
+    engine._on_packet(replace(good, data=good.data[:, :-1]), events)
+    warnings = [e for e in events if isinstance(e, PipelineWarning)]
+    assert [w.code for w in warnings] == ["classifier_error"]
+    assert "values" in warnings[0].message
+    events = []
+    engine._on_packet(good, events)
+    assert [type(e) for e in events][:1] == [PacketClassified]
+    assert not any(isinstance(e, PipelineWarning) for e in events)

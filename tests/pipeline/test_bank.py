@@ -98,6 +98,27 @@ def test_batch_path_equals_per_packet_path(linear_bank: ClassifierBank) -> None:
         assert labels[i] == lab
 
 
+def test_classify_features_and_live_test_are_classify(linear_bank: ClassifierBank) -> None:
+    """``classify_features`` (features computed elsewhere: the engine's unknown-terrain test
+    product) gives ``classify``'s result, and refuses non-finite features as it does;
+    ``live_test`` is the gait's test with its classifier's projection."""
+    pk, _ = synthetic_walk("B", 10, seed=7)
+    m = linear_bank.model("B")
+    for p in pk:
+        f = p.data.reshape(-1) @ m.matrix - m.offset
+        assert linear_bank.classify_features("B", f) == linear_bank.classify(p)
+        assert linear_bank.classify_features("B", f, f.tolist()) == linear_bank.classify(p)
+    bad = f.copy()
+    bad[0] = np.nan
+    for values in (None, bad.tolist()):
+        with pytest.raises(ValueError, match="NaN or Inf"):
+            linear_bank.classify_features("B", bad, values)
+    live = linear_bank.live_test("B")
+    assert live is not None and live[0] is m.unknown
+    assert live[1][0] is m.matrix and live[1][1] is m.offset
+    assert linear_bank.live_test("B") is not None and linear_bank.live_test("swim") is None
+
+
 def test_gait_specific_classifiers_matter(linear_bank: ClassifierBank) -> None:
     """Packets of gait B classified with gait A's model do much worse (thesis Fig 5-2)."""
     pb, lb = synthetic_walk("B", 200, seed=12)

@@ -657,3 +657,40 @@ def test_a_copied_stretch_goes_on_as_the_original() -> None:
     a = [s.step("B", x, test) for x in S[3:]]
     b = [c.step("B", x, test) for x in S[3:]]
     assert a == b and a[-1][1] is not None
+
+
+def test_project_gives_the_classifiers_features_and_an_unjudged_packet_leaves_no_trace(
+) -> None:
+    """The engine puts a packet into the stretch before the classifier names it, and takes
+    the classifier's features from the same product. A packet the classifier then drops
+    (here: NaN) is never judged, and the stretch goes on as if it had not come: each score
+    is ``UnknownTest.score``, each verdict ``stretch_score`` of the last W judged packets."""
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    w = test.stretch_window
+    rng = np.random.default_rng(5)
+    S = X[:5].mean(axis=0) + rng.normal(0.0, 1.0, (16, D2))
+    S[8:] += 25.0 * AXIS2  # a shifted stretch at the end, so some verdicts say unknown
+    matrix, offset = rng.normal(size=(D2, 2)), rng.normal(size=2)
+    s = ShiftStretch()
+    verdicts = []
+    for i, x in enumerate(S):
+        if i in (3, 8):
+            bad = x.copy()
+            bad[4] = np.nan
+            f_bad, _ = s.project("B", bad, test, (matrix, offset))
+            assert not np.all(np.isfinite(f_bad))
+        f, values = s.project("B", x, test, (matrix, offset))
+        np.testing.assert_allclose(f, x @ matrix - offset, rtol=1e-12, atol=1e-12)
+        assert values == f.tolist()
+        score, verdict = s.judge("c0")
+        assert score == pytest.approx(test.score(x), rel=1e-9, abs=1e-12)
+        assert (verdict is None) == (i < w - 1)
+        if verdict is not None:
+            ratio, level = test.stretch_score(S[i - w + 1:i + 1])
+            assert verdict.ratio == pytest.approx(ratio / test.stretch_threshold, rel=1e-6)
+            assert verdict.level == pytest.approx(level, rel=1e-9)
+            verdicts.append(verdict.unknown)
+    assert True in verdicts and False in verdicts
+    with pytest.raises(RuntimeError, match="project"):
+        s.judge("c0")
