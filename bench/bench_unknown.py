@@ -90,18 +90,18 @@ def measure() -> dict[str, Any]:
     timed_at: list[tuple[str, Any]] = []
     if hasattr(shift, "project"):
         project, judge = shift.project, shift.judge
-        took = [0]
+        t_project = [0]
 
         def timed_project(*args: Any) -> Any:
             t0 = clock()
             out = project(*args)
-            took[0] = clock() - t0
+            t_project[0] = clock() - t0
             return out
 
         def timed_judge(*args: Any) -> Any:
             t0 = clock()
             out = judge(*args)
-            in_step.append(took[0] + clock() - t0)
+            in_step.append(t_project[0] + clock() - t0)
             return out
         timed_at = [("project", timed_project), ("judge", timed_judge)]
     else:
