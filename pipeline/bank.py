@@ -330,8 +330,9 @@ class ClassifierBank:
                           ) -> tuple[tuple[float, ...], dict[str, float], str]:
         """``classify`` of a packet whose features ``f`` = x @ matrix - offset (shape (Nf,))
         were computed elsewhere: the engine's unknown-terrain test reads the packet in one
-        product with the classifier's projection (``ShiftStretch.project``). ``values``: the
-        same features as Python floats, if at hand (the product's list has them)."""
+        product with the classifier's projection (``ShiftStretch.project``), and calls this
+        instead of ``classify``. ``values``: the same features as Python floats, if at hand
+        (the product's list has them)."""
         return self._posteriors(self.model(gait), f, values)
 
     @staticmethod

@@ -63,7 +63,13 @@ _isfinite = math.isfinite  # one lookup per call on the per-packet path
 
 
 class Bank(Protocol):
-    """What the engine needs from a classifier bank (pipeline/bank.py ``ClassifierBank``)."""
+    """What the engine needs from a classifier bank (pipeline/bank.py ``ClassifierBank``).
+
+    Optional, looked up by name: ``novelty``, ``unknown_test`` (the unknown-terrain test),
+    and ``live_test`` with ``classify_features``: a bank with both gets the classifier's
+    features from the stretch's product, and its ``classify`` is then not called for a
+    gait that has a stretch test.
+    """
 
     def classify(self, packet: Packet) -> tuple[Any, Mapping[str, float], str]: ...
 
@@ -409,19 +415,19 @@ class GaitAdaptation:
                 test = self._tests(packet.gait)
             if test is not None and not test.stretch_window:
                 test = None  # a model fitted before the stretch calibration: the count rule
-            if test is not None:
-                # The packet into the stretch first: the same product gives the
-                # classifier's features (the packet read once for both).
-                x = packet.data.reshape(-1)
-                if x.shape[0] != test.mean.shape[0] or (
-                        projection is not None and x.shape[0] != projection[0].shape[0]):
-                    test = None  # the wrong size: classify() names it, and drops the packet
-            if test is not None:
-                try:
-                    fused = self._shift.project(packet.gait, x, test, projection)
-                except Exception as exc:  # a broken test must not stop the classification
-                    self._test_failed(packet, events, exc)
-                    test, tested = None, False
+        failed: Exception | None = None
+        if test is not None:
+            # The packet into the stretch first: the same product gives the classifier's
+            # features (the packet read once for both). A failure is said once the classifier
+            # has kept the packet (one of the wrong size it drops, naming the size).
+            x = packet.data.reshape(-1)
+            if projection is not None and x.shape[0] != projection[0].shape[0]:
+                projection = None
+            try:
+                fused = self._shift.project(packet.gait, x, test, projection)
+            except Exception as exc:  # a broken test must not stop the classification
+                self._shift.discard()
+                failed, test, tested = exc, None, False
         try:
             if fused is not None:
                 f, values = fused
@@ -432,8 +438,12 @@ class GaitAdaptation:
             if not np.all(np.isfinite(post)):
                 raise ValueError("non-finite posteriors")
         except Exception as exc:
+            if test is not None:
+                self._shift.discard()  # never judged: the stretch goes on without it
             self._drop(packet, "classifier_error", events, f"{type(exc).__name__}: {exc}")
             return
+        if failed is not None:
+            self._test_failed(packet, events, failed)
         t = packet.t_end_ns
         novelty: tuple[float, float] | None = None
         if test is not None:

@@ -185,7 +185,7 @@ class UnknownTest:
         """The parts of ``score(x)``: each cluster's squared Mahalanobis distance d2_c on the
         axes, then the squared residual off them (``||z||^2 - ||y||^2``, not clipped). They
         are affine-quadratic in x, so a stretch's spread follows from its packets' terms and
-        the terms of its mean (``ShiftStretch.step``)."""
+        the terms of its mean (``ShiftStretch.judge``)."""
         pool = self._buffers
         try:
             buf = pool.pop()
@@ -596,7 +596,8 @@ class _StretchRing:
         c = blocks // (w + 1) - 1
         t = self.test
         # read by ShiftStretch.judge in one go: W, C, where row 0's sums start, their stride,
-        # where the mean packet's start, and the test's constants
+        # where the mean packet's start, and the test's constants (taken once: a fitted test
+        # is not changed, and a new one gets a new ring)
         self.layout = (w, c, n_v, c + 1, n_v + w * (c + 1), t._k, t.residual_ref,
                        t.stretch_threshold, t.score_median)
 
@@ -617,8 +618,9 @@ class _StretchRing:
 
     def product(self, slot: int, x: NDArray[np.float64], full: bool) -> list[float]:
         """Put packet ``x`` (flattened) in ring slot ``slot``; the list [its Gram row + 1
-        (W), y, 1 | per ring row its C squared distances and y . y | the same of the mean
-        packet, when ``full`` (every slot written since the last restart)]."""
+        (W), y, 1, the classifier's features (if the ring has its rows) | per ring row its C
+        squared distances and y . y | the same of the mean packet, when ``full`` (every slot
+        written since the last restart)]."""
         z = self._z[slot]
         t = self.test
         _multiply(x, t._inv_scale, z)
@@ -667,8 +669,9 @@ class ShiftStretch:
         self._label: str | None = None
         self.known_level = 1.0  # level_before()
         # what ``project`` left for ``judge``: the ring's list (or, without a ring, the
-        # packet) and the test
+        # packet) and the test; and for ``discard``, the stretch before a switch of rings
         self._pending: tuple[Any, UnknownTest] | None = None
+        self._undo: tuple[_StretchRing | None, str | None, int, int] | None = None
 
     def level_before(self) -> float:
         """The level of the ground as last confirmed known (the last tested stretch that was
@@ -700,8 +703,12 @@ class ShiftStretch:
         the cluster nearest the stretch's mean, sum_i ||L_c (y_i - y_mean)||^2 = sum_i d2_ic
         - W d2_c(mean) (the projection of the mean is the mean of the projections), and the
         residual spread likewise; every term is in the ring's one list (``product``). The
-        arithmetic is written out here, not in helpers: each Python call costs ~1 µs cold in
-        the live step."""
+        arithmetic is written out in ``judge``, not in helpers: each Python call costs ~1 µs
+        cold in the live step.
+
+        The engine calls the two halves itself: ``project`` before the classifier (whose
+        features come from the same product), ``judge`` with its name, or ``discard`` if it
+        drops the packet."""
         self.project(gait, x, test)
         return self.judge(label)
 
@@ -713,10 +720,14 @@ class ShiftStretch:
         (within rounding) from the same product, as an array (valid until the next packet)
         and as floats; else None. ``judge`` with the classifier's name for the packet
         completes the step."""
+        self._pending = self._undo = None
         ring = self._ring
         matrix = None if features is None else features[0]
         if (gait != self._gait or ring is None or ring.test is not test
                 or ring.matrix is not matrix):
+            # the stretch as it was, for discard(): a packet the classifier then drops must
+            # not restart it (the old ring's rows are not touched)
+            self._undo = (self._ring, self._gait, self._rows_n, self._same)
             w = int(test.stretch_window)
             if w < 2:  # a test without a stretch calibration: the packet's score only
                 self._ring = self._gait = None
@@ -739,12 +750,20 @@ class ShiftStretch:
         f = ring.features
         return f, out[ring.f0:ring.f0 + f.shape[0]]
 
+    def discard(self) -> None:
+        """Forget the packet ``project`` put in last, never to be judged (the classifier
+        dropped it, or ``project`` failed): the stretch goes on as if it had not come. Its
+        row in the ring is not read before the next packet overwrites it."""
+        if self._undo is not None:
+            self._ring, self._gait, self._rows_n, self._same = self._undo
+        self._pending = self._undo = None
+
     def judge(self, label: str | None = None) -> tuple[float, StretchVerdict | None]:
         """``step``'s second half, for the packet ``project`` put in last."""
         pending = self._pending
         if pending is None:
             raise RuntimeError("judge() needs a packet put in by project() first")
-        self._pending = None
+        self._pending = self._undo = None
         out, test = pending
         ring = self._ring
         if ring is None:

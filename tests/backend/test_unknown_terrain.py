@@ -172,3 +172,20 @@ def test_a_packet_of_the_wrong_size_is_dropped_without_a_test_warning(
     engine._on_packet(good, events)
     assert [type(e) for e in events][:1] == [PacketClassified]
     assert not any(isinstance(e, PipelineWarning) for e in events)
+
+
+def test_a_snapshot_of_the_fused_engine_replays_identically(bank: ClassifierBank) -> None:
+    """An engine snapshot taken inside a stretch (the rings copied, the classifier's
+    projection shared) replays the same events: a ring rebuilt on restore would restart the
+    window and miss the next verdicts."""
+    run = simulate(Course.single("concrete", 40.0), GAIT, seed=13, duration_s=15.0)
+    frames = inject_gravel(run.frames, seed=13)
+    engine = GaitAdaptation(bank, PipelineConfig(), initial_gait=GAIT)
+    half = len(frames) // 2
+    engine.step_block(frames.slice(0, half), GAIT)
+    snap = engine.snapshot()
+    first = engine.step_block(frames.slice(half, len(frames)), GAIT)
+    engine.restore(snap)
+    again = engine.step_block(frames.slice(half, len(frames)), GAIT)
+    assert first == again
+    assert sum(isinstance(e, PacketClassified) and e.novelty is not None for e in first) > 5

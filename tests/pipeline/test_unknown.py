@@ -694,3 +694,31 @@ def test_project_gives_the_classifiers_features_and_an_unjudged_packet_leaves_no
     assert True in verdicts and False in verdicts
     with pytest.raises(RuntimeError, match="project"):
         s.judge("c0")
+
+
+def test_a_discarded_packet_does_not_restart_the_stretch() -> None:
+    """A packet of another gait switches the stretch to that gait's ring in ``project``; if
+    the classifier drops it (``discard``), or ``project`` fails on it, the stretch of the
+    gait walked goes on: its next packets still get verdicts, none restarts the window."""
+    X, y = _clusters20()
+    test = fit_unknown_test(X, y)
+    other = fit_unknown_test(*_clusters20(seed=1))
+    w = test.stretch_window
+    rng = np.random.default_rng(8)
+    S = X[:5].mean(axis=0) + rng.normal(0.0, 1.0, (12, D2))
+    s = ShiftStretch()
+    for i, x in enumerate(S):
+        if i == 6:
+            s.project("A", np.full(D2, np.nan), other)  # another gait's packet, dropped
+            s.discard()
+        if i == 8:
+            with pytest.raises(ValueError):
+                s.project("A", np.zeros(3), other)  # the wrong size: project fails
+            s.discard()
+        s.project("B", x, test)
+        score, verdict = s.judge("c0")
+        assert score == pytest.approx(test.score(x), rel=1e-9, abs=1e-12)
+        assert (verdict is None) == (i < w - 1), i
+        if verdict is not None:
+            ratio, _ = test.stretch_score(S[i - w + 1:i + 1])
+            assert verdict.ratio == pytest.approx(ratio / test.stretch_threshold, rel=1e-6)
