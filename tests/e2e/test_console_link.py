@@ -32,18 +32,25 @@ def test_the_console_shows_the_command_its_ack_and_a_lost_link(
     page.fill("#operator", "ana")
     page.click("#lease-take")
     expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
-    # A gait the robot is not walking: an override to the gait it walks already sends no
-    # command, so there would be no ack to show (the pipeline may have chosen B by now).
-    walking = page.locator("#gait-now").inner_text().strip()[:1]
-    gait = "C" if walking == "B" else "B"
-    page.select_option("#override-gait", gait)
+    # An override to the gait the robot walks already sends no command (no ack to show),
+    # and until an override holds the gait the pipeline may switch it under the page's eyes
+    # (it once switched to the very gait picked from the page). So the first override holds
+    # A (a command if the robot walked another gait), and the second, to B, is sure to send
+    # one.
     page.fill("#override-reason", "e2e: the link")
+    page.select_option("#override-gait", "A")
     page.click("#override-send")
-    expect(page.locator("#link-command")).to_have_text(
-        re.compile(rf"^commanded {gait} \(seq \d+\) · robot walks {gait}, ack \d+ ms$"),
-        timeout=WAIT_MS)
+    expect(page.locator("#control-now")).to_have_text("override", timeout=WAIT_MS)
+    expect(page.locator("#gait-now")).to_have_text(re.compile(r"^A"), timeout=WAIT_MS)
+    page.select_option("#override-gait", "B")
+    page.click("#override-send")
+    card = page.locator("#link-command")
+    expect(card).to_have_text(
+        re.compile(r"^commanded B \(seq \d+\) · robot walks B, ack \d+ ms$"), timeout=WAIT_MS)
+    seq = re.search(r"seq (\d+)", card.inner_text()).group(1)  # type: ignore[union-attr]
     expect(page.locator("#control-now")).to_have_text("override")  # acked: shown as done
-    expect(page.locator("#log li").filter(has_text="[robot] robot acknowledged override")
+    expect(page.locator("#log li").filter(
+        has_text=f"[robot] robot acknowledged override (seq {seq})")
            ).to_have_count(1, timeout=WAIT_MS)
 
     proc.kill()
