@@ -28,7 +28,8 @@ from the change until the stretch is flagged, summarised over the folds where it
 on at least half the unknown windows. As a reference, not the method: a *supervised*
 logistic regression trained with the labels of the held-out surface and of each known one
 (one run), scored on the other run; the smallest of these AUROCs says how far apart the
-features put the held-out surface from its nearest known one at all.
+features put the held-out surface from its nearest known one at all. The same on the running
+means of ``n`` windows (``auroc_supervised_nearest_mean{n}``) is the reference for a stretch.
 
 The engine's default stretch rule ("shift", ``ShiftStretch``: the last 5 packets' mean
 against their own spread, or their median score ``unknown_spread_factor`` x the training
@@ -459,6 +460,12 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             row["auroc_mean_stretch"] = auroc(sm[ok & ~is_known], sm[ok & is_known])
             row["auroc_supervised_nearest"] = min(
                 _supervised_pair_auroc(feats[held], feats[k], train_run) for k in known)
+            # The same bound for a stretch: the classifier on the running means of n windows
+            # (what the stretch rules see), so a stretch's AUROC has its own reference.
+            for n in STRETCH_WINDOWS:
+                means = {s: [window_means(f, n) for f in feats[s]] for s in (held, *known)}
+                row[f"auroc_supervised_nearest_mean{n}"] = min(
+                    _supervised_pair_auroc(means[held], means[k], train_run) for k in known)
             rows.append(row)
     cols = {k: [r[k] for r in rows] for k in rows[0]}
     meta: dict[str, object] = {
@@ -471,6 +478,7 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
             "unknown_flagged_stretch"]
     for n in STRETCH_WINDOWS:
         keys += [f"auroc_mean{n}", f"known_flagged_mean{n}", f"unknown_flagged_mean{n}"]
+    keys += [f"auroc_supervised_nearest_mean{n}" for n in STRETCH_WINDOWS]
     keys += ["auroc_mean_stretch", "auroc_supervised_nearest", "auroc_shift",
              "known_flagged_shift", "unknown_flagged_shift"]
     for key in keys:
@@ -485,6 +493,14 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
         meta[f"auroc_{held}"] = _summary(
             [float(r["auroc"]) for r in rows if r["held_out"] == held])  # type: ignore[arg-type]
     return Table("unknown_real", cols, meta=meta)
+
+
+def window_means(feats: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Per window of one run (rows, in time order), the mean of it and the n - 1 before it
+    (the first n - 1 windows have none)."""
+    c = np.cumsum(np.vstack([np.zeros((1, feats.shape[1])), feats]), axis=0)
+    out: NDArray[np.float64] = (c[n:] - c[:-n]) / n
+    return out
 
 
 def _supervised_pair_auroc(a: list[NDArray[np.float64]], b: list[NDArray[np.float64]],

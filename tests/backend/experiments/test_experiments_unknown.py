@@ -20,6 +20,7 @@ from backend.experiments.unknown import (
     stretch_scores,
     targets,
     window_features,
+    window_means,
 )
 from pipeline.identify.unknown import ShiftStretch, fit_unknown_test
 
@@ -46,6 +47,14 @@ def test_stretch_score_is_the_second_largest_of_the_last_three_in_a_run() -> Non
 def test_window_features_shape() -> None:
     run = np.random.default_rng(0).normal(size=(260, 6))
     assert window_features(run).shape == (5, 36)
+
+
+def testwindow_means_by_hand() -> None:
+    """The stretch's supervised reference sees each window's mean with the n - 1 before it."""
+    feats = np.array([[1.0, 10.0], [2.0, 20.0], [3.0, 30.0], [5.0, 50.0]])
+    np.testing.assert_allclose(window_means(feats, 2), [[1.5, 15.0], [2.5, 25.0], [4.0, 40.0]])
+    np.testing.assert_allclose(window_means(feats, 1), feats)
+    assert window_means(feats, 4).tolist() == [[2.75, 27.5]]
 
 
 def test_missing_real_data_is_skipped_with_where_to_put_it(tmp_path: Path) -> None:
