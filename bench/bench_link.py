@@ -7,9 +7,8 @@ robot publish -> frame out of the link, each beside a baseline measured in the s
   alone. Below it the reading alone, against rosbags decoding the same messages.
   ``--align-only`` runs just these rows (a few seconds, in this process). The numbers
   measured are in the README's performance table. What it took: the interpolation as
-  straight-line code per stream
-  (``backend.sources.align._kernels``), a JointState's angles and efforts one stream, its
-  arrays one ``struct`` run, the frame built by slot stores.
+  straight-line code per stream (``backend.sources.align._kernels``), a JointState's angles
+  and efforts one stream, its arrays one ``struct`` run, the frame built by slot stores.
 - command -> ack: ``gaitwise robot-sim`` as its own process on loopback, a RobotSource
   commanding gaits and waiting for each ack (``ack_latency_ms``); baseline: a raw Zenoh
   ping-pong between two sessions of one process.

@@ -420,11 +420,9 @@ class GaitAdaptation:
             # The packet into the stretch first: the same product gives the classifier's
             # features (the packet read once for both). A failure is said once the classifier
             # has kept the packet (one of the wrong size it drops, naming the size).
-            x = packet.data.reshape(-1)
-            if projection is not None and x.shape[0] != projection[0].shape[0]:
-                projection = None
             try:
-                fused = self._shift.project(packet.gait, x, test, projection)
+                fused = self._shift.project(packet.gait, packet.data.reshape(-1), test,
+                                            projection)
             except Exception as exc:  # a broken test must not stop the classification
                 self._shift.discard()
                 failed, test, tested = exc, None, False

@@ -407,6 +407,8 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
     runs = dogsurf_runs(root)
     surfaces = [s for s, r in runs.items() if len(r) >= 2]
     feats = {s: [window_features(r) for r in runs[s][:2]] for s in surfaces}
+    window_means_of = {n: {s: [window_means(f, n) for f in feats[s]] for s in surfaces}
+                       for n in STRETCH_WINDOWS}
     rows: list[dict[str, object]] = []
     for held in surfaces:
         known = [s for s in surfaces if s != held]
@@ -462,8 +464,7 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) ->
                 _supervised_pair_auroc(feats[held], feats[k], train_run) for k in known)
             # The same bound for a stretch: the classifier on the running means of n windows
             # (what the stretch rules see), so a stretch's AUROC has its own reference.
-            for n in STRETCH_WINDOWS:
-                means = {s: [window_means(f, n) for f in feats[s]] for s in (held, *known)}
+            for n, means in window_means_of.items():
                 row[f"auroc_supervised_nearest_mean{n}"] = min(
                     _supervised_pair_auroc(means[held], means[k], train_run) for k in known)
             rows.append(row)

@@ -178,7 +178,7 @@ class GridAligner:
         self.max_gap_ns = max_gap_ns
         self.specs = list(specs)
         self._streams = {s.name: _Stream(s) for s in specs}
-        self._waited = [st for st in self._streams.values() if st.spec.wait]
+        self._waited = [st for st in self._streams.values() if st.wait]
         self._stream_list = list(self._streams.values())
         # where each stream's values start and end in a ``ready_flat`` row
         self._cuts = [0, *np.cumsum([s.width for s in specs]).tolist()]
@@ -305,7 +305,6 @@ class GridAligner:
                 t = st.last_t
                 if t is None or t < g:
                     return out
-
 
 
 # The streams of a ROS 2 robot as import-ros2 aligns them: IMU accel + gyro, JointState

@@ -667,27 +667,18 @@ class ShiftStretch:
         self._rows_n = 0
         self._same = 0
         self._label: str | None = None
-        self.known_level = 1.0  # level_before()
+        # The level of the ground as last confirmed known (the last tested stretch that was
+        # not unknown; 1 before one), in [1, spread_factor]. A packet's own score is judged
+        # against threshold times this: a packet stranger than the known ground the robot is
+        # on, not merely noisier than the training ground. Kept across gait changes (the
+        # level is relative to each gait's training median, so it carries the world's
+        # noise); never raised by the packets of a stretch not yet found known, so new ground
+        # does not excuse its own packets.
+        self.known_level = 1.0
         # what ``project`` left for ``judge``: the ring's list (or, without a ring, the
         # packet) and the test; and for ``discard``, the stretch before a switch of rings
         self._pending: tuple[Any, UnknownTest] | None = None
         self._undo: tuple[_StretchRing | None, str | None, int, int] | None = None
-
-    def level_before(self) -> float:
-        """The level of the ground as last confirmed known (the last tested stretch that was
-        not unknown; 1 before one), in [1, ``spread_factor``]. A packet's own score is judged
-        against ``threshold`` times this: a packet stranger than the known ground the robot
-        is on, not merely noisier than the training ground. Kept across gait changes (the
-        level is relative to each gait's training median, so it carries the world's noise);
-        never raised by the packets of a stretch not yet found known, so new ground does not
-        excuse its own packets. (Also the attribute ``known_level``, read on line without a
-        call.)"""
-        return self.known_level
-
-    def update(self, gait: str, x: NDArray[np.float64], test: UnknownTest,
-               label: str | None = None) -> StretchVerdict | None:
-        """``step``'s verdict."""
-        return self.step(gait, x, test, label)[1]
 
     def step(self, gait: str, x: NDArray[np.float64], test: UnknownTest,
              label: str | None = None) -> tuple[float, StretchVerdict | None]:

@@ -400,7 +400,7 @@ def _stretch_flags(test: UnknownTest, X: np.ndarray, spread_factor: float = 4.0
     s = ShiftStretch(spread_factor)
     out = []
     for x in X:
-        v = s.update("B", x, test)
+        v = s.step("B", x, test)[1]
         if v is not None:
             out.append(v.unknown)
     return out
@@ -443,7 +443,7 @@ def test_a_gait_change_starts_the_stretch_afresh() -> None:
     X, y = _clusters20()
     test = fit_unknown_test(X, y)
     s = ShiftStretch()
-    out = [s.update(g, x, test) is None
+    out = [s.step(g, x, test)[1] is None
            for g, x in zip("BBBBBBDDDDD", X[:11], strict=True)]
     assert out == [True] * 4 + [False] * 2 + [True] * 4 + [False]
     with pytest.raises(ValueError, match="spread_factor"):
@@ -576,11 +576,11 @@ def test_a_stretch_the_classifier_names_differently_is_not_tested() -> None:
     b = rng.normal(0.0, 1.0, (2, D2)) + 16.0 * AXIS2
     mixed = np.concatenate([a, b])
     s = ShiftStretch()
-    out = [s.update("B", x, test, label=n)
+    out = [s.step("B", x, test, label=n)[1]
            for x, n in zip(mixed, ["c0", "c0", "c0", "c1", "c1"], strict=True)]
     assert out == [None] * 5
     s.reset()
-    same = [s.update("B", x, test, label="c1") for x in mixed]
+    same = [s.step("B", x, test, label="c1")[1] for x in mixed]
     assert same[:4] == [None] * 4 and same[4] is not None
 
 
@@ -596,7 +596,7 @@ def test_the_live_stretch_ratio_is_the_batch_one(seed: int, shift: float, noise:
     want, level = test.stretch_score(S)
     s = ShiftStretch(4.0)
     for x in S:
-        v = s.update("B", x, test)
+        v = s.step("B", x, test)[1]
     assert v is not None and v.ratio == pytest.approx(want / test.stretch_threshold, rel=1e-6)
     assert v.level == pytest.approx(level, rel=1e-12)
 

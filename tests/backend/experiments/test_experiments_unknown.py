@@ -122,7 +122,7 @@ def test_the_offline_shift_score_is_the_engines_stretch_verdict() -> None:
     assert np.isinf(sh[:w - 1]).all() and np.isinf(sh[40:40 + w - 1]).all()
     online = ShiftStretch()
     for i, x in enumerate(data):
-        v = online.update(f"g{groups[i]}", x, test)
+        v = online.step(f"g{groups[i]}", x, test)[1]
         assert (v is None) == bool(np.isinf(sh[i]))
         if v is not None:
             assert v.unknown == bool(sh[i] > 1.0)

@@ -306,3 +306,10 @@ def test_joint_layout_remembered_agrees_on_every_damage_of_the_next_message() ->
             assert got is None if full is None else isinstance(got, ValueError | struct.error)
         else:
             assert _same_values(got, _values_of(full, rosmsg.JOINT_TYPE)), bad
+    # A new layout is taken on: other read after other (its own layout remembered), then raw.
+    for msg, counts in ((other, (2, 1, 0)), (other, (2, 1, 0)), (raw, None), (raw, None)):
+        full = _outcome(_fast, msg, rosmsg.JOINT_TYPE)
+        assert _same_values(cdr.joint_values(msg), _values_of(full, rosmsg.JOINT_TYPE))
+        if counts is not None:
+            assert cdr._last_arrays[1] == counts
+    assert cdr._last_arrays[1] != (2, 1, 0)
