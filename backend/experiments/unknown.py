@@ -13,7 +13,7 @@ fraction of known packets (and stretches) flagged at the calibrated threshold. A
 reference for tile, a *supervised* tile-vs-concrete classifier's AUROC (``tile_vs_concrete``).
 
 Real data (``real_unknown``): the DogSurf runs (a Unitree Go1's leg IMU on five surfaces,
-/work/shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are 1 s
+../shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are 1 s
 windows with simple features (per axis: mean, std, mean absolute difference, and the energy
 in 3 frequency bands). Per held-out surface and per direction (train on run 0, test on run 1
 and the reverse): clusters from TimeDependentClustering on the four known surfaces' windows
@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 from sklearn.linear_model import LogisticRegression
 
+from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments.tables import Table
 from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
@@ -74,7 +75,6 @@ from pipeline.packets import Packet, Packetizer
 THESIS_FOUR: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
 GAIT = "speed_0.4"
 PATCH_CYCLES = 15.0
-DOGSURF = Path("/work/shared/data/dogsurf")
 WINDOW = 50  # samples (1 s at ~50 Hz)
 _RULE = PipelineConfig()  # the engine's stretch rule (unknown_window, unknown_min_flagged)
 STRETCH_WINDOWS: tuple[int, ...] = (5, 10)  # running-mean stretches on real data (windows)
@@ -371,11 +371,13 @@ def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None
 # ---------------------------------------------------------------- real data (DogSurf)
 
 
-def dogsurf_runs(root: Path = DOGSURF) -> dict[str, list[NDArray[np.float64]]]:
-    """surface -> runs, each (n, 6) accel + gyro counts, in time order."""
+def dogsurf_runs(root: Path | None = None) -> dict[str, list[NDArray[np.float64]]]:
+    """surface -> runs, each (n, 6) accel + gyro counts, in time order. ``root``: the
+    DogSurf folder, by default where every real-data part looks (``dogsurf_dir``:
+    $GAITWISE_SHARED or ../shared beside the checkout)."""
+    root = dogsurf_dir() if root is None else root
     if not root.is_dir():
-        raise FileNotFoundError(f"the DogSurf data are not at {root} (see /work/shared/data/"
-                                "README.md); put the dogsurf/ folder there")
+        raise FileNotFoundError(missing_text(root))
     out: dict[str, list[NDArray[np.float64]]] = {}
     for folder in sorted(p for p in root.iterdir() if p.is_dir()):
         runs = []
@@ -402,7 +404,7 @@ def window_features(run: NDArray[np.float64], *, window: int = WINDOW) -> NDArra
     return np.concatenate([mean, sd, mad, energy.reshape(n, -1)], axis=1)
 
 
-def real_unknown(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) -> Table:
+def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None) -> Table:
     """Leave-one-surface-out on the DogSurf runs (see the module docstring); one row per fold."""
     runs = dogsurf_runs(root)
     surfaces = [s for s, r in runs.items() if len(r) >= 2]
@@ -519,7 +521,8 @@ def _supervised_pair_auroc(a: list[NDArray[np.float64]], b: list[NDArray[np.floa
     return auroc(pa, pb)
 
 
-def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path = DOGSURF) -> Table:
+def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path | None = None
+                         ) -> Table:
     """``real_unknown``, or an empty table saying why when the data are not there."""
     try:
         return real_unknown(seed=seed, quick=quick, root=root)

@@ -1,6 +1,7 @@
 """Unlabelled training measured: the K scan and the scored accuracy beside k-means.
 
-``python -m backend.experiments.unlabelled [--seeds 0 1 2] [--dogsurf DIR]``
+``python -m backend.experiments.unlabelled [--seeds 0 1 2] [--dogsurf DIR]`` (DIR: by default
+``dogsurf_dir()``, $GAITWISE_SHARED/data/dogsurf or ../shared beside the checkout)
 
 - Simulator: per seed, patchwork walks over the four land terrains with gaits B and D are
   recorded (sensors, truth, power) and trained with ``train_from_recordings`` (K from the
@@ -15,13 +16,13 @@
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from backend.core.samples import Sample
+from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.models.training import train_from_recordings
 from backend.models.training_sets import LAND_TERRAINS
 from backend.recording.writer import Recorder
@@ -32,9 +33,9 @@ from pipeline.clustering.choose_k import choose_k
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
 
-# ../shared/data/dogsurf beside the repository (DESIGN.md), else GAITWISE_DOGSURF / --dogsurf.
-DOGSURF = Path(os.environ.get("GAITWISE_DOGSURF", "")) if os.environ.get("GAITWISE_DOGSURF") \
-    else Path(__file__).resolve().parents[2].parent / "shared" / "data" / "dogsurf"
+# The DogSurf logs where every real-data part looks ($GAITWISE_SHARED or ../shared beside the
+# checkout, DESIGN.md), else --dogsurf.
+DOGSURF = dogsurf_dir()
 
 
 def simulated(seed: int, folder: Path, *, n_patches: int = 24) -> dict:
@@ -115,7 +116,7 @@ def main() -> None:
                   f"{100 * r['accuracy']:.1f} % vs k-means {100 * r['kmeans_accuracy']:.1f} % "
                   f"({r['n']} windows, 5 surfaces)", flush=True)
     else:
-        print(f"dogsurf: not found at {args.dogsurf}; put ../shared/data/dogsurf there")
+        print(f"dogsurf: {missing_text(args.dogsurf)}")
 
 
 if __name__ == "__main__":

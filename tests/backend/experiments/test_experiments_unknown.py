@@ -64,6 +64,15 @@ def test_missing_real_data_is_skipped_with_where_to_put_it(tmp_path: Path) -> No
         "unknown terrain (real): skipped")
 
 
+def test_real_data_is_looked_for_where_every_real_part_looks(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """GAITWISE_SHARED moves the real data for this part too, not only for --only real."""
+    monkeypatch.setenv("GAITWISE_SHARED", str(tmp_path))
+    table = real_unknown_or_skip()
+    assert str(tmp_path / "data" / "dogsurf") in table.meta["skipped"]
+    assert "GAITWISE_SHARED" in table.meta["skipped"]
+
+
 def test_targets_and_part() -> None:
     summary = {"mean": 0.95, "sd": 0.01, "min": 0.9, "n": 20}
     flagged = {"mean": 0.02, "sd": 0.01, "min": 0.0, "n": 20}
