@@ -202,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
     notes = getattr(bank, "training", {}) or {}
     if source == "recordings":
         summary.update({k: notes.get(k) for k in ("k_criterion", "k_scan", "labels", "score",
-                                                  "properties", "speed_source",
+                                                  "properties", "speed_source", "power_source",
                                                   "cross_gait")})
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -295,6 +295,15 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         if links:
             console.print(f"cross-gait links on the same true terrain: "
                           f"{links['same_true_terrain']} of {links['links']}")
-    if notes.get("speed_source") is None:
+    # (a model trained before "power_source" was noted measured power from every log)
+    no_power = "power_source" in notes and notes["power_source"] is None
+    if notes.get("speed_source") is None and no_power:
+        console.print("no speed source (odometry or /robot/truth speed) and no power source "
+                      "(battery voltage and current read 0) in the recordings: no terrain "
+                      "property was measured, only the cycles counted")
+    elif notes.get("speed_source") is None:
         console.print("no speed source in the recordings (odometry or /robot/truth speed): "
                       "only power was measured per terrain")
+    elif no_power:
+        console.print("no power source in the recordings (battery voltage and current read "
+                      "0): only speed was measured per terrain, no energy per metre")

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -251,12 +252,16 @@ def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
     Speed is the mean ground speed over each packet's frames (``LoggedRun.speed_mps``), power
     the mean battery V x A; energy per metre is the cluster's total energy over its total
     distance, and its spread the standard deviation of the per-cycle values. Without a speed
-    source only power is measured (speed and energy per metre are None).
+    source only power is measured (speed and energy per metre are None). A run whose battery
+    reads 0 throughout (a log without voltage and current: an import fills absent columns
+    with 0) has no power source: its cycles measure speed only, never a power of 0 W (which
+    would price the ground at 0 J/m).
     """
-    acc: dict[str, dict[int, dict[str, list[float]]]] = {}
+    acc: dict[str, dict[int, list[tuple[float, float, float]]]] = {}
     for run, pk in zip(runs, packets, strict=True):
         t = run.block.t_ns
         power = np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a)
+        has_power = has_power_source(run)
         for p, c in zip(pk, _clusters(bank, pk), strict=True):
             if c < 0:
                 continue
@@ -264,39 +269,49 @@ def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
             b = int(np.searchsorted(t, p.t_end_ns, side="right"))
             if b - a < 2:
                 continue
-            dt = float(t[b - 1] - t[a]) / 1e9
-            row = acc.setdefault(p.gait, {}).setdefault(c, {"power": [], "dt": [], "speed": []})
-            row["power"].append(float(np.mean(power[a:b])))
-            row["dt"].append(dt)
-            if run.speed_mps is not None:
-                row["speed"].append(float(np.mean(run.speed_mps[a:b])))
+            # per cycle (power W, duration s, speed m/s), NaN where not measured
+            acc.setdefault(p.gait, {}).setdefault(c, []).append((
+                float(np.mean(power[a:b])) if has_power else math.nan,
+                float(t[b - 1] - t[a]) / 1e9,
+                float(np.mean(run.speed_mps[a:b])) if run.speed_mps is not None else math.nan))
     out: dict[str, list[dict[str, Any]]] = {}
     for gait in bank.gaits:
         rows = []
         for c in range(len(bank.model(gait).class_names)):
-            r = acc.get(gait, {}).get(c)
-            if r is None or not r["power"]:
+            cyc = acc.get(gait, {}).get(c)
+            if not cyc:
                 rows.append({"cycles": 0})
                 continue
-            pw, dts = np.array(r["power"]), np.array(r["dt"])
-            entry: dict[str, Any] = {"cycles": int(pw.size),
-                                     "power_w": round(float(pw.mean()), 4),
-                                     "power_w_std": round(float(pw.std()), 4)}
-            if len(r["speed"]) == pw.size:
-                v = np.array(r["speed"])
-                dist = float(np.sum(v * dts))
-                moving = v * dts > MIN_PACKET_DISTANCE_M
+            pw, dts, v = (np.array(col) for col in zip(*cyc, strict=True))
+            entry: dict[str, Any] = {"cycles": int(dts.size)}
+            has_pw, has_v = np.isfinite(pw), np.isfinite(v)
+            if has_pw.any():
+                entry.update({"power_w": round(float(pw[has_pw].mean()), 4),
+                              "power_w_std": round(float(pw[has_pw].std()), 4)})
+            else:
+                entry.update({"power_w": None, "power_w_std": None})
+            if has_v.all():
+                entry.update({"speed_mps": round(float(v.mean()), 5),
+                              "speed_mps_std": round(float(v.std()), 5)})
+                both = has_pw & has_v
+                dist = float(np.sum(v[both] * dts[both]))
+                moving = both & (v * dts > MIN_PACKET_DISTANCE_M)
                 per = pw[moving] / v[moving]
                 entry.update({
-                    "speed_mps": round(float(v.mean()), 5),
-                    "speed_mps_std": round(float(v.std()), 5),
-                    "energy_per_metre_j": (round(float(np.sum(pw * dts)) / dist, 4)
+                    "energy_per_metre_j": (round(float(np.sum(pw[both] * dts[both])) / dist, 4)
                                            if dist > MIN_PACKET_DISTANCE_M else None),
                     "energy_per_metre_j_std": (round(float(per.std()), 4) if per.size else None),
                 })
             rows.append(entry)
         out[gait] = rows
     return out
+
+
+def has_power_source(run: LoggedRun) -> bool:
+    """Whether the run's battery voltage x current reads anything but 0 (a log without a
+    battery reads 0 in every frame)."""
+    power = np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a)
+    return bool(np.any(np.isfinite(power) & (power != 0.0)))
 
 
 def measured_utility(bank: ClassifierBank) -> MeasuredUtility | None:

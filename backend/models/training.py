@@ -234,6 +234,8 @@ def train_from_recordings(
         "properties": properties,
         "speed_source": ("/robot/truth speed_mps" if any(r.speed_mps is not None for r in runs)
                          else None),
+        "power_source": ("battery V x A" if any(learn.has_power_source(r) for r in runs)
+                         else None),
         "profile": runs[0].profile,
         "score": score,
     }

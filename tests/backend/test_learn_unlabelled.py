@@ -161,6 +161,32 @@ def test_measured_properties_drive_the_measured_utility(
     assert "terrain 1" not in GaitAdaptation(bank)._switcher.gait_map
 
 
+def test_a_log_without_a_battery_measures_no_power(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A log whose battery reads 0 (an import without voltage and current) prices no ground
+    at 0 W and 0 J/m: power is not measured there, speed still is."""
+    flat = {g: record_walk(tmp_path / f"{g}-flat.mcap", g, seed=seed, n_patches=6,
+                           battery=False)[0] for g, seed in (("B", 1), ("D", 2))}
+    code, summary, err = _train(["--recordings", str(flat["B"]), str(flat["D"]),
+                                 "--terrains", "2", "-o", str(tmp_path / "m.json")], capsys)
+    assert code == 0, err
+    assert summary["power_source"] is None and summary["speed_source"] is not None
+    for gait in ("B", "D"):
+        for row in summary["properties"][gait]:
+            assert row["cycles"] > 10 and row["speed_mps"] > 0
+            assert row["power_w"] is None and row["energy_per_metre_j"] is None
+    assert main(["train", "--recordings", str(flat["B"]), str(flat["D"]), "--terrains", "2",
+                 "-o", str(tmp_path / "t.json")]) == 0
+    assert "no power source in the recordings" in capsys.readouterr().out
+    # One log with a battery and one without: power is measured on the one that has it.
+    code, summary, err = _train(["--recordings", str(logs["B"]), str(flat["D"]),
+                                 "--terrains", "2", "-o", str(tmp_path / "mixed.json")], capsys)
+    assert code == 0, err
+    assert summary["power_source"] == "battery V x A"
+    assert all(row["power_w"] > 0 for row in summary["properties"]["B"])
+    assert all(row["power_w"] is None for row in summary["properties"]["D"])
+
+
 def test_too_few_cycles_and_one_gait_are_refused(
         logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     short = record_walk(tmp_path / "short.mcap", "B", seed=5, n_patches=1, truth=False)[0]
