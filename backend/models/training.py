@@ -24,6 +24,7 @@ import numpy as np
 from backend.models import learn
 from backend.models import training_sets as ts
 from backend.models.training_sets import (
+    LoggedRun,
     ProgressCallback,
     Run,
     logged_runs,
@@ -35,6 +36,7 @@ from pipeline.bank import ClassifierBank
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.learning import measure_trust, packetize_unlabelled, self_labels
+from pipeline.windows import WindowPacketizer
 
 __all__ = ["ProgressCallback", "fingerprint_parts", "train_bank", "train_from_recordings",
            "train_simulated", "training_fingerprint"]
@@ -175,6 +177,8 @@ def train_from_recordings(
                                  f"{r.path.name}: joints {r.profile['joint_names']}"
                                  for r in runs))
         learn.check_labels(labels, runs)
+        if packets == "window":
+            _check_window_holds_samples(window_s, runs)
         report(0.15, f"read {len(runs)} recording(s)")
         per_run = []
         for i, r in enumerate(runs):
@@ -241,6 +245,22 @@ def train_from_recordings(
     }
     bank.measured = learn.measured_utility(bank)  # type: ignore[attr-defined]
     return bank
+
+
+def _check_window_holds_samples(window_s: float, runs: Sequence[LoggedRun]) -> None:
+    """Refuse, before any cutting, a window too short to hold a usable packet's samples at a
+    recording's own rate (else every window is dropped, found out only after the whole cut:
+    over a minute for an hour of logs at 1 ms windows)."""
+    need = WindowPacketizer().min_samples
+    for r in runs:
+        t = np.asarray(r.block.t_ns, dtype=np.int64)
+        if t.size < 2:
+            continue
+        dt = float(np.median(np.diff(t))) / 1e9
+        if dt > 0 and window_s < need * dt:
+            raise ValueError(
+                f"--window-s {window_s:g} s holds fewer than {need} samples of {r.path.name} "
+                f"(one every {dt:.3g} s): give --window-s of at least {need * dt:.3g} s")
 
 
 # ---------------------------------------------------------------- fingerprint

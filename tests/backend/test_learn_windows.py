@@ -79,7 +79,11 @@ def test_window_options_are_checked_with_the_flags_names(
     for extra, says in ((["--window-s", "0.5"], "--window-s needs --packets window"),
                         (["--packets", "window", "--window-s", "0"], "(0, 60]"),
                         (["--packets", "window", "--window-s", "nan"], "(0, 60]"),
-                        (["--packets", "window", "--window-s", "61"], "got 61")):
+                        (["--packets", "window", "--window-s", "61"], "got 61"),
+                        # 50 Hz frames: 3 samples need 0.06 s, refused before any cutting
+                        (["--packets", "window", "--window-s", "0.03"],
+                         "--window-s 0.03 s holds fewer than 3 samples of B.mcap (one every "
+                         "0.02 s): give --window-s of at least 0.06 s")):
         assert main(["train", *rec, *extra]) == 2
         err = capsys.readouterr().err
         assert says in err and err.count("\n") == 1 and "Traceback" not in err, err
