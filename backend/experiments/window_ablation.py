@@ -1,7 +1,7 @@
 """Which window statistics carry the ground, on real and on simulated data (issue 10 §2).
 
-``python -m backend.experiments.window_ablation [--variant base|nomean] [--where real|sim]
-[--select variance|persistence]``
+``python -m backend.experiments.window_ablation [--variant base|nomean|accel|gyro]
+[--where real|sim] [--select variance|persistence] [--drop SURFACE] [--window-s S]``
 
 On DogSurf held-out (``backend.experiments.real``'s protocol, 5 seeds) the time-dependent
 clustering beats k-means and GMM on the sequence it clustered but not on the other run of each
@@ -14,6 +14,11 @@ simulator's held-out seeds 100-104 (window packets, gait B, the four land terrai
 seed s, scored on seed s + 50). Prints mean +- sd of held-out accuracy per method and the
 seeds on which each TDC variant beats both k-means and GMM. ``--select`` is which principal
 axes ``GaitFeatures`` keeps (``real.SELECT`` by default; ``variance`` was the protocol before).
+
+The same command perturbs the real protocol, to see how much its result hangs on this one
+data set (a held-out run of another robot is scored the same way): ``accel`` / ``gyro``
+keep one IMU (the other's rows read 0, as for a robot without it), ``--drop`` leaves a surface
+out (4 surfaces, K = 4), ``--window-s`` cuts other windows than 1 s.
 """
 
 from __future__ import annotations
@@ -37,13 +42,20 @@ IMU_ROWS = [SENSOR_NAMES.index(s) for s in ("accel_x", "accel_y", "accel_z", "gy
 METHODS = ("tdc_linear", "tdc_knn", "kmeans", "gmm")
 
 
+VARIANTS = ("base", "nomean", "accel", "gyro")
+
+
 def apply(X: NDArray[np.float64], variant: str) -> NDArray[np.float64]:
     """Window packets (n, 13, 3) under ``variant`` (a copy)."""
     out = np.array(X, dtype=np.float64)
     if variant == "nomean":
         out[:, IMU_ROWS, 0] = 0.0
+    elif variant == "accel":  # a robot with an accelerometer only
+        out[:, IMU_ROWS[3:], :] = 0.0
+    elif variant == "gyro":
+        out[:, IMU_ROWS[:3], :] = 0.0
     elif variant != "base":
-        raise ValueError(f"variant must be base or nomean, got {variant!r}")
+        raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
     return out
 
 
@@ -75,9 +87,13 @@ def sim_scores(variant: str, *, gait: str = "B", seeds: range = range(100, 105),
     return out
 
 
-def real_scores(variant: str, *, seeds: range = range(5), select: str = real.SELECT
+def real_scores(variant: str, *, seeds: range = range(5), select: str = real.SELECT,
+                drop: str | None = None, window_s: float = real.WINDOW_S
                 ) -> dict[str, list[float]]:
-    windows = {k: [apply(r, variant) for r in runs] for k, runs in real.load_windows().items()}
+    loaded = real.load_windows(window_s=window_s)
+    if drop is not None and drop not in loaded:
+        raise ValueError(f"--drop must name a surface of {sorted(loaded)}, got {drop!r}")
+    windows = {k: [apply(r, variant) for r in runs] for k, runs in loaded.items() if k != drop}
     out: dict[str, list[float]] = {m: [] for m in METHODS}
     for seed in seeds:
         r = real.run_seed(seed, windows, methods=METHODS, select=select)
@@ -87,17 +103,33 @@ def real_scores(variant: str, *, seeds: range = range(5), select: str = real.SEL
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--variant", choices=("base", "nomean"), default="base")
+    ap = argparse.ArgumentParser(
+        prog="python -m backend.experiments.window_ablation",
+        description="Held-out accuracy of TDC (linear, kNN), k-means and GMM on window "
+                    "packets, 5 seeds, with the window statistics or the real protocol "
+                    "perturbed (module docstring).")
+    ap.add_argument("--variant", choices=VARIANTS, default="base",
+                    help="nomean: the IMU means zeroed; accel / gyro: that IMU only")
     ap.add_argument("--where", choices=("real", "sim"), default="real")
     ap.add_argument("--select", choices=SELECTIONS, default=real.SELECT)
+    ap.add_argument("--drop", metavar="SURFACE", help="real only: leave this surface out")
+    ap.add_argument("--window-s", type=float, default=real.WINDOW_S,
+                    help="real only: window length in s (default %(default)s)")
     args = ap.parse_args()
-    res = (real_scores(args.variant, select=args.select) if args.where == "real"
-           else sim_scores(args.variant, select=args.select))
+    if args.where == "sim" and (args.drop is not None or args.window_s != real.WINDOW_S):
+        ap.error("--drop and --window-s perturb the real protocol only (--where real)")
+    try:
+        res = (real_scores(args.variant, select=args.select, drop=args.drop,
+                           window_s=args.window_s) if args.where == "real"
+               else sim_scores(args.variant, select=args.select))
+    except ValueError as exc:
+        ap.error(str(exc))
     n = len(res["kmeans"])
     wins = {m: sum(all(res[m][i] > res[b][i] for b in ("kmeans", "gmm")) for i in range(n))
             for m in ("tdc_linear", "tdc_knn")}
     print(args.where, args.variant, args.select,
+          *([f"without {args.drop}"] if args.drop else []),
+          *([f"{args.window_s:g} s windows"] if args.window_s != real.WINDOW_S else []),
           {m: f"{100 * np.mean(v):.1f} +- {100 * np.std(v):.1f}" for m, v in res.items()},
           "wins of", n, wins)
 
