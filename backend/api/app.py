@@ -116,9 +116,9 @@ def robot_source(settings: Settings) -> tuple[Any, str]:
     return source, f"robot:{profile.name}@{where}"
 
 
-def source_profile(settings: Settings, source: Any = None) -> dict[str, Any] | None:
-    """The robot profile (``training_sets.robot_profile``) of the source's data, or None for
-    the simulator (gaitwise's own profile, the default everywhere).
+def source_profile(settings: Settings, source: Any = None) -> dict[str, Any]:
+    """The robot profile (``training_sets.robot_profile``) of the source's data: the
+    simulator's is gaitwise's own (all 13 sensors, so an IMU-only model is refused on it).
 
     The live link's comes from its robot profile (joint names); a replay's from the
     recording's metadata (an imported or live-recorded log names its joints there).
@@ -138,7 +138,7 @@ def source_profile(settings: Settings, source: Any = None) -> dict[str, Any] | N
 
             meta = Recording.open(resolve_replay_path(settings), topics=set()).metadata
         return robot_profile(meta)
-    return None
+    return robot_profile()
 
 
 class VizStarter:

@@ -59,9 +59,12 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
     from pipeline.config import PipelineConfig
 
     try:
-        from backend.models.store import default_model
+        from backend.models.store import check_profile, default_model, default_model_path
+        from backend.models.training_sets import robot_profile
 
         model = default_model(settings)
+        check_profile(model, robot_profile(),  # the simulator logs all 13 sensors
+                      where=f"file {default_model_path(settings)}")
     except Exception as exc:
         if adaptive:
             raise ValueError(f"--adaptive needs a trained model, which failed to load: {exc}"

@@ -41,9 +41,11 @@ log = logging.getLogger(__name__)
 
 MODEL_FILE = "default.json"
 # The model file around the bank: 2 added the robot profile, cluster names from labels and
-# measured terrain properties (in "training"). Files without the key are version 1 and load
-# (they have none of those); a newer version is refused.
-MODEL_FILE_VERSION = 2
+# measured terrain properties (in "training"); 3 the profile's sensors are those the training
+# logs had (2 listed all 13 even for an IMU-only log, so a 2 file from recordings is checked
+# on joint names only). Files without the key are version 1 and load (they have none of
+# those); a newer version is refused.
+MODEL_FILE_VERSION = 3
 # What the stderr notice promises (measured: `gaitwise train --simulated`, 2-core machine).
 TRAINING_ESTIMATE_S = 20
 
@@ -119,9 +121,16 @@ def save_bank(bank: ClassifierBank, path: Path | str) -> str:
 
 
 def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str = "") -> None:
-    """ModelFileError unless the bank was trained on this robot profile (sensors, joints)."""
+    """ModelFileError unless the bank was trained on this robot profile (sensors, joints).
+
+    A model without a profile is the simulator's (all 13 sensors, gaitwise's joints); one
+    whose profile has no sensors (from recordings, saved before they were recorded) is
+    checked on joint names only.
+    """
     trained = (getattr(bank, "training", None) or {}).get("profile") or robot_profile()
     for key, what in (("sensors", "sensors"), ("joint_names", "joint names")):
+        if key not in trained:
+            continue
         if list(trained.get(key, [])) != list(profile.get(key, [])):
             raise ModelFileError(
                 f"model {where or 'file'} was trained on another robot profile: its {what} "
@@ -218,6 +227,12 @@ def load_bank(path: Path | str, *, profile: dict[str, Any] | None = None) -> Cla
         ) from None
     bank.trust = trust  # type: ignore[attr-defined]
     bank.training = dict(doc.get("training") or {})  # type: ignore[attr-defined]
+    trained_on = bank.training.get("profile")  # type: ignore[attr-defined]
+    if version < 3 and isinstance(trained_on, dict) and "sensors" in trained_on:
+        # Its sensors are the 13 packet rows, not what the logs had: unknown, not compared
+        # (and not written back as known when the file is saved again).
+        bank.training["profile"] = {  # type: ignore[attr-defined]
+            k: v for k, v in trained_on.items() if k != "sensors"}
     try:
         bank.measured = measured_utility(bank)  # type: ignore[attr-defined]
     except (AttributeError, TypeError, ValueError) as exc:

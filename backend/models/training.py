@@ -172,8 +172,8 @@ def train_from_recordings(
         if len(profiles) > 1:
             raise ValueError("the recordings come from different robot profiles (sensors or "
                              "joint names differ): " + "; ".join(
-                                 f"{r.path.name}: joints {r.profile['joint_names']}"
-                                 for r in runs))
+                                 f"{r.path.name}: joints {r.profile['joint_names']}, "
+                                 f"sensors {r.profile['sensors']}" for r in runs))
         learn.check_labels(labels, runs)
         report(0.15, f"read {len(runs)} recording(s)")
         per_run = []

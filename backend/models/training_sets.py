@@ -168,11 +168,17 @@ def robot_profile(metadata: dict[str, Any] | None = None) -> dict[str, Any]:
     A model trained on one profile cannot classify packets of another (its matrices are
     laid out by sensor row); ``backend.models.store.load_bank`` compares them. Recordings
     name their joints in the metadata when imported from ROS 2 (``joint_names``); the
-    simulator's and gaitwise's own are ``pipeline.gaits.LEG_NAMES``.
+    simulator's and gaitwise's own are ``pipeline.gaits.LEG_NAMES``. The sensors are the
+    packet rows (``SENSOR_NAMES``) the robot logs: a CSV import names the ones its column
+    map gives (``sensors``; an IMU-only log has no leg angle or currents, 0 in every frame);
+    without the key, all 13 (the simulator's, a ROS 2 bag's, the live link's).
     """
     meta = metadata or {}
     joints = meta.get("joint_names") or list(LEG_NAMES)
-    return {"sensors": list(SENSOR_NAMES), "joint_names": [str(j) for j in joints]}
+    logged = meta.get("sensors")
+    sensors = (list(SENSOR_NAMES) if not isinstance(logged, list) or not logged
+               else [s for s in SENSOR_NAMES if s in logged])
+    return {"sensors": sensors, "joint_names": [str(j) for j in joints]}
 
 
 def logged_runs(paths: Sequence[Path | str]) -> list[LoggedRun]:

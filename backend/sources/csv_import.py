@@ -49,6 +49,7 @@ from backend.recording.output import check_new_output, new_file
 from backend.recording.writer import Recorder
 from pipeline.frames import FrameBlock
 from pipeline.gaits import CATALOGUE
+from pipeline.packets import SENSOR_NAMES
 
 MAPS_DIR = Path(__file__).with_name("maps")
 UNITS_NS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
@@ -304,6 +305,15 @@ def _cell(row: list[str], i: int, path: Path, r: int, what: str, *,
     return v
 
 
+def logged_sensors(cmap: ColumnMap) -> list[str]:
+    """The packet rows (``pipeline.packets.SENSOR_NAMES``) the map gives: the recording's
+    robot profile, so a model trained on it is refused on a robot with other sensors (an
+    IMU-only model on legs and currents that it never saw). The packets' leg angle is the
+    reference leg's (leg 0)."""
+    rows = {"leg_angle_0": "leg_angle"}
+    return [s for s in SENSOR_NAMES if s in {rows.get(k, k) for k in cmap.fields}]
+
+
 @dataclass
 class CsvImportReport:
     """What ``import_csv`` wrote."""
@@ -332,7 +342,7 @@ def import_csv(path: Path | str, out: Path | str, columns: str | Path | ColumnMa
     frames = read_csv(path, cmap, gait=gait)
     block, gaits = frames.block, frames.gaits
     metadata = {"source": "csv", "course": "imported", "seed": 0, "csv": str(path),
-                "column_map": cmap.source, "gait": gait}
+                "column_map": cmap.source, "gait": gait, "sensors": logged_sensors(cmap)}
     with new_file(out, command="import-csv", replace=force) as tmp:
         with Recorder(tmp, metadata=metadata, flush_interval_s=5.0) as rec:
             for i in range(len(block)):

@@ -19,7 +19,10 @@ from backend.models import store  # noqa: E402
 from backend.models.engines import engine_factory, engine_for  # noqa: E402
 from backend.recording.reader import Recording  # noqa: E402
 from pipeline.config import PipelineConfig  # noqa: E402
+from pipeline.packets import SENSOR_NAMES  # noqa: E402
 from pipeline.windows import WINDOW_STATS  # noqa: E402
+
+IMU = ["accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"]
 
 
 @pytest.fixture(scope="module")
@@ -29,6 +32,10 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     for gait, seed in (("B", 1), ("D", 2)):
         out[gait] = record_walk(d / f"{gait}.mcap", gait, seed=seed, n_patches=6,
                                 truth=False)[0]
+    # An IMU-only log, as `gaitwise import-csv --columns dogsurf` writes one: its metadata
+    # names the sensors it has (the legs and currents of the walk are then never read).
+    out["imu"] = record_walk(d / "imu.mcap", "B", seed=4, n_patches=6, truth=False,
+                             metadata={"sensors": IMU})[0]
     # A recording that states the pipeline it was made with (leg cycles), like serve's.
     out["cycle-run"] = record_walk(d / "cycle-run.mcap", "B", seed=3, n_patches=2, truth=False,
                                    metadata={"config": PipelineConfig().to_dict()})[0]
@@ -120,3 +127,36 @@ def test_replay_of_a_log_that_states_no_pipeline_uses_the_models_packets(
     out = json.loads(capsys.readouterr().out)
     assert out["config"]["packets"] == "window" and out["config"]["window_s"] == 0.5
     assert out["terrain_estimates"] > 10 and not out["pipeline_warnings"], out
+
+
+def test_a_model_of_an_imu_only_log_refuses_a_recording_with_legs_and_currents(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "imu.json"
+    assert main(["train", "--recordings", str(logs["imu"]), "--packets", "window",
+                 "--window-s", "0.5", "--terrains", "2", "--single-gait", "-o", str(out),
+                 "--json"]) == 0
+    capsys.readouterr()
+    bank = store.load_bank(out)
+    assert bank.training["profile"]["sensors"] == IMU  # what the log had, not all 13
+    assert main(["replay", str(logs["B"]), "--model", str(out), "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"another robot profile: its sensors are {IMU}" in err and "'current_0'" in err
+    # ... and its own kind of log replays.
+    assert main(["replay", str(logs["imu"]), "--model", str(out), "--json"]) == 0
+    capsys.readouterr()
+    # A model file saved before the sensors were recorded (version 2 listed all 13 for any
+    # log) is checked on joint names only, and still loads for an IMU-only log.
+    doc = json.loads(out.read_text())
+    doc["model_file_version"] = 2
+    doc["training"]["profile"]["sensors"] = list(SENSOR_NAMES)
+    (tmp_path / "v2.json").write_text(json.dumps(doc))
+    imu_meta = Recording.open(logs["imu"], topics=set()).metadata
+    old = store.load_bank(tmp_path / "v2.json")
+    store.check_recording(old, imu_meta)
+    assert "sensors" not in old.training["profile"]
+    # The simulated model (no profile: the simulator's 13) refuses the IMU-only log.
+    bank.training.pop("profile")
+    with pytest.raises(ModelFileError, match="its sensors are .*'current_5'.*this robot's "
+                       "are \\['accel_x'"):
+        store.check_recording(bank, imu_meta)

@@ -24,10 +24,16 @@ from pipeline.bank import ClassifierBank
 OTHER_JOINTS = ["fl", "ml", "rl", "fr", "mr", "rr"]
 
 
-def _bank(joints: list[str] | None = None) -> ClassifierBank:
+IMU = ["accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"]
+
+
+def _bank(joints: list[str] | None = None, sensors: list[str] | None = None
+          ) -> ClassifierBank:
     bank = unlabelled_bank()
     bank.trust = {}  # type: ignore[attr-defined]
     meta: dict[str, Any] = {"joint_names": joints} if joints else {}
+    if sensors:
+        meta["sensors"] = sensors
     bank.training = {"source": "recordings", "profile": robot_profile(meta)}  # type: ignore[attr-defined]
     return bank
 
@@ -35,8 +41,10 @@ def _bank(joints: list[str] | None = None) -> ClassifierBank:
 @pytest.fixture
 def files(tmp_path: Path) -> dict[str, Path]:
     out = {"run": tmp_path / "run.mcap", "other": tmp_path / "other.json",
-           "ours": tmp_path / "ours.json", "profile": tmp_path / "robot.toml"}
+           "ours": tmp_path / "ours.json", "profile": tmp_path / "robot.toml",
+           "imu": tmp_path / "imu.json"}
     write_run(out["run"], n=100)
+    store.save_bank(_bank(sensors=IMU), out["imu"])
     store.save_bank(_bank(OTHER_JOINTS), out["other"])
     store.save_bank(_bank(), out["ours"])
     out["profile"].write_text(f"[joints]\nnames = {OTHER_JOINTS!r}\n")
@@ -96,3 +104,20 @@ def test_a_live_recording_names_the_robots_joints() -> None:
     assert meta["joint_names"] == OTHER_JOINTS
     # ... so a model trained on that log fits the robot it came from.
     assert robot_profile(meta) == robot_profile({"joint_names": OTHER_JOINTS})
+
+
+def test_the_simulator_refuses_a_model_of_an_imu_only_robot(
+        files: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # The simulator logs legs and currents, which a model of an IMU-only log never saw.
+    assert source_profile(Settings(source="sim")) == robot_profile()
+    common = ["--port", "0", "--no-viser", "--no-rerun", "--no-record"]
+    assert main(["serve", "--model", str(files["imu"]), *common]) == 2
+    _one_line(capsys, "another robot profile: its sensors are ['accel_x'", "'current_0'")
+    models = tmp_path / "models"
+    models.mkdir()
+    (models / store.MODEL_FILE).write_bytes(files["imu"].read_bytes())
+    monkeypatch.setenv("GAITWISE_MODELS_DIR", str(models))
+    assert main(["simulate", "--adaptive", "--duration", "2", "-o",
+                 str(tmp_path / "s.mcap")]) == 2
+    _one_line(capsys, "another robot profile: its sensors are ['accel_x'")

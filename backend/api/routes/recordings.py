@@ -205,4 +205,5 @@ def recording_metadata(ctx: Any) -> dict[str, Any]:
     profile = ctx.services.get("profile")
     if profile:  # the live robot's (or a replayed log's) joints: a model trained on it fits
         out["joint_names"] = list(profile["joint_names"])
+        out["sensors"] = list(profile["sensors"])
     return out

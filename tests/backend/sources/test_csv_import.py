@@ -10,8 +10,15 @@ import pytest
 
 from backend.cli import main
 from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.models.training_sets import robot_profile
 from backend.recording import Recording
-from backend.sources.csv_import import CsvImportError, import_csv, load_map, read_csv
+from backend.sources.csv_import import (
+    CsvImportError,
+    import_csv,
+    load_map,
+    logged_sensors,
+    read_csv,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
 from cli_errors import assert_refused  # noqa: E402
@@ -42,6 +49,9 @@ def test_shipped_dogsurf_map_imports_with_units(tmp_path: Path) -> None:
     np.testing.assert_allclose(b.accel_mps2[0, 2], 9.80665)
     np.testing.assert_allclose(b.gyro_radps[0], [np.pi / 180, 0.0, -np.pi / 180])
     assert not b.leg_angle_rad.any() and not b.motor_current_a.any()  # IMU only: zeros
+    # ... and its robot profile says so: a model trained on it refuses legs and currents.
+    assert robot_profile(Recording.open(out, topics=set()).metadata)["sensors"] == [
+        "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"]
 
 
 def test_header_toml_map_with_names_offset_and_gait_column(tmp_path: Path) -> None:
@@ -55,6 +65,8 @@ def test_header_toml_map_with_names_offset_and_gait_column(tmp_path: Path) -> No
     assert frames.block.t_ns.tolist() == [500_000_000, 520_000_000, 540_000_000]
     assert frames.block.accel_mps2[:, 2].tolist() == [3.0, 5.0, 7.0]
     assert frames.gaits == ["B", "B", "C"]
+    assert logged_sensors(load_map("t=0:s,leg_angle_0=1,current_3=2,leg_angle_2=3")) == [
+        "leg_angle", "current_3"]  # the packets' leg angle is the reference leg's (0)
 
 
 def test_inline_map(tmp_path: Path) -> None:
