@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from backend.models.training_sets import LoggedRun
-from pipeline.adapt import MeasuredUtility
+from pipeline.adapt import UNKNOWN_TERRAIN, MeasuredUtility
 from pipeline.bank import UNNAMED, ClassifierBank
 from pipeline.identify.trust import GaitTrust
 from pipeline.learning import packet_terrains
@@ -54,12 +54,23 @@ class Label:
                 "name": self.name}
 
 
+# Names gaitwise itself shows: the pipeline's reject option (the recent packets fit no
+# trained terrain) and the what-if's placeholder before a first estimate. A cluster named
+# so would read as one of them on the console, in replays and in the experiments' scores.
+RESERVED_NAMES: tuple[str, ...] = (UNKNOWN_TERRAIN, "none yet")
+
+
 def check_name(name: str) -> str:
-    """A terrain name: a letter, then letters, digits, ``_``, ``-`` or spaces (<= 40)."""
+    """A terrain name: a letter, then letters, digits, ``_``, ``-`` or spaces (<= 40), and
+    none of ``RESERVED_NAMES`` (in any case)."""
     name = name.strip()
     if not _NAME.match(name):
         raise ValueError(f"terrain name {name!r} must start with a letter and use letters, "
                          "digits, '_', '-' or spaces (at most 40)")
+    if " ".join(name.lower().split()) in RESERVED_NAMES:
+        raise ValueError(f"terrain name {name!r} is reserved (gaitwise shows "
+                         f"{' and '.join(repr(n) for n in RESERVED_NAMES)} itself); "
+                         "pick another name")
     return name
 
 

@@ -122,6 +122,10 @@ def test_labels_name_clusters_and_are_stored(
     (["10:5=sand"], "END must be after START"),
     (["0:5=3sand"], "must start with a letter"),
     (["five=sand"], "expected [N/]START:END=NAME"),
+    # The pipeline's own reject option, and the what-if's placeholder.
+    (["10:100=unknown"], "terrain name 'unknown' is reserved (gaitwise shows 'unknown' and "
+                         "'none yet' itself)"),
+    (["0:5=None  Yet"], "terrain name 'None  Yet' is reserved"),
 ])
 def test_bad_labels_exit_2_with_one_line(logs: dict[str, Path], tmp_path: Path,
                                          capsys: pytest.CaptureFixture[str],
