@@ -226,6 +226,23 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
     path = Path(path)
     if gait not in CATALOGUE:
         raise CsvImportError(f"gait must be one of {sorted(CATALOGUE)}, got {gait!r}")
+    if path.is_dir():
+        raise CsvImportError(f"{path} is a directory; import-csv takes one CSV log file "
+                             "(e.g. one of its *.csv)")
+    try:
+        return _read_csv(path, cmap, gait, max_rows)
+    except FileNotFoundError:
+        raise CsvImportError(f"CSV log {path} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise CsvImportError(f"{path} is not UTF-8 text (a binary file?): {exc.reason} "
+                             f"(byte 0x{exc.object[exc.start]:02x}); a CSV log is text") \
+            from None
+    except (OSError, csv.Error) as exc:
+        raise CsvImportError(f"{path} cannot be read as a CSV log: "
+                             f"{getattr(exc, 'strerror', None) or exc}") from None
+
+
+def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> CsvFrames:
     with path.open(newline="", encoding="utf-8-sig") as f:
         rows = csv.reader(f, delimiter=cmap.delimiter)
         header = None

@@ -94,6 +94,22 @@ def test_bad_csv_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert not out.exists()
 
 
+def test_a_missing_file_a_directory_or_a_binary_file_is_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = str(tmp_path / "out.mcap")
+    gone = tmp_path / "gone.csv"
+    assert_refused(["import-csv", str(gone), "--columns", "dogsurf", "-o", out], capsys,
+                   f"CSV log {gone} does not exist")
+    assert_refused(["import-csv", str(tmp_path), "--columns", "dogsurf", "-o", out], capsys,
+                   f"{tmp_path} is a directory", "one CSV log file")
+    binary = tmp_path / "run.mcap.csv"
+    binary.write_bytes(b"\x89MCAP0\r\n\xf0\x28\x8c\x28" * 10)
+    err = assert_refused(["import-csv", str(binary), "--columns", "dogsurf", "-o", out],
+                         capsys, f"{binary} is not UTF-8 text", "byte 0x")
+    assert "codec" not in err and "Errno" not in err
+    assert not Path(out).exists()
+
+
 def test_bad_maps_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     csv = dogsurf_like(tmp_path / "a.csv")
     out = str(tmp_path / "o.mcap")
