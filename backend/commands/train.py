@@ -143,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
     packets, window_s = _packet_options(args)
     labels = [parse_label(t) for t in args.label]
     if args.recordings:
+        dirs = [r for r in args.recordings if Path(r).is_dir()]
+        if dirs:
+            raise ValueError(f"--recordings {', '.join(dirs)}: a directory; give recording "
+                             f"files (.mcap), e.g. {Path(dirs[0]) / '*.mcap'}")
         missing = [r for r in args.recordings if not Path(r).is_file()]
         if missing:
             raise FileNotFoundError(f"no such recording: {', '.join(missing)}")

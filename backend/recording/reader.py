@@ -60,7 +60,7 @@ def read_file_bytes(path: Path | str, *, what: str = "recording") -> bytes:
         raise NotMcapError(
             f"{p} is not an MCAP file: it starts with {buf[:8]!r}, an MCAP file starts with "
             f"{MAGIC!r} (record runs with `gaitwise simulate -o run.mcap`, convert ROS 2 bags "
-            "with `gaitwise import-ros2`)"
+            "with `gaitwise import-ros2`, plain CSV logs with `gaitwise import-csv`)"
         )
     return buf
 

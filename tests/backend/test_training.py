@@ -189,6 +189,16 @@ def test_cli_train_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert "no such recording" in capsys.readouterr().err
     assert main(["train", "--recordings", "x.mcap", "--simulated"]) == 2
     assert "either --recordings or --simulated" in capsys.readouterr().err
+    # A folder is not "no such recording"; a CSV log points at import-csv.
+    assert main(["train", "--recordings", str(tmp_path), "-o", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert f"--recordings {tmp_path}: a directory; give recording files (.mcap)" in err, err
+    tiny = tmp_path / "tiny.csv"
+    tiny.write_text("0,1\n1,2\n")
+    assert main(["train", "--recordings", str(tiny), "-o", str(tmp_path / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "is not an MCAP file" in err and "`gaitwise import-csv`" in err, err
+    assert err.count("\n") == 1 and not (tmp_path / "m.json").exists()
 
 
 def test_train_from_a_recording(bank, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
