@@ -26,8 +26,10 @@ so time-window packets (``PipelineConfig(packets="window")``) work on it unchang
 keep the log's own times (no resampling): the window packetizer resamples each window.
 
 Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row and what is
-wrong: a column the file does not have, a value that is not a number, time that does not
-increase, an unknown field or unit in the map. The CSV is only read; OUT is a new file
+wrong: a column the file does not have, a value that is not a number (or is infinite), time
+that does not increase, an unknown field or unit in the map. A sensor value of NaN is kept (a
+sensor dropout) with a note of how many and the first row: the packets holding those
+frames are unusable and dropped. The CSV is only read; OUT is a new file
 (``backend.recording.output``), written whole or not at all.
 """
 
@@ -257,6 +259,7 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         values: dict[str, list[float]] = {k: [] for k in cols}
         gaits: list[str] = []
         unit_ns = UNITS_NS[cmap.time_unit]
+        n_nan, first_nan = 0, 0
         for r, row in enumerate(rows, start=2 if cmap.header else 1):
             if max_rows is not None and len(times) >= max_rows:
                 break
@@ -275,7 +278,10 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
                     f"{times[-1]} ns); a log must be in increasing time order")
             times.append(t_ns)
             for k, (i, c) in cols.items():
-                values[k].append(_cell(row, i, path, r, k, allow_nan=True) * c.scale + c.offset)
+                v = _cell(row, i, path, r, k, allow_nan=True)
+                if math.isnan(v):
+                    n_nan, first_nan = n_nan + 1, first_nan or r
+                values[k].append(v * c.scale + c.offset)
             if g_col is not None:
                 g = row[g_col].strip()
                 if g not in CATALOGUE:
@@ -299,6 +305,10 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         battery_v=stack(["battery_v"])[:, 0], battery_a=stack(["battery_a"])[:, 0])
     absent = [k for k in FIELDS if k not in values]
     notes = [f"not in the log (0 in every frame): {', '.join(absent)}"] if absent else []
+    if n_nan:  # kept (a sensor dropout is a fact of the log), but never silently
+        notes.append(f"{n_nan} value(s) are NaN, the first in row {first_nan}: kept as sensor "
+                     "dropouts; the packets (leg cycles or windows) holding those frames are "
+                     "unusable and dropped")
     return CsvFrames(block, gaits or [gait] * n, notes)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -108,6 +109,24 @@ def test_a_missing_file_a_directory_or_a_binary_file_is_named(
                          capsys, f"{binary} is not UTF-8 text", "byte 0x")
     assert "codec" not in err and "Errno" not in err
     assert not Path(out).exists()
+
+
+def test_nan_values_are_kept_with_a_note(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    csv = dogsurf_like(tmp_path / "a.csv")
+    rows = csv.read_text().splitlines()
+    rows[4] = "nan," + rows[4].split(",", 1)[1]
+    rows[7] = ",".join(["NaN", "nan", *rows[7].split(",")[2:]])
+    csv.write_text("\n".join(rows) + "\n")
+    says = "3 value(s) are NaN, the first in row 5: kept as sensor dropouts"
+    assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
+                 str(tmp_path / "a.mcap")]) == 0
+    assert f"note: {says}" in capsys.readouterr().out
+    assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
+                 str(tmp_path / "b.mcap"), "--json"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert any(n.startswith(says) and "unusable" in n for n in notes), notes
+    assert np.isnan(Recording.open(tmp_path / "b.mcap").sensors().block.accel_mps2).sum() == 3
 
 
 def test_bad_maps_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
