@@ -25,18 +25,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--quick", action="store_true",
                    help="reduced sizes (seconds instead of minutes; numbers noisier)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    from backend.experiments.parts import OPTIONAL_HELP, PARTS  # plain data: no start-up cost
+
     p.add_argument("--only", action="append", default=None, metavar="PART",
-                   help="run only these parts (repeatable): semisynthetic, classification, "
-                   "robot_data, courses; and real (DogSurf switching sequences on real Go1 "
-                   "IMU logs, 5 seeds from --seed; needs ../shared/data/dogsurf beside the "
-                   "checkout or GAITWISE_SHARED; never downloaded)")
+                   help=f"run only these parts (repeatable): {', '.join(PARTS)}; and "
+                   + "; ".join(f"{k} ({v})" for k, v in OPTIONAL_HELP.items()))
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed must be an integer >= 0, got {args.seed}")
-    from backend.experiments.suite import OPTIONAL_PARTS, PARTS, format_headline, headline
+    from backend.experiments.parts import OPTIONAL_PARTS, PARTS
+    from backend.experiments.suite import format_headline, headline
 
     parts = tuple(args.only) if args.only else PARTS
     bad = [p for p in parts if p not in PARTS + OPTIONAL_PARTS]

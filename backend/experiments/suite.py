@@ -21,16 +21,11 @@ from backend.experiments import robot_data as rd
 from backend.experiments import semisynthetic as ss
 from backend.experiments import speed_energy as si
 from backend.experiments import unknown as uk
+from backend.experiments.parts import OPTIONAL_PARTS, PARTS, REPORT_PARTS
 from backend.experiments.provenance import LEGEND, NOTES, label_headline
 from backend.experiments.semisynthetic import errors_by_method
 from backend.experiments.tables import Table, to_plain
 from backend.experiments.thesis_values import THESIS
-
-PARTS: tuple[str, ...] = ("semisynthetic", "classification", "robot_data", "courses",
-                          "unknown")
-REPORT_PARTS: tuple[str, ...] = ("simulator",) + PARTS
-# Run only when asked (--only real): it needs ../shared/data/dogsurf (never downloaded).
-OPTIONAL_PARTS: tuple[str, ...] = ("real",)
 
 
 @dataclass(frozen=True, slots=True)

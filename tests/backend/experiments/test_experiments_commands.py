@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ast
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -39,7 +41,16 @@ def test_experiments_rejects_an_unknown_part(capsys: pytest.CaptureFixture[str])
 def test_experiments_help_describes_the_command(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         main(["experiments", "--help"])
-    assert "--quick" in capsys.readouterr().out
+    help_text = " ".join(capsys.readouterr().out.split())
+    assert "--quick" in help_text
+    # --only lists every part the error message accepts (it once left out unknown).
+    assert main(["experiments", "--only", "astrology"]) == 2
+    err = capsys.readouterr().err
+    valid = ast.literal_eval(err.split("valid parts: ", 1)[1].strip())
+    assert "unknown" in valid
+    listed = help_text.split("run only these parts (repeatable): ", 1)[1]
+    for part in valid:
+        assert re.search(rf"\b{part}\b", listed), (part, listed)
 
 
 def test_report_writes_figures_and_markdown(tmp_path: Path) -> None:
