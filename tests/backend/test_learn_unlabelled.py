@@ -89,6 +89,15 @@ def test_k_is_chosen_from_the_data_and_printed(
     assert "dwell" in summary["k_criterion"]
 
 
+def test_the_readme_states_both_conditions_of_the_k_rule() -> None:
+    from pipeline.clustering.choose_k import MIN_DWELL_PACKETS, MIN_SHARE
+
+    readme = " ".join((Path(__file__).resolve().parents[2] / "README.md").read_text().split())
+    rule = readme.split("K chosen per gait:", 1)[1].split("`--terrains K`", 1)[0]
+    assert f"under {MIN_DWELL_PACKETS:g} cycles" in rule, rule
+    assert f"a cluster under {MIN_SHARE:.0%}".replace("%", " %") in rule, rule
+
+
 def test_labels_name_clusters_and_are_stored(
         logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     terrain, dur = _first_terrain(logs["B"])
