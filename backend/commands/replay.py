@@ -117,6 +117,9 @@ def run(args: argparse.Namespace) -> int:
         replay_pipeline,
         with_overrides,
     )
+    from pipeline.drops import run_notes
+    from pipeline.events import PacketClassified
+    from pipeline.learning import bank_gaits
 
     rec = Recording.open(args.recording)
     track = rec.sensors()
@@ -168,6 +171,10 @@ def run(args: argparse.Namespace) -> int:
     if out["pipeline_warnings"]:
         notes.append("the pipeline dropped packets: " + ", ".join(
             f"{n} {code}" for code, n in out["pipeline_warnings"].items()))
+    classified = sum(isinstance(e, PacketClassified) for e in events)
+    notes.extend(run_notes(out["pipeline_warnings"], classified=classified,
+                           packets=alt.packets, walked=track.gaits,
+                           trained=bank_gaits(model)))
     if args.compare:
         if rec.topics.get("/pipeline/gait") or rec.topics.get("/pipeline/terrain"):
             recorded = PipelineRun.from_recording(rec)

@@ -126,6 +126,16 @@ def run(args: argparse.Namespace) -> int:
                                  distance_m=distance, progress=tick)
     if rec.error:
         raise ValueError(rec.error)
+    if engine is not None:
+        from pipeline.drops import run_notes
+        from pipeline.learning import bank_gaits
+
+        if summary.warnings:  # as replay says it
+            notes.append("the pipeline dropped packets: " + ", ".join(
+                f"{n} {code}" for code, n in summary.warnings.items()))
+        notes.extend(run_notes(summary.warnings, classified=summary.classified,
+                               packets=config.packets, walked=summary.gaits,
+                               trained=bank_gaits(getattr(engine, "bank", None))))
     result = {"output": str(out), "frames": summary.frames, "duration_s": summary.duration_s,
               "distance_m": summary.distance_m, "energy_j": summary.energy_j,
               "energy_per_metre_j": summary.energy_per_metre_j,

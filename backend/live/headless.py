@@ -17,7 +17,7 @@ from typing import Any
 from backend.core.schemas import from_event
 from backend.live.ledger import RunLedger
 from backend.recording.writer import Recorder
-from pipeline.events import GaitDecision
+from pipeline.events import GaitDecision, PacketClassified, PipelineWarning
 from pipeline.gaits import CATALOGUE, get_gait
 
 
@@ -33,6 +33,8 @@ class RunSummary:
     gaits: list[str] = field(default_factory=list)
     terrains: list[str] = field(default_factory=list)
     error: str | None = None
+    classified: int = 0  # packets the pipeline classified
+    warnings: dict[str, int] = field(default_factory=dict)  # pipeline warnings by code
 
     @property
     def energy_per_metre_j(self) -> float | None:
@@ -83,6 +85,10 @@ def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive:
                 for event in engine.step(frame, walked):
                     topic, msg = from_event(event)
                     recorder.write(topic, msg, int(event.t_ns))
+                    if isinstance(event, PacketClassified):
+                        summary.classified += 1
+                    elif isinstance(event, PipelineWarning):
+                        summary.warnings[event.code] = summary.warnings.get(event.code, 0) + 1
                     if (adaptive and isinstance(event, GaitDecision)
                             and event.chosen_gait != walked and event.chosen_gait in CATALOGUE):
                         source.command_gait(get_gait(event.chosen_gait))

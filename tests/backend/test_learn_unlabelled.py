@@ -252,3 +252,38 @@ def test_on_a_terminal_progress_is_a_rich_bar_on_stderr(
         report(0.5, "clustering the B cycles")
     out, err = capsys.readouterr()
     assert out == "" and "clustering the B cycles" in err and "gaitwise: training" not in err
+
+
+def test_a_run_the_model_cannot_classify_says_why(
+        logs: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from backend.core.samples import Sample
+    from backend.recording.synthetic import synthetic_samples
+    from backend.recording.writer import Recorder
+    from pipeline.frames import SensorFrame
+
+    models = tmp_path / "models"
+    model = models / store.MODEL_FILE
+    assert main(["train", "--recordings", str(logs["B-raw"]), "--single-gait", "-o",
+                 str(model)]) == 0
+    capsys.readouterr()
+    # Gait D walked, only B trained: its packets are dropped as no_classifier.
+    assert main(["replay", str(logs["D-raw"]), "--model", str(model), "--json"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert any(n.startswith("the model has no classifier for gait D (it has B):") for n in
+               notes), notes
+    monkeypatch.setenv("GAITWISE_MODELS_DIR", str(models))
+    assert main(["simulate", "--gait", "D", "--duration", "4", "-o", str(tmp_path / "s.mcap"),
+                 "--json"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert any(n.startswith("the model has no classifier for gait D") for n in notes), notes
+    # Legs that never turn (an IMU-only log) give a leg-cycle model no packet and no warning.
+    still = tmp_path / "still.mcap"
+    with Recorder(still, metadata={"course": "imported", "seed": 0}) as rec:
+        for s in synthetic_samples(300):
+            f = s.frame
+            rec.record_sample(Sample(SensorFrame(f.t_ns, np.zeros(6), f.motor_current_a,
+                                                 f.accel_mps2, f.gyro_radps, f.battery_v,
+                                                 f.battery_a), None, "B"))
+    assert main(["replay", str(still), "--model", str(model)]) == 0
+    assert "note: no leg cycle was found" in capsys.readouterr().out
