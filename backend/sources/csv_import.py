@@ -26,8 +26,10 @@ so time-window packets (``PipelineConfig(packets="window")``) work on it unchang
 keep the log's own times (no resampling): the window packetizer resamples each window.
 
 Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row and what is
-wrong: a column the file does not have, a value that is not a number, time that does not
-increase, an unknown field or unit in the map. The CSV is only read; OUT is a new file
+wrong: a column the file does not have, a value that is not a number (or is infinite), time
+that does not increase, an unknown field or unit in the map. A sensor value of NaN is kept (a
+sensor dropout) with a note of how many and the first row: the packets holding those
+frames are unusable and dropped. The CSV is only read; OUT is a new file
 (``backend.recording.output``), written whole or not at all.
 """
 
@@ -49,6 +51,7 @@ from backend.recording.output import check_new_output, new_file
 from backend.recording.writer import Recorder
 from pipeline.frames import FrameBlock
 from pipeline.gaits import CATALOGUE
+from pipeline.packets import SENSOR_NAMES
 
 MAPS_DIR = Path(__file__).with_name("maps")
 UNITS_NS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
@@ -225,6 +228,23 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
     path = Path(path)
     if gait not in CATALOGUE:
         raise CsvImportError(f"gait must be one of {sorted(CATALOGUE)}, got {gait!r}")
+    if path.is_dir():
+        raise CsvImportError(f"{path} is a directory; import-csv takes one CSV log file "
+                             "(e.g. one of its *.csv)")
+    try:
+        return _read_csv(path, cmap, gait, max_rows)
+    except FileNotFoundError:
+        raise CsvImportError(f"CSV log {path} does not exist") from None
+    except UnicodeDecodeError as exc:
+        raise CsvImportError(f"{path} is not UTF-8 text (a binary file?): {exc.reason} "
+                             f"(byte 0x{exc.object[exc.start]:02x}); a CSV log is text") \
+            from None
+    except (OSError, csv.Error) as exc:
+        raise CsvImportError(f"{path} cannot be read as a CSV log: "
+                             f"{getattr(exc, 'strerror', None) or exc}") from None
+
+
+def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> CsvFrames:
     with path.open(newline="", encoding="utf-8-sig") as f:
         rows = csv.reader(f, delimiter=cmap.delimiter)
         header = None
@@ -239,6 +259,7 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
         values: dict[str, list[float]] = {k: [] for k in cols}
         gaits: list[str] = []
         unit_ns = UNITS_NS[cmap.time_unit]
+        n_nan, first_nan = 0, 0
         for r, row in enumerate(rows, start=2 if cmap.header else 1):
             if max_rows is not None and len(times) >= max_rows:
                 break
@@ -257,7 +278,10 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
                     f"{times[-1]} ns); a log must be in increasing time order")
             times.append(t_ns)
             for k, (i, c) in cols.items():
-                values[k].append(_cell(row, i, path, r, k, allow_nan=True) * c.scale + c.offset)
+                v = _cell(row, i, path, r, k, allow_nan=True)
+                if math.isnan(v):
+                    n_nan, first_nan = n_nan + 1, first_nan or r
+                values[k].append(v * c.scale + c.offset)
             if g_col is not None:
                 g = row[g_col].strip()
                 if g not in CATALOGUE:
@@ -281,6 +305,10 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
         battery_v=stack(["battery_v"])[:, 0], battery_a=stack(["battery_a"])[:, 0])
     absent = [k for k in FIELDS if k not in values]
     notes = [f"not in the log (0 in every frame): {', '.join(absent)}"] if absent else []
+    if n_nan:  # kept (a sensor dropout is a fact of the log), but never silently
+        notes.append(f"{n_nan} value(s) are NaN, the first in row {first_nan}: kept as sensor "
+                     "dropouts; the packets (leg cycles or windows) holding those frames are "
+                     "unusable and dropped")
     return CsvFrames(block, gaits or [gait] * n, notes)
 
 
@@ -302,6 +330,15 @@ def _cell(row: list[str], i: int, path: Path, r: int, what: str, *,
         raise CsvImportError(f"{path} row {r} column {i} ({what}): {text!r} is not a finite "
                              "number")
     return v
+
+
+def logged_sensors(cmap: ColumnMap) -> list[str]:
+    """The packet rows (``pipeline.packets.SENSOR_NAMES``) the map gives: the recording's
+    robot profile, so a model trained on it is refused on a robot with other sensors (an
+    IMU-only model on legs and currents that it never saw). The packets' leg angle is the
+    reference leg's (leg 0)."""
+    rows = {"leg_angle_0": "leg_angle"}
+    return [s for s in SENSOR_NAMES if s in {rows.get(k, k) for k in cmap.fields}]
 
 
 @dataclass
@@ -332,7 +369,7 @@ def import_csv(path: Path | str, out: Path | str, columns: str | Path | ColumnMa
     frames = read_csv(path, cmap, gait=gait)
     block, gaits = frames.block, frames.gaits
     metadata = {"source": "csv", "course": "imported", "seed": 0, "csv": str(path),
-                "column_map": cmap.source, "gait": gait}
+                "column_map": cmap.source, "gait": gait, "sensors": logged_sensors(cmap)}
     with new_file(out, command="import-csv", replace=force) as tmp:
         with Recorder(tmp, metadata=metadata, flush_interval_s=5.0) as rec:
             for i in range(len(block)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -10,8 +11,15 @@ import pytest
 
 from backend.cli import main
 from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.models.training_sets import robot_profile
 from backend.recording import Recording
-from backend.sources.csv_import import CsvImportError, import_csv, load_map, read_csv
+from backend.sources.csv_import import (
+    CsvImportError,
+    import_csv,
+    load_map,
+    logged_sensors,
+    read_csv,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
 from cli_errors import assert_refused  # noqa: E402
@@ -42,6 +50,9 @@ def test_shipped_dogsurf_map_imports_with_units(tmp_path: Path) -> None:
     np.testing.assert_allclose(b.accel_mps2[0, 2], 9.80665)
     np.testing.assert_allclose(b.gyro_radps[0], [np.pi / 180, 0.0, -np.pi / 180])
     assert not b.leg_angle_rad.any() and not b.motor_current_a.any()  # IMU only: zeros
+    # ... and its robot profile says so: a model trained on it refuses legs and currents.
+    assert robot_profile(Recording.open(out, topics=set()).metadata)["sensors"] == [
+        "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"]
 
 
 def test_header_toml_map_with_names_offset_and_gait_column(tmp_path: Path) -> None:
@@ -55,6 +66,8 @@ def test_header_toml_map_with_names_offset_and_gait_column(tmp_path: Path) -> No
     assert frames.block.t_ns.tolist() == [500_000_000, 520_000_000, 540_000_000]
     assert frames.block.accel_mps2[:, 2].tolist() == [3.0, 5.0, 7.0]
     assert frames.gaits == ["B", "B", "C"]
+    assert logged_sensors(load_map("t=0:s,leg_angle_0=1,current_3=2,leg_angle_2=3")) == [
+        "leg_angle", "current_3"]  # the packets' leg angle is the reference leg's (0)
 
 
 def test_inline_map(tmp_path: Path) -> None:
@@ -80,6 +93,40 @@ def test_bad_csv_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert_refused(["import-csv", str(csv), "--columns", "dogsurf", "-o", str(out)], capsys,
                    *says)
     assert not out.exists()
+
+
+def test_a_missing_file_a_directory_or_a_binary_file_is_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = str(tmp_path / "out.mcap")
+    gone = tmp_path / "gone.csv"
+    assert_refused(["import-csv", str(gone), "--columns", "dogsurf", "-o", out], capsys,
+                   f"CSV log {gone} does not exist")
+    assert_refused(["import-csv", str(tmp_path), "--columns", "dogsurf", "-o", out], capsys,
+                   f"{tmp_path} is a directory", "one CSV log file")
+    binary = tmp_path / "run.mcap.csv"
+    binary.write_bytes(b"\x89MCAP0\r\n\xf0\x28\x8c\x28" * 10)
+    err = assert_refused(["import-csv", str(binary), "--columns", "dogsurf", "-o", out],
+                         capsys, f"{binary} is not UTF-8 text", "byte 0x")
+    assert "codec" not in err and "Errno" not in err
+    assert not Path(out).exists()
+
+
+def test_nan_values_are_kept_with_a_note(tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    csv = dogsurf_like(tmp_path / "a.csv")
+    rows = csv.read_text().splitlines()
+    rows[4] = "nan," + rows[4].split(",", 1)[1]
+    rows[7] = ",".join(["NaN", "nan", *rows[7].split(",")[2:]])
+    csv.write_text("\n".join(rows) + "\n")
+    says = "3 value(s) are NaN, the first in row 5: kept as sensor dropouts"
+    assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
+                 str(tmp_path / "a.mcap")]) == 0
+    assert f"note: {says}" in capsys.readouterr().out
+    assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
+                 str(tmp_path / "b.mcap"), "--json"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert any(n.startswith(says) and "unusable" in n for n in notes), notes
+    assert np.isnan(Recording.open(tmp_path / "b.mcap").sensors().block.accel_mps2).sum() == 3
 
 
 def test_bad_maps_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
