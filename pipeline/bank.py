@@ -97,7 +97,7 @@ class GaitModel:
         for c, other in enumerate(self.class_names):
             if c != cluster and other == name:
                 raise ValueError(f"{name!r} already names another cluster of gait "
-                                 f"{self.gait!r} ({c + 1} of {len(self.class_names)})")
+                                 f"{self.gait!r} (cluster {c + 1} of {len(self.class_names)})")
         self.class_names[cluster] = name
         self.terrains = list(dict.fromkeys(self.class_names))
         self.__post_init__()
@@ -228,9 +228,11 @@ class ClassifierBank:
         C = n_classes if n_classes is not None else len(terrains_seen)
         # Enough cycles for the clustering: 3 per class at least, and min_packets.
         need = max(min_packets, 3 * max(C, 2), k + 2 if classifier == "knn" else 0)
+        # the packets' own word in the reasons (a window packet is no leg cycle)
+        unit = "windows" if packets and packets[0].kind == "window" else "cycles"
         if len(packets) < need:
             what = f"{C} terrains" if C >= 2 else "2 terrains"
-            return f"{len(packets)} usable cycles, needs at least {need} (for {what})"
+            return f"{len(packets)} usable {unit}, needs at least {need} (for {what})"
         if labels is not None and C < 2:
             return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
         # Training only (see the imports above).
@@ -241,7 +243,7 @@ class ClassifierBank:
         data = np.stack([p.data for p in packets])
         flat = data.reshape(len(data), -1)
         if not np.any(np.ptp(flat, axis=0) > 1e-12):
-            return (f"its {len(packets)} cycles are all identical (constant signals): "
+            return (f"its {len(packets)} {unit} are all identical (constant signals): "
                     "nothing to cluster; check the sensors")
         groups = run_groups(packets)
         feats = GaitFeatures(n_components, select=select).fit(data, groups=groups)

@@ -135,14 +135,26 @@ def run(args: argparse.Namespace) -> int:
     settings = load_settings(seed=args.seed, models_dir=args.models_dir)
     from backend.models.learn import parse_label
 
-    if not args.recordings and (args.terrains is not None or args.label or args.single_gait
-                                or args.packets is not None or args.window_s is not None
-                                or args.axes is not None):
-        raise ValueError("--terrains, --label, --single-gait, --packets, --window-s and --axes "
-                         "need --recordings")
+    if not args.recordings:
+        given = [flag for flag, value in (
+            ("--terrains", args.terrains is not None), ("--label", bool(args.label)),
+            ("--single-gait", args.single_gait), ("--packets", args.packets is not None),
+            ("--window-s", args.window_s is not None), ("--axes", args.axes is not None))
+            if value]
+        if given:
+            raise ValueError(f"{' and '.join(given)} {'needs' if len(given) == 1 else 'need'} "
+                             "--recordings (the simulated set has its own terrains)")
     packets, window_s = _packet_options(args)
+    _check_components(args.components, packets)
     labels = [parse_label(t) for t in args.label]
     if args.recordings:
+        seen: dict[Path, str] = {}
+        for r in args.recordings:
+            same = seen.setdefault(Path(r).resolve(), r)
+            if same != r or args.recordings.count(r) > 1:
+                raise ValueError(f"--recordings: {r} is given twice"
+                                 + (f" (as {same})" if same != r else "")
+                                 + ": each recording trains once")
         dirs = [r for r in args.recordings if Path(r).is_dir()]
         if dirs:
             raise ValueError(f"--recordings {', '.join(dirs)}: a directory; give recording "
@@ -167,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
             packets=packets,
             window_s=window_s,
             select=args.axes,
+            min_gaits=1 if args.single_gait else 2,
         )
         source = "recordings"
         _check_gaits(bank, single_gait=args.single_gait)
@@ -251,21 +264,41 @@ def _packet_options(args: argparse.Namespace) -> tuple[str, float]:
     return packets, w
 
 
+def _check_components(components: int | None, packets: str) -> None:
+    """--components within the values of one packet, before any reading (else the features
+    refuse it only after the recordings are read and cut)."""
+    from pipeline.packets import N_SENSORS, Packetizer
+    from pipeline.windows import WINDOW_STATS
+
+    if components is None:
+        return
+    columns = Packetizer().n_samples if packets == "cycle" else len(WINDOW_STATS)
+    n_values = N_SENSORS * columns
+    if components > n_values:
+        raise ValueError(f"--components must be at most {n_values}, the values of one "
+                         f"{'leg-cycle' if packets == 'cycle' else 'window'} packet, got "
+                         f"{components}")
+
+
 def _check_gaits(bank: Any, *, single_gait: bool) -> None:
-    """One trained gait cannot adapt: refuse unless --single-gait says that is intended."""
+    """One trained gait cannot adapt: refuse unless --single-gait says that is intended (the
+    trainer refused recordings of one gait before clustering; this is the case of a second
+    gait walked but too short to train)."""
+    from backend.models.training import one_gait_refusal
+
     if len(bank.gaits) >= 2 or single_gait:
         return
     gait = bank.gaits[0]
     n = (bank.model(gait).info or {}).get("n_train")
+    word = "windows" if (getattr(bank, "training", None) or {}).get("packets") == "window" \
+        else "cycles"
     others = "; ".join(f"gait {g}: {why}" for g, why in bank.skipped.items())
-    raise ValueError(
-        f"only gait {gait} could be trained ({n} cycles"
-        + (f"; {others}" if others else "; the recordings walk no other gait")
-        + "): a model with one gait can never switch gait; record the other gaits too, or "
-        "pass --single-gait to train it for terrain identification only")
+    raise ValueError(one_gait_refusal(gait, f"{n} {word}",
+                                      others or "the recordings walk no other gait"))
 
 
 def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
+    word = "windows" if notes.get("packets") == "window" else "cycles"
     console.print(f"K criterion: {notes.get('k_criterion')}")
     for g, scan in (notes.get("k_scan") or {}).items():
         k = len(bank.model(g).class_names)
@@ -278,8 +311,10 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         console.print(f"  {g}: chose K = {k}  [{values}]")
     for lab in notes.get("labels") or []:
         where = ", ".join(f"{g} cluster {v['cluster'] + 1} ({100 * v['share']:.0f} % of "
-                          f"{v['cycles']} cycles)" for g, v in lab["named"].items())
-        console.print(f"label {lab['start_s']:g}:{lab['end_s']:g} s = {lab['name']}: {where}")
+                          f"{v['cycles']} {word})" for g, v in lab["named"].items())
+        n = f"{lab['recording'] + 1}/" if len(notes.get("recordings") or []) > 1 else ""
+        console.print(f"label {n}{lab['start_s']:g}:{lab['end_s']:g} s = {lab['name']}: "
+                      f"{where}")
     cross = notes.get("cross_gait") or {}
     links = cross.get("links") or []
     console.print(f"same ground across gaits ({cross.get('switches', 0)} gait switches): "
@@ -304,7 +339,7 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
     if notes.get("speed_source") is None and no_power:
         console.print("no speed source (odometry or /robot/truth speed) and no power source "
                       "(battery voltage and current read 0) in the recordings: no terrain "
-                      "property was measured, only the cycles counted")
+                      f"property was measured, only the {word} counted")
     elif notes.get("speed_source") is None:
         console.print("no speed source in the recordings (odometry or /robot/truth speed): "
                       "only power was measured per terrain")

@@ -175,9 +175,10 @@ def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[L
             c = int(np.argmax(counts))
             prev = done.get((gait, c))
             if prev is not None and prev != lab.name:
+                k = len(bank.model(gait).class_names)
                 raise ValueError(f"labels {prev!r} and {lab.name!r} both fall mostly in cluster "
-                                 f"{c + 1} of gait {gait}: the clustering does not tell them "
-                                 "apart (try --terrains with more terrains)")
+                                 f"{c + 1} of gait {gait}: its {k} clusters do not tell them "
+                                 f"apart (try --terrains {k + 1} or more)")
             rename_terrain(bank, gait, c, lab.name)
             done[(gait, c)] = lab.name
             named[gait] = {"cluster": c, "share": round(float(counts[c]) / len(cs), 3),

@@ -136,6 +136,7 @@ def train_from_recordings(
     packets: str = "cycle",
     window_s: float = 1.0,
     select: str | None = None,
+    min_gaits: int = 1,
 ) -> ClassifierBank:
     """Train on any recordings without ground truth (thesis sec. 5.1.3, unsupervised).
 
@@ -150,12 +151,15 @@ def train_from_recordings(
     The bank's training notes hold the K scan,
     the labelling, the measured terrain properties per (gait, cluster), the robot profile,
     and, when a recording has /robot/truth, the score against it (never used to train).
+    ``min_gaits``: recordings that walk fewer gaits are refused before any clustering (the
+    CLI asks for 2 unless --single-gait: a one-gait model can never switch gait).
 
     Raises
     ------
     ValueError
         No gait could be trained (each gait's reason: cycles it had vs needs, constant
-        signals), recordings of different robot profiles, or bad labels.
+        signals), recordings of different robot profiles, bad labels, or fewer gaits
+        walked than ``min_gaits``.
     """
     if not paths:
         raise ValueError("give at least one recording to train from")
@@ -167,6 +171,7 @@ def train_from_recordings(
     n_components = default_nc if n_components is None else n_components
     select = default_select if select is None else select
     unit = "leg cycles" if packets == "cycle" else f"{window_s:g} s windows"
+    word = "cycles" if packets == "cycle" else "windows"  # what a packet is, in messages
     with _progress(progress) as report:
         report(0.0, f"reading {len(paths)} recording(s)")
         runs = logged_runs(paths)
@@ -193,10 +198,16 @@ def train_from_recordings(
                 if packets == "cycle" else
                 f"the recordings gave no usable {window_s:g} s windows (shorter than a window, "
                 "or every window has gaps or bad samples)")
+        walked = sorted({p.gait for p in found})
+        n = sum(p.gait == walked[0] for p in found)
+        # (a gait with too few packets is left to the bank, whose message says how many)
+        if len(walked) < min_gaits and n >= min_packets:
+            raise ValueError(one_gait_refusal(walked[0], f"{n} {word}",
+                                              "the recordings walk no other gait"))
 
         def on_gait(done: float, total: int, gait: str) -> None:
             what = "clustered" if done == int(done) else "clustering"
-            report(0.3 + 0.6 * done / max(total, 1), f"{what} the {gait} cycles")
+            report(0.3 + 0.6 * done / max(total, 1), f"{what} the {gait} {word}")
 
         bank = ClassifierBank().fit(found, classifier=classifier, n_classes=n_terrains,
                                     random_state=seed, progress=on_gait,
@@ -229,7 +240,7 @@ def train_from_recordings(
         "packets": packets,
         "window_s": window_s if packets == "window" else None,
         "k_criterion": "largest K before the first whose shortest cluster dwell is under "
-                       "3 consecutive cycles (or a cluster under 2 % of the cycles)",
+                       f"3 consecutive {word} (or a cluster under 2 % of the {word})",
         "k_scan": {g: bank.model(g).info.get("k_scan") for g in bank.gaits},
         "gaits": list(bank.gaits),
         "skipped": dict(bank.skipped),
@@ -245,6 +256,14 @@ def train_from_recordings(
     }
     bank.measured = learn.measured_utility(bank)  # type: ignore[attr-defined]
     return bank
+
+
+def one_gait_refusal(gait: str, had: str, others: str) -> str:
+    """Why a model of one gait is refused (``had``: what it was trained on; ``others``: why
+    no other gait was)."""
+    return (f"only gait {gait} could be trained ({had}; {others}): a model with one gait can "
+            "never switch gait; record the other gaits too, or pass --single-gait to train it "
+            "for terrain identification only")
 
 
 def _check_window_holds_samples(window_s: float, runs: Sequence[LoggedRun]) -> None:

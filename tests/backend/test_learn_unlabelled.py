@@ -214,6 +214,24 @@ def test_too_few_cycles_and_one_gait_are_refused(
                  "-o", str(tmp_path / "c.json")]) == 2  # short has B cycles only, too
 
 
+def test_one_gait_walked_is_refused_before_clustering_and_a_recording_given_twice(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "--recordings", str(logs["B-raw"]), "--terrains", "2",
+                 "-o", str(tmp_path / "b.json")]) == 2
+    err = capsys.readouterr().err
+    # refused once the recordings are cut, before any gait is clustered
+    assert "only gait B could be trained (" in err and "cycles; the recordings walk no " \
+        "other gait)" in err and "clustered the" not in err and "clustering the" not in err
+    other_spelling = f"{logs['B'].parent}/./{logs['B'].name}"  # (pathlib would drop the .)
+    for twice, says in (([str(logs["B"]), str(logs["B"])], f"{logs['B']} is given twice"),
+                        ([str(logs["B"]), str(logs["D"]), other_spelling],
+                         f"{other_spelling} is given twice (as {logs['B']})")):
+        assert main(["train", "--recordings", *twice, "-o", str(tmp_path / "t.json")]) == 2
+        err = capsys.readouterr().err
+        assert says in err and err.count("\n") == 1, err
+    assert not (tmp_path / "t.json").exists()
+
+
 def test_constant_signals_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]
                                       ) -> None:
     from backend.core.samples import Sample

@@ -94,10 +94,21 @@ def test_window_options_are_checked_with_the_flags_names(
         assert main(["train", *rec, *extra]) == 2
         err = capsys.readouterr().err
         assert says in err and err.count("\n") == 1 and "Traceback" not in err, err
+    # Only the flags given are named.
     assert main(["train", "--packets", "window", "-o", str(tmp_path / "y.json")]) == 2
-    assert "need --recordings" in capsys.readouterr().err
-    assert main(["train", "--axes", "persistence", "-o", str(tmp_path / "y.json")]) == 2
-    assert "need --recordings" in capsys.readouterr().err
+    assert "error: --packets needs --recordings" in capsys.readouterr().err
+    assert main(["train", "--axes", "persistence", "--terrains", "3",
+                 "-o", str(tmp_path / "y.json")]) == 2
+    assert "error: --terrains and --axes need --recordings" in capsys.readouterr().err
+    # --components beyond one packet's values is refused before any reading.
+    for extra, says in ((["--packets", "window", "--components", "40"],
+                         "--components must be at most 39, the values of one window packet, "
+                         "got 40"),
+                        (["--components", "391"],
+                         "--components must be at most 390, the values of one leg-cycle "
+                         "packet, got 391")):
+        assert main(["train", "--recordings", "nowhere.mcap", *extra]) == 2
+        assert says in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
 
 
@@ -164,3 +175,13 @@ def test_a_model_of_an_imu_only_log_refuses_a_recording_with_legs_and_currents(
     with pytest.raises(ModelFileError, match="its sensors are .*'current_5'.*this robot's "
                        "are \\['accel_x'"):
         store.check_recording(bank, imu_meta)
+
+
+def test_window_packets_are_called_windows_in_the_reasons(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A gait with too few packets says how many *windows* it had, not cycles."""
+    assert main(["train", "--recordings", str(logs["cycle-run"]), "--packets", "window",
+                 "--window-s", "5", "--single-gait", "-o", str(tmp_path / "w.json")]) == 2
+    err = capsys.readouterr().err
+    assert "gait B:" in err and "usable windows, needs at least 20" in err, err
+    assert "cycles" not in err.splitlines()[-1]
