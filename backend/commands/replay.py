@@ -107,6 +107,7 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
 def run(args: argparse.Namespace) -> int:
     from backend.models.engines import engine_factory
     from backend.models.engines import model_hash_of as model_hash
+    from backend.models.training_sets import robot_profile
     from backend.recording.reader import Recording
     from backend.replay.whatif import (
         PipelineRun,
@@ -120,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.drops import run_notes
     from pipeline.events import PacketClassified
     from pipeline.learning import bank_gaits
+    from pipeline.packets import SENSOR_NAMES
 
     rec = Recording.open(args.recording)
     track = rec.sensors()
@@ -184,6 +186,12 @@ def run(args: argparse.Namespace) -> int:
             recorded = PipelineRun.from_events(run_with(base, "recorded config")[0])
         report = compare(track, recorded, alt_run, truth_terrain=_truth_timeline(rec))
         out["compare"] = report.to_dict()
+        sensors = robot_profile(rec.metadata)["sensors"]
+        if len(sensors) < len(SENSOR_NAMES):
+            notes.append("time and energy are priced with the hexapod simulator's calibration "
+                         f"(Table 5-1); this recording's robot has {len(sensors)} of its "
+                         f"{len(SENSOR_NAMES)} sensors, so read them as the hexapod's what-if, "
+                         "not this robot's")
     if args.json:
         print(json.dumps(out, indent=2, default=str))
         return 0
@@ -227,5 +235,9 @@ def _print(out: dict[str, Any]) -> None:
               f"({c['energy_difference_j']:+.0f} J)")
         if c["not_estimated_s"]:
             print(f"  not estimated (no table for swim/surf/water): {c['not_estimated_s']:.1f} s")
+        if c["unpriced_s"]:
+            print(f"  energies cover {c['duration_s'] - c['unpriced_s'] - c['not_estimated_s']:.1f}"
+                  f" of {c['duration_s']:.1f} s: {c['unpriced_s']:.1f} s walked the same gait "
+                  "on both sides on ground the table cannot price (unnamed clusters, surf)")
     for n in out["notes"]:
         print(f"note: {n}")

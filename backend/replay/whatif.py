@@ -16,7 +16,10 @@ against ``dt`` and ``d * e(g_rec, terrain)`` for the recorded gait; the sums ove
 give the time and energy differences (energies are summed over the stretches the table can
 price). Stretches where both gaits are equal cost the same on both sides; stretches where they
 differ and the table cannot price (swim gaits, surf, water, a gait unknown to the
-catalogue) are left out and their total duration is reported as ``not_estimated_s``. The
+catalogue) are left out and their total duration is reported as ``not_estimated_s``;
+stretches where both walk the same gait on ground the table cannot price (an unnamed
+"terrain N" cluster, surf) count in both times but in neither energy, and their duration is
+``unpriced_s``, so the energies say how much of the run they cover. The
 alternative's decisions are taken on the recorded frames (the robot cannot re-walk the
 course), so a decision's later consequences on what the sensors would have shown are not
 modelled.
@@ -110,6 +113,7 @@ class WhatIfReport:
     recorded_energy_j: float = 0.0
     alternative_energy_j: float = 0.0
     not_estimated_s: float = 0.0
+    unpriced_s: float = 0.0
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -231,6 +235,8 @@ def compare(track: SensorTrack, recorded: PipelineRun, alternative: PipelineRun,
                 e = pr[0] * dt[i] * pr[1]
                 report.recorded_energy_j += e
                 report.alternative_energy_j += e
+            else:
+                report.unpriced_s += dt[i]
             continue
         pa = cache.setdefault((g_a, ter), _price(g_a, ter, table))
         if pr is None or pa is None:

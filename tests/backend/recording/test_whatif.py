@@ -47,7 +47,7 @@ def test_compare_by_hand() -> None:
     assert r.time_difference_s == pytest.approx(d_wet / 0.666 - 5.0)
     assert r.recorded_energy_j == pytest.approx(0.816 * 5 * 45 + d_wet * 46)
     assert r.energy_difference_j == pytest.approx(d_wet * (38 - 46))
-    assert r.not_estimated_s == 0 and r.alternative_switches == 1
+    assert r.not_estimated_s == 0 and r.unpriced_s == 0 and r.alternative_switches == 1
 
 
 def test_stretches_the_tables_cannot_price_are_reported_not_guessed() -> None:
@@ -56,8 +56,10 @@ def test_stretches_the_tables_cannot_price_are_reported_not_guessed() -> None:
     alternative = PipelineRun(Timeline([], []), Timeline([2 * S], ["swim"]), 1)
     r = compare(track, recorded, alternative, truth_terrain=Timeline([0], ["surf"]))
     assert r.not_estimated_s == pytest.approx(2.0)
-    # Left out of both sides: only the first (equal) half is counted.
+    # Left out of both sides: only the first (equal) half is counted, in time; B on surf has
+    # no price, so no energy covers it, and the report says for how long.
     assert r.recorded_time_s == pytest.approx(2.0) == r.alternative_time_s
+    assert r.unpriced_s == pytest.approx(2.0) and r.recorded_energy_j == 0.0
     assert r.gait_differences[0].alternative == "swim"
 
 
