@@ -33,7 +33,7 @@ from backend.models.training import (
     train_simulated,
     training_fingerprint,
 )
-from backend.models.training_sets import robot_profile
+from backend.models.training_sets import profiles_agree, robot_profile
 from pipeline.bank import ClassifierBank
 from pipeline.identify.trust import GaitTrust
 
@@ -124,19 +124,18 @@ def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str =
     """ModelFileError unless the bank was trained on this robot profile (sensors, joints).
 
     A model without a profile is the simulator's (all 13 sensors, gaitwise's joints); one
-    whose profile has no sensors (from recordings, saved before they were recorded) is
-    checked on joint names only.
+    whose profile has no sensors (from recordings, saved before they were recorded), or a
+    profile without them (a CSV import made before imports named them), is checked on joint
+    names only.
     """
     trained = (getattr(bank, "training", None) or {}).get("profile") or robot_profile()
-    for key, what in (("sensors", "sensors"), ("joint_names", "joint names")):
-        if key not in trained:
-            continue
-        if list(trained.get(key, [])) != list(profile.get(key, [])):
-            raise ModelFileError(
-                f"model {where or 'file'} was trained on another robot profile: its {what} "
-                f"are {list(trained.get(key, []))}, this robot's are "
-                f"{list(profile.get(key, []))}; train one on this robot's logs with "
-                "`gaitwise train --recordings ...`")
+    differs = profiles_agree(trained, profile)
+    if differs is not None:
+        key = "sensors" if differs == "sensors" else "joint_names"
+        raise ModelFileError(
+            f"model {where or 'file'} was trained on another robot profile: its {differs} "
+            f"are {list(trained[key])}, this robot's are {list(profile[key])}; train one on "
+            "this robot's logs with `gaitwise train --recordings ...`")
 
 
 def model_packets(bank: Any) -> tuple[str, float]:

@@ -175,12 +175,17 @@ def train_from_recordings(
     with _progress(progress) as report:
         report(0.0, f"reading {len(paths)} recording(s)")
         runs = logged_runs(paths)
-        profiles = {json.dumps(r.profile, sort_keys=True) for r in runs}
-        if len(profiles) > 1:
-            raise ValueError("the recordings come from different robot profiles (sensors or "
-                             "joint names differ): " + "; ".join(
-                                 f"{r.path.name}: joints {r.profile['joint_names']}, "
-                                 f"sensors {r.profile['sensors']}" for r in runs))
+        profile, differs = runs[0].profile, None
+        for r in runs[1:]:  # against what the recordings so far have said
+            differs = ts.profiles_agree(profile, r.profile)
+            if differs is not None:
+                break
+            profile = ts.common_profile([profile, r.profile])
+        if differs is not None:
+            raise ValueError(f"the recordings come from different robot profiles ({differs} "
+                             "differ): " + "; ".join(
+                                 f"{r.path.name}: joints {r.profile['joint_names']}, sensors "
+                                 f"{r.profile.get('sensors', 'not recorded')}" for r in runs))
         learn.check_labels(labels, runs)
         if packets == "window":
             _check_window_holds_samples(window_s, runs)
@@ -251,7 +256,7 @@ def train_from_recordings(
                          else None),
         "power_source": ("battery V x A" if any(learn.has_power_source(r) for r in runs)
                          else None),
-        "profile": runs[0].profile,
+        "profile": profile,
         "score": score,
     }
     bank.measured = learn.measured_utility(bank)  # type: ignore[attr-defined]

@@ -171,14 +171,39 @@ def robot_profile(metadata: dict[str, Any] | None = None) -> dict[str, Any]:
     simulator's and gaitwise's own are ``pipeline.gaits.LEG_NAMES``. The sensors are the
     packet rows (``SENSOR_NAMES``) the robot logs: a CSV import names the ones its column
     map gives (``sensors``; an IMU-only log has no leg angle or currents, 0 in every frame);
-    without the key, all 13 (the simulator's, a ROS 2 bag's, the live link's).
+    without the key, all 13 (the simulator's, a ROS 2 bag's, the live link's), except for a
+    CSV import made before imports wrote the key: its sensors are not known, so the profile
+    has no ``sensors`` and is compared on joint names only (``profiles_agree``).
     """
     meta = metadata or {}
     joints = meta.get("joint_names") or list(LEG_NAMES)
     logged = meta.get("sensors")
-    sensors = (list(SENSOR_NAMES) if not isinstance(logged, list) or not logged
-               else [s for s in SENSOR_NAMES if s in logged])
-    return {"sensors": sensors, "joint_names": [str(j) for j in joints]}
+    known = [s for s in SENSOR_NAMES if s in logged] if isinstance(logged, list) else []
+    profile: dict[str, Any] = {"joint_names": [str(j) for j in joints]}
+    if known:
+        profile["sensors"] = known
+    elif meta.get("source") != "csv":
+        profile["sensors"] = list(SENSOR_NAMES)
+    return profile
+
+
+def profiles_agree(a: dict[str, Any], b: dict[str, Any]) -> str | None:
+    """None if two robot profiles agree, else what differs ("sensors" or "joint names"); a
+    key one of them lacks (sensors not known) is not compared."""
+    for key, what in (("sensors", "sensors"), ("joint_names", "joint names")):
+        if key in a and key in b and list(a[key]) != list(b[key]):
+            return what
+    return None
+
+
+def common_profile(profiles: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The profile of recordings that agree (``profiles_agree`` pairwise): the first one's,
+    with the sensors of the first that knows them."""
+    out = dict(profiles[0])
+    for p in profiles[1:]:
+        if "sensors" in p and "sensors" not in out:
+            out["sensors"] = list(p["sensors"])
+    return out
 
 
 def logged_runs(paths: Sequence[Path | str]) -> list[LoggedRun]:

@@ -185,3 +185,21 @@ def test_window_packets_are_called_windows_in_the_reasons(
     err = capsys.readouterr().err
     assert "gait B:" in err and "usable windows, needs at least 20" in err, err
     assert "cycles" not in err.splitlines()[-1]
+
+
+def test_an_old_import_trains_beside_one_that_names_its_sensors(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A CSV import that does not say its sensors (made before imports did) trains with one
+    that does, and the model keeps the sensors that are known; but it does not bridge two
+    recordings whose sensors differ."""
+    old = record_walk(tmp_path / "old.mcap", "D", seed=6, n_patches=6, truth=False,
+                      metadata={"source": "csv"})[0]
+    out = tmp_path / "m.json"
+    assert main(["train", "--recordings", str(old), str(logs["imu"]), "--packets", "window",
+                 "--terrains", "2", "-o", str(out)]) == 0, capsys.readouterr().err
+    capsys.readouterr()
+    assert store.load_bank(out).training["profile"]["sensors"] == IMU  # type: ignore[attr-defined]
+    assert main(["train", "--recordings", str(logs["imu"]), str(old), str(logs["B"]),
+                 "--packets", "window", "-o", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert "different robot profiles (sensors differ)" in err and "not recorded" in err, err

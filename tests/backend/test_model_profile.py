@@ -121,3 +121,23 @@ def test_the_simulator_refuses_a_model_of_an_imu_only_robot(
     assert main(["simulate", "--adaptive", "--duration", "2", "-o",
                  str(tmp_path / "s.mcap")]) == 2
     _one_line(capsys, "another robot profile: its sensors are ['accel_x'")
+
+
+def test_a_csv_import_that_does_not_name_its_sensors_is_checked_on_joints_only() -> None:
+    """An import made before imports named their sensors: not known, so neither refused nor
+    taken for all 13; recordings that name them must still agree among themselves."""
+    from backend.models.training_sets import common_profile, profiles_agree
+
+    old = robot_profile({"source": "csv"})
+    assert "sensors" not in old and old["joint_names"] == robot_profile()["joint_names"]
+    assert robot_profile({"source": "csv", "sensors": []}) == old
+    assert robot_profile({"source": "sim", "sensors": ["nonsense"]})["sensors"] == \
+        robot_profile()["sensors"]
+    imu, full = robot_profile({"source": "csv", "sensors": IMU}), robot_profile()
+    assert profiles_agree(imu, old) is None and profiles_agree(old, full) is None
+    assert profiles_agree(imu, full) == "sensors"
+    assert profiles_agree(robot_profile({"joint_names": OTHER_JOINTS}), old) == "joint names"
+    assert common_profile([old, imu]) == imu and common_profile([imu, old]) == imu
+    store.check_profile(_bank(sensors=IMU), old)  # no refusal
+    with pytest.raises(ModelFileError, match="its sensors are"):
+        store.check_profile(_bank(sensors=IMU), full)
