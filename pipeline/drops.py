@@ -8,8 +8,6 @@ change) is only counted.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Mapping, Sequence
-
 from pipeline.events import PipelineWarning
 
 # Drop reasons that are part of normal operation, not bad input: no warning event.
@@ -55,29 +53,3 @@ class DropLog:
             self.count(reason)
             return None
         return self.warn(t_ns, reason, detail)
-
-
-def run_notes(counts: Mapping[str, int], *, classified: int, packets: str,
-              walked: Sequence[str], trained: Collection[str] | None) -> list[str]:
-    """Notes for a run's summary when the pipeline could not say much about it.
-
-    ``counts``: pipeline warnings by code; ``classified``: packets classified; ``packets``:
-    the model's packet kind; ``walked``: the gaits walked; ``trained``: the gaits the model
-    has classifiers for (None: it does not say). Packets of a gait without a classifier are
-    dropped (``no_classifier``), and frames that never make a packet (a leg-cycle model on a
-    log whose reference leg never turns) give no warning at all: both would leave a summary
-    with few or no terrain estimates and no word why.
-    """
-    notes: list[str] = []
-    missing = [g for g in dict.fromkeys(walked) if trained is not None and g not in trained]
-    if counts.get("no_classifier"):
-        notes.append(f"the model has no classifier for gait {', '.join(missing) or '?'} "
-                     f"(it has {', '.join(sorted(trained or [])) or 'none'}): "
-                     f"{counts['no_classifier']} packet(s) of it were dropped unclassified; "
-                     "train the model on logs of that gait")
-    if classified == 0 and not any(counts.values()):
-        notes.append("no leg cycle was found: the reference leg never completed a cycle (a "
-                     "log without leg angles, e.g. IMU-only, needs a model trained with "
-                     "--packets window)" if packets == "cycle" else
-                     "no time window was complete (the run is shorter than one window)")
-    return notes

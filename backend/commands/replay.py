@@ -105,6 +105,7 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
 
 
 def run(args: argparse.Namespace) -> int:
+    from backend.live.run_notes import run_notes
     from backend.models.engines import engine_factory
     from backend.models.engines import model_hash_of as model_hash
     from backend.models.training_sets import robot_profile
@@ -118,7 +119,6 @@ def run(args: argparse.Namespace) -> int:
         replay_pipeline,
         with_overrides,
     )
-    from pipeline.drops import run_notes
     from pipeline.events import PacketClassified
     from pipeline.learning import bank_gaits
     from pipeline.packets import SENSOR_NAMES
@@ -143,8 +143,9 @@ def run(args: argparse.Namespace) -> int:
     h = model_hash(model)
     if h and rec.metadata.get("model_hash") and h != rec.metadata["model_hash"]:
         notes.append(f"recorded with model {rec.metadata['model_hash']}, replayed with {h}")
-    makers = {cfg.classifier: engine_factory(_model_for_classifier(
-        model, cfg.classifier, args, show, notes)) for cfg in (base, alt)}
+    banks = {cfg.classifier: _model_for_classifier(model, cfg.classifier, args, show, notes)
+             for cfg in (base, alt)}
+    makers = {c: engine_factory(bank) for c, bank in banks.items()}
 
     def run_with(cfg: Any, label: str) -> tuple[list[Any], float]:
         engine = makers[cfg.classifier](cfg, track.gaits[0])
@@ -170,13 +171,14 @@ def run(args: argparse.Namespace) -> int:
         "frame_problems": dict(track.problems), "pipeline_warnings": _warnings(events),
         "notes": notes,
     }
-    if out["pipeline_warnings"]:
-        notes.append("the pipeline dropped packets: " + ", ".join(
-            f"{n} {code}" for code, n in out["pipeline_warnings"].items()))
-    classified = sum(isinstance(e, PacketClassified) for e in events)
-    notes.extend(run_notes(out["pipeline_warnings"], classified=classified,
+    import numpy as np
+
+    angle = track.block.leg_angle_rad[:, 0]
+    notes.extend(run_notes(out["pipeline_warnings"],
+                           packets_seen=sum(isinstance(e, PacketClassified) for e in events),
                            packets=alt.packets, walked=track.gaits,
-                           trained=bank_gaits(model)))
+                           trained=bank_gaits(banks[alt.classifier]),
+                           leg_turned=bool(angle.size and np.ptp(angle) > 1e-9)))
     if args.compare:
         if rec.topics.get("/pipeline/gait") or rec.topics.get("/pipeline/terrain"):
             recorded = PipelineRun.from_recording(rec)

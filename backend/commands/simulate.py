@@ -127,15 +127,13 @@ def run(args: argparse.Namespace) -> int:
     if rec.error:
         raise ValueError(rec.error)
     if engine is not None:
-        from pipeline.drops import run_notes
+        from backend.live.run_notes import run_notes
         from pipeline.learning import bank_gaits
 
-        if summary.warnings:  # as replay says it
-            notes.append("the pipeline dropped packets: " + ", ".join(
-                f"{n} {code}" for code, n in summary.warnings.items()))
-        notes.extend(run_notes(summary.warnings, classified=summary.classified,
+        notes.extend(run_notes(summary.warnings, packets_seen=summary.packets_seen,
                                packets=config.packets, walked=summary.gaits,
-                               trained=bank_gaits(getattr(engine, "bank", None))))
+                               trained=bank_gaits(getattr(engine, "bank", None)),
+                               leg_turned=summary.leg_turned))
     result = {"output": str(out), "frames": summary.frames, "duration_s": summary.duration_s,
               "distance_m": summary.distance_m, "energy_j": summary.energy_j,
               "energy_per_metre_j": summary.energy_per_metre_j,

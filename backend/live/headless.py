@@ -33,7 +33,8 @@ class RunSummary:
     gaits: list[str] = field(default_factory=list)
     terrains: list[str] = field(default_factory=list)
     error: str | None = None
-    classified: int = 0  # packets the pipeline classified
+    packets_seen: int = 0  # packets the pipeline was given (classified or dropped)
+    leg_turned: bool = False  # the reference leg's angle changed at least once
     warnings: dict[str, int] = field(default_factory=dict)  # pipeline warnings by code
 
     @property
@@ -68,12 +69,18 @@ def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive:
         engine.auto = adaptive
     ledger = RunLedger()
     first_t: int | None = None
+    first_angle: float | None = None
     with source:
         for sample in source:
             frame, truth = sample.frame, sample.truth
             t = int(frame.t_ns)
             walked = sample.gait if isinstance(sample.gait, str) else sample.gait.name
             first_t = t if first_t is None else first_t
+            angle = float(frame.leg_angle_rad[0])
+            if first_angle is None:
+                first_angle = angle
+            elif not summary.leg_turned and abs(angle - first_angle) > 1e-9:
+                summary.leg_turned = True
             for topic, msg in ledger.messages(frame, truth, walked):
                 recorder.write(topic, msg, t)
             summary.energy_j, summary.distance_m = ledger.energy_j, ledger.distance_m
@@ -86,7 +93,7 @@ def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive:
                     topic, msg = from_event(event)
                     recorder.write(topic, msg, int(event.t_ns))
                     if isinstance(event, PacketClassified):
-                        summary.classified += 1
+                        summary.packets_seen += 1
                     elif isinstance(event, PipelineWarning):
                         summary.warnings[event.code] = summary.warnings.get(event.code, 0) + 1
                     if (adaptive and isinstance(event, GaitDecision)

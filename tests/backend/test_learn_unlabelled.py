@@ -330,4 +330,15 @@ def test_a_run_the_model_cannot_classify_says_why(
                                                  f.accel_mps2, f.gyro_radps, f.battery_v,
                                                  f.battery_a), None, "B"))
     assert main(["replay", str(still), "--model", str(model)]) == 0
-    assert "note: no leg cycle was found" in capsys.readouterr().out
+    assert "note: no leg cycle was found: the reference leg's angle never changed" in \
+        capsys.readouterr().out
+    # A run shorter than one leg cycle is not blamed on the log (the legs did turn).
+    assert main(["simulate", "--gait", "B", "--duration", "0.4", "-o",
+                 str(tmp_path / "short.mcap"), "--json"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert any(n.startswith("no leg cycle was completed (the run is shorter than one leg "
+                            "cycle") for n in notes), notes
+    assert not any("never changed" in n for n in notes)
+    assert main(["replay", str(tmp_path / "short.mcap"), "--model", str(model)]) == 0
+    out = capsys.readouterr().out
+    assert "note: no leg cycle was completed" in out and "never changed" not in out
