@@ -168,9 +168,11 @@ def check_model(settings: Settings) -> None:
     missing, damaged or mismatched model is one line and exit 2, not a console without a
     pipeline. (Trains the default model first on a fresh machine, as the console would.)"""
     from backend.api.app import source_profile
-    from backend.models.store import console_model
+    from backend.models.store import TRAIN_FOR_THE_SIMULATOR, TRAIN_ON_THIS_ROBOT, console_model
 
-    console_model(settings, profile=source_profile(settings), progress=True)
+    console_model(settings, profile=source_profile(settings), progress=True,
+                  advice=TRAIN_FOR_THE_SIMULATOR if settings.source == "sim"
+                  else TRAIN_ON_THIS_ROBOT)
 
 
 def serve(settings: Settings, *, announce: bool = True) -> int:

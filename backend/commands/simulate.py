@@ -43,6 +43,12 @@ def register(subparsers: Any) -> None:
                    help="leg type (default rhex)")
     p.add_argument("--no-pipeline", action="store_true",
                    help="fixed gait only: record sensors, truth and power without the pipeline")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="model file the pipeline runs (default GAITWISE_MODEL, else the "
+                   "models folder's default.json, else the simulated training set's)")
+    p.add_argument("--models-dir", default=None, metavar="DIR",
+                   help="models folder (default GAITWISE_MODELS_DIR, else the per-user cache "
+                   "folder)")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON")
     p.set_defaults(func=run)
 
@@ -54,22 +60,20 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
         if adaptive:
             raise ValueError("--adaptive needs the pipeline; drop --no-pipeline")
         return None, None, None
+    from backend.core.errors import ModelFileError
     from backend.models.engines import engine_factory
     from backend.models.engines import model_hash_of as model_hash
+    from backend.models.store import TRAIN_FOR_THE_SIMULATOR, console_model
+    from backend.models.training_sets import robot_profile
     from pipeline.config import PipelineConfig
 
-    try:
-        from backend.models.store import check_profile, default_model, default_model_path
-        from backend.models.training_sets import robot_profile
-
-        model = default_model(settings)
-        check_profile(model, robot_profile(),  # the simulator logs all 13 sensors
-                      where=f"file {default_model_path(settings)}")
-    except Exception as exc:
+    try:  # the simulator logs all 13 sensors, with gaitwise's joint names
+        model, _ = console_model(settings, profile=robot_profile(),
+                                 advice=TRAIN_FOR_THE_SIMULATOR)
+    except ModelFileError as exc:
         if adaptive:
-            raise ValueError(f"--adaptive needs a trained model, which failed to load: {exc}"
-                             ) from None
-        notes.append(f"no pipeline events recorded: the trained model failed to load ({exc})")
+            raise ValueError(f"--adaptive needs a model for the simulator: {exc}") from None
+        notes.append(f"no pipeline events recorded: {exc}")
         return None, None, None
     config = getattr(model, "config", None) or PipelineConfig()
     return engine_factory(model)(config, gait), config, model_hash(model)
@@ -86,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.gaits import get_gait
 
     settings = load_settings(course=args.course, seed=args.seed, leg_type=args.leg_type,
-                             recordings_dir=args.recordings_dir)
+                             recordings_dir=args.recordings_dir, model=args.model,
+                             models_dir=args.models_dir)
     for name, value in (("--duration", args.duration), ("--distance", args.distance)):
         if value is not None and not value > 0:
             raise ValueError(f"{name} must be > 0, got {value}")

@@ -120,7 +120,13 @@ def save_bank(bank: ClassifierBank, path: Path | str) -> str:
     return digest
 
 
-def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str = "") -> None:
+TRAIN_ON_THIS_ROBOT = "train one on this robot's logs with `gaitwise train --recordings ...`"
+TRAIN_FOR_THE_SIMULATOR = ("the simulator is the hexapod: give a model trained on it (--model "
+                           "FILE, or `gaitwise train --simulated`)")
+
+
+def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str = "",
+                  advice: str = TRAIN_ON_THIS_ROBOT) -> None:
     """ModelFileError unless the bank was trained on this robot profile (sensors, joints).
 
     A model without a profile is the simulator's (all 13 sensors, gaitwise's joints); one
@@ -134,8 +140,7 @@ def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str =
         key = "sensors" if differs == "sensors" else "joint_names"
         raise ModelFileError(
             f"model {where or 'file'} was trained on another robot profile: its {differs} "
-            f"are {list(trained[key])}, this robot's are {list(profile[key])}; train one on "
-            "this robot's logs with `gaitwise train --recordings ...`")
+            f"are {list(trained[key])}, this robot's are {list(profile[key])}; {advice}")
 
 
 def model_packets(bank: Any) -> tuple[str, float]:
@@ -310,7 +315,7 @@ def default_model(
 
 def console_model(
     settings: Settings, *, profile: dict[str, Any] | None = None,
-    progress: bool | ProgressCallback = True,
+    progress: bool | ProgressCallback = True, advice: str = TRAIN_ON_THIS_ROBOT,
 ) -> tuple[ClassifierBank, Path]:
     """The bank ``serve`` / ``replay`` run and the file the console saves names to.
 
@@ -322,12 +327,15 @@ def console_model(
     """
     if settings.model is not None:
         path = Path(settings.model)
-        return load_bank(path, profile=profile), path
+        bank = load_bank(path)
+        if profile is not None:
+            check_profile(bank, profile, where=f"file {path}", advice=advice)
+        return bank, path
     bank = default_model(settings, progress=progress)
     path = default_model_path(settings)
     if profile is not None:
         check_profile(bank, profile, where=f"file {path}" if path.exists() else
-                      "(the simulated training set's)")
+                      "(the simulated training set's)", advice=advice)
     return bank, path
 
 
