@@ -220,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
     if source == "recordings":
         summary.update({k: notes.get(k) for k in ("k_criterion", "k_scan", "labels", "score",
                                                   "properties", "speed_source", "power_source",
+                                                  "recordings_without_power",
                                                   "cross_gait")})
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -334,15 +335,16 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         if links:
             console.print(f"cross-gait links on the same true terrain: "
                           f"{links['same_true_terrain']} of {links['links']}")
-    # (a model trained before "power_source" was noted measured power from every log)
-    no_power = "power_source" in notes and notes["power_source"] is None
-    if notes.get("speed_source") is None and no_power:
-        console.print("no speed source (odometry or /robot/truth speed) and no power source "
-                      "(battery voltage and current read 0) in the recordings: no terrain "
-                      f"property was measured, only the {word} counted")
-    elif notes.get("speed_source") is None:
-        console.print("no speed source in the recordings (odometry or /robot/truth speed): "
-                      "only power was measured per terrain")
-    elif no_power:
-        console.print("no power source in the recordings (battery voltage and current read "
-                      "0): only speed was measured per terrain, no energy per metre")
+    lacking = []
+    if notes.get("speed_source") is None:
+        lacking.append("speed (the only speed source is /robot/truth, the simulator's), so "
+                       "no energy per metre either")
+    # (a model trained before this was noted measured power from every log)
+    no_power = notes.get("recordings_without_power") or []
+    if no_power:
+        where = ("any recording" if len(no_power) == len(notes.get("recordings") or [])
+                 else ", ".join(no_power))
+        lacking.append(f"power (the battery's voltage and current read 0 in {where})")
+    if lacking:
+        console.print(f"not measured per terrain ({word} counted all the same): "
+                      + "; ".join(lacking))

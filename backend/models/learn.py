@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from backend.models.training_sets import LoggedRun
 from pipeline.adapt import UNKNOWN_TERRAIN, MeasuredUtility
@@ -273,7 +274,7 @@ def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
     for run, pk in zip(runs, packets, strict=True):
         t = run.block.t_ns
         power = np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a)
-        has_power = has_power_source(run)
+        has_power = _reads_power(power)
         for p, c in zip(pk, _clusters(bank, pk), strict=True):
             if c < 0:
                 continue
@@ -322,7 +323,10 @@ def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
 def has_power_source(run: LoggedRun) -> bool:
     """Whether the run's battery voltage x current reads anything but 0 (a log without a
     battery reads 0 in every frame)."""
-    power = np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a)
+    return _reads_power(np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a))
+
+
+def _reads_power(power: NDArray[np.float64]) -> bool:
     return bool(np.any(np.isfinite(power) & (power != 0.0)))
 
 

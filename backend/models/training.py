@@ -256,6 +256,8 @@ def train_from_recordings(
                          else None),
         "power_source": ("battery V x A" if any(learn.has_power_source(r) for r in runs)
                          else None),
+        "recordings_without_power": [r.path.name for r in runs
+                                     if not learn.has_power_source(r)],
         "profile": profile,
         "score": score,
     }

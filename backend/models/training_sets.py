@@ -140,8 +140,8 @@ class LoggedRun:
     terrain : list of str (n,) or None
         Ground truth per frame when the recording has /robot/truth; used only to score.
     speed_mps : ndarray (n,) or None
-        Ground speed per frame (the simulator's /robot/truth speed; a real robot's odometry
-        when it is recorded), for the measured terrain properties.
+        Ground speed per frame: the simulator's /robot/truth speed, the only source read so
+        far (a real robot's odometry is not), for the measured terrain properties.
     profile : dict
         The robot profile the recording was made with (``robot_profile``).
     """

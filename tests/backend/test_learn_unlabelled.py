@@ -190,12 +190,15 @@ def test_a_log_without_a_battery_measures_no_power(
             assert row["power_w"] is None and row["energy_per_metre_j"] is None
     assert main(["train", "--recordings", str(flat["B"]), str(flat["D"]), "--terrains", "2",
                  "-o", str(tmp_path / "t.json")]) == 0
-    assert "no power source in the recordings" in capsys.readouterr().out
+    out = " ".join(capsys.readouterr().out.split())  # (rich wraps at the terminal's width)
+    assert "not measured per terrain (cycles counted all the same): power (the battery's " \
+        "voltage and current read 0 in any recording)" in out
     # One log with a battery and one without: power is measured on the one that has it.
     code, summary, err = _train(["--recordings", str(logs["B"]), str(flat["D"]),
                                  "--terrains", "2", "-o", str(tmp_path / "mixed.json")], capsys)
     assert code == 0, err
     assert summary["power_source"] == "battery V x A"
+    assert summary["recordings_without_power"] == [flat["D"].name]
     assert all(row["power_w"] > 0 for row in summary["properties"]["B"])
     assert all(row["power_w"] is None for row in summary["properties"]["D"])
 
