@@ -28,9 +28,10 @@ keep the log's own times (no resampling): the window packetizer resamples each w
 Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row and what is
 wrong: a column the file does not have, a value that is not a number (or is infinite), time
 that does not increase, an unknown field or unit in the map. A sensor value of NaN is kept (a
-sensor dropout) with a note of how many and the first row: the packets holding those
-frames are unusable and dropped. The CSV is only read; OUT is a new file
-(``backend.recording.output``), written whole or not at all.
+sensor dropout) with a note of how many, in which fields and the first row: a packet holding
+one in a sensor it reads (the IMU, the currents, the reference leg's angle) is unusable and
+dropped; a NaN battery reading leaves power unmeasured there. The CSV is only read; OUT is
+a new file (``backend.recording.output``), written whole or not at all.
 """
 
 from __future__ import annotations
@@ -260,6 +261,7 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         gaits: list[str] = []
         unit_ns = UNITS_NS[cmap.time_unit]
         n_nan, first_nan = 0, 0
+        nan_in: dict[str, int] = {}
         for r, row in enumerate(rows, start=2 if cmap.header else 1):
             if max_rows is not None and len(times) >= max_rows:
                 break
@@ -281,6 +283,7 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
                 v = _cell(row, i, path, r, k, allow_nan=True)
                 if math.isnan(v):
                     n_nan, first_nan = n_nan + 1, first_nan or r
+                    nan_in[k] = nan_in.get(k, 0) + 1
                 values[k].append(v * c.scale + c.offset)
             if g_col is not None:
                 g = row[g_col].strip()
@@ -307,9 +310,32 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
     notes = [f"not in the log (0 in every frame): {', '.join(absent)}"] if absent else []
     if n_nan:  # kept (a sensor dropout is a fact of the log), but never silently
         notes.append(f"{n_nan} value(s) are NaN, the first in row {first_nan}: kept as sensor "
-                     "dropouts; the packets (leg cycles or windows) holding those frames are "
-                     "unusable and dropped")
+                     f"dropouts ({', '.join(f'{k} {c}' for k, c in nan_in.items())}); "
+                     + _nan_effects(nan_in))
     return CsvFrames(block, gaits or [gait] * n, notes)
+
+
+# The fields a packet reads (``pipeline.packets``: the IMU, the motor currents and the
+# reference leg's angle); the battery only prices power, the other legs' angles are not read.
+_PACKET_FIELDS = frozenset({"accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z",
+                            "leg_angle_0", *(f"current_{i}" for i in range(6))})
+
+
+def _nan_effects(nan_in: dict[str, int]) -> str:
+    """What NaN values in these fields do downstream, in words."""
+    read = [k for k in nan_in if k in _PACKET_FIELDS]
+    power = [k for k in nan_in if k in ("battery_v", "battery_a")]
+    other = [k for k in nan_in if k not in _PACKET_FIELDS and k not in power]
+    said = []
+    if read:
+        said.append("a packet (leg cycle or window) holding one in a sensor it reads is "
+                    "unusable and dropped")
+    if power:
+        said.append("a NaN battery reading leaves power unmeasured there")
+    if other:
+        said.append(f"{', '.join(other)} {'is' if len(other) == 1 else 'are'} not read by "
+                    "the packets")
+    return "; ".join(said)
 
 
 def _time_ns(row: list[str], i: int, path: Path, r: int, unit_ns: int) -> int:

@@ -118,14 +118,16 @@ def test_nan_values_are_kept_with_a_note(tmp_path: Path,
     rows[4] = "nan," + rows[4].split(",", 1)[1]
     rows[7] = ",".join(["NaN", "nan", *rows[7].split(",")[2:]])
     csv.write_text("\n".join(rows) + "\n")
-    says = "3 value(s) are NaN, the first in row 5: kept as sensor dropouts"
+    says = "3 value(s) are NaN, the first in row 5: kept as sensor dropouts (accel_x 2, " \
+        "accel_y 1); a packet (leg cycle or window) holding one in a sensor it reads is " \
+        "unusable and dropped"
     assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
                  str(tmp_path / "a.mcap")]) == 0
     assert f"note: {says}" in capsys.readouterr().out
     assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
                  str(tmp_path / "b.mcap"), "--json"]) == 0
     notes = json.loads(capsys.readouterr().out)["notes"]
-    assert any(n.startswith(says) and "unusable" in n for n in notes), notes
+    assert any(n == says for n in notes), notes
     assert np.isnan(Recording.open(tmp_path / "b.mcap").sensors().block.accel_mps2).sum() == 3
 
 
