@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 from pathlib import Path
 
@@ -34,8 +35,10 @@ from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
 
 # The DogSurf logs where every real-data part looks ($GAITWISE_SHARED or ../shared beside the
-# checkout, DESIGN.md), else --dogsurf.
-DOGSURF = dogsurf_dir()
+# checkout, DESIGN.md), else --dogsurf (GAITWISE_DOGSURF, this script's own variable before,
+# still names the folder itself).
+DOGSURF = Path(os.environ["GAITWISE_DOGSURF"]) if os.environ.get("GAITWISE_DOGSURF") \
+    else dogsurf_dir()
 
 
 def simulated(seed: int, folder: Path, *, n_patches: int = 24) -> dict:
@@ -116,7 +119,8 @@ def main() -> None:
                   f"{100 * r['accuracy']:.1f} % vs k-means {100 * r['kmeans_accuracy']:.1f} % "
                   f"({r['n']} windows, 5 surfaces)", flush=True)
     else:
-        print(f"dogsurf: {missing_text(args.dogsurf)}")
+        print(f"dogsurf: not found at {args.dogsurf} (--dogsurf)" if args.dogsurf != DOGSURF
+              else f"dogsurf: {missing_text(args.dogsurf)}")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -283,10 +284,13 @@ def _check_window_holds_samples(window_s: float, runs: Sequence[LoggedRun]) -> N
         if t.size < 2:
             continue
         dt = float(np.median(np.diff(t))) / 1e9
-        if dt > 0 and window_s < need * dt:
+        if dt > 0 and window_s < need * dt * (1 - 1e-9):  # (3 x 0.003 is 0.009000...01)
+            # the shortest window said, rounded *up* to 3 digits, so it is itself accepted
+            digits = 2 - math.floor(math.log10(need * dt))
+            least = math.ceil(need * dt * 10 ** digits - 1e-6) / 10 ** digits
             raise ValueError(
                 f"--window-s {window_s:g} s holds fewer than {need} samples of {r.path.name} "
-                f"(one every {dt:.3g} s): give --window-s of at least {need * dt:.3g} s")
+                f"(one every {dt:.3g} s): give --window-s of at least {least:g} s")
 
 
 # ---------------------------------------------------------------- fingerprint

@@ -203,3 +203,22 @@ def test_an_old_import_trains_beside_one_that_names_its_sensors(
                  "--packets", "window", "-o", str(tmp_path / "x.json")]) == 2
     err = capsys.readouterr().err
     assert "different robot profiles (sensors differ)" in err and "not recorded" in err, err
+
+
+def test_the_shortest_window_said_is_itself_accepted() -> None:
+    """The message rounds the shortest --window-s up, never down (3 x 3 ms: 0.009 s)."""
+    import re
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from backend.models.training import _check_window_holds_samples
+
+    for dt_ns in (3_000_000, 4_111_000, 20_000_000, 33_333_333):
+        run = SimpleNamespace(block=SimpleNamespace(t_ns=np.arange(100) * dt_ns),
+                              path=Path("x.mcap"))
+        with pytest.raises(ValueError, match="holds fewer than 3 samples") as info:
+            _check_window_holds_samples(2.5 * dt_ns / 1e9, [run])  # type: ignore[list-item]
+        least = float(re.search(r"at least ([0-9.e-]+) s", str(info.value)).group(1))  # type: ignore[union-attr]
+        _check_window_holds_samples(least, [run])  # type: ignore[list-item]
+        assert least <= 1.01 * 3 * dt_ns / 1e9
