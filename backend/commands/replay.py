@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     from backend.live.run_notes import run_notes
     from backend.models.engines import engine_factory
     from backend.models.engines import model_hash_of as model_hash
-    from backend.models.training_sets import robot_profile
+    from backend.models.training_sets import profiles_agree, robot_profile
     from backend.recording.reader import Recording
     from backend.replay.whatif import (
         PipelineRun,
@@ -188,12 +188,15 @@ def run(args: argparse.Namespace) -> int:
             recorded = PipelineRun.from_events(run_with(base, "recorded config")[0])
         report = compare(track, recorded, alt_run, truth_terrain=_truth_timeline(rec))
         out["compare"] = report.to_dict()
-        sensors = robot_profile(rec.metadata)["sensors"]
-        if len(sensors) < len(SENSOR_NAMES):
+        theirs = robot_profile(rec.metadata)
+        if "sensors" not in theirs or profiles_agree(theirs, robot_profile()) is not None:
+            what = ("its sensors are not recorded" if "sensors" not in theirs
+                    else f"it has {len(theirs['sensors'])} of the hexapod's "
+                    f"{len(SENSOR_NAMES)} sensors" if theirs["sensors"] != list(SENSOR_NAMES)
+                    else "its joints are not the hexapod's")
             notes.append("time and energy are priced with the hexapod simulator's calibration "
-                         f"(Table 5-1); this recording's robot has {len(sensors)} of its "
-                         f"{len(SENSOR_NAMES)} sensors, so read them as the hexapod's what-if, "
-                         "not this robot's")
+                         f"(Table 5-1), and this recording's robot may be another ({what}): "
+                         "read them as the hexapod's what-if, not this robot's")
     if args.json:
         print(json.dumps(out, indent=2, default=str))
         return 0
@@ -239,7 +242,8 @@ def _print(out: dict[str, Any]) -> None:
             print(f"  not estimated (no table for swim/surf/water): {c['not_estimated_s']:.1f} s")
         if c["unpriced_s"]:
             print(f"  energies cover {c['duration_s'] - c['unpriced_s'] - c['not_estimated_s']:.1f}"
-                  f" of {c['duration_s']:.1f} s: {c['unpriced_s']:.1f} s walked the same gait "
-                  "on both sides on ground the table cannot price (unnamed clusters, surf)")
+                  f" of {c['duration_s']:.1f} s: for {c['unpriced_s']:.1f} s both sides ran "
+                  "the same gait where the table has no price (swim gaits, surf, water, "
+                  "unnamed clusters)")
     for n in out["notes"]:
         print(f"note: {n}")

@@ -7,6 +7,7 @@ One place for what the console runtime (``backend/live/runtime.py``) and a headl
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pydantic import BaseModel
@@ -74,7 +75,8 @@ class RunLedger:
             self.distance_m += abs(float(truth.speed_mps)) * dt_s
         battery_v, battery_a = float(frame.battery_v), float(frame.battery_a)
         power_w = battery_v * battery_a
-        self.energy_j += power_w * dt_s
+        if math.isfinite(power_w):  # a battery dropout: no energy for that frame, not NaN
+            self.energy_j += power_w * dt_s
         out.append(("/power", PowerMsg(
             t_ns=t, battery_v=battery_v, battery_a=battery_a, power_w=power_w,
             energy_j=self.energy_j, distance_m=self.distance_m,

@@ -173,16 +173,16 @@ def robot_profile(metadata: dict[str, Any] | None = None) -> dict[str, Any]:
     map gives (``sensors``; an IMU-only log has no leg angle or currents, 0 in every frame);
     without the key, all 13 (the simulator's, a ROS 2 bag's, the live link's), except for a
     CSV import made before imports wrote the key: its sensors are not known, so the profile
-    has no ``sensors`` and is compared on joint names only (``profiles_agree``).
+    has no ``sensors`` and is compared on joint names only (``profiles_agree``); so is one
+    whose ``sensors`` is None (the console's recording of a replay of such an import).
     """
     meta = metadata or {}
     joints = meta.get("joint_names") or list(LEG_NAMES)
-    logged = meta.get("sensors")
-    known = [s for s in SENSOR_NAMES if s in logged] if isinstance(logged, list) else []
+    logged = meta.get("sensors", ...)
     profile: dict[str, Any] = {"joint_names": [str(j) for j in joints]}
-    if known:
-        profile["sensors"] = known
-    elif meta.get("source") != "csv":
+    if isinstance(logged, list):  # what the log has, even none of the 13
+        profile["sensors"] = [s for s in SENSOR_NAMES if s in logged]
+    elif logged is ... and meta.get("source") != "csv":
         profile["sensors"] = list(SENSOR_NAMES)
     return profile
 

@@ -17,9 +17,9 @@ give the time and energy differences (energies are summed over the stretches the
 price). Stretches where both gaits are equal cost the same on both sides; stretches where they
 differ and the table cannot price (swim gaits, surf, water, a gait unknown to the
 catalogue) are left out and their total duration is reported as ``not_estimated_s``;
-stretches where both walk the same gait on ground the table cannot price (an unnamed
-"terrain N" cluster, surf) count in both times but in neither energy, and their duration is
-``unpriced_s``, so the energies say how much of the run they cover. The
+stretches where both run the same gait and the table has no price (a swim gait, surf or
+water, an unnamed "terrain N" cluster) count in both times but in neither energy, and their
+duration is ``unpriced_s``, so the energies say how much of the run they cover. The
 alternative's decisions are taken on the recorded frames (the robot cannot re-walk the
 course), so a decision's later consequences on what the sensors would have shown are not
 modelled.

@@ -222,3 +222,16 @@ def test_the_shortest_window_said_is_itself_accepted() -> None:
         least = float(re.search(r"at least ([0-9.e-]+) s", str(info.value)).group(1))  # type: ignore[union-attr]
         _check_window_holds_samples(least, [run])  # type: ignore[list-item]
         assert least <= 1.01 * 3 * dt_ns / 1e9
+
+
+def test_an_old_import_replays_and_compares_with_a_note(
+        window_model: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A CSV import that does not name its sensors replays with --compare (it crashed on
+    the pricing note), and the note says its sensors are not recorded."""
+    old = record_walk(tmp_path / "old.mcap", "B", seed=7, n_patches=2, truth=False,
+                      metadata={"source": "csv"})[0]
+    assert main(["replay", str(old), "--model", str(window_model), "--compare",
+                 "--json"]) == 0
+    notes = json.loads(capsys.readouterr().out)["notes"]
+    assert any("priced with the hexapod simulator's calibration" in n
+               and "its sensors are not recorded" in n for n in notes), notes

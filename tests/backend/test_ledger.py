@@ -50,3 +50,12 @@ def test_a_gap_adds_no_time_and_reset_starts_over() -> None:
     assert led.energy_per_metre_j == pytest.approx((4.8 + 48 * 0.4) / 0.5)
     led.reset()
     assert led.energy_j == 0.0 and led.distance_m == 0.0 and led.energy_per_metre_j is None
+
+
+def test_a_battery_dropout_adds_no_energy_and_does_not_spoil_the_sum() -> None:
+    led = RunLedger()
+    led.messages(frame(0), None, "B")
+    led.messages(frame(20_000_000, v=float("nan")), None, "B")  # a NaN battery reading
+    assert led.energy_j == 0.0
+    led.messages(frame(40_000_000), None, "B")
+    assert led.energy_j == pytest.approx(48.0 * 0.02)

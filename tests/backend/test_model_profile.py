@@ -107,6 +107,20 @@ def test_a_live_recording_names_the_robots_joints() -> None:
     assert robot_profile(meta) == robot_profile({"joint_names": OTHER_JOINTS})
 
 
+def test_a_recorded_replay_of_an_old_import_keeps_its_sensors_unknown() -> None:
+    """The console's recording of a replay of a CSV import that did not name its sensors
+    says so (not all 13, and no crash writing it)."""
+    from types import SimpleNamespace
+
+    from backend.api.routes.recordings import recording_metadata
+
+    ctx = SimpleNamespace(settings=Settings(source="replay"),
+                          runtime=SimpleNamespace(engine=None, source_name="replay:old.mcap"),
+                          services={"profile": robot_profile({"source": "csv"})})
+    meta = recording_metadata(ctx)
+    assert meta["sensors"] is None and "sensors" not in robot_profile(meta)
+
+
 def test_the_simulator_refuses_a_model_of_an_imu_only_robot(
         files: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
@@ -143,9 +157,10 @@ def test_a_csv_import_that_does_not_name_its_sensors_is_checked_on_joints_only()
 
     old = robot_profile({"source": "csv"})
     assert "sensors" not in old and old["joint_names"] == robot_profile()["joint_names"]
-    assert robot_profile({"source": "csv", "sensors": []}) == old
-    assert robot_profile({"source": "sim", "sensors": ["nonsense"]})["sensors"] == \
-        robot_profile()["sensors"]
+    assert robot_profile({"source": "replay:x.mcap", "sensors": None}) == old
+    # a list is what the log has, even none of the 13 (a map of the battery only)
+    assert robot_profile({"source": "csv", "sensors": []})["sensors"] == []
+    assert robot_profile({"source": "sim", "sensors": ["nonsense"]})["sensors"] == []
     imu, full = robot_profile({"source": "csv", "sensors": IMU}), robot_profile()
     assert profiles_agree(imu, old) is None and profiles_agree(old, full) is None
     assert profiles_agree(imu, full) == "sensors"

@@ -205,5 +205,7 @@ def recording_metadata(ctx: Any) -> dict[str, Any]:
     profile = ctx.services.get("profile")
     if profile:  # the live robot's (or a replayed log's) joints: a model trained on it fits
         out["joint_names"] = list(profile["joint_names"])
-        out["sensors"] = list(profile["sensors"])
+        # None: not known (a replayed CSV import made before imports named them), and so
+        # read back (``robot_profile``), not taken for all 13
+        out["sensors"] = list(profile["sensors"]) if "sensors" in profile else None
     return out
