@@ -174,6 +174,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     angle = track.block.leg_angle_rad[:, 0]
+    angle = angle[np.isfinite(angle)]  # (a NaN is a dropout, not a leg that never turned)
     notes.extend(run_notes(out["pipeline_warnings"],
                            packets_seen=sum(isinstance(e, PacketClassified) for e in events),
                            packets=alt.packets, walked=track.gaits,

@@ -59,6 +59,9 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
     if no_pipeline:
         if adaptive:
             raise ValueError("--adaptive needs the pipeline; drop --no-pipeline")
+        if settings.model is not None:
+            raise ValueError("a model (--model or GAITWISE_MODEL) needs the pipeline; drop "
+                             "--no-pipeline")
         return None, None, None
     from backend.core.errors import ModelFileError
     from backend.models.engines import engine_factory
@@ -71,8 +74,9 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
         model, _ = console_model(settings, profile=robot_profile(),
                                  advice=TRAIN_FOR_THE_SIMULATOR)
     except ModelFileError as exc:
-        if adaptive:
-            raise ValueError(f"--adaptive needs a model for the simulator: {exc}") from None
+        if adaptive or settings.model is not None:  # asked for: refused, not a note
+            raise ValueError(f"{'--adaptive needs a' if adaptive else 'the'} model for the "
+                             f"simulator: {exc}") from None
         notes.append(f"no pipeline events recorded: {exc}")
         return None, None, None
     config = getattr(model, "config", None) or PipelineConfig()

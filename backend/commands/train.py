@@ -342,7 +342,7 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
     # (a model trained before this was noted measured power from every log)
     no_power = notes.get("recordings_without_power") or []
     if no_power:
-        where = ("any recording" if len(no_power) == len(notes.get("recordings") or [])
+        where = ("every recording" if len(no_power) == len(notes.get("recordings") or [])
                  else ", ".join(no_power))
         lacking.append(f"power (the battery's voltage and current read 0 in {where})")
     if lacking:

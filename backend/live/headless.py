@@ -77,7 +77,9 @@ def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive:
             walked = sample.gait if isinstance(sample.gait, str) else sample.gait.name
             first_t = t if first_t is None else first_t
             angle = float(frame.leg_angle_rad[0])
-            if first_angle is None:
+            if angle != angle:  # a NaN (sensor dropout) says nothing of the leg turning
+                pass
+            elif first_angle is None:
                 first_angle = angle
             elif not summary.leg_turned and abs(angle - first_angle) > 1e-9:
                 summary.leg_turned = True

@@ -121,8 +121,8 @@ def save_bank(bank: ClassifierBank, path: Path | str) -> str:
 
 
 TRAIN_ON_THIS_ROBOT = "train one on this robot's logs with `gaitwise train --recordings ...`"
-TRAIN_FOR_THE_SIMULATOR = ("the simulator is the hexapod: give a model trained on it (--model "
-                           "FILE, or `gaitwise train --simulated`)")
+TRAIN_FOR_THE_SIMULATOR = ("the simulator is the hexapod: give --model a model trained on it "
+                           "(`gaitwise train --simulated -o FILE`)")
 
 
 def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str = "",

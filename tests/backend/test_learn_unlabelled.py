@@ -192,7 +192,7 @@ def test_a_log_without_a_battery_measures_no_power(
                  "-o", str(tmp_path / "t.json")]) == 0
     out = " ".join(capsys.readouterr().out.split())  # (rich wraps at the terminal's width)
     assert "not measured per terrain (cycles counted all the same): power (the battery's " \
-        "voltage and current read 0 in any recording)" in out
+        "voltage and current read 0 in every recording)" in out
     # One log with a battery and one without: power is measured on the one that has it.
     code, summary, err = _train(["--recordings", str(logs["B"]), str(flat["D"]),
                                  "--terrains", "2", "-o", str(tmp_path / "mixed.json")], capsys)

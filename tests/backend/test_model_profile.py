@@ -130,7 +130,7 @@ def test_the_simulator_refuses_a_model_of_an_imu_only_robot(
     assert main(["serve", "--model", str(files["imu"]), *common]) == 2
     # the advice is the simulator's: another robot's logs would not help
     _one_line(capsys, "another robot profile: its sensors are ['accel_x'", "'current_0'",
-              "the simulator is the hexapod: give a model trained on it")
+              "the simulator is the hexapod: give --model a model trained on it")
     models = tmp_path / "models"
     models.mkdir()
     (models / store.MODEL_FILE).write_bytes(files["imu"].read_bytes())
@@ -138,16 +138,23 @@ def test_the_simulator_refuses_a_model_of_an_imu_only_robot(
     assert main(["simulate", "--adaptive", "--duration", "2", "-o",
                  str(tmp_path / "s.mcap")]) == 2
     _one_line(capsys, "--adaptive needs a model for the simulator: model file",
-              "another robot profile: its sensors are ['accel_x'", "--model FILE")
-    # simulate --model: that file, refused the same way, or run
-    assert main(["simulate", "--adaptive", "--duration", "2", "--model", str(files["imu"]),
-                 "-o", str(tmp_path / "s2.mcap")]) == 2
-    _one_line(capsys, f"model file {files['imu']} was trained on another robot profile")
-    assert main(["simulate", "--gait", "B", "--duration", "2", "--model",
-                 str(files["imu"]), "-o", str(tmp_path / "s3.mcap"), "--json"]) == 0
+              "another robot profile: its sensors are ['accel_x'", "give --model a model")
+    # The default model on a fixed-gait run: the run goes on, without the pipeline, and
+    # says why.
+    assert main(["simulate", "--gait", "B", "--duration", "2", "-o", str(tmp_path / "s1.mcap"),
+                 "--json"]) == 0
     notes = json.loads(capsys.readouterr().out)["notes"]
     assert any(n.startswith("no pipeline events recorded: model file") and
                "another robot profile" in n for n in notes), notes
+    # simulate --model: that file, refused whether adaptive or not (it was asked for), and
+    # never silently dropped by --no-pipeline
+    for extra in (["--adaptive"], ["--gait", "B"]):
+        assert main(["simulate", *extra, "--duration", "2", "--model", str(files["imu"]),
+                     "-o", str(tmp_path / "s2.mcap")]) == 2
+        _one_line(capsys, f"model file {files['imu']} was trained on another robot profile")
+    assert main(["simulate", "--no-pipeline", "--duration", "2", "--model", str(files["imu"]),
+                 "-o", str(tmp_path / "s3.mcap")]) == 2
+    _one_line(capsys, "a model (--model or GAITWISE_MODEL) needs the pipeline")
 
 
 def test_a_csv_import_that_does_not_name_its_sensors_is_checked_on_joints_only() -> None:
