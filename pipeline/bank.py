@@ -129,6 +129,14 @@ class GaitModel:
         return res
 
 
+def packets_needed(n_classes: int | None, *, classifier: str = "linear", k: int = 3,
+                   min_packets: int = 20) -> int:
+    """Fewest usable packets a gait needs to be clustered into ``n_classes`` (None or < 2:
+    counted as 2): 3 per class at least, ``min_packets``, and k + 2 for kNN."""
+    c = n_classes if n_classes is not None else 2
+    return max(min_packets, 3 * max(c, 2), k + 2 if classifier == "knn" else 0)
+
+
 class ClassifierBank:
     """Per-gait terrain classifiers. Build with ``ClassifierBank().fit(...)`` or ``from_dict``."""
 
@@ -227,7 +235,7 @@ class ClassifierBank:
         terrains_seen = sorted(set(labels)) if labels is not None else []
         C = n_classes if n_classes is not None else len(terrains_seen)
         # Enough cycles for the clustering: 3 per class at least, and min_packets.
-        need = max(min_packets, 3 * max(C, 2), k + 2 if classifier == "knn" else 0)
+        need = packets_needed(C, classifier=classifier, k=k, min_packets=min_packets)
         # the packets' own word in the reasons (a window packet is no leg cycle)
         unit = "windows" if packets and packets[0].kind == "window" else "cycles"
         if len(packets) < need:

@@ -34,12 +34,6 @@ from pipeline.clustering.choose_k import choose_k
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
 
-# The DogSurf logs where every real-data part looks ($GAITWISE_SHARED or ../shared beside the
-# checkout, DESIGN.md), else --dogsurf (GAITWISE_DOGSURF, this script's own variable before,
-# still names the folder itself).
-DOGSURF = Path(os.environ["GAITWISE_DOGSURF"]) if os.environ.get("GAITWISE_DOGSURF") \
-    else dogsurf_dir()
-
 
 def simulated(seed: int, folder: Path, *, n_patches: int = 24) -> dict:
     paths = []
@@ -57,7 +51,7 @@ def simulated(seed: int, folder: Path, *, n_patches: int = 24) -> dict:
     return dict(bank.training)  # type: ignore[attr-defined]
 
 
-def dogsurf(seed: int, folder: Path = DOGSURF) -> dict:
+def dogsurf(seed: int, folder: Path) -> dict:
     from sklearn.decomposition import PCA
 
     rng = np.random.default_rng(seed)
@@ -95,7 +89,11 @@ def dogsurf(seed: int, folder: Path = DOGSURF) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--dogsurf", type=Path, default=DOGSURF)
+    # The DogSurf logs where every real-data part looks ($GAITWISE_SHARED or ../shared beside
+    # the checkout, DESIGN.md), unless GAITWISE_DOGSURF (this script's own variable before)
+    # or --dogsurf names the folder itself.
+    own = os.environ.get("GAITWISE_DOGSURF")
+    ap.add_argument("--dogsurf", type=Path, default=Path(own) if own else dogsurf_dir())
     ap.add_argument("--no-sim", action="store_true")
     args = ap.parse_args()
     if not args.no_sim:
@@ -119,7 +117,9 @@ def main() -> None:
                   f"{100 * r['accuracy']:.1f} % vs k-means {100 * r['kmeans_accuracy']:.1f} % "
                   f"({r['n']} windows, 5 surfaces)", flush=True)
     else:
-        print(f"dogsurf: not found at {args.dogsurf} (--dogsurf)" if args.dogsurf != DOGSURF
+        named = ("--dogsurf" if args.dogsurf != (Path(own) if own else dogsurf_dir())
+                 else "GAITWISE_DOGSURF" if own else None)
+        print(f"dogsurf: not found at {args.dogsurf} ({named})" if named
               else f"dogsurf: {missing_text(args.dogsurf)}")
 
 

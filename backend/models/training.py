@@ -207,7 +207,8 @@ def train_from_recordings(
         walked = sorted({p.gait for p in found})
         n = sum(p.gait == walked[0] for p in found)
         # (a gait with too few packets is left to the bank, whose message says how many)
-        if len(walked) < min_gaits and n >= min_packets:
+        if len(walked) < min_gaits and n >= bank_module.packets_needed(
+                n_terrains, classifier=classifier, min_packets=min_packets):
             raise ValueError(one_gait_refusal(walked[0], f"{n} {word}",
                                               "the recordings walk no other gait"))
 
@@ -279,11 +280,13 @@ def _check_window_holds_samples(window_s: float, runs: Sequence[LoggedRun]) -> N
     recording's own rate (else every window is dropped, found out only after the whole cut:
     over a minute for an hour of logs at 1 ms windows)."""
     need = WindowPacketizer().min_samples
+    intervals = []
     for r in runs:
         t = np.asarray(r.block.t_ns, dtype=np.int64)
-        if t.size < 2:
-            continue
-        dt = float(np.median(np.diff(t))) / 1e9
+        if t.size >= 2:
+            intervals.append((float(np.median(np.diff(t))) / 1e9, r))
+    if intervals:  # the slowest recording's: a window it holds, every recording holds
+        dt, r = max(intervals, key=lambda p: p[0])
         if dt > 0 and window_s < need * dt * (1 - 1e-9):  # (3 x 0.003 is 0.009000...01)
             # the shortest window said, rounded *up* to 3 digits, so it is itself accepted
             digits = 2 - math.floor(math.log10(need * dt))

@@ -345,3 +345,19 @@ def test_a_run_the_model_cannot_classify_says_why(
     assert main(["replay", str(tmp_path / "short.mcap"), "--model", str(model)]) == 0
     out = capsys.readouterr().out
     assert "note: no leg cycle was completed" in out and "never changed" not in out
+
+
+def test_one_gait_too_short_for_its_terrains_gets_the_count_not_the_one_gait_refusal(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The early one-gait refusal uses the bank's own rule for enough packets: a gait with
+    too few for --terrains K is told so, not that it 'could be trained'."""
+    from pipeline.bank import packets_needed
+
+    assert packets_needed(None) == 20 and packets_needed(8) == 24
+    assert packets_needed(2, classifier="knn", k=30) == 32
+    short = record_walk(tmp_path / "short.mcap", "B", seed=5, n_patches=2, truth=False)[0]
+    assert main(["train", "--recordings", str(short), "--terrains", "40",
+                 "-o", str(tmp_path / "a.json")]) == 2
+    err = capsys.readouterr().err
+    assert "usable cycles, needs at least 120 (for 40 terrains)" in err, err
+    assert "only gait B could be trained" not in err
