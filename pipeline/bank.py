@@ -30,6 +30,7 @@ from pipeline.clustering.choose_k import K_MAX, choose_k
 from pipeline.config import CLASSIFIERS
 from pipeline.identify.unknown import UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, run_groups
+from pipeline.windows import PACKET_WORDS
 
 if TYPE_CHECKING:
     from scipy.spatial import cKDTree
@@ -237,7 +238,7 @@ class ClassifierBank:
         # Enough cycles for the clustering: 3 per class at least, and min_packets.
         need = packets_needed(C, classifier=classifier, k=k, min_packets=min_packets)
         # the packets' own word in the reasons (a window packet is no leg cycle)
-        unit = "windows" if packets and packets[0].kind == "window" else "cycles"
+        unit = PACKET_WORDS.get(packets[0].kind, "cycles") if packets else "cycles"
         if len(packets) < need:
             what = f"{C} terrains" if C >= 2 else "2 terrains"
             return f"{len(packets)} usable {unit}, needs at least {need} (for {what})"

@@ -50,6 +50,8 @@ from pipeline.packets import ANGLE_ROW, N_SENSORS, SENSOR_NAMES, Packet, Packeti
 
 WINDOW_STATS: tuple[str, ...] = ("mean", "std", "mean_abs_rate")
 PACKET_KINDS: tuple[str, ...] = ("cycle", "window")
+# What packets of each kind are called in messages (a window is no leg cycle).
+PACKET_WORDS: dict[str, str] = {"cycle": "cycles", "window": "windows"}
 
 
 class WindowPacketizer:
@@ -295,4 +297,5 @@ def make_packetizer(packets: str = "cycle", window_s: float = 1.0) -> Packetizer
     raise ValueError(f"packets must be one of {list(PACKET_KINDS)}, got {packets!r}")
 
 
-__all__ = ["WindowPacketizer", "WINDOW_STATS", "PACKET_KINDS", "make_packetizer"]
+__all__ = ["WindowPacketizer", "WINDOW_STATS", "PACKET_KINDS", "PACKET_WORDS",
+           "make_packetizer"]

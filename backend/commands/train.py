@@ -148,13 +148,14 @@ def run(args: argparse.Namespace) -> int:
     _check_components(args.components, packets)
     labels = [parse_label(t) for t in args.label]
     if args.recordings:
-        seen: dict[Path, str] = {}
+        seen: dict[Path, str] = {}  # resolved path -> as first given
         for r in args.recordings:
-            same = seen.setdefault(Path(r).resolve(), r)
-            if same != r or args.recordings.count(r) > 1:
+            first = seen.get(Path(r).resolve())
+            if first is not None:
                 raise ValueError(f"--recordings: {r} is given twice"
-                                 + (f" (as {same})" if same != r else "")
+                                 + (f" (as {first})" if first != r else "")
                                  + ": each recording trains once")
+            seen[Path(r).resolve()] = r
         dirs = [r for r in args.recordings if Path(r).is_dir()]
         if dirs:
             raise ValueError(f"--recordings {', '.join(dirs)}: a directory; give recording "
@@ -286,20 +287,22 @@ def _check_gaits(bank: Any, *, single_gait: bool) -> None:
     trainer refused recordings of one gait before clustering; this is the case of a second
     gait walked but too short to train)."""
     from backend.models.training import one_gait_refusal
+    from pipeline.windows import PACKET_WORDS
 
     if len(bank.gaits) >= 2 or single_gait:
         return
     gait = bank.gaits[0]
     n = (bank.model(gait).info or {}).get("n_train")
-    word = "windows" if (getattr(bank, "training", None) or {}).get("packets") == "window" \
-        else "cycles"
+    word = PACKET_WORDS.get(str((getattr(bank, "training", None) or {}).get("packets")), "cycles")
     others = "; ".join(f"gait {g}: {why}" for g, why in bank.skipped.items())
     raise ValueError(one_gait_refusal(gait, f"{n} {word}",
                                       others or "the recordings walk no other gait"))
 
 
 def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
-    word = "windows" if notes.get("packets") == "window" else "cycles"
+    from pipeline.windows import PACKET_WORDS
+
+    word = PACKET_WORDS.get(str(notes.get("packets")), "cycles")
     console.print(f"K criterion: {notes.get('k_criterion')}")
     for g, scan in (notes.get("k_scan") or {}).items():
         k = len(bank.model(g).class_names)

@@ -10,6 +10,7 @@ control does; with a fixed gait the pipeline still runs and explains, but ``auto
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -77,12 +78,11 @@ def record_run(source: Any, recorder: Recorder, *, engine: Any = None, adaptive:
             walked = sample.gait if isinstance(sample.gait, str) else sample.gait.name
             first_t = t if first_t is None else first_t
             angle = float(frame.leg_angle_rad[0])
-            if angle != angle:  # a NaN (sensor dropout) says nothing of the leg turning
-                pass
-            elif first_angle is None:
-                first_angle = angle
-            elif not summary.leg_turned and abs(angle - first_angle) > 1e-9:
-                summary.leg_turned = True
+            # (a NaN, a sensor dropout, says nothing of the leg turning)
+            if not summary.leg_turned and math.isfinite(angle):
+                if first_angle is None:
+                    first_angle = angle
+                summary.leg_turned = abs(angle - first_angle) > 1e-9
             for topic, msg in ledger.messages(frame, truth, walked):
                 recorder.write(topic, msg, t)
             summary.energy_j, summary.distance_m = ledger.energy_j, ledger.distance_m

@@ -37,7 +37,7 @@ from pipeline.bank import ClassifierBank
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.learning import measure_trust, packetize_unlabelled, self_labels
-from pipeline.windows import WindowPacketizer
+from pipeline.windows import PACKET_WORDS, WindowPacketizer
 
 __all__ = ["ProgressCallback", "fingerprint_parts", "train_bank", "train_from_recordings",
            "train_simulated", "training_fingerprint"]
@@ -172,7 +172,7 @@ def train_from_recordings(
     n_components = default_nc if n_components is None else n_components
     select = default_select if select is None else select
     unit = "leg cycles" if packets == "cycle" else f"{window_s:g} s windows"
-    word = "cycles" if packets == "cycle" else "windows"  # what a packet is, in messages
+    word = PACKET_WORDS[packets]  # what a packet is, in messages
     with _progress(progress) as report:
         report(0.0, f"reading {len(paths)} recording(s)")
         runs = logged_runs(paths)
@@ -228,6 +228,7 @@ def train_from_recordings(
         floor = PipelineConfig().likelihood_floor
         bank.trust = measure_trust(bank, *self_labels(bank, found), floor=floor)  # type: ignore[attr-defined]
         report(0.92, "measuring terrain properties")
+        without_power = [r.path.name for r in runs if not learn.has_power_source(r)]
         properties = learn.measure_properties(bank, runs, per_run)
         score = learn.score_against_truth(bank, runs, per_run, seed=seed)
         links_score = learn.score_links(bank, runs, per_run, match)
@@ -256,10 +257,8 @@ def train_from_recordings(
         "properties": properties,
         "speed_source": ("/robot/truth speed_mps" if any(r.speed_mps is not None for r in runs)
                          else None),
-        "power_source": ("battery V x A" if any(learn.has_power_source(r) for r in runs)
-                         else None),
-        "recordings_without_power": [r.path.name for r in runs
-                                     if not learn.has_power_source(r)],
+        "power_source": "battery V x A" if len(without_power) < len(runs) else None,
+        "recordings_without_power": without_power,
         "profile": profile,
         "score": score,
     }
