@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from collections.abc import Collection, Mapping, Sequence
 
+from backend.recording.frame_check import HALT
+
 
 def run_notes(counts: Mapping[str, int], *, packets_seen: int, packets: str,
               walked: Sequence[str], trained: Collection[str] | None,
@@ -27,8 +29,9 @@ def run_notes(counts: Mapping[str, int], *, packets_seen: int, packets: str,
             f"{n} {code}" for code, n in counts.items()))
     dropped = counts.get("no_classifier")
     if dropped:
+        # (a halted robot makes no packets: "halt" is never a gait that needs a classifier)
         missing = [] if trained is None else [g for g in dict.fromkeys(walked)
-                                              if g not in trained]
+                                              if g not in trained and g != HALT]
         which = (f"gait{'s' if len(missing) > 1 else ''} {', '.join(missing)}" if missing
                  else "a walked gait")
         has = "" if trained is None else f" (it has {', '.join(sorted(trained)) or 'none'})"
