@@ -60,6 +60,7 @@ from pipeline.packets import Packet, Packetizer
 from pipeline.windows import WindowPacketizer, make_packetizer
 
 _isfinite = math.isfinite  # one lookup per call on the per-packet path
+_INF = math.inf
 
 
 class Bank(Protocol):
@@ -457,7 +458,7 @@ class GaitAdaptation:
                 self._test_failed(packet, events, exc)
                 score = math.nan
             threshold = test.threshold * level
-            if _isfinite(score) and _isfinite(threshold):
+            if score < _INF and threshold < _INF:  # both >= 0 (or NaN): finite
                 novelty = (score, threshold)
         elif tested:
             novelty = self._check_unknown(packet, events)

@@ -62,8 +62,9 @@ _SHRINK = 0.1
 # leave-one-terrain-out experiment, backend/experiments/unknown.py).
 RESIDUAL_WEIGHT = 1.0
 # The live score's numpy calls, looked up once (UnknownTest.score runs cold per packet).
-_multiply, _subtract, _dot = np.multiply, np.subtract, np.dot
+_multiply, _subtract, _dot, _vecdot = np.multiply, np.subtract, np.dot, np.vecdot
 _isfinite = math.isfinite
+_INF = math.inf
 _tuple_new = tuple.__new__
 
 
@@ -526,7 +527,7 @@ class StretchVerdict(NamedTuple):
 
 
 class _StretchRing:
-    """The last W packets of one gait's stretch, kept so that a packet costs eight small
+    """The last W packets of one gait's stretch, kept so that a packet costs seven small
     numpy calls for its own score terms and its stretch mean's (issue 10 §5), all of them
     elementwise ufuncs and matrix-vector products. In the live step each call runs cold, on
     data out of the caches since the packet before: ~2 µs for a small ufunc, ~10 µs for the
@@ -540,8 +541,9 @@ class _StretchRing:
     - ``whiten @ [y 1]`` gives its whitened blocks L_c (y - centers[c]) and y, before the
       square, into row ``slot`` of ``u``; row W is the mean of rows 0..W-1: the mean
       packet's blocks (they are affine in the packet).
-    - all of ``u`` squared, and each block of k summed in one product with ones: every
-      row's squared Mahalanobis distance to each cluster and y . y (``product``'s list).
+    - each block of k of ``u`` dotted with itself in one call (``np.vecdot``, a ufunc: one
+      call where a square and a sum were two): every row's squared Mahalanobis distance to
+      each cluster and y . y (``product``'s list).
     - z . z is the packet's own Gram entry; the mean packet's z . z the mean of the window's
       Gram matrix, kept in ``gram`` from the Gram rows.
 
@@ -585,11 +587,9 @@ class _StretchRing:
         self._y1 = self._v[w:w + k + 1]
         self.f0 = w + k + 1
         self.features = self._v[self.f0:]  # the classifier's f (empty without one)
+        self.f1 = n_v
         self._ring, self._mean = self.u[:w], self.u[w]
-        self._sq = np.empty((blocks, k))
-        self._sq_flat = self._sq.reshape(-1)
-        self._u_flat = self.u.reshape(-1)
-        self._ones = np.ones(k)
+        self._blocks = self.u.reshape(blocks, k)  # a view: each block of k in a row
         self._wvec = np.full(w, 1.0 / w)
         # where ``product``'s list holds what: row j's sums (C distances, then y . y) start
         # at n_v + j (C + 1); the mean packet's after the W rows
@@ -598,8 +598,9 @@ class _StretchRing:
         # read by ShiftStretch.judge in one go: W, C, where row 0's sums start, their stride,
         # where the mean packet's start, and the test's constants (taken once: a fitted test
         # is not changed, and a new one gets a new ring)
-        self.layout = (w, c, n_v, c + 1, n_v + w * (c + 1), t._k, t.residual_ref,
-                       t.stretch_threshold, t.score_median)
+        self.layout = (w, c, n_v, c + 1, n_v + w * (c + 1), 1.0 / t._k,
+                       RESIDUAL_WEIGHT / t.residual_ref, t.stretch_threshold, t.score_median)
+        self._qrows = [self.q[i] for i in range(w)]  # each slot's row [z 1], as one view
 
     def __deepcopy__(self, memo: dict[int, Any]) -> _StretchRing:
         # An engine snapshot: the rows copied, the (read-only) test shared, and the views
@@ -625,12 +626,11 @@ class _StretchRing:
         t = self.test
         _multiply(x, t._inv_scale, z)
         _subtract(z, t._mean_s, z)
-        _dot(self.q, self.q[slot], self._v)
+        _dot(self.q, self._qrows[slot], self._v)
         _dot(self._whiten, self._y1, self._u[slot])
         if full:
             _dot(self._wvec, self._ring, self._mean)
-        _multiply(self._u_flat, self._u_flat, self._sq_flat)
-        _dot(self._sq, self._ones, self._sums)
+        _vecdot(self._blocks, self._blocks, self._sums)
         out: list[float] = self._out.tolist()
         w = self.w
         row = out[:w]
@@ -738,8 +738,7 @@ class ShiftStretch:
         self._pending = (out, test)
         if matrix is None:
             return None
-        f = ring.features
-        return f, out[ring.f0:ring.f0 + f.shape[0]]
+        return ring.features, out[ring.f0:ring.f1]
 
     def discard(self) -> None:
         """Forget the packet ``project`` put in last, never to be judged (the classifier
@@ -759,14 +758,16 @@ class ShiftStretch:
         ring = self._ring
         if ring is None:
             return test.score(out), None
-        w, c, s0, per, m, k, ref, thr, unit = ring.layout
+        # (ik = 1 / k, wr = RESIDUAL_WEIGHT / residual_ref: products, not quotients; and
+        # conditional expressions, not min / max calls: each builtin call is ~0.5 µs cold)
+        w, c, s0, per, m, ik, wr, thr, unit = ring.layout
         n = self._rows_n
         slot = n % w
         a = s0 + slot * per
         # the packet's score, as UnknownTest.combine
-        score = (min(out[a:a + c]) / k
-                 + RESIDUAL_WEIGHT * max(out[slot] - 1.0 - out[a + c], 0.0) / ref)
-        if not _isfinite(score):
+        r_own = out[slot] - 1.0 - out[a + c]
+        score = min(out[a:a + c]) * ik + (r_own * wr if r_own > 0.0 else 0.0)
+        if not score < _INF:  # NaN or infinite
             ring.restart()
             self._rows_n = self._same = 0
             return score, None
@@ -783,22 +784,25 @@ class ShiftStretch:
         d2 = min(mean)
         gram = ring.gram
         r_mean = sum(gram) / (w * w) - 1.0 - out[m + c]
-        shift = d2 / k + RESIDUAL_WEIGHT * max(r_mean, 0.0) / ref
-        axes = max(sum(out[s0 + mean.index(d2):m:per]) - w * d2, 0.0)
+        shift = d2 * ik + (r_mean * wr if r_mean > 0.0 else 0.0)
+        axes = sum(out[s0 + mean.index(d2):m:per]) - w * d2
         # the packets' residuals z.z - y.y summed: the Gram diagonal less W (its 1s) less y.y
-        resid = max(sum(gram[::w + 1]) - w - sum(out[s0 + c:m:per]) - w * r_mean, 0.0)
-        spread = (axes / k + RESIDUAL_WEIGHT * resid / ref) / (w - 1)
-        r = shift / max(spread / w, 1e-12) / thr
+        resid = sum(gram[::w + 1]) - w - sum(out[s0 + c:m:per]) - w * r_mean
+        spread = ((axes * ik if axes > 0.0 else 0.0)
+                  + (resid * wr if resid > 0.0 else 0.0)) / ((w - 1) * w)
+        r = shift / (spread if spread > 1e-12 else 1e-12) / thr
         # UnknownTest.level, written out (the test of the live ratio holds the two together)
         ranked = sorted(scores)
         h = w // 2
         med = ranked[h] if w % 2 else 0.5 * (ranked[h - 1] + ranked[h])
         level = med / unit if unit > 0 else math.nan
-        if not (_isfinite(r) and _isfinite(level)):
+        if not (r < _INF and level < _INF):  # both >= 0: this is "finite"
             return score, None
-        unknown = r > 1.0 or level > self.spread_factor
+        factor = self.spread_factor
+        unknown = r > 1.0 or level > factor
         if not unknown:
-            self.known_level = max(1.0, min(level, self.spread_factor))
+            self.known_level = level if 1.0 <= level <= factor else (
+                1.0 if level < 1.0 else factor)
         # tuple.__new__ directly: a named tuple's own __new__ is a Python function (~1 µs
         # cold); the fields in their order
-        return score, _tuple_new(StretchVerdict, (unknown, r, level, w, self.spread_factor))
+        return score, _tuple_new(StretchVerdict, (unknown, r, level, w, factor))
