@@ -321,7 +321,11 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
                       f"{where}")
     cross = notes.get("cross_gait") or {}
     links = cross.get("links") or []
-    console.print(f"same ground across gaits ({cross.get('switches', 0)} gait switches): "
+    medium = cross.get("medium_changes") or 0
+    between = (f"; {medium} between walking and swimming not counted, the ground changed there"
+               if medium else "")
+    console.print(f"same ground across gaits ({cross.get('switches', 0)} gait switches"
+                  f"{between}): "
                   + ("; ".join(
                       f"{lk['a']['gait']} cluster {lk['a']['cluster'] + 1} = {lk['b']['gait']} "
                       f"cluster {lk['b']['cluster'] + 1} ({lk['switches']} switches, "

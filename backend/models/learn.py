@@ -205,16 +205,17 @@ def match_across_gaits(bank: ClassifierBank, packets: Sequence[Sequence[Packet]]
     from pipeline.clustering.cross_gait import match_clusters, switch_counts
 
     counts: dict[Any, int] = {}
-    total = 0
+    total = medium = 0
     for pk in packets:
         clusters = _clusters(bank, pk)
-        c, n = switch_counts([p.gait for p in pk], clusters, [p.t_start_ns for p in pk],
-                             [p.t_end_ns for p in pk])
+        c, n, m = switch_counts([p.gait for p in pk], clusters, [p.t_start_ns for p in pk],
+                                [p.t_end_ns for p in pk])
         for k, v in c.items():
             counts[k] = counts.get(k, 0) + v
         total += n
+        medium += m
     return match_clusters(counts, {g: len(bank.model(g).class_names) for g in bank.gaits},
-                          switches=total)
+                          switches=total, medium_changes=medium)
 
 
 def _rename_many(bank: ClassifierBank, names: dict[tuple[str, int], str]) -> None:

@@ -11,6 +11,12 @@ links each cluster to at most one of the other gait, and only links with enough 
 high enough confidence are kept. Links join clusters into groups of "the same ground" (never
 two clusters of one gait); everything unmatched stays separate.
 
+A switch between a walking and a swimming gait (catalogue modes, ``pipeline.gaits``) is not
+counted: the robot walks into the surf and swims off in deeper water, so the two sides are on
+different ground by construction (on a simulated beach run, the one link such switches made
+joined surf under gait D with water under swim). Gaits outside the catalogue have no known
+mode and are counted.
+
 Confidence of a link (i, j) with count ``M[i, j]``: the share of the switches touching either
 cluster that agree with it, ``M[i, j] / (row_i + col_j - M[i, j])`` (1 when every switch out
 of i lands in j and every switch into j comes from i).
@@ -18,12 +24,14 @@ of i lands in j and every switch into j comes from i).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+
+from pipeline.gaits import CATALOGUE
 
 # A cluster of one gait: (gait, cluster index).
 Node = tuple[str, int]
@@ -32,6 +40,8 @@ WINDOW = 3                       # cycles either side of a switch whose majority
 MAX_GAP_NS = 3_000_000_000       # a switch whose two sides are further apart is not counted
 MIN_SWITCHES = 2                 # a link needs at least this many agreeing switches
 MIN_CONFIDENCE = 0.5
+# Walking or swimming, per catalogue gait: a switch between the two is a change of ground.
+MODES: dict[str, str] = {name: g.mode for name, g in CATALOGUE.items()}
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,7 @@ class CrossGaitMatch:
     links: list[Link] = field(default_factory=list)
     groups: list[list[Node]] = field(default_factory=list)   # every cluster, in one group
     switches: int = 0                                          # gait switches counted
+    medium_changes: int = 0              # walk <-> swim switches, not counted (see above)
     rejected: list[dict[str, Any]] = field(default_factory=list)
 
     def group_of(self, node: Node) -> list[Node]:
@@ -71,8 +82,10 @@ class CrossGaitMatch:
                           "(sides at most "
                           f"{MAX_GAP_NS / 1e9:g} s apart) counted; maximum-weight bipartite "
                           f"matching of the counts; a link kept with >= {MIN_SWITCHES} "
-                          f"switches and confidence >= {MIN_CONFIDENCE}"),
+                          f"switches and confidence >= {MIN_CONFIDENCE}; a switch between "
+                          "walking and swimming is not counted (the ground changed there)"),
             "switches": self.switches,
+            "medium_changes": self.medium_changes,
             "links": [lk.to_dict() for lk in self.links],
             "groups": [[{"gait": g, "cluster": c} for g, c in grp] for grp in self.groups],
             "rejected": list(self.rejected),
@@ -87,7 +100,8 @@ def switch_counts(
     *,
     window: int = WINDOW,
     max_gap_ns: int = MAX_GAP_NS,
-) -> tuple[dict[tuple[Node, Node], int], int]:
+    modes: Mapping[str, str] = MODES,
+) -> tuple[dict[tuple[Node, Node], int], int, int]:
     """Co-occurrence of clusters across the gait switches of one recording.
 
     Parameters
@@ -95,21 +109,29 @@ def switch_counts(
     gaits, clusters, t_start_ns, t_end_ns : sequences, length n
         Per packet in time order: its gait, its cluster in that gait's classifier (-1: none)
         and its span (ns).
+    modes : mapping
+        Gait name -> "walk" or "swim"; a switch between two gaits of known, different modes
+        is not counted.
 
     Returns
     -------
-    (counts, n_switches)
+    (counts, n_switches, n_medium_changes)
         ``counts[(before, after)]`` switches from cluster ``before`` to cluster ``after``
-        (nodes of different gaits), and how many switches were counted.
+        (nodes of different gaits), how many switches were counted, and how many were left
+        out as a change between walking and swimming.
     """
     n = len(gaits)
     counts: dict[tuple[Node, Node], int] = {}
-    switches = 0
+    switches = medium = 0
     # Stretches of one gait: [start, stop) indices.
     bounds = [0] + [i for i in range(1, n) if gaits[i] != gaits[i - 1]] + [n]
     for k in range(1, len(bounds) - 1):
         lo, mid, hi = bounds[k - 1], bounds[k], bounds[k + 1]
         if int(t_start_ns[mid]) - int(t_end_ns[mid - 1]) > max_gap_ns:
+            continue
+        was, now = modes.get(str(gaits[mid - 1])), modes.get(str(gaits[mid]))
+        if was is not None and now is not None and was != now:
+            medium += 1
             continue
         before = [c for c in clusters[max(lo, mid - window):mid] if c >= 0]
         after = [c for c in clusters[mid:min(hi, mid + window)] if c >= 0]
@@ -119,7 +141,7 @@ def switch_counts(
         b = (str(gaits[mid]), int(np.bincount(after).argmax()))
         counts[(a, b)] = counts.get((a, b), 0) + 1
         switches += 1
-    return counts, switches
+    return counts, switches, medium
 
 
 def match_clusters(
@@ -127,6 +149,7 @@ def match_clusters(
     n_clusters: dict[str, int],
     *,
     switches: int = 0,
+    medium_changes: int = 0,
     min_switches: int = MIN_SWITCHES,
     min_confidence: float = MIN_CONFIDENCE,
 ) -> CrossGaitMatch:
@@ -189,4 +212,5 @@ def match_clusters(
     for node in sorted(parent):
         by_root.setdefault(root(node), []).append(node)
     groups = sorted(by_root.values(), key=lambda grp: (-len(grp), grp))
-    return CrossGaitMatch(links=kept, groups=groups, switches=switches, rejected=rejected)
+    return CrossGaitMatch(links=kept, groups=groups, switches=switches,
+                          medium_changes=medium_changes, rejected=rejected)

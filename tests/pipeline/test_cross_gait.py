@@ -26,11 +26,27 @@ def _seq(stretches: list[tuple[str, list[int]]], gap_ns: int = 0) -> tuple[list,
 
 def test_majority_of_three_cycles_either_side_is_counted() -> None:
     # B ends on 1,1,0 (majority 1), D starts on 0,0,1 (majority 0).
-    counts, n = switch_counts(*_seq([("B", [0, 0, 1, 1, 0]), ("D", [0, 0, 1, 1])]))
-    assert n == 1 and counts == {(("B", 1), ("D", 0)): 1}
+    counts, n, medium = switch_counts(*_seq([("B", [0, 0, 1, 1, 0]), ("D", [0, 0, 1, 1])]))
+    assert n == 1 and medium == 0 and counts == {(("B", 1), ("D", 0)): 1}
     # Sides too far apart (a pause of 5 s): not the same ground for sure, not counted.
-    counts, n = switch_counts(*_seq([("B", [1]), ("D", [0])], gap_ns=5 * S))
+    counts, n, _ = switch_counts(*_seq([("B", [1]), ("D", [0])], gap_ns=5 * S))
     assert n == 0 and counts == {}
+
+
+def test_a_switch_between_walking_and_swimming_is_a_change_of_ground_not_a_link() -> None:
+    # Into the surf on D, swimming off, back to D, then D -> B on land: only D -> B counts.
+    seq = _seq([("D", [1, 1, 1]), ("swim", [0, 0, 0]), ("D", [1, 1]), ("B", [0, 0])])
+    counts, n, medium = switch_counts(*seq)
+    assert (n, medium) == (1, 2) and counts == {(("D", 1), ("B", 0)): 1}
+    m = match_clusters(counts, {"B": 1, "D": 2, "swim": 1}, switches=n, medium_changes=medium)
+    assert m.to_dict()["medium_changes"] == 2 and all("swim" not in (lk.a[0], lk.b[0])
+                                                      for lk in m.links)
+    # Gaits outside the catalogue (another robot's names) have no known mode: counted.
+    counts, n, medium = switch_counts(*_seq([("trot", [0, 0]), ("paddle", [1, 1])]))
+    assert (n, medium) == (1, 0) and counts == {(("trot", 0), ("paddle", 1)): 1}
+    # Both of one mode (the two swim gaits): counted.
+    _, n, medium = switch_counts(*_seq([("swim", [0]), ("swim_slow", [0])]))
+    assert (n, medium) == (1, 0)
 
 
 def test_hand_counted_matching_links_swapped_labels_with_confidence() -> None:
