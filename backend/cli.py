@@ -40,9 +40,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Options whose value may begin with "-" (a label's start: "-5:20=sand"). argparse reads
+# "--label -5:20=sand" as two options and says only "expected one argument"; joined as
+# "--label=-5:20=sand", the label's own check says what is wrong with it. (A value holding
+# ":" is never an option name.)
+_DASH_VALUED = ("--label",)
+
+
+def _join_dash_values(argv: Sequence[str]) -> list[str]:
+    out: list[str] = []
+    it = iter(argv)
+    for tok in it:
+        if tok in _DASH_VALUED:
+            value = next(it, None)
+            if value is not None and value.startswith("-") and ":" in value:
+                out.append(f"{tok}={value}")
+                continue
+            out.append(tok)
+            if value is not None:
+                out.append(value)
+            continue
+        out.append(tok)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_dash_values(sys.argv[1:] if argv is None else argv))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

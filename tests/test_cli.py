@@ -52,6 +52,22 @@ def test_bad_input_is_one_line_naming_the_problem_and_exit_2(
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
+def test_a_label_starting_with_a_dash_gets_the_labels_own_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # argparse alone would say "--label: expected one argument" for the spaced form.
+    for argv in (["--label", "-5:20=sand"], ["--label=-5:20=sand"]):
+        assert main(["train", "--recordings", str(tmp_path / "x.mcap"), *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("gaitwise: error: --label '-5:20=sand': expected "), err
+        assert err.count("\n") == 1
+    # A value that is no label is left to argparse, as is the option given last.
+    with pytest.raises(SystemExit):
+        main(["train", "--recordings", str(tmp_path / "x.mcap"), "--label", "--terrains"])
+    with pytest.raises(SystemExit):
+        main(["train", "--recordings", str(tmp_path / "x.mcap"), "--label"])
+    assert "expected one argument" in capsys.readouterr().err
+
+
 def test_a_bad_environment_setting_names_the_variable_value(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setenv("GAITWISE_SEED", "x")
