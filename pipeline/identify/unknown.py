@@ -759,14 +759,16 @@ class ShiftStretch:
         if ring is None:
             return test.score(out), None
         # (ik = 1 / k, wr = RESIDUAL_WEIGHT / residual_ref: products, not quotients; and
-        # conditional expressions, not min / max calls: each builtin call is ~0.5 µs cold)
+        # conditional expressions, not min / max calls: each builtin call is ~0.5 µs cold.
+        # Each clamp is written "0.0 if x < 0.0 else x" so that a NaN passes through, as
+        # max(x, 0.0) let it: an overflowing packet's residual inf - inf must spoil its score.)
         w, c, s0, per, m, ik, wr, thr, unit = ring.layout
         n = self._rows_n
         slot = n % w
         a = s0 + slot * per
         # the packet's score, as UnknownTest.combine
         r_own = out[slot] - 1.0 - out[a + c]
-        score = min(out[a:a + c]) * ik + (r_own * wr if r_own > 0.0 else 0.0)
+        score = min(out[a:a + c]) * ik + (0.0 if r_own < 0.0 else r_own * wr)
         if not score < _INF:  # NaN or infinite
             ring.restart()
             self._rows_n = self._same = 0
@@ -784,13 +786,13 @@ class ShiftStretch:
         d2 = min(mean)
         gram = ring.gram
         r_mean = sum(gram) / (w * w) - 1.0 - out[m + c]
-        shift = d2 * ik + (r_mean * wr if r_mean > 0.0 else 0.0)
+        shift = d2 * ik + (0.0 if r_mean < 0.0 else r_mean * wr)
         axes = sum(out[s0 + mean.index(d2):m:per]) - w * d2
         # the packets' residuals z.z - y.y summed: the Gram diagonal less W (its 1s) less y.y
         resid = sum(gram[::w + 1]) - w - sum(out[s0 + c:m:per]) - w * r_mean
-        spread = ((axes * ik if axes > 0.0 else 0.0)
-                  + (resid * wr if resid > 0.0 else 0.0)) / ((w - 1) * w)
-        r = shift / (spread if spread > 1e-12 else 1e-12) / thr
+        spread = ((0.0 if axes < 0.0 else axes * ik)
+                  + (0.0 if resid < 0.0 else resid * wr)) / ((w - 1) * w)
+        r = shift / (1e-12 if spread < 1e-12 else spread) / thr
         # UnknownTest.level, written out (the test of the live ratio holds the two together)
         ranked = sorted(scores)
         h = w // 2

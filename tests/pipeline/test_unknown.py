@@ -722,3 +722,55 @@ def test_a_discarded_packet_does_not_restart_the_stretch() -> None:
         if verdict is not None:
             ratio, _ = test.stretch_score(S[i - w + 1:i + 1])
             assert verdict.ratio == pytest.approx(ratio / test.stretch_threshold, rel=1e-6)
+
+def _test_and_big(d: int, spread: float) -> tuple[UnknownTest, np.ndarray, np.ndarray,
+                                                 np.random.Generator, float]:
+    """A fitted test and a packet whose z.z and y.y overflow to inf while its distance to
+    cluster 0 does not (the whitener's smallest singular value is below 1): its residual is
+    inf - inf = NaN, which must spoil its score as in ``UnknownTest.score``."""
+    rng = np.random.default_rng(0)
+    n = 400
+    lab = (np.arange(n) // 20) % 2
+    ones = np.ones(d) / math.sqrt(d)
+    ax = np.r_[1.0, -1.0, np.zeros(d - 2)] / math.sqrt(2)
+    X = (rng.normal(0, 1, (n, d)) * 0.3 + rng.normal(0, spread, (n, 1)) * ones
+         + 3.0 * lab[:, None] * ax)
+    test = fit_unknown_test(X, lab)
+    P = (test.matrix * test.scale[:, None]).T          # y = P z, rows orthonormal
+    _, s, vt = np.linalg.svd(test.whiteners[0])
+    # |y|^2 = f * DBL_MAX with f * s_min^2 < 1: y.y and z.z overflow, d2 to cluster 0 does not
+    f = 0.5 / s[-1] ** 2
+    y = vt[-1] * math.sqrt(np.finfo(float).max) * math.sqrt(f)
+    big = test.mean + test.scale * (P.T @ y)
+    base = X[lab == 0][:5].mean(axis=0)
+    return test, big, base, rng, f
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning",
+                            "ignore:invalid value:RuntimeWarning")
+def test_an_overflowing_packet_is_not_scored_finite() -> None:
+    test, big, base, rng, _ = _test_and_big(60, 10.0)
+    assert not math.isfinite(test.score(big))
+    s = ShiftStretch()
+    for x in [base + rng.normal(0, 0.3, base.size) for _ in range(2)]:
+        s.step("B", x, test, label="c0")
+    score, verdict = s.step("B", big, test, label="c0")
+    assert verdict is None
+    assert not math.isfinite(score), score  # (a NaN clamped to 0 gave ~7.5e306)
+    assert s._rows_n == 0  # the stretch starts afresh
+
+
+@pytest.mark.filterwarnings("ignore:overflow:RuntimeWarning",
+                            "ignore:invalid value:RuntimeWarning")
+def test_a_stretch_holding_an_overflowing_packet_gets_no_verdict() -> None:
+    test, big, base, rng, f = _test_and_big(60, 10.0)
+    w = test.stretch_window
+    assert f > w * w                                # the mean's y.y overflows too
+    s = ShiftStretch()
+    seq = [base + rng.normal(0, 0.3, base.size) for _ in range(2)] + [big] + [
+        base + rng.normal(0, 0.3, base.size) for _ in range(w - 1)]
+    verdicts = [s.step("B", x, test, label="c0")[1] for x in seq]
+    # no verdict until W packets after the restart at `big` (a NaN clamped to 0 gave
+    # "known" verdicts, ratio ~0.57, on the stretches holding it, and raised known_level)
+    assert verdicts[: 3 + w - 1] == [None] * (3 + w - 1), verdicts
+    assert s.known_level == 1.0
