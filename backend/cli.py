@@ -40,18 +40,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# Options whose value may begin with "-" (a label's start: "-5:20=sand"). argparse reads
-# "--label -5:20=sand" as two options and says only "expected one argument"; joined as
-# "--label=-5:20=sand", the label's own check says what is wrong with it. (A value holding
-# ":" is never an option name.)
-_DASH_VALUED = ("--label",)
+# Options whose value may begin with "-" (a label's start: "-5:20=sand"), by command.
+# argparse reads "--label -5:20=sand" as two options and says only "expected one argument";
+# joined as "--label=-5:20=sand", the label's own check says what is wrong with it. (A value
+# holding ":" is never an option name.) Only in that command, and never after "--".
+_DASH_VALUED = {"train": ("--label",)}
 
 
 def _join_dash_values(argv: Sequence[str]) -> list[str]:
+    command = next((tok for tok in argv if not tok.startswith("-")), None)
+    options = _DASH_VALUED.get(command or "", ())
     out: list[str] = []
     it = iter(argv)
     for tok in it:
-        if tok in _DASH_VALUED:
+        if tok == "--":
+            return [*out, tok, *it]
+        if tok in options:
             value = next(it, None)
             if value is not None and value.startswith("-") and ":" in value:
                 out.append(f"{tok}={value}")

@@ -68,6 +68,18 @@ def test_a_label_starting_with_a_dash_gets_the_labels_own_error(
     assert "expected one argument" in capsys.readouterr().err
 
 
+def test_only_a_label_is_joined_to_its_option() -> None:
+    from backend.cli import _join_dash_values
+
+    assert _join_dash_values(["train", "--label", "-5:20=a", "--terrains", "3"]) == [
+        "train", "--label=-5:20=a", "--terrains", "3"]
+    # after "--" everything is positional; other commands have no such option
+    assert _join_dash_values(["train", "--", "--label", "-a:b"]) == [
+        "train", "--", "--label", "-a:b"]
+    assert _join_dash_values(["recover", "--label", "-a:b.mcap"]) == [
+        "recover", "--label", "-a:b.mcap"]
+
+
 def test_a_bad_environment_setting_names_the_variable_value(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setenv("GAITWISE_SEED", "x")
