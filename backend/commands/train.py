@@ -324,14 +324,16 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
     medium = cross.get("medium_changes") or 0
     between = (f"; {medium} between walking and swimming not counted, the ground changed there"
                if medium else "")
+    why_none = ("every gait switch was between walking and swimming"
+                if medium and not cross.get("switches")
+                else "the recordings switch gait too rarely")
     console.print(f"same ground across gaits ({cross.get('switches', 0)} gait switches"
                   f"{between}): "
                   + ("; ".join(
                       f"{lk['a']['gait']} cluster {lk['a']['cluster'] + 1} = {lk['b']['gait']} "
                       f"cluster {lk['b']['cluster'] + 1} ({lk['switches']} switches, "
                       f"confidence {lk['confidence']:.2f})" for lk in links)
-                     or "none linked (the recordings switch gait too rarely): each gait's "
-                     "clusters keep their own names"))
+                     or f"none linked ({why_none}): each gait's clusters keep their own names"))
     score = notes.get("score")
     if score:
         per = ", ".join(f"{g} {100 * v['accuracy']:.1f} %" for g, v in score["gaits"].items())

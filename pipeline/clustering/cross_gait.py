@@ -129,13 +129,13 @@ def switch_counts(
         lo, mid, hi = bounds[k - 1], bounds[k], bounds[k + 1]
         if int(t_start_ns[mid]) - int(t_end_ns[mid - 1]) > max_gap_ns:
             continue
-        was, now = modes.get(str(gaits[mid - 1])), modes.get(str(gaits[mid]))
-        if was is not None and now is not None and was != now:
-            medium += 1
-            continue
         before = [c for c in clusters[max(lo, mid - window):mid] if c >= 0]
         after = [c for c in clusters[mid:min(hi, mid + window)] if c >= 0]
         if not before or not after:
+            continue
+        was, now = modes.get(str(gaits[mid - 1])), modes.get(str(gaits[mid]))
+        if was is not None and now is not None and was != now:
+            medium += 1
             continue
         a = (str(gaits[mid - 1]), int(np.bincount(before).argmax()))
         b = (str(gaits[mid]), int(np.bincount(after).argmax()))

@@ -44,6 +44,9 @@ def test_a_switch_between_walking_and_swimming_is_a_change_of_ground_not_a_link(
     # Gaits outside the catalogue (another robot's names) have no known mode: counted.
     counts, n, medium = switch_counts(*_seq([("trot", [0, 0]), ("paddle", [1, 1])]))
     assert (n, medium) == (1, 0) and counts == {(("trot", 0), ("paddle", 1)): 1}
+    # A side without clustered packets says nothing either way: not a medium change.
+    _, n, medium = switch_counts(*_seq([("D", [1, 1]), ("swim", [-1, -1])]))
+    assert (n, medium) == (0, 0)
     # Both of one mode (the two swim gaits): counted.
     _, n, medium = switch_counts(*_seq([("swim", [0]), ("swim_slow", [0])]))
     assert (n, medium) == (1, 0)
