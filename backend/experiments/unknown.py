@@ -30,6 +30,10 @@ logistic regression trained with the labels of the held-out surface and of each 
 (one run), scored on the other run; the smallest of these AUROCs says how far apart the
 features put the held-out surface from its nearest known one at all. The same on the running
 means of ``n`` windows (``auroc_supervised_nearest_mean{n}``) is the reference for a stretch.
+A label-free reference beside it (``auroc_density_mean{n}``, ``_density_auroc``): a Gaussian
+mixture (components by BIC) fitted on the known surfaces' training-run means of ``n``
+windows, its negative log-likelihood as the score: what a standard density detector gets
+from the same stretch means without any labels.
 
 The engine's default stretch rule ("shift", ``ShiftStretch``: the last 5 packets' mean
 against their own spread, or their median score ``unknown_spread_factor`` x the training
@@ -59,6 +63,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 from sklearn.linear_model import LogisticRegression
+from sklearn.mixture import GaussianMixture
 
 from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments.tables import Table
@@ -78,6 +83,7 @@ PATCH_CYCLES = 15.0
 WINDOW = 50  # samples (1 s at ~50 Hz)
 _RULE = PipelineConfig()  # the engine's stretch rule (unknown_window, unknown_min_flagged)
 STRETCH_WINDOWS: tuple[int, ...] = (5, 10)  # running-mean stretches on real data (windows)
+DENSITY_MAX_COMPONENTS = 8  # the label-free density reference's mixture (``_density_auroc``)
 
 
 # ---------------------------------------------------------------- scoring
@@ -469,6 +475,9 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None
             for n, means in window_means_of.items():
                 row[f"auroc_supervised_nearest_mean{n}"] = min(
                     _supervised_pair_auroc(means[held], means[k], train_run) for k in known)
+                row[f"auroc_density_mean{n}"] = _density_auroc(
+                    [means[k][train_run] for k in known], means[held][test_run],
+                    [means[k][test_run] for k in known], seed=seed)
             rows.append(row)
     cols = {k: [r[k] for r in rows] for k in rows[0]}
     meta: dict[str, object] = {
@@ -482,6 +491,7 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None
     for n in STRETCH_WINDOWS:
         keys += [f"auroc_mean{n}", f"known_flagged_mean{n}", f"unknown_flagged_mean{n}"]
     keys += [f"auroc_supervised_nearest_mean{n}" for n in STRETCH_WINDOWS]
+    keys += [f"auroc_density_mean{n}" for n in STRETCH_WINDOWS]
     keys += ["auroc_mean_stretch", "auroc_supervised_nearest", "auroc_shift",
              "known_flagged_shift", "unknown_flagged_shift"]
     for key in keys:
@@ -519,6 +529,25 @@ def _supervised_pair_auroc(a: list[NDArray[np.float64]], b: list[NDArray[np.floa
     pa = model.decision_function((a[test_run] - mean) / sd)
     pb = model.decision_function((b[test_run] - mean) / sd)
     return auroc(pa, pb)
+
+
+def _density_auroc(train: list[NDArray[np.float64]], unknown: NDArray[np.float64],
+                   known: list[NDArray[np.float64]], *, seed: int) -> float:
+    """AUROC of a label-free density reference: a Gaussian mixture (full covariances, 1 to
+    ``DENSITY_MAX_COMPONENTS`` components by BIC) fitted on the known surfaces' training
+    rows (standardised on them), its negative log-likelihood scoring the unknown surface's
+    test rows against the known ones'. Of the standard unsupervised novelty detectors tried
+    on these folds (kNN distance, Gaussian mixtures, isolation forest, LOF, one-class SVM,
+    per window and on window means), this one on 10-window means scored highest."""
+    X = np.concatenate(train)
+    mean, sd = X.mean(axis=0), X.std(axis=0)
+    sd = np.where(sd > 1e-12, sd, 1.0)
+    Z = (X - mean) / sd
+    fits = [GaussianMixture(c, covariance_type="full", random_state=seed, reg_covar=1e-6).fit(Z)
+            for c in range(1, DENSITY_MAX_COMPONENTS + 1)]
+    best = min(fits, key=lambda g: float(g.bic(Z)))
+    return auroc(-best.score_samples((unknown - mean) / sd),
+                 -best.score_samples((np.concatenate(known) - mean) / sd))
 
 
 def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path | None = None
