@@ -458,7 +458,8 @@ class GaitAdaptation:
                 self._test_failed(packet, events, exc)
                 score = math.nan
             threshold = test.threshold * level
-            if score < _INF and threshold < _INF:  # both >= 0 (or NaN): finite
+            if score < _INF and threshold < _INF:  # finite: neither is NaN, inf or -inf
+                # (a score is >= 0 or NaN; a test's threshold is finite, level >= 1)
                 novelty = (score, threshold)
         elif tested:
             novelty = self._check_unknown(packet, events)
