@@ -100,7 +100,7 @@ def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
         bank = train_simulated(classifier=classifier, seed=settings.seed, progress=show)
         save_bank(bank, path)
     notes.append(f"classifier {classifier!r}: used a bank trained with it ({path}); the "
-                 f"default model uses {trained!r}")
+                 f"model loaded was trained with {trained!r}")
     return bank
 
 
@@ -119,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
         replay_pipeline,
         with_overrides,
     )
+    from pipeline.config import CLASSIFIERS
     from pipeline.events import PacketClassified
     from pipeline.learning import bank_gaits
     from pipeline.packets import SENSOR_NAMES
@@ -133,11 +134,16 @@ def run(args: argparse.Namespace) -> int:
     base, note = recorded_config(rec.metadata)
     if note:
         notes.append(note)
-        # A recording that does not state its pipeline is cut the way the model was trained.
+        # A recording that does not state its pipeline is cut the way the model was trained,
+        # and classified with the classifier it was trained with (else the default config's
+        # "linear" swapped a kNN model for the simulated default-linear bank).
         from backend.models.store import model_packets
 
         kind, window_s = model_packets(model)
-        base = with_overrides(base, {"packets": kind, "window_s": window_s})
+        trained = (getattr(model, "training", None) or {}).get("classifier")
+        base = with_overrides(base, {"packets": kind, "window_s": window_s,
+                                     **({"classifier": trained} if trained in CLASSIFIERS
+                                        else {})})
     alt = with_overrides(base, load_config_file(args.config)) if args.config else base
     show = not args.json and sys.stderr.isatty()
     h = model_hash(model)

@@ -301,6 +301,21 @@ def test_on_a_terminal_progress_is_a_rich_bar_on_stderr(
     assert out == "" and "clustering the B cycles" in err and "gaitwise: training" not in err
 
 
+def test_a_knn_model_replays_a_log_that_states_no_config_with_itself(
+        logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A robot's log states no pipeline config, so the default config's classifier
+    ("linear") used to swap a kNN model for the simulated default-linear bank, with a note."""
+    model = tmp_path / "knn.json"
+    assert main(["train", "--recordings", str(logs["B-raw"]), "--single-gait", "--classifier",
+                 "knn", "-o", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(logs["B-raw"]), "--model", str(model), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["config"]["classifier"] == "knn", out["config"]
+    assert not any("used a bank trained with it" in n for n in out["notes"]), out["notes"]
+    assert out["terrain_estimates"] > 0
+
+
 def test_a_run_the_model_cannot_classify_says_why(
         logs: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
