@@ -130,6 +130,25 @@ class GaitModel:
         return res
 
 
+class _OneCluster:
+    """A gait's classifier when its packets are one terrain (K = 1: ``choose_k`` found no two
+    stretches of ground, or ``n_classes=1``): every packet is cluster 0, with posterior 1.
+    The time-dependency cost has no value for one class (its variance is 0), so none is
+    fitted: the linear separator is one all-zero column, the kNN labels all 0, and
+    ``cost_`` is None."""
+
+    def __init__(self, F: NDArray[np.float64], classifier: str) -> None:
+        n, nf = F.shape
+        self.labels_ = np.zeros(n, dtype=np.int64)
+        self.cost_: float | None = None
+        if classifier == "linear":
+            self.coef_ = np.zeros((nf, 1))
+            self.intercept_ = np.zeros(1)
+        else:
+            self.fit_X_ = np.array(F, dtype=np.float64)
+            self.fit_labels_ = self.labels_.copy()
+
+
 def packets_needed(n_classes: int | None, *, classifier: str = "linear", k: int = 3,
                    min_packets: int = 20) -> int:
     """Fewest usable packets a gait needs to be clustered into ``n_classes`` (None or < 2:
@@ -205,8 +224,8 @@ class ClassifierBank:
         if terrain_labels is not None and len(terrain_labels) != len(packets):
             raise ValueError(f"terrain_labels has {len(terrain_labels)} entries for "
                              f"{len(packets)} packets")
-        if n_classes is not None and n_classes < 2:
-            raise ValueError(f"n_classes must be >= 2, got {n_classes}")
+        if n_classes is not None and n_classes < 1:
+            raise ValueError(f"n_classes must be >= 1, got {n_classes}")
         self.models, self.skipped = {}, {}
         gaits = sorted({p.gait for p in packets})
         for i, gait in enumerate(gaits):
@@ -240,7 +259,7 @@ class ClassifierBank:
         # the packets' own word in the reasons (a window packet is no leg cycle)
         unit = PACKET_WORDS.get(packets[0].kind, "cycles") if packets else "cycles"
         if len(packets) < need:
-            what = f"{C} terrains" if C >= 2 else "2 terrains"
+            what = "1 terrain" if C == 1 else f"{C} terrains" if C >= 2 else "2 terrains"
             return f"{len(packets)} usable {unit}, needs at least {need} (for {what})"
         if labels is not None and C < 2:
             return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
@@ -270,14 +289,18 @@ class ClassifierBank:
 
         k_scan = None
         k_scan_max = 0
-        if C < 2:  # unlabelled, K from the data
+        if C < 1:  # unlabelled, K from the data
             k_max = min(K_MAX, len(packets) // max(3, min_packets // 2))
             k_scan_max = max(k_max, 2) - 1  # fits of K = 2..k_max
             C, scores = choose_k(fit, groups, k_max=max(k_max, 2))
             k_scan = [s.to_dict() for s in scores]
-        model = fitted[C] if C in fitted else TimeDependentClustering(
-            C, classifier=classifier, k=k, n_restarts=n_restarts,
-            random_state=seed).fit(F, groups=groups)
+        model: Any
+        if C == 1:
+            model = _OneCluster(F, classifier)
+        else:
+            model = fitted[C] if C in fitted else TimeDependentClustering(
+                C, classifier=classifier, k=k, n_restarts=n_restarts,
+                random_state=seed).fit(F, groups=groups)
         if labels is not None:
             mapping = name_clusters(model.labels_, labels)
             names = [str(mapping.get(c, f"class_{c}")) for c in range(C)]
@@ -285,7 +308,8 @@ class ClassifierBank:
             names = [UNNAMED.format(c + 1) for c in range(C)]
         terrains = list(dict.fromkeys(names))
         info: dict[str, Any] = {
-            "n_train": len(packets), "cost": float(model.cost_), "axes": select,
+            "n_train": len(packets), "axes": select,
+            "cost": None if model.cost_ is None else float(model.cost_),
             "explained_variance_ratio": feats.explained_variance_ratio_.tolist(),
             "n_classes": C,
         }

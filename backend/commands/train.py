@@ -39,7 +39,8 @@ def register(subparsers: Any) -> None:
         type=int,
         default=None,
         metavar="K",
-        help="clusters per gait (default: chosen from the data; --recordings only)",
+        help="clusters per gait, 1 or more (default: chosen from the data, 1 where even 2 "
+        "fail the K criterion; --recordings only)",
     )
     p.add_argument(
         "--label",
@@ -312,7 +313,8 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
         values = ", ".join(f"K={s['k']}: dwell {s['min_dwell']:.1f}, share "
                            f"{100 * s['min_share']:.0f} %{'' if s['passed'] else ' (fails)'}"
                            for s in scan)
-        console.print(f"  {g}: chose K = {k}  [{values}]")
+        one = "; one terrain: no two stretches of ground to tell apart" if k == 1 else ""
+        console.print(f"  {g}: chose K = {k}  [{values}]{one}")
     for lab in notes.get("labels") or []:
         where = ", ".join(f"{g} cluster {v['cluster'] + 1} ({100 * v['share']:.0f} % of "
                           f"{v['cycles']} {word})" for g, v in lab["named"].items())

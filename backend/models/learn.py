@@ -406,7 +406,9 @@ def score_against_truth(bank: ClassifierBank, runs: Sequence[LoggedRun],
         acc = matched_accuracy(pred, ys)
         K = len(m.class_names)
         km_acc = None
-        if len(ps) >= max(10, 3 * K):
+        if K == 1:  # k-means with one cluster is the one partition there is
+            km_acc = matched_accuracy(np.zeros(len(ps), dtype=np.int64), ys)
+        elif len(ps) >= max(10, 3 * K):
             km = KMeansBaseline(K, random_state=seed).fit(F)
             km_acc = matched_accuracy(km.labels_, ys)
         out[gait] = {"packets": len(ps), "terrains": sorted(set(ys)), "accuracy": acc,

@@ -164,8 +164,8 @@ def train_from_recordings(
     """
     if not paths:
         raise ValueError("give at least one recording to train from")
-    if n_terrains is not None and n_terrains < 2:
-        raise ValueError(f"--terrains must be >= 2, got {n_terrains}")
+    if n_terrains is not None and n_terrains < 1:
+        raise ValueError(f"--terrains must be >= 1, got {n_terrains}")
     # The same checks as the pipeline's (window_s in (0, 60] s, a known packet kind).
     PipelineConfig(packets=packets, window_s=window_s)
     default_nc, default_select = FEATURES_BY_PACKETS[packets]
@@ -248,7 +248,8 @@ def train_from_recordings(
         "packets": packets,
         "window_s": window_s if packets == "window" else None,
         "k_criterion": "largest K before the first whose shortest cluster dwell is under "
-                       f"3 consecutive {word} (or a cluster under 2 % of the {word})",
+                       f"3 consecutive {word} (or a cluster under 2 % of the {word}); K = 1 "
+                       "when K = 2 fails",
         "k_scan": {g: bank.model(g).info.get("k_scan") for g in bank.gaits},
         "gaits": list(bank.gaits),
         "skipped": dict(bank.skipped),

@@ -6,7 +6,9 @@ real stretch of ground holds several packets in a row; a cluster that splits one
 two (K too large) flickers between packets and its dwell falls to 1-2. We scan K = 2, 3, ...
 and keep the largest K before the first whose shortest cluster dwell is below
 ``min_dwell`` packets (default 3, the thesis's DPs: a stretch the window rule could name), or
-that leaves a cluster with under ``min_share`` of the packets.
+that leaves a cluster with under ``min_share`` of the packets. When K = 2 already fails, that
+is K = 1: the data hold no two stretches of ground to tell apart (one surface walked, or two
+the features cannot separate), and a split would be two names for one ground.
 
 Measured (``python -m backend.experiments.unlabelled``, seeds 0-2): on simulated patchwork
 walks of four terrains (gaits B and D) the shortest dwell fell to 1.0-1.6 packets at K = 5
@@ -91,13 +93,13 @@ def choose_k(fit_labels: Callable[[int], ArrayLike], groups: ArrayLike | None, *
 
     Returns
     -------
-    (K, scores of every K scanned). K = 2 is the floor: it is kept even if it fails (two
-    terrains is the least the bank can tell apart), and the scan says so.
+    (K, scores of every K scanned). K = 1 when K = 2 fails: one terrain (the bank's
+    one-cluster model, ``pipeline.bank``).
     """
     if k_max < 2:
         raise ValueError(f"k_max must be >= 2, got {k_max}")
     scores: list[KScore] = []
-    chosen = 2
+    chosen = 1
     for k in range(2, k_max + 1):
         s = score_k(fit_labels(k), groups, k, min_dwell=min_dwell, min_share=min_share)
         scores.append(s)

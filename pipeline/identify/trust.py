@@ -60,6 +60,8 @@ def fit_temperature(
         raise ValueError(f"need posteriors (n, k) and labels (n,), got {p.shape} and {y.shape}")
     if np.any(y < 0) or np.any(y >= p.shape[1]):
         raise ValueError(f"labels must be class indices 0..{p.shape[1] - 1}")
+    if p.shape[1] == 1:
+        return 1.0  # one class (a one-terrain gait): its posterior is 1 at any temperature
     best_t, best_nll = 1.0, np.inf
     for t in grid:
         q = np.maximum(temper(p, float(t)), floor)

@@ -89,6 +89,40 @@ def test_k_is_chosen_from_the_data_and_printed(
     assert "dwell" in summary["k_criterion"]
 
 
+def test_a_walk_on_one_ground_is_one_terrain_not_two(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """K = 2 splits grass alone into clusters that flicker (dwell 2.0 cycles): K = 1, and the
+    model runs: a replay on grass estimates its terrain and never switches gait."""
+    grass, _ = record_walk(tmp_path / "grass.mcap", "B", seed=0, n_patches=4,
+                           terrains=("grass",), truth=False)
+    model = tmp_path / "one.json"
+    assert main(["train", "--recordings", str(grass), "--single-gait", "-o",
+                 str(model)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "B: chose K = 1 [K=2: dwell" in out and "(fails)]; one terrain" in out, out
+    code, summary, err = _train(["--recordings", str(grass), "--single-gait"], capsys)
+    assert code == 0, err
+    assert summary["gaits"]["B"]["terrains"] == ["terrain 1"]
+    assert not summary["k_scan"]["B"][0]["passed"]
+    assert main(["replay", str(grass), "--model", str(model), "--json"]) == 0
+    replayed = json.loads(capsys.readouterr().out)
+    assert replayed["terrain_estimates"] > 0 and replayed["gait_switches"] == 0, replayed
+    assert not replayed["pipeline_warnings"], replayed
+    # --terrains 1 asks for it; 0 is refused in one line
+    code, summary, err = _train(["--recordings", str(grass), "--single-gait", "--terrains",
+                                 "1"], capsys)
+    assert code == 0 and summary["gaits"]["B"]["terrains"] == ["terrain 1"], err
+    code, _, err = _train(["--recordings", str(grass), "--terrains", "0"], capsys)
+    assert code == 2 and "--terrains must be >= 1, got 0" in err
+    # with ground truth it is scored, k-means beside it with its one cluster too
+    scored, _ = record_walk(tmp_path / "grass-truth.mcap", "B", seed=0, n_patches=4,
+                            terrains=("grass",))
+    code, summary, err = _train(["--recordings", str(scored), "--single-gait"], capsys)
+    assert code == 0, err
+    assert summary["score"]["gaits"]["B"]["accuracy"] == 1.0
+    assert summary["score"]["gaits"]["B"]["kmeans_accuracy"] == 1.0
+
+
 def test_the_readme_states_both_conditions_of_the_k_rule() -> None:
     from pipeline.clustering.choose_k import MIN_DWELL_PACKETS, MIN_SHARE
 

@@ -209,7 +209,7 @@ def test_without_labels_chooses_k_and_numbers_terrains() -> None:
     ({"classifier": "svm"}, "classifier"),
     ({"terrain_labels": ["grass"]}, "terrain_labels has 1"),
     ({"terrain_labels": ["grass"] * 200}, "no gait could be trained"),
-    ({"n_classes": 1}, "n_classes"),
+    ({"n_classes": 0}, "n_classes must be >= 1"),
 ])
 def test_bad_fit_arguments(kwargs: dict, match: str) -> None:
     pa, _ = synthetic_walk("A", 200, seed=1)
@@ -227,3 +227,22 @@ def test_from_dict_rejects_foreign_data() -> None:
     with pytest.raises(ValueError, match="malformed"):
         ClassifierBank.from_dict({"format": "gaitwise.classifier_bank", "version": 1,
                                   "gaits": {"A": {"kind": "linear"}}})
+
+
+@pytest.mark.parametrize("classifier", ["linear", "knn"])
+def test_a_one_terrain_gait_is_one_cluster_named_with_posterior_one(classifier: str) -> None:
+    """K = 1 (``choose_k`` when K = 2 fails, or n_classes=1): no split of one ground in two."""
+    pa, _ = synthetic_walk("A", 120, seed=2, terrains=("grass",))
+    bank = ClassifierBank().fit(pa, classifier=classifier, n_classes=1, random_state=0)
+    m = bank.model("A")
+    assert m.class_names == ["terrain 1"] and m.terrains == ["terrain 1"]
+    assert m.info["n_classes"] == 1 and m.info["cost"] is None
+    for p in pa[:5]:
+        _, post, label = bank.classify(p)
+        assert label == "terrain 1" and post == {"terrain 1": 1.0}
+    # the unknown-terrain test has the one cluster, and the bank round-trips through JSON
+    assert m.unknown is not None and m.unknown.centers.shape[0] == 1
+    again = ClassifierBank.from_dict(json.loads(json.dumps(bank.to_dict())))
+    assert again.classify(pa[7])[1:] == bank.classify(pa[7])[1:]
+    _, Q, names = again.classify_batch("A", np.stack([p.data for p in pa[:4]]))
+    assert Q.tolist() == [[1.0]] * 4 and names == ["terrain 1"] * 4

@@ -37,6 +37,12 @@ def test_choose_k_finds_three_stretchy_clusters() -> None:
     assert scores[2].min_dwell < 3.0 <= scores[1].min_dwell
 
 
+def test_k_is_one_when_two_clusters_already_fail() -> None:
+    # K = 2 flickers (dwell 1): no two stretches of ground, so one terrain.
+    k, scores = choose_k(lambda k: np.arange(40) % k, None, k_max=4)
+    assert k == 1 and [s.k for s in scores] == [2] and not scores[0].passed
+
+
 def test_measured_map_and_value_of_switch_use_the_measured_table() -> None:
     m = MeasuredUtility(speed_mps={"terrain 1": {"B": 0.5, "D": 0.4},
                                    "dry_sand": {"B": 0.2, "D": 0.3}},
