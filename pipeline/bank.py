@@ -261,7 +261,7 @@ class ClassifierBank:
         if len(packets) < need:
             what = "1 terrain" if C == 1 else f"{C} terrains" if C >= 2 else "2 terrains"
             return f"{len(packets)} usable {unit}, needs at least {need} (for {what})"
-        if labels is not None and C < 2:
+        if labels is not None and len(terrains_seen) < 2 and n_classes is None:
             return f"walked on one terrain only ({terrains_seen}): nothing to tell apart"
         # Training only (see the imports above).
         from pipeline.clustering.estimator import TimeDependentClustering

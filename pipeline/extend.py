@@ -59,7 +59,10 @@ def refit_gaits(bank: ClassifierBank, packets: Sequence[Packet], labels: Sequenc
     Raises
     ------
     ValueError
-        Lengths differ, a gait has no classifier, or a gait is left with one terrain.
+        Lengths differ, or a gait has no classifier.
+
+    A gait whose packets are all one terrain (a stretch named as the one terrain of a K = 1
+    model) becomes one cluster with posterior 1, as ``ClassifierBank.fit`` makes it.
     """
     if len(packets) != len(labels):
         raise ValueError(f"{len(labels)} labels for {len(packets)} packets")
@@ -70,8 +73,6 @@ def refit_gaits(bank: ClassifierBank, packets: Sequence[Packet], labels: Sequenc
         names = [str(labels[i]) for i in idx]
         order = [n for n in old.class_names if n in names]
         order += [n for n in dict.fromkeys(names) if n not in order]
-        if len(order) < 2:
-            raise ValueError(f"gait {gait}: its packets are all {order}: nothing to tell apart")
         data = np.stack([packets[i].data for i in idx])
         y = np.array([order.index(n) for n in names], dtype=np.int64)
         out.models[gait] = _refit(old, data, y, order, random_state=random_state)
@@ -91,7 +92,9 @@ def _refit(old: GaitModel, data: np.ndarray, y: np.ndarray, names: list[str], *,
     F = feats.transform(data)
     C = len(names)
     coef = intercept = fit_X = fit_labels = None
-    if old.kind == "linear":
+    if old.kind == "linear" and C == 1:  # one terrain: one zero logit, posterior 1
+        coef, intercept = np.zeros((F.shape[1], 1)), np.zeros(1)
+    elif old.kind == "linear":
         lr = LogisticRegression(C=LOGISTIC_C, max_iter=2000, random_state=random_state)
         lr.fit(F, y)
         w, b = np.asarray(lr.coef_), np.asarray(lr.intercept_)

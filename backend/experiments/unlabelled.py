@@ -81,7 +81,10 @@ def dogsurf(seed: int, folder: Path) -> dict:
         return fits[k]
 
     K, scan = choose_k(fit, None)
-    km = KMeansBaseline(K, random_state=seed).fit(F).labels_
+    if K == 1:  # K = 2 already failed: one cluster, for the clustering and k-means alike
+        fits[1] = km = np.zeros(len(F), dtype=np.int64)
+    else:
+        km = KMeansBaseline(K, random_state=seed).fit(F).labels_
     return {"k": K, "k_scan": [s.to_dict() for s in scan], "n": len(F),
             "accuracy": matched_accuracy(fits[K], ys), "kmeans_accuracy": matched_accuracy(km, ys)}
 

@@ -178,8 +178,9 @@ def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[L
             if prev is not None and prev != lab.name:
                 k = len(bank.model(gait).class_names)
                 raise ValueError(f"labels {prev!r} and {lab.name!r} both fall mostly in cluster "
-                                 f"{c + 1} of gait {gait}: its {k} clusters do not tell them "
-                                 f"apart (try --terrains {k + 1} or more)")
+                                 f"{c + 1} of gait {gait}: its {k} cluster"
+                                 f"{'s do' if k != 1 else ' does'} not tell them apart (try "
+                                 f"--terrains {k + 1} or more)")
             rename_terrain(bank, gait, c, lab.name)
             done[(gait, c)] = lab.name
             named[gait] = {"cluster": c, "share": round(float(counts[c]) / len(cs), 3),

@@ -246,3 +246,8 @@ def test_a_one_terrain_gait_is_one_cluster_named_with_posterior_one(classifier: 
     assert again.classify(pa[7])[1:] == bank.classify(pa[7])[1:]
     _, Q, names = again.classify_batch("A", np.stack([p.data for p in pa[:4]]))
     assert Q.tolist() == [[1.0]] * 4 and names == ["terrain 1"] * 4
+    # asked for with labels, the one cluster takes the most walked terrain's name
+    pb, labels = synthetic_walk("A", 120, seed=3)
+    named = ClassifierBank().fit(pb, terrain_labels=labels, n_classes=1,
+                                 classifier=classifier).model("A")
+    assert named.class_names == [max(set(labels), key=labels.count)]

@@ -48,11 +48,16 @@ def test_a_named_stretch_becomes_its_own_class(classifier: str) -> None:
     assert again.model_hash() == new_bank.model_hash()
 
 
-def test_refit_refuses_mismatched_labels_and_one_terrain() -> None:
+def test_refit_refuses_mismatched_labels_and_makes_one_terrain_one_cluster() -> None:
     rng = np.random.default_rng(1)
     a, b = _packets(0.0, 30, 0, rng), _packets(3.0, 30, 30, rng)
     bank = ClassifierBank().fit(a + b, terrain_labels=["x"] * 30 + ["y"] * 30)
     with pytest.raises(ValueError, match="labels for"):
         refit_gaits(bank, a, ["x"])
-    with pytest.raises(ValueError, match="nothing to tell apart"):
-        refit_gaits(bank, a, ["x"] * 30)
+    # a stretch named as a one-terrain model's terrain: still one cluster, posterior 1
+    for kind in ("linear", "knn"):
+        one = ClassifierBank().fit(a, n_classes=1, classifier=kind)
+        again = refit_gaits(one, a + b, ["terrain 1"] * 60)
+        assert again.model(a[0].gait).class_names == ["terrain 1"]
+        assert again.classify(b[3])[1:] == ({"terrain 1": 1.0}, "terrain 1")
+        assert again.model(a[0].gait).unknown is not None
