@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.bank import ClassifierBank, GaitModel, _fit_unknown
+from pipeline.bank import ClassifierBank, GaitModel, _fit_unknown, _OneCluster
 from pipeline.packets import Packet
 
 # Fewest packets of a gait that may define a terrain (a stretch shorter than the thesis's
@@ -92,8 +92,9 @@ def _refit(old: GaitModel, data: np.ndarray, y: np.ndarray, names: list[str], *,
     F = feats.transform(data)
     C = len(names)
     coef = intercept = fit_X = fit_labels = None
-    if old.kind == "linear" and C == 1:  # one terrain: one zero logit, posterior 1
-        coef, intercept = np.zeros((F.shape[1], 1)), np.zeros(1)
+    if old.kind == "linear" and C == 1:  # one terrain: the bank's one-cluster form
+        one = _OneCluster(F, "linear")
+        coef, intercept = one.coef_, one.intercept_
     elif old.kind == "linear":
         lr = LogisticRegression(C=LOGISTIC_C, max_iter=2000, random_state=random_state)
         lr.fit(F, y)

@@ -79,12 +79,18 @@ def _load_model(args: argparse.Namespace, metadata: dict[str, Any]) -> Any:
     return bank
 
 
+def _trained_classifier(model: Any) -> str | None:
+    """The classifier the model was trained with, as its training notes say (or None)."""
+    trained = (getattr(model, "training", None) or {}).get("classifier")
+    return None if trained is None else str(trained)
+
+
 def _model_for_classifier(model: Any, classifier: str, args: argparse.Namespace,
                           show: bool, notes: list[str]) -> Any:
     """A bank trained with ``classifier``: the classifier is part of the trained model, so a
     what-if on it needs a bank trained that way (trained once on the simulated set, cached
     beside the default model)."""
-    trained = (getattr(model, "training", None) or {}).get("classifier")
+    trained = _trained_classifier(model)
     if trained is None or trained == classifier:
         return model
 
@@ -140,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         from backend.models.store import model_packets
 
         kind, window_s = model_packets(model)
-        trained = (getattr(model, "training", None) or {}).get("classifier")
+        trained = _trained_classifier(model)
         base = with_overrides(base, {"packets": kind, "window_s": window_s,
                                      **({"classifier": trained} if trained in CLASSIFIERS
                                         else {})})
