@@ -79,13 +79,18 @@ def test_an_access_control_rule_stops_a_command_put_from_reaching_the_robot(
     try:
         probe = console.declare_publisher(OTHER_KEY)
         command = console.declare_publisher(COMMAND_KEY)
-        # The sessions have met and the subscribers are known on the console's side once
-        # a probe arrives (puts before that go nowhere, with or without the rule).
+        # The sessions have met once a probe arrives (puts before that go nowhere, with or
+        # without the rule), and the command publisher has a route once it matches the
+        # robot's subscriber: a probe's arrival alone did not say so (on a busy machine all
+        # five commands of the rule-disabled case were once dropped at the console). The
+        # rule denies puts, not the subscriber's declaration, so it matches in both cases.
         deadline = time.monotonic() + 20.0
         while not got[OTHER_KEY]:
             assert time.monotonic() < deadline, "the two sessions never met on loopback"
             probe.put(b"hello")
             _wait(lambda: bool(got[OTHER_KEY]), 0.05)
+        assert _wait(lambda: command.matching_status.matching, 20.0), \
+            "the command publisher never matched the robot's subscriber"
         for i in range(5):
             command.put(b"override B %d" % i)
         probe.put(b"after the commands")  # same link, same priority: arrives after them
