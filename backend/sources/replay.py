@@ -156,7 +156,13 @@ class ReplaySource:
                     wait = wall0 + (t_rec - t0) / 1e9 / self._speed - self._clock()
                     if wait > 0:
                         # Woken early by pause / seek / speed / close: re-plan this frame.
-                        if self._wait(min(wait, 0.1)) or wait > 0.1:
+                        # Also when the wait timed out just as one of them took the lock
+                        # (wait() then returns False, though it ran meanwhile): frame i,
+                        # read before the wait, would otherwise be delivered after a seek,
+                        # under its count, and its i + 1 overwrite the seek's target.
+                        woken = self._wait(min(wait, 0.1))
+                        if (woken or wait > 0.1 or self._next != i or self._paused
+                                or self._closed or self._anchor is None):
                             continue
                 self._next = i + 1
                 self._delivered_seek = self.seek_count

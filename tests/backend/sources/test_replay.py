@@ -347,3 +347,31 @@ def test_seek_rebuilds_the_real_engine_state_of_a_straight_run() -> None:
         assert _engine_state(snap.engine) == expected_state
         assert snap.run(k, min(n, k + 600)) == expected_next
     assert straight.engine.current_gait == "swim"  # the recorded gaits were adopted
+
+
+class SeekDuringWaitReplay(FakeTimeReplay):
+    """A seek that takes the lock as the pacing wait times out: the wait reports a timeout
+    (False), though the seek ran meanwhile (how a console step once landed on the frame the
+    reader had read before the wait, 3.10 s, instead of its boundary)."""
+
+    def __init__(self, *args: Any, seek_on_wait: int, to_ns: int, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        self.waits, self.seek_on_wait, self.to_ns = 0, seek_on_wait, to_ns
+
+    def _wait(self, timeout_s: float) -> bool:
+        self.waits += 1
+        if self.waits == self.seek_on_wait:
+            self.seek(self.to_ns)  # (the condition's lock is reentrant)
+        return super()._wait(timeout_s)
+
+
+def test_a_seek_as_the_pacing_wait_times_out_delivers_the_seeks_frame(run_file: Path) -> None:
+    src = SeekDuringWaitReplay(run_file, speed=1.0, seek_on_wait=5, to_ns=150 * 20_000_000)
+    it = iter(src)
+    got = [next(it).frame.t_ns for _ in range(5)]
+    assert got == [i * 20_000_000 for i in range(5)]
+    after = next(it)  # frame 5's wait is the one the seek interrupts
+    assert after.frame.t_ns == 150 * 20_000_000
+    assert src.position_ns == 150 * 20_000_000
+    assert src.delivered_seek_count == src.seek_count == 1
+    assert next(it).frame.t_ns == 151 * 20_000_000
