@@ -12,11 +12,21 @@ What changes against a leg cycle, and why (the features that need leg phase degr
   are the same points of the step in every packet, so its 390 values can be compared one by
   one. A window starts at an arbitrary point of whatever periodic motion the robot has, so
   sample i of one window is not sample i of the next. The window's rows are therefore
-  resampled onto ``round(window_s * rate_hz)`` points evenly spaced in time (so a 100 Hz and
-  a 50 Hz log give the same numbers) and reduced to three phase-free statistics per sensor,
-  ``WINDOW_STATS``: the mean, the standard deviation, and the mean absolute rate of change
-  (mean ``|dx/dt|`` on the grid, unit per second). ``Packet.data`` has shape
-  (13, 3): rows ``SENSOR_NAMES``, columns ``WINDOW_STATS``.
+  resampled onto ``round(window_s * rate_hz)`` points evenly spaced in time and reduced to
+  three phase-free statistics per sensor, ``WINDOW_STATS``: the mean, the standard
+  deviation, and the mean absolute rate of change (mean ``|dx/dt|`` on the grid, unit per
+  second). ``Packet.data`` has shape (13, 3): rows ``SENSOR_NAMES``, columns
+  ``WINDOW_STATS``.
+- **The resampling is a low-pass the same in seconds for every log rate,** so that a 100 Hz
+  and a 50 Hz log of the same motion give the same numbers: each grid point is a local
+  linear fit to the frames around it, Gaussian-weighted with sigma = ``SMOOTH_STEPS`` grid
+  steps (or frame steps, for a log slower than the grid). Its response exp(-2 pi^2
+  sigma^2 f^2) passes 0.75 at 10 Hz and 0.17 at the 50 Hz grid's Nyquist 25 Hz, so content
+  the grid cannot hold does not alias into it; a linear stretch is reproduced exactly. Point
+  samples of the linear interpolant, as before, were rate-dependent: on a 50 Hz log the grid
+  points (between frames) averaged two frames, on a 100 Hz log they were single frames, so
+  DogSurf's concrete, logged at 100 Hz and every other surface at 50 Hz, stood apart by
+  processing alone (its 25-50 Hz vibration folded into the grid's band).
 - **The reference leg's angle** keeps only its mean absolute rate (how fast the leg turns,
   rad/s, from the angle unwrapped in the window); its mean and spread depend on where in the
   cycle the window happened to open, so they are set to 0.
@@ -50,6 +60,8 @@ from pipeline.packets import ANGLE_ROW, N_SENSORS, SENSOR_NAMES, Packet, Packeti
 
 WINDOW_STATS: tuple[str, ...] = ("mean", "std", "mean_abs_rate")
 PACKET_KINDS: tuple[str, ...] = ("cycle", "window")
+# The resampling's Gaussian sigma, in grid steps (see the module docstring).
+SMOOTH_STEPS = 0.6
 # What packets of each kind are called in messages (a window is no leg cycle).
 PACKET_WORDS: dict[str, str] = {"cycle": "cycles", "window": "windows"}
 
@@ -275,16 +287,40 @@ class WindowPacketizer:
             return out
         x = (t_ns - start_ns) / float(self.window_ns)
         dt_s = self.window_s / self.n_grid
-        for j in self._used_idx:
-            col = rows[:, j]
-            if j == ANGLE_ROW:
-                col = np.unwrap(col)
-            g = np.interp(self._grid, x, col)
-            rate = float(np.mean(np.abs(np.diff(g)))) / dt_s
-            if j == ANGLE_ROW:
-                out[j] = (0.0, 0.0, rate)  # where in the cycle the window opened: no meaning
-            else:
-                out[j] = (float(g.mean()), float(g.std()), rate)
+        cols = rows[:, self._used_idx]                         # (m, used), a copy
+        angle = self._used_idx.index(ANGLE_ROW) if ANGLE_ROW in self._used_idx else None
+        if angle is not None:
+            cols[:, angle] = np.unwrap(cols[:, angle])
+        g = self._smoother(x) @ cols                           # (n_grid, used)
+        stats = np.column_stack([g.mean(axis=0), g.std(axis=0),
+                                 np.abs(np.diff(g, axis=0)).mean(axis=0) / dt_s])
+        if angle is not None:
+            stats[angle, :2] = 0.0  # where in the cycle the window opened: no meaning
+        out[self._used_idx] = stats
+        return out
+
+    def _smoother(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The (n_grid, m) matrix that maps the m frames at window fractions ``x`` (sorted)
+        to the grid: per grid point, the weights of a Gaussian-weighted local linear fit
+        (sigma ``SMOOTH_STEPS`` grid steps, or as many median frame steps if the log is
+        slower), evaluated at the point."""
+        step = 1.0 / self.n_grid
+        spacing = float(np.median(np.diff(x))) if x.size > 1 else step
+        sigma = SMOOTH_STEPS * max(step, spacing)
+        d = x[None, :] - self._grid[:, None]                  # (n_grid, m)
+        # each row's weights over its largest (1 at the nearest frame: a grid point far from
+        # every frame, in a hole of the log, must not underflow to 0 / 0; the fit's weights
+        # are ratios, so the scale changes nothing)
+        q = (d / sigma) ** 2
+        w = np.exp(-0.5 * (q - q.min(axis=1, keepdims=True)))
+        s0, s1, s2 = w.sum(axis=1), (w * d).sum(axis=1), (w * d * d).sum(axis=1)
+        det = s0 * s2 - s1 * s1
+        # where the fit has no slope to speak of (one frame carries the weight: a grid point
+        # far outside the frames), the weighted mean
+        ok = det > 1e-12 * s0 * s0 * sigma * sigma
+        lin = w * (s2[:, None] - s1[:, None] * d) / np.where(ok, det, 1.0)[:, None]
+        mean = w / s0[:, None]
+        out: NDArray[np.float64] = np.where(ok[:, None], lin, mean)
         return out
 
 

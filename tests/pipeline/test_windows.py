@@ -58,6 +58,36 @@ def test_rate_does_not_change_the_statistics() -> None:
     np.testing.assert_allclose(stats(10), stats(20), rtol=0.02, atol=0.02)
 
 
+def _stats_at(period_ms: int, signal: object) -> np.ndarray:
+    t = np.arange(0, 4000, period_ms) * MS
+    x = signal(t / 1e9)  # type: ignore[operator]
+    packets = WindowPacketizer(window_s=1.0).push_block(block(t, x), "A")
+    return np.array([p.data[0] for p in packets[1:3]])  # windows with neighbours both sides
+
+
+def test_a_vibration_in_band_reads_the_same_at_50_and_100_hz() -> None:
+    # 8 Hz is well inside the 50 Hz grid's band: std and mean |rate| must not depend on the
+    # log's rate. Point samples of the linear interpolant read 12 % less std at 50 Hz (the
+    # grid points fall between frames, a two-frame average) than at 100 Hz.
+    def vib(t: np.ndarray) -> np.ndarray:
+        return np.sin(2 * np.pi * 1.3 * t) + 0.5 * np.sin(2 * np.pi * 8.0 * t + 0.3)
+
+    np.testing.assert_allclose(_stats_at(10, vib), _stats_at(20, vib), rtol=0.01, atol=0.01)
+
+
+def test_content_above_the_grids_band_does_not_alias_into_it() -> None:
+    # A 100 Hz log with a 35 Hz vibration (above the 50 Hz grid's 25 Hz) reads as the same
+    # motion logged at 50 Hz by a sensor that filtered the 35 Hz out: it is damped, not
+    # folded to 15 Hz (plain decimation: mean |rate| 4.4x the filtered log's).
+    def slow(t: np.ndarray) -> np.ndarray:
+        return np.sin(2 * np.pi * 1.3 * t)
+
+    def buzzing(t: np.ndarray) -> np.ndarray:
+        return slow(t) + 0.5 * np.sin(2 * np.pi * 35.0 * t)
+
+    np.testing.assert_allclose(_stats_at(10, buzzing), _stats_at(20, slow), rtol=0.03, atol=0.01)
+
+
 def test_leg_angle_keeps_only_its_turning_rate() -> None:
     t = np.arange(0, 3000, 20) * MS
     angle = (2 * np.pi * 1.5 * t / 1e9 + np.pi) % (2 * np.pi) - np.pi  # 1.5 turns/s, wrapped
