@@ -13,11 +13,15 @@ fraction of known packets (and stretches) flagged at the calibrated threshold. A
 reference for tile, a *supervised* tile-vs-concrete classifier's AUROC (``tile_vs_concrete``).
 
 Real data (``real_unknown``): the DogSurf runs (a Unitree Go1's leg IMU on five surfaces,
-../shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are 1 s
-windows with simple features (per axis: mean, std, mean absolute difference, and the energy
-in 3 frequency bands). Per held-out surface and per direction (train on run 0, test on run 1
-and the reverse): clusters from TimeDependentClustering on the four known surfaces' windows
-(no labels), the test fitted and calibrated on them, scored on the other run of all five.
+../shared/data/dogsurf, arXiv 2402.03156). They have no leg phase, so packets are the
+product's own 1 s window packets (``backend.experiments.real.load_windows``, the path an
+imported log takes: per axis mean, std and mean |rate| on the 50 Hz grid, ``pipeline.windows``).
+Per held-out surface and per direction (train on run 0, test on run 1 and the reverse):
+clusters from TimeDependentClustering on the four known surfaces' windows (no labels), the
+test fitted and calibrated on them, scored on the other run of all five. (Until 2a847f9 this
+part had features of its own, 50 raw samples a window with 3 band energies: on concrete,
+logged at 100 Hz where the rest is 50 Hz, a window was 0.5 s and its bands reached 50 Hz, so
+held-out concrete stood apart by its sample rate: AUROC 0.95-0.99 there.)
 
 A stretch of real windows is scored too (issue 10 §3's "a packet or a stretch"): the
 running mean of the test's score over the last ``n`` windows of one run
@@ -47,8 +51,15 @@ calls unknown. Measured after bf9499d (``simulator_unknown(seed=0)``, ``real_unk
   min 0.749), tile 0.830 +- 0.132 (per packet 0.480), injected gravel 0.998; held-out
   stretches flagged 89 % (3 of 3: 60 %); known packets called unknown 2.4 % +- 2.3 (3 of 3:
   0.9 %; per packet 6.1 %).
-- real DogSurf: AUROC 0.750 +- 0.135 (min 0.573; per window 0.675, 3 of 3 0.690, mean of 10
+- real DogSurf, before 2a847f9 (the part's own features, with the sample-rate artifact
+  above): AUROC 0.750 +- 0.135 (min 0.573; per window 0.675, 3 of 3 0.690, mean of 10
   0.718); known windows called unknown 3.6 % +- 2.0 (per window 6.6 %, 3 of 3 3.2 %).
+- real DogSurf on the product's window packets (``real_unknown(seed=0)`` on 2a847f9, 146 s):
+  the engine's rule AUROC 0.605 +- 0.169 (min 0.308; per window 0.547 +- 0.129, below 0.5
+  for held-out ice and wet floor: the known surfaces' other runs lie farther from their
+  training runs than the unknown surface does); known windows called unknown 1.9 % +- 1.3
+  (per window 6.5 %). References on the same folds: label-free density on 10-window means
+  0.762 +- 0.091, supervised nearest pair 0.872 +- 0.056 (per window 0.752).
 - Before the stretch quantile 0.99 and the named-alike condition (a check at quick sizes,
   2 seeds): at quantile 0.95, 7.7 %
   (sim) and 8.6 % (real) of known stretches were flagged; nearly all flagged known
@@ -65,7 +76,7 @@ from numpy.typing import NDArray
 from sklearn.linear_model import LogisticRegression
 from sklearn.mixture import GaussianMixture
 
-from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.experiments.real import WINDOW_S, load_windows
 from backend.experiments.tables import Table
 from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
@@ -80,7 +91,6 @@ from pipeline.packets import Packet, Packetizer
 THESIS_FOUR: tuple[str, ...] = ("concrete", "grass", "dry_sand", "wet_sand")
 GAIT = "speed_0.4"
 PATCH_CYCLES = 15.0
-WINDOW = 50  # samples (1 s at ~50 Hz)
 _RULE = PipelineConfig()  # the engine's stretch rule (unknown_window, unknown_min_flagged)
 STRETCH_WINDOWS: tuple[int, ...] = (5, 10)  # running-mean stretches on real data (windows)
 DENSITY_MAX_COMPONENTS = 8  # the label-free density reference's mixture (``_density_auroc``)
@@ -377,44 +387,21 @@ def simulator_unknown(*, seed: int = 0, quick: bool = False, n_seeds: int | None
 # ---------------------------------------------------------------- real data (DogSurf)
 
 
-def dogsurf_runs(root: Path | None = None) -> dict[str, list[NDArray[np.float64]]]:
-    """surface -> runs, each (n, 6) accel + gyro counts, in time order. ``root``: the
-    DogSurf folder, by default where every real-data part looks (``dogsurf_dir``:
-    $GAITWISE_SHARED or ../shared beside the checkout)."""
-    root = dogsurf_dir() if root is None else root
-    if not root.is_dir():
-        raise FileNotFoundError(missing_text(root))
-    out: dict[str, list[NDArray[np.float64]]] = {}
-    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
-        runs = []
-        for f in sorted(folder.glob("*.csv")):
-            a = np.loadtxt(f, delimiter=",", dtype=np.float64)
-            runs.append(a[np.argsort(a[:, 9], kind="stable"), :6])
-        out[folder.name] = runs
-    return out
-
-
-def window_features(run: NDArray[np.float64], *, window: int = WINDOW) -> NDArray[np.float64]:
-    """Per 1 s window (non-overlapping) and axis: mean, std, mean |diff|, 3 band energies.
-
-    Returns shape (n_windows, 36).
-    """
-    n = run.shape[0] // window
-    W = run[: n * window].reshape(n, window, run.shape[1])
-    mean = W.mean(axis=1)
-    sd = W.std(axis=1)
-    mad = np.abs(np.diff(W, axis=1)).mean(axis=1)
-    spec = np.abs(np.fft.rfft(W - mean[:, None, :], axis=1)) ** 2
-    bands = np.array_split(np.arange(1, spec.shape[1]), 3)
-    energy = np.stack([np.log1p(spec[:, b, :].sum(axis=1)) for b in bands], axis=1)
-    return np.concatenate([mean, sd, mad, energy.reshape(n, -1)], axis=1)
+def packet_features(runs: list[NDArray[np.float64]]) -> list[NDArray[np.float64]]:
+    """The product's window packets of each run, (n, 13, 3), flattened to the values a
+    sensor the Go1 has fills: the rows it lacks and the angle row (no leg encoder) are 0 in
+    every packet of every run, and dropped."""
+    flat = [r.reshape(len(r), -1) for r in runs]
+    used = np.any(np.concatenate(flat) != 0.0, axis=0)
+    return [f[:, used] for f in flat]
 
 
 def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None) -> Table:
     """Leave-one-surface-out on the DogSurf runs (see the module docstring); one row per fold."""
-    runs = dogsurf_runs(root)
-    surfaces = [s for s, r in runs.items() if len(r) >= 2]
-    feats = {s: [window_features(r) for r in runs[s][:2]] for s in surfaces}
+    packets = load_windows(root)
+    surfaces = list(packets)
+    flat = packet_features([r for s in surfaces for r in packets[s][:2]])
+    feats = {s: flat[2 * i:2 * i + 2] for i, s in enumerate(surfaces)}
     window_means_of = {n: {s: [window_means(f, n) for f in feats[s]] for s in surfaces}
                        for n in STRETCH_WINDOWS}
     rows: list[dict[str, object]] = []
@@ -482,7 +469,9 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None
     cols = {k: [r[k] for r in rows] for k in rows[0]}
     meta: dict[str, object] = {
         "data": "DogSurf (Unitree Go1 leg IMU, arXiv 2402.03156), 2 runs per surface",
-        "window_s": 1.0, "features": "per axis mean, std, mean |diff|, 3 band log-energies",
+        "window_s": WINDOW_S,
+        "features": "the product's window packets (pipeline.windows): per axis mean, std, "
+                    "mean |rate| on the 50 Hz grid",
         "protocol": "train on one run of 4 surfaces (TDC clusters, no labels), test on the "
                     "other run of all 5"}
     meta["stretch_windows"] = list(STRETCH_WINDOWS)
@@ -538,7 +527,8 @@ def _density_auroc(train: list[NDArray[np.float64]], unknown: NDArray[np.float64
     rows (standardised on them), its negative log-likelihood scoring the unknown surface's
     test rows against the known ones'. Of the standard unsupervised novelty detectors tried
     on these folds (kNN distance, Gaussian mixtures, isolation forest, LOF, one-class SVM,
-    per window and on window means), this one on 10-window means scored highest."""
+    per window and on window means; on the part's features before 2a847f9), this one on
+    10-window means scored highest."""
     X = np.concatenate(train)
     mean, sd = X.mean(axis=0), X.std(axis=0)
     sd = np.where(sd > 1e-12, sd, 1.0)

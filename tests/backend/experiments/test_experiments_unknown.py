@@ -12,6 +12,7 @@ from backend.experiments.unknown import (
     auroc,
     detection_latency,
     format_lines,
+    packet_features,
     real_unknown_or_skip,
     running_mean,
     shift_stretch_flags,
@@ -19,7 +20,6 @@ from backend.experiments.unknown import (
     stretch_mean_scores,
     stretch_scores,
     targets,
-    window_features,
     window_means,
 )
 from pipeline.identify.unknown import ShiftStretch, fit_unknown_test
@@ -44,9 +44,16 @@ def test_stretch_score_is_the_second_largest_of_the_last_three_in_a_run() -> Non
     assert stretch_scores(s, g).tolist() == [-np.inf, -np.inf, 1.0, 0.0, -np.inf, -np.inf]
 
 
-def test_window_features_shape() -> None:
-    run = np.random.default_rng(0).normal(size=(260, 6))
-    assert window_features(run).shape == (5, 36)
+def test_packet_features_keep_the_values_some_packet_fills() -> None:
+    # Two runs of window packets (n, 13, 3): sensor row 0 filled, row 1 only its std in one
+    # packet of the second run, the rest 0 everywhere (sensors the robot lacks).
+    a, b = np.zeros((2, 13, 3)), np.zeros((3, 13, 3))
+    a[:, 0] = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]
+    b[:, 0] = 7.0
+    b[2, 1, 1] = 0.5
+    fa, fb = packet_features([a, b])
+    assert fa.tolist() == [[1.0, 2.0, 3.0, 0.0], [4.0, 5.0, 6.0, 0.0]]
+    assert fb.tolist() == [[7.0, 7.0, 7.0, 0.0], [7.0, 7.0, 7.0, 0.0], [7.0, 7.0, 7.0, 0.5]]
 
 
 def testwindow_means_by_hand() -> None:
