@@ -17,9 +17,10 @@ scores change least from one packet to the next, in time order: the lag-1 autoco
 ``sum z_t z_{t+1} / sum (z_t^2 + z_{t+1}^2) / 2`` over consecutive pairs inside a run
 (``groups``), in [-1, 1]. It is the time-dependent clustering's own assumption (the terrain is
 piecewise constant in time, so a direction that carries it persists while noise does not),
-needs no labels, and matters where the ground shows in a low-variance axis: on DogSurf's 1 s
-windows the sixth axis by variance (eigenvalue ~0.7 of 18) is the second most persistent
-(r ~0.67) and separates firm from slippery floors, and PCA-by-variance to 4 dropped it.
+needs no labels, and matters where the ground shows in a low-variance axis. (It was the
+window models' default while DogSurf's window packets depended on the log's sample rate: there
+the sixth axis by variance, the second most persistent, separated firm from slippery floors.
+On rate-independent packets the largest axes do better, ``backend.experiments.real``.)
 
 ``single_angle_features`` are the thesis's (I0, Az) at one leg angle (Fig 5-4/5-5), and
 ``best_sampling_angle`` finds the angle where terrain classes lie farthest apart.

@@ -96,8 +96,7 @@ def register(subparsers: Any) -> None:
         choices=("variance", "persistence"),
         default=None,
         help="which principal axes the features keep: the largest by variance (the thesis) "
-        "or the most persistent in time within runs (default: variance for leg-cycle packets, "
-        "persistence for --packets window, as measured on real IMU windows)",
+        "or the most persistent in time within runs (default: variance)",
     )
     p.add_argument(
         "--seed",

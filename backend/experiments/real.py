@@ -14,12 +14,12 @@ Per seed:
   ended, until a run is used up. Test runs are never seen in training: the scores are on a
   recording the model did not learn from.
 - features: ``GaitFeatures`` (standardise the 39 window values, PCA) fitted on the training
-  sequence; K = the number of surfaces for every method. The 4 principal axes kept are the
-  most *persistent* in time order (``select="persistence"``, lag-1 autocorrelation), not the
-  largest by variance (the classifier bank's default): the time-dependent clustering assumes
-  the ground is piecewise constant in time, and on these windows the axis that separates
-  firm from slippery floors is only the 6th by variance (r ~0.67, 2nd most persistent), so
-  PCA-by-variance to 4 dropped it. Unsupervised, no constant fitted to DogSurf.
+  sequence; K = the number of surfaces for every method. The 4 largest principal axes by
+  variance are kept (``SELECT``, as the product's window models). Until 2a847f9 the 4 most
+  *persistent* in time order were kept (``select="persistence"``, lag-1 autocorrelation): on
+  the rate-dependent packets of then, the axis that separated firm from slippery floors was
+  only the 6th by variance (r ~0.67, 2nd most persistent). Unsupervised, no constant fitted
+  to DogSurf.
 - every method is fitted on the training sequence without labels (the supervised logistic
   regression with them: the upper bound); clusters are named by Hungarian matching on the
   training sequence (the thesis's semi-supervised step), then applied to the test sequence.
@@ -38,6 +38,18 @@ kNN 42.9 +- 1.7 (2/5), k-means 38.6 +- 5.9, GMM 40.3 +- 6.6. By persistence
 (``gaitwise experiments --only real`` on bf5b024): TDC linear 52.1 +- 5.1 (5/5), TDC kNN
 46.3 +- 6.5 (5/5; on the sequence it clustered 4/5), k-means 41.9 +- 3.1, GMM 41.3 +- 4.3,
 HMM (smoothed) 50.1 +- 4.7, supervised logistic 57.8 +- 5.7.
+
+Those numbers lean on an artifact. DogSurf's concrete is logged at 100 Hz and every other
+surface at 50 Hz, and the window packets were then rate-dependent (point samples on the grid:
+single frames at 100 Hz, two-frame averages at 50 Hz), so concrete stood apart by processing.
+Since 2a847f9 the packets are resampled through a low-pass the same in seconds for every rate
+(``pipeline.windows``), and on the same protocol (``gaitwise experiments --only real``):
+with the persistent axes TDC linear 35.3 +- 3.8 (2/5), TDC kNN 39.3 +- 3.4 (3/5; on the
+sequence it clustered 1/5 and 2/5), k-means 37.1 +- 3.9, GMM 38.6 +- 3.9, HMM (smoothed)
+44.3 +- 4.9, supervised logistic 48.7 +- 3.4. The largest axes, kept since, are better for
+TDC (``python -m backend.experiments.window_ablation --select variance``: TDC linear 44.1,
+kNN 36.9, k-means 30.1, GMM 34.3 %, 5/5 and 4/5), and on the simulator's window packets too
+(``--where sim``: TDC linear 88.4 vs 79.0 %).
 """
 
 from __future__ import annotations
@@ -73,9 +85,10 @@ ASSUMED_GAIT_MAP: dict[str, str] = {"concreat": "A", "tiles_for_blind_people": "
                                     "wood": "A", "ice": "D", "wet_floor": "D"}
 WINDOW_S = 1.0
 SEG_RANGE = (10, 40)
-# Which principal axes the features keep (``GaitFeatures(select=...)``): the most persistent in
-# time order, the clustering's own assumption, instead of the largest by variance.
-SELECT = "persistence"
+# Which principal axes the features keep (``GaitFeatures(select=...)``): the largest by
+# variance, as the product's window models (``backend.models.training.FEATURES_BY_PACKETS``;
+# "persistence" until 2a847f9, see the module docstring).
+SELECT = "variance"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
 _CACHE: dict[tuple[str, float, int | None], dict[str, list[NDArray[np.float64]]]] = {}

@@ -48,13 +48,15 @@ __all__ = ["ProgressCallback", "fingerprint_parts", "train_bank", "train_from_re
 RECIPE_VERSION = 1
 
 # Features per packet kind when the caller does not say: (principal axes kept, which ones).
-# Leg-cycle packets keep the thesis's two largest axes. Time windows (robots without a leg
-# phase) keep the four most persistent in time: on real IMU windows the axis that tells firm
-# from slippery floors was 6th by variance, and these are the settings the real switching
-# sequences were measured with (backend.experiments.real: both TDC variants above k-means and
-# GMM on 5/5 seeds, against 2/5 with the four largest).
+# Leg-cycle packets keep the thesis's two largest axes; time windows (robots without a leg
+# phase: 13 x 3 statistics, not 390 samples) the four largest. Windows kept the four most
+# persistent in time until the window packets were made rate-independent (2a847f9): that choice
+# had been measured on DogSurf packets whose concrete stood apart by its sample rate. On the
+# corrected packets the largest axes do better for TDC linear on real and simulated windows
+# (backend.experiments.window_ablation --select: real held-out 44.1 vs 35.3 %, beating k-means
+# and GMM on 5 vs 2 of 5 seeds; simulator 88.4 vs 79.0 %, 4 vs 2 of 5).
 FEATURES_BY_PACKETS: dict[str, tuple[int, str]] = {"cycle": (2, "variance"),
-                                                   "window": (4, "persistence")}
+                                                   "window": (4, "variance")}
 
 
 def train_bank(
@@ -147,8 +149,8 @@ def train_from_recordings(
     ``PipelineConfig``'s: one packet per leg cycle, or per time window (robots without a leg
     phase); the model stores them, and an engine built from it cuts packets the same way.
     ``n_components``/``select`` (None: by packet kind, ``FEATURES_BY_PACKETS``): cycles keep the
-    thesis's 2 largest principal axes; windows the 4 most persistent ones, the setting measured
-    on real switching sequences (``backend.experiments.real``).
+    thesis's 2 largest principal axes; windows the 4 largest, the setting measured on real
+    switching sequences (``backend.experiments.real``).
     The bank's training notes hold the K scan,
     the labelling, the measured terrain properties per (gait, cluster), the robot profile,
     and, when a recording has /robot/truth, the score against it (never used to train).

@@ -66,18 +66,18 @@ def test_train_on_windows_stores_the_packet_kind_and_the_engine_cuts_windows(
     assert len(classified) > 10  # one per 0.5 s, none refused for its size
 
 
-def test_windows_keep_four_persistent_axes_unless_told(
+def test_windows_keep_four_largest_axes_unless_told(
         window_model: Path, logs: dict[str, Path], tmp_path: Path) -> None:
-    # The defaults the real switching sequences were measured with (experiments.real).
+    # The defaults the real switching sequences are measured with (experiments.real).
     bank = store.load_bank(window_model)
-    assert bank.training["n_components"] == 4 and bank.training["axes"] == "persistence"
+    assert bank.training["n_components"] == 4 and bank.training["axes"] == "variance"
     assert bank.model("B").matrix.shape[1] == 4
     out = tmp_path / "v.json"
     assert main(["train", "--recordings", str(logs["B"]), str(logs["D"]), "--packets",
-                 "window", "--window-s", "0.5", "--terrains", "2", "--axes", "variance",
+                 "window", "--window-s", "0.5", "--terrains", "2", "--axes", "persistence",
                  "--components", "3", "-o", str(out), "--json"]) == 0
     told = store.load_bank(out)
-    assert told.training["axes"] == "variance" and told.model("D").matrix.shape[1] == 3
+    assert told.training["axes"] == "persistence" and told.model("D").matrix.shape[1] == 3
 
 
 def test_window_options_are_checked_with_the_flags_names(

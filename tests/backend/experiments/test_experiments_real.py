@@ -78,7 +78,7 @@ def test_wins_are_counted_from_the_per_seed_rows(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr(real, "load_windows", lambda *a, **k: windows)
     table = real.real_switching(seeds=(0, 1, 2), methods=("tdc_linear", "kmeans", "gmm"),
                                 max_windows=200)
-    assert table.meta["select"] == real.SELECT == "persistence"
+    assert table.meta["select"] == real.SELECT == "variance"
     wins = table.meta["wins"]["tdc_linear"]
     for key in ("fit_accuracy", "accuracy"):
         assert wins[key] == _wins_from_rows(table, "tdc_linear", key)
