@@ -17,12 +17,15 @@ What changes against a leg cycle, and why (the features that need leg phase degr
   deviation, and the mean absolute rate of change (mean ``|dx/dt|`` on the grid, unit per
   second). ``Packet.data`` has shape (13, 3): rows ``SENSOR_NAMES``, columns
   ``WINDOW_STATS``.
-- **The resampling is a low-pass the same in seconds for every log rate,** so that a 100 Hz
-  and a 50 Hz log of the same motion give the same numbers: each grid point is a local
-  linear fit to the frames around it, Gaussian-weighted with sigma = ``SMOOTH_STEPS`` grid
-  steps (or frame steps, for a log slower than the grid). Its response exp(-2 pi^2
-  sigma^2 f^2) passes 0.75 at 10 Hz and 0.17 at the 50 Hz grid's Nyquist 25 Hz, so content
-  the grid cannot hold does not alias into it; a linear stretch is reproduced exactly. Point
+- **The resampling is a low-pass the same in seconds for every log at least as fast as the
+  grid,** so that a 100 Hz and a 50 Hz log of the same motion give the same numbers: each
+  grid point is a local linear fit to the frames around it, Gaussian-weighted with sigma =
+  ``SMOOTH_STEPS`` grid steps (12 ms on the 50 Hz grid). Its response exp(-2 pi^2 sigma^2
+  f^2) passes 0.75 at 10 Hz and 0.17 at the 50 Hz grid's Nyquist 25 Hz, so content the grid
+  cannot hold does not alias into it; a linear stretch is reproduced exactly. A log slower
+  than the grid (or a short hole in one) has nothing to resolve on the grid's scale: there
+  sigma grows to ``SMOOTH_STEPS`` times the step between its frames, and its statistics
+  read smoother (a 1.3 Hz sine's std ~10 % lower at 10 Hz, ~35 % at 5 Hz). Point
   samples of the linear interpolant, as before, were rate-dependent: on a 50 Hz log the grid
   points (between frames) averaged two frames, on a 100 Hz log they were single frames, so
   DogSurf's concrete, logged at 100 Hz and every other surface at 50 Hz, stood apart by
@@ -300,27 +303,31 @@ class WindowPacketizer:
         return out
 
     def _smoother(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The (n_grid, m) matrix that maps the m frames at window fractions ``x`` (sorted)
-        to the grid: per grid point, the weights of a Gaussian-weighted local linear fit
-        (sigma ``SMOOTH_STEPS`` grid steps, or as many median frame steps if the log is
-        slower), evaluated at the point."""
+        """The (n_grid, m) matrix that maps the m frames at window fractions ``x`` (sorted,
+        m >= 2) to the grid: per grid point, the weights of a Gaussian-weighted local linear
+        fit evaluated at the point. Sigma is ``SMOOTH_STEPS`` grid steps, or as many times
+        the step between the two frames around the point where that is longer (a log slower
+        than the grid, or a short hole in it): with a fixed sigma the fit in a hole would
+        extrapolate the slope of the two frames on one side (weights of +-9 seen)."""
         step = 1.0 / self.n_grid
-        spacing = float(np.median(np.diff(x))) if x.size > 1 else step
-        sigma = SMOOTH_STEPS * max(step, spacing)
-        d = x[None, :] - self._grid[:, None]                  # (n_grid, m)
-        # each row's weights over its largest (1 at the nearest frame: a grid point far from
-        # every frame, in a hole of the log, must not underflow to 0 / 0; the fit's weights
-        # are ratios, so the scale changes nothing)
-        q = (d / sigma) ** 2
+        grid = self._grid
+        j = np.clip(np.searchsorted(x, grid), 1, x.size - 1)
+        sigma = SMOOTH_STEPS * np.maximum(step, x[j] - x[j - 1])[:, None]    # (n_grid, 1)
+        q = ((x[None, :] - grid[:, None]) / sigma) ** 2                      # (n_grid, m)
+        # each row's weights over its largest (1 at the nearest frame: they must not
+        # underflow to 0 / 0; the fit's weights are ratios, so the scale changes nothing)
         w = np.exp(-0.5 * (q - q.min(axis=1, keepdims=True)))
-        s0, s1, s2 = w.sum(axis=1), (w * d).sum(axis=1), (w * d * d).sum(axis=1)
-        det = s0 * s2 - s1 * s1
-        # where the fit has no slope to speak of (one frame carries the weight: a grid point
-        # far outside the frames), the weighted mean
-        ok = det > 1e-12 * s0 * s0 * sigma * sigma
-        lin = w * (s2[:, None] - s1[:, None] * d) / np.where(ok, det, 1.0)[:, None]
-        mean = w / s0[:, None]
-        out: NDArray[np.float64] = np.where(ok[:, None], lin, mean)
+        w /= w.sum(axis=1, keepdims=True)
+        # centred, so nothing cancels: mu the weighted mean offset of the frames from the
+        # point, v their weighted variance; the fit's weights are w (1 - mu (d - mu) / v)
+        d = x[None, :] - grid[:, None]
+        mu = (w * d).sum(axis=1, keepdims=True)
+        dc = d - mu
+        v = (w * dc * dc).sum(axis=1, keepdims=True)
+        # where the frames hardly spread around the point (one carries the weight), the fit
+        # has no slope to speak of: the weighted mean
+        ok = v > 1e-8 * sigma * sigma
+        out: NDArray[np.float64] = np.where(ok, w * (1.0 - mu * dc / np.where(ok, v, 1.0)), w)
         return out
 
 

@@ -88,6 +88,25 @@ def test_content_above_the_grids_band_does_not_alias_into_it() -> None:
     np.testing.assert_allclose(_stats_at(10, buzzing), _stats_at(20, slow), rtol=0.03, atol=0.01)
 
 
+def test_a_short_hole_in_the_log_is_bridged_not_extrapolated() -> None:
+    # 150 ms without frames inside a usable window of a 100 Hz log: the grid points in the
+    # hole must not extrapolate the slope of the two frames on one side (with a fixed 12 ms
+    # sigma: mean |rate| 16.1 against 13.2 without the hole, the mean 0.21 against 0.06).
+    def window(hole: bool) -> np.ndarray:
+        t = np.arange(0, 4000, 10) * MS
+        if hole:
+            t = t[(t < 1400 * MS) | (t >= 1550 * MS)]
+        s = t / 1e9
+        x = np.sin(2 * np.pi * 1.3 * s) + 0.5 * np.sin(2 * np.pi * 8.0 * s)
+        p = WindowPacketizer(window_s=1.0).push_block(block(t, x), "A")[1]
+        assert p.usable
+        return p.data[0]
+
+    full, holed = window(False), window(True)
+    assert holed[2] <= 1.02 * full[2]
+    assert abs(holed[0] - full[0]) < 0.05
+
+
 def test_leg_angle_keeps_only_its_turning_rate() -> None:
     t = np.arange(0, 3000, 20) * MS
     angle = (2 * np.pi * 1.5 * t / 1e9 + np.pi) % (2 * np.pi) - np.pi  # 1.5 turns/s, wrapped
