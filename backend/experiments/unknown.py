@@ -628,13 +628,21 @@ def targets(u: dict[str, object]) -> list[tuple[str, str, bool]]:
         lat = m.get(f"latency_mean{n}_where_detected", {})
         out.append((f"unknown terrain (real, stretch: mean of {n} windows): AUROC >= 0.9",
                     f"{a['mean']:.3f} +- {a['sd']:.3f} (min {a['min']:.3f}, {a['n']} folds; "
-                    f"latency {lat.get('mean', float('nan')):.1f} windows where detected, "
+                    f"latency {_fmt(lat.get('mean'), '.1f')} windows where detected, "
                     f"{lat.get('n', 0)} folds)",
                     a["mean"] >= 0.9))
         out.append((f"unknown terrain (real, stretch: mean of {n} windows): known flagged "
                     "<= 5 %", f"{100 * f['mean']:.1f} % +- {100 * f['sd']:.1f}",
                     f["mean"] <= 0.05))
     return out
+
+
+def _fmt(x: object, spec: str) -> str:
+    """A summary's number, or "n/a" where it has none: a summary over no finite value (no
+    fold detected the unknown, say) is NaN, and None once the headline is made JSON-safe."""
+    if isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x):
+        return format(x, spec)
+    return "n/a"
 
 
 def format_lines(u: dict[str, object]) -> list[str]:
@@ -649,5 +657,6 @@ def format_lines(u: dict[str, object]) -> list[str]:
         lines.append(f"unknown terrain ({where}), leave one out, mean +- sd over folds:")
         for k, v in m.items():
             if isinstance(v, dict) and "mean" in v:
-                lines.append(f"    {k:<32} {v['mean']:.3f} +- {v['sd']:.3f} (min {v['min']:.3f})")
+                lines.append(f"    {k:<32} {_fmt(v['mean'], '.3f')} +- {_fmt(v['sd'], '.3f')} "
+                             f"(min {_fmt(v['min'], '.3f')})")
     return lines
