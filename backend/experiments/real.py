@@ -84,6 +84,8 @@ METHODS: tuple[str, ...] = ("tdc_linear", "tdc_knn", "kmeans", "gmm", "hmm", "su
 ASSUMED_GAIT_MAP: dict[str, str] = {"concreat": "A", "tiles_for_blind_people": "A",
                                     "wood": "A", "ice": "D", "wet_floor": "D"}
 WINDOW_S = 1.0
+# The sensors the Go1's logs have (the other rows of a window packet read 0).
+IMU_SENSORS: tuple[str, ...] = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
 SEG_RANGE = (10, 40)
 # Which principal axes the features keep (``GaitFeatures(select=...)``): the largest by
 # variance, as the product's window models (``backend.models.training.FEATURES_BY_PACKETS``;
@@ -117,8 +119,7 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
         runs = []
         for f in sorted(d.glob("*.csv"))[:max_runs]:
             frames = read_csv(f, cmap, max_rows=max_rows)
-            pk = WindowPacketizer(window_s=window_s, sensors=(
-                "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"))
+            pk = WindowPacketizer(window_s=window_s, sensors=IMU_SENSORS)
             runs.append(np.stack([p.data for p in pk.push_block(frames.block, frames.gaits)
                                   if p.usable]))
         if len(runs) >= 2:

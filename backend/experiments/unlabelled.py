@@ -7,8 +7,9 @@
   recorded (sensors, truth, power) and trained with ``train_from_recordings`` (K from the
   data); prints each gait's K scan and the Hungarian accuracy against /robot/truth (which
   never trains) beside k-means on the same features and K.
-- DogSurf (real Go1 IMU, ../shared/data/dogsurf): 1 s windows (per-axis std and mean
-  absolute difference, 12 features, standardised, 4 PCA axes), the five surfaces' first runs
+- DogSurf (real Go1 IMU, ../shared/data/dogsurf): the product's 1 s window packets
+  (``backend.experiments.real.load_windows``; per-axis std and mean |rate|, 12 features,
+  standardised, 4 PCA axes), the five surfaces' first runs
   cut into a switching sequence of random stretches (10-40 windows); the same K scan and
   TDC (linear) beside k-means.
 """
@@ -24,6 +25,7 @@ import numpy as np
 
 from backend.core.samples import Sample
 from backend.core.shared_data import dogsurf_dir, missing_text
+from backend.experiments.real import IMU_SENSORS, load_windows
 from backend.models.training import train_from_recordings
 from backend.models.training_sets import LAND_TERRAINS
 from backend.recording.writer import Recorder
@@ -33,6 +35,7 @@ from pipeline.clustering.baselines import KMeansBaseline
 from pipeline.clustering.choose_k import choose_k
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
+from pipeline.packets import SENSOR_NAMES
 
 
 def simulated(seed: int, folder: Path, *, n_patches: int = 24) -> dict:
@@ -55,13 +58,12 @@ def dogsurf(seed: int, folder: Path) -> dict:
     from sklearn.decomposition import PCA
 
     rng = np.random.default_rng(seed)
-    feats = {}
-    for d in sorted(p for p in folder.iterdir() if p.is_dir()):
-        a = np.loadtxt(sorted(d.glob("*.csv"))[0], delimiter=",")[:, :6]
-        n = len(a) // 50
-        X = a[: n * 50].reshape(n, 50, 6)
-        feats[d.name] = np.concatenate([X.std(axis=1), np.abs(np.diff(X, axis=1)).mean(axis=1)],
-                                       axis=1)
+    # The product's window packets (the path an imported log takes), not 50 raw samples: on
+    # concrete, logged at 100 Hz, those were 0.5 s (its sample rate set it apart).
+    windows = load_windows(folder)
+    imu = [SENSOR_NAMES.index(n) for n in IMU_SENSORS]
+    feats = {name: np.concatenate([runs[0][:, imu, 1], runs[0][:, imu, 2]], axis=1)
+             for name, runs in windows.items()}
     names = sorted(feats)
     pos = dict.fromkeys(names, 0)
     parts, ys = [], []

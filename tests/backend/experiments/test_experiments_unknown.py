@@ -89,6 +89,18 @@ def test_targets_and_part() -> None:
     assert [e.key for e in experiments(("unknown",))] == ["unknown_sim", "unknown_real"]
 
 
+def test_a_summary_without_a_value_prints_n_a() -> None:
+    # No fold detected the unknown: the latency summary has no value (NaN, None in JSON).
+    empty = {"mean": None, "sd": float("nan"), "min": None, "n": 0}
+    auroc_ = {"mean": 0.6, "sd": 0.1, "min": 0.3, "n": 10}
+    real = {"auroc_mean10": auroc_, "known_flagged_mean10": auroc_,
+            "latency_mean10_where_detected": empty}
+    lines = format_lines({"real": real})
+    assert "    latency_mean10_where_detected    n/a +- n/a (min n/a)" in lines
+    rows = targets({"real": real})
+    assert any("latency n/a windows where detected, 0 folds" in text for _, text, _ in rows)
+
+
 def test_running_mean_by_hand_restarts_with_each_run() -> None:
     s = np.array([1.0, 3.0, 5.0, 7.0, 2.0, 4.0, 6.0])
     g = np.array([0, 0, 0, 0, 1, 1, 1])
