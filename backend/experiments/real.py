@@ -47,9 +47,12 @@ Since 2a847f9 the packets are resampled through a low-pass the same in seconds f
 with the persistent axes TDC linear 35.3 +- 3.8 (2/5), TDC kNN 39.3 +- 3.4 (3/5; on the
 sequence it clustered 1/5 and 2/5), k-means 37.1 +- 3.9, GMM 38.6 +- 3.9, HMM (smoothed)
 44.3 +- 4.9, supervised logistic 48.7 +- 3.4. The largest axes, kept since, are better for
-TDC (``python -m backend.experiments.window_ablation --select variance``: TDC linear 44.1,
-kNN 36.9, k-means 30.1, GMM 34.3 %, 5/5 and 4/5), and on the simulator's window packets too
-(``--where sim``: TDC linear 88.4 vs 79.0 %).
+TDC; on 614ac0f (smoothing width from the frames around each grid point): TDC linear 40.5 +-
+6.4 (4/5), TDC kNN 36.2 +- 2.8 (3/5; clustered sequence 3/5 and 4/5), k-means 31.4 +- 4.3,
+GMM 34.9 +- 4.5, HMM 38.3 +- 4.5, supervised 51.2 +- 2.5, against the persistent axes' 36.0 /
+37.0 / 36.9 / 35.9 (1/5 and 3/5), and on the simulator's window packets (``python -m
+backend.experiments.window_ablation --where sim``) TDC linear 90.4 vs 79.6 %. The issue's
+target (both TDC variants above k-means and GMM on every seed) is not met.
 """
 
 from __future__ import annotations

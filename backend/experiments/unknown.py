@@ -18,7 +18,7 @@ product's own 1 s window packets (``backend.experiments.real.load_windows``, the
 imported log takes: per axis mean, std and mean |rate| on the 50 Hz grid, ``pipeline.windows``).
 Per held-out surface and per direction (train on run 0, test on run 1 and the reverse):
 clusters from TimeDependentClustering on the four known surfaces' windows (no labels), the
-test fitted and calibrated on them, scored on the other run of all five. (Until 2a847f9 this
+test fitted and calibrated on them, scored on the other run of all five. (Until 1d39fc1 this
 part had features of its own, 50 raw samples a window with 3 band energies: on concrete,
 logged at 100 Hz where the rest is 50 Hz, a window was 0.5 s and its bands reached 50 Hz, so
 held-out concrete stood apart by its sample rate: AUROC 0.95-0.99 there.)
@@ -51,15 +51,15 @@ calls unknown. Measured after bf9499d (``simulator_unknown(seed=0)``, ``real_unk
   min 0.749), tile 0.830 +- 0.132 (per packet 0.480), injected gravel 0.998; held-out
   stretches flagged 89 % (3 of 3: 60 %); known packets called unknown 2.4 % +- 2.3 (3 of 3:
   0.9 %; per packet 6.1 %).
-- real DogSurf, before 2a847f9 (the part's own features, with the sample-rate artifact
+- real DogSurf, before 1d39fc1 (the part's own features, with the sample-rate artifact
   above): AUROC 0.750 +- 0.135 (min 0.573; per window 0.675, 3 of 3 0.690, mean of 10
   0.718); known windows called unknown 3.6 % +- 2.0 (per window 6.6 %, 3 of 3 3.2 %).
-- real DogSurf on the product's window packets (``real_unknown(seed=0)`` on 2a847f9, 146 s):
-  the engine's rule AUROC 0.605 +- 0.169 (min 0.308; per window 0.547 +- 0.129, below 0.5
+- real DogSurf on the product's window packets (``real_unknown(seed=0)`` on 614ac0f, 146-336 s):
+  the engine's rule AUROC 0.611 +- 0.169 (min 0.314; per window 0.543 +- 0.132, below 0.5
   for held-out ice and wet floor: the known surfaces' other runs lie farther from their
   training runs than the unknown surface does); known windows called unknown 1.9 % +- 1.3
-  (per window 6.5 %). References on the same folds: label-free density on 10-window means
-  0.762 +- 0.091, supervised nearest pair 0.872 +- 0.056 (per window 0.752).
+  (per window 6.4 %). References on the same folds: label-free density on 10-window means
+  0.740 +- 0.095, supervised nearest pair 0.872 +- 0.057 (per window 0.752).
 - Before the stretch quantile 0.99 and the named-alike condition (a check at quick sizes,
   2 seeds): at quantile 0.95, 7.7 %
   (sim) and 8.6 % (real) of known stretches were flagged; nearly all flagged known
@@ -527,7 +527,7 @@ def _density_auroc(train: list[NDArray[np.float64]], unknown: NDArray[np.float64
     rows (standardised on them), its negative log-likelihood scoring the unknown surface's
     test rows against the known ones'. Of the standard unsupervised novelty detectors tried
     on these folds (kNN distance, Gaussian mixtures, isolation forest, LOF, one-class SVM,
-    per window and on window means; on the part's features before 2a847f9), this one on
+    per window and on window means; on the part's features before 1d39fc1), this one on
     10-window means scored highest."""
     X = np.concatenate(train)
     mean, sd = X.mean(axis=0), X.std(axis=0)

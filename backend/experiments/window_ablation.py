@@ -5,7 +5,7 @@
 
 On DogSurf held-out (``backend.experiments.real``'s protocol, 5 seeds) the time-dependent
 clustering's edge over k-means and GMM is a few points and fragile (README: the
-perturbations below, measured on 38922d1). One suspect: a window's *mean* of an IMU axis is
+perturbations below, measured on 614ac0f). One suspect: a window's *mean* of an IMU axis is
 the sensor's bias plus gravity projected on how the IMU is mounted (DogSurf's is strapped to a leg), which can change from
 run to run without the ground changing, and the time-dependency cost rewards exactly such
 slowly drifting directions. ``nomean`` zeroes the six IMU means (their spread and rate stay),

@@ -53,8 +53,8 @@ RECIPE_VERSION = 1
 # persistent in time until the window packets were made rate-independent (2a847f9): that choice
 # had been measured on DogSurf packets whose concrete stood apart by its sample rate. On the
 # corrected packets the largest axes do better for TDC linear on real and simulated windows
-# (backend.experiments.window_ablation --select: real held-out 44.1 vs 35.3 %, beating k-means
-# and GMM on 5 vs 2 of 5 seeds; simulator 88.4 vs 79.0 %, 4 vs 2 of 5).
+# (backend.experiments.window_ablation --select, on 614ac0f: real held-out 40.5 vs 36.0 %,
+# beating k-means and GMM on 4 vs 1 of 5 seeds; simulator 90.4 vs 79.6 %, 5 vs 2 of 5).
 FEATURES_BY_PACKETS: dict[str, tuple[int, str]] = {"cycle": (2, "variance"),
                                                    "window": (4, "variance")}
 
