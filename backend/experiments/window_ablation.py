@@ -4,17 +4,17 @@
 [--where real|sim] [--select variance|persistence] [--drop SURFACE] [--window-s S]``
 
 On DogSurf held-out (``backend.experiments.real``'s protocol, 5 seeds) the time-dependent
-clustering's edge over k-means and GMM is a few points and fragile (README: the
-perturbations below, measured on 614ac0f). One suspect: a window's *mean* of an IMU axis is
-the sensor's bias plus gravity projected on how the IMU is mounted (DogSurf's is strapped to a leg), which can change from
-run to run without the ground changing, and the time-dependency cost rewards exactly such
-slowly drifting directions. ``nomean`` zeroes the six IMU means (their spread and rate stay),
-the way the reference leg's mean is already zeroed; ``sim`` checks the same on the
+clustering's edge over k-means and GMM is a few points and fragile (README: the perturbations
+below, measured on 614ac0f). One suspect: a window's *mean* of an IMU axis is the sensor's bias
+plus gravity projected on how the IMU is mounted (DogSurf's is strapped to a leg), which can
+change from run to run without the ground changing, and the time-dependency cost rewards
+exactly such slowly drifting directions. ``nomean`` zeroes the six IMU means (their spread and
+rate stay), the way the reference leg's mean is already zeroed; ``sim`` checks the same on the
 simulator's held-out seeds 100-104 (window packets, gait B, the four land terrains, fitted on
-seed s, scored on seed s + 50). Prints mean +- sd of held-out accuracy per method and the
-seeds on which each TDC variant beats both k-means and GMM. ``--select`` is which principal
-axes ``GaitFeatures`` keeps (``real.SELECT``, variance, by default; ``persistence`` was the
-default from bf5b024 until 38922d1, chosen on window packets that depended on the log's rate).
+seed s, scored on seed s + 50). Prints mean +- sd of held-out accuracy per method and the seeds
+on which each TDC variant beats both k-means and GMM. ``--select`` is which principal axes
+``GaitFeatures`` keeps (``real.SELECT``, variance, by default; ``persistence`` was the default
+from bf5b024 until 38922d1, chosen on window packets that depended on the log's rate).
 
 The same command perturbs the real protocol, to see how much its result hangs on this one
 data set (a held-out run of another robot is scored the same way): ``accel`` / ``gyro``
