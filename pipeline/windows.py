@@ -121,6 +121,9 @@ class WindowPacketizer:
         self.sensors = tuple(s for s in SENSOR_NAMES if s in names)
         self._used = np.array([s in self.sensors for s in SENSOR_NAMES])
         self._used_idx = [i for i, u in enumerate(self._used) if u]
+        # the reference leg's angle among the used columns (unwrapped, its mean and spread 0)
+        self._angle_col = (self._used_idx.index(ANGLE_ROW) if ANGLE_ROW in self._used_idx
+                           else None)
         self.max_gap_ns = int(max_gap_ns)
         self.min_samples = min_samples
         # Grid points at the middle of n_grid equal slices of [0, 1) of the window.
@@ -291,7 +294,7 @@ class WindowPacketizer:
         x = (t_ns - start_ns) / float(self.window_ns)
         dt_s = self.window_s / self.n_grid
         cols = rows[:, self._used_idx]                         # (m, used), a copy
-        angle = self._used_idx.index(ANGLE_ROW) if ANGLE_ROW in self._used_idx else None
+        angle = self._angle_col
         if angle is not None:
             cols[:, angle] = np.unwrap(cols[:, angle])
         g = self._smoother(x) @ cols                           # (n_grid, used)
@@ -313,14 +316,14 @@ class WindowPacketizer:
         grid = self._grid
         j = np.clip(np.searchsorted(x, grid), 1, x.size - 1)
         sigma = SMOOTH_STEPS * np.maximum(step, x[j] - x[j - 1])[:, None]    # (n_grid, 1)
-        q = ((x[None, :] - grid[:, None]) / sigma) ** 2                      # (n_grid, m)
+        d = x[None, :] - grid[:, None]                                       # (n_grid, m)
+        q = (d / sigma) ** 2
         # each row's weights over its largest (1 at the nearest frame: they must not
         # underflow to 0 / 0; the fit's weights are ratios, so the scale changes nothing)
         w = np.exp(-0.5 * (q - q.min(axis=1, keepdims=True)))
         w /= w.sum(axis=1, keepdims=True)
         # centred, so nothing cancels: mu the weighted mean offset of the frames from the
         # point, v their weighted variance; the fit's weights are w (1 - mu (d - mu) / v)
-        d = x[None, :] - grid[:, None]
         mu = (w * d).sum(axis=1, keepdims=True)
         dc = d - mu
         v = (w * dc * dc).sum(axis=1, keepdims=True)
