@@ -1,6 +1,6 @@
 """Which window statistics carry the ground, on real and on simulated data (issue 10 §2).
 
-``python -m backend.experiments.window_ablation [--variant base|nomean|accel|gyro]
+``python -m backend.experiments.window_ablation [--variant base|nomean|accel|gyro|noaccelmean]
 [--where real|sim] [--select variance|persistence] [--drop SURFACE] [--window-s S]``
 
 On DogSurf held-out (``backend.experiments.real``'s protocol, 5 seeds) the time-dependent
@@ -9,12 +9,26 @@ below, measured on 614ac0f). One suspect: a window's *mean* of an IMU axis is th
 plus gravity projected on how the IMU is mounted (DogSurf's is strapped to a leg), which can
 change from run to run without the ground changing, and the time-dependency cost rewards
 exactly such slowly drifting directions. ``nomean`` zeroes the six IMU means (their spread and
-rate stay), the way the reference leg's mean is already zeroed; ``sim`` checks the same on the
-simulator's held-out seeds 100-104 (window packets, gait B, the four land terrains, fitted on
-seed s, scored on seed s + 50). Prints mean +- sd of held-out accuracy per method and the seeds
-on which each TDC variant beats both k-means and GMM. ``--select`` is which principal axes
-``GaitFeatures`` keeps (``real.SELECT``, variance, by default; ``persistence`` was the default
-from bf5b024 until 38922d1, chosen on window packets that depended on the log's rate).
+rate stay), the way the reference leg's mean is already zeroed; ``noaccelmean`` zeroes only the
+accelerometer's three (the gravity direction in the sensor's frame; the gyroscope's means, the
+turning rate, stay). ``sim`` checks the same on the simulator's held-out seeds 100-104 (window
+packets, gait B, the four land terrains, fitted on seed s, scored on seed s + 50). Prints mean
++- sd of held-out accuracy per method and the seeds on which each TDC variant beats both
+k-means and GMM. ``--select`` is which principal axes ``GaitFeatures`` keeps (``real.SELECT``,
+variance, by default; ``persistence`` was the default from bf5b024 until 38922d1, chosen on
+window packets that depended on the log's rate).
+
+Measured on 1ee9fbf (held-out accuracy, 5 seeds; wins of TDC linear / kNN over both
+baselines): ``noaccelmean`` on DogSurf TDC linear 47.2 +- 2.5 %, kNN 41.5 +- 6.5 %, k-means
+34.3 +- 6.8 %, GMM 34.9 +- 3.6 % (5 / 4 wins; base 40.5 / 36.2 / 31.4 / 34.9 %, 4 / 3), and
+under the perturbations below 3 / 4 without concrete, 5 / 3 without ice, 0 / 2 without wood,
+5 / 4 without wet floor, 5 / 4 without tiles, 5 / 4 with 2 s windows. On the simulator it
+costs TDC linear 90.4 -> 82.7 % (kNN 78.1 -> 79.9 %, k-means 67.8 -> 67.3 %): there the
+window's mean acceleration carries the ground. ``nomean`` on DogSurf: 40.6 / 37.9 / 40.2 /
+40.4 % (2 / 0). Not adopted as the window default: chosen after seeing this one data set
+(whose IMU is strapped to a leg, so its mean gravity direction follows the leg's posture),
+worse on the simulator and without wood, and the target (both variants, every seed) is still
+not met.
 
 The same command perturbs the real protocol, to see how much its result hangs on this one
 data set (a held-out run of another robot is scored the same way): ``accel`` / ``gyro``
@@ -43,7 +57,7 @@ IMU_ROWS = [SENSOR_NAMES.index(s) for s in ("accel_x", "accel_y", "accel_z", "gy
 METHODS = ("tdc_linear", "tdc_knn", "kmeans", "gmm")
 
 
-VARIANTS = ("base", "nomean", "accel", "gyro")
+VARIANTS = ("base", "nomean", "accel", "gyro", "noaccelmean")
 
 
 def apply(X: NDArray[np.float64], variant: str) -> NDArray[np.float64]:
@@ -51,6 +65,8 @@ def apply(X: NDArray[np.float64], variant: str) -> NDArray[np.float64]:
     out = np.array(X, dtype=np.float64)
     if variant == "nomean":
         out[:, IMU_ROWS, 0] = 0.0
+    elif variant == "noaccelmean":  # the accelerometer's means only (the gyro's stay)
+        out[:, IMU_ROWS[:3], 0] = 0.0
     elif variant == "accel":  # a robot with an accelerometer only
         out[:, IMU_ROWS[3:], :] = 0.0
     elif variant == "gyro":
@@ -110,7 +126,8 @@ def main() -> None:
                     "packets, 5 seeds, with the window statistics or the real protocol "
                     "perturbed (module docstring).")
     ap.add_argument("--variant", choices=VARIANTS, default="base",
-                    help="nomean: the IMU means zeroed; accel / gyro: that IMU only")
+                    help="nomean: the IMU means zeroed (noaccelmean: the accelerometer's only); "
+                         "accel / gyro: that IMU only")
     ap.add_argument("--where", choices=("real", "sim"), default="real")
     ap.add_argument("--select", choices=SELECTIONS, default=real.SELECT)
     ap.add_argument("--drop", metavar="SURFACE", help="real only: leave this surface out")
