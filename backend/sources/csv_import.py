@@ -27,18 +27,23 @@ keep the log's own times (no resampling): the window packetizer resamples each w
 
 Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row and what is
 wrong: a column the file does not have, a value that is not a number (or is infinite), time
-that does not increase, an unknown field or unit in the map. A sensor value of NaN is kept (a
-sensor dropout) with a note of how many, in which fields and the first row: a packet holding
-one in a sensor it reads (the IMU, the currents, the reference leg's angle) is unusable and
-dropped; a NaN battery reading leaves power unmeasured there. The CSV is only read; OUT is
-a new file (``backend.recording.output``), written whole or not at all.
+that does not increase or lies beyond a time stamp (a wrong unit: the message says which unit
+would read as a date), an unknown table, key, field or unit in the map. A last row cut short
+(the file ends inside it, no newline: a logger stopped mid-write) is left out with a note. A
+sensor value of NaN, or an empty cell, is kept (a sensor dropout) with a note of how many, in
+which fields and the first row: a packet holding one in a sensor it reads (the IMU, the
+currents, the reference leg's angle) is unusable and dropped; a NaN battery reading leaves
+power unmeasured there. The CSV is only read; OUT is a new file (``backend.recording.output``),
+written whole or not at all.
 """
 
 from __future__ import annotations
 
 import csv
+import datetime as _dt
 import math
 import tomllib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from decimal import Decimal
 from pathlib import Path
@@ -55,6 +60,12 @@ from pipeline.gaits import CATALOGUE
 from pipeline.packets import SENSOR_NAMES
 
 MAPS_DIR = Path(__file__).with_name("maps")
+# The keys of a column map's tables besides [columns] (whose keys are FIELDS).
+_CSV_KEYS = ("header", "delimiter")
+_TIME_KEYS = ("column", "unit")
+_GAIT_KEYS = ("column",)
+# What an int64 of ns holds: +-292 years around 1970.
+_MAX_NS = 2**63 - 1
 UNITS_NS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
 FIELDS: tuple[str, ...] = (
     "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z",
@@ -141,6 +152,22 @@ def map_from_dict(data: dict[str, Any], *, source: str = "inline") -> ColumnMap:
     time = data.get("time")
     if not isinstance(time, dict) or "column" not in time:
         raise CsvImportError(f"column map {source}: needs [time] with column (and unit)")
+    gait = data.get("gait", {})
+    # A misspelt key would be ignored and its default used ("units" -> the time read in s):
+    # every table takes only its own keys.
+    for table, value, keys in (("csv", opts, _CSV_KEYS), ("time", time, _TIME_KEYS),
+                               ("gait", gait, _GAIT_KEYS)):
+        if not isinstance(value, dict):
+            raise CsvImportError(f"column map {source}: [{table}] must be a table of "
+                                 f"{', '.join(keys)}, got {value!r}")
+        unknown_keys = sorted(set(value) - set(keys))
+        if unknown_keys:
+            raise CsvImportError(f"column map {source}: [{table}] has unknown key(s) "
+                                 f"{unknown_keys}; valid: {', '.join(keys)}")
+    header = opts.get("header", False)
+    if not isinstance(header, bool):
+        raise CsvImportError(f"column map {source}: [csv] header must be true or false "
+                             f"(no quotes), got {header!r}")
     cols = data.get("columns", {})
     if not isinstance(cols, dict) or not cols:
         raise CsvImportError(f"column map {source}: [columns] names no sensor field; valid "
@@ -153,13 +180,11 @@ def map_from_dict(data: dict[str, Any], *, source: str = "inline") -> ColumnMap:
     if not isinstance(delimiter, str) or len(delimiter) != 1:
         raise CsvImportError(f"column map {source}: delimiter must be one character, "
                              f"got {delimiter!r}")
-    gait = data.get("gait", {})
     return ColumnMap(
         time=Column(_column_ref("[time]", time["column"])), time_unit=_unit(time.get("unit", "s")),
         fields={k: _column(f"[columns] {k}", v) for k, v in cols.items()},
-        header=bool(opts.get("header", False)), delimiter=delimiter,
-        gait_column=(_column_ref("[gait]", gait["column"])
-                     if isinstance(gait, dict) and "column" in gait else None),
+        header=header, delimiter=delimiter,
+        gait_column=_column_ref("[gait]", gait["column"]) if "column" in gait else None,
         source=source)
 
 
@@ -246,6 +271,8 @@ def read_csv(path: Path | str, cmap: ColumnMap, *, gait: str = "A",
 
 
 def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> CsvFrames:
+    cut_short = _ends_without_newline(path)
+    notes: list[str] = []
     with path.open(newline="", encoding="utf-8-sig") as f:
         rows = csv.reader(f, delimiter=cmap.delimiter)
         header = None
@@ -262,34 +289,46 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         unit_ns = UNITS_NS[cmap.time_unit]
         n_nan, first_nan = 0, 0
         nan_in: dict[str, int] = {}
-        for r, row in enumerate(rows, start=2 if cmap.header else 1):
+        for r, row, last in _with_last(enumerate(rows, start=2 if cmap.header else 1)):
             if max_rows is not None and len(times) >= max_rows:
                 break
             if not row or all(not c.strip() for c in row):
                 continue
-            if len(row) <= need:
-                wanted = [("time", t_col), *((k, i) for k, (i, _) in cols.items()),
-                          *([] if g_col is None else [("gait", g_col)])]
-                name, idx = next((k, i) for k, i in wanted if i >= len(row))
-                raise CsvImportError(f"{path} row {r}: has {len(row)} columns, no column "
-                                     f"{idx} for {name}: check the column map")
-            t_ns = _time_ns(row, t_col, path, r, unit_ns)
-            if times and t_ns <= times[-1]:
-                raise CsvImportError(
-                    f"{path} row {r}: time goes backwards or repeats ({t_ns} ns after "
-                    f"{times[-1]} ns); a log must be in increasing time order")
+            try:
+                # the whole row first, then kept: a row refused adds nothing
+                if len(row) <= need:
+                    wanted = [("time", t_col), *((k, i) for k, (i, _) in cols.items()),
+                              *([] if g_col is None else [("gait", g_col)])]
+                    name, idx = next((k, i) for k, i in wanted if i >= len(row))
+                    raise CsvImportError(f"{path} row {r}: has {len(row)} columns, no column "
+                                         f"{idx} for {name}: check the column map")
+                t_ns = _time_ns(row, t_col, path, r, unit_ns)
+                if times and t_ns <= times[-1]:
+                    raise CsvImportError(
+                        f"{path} row {r}: time goes backwards or repeats ({t_ns} ns after "
+                        f"{times[-1]} ns); a log must be in increasing time order")
+                cells = {k: _cell(row, i, path, r, k, allow_nan=True) for k, (i, _) in
+                         cols.items()}
+                g = None if g_col is None else row[g_col].strip()
+                if g is not None and g not in CATALOGUE:
+                    raise CsvImportError(f"{path} row {r}: gait {g!r} is not a catalogue gait "
+                                         f"({', '.join(sorted(CATALOGUE))})")
+            except CsvImportError as exc:
+                if not (last and cut_short):
+                    raise
+                # The file stops inside its last row (no newline after it): a logger stopped
+                # mid-write. That row is not data; the rows before it are.
+                notes.append(f"the last row ({r}) is cut short (the file ends inside it, "
+                             f"with no newline): left out ({exc})")
+                break
             times.append(t_ns)
-            for k, (i, c) in cols.items():
-                v = _cell(row, i, path, r, k, allow_nan=True)
+            for k, (_, c) in cols.items():
+                v = cells[k]
                 if math.isnan(v):
                     n_nan, first_nan = n_nan + 1, first_nan or r
                     nan_in[k] = nan_in.get(k, 0) + 1
                 values[k].append(v * c.scale + c.offset)
-            if g_col is not None:
-                g = row[g_col].strip()
-                if g not in CATALOGUE:
-                    raise CsvImportError(f"{path} row {r}: gait {g!r} is not a catalogue gait "
-                                         f"({', '.join(sorted(CATALOGUE))})")
+            if g is not None:
                 gaits.append(g)
     if len(times) < 2:
         raise CsvImportError(f"{path} has {len(times)} data rows; at least 2 are needed")
@@ -307,12 +346,34 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         gyro_radps=stack(["gyro_x", "gyro_y", "gyro_z"]),
         battery_v=stack(["battery_v"])[:, 0], battery_a=stack(["battery_a"])[:, 0])
     absent = [k for k in FIELDS if k not in values]
-    notes = [f"not in the log (0 in every frame): {', '.join(absent)}"] if absent else []
+    if absent:
+        notes.insert(0, f"not in the log (0 in every frame): {', '.join(absent)}")
     if n_nan:  # kept (a sensor dropout is a fact of the log), but never silently
-        notes.append(f"{n_nan} value(s) are NaN, the first in row {first_nan}: kept as sensor "
-                     f"dropouts ({', '.join(f'{k} {c}' for k, c in nan_in.items())}); "
+        notes.append(f"{n_nan} value(s) are NaN or empty, the first in row {first_nan}: kept "
+                     f"as sensor dropouts ({', '.join(f'{k} {c}' for k, c in nan_in.items())}); "
                      + _nan_effects(nan_in))
     return CsvFrames(block, gaits or [gait] * n, notes)
+
+
+def _ends_without_newline(path: Path) -> bool:
+    """Whether the file's last byte is no line end (a log cut off inside its last row)."""
+    with path.open("rb") as f:
+        f.seek(0, 2)
+        if f.tell() == 0:
+            return False
+        f.seek(-1, 2)
+        return f.read(1) not in (b"\n", b"\r")
+
+
+def _with_last(rows: Iterable[tuple[int, list[str]]]
+               ) -> Iterator[tuple[int, list[str], bool]]:
+    """(row number, row, whether it is the file's last row) for each numbered row."""
+    it = iter(rows)
+    cur = next(it, None)
+    while cur is not None:
+        nxt = next(it, None)
+        yield cur[0], cur[1], nxt is None
+        cur = nxt
 
 
 # The fields a packet reads (``pipeline.packets``: the IMU, the motor currents and the
@@ -341,12 +402,36 @@ def _nan_effects(nan_in: dict[str, int]) -> str:
 def _time_ns(row: list[str], i: int, path: Path, r: int, unit_ns: int) -> int:
     """Exact integer ns: a float would round Unix times in ns (~1.6e18) to 256 ns steps."""
     _cell(row, i, path, r, "time")  # the same message for a bad value
-    return int((Decimal(row[i].strip()) * unit_ns).to_integral_value())
+    value = Decimal(row[i].strip())
+    t_ns = int((value * unit_ns).to_integral_value())
+    if abs(t_ns) > _MAX_NS:
+        unit = next(u for u, n in UNITS_NS.items() if n == unit_ns)
+        raise CsvImportError(
+            f"{path} row {r} column {i} (time): {row[i].strip()} {unit} is more than 292 "
+            f"years from 1970, beyond a time stamp: is the time unit right?"
+            f"{_unit_hint(value, unit_ns)} (the map's [time] unit = \"{unit}\"; valid: "
+            f"{', '.join(UNITS_NS)})")
+    return t_ns
+
+
+def _unit_hint(value: Decimal, unit_ns: int) -> str:
+    """' As "us" it reads 2023-...' for the unit that puts a time stamp in 1990-2100 (Unix
+    time), or '' if none does."""
+    for unit, n in UNITS_NS.items():
+        if n == unit_ns:
+            continue
+        seconds = float(value) * n / 1e9
+        if 631_152_000 <= seconds <= 4_102_444_800:  # 1990-01-01 .. 2100-01-01 UTC
+            when = _dt.datetime.fromtimestamp(seconds, _dt.UTC).strftime("%Y-%m-%d %H:%M")
+            return f" As \"{unit}\" it reads {when} UTC."
+    return ""
 
 
 def _cell(row: list[str], i: int, path: Path, r: int, what: str, *,
           allow_nan: bool = False) -> float:
     text = row[i].strip()
+    if allow_nan and not text:
+        return math.nan  # an empty cell is a missing value (pandas writes NaN so)
     try:
         v = float(text)
     except ValueError:

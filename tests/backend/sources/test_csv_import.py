@@ -118,9 +118,9 @@ def test_nan_values_are_kept_with_a_note(tmp_path: Path,
     rows[4] = "nan," + rows[4].split(",", 1)[1]
     rows[7] = ",".join(["NaN", "nan", *rows[7].split(",")[2:]])
     csv.write_text("\n".join(rows) + "\n")
-    says = "3 value(s) are NaN, the first in row 5: kept as sensor dropouts (accel_x 2, " \
-        "accel_y 1); a packet (leg cycle or window) holding one in a sensor it reads is " \
-        "unusable and dropped"
+    says = "3 value(s) are NaN or empty, the first in row 5: kept as sensor dropouts " \
+        "(accel_x 2, accel_y 1); a packet (leg cycle or window) holding one in a sensor it " \
+        "reads is unusable and dropped"
     assert main(["import-csv", str(csv), "--columns", "dogsurf", "-o",
                  str(tmp_path / "a.mcap")]) == 0
     assert f"note: {says}" in capsys.readouterr().out
@@ -147,6 +147,67 @@ def test_bad_maps_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture
                    "is the input")
     with pytest.raises(CsvImportError, match="gait"):
         import_csv(csv, out, "dogsurf", gait="moonwalk")
+
+
+def test_an_empty_cell_is_a_dropout_like_nan(tmp_path: Path) -> None:
+    csv = tmp_path / "log.csv"
+    csv.write_text("0.00,1.0,2.0\n0.02,,2.5\n0.04,3.0,\n")  # as pandas writes NaN
+    frames = read_csv(csv, load_map("t=0:s,accel_x=1,accel_y=2"))
+    assert np.isnan(frames.block.accel_mps2[:, :2]).sum() == 2
+    assert frames.block.accel_mps2[0, :2].tolist() == [1.0, 2.0]
+    assert any("2 value(s) are NaN or empty, the first in row 2" in n for n in frames.notes)
+    csv.write_text("0.00,1.0\n,2.0\n")  # time is never missing
+    with pytest.raises(CsvImportError, match=r"row 2 column 0 \(time\): '' is not a number"):
+        read_csv(csv, load_map("t=0:s,accel_x=1"))
+
+
+def test_a_wrong_time_unit_is_named_with_the_unit_that_reads_as_a_date(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv = dogsurf_like(tmp_path / "a.csv")  # Unix ms
+    out = tmp_path / "o.mcap"
+    # read as seconds (the inline default): ~1.6e21 ns, beyond an int64 time stamp; this
+    # was an OverflowError traceback
+    assert_refused(["import-csv", str(csv), "--columns", "t=9,accel_x=0", "-o", str(out)],
+                   capsys, "row 1 column 9 (time): 1645154383638 s is more than 292 years",
+                   'As "ms" it reads 2022-02-18 03:19 UTC', 'unit = "s"')
+    us = tmp_path / "us.csv"
+    us.write_text("1700000000000000,1.0\n1700000000005000,1.0\n")
+    with pytest.raises(CsvImportError, match='As "us" it reads 2023-11-14'):
+        read_csv(us, load_map("t=0:ms,accel_x=1"))
+    assert not out.exists()
+
+
+def test_a_map_with_a_misspelt_key_or_a_quoted_boolean_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv = dogsurf_like(tmp_path / "a.csv")
+    out = str(tmp_path / "o.mcap")
+    cases = [('[time]\ncolumn = 9\nunits = "ms"\n[columns]\naccel_x = 0\n',
+              ["[time] has unknown key(s) ['units']", "valid: column, unit"]),
+             ('[csv]\nheader = "false"\n[time]\ncolumn = 9\nunit = "ms"\n[columns]\n'
+              'accel_x = 0\n', ["[csv] header must be true or false", "'false'"]),
+             ('[csv]\ndelimeter = ";"\n[time]\ncolumn = 9\nunit = "ms"\n[columns]\n'
+              'accel_x = 0\n', ["[csv] has unknown key(s) ['delimeter']"]),
+             ('gait = 3\n[time]\ncolumn = 9\nunit = "ms"\n[columns]\naccel_x = 0\n',
+              ["[gait] must be a table of column"])]
+    for i, (text, says) in enumerate(cases):
+        cmap = tmp_path / f"m{i}.toml"
+        cmap.write_text(text)
+        assert_refused(["import-csv", str(csv), "--columns", str(cmap), "-o", out], capsys,
+                       *says)
+
+
+def test_a_last_row_cut_short_is_left_out_with_a_note(tmp_path: Path) -> None:
+    full = dogsurf_like(tmp_path / "a.csv").read_text()
+    for cut in (20, len(full.splitlines()[-1]) - 5):  # inside a cell / inside the time
+        csv = tmp_path / f"cut{cut}.csv"
+        csv.write_text(full[:len(full) - 1 - len(full.splitlines()[-1]) + cut])
+        frames = read_csv(csv, load_map("dogsurf"))
+        assert len(frames.block) == 19  # the 19 whole rows
+        assert any(n.startswith("the last row (20) is cut short") for n in frames.notes)
+    # the same short row with a newline after it is a row of the log, refused as before
+    csv.write_text(full[:len(full) - 1 - len(full.splitlines()[-1]) + 20] + "\n")
+    with pytest.raises(CsvImportError, match="row 20: has 3 columns"):
+        read_csv(csv, load_map("dogsurf"))
 
 
 DOGSURF = dogsurf_dir()
