@@ -153,6 +153,10 @@ class PipelineConfig:
         ``min_dwell_cycles`` and the identifier then count windows.
     window_s : float
         Window length in seconds for ``packets="window"`` (> 0, at most 60).
+    window_rate_hz : float
+        Rate of the time grid a window is resampled on (``pipeline.windows``; > 0, at most
+        1000 Hz; default 50). A model trained from logs stores the one it was cut with (the
+        slowest training log's rate, at least 50 Hz), and an engine built from it uses that.
     likelihood : {"posterior", "confusion"}
         Bayes filter: a packet's likelihood is its temperature-calibrated posterior over the
         classifier's class prior ("posterior"), or the column of the classifier's training
@@ -227,6 +231,7 @@ class PipelineConfig:
     unknown_spread_factor: float = 4.0
     packets: str = "cycle"
     window_s: float = 1.0
+    window_rate_hz: float = 50.0
     decision: str = "expected"
 
     def __post_init__(self) -> None:
@@ -234,6 +239,10 @@ class PipelineConfig:
         if not 0.0 < _number("window_s", self.window_s) <= 60.0:
             raise ValueError(f"PipelineConfig.window_s must be in (0, 60] s, got {self.window_s}")
         object.__setattr__(self, "window_s", float(self.window_s))
+        if not 0.0 < _number("window_rate_hz", self.window_rate_hz) <= 1000.0:
+            raise ValueError("PipelineConfig.window_rate_hz must be in (0, 1000] Hz, got "
+                             f"{self.window_rate_hz}")
+        object.__setattr__(self, "window_rate_hz", float(self.window_rate_hz))
         _choice("classifier", self.classifier, CLASSIFIERS)
         _choice("utility_source", self.utility_source, UTILITY_SOURCES)
         _choice("strategy", self.strategy, STRATEGIES)

@@ -167,7 +167,7 @@ class GaitAdaptation:
             rule=c.decision,
         )
         self._packetizer = (packetizer if packetizer is not None
-                            else make_packetizer(c.packets, c.window_s))
+                            else make_packetizer(c.packets, c.window_s, c.window_rate_hz))
         self._packetizer_template = copy.deepcopy(self._packetizer)
         # Each packet weighed by the trust of the classifier (gait) that made it.
         self._ident = TrustedIdentifier(self.terrains, c, self.trust)

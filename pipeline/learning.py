@@ -17,7 +17,7 @@ from pipeline.bank import ClassifierBank  # imported here: bank is optional for 
 from pipeline.frames import FrameBlock
 from pipeline.identify.trust import GaitTrust, fit_temperature, temper
 from pipeline.packets import Packet, run_groups
-from pipeline.windows import make_packetizer
+from pipeline.windows import GRID_RATE_HZ, make_packetizer
 
 # One labelled run: its frames (n), the gait of each frame (or one for all), and the true
 # terrain of each frame (n).
@@ -163,16 +163,17 @@ def packet_terrains(packets: Sequence[Packet], t_ns: NDArray[np.int64],
     return [names[b] if k else None for b, k in zip(best.tolist(), ok.tolist(), strict=True)]
 
 
-def packetize_runs(runs: Sequence[Run], *, packets: str = "cycle", window_s: float = 1.0
-                   ) -> tuple[list[Packet], list[str]]:
+def packetize_runs(runs: Sequence[Run], *, packets: str = "cycle", window_s: float = 1.0,
+                   rate_hz: float = GRID_RATE_HZ) -> tuple[list[Packet], list[str]]:
     """Usable, unambiguously labelled packets of labelled runs, in time order per run
-    (``packets``/``window_s`` as ``PipelineConfig``'s)."""
+    (``packets``/``window_s``/``rate_hz`` as ``PipelineConfig``'s packets, window_s and
+    window_rate_hz)."""
     out: list[Packet] = []
     labels: list[str] = []
     for block, gaits, terrains in runs:
         if len(terrains) != len(block):
             raise ValueError(f"a run has {len(block)} frames but {len(terrains)} terrain labels")
-        pk = make_packetizer(packets, window_s)
+        pk = make_packetizer(packets, window_s, rate_hz)
         t = np.asarray(block.t_ns, dtype=np.int64)
         names = list(terrains) if not isinstance(terrains, np.ndarray) else terrains.tolist()
         for p in pk.push_block(block, gaits if isinstance(gaits, str) else list(gaits)):
@@ -237,13 +238,13 @@ def measure_trust(
 
 
 def packetize_unlabelled(runs: Sequence[UnlabelledRun], *, packets: str = "cycle",
-                         window_s: float = 1.0) -> list[Packet]:
+                         window_s: float = 1.0, rate_hz: float = GRID_RATE_HZ) -> list[Packet]:
     """Usable packets of unlabelled runs, in time order per run (one packetizer per run, so
-    no packet and no temporal difference spans two runs; ``packets``/``window_s`` as
-    ``PipelineConfig``'s)."""
+    no packet and no temporal difference spans two runs; ``packets``/``window_s``/``rate_hz``
+    as ``PipelineConfig``'s packets, window_s and window_rate_hz)."""
     out: list[Packet] = []
     for block, gaits in runs:
-        pk = make_packetizer(packets, window_s)
+        pk = make_packetizer(packets, window_s, rate_hz)
         for p in pk.push_block(block, gaits if isinstance(gaits, str) else list(gaits)):
             if p.usable:
                 out.append(p)

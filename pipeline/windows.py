@@ -30,6 +30,10 @@ What changes against a leg cycle, and why (the features that need leg phase degr
   points (between frames) averaged two frames, on a 100 Hz log they were single frames, so
   DogSurf's concrete, logged at 100 Hz and every other surface at 50 Hz, stood apart by
   processing alone (its 25-50 Hz vibration folded into the grid's band).
+- **The grid's rate** is 50 Hz unless said (``rate_hz``, ``PipelineConfig.window_rate_hz``).
+  A model trained from logs picks it from them (``grid_rate_for``: the slowest log's rate,
+  at least 50 Hz, at most 500 Hz) and stores it, so a fast IMU's vibration above 20 Hz,
+  which a 50 Hz grid smooths away, is kept, and logs of different rates still read alike.
 - **The reference leg's angle** keeps only its mean absolute rate (how fast the leg turns,
   rad/s, from the angle unwrapped in the window); its mean and spread depend on where in the
   cycle the window happened to open, so they are set to 0.
@@ -65,6 +69,10 @@ WINDOW_STATS: tuple[str, ...] = ("mean", "std", "mean_abs_rate")
 PACKET_KINDS: tuple[str, ...] = ("cycle", "window")
 # The resampling's Gaussian sigma, in grid steps (see the module docstring).
 SMOOTH_STEPS = 0.6
+# The window grid's rate by default, and the fastest a model picks from its logs
+# (``grid_rate_for``): a 1 s window on a 500 Hz grid is a (500, m) smoother per window.
+GRID_RATE_HZ = 50.0
+MAX_GRID_RATE_HZ = 500.0
 # What packets of each kind are called in messages (a window is no leg cycle).
 PACKET_WORDS: dict[str, str] = {"cycle": "cycles", "window": "windows"}
 
@@ -95,7 +103,7 @@ class WindowPacketizer:
         self,
         *,
         window_s: float = 1.0,
-        rate_hz: float = 50.0,
+        rate_hz: float = GRID_RATE_HZ,
         sensors: Sequence[str] | None = None,
         max_gap_ns: int = 200_000_000,
         min_samples: int = 3,
@@ -334,14 +342,42 @@ class WindowPacketizer:
         return out
 
 
-def make_packetizer(packets: str = "cycle", window_s: float = 1.0) -> Packetizer | WindowPacketizer:
-    """The packetizer ``PipelineConfig(packets=..., window_s=...)`` asks for (defaults each)."""
+def make_packetizer(packets: str = "cycle", window_s: float = 1.0,
+                    rate_hz: float = GRID_RATE_HZ) -> Packetizer | WindowPacketizer:
+    """The packetizer ``PipelineConfig(packets=..., window_s=..., window_rate_hz=...)`` asks
+    for (defaults each)."""
     if packets == "cycle":
         return Packetizer()
     if packets == "window":
-        return WindowPacketizer(window_s=window_s)
+        return WindowPacketizer(window_s=window_s, rate_hz=rate_hz)
     raise ValueError(f"packets must be one of {list(PACKET_KINDS)}, got {packets!r}")
 
 
+def grid_rate_for(log_rates_hz: Sequence[float]) -> float:
+    """The window grid's rate for logs at these frame rates (Hz): the slowest log's, in whole
+    Hz, but never under ``GRID_RATE_HZ`` nor over ``MAX_GRID_RATE_HZ``.
+
+    Why: the statistics should hold only what every log can hold (the common band), so the
+    slowest log sets the grid; but a grid of at least 50 Hz keeps what a 50 Hz log shows
+    (slower logs read smoother on it, as before), and a fast IMU (200 Hz, 1 kHz) keeps the
+    vibration above 20 Hz that a 50 Hz grid low-passes away: on such a log terrains that
+    differ only there were one cluster at 50 Hz."""
+    rates = [float(r) for r in log_rates_hz if math.isfinite(r) and r > 0]
+    if not rates:
+        return GRID_RATE_HZ
+    return float(min(MAX_GRID_RATE_HZ, max(GRID_RATE_HZ, math.floor(min(rates) + 1e-6))))
+
+
+def log_rate_hz(t_ns: NDArray[np.int64]) -> float:
+    """A log's frame rate (Hz) from its time stamps (ns): one over the median step (NaN for
+    fewer than two frames or no step forward)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    if t.size < 2:
+        return math.nan
+    step = float(np.median(np.diff(t)))
+    return 1e9 / step if step > 0 else math.nan
+
+
 __all__ = ["WindowPacketizer", "WINDOW_STATS", "PACKET_KINDS", "PACKET_WORDS",
-           "make_packetizer"]
+           "GRID_RATE_HZ", "MAX_GRID_RATE_HZ", "make_packetizer", "grid_rate_for",
+           "log_rate_hz"]

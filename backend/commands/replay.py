@@ -143,11 +143,12 @@ def run(args: argparse.Namespace) -> int:
         # A recording that does not state its pipeline is cut the way the model was trained,
         # and classified with the classifier it was trained with (else the default config's
         # "linear" swapped a kNN model for the simulated default-linear bank).
-        from backend.models.store import model_packets
+        from backend.models.store import model_packets, model_window_rate
 
         kind, window_s = model_packets(model)
         trained = _trained_classifier(model)
         base = with_overrides(base, {"packets": kind, "window_s": window_s,
+                                     "window_rate_hz": model_window_rate(model),
                                      **({"classifier": trained} if trained in CLASSIFIERS
                                         else {})})
     alt = with_overrides(base, load_config_file(args.config)) if args.config else base

@@ -67,6 +67,15 @@ def register(subparsers: Any) -> None:
         help="window length in seconds for --packets window, in (0, 60] (default 1.0)",
     )
     p.add_argument(
+        "--window-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="rate of the grid each window is resampled on, for --packets window, in (0, "
+             "1000] Hz (default: the slowest recording's frame rate, at least 50 Hz and at "
+             "most 500 Hz, so a fast IMU keeps its vibration above 20 Hz); stored in the model",
+    )
+    p.add_argument(
         "--single-gait",
         action="store_true",
         help="accept recordings that walk one gait only (the model can identify terrain "
@@ -139,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
         given = [flag for flag, value in (
             ("--terrains", args.terrains is not None), ("--label", bool(args.label)),
             ("--single-gait", args.single_gait), ("--packets", args.packets is not None),
-            ("--window-s", args.window_s is not None), ("--axes", args.axes is not None))
+            ("--window-s", args.window_s is not None),
+            ("--window-rate", args.window_rate is not None), ("--axes", args.axes is not None))
             if value]
         if given:
             raise ValueError(f"{' and '.join(given)} {'needs' if len(given) == 1 else 'need'} "
@@ -179,6 +189,7 @@ def run(args: argparse.Namespace) -> int:
             labels=labels,
             packets=packets,
             window_s=window_s,
+            window_rate_hz=_window_rate(args, packets),
             select=args.axes,
             min_gaits=1 if args.single_gait else 2,
         )
@@ -204,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
         "axes": getattr(bank, "training", {}).get("axes", "variance"),
         "packets": packets,
         "window_s": window_s if packets == "window" else None,
+        "window_rate_hz": getattr(bank, "training", {}).get("window_rate_hz"),
         "seed": settings.seed,
         "train_s": round(elapsed, 2),
         "gaits": {
@@ -266,6 +278,19 @@ def _packet_options(args: argparse.Namespace) -> tuple[str, float]:
     return packets, w
 
 
+def _window_rate(args: argparse.Namespace, packets: str) -> float | None:
+    """--window-rate, checked with the flag's name (None: picked from the recordings)."""
+    if args.window_rate is None:
+        return None
+    if packets != "window":
+        raise ValueError("--window-rate needs --packets window (leg-cycle packets are not "
+                         "resampled)")
+    r = float(args.window_rate)
+    if not (r == r and 0.0 < r <= 1000.0):  # NaN fails the first test
+        raise ValueError(f"--window-rate must be in (0, 1000] Hz, got {args.window_rate:g}")
+    return r
+
+
 def _check_components(components: int | None, packets: str) -> None:
     """--components within the values of one packet, before any reading (else the features
     refuse it only after the recordings are read and cut)."""
@@ -303,6 +328,9 @@ def _print_unsupervised(console: Any, bank: Any, notes: dict[str, Any]) -> None:
     from pipeline.windows import PACKET_WORDS
 
     word = PACKET_WORDS.get(str(notes.get("packets")), "cycles")
+    if notes.get("packets") == "window" and notes.get("window_rate_hz"):
+        console.print(f"windows: {notes.get('window_s'):g} s, resampled on a "
+                      f"{notes['window_rate_hz']:g} Hz grid")
     console.print(f"K criterion: {notes.get('k_criterion')}")
     for g, scan in (notes.get("k_scan") or {}).items():
         k = len(bank.model(g).class_names)

@@ -13,12 +13,18 @@ from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 from backend.core.settings import Settings
-from backend.models.store import check_packets, console_model, model_packets
+from backend.models.store import (
+    check_packets,
+    console_model,
+    model_packets,
+    model_window_rate,
+)
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FrameBlock, SensorFrame
 from pipeline.gaits import CATALOGUE
+from pipeline.windows import GRID_RATE_HZ
 
 INITIAL_GAIT = "A"
 
@@ -66,9 +72,12 @@ def _bank_of(model: Any) -> Any:
 
 def model_config(model: Any) -> PipelineConfig:
     """The default pipeline configuration for a trained model: its packet kind (leg cycles or
-    time windows of the length it was trained on), everything else the defaults."""
-    packets, window_s = model_packets(_bank_of(model))
-    return PipelineConfig(packets=packets, window_s=window_s)
+    time windows of the length and grid rate it was trained on), everything else the
+    defaults."""
+    bank = _bank_of(model)
+    packets, window_s = model_packets(bank)
+    return PipelineConfig(packets=packets, window_s=window_s,
+                          window_rate_hz=model_window_rate(bank))
 
 
 def engine_for(model: Any, *, initial_gait: str = INITIAL_GAIT) -> Any:
@@ -95,7 +104,8 @@ def engine_factory(model: Any) -> Callable[[Any, str], GaitAdaptation]:
         packets = getattr(config, "packets", None)
         if packets is not None:
             check_packets(bank, packets, float(config.window_s), where="(the one replayed)",
-                          theirs="the configuration asks for")
+                          theirs="the configuration asks for",
+                          rate_hz=float(getattr(config, "window_rate_hz", GRID_RATE_HZ)))
         gait = initial_gait if initial_gait in CATALOGUE else INITIAL_GAIT
         return GaitAdaptation(bank, config, initial_gait=gait, trust=trust)
 

@@ -36,6 +36,7 @@ from backend.models.training import (
 from backend.models.training_sets import profiles_agree, robot_profile
 from pipeline.bank import ClassifierBank
 from pipeline.identify.trust import GaitTrust
+from pipeline.windows import GRID_RATE_HZ
 
 log = logging.getLogger(__name__)
 
@@ -152,15 +153,25 @@ def model_packets(bank: Any) -> tuple[str, float]:
     return kind, float(window_s) if isinstance(window_s, (int, float)) and window_s > 0 else 1.0
 
 
+def model_window_rate(bank: Any) -> float:
+    """The window grid's rate (Hz) the bank's window packets were cut on: 50 Hz for every
+    model saved before it was stored (all were cut on 50 Hz) and for leg-cycle models."""
+    notes = getattr(bank, "training", None) or {}
+    rate = notes.get("window_rate_hz")
+    return float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) \
+        and rate > 0 else GRID_RATE_HZ
+
+
 def _packets_text(kind: str, window_s: float) -> str:
     return "leg-cycle packets" if kind == "cycle" else f"{window_s:g} s window packets"
 
 
 def check_packets(bank: Any, packets: str, window_s: float, *, where: str = "",
-                  theirs: str = "the pipeline asks for") -> None:
-    """ModelFileError unless the bank was trained on this packet kind (and window length):
-    its matrices are laid out for one kind (13 x 30 samples over phase, or 13 x 3 window
-    statistics), so the other cannot be classified."""
+                  theirs: str = "the pipeline asks for", rate_hz: float | None = None) -> None:
+    """ModelFileError unless the bank was trained on this packet kind (and window length,
+    and, if given, the windows' grid rate): its matrices are laid out for one kind (13 x 30
+    samples over phase, or 13 x 3 window statistics), so the other cannot be classified; a
+    window on another grid reads smoother or rougher than the model learnt."""
     kind, ws = model_packets(bank)
     if kind != packets or (kind == "window" and abs(ws - window_s) > 1e-9):
         raise ModelFileError(
@@ -168,6 +179,13 @@ def check_packets(bank: Any, packets: str, window_s: float, *, where: str = "",
             f"{_packets_text(packets, window_s)}; train one for them with "
             "`gaitwise train --recordings ... --packets "
             f"{packets}{f' --window-s {window_s:g}' if packets == 'window' else ''}`")
+    trained = model_window_rate(bank)
+    if kind == "window" and rate_hz is not None and abs(trained - rate_hz) > 1e-9:
+        raise ModelFileError(
+            f"model {where or 'file'} cut its windows on a {trained:g} Hz grid, but {theirs} "
+            f"a {rate_hz:g} Hz grid (window_rate_hz), on which a window reads otherwise; "
+            f"set window_rate_hz = {trained:g}, or train a model with --window-rate "
+            f"{rate_hz:g}")
 
 
 def recording_packets(metadata: dict[str, Any]) -> tuple[str, float] | None:

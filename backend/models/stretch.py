@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from backend.models import learn
-from backend.models.store import model_packets
+from backend.models.store import model_packets, model_window_rate
 from backend.models.training_sets import logged_runs, simulated_training_runs
 from backend.recording.reader import Recording
 from pipeline.bank import ClassifierBank
@@ -81,7 +81,7 @@ def read_stretch(bank: ClassifierBank, path: Path, start_s: float, end_s: float,
                          f"(0..{duration_s:.2f} s so far)")
     packets, window_s = model_packets(bank)
     cut = packetize_unlabelled([(track.block, list(track.gaits))], packets=packets,
-                               window_s=window_s)
+                               window_s=window_s, rate_hz=model_window_rate(bank))
     lo, hi = int(t[0]) + int(start_s * 1e9), int(t[0]) + int(end_s * 1e9)
     inside = tuple(p for p in cut if lo <= (p.t_start_ns + p.t_end_ns) // 2 <= hi
                    and bank.has_gait(p.gait))
@@ -105,6 +105,7 @@ def _old_packets(bank: ClassifierBank, seed: int, report: Progress) -> tuple[
     and where they came from."""
     notes = getattr(bank, "training", None) or {}
     packets, window_s = model_packets(bank)
+    rate = model_window_rate(bank)
     if notes.get("source") == "recordings":
         paths = [Path(p) for p in notes.get("recordings") or []]
         gone = [str(p) for p in paths if not p.is_file()]
@@ -113,7 +114,7 @@ def _old_packets(bank: ClassifierBank, seed: int, report: Progress) -> tuple[
                              + (", ".join(gone) or "none listed") + "): retrain needs them")
         report(0.05, f"reading the model's {len(paths)} training recording(s)")
         found = [p for r in logged_runs(paths) for p in packetize_unlabelled(
-            [(r.block, r.gaits)], packets=packets, window_s=window_s)]
+            [(r.block, r.gaits)], packets=packets, window_s=window_s, rate_hz=rate)]
         where = "its training recordings"
     else:
         n_patches = notes.get("n_patches")
@@ -122,7 +123,7 @@ def _old_packets(bank: ClassifierBank, seed: int, report: Progress) -> tuple[
             seed=int(notes.get("seed", seed)),
             n_patches=None if n_patches is None else int(n_patches),
             progress=lambda f, m: report(0.05 + 0.45 * f, m))
-        found, _ = packetize_runs(runs, packets=packets, window_s=window_s)
+        found, _ = packetize_runs(runs, packets=packets, window_s=window_s, rate_hz=rate)
         where = "the simulated training set"
     kept, labels = self_labels(bank, found)
     return kept, labels, where

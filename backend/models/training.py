@@ -37,7 +37,13 @@ from pipeline.bank import ClassifierBank
 from pipeline.config import PipelineConfig
 from pipeline.engine import GaitAdaptation
 from pipeline.learning import measure_trust, packetize_unlabelled, self_labels
-from pipeline.windows import PACKET_WORDS, WindowPacketizer
+from pipeline.windows import (
+    GRID_RATE_HZ,
+    PACKET_WORDS,
+    WindowPacketizer,
+    grid_rate_for,
+    log_rate_hz,
+)
 
 __all__ = ["ProgressCallback", "fingerprint_parts", "train_bank", "train_from_recordings",
            "train_simulated", "training_fingerprint"]
@@ -138,6 +144,7 @@ def train_from_recordings(
     min_packets: int = 20,
     packets: str = "cycle",
     window_s: float = 1.0,
+    window_rate_hz: float | None = None,
     select: str | None = None,
     min_gaits: int = 1,
 ) -> ClassifierBank:
@@ -148,6 +155,9 @@ def train_from_recordings(
     "terrain 1..K" unless ``labels`` name them. ``packets``/``window_s`` are
     ``PipelineConfig``'s: one packet per leg cycle, or per time window (robots without a leg
     phase); the model stores them, and an engine built from it cuts packets the same way.
+    ``window_rate_hz`` is the windows' grid rate (None: picked from the recordings,
+    ``pipeline.windows.grid_rate_for``: the slowest one's frame rate, at least 50 Hz), stored
+    too.
     ``n_components``/``select`` (None: by packet kind, ``FEATURES_BY_PACKETS``): cycles keep the
     thesis's 2 largest principal axes; windows the 4 largest, the setting measured on real
     switching sequences (``backend.experiments.real``).
@@ -168,8 +178,10 @@ def train_from_recordings(
         raise ValueError("give at least one recording to train from")
     if n_terrains is not None and n_terrains < 1:
         raise ValueError(f"--terrains must be >= 1, got {n_terrains}")
-    # The same checks as the pipeline's (window_s in (0, 60] s, a known packet kind).
-    PipelineConfig(packets=packets, window_s=window_s)
+    # The same checks as the pipeline's (window_s in (0, 60] s, a known packet kind, a rate
+    # in (0, 1000] Hz).
+    PipelineConfig(packets=packets, window_s=window_s,
+                   window_rate_hz=GRID_RATE_HZ if window_rate_hz is None else window_rate_hz)
     default_nc, default_select = FEATURES_BY_PACKETS[packets]
     n_components = default_nc if n_components is None else n_components
     select = default_select if select is None else select
@@ -190,13 +202,16 @@ def train_from_recordings(
                                  f"{r.path.name}: joints {r.profile['joint_names']}, sensors "
                                  f"{r.profile.get('sensors', 'not recorded')}" for r in runs))
         learn.check_labels(labels, runs)
+        rate = GRID_RATE_HZ
         if packets == "window":
             _check_window_holds_samples(window_s, runs)
+            rate = (grid_rate_for([log_rate_hz(r.block.t_ns) for r in runs])
+                    if window_rate_hz is None else float(window_rate_hz))
         report(0.15, f"read {len(runs)} recording(s)")
         per_run = []
         for i, r in enumerate(runs):
             per_run.append(packetize_unlabelled([(r.block, r.gaits)], packets=packets,
-                                                window_s=window_s))
+                                                window_s=window_s, rate_hz=rate))
             report(0.15 + 0.15 * (i + 1) / len(runs), f"cut {r.path.name} into {unit}")
         found = [p for pk in per_run for p in pk]
         if not found:
@@ -249,6 +264,7 @@ def train_from_recordings(
         "n_terrains": n_terrains,
         "packets": packets,
         "window_s": window_s if packets == "window" else None,
+        "window_rate_hz": rate if packets == "window" else None,
         "k_criterion": "largest K before the first whose shortest cluster dwell is under "
                        f"3 consecutive {word} (or a cluster under 2 % of the {word}); K = 1 "
                        "when K = 2 fails",
@@ -281,7 +297,8 @@ def _check_window_holds_samples(window_s: float, runs: Sequence[LoggedRun]) -> N
     """Refuse, before any cutting, a window too short to hold a usable packet's samples at a
     recording's own rate (else every window is dropped, found out only after the whole cut:
     over a minute for an hour of logs at 1 ms windows)."""
-    need = WindowPacketizer().min_samples
+    pk = WindowPacketizer()
+    need = pk.min_samples
     intervals = []
     for r in runs:
         t = np.asarray(r.block.t_ns, dtype=np.int64)
@@ -289,6 +306,13 @@ def _check_window_holds_samples(window_s: float, runs: Sequence[LoggedRun]) -> N
             intervals.append((float(np.median(np.diff(t))) / 1e9, r))
     if intervals:  # the slowest recording's: a window it holds, every recording holds
         dt, r = max(intervals, key=lambda p: p[0])
+        if dt * 1e9 > pk.max_gap_ns:
+            # every step would be a data gap (no window usable, whatever its length)
+            raise ValueError(
+                f"{r.path.name} has a frame every {dt:.3g} s, further apart than the "
+                f"{pk.max_gap_ns / 1e9:g} s that window packets bridge (a longer step is a "
+                f"data gap): window packets need a log of at least "
+                f"{1e9 / pk.max_gap_ns:g} Hz")
         if dt > 0 and window_s < need * dt * (1 - 1e-9):  # (3 x 0.003 is 0.009000...01)
             # the shortest window said, rounded *up* to 3 digits, so it is itself accepted
             digits = 2 - math.floor(math.log10(need * dt))

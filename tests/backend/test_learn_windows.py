@@ -60,6 +60,8 @@ def test_train_on_windows_stores_the_packet_kind_and_the_engine_cuts_windows(
     assert bank.model("B").matrix.shape[0] == 13 * len(WINDOW_STATS)
     engine = engine_for(bank)
     assert (engine.config.packets, engine.config.window_s) == ("window", 0.5)
+    # the simulator logs at 50 Hz: the grid its windows were cut on, stored and used
+    assert bank.training["window_rate_hz"] == 50.0 and engine.config.window_rate_hz == 50.0
     track = Recording.open(logs["B"]).sensors()
     events = engine.step_block(track.block, track.gaits)
     classified = [e for e in events if type(e).__name__ == "PacketClassified"]
@@ -87,6 +89,9 @@ def test_window_options_are_checked_with_the_flags_names(
                         (["--packets", "window", "--window-s", "0"], "(0, 60]"),
                         (["--packets", "window", "--window-s", "nan"], "(0, 60]"),
                         (["--packets", "window", "--window-s", "61"], "got 61"),
+                        (["--window-rate", "100"], "--window-rate needs --packets window"),
+                        (["--packets", "window", "--window-rate", "0"], "(0, 1000] Hz"),
+                        (["--packets", "window", "--window-rate", "nan"], "(0, 1000] Hz"),
                         # 50 Hz frames: 3 samples need 0.06 s, refused before any cutting
                         (["--packets", "window", "--window-s", "0.03"],
                          "--window-s 0.03 s holds fewer than 3 samples of B.mcap (one every "
@@ -222,6 +227,59 @@ def test_the_shortest_window_said_is_itself_accepted() -> None:
         least = float(re.search(r"at least ([0-9.e-]+) s", str(info.value)).group(1))  # type: ignore[union-attr]
         _check_window_holds_samples(least, [run])  # type: ignore[list-item]
         assert least <= 1.01 * 3 * dt_ns / 1e9
+
+
+def test_a_log_slower_than_the_gap_limit_is_refused_with_the_rate_it_needs() -> None:
+    """Every 0.25 s step of a 4 Hz log is a data gap (over 0.2 s): no window could be used
+    whatever its length, so it is refused before the cut, naming the rate needed (it said
+    "give --window-s of at least ..." and then found no usable windows at that length)."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from backend.models.training import _check_window_holds_samples
+
+    run = SimpleNamespace(block=SimpleNamespace(t_ns=np.arange(100) * 250_000_000),
+                          path=Path("slow4.mcap"))
+    for window_s in (1.0, 15.0):
+        with pytest.raises(ValueError, match=r"slow4.mcap has a frame every 0.25 s, further "
+                           r"apart than the 0.2 s .* need a log of at least 5 Hz"):
+            _check_window_holds_samples(window_s, [run])  # type: ignore[list-item]
+
+
+def test_a_fast_log_picks_its_own_grid_and_a_config_on_another_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 200 Hz IMU log trains on a 200 Hz grid (the model stores it, its engine uses it);
+    --window-rate says otherwise; a replay configuration on another grid is refused."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    t = np.arange(0, 60, 0.005)
+    chatter = np.where((t // 10) % 2 == 1, 0.6, 0.0)  # 10 s stretches, two kinds of ground
+    az = 9.81 + np.sin(2 * np.pi * 1.8 * t) + chatter * np.sin(2 * np.pi * 65 * t)
+    rows = np.column_stack([t, 0.05 * rng.standard_normal(t.size), az,
+                            0.1 * rng.standard_normal(t.size)])
+    csv = tmp_path / "fast.csv"
+    np.savetxt(csv, rows, delimiter=",", fmt="%.6f")
+    rec = tmp_path / "fast.mcap"
+    assert main(["import-csv", str(csv), "--columns", "t=0:s,accel_x=1,accel_z=2,gyro_z=3",
+                 "-o", str(rec)]) == 0
+    capsys.readouterr()
+    out = tmp_path / "fast.json"
+    assert main(["train", "--recordings", str(rec), "--packets", "window", "--single-gait",
+                 "--terrains", "2", "-o", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["window_rate_hz"] == 200.0
+    bank = store.load_bank(out)
+    assert bank.training["window_rate_hz"] == 200.0
+    assert engine_for(bank).config.window_rate_hz == 200.0
+    with pytest.raises(ModelFileError, match=r"cut its windows on a 200 Hz grid, but the "
+                       r"configuration asks for a 50 Hz grid .* set window_rate_hz = 200"):
+        engine_factory(bank)(PipelineConfig(packets="window"), "A")
+    engine_factory(bank)(PipelineConfig(packets="window", window_rate_hz=200), "A")
+    told = tmp_path / "told.json"
+    assert main(["train", "--recordings", str(rec), "--packets", "window", "--single-gait",
+                 "--terrains", "2", "--window-rate", "50", "-o", str(told), "--json"]) == 0
+    assert store.load_bank(told).training["window_rate_hz"] == 50.0
 
 
 def test_an_old_import_replays_and_compares_with_a_note(

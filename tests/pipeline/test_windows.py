@@ -9,7 +9,13 @@ from hypothesis import strategies as st
 
 from pipeline.frames import FrameBlock
 from pipeline.packets import ANGLE_ROW, SENSOR_NAMES, run_groups
-from pipeline.windows import WINDOW_STATS, WindowPacketizer
+from pipeline.windows import (
+    WINDOW_STATS,
+    WindowPacketizer,
+    grid_rate_for,
+    log_rate_hz,
+    make_packetizer,
+)
 
 
 def block(t_ns: np.ndarray, accel_x: np.ndarray | None = None, *,
@@ -86,6 +92,39 @@ def test_content_above_the_grids_band_does_not_alias_into_it() -> None:
         return slow(t) + 0.5 * np.sin(2 * np.pi * 35.0 * t)
 
     np.testing.assert_allclose(_stats_at(10, buzzing), _stats_at(20, slow), rtol=0.03, atol=0.01)
+
+
+def test_a_faster_grid_keeps_the_vibration_a_50_hz_grid_smooths_away() -> None:
+    # Ground that differs only by a 65 Hz chatter, logged at 200 Hz: on the default 50 Hz
+    # grid both read alike (the chatter is smoothed away: std and mean |rate| within 1 %);
+    # on a 200 Hz grid (what a model trained on 200 Hz logs picks, ``grid_rate_for``) the
+    # chattering one reads far rougher (mean |rate| 7.9x: the 65 Hz passes its smoothing at
+    # 0.47; the 1.8 Hz motion alone has a mean |rate| of 4 x 1.8 = 7.2 / s).
+    def stats_at(rate_hz: float, chatter: float) -> np.ndarray:
+        t = np.arange(0, 4000, 5) * MS
+        s = t / 1e9
+        x = np.sin(2 * np.pi * 1.8 * s) + chatter * np.sin(2 * np.pi * 65.0 * s)
+        packets = WindowPacketizer(window_s=1.0, rate_hz=rate_hz).push_block(block(t, x), "A")
+        return np.mean([p.data[0, 1:] for p in packets[1:3]], axis=0)
+
+    np.testing.assert_allclose(stats_at(50.0, 0.6), stats_at(50.0, 0.0), rtol=0.01)
+    assert stats_at(200.0, 0.6)[1] > 5 * stats_at(200.0, 0.0)[1]
+    pk = make_packetizer("window", 1.0, 200.0)
+    assert isinstance(pk, WindowPacketizer) and pk.n_grid == 200
+
+
+def test_the_grid_rate_for_logs_is_the_slowest_in_50_to_500_hz() -> None:
+    assert grid_rate_for([200.0]) == 200.0
+    assert grid_rate_for([200.0, 100.0, 1000.0]) == 100.0  # what every log holds
+    assert grid_rate_for([99.97]) == 99.0  # whole Hz, never above a log's rate
+    assert grid_rate_for([100.0, 50.0]) == 50.0  # DogSurf: concrete 100 Hz, the rest 50
+    assert grid_rate_for([20.0]) == 50.0  # slower logs read smoother on the 50 Hz grid
+    assert grid_rate_for([4000.0]) == 500.0
+    assert grid_rate_for([]) == 50.0 and grid_rate_for([float("nan"), 0.0]) == 50.0
+    assert log_rate_hz(np.arange(0, 10**9, 5 * MS)) == pytest.approx(200.0)
+    t = np.cumsum(np.r_[0, [20 * MS] * 9, 200 * MS])  # one gap does not set the rate
+    assert log_rate_hz(t) == pytest.approx(50.0)
+    assert np.isnan(log_rate_hz(np.array([5]))) and np.isnan(log_rate_hz(np.array([5, 5])))
 
 
 def test_a_short_hole_in_the_log_is_bridged_not_extrapolated() -> None:
@@ -200,6 +239,12 @@ def test_config_packets_and_window_s_are_validated() -> None:
         PipelineConfig(packets="stride")
     with pytest.raises(ValueError, match="window_s"):
         PipelineConfig(packets="window", window_s=-1.0)
+    assert PipelineConfig().window_rate_hz == 50.0
+    fast = PipelineConfig(packets="window", window_rate_hz=200)
+    assert fast.window_rate_hz == 200.0 and PipelineConfig.from_dict(fast.to_dict()) == fast
+    for bad in (0.0, -5.0, 1001.0, float("nan")):
+        with pytest.raises(ValueError, match="window_rate_hz"):
+            PipelineConfig(packets="window", window_rate_hz=bad)
 
 
 def imu_walk(terrains: list[str], seconds: float, seed: int) -> tuple[FrameBlock, list[str]]:
