@@ -100,12 +100,17 @@ def check_labels(labels: Sequence[Label], runs: Sequence[LoggedRun]) -> None:
     for lab in labels:
         if lab.recording >= len(runs):
             raise ValueError(f"label {lab.name!r} names recording {lab.recording + 1}, but only "
-                             f"{len(runs)} were given")
-        dur = runs[lab.recording].duration_s
-        if lab.end_s > dur + 1e-9:
+                             f"{len(runs)} {'was' if len(runs) == 1 else 'were'} given")
+        run = runs[lab.recording]
+        dur = run.duration_s
+        # The last frame stands for one frame step: 0:180 names the whole of a 180 s log at
+        # 200 Hz, whose last frame is at 179.995 s.
+        t = np.asarray(run.block.t_ns, dtype=np.int64)
+        step = float(np.median(np.diff(t))) / 1e9 if t.size >= 2 else 0.0
+        if lab.end_s > dur + step + 1e-9:
             raise ValueError(f"label {lab.name!r} {lab.start_s:g}:{lab.end_s:g} s is outside "
-                             f"recording {lab.recording + 1} ({runs[lab.recording].path.name}, "
-                             f"0:{dur:.2f} s)")
+                             f"recording {lab.recording + 1} ({run.path.name}, "
+                             f"0:{dur + step:.6g} s)")
     ordered = sorted(labels, key=lambda la: (la.recording, la.start_s))
     for a, b in zip(ordered, ordered[1:], strict=False):
         if a.recording == b.recording and b.start_s < a.end_s:
@@ -186,8 +191,10 @@ def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[L
             named[gait] = {"cluster": c, "share": round(float(counts[c]) / len(cs), 3),
                            "cycles": len(cs)}
         if not named:
-            raise ValueError(f"label {lab.start_s:g}:{lab.end_s:g}={lab.name}: no usable leg "
-                             f"cycle of a trained gait lies in that stretch of recording "
+            kinds = {p.kind for run_packets in packets for p in run_packets[:1]}
+            word = "window" if kinds == {"window"} else "leg cycle"
+            raise ValueError(f"label {lab.start_s:g}:{lab.end_s:g}={lab.name}: no usable "
+                             f"{word} of a trained gait lies in that stretch of recording "
                              f"{lab.recording + 1}")
         out.append({**lab.to_dict(), "named": named})
     return out

@@ -410,3 +410,21 @@ def test_one_gait_too_short_for_its_terrains_gets_the_count_not_the_one_gait_ref
     err = capsys.readouterr().err
     assert "usable cycles, needs at least 120 (for 40 terrains)" in err, err
     assert "only gait B could be trained" not in err
+
+
+def test_a_label_to_the_end_of_a_log_names_its_last_frame_step() -> None:
+    """0:180 names the whole of a 180 s log at 200 Hz, whose last frame is at 179.995 s
+    (it was refused as outside "0:180.00 s"); a label past that says the log's end."""
+    from types import SimpleNamespace
+
+    from backend.models.learn import check_labels, parse_label
+
+    t = np.arange(36_000) * 5_000_000
+    run = SimpleNamespace(block=SimpleNamespace(t_ns=t), duration_s=float(t[-1]) / 1e9,
+                          path=Path("fast.mcap"))
+    check_labels([parse_label("0:180=all")], [run])  # type: ignore[list-item]
+    with pytest.raises(ValueError, match=r"0:180.01 s is outside recording 1 \(fast.mcap, "
+                       r"0:180 s\)"):
+        check_labels([parse_label("0:180.01=all")], [run])  # type: ignore[list-item]
+    with pytest.raises(ValueError, match="names recording 2, but only 1 was given"):
+        check_labels([parse_label("2/0:5=all")], [run])  # type: ignore[list-item]
