@@ -57,7 +57,8 @@ target (both TDC variants above k-means and GMM on every seed) is not met.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,7 +70,7 @@ from sklearn.metrics import roc_auc_score
 from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments import decide
 from backend.experiments.tables import Table
-from backend.sources.csv_import import load_map, read_csv
+from backend.sources.csv_import import ColumnMap, CsvImportError, load_map, read_csv
 from pipeline.clustering.baselines import (
     GaussianMixtureBaseline,
     HMMBaseline,
@@ -96,41 +97,110 @@ SEG_RANGE = (10, 40)
 SELECT = "variance"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
-_CACHE: dict[tuple[str, float, int | None], dict[str, list[NDArray[np.float64]]]] = {}
+_CACHE: dict[tuple[str, float, int | None, int, int], SurfaceWindows] = {}
 # A reject option: (train features, test features) -> unknown score per test window.
 RejectHook = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
 
 class RealDataMissing(FileNotFoundError):
-    """The real data are not where they should be (the message says where to put them)."""
+    """The real data are not where they should be, or too few of them are usable (the
+    message says what was found and what is needed)."""
+
+
+class SurfaceWindows(dict[str, list[NDArray[np.float64]]]):
+    """``load_windows``'s answer: a dict surface -> [array (n, 13, 3), ...] of the runs used,
+    with ``folder``, ``found`` (every surface folder's name, used or not) and ``skipped``
+    ("surface/run: reason" for each run or surface left out, and runs not used)."""
+
+    def __init__(self, runs: Mapping[str, list[NDArray[np.float64]]], *, folder: Path,
+                 found: Sequence[str], skipped: Sequence[str]) -> None:
+        super().__init__(runs)
+        self.folder = folder
+        self.found = tuple(found)
+        self.skipped = list(skipped)
+
+
+def _run_windows(path: Path, cmap: ColumnMap, *, window_s: float, max_rows: int | None,
+                 min_windows: int) -> tuple[NDArray[np.float64] | None, str]:
+    """A run's usable window packets (n, 13, 3), or None and why it cannot be used."""
+    try:
+        frames = read_csv(path, cmap, max_rows=max_rows)
+    except CsvImportError as exc:
+        return None, f"unreadable: {exc}"
+    pk = WindowPacketizer(window_s=window_s, sensors=IMU_SENSORS)
+    packets = pk.push_block(frames.block, frames.gaits)
+    good = [p.data for p in packets if p.usable]
+    if len(good) < min_windows:
+        b = frames.block
+        bad = Counter(str(p.reason) for p in packets if not p.usable)
+        why = "".join(f", {n} {r}" for r, n in bad.most_common())
+        seconds = (int(b.t_ns[-1]) - int(b.t_ns[0])) / 1e9
+        n_nan = int(np.sum(~np.isfinite(np.hstack([b.accel_mps2, b.gyro_radps])).all(axis=1)))
+        nan = f", {n_nan} of {len(b.t_ns)} frames with a non-finite IMU value" if n_nan else ""
+        return None, (f"{len(good)} usable {window_s:g} s windows (of {len(packets)}{why}) in "
+                      f"{seconds:.1f} s of log{nan}; fewer than the {min_windows} of the "
+                      "longest stretch")
+    return np.stack(good), ""
 
 
 def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
-                 max_runs: int = 2, max_rows: int | None = None
-                 ) -> dict[str, list[NDArray[np.float64]]]:
-    """Usable window packets of each surface's runs: surface -> [array (n, 13, 3), ...]
-    (``max_rows``: only the first rows of each log, for tests)."""
+                 max_runs: int = 2, max_rows: int | None = None,
+                 min_windows: int = SEG_RANGE[1]) -> SurfaceWindows:
+    """Usable window packets of each surface's runs: surface -> [array (n, 13, 3), ...].
+
+    A run is used when it reads and gives at least ``min_windows`` usable windows (one
+    stretch of the longest length); the first ``max_runs`` usable runs of a surface (in file
+    name order) are used, later files are not read. A surface with fewer than two usable
+    runs is left out. Everything left out is in ``skipped``, with its reason. Fewer than two
+    surfaces left raises RealDataMissing, naming what was found. ``max_rows``: only the
+    first rows of each log, for tests.
+    """
+    if max_runs < 2:
+        raise ValueError(f"max_runs must be >= 2 (train on one run, test on another), got "
+                         f"{max_runs}")
     folder = Path(folder) if folder is not None else dogsurf_dir()
-    key = (str(folder.resolve()), window_s, max_rows)
+    key = (str(folder.resolve()), window_s, max_rows, max_runs, min_windows)
     if key in _CACHE:
         return _CACHE[key]
     if not folder.is_dir():
         raise RealDataMissing(missing_text(folder))
     cmap = load_map("dogsurf")
     out: dict[str, list[NDArray[np.float64]]] = {}
-    for d in sorted(p for p in folder.iterdir() if p.is_dir()):
-        runs = []
-        for f in sorted(d.glob("*.csv"))[:max_runs]:
-            frames = read_csv(f, cmap, max_rows=max_rows)
-            pk = WindowPacketizer(window_s=window_s, sensors=IMU_SENSORS)
-            runs.append(np.stack([p.data for p in pk.push_block(frames.block, frames.gaits)
-                                  if p.usable]))
+    skipped: list[str] = []
+    dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    for d in dirs:
+        files = sorted(d.glob("*.csv"))
+        runs: list[NDArray[np.float64]] = []
+        for i, f in enumerate(files):
+            if len(runs) == max_runs:
+                rest = files[i:]
+                skipped.append(f"{d.name}: {len(rest)} more run(s) not used ("
+                               + ", ".join(g.name for g in rest[:3])
+                               + (", ..." if len(rest) > 3 else "")
+                               + f"): only the first {max_runs} usable runs of a surface are")
+                break
+            X, why = _run_windows(f, cmap, window_s=window_s, max_rows=max_rows,
+                                  min_windows=min_windows)
+            if X is None:
+                skipped.append(f"{d.name}/{f.name}: left out, {why}")
+            else:
+                runs.append(X)
         if len(runs) >= 2:
             out[d.name] = runs
+        else:
+            skipped.append(f"{d.name}: left out, {len(runs)} usable run(s) of {len(files)} "
+                           "*.csv; 2 are needed (train on the first, test on the second)")
     if len(out) < 2:
-        raise RealDataMissing(f"{folder} has fewer than two surfaces with two runs each")
-    _CACHE[key] = out
-    return out
+        raise RealDataMissing(
+            f"{folder}: {len(out)} surface(s) with two usable runs "
+            f"({', '.join(out) or 'none'}) among {len(dirs)} surface folder(s) found"
+            f" ({', '.join(d.name for d in dirs) or 'none'}); the switching protocol needs "
+            "at least 2 (<surface>/*.csv, two runs each)"
+            + "".join(f"; {s}" for s in skipped).replace("\n", " "))
+    windows = SurfaceWindows(out, folder=folder, found=[d.name for d in dirs],
+                             skipped=skipped)
+    _CACHE[key] = windows
+    return windows
 
 
 def switching_sequence(runs: Mapping[str, NDArray[np.float64]], rng: np.random.Generator, *,
@@ -292,7 +362,9 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
     meta = {"seeds": list(seeds), "window_s": WINDOW_S, "segment_windows": list(SEG_RANGE),
             "n_components": n_components, "select": select, "surfaces": sorted(windows),
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
-            "assumed_gait_map": ASSUMED_GAIT_MAP, "summary": summary, "wins": wins,
+            "assumed_gait_map": ASSUMED_GAIT_MAP,
+            "summary": summary, "wins": wins,
+            "skipped": list(getattr(windows, "skipped", [])),
             "unknown_detection": ("not in this table: `gaitwise experiments --only unknown` "
                                   "measures the product's unknown-terrain test on these runs "
                                   "(leave one surface out, backend.experiments.unknown)")

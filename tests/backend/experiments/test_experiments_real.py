@@ -35,9 +35,12 @@ def test_every_method_scored_on_held_out_runs_with_a_reject_hook() -> None:
     def distance_to_train(F: np.ndarray, Ft: np.ndarray) -> np.ndarray:
         return np.min(np.linalg.norm(Ft[:, None] - F[None], axis=2), axis=1)
 
-    table = real.real_switching(seeds=(0, 1), max_rows=4000, max_windows=150,
+    # 4200 rows: concrete, logged at 100 Hz, gives 41 windows; 4000 gave 39, fewer than one
+    # 40-window stretch, so load_windows would leave concrete out.
+    table = real.real_switching(seeds=(0, 1), max_rows=4200, max_windows=150,
                                 methods=("tdc_linear", "kmeans", "gmm", "supervised"),
                                 reject=distance_to_train)
+    assert len(table.meta["surfaces"]) == 5 and table.meta["skipped"] == []
     s = table.meta["summary"]
     assert set(table.columns["method"]) == {"tdc_linear", "kmeans", "gmm", "supervised"}
     for m, scores in s.items():

@@ -1,0 +1,91 @@
+"""The real protocol on folders that are not DogSurf: short, empty or single runs, too few
+surfaces, other surface names. Tiny synthetic CSVs in the DogSurf column layout (no
+../shared needed): each run a minute or less at 50 Hz."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend.experiments import real
+from backend.experiments.suite import format_real, headline_from
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
+from cli_errors import assert_refused  # noqa: E402
+
+FMT = ["%.1f"] * 9 + ["%d"]
+
+
+def write_run(path: Path, seconds: float, *, amp: float, seed: int, nan: bool = False) -> None:
+    """One log in the DogSurf layout: accel x y z, gyro x y z (int16 counts), 3 unused,
+    Unix time in ms; 50 Hz, vibration of spread ``amp`` g (NaN accelerometer if ``nan``)."""
+    rng = np.random.default_rng(seed)
+    t_ms = np.arange(0.0, seconds * 1000.0, 20.0)
+    n = len(t_ms)
+    acc = 2048.0 * (np.array([0.0, 0.0, 1.0]) + amp * rng.standard_normal((n, 3)))
+    if nan:
+        acc[:] = np.nan
+    gyro = 3000.0 * amp * rng.standard_normal((n, 3))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, np.column_stack([acc, gyro, np.zeros((n, 3)), 1.645e12 + t_ms]),
+               delimiter=",", fmt=FMT)
+
+
+def make_folder(root: Path, runs: dict[str, list[float]], *, nan: frozenset[str] = frozenset()
+                ) -> Path:
+    """root/<surface>/run_<i>.csv, one per duration in seconds; ``nan``: "surface/i" runs
+    whose accelerometer is all NaN. Surface i vibrates with spread 0.05 * (i + 1) g."""
+    for i, (name, secs) in enumerate(runs.items()):
+        for j, s in enumerate(secs):
+            write_run(root / name / f"run_{j}.csv", s, amp=0.05 * (i + 1), seed=10 * i + j,
+                      nan=f"{name}/{j}" in nan)
+    return root
+
+
+def test_a_short_run_is_left_out_with_its_reason_and_a_third_run_replaces_it(
+        tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [60, 60, 60], "b": [60, 5, 60], "c": [60, 5]})
+    w = real.load_windows(folder)
+    assert sorted(w) == ["a", "b"]  # c: one usable run left
+    assert [len(r) for r in w["b"]] == [59, 59]  # b: run_0 and run_2, the short run_1 skipped
+    text = "\n".join(w.skipped)
+    assert "b/run_1.csv: left out, 4 usable 1 s windows" in text
+    assert "fewer than the 40" in text
+    assert "c/run_1.csv: left out" in text
+    assert "c: left out, 1 usable run(s) of 2 *.csv; 2 are needed" in text
+    assert "a: 1 more run(s) not used (run_2.csv)" in text  # a's third run: said, not read
+    assert w.found == ("a", "b", "c")
+
+
+def test_a_run_without_usable_windows_is_left_out(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [50, 50], "b": [50, 50], "c": [50, 50]},
+                         nan=frozenset({"c/0"}))
+    w = real.load_windows(folder)
+    assert sorted(w) == ["a", "b"]
+    assert w.skipped[0].startswith("c/run_0.csv: left out, 0 usable 1 s windows"), w.skipped
+    assert "in 50.0 s of log, 2500 of 2500 frames with a non-finite IMU value" in w.skipped[0]
+
+
+def test_a_single_run_surface_is_dropped_and_said_in_the_table(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [50, 50], "b": [50, 50], "c": [50]})
+    table = real.real_switching(seeds=(0,), folder=folder, methods=("kmeans",))
+    assert table.meta["surfaces"] == ["a", "b"]
+    assert table.meta["skipped"] == ["c: left out, 1 usable run(s) of 1 *.csv; 2 are needed "
+                                     "(train on the first, test on the second)"]
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert "    note: c: left out, 1 usable run(s) of 1 *.csv" in "\n".join(lines)
+
+
+def test_fewer_than_two_surfaces_left_is_one_clear_error_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    make_folder(tmp_path / "data" / "dogsurf", {"a": [50, 50], "b": [50, 5], "c": [50]})
+    monkeypatch.setenv("GAITWISE_SHARED", str(tmp_path))
+    err = assert_refused(["experiments", "--only", "real"], capsys,
+                         "1 surface(s) with two usable runs (a)",
+                         "3 surface folder(s) found (a, b, c)", "needs at least 2",
+                         "b/run_1.csv: left out, 4 usable")
+    assert "c: left out" in err
