@@ -206,11 +206,18 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
 def switching_sequence(runs: Mapping[str, NDArray[np.float64]], rng: np.random.Generator, *,
                        seg_range: tuple[int, int] = SEG_RANGE, max_windows: int | None = None
                        ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Stretches of random length from random surfaces (never the same twice in a row).
+    """Stretches of random length from random surfaces (never the same twice in a row),
+    until the drawn stretch is longer than what is left of its run (or passes
+    ``max_windows``).
 
-    Returns packets (n, 13, 3) and the surface index (sorted names) of each.
+    Returns packets (n, 13, 3) and the surface index (sorted names) of each. A sequence
+    with fewer than two surfaces (no switch: nothing to score) raises ValueError saying why
+    it stopped; one that misses some surface is returned (the caller reports it).
     """
     names = sorted(runs)
+    if len(names) < 2:
+        raise ValueError(f"a switching sequence needs runs of at least two surfaces, got "
+                         f"{len(names)} ({', '.join(names) or 'none'})")
     pos = dict.fromkeys(names, 0)
     parts, ys = [], []
     prev = -1
@@ -221,13 +228,39 @@ def switching_sequence(runs: Mapping[str, NDArray[np.float64]], rng: np.random.G
         length = int(rng.integers(seg_range[0], seg_range[1] + 1))
         seg = runs[names[k]][pos[names[k]]:pos[names[k]] + length]
         if len(seg) < length or (max_windows is not None and total + length > max_windows):
+            stop = (f"the run of {names[k]} had {len(seg)} windows left for a stretch of "
+                    f"{length}" if len(seg) < length else
+                    f"a stretch of {length} more would pass max_windows={max_windows}")
             break
         pos[names[k]] += length
         parts.append(seg)
         ys += [k] * length
         total += length
         prev = k
+    if len(set(ys)) < 2:
+        got = f"{total} windows of {names[ys[0]]}" if ys else "no windows"
+        raise ValueError(f"the sequence stopped after {len(parts)} stretch(es), {got}: {stop};"
+                         " a switching sequence needs at least two surfaces to score")
     return np.concatenate(parts), np.asarray(ys, dtype=np.int64)
+
+
+def seed_sequences(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
+                   max_windows: int | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.int64],
+                              NDArray[np.float64], NDArray[np.int64]]:
+    """One seed's training sequence (each surface's first run) and test sequence (its
+    second): packets (n, 13, 3), surface indices (n,), then the same for the test."""
+    rng = np.random.default_rng(seed)
+    names = sorted(windows)
+    seqs: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+    for run, what in ((0, "training sequence (first runs)"), (1, "test sequence (second runs)")):
+        try:  # the same rng for both, in this order: the test draws follow the training's
+            seqs.append(switching_sequence({n: windows[n][run] for n in names}, rng,
+                                           max_windows=max_windows))
+        except ValueError as exc:
+            raise ValueError(f"seed {seed}, {what}: {exc}") from None
+    (train, y), (test, yt) = seqs
+    return train, y, test, yt
 
 
 @dataclass
@@ -281,13 +314,9 @@ def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
              select: str = SELECT, max_windows: int | None = None,
              reject: RejectHook | None = None) -> dict[str, dict[str, float | None]]:
     """All methods on one seed's training and test sequences -> method -> scores."""
-    rng = np.random.default_rng(seed)
     names = sorted(windows)
     k = len(names)
-    train, y = switching_sequence({n: windows[n][0] for n in names}, rng,
-                                  max_windows=max_windows)
-    test, yt = switching_sequence({n: windows[n][1] for n in names}, rng,
-                                  max_windows=max_windows)
+    train, y, test, yt = seed_sequences(seed, windows, max_windows=max_windows)
     feats = GaitFeatures(n_components, select=select).fit(train)
     F, Ft = feats.transform(train), feats.transform(test)
     gait = np.array([ASSUMED_GAIT_MAP.get(n, n) for n in names] + ["-"])
@@ -328,6 +357,22 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
     meta ``summary``: method -> score -> {mean, std, min, max}, and ``wins``: seeds on which
     each TDC variant beats both k-means and GMM in held-out and in fit accuracy."""
     windows = load_windows(folder, max_rows=max_rows)
+    names = sorted(windows)
+    # Windows per surface in each seed's sequences (cheap: the same draws run_seed makes);
+    # a run that runs out early can leave a surface out of a sequence: said, not hidden.
+    per_seed: list[dict[str, object]] = []
+    missing: list[str] = []
+    for seed in seeds:
+        _, y, _, yt = seed_sequences(seed, windows, max_windows=max_windows)
+        row: dict[str, object] = {"seed": seed}
+        for what, labels in (("train", y), ("test", yt)):
+            counts = dict(zip(names, np.bincount(labels, minlength=len(names)).tolist(),
+                              strict=True))
+            row[what] = counts
+            if absent := [s for s, c in counts.items() if c == 0]:
+                missing.append(f"seed {seed}: the {what} sequence ({len(labels)} windows) has "
+                               f"no windows of {', '.join(absent)} (a run ran out first)")
+        per_seed.append(row)
     cols: dict[str, list[object]] = {"method": [], "seed": [], "fit_accuracy": [],
                                      "accuracy": [], "latency": [], "gait_error": [],
                                      "unknown_auroc": []}
@@ -364,7 +409,8 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
             "assumed_gait_map": ASSUMED_GAIT_MAP,
             "summary": summary, "wins": wins,
-            "skipped": list(getattr(windows, "skipped", [])),
+            "skipped": list(getattr(windows, "skipped", [])), "missing": missing,
+            "sequence_windows": per_seed,
             "unknown_detection": ("not in this table: `gaitwise experiments --only unknown` "
                                   "measures the product's unknown-terrain test on these runs "
                                   "(leave one surface out, backend.experiments.unknown)")

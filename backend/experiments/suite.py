@@ -210,7 +210,8 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
         out["real"] = {k: m[k] for k in ("summary", "wins", "seeds", "surfaces", "n_train",
                                          "n_test", "window_s", "segment_windows",
                                          "n_components", "assumed_gait_map",
-                                         "skipped", "unknown_detection", "data")}
+                                         "skipped", "missing",
+                                         "sequence_windows", "unknown_detection", "data")}
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
     out["provenance"] = label_headline(out)
@@ -375,9 +376,9 @@ def format_real(r: dict[str, Any]) -> list[str]:
     lines.append(f"    unknown-surface detection: {r['unknown_detection']}")
     lines.append("    gait error uses an assumed map: " + ", ".join(
         f"{k} {v}" for k, v in r["assumed_gait_map"].items()))
-    # What the data could not give (runs left out, and why): a line each, so a number on
-    # fewer runs or surfaces than it seems is never silent.
-    lines += [f"    note: {s}" for s in r.get("skipped", [])]
+    # What the data could not give (runs left out, surfaces absent from a seed's sequence):
+    # a line each, so a number on fewer runs or surfaces than it seems is never silent.
+    lines += [f"    note: {s}" for s in r.get("skipped", []) + r.get("missing", [])]
     return lines
 
 

@@ -89,3 +89,50 @@ def test_fewer_than_two_surfaces_left_is_one_clear_error_line(
                          "3 surface folder(s) found (a, b, c)", "needs at least 2",
                          "b/run_1.csv: left out, 4 usable")
     assert "c: left out" in err
+
+
+def test_a_run_used_up_early_is_reported_or_refused_never_empty() -> None:
+    runs = {"a": np.zeros((200, 13, 3)), "b": np.ones((200, 13, 3)),
+            "c": np.full((5, 13, 3), 2.0)}  # c can never give a stretch of 10-40
+    missing_c, refused = 0, 0
+    for seed in range(30):
+        try:
+            X, y = real.switching_sequence(runs, np.random.default_rng(seed))
+        except ValueError as exc:
+            msg = str(exc)
+            assert "\n" not in msg and "needs at least two surfaces" in msg
+            assert "the run of c had 5 windows left" in msg
+            refused += 1
+            continue
+        assert len(X) == len(y) > 0 and set(y.tolist()) == {0, 1}
+        missing_c += 1
+    assert missing_c and refused  # both happen: a sequence without c, and one too short
+
+
+def test_a_surface_missing_from_a_seeds_sequence_is_in_meta_and_printed(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(1)
+    windows = {s: [rng.normal(size=(150, 13, 3)) + i for _ in range(2)]
+               for i, s in enumerate(("a", "b", "c"))}
+    windows["c"][1] = windows["c"][1][:12]  # c's test run: one short stretch at most
+
+    def seed_kind(seed: int) -> str:
+        try:
+            _, _, _, yt = real.seed_sequences(seed, windows)
+        except ValueError as exc:
+            assert str(exc).startswith(f"seed {seed}, test sequence (second runs): ")
+            return "refused"
+        return "ok" if 2 in yt else "missing"
+
+    kinds = {s: seed_kind(s) for s in range(20)}
+    seed = next(s for s, k in kinds.items() if k == "missing")
+    monkeypatch.setattr(real, "load_windows", lambda *a, **k: windows)
+    table = real.real_switching(seeds=(seed,), methods=("kmeans",))
+    counts = table.meta["sequence_windows"][0]
+    assert counts["seed"] == seed and counts["test"]["c"] == 0 and counts["train"]["c"] > 0
+    n_test = sum(counts["test"].values())
+    assert table.meta["missing"] == [f"seed {seed}: the test sequence ({n_test} windows) has "
+                                     "no windows of c (a run ran out first)"]
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert lines[-1] == f"    note: {table.meta['missing'][0]}"
+    assert "refused" in kinds.values()  # and a seed whose test sequence cannot be scored
