@@ -87,6 +87,8 @@ METHODS: tuple[str, ...] = ("tdc_linear", "tdc_knn", "kmeans", "gmm", "hmm", "su
 # firm floors walk one gait, slippery ones another (a gait error is naming the wrong group).
 ASSUMED_GAIT_MAP: dict[str, str] = {"concreat": "A", "tiles_for_blind_people": "A",
                                     "wood": "A", "ice": "D", "wet_floor": "D"}
+# DogSurf's surface folders: the table says "DogSurf" only for a folder of exactly these.
+DOGSURF_SURFACES: frozenset[str] = frozenset(ASSUMED_GAIT_MAP)
 WINDOW_S = 1.0
 # The sensors the Go1's logs have (the other rows of a window packet read 0).
 IMU_SENSORS: tuple[str, ...] = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
@@ -263,6 +265,14 @@ def seed_sequences(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], 
     return train, y, test, yt
 
 
+def gait_map_for(names: Sequence[str]) -> dict[str, str] | None:
+    """``ASSUMED_GAIT_MAP`` restricted to ``names``, or None when a name has no entry (a
+    surface the map does not know: no gait error can be scored)."""
+    if not all(n in ASSUMED_GAIT_MAP for n in names):
+        return None
+    return {n: ASSUMED_GAIT_MAP[n] for n in names}
+
+
 @dataclass
 class Fitted:
     """A method's train / test terrain posteriors (columns = surfaces) and its fit labels."""
@@ -319,7 +329,9 @@ def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
     train, y, test, yt = seed_sequences(seed, windows, max_windows=max_windows)
     feats = GaitFeatures(n_components, select=select).fit(train)
     F, Ft = feats.transform(train), feats.transform(test)
-    gait = np.array([ASSUMED_GAIT_MAP.get(n, n) for n in names] + ["-"])
+    gmap = gait_map_for(names)
+    # Index -1 (the last entry): no decision yet, which names no gait (counts as an error).
+    gait = None if gmap is None else np.array([gmap[n] for n in names] + ["-"])
     out: dict[str, dict[str, float | None]] = {}
     for method in methods:
         fit = fit_method(method, F, y, Ft, k, seed)
@@ -329,7 +341,8 @@ def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
             "fit_accuracy": matched_accuracy(fit.train_labels, y),
             "accuracy": float(np.mean(np.argmax(fit.test_proba, axis=1) == yt)),
             "latency": float(np.median(decide.latencies(yt, decided))),
-            "gait_error": float(np.mean(gait[decided] != gait[yt])),
+            "gait_error": (None if gait is None
+                           else float(np.mean(gait[decided] != gait[yt]))),
             "unknown_auroc": None if reject is None else _auroc(reject, F, y, Ft, yt),
             "n_train": float(len(F)), "n_test": float(len(Ft)),
         }
@@ -347,6 +360,18 @@ def _auroc(reject: RejectHook, F: NDArray[np.float64], y: NDArray[np.int64],
         scores = np.asarray(reject(F[y != s], Ft), dtype=np.float64)
         aucs.append(float(roc_auc_score(yt == s, scores)))
     return float(np.mean(aucs)) if aucs else float("nan")
+
+
+def describe_data(windows: Mapping[str, object]) -> str:
+    """What the runs are, for the table's title: DogSurf only when the folder's surfaces are
+    DogSurf's five; else the folder (real data all the same: recorded on a robot)."""
+    found = tuple(getattr(windows, "found", sorted(windows)))
+    if set(found) == DOGSURF_SURFACES:
+        return "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"
+    folder = getattr(windows, "folder", None)
+    where = f"in {folder}" if folder is not None else "given in memory"
+    return (f"IMU logs {where} (surfaces {', '.join(found)}: not DogSurf's; read with its "
+            "column map), real")
 
 
 def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | None = None,
@@ -404,10 +429,14 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                                 for b in ("kmeans", "gmm")) for s in seeds)
                    for key in ("fit_accuracy", "accuracy")}
     any_seed = per[seeds[0]][methods[0]]
+    unmapped = [n for n in names if n not in ASSUMED_GAIT_MAP]
     meta = {"seeds": list(seeds), "window_s": WINDOW_S, "segment_windows": list(SEG_RANGE),
             "n_components": n_components, "select": select, "surfaces": sorted(windows),
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
             "assumed_gait_map": ASSUMED_GAIT_MAP,
+            "gait_error_note": None if gait_map_for(names) is not None else (
+                "n/a: the assumed surface -> gait map (DogSurf's floors only) has no entry "
+                f"for {', '.join(unmapped)}, so no gait choice can be scored"),
             "summary": summary, "wins": wins,
             "skipped": list(getattr(windows, "skipped", [])), "missing": missing,
             "sequence_windows": per_seed,
@@ -416,5 +445,5 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                                   "(leave one surface out, backend.experiments.unknown)")
             if reject is None
             else "leave-one-surface-out AUROC (unknown_auroc)",
-            "data": "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"}
+            "data": describe_data(windows)}
     return Table("real_switching", cols, meta)

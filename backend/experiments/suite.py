@@ -107,7 +107,7 @@ def _unknown() -> list[Experiment]:
 def _real() -> list[Experiment]:
 
     return [Experiment("real_switching", "real",
-                       "DogSurf switching sequences, 5 seeds (real Go1 IMU)",
+                       "real switching sequences, 5 seeds (real IMU logs)",
                        lambda seed, quick: re_.real_switching(
                            seeds=tuple(range(seed, seed + 5)),
                            max_windows=400 if quick else None))]
@@ -210,7 +210,7 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
         out["real"] = {k: m[k] for k in ("summary", "wins", "seeds", "surfaces", "n_train",
                                          "n_test", "window_s", "segment_windows",
                                          "n_components", "assumed_gait_map",
-                                         "skipped", "missing",
+                                         "gait_error_note", "skipped", "missing",
                                          "sequence_windows", "unknown_detection", "data")}
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
@@ -374,8 +374,11 @@ def format_real(r: dict[str, Any]) -> list[str]:
                      f"{cell(s['accuracy'], True):>17} {cell(s['latency'], False):>15} "
                      f"{cell(s['gait_error'], True):>17}")
     lines.append(f"    unknown-surface detection: {r['unknown_detection']}")
-    lines.append("    gait error uses an assumed map: " + ", ".join(
-        f"{k} {v}" for k, v in r["assumed_gait_map"].items()))
+    if r.get("gait_error_note"):
+        lines.append(f"    gait error {r['gait_error_note']}")
+    else:
+        lines.append("    gait error uses an assumed map: " + ", ".join(
+            f"{k} {v}" for k, v in r["assumed_gait_map"].items()))
     # What the data could not give (runs left out, surfaces absent from a seed's sequence):
     # a line each, so a number on fewer runs or surfaces than it seems is never silent.
     lines += [f"    note: {s}" for s in r.get("skipped", []) + r.get("missing", [])]

@@ -91,6 +91,31 @@ def test_fewer_than_two_surfaces_left_is_one_clear_error_line(
     assert "c: left out" in err
 
 
+def test_other_surface_names_have_no_gait_error_and_no_dogsurf_title(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"carpet": [50, 50], "ice": [50, 50]})
+    table = real.real_switching(seeds=(0, 1), folder=folder, methods=("kmeans", "supervised"))
+    m = table.meta
+    assert set(table.columns["gait_error"]) == {None}
+    assert all(m["summary"][k]["gait_error"] is None for k in ("kmeans", "supervised"))
+    assert m["summary"]["supervised"]["accuracy"]["mean"] > 0.9  # the rest is scored
+    assert "DogSurf" not in m["data"].split("(")[0] and str(folder) in m["data"]
+    assert "real" in m["data"]
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert lines[0].startswith(f"real data: IMU logs in {folder}")
+    assert lines[2].rstrip().endswith("n/a")  # the gait-error column
+    assert any("gait error n/a" in ln and "carpet" in ln for ln in lines)
+    assert not any("gait error uses an assumed map" in ln for ln in lines)
+
+
+def test_dogsurf_surface_names_keep_the_dogsurf_title_and_gait_error(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, dict.fromkeys(sorted(real.ASSUMED_GAIT_MAP), [45, 45]))
+    table = real.real_switching(seeds=(0,), folder=folder, methods=("kmeans",),
+                                max_windows=120)
+    assert table.meta["data"].startswith("DogSurf (")
+    assert table.meta["gait_error_note"] is None
+    assert 0.0 <= table.columns["gait_error"][0] <= 1.0
+
+
 def test_a_run_used_up_early_is_reported_or_refused_never_empty() -> None:
     runs = {"a": np.zeros((200, 13, 3)), "b": np.ones((200, 13, 3)),
             "c": np.full((5, 13, 3), 2.0)}  # c can never give a stretch of 10-40
