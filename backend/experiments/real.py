@@ -32,6 +32,17 @@ to another gait than the true one, ``ASSUMED_GAIT_MAP``), and ``unknown_auroc`` 
 option is given (``reject`` hook; None: not measured). The HMM's posteriors are
 forward-backward smoothed over the whole sequence (it sees the future; the others do not).
 
+Other robots' logs in the same layout (``<folder>/<surface>/*.csv``, the ``dogsurf`` column
+map) run the same protocol, and nothing they lack is silent: a run that does not read or has
+fewer usable windows than one stretch (``SEG_RANGE[1]``) is left out, a later run of its
+surface takes its place, a surface with fewer than two usable runs is left out, runs past the
+first two are not used; each with its reason in ``skipped``, printed as a note. Fewer than
+two surfaces left is ``RealDataMissing``. A seed's sequence that misses a surface (a short
+run ran out first) is in ``missing`` (windows per surface: ``sequence_windows``); one with
+fewer than two surfaces cannot be scored and raises ValueError. The title says DogSurf only
+for a folder of DogSurf's five surfaces, and the gait error needs every surface in
+``ASSUMED_GAIT_MAP`` (else None, printed n/a: an unknown name would make it a surface error).
+
 Measured (held-out accuracy, 5 seeds, mean +- sd; wins = seeds on which the TDC variant beats
 both k-means and GMM): PCA by variance (before, ec60e4f): TDC linear 42.4 +- 4.9 (2/5), TDC
 kNN 42.9 +- 1.7 (2/5), k-means 38.6 +- 5.9, GMM 40.3 +- 6.6. By persistence
