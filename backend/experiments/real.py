@@ -407,7 +407,8 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
             row[what] = counts
             if absent := [s for s, c in counts.items() if c == 0]:
                 missing.append(f"seed {seed}: the {what} sequence ({len(labels)} windows) has "
-                               f"no windows of {', '.join(absent)} (a run ran out first)")
+                               f"no windows of {', '.join(absent)} (it ended first: another "
+                               "surface's run was used up)")
         per_seed.append(row)
     cols: dict[str, list[object]] = {"method": [], "seed": [], "fit_accuracy": [],
                                      "accuracy": [], "latency": [], "gait_error": [],

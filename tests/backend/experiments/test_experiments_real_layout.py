@@ -157,7 +157,8 @@ def test_a_surface_missing_from_a_seeds_sequence_is_in_meta_and_printed(
     assert counts["seed"] == seed and counts["test"]["c"] == 0 and counts["train"]["c"] > 0
     n_test = sum(counts["test"].values())
     assert table.meta["missing"] == [f"seed {seed}: the test sequence ({n_test} windows) has "
-                                     "no windows of c (a run ran out first)"]
+                                     "no windows of c (it ended first: another surface's run "
+                                     "was used up)"]
     lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
     assert lines[-1] == f"    note: {table.meta['missing'][0]}"
     assert "refused" in kinds.values()  # and a seed whose test sequence cannot be scored
