@@ -32,6 +32,17 @@ to another gait than the true one, ``ASSUMED_GAIT_MAP``), and ``unknown_auroc`` 
 option is given (``reject`` hook; None: not measured). The HMM's posteriors are
 forward-backward smoothed over the whole sequence (it sees the future; the others do not).
 
+Other robots' logs in the same layout (``<folder>/<surface>/*.csv``, the ``dogsurf`` column
+map) run the same protocol, and nothing they lack is silent: a run that does not read or has
+fewer usable windows than one stretch (``SEG_RANGE[1]``) is left out, a later run of its
+surface takes its place, a surface with fewer than two usable runs is left out, runs past the
+first two are not used; each with its reason in ``skipped``, printed as a note. Fewer than
+two surfaces left is ``RealDataMissing``. A seed's sequence that misses a surface (a short
+run ran out first) is in ``missing`` (windows per surface: ``sequence_windows``); one with
+fewer than two surfaces cannot be scored and raises ValueError. The title says DogSurf only
+for a folder of DogSurf's five surfaces, and the gait error needs every surface in
+``ASSUMED_GAIT_MAP`` (else None, printed n/a: an unknown name would make it a surface error).
+
 Measured (held-out accuracy, 5 seeds, mean +- sd; wins = seeds on which the TDC variant beats
 both k-means and GMM): PCA by variance (before, ec60e4f): TDC linear 42.4 +- 4.9 (2/5), TDC
 kNN 42.9 +- 1.7 (2/5), k-means 38.6 +- 5.9, GMM 40.3 +- 6.6. By persistence
@@ -57,7 +68,8 @@ target (both TDC variants above k-means and GMM on every seed) is not met.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,7 +81,7 @@ from sklearn.metrics import roc_auc_score
 from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments import decide
 from backend.experiments.tables import Table
-from backend.sources.csv_import import load_map, read_csv
+from backend.sources.csv_import import ColumnMap, CsvImportError, load_map, read_csv
 from pipeline.clustering.baselines import (
     GaussianMixtureBaseline,
     HMMBaseline,
@@ -86,6 +98,8 @@ METHODS: tuple[str, ...] = ("tdc_linear", "tdc_knn", "kmeans", "gmm", "hmm", "su
 # firm floors walk one gait, slippery ones another (a gait error is naming the wrong group).
 ASSUMED_GAIT_MAP: dict[str, str] = {"concreat": "A", "tiles_for_blind_people": "A",
                                     "wood": "A", "ice": "D", "wet_floor": "D"}
+# DogSurf's surface folders: the table says "DogSurf" only for a folder of exactly these.
+DOGSURF_SURFACES: frozenset[str] = frozenset(ASSUMED_GAIT_MAP)
 WINDOW_S = 1.0
 # The sensors the Go1's logs have (the other rows of a window packet read 0).
 IMU_SENSORS: tuple[str, ...] = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
@@ -96,51 +110,127 @@ SEG_RANGE = (10, 40)
 SELECT = "variance"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
-_CACHE: dict[tuple[str, float, int | None], dict[str, list[NDArray[np.float64]]]] = {}
+_CACHE: dict[tuple[str, float, int | None, int, int], SurfaceWindows] = {}
 # A reject option: (train features, test features) -> unknown score per test window.
 RejectHook = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
 
 class RealDataMissing(FileNotFoundError):
-    """The real data are not where they should be (the message says where to put them)."""
+    """The real data are not where they should be, or too few of them are usable (the
+    message says what was found and what is needed)."""
+
+
+class SurfaceWindows(dict[str, list[NDArray[np.float64]]]):
+    """``load_windows``'s answer: a dict surface -> [array (n, 13, 3), ...] of the runs used,
+    with ``folder``, ``found`` (every surface folder's name, used or not) and ``skipped``
+    ("surface/run: reason" for each run or surface left out, and runs not used)."""
+
+    def __init__(self, runs: Mapping[str, list[NDArray[np.float64]]], *, folder: Path,
+                 found: Sequence[str], skipped: Sequence[str]) -> None:
+        super().__init__(runs)
+        self.folder = folder
+        self.found = tuple(found)
+        self.skipped = list(skipped)
+
+
+def _run_windows(path: Path, cmap: ColumnMap, *, window_s: float, max_rows: int | None,
+                 min_windows: int) -> tuple[NDArray[np.float64] | None, str]:
+    """A run's usable window packets (n, 13, 3), or None and why it cannot be used."""
+    try:
+        frames = read_csv(path, cmap, max_rows=max_rows)
+    except CsvImportError as exc:
+        return None, f"unreadable: {exc}"
+    pk = WindowPacketizer(window_s=window_s, sensors=IMU_SENSORS)
+    packets = pk.push_block(frames.block, frames.gaits)
+    good = [p.data for p in packets if p.usable]
+    if len(good) < min_windows:
+        b = frames.block
+        bad = Counter(str(p.reason) for p in packets if not p.usable)
+        why = "".join(f", {n} {r}" for r, n in bad.most_common())
+        seconds = (int(b.t_ns[-1]) - int(b.t_ns[0])) / 1e9
+        n_nan = int(np.sum(~np.isfinite(np.hstack([b.accel_mps2, b.gyro_radps])).all(axis=1)))
+        nan = f", {n_nan} of {len(b.t_ns)} frames with a non-finite IMU value" if n_nan else ""
+        return None, (f"{len(good)} usable {window_s:g} s windows (of {len(packets)}{why}) in "
+                      f"{seconds:.1f} s of log{nan}; fewer than the {min_windows} of the "
+                      "longest stretch")
+    return np.stack(good), ""
 
 
 def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
-                 max_runs: int = 2, max_rows: int | None = None
-                 ) -> dict[str, list[NDArray[np.float64]]]:
-    """Usable window packets of each surface's runs: surface -> [array (n, 13, 3), ...]
-    (``max_rows``: only the first rows of each log, for tests)."""
+                 max_runs: int = 2, max_rows: int | None = None,
+                 min_windows: int = SEG_RANGE[1]) -> SurfaceWindows:
+    """Usable window packets of each surface's runs: surface -> [array (n, 13, 3), ...].
+
+    A run is used when it reads and gives at least ``min_windows`` usable windows (one
+    stretch of the longest length); the first ``max_runs`` usable runs of a surface (in file
+    name order) are used, later files are not read. A surface with fewer than two usable
+    runs is left out. Everything left out is in ``skipped``, with its reason. Fewer than two
+    surfaces left raises RealDataMissing, naming what was found. ``max_rows``: only the
+    first rows of each log, for tests.
+    """
+    if max_runs < 2:
+        raise ValueError(f"max_runs must be >= 2 (train on one run, test on another), got "
+                         f"{max_runs}")
     folder = Path(folder) if folder is not None else dogsurf_dir()
-    key = (str(folder.resolve()), window_s, max_rows)
+    key = (str(folder.resolve()), window_s, max_rows, max_runs, min_windows)
     if key in _CACHE:
         return _CACHE[key]
     if not folder.is_dir():
         raise RealDataMissing(missing_text(folder))
     cmap = load_map("dogsurf")
     out: dict[str, list[NDArray[np.float64]]] = {}
-    for d in sorted(p for p in folder.iterdir() if p.is_dir()):
-        runs = []
-        for f in sorted(d.glob("*.csv"))[:max_runs]:
-            frames = read_csv(f, cmap, max_rows=max_rows)
-            pk = WindowPacketizer(window_s=window_s, sensors=IMU_SENSORS)
-            runs.append(np.stack([p.data for p in pk.push_block(frames.block, frames.gaits)
-                                  if p.usable]))
+    skipped: list[str] = []
+    dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    for d in dirs:
+        files = sorted(d.glob("*.csv"))
+        runs: list[NDArray[np.float64]] = []
+        for i, f in enumerate(files):
+            if len(runs) == max_runs:
+                rest = files[i:]
+                skipped.append(f"{d.name}: {len(rest)} more run(s) not used ("
+                               + ", ".join(g.name for g in rest[:3])
+                               + (", ..." if len(rest) > 3 else "")
+                               + f"): only the first {max_runs} usable runs of a surface are")
+                break
+            X, why = _run_windows(f, cmap, window_s=window_s, max_rows=max_rows,
+                                  min_windows=min_windows)
+            if X is None:
+                skipped.append(f"{d.name}/{f.name}: left out, {why}")
+            else:
+                runs.append(X)
         if len(runs) >= 2:
             out[d.name] = runs
+        else:
+            skipped.append(f"{d.name}: left out, {len(runs)} usable run(s) of {len(files)} "
+                           "*.csv; 2 are needed (train on the first, test on the second)")
     if len(out) < 2:
-        raise RealDataMissing(f"{folder} has fewer than two surfaces with two runs each")
-    _CACHE[key] = out
-    return out
+        raise RealDataMissing(
+            f"{folder}: {len(out)} surface(s) with two usable runs "
+            f"({', '.join(out) or 'none'}) among {len(dirs)} surface folder(s) found"
+            f" ({', '.join(d.name for d in dirs) or 'none'}); the switching protocol needs "
+            "at least 2 (<surface>/*.csv, two runs each)"
+            + "".join(f"; {s}" for s in skipped).replace("\n", " "))
+    windows = SurfaceWindows(out, folder=folder, found=[d.name for d in dirs],
+                             skipped=skipped)
+    _CACHE[key] = windows
+    return windows
 
 
 def switching_sequence(runs: Mapping[str, NDArray[np.float64]], rng: np.random.Generator, *,
                        seg_range: tuple[int, int] = SEG_RANGE, max_windows: int | None = None
                        ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Stretches of random length from random surfaces (never the same twice in a row).
+    """Stretches of random length from random surfaces (never the same twice in a row),
+    until the drawn stretch is longer than what is left of its run (or passes
+    ``max_windows``).
 
-    Returns packets (n, 13, 3) and the surface index (sorted names) of each.
+    Returns packets (n, 13, 3) and the surface index (sorted names) of each. A sequence
+    with fewer than two surfaces (no switch: nothing to score) raises ValueError saying why
+    it stopped; one that misses some surface is returned (the caller reports it).
     """
     names = sorted(runs)
+    if len(names) < 2:
+        raise ValueError(f"a switching sequence needs runs of at least two surfaces, got "
+                         f"{len(names)} ({', '.join(names) or 'none'})")
     pos = dict.fromkeys(names, 0)
     parts, ys = [], []
     prev = -1
@@ -151,13 +241,47 @@ def switching_sequence(runs: Mapping[str, NDArray[np.float64]], rng: np.random.G
         length = int(rng.integers(seg_range[0], seg_range[1] + 1))
         seg = runs[names[k]][pos[names[k]]:pos[names[k]] + length]
         if len(seg) < length or (max_windows is not None and total + length > max_windows):
+            stop = (f"the run of {names[k]} had {len(seg)} windows left for a stretch of "
+                    f"{length}" if len(seg) < length else
+                    f"a stretch of {length} more would pass max_windows={max_windows}")
             break
         pos[names[k]] += length
         parts.append(seg)
         ys += [k] * length
         total += length
         prev = k
+    if len(set(ys)) < 2:
+        got = f"{total} windows of {names[ys[0]]}" if ys else "no windows"
+        raise ValueError(f"the sequence stopped after {len(parts)} stretch(es), {got}: {stop};"
+                         " a switching sequence needs at least two surfaces to score")
     return np.concatenate(parts), np.asarray(ys, dtype=np.int64)
+
+
+def seed_sequences(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
+                   max_windows: int | None = None
+                   ) -> tuple[NDArray[np.float64], NDArray[np.int64],
+                              NDArray[np.float64], NDArray[np.int64]]:
+    """One seed's training sequence (each surface's first run) and test sequence (its
+    second): packets (n, 13, 3), surface indices (n,), then the same for the test."""
+    rng = np.random.default_rng(seed)
+    names = sorted(windows)
+    seqs: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+    for run, what in ((0, "training sequence (first runs)"), (1, "test sequence (second runs)")):
+        try:  # the same rng for both, in this order: the test draws follow the training's
+            seqs.append(switching_sequence({n: windows[n][run] for n in names}, rng,
+                                           max_windows=max_windows))
+        except ValueError as exc:
+            raise ValueError(f"seed {seed}, {what}: {exc}") from None
+    (train, y), (test, yt) = seqs
+    return train, y, test, yt
+
+
+def gait_map_for(names: Sequence[str]) -> dict[str, str] | None:
+    """``ASSUMED_GAIT_MAP`` restricted to ``names``, or None when a name has no entry (a
+    surface the map does not know: no gait error can be scored)."""
+    if not all(n in ASSUMED_GAIT_MAP for n in names):
+        return None
+    return {n: ASSUMED_GAIT_MAP[n] for n in names}
 
 
 @dataclass
@@ -211,16 +335,14 @@ def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
              select: str = SELECT, max_windows: int | None = None,
              reject: RejectHook | None = None) -> dict[str, dict[str, float | None]]:
     """All methods on one seed's training and test sequences -> method -> scores."""
-    rng = np.random.default_rng(seed)
     names = sorted(windows)
     k = len(names)
-    train, y = switching_sequence({n: windows[n][0] for n in names}, rng,
-                                  max_windows=max_windows)
-    test, yt = switching_sequence({n: windows[n][1] for n in names}, rng,
-                                  max_windows=max_windows)
+    train, y, test, yt = seed_sequences(seed, windows, max_windows=max_windows)
     feats = GaitFeatures(n_components, select=select).fit(train)
     F, Ft = feats.transform(train), feats.transform(test)
-    gait = np.array([ASSUMED_GAIT_MAP.get(n, n) for n in names] + ["-"])
+    gmap = gait_map_for(names)
+    # Index -1 (the last entry): no decision yet, which names no gait (counts as an error).
+    gait = None if gmap is None else np.array([gmap[n] for n in names] + ["-"])
     out: dict[str, dict[str, float | None]] = {}
     for method in methods:
         fit = fit_method(method, F, y, Ft, k, seed)
@@ -230,7 +352,8 @@ def run_seed(seed: int, windows: Mapping[str, list[NDArray[np.float64]]], *,
             "fit_accuracy": matched_accuracy(fit.train_labels, y),
             "accuracy": float(np.mean(np.argmax(fit.test_proba, axis=1) == yt)),
             "latency": float(np.median(decide.latencies(yt, decided))),
-            "gait_error": float(np.mean(gait[decided] != gait[yt])),
+            "gait_error": (None if gait is None
+                           else float(np.mean(gait[decided] != gait[yt]))),
             "unknown_auroc": None if reject is None else _auroc(reject, F, y, Ft, yt),
             "n_train": float(len(F)), "n_test": float(len(Ft)),
         }
@@ -250,6 +373,18 @@ def _auroc(reject: RejectHook, F: NDArray[np.float64], y: NDArray[np.int64],
     return float(np.mean(aucs)) if aucs else float("nan")
 
 
+def describe_data(windows: Mapping[str, object]) -> str:
+    """What the runs are, for the table's title: DogSurf only when the folder's surfaces are
+    DogSurf's five; else the folder (real data all the same: recorded on a robot)."""
+    found = tuple(getattr(windows, "found", sorted(windows)))
+    if set(found) == DOGSURF_SURFACES:
+        return "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"
+    folder = getattr(windows, "folder", None)
+    where = f"in {folder}" if folder is not None else "given in memory"
+    return (f"IMU logs {where} (surfaces {', '.join(found)}: not DogSurf's; read with its "
+            "column map), real")
+
+
 def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | None = None,
                    methods: tuple[str, ...] = METHODS, max_windows: int | None = None,
                    n_components: int = 4, select: str = SELECT, max_rows: int | None = None,
@@ -258,6 +393,23 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
     meta ``summary``: method -> score -> {mean, std, min, max}, and ``wins``: seeds on which
     each TDC variant beats both k-means and GMM in held-out and in fit accuracy."""
     windows = load_windows(folder, max_rows=max_rows)
+    names = sorted(windows)
+    # Windows per surface in each seed's sequences (cheap: the same draws run_seed makes);
+    # a run that runs out early can leave a surface out of a sequence: said, not hidden.
+    per_seed: list[dict[str, object]] = []
+    missing: list[str] = []
+    for seed in seeds:
+        _, y, _, yt = seed_sequences(seed, windows, max_windows=max_windows)
+        row: dict[str, object] = {"seed": seed}
+        for what, labels in (("train", y), ("test", yt)):
+            counts = dict(zip(names, np.bincount(labels, minlength=len(names)).tolist(),
+                              strict=True))
+            row[what] = counts
+            if absent := [s for s, c in counts.items() if c == 0]:
+                missing.append(f"seed {seed}: the {what} sequence ({len(labels)} windows) has "
+                               f"no windows of {', '.join(absent)} (it ended first: another "
+                               "surface's run was used up)")
+        per_seed.append(row)
     cols: dict[str, list[object]] = {"method": [], "seed": [], "fit_accuracy": [],
                                      "accuracy": [], "latency": [], "gait_error": [],
                                      "unknown_auroc": []}
@@ -289,14 +441,21 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                                 for b in ("kmeans", "gmm")) for s in seeds)
                    for key in ("fit_accuracy", "accuracy")}
     any_seed = per[seeds[0]][methods[0]]
+    unmapped = [n for n in names if n not in ASSUMED_GAIT_MAP]
     meta = {"seeds": list(seeds), "window_s": WINDOW_S, "segment_windows": list(SEG_RANGE),
             "n_components": n_components, "select": select, "surfaces": sorted(windows),
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
-            "assumed_gait_map": ASSUMED_GAIT_MAP, "summary": summary, "wins": wins,
+            "assumed_gait_map": ASSUMED_GAIT_MAP,
+            "gait_error_note": None if gait_map_for(names) is not None else (
+                "n/a: the assumed surface -> gait map (DogSurf's floors only) has no entry "
+                f"for {', '.join(unmapped)}, so no gait choice can be scored"),
+            "summary": summary, "wins": wins,
+            "skipped": list(getattr(windows, "skipped", [])), "missing": missing,
+            "sequence_windows": per_seed,
             "unknown_detection": ("not in this table: `gaitwise experiments --only unknown` "
                                   "measures the product's unknown-terrain test on these runs "
                                   "(leave one surface out, backend.experiments.unknown)")
             if reject is None
             else "leave-one-surface-out AUROC (unknown_auroc)",
-            "data": "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"}
+            "data": describe_data(windows)}
     return Table("real_switching", cols, meta)

@@ -1,0 +1,164 @@
+"""The real protocol on folders that are not DogSurf: short, empty or single runs, too few
+surfaces, other surface names. Tiny synthetic CSVs in the DogSurf column layout (no
+../shared needed): each run a minute or less at 50 Hz."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from backend.experiments import real
+from backend.experiments.suite import format_real, headline_from
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/: cli_errors
+from cli_errors import assert_refused  # noqa: E402
+
+FMT = ["%.1f"] * 9 + ["%d"]
+
+
+def write_run(path: Path, seconds: float, *, amp: float, seed: int, nan: bool = False) -> None:
+    """One log in the DogSurf layout: accel x y z, gyro x y z (int16 counts), 3 unused,
+    Unix time in ms; 50 Hz, vibration of spread ``amp`` g (NaN accelerometer if ``nan``)."""
+    rng = np.random.default_rng(seed)
+    t_ms = np.arange(0.0, seconds * 1000.0, 20.0)
+    n = len(t_ms)
+    acc = 2048.0 * (np.array([0.0, 0.0, 1.0]) + amp * rng.standard_normal((n, 3)))
+    if nan:
+        acc[:] = np.nan
+    gyro = 3000.0 * amp * rng.standard_normal((n, 3))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, np.column_stack([acc, gyro, np.zeros((n, 3)), 1.645e12 + t_ms]),
+               delimiter=",", fmt=FMT)
+
+
+def make_folder(root: Path, runs: dict[str, list[float]], *, nan: frozenset[str] = frozenset()
+                ) -> Path:
+    """root/<surface>/run_<i>.csv, one per duration in seconds; ``nan``: "surface/i" runs
+    whose accelerometer is all NaN. Surface i vibrates with spread 0.05 * (i + 1) g."""
+    for i, (name, secs) in enumerate(runs.items()):
+        for j, s in enumerate(secs):
+            write_run(root / name / f"run_{j}.csv", s, amp=0.05 * (i + 1), seed=10 * i + j,
+                      nan=f"{name}/{j}" in nan)
+    return root
+
+
+def test_a_short_run_is_left_out_with_its_reason_and_a_third_run_replaces_it(
+        tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [60, 60, 60], "b": [60, 5, 60], "c": [60, 5]})
+    w = real.load_windows(folder)
+    assert sorted(w) == ["a", "b"]  # c: one usable run left
+    assert [len(r) for r in w["b"]] == [59, 59]  # b: run_0 and run_2, the short run_1 skipped
+    text = "\n".join(w.skipped)
+    assert "b/run_1.csv: left out, 4 usable 1 s windows" in text
+    assert "fewer than the 40" in text
+    assert "c/run_1.csv: left out" in text
+    assert "c: left out, 1 usable run(s) of 2 *.csv; 2 are needed" in text
+    assert "a: 1 more run(s) not used (run_2.csv)" in text  # a's third run: said, not read
+    assert w.found == ("a", "b", "c")
+
+
+def test_a_run_without_usable_windows_is_left_out(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [50, 50], "b": [50, 50], "c": [50, 50]},
+                         nan=frozenset({"c/0"}))
+    w = real.load_windows(folder)
+    assert sorted(w) == ["a", "b"]
+    assert w.skipped[0].startswith("c/run_0.csv: left out, 0 usable 1 s windows"), w.skipped
+    assert "in 50.0 s of log, 2500 of 2500 frames with a non-finite IMU value" in w.skipped[0]
+
+
+def test_a_single_run_surface_is_dropped_and_said_in_the_table(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [50, 50], "b": [50, 50], "c": [50]})
+    table = real.real_switching(seeds=(0,), folder=folder, methods=("kmeans",))
+    assert table.meta["surfaces"] == ["a", "b"]
+    assert table.meta["skipped"] == ["c: left out, 1 usable run(s) of 1 *.csv; 2 are needed "
+                                     "(train on the first, test on the second)"]
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert "    note: c: left out, 1 usable run(s) of 1 *.csv" in "\n".join(lines)
+
+
+def test_fewer_than_two_surfaces_left_is_one_clear_error_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    make_folder(tmp_path / "data" / "dogsurf", {"a": [50, 50], "b": [50, 5], "c": [50]})
+    monkeypatch.setenv("GAITWISE_SHARED", str(tmp_path))
+    err = assert_refused(["experiments", "--only", "real"], capsys,
+                         "1 surface(s) with two usable runs (a)",
+                         "3 surface folder(s) found (a, b, c)", "needs at least 2",
+                         "b/run_1.csv: left out, 4 usable")
+    assert "c: left out" in err
+
+
+def test_other_surface_names_have_no_gait_error_and_no_dogsurf_title(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"carpet": [50, 50], "ice": [50, 50]})
+    table = real.real_switching(seeds=(0, 1), folder=folder, methods=("kmeans", "supervised"))
+    m = table.meta
+    assert set(table.columns["gait_error"]) == {None}
+    assert all(m["summary"][k]["gait_error"] is None for k in ("kmeans", "supervised"))
+    assert m["summary"]["supervised"]["accuracy"]["mean"] > 0.9  # the rest is scored
+    assert "DogSurf" not in m["data"].split("(")[0] and str(folder) in m["data"]
+    assert "real" in m["data"]
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert lines[0].startswith(f"real data: IMU logs in {folder}")
+    assert lines[2].rstrip().endswith("n/a")  # the gait-error column
+    assert any("gait error n/a" in ln and "carpet" in ln for ln in lines)
+    assert not any("gait error uses an assumed map" in ln for ln in lines)
+
+
+def test_dogsurf_surface_names_keep_the_dogsurf_title_and_gait_error(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, dict.fromkeys(sorted(real.ASSUMED_GAIT_MAP), [45, 45]))
+    table = real.real_switching(seeds=(0,), folder=folder, methods=("kmeans",),
+                                max_windows=120)
+    assert table.meta["data"].startswith("DogSurf (")
+    assert table.meta["gait_error_note"] is None
+    assert 0.0 <= table.columns["gait_error"][0] <= 1.0
+
+
+def test_a_run_used_up_early_is_reported_or_refused_never_empty() -> None:
+    runs = {"a": np.zeros((200, 13, 3)), "b": np.ones((200, 13, 3)),
+            "c": np.full((5, 13, 3), 2.0)}  # c can never give a stretch of 10-40
+    missing_c, refused = 0, 0
+    for seed in range(30):
+        try:
+            X, y = real.switching_sequence(runs, np.random.default_rng(seed))
+        except ValueError as exc:
+            msg = str(exc)
+            assert "\n" not in msg and "needs at least two surfaces" in msg
+            assert "the run of c had 5 windows left" in msg
+            refused += 1
+            continue
+        assert len(X) == len(y) > 0 and set(y.tolist()) == {0, 1}
+        missing_c += 1
+    assert missing_c and refused  # both happen: a sequence without c, and one too short
+
+
+def test_a_surface_missing_from_a_seeds_sequence_is_in_meta_and_printed(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(1)
+    windows = {s: [rng.normal(size=(150, 13, 3)) + i for _ in range(2)]
+               for i, s in enumerate(("a", "b", "c"))}
+    windows["c"][1] = windows["c"][1][:12]  # c's test run: one short stretch at most
+
+    def seed_kind(seed: int) -> str:
+        try:
+            _, _, _, yt = real.seed_sequences(seed, windows)
+        except ValueError as exc:
+            assert str(exc).startswith(f"seed {seed}, test sequence (second runs): ")
+            return "refused"
+        return "ok" if 2 in yt else "missing"
+
+    kinds = {s: seed_kind(s) for s in range(20)}
+    seed = next(s for s, k in kinds.items() if k == "missing")
+    monkeypatch.setattr(real, "load_windows", lambda *a, **k: windows)
+    table = real.real_switching(seeds=(seed,), methods=("kmeans",))
+    counts = table.meta["sequence_windows"][0]
+    assert counts["seed"] == seed and counts["test"]["c"] == 0 and counts["train"]["c"] > 0
+    n_test = sum(counts["test"].values())
+    assert table.meta["missing"] == [f"seed {seed}: the test sequence ({n_test} windows) has "
+                                     "no windows of c (it ended first: another surface's run "
+                                     "was used up)"]
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert lines[-1] == f"    note: {table.meta['missing'][0]}"
+    assert "refused" in kinds.values()  # and a seed whose test sequence cannot be scored
