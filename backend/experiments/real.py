@@ -81,7 +81,13 @@ from sklearn.metrics import roc_auc_score
 from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments import decide
 from backend.experiments.tables import Table
-from backend.sources.csv_import import ColumnMap, CsvImportError, load_map, read_csv
+from backend.sources.csv_import import (
+    ColumnMap,
+    CsvFrames,
+    CsvImportError,
+    load_map,
+    read_csv,
+)
 from pipeline.clustering.baselines import (
     GaussianMixtureBaseline,
     HMMBaseline,
@@ -91,7 +97,7 @@ from pipeline.clustering.baselines import (
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
 from pipeline.features import GaitFeatures
-from pipeline.windows import WindowPacketizer
+from pipeline.windows import GRID_RATE_HZ, WindowPacketizer, grid_rate_for, log_rate_hz
 
 METHODS: tuple[str, ...] = ("tdc_linear", "tdc_knn", "kmeans", "gmm", "hmm", "supervised")
 # The Go1 has no gait table for these floors; an assumed map so gait choice can be scored:
@@ -122,25 +128,34 @@ class RealDataMissing(FileNotFoundError):
 
 class SurfaceWindows(dict[str, list[NDArray[np.float64]]]):
     """``load_windows``'s answer: a dict surface -> [array (n, 13, 3), ...] of the runs used,
-    with ``folder``, ``found`` (every surface folder's name, used or not) and ``skipped``
-    ("surface/run: reason" for each run or surface left out, and runs not used)."""
+    with ``folder``, ``rate_hz`` (the windows' grid), ``found`` (every surface folder's name,
+    used or not) and ``skipped`` ("surface/run: reason" for each run or surface left out,
+    and runs not used)."""
 
     def __init__(self, runs: Mapping[str, list[NDArray[np.float64]]], *, folder: Path,
-                 found: Sequence[str], skipped: Sequence[str]) -> None:
+                 found: Sequence[str], skipped: Sequence[str],
+                 rate_hz: float = GRID_RATE_HZ) -> None:
         super().__init__(runs)
         self.folder = folder
+        self.rate_hz = float(rate_hz)
         self.found = tuple(found)
         self.skipped = list(skipped)
 
 
-def _run_windows(path: Path, cmap: ColumnMap, *, window_s: float, max_rows: int | None,
+def _read(path: Path, cmap: ColumnMap, max_rows: int | None) -> CsvFrames | str:
+    """A run's frames, or why it does not read."""
+    try:
+        return read_csv(path, cmap, max_rows=max_rows)
+    except CsvImportError as exc:
+        return f"unreadable: {exc}"
+
+
+def _run_windows(frames: CsvFrames | str, *, window_s: float, rate_hz: float,
                  min_windows: int) -> tuple[NDArray[np.float64] | None, str]:
     """A run's usable window packets (n, 13, 3), or None and why it cannot be used."""
-    try:
-        frames = read_csv(path, cmap, max_rows=max_rows)
-    except CsvImportError as exc:
-        return None, f"unreadable: {exc}"
-    pk = WindowPacketizer(window_s=window_s, sensors=IMU_SENSORS)
+    if isinstance(frames, str):
+        return None, frames
+    pk = WindowPacketizer(window_s=window_s, rate_hz=rate_hz, sensors=IMU_SENSORS)
     packets = pk.push_block(frames.block, frames.gaits)
     good = [p.data for p in packets if p.usable]
     if len(good) < min_windows:
@@ -163,10 +178,15 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
 
     A run is used when it reads and gives at least ``min_windows`` usable windows (one
     stretch of the longest length); the first ``max_runs`` usable runs of a surface (in file
-    name order) are used, later files are not read. A surface with fewer than two usable
-    runs is left out. Everything left out is in ``skipped``, with its reason. Fewer than two
+    name order) are used, later files are not. A surface with fewer than two usable runs is
+    left out. Everything left out is in ``skipped``, with its reason. Fewer than two
     surfaces left raises RealDataMissing, naming what was found. ``max_rows``: only the
     first rows of each log, for tests.
+
+    The windows' grid is the slowest log's rate, at least 50 Hz (``rate_hz``;
+    ``pipeline.windows.grid_rate_for``, as a model trained on the logs picks it): DogSurf's
+    slowest logs are 50 Hz, so its grid is the 50 Hz it always was; a faster robot's logs
+    keep what they hold above 20 Hz.
     """
     if max_runs < 2:
         raise ValueError(f"max_runs must be >= 2 (train on one run, test on another), got "
@@ -181,6 +201,10 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
     out: dict[str, list[NDArray[np.float64]]] = {}
     skipped: list[str] = []
     dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    # Every log read first: the grid is set by all of them (what every log can hold).
+    logs = {f: _read(f, cmap, max_rows) for d in dirs for f in sorted(d.glob("*.csv"))}
+    rate = grid_rate_for([log_rate_hz(fr.block.t_ns) for fr in logs.values()
+                          if not isinstance(fr, str)])
     for d in dirs:
         files = sorted(d.glob("*.csv"))
         runs: list[NDArray[np.float64]] = []
@@ -192,7 +216,7 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
                                + (", ..." if len(rest) > 3 else "")
                                + f"): only the first {max_runs} usable runs of a surface are")
                 break
-            X, why = _run_windows(f, cmap, window_s=window_s, max_rows=max_rows,
+            X, why = _run_windows(logs[f], window_s=window_s, rate_hz=rate,
                                   min_windows=min_windows)
             if X is None:
                 skipped.append(f"{d.name}/{f.name}: left out, {why}")
@@ -211,7 +235,7 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
             "at least 2 (<surface>/*.csv, two runs each)"
             + "".join(f"; {s}" for s in skipped).replace("\n", " "))
     windows = SurfaceWindows(out, folder=folder, found=[d.name for d in dirs],
-                             skipped=skipped)
+                             skipped=skipped, rate_hz=rate)
     _CACHE[key] = windows
     return windows
 
@@ -442,7 +466,9 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                    for key in ("fit_accuracy", "accuracy")}
     any_seed = per[seeds[0]][methods[0]]
     unmapped = [n for n in names if n not in ASSUMED_GAIT_MAP]
-    meta = {"seeds": list(seeds), "window_s": WINDOW_S, "segment_windows": list(SEG_RANGE),
+    meta = {"seeds": list(seeds), "window_s": WINDOW_S,
+            "window_rate_hz": getattr(windows, "rate_hz", GRID_RATE_HZ),
+            "segment_windows": list(SEG_RANGE),
             "n_components": n_components, "select": select, "surfaces": sorted(windows),
             "n_train": any_seed["n_train"], "n_test": any_seed["n_test"],
             "assumed_gait_map": ASSUMED_GAIT_MAP,

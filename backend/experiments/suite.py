@@ -208,7 +208,8 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
     if "real_switching" in tables:
         m = tables["real_switching"].meta
         out["real"] = {k: m[k] for k in ("summary", "wins", "seeds", "surfaces", "n_train",
-                                         "n_test", "window_s", "segment_windows",
+                                         "n_test", "window_s", "window_rate_hz",
+                                         "segment_windows",
                                          "n_components", "assumed_gait_map",
                                          "gait_error_note", "skipped", "missing",
                                          "sequence_windows", "unknown_detection", "data")}
@@ -356,7 +357,8 @@ def _pct(v: Any) -> str:
 def format_real(r: dict[str, Any]) -> list[str]:
     """The real-data table: per method, mean +- spread (min..max) over the seeds."""
     lines = [f"real data: {r['data']}; {len(r['surfaces'])} surfaces, {r['window_s']:g} s "
-             f"windows, stretches of {r['segment_windows'][0]}-{r['segment_windows'][1]} "
+             f"windows on a {r.get('window_rate_hz', 50.0):g} Hz grid, stretches of "
+             f"{r['segment_windows'][0]}-{r['segment_windows'][1]} "
              f"windows; train on each surface's first run ({r['n_train']:.0f} windows, seed "
              f"{r['seeds'][0]}), test on its second ({r['n_test']:.0f}); seeds "
              f"{r['seeds'][0]}..{r['seeds'][-1]}",

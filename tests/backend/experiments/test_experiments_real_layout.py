@@ -19,11 +19,13 @@ from cli_errors import assert_refused  # noqa: E402
 FMT = ["%.1f"] * 9 + ["%d"]
 
 
-def write_run(path: Path, seconds: float, *, amp: float, seed: int, nan: bool = False) -> None:
+def write_run(path: Path, seconds: float, *, amp: float, seed: int, nan: bool = False,
+              step_ms: float = 20.0) -> None:
     """One log in the DogSurf layout: accel x y z, gyro x y z (int16 counts), 3 unused,
-    Unix time in ms; 50 Hz, vibration of spread ``amp`` g (NaN accelerometer if ``nan``)."""
+    Unix time in ms; 50 Hz (``step_ms``), vibration of spread ``amp`` g (NaN accelerometer if
+    ``nan``)."""
     rng = np.random.default_rng(seed)
-    t_ms = np.arange(0.0, seconds * 1000.0, 20.0)
+    t_ms = np.arange(0.0, seconds * 1000.0, step_ms)
     n = len(t_ms)
     acc = 2048.0 * (np.array([0.0, 0.0, 1.0]) + amp * rng.standard_normal((n, 3)))
     if nan:
@@ -56,7 +58,7 @@ def test_a_short_run_is_left_out_with_its_reason_and_a_third_run_replaces_it(
     assert "fewer than the 40" in text
     assert "c/run_1.csv: left out" in text
     assert "c: left out, 1 usable run(s) of 2 *.csv; 2 are needed" in text
-    assert "a: 1 more run(s) not used (run_2.csv)" in text  # a's third run: said, not read
+    assert "a: 1 more run(s) not used (run_2.csv)" in text  # a's third run: said, not used
     assert w.found == ("a", "b", "c")
 
 
@@ -162,3 +164,17 @@ def test_a_surface_missing_from_a_seeds_sequence_is_in_meta_and_printed(
     lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
     assert lines[-1] == f"    note: {table.meta['missing'][0]}"
     assert "refused" in kinds.values()  # and a seed whose test sequence cannot be scored
+
+
+def test_the_grid_is_the_slowest_logs_rate_at_least_50_hz(tmp_path: Path) -> None:
+    """As a model trained on the logs picks it: DogSurf's mix of 100 and 50 Hz logs keeps
+    the 50 Hz grid; a robot whose logs are all 200 Hz gets a 200 Hz grid."""
+    for name, steps, rate in (("mixed", (10.0, 20.0), 50.0), ("fast", (5.0, 5.0), 200.0)):
+        root = tmp_path / name
+        for i, surface in enumerate(("a", "b")):
+            for j in range(2):
+                write_run(root / surface / f"run_{j}.csv", 45, amp=0.05 * (i + 1),
+                          seed=10 * i + j, step_ms=steps[i])
+        w = real.load_windows(root)
+        assert w.rate_hz == rate and sorted(w) == ["a", "b"]
+        assert all(len(r) == 44 for runs in w.values() for r in runs)
