@@ -156,7 +156,9 @@ class PipelineConfig:
     window_rate_hz : float
         Rate of the time grid a window is resampled on (``pipeline.windows``; > 0, at most
         1000 Hz; default 50). A model trained from logs stores the one it was cut with (the
-        slowest training log's rate, at least 50 Hz), and an engine built from it uses that.
+        slowest training log's rate, at least 50 Hz), and an engine built for it (serve,
+        replay, a what-if) uses that whatever a configuration says: the grid is part of what
+        the model learnt.
     likelihood : {"posterior", "confusion"}
         Bayes filter: a packet's likelihood is its temperature-calibrated posterior over the
         classifier's class prior ("posterior"), or the column of the classifier's training

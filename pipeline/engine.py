@@ -112,7 +112,7 @@ class GaitAdaptation:
     packetizer : Packetizer or WindowPacketizer, optional
         A configured packetizer; default the one ``config.packets`` names
         (``Packetizer()``: reference leg 0, 30 samples; or ``WindowPacketizer(window_s=
-        config.window_s)``).
+        config.window_s, rate_hz=config.window_rate_hz)``).
     measured : MeasuredUtility, optional
         Speeds and energies per metre measured on the robot's logs, used when
         ``config.utility_source == "measured"``; default ``bank.measured`` if the bank
@@ -682,6 +682,7 @@ class GaitAdaptation:
             progress=progress,
             packets=cfg.packets,
             window_s=cfg.window_s,
+            rate_hz=cfg.window_rate_hz,
             **fit_options,
         )
         return cls(

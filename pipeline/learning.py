@@ -72,6 +72,7 @@ def fit_bank(
     progress: Any = None,
     packets: str = "cycle",
     window_s: float = 1.0,
+    rate_hz: float = GRID_RATE_HZ,
     **fit_options: Any,
 ) -> tuple[Any, dict[str, GaitTrust]]:
     """A bank (one classifier per gait) fitted on labelled runs, and its trust.
@@ -90,8 +91,9 @@ def fit_bank(
         progress=)``; default ``pipeline.bank.ClassifierBank``.
     progress : callable(done, total, gait), optional
         Passed to the bank's ``fit``: called after each gait.
-    packets, window_s
-        ``PipelineConfig.packets`` and ``window_s``: leg cycles or time windows.
+    packets, window_s, rate_hz
+        ``PipelineConfig.packets``, ``window_s`` and ``window_rate_hz``: leg cycles or time
+        windows (of that length, on a grid of that rate).
     **fit_options
         More keywords for the bank's ``fit`` (e.g. ``n_components``, ``n_restarts``).
 
@@ -100,7 +102,7 @@ def fit_bank(
     (bank, dict of gait -> GaitTrust)
         The trust is measured on the training packets themselves.
     """
-    found, labels = packetize_runs(runs, packets=packets, window_s=window_s)
+    found, labels = packetize_runs(runs, packets=packets, window_s=window_s, rate_hz=rate_hz)
     if not found:
         raise ValueError("the training runs gave no usable packets (too short or all bad)")
     if bank_factory is None:
@@ -285,6 +287,7 @@ def fit_bank_unlabelled(
     progress: Any = None,
     packets: str = "cycle",
     window_s: float = 1.0,
+    rate_hz: float = GRID_RATE_HZ,
     **fit_options: Any,
 ) -> tuple[ClassifierBank, dict[str, GaitTrust], list[Packet]]:
     """A bank fitted on runs without any terrain labels, its trust, and its packets.
@@ -292,9 +295,10 @@ def fit_bank_unlabelled(
     Clusters are named ``"terrain 1"``, ... per gait (``pipeline.bank.UNNAMED``);
     ``n_classes`` None chooses K per gait (``pipeline.clustering.choose_k``). The trust is
     measured against the bank's own labels smoothed over each stretch (``smoothed_labels``).
-    ``packets``/``window_s`` as ``PipelineConfig``'s.
+    ``packets``/``window_s``/``rate_hz`` as ``PipelineConfig``'s packets, window_s and
+    window_rate_hz.
     """
-    found = packetize_unlabelled(runs, packets=packets, window_s=window_s)
+    found = packetize_unlabelled(runs, packets=packets, window_s=window_s, rate_hz=rate_hz)
     if not found:
         raise ValueError("the training runs gave no usable packets (too short or all bad)")
     bank = ClassifierBank().fit(found, classifier=classifier, n_classes=n_classes,

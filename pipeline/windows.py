@@ -33,7 +33,8 @@ What changes against a leg cycle, and why (the features that need leg phase degr
 - **The grid's rate** is 50 Hz unless said (``rate_hz``, ``PipelineConfig.window_rate_hz``).
   A model trained from logs picks it from them (``grid_rate_for``: the slowest log's rate,
   at least 50 Hz, at most 500 Hz) and stores it, so a fast IMU's vibration above 20 Hz,
-  which a 50 Hz grid smooths away, is kept, and logs of different rates still read alike.
+  which a 50 Hz grid smooths away, is kept, and logs at least as fast as the grid still read
+  alike (a slower log read on it reads smoother, as above).
 - **The reference leg's angle** keeps only its mean absolute rate (how fast the leg turns,
   rad/s, from the angle unwrapped in the window); its mean and spread depend on where in the
   cycle the window happened to open, so they are set to 0.
@@ -354,8 +355,10 @@ def make_packetizer(packets: str = "cycle", window_s: float = 1.0,
 
 
 def grid_rate_for(log_rates_hz: Sequence[float]) -> float:
-    """The window grid's rate for logs at these frame rates (Hz): the slowest log's, in whole
-    Hz, but never under ``GRID_RATE_HZ`` nor over ``MAX_GRID_RATE_HZ``.
+    """The window grid's rate for logs at these frame rates (Hz): the slowest log's, to the
+    nearest whole Hz (a 200 Hz clock's jitter reads 199.99 Hz: two models of one robot must
+    not land on grids 1 Hz apart), but never under ``GRID_RATE_HZ`` nor over
+    ``MAX_GRID_RATE_HZ``.
 
     Why: the statistics should hold only what every log can hold (the common band), so the
     slowest log sets the grid; but a grid of at least 50 Hz keeps what a 50 Hz log shows
@@ -365,17 +368,18 @@ def grid_rate_for(log_rates_hz: Sequence[float]) -> float:
     rates = [float(r) for r in log_rates_hz if math.isfinite(r) and r > 0]
     if not rates:
         return GRID_RATE_HZ
-    return float(min(MAX_GRID_RATE_HZ, max(GRID_RATE_HZ, math.floor(min(rates) + 1e-6))))
+    return float(min(MAX_GRID_RATE_HZ, max(GRID_RATE_HZ, round(min(rates)))))
 
 
-def log_rate_hz(t_ns: NDArray[np.int64]) -> float:
-    """A log's frame rate (Hz) from its time stamps (ns): one over the median step (NaN for
-    fewer than two frames or no step forward)."""
+def log_rate_hz(t_ns: NDArray[np.int64], max_gap_ns: int = 200_000_000) -> float:
+    """A log's frame rate (Hz) from its time stamps (ns): one over the mean step forward,
+    data gaps (steps over ``max_gap_ns``, as ``WindowPacketizer``'s) left out, so a 120 Hz
+    log stamped in whole ms (steps of 8, 8 and 9 ms) reads 120 Hz, not the 125 of its median
+    step. NaN when no step is left."""
     t = np.asarray(t_ns, dtype=np.int64)
-    if t.size < 2:
-        return math.nan
-    step = float(np.median(np.diff(t)))
-    return 1e9 / step if step > 0 else math.nan
+    steps = np.diff(t)
+    steps = steps[(steps > 0) & (steps <= max_gap_ns)]
+    return 1e9 / float(steps.mean()) if steps.size else math.nan
 
 
 __all__ = ["WindowPacketizer", "WINDOW_STATS", "PACKET_KINDS", "PACKET_WORDS",

@@ -178,10 +178,10 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
 
     A run is used when it reads and gives at least ``min_windows`` usable windows (one
     stretch of the longest length); the first ``max_runs`` usable runs of a surface (in file
-    name order) are used, later files are not. A surface with fewer than two usable runs is
-    left out. Everything left out is in ``skipped``, with its reason. Fewer than two
-    surfaces left raises RealDataMissing, naming what was found. ``max_rows``: only the
-    first rows of each log, for tests.
+    name order) are used, later files are not (all are read: their rates set the grid, below).
+    A surface with fewer than two usable runs is left out. Everything left out is in
+    ``skipped``, with its reason. Fewer than two surfaces left raises RealDataMissing, naming
+    what was found. ``max_rows``: only the first rows of each log, for tests.
 
     The windows' grid is the slowest log's rate, at least 50 Hz (``rate_hz``;
     ``pipeline.windows.grid_rate_for``, as a model trained on the logs picks it): DogSurf's
@@ -431,8 +431,9 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
             row[what] = counts
             if absent := [s for s, c in counts.items() if c == 0]:
                 missing.append(f"seed {seed}: the {what} sequence ({len(labels)} windows) has "
-                               f"no windows of {', '.join(absent)} (it ended first: another "
-                               "surface's run was used up)")
+                               f"no windows of {', '.join(absent)} (it ended first: "
+                               + ("another surface's run was used up)" if max_windows is None
+                                  else "a run was used up or max_windows was reached)"))
         per_seed.append(row)
     cols: dict[str, list[object]] = {"method": [], "seed": [], "fit_accuracy": [],
                                      "accuracy": [], "latency": [], "gait_error": [],

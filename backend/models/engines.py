@@ -9,6 +9,7 @@ rebuild the engine's state cheaply. ``engine_for`` / ``engine_factory`` build
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol, runtime_checkable
 
@@ -24,7 +25,6 @@ from pipeline.engine import GaitAdaptation
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FrameBlock, SensorFrame
 from pipeline.gaits import CATALOGUE
-from pipeline.windows import GRID_RATE_HZ
 
 INITIAL_GAIT = "A"
 
@@ -104,8 +104,13 @@ def engine_factory(model: Any) -> Callable[[Any, str], GaitAdaptation]:
         packets = getattr(config, "packets", None)
         if packets is not None:
             check_packets(bank, packets, float(config.window_s), where="(the one replayed)",
-                          theirs="the configuration asks for",
-                          rate_hz=float(getattr(config, "window_rate_hz", GRID_RATE_HZ)))
+                          theirs="the configuration asks for")
+        # The windows' grid is part of what the model learnt, not a knob of the what-if: a
+        # configuration (a recording's, made before the rate was stored, says 50 Hz) is run
+        # on the model's grid.
+        rate = model_window_rate(bank)
+        if isinstance(config, PipelineConfig) and config.window_rate_hz != rate:
+            config = dataclasses.replace(config, window_rate_hz=rate)
         gait = initial_gait if initial_gait in CATALOGUE else INITIAL_GAIT
         return GaitAdaptation(bank, config, initial_gait=gait, trust=trust)
 

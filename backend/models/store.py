@@ -167,11 +167,11 @@ def _packets_text(kind: str, window_s: float) -> str:
 
 
 def check_packets(bank: Any, packets: str, window_s: float, *, where: str = "",
-                  theirs: str = "the pipeline asks for", rate_hz: float | None = None) -> None:
-    """ModelFileError unless the bank was trained on this packet kind (and window length,
-    and, if given, the windows' grid rate): its matrices are laid out for one kind (13 x 30
-    samples over phase, or 13 x 3 window statistics), so the other cannot be classified; a
-    window on another grid reads smoother or rougher than the model learnt."""
+                  theirs: str = "the pipeline asks for") -> None:
+    """ModelFileError unless the bank was trained on this packet kind (and window length):
+    its matrices are laid out for one kind (13 x 30 samples over phase, or 13 x 3 window
+    statistics), so the other cannot be classified. (The windows' grid rate is not
+    checked: an engine for the model always runs on the model's, ``engine_factory``.)"""
     kind, ws = model_packets(bank)
     if kind != packets or (kind == "window" and abs(ws - window_s) > 1e-9):
         raise ModelFileError(
@@ -179,13 +179,6 @@ def check_packets(bank: Any, packets: str, window_s: float, *, where: str = "",
             f"{_packets_text(packets, window_s)}; train one for them with "
             "`gaitwise train --recordings ... --packets "
             f"{packets}{f' --window-s {window_s:g}' if packets == 'window' else ''}`")
-    trained = model_window_rate(bank)
-    if kind == "window" and rate_hz is not None and abs(trained - rate_hz) > 1e-9:
-        raise ModelFileError(
-            f"model {where or 'file'} cut its windows on a {trained:g} Hz grid, but {theirs} "
-            f"a {rate_hz:g} Hz grid (window_rate_hz), on which a window reads otherwise; "
-            f"set window_rate_hz = {trained:g}, or train a model with --window-rate "
-            f"{rate_hz:g}")
 
 
 def recording_packets(metadata: dict[str, Any]) -> tuple[str, float] | None:

@@ -29,7 +29,9 @@ Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row 
 wrong: a column the file does not have, a value that is not a number (or is infinite), time
 that does not increase or lies beyond a time stamp (a wrong unit: the message says which unit
 would read as a date), an unknown table, key, field or unit in the map. A last row cut short
-(the file ends inside it, no newline: a logger stopped mid-write) is left out with a note. A
+(the file ends inside it, no newline: a logger stopped mid-write) is left out with a note
+when it no longer parses (too few columns, an empty last cell, a time out of order); a cut
+inside a number that still parses cannot be told from data. A
 sensor value of NaN, or an empty cell, is kept (a sensor dropout) with a note of how many, in
 which fields and the first row: a packet holding one in a sensor it reads (the IMU, the
 currents, the reference leg's angle) is unusable and dropped; a NaN battery reading leaves
@@ -296,6 +298,9 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
                 continue
             try:
                 # the whole row first, then kept: a row refused adds nothing
+                if last and cut_short and len(row) > 1 and not row[-1].strip():
+                    # cut right after a delimiter: the empty cell is no dropout
+                    raise CsvImportError(f"{path} row {r}: ends in an empty cell")
                 if len(row) <= need:
                     wanted = [("time", t_col), *((k, i) for k, (i, _) in cols.items()),
                               *([] if g_col is None else [("gait", g_col)])]

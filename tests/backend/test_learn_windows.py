@@ -250,7 +250,8 @@ def test_a_log_slower_than_the_gap_limit_is_refused_with_the_rate_it_needs() -> 
 def test_a_fast_log_picks_its_own_grid_and_a_config_on_another_is_refused(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A 200 Hz IMU log trains on a 200 Hz grid (the model stores it, its engine uses it);
-    --window-rate says otherwise; a replay configuration on another grid is refused."""
+    --window-rate says otherwise; a replay configuration on another grid (a recording's,
+    made before the rate was stored, says 50 Hz) runs on the model's."""
     import numpy as np
 
     rng = np.random.default_rng(0)
@@ -272,10 +273,20 @@ def test_a_fast_log_picks_its_own_grid_and_a_config_on_another_is_refused(
     bank = store.load_bank(out)
     assert bank.training["window_rate_hz"] == 200.0
     assert engine_for(bank).config.window_rate_hz == 200.0
-    with pytest.raises(ModelFileError, match=r"cut its windows on a 200 Hz grid, but the "
-                       r"configuration asks for a 50 Hz grid .* set window_rate_hz = 200"):
-        engine_factory(bank)(PipelineConfig(packets="window"), "A")
-    engine_factory(bank)(PipelineConfig(packets="window", window_rate_hz=200), "A")
+    what_if = engine_factory(bank)(PipelineConfig(packets="window", window_s=1.0), "A")
+    assert what_if.config.window_rate_hz == 200.0
+    track = Recording.open(rec).sensors()
+    ours = [e.features for e in what_if.step_block(track.block, track.gaits)
+            if type(e).__name__ == "PacketClassified"]
+    theirs = [e.features for e in engine_for(bank).step_block(track.block, track.gaits)
+              if type(e).__name__ == "PacketClassified"]
+    assert ours and ours == theirs  # the same windows, the same features
+    # a console stretch to the log's end (its last frame at 59.995 s) is inside it
+    from backend.models.stretch import read_stretch
+
+    assert read_stretch(bank, rec, 40.0, 60.0, "chatter").packets
+    with pytest.raises(ValueError, match=r"40..60.01 s is outside fast.mcap \(0..60 s"):
+        read_stretch(bank, rec, 40.0, 60.01, "chatter")
     told = tmp_path / "told.json"
     assert main(["train", "--recordings", str(rec), "--packets", "window", "--single-gait",
                  "--terrains", "2", "--window-rate", "50", "-o", str(told), "--json"]) == 0

@@ -116,14 +116,16 @@ def test_a_faster_grid_keeps_the_vibration_a_50_hz_grid_smooths_away() -> None:
 def test_the_grid_rate_for_logs_is_the_slowest_in_50_to_500_hz() -> None:
     assert grid_rate_for([200.0]) == 200.0
     assert grid_rate_for([200.0, 100.0, 1000.0]) == 100.0  # what every log holds
-    assert grid_rate_for([99.97]) == 99.0  # whole Hz, never above a log's rate
+    assert grid_rate_for([199.99]) == 200.0  # the nearest whole Hz (a clock's jitter)
     assert grid_rate_for([100.0, 50.0]) == 50.0  # DogSurf: concrete 100 Hz, the rest 50
     assert grid_rate_for([20.0]) == 50.0  # slower logs read smoother on the 50 Hz grid
     assert grid_rate_for([4000.0]) == 500.0
     assert grid_rate_for([]) == 50.0 and grid_rate_for([float("nan"), 0.0]) == 50.0
     assert log_rate_hz(np.arange(0, 10**9, 5 * MS)) == pytest.approx(200.0)
-    t = np.cumsum(np.r_[0, [20 * MS] * 9, 200 * MS])  # one gap does not set the rate
+    t = np.cumsum(np.r_[0, [20 * MS] * 9, 500 * MS])  # a data gap does not set the rate
     assert log_rate_hz(t) == pytest.approx(50.0)
+    ms_stamps = np.round(np.arange(120) / 120 * 1000) * MS  # 120 Hz stamped in whole ms
+    assert grid_rate_for([log_rate_hz(ms_stamps)]) == 120.0  # (its median step: 125 Hz)
     assert np.isnan(log_rate_hz(np.array([5]))) and np.isnan(log_rate_hz(np.array([5, 5])))
 
 
@@ -275,6 +277,24 @@ def test_engine_identifies_terrain_from_windows_without_a_leg() -> None:
     late_rough = [e.terrain for e in estimates if 5e9 < e.t_ns < t_mid]
     late_smooth = [e.terrain for e in estimates if e.t_ns > t_mid + 5e9]
     assert set(late_rough) == {"rough"} and set(late_smooth) == {"smooth"}
+
+
+def test_an_engine_trains_on_the_grid_its_config_names() -> None:
+    """``GaitAdaptation.train`` fits the bank on the same grid its packetizer cuts (it
+    fitted on the 50 Hz default whatever ``window_rate_hz`` said)."""
+    from pipeline.config import PipelineConfig
+    from pipeline.engine import GaitAdaptation
+    from pipeline.learning import fit_bank
+
+    train, names = imu_walk(["smooth", "rough"] * 3, 15, seed=0)
+    runs = [(train, "A", names)]
+    cfg = PipelineConfig(packets="window", window_rate_hz=100.0)
+    engine = GaitAdaptation.train(runs, config=cfg, initial_gait="A")
+    assert engine.config.window_rate_hz == 100.0
+    at_100 = fit_bank(runs, packets="window", rate_hz=100.0)[0].model("A")
+    at_50 = fit_bank(runs, packets="window")[0].model("A")
+    np.testing.assert_array_equal(engine.bank.model("A").offset, at_100.offset)
+    assert not np.allclose(at_100.offset, at_50.offset)
 
 
 def test_single_angle_features_refuse_window_packets() -> None:

@@ -204,6 +204,19 @@ def test_a_last_row_cut_short_is_left_out_with_a_note(tmp_path: Path) -> None:
         frames = read_csv(csv, load_map("dogsurf"))
         assert len(frames.block) == 19  # the 19 whole rows
         assert any(n.startswith("the last row (20) is cut short") for n in frames.notes)
+    # cut right after a delimiter: the empty cell is no dropout
+    csv.write_text(full[:full.rindex(",") + 1])
+    frames = read_csv(csv, load_map("dogsurf"))
+    assert len(frames.block) == 19 and not np.isnan(frames.block.accel_mps2).any()
+    assert any("ends in an empty cell" in n for n in frames.notes)
+    sensor_last = tmp_path / "sensor_last.csv"  # the cut cell a sensor's, not the time
+    sensor_last.write_text("0.00,1.0\n0.02,2.0\n0.04,")
+    frames = read_csv(sensor_last, load_map("t=0:s,accel_x=1"))
+    assert frames.block.accel_mps2[:, 0].tolist() == [1.0, 2.0]  # not kept as a dropout
+    # a complete last row without a newline after it is a row like any other
+    csv.write_text(full.rstrip("\n"))
+    frames = read_csv(csv, load_map("dogsurf"))
+    assert len(frames.block) == 20 and not any("cut short" in n for n in frames.notes)
     # the same short row with a newline after it is a row of the log, refused as before
     csv.write_text(full[:len(full) - 1 - len(full.splitlines()[-1]) + 20] + "\n")
     with pytest.raises(CsvImportError, match="row 20: has 3 columns"):
