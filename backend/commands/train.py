@@ -267,28 +267,29 @@ def run(args: argparse.Namespace) -> int:
 def _packet_options(args: argparse.Namespace) -> tuple[str, float]:
     """(packets, window_s) from --packets / --window-s, checked with the flags' names."""
     packets = args.packets or "cycle"
-    if args.window_s is None:
-        return packets, 1.0
-    if packets != "window":
-        raise ValueError("--window-s needs --packets window (leg-cycle packets have no "
-                         "window length)")
-    w = float(args.window_s)
-    if not (w == w and 0.0 < w <= 60.0):  # NaN fails the first test
-        raise ValueError(f"--window-s must be in (0, 60] seconds, got {args.window_s:g}")
-    return packets, w
+    w = _window_option(args.window_s, "--window-s", packets, "have no window length", 60.0,
+                       "seconds")
+    return packets, 1.0 if w is None else w
 
 
 def _window_rate(args: argparse.Namespace, packets: str) -> float | None:
     """--window-rate, checked with the flag's name (None: picked from the recordings)."""
-    if args.window_rate is None:
+    return _window_option(args.window_rate, "--window-rate", packets, "are not resampled",
+                          1000.0, "Hz")
+
+
+def _window_option(value: float | None, flag: str, packets: str, why: str, most: float,
+                   unit: str) -> float | None:
+    """A window flag's value in (0, most], or None if not given; it needs --packets window
+    (leg-cycle packets ``why``)."""
+    if value is None:
         return None
     if packets != "window":
-        raise ValueError("--window-rate needs --packets window (leg-cycle packets are not "
-                         "resampled)")
-    r = float(args.window_rate)
-    if not (r == r and 0.0 < r <= 1000.0):  # NaN fails the first test
-        raise ValueError(f"--window-rate must be in (0, 1000] Hz, got {args.window_rate:g}")
-    return r
+        raise ValueError(f"{flag} needs --packets window (leg-cycle packets {why})")
+    v = float(value)
+    if not (v == v and 0.0 < v <= most):  # NaN fails the first test
+        raise ValueError(f"{flag} must be in (0, {most:g}] {unit}, got {value:g}")
+    return v
 
 
 def _check_components(components: int | None, packets: str) -> None:
