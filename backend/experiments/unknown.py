@@ -76,7 +76,7 @@ from numpy.typing import NDArray
 from sklearn.linear_model import LogisticRegression
 from sklearn.mixture import GaussianMixture
 
-from backend.experiments.real import WINDOW_S, load_windows
+from backend.experiments.real import WINDOW_S, describe_data, load_windows
 from backend.experiments.tables import Table
 from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
@@ -468,7 +468,7 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None
             rows.append(row)
     cols = {k: [r[k] for r in rows] for k in rows[0]}
     meta: dict[str, object] = {
-        "data": "DogSurf (Unitree Go1 leg IMU, arXiv 2402.03156), 2 runs per surface",
+        "data": f"{describe_data(packets)}, 2 runs per surface",
         "window_s": WINDOW_S,
         "features": "the product's window packets (pipeline.windows): per axis mean, std, "
                     "mean |rate| on the 50 Hz grid",
