@@ -57,7 +57,7 @@ from pipeline.learning import (
     fit_bank,
 )
 from pipeline.packets import Packet, Packetizer
-from pipeline.windows import WindowPacketizer, make_packetizer
+from pipeline.windows import GRID_RATE_HZ, WindowPacketizer, make_packetizer
 
 _isfinite = math.isfinite  # one lookup per call on the per-packet path
 _INF = math.inf
@@ -87,7 +87,7 @@ class EngineSnapshot:
 _FIXED_ATTRS = frozenset({
     "bank", "config", "_switcher", "_packetizer_template", "trust", "terrains",
     "_bank_gaits", "initial_gait", "_ident", "_novelty", "_tests", "_live",
-    "_classify_features",
+    "_classify_features", "_slow_below",
 })
 
 
@@ -169,6 +169,13 @@ class GaitAdaptation:
         self._packetizer = (packetizer if packetizer is not None
                             else make_packetizer(c.packets, c.window_s, c.window_rate_hz))
         self._packetizer_template = copy.deepcopy(self._packetizer)
+        # A window grid faster than the default was picked from logs at least that fast
+        # (``grid_rate_for``): a log giving under 3/4 of its points per window reads
+        # smoother than the model learnt, said once (None: nothing to say).
+        pk = self._packetizer
+        self._slow_below: float | None = (
+            0.75 * pk.n_grid if isinstance(pk, WindowPacketizer)
+            and pk.rate_hz > GRID_RATE_HZ else None)
         # Each packet weighed by the trust of the classifier (gait) that made it.
         self._ident = TrustedIdentifier(self.terrains, c, self.trust)
         # The unknown-terrain test: the bank's ``novelty(packet)`` (None for a gait whose
@@ -216,6 +223,7 @@ class GaitAdaptation:
         self._unknown_verdict: StretchVerdict | None = None
         self._last_novelty: tuple[float, float] | None = None
         self._no_test_warned: set[str] = set()
+        self._slow_warned = False
 
     @property
     def current_gait(self) -> str:
@@ -403,6 +411,8 @@ class GaitAdaptation:
         if self._bank_gaits is not None and packet.gait not in self._bank_gaits:
             self._drop(packet, "no_classifier", events, f"gait {packet.gait!r}")
             return
+        if self._slow_below is not None and packet.n_frames < self._slow_below:
+            self._warn_slow_log(packet, events)
         # The unknown-terrain test (issue 10 §5: its cost per packet is budgeted): one branch
         # for an engine without it, plain locals for one with it.
         test = fused = projection = None
@@ -592,6 +602,21 @@ class GaitAdaptation:
         if not (_isfinite(score) and _isfinite(threshold)):
             return None
         return score, threshold
+
+    def _warn_slow_log(self, packet: Packet, events: list[PipelineEvent]) -> None:
+        """Said once: the log is slower than the grid the model's windows were cut on."""
+        if self._slow_warned:
+            return
+        self._slow_warned = True
+        pk = self._packetizer
+        assert isinstance(pk, WindowPacketizer)
+        events.append(PipelineWarning(
+            t_ns=packet.t_end_ns, code="log_slower_than_grid",
+            message=f"a {pk.window_s:g} s window holds {packet.n_frames} frames, fewer than "
+                    f"the model's {pk.rate_hz:g} Hz grid has points ({pk.n_grid}): it was "
+                    "trained on logs at least that fast, and this log's windows read "
+                    "smoother than what it learnt, so terrains may be named wrongly; train "
+                    "a model on logs at this rate"))
 
     def _test_failed(self, packet: Packet, events: list[PipelineEvent], exc: Exception
                      ) -> None:

@@ -281,6 +281,19 @@ def test_a_fast_log_picks_its_own_grid_and_a_config_on_another_is_refused(
     theirs = [e.features for e in engine_for(bank).step_block(track.block, track.gaits)
               if type(e).__name__ == "PacketClassified"]
     assert ours and ours == theirs  # the same windows, the same features
+    # the same log at 50 Hz reads smoother than the 200 Hz grid the model learnt: said once
+    import dataclasses
+
+    b = track.block
+    slow = dataclasses.replace(b, **{f.name: getattr(b, f.name)[::4]
+                                     for f in dataclasses.fields(b)})
+    warned = [e for e in engine_for(bank).step_block(slow, track.gaits[::4])
+              if type(e).__name__ == "PipelineWarning"]
+    assert [w.code for w in warned] == ["log_slower_than_grid"]  # type: ignore[attr-defined]
+    assert "holds 50 frames, fewer than the model's 200 Hz grid has points (200)" in \
+        warned[0].message  # type: ignore[attr-defined]
+    assert not [e for e in engine_for(bank).step_block(track.block, track.gaits)
+                if type(e).__name__ == "PipelineWarning"]
     # a console stretch to the log's end (its last frame at 59.995 s) is inside it
     from backend.models.stretch import read_stretch
 
