@@ -613,10 +613,10 @@ class GaitAdaptation:
         events.append(PipelineWarning(
             t_ns=packet.t_end_ns, code="log_slower_than_grid",
             message=f"a {pk.window_s:g} s window holds {packet.n_frames} frames, fewer than "
-                    f"the model's {pk.rate_hz:g} Hz grid has points ({pk.n_grid}): it was "
-                    "trained on logs at least that fast, and this log's windows read "
-                    "smoother than what it learnt, so terrains may be named wrongly; train "
-                    "a model on logs at this rate"))
+                    f"the model's {pk.rate_hz:g} Hz grid has points ({pk.n_grid}; a grid "
+                    "picked from logs at least that fast, or set by --window-rate): this "
+                    "log's windows read smoother than logs at the grid's rate, so terrains "
+                    "may be named wrongly; train a model on logs at this rate"))
 
     def _test_failed(self, packet: Packet, events: list[PipelineEvent], exc: Exception
                      ) -> None:

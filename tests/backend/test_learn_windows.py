@@ -290,7 +290,7 @@ def test_a_fast_log_picks_its_own_grid_and_a_config_on_another_is_refused(
     warned = [e for e in engine_for(bank).step_block(slow, track.gaits[::4])
               if type(e).__name__ == "PipelineWarning"]
     assert [w.code for w in warned] == ["log_slower_than_grid"]  # type: ignore[attr-defined]
-    assert "holds 50 frames, fewer than the model's 200 Hz grid has points (200)" in \
+    assert "holds 50 frames, fewer than the model's 200 Hz grid has points (200;" in \
         warned[0].message  # type: ignore[attr-defined]
     assert not [e for e in engine_for(bank).step_block(track.block, track.gaits)
                 if type(e).__name__ == "PipelineWarning"]
