@@ -95,6 +95,16 @@ def parse_label(text: str) -> Label:
     return Label(start, end, check_name(name), index)
 
 
+def span_s(t_ns: Any) -> float:
+    """How many seconds a recording covers, for a stretch named on it: first to last frame,
+    plus one (median) frame step, since the last frame stands for one (0:180 names the whole
+    of a 180 s log at 200 Hz, whose last frame is at 179.995 s)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    if t.size < 2:
+        return 0.0
+    return float(t[-1] - t[0]) / 1e9 + float(np.median(np.diff(t))) / 1e9
+
+
 def check_labels(labels: Sequence[Label], runs: Sequence[LoggedRun]) -> None:
     """ValueError (one line) for a label outside its recording or overlapping another."""
     for lab in labels:
@@ -102,15 +112,11 @@ def check_labels(labels: Sequence[Label], runs: Sequence[LoggedRun]) -> None:
             raise ValueError(f"label {lab.name!r} names recording {lab.recording + 1}, but only "
                              f"{len(runs)} {'was' if len(runs) == 1 else 'were'} given")
         run = runs[lab.recording]
-        dur = run.duration_s
-        # The last frame stands for one frame step: 0:180 names the whole of a 180 s log at
-        # 200 Hz, whose last frame is at 179.995 s.
-        t = np.asarray(run.block.t_ns, dtype=np.int64)
-        step = float(np.median(np.diff(t))) / 1e9 if t.size >= 2 else 0.0
-        if lab.end_s > dur + step + 1e-9:
+        span = span_s(run.block.t_ns)
+        if lab.end_s > span + 1e-9:
             raise ValueError(f"label {lab.name!r} {lab.start_s:g}:{lab.end_s:g} s is outside "
                              f"recording {lab.recording + 1} ({run.path.name}, "
-                             f"0:{dur + step:.6g} s)")
+                             f"0:{span:.6g} s)")
     ordered = sorted(labels, key=lambda la: (la.recording, la.start_s))
     for a, b in zip(ordered, ordered[1:], strict=False):
         if a.recording == b.recording and b.start_s < a.end_s:

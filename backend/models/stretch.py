@@ -75,9 +75,7 @@ def read_stretch(bank: ClassifierBank, path: Path, start_s: float, end_s: float,
     rec = Recording.open(path, topics={"/robot/sensors"}, allow_unfinished=allow_unfinished)
     track = rec.sensors()
     t = track.block.t_ns
-    # the last frame stands for one frame step, as for --label (learn.check_labels)
-    step = float(np.median(np.diff(t))) / 1e9 if len(t) >= 2 else 0.0
-    duration_s = float(t[-1] - t[0]) / 1e9 + step
+    duration_s = learn.span_s(t)  # to the last frame's step, as for --label
     if end_s > duration_s + 1e-6:
         raise ValueError(f"the stretch {start_s:g}..{end_s:g} s is outside {path.name} "
                          f"(0..{duration_s:.6g} s so far)")
