@@ -28,14 +28,15 @@ keep the log's own times (no resampling): the window packetizer resamples each w
 Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row and what is
 wrong: a column the file does not have, a value that is not a number (or is infinite), time
 that does not increase or lies beyond a time stamp (a wrong unit: the message says which unit
-would read as a date), an unknown table, key, field or unit in the map. A last row cut short
-(the file ends inside it, no newline: a logger stopped mid-write) is left out with a note
-when it no longer parses (too few columns, an empty last cell, a time out of order); a cut
-inside a number that still parses cannot be told from data. A
-sensor value of NaN, or an empty cell, is kept (a sensor dropout) with a note of how many, in
-which fields and the first row: a packet holding one in a sensor it reads (the IMU, the
-currents, the reference leg's angle) is unusable and dropped; a NaN battery reading leaves
-power unmeasured there. The CSV is only read; OUT is a new file (``backend.recording.output``),
+would read as a date), an unknown table, key, field or unit in the map. A first row with no
+number in it, under a map without a header, is a header row: skipped, with a note. A last row
+cut short (the file ends inside it, no newline: a logger stopped mid-write) is left out with a
+note when it no longer parses (too few columns, an empty last cell, a time out of order); a
+cut inside a number that still parses cannot be told from data. A sensor value of NaN, or
+an empty cell, is kept (a sensor dropout) with a note of how many, in which fields and the
+first row: a packet holding one in a sensor it reads (the IMU, the currents, the reference
+leg's angle) is unusable and dropped; a NaN battery reading leaves power unmeasured there.
+The CSV is only read; OUT is a new file (``backend.recording.output``),
 written whole or not at all.
 """
 
@@ -43,6 +44,7 @@ from __future__ import annotations
 
 import csv
 import datetime as _dt
+import itertools
 import math
 import tomllib
 from collections.abc import Iterable, Iterator
@@ -276,10 +278,24 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
     cut_short = _ends_without_newline(path)
     notes: list[str] = []
     with path.open(newline="", encoding="utf-8-sig") as f:
-        rows = csv.reader(f, delimiter=cmap.delimiter)
+        rows: Iterator[list[str]] = csv.reader(f, delimiter=cmap.delimiter)
         header = None
+        start = 1
         if cmap.header:
             header = [h.strip() for h in next(rows, [])]
+            start = 2
+        else:
+            first = next(rows, None)
+            if first is not None and _is_text_row(first):
+                # A map without a header on a log that has one (pandas and most loggers
+                # write one): a row with no number in it cannot be data (its time must read
+                # as one), so it is skipped, never silently.
+                notes.append(f"row 1 has no number ({', '.join(c.strip() for c in first)}): "
+                             "read as a header row and skipped (the map reads columns by "
+                             "index; [csv] header = true would name them)")
+                start = 2
+            elif first is not None:
+                rows = itertools.chain([first], rows)
         t_col = _resolve(cmap.time.column, header, path, "[time]")
         cols = {k: (_resolve(c.column, header, path, k), c) for k, c in cmap.fields.items()}
         g_col = (None if cmap.gait_column is None
@@ -291,7 +307,7 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         unit_ns = UNITS_NS[cmap.time_unit]
         n_nan, first_nan = 0, 0
         nan_in: dict[str, int] = {}
-        for r, row, last in _with_last(enumerate(rows, start=2 if cmap.header else 1)):
+        for r, row, last in _with_last(enumerate(rows, start=start)):
             if max_rows is not None and len(times) >= max_rows:
                 break
             if not row or all(not c.strip() for c in row):
@@ -358,6 +374,18 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
                      f"as sensor dropouts ({', '.join(f'{k} {c}' for k, c in nan_in.items())}); "
                      + _nan_effects(nan_in))
     return CsvFrames(block, gaits or [gait] * n, notes)
+
+
+def _is_text_row(row: list[str]) -> bool:
+    """Whether a row has cells and none of them reads as a number (a header row)."""
+    cells = [c.strip() for c in row if c.strip()]
+    for c in cells:
+        try:
+            float(c)
+        except ValueError:
+            continue
+        return False
+    return bool(cells)
 
 
 def _ends_without_newline(path: Path) -> bool:

@@ -178,3 +178,18 @@ def test_the_grid_is_the_slowest_logs_rate_at_least_50_hz(tmp_path: Path) -> Non
         w = real.load_windows(root)
         assert w.rate_hz == rate and sorted(w) == ["a", "b"]
         assert all(len(r) == 44 for runs in w.values() for r in runs)
+
+
+def test_runs_with_a_header_row_load_as_without_one(tmp_path: Path) -> None:
+    # Another robot's logs as pandas writes them (a header row first): the same windows.
+    plain = make_folder(tmp_path / "plain", {"a": [50, 50], "b": [50, 50]})
+    named = tmp_path / "named"
+    for f in plain.rglob("*.csv"):
+        out = named / f.relative_to(plain)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text("ax,ay,az,gx,gy,gz,u1,u2,u3,time_ms\n" + f.read_text())
+    a, b = real.load_windows(plain), real.load_windows(named)
+    assert sorted(b) == sorted(a) == ["a", "b"] and not b.skipped
+    for s in a:
+        for ra, rb in zip(a[s], b[s], strict=True):
+            np.testing.assert_array_equal(ra, rb)

@@ -223,6 +223,33 @@ def test_a_last_row_cut_short_is_left_out_with_a_note(tmp_path: Path) -> None:
         read_csv(csv, load_map("dogsurf"))
 
 
+
+def test_a_header_row_under_a_map_without_one_is_skipped_with_a_note(tmp_path: Path) -> None:
+    plain = dogsurf_like(tmp_path / "plain.csv")
+    named = tmp_path / "named.csv"  # the same log as pandas writes it: a header row first
+    named.write_text("ax,ay,az,gx,gy,gz,u1,u2,u3,t_ms\n" + plain.read_text())
+    a, b = read_csv(plain, load_map("dogsurf")), read_csv(named, load_map("dogsurf"))
+    assert b.block.t_ns.tolist() == a.block.t_ns.tolist()
+    np.testing.assert_array_equal(b.block.accel_mps2, a.block.accel_mps2)
+    assert any(n.startswith("row 1 has no number (ax, ay") and "header row" in n
+               for n in b.notes)
+    assert not any("header row" in n for n in a.notes)
+    # rows keep their numbers in the file: a bad third data row is row 4
+    rows = named.read_text().splitlines()
+    cells = rows[3].split(",")
+    rows[3] = ",".join([*cells[:2], "zero", *cells[3:]])
+    named.write_text("\n".join(rows) + "\n")
+    with pytest.raises(CsvImportError, match="row 4 column 2 .accel_z.: 'zero'"):
+        read_csv(named, load_map("dogsurf"))
+    # a first row with a number in it is data, refused as before (not a header)
+    named.write_text("ax,ay,az,gx,gy,gz,u1,u2,u3,1645154383638\n" + plain.read_text())
+    with pytest.raises(CsvImportError, match="row 1 column 0 .accel_x.: 'ax' is not a number"):
+        read_csv(named, load_map("dogsurf"))
+    named.write_text("ax,ay,az,gx,gy,gz,u1,u2,u3,t_ms\n")  # a header and no data
+    with pytest.raises(CsvImportError, match="has 0 data rows"):
+        read_csv(named, load_map("dogsurf"))
+
+
 DOGSURF = dogsurf_dir()
 
 
