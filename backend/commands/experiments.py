@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 # Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
@@ -30,6 +31,13 @@ def register(subparsers: Any) -> None:
     p.add_argument("--only", action="append", default=None, metavar="PART",
                    help=f"run only these parts (repeatable): {', '.join(PARTS)}; and "
                    + "; ".join(f"{k} ({v})" for k, v in OPTIONAL_HELP.items()))
+    p.add_argument("--data", type=Path, default=None, metavar="FOLDER",
+                   help="the real parts (real, unknown) on your robot's runs: FOLDER/<surface>/"
+                   "*.csv, at least two runs per surface and two surfaces (default: "
+                   "../shared/data/dogsurf)")
+    p.add_argument("--columns", default="dogsurf", metavar="MAP",
+                   help="the column map the runs are read by, as gaitwise import-csv takes it: "
+                   "a shipped name, a TOML file or inline (default: dogsurf)")
     p.set_defaults(func=run)
 
 
@@ -44,13 +52,27 @@ def run(args: argparse.Namespace) -> int:
     if bad:
         raise ValueError(f"--only {bad[0]!r} is not a part; valid parts: "
                          f"{list(PARTS + OPTIONAL_PARTS)}")
-    if "real" in parts:
+    own = args.data is not None or args.columns != "dogsurf"
+    if own and not {"real", "unknown"} & set(parts):
+        raise ValueError("--data and --columns are read by the real parts only (--only real, "
+                         f"--only unknown); the parts asked for are {', '.join(parts)}")
+    if args.data is not None and not args.data.is_dir():
+        what = "not a folder" if args.data.exists() else "no such folder"
+        raise ValueError(f"--data {args.data}: {what}; give the folder of per-surface runs "
+                         "(FOLDER/<surface>/*.csv)")
+    if "real" in parts and args.data is None:
         from backend.core.shared_data import dogsurf_dir, missing_text
 
         if not dogsurf_dir().is_dir():
-            raise ValueError(f"--only real: {missing_text(dogsurf_dir())}")
+            raise ValueError(f"--only real: {missing_text(dogsurf_dir())} (or give your own "
+                             "runs with --data FOLDER)")
+    from backend.experiments.real import imu_map
+    from backend.experiments.suite import RealData
+
+    imu_map(args.columns)  # a bad map is said before any part runs
     result = headline(seed=args.seed, quick=args.quick, parts=parts,
-                      progress=not args.json and sys.stderr.isatty())
+                      progress=not args.json and sys.stderr.isatty(),
+                      data=RealData(args.data, args.columns))
     if args.json:
         print(json.dumps(result, indent=2, sort_keys=False))
     else:

@@ -32,15 +32,16 @@ to another gait than the true one, ``ASSUMED_GAIT_MAP``), and ``unknown_auroc`` 
 option is given (``reject`` hook; None: not measured). The HMM's posteriors are
 forward-backward smoothed over the whole sequence (it sees the future; the others do not).
 
-Other robots' logs in the same layout (``<folder>/<surface>/*.csv``, the ``dogsurf`` column
-map) run the same protocol, and nothing they lack is silent: a run that does not read or has
-fewer usable windows than one stretch (``SEG_RANGE[1]``) is left out, a later run of its
-surface takes its place, a surface with fewer than two usable runs is left out, runs past the
-first two are not used; each with its reason in ``skipped``, printed as a note. Fewer than
-two surfaces left is ``RealDataMissing``. A seed's sequence that misses a surface (a short
-run ran out first) is in ``missing`` (windows per surface: ``sequence_windows``); one with
-fewer than two surfaces cannot be scored and raises ValueError. The title says DogSurf only
-for a folder of DogSurf's five surfaces, and the gait error needs every surface in
+Other robots' logs in the same layout (``<folder>/<surface>/*.csv``, read by the ``dogsurf``
+column map or the robot's own, ``columns=``: ``gaitwise experiments --only real --data FOLDER
+--columns MAP``) run the same protocol, and nothing they lack is silent: a run that does not
+read or has fewer usable windows than one stretch (``SEG_RANGE[1]``) is left out, a later run
+of its surface takes its place, a surface with fewer than two usable runs is left out, runs
+past the first two are not used; each with its reason in ``skipped``, printed as a note.
+Fewer than two surfaces left is ``RealDataMissing``. A seed's sequence that misses a surface
+(a short run ran out first) is in ``missing`` (windows per surface: ``sequence_windows``); one
+with fewer than two surfaces cannot be scored and raises ValueError. The title says DogSurf
+only for a folder of DogSurf's five surfaces, and the gait error needs every surface in
 ``ASSUMED_GAIT_MAP`` (else None, printed n/a: an unknown name would make it a surface error).
 
 Measured (held-out accuracy, 5 seeds, mean +- sd; wins = seeds on which the TDC variant beats
@@ -110,13 +111,15 @@ WINDOW_S = 1.0
 # The sensors the Go1's logs have (the other rows of a window packet read 0).
 IMU_SENSORS: tuple[str, ...] = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
 SEG_RANGE = (10, 40)
+# The column map the runs are read by, unless told (``load_windows(columns=...)``).
+DEFAULT_COLUMNS = "dogsurf"
 # Which principal axes the features keep (``GaitFeatures(select=...)``): the largest by
 # variance, as the product's window models (``backend.models.training.FEATURES_BY_PACKETS``;
 # "persistence" until 2a847f9, see the module docstring).
 SELECT = "variance"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
-_CACHE: dict[tuple[str, float, int | None, int, int], SurfaceWindows] = {}
+_CACHE: dict[tuple[str, str, float, int | None, int, int], SurfaceWindows] = {}
 # A reject option: (train features, test features) -> unknown score per test window.
 RejectHook = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
@@ -128,15 +131,16 @@ class RealDataMissing(FileNotFoundError):
 
 class SurfaceWindows(dict[str, list[NDArray[np.float64]]]):
     """``load_windows``'s answer: a dict surface -> [array (n, 13, 3), ...] of the runs used,
-    with ``folder``, ``rate_hz`` (the windows' grid), ``found`` (every surface folder's name,
-    used or not) and ``skipped`` ("surface/run: reason" for each run or surface left out,
-    and runs not used)."""
+    with ``folder``, ``columns`` (the column map they were read by), ``rate_hz`` (the
+    windows' grid), ``found`` (every surface folder's name, used or not) and ``skipped``
+    ("surface/run: reason" for each run or surface left out, and runs not used)."""
 
     def __init__(self, runs: Mapping[str, list[NDArray[np.float64]]], *, folder: Path,
                  found: Sequence[str], skipped: Sequence[str],
-                 rate_hz: float = GRID_RATE_HZ) -> None:
+                 rate_hz: float = GRID_RATE_HZ, columns: str = DEFAULT_COLUMNS) -> None:
         super().__init__(runs)
         self.folder = folder
+        self.columns = str(columns)
         self.rate_hz = float(rate_hz)
         self.found = tuple(found)
         self.skipped = list(skipped)
@@ -171,10 +175,25 @@ def _run_windows(frames: CsvFrames | str, *, window_s: float, rate_hz: float,
     return np.stack(good), ""
 
 
-def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
-                 max_runs: int = 2, max_rows: int | None = None,
+def imu_map(columns: str) -> ColumnMap:
+    """The column map ``columns`` (``load_map``: its CsvImportError when it is bad), refused
+    (ValueError) unless it gives an IMU field: the windows read the IMU (``IMU_SENSORS``)."""
+    cmap = load_map(columns)
+    if not set(cmap.fields) & set(IMU_SENSORS):
+        raise ValueError(f"column map {cmap.source} gives no IMU field (it maps "
+                         f"{', '.join(cmap.fields) or 'nothing'}); the real protocol's window "
+                         f"packets read the IMU: map at least one of {', '.join(IMU_SENSORS)}")
+    return cmap
+
+
+def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
+                 window_s: float = WINDOW_S, max_runs: int = 2, max_rows: int | None = None,
                  min_windows: int = SEG_RANGE[1]) -> SurfaceWindows:
     """Usable window packets of each surface's runs: surface -> [array (n, 13, 3), ...].
+
+    ``columns``: the column map every log is read by (``backend.sources.csv_import.load_map``:
+    a shipped name, a TOML file or the inline form); it must give an IMU field (the windows
+    read the IMU: ``IMU_SENSORS``), else ValueError. A bad map raises its CsvImportError.
 
     A run is used when it reads and gives at least ``min_windows`` usable windows (one
     stretch of the longest length); the first ``max_runs`` usable runs of a surface (in file
@@ -192,12 +211,12 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
         raise ValueError(f"max_runs must be >= 2 (train on one run, test on another), got "
                          f"{max_runs}")
     folder = Path(folder) if folder is not None else dogsurf_dir()
-    key = (str(folder.resolve()), window_s, max_rows, max_runs, min_windows)
+    cmap = imu_map(columns)
+    key = (str(folder.resolve()), cmap.source, window_s, max_rows, max_runs, min_windows)
     if key in _CACHE:
         return _CACHE[key]
     if not folder.is_dir():
         raise RealDataMissing(missing_text(folder))
-    cmap = load_map("dogsurf")
     out: dict[str, list[NDArray[np.float64]]] = {}
     skipped: list[str] = []
     dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
@@ -235,7 +254,7 @@ def load_windows(folder: Path | None = None, *, window_s: float = WINDOW_S,
             "at least 2 (<surface>/*.csv, two runs each)"
             + "".join(f"; {s}" for s in skipped).replace("\n", " "))
     windows = SurfaceWindows(out, folder=folder, found=[d.name for d in dirs],
-                             skipped=skipped, rate_hz=rate)
+                             skipped=skipped, rate_hz=rate, columns=cmap.source)
     _CACHE[key] = windows
     return windows
 
@@ -405,18 +424,20 @@ def describe_data(windows: Mapping[str, object]) -> str:
         return "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"
     folder = getattr(windows, "folder", None)
     where = f"in {folder}" if folder is not None else "given in memory"
-    return (f"IMU logs {where} (surfaces {', '.join(found)}: not DogSurf's; read with its "
-            "column map), real")
+    columns = getattr(windows, "columns", DEFAULT_COLUMNS)
+    how = ("read with its column map" if columns == DEFAULT_COLUMNS
+           else f"column map {columns}")
+    return f"IMU logs {where} (surfaces {', '.join(found)}: not DogSurf's; {how}), real"
 
 
 def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | None = None,
                    methods: tuple[str, ...] = METHODS, max_windows: int | None = None,
                    n_components: int = 4, select: str = SELECT, max_rows: int | None = None,
-                   reject: RejectHook | None = None) -> Table:
+                   reject: RejectHook | None = None, columns: str = DEFAULT_COLUMNS) -> Table:
     """Every method on every seed: Table ``real_switching`` (one row per method x seed),
     meta ``summary``: method -> score -> {mean, std, min, max}, and ``wins``: seeds on which
     each TDC variant beats both k-means and GMM in held-out and in fit accuracy."""
-    windows = load_windows(folder, max_rows=max_rows)
+    windows = load_windows(folder, columns=columns, max_rows=max_rows)
     names = sorted(windows)
     # Windows per surface in each seed's sequences (cheap: the same draws run_seed makes);
     # a run that runs out early can leave a surface out of a sequence: said, not hidden.
@@ -484,5 +505,6 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                                   "(leave one surface out, backend.experiments.unknown)")
             if reject is None
             else "leave-one-surface-out AUROC (unknown_auroc)",
+            "columns": getattr(windows, "columns", DEFAULT_COLUMNS),
             "data": describe_data(windows)}
     return Table("real_switching", cols, meta)

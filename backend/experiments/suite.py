@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from rich.console import Console
@@ -36,6 +37,15 @@ class Experiment:
     part: str
     title: str
     run: Callable[[int, bool], Table]  # (seed, quick) -> Table
+
+
+@dataclass(frozen=True, slots=True)
+class RealData:
+    """Where the real parts read their per-surface runs (``<folder>/<surface>/*.csv``) and
+    by which column map: None is the DogSurf folder (``dogsurf_dir``)."""
+
+    folder: Path | None = None
+    columns: str = re_.DEFAULT_COLUMNS
 
 
 def _semisynthetic() -> list[Experiment]:
@@ -94,50 +104,58 @@ def _simulator() -> list[Experiment]:
     ]
 
 
-def _unknown() -> list[Experiment]:
+def _unknown(data: RealData) -> list[Experiment]:
 
     return [
         Experiment("unknown_sim", "unknown", "unknown terrain, leave one out (simulator)",
                    lambda seed, quick: uk.simulator_unknown(seed=seed, quick=quick)),
-        Experiment("unknown_real", "unknown", "unknown surface, leave one out (DogSurf)",
-                   lambda seed, quick: uk.real_unknown_or_skip(seed=seed, quick=quick)),
+        Experiment("unknown_real", "unknown", "unknown surface, leave one out (real)",
+                   lambda seed, quick: uk.real_unknown_or_skip(
+                       seed=seed, quick=quick, root=data.folder, columns=data.columns)),
     ]
 
 
-def _real() -> list[Experiment]:
+def _real(data: RealData) -> list[Experiment]:
 
     return [Experiment("real_switching", "real",
                        "real switching sequences, 5 seeds (real IMU logs)",
                        lambda seed, quick: re_.real_switching(
-                           seeds=tuple(range(seed, seed + 5)),
-                           max_windows=400 if quick else None))]
+                           seeds=tuple(range(seed, seed + 5)), folder=data.folder,
+                           columns=data.columns, max_windows=400 if quick else None))]
 
 
 _BUILDERS: dict[str, Callable[[], list[Experiment]]] = {
     "semisynthetic": _semisynthetic, "classification": _classification,
     "robot_data": _robot_data, "courses": _courses, "simulator": _simulator,
+}
+# The parts that read real runs (``RealData``).
+_REAL_BUILDERS: dict[str, Callable[[RealData], list[Experiment]]] = {
     "unknown": _unknown, "real": _real,
 }
 
 
-def experiments(parts: Sequence[str] = PARTS) -> list[Experiment]:
-    """The experiments of the given parts, in report order."""
+def experiments(parts: Sequence[str] = PARTS, *, data: RealData = RealData()
+                ) -> list[Experiment]:
+    """The experiments of the given parts, in report order; the real parts on ``data``."""
     out: list[Experiment] = []
     for p in parts:
-        if p not in _BUILDERS:
+        if p in _REAL_BUILDERS:
+            out += _REAL_BUILDERS[p](data)
+        elif p in _BUILDERS:
+            out += _BUILDERS[p]()
+        else:
             raise ValueError(f"unknown experiment part {p!r}; valid parts: "
                              f"{list(REPORT_PARTS + OPTIONAL_PARTS)}")
-        out += _BUILDERS[p]()
     return out
 
 
 def run_tables(parts: Sequence[str] = PARTS, *, seed: int = 0, quick: bool = False,
-               progress: bool = False) -> dict[str, Table]:
-    """Run every experiment of ``parts``; returns key -> Table.
+               progress: bool = False, data: RealData = RealData()) -> dict[str, Table]:
+    """Run every experiment of ``parts`` (the real parts on ``data``); returns key -> Table.
 
     A rich progress bar on stderr shows which experiment runs when ``progress`` is true.
     """
-    todo = experiments(parts)
+    todo = experiments(parts, data=data)
     tables: dict[str, Table] = {}
     if not progress:
         for e in todo:
@@ -213,6 +231,7 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
                                          "n_components", "assumed_gait_map",
                                          "gait_error_note", "skipped", "missing",
                                          "sequence_windows", "unknown_detection", "data")}
+        out["real"]["columns"] = m.get("columns", re_.DEFAULT_COLUMNS)
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
     out["provenance"] = label_headline(out)
@@ -341,10 +360,11 @@ def targets(h: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def headline(*, seed: int = 0, quick: bool = False, parts: Sequence[str] = PARTS,
-             progress: bool = False) -> dict[str, Any]:
-    """Run ``parts`` and return the headline numbers (plain JSON types)."""
+             progress: bool = False, data: RealData = RealData()) -> dict[str, Any]:
+    """Run ``parts`` (the real parts on ``data``) and return the headline numbers (plain
+    JSON types)."""
 
-    tables = run_tables(parts, seed=seed, quick=quick, progress=progress)
+    tables = run_tables(parts, seed=seed, quick=quick, progress=progress, data=data)
     h = headline_from(tables, seed=seed, quick=quick)
     h["targets"] = targets(h)
     return dict(to_plain(h))

@@ -76,7 +76,7 @@ from numpy.typing import NDArray
 from sklearn.linear_model import LogisticRegression
 from sklearn.mixture import GaussianMixture
 
-from backend.experiments.real import WINDOW_S, describe_data, load_windows
+from backend.experiments.real import DEFAULT_COLUMNS, WINDOW_S, describe_data, load_windows
 from backend.experiments.tables import Table
 from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
@@ -396,9 +396,11 @@ def packet_features(runs: list[NDArray[np.float64]]) -> list[NDArray[np.float64]
     return [f[:, used] for f in flat]
 
 
-def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None) -> Table:
-    """Leave-one-surface-out on the DogSurf runs (see the module docstring); one row per fold."""
-    packets = load_windows(root)
+def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None,
+                 columns: str = DEFAULT_COLUMNS) -> Table:
+    """Leave-one-surface-out on the DogSurf runs, or the per-surface runs in ``root`` read by
+    column map ``columns`` (see the module docstring); one row per fold."""
+    packets = load_windows(root, columns=columns)
     surfaces = list(packets)
     flat = packet_features([r for s in surfaces for r in packets[s][:2]])
     feats = {s: flat[2 * i:2 * i + 2] for i, s in enumerate(surfaces)}
@@ -540,11 +542,11 @@ def _density_auroc(train: list[NDArray[np.float64]], unknown: NDArray[np.float64
                  -best.score_samples((np.concatenate(known) - mean) / sd))
 
 
-def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path | None = None
-                         ) -> Table:
+def real_unknown_or_skip(*, seed: int = 0, quick: bool = False, root: Path | None = None,
+                         columns: str = DEFAULT_COLUMNS) -> Table:
     """``real_unknown``, or an empty table saying why when the data are not there."""
     try:
-        return real_unknown(seed=seed, quick=quick, root=root)
+        return real_unknown(seed=seed, quick=quick, root=root, columns=columns)
     except FileNotFoundError as exc:
         return Table("unknown_real", {}, meta={"skipped": str(exc)})
 

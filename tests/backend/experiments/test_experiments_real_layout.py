@@ -4,12 +4,14 @@ surfaces, other surface names. Tiny synthetic CSVs in the DogSurf column layout 
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from backend.cli import main
 from backend.experiments import real
 from backend.experiments.suite import format_real, headline_from
 
@@ -193,3 +195,37 @@ def test_runs_with_a_header_row_load_as_without_one(tmp_path: Path) -> None:
     for s in a:
         for ra, rb in zip(a[s], b[s], strict=True):
             np.testing.assert_array_equal(ra, rb)
+
+
+def test_experiments_runs_the_real_protocol_on_your_own_folder_and_column_map(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Another robot's layout: a header naming the columns, semicolons, time in s first,
+    # accelerometer already in m/s^2; read by its own TOML map (no ../shared needed).
+    src = make_folder(tmp_path / "src", {"grass": [50, 50], "gravel": [50, 50]})
+    own = tmp_path / "own"
+    for f in src.rglob("*.csv"):
+        v = np.loadtxt(f, delimiter=",")
+        out = own / f.relative_to(src)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        cols = np.column_stack([v[:, 9] / 1000.0, v[:, :3] * 9.80665 / 2048.0, v[:, 3:6]])
+        np.savetxt(out, cols, delimiter=";", fmt="%.6f", header="t;ax;ay;az;gx;gy;gz",
+                   comments="")
+    cmap = tmp_path / "robot.toml"
+    cmap.write_text('[csv]\nheader = true\ndelimiter = ";"\n[time]\ncolumn = "t"\n'
+                    '[columns]\n' + "".join(f'{a}_{x} = "{a[0]}{x}"\n' for a in ("accel", "gyro")
+                                            for x in "xyz"))
+    assert main(["experiments", "--only", "real", "--quick", "--json", "--data", str(own),
+                 "--columns", str(cmap)]) == 0
+    r = json.loads(capsys.readouterr().out)["real"]
+    assert r["surfaces"] == ["grass", "gravel"] and r["columns"] == str(cmap)
+    assert f"column map {cmap}" in r["data"] and not r["skipped"]
+    assert r["summary"]["supervised"]["accuracy"]["mean"] > 0.9  # the two grounds differ
+    # the same runs by the wrong map: every run unreadable, said in one line
+    assert_refused(["experiments", "--only", "real", "--data", str(own)], capsys,
+                   "0 surface(s) with two usable runs", "grass/run_0.csv: left out, unreadable")
+    assert_refused(["experiments", "--only", "real", "--data", str(tmp_path / "none")], capsys,
+                   "--data", "no such folder", "FOLDER/<surface>/*.csv")
+    assert_refused(["experiments", "--only", "real", "--data", str(own), "--columns",
+                    "t=0:s,current_0=1"], capsys, "gives no IMU field", "accel_x")
+    assert_refused(["experiments", "--only", "courses", "--data", str(own)], capsys,
+                   "read by the real parts only")
