@@ -212,17 +212,23 @@ def logged_runs(paths: Sequence[Path | str]) -> list[LoggedRun]:
     for path in paths:
         rec = Recording.open(path, topics={SENSORS, TRUTH})
         track = rec.sensors()
-        truth = rec.messages(TRUTH)
+        # only the three columns scoring reads, a chunk of messages at a time (the decoded
+        # dicts of an hour's truth are ~0.5 KB a frame)
+        times: list[int] = []
+        names: list[str] = []
+        speed_list: list[float] = []
+        for _, rows in rec.chunks(TRUTH):
+            times += [int(m["t_ns"]) for m in rows]
+            names += [str(m["terrain"]) for m in rows]
+            speed_list += [float(m.get("speed_mps", np.nan)) for m in rows]
         terrain: list[str] | None = None
         speed: np.ndarray | None = None
-        if truth:
-            t_truth = np.array([int(m["t_ns"]) for m in truth], dtype=np.int64)
+        if times:
+            t_truth = np.array(times, dtype=np.int64)
             idx = np.clip(np.searchsorted(t_truth, track.block.t_ns, side="right") - 1, 0,
-                          len(truth) - 1)
-            names = [str(m["terrain"]) for m in truth]
+                          len(times) - 1)
             terrain = [names[i] for i in idx]
-            speeds = np.array([float(m.get("speed_mps", np.nan)) for m in truth])
-            speed = np.abs(speeds[idx])
+            speed = np.abs(np.array(speed_list)[idx])
         runs.append(LoggedRun(path=Path(path), block=track.block, gaits=list(track.gaits),
                               terrain=terrain, speed_mps=speed,
                               profile=robot_profile(rec.metadata)))

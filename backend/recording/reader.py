@@ -16,13 +16,14 @@ channels gaitwise does not know are ignored with a note.
 from __future__ import annotations
 
 import json
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import msgspec
 import numpy as np
+from numpy.typing import NDArray
 
 from backend.core.samples import Truth
 from backend.core.schemas import CHANNELS
@@ -83,8 +84,10 @@ def _gap_span(gap: dict[str, Any]) -> str:
 _FAST_JSON = msgspec.json.Decoder()
 
 
-def decode_json_payloads(payloads: Sequence[bytes], *, topic: str) -> list[dict[str, Any]]:
-    """Decode JSON payloads in bulk (one parse of a joined array); names a broken message.
+def decode_json_payloads(payloads: Sequence[bytes], *, topic: str, first: int = 0
+                         ) -> list[dict[str, Any]]:
+    """Decode JSON payloads in bulk (one parse of a joined array); names a broken message
+    (numbered from ``first``: the payloads may be a slice of the channel's).
 
     msgspec parses first (2.7x faster than ``json`` on 180 000 /robot/sensors messages, the
     same values: equal floats, ints stay ints); anything it refuses (NaN/Infinity tokens,
@@ -108,7 +111,7 @@ def decode_json_payloads(payloads: Sequence[bytes], *, topic: str) -> list[dict[
                 json.loads(p)
             except ValueError as exc:
                 raise RecordingError(
-                    f"message {i} on {topic} is not valid JSON ({exc}); expected one "
+                    f"message {first + i} on {topic} is not valid JSON ({exc}); expected one "
                     f"{CHANNELS[topic].__name__ if topic in CHANNELS else 'JSON'} object"
                 ) from None
         raise
@@ -155,8 +158,9 @@ class SensorTrack:
 INT64_MAX = (1 << 63) - 1
 
 
-def check_times_ns(times: Sequence[Any], *, topic: str) -> None:
-    """RecordingError naming the first ``t_ns`` that is not an integer in 0..2**63-1.
+def check_times_ns(times: Sequence[Any], *, topic: str, first: int = 0) -> None:
+    """RecordingError naming the first ``t_ns`` that is not an integer in 0..2**63-1
+    (messages numbered from ``first``).
 
     Times become int64 columns; a value past int64 (a corrupt or hand-made file) would
     otherwise surface as an OverflowError deep inside numpy.
@@ -164,26 +168,34 @@ def check_times_ns(times: Sequence[Any], *, topic: str) -> None:
     for i, t in enumerate(times):
         if type(t) is not int or not 0 <= t <= INT64_MAX:
             raise RecordingError(
-                f"{topic} message {i} has t_ns {t!r}; expected integer nanoseconds within "
+                f"{topic} message {first + i} has t_ns {t!r}; expected integer nanoseconds within "
                 f"0..{INT64_MAX} (int64)")
 
 
-def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
-    """Columns from decoded /robot/sensors messages; RecordingError naming a bad field."""
+# Messages decoded at a time by ``Recording.chunks`` (``sensors`` reads through it): the
+# decoded dicts (~1.6 KB a sensor frame) are the reader's largest cost, so only this many
+# live at once.
+SENSOR_CHUNK = 20_000
+
+
+def sensor_columns(rows: Sequence[dict[str, Any]], *, first: int = 0
+                   ) -> tuple[NDArray[np.float64], NDArray[np.int64], list[str]]:
+    """(flat (n, 20) values, t_ns, gaits) of decoded /robot/sensors messages (messages
+    numbered from ``first`` in errors); RecordingError naming a bad field."""
     n = len(rows)
     try:
         bad = [i for i, r in enumerate(rows)
                if len(r["leg_angle_rad"]) != 6 or len(r["motor_current_a"]) != 6
                or len(r["accel_mps2"]) != 3 or len(r["gyro_radps"]) != 3]
         if bad:
-            raise ValueError(f"message {bad[0]} has arrays of the wrong length")
+            raise ValueError(f"message {first + bad[0]} has arrays of the wrong length")
         # One (n, 20) array from flat rows is ~2x faster than a column at a time; None (JSON
         # null, which is how NaN travels) becomes NaN with dtype=float.
         flat = np.array([r["leg_angle_rad"] + r["motor_current_a"] + r["accel_mps2"]
                          + r["gyro_radps"] + [r["battery_v"], r["battery_a"]] for r in rows],
                         dtype=np.float64).reshape(n, 20)
         times = [r["t_ns"] for r in rows]
-        check_times_ns(times, topic=SENSORS)
+        check_times_ns(times, topic=SENSORS, first=first)
         t_ns = np.array(times, dtype=np.int64)
         gaits = [r["gait"] for r in rows]
     except RecordingError:
@@ -194,6 +206,19 @@ def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
             "expected t_ns, leg_angle_rad[6], motor_current_a[6], accel_mps2[3], "
             "gyro_radps[3], battery_v, battery_a, gait"
         ) from None
+    return flat, t_ns, gaits
+
+
+def sensors_from_dicts(rows: Sequence[dict[str, Any]]) -> SensorTrack:
+    """Columns from decoded /robot/sensors messages; RecordingError naming a bad field."""
+    return sensor_track(*sensor_columns(rows))
+
+
+def sensor_track(flat: NDArray[np.float64], t_ns: NDArray[np.int64], gaits: list[str]
+                 ) -> SensorTrack:
+    """The track of ``sensor_columns``' columns: frames back in time dropped, problems
+    counted."""
+    n = len(t_ns)
     # Frames that go back in time are dropped, never re-sorted (frame_check explains why).
     keep = forward_in_time(t_ns)
     backwards = n - int(np.count_nonzero(keep))
@@ -303,6 +328,19 @@ class Recording:
             self._decoded[topic] = decode_json_payloads(self.raw(topic).payload, topic=topic)
         return self._decoded[topic]
 
+    def chunks(self, topic: str) -> Iterator[tuple[int, list[dict[str, Any]]]]:
+        """The decoded messages of ``topic`` ``SENSOR_CHUNK`` at a time, as (index of the
+        first, messages), not kept (``messages`` keeps them): for reading a long channel
+        into columns without holding all its dicts at once."""
+        if topic not in CHANNELS:
+            raise ValueError(f"unknown topic {topic!r}; gaitwise channels: {sorted(CHANNELS)}")
+        if topic in self._decoded:
+            yield 0, self._decoded[topic]
+            return
+        payloads = self.raw(topic).payload
+        for a in range(0, len(payloads), SENSOR_CHUNK):
+            yield a, decode_json_payloads(payloads[a:a + SENSOR_CHUNK], topic=topic, first=a)
+
     def models(self, topic: str) -> list[Any]:
         """Messages of ``topic`` validated into their ``backend.core.schemas`` models (slower)."""
         model = CHANNELS[topic] if topic in CHANNELS else None
@@ -311,15 +349,26 @@ class Recording:
         return [model.model_validate(m) for m in self.messages(topic)]
 
     def sensors(self) -> SensorTrack:
-        """The /robot/sensors channel as columns; MissingChannelError when it has none."""
-        rows = self.messages(SENSORS)
-        if not rows:
+        """The /robot/sensors channel as columns; MissingChannelError when it has none.
+
+        Decoded ``SENSOR_CHUNK`` messages at a time into columns, and the decoded messages
+        not kept (``messages(SENSORS)`` keeps them): an hour of a 500 Hz log would otherwise
+        hold ~3 GB of dicts at once to make ~0.3 GB of columns.
+        """
+        cached = self._decoded.get(SENSORS)
+        payloads = self.raw(SENSORS).payload if cached is None else []
+        if not (cached or payloads):
             raise MissingChannelError(
                 f"recording {self.path} has no {SENSORS} messages (topics: "
                 f"{sorted(self.topics) or 'none'}); replay needs the sensor channel"
             )
         try:
-            return sensors_from_dicts(rows)
+            if cached is not None:
+                return sensors_from_dicts(cached)
+            parts = [sensor_columns(rows, first=a) for a, rows in self.chunks(SENSORS)]
+            return sensor_track(np.concatenate([f for f, _, _ in parts]),
+                                np.concatenate([t for _, t, _ in parts]),
+                                [g for _, _, gs in parts for g in gs])
         except RecordingError as exc:
             raise RecordingError(f"recording {self.path}: {exc}") from None
 
