@@ -15,10 +15,18 @@ cost to the measured number: a pessimistic figure) and the baseline needs.
 Both run single-threaded (``threadpoolctl.threadpool_limits(1)``). "CPU s" is this process's
 CPU time (``time.process_time``): the one-core cost, robust to the other processes sharing the
 machine; "wall s" is printed beside it and includes waiting for a core.
+
+Memory of reading the logs (the part that grows with the hours and the rate): the peak
+resident size of a fresh process that reads both files as training does
+(``logged_runs``: the sensor channel decoded ``SENSOR_CHUNK`` messages at a time), against
+the same files decoded whole (``sensors_from_dicts(messages(...))``, how it read before
+b1ad54f), each in its own process so neither inherits the other's heap.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -69,6 +77,34 @@ def _supervised(paths: list[Path]) -> Any:
     return fit_bank([(r.block, r.gaits, r.terrain) for r in runs])[0]
 
 
+_READ = {
+    "bare": "import backend.models.training_sets\nn = 0",
+    "chunked": ("from backend.models.training_sets import logged_runs\n"
+                "n = sum(len(r.block) for r in logged_runs(paths))"),
+    "whole": ("from backend.recording import Recording\n"
+              "from backend.recording.reader import sensors_from_dicts\n"
+              "n = 0\n"
+              "for p in paths:\n"
+              "    r = Recording.open(p, topics={'/robot/sensors', '/robot/truth'})\n"
+              "    n += len(sensors_from_dicts(r.messages('/robot/sensors')))\n"
+              "    r.messages('/robot/truth')"),
+}
+
+
+def _peak_mb(how: str, paths: list[Path]) -> tuple[float, int]:
+    """(peak resident MB, frames read) of a fresh process that reads ``paths`` the ``how``
+    way ("bare": only the imports)."""
+    # VmHWM, not ru_maxrss: Linux keeps a process's ru_maxrss across exec, so a child of
+    # this (large) process would report at least this one's size; VmHWM is its own memory's
+    code = (f"paths = {[str(p) for p in paths]!r}\n{_READ[how]}\n"
+            "hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM')]\n"
+            "print(hwm[0].split()[1], n)")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True, cwd=Path(__file__).resolve().parents[1]).stdout
+    kib, n = out.split()[-2:]
+    return int(kib) / 1024.0, int(n)  # VmHWM is in kB
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory(prefix="gaitwise-bench-") as tmp:
         t0 = time.perf_counter()
@@ -77,6 +113,7 @@ def main() -> None:
               f"four thesis terrains), written in {time.perf_counter() - t0:.0f} s")
         bank, cpu, wall = _timed(lambda: train_from_recordings(paths, progress=False))
         _, cpu_b, wall_b = _timed(lambda: _supervised(paths))
+        (bare, _), (chunked, n), (whole, _) = (_peak_mb(h, paths) for h in _READ)
     ks = ", ".join(f"{g} K={len(bank.model(g).class_names)}" for g in bank.gaits)
     cycles = sum(int(bank.model(g).info["n_train"]) for g in bank.gaits)
     acc = (bank.training.get("score") or {}).get("accuracy")
@@ -92,6 +129,12 @@ def main() -> None:
           f"{'-' if acc is None else f'{100 * acc:.1f} %'} (Hungarian)")
     verdict = "meets" if cpu <= TARGET_S else "MISSES"
     print(f"{verdict} the target: {cpu:.1f} s CPU on one core (<= {TARGET_S:g} s)")
+    print(f"\n{f'reading the {n} frames (peak resident)':<46}{'MB':>8}{'KB/frame':>10}"
+          f"{'vs base':>9}")
+    for name, mb in (("ours: a chunk of messages at a time", chunked),
+                     ("baseline: every message decoded at once", whole)):
+        print(f"{name:<46}{mb:>8.0f}{1024 * (mb - bare) / n:>10.2f}{mb / whole:>8.2f}x")
+    print(f"{'(the imports alone, not counted per frame)':<46}{bare:>8.0f}")
 
 
 if __name__ == "__main__":
