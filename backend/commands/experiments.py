@@ -66,10 +66,20 @@ def run(args: argparse.Namespace) -> int:
         if not dogsurf_dir().is_dir():
             raise ValueError(f"--only real: {missing_text(dogsurf_dir())} (or give your own "
                              "runs with --data FOLDER)")
-    from backend.experiments.real import imu_map
+    from backend.experiments.real import imu_map, load_windows
     from backend.experiments.suite import RealData
+    from backend.experiments.unknown import MIN_SURFACES
 
     imu_map(args.columns)  # a bad map is said before any part runs
+    if args.data is not None:
+        # your own runs: what they cannot give is an error up front, not a part skipped
+        # after the others ran (read once: the parts read the same windows again from memory)
+        found = load_windows(args.data, columns=args.columns)
+        if "unknown" in parts and len(found) < MIN_SURFACES:
+            raise ValueError(
+                f"--data {args.data}: {len(found)} surfaces with two usable runs "
+                f"({', '.join(found)}); the unknown part leaves one out and needs at least "
+                f"{MIN_SURFACES} (--only real needs 2)")
     result = headline(seed=args.seed, quick=args.quick, parts=parts,
                       progress=not args.json and sys.stderr.isatty(),
                       data=RealData(args.data, args.columns))

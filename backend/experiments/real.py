@@ -120,6 +120,9 @@ SELECT = "variance"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
 _CACHE: dict[tuple[str, str, float, int | None, int, int], SurfaceWindows] = {}
+# The note every IMU-only log has (no legs, no currents): the protocol reads the IMU only.
+_ABSENT_NOTE = "not in the log"
+
 # A reject option: (train features, test features) -> unknown score per test window.
 RejectHook = Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
 
@@ -131,16 +134,20 @@ class RealDataMissing(FileNotFoundError):
 
 class SurfaceWindows(dict[str, list[NDArray[np.float64]]]):
     """``load_windows``'s answer: a dict surface -> [array (n, 13, 3), ...] of the runs used,
-    with ``folder``, ``columns`` (the column map they were read by), ``rate_hz`` (the
-    windows' grid), ``found`` (every surface folder's name, used or not) and ``skipped``
-    ("surface/run: reason" for each run or surface left out, and runs not used)."""
+    with ``folder``, ``columns`` (the column map they were read by, as given), ``rate_hz``
+    (the windows' grid), ``found`` (every surface folder's name, used or not), ``skipped``
+    ("surface/run: reason" for each run or surface left out, and runs not used) and
+    ``notes`` ("surface/run: note" for what reading a used log noted: a header row skipped,
+    NaN dropouts)."""
 
     def __init__(self, runs: Mapping[str, list[NDArray[np.float64]]], *, folder: Path,
                  found: Sequence[str], skipped: Sequence[str],
-                 rate_hz: float = GRID_RATE_HZ, columns: str = DEFAULT_COLUMNS) -> None:
+                 rate_hz: float = GRID_RATE_HZ, columns: str = DEFAULT_COLUMNS,
+                 notes: Sequence[str] = ()) -> None:
         super().__init__(runs)
         self.folder = folder
         self.columns = str(columns)
+        self.notes = list(notes)
         self.rate_hz = float(rate_hz)
         self.found = tuple(found)
         self.skipped = list(skipped)
@@ -212,13 +219,15 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
                          f"{max_runs}")
     folder = Path(folder) if folder is not None else dogsurf_dir()
     cmap = imu_map(columns)
-    key = (str(folder.resolve()), cmap.source, window_s, max_rows, max_runs, min_windows)
+    # the map itself, not its name: two inline maps are both "inline"
+    key = (str(folder.resolve()), repr(cmap), window_s, max_rows, max_runs, min_windows)
     if key in _CACHE:
         return _CACHE[key]
     if not folder.is_dir():
         raise RealDataMissing(missing_text(folder))
     out: dict[str, list[NDArray[np.float64]]] = {}
     skipped: list[str] = []
+    notes: list[str] = []
     dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
     # Every log read first: the grid is set by all of them (what every log can hold).
     logs = {f: _read(f, cmap, max_rows) for d in dirs for f in sorted(d.glob("*.csv"))}
@@ -241,6 +250,9 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
                 skipped.append(f"{d.name}/{f.name}: left out, {why}")
             else:
                 runs.append(X)
+                fr = logs[f]
+                notes += [f"{d.name}/{f.name}: {n}" for n in getattr(fr, "notes", [])
+                          if not n.startswith(_ABSENT_NOTE)]
         if len(runs) >= 2:
             out[d.name] = runs
         else:
@@ -254,7 +266,7 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
             "at least 2 (<surface>/*.csv, two runs each)"
             + "".join(f"; {s}" for s in skipped).replace("\n", " "))
     windows = SurfaceWindows(out, folder=folder, found=[d.name for d in dirs],
-                             skipped=skipped, rate_hz=rate, columns=cmap.source)
+                             skipped=skipped, rate_hz=rate, columns=columns, notes=notes)
     _CACHE[key] = windows
     return windows
 
@@ -420,13 +432,13 @@ def describe_data(windows: Mapping[str, object]) -> str:
     """What the runs are, for the table's title: DogSurf only when the folder's surfaces are
     DogSurf's five; else the folder (real data all the same: recorded on a robot)."""
     found = tuple(getattr(windows, "found", sorted(windows)))
+    columns = getattr(windows, "columns", DEFAULT_COLUMNS)
+    own = "" if columns == DEFAULT_COLUMNS else f"; column map {columns}"
     if set(found) == DOGSURF_SURFACES:
-        return "DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU, real"
+        return f"DogSurf (Eterwait/DogSurf, arXiv 2402.03156), Unitree Go1 IMU{own}, real"
     folder = getattr(windows, "folder", None)
     where = f"in {folder}" if folder is not None else "given in memory"
-    columns = getattr(windows, "columns", DEFAULT_COLUMNS)
-    how = ("read with its column map" if columns == DEFAULT_COLUMNS
-           else f"column map {columns}")
+    how = own[2:] or "read with its column map"
     return f"IMU logs {where} (surfaces {', '.join(found)}: not DogSurf's; {how}), real"
 
 
@@ -499,6 +511,7 @@ def real_switching(*, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), folder: Path | N
                 f"for {', '.join(unmapped)}, so no gait choice can be scored"),
             "summary": summary, "wins": wins,
             "skipped": list(getattr(windows, "skipped", [])), "missing": missing,
+            "read_notes": list(getattr(windows, "notes", [])),
             "sequence_windows": per_seed,
             "unknown_detection": ("not in this table: `gaitwise experiments --only unknown` "
                                   "measures the product's unknown-terrain test on these runs "

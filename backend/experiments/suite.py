@@ -232,6 +232,7 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
                                          "gait_error_note", "skipped", "missing",
                                          "sequence_windows", "unknown_detection", "data")}
         out["real"]["columns"] = m.get("columns", re_.DEFAULT_COLUMNS)
+        out["real"]["read_notes"] = m.get("read_notes", [])
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
     out["provenance"] = label_headline(out)
@@ -403,7 +404,8 @@ def format_real(r: dict[str, Any]) -> list[str]:
             f"{k} {v}" for k, v in r["assumed_gait_map"].items()))
     # What the data could not give (runs left out, surfaces absent from a seed's sequence):
     # a line each, so a number on fewer runs or surfaces than it seems is never silent.
-    lines += [f"    note: {s}" for s in r.get("skipped", []) + r.get("missing", [])]
+    lines += [f"    note: {s}" for s in
+              r.get("skipped", []) + r.get("missing", []) + r.get("read_notes", [])]
     return lines
 
 

@@ -76,7 +76,13 @@ from numpy.typing import NDArray
 from sklearn.linear_model import LogisticRegression
 from sklearn.mixture import GaussianMixture
 
-from backend.experiments.real import DEFAULT_COLUMNS, WINDOW_S, describe_data, load_windows
+from backend.experiments.real import (
+    DEFAULT_COLUMNS,
+    WINDOW_S,
+    RealDataMissing,
+    describe_data,
+    load_windows,
+)
 from backend.experiments.tables import Table
 from backend.sim.courses import Course, get_course
 from backend.sim.simulate import simulate
@@ -396,12 +402,21 @@ def packet_features(runs: list[NDArray[np.float64]]) -> list[NDArray[np.float64]
     return [f[:, used] for f in flat]
 
 
+# Leave one surface out: the others are clustered, and clustering needs two classes.
+MIN_SURFACES = 3
+
+
 def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None,
                  columns: str = DEFAULT_COLUMNS) -> Table:
     """Leave-one-surface-out on the DogSurf runs, or the per-surface runs in ``root`` read by
     column map ``columns`` (see the module docstring); one row per fold."""
     packets = load_windows(root, columns=columns)
     surfaces = list(packets)
+    if len(surfaces) < MIN_SURFACES:
+        raise RealDataMissing(
+            f"{packets.folder}: {len(surfaces)} surfaces with two usable runs "
+            f"({', '.join(surfaces)}); leaving one out needs at least {MIN_SURFACES} (the "
+            "model clusters the others: two at least)")
     flat = packet_features([r for s in surfaces for r in packets[s][:2]])
     feats = {s: flat[2 * i:2 * i + 2] for i, s in enumerate(surfaces)}
     window_means_of = {n: {s: [window_means(f, n) for f in feats[s]] for s in surfaces}

@@ -284,23 +284,30 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
         if cmap.header:
             header = [h.strip() for h in next(rows, [])]
             start = 2
-        else:
-            first = next(rows, None)
-            if first is not None and _is_text_row(first):
-                # A map without a header on a log that has one (pandas and most loggers
-                # write one): a row with no number in it cannot be data (its time must read
-                # as one), so it is skipped, never silently.
-                notes.append(f"row 1 has no number ({', '.join(c.strip() for c in first)}): "
-                             "read as a header row and skipped (the map reads columns by "
-                             "index; [csv] header = true would name them)")
-                start = 2
-            elif first is not None:
-                rows = itertools.chain([first], rows)
         t_col = _resolve(cmap.time.column, header, path, "[time]")
         cols = {k: (_resolve(c.column, header, path, k), c) for k, c in cmap.fields.items()}
         g_col = (None if cmap.gait_column is None
                  else _resolve(cmap.gait_column, header, path, "[gait]"))
         need = max([t_col, *(i for i, _ in cols.values()), -1 if g_col is None else g_col])
+        if not cmap.header:
+            # A map without a header on a log that has one (pandas and most loggers write
+            # one): a first row with every column the map reads and no finite number in it
+            # cannot be data (its time must read as one), so it is skipped, never silently.
+            # (Fewer columns than the map reads is a wrong delimiter or map: refused there.)
+            blank = 0
+            first = next(rows, None)
+            while first is not None and not any(c.strip() for c in first):
+                blank, first = blank + 1, next(rows, None)
+            start += blank
+            if first is not None and len(first) > need and _is_text_row(first):
+                names = [" ".join(c.split()) for c in first]
+                shown = ", ".join(names[:10]) + (", ..." if len(names) > 10 else "")
+                notes.append(f"row {start} has no number ({shown}): read as a header row "
+                             "and skipped (the map reads columns by index; [csv] header = "
+                             "true would name them)")
+                start += 1
+            elif first is not None:
+                rows = itertools.chain([first], rows)
         times: list[int] = []
         values: dict[str, list[float]] = {k: [] for k in cols}
         gaits: list[str] = []
@@ -377,14 +384,15 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
 
 
 def _is_text_row(row: list[str]) -> bool:
-    """Whether a row has cells and none of them reads as a number (a header row)."""
+    """Whether a row has cells and none of them reads as a finite number (a header row:
+    a column named "nan" or "inf" is text, not a number)."""
     cells = [c.strip() for c in row if c.strip()]
     for c in cells:
         try:
-            float(c)
+            if math.isfinite(float(c)):
+                return False
         except ValueError:
             continue
-        return False
     return bool(cells)
 
 

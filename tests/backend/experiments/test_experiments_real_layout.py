@@ -195,6 +195,12 @@ def test_runs_with_a_header_row_load_as_without_one(tmp_path: Path) -> None:
     for s in a:
         for ra, rb in zip(a[s], b[s], strict=True):
             np.testing.assert_array_equal(ra, rb)
+    # ... and said: each used run's header row is a note of the table, never silent
+    assert not a.notes and len(b.notes) == 4
+    assert b.notes[0].startswith("a/run_0.csv: row 1 has no number (ax, ay")
+    table = real.real_switching(seeds=(0,), folder=named, methods=("kmeans",))
+    lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
+    assert "    note: b/run_1.csv: row 1 has no number" in "\n".join(lines)
 
 
 def test_experiments_runs_the_real_protocol_on_your_own_folder_and_column_map(
@@ -229,3 +235,35 @@ def test_experiments_runs_the_real_protocol_on_your_own_folder_and_column_map(
                     "t=0:s,current_0=1"], capsys, "gives no IMU field", "accel_x")
     assert_refused(["experiments", "--only", "courses", "--data", str(own)], capsys,
                    "read by the real parts only")
+
+
+def test_the_windows_are_those_of_the_map_they_were_read_by(tmp_path: Path) -> None:
+    folder = make_folder(tmp_path, {"a": [50, 50], "b": [50, 50]})
+    accel = real.load_windows(folder, columns="t=9:ms,accel_x=0,accel_y=1,accel_z=2")
+    gyro = real.load_windows(folder, columns="t=9:ms,gyro_x=3,gyro_y=4,gyro_z=5")
+    assert accel is not gyro  # both maps are "inline": the cache keys on the map itself
+    assert accel["a"][0][:, 0:3].any() and not accel["a"][0][:, 3:6].any()
+    assert gyro["a"][0][:, 3:6].any() and not gyro["a"][0][:, 0:3].any()
+    # the title names a map only when it is not the default, as it was given
+    assert "read with its column map" in real.describe_data(real.load_windows(folder))
+    assert "column map t=9:ms,gyro_x=3" in real.describe_data(gyro)
+    dogsurf = real.SurfaceWindows({}, folder=folder, found=sorted(real.DOGSURF_SURFACES),
+                                  skipped=[], columns="my.toml")
+    assert real.describe_data(dogsurf).startswith("DogSurf (") and "column map my.toml" in \
+        real.describe_data(dogsurf)
+
+
+def test_the_unknown_part_on_two_surfaces_is_one_clear_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from backend.experiments import unknown
+
+    folder = make_folder(tmp_path, {"ice": [50, 50], "wood": [50, 50]})
+    with pytest.raises(real.RealDataMissing, match="needs at least 3"):
+        unknown.real_unknown(root=folder)
+    assert "needs at least 3" in unknown.real_unknown_or_skip(root=folder).meta["skipped"]
+    # the CLI says so before any part runs (--only real on the same folder is fine)
+    assert_refused(["experiments", "--only", "unknown", "--data", str(folder)], capsys,
+                   "2 surfaces with two usable runs (ice, wood)", "needs at least 3")
+    assert_refused(["experiments", "--data", str(folder)], capsys, "needs at least 3")
+    assert_refused(["experiments", "--only", "real", "--data", str(tmp_path / "ice")], capsys,
+                   "0 surface(s) with two usable runs")

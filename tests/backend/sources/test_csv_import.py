@@ -248,6 +248,17 @@ def test_a_header_row_under_a_map_without_one_is_skipped_with_a_note(tmp_path: P
     named.write_text("ax,ay,az,gx,gy,gz,u1,u2,u3,t_ms\n")  # a header and no data
     with pytest.raises(CsvImportError, match="has 0 data rows"):
         read_csv(named, load_map("dogsurf"))
+    # after blank lines; with columns named nan and inf; a quoted name over two lines
+    named.write_text('\n\nax,ay,nan,inf,gy,gz,u1,u2,"u\n3",t_ms\n' + plain.read_text())
+    frames = read_csv(named, load_map("dogsurf"))
+    assert frames.block.t_ns.tolist() == a.block.t_ns.tolist()
+    note = next(n for n in frames.notes if "header row" in n)
+    assert note.startswith("row 3 has no number (ax, ay, nan, inf, gy, gz, u1, u2, u 3, t_ms)")
+    assert "\n" not in note
+    # a wrong delimiter is no header: refused at row 1 with the column count
+    named.write_text("ax;ay;az;gx;gy;gz;u1;u2;u3;t_ms\n" + plain.read_text().replace(",", ";"))
+    with pytest.raises(CsvImportError, match="row 1: has 1 columns, no column 9 for time"):
+        read_csv(named, load_map("dogsurf"))
 
 
 DOGSURF = dogsurf_dir()
