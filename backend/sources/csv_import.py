@@ -29,10 +29,11 @@ Bad input raises ``CsvImportError`` (exit 2, one line) naming the file, the row 
 wrong: a column the file does not have, a value that is not a number (or is infinite), time
 that does not increase or lies beyond a time stamp (a wrong unit: the message says which unit
 would read as a date), an unknown table, key, field or unit in the map. A first row with no
-number in it, under a map without a header, is a header row: skipped, with a note. A last row
-cut short (the file ends inside it, no newline: a logger stopped mid-write) is left out with a
-note when it no longer parses (too few columns, an empty last cell, a time out of order); a
-cut inside a number that still parses cannot be told from data. A sensor value of NaN, or
+number in it (or pandas' default names 0, 1, 2, ...), under a map without a header, is a
+header row: skipped, with a note. A last row cut short (the file ends inside it, no newline:
+a logger stopped mid-write) is left out with a note when it no longer parses (too few
+columns, an empty last cell, a time out of order); a cut inside a number that still parses
+cannot be told from data. A sensor value of NaN, or
 an empty cell, is kept (a sensor dropout) with a note of how many, in which fields and the
 first row: a packet holding one in a sensor it reads (the IMU, the currents, the reference
 leg's angle) is unusable and dropped; a NaN battery reading leaves power unmeasured there.
@@ -299,12 +300,13 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
             while first is not None and not any(c.strip() for c in first):
                 blank, first = blank + 1, next(rows, None)
             start += blank
-            if first is not None and len(first) > need and _is_text_row(first):
+            what = None if first is None or len(first) <= need else _header_kind(first)
+            if first is not None and what is not None:
                 names = [" ".join(c.split()) for c in first]
                 shown = ", ".join(names[:10]) + (", ..." if len(names) > 10 else "")
-                notes.append(f"row {start} has no number ({shown}): read as a header row "
-                             "and skipped (the map reads columns by index; [csv] header = "
-                             "true would name them)")
+                notes.append(f"row {start} {what} ({shown}): read as a header row and "
+                             "skipped (the map reads columns by index; [csv] header = true "
+                             "would name them)")
                 start += 1
             elif first is not None:
                 rows = itertools.chain([first], rows)
@@ -383,17 +385,21 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
     return CsvFrames(block, gaits or [gait] * n, notes)
 
 
-def _is_text_row(row: list[str]) -> bool:
-    """Whether a row has cells and none of them reads as a finite number (a header row:
-    a column named "nan" or "inf" is text, not a number)."""
-    cells = [c.strip() for c in row if c.strip()]
+def _header_kind(row: list[str]) -> str | None:
+    """How a first row reads as a header, or None for data: it has no finite number (a
+    column named "nan" or "inf" is text), or it is 0, 1, ..., n - 1, the column names
+    pandas writes for a frame read without a header (as data it would be a frame at
+    t = 9 ms, decades before the next)."""
+    cells = [c.strip() for c in row]
+    if cells == [str(i) for i in range(len(cells))]:
+        return "is 0, 1, 2, ... (pandas' default column names)"
     for c in cells:
         try:
-            if math.isfinite(float(c)):
-                return False
+            if c and math.isfinite(float(c)):
+                return None
         except ValueError:
             continue
-    return bool(cells)
+    return "has no number" if any(cells) else None
 
 
 def _ends_without_newline(path: Path) -> bool:

@@ -255,6 +255,12 @@ def test_a_header_row_under_a_map_without_one_is_skipped_with_a_note(tmp_path: P
     note = next(n for n in frames.notes if "header row" in n)
     assert note.startswith("row 3 has no number (ax, ay, nan, inf, gy, gz, u1, u2, u 3, t_ms)")
     assert "\n" not in note
+    # pandas' default column names (a frame read without a header, written back)
+    named.write_text(",".join(map(str, range(10))) + "\n" + plain.read_text())
+    frames = read_csv(named, load_map("dogsurf"))
+    assert frames.block.t_ns.tolist() == a.block.t_ns.tolist()
+    assert any(n.startswith("row 1 is 0, 1, 2, ... (pandas' default column names) (0, 1,")
+               for n in frames.notes)
     # a wrong delimiter is no header: refused at row 1 with the column count
     named.write_text("ax;ay;az;gx;gy;gz;u1;u2;u3;t_ms\n" + plain.read_text().replace(",", ";"))
     with pytest.raises(CsvImportError, match="row 1: has 1 columns, no column 9 for time"):
