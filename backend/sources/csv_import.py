@@ -69,6 +69,9 @@ MAPS_DIR = Path(__file__).with_name("maps")
 _CSV_KEYS = ("header", "delimiter")
 _TIME_KEYS = ("column", "unit")
 _GAIT_KEYS = ("column",)
+# A step between frames longer than this is noted (a paused logger, or a first row of
+# column numbers read as data): no packet spans it, and a console timeline would.
+GAP_NOTE_NS = 60 * 1_000_000_000
 # What an int64 of ns holds: +-292 years around 1970.
 _MAX_NS = 2**63 - 1
 UNITS_NS: dict[str, int] = {"s": 1_000_000_000, "ms": 1_000_000, "us": 1_000, "ns": 1}
@@ -363,13 +366,20 @@ def _read_csv(path: Path, cmap: ColumnMap, gait: str, max_rows: int | None) -> C
     if len(times) < 2:
         raise CsvImportError(f"{path} has {len(times)} data rows; at least 2 are needed")
     n = len(times)
+    t_arr = np.asarray(times, dtype=np.int64)
+    steps = np.diff(t_arr)
+    at = int(np.argmax(steps))
+    if steps[at] > GAP_NOTE_NS:  # kept (a paused logger is a fact of the log), but said
+        notes.append(f"the time jumps by {_duration(int(steps[at]))} after data row {at + 1} "
+                     f"of {n}: a pause in the log, or a row that is not data (a packet "
+                     "across the jump is not made)")
 
     def stack(names: list[str]) -> np.ndarray:
         return np.stack([np.asarray(values[k]) if k in values else np.zeros(n)
                          for k in names], axis=1)
 
     block = FrameBlock(
-        t_ns=np.asarray(times, dtype=np.int64),
+        t_ns=t_arr,
         leg_angle_rad=stack([f"leg_angle_{i}" for i in range(6)]),
         motor_current_a=stack([f"current_{i}" for i in range(6)]),
         accel_mps2=stack(["accel_x", "accel_y", "accel_z"]),
@@ -400,6 +410,16 @@ def _header_kind(row: list[str]) -> str | None:
         except ValueError:
             continue
     return "has no number" if any(cells) else None
+
+
+def _duration(ns: int) -> str:
+    """A time step in words, in the unit that reads best."""
+    sec = ns / 1e9
+    for unit, size in (("years", 365.25 * 86400.0), ("days", 86400.0), ("h", 3600.0),
+                       ("min", 60.0)):
+        if sec >= size:
+            return f"{sec / size:.1f} {unit}"
+    return f"{sec:.1f} s"
 
 
 def _ends_without_newline(path: Path) -> bool:

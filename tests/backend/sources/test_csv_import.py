@@ -261,6 +261,13 @@ def test_a_header_row_under_a_map_without_one_is_skipped_with_a_note(tmp_path: P
     assert frames.block.t_ns.tolist() == a.block.t_ns.tolist()
     assert any(n.startswith("row 1 is 0, 1, 2, ... (pandas' default column names) (0, 1,")
                for n in frames.notes)
+    assert not any("time jumps" in n for n in frames.notes)
+    # a stray first row of data from 1970: a frame decades before the next, said
+    named.write_text("0,0,0,0,0,0,0,0,0,5\n" + plain.read_text())
+    frames = read_csv(named, load_map("dogsurf"))
+    assert len(frames.block) == 21
+    assert any(n.startswith("the time jumps by 52.1 years after data row 1 of 21")
+               for n in frames.notes), frames.notes
     # a wrong delimiter is no header: refused at row 1 with the column count
     named.write_text("ax;ay;az;gx;gy;gz;u1;u2;u3;t_ms\n" + plain.read_text().replace(",", ";"))
     with pytest.raises(CsvImportError, match="row 1: has 1 columns, no column 9 for time"):
