@@ -33,8 +33,9 @@ def register(subparsers: Any) -> None:
                    + "; ".join(f"{k} ({v})" for k, v in OPTIONAL_HELP.items()))
     p.add_argument("--data", type=Path, default=None, metavar="FOLDER",
                    help="the real parts (real, unknown) on your robot's runs: FOLDER/<surface>/"
-                   "*.csv, at least two runs per surface and two surfaces (default: "
-                   "../shared/data/dogsurf)")
+                   "*.csv (CSV logs, read by --columns) or *.mcap (gaitwise recordings, e.g. "
+                   "from import-ros2); two runs per surface, two surfaces (three for "
+                   "unknown) (default: ../shared/data/dogsurf)")
     p.add_argument("--columns", default="dogsurf", metavar="MAP",
                    help="the column map the runs are read by, as gaitwise import-csv takes it: "
                    "a shipped name, a TOML file or inline (default: dogsurf)")
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if args.data is not None and not args.data.is_dir():
         what = "not a folder" if args.data.exists() else "no such folder"
         raise ValueError(f"--data {args.data}: {what}; give the folder of per-surface runs "
-                         "(FOLDER/<surface>/*.csv)")
+                         "(FOLDER/<surface>/*.csv or *.mcap)")
     if "real" in parts and args.data is None:
         from backend.core.shared_data import dogsurf_dir, missing_text
 

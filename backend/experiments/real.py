@@ -34,15 +34,18 @@ forward-backward smoothed over the whole sequence (it sees the future; the other
 
 Other robots' logs in the same layout (``<folder>/<surface>/*.csv``, read by the ``dogsurf``
 column map or the robot's own, ``columns=``: ``gaitwise experiments --only real --data FOLDER
---columns MAP``) run the same protocol, and nothing they lack is silent: a run that does not
-read or has fewer usable windows than one stretch (``SEG_RANGE[1]``) is left out, a later run
-of its surface takes its place, a surface with fewer than two usable runs is left out, runs
-past the first two are not used; each with its reason in ``skipped``, printed as a note.
-Fewer than two surfaces left is ``RealDataMissing``. A seed's sequence that misses a surface
-(a short run ran out first) is in ``missing`` (windows per surface: ``sequence_windows``); one
-with fewer than two surfaces cannot be scored and raises ValueError. The title says DogSurf
-only for a folder of DogSurf's five surfaces, and the gait error needs every surface in
-``ASSUMED_GAIT_MAP`` (else None, printed n/a: an unknown name would make it a surface error).
+--columns MAP``; or gaitwise recordings, ``*.mcap``, e.g. ROS 2 bags after ``gaitwise
+import-ros2``, whose IMU the windows read) run the same protocol, and nothing they lack is
+silent: a run that does not read or has fewer usable windows than one stretch
+(``SEG_RANGE[1]``) is left out, a later run of its surface takes its place, a surface with
+fewer than two usable runs is left out, runs past the first two are not used; each with its
+reason in ``skipped``, printed as a note. Fewer than two surfaces left is
+``RealDataMissing``. Windows are cached per folder, map and the runs' sizes and times. A
+seed's sequence that misses a surface (a short run ran out first) is in ``missing`` (windows
+per surface: ``sequence_windows``); one with fewer than two surfaces cannot be scored and
+raises ValueError. The title says DogSurf only for a folder of DogSurf's five surfaces, and
+the gait error needs every surface in ``ASSUMED_GAIT_MAP`` (else None, printed n/a: an
+unknown name would make it a surface error).
 
 Measured (held-out accuracy, 5 seeds, mean +- sd; wins = seeds on which the TDC variant beats
 both k-means and GMM): PCA by variance (before, ec60e4f): TDC linear 42.4 +- 4.9 (2/5), TDC
@@ -82,6 +85,9 @@ from sklearn.metrics import roc_auc_score
 from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments import decide
 from backend.experiments.tables import Table
+from backend.recording import Recording
+from backend.recording.errors import MissingChannelError, RecordingError
+from backend.recording.reader import SENSORS
 from backend.sources.csv_import import (
     ColumnMap,
     CsvFrames,
@@ -113,13 +119,16 @@ IMU_SENSORS: tuple[str, ...] = ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro
 SEG_RANGE = (10, 40)
 # The column map the runs are read by, unless told (``load_windows(columns=...)``).
 DEFAULT_COLUMNS = "dogsurf"
+# What a surface folder's runs may be: CSV logs (read by the column map) and gaitwise
+# recordings (``*.mcap``: recorded, simulated, or imported from ROS 2 or CSV).
+RUN_SUFFIXES = (".csv", ".mcap")
 # Which principal axes the features keep (``GaitFeatures(select=...)``): the largest by
 # variance, as the product's window models (``backend.models.training.FEATURES_BY_PACKETS``;
 # "persistence" until 2a847f9, see the module docstring).
 SELECT = "variance"
 
 # (n_windows, 13, 3) per run, per surface; cached per folder (parsing is the slow part).
-_CACHE: dict[tuple[str, str, float, int | None, int, int], SurfaceWindows] = {}
+_CACHE: dict[tuple[object, ...], SurfaceWindows] = {}
 # The note every IMU-only log has (no legs, no currents): the protocol reads the IMU only.
 _ABSENT_NOTE = "not in the log"
 
@@ -153,12 +162,37 @@ class SurfaceWindows(dict[str, list[NDArray[np.float64]]]):
         self.skipped = list(skipped)
 
 
+def runs_in(folder: Path) -> list[Path]:
+    """A surface folder's runs, in name order: CSV logs and gaitwise recordings."""
+    return sorted(f for f in folder.iterdir()
+                  if f.is_file() and f.suffix.lower() in RUN_SUFFIXES)
+
+
 def _read(path: Path, cmap: ColumnMap, max_rows: int | None) -> CsvFrames | str:
     """A run's frames, or why it does not read."""
+    if path.suffix.lower() == ".mcap":
+        return _read_recording(path, max_rows)
     try:
         return read_csv(path, cmap, max_rows=max_rows)
     except CsvImportError as exc:
         return f"unreadable: {exc}"
+
+
+def _read_recording(path: Path, max_rows: int | None) -> CsvFrames | str:
+    """A gaitwise recording's sensor frames (recorded, simulated, or imported by import-csv
+    or import-ros2), or why it does not read; its notes (frames the pipeline cannot use)."""
+    try:
+        track = Recording.open(path, topics={SENSORS}).sensors()
+    except MissingChannelError as exc:
+        return (f"unreadable: {exc} (a ROS 2 bag? `gaitwise import-ros2` makes a gaitwise "
+                "recording of it)")
+    except (RecordingError, OSError) as exc:
+        return f"unreadable: {exc}"
+    block, gaits = track.block, list(track.gaits)
+    if max_rows is not None:
+        block, gaits = block.slice(0, max_rows), gaits[:max_rows]
+    note = track.problems_note()
+    return CsvFrames(block, gaits, [note] if note else [])
 
 
 def _run_windows(frames: CsvFrames | str, *, window_s: float, rate_hz: float,
@@ -219,22 +253,25 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
                          f"{max_runs}")
     folder = Path(folder) if folder is not None else dogsurf_dir()
     cmap = imu_map(columns)
-    # the map itself, not its name: two inline maps are both "inline"
-    key = (str(folder.resolve()), repr(cmap), window_s, max_rows, max_runs, min_windows)
-    if key in _CACHE:
-        return _CACHE[key]
     if not folder.is_dir():
         raise RealDataMissing(missing_text(folder))
+    dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+    # The map itself, not its name (two inline maps are both "inline"), and every run's
+    # size and time: a run added, removed or rewritten is read afresh.
+    stats = tuple((str(f), f.stat().st_size, f.stat().st_mtime_ns)
+                  for d in dirs for f in runs_in(d))
+    key = (str(folder.resolve()), repr(cmap), window_s, max_rows, max_runs, min_windows, stats)
+    if key in _CACHE:
+        return _CACHE[key]
     out: dict[str, list[NDArray[np.float64]]] = {}
     skipped: list[str] = []
     notes: list[str] = []
-    dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
     # Every log read first: the grid is set by all of them (what every log can hold).
-    logs = {f: _read(f, cmap, max_rows) for d in dirs for f in sorted(d.glob("*.csv"))}
+    logs = {f: _read(f, cmap, max_rows) for d in dirs for f in runs_in(d)}
     rate = grid_rate_for([log_rate_hz(fr.block.t_ns) for fr in logs.values()
                           if not isinstance(fr, str)])
     for d in dirs:
-        files = sorted(d.glob("*.csv"))
+        files = runs_in(d)
         runs: list[NDArray[np.float64]] = []
         for i, f in enumerate(files):
             if len(runs) == max_runs:
@@ -257,13 +294,14 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
             out[d.name] = runs
         else:
             skipped.append(f"{d.name}: left out, {len(runs)} usable run(s) of {len(files)} "
-                           "*.csv; 2 are needed (train on the first, test on the second)")
+                           "run file(s); 2 are needed (train on the first, test on the "
+                           "second)")
     if len(out) < 2:
         raise RealDataMissing(
             f"{folder}: {len(out)} surface(s) with two usable runs "
             f"({', '.join(out) or 'none'}) among {len(dirs)} surface folder(s) found"
             f" ({', '.join(d.name for d in dirs) or 'none'}); the switching protocol needs "
-            "at least 2 (<surface>/*.csv, two runs each)"
+            "at least 2 (<surface>/*.csv or *.mcap, two runs each)"
             + "".join(f"; {s}" for s in skipped).replace("\n", " "))
     windows = SurfaceWindows(out, folder=folder, found=[d.name for d in dirs],
                              skipped=skipped, rate_hz=rate, columns=columns, notes=notes)

@@ -59,7 +59,7 @@ def test_a_short_run_is_left_out_with_its_reason_and_a_third_run_replaces_it(
     assert "b/run_1.csv: left out, 4 usable 1 s windows" in text
     assert "fewer than the 40" in text
     assert "c/run_1.csv: left out" in text
-    assert "c: left out, 1 usable run(s) of 2 *.csv; 2 are needed" in text
+    assert "c: left out, 1 usable run(s) of 2 run file(s); 2 are needed" in text
     assert "a: 1 more run(s) not used (run_2.csv)" in text  # a's third run: said, not used
     assert w.found == ("a", "b", "c")
 
@@ -77,10 +77,10 @@ def test_a_single_run_surface_is_dropped_and_said_in_the_table(tmp_path: Path) -
     folder = make_folder(tmp_path, {"a": [50, 50], "b": [50, 50], "c": [50]})
     table = real.real_switching(seeds=(0,), folder=folder, methods=("kmeans",))
     assert table.meta["surfaces"] == ["a", "b"]
-    assert table.meta["skipped"] == ["c: left out, 1 usable run(s) of 1 *.csv; 2 are needed "
-                                     "(train on the first, test on the second)"]
+    assert table.meta["skipped"] == ["c: left out, 1 usable run(s) of 1 run file(s); 2 are "
+                                     "needed (train on the first, test on the second)"]
     lines = format_real(headline_from({"real_switching": table}, seed=0, quick=False)["real"])
-    assert "    note: c: left out, 1 usable run(s) of 1 *.csv" in "\n".join(lines)
+    assert "    note: c: left out, 1 usable run(s) of 1 run file(s)" in "\n".join(lines)
 
 
 def test_fewer_than_two_surfaces_left_is_one_clear_error_line(
@@ -267,3 +267,34 @@ def test_the_unknown_part_on_two_surfaces_is_one_clear_error(
     assert_refused(["experiments", "--data", str(folder)], capsys, "needs at least 3")
     assert_refused(["experiments", "--only", "real", "--data", str(tmp_path / "ice")], capsys,
                    "0 surface(s) with two usable runs")
+
+
+def test_gaitwise_recordings_are_runs_as_their_csv_logs_are(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    from backend.sources.csv_import import import_csv
+
+    src = make_folder(tmp_path / "csv", {"a": [50, 50], "b": [50, 50]})
+    rec = tmp_path / "rec"
+    for f in src.rglob("*.csv"):  # each log as import-csv (or import-ros2) would leave it
+        out = rec / f.relative_to(src).with_suffix(".mcap")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        import_csv(f, out, "dogsurf")
+    a, b = real.load_windows(src), real.load_windows(rec)
+    assert sorted(b) == ["a", "b"] and not b.skipped and b.rate_hz == a.rate_hz
+    for s in a:
+        for ra, rb in zip(a[s], b[s], strict=True):
+            np.testing.assert_allclose(rb, ra, rtol=1e-12, atol=1e-12)
+    # a bag that is not a gaitwise recording: left out, saying what would read it
+    bag = rec / "a" / "run_2.mcap"
+    with open(bag, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        w.add_message(w.register_channel("/imu", "cdr", 0), 0, b"\0\1", 0)
+        w.finish()
+    c = real.load_windows(rec)
+    assert "a: 1 more run(s) not used (run_2.mcap)" in "\n".join(c.skipped)
+    (rec / "a" / "run_0.mcap").unlink()  # read afresh: the folder's runs changed
+    with pytest.raises(real.RealDataMissing, match=r"a/run_2.mcap: left out, unreadable: "
+                       r"recording .* has no /robot/sensors messages .*import-ros2"):
+        real.load_windows(rec)
