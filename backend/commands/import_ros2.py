@@ -17,12 +17,13 @@ def register(subparsers: Any) -> None:
         "import-ros2",
         help="convert a ROS 2 MCAP bag (Imu, JointState, BatteryState) to a recording",
         description="Read a ROS 2 bag in MCAP format (no ROS install needed) and write a "
-        "gaitwise recording with /robot/sensors at 50 Hz: sensor_msgs/msg/Imu "
+        "gaitwise recording with /robot/sensors: sensor_msgs/msg/Imu "
         "(linear_acceleration, angular_velocity), sensor_msgs/msg/JointState (position = leg "
-        "angles, effort = motor currents; six legs by joint name) and sensor_msgs/msg/"
-        "BatteryState (voltage, current; ROS's negative discharge current becomes positive "
-        "battery_a). Streams with different rates and timestamps are interpolated onto one "
-        "50 Hz grid (leg angles unwrapped first). Each topic is found by its message type "
+        "angles, effort = motor currents; up to six legs by joint name; none for an IMU-only "
+        "robot) and sensor_msgs/msg/BatteryState (voltage, current; ROS's negative discharge "
+        "current becomes positive battery_a). Streams with different rates and timestamps are "
+        "interpolated onto one grid at the IMU's rate, 50-500 Hz (leg angles unwrapped "
+        "first; --rate sets it). Each topic is found by its message type "
         "when the bag has one topic of that type; name it with --imu-topic, --joint-topic or "
         "--battery-topic when it has several. BAG is read only; OUT is never BAG and an "
         "existing OUT is replaced only with --force.",
@@ -35,14 +36,20 @@ def register(subparsers: Any) -> None:
     p.add_argument("--imu-topic", default="auto",
                    help="sensor_msgs/msg/Imu topic (default auto: the bag's one Imu topic)")
     p.add_argument("--joint-topic", default="auto",
-                   help="sensor_msgs/msg/JointState topic (default auto: the one of that type)")
+                   help="sensor_msgs/msg/JointState topic (default auto: the one of that "
+                   "type); 'none' to import the IMU alone (a wheeled or IMU-only robot: leg "
+                   "angles and currents 0)")
     p.add_argument("--battery-topic", default="auto",
                    help="sensor_msgs/msg/BatteryState topic (default auto: the one of that "
                    "type, or none; 'none' to import without battery)")
     p.add_argument("--joint-names", default=None, metavar="a,b,c,d,e,f",
-                   help="the six leg joints in leg order left_front, left_middle, left_rear, "
-                   "right_front, right_middle, right_rear (default: the robot profile's, "
+                   help="the leg joints, one per leg, in leg order left_front, left_middle, "
+                   "left_rear, right_front, right_middle, right_rear; fewer than six fill the "
+                   "first legs, e.g. a quadruped's four hips (default: the robot profile's, "
                    "else those names)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="the frames' grid rate (default: the IMU's own, 50-500 Hz; a lower "
+                   "rate folds the IMU's vibration above half of it onto lower frequencies)")
     p.add_argument("--effort", choices=("current", "torque"), default=None,
                    help="what JointState effort holds: motor current in A, or joint torque "
                    "in N m (most robots; needs --torque-constant). Default: the robot "
@@ -107,19 +114,22 @@ def run(args: argparse.Namespace) -> int:
     opts = effort_options(args)
     source = opts.pop("source")
     battery = None if args.battery_topic.lower() in ("", "none") else args.battery_topic
+    joints = None if args.joint_topic.lower() in ("", "none") else args.joint_topic
     report = import_ros2(args.bag, args.output, imu_topic=args.imu_topic,
-                         joint_topic=args.joint_topic, battery_topic=battery,
-                         gait=args.gait, force=args.force, **opts)
+                         joint_topic=joints, battery_topic=battery,
+                         gait=args.gait, force=args.force, rate_hz=args.rate, **opts)
     effort = {**report.effort, "from": source,
               "description": describe_effort(report.effort, source)}
     if args.json:
         print(json.dumps({"output": args.output, "frames": report.frames,
                           "start_ns": report.start_ns, "end_ns": report.end_ns,
+                          "rate_hz": report.rate_hz,
                           "topics": report.topics, "roles": report.roles, "gaits": report.gaits,
                           "effort": effort, "notes": report.notes}, indent=2))
         return 0
     span = (report.end_ns - report.start_ns) / 1e9
-    print(f"wrote {report.frames} frames (50 Hz, {span:.2f} s) to {args.output}")
+    print(f"wrote {report.frames} frames ({report.rate_hz:g} Hz, {span:.2f} s) to "
+          f"{args.output}")
     for topic, n in report.topics.items():
         print(f"  {topic}: {n} messages")
     print(f"  gaits: {', '.join(report.gaits)}")

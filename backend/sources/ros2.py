@@ -1,7 +1,7 @@
 """ROS 2 bag import: sensor_msgs Imu, JointState and BatteryState -> a gaitwise recording.
 
 Reads a ROS 2 MCAP bag (CDR, ``ros2msg`` schemas) with mcap-ros2-support — no ROS needed —
-and writes /robot/sensors at 50 Hz:
+and writes /robot/sensors on a grid at the IMU's own rate (50-500 Hz; ``rate_hz`` sets it):
 
 - ``sensor_msgs/msg/Imu``: ``linear_acceleration`` -> accel_mps2, ``angular_velocity`` ->
   gyro_radps;
@@ -9,15 +9,21 @@ and writes /robot/sensors at 50 Hz:
   motor_current_a, six legs picked by joint name (default: the facts.json leg names).
   ``effort`` is a motor current (A) only on some robots; on most it is a torque (N m):
   ``effort="torque"`` with ``torque_constant_nm_per_a`` turns it into amps (I = tau / k_t),
-  as the live link's robot profile does (``joints.effort``);
+  as the live link's robot profile does (``joints.effort``). Fewer than six names (a
+  quadruped's four legs) fill the first legs, the others read 0; ``joint_topic=None`` imports
+  an IMU-only robot (wheeled, or legs not logged): every leg angle and current is 0, and the
+  recording's sensors say so (a model trained on it is refused on legs and currents);
 - ``sensor_msgs/msg/BatteryState``: ``voltage`` -> battery_v, ``current`` -> battery_a. ROS
   reports discharge as negative current; gaitwise's battery_a is positive while the robot
   draws power, so the sign is flipped (``battery_discharge_positive=True`` keeps it).
 
 Streams arrive at their own rates and times (``header.stamp``; the log time when the stamp is
-zero). They are aligned onto one 50 Hz grid over the span all streams cover: IMU, currents and
+zero). They are aligned onto one grid over the span all streams cover: IMU, currents and
 battery are interpolated linearly; leg angles are unwrapped, interpolated and wrapped again,
-so a leg passing +-pi does not swing through zero.
+so a leg passing +-pi does not swing through zero. The grid runs at the IMU's rate (to the
+nearest Hz, 50-500 Hz, ``pipeline.windows.grid_rate_for``): sampling a 200 Hz IMU at 50 Hz
+folded its vibration above 25 Hz onto lower frequencies (a 70 Hz chatter read as 20 Hz),
+and the window statistics of a fast robot need it. Each stream's rate is in the notes.
 
 A bag is a ``.mcap`` file or a ``ros2 bag record -s mcap`` folder, and each stream's topic is
 found by its message type unless named (``backend.sources.ros2_bag``). The bag is only read;
@@ -25,7 +31,9 @@ the output is a new file (``backend.recording.output``), never the bag by any pa
 
 The bag does not say which gait was walked; ``gait="auto"`` picks, per 2 s window, the Table
 5-1 gait (A-D) whose cycle frequency is nearest the legs' mean turning rate, or ``swim`` when
-the legs oscillate instead of turning. Pass a catalogue name to use one gait throughout.
+the legs oscillate instead of turning (an RHex leg turns; a quadruped's joints swing, so
+they read as swimming: a note says so). Pass a catalogue name to use one gait throughout;
+without joints "auto" is gait A, noted.
 """
 
 from __future__ import annotations
@@ -57,8 +65,10 @@ from backend.sources.ros2_bag import (
     bag_files,
     pick_topics,
 )
-from pipeline.frames import FRAME_PERIOD_NS, FrameBlock
+from pipeline.frames import FrameBlock
 from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS
+from pipeline.packets import SENSOR_NAMES
+from pipeline.windows import MAX_GRID_RATE_HZ, grid_rate_for, log_rate_hz
 
 __all__ = ["AUTO", "BATTERY_TYPE", "IMU_TYPE", "JOINT_TYPE", "MSGDEFS", "ImportReport",
            "estimate_gaits", "import_ros2"]
@@ -139,6 +149,7 @@ class ImportReport:
     # How JointState effort became motor current: {"effort": "current" | "torque",
     # "torque_constant_nm_per_a": k or None}.
     effort: dict[str, Any] = field(default_factory=dict)
+    rate_hz: float = 50.0  # the frames' grid
 
 
 def _stamp_ns(msg: Any, log_time: int) -> int:
@@ -194,8 +205,9 @@ def _check_output(out: Path, bag: Path, *, force: bool) -> None:
 def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes: list[str]
                   ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
     t = np.empty(len(msgs), dtype=np.int64)
-    pos = np.empty((len(msgs), 6))
-    eff = np.empty((len(msgs), 6))
+    n_legs = len(joint_names)
+    pos = np.zeros((len(msgs), 6))  # legs past the names read 0 (a quadruped has four)
+    eff = np.zeros((len(msgs), 6))
     positional_noted = False
     for k, (log_t, m) in enumerate(msgs):
         t[k] = _stamp_ns(m, log_t)
@@ -204,24 +216,39 @@ def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes
             missing = [j for j in joint_names if j not in names]
             if missing:
                 raise RecordingError(
-                    f"JointState at t={t[k]} ns lacks joints {missing}; it names {names}. "
-                    "Give the six leg joints in leg order with --joint-names a,b,c,d,e,f")
+                    f"JointState at t={t[k]} ns lacks joints {missing}; it names "
+                    f"{_names_text(names)}. Give the leg joints in leg order with "
+                    "--joint-names a,b,c,... (up to six, one per leg: a quadruped's four "
+                    "hips or knees), or --joint-topic none for an IMU-only import")
             idx = [names.index(j) for j in joint_names]
-        elif len(m.position) == 6:
+        elif len(m.position) == 6 and n_legs == 6:
             idx = list(range(6))
             if not positional_noted:
                 notes.append("JointState messages carry no names: took positions in leg order")
                 positional_noted = True
         else:
             raise RecordingError(f"JointState at t={t[k]} ns has no names and "
-                                 f"{len(m.position)} positions; expected six named joints")
+                                 f"{len(m.position)} positions; expected named joints "
+                                 "(--joint-names), or --joint-topic none")
         if len(m.effort) < len(names or idx) or not len(m.effort):
             raise RecordingError(
                 f"JointState at t={t[k]} ns has {len(m.effort)} efforts for "
                 f"{len(names or idx)} joints; motor currents (effort) are required")
-        pos[k] = [m.position[i] for i in idx]
-        eff[k] = [m.effort[i] for i in idx]
+        pos[k, :n_legs] = [m.position[i] for i in idx]
+        eff[k, :n_legs] = [m.effort[i] for i in idx]
     return t, pos, eff
+
+
+def _rate_hz(t_ns: NDArray[np.int64]) -> float:
+    """A stream's mean message rate over its span (Hz; NaN for one message)."""
+    span = int(t_ns.max()) - int(t_ns.min()) if len(t_ns) else 0
+    return (len(t_ns) - 1) * 1e9 / span if span > 0 else math.nan
+
+
+def _names_text(names: Sequence[str]) -> str:
+    """A JointState's joint names for a message: the first 12, and how many more."""
+    shown = ", ".join(map(str, names[:12]))
+    return f"[{shown}{f', ... ({len(names)} in all)' if len(names) > 12 else ''}]"
 
 
 def estimate_gaits(t_ns: NDArray[np.int64], leg_angle_rad: NDArray[np.float64]) -> list[str]:
@@ -230,7 +257,8 @@ def estimate_gaits(t_ns: NDArray[np.int64], leg_angle_rad: NDArray[np.float64]) 
     unwrapped = np.unwrap(leg_angle_rad, axis=0)
     candidates = sorted({TERRAIN_GAITS[k] for k in TERRAIN_GAITS})
     fcs = np.array([CATALOGUE[g].fc_hz for g in candidates])
-    window = max(2, int(round(_GAIT_WINDOW_S * 1e9 / FRAME_PERIOD_NS)))
+    step_ns = float(np.median(np.diff(t_ns))) if n > 1 else 1.0
+    window = max(2, int(round(_GAIT_WINDOW_S * 1e9 / max(step_ns, 1.0))))
     out: list[str] = []
     for start in range(0, n, window):
         stop = min(n, start + window)
@@ -249,12 +277,13 @@ def estimate_gaits(t_ns: NDArray[np.int64], leg_angle_rad: NDArray[np.float64]) 
 
 
 def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
-                joint_topic: str = AUTO, battery_topic: str | None = AUTO,
+                joint_topic: str | None = AUTO, battery_topic: str | None = AUTO,
                 joint_names: Sequence[str] = LEG_NAMES, gait: str = "auto",
                 battery_discharge_positive: bool = False, force: bool = False,
-                effort: str = "current", torque_constant_nm_per_a: float | None = None
-                ) -> ImportReport:
-    """Convert a ROS 2 MCAP bag to a gaitwise recording with /robot/sensors at 50 Hz.
+                effort: str = "current", torque_constant_nm_per_a: float | None = None,
+                rate_hz: float | None = None) -> ImportReport:
+    """Convert a ROS 2 MCAP bag to a gaitwise recording with /robot/sensors on a grid at the
+    IMU's rate.
 
     Parameters
     ----------
@@ -267,10 +296,12 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
     imu_topic, joint_topic, battery_topic : str
         Topics of the three message types; ``"auto"`` takes the one topic of that type
         (an error naming them when several share it); ``battery_topic=None`` imports
-        without battery (battery_v and battery_a are then 0, as when "auto" finds none).
-    joint_names : sequence of 6 str
+        without battery (battery_v and battery_a are then 0, as when "auto" finds none);
+        ``joint_topic=None`` without joints (an IMU-only robot: leg angles and currents 0).
+    joint_names : sequence of 1-6 str
         Leg joints in gaitwise leg order (left_front, left_middle, left_rear, right_front,
-        right_middle, right_rear).
+        right_middle, right_rear); fewer than six fill the first legs (leg 0, the packets'
+        reference leg, is the first name), the others read 0.
     gait : str
         "auto" (estimated per 2 s window) or a catalogue gait name.
     effort : {"current", "torque"}
@@ -279,20 +310,28 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
     torque_constant_nm_per_a : float, optional
         The motors' torque constant k_t (N m per A); required, finite and > 0 with
         ``effort="torque"``, refused with ``"current"`` (it would be ignored).
+    rate_hz : float, optional
+        The frames' grid rate; None: the IMU's own, to the nearest Hz, 50-500 Hz.
     """
     effort_info = check_effort(effort, torque_constant_nm_per_a)
     bag, out = Path(bag), Path(out)
     joint_names = list(joint_names)
-    if len(joint_names) != 6 or len(set(joint_names)) != 6:
-        raise ValueError(f"joint names must be six different names in leg order "
-                         f"{list(LEG_NAMES)}, got {joint_names}")
+    if joint_topic is not None and not (1 <= len(joint_names) <= 6
+                                        and len(set(joint_names)) == len(joint_names)):
+        raise ValueError(f"joint names must be 1-6 different names, one per leg in leg order "
+                         f"{list(LEG_NAMES)} (a quadruped's four legs fill the first four), "
+                         f"got {joint_names}")
     if gait != "auto" and gait not in CATALOGUE:
         raise ValueError(f"gait must be 'auto' or one of {sorted(CATALOGUE)}, got {gait!r}")
+    if rate_hz is not None and not (math.isfinite(rate_hz)
+                                    and 1.0 <= rate_hz <= MAX_GRID_RATE_HZ):
+        raise ValueError(f"the frame rate must be a number of Hz in 1-{MAX_GRID_RATE_HZ:g}, "
+                         f"got {rate_hz!r}")
     _check_output(out, bag, force=force)
     msgs, found, topics, notes = _read_bag(
         bag, {"imu": imu_topic, "joint": joint_topic, "battery": battery_topic})
-    imu_topic, joint_topic = topics["imu"], topics["joint"]
-    battery_topic = topics.get("battery")
+    imu_topic = topics["imu"]
+    joint_topic, battery_topic = topics.get("joint"), topics.get("battery")
     for role, topic in topics.items():
         if len(msgs[topic]) < 2:
             raise RecordingError(f"{role} topic {topic} has {len(msgs[topic])} messages in "
@@ -303,50 +342,96 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
                     for _, m in imu])
     gyr = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                     for _, m in imu])
-    t_j, pos, eff = _joint_series(msgs[joint_topic], joint_names, notes)
-    spans = [(t_imu.min(), t_imu.max()), (t_j.min(), t_j.max())]
+    series = {"imu": (t_imu, np.hstack([acc, gyr]))}
+    rates = {"imu": _rate_hz(t_imu)}
+    if joint_topic is not None:
+        t_j, pos, eff = _joint_series(msgs[joint_topic], joint_names, notes)
+        series["leg_angle"], series["effort"] = (t_j, pos), (t_j, eff)
+        rates["joint"] = _rate_hz(t_j)
     if battery_topic:
         bat = msgs[battery_topic]
         t_b = np.array([_stamp_ns(m, lt) for lt, m in bat], dtype=np.int64)
         sign = 1.0 if battery_discharge_positive else -1.0
-        vb = np.array([[m.voltage, sign * m.current] for _, m in bat], dtype=np.float64)
-        spans.append((t_b.min(), t_b.max()))
-    t0, t1 = max(s[0] for s in spans), min(s[1] for s in spans)
-    if t1 - t0 < FRAME_PERIOD_NS:
+        series["battery"] = (t_b, np.array([[m.voltage, sign * m.current] for _, m in bat],
+                                           dtype=np.float64))
+        rates["battery"] = _rate_hz(t_b)
+    # the IMU's rate with its pauses left out (``log_rate_hz``), as a window grid reads it
+    grid_hz = float(rate_hz) if rate_hz is not None else grid_rate_for([log_rate_hz(t_imu)])
+    period_ns = int(round(1e9 / grid_hz))
+    spans = {name: (int(t.min()), int(t.max())) for name, (t, _) in series.items()}
+    t0, t1 = max(a for a, _ in spans.values()), min(b for _, b in spans.values())
+    if t1 - t0 < period_ns:
         raise RecordingError(
             f"the streams of {bag} do not overlap in time (common span "
-            f"{max(0, t1 - t0) / 1e9:.3f} s); check the topics' header stamps")
+            f"{max(0, t1 - t0) / 1e9:.3f} s; "
+            + ", ".join(f"{k} {a / 1e9:.3f}..{b / 1e9:.3f} s" for k, (a, b) in spans.items())
+            + "); check the topics' header stamps (a stamp of 0 takes the bag's record time)")
+    notes.append("streams: " + ", ".join(f"{k} {v:.4g} Hz" for k, v in rates.items())
+                 + f"; frames on a {grid_hz:g} Hz grid"
+                 + (" (the IMU's rate)" if rate_hz is None else ""))
+    if rates["imu"] > 1.05 * grid_hz:
+        notes.append(f"the IMU ({rates['imu']:.4g} Hz) is faster than the grid: what it "
+                     f"holds above {grid_hz / 2:g} Hz folds onto lower frequencies")
     # One aligner for import and the live link (backend/sources/align.py).
-    series = {"imu": (t_imu, np.hstack([acc, gyr])), "leg_angle": (t_j, pos),
-              "effort": (t_j, eff)}
-    if battery_topic:
-        series["battery"] = (t_b, vb)
-    grid, aligned, _ = align_arrays(series, [s for s in ROS_STREAMS if s.name in series])
+    grid, aligned, _ = align_arrays(series, [s for s in ROS_STREAMS if s.name in series],
+                                    period_ns=period_ns)
     accel, gyro = aligned["imu"][:, :3], aligned["imu"][:, 3:]
-    angles, currents = aligned["leg_angle"], aligned["effort"]
-    if effort == "torque":
+    n = len(grid)
+    angles = aligned["leg_angle"] if joint_topic else np.zeros((n, 6))
+    currents = aligned["effort"] if joint_topic else np.zeros((n, 6))
+    if effort == "torque" and joint_topic:
         assert torque_constant_nm_per_a is not None
         currents = currents / torque_constant_nm_per_a
-    battery = aligned["battery"] if battery_topic else np.zeros((len(grid), 2))
-    gaits = estimate_gaits(grid, angles) if gait == "auto" else [gait] * len(grid)
+    battery = aligned["battery"] if battery_topic else np.zeros((n, 2))
+    bad_imu = int(np.count_nonzero(~np.isfinite(aligned["imu"]).all(axis=1)))
+    if bad_imu:
+        notes.append(f"{bad_imu} of {n} frames have a NaN or infinite IMU value (the bag's, "
+                     "interpolated): kept as sensor dropouts; a packet holding one is dropped")
+    if battery_topic and not np.isfinite(battery).any(axis=0).all():
+        notes.append("the battery's voltage or current is NaN throughout: power is not "
+                     "measured on this run")
+    if gait != "auto":
+        gaits = [gait] * n
+    elif joint_topic is None:
+        gaits = ["A"] * n
+        notes.append("no joints: the gait cannot be told from the legs; every frame walks A "
+                     "(give --gait)")
+    else:
+        gaits = estimate_gaits(grid, angles)
+        swim = gaits.count("swim") / max(n, 1)
+        if swim:
+            notes.append(f"the legs oscillate rather than turn in {100 * swim:.0f} % of the "
+                         "run, read as swimming (gait swim); a robot whose leg joints swing "
+                         "while it walks (not an RHex leg, which turns) should give --gait")
+    sensors = (list(SENSOR_NAMES) if joint_topic is not None and len(joint_names) == 6
+               else [s for s in SENSOR_NAMES
+                     if s in ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
+                     or (joint_topic is not None
+                         and (s == "leg_angle" or s in {f"current_{i}" for i in
+                                                        range(len(joint_names))}))])
+    if joint_topic is not None and len(joint_names) < 6:
+        notes.append(f"{len(joint_names)} leg joints: legs {len(joint_names)}-5 read 0 "
+                     "(angles and currents)")
     metadata = {"source": "ros2", "course": "imported", "seed": 0, "bag": str(bag),
-                "topics": topics, "joint_names": joint_names, "gait": gait,
-                "effort": effort_info}
+                "topics": topics, "joint_names": joint_names if joint_topic else [],
+                "gait": gait, "effort": effort_info, "sensors": sensors,
+                "frame_rate_hz": grid_hz, "stream_rates_hz": rates}
     block = FrameBlock(t_ns=grid, leg_angle_rad=angles, motor_current_a=currents,
                        accel_mps2=accel, gyro_radps=gyro, battery_v=battery[:, 0],
                        battery_a=battery[:, 1])
     with new_file(out, command="import-ros2", replace=force) as tmp:
         with Recorder(tmp, metadata=metadata, flush_interval_s=5.0) as rec:
-            for i in range(len(grid)):
+            for i in range(n):
                 rec.write("/robot/sensors", sensors_msg(block.frame(i), gaits[i]))
         if rec.error:
             raise RecordingError(rec.error)
     unknown = sorted(set(found) - set(topics.values()))
     if unknown:
         notes.append(f"ignored topics: {', '.join(unknown)}")
-    return ImportReport(frames=len(grid), start_ns=int(grid[0]), end_ns=int(grid[-1]),
+    return ImportReport(frames=n, start_ns=int(grid[0]), end_ns=int(grid[-1]),
                         topics={t: len(msgs[t]) for t in topics.values()}, roles=topics,
-                        gaits=list(dict.fromkeys(gaits)), notes=notes, effort=effort_info)
+                        gaits=list(dict.fromkeys(gaits)), notes=notes, effort=effort_info,
+                        rate_hz=grid_hz)
 
 
 def check_effort(effort: str, torque_constant_nm_per_a: float | None) -> dict[str, Any]:

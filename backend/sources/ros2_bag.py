@@ -80,6 +80,9 @@ def pick_topics(found: Mapping[str, str], wanted: Mapping[str, str | None], *, b
         if topic is None:
             if role in OPTIONAL_ROLES:
                 notes.append("no battery topic: battery_v and battery_a are 0")
+            elif role == "joint":
+                notes.append("no joint topic (an IMU-only import): every leg angle and "
+                             "motor current is 0")
             continue
         expected = ROLE_TYPES[role]
         if topic == AUTO:
@@ -94,7 +97,9 @@ def pick_topics(found: Mapping[str, str], wanted: Mapping[str, str | None], *, b
             if not of_type:
                 raise MissingTopicError(
                     f"ROS 2 bag {bag} has no {expected} topic; topics in the bag: "
-                    f"{_listing(found)}. Name yours with --{role}-topic")
+                    f"{_listing(found)}. Name yours with --{role}-topic"
+                    + (", or give --joint-topic none to import the IMU alone (a wheeled or "
+                       "IMU-only robot)" if role == "joint" else ""))
             raise RecordingError(
                 f"ROS 2 bag {bag} has {len(of_type)} {expected} topics: "
                 f"{', '.join(of_type)}; choose one with --{role}-topic")

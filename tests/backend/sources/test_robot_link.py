@@ -304,7 +304,8 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
     for m in imu[:20]:
         stamp = rosmsg.stamp_ns(rosmsg.decode(m.data, rosmsg.IMU_TYPE).header.stamp)
         assert m.publish_time == stamp and m.log_time != stamp
-    import_ros2(run, again, gait="A")
+    # on the link's 50 Hz grid: the import's own default is the IMU's rate (100 Hz here)
+    import_ros2(run, again, gait="A", rate_hz=50.0)
     live, imported = _sensors(run), _sensors(again)
     common = sorted(set(live) & set(imported))
     # The import starts at the first battery message (1 Hz: up to 50 frames in) and ends at

@@ -1,4 +1,5 @@
-"""ROS 2 bag import: bags built with mcap-ros2-support's writer, aligned onto 50 Hz frames."""
+"""ROS 2 bag import: bags built with mcap-ros2-support's writer, aligned onto frames at the
+IMU's rate."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 from mcap_ros2.writer import Writer
 
 from backend.cli import main
-from backend.recording import MissingTopicError, NotMcapError, Recording
+from backend.recording import MissingTopicError, NotMcapError, Recording, RecordingError
 from backend.sources.ros2 import BATTERY_TYPE, IMU_TYPE, JOINT_TYPE, MSGDEFS, import_ros2
 from pipeline.gaits import LEG_NAMES, get_gait, wrap_angle
 
@@ -66,7 +67,7 @@ def make_bag(path: Path, *, seconds: float = 6.0, joint_names: list[str] | None 
         w.finish()
 
 
-def test_import_aligns_every_stream_onto_50_hz_frames(tmp_path: Path) -> None:
+def test_import_aligns_every_stream_onto_frames_at_the_imus_rate(tmp_path: Path) -> None:
     bag = tmp_path / "bag.mcap"
     make_bag(bag)
     before = hashlib.sha256(bag.read_bytes()).hexdigest()
@@ -76,7 +77,12 @@ def test_import_aligns_every_stream_onto_50_hz_frames(tmp_path: Path) -> None:
     track = rec.sensors()
     b = track.block
     assert report.frames == len(track)
-    assert np.all(np.diff(b.t_ns) == 20_000_000)
+    # the IMU is logged at 100 Hz, so are the frames (until issue 10: 50 Hz, which folded an
+    # IMU's vibration above 25 Hz onto lower frequencies)
+    assert np.all(np.diff(b.t_ns) == 10_000_000) and report.rate_hz == 100.0
+    assert rec.metadata["frame_rate_hz"] == 100.0
+    assert "streams: imu 100 Hz, joint 50 Hz, battery 1 Hz; frames on a 100 Hz grid (the " \
+        "IMU's rate)" in report.notes
     # Common span: joints start 7 ms in; IMU ends at 5.99 s.
     assert b.t_ns[0] == T0_NS + 7_000_000 and b.t_ns[-1] <= T0_NS + 5_990_000_000
     ts = (b.t_ns - T0_NS) / 1e9
@@ -120,8 +126,13 @@ def test_bad_inputs_are_explained(tmp_path: Path) -> None:
         import_ros2(text, tmp_path / "out.mcap")
     bag = tmp_path / "ok.mcap"
     make_bag(bag, seconds=1.0)
-    with pytest.raises(ValueError, match="six different names"):
+    for names in (["a", "a"], [f"j{i}" for i in range(7)], []):
+        with pytest.raises(ValueError, match="1-6 different names, one per leg"):
+            import_ros2(bag, tmp_path / "out.mcap", joint_names=names)
+    with pytest.raises(RecordingError, match=r"lacks joints \['a', 'b'\].*--joint-topic none"):
         import_ros2(bag, tmp_path / "out.mcap", joint_names=["a", "b"])
+    with pytest.raises(ValueError, match="frame rate must be a number of Hz in 1-500"):
+        import_ros2(bag, tmp_path / "out.mcap", rate_hz=1000.0)
     with pytest.raises(ValueError, match="'auto' or one of"):
         import_ros2(bag, tmp_path / "out.mcap", gait="Z")
 
