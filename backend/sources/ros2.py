@@ -64,6 +64,7 @@ from backend.sources.ros2_bag import (
     JOINT_TYPE,
     bag_files,
     pick_topics,
+    unlisted_files,
 )
 from pipeline.frames import FrameBlock
 from pipeline.gaits import CATALOGUE, LEG_NAMES, TERRAIN_GAITS
@@ -179,6 +180,9 @@ def _read_bag(bag: Path, wanted: dict[str, str | None]
             found.setdefault(ch.topic, schema.name if schema is not None else "?")
         readers.append((path, reader))
     picked, notes = pick_topics(found, wanted, bag=bag)
+    if extra := unlisted_files(bag):
+        notes.append(f"not read: {', '.join(extra)} in the bag folder, which its metadata.yaml "
+                     "does not list (another recording left there?)")
     out: dict[str, list[tuple[int, Any]]] = {t: [] for t in picked.values()}
     for path, reader in readers:
         try:
@@ -196,9 +200,12 @@ def _check_output(out: Path, bag: Path, *, force: bool) -> None:
     ``force``) exists: an import must never cost the bag, and never silently a recording."""
     inputs = bag_files(bag) if bag.is_dir() else [bag]
     check_new_output(out, bag, *inputs, command="import-ros2", replace=force)
-    if bag.is_dir() and out.resolve().parent == bag.resolve():
+    # a bag's folder: the bag itself, or the rosbag2 folder a bag file was given from
+    folder = bag if bag.is_dir() else (
+        bag.parent if (bag.parent / "metadata.yaml").is_file() else None)
+    if folder is not None and out.resolve().parent == folder.resolve():
         raise OutputExistsError(
-            f"OUT {out} is inside the bag folder {bag}: import-ros2 never writes into its "
+            f"OUT {out} is inside the bag folder {folder}: import-ros2 never writes into its "
             "input (the file would become part of the bag); give a path outside it")
 
 

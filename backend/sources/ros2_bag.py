@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping
-from pathlib import Path
+from pathlib import Path, PurePath
+
+from ruamel.yaml import YAML
+from ruamel.yaml.error import YAMLError
 
 from backend.recording.errors import MissingTopicError, NotMcapError, RecordingError
 
@@ -29,15 +32,39 @@ def _split_index(path: Path) -> tuple[int, str]:
     return (int(m.group(1)) if m else -1, path.name)
 
 
-def bag_files(bag: Path) -> list[Path]:
-    """The MCAP files of ``bag`` (a file, or a rosbag2 folder's files in split order).
+def listed_files(bag: Path) -> list[str] | None:
+    """The file names a rosbag2 folder's metadata.yaml lists (``relative_file_paths``), or
+    None when it has none that reads (then every .mcap file of the folder is the bag)."""
+    meta = bag / "metadata.yaml"
+    if not meta.is_file():
+        return None
+    try:
+        data = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
+        paths = data["rosbag2_bagfile_information"]["relative_file_paths"]
+        return [PurePath(str(x)).name for x in paths]
+    except (YAMLError, UnicodeDecodeError, OSError, KeyError, TypeError):
+        return None
 
-    Raises NotMcapError naming what the folder holds when it has no ``.mcap`` file.
+
+def bag_files(bag: Path) -> list[Path]:
+    """The MCAP files of ``bag`` (a file, or a rosbag2 folder's files in split order): those
+    its metadata.yaml lists, when it lists them (another .mcap left in the folder, say an old
+    backup, is not the bag: read in, it would blend two runs), else every .mcap file.
+
+    Raises NotMcapError naming what the folder holds when it has no ``.mcap`` file, or one
+    that metadata.yaml lists is missing.
     """
     if not bag.is_dir():
         return [bag]
     files = sorted((p for p in bag.iterdir() if p.suffix == ".mcap" and p.is_file()),
                    key=_split_index)
+    listed = listed_files(bag)
+    if listed is not None and files:
+        missing = [n for n in listed if not (bag / n).is_file()]
+        if missing:
+            raise NotMcapError(f"ROS 2 bag {bag}: its metadata.yaml lists {', '.join(missing)}, "
+                               "which the folder does not hold")
+        files = [p for p in files if p.name in listed]
     if files:
         return files
     if any(p.suffix == ".db3" for p in bag.iterdir()):
@@ -50,6 +77,15 @@ def bag_files(bag: Path) -> list[Path]:
     raise NotMcapError(
         f"ROS 2 bag {bag} is {what} (it holds {held}); give a .mcap file or the folder "
         "`ros2 bag record -s mcap` wrote")
+
+
+def unlisted_files(bag: Path) -> list[str]:
+    """The .mcap files of a rosbag2 folder that its metadata.yaml does not list (not read)."""
+    listed = listed_files(bag) if bag.is_dir() else None
+    if listed is None:
+        return []
+    return sorted(p.name for p in bag.iterdir()
+                  if p.suffix == ".mcap" and p.is_file() and p.name not in listed)
 
 
 def _same_type(a: str, b: str) -> bool:

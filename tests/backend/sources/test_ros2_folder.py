@@ -170,3 +170,31 @@ def test_an_existing_out_is_replaced_only_with_force(bag: Path, tmp_path: Path) 
     report = import_ros2(bag, out, force=True)
     assert len(Recording.open(out).sensors()) == report.frames
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".part")] == []
+
+
+def test_a_stray_mcap_in_the_bag_folder_is_not_read_into_the_bag(bag: Path,
+                                                                  tmp_path: Path) -> None:
+    alone = import_ros2(bag, tmp_path / "alone.mcap")
+    other = tmp_path / "other"
+    write_bag_folder(other, seconds=2.0)
+    (bag / "old_backup.mcap").write_bytes(next(other.glob("*.mcap")).read_bytes())
+    report = import_ros2(bag, tmp_path / "run.mcap")
+    assert report.topics == alone.topics  # the listed file's messages only, not twice
+    assert any(n.startswith("not read: old_backup.mcap in the bag folder") for n in report.notes)
+    a = Recording.open(tmp_path / "alone.mcap").sensors().block
+    b = Recording.open(tmp_path / "run.mcap").sensors().block
+    np.testing.assert_array_equal(a.accel_mps2, b.accel_mps2)
+    # a listed file that is gone is named
+    listed = next(p for p in bag.glob("*.mcap") if p.name != "old_backup.mcap")
+    listed.rename(bag / "renamed.mcap")
+    with pytest.raises(NotMcapError, match=f"metadata.yaml lists {listed.name}, which the "
+                                           "folder does not hold"):
+        import_ros2(bag, tmp_path / "x.mcap")
+
+
+def test_out_inside_the_bag_folder_is_refused_when_a_bag_file_is_given(
+        bag: Path, tmp_path: Path) -> None:
+    file = next(bag.glob("*.mcap"))
+    with pytest.raises(OutputExistsError, match="is inside the bag folder"):
+        import_ros2(file, bag / "x.mcap")
+    assert not (bag / "x.mcap").exists()
