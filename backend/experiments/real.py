@@ -86,7 +86,7 @@ from backend.core.shared_data import dogsurf_dir, missing_text
 from backend.experiments import decide
 from backend.experiments.tables import Table
 from backend.recording import Recording
-from backend.recording.errors import MissingChannelError, RecordingError
+from backend.recording.errors import RecordingError
 from backend.recording.reader import SENSORS
 from backend.sources.csv_import import (
     ColumnMap,
@@ -183,10 +183,7 @@ def _read_recording(path: Path, max_rows: int | None) -> CsvFrames | str:
     or import-ros2), or why it does not read; its notes (frames the pipeline cannot use)."""
     try:
         track = Recording.open(path, topics={SENSORS}).sensors()
-    except MissingChannelError as exc:
-        return (f"unreadable: {exc} (a ROS 2 bag? `gaitwise import-ros2` makes a gaitwise "
-                "recording of it)")
-    except (RecordingError, OSError) as exc:
+    except (RecordingError, OSError) as exc:  # a ROS 2 bag's error says import-ros2
         return f"unreadable: {exc}"
     block, gaits = track.block, list(track.gaits)
     if max_rows is not None:
@@ -256,10 +253,12 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
     if not folder.is_dir():
         raise RealDataMissing(missing_text(folder))
     dirs = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
-    # The map itself, not its name (two inline maps are both "inline"), and every run's
-    # size and time: a run added, removed or rewritten is read afresh.
-    stats = tuple((str(f), f.stat().st_size, f.stat().st_mtime_ns)
-                  for d in dirs for f in runs_in(d))
+    # The map itself, not its name (two inline maps are both "inline"), every run's size
+    # and time and what each surface folder holds: a run (or a bag folder) added, removed
+    # or rewritten is read afresh.
+    stats = (tuple((str(f), f.stat().st_size, f.stat().st_mtime_ns)
+                   for d in dirs for f in runs_in(d)),
+             tuple(str(e) for d in dirs for e in sorted(d.iterdir())))
     key = (str(folder.resolve()), repr(cmap), window_s, max_rows, max_runs, min_windows, stats)
     if key in _CACHE:
         return _CACHE[key]
@@ -273,6 +272,9 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
     for d in dirs:
         files = runs_in(d)
         runs: list[NDArray[np.float64]] = []
+        skipped += [f"{d.name}/{b.name}: a ROS 2 bag folder, not read: `gaitwise import-ros2 "
+                    f"{b} -o {d / b.name}.mcap` makes a run of it"
+                    for b in sorted(d.iterdir()) if (b / "metadata.yaml").is_file()]
         for i, f in enumerate(files):
             if len(runs) == max_runs:
                 rest = files[i:]

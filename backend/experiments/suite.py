@@ -236,6 +236,8 @@ def headline_from(tables: dict[str, Table], *, seed: int, quick: bool) -> dict[s
     out["thesis"] = {k: THESIS[k].value for k in
                      ("four_terrain_accuracy", "two_class_accuracy_best_fc", "dps")}
     out["provenance"] = label_headline(out)
+    if "real" in out:  # the runs it was measured on, DogSurf's or the --data folder's
+        out["provenance"]["real"]["data"] = out["real"]["data"]
     out["provenance_legend"] = dict(LEGEND)
     out["notes"] = list(NOTES)
     return out

@@ -50,8 +50,13 @@ def check_new_output(out: Path | str, *inputs: Path | str, command: str,
     if os.path.lexists(out) and not replace:  # lexists: a dangling symlink is not free either
         raise OutputExistsError(
             f"OUT {out} already exists; {command} never replaces a file: give a new name, "
-            "or delete it first to redo the run")
+            "or delete it first to redo the run"
+            + (f" (or {command} --force)" if command in _HAS_FORCE else ""))
     return out
+
+
+# The commands with a --force that replaces an existing OUT (named in the refusal).
+_HAS_FORCE = frozenset({"import-ros2", "import-csv"})
 
 
 @contextlib.contextmanager

@@ -328,6 +328,17 @@ class Recording:
             self._decoded[topic] = decode_json_payloads(self.raw(topic).payload, topic=topic)
         return self._decoded[topic]
 
+    def _ros2_hint(self) -> str:
+        """What to do with a file of ROS 2 messages (no gaitwise channels), else ""."""
+        assert self._scan is not None
+        ros = sorted({ch.topic for ch in self._scan.channels.values()
+                      if ch.message_encoding == "cdr" and ch.topic not in CHANNELS})
+        if not ros:
+            return ""
+        shown = ", ".join(ros[:5]) + (", ..." if len(ros) > 5 else "")
+        return (f"; it holds ROS 2 messages ({shown}): a ROS 2 bag? `gaitwise import-ros2 "
+                f"{self.path} -o RUN.mcap` makes a gaitwise recording of it")
+
     def chunks(self, topic: str) -> Iterator[tuple[int, list[dict[str, Any]]]]:
         """The decoded messages of ``topic`` ``SENSOR_CHUNK`` at a time, as (index of the
         first, messages), not kept (``messages`` keeps them): for reading a long channel
@@ -361,7 +372,7 @@ class Recording:
             raise MissingChannelError(
                 f"recording {self.path} has no {SENSORS} messages (topics: "
                 f"{sorted(self.topics) or 'none'}); replay needs the sensor channel"
-            )
+                + self._ros2_hint())
         try:
             if cached is not None:
                 return sensors_from_dicts(cached)

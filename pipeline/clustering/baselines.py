@@ -175,6 +175,16 @@ def forward_backward(log_b: NDArray[np.float64], startprob: NDArray[np.float64],
     return loglik, gamma, xi_sum
 
 
+_PROB_FLOOR = 1e-12
+
+
+def _floored(p: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Probabilities (along the last axis) floored at ``_PROB_FLOOR``, summing to 1 again."""
+    q = np.maximum(p, _PROB_FLOOR)
+    out: NDArray[np.float64] = q / q.sum(axis=-1, keepdims=True)
+    return out
+
+
 class HMMBaseline(ClusterMixin, BaseEstimator):  # type: ignore[misc]
     """Gaussian hidden Markov model fitted by EM (Baum-Welch), in numpy.
 
@@ -243,10 +253,13 @@ class HMMBaseline(ClusterMixin, BaseEstimator):  # type: ignore[misc]
     def _mstep(self, X: NDArray[np.float64], gamma: NDArray[np.float64],
                xi: NDArray[np.float64], start: NDArray[np.float64]) -> None:
         d = X.shape[1]
-        self.startprob_ = start / start.sum()
         rows = xi.sum(axis=1, keepdims=True)
-        self.transmat_ = np.where(rows > 0, xi / np.where(rows > 0, rows, 1.0),
-                                  1.0 / xi.shape[0])
+        trans = np.where(rows > 0, xi / np.where(rows > 0, rows, 1.0), 1.0 / xi.shape[0])
+        # A floor on every probability: a transition (or start) never seen has probability
+        # 0 after EM, and then a time step whose only likely state it leads to has a forward
+        # scale of 0 (log 0, a division by zero: on well-separated runs it happened).
+        self.startprob_ = _floored(start / start.sum())
+        self.transmat_ = _floored(trans)
         w = gamma.sum(axis=0)
         w_safe = np.where(w > 1e-12, w, 1e-12)
         self.means_ = (gamma.T @ X) / w_safe[:, None]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hmmlearn.hmm import GaussianHMM
@@ -119,3 +121,18 @@ def test_supervised_logistic_upper_bound() -> None:
         SupervisedLogistic().fit(X, np.zeros(400))
     with pytest.raises(ValueError, match="shape"):
         SupervisedLogistic().fit(X, y[:-1])
+
+
+def test_hmm_decodes_a_transition_it_never_saw_in_training() -> None:
+    # Trained on grounds 0 -> 1 -> 2, tested on 2 -> 0 -> 1: EM gave 2 -> 0 probability 0,
+    # and the test's forward pass divided by a scale of 0 (NaN posteriors, a RuntimeWarning).
+    rng = np.random.default_rng(0)
+    X = np.concatenate([rng.normal(10 * i, 0.1, size=(60, 2)) for i in range(3)])
+    Xt = np.concatenate([rng.normal(10 * i, 0.1, size=(30, 2)) for i in (2, 0, 1)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = HMMBaseline(3, random_state=0).fit(X)
+        P = m.predict_proba(Xt)
+    assert np.isfinite(P).all() and m.transmat_.min() > 0
+    np.testing.assert_allclose(m.transmat_.sum(axis=1), 1.0)
+    assert [np.bincount(m.predict(Xt)[k:k + 30]).max() for k in (0, 30, 60)] == [30, 30, 30]

@@ -294,6 +294,10 @@ def test_gaitwise_recordings_are_runs_as_their_csv_logs_are(tmp_path: Path) -> N
         w.finish()
     c = real.load_windows(rec)
     assert "a: 1 more run(s) not used (run_2.mcap)" in "\n".join(c.skipped)
+    (rec / "b" / "bag_3").mkdir()  # a rosbag2 folder as `ros2 bag record` leaves it
+    (rec / "b" / "bag_3" / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    assert any(x.startswith("b/bag_3: a ROS 2 bag folder, not read: `gaitwise import-ros2")
+               for x in real.load_windows(rec).skipped)
     (rec / "a" / "run_0.mcap").unlink()  # read afresh: the folder's runs changed
     with pytest.raises(real.RealDataMissing, match=r"a/run_2.mcap: left out, unreadable: "
                        r"recording .* has no /robot/sensors messages .*import-ros2"):
