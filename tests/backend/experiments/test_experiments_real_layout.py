@@ -222,8 +222,11 @@ def test_experiments_runs_the_real_protocol_on_your_own_folder_and_column_map(
                                             for x in "xyz"))
     assert main(["experiments", "--only", "real", "--quick", "--json", "--data", str(own),
                  "--columns", str(cmap)]) == 0
-    r = json.loads(capsys.readouterr().out)["real"]
+    h = json.loads(capsys.readouterr().out)
+    r = h["real"]
     assert r["surfaces"] == ["grass", "gravel"] and r["columns"] == str(cmap)
+    assert h["provenance"]["real"] == {"kind": "independent", "data": r["data"]}
+    assert str(own) in r["data"]  # not DogSurf's folder
     assert f"column map {cmap}" in r["data"] and not r["skipped"]
     assert r["summary"]["supervised"]["accuracy"]["mean"] > 0.9  # the two grounds differ
     # the same runs by the wrong map: every run unreadable, said in one line

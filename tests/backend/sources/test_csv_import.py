@@ -38,10 +38,13 @@ def dogsurf_like(path: Path, n: int = 20, *, t0_ms: int = 1645154383638) -> Path
     return path
 
 
-def test_shipped_dogsurf_map_imports_with_units(tmp_path: Path) -> None:
+def test_shipped_dogsurf_map_imports_with_units(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "run.mcap"
     assert main([*map(str, ["import-csv", dogsurf_like(tmp_path / "a.csv"), "--columns",
                             "dogsurf", "-o", out])]) == 0
+    assert_refused([*map(str, ["import-csv", tmp_path / "a.csv", "--columns", "dogsurf", "-o",
+                               out])], capsys, "already exists", "or import-csv --force")
     track = Recording.open(out).sensors()
     b = track.block
     assert len(b) == 20 and set(track.gaits) == {"A"}
