@@ -180,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
                            for k, (a, b) in config_changes(base, alt).items()},
         "terrain_estimates": len(alt_run.terrain.t_ns), "gait_decisions": len(alt_run.gait.t_ns),
         "gait_switches": alt_run.switches,
+        **_what_it_found(alt_run, int(track.block.t_ns[0]), int(track.block.t_ns[-1])),
         "recorded_frames": track.file_frames or len(track), "unusable_frames": track.unusable,
         "frame_problems": dict(track.problems), "pipeline_warnings": _warnings(events),
         "notes": notes,
@@ -218,6 +219,35 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stretches(tl: Any, t0: int, t1: int) -> list[dict[str, Any]]:
+    """A step timeline as stretches of one value, s from the recording's start."""
+    out: list[dict[str, Any]] = []
+    for i, (t, v) in enumerate(zip(tl.t_ns, tl.values, strict=True)):
+        end = tl.t_ns[i + 1] if i + 1 < len(tl.t_ns) else t1
+        if out and out[-1]["value"] == v:
+            out[-1]["end_s"] = (end - t0) / 1e9
+        else:
+            out.append({"start_s": (t - t0) / 1e9, "end_s": (end - t0) / 1e9, "value": v})
+    return out
+
+
+def _what_it_found(run: Any, t0: int, t1: int) -> dict[str, Any]:
+    """Which terrains the replay named and which gaits it chose, for how long (share of the
+    time from the first estimate on), and the terrain timeline as stretches."""
+    out: dict[str, Any] = {}
+    for key, tl in (("terrain", run.terrain), ("gait", run.gait)):
+        parts = _stretches(tl, t0, t1)
+        total = sum(p["end_s"] - p["start_s"] for p in parts) or 1.0
+        share: dict[str, float] = {}
+        for p in parts:
+            share[p["value"]] = share.get(p["value"], 0.0) + (p["end_s"] - p["start_s"]) / total
+        out[f"{key}_share"] = dict(sorted(share.items(), key=lambda kv: -kv[1]))
+        if key == "terrain":
+            out["terrain_stretches"] = [{"start_s": p["start_s"], "end_s": p["end_s"],
+                                         "terrain": p["value"]} for p in parts]
+    return out
+
+
 def _warnings(events: list[Any]) -> dict[str, int]:
     """Pipeline warnings by code (each is one dropped packet or a stall)."""
     from pipeline.events import PipelineWarning
@@ -236,6 +266,17 @@ def _print(out: dict[str, Any]) -> None:
         print(f"  config {k}: {v['recorded']!r} -> {v['alternative']!r}")
     print(f"  {out['terrain_estimates']} terrain estimates, {out['gait_decisions']} gait "
           f"decisions, {out['gait_switches']} switches")
+    for key in ("terrain", "gait"):
+        if out[f"{key}_share"]:
+            print(f"  {key}: " + ", ".join(f"{k} {100 * v:.0f} %"
+                                            for k, v in out[f"{key}_share"].items()))
+    parts = out["terrain_stretches"]
+    if 1 < len(parts):
+        shown = parts if len(parts) <= 12 else parts[:6] + parts[-6:]
+        print(f"  terrain timeline ({len(parts)} stretches" +
+              (", the first and last 6" if len(parts) > 12 else "") + "):")
+        for p in shown:
+            print(f"    {p['start_s']:8.1f} .. {p['end_s']:8.1f} s  {p['terrain']}")
     c = out.get("compare")
     if c:
         print(f"\nterrain estimates differ on {len(c['terrain_differences'])} stretches:")

@@ -136,6 +136,12 @@ def check_profile(bank: ClassifierBank, profile: dict[str, Any], *, where: str =
     names only.
     """
     trained = (getattr(bank, "training", None) or {}).get("profile") or robot_profile()
+    _refuse_other_profile(trained, profile, where=where, advice=advice)
+
+
+def _refuse_other_profile(trained: dict[str, Any], profile: dict[str, Any], *, where: str,
+                          advice: str) -> None:
+    """``check_profile`` on a model's profile (``trained``) itself."""
     differs = profiles_agree(trained, profile)
     if differs is not None:
         key = "sensors" if differs == "sensors" else "joint_names"
@@ -342,8 +348,13 @@ def console_model(
         if profile is not None:
             check_profile(bank, profile, where=f"file {path}", advice=advice)
         return bank, path
-    bank = default_model(settings, progress=progress)
     path = default_model_path(settings)
+    if profile is not None and not path.exists():
+        # the simulated training set's model has the simulator's profile: a recording of
+        # another robot is refused before that model is trained for it (~10 s, for nothing)
+        _refuse_other_profile(robot_profile(), profile,
+                              where="(the simulated training set's)", advice=advice)
+    bank = default_model(settings, progress=progress)
     if profile is not None:
         check_profile(bank, profile, where=f"file {path}" if path.exists() else
                       "(the simulated training set's)", advice=advice)

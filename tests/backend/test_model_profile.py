@@ -176,3 +176,25 @@ def test_a_csv_import_that_does_not_name_its_sensors_is_checked_on_joints_only()
     store.check_profile(_bank(sensors=IMU), old)  # no refusal
     with pytest.raises(ModelFileError, match="its sensors are"):
         store.check_profile(_bank(sensors=IMU), full)
+
+
+def test_replay_without_a_model_refuses_another_robot_before_training_one(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # No chosen model and no cached one: the default would be the simulated training set's,
+    # trained first (~10 s) only to be refused. An IMU-only recording is refused at once.
+    from backend.sources.csv_import import import_csv
+
+    csv = tmp_path / "imu.csv"
+    csv.write_text("".join(f"{20 * i},0,0,9.8,0,0,0.1\n" for i in range(200)))
+    run = tmp_path / "imu.mcap"
+    import_csv(csv, run, "t=0:ms,accel_x=1,accel_y=2,accel_z=3,gyro_x=4,gyro_y=5,gyro_z=6")
+    models = tmp_path / "models"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("GAITWISE_MODEL", raising=False)
+    trained: list[int] = []
+    monkeypatch.setattr(store, "default_model", lambda *a, **k: trained.append(1))
+    assert main(["replay", str(run), "--models-dir", str(models), "--json"]) == 2
+    _one_line(capsys, "(the simulated training set's) was trained on another robot profile",
+              f"this robot's are {IMU}")
+    assert not trained

@@ -134,6 +134,13 @@ def test_simulate_then_replay_reproduces_the_run_and_compares_a_changed_config(
     assert same["compare"]["terrain_differences"] == []
     assert same["compare"]["gait_differences"] == []
     assert same["terrain_estimates"] > 20 and same["config_changes"] == {}
+    # what it found, headless: the terrains' shares and their timeline
+    parts = same["terrain_stretches"]
+    assert parts[0]["terrain"] == "concrete" and "grass" in same["terrain_share"]
+    assert abs(sum(same["terrain_share"].values()) - 1.0) < 1e-9
+    assert all(a["end_s"] == b["start_s"] and a["terrain"] != b["terrain"]
+               for a, b in zip(parts, parts[1:], strict=False))
+    assert sum(same["gait_share"].values()) > 0.999
     # A different strategy and window: its estimates differ somewhere, reported with times.
     alt = tmp_path / "alt.toml"
     alt.write_text('[pipeline]\nstrategy = "max_appearance"\ndps = 7\n')
@@ -146,6 +153,8 @@ def test_simulate_then_replay_reproduces_the_run_and_compares_a_changed_config(
     assert main(["replay", str(run), "--config", str(alt), "--compare"]) == 0
     text = capsys.readouterr().out
     assert "terrain estimates differ on" in text and "energy" in text
+    line = next(ln for ln in text.splitlines() if ln.startswith("  terrain: "))
+    assert "concrete" in line and " %" in line and "terrain timeline (" in text
 
 
 @pytest.mark.slow
