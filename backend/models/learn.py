@@ -144,7 +144,7 @@ def rename_terrain(bank: ClassifierBank, gait: str, cluster: int, name: str) -> 
     return old
 
 
-def _clusters(bank: ClassifierBank, packets: Sequence[Packet]) -> list[int]:
+def clusters_of(bank: ClassifierBank, packets: Sequence[Packet]) -> list[int]:
     """The cluster index of each packet (-1 for a gait without a classifier)."""
     out = [-1] * len(packets)
     for gait in {p.gait for p in packets}:
@@ -177,7 +177,7 @@ def apply_labels(bank: ClassifierBank, labels: Sequence[Label], runs: Sequence[L
         lo = run.t0_ns + int(lab.start_s * 1e9)
         hi = run.t0_ns + int(lab.end_s * 1e9)
         inside = [p for p in pk if lo <= (p.t_start_ns + p.t_end_ns) // 2 <= hi]
-        clusters = _clusters(bank, inside)
+        clusters = clusters_of(bank, inside)
         named: dict[str, Any] = {}
         for gait in sorted({p.gait for p in inside}):
             cs = [c for p, c in zip(inside, clusters, strict=True) if p.gait == gait and c >= 0]
@@ -221,7 +221,7 @@ def match_across_gaits(bank: ClassifierBank, packets: Sequence[Sequence[Packet]]
     counts: dict[Any, int] = {}
     total = medium = 0
     for pk in packets:
-        clusters = _clusters(bank, pk)
+        clusters = clusters_of(bank, pk)
         c, n, m = switch_counts([p.gait for p in pk], clusters, [p.t_start_ns for p in pk],
                                 [p.t_end_ns for p in pk])
         for k, v in c.items():
@@ -290,7 +290,7 @@ def measure_properties(bank: ClassifierBank, runs: Sequence[LoggedRun],
         t = run.block.t_ns
         power = np.asarray(run.block.battery_v) * np.asarray(run.block.battery_a)
         has_power = _reads_power(power)
-        for p, c in zip(pk, _clusters(bank, pk), strict=True):
+        for p, c in zip(pk, clusters_of(bank, pk), strict=True):
             if c < 0:
                 continue
             a = int(np.searchsorted(t, p.t_start_ns, side="left"))
@@ -375,7 +375,7 @@ def score_links(bank: ClassifierBank, runs: Sequence[LoggedRun],
         if run.terrain is None:
             continue
         t = np.asarray(run.block.t_ns, dtype=np.int64)
-        for p, c, name in zip(pk, _clusters(bank, pk), packet_terrains(pk, t, run.terrain),
+        for p, c, name in zip(pk, clusters_of(bank, pk), packet_terrains(pk, t, run.terrain),
                               strict=True):
             if name is not None and c >= 0:
                 row = votes.setdefault((p.gait, c), {})

@@ -196,6 +196,35 @@ def _properties_by_name(old: ClassifierBank, new: ClassifierBank,
     return out
 
 
+# A stretch is known ground (``known_clusters``) when fewer than this share of its packets are
+# flagged unknown and, in each gait, at least KNOWN_SHARE of them fall in one cluster.
+KNOWN_FLAGGED_MAX = 0.5
+KNOWN_SHARE = 0.6
+
+
+def known_clusters(bank: ClassifierBank, stretch: Stretch
+                   ) -> dict[str, tuple[str, float]] | None:
+    """Per gait, the cluster (name) most of the stretch's packets fall in and its share,
+    when the stretch is ground the model knows as one cluster; else None (new ground, or a
+    mix: retrain with it as a terrain of its own)."""
+    flagged = stretch_share_unknown(bank, stretch)
+    if flagged is not None and flagged >= KNOWN_FLAGGED_MAX:
+        return None
+    clusters = learn.clusters_of(bank, stretch.packets)
+    out: dict[str, tuple[str, float]] = {}
+    for gait in stretch.gaits():
+        cs = [c for p, c in zip(stretch.packets, clusters, strict=True)
+              if p.gait == gait and c >= 0]
+        if not cs:
+            return None
+        top = max(set(cs), key=cs.count)
+        share = cs.count(top) / len(cs)
+        if share < KNOWN_SHARE:
+            return None
+        out[gait] = (bank.model(gait).class_names[top], share)
+    return out
+
+
 def stretch_share_unknown(bank: ClassifierBank, stretch: Stretch) -> float | None:
     """Share of the stretch's packets the running model's unknown-terrain test flags."""
     flags = []

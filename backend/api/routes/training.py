@@ -31,7 +31,12 @@ from backend.core.errors import Refused
 from backend.models import store as training
 from backend.models.engines import engine_for, model_hash_of
 from backend.models.learn import measured_utility, rename_terrain
-from backend.models.stretch import read_stretch, retrain_with_stretch, stretch_share_unknown
+from backend.models.stretch import (
+    known_clusters,
+    read_stretch,
+    retrain_with_stretch,
+    stretch_share_unknown,
+)
 from backend.sources.replay import ReplaySource
 from pipeline.bank import ClassifierBank
 from pipeline.engine import GaitAdaptation
@@ -263,17 +268,30 @@ def _rename(ctx: Any, body: NameRequest) -> dict[str, Any]:
     if not gaits:
         names = sorted({t for g in bank.gaits for t in bank.model(g).class_names})
         raise Refused("invalid", f"no cluster is named {body.terrain!r}", valid=names)
+    path = _apply_names(ctx, bank, engine, {g: body.terrain for g in gaits}, body.name,
+                        start_s=body.start_s, end_s=body.end_s)
+    return {"terrain": body.terrain, "name": body.name, "gaits": gaits,
+            "model_hash": ctx.services["model_hash"], "saved_to": None if path is None
+            else str(path)}
+
+
+def _apply_names(ctx: Any, bank: ClassifierBank, engine: GaitAdaptation,
+                 clusters: dict[str, str], name: str, *, start_s: float | None,
+                 end_s: float | None, extra: dict[str, Any] | None = None) -> Path | None:
+    """Name cluster ``clusters[gait]`` of each gait ``name`` in a copy of the running bank,
+    save it to the model file the console loaded and run it from the next frame; the file."""
     # A copy: the loop may be classifying with the running bank right now.
     new = copy.deepcopy(bank)
     try:
-        for g in gaits:
-            rename_terrain(new, g, new.model(g).class_names.index(body.terrain), body.name)
+        for g, old in clusters.items():
+            rename_terrain(new, g, new.model(g).class_names.index(old), name)
     except ValueError as exc:
         raise Refused("invalid", str(exc)) from None
     notes = new.training = dict(getattr(new, "training", None) or {})  # type: ignore[attr-defined]
+    olds = sorted(set(clusters.values()))
     notes["labels"] = [*(notes.get("labels") or []), {
-        "source": "console", "terrain": body.terrain, "name": body.name, "gaits": gaits,
-        "start_s": body.start_s, "end_s": body.end_s}]
+        "source": "console", "terrain": olds[0] if len(olds) == 1 else olds, "name": name,
+        "gaits": list(clusters), "start_s": start_s, "end_s": end_s, **(extra or {})}]
     new.measured = measured_utility(new)  # type: ignore[attr-defined]
     renamed = GaitAdaptation(new, engine.config, initial_gait=engine.current_gait,
                              trust=getattr(new, "trust", None))
@@ -290,9 +308,7 @@ def _rename(ctx: Any, body: NameRequest) -> dict[str, Any]:
         renamed.model_path = path  # type: ignore[attr-defined]
     ctx.runtime.replace_engine(renamed)
     ctx.services["model_hash"] = model_hash_of(renamed)
-    return {"terrain": body.terrain, "name": body.name, "gaits": gaits,
-            "model_hash": ctx.services["model_hash"], "saved_to": None if path is None
-            else str(path)}
+    return None if path is None else Path(path)
 
 
 def _check_unchanged(path: Path, running: ClassifierBank) -> None:
@@ -362,6 +378,26 @@ def _name_stretch(ctx: Any, body: StretchRequest) -> dict[str, Any]:
         log.exception("reading the stretch of %s failed", path)
         raise Refused("invalid", f"cannot read {path.name}: {type(exc).__name__}: {exc}",
                       field="recording") from None
+    flagged = stretch_share_unknown(bank, stretch)
+    known = known_clusters(bank, stretch)
+    if known is not None and isinstance(engine, GaitAdaptation):
+        # Ground the model knows as one cluster ("this was gravel" over terrain 2): the
+        # operator names that cluster. Retraining would add a second cluster for the same
+        # ground, which then never wins (the old one holds its packets).
+        renames = {g: c for g, (c, _share) in known.items() if c != stretch.name}
+        where = {g: {"cluster": c, "share": round(share, 3)} for g, (c, share) in known.items()}
+        path_saved = None
+        if renames:
+            path_saved = _apply_names(ctx, bank, engine, renames, stretch.name,
+                                      start_s=stretch.start_s, end_s=stretch.end_s,
+                                      extra={"recording": path.name, "named_by": "stretch"})
+        return {"name": stretch.name, "recording": path.name, "start_s": stretch.start_s,
+                "end_s": stretch.end_s, "packets": stretch.gaits(), "flagged_unknown": flagged,
+                "named_cluster": where, "retrained": False,
+                "saved_to": None if path_saved is None else str(path_saved),
+                "note": (f"the stretch is known ground: {_shares_text(known)}; "
+                         + (f"named {stretch.name!r}, no retraining" if renames else
+                            f"already named {stretch.name!r}, nothing changed"))}
     model_path = ctx.services.get("model_path")
     seed = int(getattr(ctx.settings, "seed", 0) or 0)
 
@@ -380,9 +416,14 @@ def _name_stretch(ctx: Any, body: StretchRequest) -> dict[str, Any]:
     new_job.start()
     return {"name": stretch.name, "recording": path.name, "start_s": stretch.start_s,
             "end_s": stretch.end_s, "packets": stretch.gaits(),
-            "flagged_unknown": stretch_share_unknown(bank, stretch),
+            "flagged_unknown": flagged, "retrained": True,
             "saves_to": None if model_path is None else str(model_path),
             "status": "GET /api/v1/training/status"}
+
+
+def _shares_text(known: dict[str, tuple[str, float]]) -> str:
+    return ", ".join(f"{100 * share:.0f} % of its gait {g} packets are {c!r}"
+                     for g, (c, share) in known.items())
 
 
 @router.post("/name-stretch", response_model=CommandResult, responses=REFUSALS,

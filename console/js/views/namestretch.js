@@ -1,7 +1,8 @@
 // @ts-check
 /* "Name this ground...": while the terrain is unknown, remember when that stretch began and
    ended; the dialog sends it to POST /training/name-stretch (name, start_s, end_s) and the
-   retraining job's progress is polled from GET /training/status every second.
+   retraining job's progress is polled from GET /training/status every second. A stretch the
+   model knows as one cluster (the fields are editable) names that cluster: no job, a notice.
 
    Time base: the endpoint counts seconds from the recording's first sensor frame, of the
    loaded replay, else of the run being recorded. In a replay that is exactly
@@ -101,8 +102,10 @@ async function send() {
   if (reason) body.reason = reason;
   const ok = button("name-send");
   ok.disabled = true;
+  /** @type {any} */
+  let answer = null;
   try {
-    await request("POST", "/training/name-stretch", body);
+    answer = await request("POST", "/training/name-stretch", body);
   } catch (err) {
     showError(explain(err));
     return;
@@ -110,6 +113,12 @@ async function send() {
     ok.disabled = false;
   }
   dialog("name-dialog").close();
+  const result = answer && answer.result;
+  if (result && result.retrained === false) {
+    // Ground the model knows as one cluster: that cluster was named, nothing to retrain.
+    notify(`"${name}": ${result.note || "named its cluster"}`);
+    return;
+  }
   notify(`naming ${start.toFixed(1)}–${end.toFixed(1)} s "${name}": retraining`);
   showProgress({ state: "running", progress: 0, message: "starting" });
   poll();

@@ -137,3 +137,35 @@ def test_naming_needs_the_lease_and_one_job_at_a_time(client: TestClient) -> Non
     assert r.status_code == 409 and "already running" in r.text
     wait(lambda: client.get("/api/v1/training/status").json()["state"] != "running",
          timeout_s=120)
+
+
+def test_naming_a_stretch_of_known_ground_names_its_cluster_without_retraining(
+        client: TestClient, world: dict[str, Path], tmp_path: Path) -> None:
+    # "This was concrete" over ground the model holds as one cluster: that cluster is named.
+    # (Retraining with it as a new terrain made a second cluster for the same ground, which
+    # never won: its packets stayed with the old one.)
+    known = world["recordings"] / "known.mcap"
+    if not known.exists():
+        known.write_bytes((world["model"].parents[1] / "train.mcap").read_bytes())
+    headers = _lease(client)
+    before = _ctx(client).runtime.engine
+    body = {"name": "firm", "recording": "known.mcap", "start_s": 0.0, "end_s": 6.0}
+    r = client.post("/api/v1/training/name-stretch", json=body, headers=headers)
+    assert r.status_code == 200, r.text
+    result = r.json()["result"]
+    assert result["retrained"] is False and result["flagged_unknown"] < 0.5, result
+    old = result["named_cluster"]["B"]["cluster"]
+    assert old in ("terrain 1", "terrain 2") and result["named_cluster"]["B"]["share"] >= 0.6
+    assert "the stretch is known ground" in result["note"] and "no retraining" in result["note"]
+    engine = _ctx(client).runtime.engine
+    names = engine.bank.model("B").class_names
+    assert len(names) == 2 and "firm" in names and old not in names  # named, not added
+    assert engine is not before and client.get("/api/v1/training/status").json()["state"] \
+        != "running"
+    saved = store.load_bank(Path(_ctx(client).services["model_path"]))
+    assert saved.model("B").class_names == names
+    assert saved.training["labels"][-1]["named_by"] == "stretch"
+    # the same again: already named, nothing changes
+    again = client.post("/api/v1/training/name-stretch", json=body, headers=headers)
+    assert "already named 'firm', nothing changed" in again.json()["result"]["note"]
+    assert _ctx(client).runtime.engine.bank.model("B").class_names == names
