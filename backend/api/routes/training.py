@@ -89,10 +89,8 @@ class TrainingStatus(BaseModel):
 
 
 def _summary(result: Any) -> dict[str, Any]:
-    if callable(getattr(result, "model_hash", None)):  # a ClassifierBank
-        return {"model_hash": result.model_hash(),
-                "gaits": list(getattr(result, "gaits", ()) or ()),
-                "terrains": list(getattr(result, "terrains", ()) or ()),
+    if isinstance(result, ClassifierBank):
+        return {**_bank_names(result),
                 "training": dict(getattr(result, "training", None) or {})}
     for name in ("summary", "to_dict"):
         fn = getattr(result, name, None)
@@ -106,6 +104,14 @@ def _summary(result: Any) -> dict[str, Any]:
     if isinstance(result, dict):
         return result
     return {"type": type(result).__name__, "repr": repr(result)[:500]}
+
+
+def _bank_names(bank: ClassifierBank) -> dict[str, Any]:
+    """A bank's hash, gaits and cluster names: per gait (``classes``) and all (``terrains``).
+    (Until 5c3c975 ``terrains`` read an attribute banks do not have: always [].)"""
+    classes = {g: list(bank.model(g).class_names) for g in bank.gaits}
+    return {"model_hash": bank.model_hash(), "gaits": list(bank.gaits), "classes": classes,
+            "terrains": sorted({n for names in classes.values() for n in names})}
 
 
 class TrainingJob:
@@ -241,6 +247,22 @@ def status(ctx: CtxDep) -> TrainingStatus:
     """The running or last job (the same as ``/progress``): which job, its state, progress
     0..1 and message, and the error of a failed one."""
     return _job(ctx).status()
+
+
+@router.get("/model", summary="The running model's clusters")
+def running_model(ctx: CtxDep) -> dict[str, Any]:
+    """The model the live pipeline runs: its hash, gaits, cluster names per gait (what
+    ``POST /training/name`` names and the estimates say), the file it saves to, and what it
+    was trained on (packets, window). ``GET /api/v1/terrains`` is the simulator's catalogue,
+    not this."""
+    bank = getattr(ctx.runtime.engine, "bank", None)
+    if not isinstance(bank, ClassifierBank):
+        return {"model_hash": None, "gaits": [], "classes": {}, "terrains": [],
+                "model_path": None, "packets": None}
+    notes = dict(getattr(bank, "training", None) or {})
+    path = ctx.services.get("model_path")
+    return {**_bank_names(bank), "model_path": None if path is None else str(path),
+            "packets": notes.get("packets") or "cycle", "window_s": notes.get("window_s")}
 
 
 @router.get("/result", summary="The last training result")

@@ -81,6 +81,12 @@ def test_naming_the_unknown_stretch_retrains_in_the_background_and_persists(
     assert engine is not before
     assert engine.bank.model("B").class_names == ["terrain 1", "terrain 2", "grass"]
     assert "grass" in engine.terrains
+    # the console can read the running model's clusters, and the job's result has them
+    model = client.get("/api/v1/training/model").json()
+    assert model["classes"] == {"B": ["terrain 1", "terrain 2", "grass"]}
+    assert model["model_hash"] == engine.bank.model_hash() and model["packets"] == "cycle"
+    done = client.get("/api/v1/training/result").json()["result"]
+    assert done["terrains"] == ["grass", "terrain 1", "terrain 2"]  # was always []
     # The stretch is now named grass by the new model, and the unknown test knows it.
     rec = Recording.open(world["grass"])
     track = rec.sensors()
