@@ -399,6 +399,11 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
                      f"{len(est_all)} in the recording)")
     if len(markers) < len(markers_all):
         notes.append(f"{len(markers)} of {len(markers_all)} markers shown (thinned evenly)")
+    if not est_all:  # an imported or raw log: nothing estimated it yet
+        notes.append("no terrain estimate in the recording (an imported log, or one recorded "
+                     "without the pipeline): the estimate row fills as the replay plays")
+    if not truth_all:
+        notes.append("no ground truth in the recording (a real robot's log): no truth row")
     return RecordingIndex(
         name=p.name, path=str(p), duration_s=duration_s, start_ns=origin,
         truth=truth_b, estimate=est_b, markers=markers,

@@ -158,3 +158,20 @@ def test_a_recovered_file_is_indexed_with_its_gaps_said(tmp_path: Path) -> None:
     ix = build_index(tmp_path / "fixed.mcap")
     assert ix.complete and ix.truth and ix.duration_s > 0
     assert ix.notes and "recovered recording: 1 damaged stretch(es)" in ix.notes[0]
+
+
+def test_an_imported_log_says_why_its_rows_are_empty(tmp_path: Path) -> None:
+    from backend.sources.csv_import import import_csv
+
+    csv = tmp_path / "log.csv"
+    csv.write_text("".join(f"{20 * i},0,0,9.8\n" for i in range(100)))
+    run = tmp_path / "log.mcap"
+    import_csv(csv, run, "t=0:ms,accel_x=1,accel_y=2,accel_z=3")
+    idx = build_index(run)
+    assert idx.estimate == [] and idx.truth == []
+    assert any(n.startswith("no terrain estimate in the recording") for n in idx.notes)
+    assert any(n.startswith("no ground truth in the recording") for n in idx.notes)
+    # a run with both says neither
+    full = tmp_path / "sim.mcap"
+    write_run(full, n=200)
+    assert not any(n.startswith("no ") for n in build_index(full).notes)
