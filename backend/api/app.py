@@ -374,6 +374,10 @@ def _error(e: Any) -> dict[str, Any]:
     msg = e.get("msg", "")
     if e.get("type") == "string_unicode":  # pydantic's words for a lone surrogate
         msg = f"text has a lone surrogate or is not Unicode; accepted: {ACCEPTED}"
+    elif e.get("type") == "json_invalid":  # FastAPI's bare "JSON decode error"
+        ctx = e.get("ctx") or {}
+        where = f" ({ctx['error']})" if isinstance(ctx, dict) and ctx.get("error") else ""
+        msg = f"the body is not valid JSON{where}; accepted: a JSON object of {ACCEPTED}"
     return {"loc": list(e.get("loc", ())), "msg": msg, "type": e.get("type", "")}
 
 

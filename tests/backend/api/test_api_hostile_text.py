@@ -99,6 +99,17 @@ def test_a_command_with_unencodable_text_is_refused_422_naming_the_problem(
     assert h.client.get("/api/v1/log").status_code == 200
 
 
+@pytest.mark.parametrize("body", [b"not json", b'{"gait": "B"', b'{"gait": B}'])
+def test_a_body_that_is_not_json_says_so_and_what_is_accepted(h: Harness, body: bytes) -> None:
+    headers = h.lease("alice")
+    r = h.client.post(OVERRIDE, content=body, headers={**headers, **JSON})
+    assert r.status_code == 422, r.text
+    (err,) = r.json()["detail"]
+    assert err["type"] == "json_invalid" and err["msg"].startswith("the body is not valid JSON")
+    assert "accepted: a JSON object of" in err["msg"], err  # not pydantic's bare words
+    assert h.state()["control"] == "auto"
+
+
 def test_operator_name_with_control_characters_is_refused(h: Harness) -> None:
     r = h.client.post("/api/v1/control/lease", json={"operator": "eve\x1b[2J"}, headers=AUTH)
     assert r.status_code == 422 and "U+001B" in json.dumps(r.json())
