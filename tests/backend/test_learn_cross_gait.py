@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learn_helpers import record_walk  # noqa: E402
 
 from backend.models import store  # noqa: E402
-from backend.models.learn import _clusters  # noqa: E402
+from backend.models.learn import clusters_of  # noqa: E402
 from backend.models.training import train_from_recordings  # noqa: E402
 from backend.models.training_sets import logged_runs  # noqa: E402
 from pipeline.learning import packet_terrain, packetize_unlabelled  # noqa: E402
@@ -53,7 +53,7 @@ def _true_ground(bank: Any, run: Any) -> dict[tuple[str, int], str]:
     packets = packetize_unlabelled([(run.block, run.gaits)])
     t = np.asarray(run.block.t_ns)
     votes: dict[tuple[str, int], list[str]] = {}
-    for p, c in zip(packets, _clusters(bank, packets), strict=True):
+    for p, c in zip(packets, clusters_of(bank, packets), strict=True):
         name = packet_terrain(p, t, run.terrain)
         if name is not None and c >= 0:
             votes.setdefault((p.gait, c), []).append(name)
