@@ -210,8 +210,13 @@ def _check_output(out: Path, bag: Path, *, force: bool) -> None:
 
 
 def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes: list[str]
-                  ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+                  ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
+                             bool]:
+    """Times, leg angles and efforts (n, 6) of the JointState messages, and whether any
+    carries efforts: a robot that logs none (many do not) has no currents, 0 and noted; a
+    message without efforts among ones with them is a dropout (NaN)."""
     t = np.empty(len(msgs), dtype=np.int64)
+    without = 0
     n_legs = len(joint_names)
     pos = np.zeros((len(msgs), 6))  # legs past the names read 0 (a quadruped has four)
     eff = np.zeros((len(msgs), 6))
@@ -237,13 +242,24 @@ def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes
             raise RecordingError(f"JointState at t={t[k]} ns has no names and "
                                  f"{len(m.position)} positions; expected named joints "
                                  "(--joint-names), or --joint-topic none")
-        if len(m.effort) < len(names or idx) or not len(m.effort):
+        pos[k, :n_legs] = [m.position[i] for i in idx]
+        if not len(m.effort):
+            without += 1
+            eff[k, :n_legs] = np.nan
+            continue
+        if len(m.effort) < len(names or idx):
             raise RecordingError(
                 f"JointState at t={t[k]} ns has {len(m.effort)} efforts for "
-                f"{len(names or idx)} joints; motor currents (effort) are required")
-        pos[k, :n_legs] = [m.position[i] for i in idx]
+                f"{len(names or idx)} joints; give one per joint, or none (no currents)")
         eff[k, :n_legs] = [m.effort[i] for i in idx]
-    return t, pos, eff
+    if without == len(msgs):
+        notes.append("JointState carries no efforts: every motor current is 0 (the "
+                     "recording's sensors leave the currents out)")
+        return t, pos, np.zeros_like(eff), False
+    if without:
+        notes.append(f"{without} of {len(msgs)} JointState messages carry no efforts: their "
+                     "currents are NaN (sensor dropouts)")
+    return t, pos, eff, True
 
 
 def _rate_hz(t_ns: NDArray[np.int64]) -> float:
@@ -350,9 +366,10 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
     gyr = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
                     for _, m in imu])
     series = {"imu": (t_imu, np.hstack([acc, gyr]))}
+    has_effort = False
     rates = {"imu": _rate_hz(t_imu)}
     if joint_topic is not None:
-        t_j, pos, eff = _joint_series(msgs[joint_topic], joint_names, notes)
+        t_j, pos, eff, has_effort = _joint_series(msgs[joint_topic], joint_names, notes)
         series["leg_angle"], series["effort"] = (t_j, pos), (t_j, eff)
         rates["joint"] = _rate_hz(t_j)
     if battery_topic:
@@ -410,12 +427,12 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
             notes.append(f"the legs oscillate rather than turn in {100 * swim:.0f} % of the "
                          "run, read as swimming (gait swim); a robot whose leg joints swing "
                          "while it walks (not an RHex leg, which turns) should give --gait")
-    sensors = (list(SENSOR_NAMES) if joint_topic is not None and len(joint_names) == 6
-               else [s for s in SENSOR_NAMES
-                     if s in ("accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")
-                     or (joint_topic is not None
-                         and (s == "leg_angle" or s in {f"current_{i}" for i in
-                                                        range(len(joint_names))}))])
+    logged = {"accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"}
+    if joint_topic is not None:
+        logged.add("leg_angle")
+        if has_effort:
+            logged |= {f"current_{i}" for i in range(len(joint_names))}
+    sensors = [s for s in SENSOR_NAMES if s in logged]
     if joint_topic is not None and len(joint_names) < 6:
         notes.append(f"{len(joint_names)} leg joints: legs {len(joint_names)}-5 read 0 "
                      "(angles and currents)")

@@ -25,7 +25,8 @@ def _stamp(t_ns: int) -> dict[str, object]:
 
 
 def write_bag(path: Path, *, imu_hz: float = 200.0, seconds: float = 4.0,
-              joints: list[str] | None = None, nan_at: int | None = None) -> Path:
+              joints: list[str] | None = None, nan_at: int | None = None,
+              efforts: bool = True) -> Path:
     """An IMU at ``imu_hz`` with a CHATTER_HZ vibration on z; with ``joints``, a 12-joint
     JointState at 100 Hz whose ``joints`` swing +-0.4 rad at 2 Hz (a trot), the rest still."""
     all_joints = (joints or []) + [f"other_{i}" for i in range(12 - len(joints or []))]
@@ -51,7 +52,8 @@ def write_bag(path: Path, *, imu_hz: float = 200.0, seconds: float = 4.0,
                     "header": _stamp(t), "name": all_joints,
                     "position": [float(swing) if n in joints else 0.2 for n in all_joints],
                     "velocity": [], "effort": [1.5 if n in joints else 0.0
-                                               for n in all_joints]}, log_time=t)
+                                               for n in all_joints] if efforts else []},
+                    log_time=t)
         w.finish()
     return path
 
@@ -109,3 +111,14 @@ def test_a_quadrupeds_four_legs_fill_the_first_legs_and_their_swing_is_said(
         "joint_names": QUAD, "sensors": ["accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y",
                                          "gyro_z", "leg_angle", "current_0", "current_1",
                                          "current_2", "current_3"]}
+
+
+def test_joint_states_without_efforts_import_with_no_currents(tmp_path: Path) -> None:
+    bag = write_bag(tmp_path / "quad.mcap", imu_hz=100.0, joints=QUAD, efforts=False)
+    report = import_ros2(bag, tmp_path / "run.mcap", joint_names=QUAD, gait="A")
+    rec = Recording.open(tmp_path / "run.mcap")
+    b = rec.sensors().block
+    assert not b.motor_current_a.any() and np.abs(b.leg_angle_rad[:, :4]).max() > 0.3
+    assert any(n.startswith("JointState carries no efforts") for n in report.notes)
+    assert robot_profile(rec.metadata)["sensors"] == [
+        "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z", "leg_angle"]
