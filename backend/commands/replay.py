@@ -237,10 +237,11 @@ def _what_it_found(run: Any, t0: int, t1: int) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for key, tl in (("terrain", run.terrain), ("gait", run.gait)):
         parts = _stretches(tl, t0, t1)
-        total = sum(p["end_s"] - p["start_s"] for p in parts) or 1.0
+        total = sum(p["end_s"] - p["start_s"] for p in parts)
         share: dict[str, float] = {}
-        for p in parts:
-            share[p["value"]] = share.get(p["value"], 0.0) + (p["end_s"] - p["start_s"]) / total
+        for p in parts:  # by time; by count when it all fell on the last frame
+            w = (p["end_s"] - p["start_s"]) / total if total > 0 else 1.0 / len(parts)
+            share[p["value"]] = share.get(p["value"], 0.0) + w
         out[f"{key}_share"] = dict(sorted(share.items(), key=lambda kv: -kv[1]))
         if key == "terrain":
             out["terrain_stretches"] = [{"start_s": p["start_s"], "end_s": p["end_s"],

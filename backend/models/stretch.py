@@ -24,7 +24,7 @@ from backend.models import learn
 from backend.models.store import model_packets, model_window_rate
 from backend.models.training_sets import logged_runs, simulated_training_runs
 from backend.recording.reader import Recording
-from pipeline.bank import ClassifierBank
+from pipeline.bank import UNNAMED, ClassifierBank
 from pipeline.config import PipelineConfig
 from pipeline.extend import MIN_STRETCH_PACKETS, refit_gaits
 from pipeline.learning import (
@@ -205,8 +205,11 @@ KNOWN_SHARE = 0.6
 def known_clusters(bank: ClassifierBank, stretch: Stretch
                    ) -> dict[str, tuple[str, float]] | None:
     """Per gait, the cluster (name) most of the stretch's packets fall in and its share,
-    when the stretch is ground the model knows as one cluster; else None (new ground, or a
-    mix: retrain with it as a terrain of its own)."""
+    when the stretch is ground the model knows as one cluster that naming it can name: still
+    unnamed ("terrain N"), or already of the stretch's name, and no other cluster of the gait
+    holding that name. Else None: new ground, a mix, or a cluster the operator named
+    otherwise (renaming it would lose that name; "this is gravel" over "sand" says the model
+    lumps two grounds together): retrain with the stretch as a terrain of its own."""
     flagged = stretch_share_unknown(bank, stretch)
     if flagged is not None and flagged >= KNOWN_FLAGGED_MAX:
         return None
@@ -219,10 +222,19 @@ def known_clusters(bank: ClassifierBank, stretch: Stretch
             return None
         top = max(set(cs), key=cs.count)
         share = cs.count(top) / len(cs)
+        names = bank.model(gait).class_names
         if share < KNOWN_SHARE:
             return None
-        out[gait] = (bank.model(gait).class_names[top], share)
+        if names[top] != stretch.name and (not _unnamed(names[top]) or stretch.name in names):
+            return None
+        out[gait] = (names[top], share)
     return out
+
+
+def _unnamed(name: str) -> bool:
+    """Whether a cluster still has the name training gave it ("terrain 3")."""
+    head, _, number = name.rpartition(" ")
+    return head == UNNAMED.split(" ")[0] and number.isdigit() and name == UNNAMED.format(number)
 
 
 def stretch_share_unknown(bank: ClassifierBank, stretch: Stretch) -> float | None:

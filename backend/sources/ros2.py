@@ -133,6 +133,9 @@ string serial_number
 }
 
 _GAIT_WINDOW_S = 2.0
+# The slowest frame grid --rate accepts: 10 frames a 1 s window (the packetizers' gap limit
+# is 0.2 s, and a leg cycle needs frames in it).
+MIN_RATE_HZ = 10.0
 
 
 @dataclass
@@ -240,8 +243,9 @@ def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes
                 positional_noted = True
         else:
             raise RecordingError(f"JointState at t={t[k]} ns has no names and "
-                                 f"{len(m.position)} positions; expected named joints "
-                                 "(--joint-names), or --joint-topic none")
+                                 f"{len(m.position)} positions: unnamed joints are read only "
+                                 "as six positions in leg order; give a bag whose JointState "
+                                 "names its joints, or --joint-topic none (IMU only)")
         pos[k, :n_legs] = [m.position[i] for i in idx]
         if not len(m.effort):
             without += 1
@@ -263,9 +267,10 @@ def _joint_series(msgs: list[tuple[int, Any]], joint_names: Sequence[str], notes
 
 
 def _rate_hz(t_ns: NDArray[np.int64]) -> float:
-    """A stream's mean message rate over its span (Hz; NaN for one message)."""
+    """A stream's mean rate of distinct stamps over its span (Hz; NaN for one stamp): a
+    message repeating a stamp is no new sample (the aligner drops it, and the notes say)."""
     span = int(t_ns.max()) - int(t_ns.min()) if len(t_ns) else 0
-    return (len(t_ns) - 1) * 1e9 / span if span > 0 else math.nan
+    return (len(np.unique(t_ns)) - 1) * 1e9 / span if span > 0 else math.nan
 
 
 def _names_text(names: Sequence[str]) -> str:
@@ -347,9 +352,10 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
     if gait != "auto" and gait not in CATALOGUE:
         raise ValueError(f"gait must be 'auto' or one of {sorted(CATALOGUE)}, got {gait!r}")
     if rate_hz is not None and not (math.isfinite(rate_hz)
-                                    and 1.0 <= rate_hz <= MAX_GRID_RATE_HZ):
-        raise ValueError(f"the frame rate must be a number of Hz in 1-{MAX_GRID_RATE_HZ:g}, "
-                         f"got {rate_hz!r}")
+                                    and MIN_RATE_HZ <= rate_hz <= MAX_GRID_RATE_HZ):
+        raise ValueError(f"the frame rate must be a number of Hz in {MIN_RATE_HZ:g}-"
+                         f"{MAX_GRID_RATE_HZ:g} (slower, no window or leg cycle has frames "
+                         f"enough), got {rate_hz!r}")
     _check_output(out, bag, force=force)
     msgs, found, topics, notes = _read_bag(
         bag, {"imu": imu_topic, "joint": joint_topic, "battery": battery_topic})
@@ -390,15 +396,23 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
             f"{max(0, t1 - t0) / 1e9:.3f} s; "
             + ", ".join(f"{k} {a / 1e9:.3f}..{b / 1e9:.3f} s" for k, (a, b) in spans.items())
             + "); check the topics' header stamps (a stamp of 0 takes the bag's record time)")
+    imu_hz = log_rate_hz(t_imu)  # distinct stamps only: a repeated one is no new sample
+    why = ("" if rate_hz is not None else " (the IMU's rate)"
+           if math.isfinite(imu_hz) and round(imu_hz) == grid_hz
+           else f" (the IMU's {imu_hz:.4g} Hz, kept within 50-{MAX_GRID_RATE_HZ:g} Hz)")
     notes.append("streams: " + ", ".join(f"{k} {v:.4g} Hz" for k, v in rates.items())
-                 + f"; frames on a {grid_hz:g} Hz grid"
-                 + (" (the IMU's rate)" if rate_hz is None else ""))
-    if rates["imu"] > 1.05 * grid_hz:
-        notes.append(f"the IMU ({rates['imu']:.4g} Hz) is faster than the grid: what it "
+                 + f"; frames on a {grid_hz:g} Hz grid{why}")
+    if imu_hz > 1.05 * grid_hz:
+        notes.append(f"the IMU ({imu_hz:.4g} Hz) is faster than the grid: what it "
                      f"holds above {grid_hz / 2:g} Hz folds onto lower frequencies")
     # One aligner for import and the live link (backend/sources/align.py).
-    grid, aligned, _ = align_arrays(series, [s for s in ROS_STREAMS if s.name in series],
-                                    period_ns=period_ns)
+    grid, aligned, aligner = align_arrays(series, [s for s in ROS_STREAMS if s.name in series],
+                                          period_ns=period_ns)
+    dropped = [f"{stream} {n} {reason.replace('_', ' ')}"
+               for stream, per in aligner.dropped.items() for reason, n in per.items() if n]
+    if dropped:  # the aligner keeps one message a stamp, in time order: the rest, said
+        notes.append("messages not used (their time stamp repeats an earlier one, or lies "
+                     "before it): " + ", ".join(dropped))
     accel, gyro = aligned["imu"][:, :3], aligned["imu"][:, 3:]
     n = len(grid)
     angles = aligned["leg_angle"] if joint_topic else np.zeros((n, 6))

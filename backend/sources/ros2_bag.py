@@ -41,7 +41,9 @@ def listed_files(bag: Path) -> list[str] | None:
     try:
         data = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
         paths = data["rosbag2_bagfile_information"]["relative_file_paths"]
-        return [PurePath(str(x)).name for x in paths]
+        # rosbag2 lists names beside metadata.yaml (rosbags' reader reads the base names too)
+        names = [PurePath(str(x)).name for x in paths]
+        return names or None  # an empty list lists nothing: every .mcap is the bag
     except (YAMLError, UnicodeDecodeError, OSError, KeyError, TypeError):
         return None
 

@@ -175,3 +175,39 @@ def test_naming_a_stretch_of_known_ground_names_its_cluster_without_retraining(
     again = client.post("/api/v1/training/name-stretch", json=body, headers=headers)
     assert "already named 'firm', nothing changed" in again.json()["result"]["note"]
     assert _ctx(client).runtime.engine.bank.model("B").class_names == names
+
+
+@pytest.mark.parametrize("first", ["named otherwise", "name taken"])
+def test_naming_known_ground_retrains_when_renaming_would_lose_or_clash_with_a_name(
+        client: TestClient, world: dict[str, Path], first: str) -> None:
+    # Renaming is for a cluster still unnamed: one the operator named "dry_sand" is not
+    # renamed "gravel" (that name would be lost; the model lumps two grounds together), and
+    # a name another cluster holds cannot be given twice: both retrain, as new ground does.
+    known = world["recordings"] / "known.mcap"
+    if not known.exists():
+        known.write_bytes((world["model"].parents[1] / "train.mcap").read_bytes())
+    headers = _lease(client)
+    probe = {"name": "firm", "recording": "known.mcap", "start_s": 0.0, "end_s": 6.0}
+    bank = _ctx(client).runtime.engine.bank
+    from backend.models.stretch import known_clusters, read_stretch
+
+    path = Path(_ctx(client).services["model_path"])
+    stretch = read_stretch(bank, world["recordings"] / "known.mcap", 0.0, 6.0, "firm")
+    cluster = known_clusters(bank, stretch)["B"][0]  # type: ignore[index]
+    other = next(n for n in bank.model("B").class_names if n != cluster)
+    if first == "named otherwise":
+        r = client.post("/api/v1/training/name", json={"terrain": cluster, "name": "dry_sand"},
+                        headers=headers)
+        assert r.status_code == 200, r.text
+        body = {**probe, "name": "gravel"}
+    else:
+        body = {**probe, "name": other}  # the other cluster's name, for this one's ground
+    got = client.post("/api/v1/training/name-stretch", json=body, headers=headers)
+    assert got.status_code == 200, got.text
+    assert got.json()["result"]["retrained"] is True
+    wait(lambda: client.get("/api/v1/training/status").json()["state"] in ("done", "failed"),
+         timeout_s=120)
+    names = _ctx(client).runtime.engine.bank.model("B").class_names
+    if first == "named otherwise":
+        assert "dry_sand" in names and "gravel" in names  # kept, and the new one added
+    assert store.load_bank(path).model("B").class_names == names

@@ -131,7 +131,7 @@ def test_bad_inputs_are_explained(tmp_path: Path) -> None:
             import_ros2(bag, tmp_path / "out.mcap", joint_names=names)
     with pytest.raises(RecordingError, match=r"lacks joints \['a', 'b'\].*--joint-topic none"):
         import_ros2(bag, tmp_path / "out.mcap", joint_names=["a", "b"])
-    with pytest.raises(ValueError, match="frame rate must be a number of Hz in 1-500"):
+    with pytest.raises(ValueError, match="frame rate must be a number of Hz in 10-500"):
         import_ros2(bag, tmp_path / "out.mcap", rate_hz=1000.0)
     with pytest.raises(ValueError, match="'auto' or one of"):
         import_ros2(bag, tmp_path / "out.mcap", gait="Z")

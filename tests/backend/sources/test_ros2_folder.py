@@ -198,3 +198,21 @@ def test_out_inside_the_bag_folder_is_refused_when_a_bag_file_is_given(
     with pytest.raises(OutputExistsError, match="is inside the bag folder"):
         import_ros2(file, bag / "x.mcap")
     assert not (bag / "x.mcap").exists()
+
+
+def test_a_metadata_yaml_listing_no_files_reads_every_mcap(bag: Path, tmp_path: Path) -> None:
+    meta = bag / "metadata.yaml"
+    text = meta.read_text()
+    start = text.index("relative_file_paths:")
+    end = text.index("\n", text.index("- ", start))
+    meta.write_text(text[:start] + "relative_file_paths: []" + text[end:])
+    from ruamel.yaml import YAML
+
+    info = YAML(typ="safe").load(meta.read_text())["rosbag2_bagfile_information"]
+    assert info["relative_file_paths"] == [] and info["files"]  # it reads, and lists none
+    (bag / "old_backup.mcap").write_bytes(b"")  # not skipped as unlisted: nothing is listed
+    with pytest.raises(NotMcapError, match="old_backup.mcap"):
+        import_ros2(bag, tmp_path / "x.mcap")
+    (bag / "old_backup.mcap").unlink()
+    report = import_ros2(bag, tmp_path / "run.mcap")
+    assert report.frames > 0 and not any(n.startswith("not read:") for n in report.notes)

@@ -122,3 +122,29 @@ def test_joint_states_without_efforts_import_with_no_currents(tmp_path: Path) ->
     assert any(n.startswith("JointState carries no efforts") for n in report.notes)
     assert robot_profile(rec.metadata)["sensors"] == [
         "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z", "leg_angle"]
+
+
+def test_repeated_stamps_and_a_slow_imu_are_said_as_they_are(tmp_path: Path) -> None:
+    # 200 Hz messages stamped every 20 ms: 50 Hz of samples, the repeats not used, said
+    bag = tmp_path / "dup.mcap"
+    with open(bag, "wb") as f:
+        w = Writer(f)
+        imu = w.register_msgdef(IMU_TYPE, MSGDEFS[IMU_TYPE])
+        for k in range(800):
+            t = T0_NS + (k // 4) * 20_000_000
+            w.write_message("/imu", imu, {
+                "header": _stamp(t), "orientation": {"w": 1.0},
+                "angular_velocity": {"x": 0.0, "y": 0.0, "z": 0.0},
+                "linear_acceleration": {"x": 0.0, "y": 0.0, "z": 9.8}},
+                log_time=T0_NS + k * 5_000_000)
+        w.finish()
+    report = import_ros2(bag, tmp_path / "dup_run.mcap", joint_topic=None)
+    assert report.rate_hz == 50.0
+    assert "streams: imu 50 Hz; frames on a 50 Hz grid (the IMU's rate)" in report.notes
+    assert any(n.endswith("imu 600 duplicate") for n in report.notes), report.notes
+    slow = import_ros2(write_bag(tmp_path / "slow.mcap", imu_hz=20.0), tmp_path / "s.mcap",
+                       joint_topic=None)
+    assert any("frames on a 50 Hz grid (the IMU's 20 Hz, kept within 50-500 Hz)" in n
+               for n in slow.notes), slow.notes
+    with pytest.raises(ValueError, match="in 10-500 .slower, no window"):
+        import_ros2(bag, tmp_path / "x.mcap", joint_topic=None, rate_hz=5.0)
