@@ -145,14 +145,20 @@ def test_naming_needs_the_lease_and_one_job_at_a_time(client: TestClient) -> Non
          timeout_s=120)
 
 
+def _known_ground(world: dict[str, Path]) -> Path:
+    """The model's own training walk, in the console's recordings as known.mcap."""
+    known = world["recordings"] / "known.mcap"
+    if not known.exists():
+        known.write_bytes((world["model"].parents[1] / "train.mcap").read_bytes())
+    return known
+
+
 def test_naming_a_stretch_of_known_ground_names_its_cluster_without_retraining(
         client: TestClient, world: dict[str, Path], tmp_path: Path) -> None:
     # "This was concrete" over ground the model holds as one cluster: that cluster is named.
     # (Retraining with it as a new terrain made a second cluster for the same ground, which
     # never won: its packets stayed with the old one.)
-    known = world["recordings"] / "known.mcap"
-    if not known.exists():
-        known.write_bytes((world["model"].parents[1] / "train.mcap").read_bytes())
+    _known_ground(world)
     headers = _lease(client)
     before = _ctx(client).runtime.engine
     body = {"name": "firm", "recording": "known.mcap", "start_s": 0.0, "end_s": 6.0}
@@ -183,16 +189,14 @@ def test_naming_known_ground_retrains_when_renaming_would_lose_or_clash_with_a_n
     # Renaming is for a cluster still unnamed: one the operator named "dry_sand" is not
     # renamed "gravel" (that name would be lost; the model lumps two grounds together), and
     # a name another cluster holds cannot be given twice: both retrain, as new ground does.
-    known = world["recordings"] / "known.mcap"
-    if not known.exists():
-        known.write_bytes((world["model"].parents[1] / "train.mcap").read_bytes())
+    _known_ground(world)
     headers = _lease(client)
     probe = {"name": "firm", "recording": "known.mcap", "start_s": 0.0, "end_s": 6.0}
     bank = _ctx(client).runtime.engine.bank
     from backend.models.stretch import known_clusters, read_stretch
 
     path = Path(_ctx(client).services["model_path"])
-    stretch = read_stretch(bank, world["recordings"] / "known.mcap", 0.0, 6.0, "firm")
+    stretch = read_stretch(bank, _known_ground(world), 0.0, 6.0, "firm")
     cluster = known_clusters(bank, stretch)["B"][0]  # type: ignore[index]
     other = next(n for n in bank.model("B").class_names if n != cluster)
     if first == "named otherwise":
