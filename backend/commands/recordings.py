@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 # Start-up time: the work's imports are inside run(), so `gaitwise --help` and the other
@@ -35,6 +36,14 @@ def _size(n: int) -> str:
     return f"{n} B"
 
 
+def _shown_name(path: str, folder: Path) -> str:
+    """A row's file name, with its subfolder when it is in one (two runs can share a name)."""
+    try:
+        return Path(path).resolve().relative_to(Path(folder).resolve()).as_posix()
+    except ValueError:
+        return Path(path).name
+
+
 def run(args: argparse.Namespace) -> int:
     from backend.core.settings import load_settings
     from backend.recording.catalogue import list_recordings
@@ -57,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         dur = f"{r.duration_s:.1f} s" if r.duration_s is not None else "-"
         table.add_row(
-            r.name, r.status,
+            _shown_name(r.path, folder), r.status,
             r.started_utc or "-", dur, r.course or "-", "-" if r.seed is None else str(r.seed),
             ", ".join(r.terrains or r.estimated_terrains) or "-",
             "-" if r.gait_switches is None else str(r.gait_switches),

@@ -89,6 +89,24 @@ def encode_metadata(metadata: Mapping[str, Any]) -> dict[str, str]:
     return out
 
 
+# Frame times between these are wall-clock (Unix) stamps, not times from a log's own zero.
+_EPOCH_FROM_NS = int(datetime(2000, 1, 1, tzinfo=UTC).timestamp()) * 1_000_000_000
+_EPOCH_TO_NS = int(datetime(2100, 1, 1, tzinfo=UTC).timestamp()) * 1_000_000_000
+
+
+def imported_metadata(first_t_ns: int) -> dict[str, str]:
+    """The start-time metadata of an imported log: ``started_utc`` is when the log began
+    (its first frame) when its times are Unix stamps, and ``imported_utc`` when it was
+    imported. (The recorder's own ``started_utc`` is its opening time: for an import, the
+    import's, which ``gaitwise recordings`` listed as the run's start.)"""
+    now = datetime.now(UTC).isoformat(timespec="seconds")
+    out = {"imported_utc": now}
+    if _EPOCH_FROM_NS <= first_t_ns < _EPOCH_TO_NS:
+        out["started_utc"] = datetime.fromtimestamp(first_t_ns / 1e9, UTC).isoformat(
+            timespec="seconds")
+    return out
+
+
 def decode_metadata(raw: Mapping[str, str]) -> dict[str, Any]:
     """``encode_metadata`` undone: values back from JSON where they were JSON.
 

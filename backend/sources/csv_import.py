@@ -59,7 +59,7 @@ import numpy as np
 from backend.core.errors import SourceError
 from backend.core.schemas import sensors_msg
 from backend.recording.output import check_new_output, new_file
-from backend.recording.writer import Recorder
+from backend.recording.writer import Recorder, imported_metadata
 from pipeline.frames import FrameBlock
 from pipeline.gaits import CATALOGUE
 from pipeline.packets import SENSOR_NAMES
@@ -547,7 +547,8 @@ def import_csv(path: Path | str, out: Path | str, columns: str | Path | ColumnMa
     frames = read_csv(path, cmap, gait=gait)
     block, gaits = frames.block, frames.gaits
     metadata = {"source": "csv", "course": "imported", "seed": 0, "csv": str(path),
-                "column_map": cmap.source, "gait": gait, "sensors": logged_sensors(cmap)}
+                "column_map": cmap.source, "gait": gait, "sensors": logged_sensors(cmap),
+                **imported_metadata(int(block.t_ns[0]))}
     with new_file(out, command="import-csv", replace=force) as tmp:
         with Recorder(tmp, metadata=metadata, flush_interval_s=5.0) as rec:
             for i in range(len(block)):

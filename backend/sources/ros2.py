@@ -55,7 +55,7 @@ from backend.core.schemas import sensors_msg
 from backend.recording.errors import NotMcapError, OutputExistsError, RecordingError
 from backend.recording.output import check_new_output, new_file
 from backend.recording.reader import read_file_bytes
-from backend.recording.writer import Recorder
+from backend.recording.writer import Recorder, imported_metadata
 from backend.sources.align import ROS_STREAMS, align_arrays
 from backend.sources.ros2_bag import (
     AUTO,
@@ -453,7 +453,8 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
     metadata = {"source": "ros2", "course": "imported", "seed": 0, "bag": str(bag),
                 "topics": topics, "joint_names": joint_names if joint_topic else [],
                 "gait": gait, "effort": effort_info, "sensors": sensors,
-                "frame_rate_hz": grid_hz, "stream_rates_hz": rates}
+                "frame_rate_hz": grid_hz, "stream_rates_hz": rates,
+                **imported_metadata(int(grid[0]))}
     block = FrameBlock(t_ns=grid, leg_angle_rad=angles, motor_current_a=currents,
                        accel_mps2=accel, gyro_radps=gyro, battery_v=battery[:, 0],
                        battery_a=battery[:, 1])

@@ -291,3 +291,22 @@ def test_a_real_dogsurf_log_imports(tmp_path: Path) -> None:
     # Gravity shows in the accelerometer's mean: about 1 g, as the map's +-16 g range says.
     g = float(np.linalg.norm(b.accel_mps2.mean(axis=0)))
     assert 0.7 * 9.81 < g < 1.3 * 9.81
+
+
+def test_an_import_starts_when_its_log_did_and_lists_with_its_subfolder(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    recs = tmp_path / "recordings"
+    for sub in ("a", "b"):  # two runs of one name, in two subfolders
+        (recs / sub).mkdir(parents=True)
+        import_csv(dogsurf_like(tmp_path / f"{sub}.csv"), recs / sub / "run.mcap", "dogsurf")
+    meta = Recording.open(recs / "a" / "run.mcap", topics=set()).metadata
+    assert meta["started_utc"] == "2022-02-18T03:19:43+00:00"  # the log's first row (Unix ms)
+    assert meta["imported_utc"][:4] >= "2026"  # and when it was imported
+    relative = tmp_path / "rel.mcap"  # a log timed from its own zero has no date of its own
+    (tmp_path / "rel.csv").write_text("0,1\n20,2\n40,3\n")
+    import_csv(tmp_path / "rel.csv", relative, "t=0:ms,accel_x=1")
+    rel = Recording.open(relative, topics=set()).metadata
+    assert rel["started_utc"][:4] >= "2026" and "imported_utc" in rel
+    assert main(["recordings", "--recordings-dir", str(recs)]) == 0
+    out = capsys.readouterr().out
+    assert "a/run.mcap" in out and "b/run.mcap" in out and "2022-02-18T03:19:43" in out
