@@ -131,8 +131,12 @@ def test_link_delivers_the_simulators_frames(robot: Callable[..., RobotProc]) ->
     assert info.dropped == {"out_of_order": 0, "duplicate": 0, "late": 0}
     t = np.array([s.frame.t_ns for s in samples])
     steps = np.diff(t) // FRAME_PERIOD_NS
-    # One frame per grid point, in order (the link's counters say why if not).
-    assert np.all(steps == 1), (steps[steps != 1], info.received, info.gap_frames)
+    # One frame per grid point, in order (the link's counters say why if not); a grid point
+    # is missing only where the link counted a gap: robot-sim stalled past the gap limit on
+    # a loaded machine (once in CI: one such point in 60), and no frame is made across it.
+    assert np.all(steps >= 1), (steps[steps < 1], info.received)
+    assert int(np.sum(steps - 1)) <= info.gap_frames, (steps[steps != 1], info.received,
+                                                       info.gap_frames)
     # The same course and seed in-process: frame k is the one stamped t0 + k * 20 ms, unless
     # robot-sim fell behind (a loaded machine) and skipped schedule slots: then find the
     # shift from the first frame and hold every later one to it.
