@@ -219,33 +219,26 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stretches(tl: Any, t0: int, t1: int) -> list[dict[str, Any]]:
-    """A step timeline as stretches of one value, s from the recording's start."""
-    out: list[dict[str, Any]] = []
-    for i, (t, v) in enumerate(zip(tl.t_ns, tl.values, strict=True)):
-        end = tl.t_ns[i + 1] if i + 1 < len(tl.t_ns) else t1
-        if out and out[-1]["value"] == v:
-            out[-1]["end_s"] = (end - t0) / 1e9
-        else:
-            out.append({"start_s": (t - t0) / 1e9, "end_s": (end - t0) / 1e9, "value": v})
-    return out
-
-
 def _what_it_found(run: Any, t0: int, t1: int) -> dict[str, Any]:
     """Which terrains the replay named and which gaits it chose, for how long (share of the
     time from the first estimate on), and the terrain timeline as stretches."""
+    from backend.recording.index import stretches_of
+
     out: dict[str, Any] = {}
     for key, tl in (("terrain", run.terrain), ("gait", run.gait)):
-        parts = _stretches(tl, t0, t1)
-        total = sum(p["end_s"] - p["start_s"] for p in parts)
+        parts = stretches_of(tl.t_ns, tl.values, t0, (t1 - t0) / 1e9)
+        total = sum(p.end_s - p.start_s for p in parts)
         share: dict[str, float] = {}
-        for p in parts:  # by time; by count when it all fell on the last frame
-            w = (p["end_s"] - p["start_s"]) / total if total > 0 else 1.0 / len(parts)
-            share[p["value"]] = share.get(p["value"], 0.0) + w
+        if total > 0:
+            for p in parts:
+                share[p.terrain] = share.get(p.terrain, 0.0) + (p.end_s - p.start_s) / total
+        else:  # it all fell on the last frame: by count
+            for v in tl.values:
+                share[v] = share.get(v, 0.0) + 1.0 / len(tl.values)
         out[f"{key}_share"] = dict(sorted(share.items(), key=lambda kv: -kv[1]))
         if key == "terrain":
-            out["terrain_stretches"] = [{"start_s": p["start_s"], "end_s": p["end_s"],
-                                         "terrain": p["value"]} for p in parts]
+            out["terrain_stretches"] = [{"start_s": p.start_s, "end_s": p.end_s,
+                                         "terrain": p.terrain} for p in parts]
     return out
 
 

@@ -256,8 +256,8 @@ def load_windows(folder: Path | None = None, *, columns: str = DEFAULT_COLUMNS,
     # The map itself, not its name (two inline maps are both "inline"), every run's size
     # and time and what each surface folder holds: a run (or a bag folder) added, removed
     # or rewritten is read afresh.
-    stats = (tuple((str(f), f.stat().st_size, f.stat().st_mtime_ns)
-                   for d in dirs for f in runs_in(d)),
+    stats = (tuple((str(f), st.st_size, st.st_mtime_ns)
+                   for d in dirs for f in runs_in(d) for st in (f.stat(),)),
              tuple(str(e) for d in dirs for e in sorted(d.iterdir())))
     key = (str(folder.resolve()), repr(cmap), window_s, max_rows, max_runs, min_windows, stats)
     if key in _CACHE:

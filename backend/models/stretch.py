@@ -202,15 +202,17 @@ KNOWN_FLAGGED_MAX = 0.5
 KNOWN_SHARE = 0.6
 
 
-def known_clusters(bank: ClassifierBank, stretch: Stretch
+def known_clusters(bank: ClassifierBank, stretch: Stretch, flagged: float | None = None
                    ) -> dict[str, tuple[str, float]] | None:
     """Per gait, the cluster (name) most of the stretch's packets fall in and its share,
     when the stretch is ground the model knows as one cluster that naming it can name: still
     unnamed ("terrain N"), or already of the stretch's name, and no other cluster of the gait
     holding that name. Else None: new ground, a mix, or a cluster the operator named
     otherwise (renaming it would lose that name; "this is gravel" over "sand" says the model
-    lumps two grounds together): retrain with the stretch as a terrain of its own."""
-    flagged = stretch_share_unknown(bank, stretch)
+    lumps two grounds together): retrain with the stretch as a terrain of its own.
+    ``flagged``: ``stretch_share_unknown``'s answer, when the caller has it already."""
+    if flagged is None:
+        flagged = stretch_share_unknown(bank, stretch)
     if flagged is not None and flagged >= KNOWN_FLAGGED_MAX:
         return None
     clusters = learn.clusters_of(bank, stretch.packets)

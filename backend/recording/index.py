@@ -118,9 +118,10 @@ class RecordingIndex:
         return asdict(self)
 
 
-def _stretches(times: Sequence[int], names: Sequence[str], origin: int,
-               end_s: float) -> list[Stretch]:
-    """Runs of equal ``names`` (in time order) as stretches; each lasts to the next one."""
+def stretches_of(times: Sequence[int], names: Sequence[str], origin: int,
+                 end_s: float) -> list[Stretch]:
+    """Runs of equal ``names`` (in time order) as stretches, in s from ``origin`` up to
+    ``end_s``; each lasts to the next one."""
     out: list[Stretch] = []
     cur: str | None = None
     start = 0.0
@@ -381,13 +382,13 @@ def build_index(path: Path | str, *, max_bands: int = MAX_BANDS,
     origin = _first_t_ns(sensors.payload[0])
     duration_s = max(0.0, (max(_first_t_ns(sensors.payload[-1]), origin) - origin) / 1e9)
     truth = data[TRUTH]
-    truth_all = _stretches(truth.log_time_ns, _truth_names(truth.payload), origin, duration_s)
+    truth_all = stretches_of(truth.log_time_ns, _truth_names(truth.payload), origin, duration_s)
     est = decode_json_payloads(data[TERRAIN].payload, topic=TERRAIN)
     est_rows = [(d["t_ns"], str(d.get("terrain"))) for d in est
                 if isinstance(d, dict) and type(d.get("t_ns")) is int and d.get("terrain")]
     est_rows.sort(key=lambda r: r[0])
-    est_all = _stretches([r[0] for r in est_rows], [r[1] for r in est_rows], origin,
-                         duration_s)
+    est_all = stretches_of([r[0] for r in est_rows], [r[1] for r in est_rows], origin,
+                           duration_s)
     markers_all = _markers(data, origin, duration_s)
     truth_b = thin(truth_all, duration_s, max_bands)
     est_b = thin(est_all, duration_s, max_bands)

@@ -366,16 +366,12 @@ class Recording:
         not kept (``messages(SENSORS)`` keeps them): an hour of a 500 Hz log would otherwise
         hold ~3 GB of dicts at once to make ~0.3 GB of columns.
         """
-        cached = self._decoded.get(SENSORS)
-        payloads = self.raw(SENSORS).payload if cached is None else []
-        if not (cached or payloads):
+        if not (self._decoded.get(SENSORS) or self.raw(SENSORS).payload):
             raise MissingChannelError(
                 f"recording {self.path} has no {SENSORS} messages (topics: "
                 f"{sorted(self.topics) or 'none'}); replay needs the sensor channel"
                 + self._ros2_hint())
-        try:
-            if cached is not None:
-                return sensors_from_dicts(cached)
+        try:  # (decoded before by ``messages``: those, as one chunk)
             parts = [sensor_columns(rows, first=a) for a, rows in self.chunks(SENSORS)]
             return sensor_track(np.concatenate([f for f, _, _ in parts]),
                                 np.concatenate([t for _, t, _ in parts]),

@@ -33,12 +33,11 @@ number in it (or pandas' default names 0, 1, 2, ...), under a map without a head
 header row: skipped, with a note. A last row cut short (the file ends inside it, no newline:
 a logger stopped mid-write) is left out with a note when it no longer parses (too few
 columns, an empty last cell, a time out of order); a cut inside a number that still parses
-cannot be told from data. A sensor value of NaN, or
-an empty cell, is kept (a sensor dropout) with a note of how many, in which fields and the
-first row: a packet holding one in a sensor it reads (the IMU, the currents, the reference
-leg's angle) is unusable and dropped; a NaN battery reading leaves power unmeasured there.
-The CSV is only read; OUT is a new file (``backend.recording.output``),
-written whole or not at all.
+cannot be told from data. A sensor value of NaN, or an empty cell, is kept (a sensor
+dropout) with a note of how many, in which fields and the first row: a packet holding one in
+a sensor it reads (the IMU, the currents, the reference leg's angle) is unusable and
+dropped; a NaN battery reading leaves power unmeasured there. The CSV is only read; OUT is a
+new file (``backend.recording.output``), written whole or not at all.
 """
 
 from __future__ import annotations

@@ -385,8 +385,9 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
         series["battery"] = (t_b, np.array([[m.voltage, sign * m.current] for _, m in bat],
                                            dtype=np.float64))
         rates["battery"] = _rate_hz(t_b)
-    # the IMU's rate with its pauses left out (``log_rate_hz``), as a window grid reads it
-    grid_hz = float(rate_hz) if rate_hz is not None else grid_rate_for([log_rate_hz(t_imu)])
+    # the IMU's rate with its pauses and repeated stamps left out, as a window grid reads it
+    imu_hz = log_rate_hz(t_imu)
+    grid_hz = float(rate_hz) if rate_hz is not None else grid_rate_for([imu_hz])
     period_ns = int(round(1e9 / grid_hz))
     spans = {name: (int(t.min()), int(t.max())) for name, (t, _) in series.items()}
     t0, t1 = max(a for a, _ in spans.values()), min(b for _, b in spans.values())
@@ -396,7 +397,6 @@ def import_ros2(bag: Path | str, out: Path | str, *, imu_topic: str = AUTO,
             f"{max(0, t1 - t0) / 1e9:.3f} s; "
             + ", ".join(f"{k} {a / 1e9:.3f}..{b / 1e9:.3f} s" for k, (a, b) in spans.items())
             + "); check the topics' header stamps (a stamp of 0 takes the bag's record time)")
-    imu_hz = log_rate_hz(t_imu)  # distinct stamps only: a repeated one is no new sample
     why = ("" if rate_hz is not None else " (the IMU's rate)"
            if math.isfinite(imu_hz) and round(imu_hz) == grid_hz
            else f" (the IMU's {imu_hz:.4g} Hz, kept within 50-{MAX_GRID_RATE_HZ:g} Hz)")

@@ -401,7 +401,7 @@ def _name_stretch(ctx: Any, body: StretchRequest) -> dict[str, Any]:
         raise Refused("invalid", f"cannot read {path.name}: {type(exc).__name__}: {exc}",
                       field="recording") from None
     flagged = stretch_share_unknown(bank, stretch)
-    known = known_clusters(bank, stretch)
+    known = known_clusters(bank, stretch, flagged)
     if known is not None and isinstance(engine, GaitAdaptation):
         # Ground the model knows as one cluster ("this was gravel" over terrain 2): the
         # operator names that cluster. Retraining would add a second cluster for the same
