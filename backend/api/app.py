@@ -20,6 +20,7 @@ import contextlib
 import gc
 import importlib
 import logging
+import math
 import secrets
 import threading
 from collections.abc import AsyncIterator, Callable
@@ -57,11 +58,13 @@ from backend.core.text import safe_args
 from backend.live.runtime import Runtime
 from backend.live.sinks import RuntimeInfo, Sink
 from backend.models.engines import default_engine, model_hash_of
+from backend.models.store import LINK_FRAMES, SIMULATOR_FRAMES
 from backend.models.training_sets import robot_profile
 from backend.sim.courses import get_course
 from backend.sources.replay import ReplaySource
 from backend.sources.sim import SimSource
 from pipeline.gaits import get_gait
+from pipeline.windows import log_rate_hz
 
 log = logging.getLogger(__name__)
 
@@ -139,6 +142,25 @@ def source_profile(settings: Settings, source: Any = None) -> dict[str, Any]:
             meta = Recording.open(resolve_replay_path(settings), topics=set()).metadata
         return robot_profile(meta)
     return robot_profile()
+
+
+def source_frame_rate(settings: Settings, source: Any = None) -> tuple[float, str]:
+    """(the source's frame rate in Hz, how to name the source): what a window model's grid
+    is checked against (``store.check_frame_rate``). A replay's is measured on its first
+    frames (NaN: too few to tell, or a source that has none: not checked); the simulator
+    and the live link are 50 Hz."""
+    if settings.source == "robot":
+        return LINK_FRAMES
+    if settings.source == "replay":
+        name = f"the recording {Path(str(settings.recording)).name}"
+        if source is None:
+            from backend.recording.reader import SENSORS, Recording
+
+            path = resolve_replay_path(settings)
+            return Recording.open(path, topics={SENSORS}).frame_rate_hz(), name
+        track = getattr(source, "track", None)  # (a test's stand-in may have none)
+        return (math.nan if track is None else log_rate_hz(track.block.t_ns)), name
+    return SIMULATOR_FRAMES
 
 
 class VizStarter:
@@ -231,7 +253,8 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
             if engine_factory is not None:
                 engine = engine_factory(settings)
             else:
-                engine = default_engine(settings, profile=profile)
+                engine = default_engine(settings, profile=profile,
+                                        frame_rate=source_frame_rate(settings, source))
         except Exception as exc:
             log.exception("the pipeline could not be built")
             engine_error = f"{type(exc).__name__}: {exc}"

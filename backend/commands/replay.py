@@ -62,10 +62,11 @@ def _truth_timeline(rec: Any) -> Any:
     return Timeline(t, v) if t else None
 
 
-def _load_model(args: argparse.Namespace, metadata: dict[str, Any]) -> Any:
+def _load_model(args: argparse.Namespace, metadata: dict[str, Any],
+                frame_rate_hz: float, name: str) -> Any:
     """The model to replay with (``--model`` or the default), checked against the robot
-    profile and the packet kind the recording was made with (``ModelFileError``: exit 2,
-    one line)."""
+    profile, the packet kind the recording was made with and (a window model) its frames'
+    rate (``ModelFileError``: exit 2, one line)."""
     from backend.core.settings import load_settings
     from backend.models.store import check_recording, console_model
     from backend.models.training_sets import robot_profile
@@ -73,7 +74,8 @@ def _load_model(args: argparse.Namespace, metadata: dict[str, Any]) -> Any:
     settings = load_settings(models_dir=args.models_dir, model=args.model)
     # Progress (if the default model must be trained first) goes to stderr: a bar on a
     # terminal, else a line every ~10 %.
-    bank, path = console_model(settings, profile=robot_profile(metadata), progress=True)
+    bank, path = console_model(settings, profile=robot_profile(metadata), progress=True,
+                               frame_rate_hz=frame_rate_hz, source=f"the recording {name}")
     check_recording(bank, metadata, where=f"file {path}" if path.exists()
                     else "(the simulated training set's)")
     return bank
@@ -129,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.events import PacketClassified
     from pipeline.learning import bank_gaits
     from pipeline.packets import SENSOR_NAMES
+    from pipeline.windows import log_rate_hz
 
     rec = Recording.open(args.recording)
     track = rec.sensors()
@@ -136,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     frames_note = track.problems_note()
     if frames_note:
         notes.append(frames_note)
-    model = _load_model(args, rec.metadata)
+    model = _load_model(args, rec.metadata, log_rate_hz(track.block.t_ns), rec.path.name)
     base, note = recorded_config(rec.metadata)
     if note:
         notes.append(note)

@@ -167,12 +167,13 @@ def check_model(settings: Settings) -> None:
     """Load the model the console will run, against the source's robot profile, now: a
     missing, damaged or mismatched model is one line and exit 2, not a console without a
     pipeline. (Trains the default model first on a fresh machine, as the console would.)"""
-    from backend.api.app import source_profile
+    from backend.api.app import source_frame_rate, source_profile
     from backend.models.store import TRAIN_FOR_THE_SIMULATOR, TRAIN_ON_THIS_ROBOT, console_model
 
+    rate, source = source_frame_rate(settings)
     console_model(settings, profile=source_profile(settings), progress=True,
                   advice=TRAIN_FOR_THE_SIMULATOR if settings.source == "sim"
-                  else TRAIN_ON_THIS_ROBOT)
+                  else TRAIN_ON_THIS_ROBOT, frame_rate_hz=rate, source=source)
 
 
 def serve(settings: Settings, *, announce: bool = True) -> int:

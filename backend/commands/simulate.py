@@ -66,13 +66,15 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
     from backend.core.errors import ModelFileError
     from backend.models.engines import engine_factory
     from backend.models.engines import model_hash_of as model_hash
-    from backend.models.store import TRAIN_FOR_THE_SIMULATOR, console_model
+    from backend.models.store import SIMULATOR_FRAMES, TRAIN_FOR_THE_SIMULATOR, console_model
     from backend.models.training_sets import robot_profile
     from pipeline.config import PipelineConfig
 
     try:  # the simulator logs all 13 sensors, with gaitwise's joint names
         model, _ = console_model(settings, profile=robot_profile(),
-                                 advice=TRAIN_FOR_THE_SIMULATOR)
+                                 advice=TRAIN_FOR_THE_SIMULATOR,
+                                 frame_rate_hz=SIMULATOR_FRAMES[0],
+                                 source=SIMULATOR_FRAMES[1])
     except ModelFileError as exc:
         if adaptive or settings.model is not None:  # asked for: refused, not a note
             raise ValueError(f"{'--adaptive needs a' if adaptive else 'the'} model for the "

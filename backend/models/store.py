@@ -35,6 +35,7 @@ from backend.models.training import (
 )
 from backend.models.training_sets import profiles_agree, robot_profile
 from pipeline.bank import ClassifierBank
+from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.identify.trust import GaitTrust
 from pipeline.windows import GRID_RATE_HZ
 
@@ -166,6 +167,42 @@ def model_window_rate(bank: Any) -> float:
     rate = notes.get("window_rate_hz")
     return float(rate) if isinstance(rate, (int, float)) and not isinstance(rate, bool) \
         and rate > 0 else GRID_RATE_HZ
+
+
+# The simulator's frames (and the live link's, on its GridAligner) are on the 50 Hz grid:
+# (rate, how a refusal names the source), for ``check_frame_rate``.
+SIMULATOR_FRAMES = (1e9 / FRAME_PERIOD_NS, "the simulator (its frames are on a 50 Hz grid)")
+LINK_FRAMES = (1e9 / FRAME_PERIOD_NS, "the live link (its frames are on a 50 Hz grid)")
+# A source whose frames come this much slower than the model's window grid is refused: its
+# windows read smoother than the ones the model learnt (``pipeline.windows``: a log slower
+# than the grid). 10 %: a 200 Hz IMU logged at 196 Hz is still on its grid.
+RATE_TOLERANCE = 0.9
+
+
+def check_frame_rate(bank: Any, frame_rate_hz: float | None, *, where: str = "",
+                     source: str = "this source") -> None:
+    """ModelFileError when ``bank`` cuts time windows on a grid faster than the source's
+    frames (``frame_rate_hz``; None or NaN: not known, not checked).
+
+    A window model trained on a 200 Hz IMU (``import-ros2`` keeps the IMU's rate) learnt the
+    vibration up to 100 Hz; a 50 Hz source (the live link's grid, the simulator, a 50 Hz log)
+    has none above 25 Hz, so every window would read smoother than any it was trained on and
+    be named by that difference, silently. Leg-cycle models resample each cycle onto its own
+    points and are not checked.
+    """
+    if model_packets(bank)[0] != "window" or frame_rate_hz is None \
+            or not frame_rate_hz == frame_rate_hz:  # NaN: a source too short to tell
+        return
+    rate = model_window_rate(bank)
+    if frame_rate_hz >= RATE_TOLERANCE * rate:
+        return
+    raise ModelFileError(
+        f"model {where or 'file'} cuts its windows on a {rate:g} Hz grid (it was trained on "
+        f"{rate:g} Hz logs), but {source} gives frames at {frame_rate_hz:.3g} Hz: its windows "
+        f"would read smoother than any it learnt; train a model on a grid this fast "
+        f"(`gaitwise train --recordings ... --packets window --window-rate "
+        f"{max(1, int(frame_rate_hz)):d}`, or import the logs with `--rate "
+        f"{max(10, int(frame_rate_hz)):d}`)")
 
 
 def _packets_text(kind: str, window_s: float) -> str:
@@ -333,6 +370,7 @@ def default_model(
 def console_model(
     settings: Settings, *, profile: dict[str, Any] | None = None,
     progress: bool | ProgressCallback = True, advice: str = TRAIN_ON_THIS_ROBOT,
+    frame_rate_hz: float | None = None, source: str = "this source",
 ) -> tuple[ClassifierBank, Path]:
     """The bank ``serve`` / ``replay`` run and the file the console saves names to.
 
@@ -340,13 +378,16 @@ def console_model(
     the per-user default model (``default_model_path``), so names given in the console make
     the named model the operator's chosen one. With ``profile`` (the source's
     ``training_sets.robot_profile``) a model of another robot profile is refused
-    (``ModelFileError``, one line saying which sensors or joint names differ).
+    (``ModelFileError``, one line saying which sensors or joint names differ), and with
+    ``frame_rate_hz`` (the source's frames, named ``source``) a window model cut on a faster
+    grid (``check_frame_rate``).
     """
     if settings.model is not None:
         path = Path(settings.model)
         bank = load_bank(path)
         if profile is not None:
             check_profile(bank, profile, where=f"file {path}", advice=advice)
+        check_frame_rate(bank, frame_rate_hz, where=f"file {path}", source=source)
         return bank, path
     path = default_model_path(settings)
     if profile is not None and not path.exists():
@@ -358,6 +399,8 @@ def console_model(
     if profile is not None:
         check_profile(bank, profile, where=f"file {path}" if path.exists() else
                       "(the simulated training set's)", advice=advice)
+    check_frame_rate(bank, frame_rate_hz, where=f"file {path}" if path.exists() else
+                     "(the simulated training set's)", source=source)
     return bank, path
 
 

@@ -16,6 +16,7 @@ channels gaitwise does not know are ignored with a note.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +39,7 @@ from backend.recording.frame_check import forward_in_time, frame_problems, probl
 from backend.recording.scan import MAGIC, ChannelData, Damage, ScanResult, scan
 from backend.recording.writer import META_RUN, META_SUMMARY, decode_metadata
 from pipeline.frames import FrameBlock
+from pipeline.windows import log_rate_hz
 
 SENSORS = "/robot/sensors"
 TRUTH = "/robot/truth"
@@ -378,6 +380,18 @@ class Recording:
                                 [g for _, _, gs in parts for g in gs])
         except RecordingError as exc:
             raise RecordingError(f"recording {self.path}: {exc}") from None
+
+    def frame_rate_hz(self) -> float:
+        """The sensor frames' rate (Hz) over the first ``SENSOR_CHUNK`` frames (steps over
+        200 ms are gaps, not frames: ``log_rate_hz``); NaN with fewer than two frames, or
+        when they do not decode (reading them says why). Decodes only those frames, for
+        checking a model against a long recording."""
+        try:
+            for a, rows in self.chunks(SENSORS):
+                return log_rate_hz(sensor_columns(rows, first=a)[1])
+        except RecordingError:
+            pass
+        return math.nan
 
     def truth(self) -> list[Truth]:
         """Ground truth samples (empty for real or imported runs)."""

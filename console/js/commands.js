@@ -14,6 +14,15 @@ function confirmText(message) {
   return why.charAt(0).toUpperCase() + why.slice(1) + ". Do it anyway?";
 }
 
+/** An accepted command's notice; one the server accepted with a note (an override to a
+ * gait the model has no classifier for) says it, as a warning.
+ * @param {string} label @param {string} how @param {any} r */
+function notifyAccepted(label, how, r) {
+  const note = r && r.result && typeof r.result.note === "string" ? r.result.note : "";
+  if (note) notify(`${label}: ${how}, but ${note}`, "warning");
+  else notify(`${label}: ${how}`);
+}
+
 /**
  * @param {import("./api.js").PathKey} key @param {Record<string, unknown>} body @param {string} label
  * @returns {Promise<any>} the result, or null when refused or cancelled
@@ -21,7 +30,7 @@ function confirmText(message) {
 export async function command(key, body, label) {
   try {
     const r = await request("POST", key, body);
-    notify(`${label}: accepted`);
+    notifyAccepted(label, "accepted", r);
     return r;
   } catch (err) {
     if (err instanceof ApiError && err.needsConfirmation) {
@@ -29,7 +38,7 @@ export async function command(key, body, label) {
       if (!ok) { notify(`${label}: cancelled`); return null; }
       try {
         const r = await request("POST", key, { ...body, confirm: true });
-        notify(`${label}: accepted (confirmed)`);
+        notifyAccepted(label, "accepted (confirmed)", r);
         return r;
       } catch (err2) { notify(`${label}: ${explain(err2)}`, "error"); return null; }
     }

@@ -1,7 +1,8 @@
 """serve / replay load the model with the source's robot profile and refuse a mismatch.
 
 The live link's profile is its robot profile (joint names); a replay's is the recording's
-metadata. A mismatched model is one line and exit 2, before any server starts.
+metadata. A mismatched model is one line and exit 2, before any server starts. So is a
+window model cut on a faster grid than the source's frames come at.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Any
 import pytest
 from runtime_doubles import unlabelled_bank
 
-from backend.api.app import source_profile
+from backend.api.app import source_frame_rate, source_profile
 from backend.cli import main
 from backend.core.errors import ModelFileError
 from backend.core.settings import Settings
@@ -198,3 +199,60 @@ def test_replay_without_a_model_refuses_another_robot_before_training_one(
     _one_line(capsys, "(the simulated training set's) was trained on another robot profile",
               f"this robot's are {IMU}")
     assert not trained
+
+
+def _window_bank(rate_hz: float | None) -> ClassifierBank:
+    bank = _bank()
+    bank.training.update({"packets": "window", "window_s": 1.0})  # type: ignore[attr-defined]
+    if rate_hz is not None:
+        bank.training["window_rate_hz"] = rate_hz  # type: ignore[attr-defined]
+    return bank
+
+
+def test_a_window_model_cut_on_a_faster_grid_than_the_sources_frames_is_refused(
+        files: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A model of a 200 Hz IMU's windows on 50 Hz frames (the live link, the simulator, a
+    50 Hz recording) would read every window smoother than any it learnt: refused before
+    the server starts, with the rate it would need."""
+    fast = tmp_path / "fast.json"
+    store.save_bank(_window_bank(200.0), fast)
+    common = ["--port", "0", "--no-viser", "--no-rerun", "--no-record"]
+    assert main(["serve", "--source", "replay", "--recording", str(files["run"]),
+                 "--model", str(fast), *common]) == 2
+    _one_line(capsys, "200 Hz grid", "the recording run.mcap gives frames at 50 Hz",
+              "--window-rate 50")
+    assert main(["serve", "--source", "robot", "--model", str(fast), *common]) == 2
+    _one_line(capsys, "the live link (its frames are on a 50 Hz grid) gives frames at 50 Hz")
+    assert main(["replay", str(files["run"]), "--model", str(fast), "--json"]) == 2
+    _one_line(capsys, "200 Hz grid", "--rate 50")
+    sim = Settings(model=fast)
+    with pytest.raises(ModelFileError, match=r"the simulator \(its frames"):
+        store.console_model(sim, frame_rate_hz=store.SIMULATOR_FRAMES[0],
+                            source=store.SIMULATOR_FRAMES[1])
+
+
+def test_a_window_model_on_its_own_grid_or_a_slower_one_and_cycle_models_load(
+        files: dict[str, Path], tmp_path: Path) -> None:
+    replay = Settings(source="replay", recording=files["run"])
+    rate, name = source_frame_rate(replay)
+    assert rate == pytest.approx(50.0) and name == "the recording run.mcap"
+    for bank, frames in ((_window_bank(50.0), 50.0), (_window_bank(None), 50.0),  # old: 50
+                         (_window_bank(200.0), 200.0), (_window_bank(200.0), 181.0),
+                         (_window_bank(200.0), float("nan")),  # too short to tell
+                         (_window_bank(200.0), None), (_bank(), 10.0)):  # legs: any rate
+        path = tmp_path / "m.json"
+        store.save_bank(bank, path)
+        store.console_model(Settings(model=path), frame_rate_hz=frames)
+    store.save_bank(_window_bank(200.0), path)
+    with pytest.raises(ModelFileError, match="gives frames at 179 Hz"):
+        store.console_model(Settings(model=path), frame_rate_hz=179.0)
+
+
+def test_a_recordings_frame_rate_is_read_from_its_first_frames(tmp_path: Path) -> None:
+    from backend.recording.reader import Recording
+
+    path = tmp_path / "short.mcap"
+    write_run(path, n=1)
+    assert Recording.open(path).frame_rate_hz() != Recording.open(path).frame_rate_hz()  # NaN
+    write_run(path, n=30)
+    assert Recording.open(path).frame_rate_hz() == pytest.approx(50.0)

@@ -149,6 +149,18 @@ def test_operator_session(browser: Browser, console_server: LiveServer) -> None:
     expect(audit.first).to_contain_text(f"→ override:{target}")
     expect(audit.first).to_contain_text("e2e: try the wet-sand gait")
 
+    # A gait the model has no classifier for (the simulated one has A-D): accepted, and the
+    # notice says that the terrain is not identified while it walks; then back.
+    page.select_option("#override-gait", "speed_0.2")
+    page.click("#override-send")
+    expect(page.locator("#notices")).to_contain_text(
+        "override to speed_0.2: accepted, but the model has no classifier for gait speed_0.2",
+        timeout=WAIT_MS)
+    expect(page.locator("#gait-now")).to_have_text("speed_0.2", timeout=WAIT_MS)
+    page.select_option("#override-gait", target)
+    page.click("#override-send")
+    expect(page.locator("#gait-now")).to_have_text(target, timeout=WAIT_MS)
+
     # Surf entry: the terrain is still land, so the server asks for confirmation first.
     expect(page.locator("#surf-exit")).to_be_disabled()
     page.click("#surf-enter")

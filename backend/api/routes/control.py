@@ -29,6 +29,8 @@ from backend.api.deps import (
 from backend.api.deps import run_command_async as run
 from backend.api.fields import CleanStr
 from backend.core.text import safe
+from pipeline.gaits import CATALOGUE
+from pipeline.learning import bank_gaits
 
 router = APIRouter(prefix="/control", tags=["control"], responses=REFUSALS)
 
@@ -110,10 +112,30 @@ async def release_lease(runtime: RuntimeDep, auth: AuthDep) -> CommandResult:
 async def override(body: OverrideRequest, runtime: RuntimeDep,
                    auth: AuthDep) -> CommandResult:
     """The robot walks ``gait`` until ``auto`` (or until ``expires_s``, shown as a countdown
-    in the state's ``override_remaining_s``). Unknown gaits: 422 listing the valid ones."""
-    return await run(runtime, auth, "override", lambda: runtime.control.modes.override(
-        body.gait, expires_s=body.expires_s, confirm=body.confirm),
-        args=_args(body), reason=body.reason)
+    in the state's ``override_remaining_s``). Unknown gaits: 422 listing the valid ones. A
+    walking gait the running model has no classifier for is accepted (the operator decides)
+    with ``result.note`` saying that the terrain is not identified while it walks."""
+
+    def act() -> dict[str, Any]:
+        runtime.control.modes.override(body.gait, expires_s=body.expires_s,
+                                       confirm=body.confirm)
+        return _unclassified_note(runtime, body.gait)
+
+    return await run(runtime, auth, "override", act, args=_args(body), reason=body.reason)
+
+
+def _unclassified_note(runtime: Any, gait: str) -> dict[str, Any]:
+    """``{"note": ...}`` when the running model has no classifier for walking ``gait`` (its
+    packets are dropped, "no_classifier": the terrain card would freeze on the last
+    estimate without saying why), else {}."""
+    if CATALOGUE[gait].mode != "walk":
+        return {}
+    gaits = bank_gaits(getattr(runtime.engine, "bank", None))
+    if gaits is None or gait in gaits:
+        return {}
+    return {"note": f"the model has no classifier for gait {gait} (it has "
+                    f"{', '.join(sorted(gaits)) or 'none'}): the terrain is not identified "
+                    f"while the robot walks {gait}"}
 
 
 @router.post("/auto", response_model=CommandResult, summary="Back to the pipeline's gait")

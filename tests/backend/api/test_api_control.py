@@ -197,3 +197,27 @@ def test_log_replays_recent_commands_and_events_for_a_new_console(h: Harness) ->
         ("lease", True, 200), ("override", True, 200)]
     assert len(h.client.get("/api/v1/log?limit=1").json()) == 1
     assert h.client.get("/api/v1/log?limit=0").status_code == 422
+
+
+def test_an_override_to_a_gait_the_model_cannot_classify_is_accepted_with_a_note(
+        h: Harness) -> None:
+    """The operator decides, but is told: packets of a gait without a classifier are
+    dropped, so the terrain card would freeze on its last estimate without saying why."""
+    from runtime_doubles import unlabelled_bank
+
+    h.engine.bank = unlabelled_bank()  # type: ignore[attr-defined]  # classifiers for B and D
+    headers = h.lease()
+    r = h.client.post(OVERRIDE, json={"gait": "C"}, headers=headers)
+    assert r.status_code == 200 and r.json()["to_state"] == "override:C"
+    assert r.json()["result"]["note"] == (
+        "the model has no classifier for gait C (it has B, D): the terrain is not "
+        "identified while the robot walks C")
+    assert h.source.commands == ["C"]
+    r = h.client.post(OVERRIDE, json={"gait": "B"}, headers=headers)
+    assert r.status_code == 200 and "note" not in r.json()["result"]
+    # swimming is not walking on a terrain: no note
+    r = h.client.post(OVERRIDE, json={"gait": "swim", "confirm": True}, headers=headers)
+    assert r.status_code == 200 and "note" not in r.json()["result"], r.text
+    del h.engine.bank  # type: ignore[attr-defined]  # an engine without a bank: not said
+    r = h.client.post(OVERRIDE, json={"gait": "C"}, headers=headers)
+    assert r.status_code == 200 and "note" not in r.json()["result"]
