@@ -266,7 +266,7 @@ class ClassifierBank:
         # Training only (see the imports above).
         from pipeline.clustering.estimator import TimeDependentClustering
         from pipeline.clustering.naming import name_clusters
-        from pipeline.features import GaitFeatures
+        from pipeline.features import AXES_SCALING, GaitFeatures
 
         data = np.stack([p.data for p in packets])
         flat = data.reshape(len(data), -1)
@@ -280,7 +280,8 @@ class ClassifierBank:
 
         def fit(c: int) -> NDArray[np.int64]:
             m = TimeDependentClustering(c, classifier=classifier, k=k, n_restarts=n_restarts,
-                                        random_state=seed).fit(F, groups=groups)
+                                        random_state=seed, scaling=AXES_SCALING
+                                        ).fit(F, groups=groups)
             fitted[c] = m
             if tick is not None and k_scan_max:
                 tick(len(fitted) / k_scan_max)
@@ -300,7 +301,7 @@ class ClassifierBank:
         else:
             model = fitted[C] if C in fitted else TimeDependentClustering(
                 C, classifier=classifier, k=k, n_restarts=n_restarts,
-                random_state=seed).fit(F, groups=groups)
+                random_state=seed, scaling=AXES_SCALING).fit(F, groups=groups)
         if labels is not None:
             mapping = name_clusters(model.labels_, labels)
             names = [str(mapping.get(c, f"class_{c}")) for c in range(C)]
@@ -322,6 +323,12 @@ class ClassifierBank:
             named = [names[c] for c in model.labels_]
             info["train_accuracy"] = float(np.mean([a == b for a, b in zip(named, labels,
                                                                            strict=True)]))
+        weight = getattr(model, "x_weight_", None)
+        if classifier == "knn" and weight is not None and not np.all(weight == 1.0):
+            # GaitModel's kNN looks up unweighted features among fit_X_: only a common
+            # scale (AXES_SCALING) leaves the training samples as they are
+            raise RuntimeError(f"the bank's kNN needs scaling='common', the estimator "
+                               f"weighed its features {weight}")
         self.models[gait] = GaitModel(
             gait=gait, kind=classifier, matrix=feats.matrix_, offset=feats.offset_,
             class_names=names, terrains=terrains,

@@ -42,6 +42,10 @@ from pipeline.threads import single_thread
 
 SCALINGS = ("sensor", "feature")
 SELECTIONS = ("variance", "persistence")
+# How TimeDependentClustering weighs these principal axes (its ``scaling=``): one common
+# scale, since an axis's spread is information (the estimator's module docstring has the
+# measurements); its default, persistence over spread, is for arrays in arbitrary units.
+AXES_SCALING = "common"
 
 
 def _as_array(packets: Sequence[Packet] | ArrayLike) -> NDArray[np.float64]:

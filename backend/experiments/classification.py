@@ -32,7 +32,12 @@ from pipeline.clustering.baselines import (
     SupervisedLogistic,
 )
 from pipeline.clustering.estimator import TimeDependentClustering
-from pipeline.features import GaitFeatures, sampling_angle_profile, single_angle_features
+from pipeline.features import (
+    AXES_SCALING,
+    GaitFeatures,
+    sampling_angle_profile,
+    single_angle_features,
+)
 from pipeline.gaits import get_gait
 
 SPEED_GAITS: dict[float, str] = {1.146: "speed_0.1", 1.187: "speed_0.2", 1.332: "speed_0.4",
@@ -81,7 +86,8 @@ def fit_and_score(train: SimPackets, test: SimPackets, names: tuple[str, ...], *
     feats = GaitFeatures(n_components=2).fit(train.data)
     Xtr, Xte = feats.transform(train.data), feats.transform(test.data)
     ytr, yte = _labels(train.terrain, names), _labels(test.terrain, names)
-    tdc = TimeDependentClustering(n_classes=k, classifier=classifier, random_state=seed)
+    tdc = TimeDependentClustering(n_classes=k, classifier=classifier, random_state=seed,
+                                  scaling=AXES_SCALING)
     tdc.fit(Xtr, groups=train.groups)
     mapping = _named(tdc.predict(Xtr), ytr, k)
     pred = mapping[tdc.predict(Xte)]

@@ -103,7 +103,7 @@ from pipeline.clustering.baselines import (
 )
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
-from pipeline.features import GaitFeatures
+from pipeline.features import AXES_SCALING, GaitFeatures
 from pipeline.windows import GRID_RATE_HZ, WindowPacketizer, grid_rate_for, log_rate_hz
 
 METHODS: tuple[str, ...] = ("tdc_linear", "tdc_knn", "kmeans", "gmm", "hmm", "supervised")
@@ -406,9 +406,11 @@ def fit_method(method: str, F: NDArray[np.float64], y: NDArray[np.int64],
         return Fitted(np.argmax(P, axis=1), P, Pt)
     model: Any
     if method == "tdc_linear":
-        model = TimeDependentClustering(k, classifier="linear", random_state=seed)
+        model = TimeDependentClustering(k, classifier="linear", random_state=seed,
+                                        scaling=AXES_SCALING)
     elif method == "tdc_knn":
-        model = TimeDependentClustering(k, classifier="knn", random_state=seed)
+        model = TimeDependentClustering(k, classifier="knn", random_state=seed,
+                                        scaling=AXES_SCALING)
     elif method == "kmeans":
         model = KMeansBaseline(k, random_state=seed)
     elif method == "gmm":

@@ -18,7 +18,7 @@ from backend.experiments.simdata import SimPackets
 from backend.experiments.tables import Table
 from backend.experiments.thesis_values import DPS
 from pipeline.clustering.estimator import TimeDependentClustering
-from pipeline.features import GaitFeatures
+from pipeline.features import AXES_SCALING, GaitFeatures
 
 PAIR: tuple[str, str] = ("dry_sand", "grass")
 TS_VALUES: tuple[int, ...] = (22, 3, 2)
@@ -78,7 +78,8 @@ def robot_timelines(*, seed: int = 0, quick: bool = False, gait: str = DEFAULT_G
     feats = GaitFeatures(n_components=2).fit(train.data)
     Xtr, Xte = feats.transform(train.data), feats.transform(test.data)
     ytr, yte = _labels(train.terrain, PAIR), _labels(test.terrain, PAIR)
-    tdc = TimeDependentClustering(n_classes=2, classifier="knn", k=3, random_state=seed)
+    tdc = TimeDependentClustering(n_classes=2, classifier="knn", k=3, random_state=seed,
+                                  scaling=AXES_SCALING)
     tdc.fit(Xtr, groups=train.groups)
     mapping = _named(tdc.predict(Xtr), ytr, 2)
 

@@ -128,7 +128,10 @@ def train_separator(gaussians: TwoGaussians, *, seed: int, n_train: int = 400,
     rng = np.random.default_rng(seed)
     labels = transition_labels(n_train, segment)
     X = gaussians.sample(labels, rng)
-    model = TimeDependentClustering(n_classes=2, classifier=classifier, random_state=seed)
+    # "common": two Gaussians of one spread, as clustered before the persistence weights
+    # (the numbers in its docstring and the report)
+    model = TimeDependentClustering(n_classes=2, classifier=classifier, random_state=seed,
+                                    scaling="common")
     model.fit(X)
     mapping = decide.cluster_mapping(model.predict(X), labels, 2)
     sep = TrainedSeparator(model, mapping)

@@ -89,7 +89,7 @@ from backend.sim.simulate import simulate
 from pipeline.bank import ClassifierBank
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.config import PipelineConfig
-from pipeline.features import GaitFeatures
+from pipeline.features import AXES_SCALING, GaitFeatures
 from pipeline.frames import FrameBlock
 from pipeline.identify.unknown import DEFAULT_STRETCH, UnknownTest, fit_unknown_test
 from pipeline.packets import Packet, Packetizer
@@ -431,7 +431,8 @@ def real_unknown(*, seed: int = 0, quick: bool = False, root: Path | None = None
                                      for i, s in enumerate(known)])
             F = GaitFeatures(min(4, Xtr.shape[1])).fit(Xtr).transform(Xtr)
             tdc = TimeDependentClustering(len(known), n_restarts=2 if quick else None,
-                                          random_state=seed + train_run).fit(F, groups=groups)
+                                          random_state=seed + train_run,
+                                          scaling=AXES_SCALING).fit(F, groups=groups)
             test = fit_unknown_test(Xtr, tdc.labels_)
             Xte = np.concatenate([feats[s][test_run] for s in surfaces])
             names = np.concatenate([np.full(len(feats[s][test_run]), s) for s in surfaces])

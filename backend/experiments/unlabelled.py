@@ -35,6 +35,7 @@ from pipeline.clustering.baselines import KMeansBaseline
 from pipeline.clustering.choose_k import choose_k
 from pipeline.clustering.estimator import TimeDependentClustering
 from pipeline.clustering.naming import matched_accuracy
+from pipeline.features import AXES_SCALING
 from pipeline.packets import SENSOR_NAMES
 
 
@@ -79,7 +80,7 @@ def dogsurf(seed: int, folder: Path) -> dict:
     fits: dict[int, np.ndarray] = {}
 
     def fit(k: int) -> np.ndarray:
-        fits[k] = TimeDependentClustering(k, random_state=seed).fit(F).labels_
+        fits[k] = TimeDependentClustering(k, random_state=seed, scaling=AXES_SCALING).fit(F).labels_
         return fits[k]
 
     K, scan = choose_k(fit, None)

@@ -10,18 +10,42 @@ with differences only inside a group (run). A one-class solution has zero varian
 infinite cost, so the cost itself rules it out (the optimisers add a tiny regulariser so that
 stays true in floating point, see ``cost_and_grad``).
 
+How the features are weighted (``scaling=``), before either classifier sees them:
+
+- ``"persistence"`` (default; any array, in any units): each feature centred and weighted by
+  its persistence over its spread, ``feature_weights``: r_j / sd_j, r_j its lag-1
+  autocorrelation over the pairs the cost compares (clipped to [0, 1]). The clusters then do
+  not depend on the features' units, and a feature that does not persist from one sample to
+  the next (noise, by the same assumption the cost makes) weighs a few thousandths of one
+  that does (``R_FLOOR``). On features in mixed units one common scale lets the widest
+  decide: on 12 unscaled DogSurf window features (std and mean |rate| of the six IMU axes;
+  each seed's training sequence clustered, 5 seeds) TDC linear scored 38.9 +- 2.0 % and kNN
+  41.4 +- 2.8 % against k-means 37.8 and GMM 38.2; weighted, 55.8 +- 2.6 % and 48.9 +- 4.3 %
+  (``python -m backend.experiments.scaling_ablation``, which also runs them standardised and
+  on principal axes). Dividing by the spread alone (plain standardising) did as well there
+  for linear, but gives a noise feature the weight of the one that separates terrains: on a
+  synthetic walk whose second principal axis is noise, 3 linear restarts reached 74 %
+  instead of 100 %.
+- ``"common"``: one scale for all features (the RMS spread; kNN distances unscaled), for
+  features whose spread is itself information: principal axes (``GaitFeatures``), where a
+  wide axis is wide because the data vary along it. The product's banks and the
+  experiments use it: on the simulator's window packets (``python -m
+  backend.experiments.window_ablation --where sim``) TDC linear scores 90.4 +- 5.6 % and
+  kNN 78.1 +- 13.6 % with it, 78.7 +- 4.0 % and 74.9 +- 5.0 % with ``"persistence"``; on
+  DogSurf's switching sequences (4 principal axes, held-out, 20 seeds) 41.4 +- 4.6 and
+  36.5 +- 3.9 % against 40.2 +- 5.8 and 33.7 +- 3.1 %.
+
 Two classifiers (``classifier=``):
 
-- ``"linear"``: softmax separator p = softmax(x W + b) on x centred and divided by its RMS
-  spread (one scale for all features: for PCA features the spread of each axis is
-  information). The cost keeps falling as W grows (posteriors saturate to 0/1 and the ratio
-  tends to a finite limit), so its optimum lies at infinite steepness where the gradients
-  vanish. We fix the steepness instead: W = s * V / ||V|| (V centred across classes), and
-  L-BFGS with the analytic gradient optimises direction V and bias b while s is annealed
-  through ``steepness``, each stage warm-started from the last. Restart 0 starts from the
-  k-means partition (nearest-centroid logits are a softmax separator) at the final steepness
-  only (a soft first stage would flatten it); odd restarts from C random samples taken as
-  centroids, also at the final steepness; even ones from random directions, annealed.
+- ``"linear"``: softmax separator p = softmax(x W + b) on the weighted features. The cost
+  keeps falling as W grows (posteriors saturate to 0/1 and the ratio tends to a finite
+  limit), so its optimum lies at infinite steepness where the gradients vanish. We fix the
+  steepness instead: W = s * V / ||V|| (V centred across classes), and L-BFGS with the
+  analytic gradient optimises direction V and bias b while s is annealed through
+  ``steepness``, each stage warm-started from the last. Restart 0 starts from the k-means
+  partition (nearest-centroid logits are a softmax separator) at the final steepness only (a
+  soft first stage would flatten it); odd restarts from C random samples taken as centroids,
+  also at the final steepness; even ones from random directions, annealed.
 - ``"knn"``: the labels of the training samples are the parameters; a sample's posterior is
   the label fraction among the k training samples nearest to it. Labels are relaxed to soft
   labels softmax(U) on the neighbour graph and optimised with L-BFGS, then hardened and
@@ -61,6 +85,7 @@ from pipeline.clustering.naming import name_clusters
 from pipeline.threads import single_thread
 
 CLASSIFIERS = ("linear", "knn")
+SCALINGS = ("persistence", "common")
 
 
 class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc]
@@ -77,10 +102,14 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         Starts; the lowest final cost wins. None: 10 for "linear" (cheap), 5 for "knn".
     random_state : int, RandomState or None
     steepness : tuple of float
-        Linear only: weight-norm schedule in units of the RMS feature spread, annealed stage
+        Linear only: weight-norm schedule on the weighted features (``feature_weights``,
+        normalised to unit RMS spread), annealed stage
         by stage (the k-means start runs only the last stage).
     max_iter : int
         L-BFGS iterations per stage.
+    scaling : {"persistence", "common"}
+        How features are weighted before the classifier (module docstring): persistence
+        over spread (unit-free; the default), or one common scale (for principal axes).
 
     Attributes
     ----------
@@ -90,11 +119,15 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         Final cost of the chosen restart (with the optimisers' 1/n regulariser, see
         ``cost_and_grad``; ``time_dependent_cost`` gives the bare formula).
     restart_costs_ : ndarray, shape (n_restarts,)
-    x_mean_, x_scale_ : ndarray, shape (n_features,)
-        Centring and the common RMS scale (linear only).
+    x_mean_ : ndarray, shape (n_features,)
+        Centring (linear only).
+    x_weight_ : ndarray, shape (n_features,)
+        Each feature's weight (``feature_weights``, 0 for a feature left out; with
+        ``scaling="common"`` one over the RMS spread, for kNN 1).
     coef_ : ndarray, shape (n_features, n_classes); intercept_ : ndarray, shape (n_classes,)
         Linear: logits = X @ coef_ + intercept_ on raw (unstandardised) features.
     fit_X_ : ndarray, shape (n_samples, n_features); fit_labels_ : ndarray (knn only)
+        The training samples times ``x_weight_``, and their labels.
     n_iter_ : int
         L-BFGS iterations of the chosen restart (all its stages).
     n_features_in_ : int
@@ -110,6 +143,7 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         random_state: int | np.random.RandomState | None = None,
         steepness: tuple[float, ...] = (3.0, 10.0, 30.0),
         max_iter: int = 200,
+        scaling: str = "persistence",
     ) -> None:
         self.n_classes = n_classes
         self.classifier = classifier
@@ -118,6 +152,7 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         self.random_state = random_state
         self.steepness = steepness
         self.max_iter = max_iter
+        self.scaling = scaling
 
     # -- fitting ---------------------------------------------------------------------------
 
@@ -126,6 +161,9 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         if self.classifier not in CLASSIFIERS:
             raise ValueError(
                 f"classifier must be one of {list(CLASSIFIERS)}, got {self.classifier!r}")
+        if self.scaling not in SCALINGS:
+            raise ValueError(
+                f"scaling must be one of {list(SCALINGS)}, got {self.scaling!r}")
         if not isinstance(self.n_classes, (int, np.integer)) or self.n_classes < 2:
             raise ValueError(f"n_classes must be an int >= 2, got {self.n_classes!r}")
         if self.n_restarts is not None and (
@@ -177,12 +215,13 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
                     rng: np.random.RandomState) -> None:
         C = int(self.n_classes)
         mean = X.mean(axis=0)
-        # One common scale (the RMS spread), not one per feature: for PCA features the
-        # spread of each axis is information, and standardising would blow a noise-only
-        # component up to the size of the one that separates terrains.
-        rms = float(np.sqrt(np.mean(X.var(axis=0))))
-        scale = np.full(X.shape[1], rms if rms > 1e-12 else 1.0)
-        Xs = (X - mean) / scale
+        if self.scaling == "persistence":
+            weight = feature_weights(X, mask)
+            Xs = (X - mean) * weight
+        else:  # one scale for all (principal axes: the spread of each is information)
+            rms = float(np.sqrt(np.mean(X.var(axis=0))))
+            scale = np.full(X.shape[1], rms if rms > 1e-12 else 1.0)
+            Xs, weight = (X - mean) / scale, 1.0 / scale
         d = Xs.shape[1]
         stages = tuple(float(s) for s in self.steepness)
         # The objective's class-major inputs, made once for all restarts and stages.
@@ -219,9 +258,13 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         cost, self.n_iter_, W, b, labels = results[best]
         order = _first_appearance_order(labels, C)
         W, b = W[:, order], b[order]
-        self.x_mean_, self.x_scale_ = mean, scale
-        self.coef_ = W / scale[:, None]
-        self.intercept_ = b - (mean / scale) @ W
+        self.x_mean_, self.x_weight_ = mean, weight
+        if self.scaling == "persistence":
+            self.coef_ = W * weight[:, None]
+            self.intercept_ = b - (mean * weight) @ W
+        else:  # divided, as before the weights: the same bits as the models trained then
+            self.coef_ = W / scale[:, None]
+            self.intercept_ = b - (mean / scale) @ W
         self.cost_ = cost
         self.restart_costs_ = np.array([r[0] for r in results])
         self.labels_ = np.argmax(Xs @ W + b, axis=1)
@@ -237,6 +280,10 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
                  rng: np.random.RandomState) -> None:
         C = int(self.n_classes)
         n = X.shape[0]
+        # a common scale leaves the neighbours as they are
+        self.x_weight_ = (feature_weights(X, mask) if self.scaling == "persistence"
+                          else np.ones(X.shape[1]))
+        X = X * self.x_weight_
         A = knn_graph(X, int(self.k))
         At = A.T.tocsr()
         results = []
@@ -298,7 +345,7 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
         if not hasattr(self, "_tree"):
             self._tree = cKDTree(self.fit_X_)
         k = min(int(self.k), self.fit_X_.shape[0])
-        _, idx = self._tree.query(Xa, k=k)
+        _, idx = self._tree.query(Xa * getattr(self, "x_weight_", 1.0), k=k)
         idx = np.asarray(idx).reshape(Xa.shape[0], k)
         onehot = np.eye(int(self.n_classes))[self.fit_labels_]
         out: NDArray[np.float64] = onehot[idx].mean(axis=1)
@@ -317,6 +364,49 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
     def score_cost(self, X: ArrayLike, groups: ArrayLike | None = None) -> float:
         """The time-dependent cost of this model's posteriors on X (lower is better)."""
         return time_dependent_cost(self.predict_proba(X), groups)
+
+
+# Every feature's persistence counts at least this much: continuous as the last one stops
+# persisting (then all weigh alike, plain standardising), and a noise feature beside one
+# that persists (r ~0.5-0.8 on real logs) weighs a few thousandths of it.
+R_FLOOR = 1e-3
+
+
+def feature_weights(X: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Per-feature weights (``scaling="persistence"``), shape (n_features,):
+    max(r_j, ``R_FLOOR``) / sd_j, with r_j the lag-1 autocorrelation of feature j over the
+    consecutive pairs ``mask`` keeps (clipped to [0, 1]), scaled so the weighted features'
+    RMS spread is 1.
+
+    Scaling a feature by any positive factor scales its weight by the inverse (the clusters
+    are unit-free). A feature that does not vary beyond rounding (its range under 1e-12 of
+    its magnitude: a constant read back from a file) weighs 0. The statistics are taken on
+    each feature mapped onto [0, 1], so no magnitude over- or underflows them. ValueError
+    when no feature varies, or when a weight would not be finite (spreads near the limits
+    of floating point).
+    """
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    span = hi - lo
+    live = span > 1e-12 * np.maximum(np.abs(lo), np.abs(hi))
+    if not live.any():
+        raise ValueError("no feature varies beyond rounding: nothing to weigh")
+    U = np.where(live, (X - lo) / np.where(live, span, 1.0), 0.0)
+    sd = U.std(axis=0)
+    Z = (U - U.mean(axis=0)) / np.where(live, sd, 1.0)
+    a, b = Z[:-1][mask], Z[1:][mask]
+    den = np.sqrt(np.mean(a * a, axis=0) * np.mean(b * b, axis=0))
+    r = np.clip(np.divide(np.mean(a * b, axis=0), den, out=np.zeros_like(den),
+                          where=den > 0), 0.0, 1.0)
+    r = np.where(live, np.maximum(r, R_FLOOR), 0.0)
+    # r / sd on [0, 1]; unit RMS spread over the features keeps the steepness's meaning
+    w = r / np.where(live, sd, 1.0) / float(np.sqrt(np.mean(r ** 2)))
+    with np.errstate(over="ignore"):
+        out: NDArray[np.float64] = np.where(live, w / np.where(live, span, 1.0), 0.0)
+    if not np.isfinite(out).all():
+        raise ValueError(f"feature spreads from {float(span[live].min()):.3g} to "
+                         f"{float(span.max()):.3g} cannot be weighed in floating point; "
+                         "rescale the features")
+    return out
 
 
 def _kmeans_labels(X: NDArray[np.float64], C: int, rng: np.random.RandomState

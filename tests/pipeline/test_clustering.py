@@ -13,8 +13,10 @@ from sklearn.exceptions import NotFittedError
 
 from pipeline.clustering.baselines import KMeansBaseline
 from pipeline.clustering.estimator import (
+    R_FLOOR,
     TimeDependentClustering,
     cost_and_grad,
+    feature_weights,
     flip_polish,
     knn_graph,
     knn_objective,
@@ -192,6 +194,94 @@ def test_time_order_beats_the_largest_variance_split(classifier: str) -> None:
     assert matched_accuracy(m.predict(X), y) > 0.9
 
 
+def test_feature_weights_by_hand() -> None:
+    """max(r_j, R_FLOOR) / sd_j, normalised to unit RMS spread: a feature that alternates
+    (r < 0) counts the floor, a constant one 0; two persistent ones weigh r / sd."""
+    up = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])  # sd 0.5; pairs 5, lag-1 r = 0.6
+    X = np.column_stack([up, 10 * up, [0, 1, 0, 1, 0, 1], np.full(6, 3.0)])
+    w = feature_weights(X, pair_mask(6, None))
+    z = (up - 0.5) / 0.5
+    r = float(np.mean(z[:-1] * z[1:]) / np.sqrt(np.mean(z[:-1] ** 2) * np.mean(z[1:] ** 2)))
+    assert r == pytest.approx(0.6)
+    raw = np.array([r / 0.5, r / 5.0, R_FLOOR / 0.5, 0.0])
+    spread = raw * np.array([0.5, 5.0, 0.5, 0.0])
+    np.testing.assert_allclose(w, raw / np.sqrt(np.mean(spread ** 2)))
+    assert w[2] < w[0] / 500 and w[3] == 0.0
+    # no feature persists: plain standardising (nothing to prefer one by)
+    alt = np.column_stack([[0, 1, 0, 1, 0, 1], [0, 2, 0, 2, 0, 2]]).astype(float)
+    np.testing.assert_allclose(feature_weights(alt, pair_mask(6, None)) * [0.5, 1.0], 1.0)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(st.integers(-12, 12), min_size=3, max_size=3))
+def test_linear_clusters_do_not_depend_on_the_features_units(powers: list[int]) -> None:
+    """Each feature scaled by its own power of two (exact in floating point: metres or
+    millimetres, counts or g) gives the same clusters and posteriors."""
+    X, _ = blobs(240, 3, 3.0, seed=5)
+    X = np.column_stack([X, np.random.default_rng(5).normal(size=240)])
+    scale = np.ldexp(1.0, powers)
+    a = TimeDependentClustering(3, random_state=0, n_restarts=2).fit(X)
+    b = TimeDependentClustering(3, random_state=0, n_restarts=2).fit(X * scale)
+    np.testing.assert_array_equal(a.labels_, b.labels_)
+    np.testing.assert_allclose(a.predict_proba(X), b.predict_proba(X * scale), atol=1e-12)
+
+
+@pytest.mark.parametrize("classifier", ["linear", "knn"])
+def test_common_scaling_is_for_principal_axes_and_depends_on_units(classifier: str) -> None:
+    """``scaling="common"`` (the product's, on principal axes) lets the widest feature
+    decide: the terrain in a narrow feature beside wide noise is lost, as before the
+    weights; the default finds it with either classifier."""
+    rng = np.random.default_rng(4)
+    _, y = blobs(400, 2, 3.0, seed=4, run=40)
+    X = np.column_stack([0.05 * y + 0.01 * rng.normal(size=400),
+                         rng.normal(scale=300.0, size=(400, 2))])
+    common = TimeDependentClustering(2, classifier=classifier, random_state=0, n_restarts=3,
+                                     scaling="common").fit(X)
+    ours = TimeDependentClustering(2, classifier=classifier, random_state=0,
+                                   n_restarts=3).fit(X)
+    assert matched_accuracy(common.predict(X), y) < 0.7
+    assert matched_accuracy(ours.predict(X), y) > 0.95
+
+
+def test_a_small_spread_feature_that_persists_is_used_among_large_unit_noise() -> None:
+    """Terrain in a small unit (a current in A, spread ~0.05) beside wide features in
+    other units that do not persist (vibration counts): clustered on the small one. With
+    one common RMS scale (before) its weights could not reach it: accuracy ~chance."""
+    rng = np.random.default_rng(3)
+    _, y = blobs(500, 2, 3.0, seed=3, run=40)
+    X = np.column_stack([0.05 * y + 0.01 * rng.normal(size=500),
+                         rng.normal(scale=300.0, size=(500, 2))])
+    m = TimeDependentClustering(2, random_state=0, n_restarts=3).fit(X)
+    assert matched_accuracy(m.labels_, y) > 0.95
+    assert m.x_weight_[0] > 100 * m.x_weight_[1:].max()
+
+
+@pytest.mark.parametrize("classifier", ["linear", "knn"])
+def test_units_ten_orders_apart_and_extreme_magnitudes_give_the_same_clusters(
+        classifier: str) -> None:
+    """The terrain in a feature 1e10 times narrower than a noise feature (a current in kA
+    beside counts), and the whole array at 1e-170 or 1e160: the same clusters, found."""
+    rng = np.random.default_rng(6)
+    _, y = blobs(300, 2, 3.0, seed=6, run=40)
+    X = np.column_stack([y + 0.2 * rng.normal(size=300), rng.normal(size=300)])
+    ref = TimeDependentClustering(2, classifier=classifier, random_state=0,
+                                  n_restarts=2).fit(X).labels_
+    assert matched_accuracy(ref, y) > 0.95
+    for scale in ([1e-5, 1e5], [1e-170, 1e-170], [1e160, 1e160]):
+        m = TimeDependentClustering(2, classifier=classifier, random_state=0,
+                                    n_restarts=2).fit(X * np.asarray(scale))
+        assert matched_accuracy(m.labels_, ref) > 0.99, scale
+
+
+def test_features_that_cannot_be_weighed_are_refused_with_the_reason() -> None:
+    X = np.column_stack([np.repeat([1.0, 1.0 + 1e-15], 25), np.full(50, 7.0)])
+    with pytest.raises(ValueError, match="no feature varies beyond rounding"):
+        TimeDependentClustering(2, n_restarts=1).fit(X)
+    X = np.column_stack([np.repeat([0.0, 5e-324], 25), np.repeat([0.0, 1.0], 25)])
+    with pytest.raises(ValueError, match="cannot be weighed in floating point"):
+        TimeDependentClustering(2, n_restarts=1).fit(X)
+
+
 def test_deterministic_per_random_state() -> None:
     X, _ = blobs(300, 3, 3.0, seed=2)
     for classifier in ("linear", "knn"):
@@ -237,6 +327,8 @@ def test_sklearn_contract() -> None:
     ({"n_classes": 2}, np.ones((50, 2)), "identical"),
     ({"n_classes": 2, "n_restarts": 0}, np.zeros((50, 2)), "n_restarts"),
     ({"n_classes": 2, "steepness": (0.0,)}, np.zeros((50, 2)), "steepness"),
+    ({"n_classes": 2, "scaling": "minmax"}, np.zeros((50, 2)),
+     r"scaling must be one of \['persistence', 'common'\], got 'minmax'"),
 ])
 def test_bad_input_raises_value_error(kwargs: dict, X: np.ndarray, match: str) -> None:
     with pytest.raises(ValueError, match=match):
