@@ -60,11 +60,11 @@ from backend.live.sinks import RuntimeInfo, Sink
 from backend.models.engines import default_engine, model_hash_of
 from backend.models.store import LINK_FRAMES, SIMULATOR_FRAMES
 from backend.models.training_sets import robot_profile
+from backend.recording.reader import frames_rate_hz
 from backend.sim.courses import get_course
 from backend.sources.replay import ReplaySource
 from backend.sources.sim import SimSource
 from pipeline.gaits import get_gait
-from pipeline.windows import log_rate_hz
 
 log = logging.getLogger(__name__)
 
@@ -159,7 +159,7 @@ def source_frame_rate(settings: Settings, source: Any = None) -> tuple[float, st
             path = resolve_replay_path(settings)
             return Recording.open(path, topics={SENSORS}).frame_rate_hz(), name
         track = getattr(source, "track", None)  # (a test's stand-in may have none)
-        return (math.nan if track is None else log_rate_hz(track.block.t_ns)), name
+        return (math.nan if track is None else frames_rate_hz(track.block.t_ns)), name
     return SIMULATOR_FRAMES
 
 

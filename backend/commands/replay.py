@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     from backend.models.engines import engine_factory
     from backend.models.engines import model_hash_of as model_hash
     from backend.models.training_sets import profiles_agree, robot_profile
-    from backend.recording.reader import Recording
+    from backend.recording.reader import Recording, frames_rate_hz
     from backend.replay.whatif import (
         PipelineRun,
         compare,
@@ -131,7 +131,6 @@ def run(args: argparse.Namespace) -> int:
     from pipeline.events import PacketClassified
     from pipeline.learning import bank_gaits
     from pipeline.packets import SENSOR_NAMES
-    from pipeline.windows import log_rate_hz
 
     rec = Recording.open(args.recording)
     track = rec.sensors()
@@ -139,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     frames_note = track.problems_note()
     if frames_note:
         notes.append(frames_note)
-    model = _load_model(args, rec.metadata, log_rate_hz(track.block.t_ns), rec.path.name)
+    model = _load_model(args, rec.metadata, frames_rate_hz(track.block.t_ns), rec.path.name)
     base, note = recorded_config(rec.metadata)
     if note:
         notes.append(note)

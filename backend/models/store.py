@@ -181,28 +181,37 @@ RATE_TOLERANCE = 0.9
 
 def check_frame_rate(bank: Any, frame_rate_hz: float | None, *, where: str = "",
                      source: str = "this source") -> None:
-    """ModelFileError when ``bank`` cuts time windows on a grid faster than the source's
-    frames (``frame_rate_hz``; None or NaN: not known, not checked).
+    """ModelFileError when ``bank`` learnt its time windows from frames faster than the
+    source's (``frame_rate_hz``; None or NaN: not known, not checked).
 
     A window model trained on a 200 Hz IMU (``import-ros2`` keeps the IMU's rate) learnt the
     vibration up to 100 Hz; a 50 Hz source (the live link's grid, the simulator, a 50 Hz log)
     has none above 25 Hz, so every window would read smoother than any it was trained on and
-    be named by that difference, silently. Leg-cycle models resample each cycle onto its own
-    points and are not checked.
+    be named by that difference, silently. What it learnt from is the slower of its grid and
+    its slowest training log (a 30 Hz log trains on the 50 Hz grid, reading smoother there,
+    and replays on it alike). A model saved before it stored its logs' rate is checked only
+    when its grid is faster than 50 Hz (every slower log trained on 50). Leg-cycle models
+    resample each cycle onto its own points and are not checked.
     """
     if model_packets(bank)[0] != "window" or frame_rate_hz is None \
             or not frame_rate_hz == frame_rate_hz:  # NaN: a source too short to tell
         return
-    rate = model_window_rate(bank)
-    if frame_rate_hz >= RATE_TOLERANCE * rate:
+    grid = model_window_rate(bank)
+    logs = (getattr(bank, "training", None) or {}).get("log_rate_hz")
+    if isinstance(logs, (int, float)) and not isinstance(logs, bool) and logs > 0:
+        learnt = min(grid, float(logs))
+    elif grid > GRID_RATE_HZ:
+        learnt = grid
+    else:
+        return
+    if frame_rate_hz >= RATE_TOLERANCE * learnt:
         return
     raise ModelFileError(
-        f"model {where or 'file'} cuts its windows on a {rate:g} Hz grid (it was trained on "
-        f"{rate:g} Hz logs), but {source} gives frames at {frame_rate_hz:.3g} Hz: its windows "
-        f"would read smoother than any it learnt; train a model on a grid this fast "
-        f"(`gaitwise train --recordings ... --packets window --window-rate "
-        f"{max(1, int(frame_rate_hz)):d}`, or import the logs with `--rate "
-        f"{max(10, int(frame_rate_hz)):d}`)")
+        f"model {where or 'file'} learnt its windows from frames at {learnt:.3g} Hz (on a "
+        f"{grid:g} Hz grid), but {source} gives frames at {frame_rate_hz:.3g} Hz: its "
+        "windows would read smoother than any it learnt; train a model on a grid this slow "
+        "(`gaitwise train --recordings ... --packets window --window-rate "
+        f"{max(1, int(frame_rate_hz)):d}`)")
 
 
 def _packets_text(kind: str, window_s: float) -> str:

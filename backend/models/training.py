@@ -203,9 +203,13 @@ def train_from_recordings(
                                  f"{r.profile.get('sensors', 'not recorded')}" for r in runs))
         learn.check_labels(labels, runs)
         rate = GRID_RATE_HZ
+        slowest: float | None = None  # the slowest log's frame rate (Hz), window models
         if packets == "window":
             _check_window_holds_samples(window_s, runs)
-            rate = (grid_rate_for([log_rate_hz(r.block.t_ns) for r in runs])
+            log_rates = [log_rate_hz(r.block.t_ns) for r in runs]
+            finite = [x for x in log_rates if math.isfinite(x)]
+            slowest = round(min(finite), 3) if finite else None
+            rate = (grid_rate_for(log_rates)
                     if window_rate_hz is None else float(window_rate_hz))
         report(0.15, f"read {len(runs)} recording(s)")
         per_run = []
@@ -265,6 +269,8 @@ def train_from_recordings(
         "packets": packets,
         "window_s": window_s if packets == "window" else None,
         "window_rate_hz": rate if packets == "window" else None,
+        # what a source's frames are checked against (store.check_frame_rate)
+        "log_rate_hz": slowest,
         "k_criterion": "largest K before the first whose shortest cluster dwell is under "
                        f"3 consecutive {word} (or a cluster under 2 % of the {word}); K = 1 "
                        "when K = 2 fails",

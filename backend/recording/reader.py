@@ -180,6 +180,13 @@ def check_times_ns(times: Sequence[Any], *, topic: str, first: int = 0) -> None:
 SENSOR_CHUNK = 20_000
 
 
+def frames_rate_hz(t_ns: NDArray[np.int64]) -> float:
+    """Frames' rate (Hz) over the first ``SENSOR_CHUNK`` of them (``log_rate_hz``): what a
+    window model is checked against, measured the same on a recording not yet decoded
+    (``Recording.frame_rate_hz``) and on a decoded track."""
+    return log_rate_hz(np.asarray(t_ns)[:SENSOR_CHUNK])
+
+
 def sensor_columns(rows: Sequence[dict[str, Any]], *, first: int = 0
                    ) -> tuple[NDArray[np.float64], NDArray[np.int64], list[str]]:
     """(flat (n, 20) values, t_ns, gaits) of decoded /robot/sensors messages (messages
@@ -388,7 +395,7 @@ class Recording:
         checking a model against a long recording."""
         try:
             for a, rows in self.chunks(SENSORS):
-                return log_rate_hz(sensor_columns(rows, first=a)[1])
+                return frames_rate_hz(sensor_columns(rows, first=a)[1])
         except RecordingError:
             pass
         return math.nan

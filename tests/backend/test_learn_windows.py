@@ -272,6 +272,7 @@ def test_a_fast_log_picks_its_own_grid_and_a_config_on_another_is_refused(
     assert json.loads(capsys.readouterr().out)["window_rate_hz"] == 200.0
     bank = store.load_bank(out)
     assert bank.training["window_rate_hz"] == 200.0
+    assert bank.training["log_rate_hz"] == pytest.approx(200.0)  # what sources are checked by
     assert engine_for(bank).config.window_rate_hz == 200.0
     what_if = engine_factory(bank)(PipelineConfig(packets="window", window_s=1.0), "A")
     assert what_if.config.window_rate_hz == 200.0

@@ -201,11 +201,15 @@ def test_replay_without_a_model_refuses_another_robot_before_training_one(
     assert not trained
 
 
-def _window_bank(rate_hz: float | None) -> ClassifierBank:
+def _window_bank(rate_hz: float | None, logs_hz: float | None = None) -> ClassifierBank:
+    """A window model on a ``rate_hz`` grid (None: saved before the grid was stored),
+    trained on logs whose slowest ran at ``logs_hz`` (None: saved before that was)."""
     bank = _bank()
     bank.training.update({"packets": "window", "window_s": 1.0})  # type: ignore[attr-defined]
     if rate_hz is not None:
         bank.training["window_rate_hz"] = rate_hz  # type: ignore[attr-defined]
+    if logs_hz is not None:
+        bank.training["log_rate_hz"] = logs_hz  # type: ignore[attr-defined]
     return bank
 
 
@@ -219,12 +223,12 @@ def test_a_window_model_cut_on_a_faster_grid_than_the_sources_frames_is_refused(
     common = ["--port", "0", "--no-viser", "--no-rerun", "--no-record"]
     assert main(["serve", "--source", "replay", "--recording", str(files["run"]),
                  "--model", str(fast), *common]) == 2
-    _one_line(capsys, "200 Hz grid", "the recording run.mcap gives frames at 50 Hz",
-              "--window-rate 50")
+    _one_line(capsys, "learnt its windows from frames at 200 Hz (on a 200 Hz grid)",
+              "the recording run.mcap gives frames at 50 Hz", "--window-rate 50`")
     assert main(["serve", "--source", "robot", "--model", str(fast), *common]) == 2
     _one_line(capsys, "the live link (its frames are on a 50 Hz grid) gives frames at 50 Hz")
     assert main(["replay", str(files["run"]), "--model", str(fast), "--json"]) == 2
-    _one_line(capsys, "200 Hz grid", "--rate 50")
+    _one_line(capsys, "200 Hz grid", "--window-rate 50")
     sim = Settings(model=fast)
     with pytest.raises(ModelFileError, match=r"the simulator \(its frames"):
         store.console_model(sim, frame_rate_hz=store.SIMULATOR_FRAMES[0],
@@ -239,13 +243,20 @@ def test_a_window_model_on_its_own_grid_or_a_slower_one_and_cycle_models_load(
     for bank, frames in ((_window_bank(50.0), 50.0), (_window_bank(None), 50.0),  # old: 50
                          (_window_bank(200.0), 200.0), (_window_bank(200.0), 181.0),
                          (_window_bank(200.0), float("nan")),  # too short to tell
-                         (_window_bank(200.0), None), (_bank(), 10.0)):  # legs: any rate
+                         (_window_bank(200.0), None), (_bank(), 10.0),  # legs: any rate
+                         # a 30 Hz log trained on the 50 Hz grid replays on it alike
+                         (_window_bank(50.0, 30.0), 30.0),
+                         (_window_bank(50.0), 10.0), (_window_bank(None), 10.0),  # not known
+                         (_window_bank(50.0, 200.0), 50.0)):  # --window-rate 50 on 200 Hz
         path = tmp_path / "m.json"
         store.save_bank(bank, path)
         store.console_model(Settings(model=path), frame_rate_hz=frames)
     store.save_bank(_window_bank(200.0), path)
     with pytest.raises(ModelFileError, match="gives frames at 179 Hz"):
         store.console_model(Settings(model=path), frame_rate_hz=179.0)
+    store.save_bank(_window_bank(50.0, 30.0), path)  # its 30 Hz logs, on 20 Hz frames
+    with pytest.raises(ModelFileError, match=r"from frames at 30 Hz \(on a 50 Hz grid\)"):
+        store.console_model(Settings(model=path), frame_rate_hz=20.0)
 
 
 def test_a_recordings_frame_rate_is_read_from_its_first_frames(tmp_path: Path) -> None:

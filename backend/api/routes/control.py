@@ -151,9 +151,15 @@ async def auto(runtime: RuntimeDep, auth: AuthDep,
 async def mode(body: ModeRequest, runtime: RuntimeDep, auth: AuthDep) -> CommandResult:
     """Switch between walking and swimming now (an override without expiry). Switching to
     swim while the terrain estimate is not surf or water answers 409 "needs confirmation"
-    until sent with ``confirm: true``."""
-    return await run(runtime, auth, "mode", lambda: runtime.control.modes.switch_mode(
-        body.mode, gait=body.gait, confirm=body.confirm), args=_args(body), reason=body.reason)
+    until sent with ``confirm: true``. A walking gait the model has no classifier for (surf
+    exit picks the estimate's, or wet sand's) comes with ``result.note``, as an override."""
+
+    def act() -> dict[str, Any]:
+        modes = runtime.control.modes
+        modes.switch_mode(body.mode, gait=body.gait, confirm=body.confirm)
+        return _unclassified_note(runtime, modes.mode_target(body.mode, body.gait).name)
+
+    return await run(runtime, auth, "mode", act, args=_args(body), reason=body.reason)
 
 
 @router.post("/arm-wave-switch", response_model=CommandResult,
@@ -169,7 +175,8 @@ async def arm_wave_switch(body: ModeRequest, runtime: RuntimeDep,
         who = control.operator_for(auth.lease_id, auth.operator)
         armed = control.modes.arm_wave_switch(body.mode, gait=body.gait, confirm=body.confirm,
                                         operator=who, reason=body.reason)
-        return {"armed": f"{armed.mode}:{armed.gait}"}
+        return {"armed": f"{armed.mode}:{armed.gait}",
+                **_unclassified_note(runtime, armed.gait)}
 
     return await run(runtime, auth, "arm_wave_switch", act, args=_args(body),
                        reason=body.reason)

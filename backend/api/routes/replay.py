@@ -25,9 +25,10 @@ from backend.api.fields import CleanStr
 from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import ModelFileError, Refused, SourceError
 from backend.core.schemas import ReplayIndexMsg
-from backend.models.store import check_recording
+from backend.models.store import check_frame_rate, check_recording
 from backend.recording.errors import RecordingError
 from backend.recording.index import IndexCache
+from backend.recording.reader import frames_rate_hz
 from backend.sources.replay import SPEED_RANGE, ReplaySource, check_speed
 
 log = logging.getLogger(__name__)
@@ -105,14 +106,17 @@ def _audit_number(value: float | None) -> float | str | None:
     return value if value is None or math.isfinite(value) else str(value)
 
 
-def _check_model(ctx: Any, metadata: dict[str, Any], name: str) -> None:
+def _check_model(ctx: Any, source: ReplaySource, name: str) -> None:
     """Refuse (409) a recording the running model cannot classify: another robot profile or
-    packet kind; the message names the model's and the recording's (as ``gaitwise replay``)."""
+    packet kind, or (a window model) frames slower than it learnt from; the message names
+    the model's and the recording's (as ``gaitwise replay``)."""
     bank = getattr(ctx.runtime.engine, "bank", None)
     if bank is None:
         return
     try:
-        check_recording(bank, metadata, where="the console runs")
+        check_recording(bank, source.metadata, where="the console runs")
+        check_frame_rate(bank, frames_rate_hz(source.track.block.t_ns),
+                         where="the console runs", source=f"the recording {name}")
     except ModelFileError as exc:
         raise Refused("not_available", f"cannot replay {name} with the running model: {exc}",
                       field="name") from None
@@ -150,7 +154,7 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
             log.exception("reading %s for replay failed", path)
             raise Refused("invalid", f"cannot replay {body.name}: {type(exc).__name__}: {exc}",
                           field="name") from None
-        _check_model(ctx, source.metadata, body.name)
+        _check_model(ctx, source, body.name)
         if body.paused:
             source.pause()
         ctx.runtime.switch_source(source, source_name=f"replay:{path.name}")

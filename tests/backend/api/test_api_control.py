@@ -218,6 +218,26 @@ def test_an_override_to_a_gait_the_model_cannot_classify_is_accepted_with_a_note
     # swimming is not walking on a terrain: no note
     r = h.client.post(OVERRIDE, json={"gait": "swim", "confirm": True}, headers=headers)
     assert r.status_code == 200 and "note" not in r.json()["result"], r.text
+    # surf exit lands on the estimate's gait (concrete's A, or wet sand's D before the
+    # first estimate) or the one named
+    r = h.client.post("/api/v1/control/arm-wave-switch", json={"mode": "walk", "gait": "C"},
+                      headers=headers)
+    assert r.status_code == 200, r.text
+    assert r.json()["result"]["armed"] == "walk:C"
+    assert "no classifier for gait C" in r.json()["result"]["note"]
+    h.client.delete("/api/v1/control/arm-wave-switch", headers=headers)
+    h.engine.bank = unlabelled_bank(("B",))  # type: ignore[attr-defined]  # no A, no D
+    r = h.client.post("/api/v1/control/mode", json={"mode": "walk"}, headers=headers)
+    assert r.status_code == 200, r.text
+    landed = r.json()["to_state"].removeprefix("override:")
+    assert landed in ("A", "D"), r.text
+    assert r.json()["result"]["note"] == (
+        f"the model has no classifier for gait {landed} (it has B): the terrain is not "
+        f"identified while the robot walks {landed}")
+    r = h.client.post(OVERRIDE, json={"gait": "swim", "confirm": True}, headers=headers)
+    r = h.client.post("/api/v1/control/mode", json={"mode": "walk", "gait": "B"},
+                      headers=headers)
+    assert r.status_code == 200 and "note" not in r.json()["result"], r.text
     del h.engine.bank  # type: ignore[attr-defined]  # an engine without a bank: not said
     r = h.client.post(OVERRIDE, json={"gait": "C"}, headers=headers)
     assert r.status_code == 200 and "note" not in r.json()["result"]

@@ -60,3 +60,29 @@ def test_a_recording_the_running_model_cannot_read_is_refused(
     ok = _write(tmp_path / "ours.mcap", {"config": PipelineConfig().to_dict()})
     r = hb.client.post("/api/v1/replay/load", json={"name": ok}, headers=headers)
     assert r.status_code == 200, r.text
+
+
+def test_a_recording_slower_than_a_window_model_learnt_from_is_refused(
+        harness_factory: Callable[..., Harness], tmp_path: Path) -> None:
+    """Loading a 50 Hz recording under a window model of a 200 Hz IMU (every window would
+    read smoother than any it learnt) is a 409 with the rate it would need, and the source
+    keeps running; a recording as fast as its logs loads."""
+    bank = unlabelled_bank()
+    bank.trust = {}  # type: ignore[attr-defined]
+    bank.training = {"source": "recordings", "profile": robot_profile(),  # type: ignore[attr-defined]
+                     "packets": "window", "window_s": 1.0, "window_rate_hz": 200.0,
+                     "log_rate_hz": 200.0}
+    h = harness_factory(engine=GaitAdaptation(bank, initial_gait="B"))
+    name = _write(tmp_path / "slow.mcap", {})  # synthetic_samples: 50 Hz
+    headers = h.lease()
+    r = h.client.post("/api/v1/replay/load", json={"name": name}, headers=headers)
+    assert r.status_code == 409, r.text
+    detail = str(r.json()["detail"])
+    for s in (f"cannot replay {name} with the running model", "from frames at 200 Hz",
+              f"the recording {name} gives frames at 50 Hz", "--window-rate 50"):
+        assert s in detail, detail
+    assert not h.source.exited and h.state()["source"] == "fake"
+    bank.training["log_rate_hz"] = 50.0  # type: ignore[attr-defined]  # --window-rate 50's
+    bank.training["window_rate_hz"] = 50.0  # type: ignore[attr-defined]
+    r = h.client.post("/api/v1/replay/load", json={"name": name}, headers=headers)
+    assert r.status_code == 200, r.text
