@@ -202,6 +202,7 @@ def check_frame_rate(bank: Any, frame_rate_hz: float | None, *, where: str = "",
         learnt = min(grid, float(logs))
     elif grid > GRID_RATE_HZ:
         learnt = grid
+        logs = None
     else:
         return
     if frame_rate_hz >= RATE_TOLERANCE * learnt:
@@ -211,7 +212,9 @@ def check_frame_rate(bank: Any, frame_rate_hz: float | None, *, where: str = "",
         f"{grid:g} Hz grid), but {source} gives frames at {frame_rate_hz:.3g} Hz: its "
         "windows would read smoother than any it learnt; train a model on a grid this slow "
         "(`gaitwise train --recordings ... --packets window --window-rate "
-        f"{max(1, int(frame_rate_hz)):d}`)")
+        f"{max(1, int(frame_rate_hz)):d}`)"
+        + ("" if logs is not None else "; this model was saved before gaitwise stored its "
+           "logs' rate: if they were as slow as this source, retraining it stores it"))
 
 
 def _packets_text(kind: str, window_s: float) -> str:

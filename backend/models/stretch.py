@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from backend.models import learn
-from backend.models.store import model_packets, model_window_rate
+from backend.models.store import check_frame_rate, model_packets, model_window_rate
 from backend.models.training_sets import logged_runs, simulated_training_runs
-from backend.recording.reader import Recording
+from backend.recording.reader import Recording, frames_rate_hz
 from pipeline.bank import UNNAMED, ClassifierBank
 from pipeline.config import PipelineConfig
 from pipeline.extend import MIN_STRETCH_PACKETS, refit_gaits
@@ -66,7 +66,8 @@ def read_stretch(bank: ClassifierBank, path: Path, start_s: float, end_s: float,
 
     A packet belongs to the stretch when its middle lies in it. The whole recording is cut
     (cycle and window boundaries fall where they fall on line). ValueError (one line) for a
-    bad name or times, times outside the recording, or too few packets for any trained gait.
+    bad name or times, times outside the recording, or too few packets for any trained gait;
+    ``ModelFileError`` (a ValueError) for frames slower than a window model learnt from.
     """
     name = learn.check_name(name)
     if not (math.isfinite(start_s) and math.isfinite(end_s) and 0 <= start_s < end_s):
@@ -74,6 +75,9 @@ def read_stretch(bank: ClassifierBank, path: Path, start_s: float, end_s: float,
                          "or later and end after it starts")
     rec = Recording.open(path, topics={"/robot/sensors"}, allow_unfinished=allow_unfinished)
     track = rec.sensors()
+    # a recording slower than the model learnt from would teach it the smoothness
+    check_frame_rate(bank, frames_rate_hz(track.block.t_ns), where="the console runs",
+                     source=f"the recording {path.name}")
     t = track.block.t_ns
     duration_s = learn.span_s(t)  # to the last frame's step, as for --label
     if end_s > duration_s + 1e-6:

@@ -31,6 +31,7 @@ from backend.models.training_sets import (
     logged_runs,
     simulated_training_runs,
 )
+from backend.recording.reader import frames_rate_hz
 from backend.sim import params
 from pipeline import bank as bank_module
 from pipeline.bank import ClassifierBank
@@ -206,10 +207,12 @@ def train_from_recordings(
         slowest: float | None = None  # the slowest log's frame rate (Hz), window models
         if packets == "window":
             _check_window_holds_samples(window_s, runs)
-            log_rates = [log_rate_hz(r.block.t_ns) for r in runs]
-            finite = [x for x in log_rates if math.isfinite(x)]
+            # measured as the checks measure a source (its first frames), so a log is
+            # never refused on the model it trained
+            firsts = [frames_rate_hz(r.block.t_ns) for r in runs]
+            finite = [x for x in firsts if math.isfinite(x)]
             slowest = round(min(finite), 3) if finite else None
-            rate = (grid_rate_for(log_rates)
+            rate = (grid_rate_for([log_rate_hz(r.block.t_ns) for r in runs])
                     if window_rate_hz is None else float(window_rate_hz))
         report(0.15, f"read {len(runs)} recording(s)")
         per_run = []

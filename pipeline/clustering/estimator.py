@@ -16,16 +16,17 @@ How the features are weighted (``scaling=``), before either classifier sees them
   its persistence over its spread, ``feature_weights``: r_j / sd_j, r_j its lag-1
   autocorrelation over the pairs the cost compares (clipped to [0, 1]). The clusters then do
   not depend on the features' units, and a feature that does not persist from one sample to
-  the next (noise, by the same assumption the cost makes) weighs a few thousandths of one
-  that does (``R_FLOOR``). On features in mixed units one common scale lets the widest
-  decide: on 12 unscaled DogSurf window features (std and mean |rate| of the six IMU axes;
-  each seed's training sequence clustered, 5 seeds) TDC linear scored 38.9 +- 2.0 % and kNN
-  41.4 +- 2.8 % against k-means 37.8 and GMM 38.2; weighted, 55.8 +- 2.6 % and 48.9 +- 4.3 %
-  (``python -m backend.experiments.scaling_ablation``, which also runs them standardised and
-  on principal axes). Dividing by the spread alone (plain standardising) did as well there
-  for linear, but gives a noise feature the weight of the one that separates terrains: on a
-  synthetic walk whose second principal axis is noise, 3 linear restarts reached 74 %
-  instead of 100 %.
+  the next (noise, by the same assumption the cost makes) weighs in proportion to its sample
+  persistence, a small share of one that persists (``R_FLOOR``). On features in mixed units
+  one common scale lets the widest decide: on 12 unscaled DogSurf window features (std and
+  mean |rate| of the six IMU axes; each seed's training sequence clustered, 5 seeds) TDC
+  linear scored 38.9 +- 2.0 % and kNN 41.4 +- 2.8 % against k-means 37.8 and GMM 38.2;
+  weighted, 55.8 +- 2.6 % and 48.9 +- 4.3 % (``python -m
+  backend.experiments.scaling_ablation``, which also runs them standardised and on principal
+  axes). Dividing by the spread alone (plain standardising) did as well there for linear,
+  but gives a noise feature the weight of the one that separates terrains: on a synthetic
+  walk whose second principal axis is noise, 3 linear restarts reached 74 % instead of
+  100 %.
 - ``"common"``: one scale for all features (the RMS spread; kNN distances unscaled), for
   features whose spread is itself information: principal axes (``GaitFeatures``), where a
   wide axis is wide because the data vary along it. The product's banks and the
@@ -367,16 +368,19 @@ class TimeDependentClustering(ClusterMixin, BaseEstimator):  # type: ignore[misc
 
 
 # Every feature's persistence counts at least this much: continuous as the last one stops
-# persisting (then all weigh alike, plain standardising), and a noise feature beside one
-# that persists (r ~0.5-0.8 on real logs) weighs a few thousandths of it.
+# persisting (then all weigh alike, plain standardising). A noise feature's sample r is
+# itself noise, ~1/sqrt(pairs): beside one that persists (r ~0.5-0.8 on real logs) it
+# weighs that small share (on 500 samples typically under a tenth).
 R_FLOOR = 1e-3
+# Fewer consecutive pairs than this say nothing about persistence: plain standardising.
+MIN_PAIRS = 10
 
 
 def feature_weights(X: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[np.float64]:
     """Per-feature weights (``scaling="persistence"``), shape (n_features,):
     max(r_j, ``R_FLOOR``) / sd_j, with r_j the lag-1 autocorrelation of feature j over the
     consecutive pairs ``mask`` keeps (clipped to [0, 1]), scaled so the weighted features'
-    RMS spread is 1.
+    RMS spread is 1; with fewer than ``MIN_PAIRS`` pairs, 1 / sd_j.
 
     Scaling a feature by any positive factor scales its weight by the inverse (the clusters
     are unit-free). A feature that does not vary beyond rounding (its range under 1e-12 of
@@ -393,10 +397,13 @@ def feature_weights(X: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[
     U = np.where(live, (X - lo) / np.where(live, span, 1.0), 0.0)
     sd = U.std(axis=0)
     Z = (U - U.mean(axis=0)) / np.where(live, sd, 1.0)
-    a, b = Z[:-1][mask], Z[1:][mask]
-    den = np.sqrt(np.mean(a * a, axis=0) * np.mean(b * b, axis=0))
-    r = np.clip(np.divide(np.mean(a * b, axis=0), den, out=np.zeros_like(den),
-                          where=den > 0), 0.0, 1.0)
+    if int(mask.sum()) < MIN_PAIRS:
+        r = np.ones(X.shape[1])
+    else:
+        a, b = Z[:-1][mask], Z[1:][mask]
+        den = np.sqrt(np.mean(a * a, axis=0) * np.mean(b * b, axis=0))
+        r = np.clip(np.divide(np.mean(a * b, axis=0), den, out=np.zeros_like(den),
+                              where=den > 0), 0.0, 1.0)
     r = np.where(live, np.maximum(r, R_FLOOR), 0.0)
     # r / sd on [0, 1]; unit RMS spread over the features keeps the steepness's meaning
     w = r / np.where(live, sd, 1.0) / float(np.sqrt(np.mean(r ** 2)))

@@ -267,3 +267,15 @@ def test_a_recordings_frame_rate_is_read_from_its_first_frames(tmp_path: Path) -
     assert Recording.open(path).frame_rate_hz() != Recording.open(path).frame_rate_hz()  # NaN
     write_run(path, n=30)
     assert Recording.open(path).frame_rate_hz() == pytest.approx(50.0)
+
+
+def test_a_stretch_of_a_slower_recording_is_not_taught_to_a_window_model(
+        files: dict[str, Path]) -> None:
+    """Naming a stretch ("this was gravel") of a 50 Hz recording under a model of 200 Hz
+    logs would teach it the smoothness: refused, as a replay of it is."""
+    from backend.models.stretch import read_stretch
+
+    with pytest.raises(ModelFileError, match="the recording run.mcap gives frames at 50 Hz"):
+        read_stretch(_window_bank(200.0, 200.0), files["run"], 0.0, 1.0, "gravel")
+    with pytest.raises(ModelFileError, match="saved before gaitwise stored its logs' rate"):
+        read_stretch(_window_bank(200.0), files["run"], 0.0, 1.0, "gravel")

@@ -13,6 +13,7 @@ from sklearn.exceptions import NotFittedError
 
 from pipeline.clustering.baselines import KMeansBaseline
 from pipeline.clustering.estimator import (
+    MIN_PAIRS,
     R_FLOOR,
     TimeDependentClustering,
     cost_and_grad,
@@ -197,19 +198,24 @@ def test_time_order_beats_the_largest_variance_split(classifier: str) -> None:
 def test_feature_weights_by_hand() -> None:
     """max(r_j, R_FLOOR) / sd_j, normalised to unit RMS spread: a feature that alternates
     (r < 0) counts the floor, a constant one 0; two persistent ones weigh r / sd."""
-    up = np.array([0.0, 0.0, 0.0, 1.0, 1.0, 1.0])  # sd 0.5; pairs 5, lag-1 r = 0.6
-    X = np.column_stack([up, 10 * up, [0, 1, 0, 1, 0, 1], np.full(6, 3.0)])
-    w = feature_weights(X, pair_mask(6, None))
-    z = (up - 0.5) / 0.5
-    r = float(np.mean(z[:-1] * z[1:]) / np.sqrt(np.mean(z[:-1] ** 2) * np.mean(z[1:] ** 2)))
-    assert r == pytest.approx(0.6)
+    up = np.repeat([0.0, 1.0], 12)  # sd 0.5; 23 pairs, one across the step: r = 21 / 23
+    X = np.column_stack([up, 10 * up, np.tile([0.0, 1.0], 12), np.full(24, 3.0)])
+    w = feature_weights(X, pair_mask(24, None))
+    r = 21 / 23
     raw = np.array([r / 0.5, r / 5.0, R_FLOOR / 0.5, 0.0])
     spread = raw * np.array([0.5, 5.0, 0.5, 0.0])
     np.testing.assert_allclose(w, raw / np.sqrt(np.mean(spread ** 2)))
     assert w[2] < w[0] / 500 and w[3] == 0.0
+    # fewer than MIN_PAIRS consecutive pairs say nothing: plain standardising, each live
+    # feature at one spread
+    groups = np.concatenate([np.repeat(np.arange(5), 2), np.arange(5, 19)])
+    assert int(pair_mask(24, groups).sum()) == 5 < MIN_PAIRS
+    few = feature_weights(X, pair_mask(24, groups))
+    np.testing.assert_allclose(few[:3] * [0.5, 5.0, 0.5], few[0] * 0.5)
+    assert few[3] == 0.0
     # no feature persists: plain standardising (nothing to prefer one by)
-    alt = np.column_stack([[0, 1, 0, 1, 0, 1], [0, 2, 0, 2, 0, 2]]).astype(float)
-    np.testing.assert_allclose(feature_weights(alt, pair_mask(6, None)) * [0.5, 1.0], 1.0)
+    alt = np.column_stack([np.tile([0.0, 1.0], 12), np.tile([0.0, 2.0], 12)])
+    np.testing.assert_allclose(feature_weights(alt, pair_mask(24, None)) * [0.5, 1.0], 1.0)
 
 
 @settings(max_examples=15, deadline=None)

@@ -156,8 +156,10 @@ async def mode(body: ModeRequest, runtime: RuntimeDep, auth: AuthDep) -> Command
 
     def act() -> dict[str, Any]:
         modes = runtime.control.modes
-        modes.switch_mode(body.mode, gait=body.gait, confirm=body.confirm)
-        return _unclassified_note(runtime, modes.mode_target(body.mode, body.gait).name)
+        # one target: the estimate the loop thread updates could change between two reads
+        target = modes.mode_target(body.mode, body.gait)
+        modes.switch_mode(body.mode, gait=target.name, confirm=body.confirm)
+        return _unclassified_note(runtime, target.name)
 
     return await run(runtime, auth, "mode", act, args=_args(body), reason=body.reason)
 
