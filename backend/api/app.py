@@ -254,7 +254,7 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
                 engine = engine_factory(settings)
             else:
                 engine = default_engine(settings, profile=profile,
-                                        frame_rate=source_frame_rate(settings, source))
+                                        frames=source_frame_rate(settings, source))
         except Exception as exc:
             log.exception("the pipeline could not be built")
             engine_error = f"{type(exc).__name__}: {exc}"

@@ -63,7 +63,7 @@ def _truth_timeline(rec: Any) -> Any:
 
 
 def _load_model(args: argparse.Namespace, metadata: dict[str, Any],
-                frame_rate_hz: float, name: str) -> Any:
+                frames: tuple[float, str]) -> Any:
     """The model to replay with (``--model`` or the default), checked against the robot
     profile, the packet kind the recording was made with and (a window model) its frames'
     rate (``ModelFileError``: exit 2, one line)."""
@@ -75,7 +75,7 @@ def _load_model(args: argparse.Namespace, metadata: dict[str, Any],
     # Progress (if the default model must be trained first) goes to stderr: a bar on a
     # terminal, else a line every ~10 %.
     bank, path = console_model(settings, profile=robot_profile(metadata), progress=True,
-                               frame_rate_hz=frame_rate_hz, source=f"the recording {name}")
+                               frames=frames)
     check_recording(bank, metadata, where=f"file {path}" if path.exists()
                     else "(the simulated training set's)")
     return bank
@@ -138,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
     frames_note = track.problems_note()
     if frames_note:
         notes.append(frames_note)
-    model = _load_model(args, rec.metadata, frames_rate_hz(track.block.t_ns), rec.path.name)
+    model = _load_model(args, rec.metadata,
+                        (frames_rate_hz(track.block.t_ns), f"the recording {rec.path.name}"))
     base, note = recorded_config(rec.metadata)
     if note:
         notes.append(note)

@@ -170,10 +170,9 @@ def check_model(settings: Settings) -> None:
     from backend.api.app import source_frame_rate, source_profile
     from backend.models.store import TRAIN_FOR_THE_SIMULATOR, TRAIN_ON_THIS_ROBOT, console_model
 
-    rate, source = source_frame_rate(settings)
     console_model(settings, profile=source_profile(settings), progress=True,
                   advice=TRAIN_FOR_THE_SIMULATOR if settings.source == "sim"
-                  else TRAIN_ON_THIS_ROBOT, frame_rate_hz=rate, source=source)
+                  else TRAIN_ON_THIS_ROBOT, frames=source_frame_rate(settings))
 
 
 def serve(settings: Settings, *, announce: bool = True) -> int:

@@ -73,8 +73,7 @@ def _engine(settings: Any, adaptive: bool, no_pipeline: bool, gait: str,
     try:  # the simulator logs all 13 sensors, with gaitwise's joint names
         model, _ = console_model(settings, profile=robot_profile(),
                                  advice=TRAIN_FOR_THE_SIMULATOR,
-                                 frame_rate_hz=SIMULATOR_FRAMES[0],
-                                 source=SIMULATOR_FRAMES[1])
+                                 frames=SIMULATOR_FRAMES)
     except ModelFileError as exc:
         if adaptive or settings.model is not None:  # asked for: refused, not a note
             raise ValueError(f"{'--adaptive needs a' if adaptive else 'the'} model for the "

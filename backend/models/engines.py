@@ -118,16 +118,15 @@ def engine_factory(model: Any) -> Callable[[Any, str], GaitAdaptation]:
 
 
 def default_engine(settings: Settings, *, profile: dict[str, Any] | None = None,
-                   frame_rate: tuple[float, str] | None = None) -> GaitAdaptation:
+                   frames: tuple[float | None, str] | None = None) -> GaitAdaptation:
     """The console's pipeline: ``store.console_model`` (``--model`` or the default model,
-    checked against the source's robot ``profile`` and, with ``frame_rate`` ((Hz, the
-    source's name), ``api.app.source_frame_rate``), a window model's grid against the
-    source's frames) as an engine.
+    checked against the source's robot ``profile`` and, with ``frames`` (Hz, the source's
+    name: ``api.app.source_frame_rate``), a window model against the source's frames) as an
+    engine.
 
     ``engine.model_path`` is the file it came from: the console saves terrain names there.
     """
-    rate, source = frame_rate if frame_rate is not None else (None, "this source")
-    bank, path = console_model(settings, profile=profile, frame_rate_hz=rate, source=source)
+    bank, path = console_model(settings, profile=profile, frames=frames)
     engine = engine_for(bank)
     assert isinstance(engine, GaitAdaptation)
     engine.model_path = path  # type: ignore[attr-defined]

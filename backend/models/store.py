@@ -382,7 +382,7 @@ def default_model(
 def console_model(
     settings: Settings, *, profile: dict[str, Any] | None = None,
     progress: bool | ProgressCallback = True, advice: str = TRAIN_ON_THIS_ROBOT,
-    frame_rate_hz: float | None = None, source: str = "this source",
+    frames: tuple[float | None, str] | None = None,
 ) -> tuple[ClassifierBank, Path]:
     """The bank ``serve`` / ``replay`` run and the file the console saves names to.
 
@@ -391,15 +391,17 @@ def console_model(
     the named model the operator's chosen one. With ``profile`` (the source's
     ``training_sets.robot_profile``) a model of another robot profile is refused
     (``ModelFileError``, one line saying which sensors or joint names differ), and with
-    ``frame_rate_hz`` (the source's frames, named ``source``) a window model cut on a faster
-    grid (``check_frame_rate``).
+    ``frames`` (the source's frame rate in Hz and how to name the source: ``SIMULATOR_FRAMES``,
+    ``LINK_FRAMES``, ``api.app.source_frame_rate``) a window model that learnt from faster
+    frames (``check_frame_rate``).
     """
+    rate, source = frames if frames is not None else (None, "this source")
     if settings.model is not None:
         path = Path(settings.model)
         bank = load_bank(path)
         if profile is not None:
             check_profile(bank, profile, where=f"file {path}", advice=advice)
-        check_frame_rate(bank, frame_rate_hz, where=f"file {path}", source=source)
+        check_frame_rate(bank, rate, where=f"file {path}", source=source)
         return bank, path
     path = default_model_path(settings)
     if profile is not None and not path.exists():
@@ -411,7 +413,7 @@ def console_model(
     if profile is not None:
         check_profile(bank, profile, where=f"file {path}" if path.exists() else
                       "(the simulated training set's)", advice=advice)
-    check_frame_rate(bank, frame_rate_hz, where=f"file {path}" if path.exists() else
+    check_frame_rate(bank, rate, where=f"file {path}" if path.exists() else
                      "(the simulated training set's)", source=source)
     return bank, path
 

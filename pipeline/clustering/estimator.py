@@ -29,12 +29,12 @@ How the features are weighted (``scaling=``), before either classifier sees them
   100 %.
 - ``"common"``: one scale for all features (the RMS spread; kNN distances unscaled), for
   features whose spread is itself information: principal axes (``GaitFeatures``), where a
-  wide axis is wide because the data vary along it. The product's banks and the
-  experiments use it: on the simulator's window packets (``python -m
-  backend.experiments.window_ablation --where sim``) TDC linear scores 90.4 +- 5.6 % and
-  kNN 78.1 +- 13.6 % with it, 78.7 +- 4.0 % and 74.9 +- 5.0 % with ``"persistence"``; on
-  DogSurf's switching sequences (4 principal axes, held-out, 20 seeds) 41.4 +- 4.6 and
-  36.5 +- 3.9 % against 40.2 +- 5.8 and 33.7 +- 3.1 %.
+  wide axis is wide because the data vary along it. The product's banks and the experiments
+  use it: on the simulator's window packets (``python -m backend.experiments.window_ablation
+  --where sim``, held-out seeds) TDC linear scores 90.4 +- 5.6 % and kNN 78.1 +- 13.6 % with
+  it, 78.7 +- 4.0 % and 74.9 +- 5.0 % with ``"persistence"``; on DogSurf's (real) switching
+  sequences (4 principal axes, held-out, 20 seeds) 41.4 +- 4.6 and 36.5 +- 3.9 % against
+  40.2 +- 5.8 and 33.7 +- 3.1 %.
 
 Two classifiers (``classifier=``):
 
@@ -396,10 +396,10 @@ def feature_weights(X: NDArray[np.float64], mask: NDArray[np.bool_]) -> NDArray[
         raise ValueError("no feature varies beyond rounding: nothing to weigh")
     U = np.where(live, (X - lo) / np.where(live, span, 1.0), 0.0)
     sd = U.std(axis=0)
-    Z = (U - U.mean(axis=0)) / np.where(live, sd, 1.0)
     if int(mask.sum()) < MIN_PAIRS:
         r = np.ones(X.shape[1])
     else:
+        Z = (U - U.mean(axis=0)) / np.where(live, sd, 1.0)
         a, b = Z[:-1][mask], Z[1:][mask]
         den = np.sqrt(np.mean(a * a, axis=0) * np.mean(b * b, axis=0))
         r = np.clip(np.divide(np.mean(a * b, axis=0), den, out=np.zeros_like(den),

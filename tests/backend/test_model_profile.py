@@ -231,8 +231,7 @@ def test_a_window_model_cut_on_a_faster_grid_than_the_sources_frames_is_refused(
     _one_line(capsys, "200 Hz grid", "--window-rate 50")
     sim = Settings(model=fast)
     with pytest.raises(ModelFileError, match=r"the simulator \(its frames"):
-        store.console_model(sim, frame_rate_hz=store.SIMULATOR_FRAMES[0],
-                            source=store.SIMULATOR_FRAMES[1])
+        store.console_model(sim, frames=store.SIMULATOR_FRAMES)
 
 
 def test_a_window_model_on_its_own_grid_or_a_slower_one_and_cycle_models_load(
@@ -250,13 +249,13 @@ def test_a_window_model_on_its_own_grid_or_a_slower_one_and_cycle_models_load(
                          (_window_bank(50.0, 200.0), 50.0)):  # --window-rate 50 on 200 Hz
         path = tmp_path / "m.json"
         store.save_bank(bank, path)
-        store.console_model(Settings(model=path), frame_rate_hz=frames)
+        store.console_model(Settings(model=path), frames=(frames, "this source"))
     store.save_bank(_window_bank(200.0), path)
     with pytest.raises(ModelFileError, match="gives frames at 179 Hz"):
-        store.console_model(Settings(model=path), frame_rate_hz=179.0)
+        store.console_model(Settings(model=path), frames=(179.0, "this source"))
     store.save_bank(_window_bank(50.0, 30.0), path)  # its 30 Hz logs, on 20 Hz frames
     with pytest.raises(ModelFileError, match=r"from frames at 30 Hz \(on a 50 Hz grid\)"):
-        store.console_model(Settings(model=path), frame_rate_hz=20.0)
+        store.console_model(Settings(model=path), frames=(20.0, "this source"))
 
 
 def test_a_recordings_frame_rate_is_read_from_its_first_frames(tmp_path: Path) -> None:
