@@ -280,6 +280,7 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
         _wait(lambda: rt.frames > 5, "frames")
         rt.start_recording(run, {"source": "robot"})
         start = rt.frames
+        gaps0 = src.link_info().gap_frames
         bat = src.profile.topics.battery
         b0 = src.received.get(bat, 0)
         # The import spans the recording's first to last battery message (1 Hz): 3 s of
@@ -288,6 +289,7 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
         _wait(lambda: rt.frames >= start + 150 and src.received.get(bat, 0) >= b0 + 3,
               "3 s of frames and three battery messages")
         rt.stop_recording()
+        gaps = src.link_info().gap_frames - gaps0
     with run.open("rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -313,8 +315,12 @@ def test_recording_keeps_the_raw_ros2_messages_and_import_ros2_gives_the_same_fr
     live, imported = _sensors(run), _sensors(again)
     common = sorted(set(live) & set(imported))
     # The import starts at the first battery message (1 Hz: up to 50 frames in) and ends at
-    # the last message of every stream; every frame it makes is one the link made.
-    assert len(common) >= 90 and len(common) >= len(imported) - 2
+    # the last message of every stream; every frame it makes is one the link made, except
+    # across a gap the link counted (robot-sim stalled past the link's 0.2 s gap limit on a
+    # loaded CI machine once: 4 grid points the link skipped and the import, which has no
+    # gap limit, interpolated).
+    assert len(common) >= 90 and len(common) >= len(imported) - 2 - gaps, (
+        len(common), len(imported), gaps)
     for t in common:
         a, b = live[t], imported[t]
         for key in ("accel_mps2", "gyro_radps", "motor_current_a"):
