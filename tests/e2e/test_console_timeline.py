@@ -288,7 +288,10 @@ def test_a_replay_just_loaded_shows_the_whole_runs_markers_and_the_last_one_seek
     # Nothing played yet, and every marker of the run is there at once, from the index.
     expect(card.locator(".tl-note")).to_contain_text("the whole recording", timeout=WAIT_MS)
     markers = card.locator(".tl-marker")
-    expect(markers).to_have_count(3, timeout=WAIT_MS)
+    try:
+        expect(markers).to_have_count(3, timeout=WAIT_MS)
+    except AssertionError:  # say which marker is extra (or missing)
+        raise AssertionError([m.get_attribute("title") for m in markers.all()]) from None
     assert sorted(float(m.get_attribute("data-t") or "nan") for m in markers.all()) == [
         5.0, 12.0, 18.0]
     assert _replay(live)["position_ns"] < 1 * S
