@@ -297,6 +297,12 @@ class StateMsg(_Model):
     heave_m: float | None = None
     wave_switch_armed: str | None = None
     lease: LeaseInfo | None = None
+    # What the source logs (additive): an IMU-only robot's log has no leg angles, so no leg
+    # phase, and the console greys what needs one (fc, walk/swim, the wave-timed switch).
+    sensors: list[str] | None = Field(None, description="the packet rows the source logs "
+                                      "(``pipeline.packets.SENSOR_NAMES``: its robot "
+                                      "profile); null: not known (a CSV import made before "
+                                      "imports named them)")
     recording: str | None = None
     replay: dict[str, Any] | None = None
     # Added for the console runtime (additive): countdown, the pipeline's own choice while

@@ -66,19 +66,39 @@ from backend.live.sensor_health import SensorChange, SensorHealth, cycle_ns
 from backend.live.sinks import STATE_TOPIC, RecorderSink, Sink
 from backend.live.warnfilter import WarningFilter
 from backend.models.engines import Engine
+from backend.models.training_sets import robot_profile
 from backend.recording.writer import Recorder, describe_outcome
 from backend.replay.rewind import PipelineRewinder
-from backend.sources.base import Haltable, Linked, Pausable, Seekable, SensorSource
+from backend.sources.base import (
+    Describable,
+    Haltable,
+    Linked,
+    Pausable,
+    Seekable,
+    SensorSource,
+)
 from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait
 from pipeline.heave import HeaveTracker
+from pipeline.packets import SENSOR_NAMES
 
 log = logging.getLogger(__name__)
 
 # Waves count as detected while the heave tracker found a trough this recently (frame time);
 # surf waves come every few seconds.
 WAVE_FRESH_S = 20.0
+
+
+def source_sensors(source: SensorSource) -> list[str] | None:
+    """The packet rows (``pipeline.packets.SENSOR_NAMES``) a source logs: a recording's, by
+    its robot profile (an IMU-only log's six IMU axes; None when an old CSV import does not
+    say), else all of them (the simulator; the live link reads legs and currents)."""
+    if isinstance(source, Describable):
+        meta = source.metadata
+        sensors = robot_profile(meta if isinstance(meta, dict) else None).get("sensors")
+        return None if sensors is None else list(sensors)
+    return list(SENSOR_NAMES)
 
 
 class Runtime:
@@ -114,6 +134,7 @@ class Runtime:
         self.engine = engine
         self.source_name = source_name
         self._source = source
+        self._sensors = source_sensors(source)
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
                                clock=control_clock or clock, link_check=self.link_refusal,
@@ -233,6 +254,7 @@ class Runtime:
                 old.__exit__(None, None, None)
             source.__enter__()
             self._source, self.source_name = source, source_name
+            self._sensors = source_sensors(source)
             self._reset_run()
             self._gait = source.gait.name
             self._engine_gait = (self._gait, "command")
@@ -714,7 +736,7 @@ class Runtime:
             energy_per_metre_j=self.ledger.energy_per_metre_j,
             battery_v=float(frame.battery_v) if frame is not None else 0.0,
             battery_a=float(frame.battery_a) if frame is not None else 0.0,
-            heave_m=self.heave.heave_m,
+            heave_m=self.heave.heave_m, sensors=self._sensors,
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
             wave_switch_eta_s=self.next_trough_in_s() if armed else None,
             lease=lease,

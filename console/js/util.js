@@ -60,3 +60,10 @@ export function cssVar(name, fallback) {
   const v = getComputedStyle(document.documentElement).getPropertyValue(name).trim();
   return v || fallback;
 }
+
+/** True when the source says it logs no leg angle (an IMU-only robot's log: state
+ * ``sensors`` without "leg_angle"); false when it logs one or does not say.
+ * @param {{sensors?: string[] | null} | null | undefined} s */
+export function legless(s) {
+  return Array.isArray(s?.sensors) && !s.sensors.includes("leg_angle");
+}

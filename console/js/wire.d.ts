@@ -144,6 +144,8 @@ export interface StateMsg {
   heave_m?: number | null;
   wave_switch_armed?: string | null;
   lease?: LeaseInfo | null;
+  /** the packet rows the source logs (``pipeline.packets.SENSOR_NAMES``: its robot profile); null: not known (a CSV import made before imports named them) */
+  sensors?: string[] | null;
   recording?: string | null;
   replay?: { [key: string]: unknown } | null;
   override_remaining_s?: number | null;

@@ -318,3 +318,31 @@ def test_every_event_gets_one_id_that_every_sink_and_the_log_share() -> None:
                     source_name="fake", sinks=(ListSink(),), clock=lambda: clock[0])
     other.notify("sink_skipped", "warning", "sink x could not take a message", {})
     assert other.logbook.records(limit=1)[0]["data"]["event_id"] not in ids  # a restart
+
+
+def test_the_state_says_what_the_source_logs_and_follows_a_switch(tmp_path: Path) -> None:
+    """``sensors``: the simulator's (and the live link's) 13 packet rows; a replay's by its
+    robot profile, so an IMU-only robot's log says it has no leg angles (the console then
+    greys what needs a leg phase); an old CSV import that does not say: None."""
+    from backend.recording.synthetic import synthetic_samples
+    from backend.recording.writer import Recorder
+    from backend.sources.replay import ReplaySource
+    from pipeline.packets import SENSOR_NAMES
+
+    imu = ["accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"]
+    rt, _, _, _ = make()
+    assert rt.state().sensors == list(SENSOR_NAMES)  # not a recording: all of them
+    with Recorder(tmp_path / "imu.mcap", metadata={"source": "csv", "sensors": imu}) as rec, \
+            Recorder(tmp_path / "old.mcap", metadata={"source": "csv"}) as old:
+        for s in synthetic_samples(200):
+            rec.record_sample(s)
+            old.record_sample(s)
+    with rt:
+        rt.switch_source(ReplaySource(SAMPLE_RUN, speed=None), source_name="replay:sample")
+        assert rt.state().sensors == list(SENSOR_NAMES)
+        rt.switch_source(ReplaySource(tmp_path / "imu.mcap", speed=None),
+                         source_name="replay:imu")
+        assert rt.state().sensors == imu  # the order of SENSOR_NAMES, six IMU axes
+        rt.switch_source(ReplaySource(tmp_path / "old.mcap", speed=None),
+                         source_name="replay:old")
+        assert rt.state().sensors is None

@@ -127,3 +127,36 @@ def test_watchers_see_naming_disabled_and_why(browser: Any, static_console: str)
     page2, _ = open_console(browser, static_console, token=False)
     expect(page2.locator("#name-stretch")).to_be_disabled()
     expect(page2.locator("#name-stretch-note")).to_have_text("needs the operator token")
+
+
+IMU_ONLY = ["accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z"]
+ALL_SENSORS = [*IMU_ONLY, "leg_angle", *(f"current_{i}" for i in range(6))]
+
+
+def test_an_imu_only_log_greys_the_leg_cycle_fields_and_the_surf_switches(
+        browser: Any, static_console: str) -> None:
+    page, fake = open_console(browser, static_console, lease_id=LEASE_ID)
+    # The lease holder on a legged robot: fc, walk / swim and the surf switches as ever.
+    fake.send("state", state(2.0, lease=lease(), sensors=ALL_SENSORS))
+    expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+    expect(page.locator("#surf-enter")).to_be_enabled(timeout=WAIT_MS)
+    expect(page.locator("#fc-line")).to_be_visible()
+    expect(page.locator("#mode-now")).to_be_visible()
+    expect(page.locator("#no-legs")).to_be_hidden()
+    expect(page.locator("#surf-no-legs")).to_be_hidden()
+    # A replay of an IMU-only robot's log: no leg phase, so nothing of a leg cycle is shown
+    # and nothing commands swim gaits; the reason is said on both cards.
+    fake.send("state", state(2.1, lease=lease(), sensors=IMU_ONLY))
+    expect(page.locator("#no-legs")).to_be_visible(timeout=WAIT_MS)
+    expect(page.locator("#no-legs")).to_contain_text("IMU-only")
+    expect(page.locator("#fc-line")).to_be_hidden()
+    expect(page.locator("#mode-now")).to_be_hidden()
+    expect(page.locator("#surf-no-legs")).to_be_visible()
+    for sel in ("#surf-enter", "#surf-exit", "#arm-switch"):
+        expect(page.locator(sel)).to_be_disabled()
+    # A server that does not say what the source logs (before this field): legged, as before.
+    fake.send("state", state(2.2, lease=lease()))
+    expect(page.locator("#surf-enter")).to_be_enabled(timeout=WAIT_MS)
+    expect(page.locator("#fc-line")).to_be_visible()
+    expect(page.locator("#no-legs")).to_be_hidden()
+    assert page.errors == []  # type: ignore[attr-defined]

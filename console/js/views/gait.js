@@ -4,7 +4,7 @@
 import { request } from "../api.js";
 import { command } from "../commands.js";
 import { store, subscribe } from "../store.js";
-import { $, button, fmt, input, pretty, select, setClass, setText } from "../util.js";
+import { $, button, fmt, input, legless, pretty, select, setClass, setText } from "../util.js";
 
 /** @type {{name: string, mode: string, fc_hz: number, description?: string}[]} */
 let gaits = [];
@@ -16,6 +16,11 @@ function render(s) {
   if (!chosen && gaits.some((g) => g.name === s.gait)) { select("override-gait").value = s.gait; chosen = true; }
   setText($("mode-now"), s.mode);
   setClass($("mode-now"), "tag" + (s.mode === "swim" ? " tag-swim" : ""));
+  // Without leg angles the gait's leg-cycle frequency and walk / swim say nothing of this robot.
+  const noLegs = legless(s);
+  $("mode-now").hidden = noLegs;
+  $("fc-line").hidden = noLegs;
+  $("no-legs").hidden = !noLegs;
   const ctl = $("control-now");
   const c = s.link?.command;
   if (c && c.command && c.command !== "halt" && c.status !== "acknowledged" && s.control !== "auto") {

@@ -5,7 +5,7 @@ import { explain, request } from "../api.js";
 import { command } from "../commands.js";
 import { notify } from "../notices.js";
 import { ring, store, subscribe } from "../store.js";
-import { $, button, canvas, cssVar, fmt, setText } from "../util.js";
+import { $, button, canvas, cssVar, fmt, legless, setText } from "../util.js";
 
 export const HEAVE_S = 40;
 let mine = false;
@@ -41,9 +41,12 @@ function render(s) {
 
 function buttons() {
   const swim = store.state?.mode === "swim";
-  button("surf-enter").disabled = !mine || swim;
-  button("surf-exit").disabled = !mine || !swim;
-  button("arm-switch").disabled = !mine;
+  // An IMU-only robot's log: these would command an amphibious hexapod's swim gaits.
+  const off = !mine || legless(store.state);
+  $("surf-no-legs").hidden = !legless(store.state);
+  button("surf-enter").disabled = off || swim;
+  button("surf-exit").disabled = off || !swim;
+  button("arm-switch").disabled = off;
   button("disarm-switch").disabled = !mine;
   setText($("arm-switch"), swim ? "Arm walk (exit) for next trough" : "Arm swim (entry) for next trough");
 }
