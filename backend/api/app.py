@@ -58,7 +58,7 @@ from backend.core.text import safe_args
 from backend.live.runtime import Runtime
 from backend.live.sinks import RuntimeInfo, Sink
 from backend.models.engines import default_engine, model_hash_of
-from backend.models.store import LINK_FRAMES, SIMULATOR_FRAMES
+from backend.models.store import SIMULATOR_FRAMES, link_frames
 from backend.models.training_sets import robot_profile
 from backend.recording.reader import frames_rate_hz
 from backend.sim.courses import get_course
@@ -147,10 +147,15 @@ def source_profile(settings: Settings, source: Any = None) -> dict[str, Any]:
 def source_frame_rate(settings: Settings, source: Any = None) -> tuple[float, str]:
     """(the source's frame rate in Hz, how to name the source): what a window model's grid
     is checked against (``store.check_frame_rate``). A replay's is measured on its first
-    frames (NaN: too few to tell, or a source that has none: not checked); the simulator
-    and the live link are 50 Hz."""
+    frames (NaN: too few to tell, or a source that has none: not checked); the simulator is
+    50 Hz, the live link its robot profile's ``link.grid_hz`` (50 Hz unless set)."""
     if settings.source == "robot":
-        return LINK_FRAMES
+        profile = getattr(source, "profile", None)
+        if profile is None:
+            from backend.sources.robot_profile import load_profile  # start-up time: pydantic
+
+            profile = load_profile(settings.robot_profile)
+        return link_frames(profile.link.grid_hz)
     if settings.source == "replay":
         name = f"the recording {Path(str(settings.recording)).name}"
         if source is None:

@@ -169,10 +169,19 @@ def model_window_rate(bank: Any) -> float:
         and rate > 0 else GRID_RATE_HZ
 
 
-# The simulator's frames (and the live link's, on its GridAligner) are on the 50 Hz grid:
+# The simulator's frames are on the 50 Hz grid:
 # (rate, how a refusal names the source), for ``check_frame_rate``.
 SIMULATOR_FRAMES = (1e9 / FRAME_PERIOD_NS, "the simulator (its frames are on a 50 Hz grid)")
-LINK_FRAMES = (1e9 / FRAME_PERIOD_NS, "the live link (its frames are on a 50 Hz grid)")
+
+
+def link_frames(grid_hz: float) -> tuple[float, str]:
+    """The live link's frames on a robot profile's ``link.grid_hz`` (50 Hz unless set), for
+    ``check_frame_rate``: its refusal then says where the rate is set."""
+    return float(grid_hz), (f"the live link (its frames are on a {grid_hz:g} Hz grid: the "
+                            "robot profile's link.grid_hz, which can be set to the rate the "
+                            "model learnt from)")
+
+
 # A source whose frames come this much slower than the model's window grid is refused: its
 # windows read smoother than the ones the model learnt (``pipeline.windows``: a log slower
 # than the grid). 10 %: a 200 Hz IMU logged at 196 Hz is still on its grid.
@@ -392,7 +401,7 @@ def console_model(
     ``training_sets.robot_profile``) a model of another robot profile is refused
     (``ModelFileError``, one line saying which sensors or joint names differ), and with
     ``frames`` (the source's frame rate in Hz and how to name the source: ``SIMULATOR_FRAMES``,
-    ``LINK_FRAMES``, ``api.app.source_frame_rate``) a window model that learnt from faster
+    ``link_frames``, ``api.app.source_frame_rate``) a window model that learnt from faster
     frames (``check_frame_rate``).
     """
     rate, source = frames if frames is not None else (None, "this source")

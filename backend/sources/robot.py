@@ -48,6 +48,11 @@ _RESTART_NS = 2_000_000_000
 HALT = "halt"  # the gait name reported while the legs stand (as backend.sim.simulate)
 
 
+def link_period_ns(profile: RobotProfile) -> int:
+    """The link's frame period (ns) on the profile's ``link.grid_hz``."""
+    return int(round(1e9 / float(profile.link.grid_hz)))
+
+
 class ClockEstimate:
     """Robot clock vs console clock from (receipt - stamp) over a sliding window."""
 
@@ -135,7 +140,8 @@ class RobotSource:
         self._late_ns = int(p.link.late_after_s * 1e9)
         self._lock = threading.Lock()
         self._aligner = GridAligner(live_streams(battery=bool(p.topics.battery)),
-                                    anchor="period", max_gap_ns=int(p.link.max_gap_s * 1e9))
+                                    period_ns=link_period_ns(p), anchor="period",
+                                    max_gap_ns=int(p.link.max_gap_s * 1e9))
         self._clock_est = ClockEstimate()
         # SimpleQueue (C, no Condition): the put is on Zenoh's thread for every frame.
         self._frames: queue.SimpleQueue[Sample] = queue.SimpleQueue()
@@ -488,7 +494,9 @@ class RobotSource:
                 # The robot's clock went back by seconds: it restarted. Start a new grid.
                 self._warnings.append(f"the robot's clock went back {(last - stamp) / 1e9:.1f} s "
                                       "(robot restarted?): re-aligning from now")
-                aligner = self._aligner = GridAligner(aligner.specs, anchor="period",
+                aligner = self._aligner = GridAligner(aligner.specs,
+                                                      period_ns=aligner.period_ns,
+                                                      anchor="period",
                                                       max_gap_ns=aligner.max_gap_ns)
                 self._clock_est = ClockEstimate()
             if self._clock_est.late_then_add(recv - stamp, self._late_ns):

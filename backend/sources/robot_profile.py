@@ -56,6 +56,8 @@ late_after_s = 0.25             # a message this much older than the clock says:
 max_gap_s = 0.2                 # no interpolation across a gap longer than this
 deadman_s = 1.0                 # robot side: nothing heard this long -> safe gait
 deadman_action = "stop"         # "stop" (stand) or "keep" (keep walking the last gait)
+grid_hz = 50.0                  # the frames' grid, 10-500 Hz: a window model trained on an
+                                # import-ros2 of a fast IMU (its rate) needs the link there
 """
 
 
@@ -124,6 +126,9 @@ class Link(_Part):
     max_gap_s: float = Field(0.2, gt=0, le=60)
     deadman_s: float = Field(1.0, gt=0, le=600)
     deadman_action: Literal["stop", "keep"] = "stop"
+    # The grid the link's frames are on (as import-ros2's, 10-500 Hz): 50 Hz, the simulator's
+    # (leg-cycle models do not mind); a window model learnt from frames at its logs' rate.
+    grid_hz: float = Field(50.0, ge=10.0, le=500.0)
 
 
 class RobotProfile(_Part):

@@ -226,7 +226,14 @@ def test_a_window_model_cut_on_a_faster_grid_than_the_sources_frames_is_refused(
     _one_line(capsys, "learnt its windows from frames at 200 Hz (on a 200 Hz grid)",
               "the recording run.mcap gives frames at 50 Hz", "--window-rate 50`")
     assert main(["serve", "--source", "robot", "--model", str(fast), *common]) == 2
-    _one_line(capsys, "the live link (its frames are on a 50 Hz grid) gives frames at 50 Hz")
+    _one_line(capsys, "the live link (its frames are on a 50 Hz grid: the robot profile's "
+              "link.grid_hz", "gives frames at 50 Hz")
+    # The robot's profile puts the link on the model's grid: the model loads there.
+    profile = tmp_path / "fast-imu.toml"
+    profile.write_text("[link]\ngrid_hz = 200.0\n", encoding="utf-8")
+    robot = Settings(source="robot", robot_profile=profile, model=fast)
+    assert source_frame_rate(robot)[0] == 200.0
+    assert store.console_model(robot, frames=source_frame_rate(robot))[1] == fast
     assert main(["replay", str(files["run"]), "--model", str(fast), "--json"]) == 2
     _one_line(capsys, "200 Hz grid", "--window-rate 50")
     sim = Settings(model=fast)

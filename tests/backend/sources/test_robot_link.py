@@ -159,6 +159,44 @@ def test_link_delivers_the_simulators_frames(robot: Callable[..., RobotProc]) ->
     assert s.gait == "A"
 
 
+def test_a_profile_puts_the_link_on_a_faster_grid(robot: Callable[..., RobotProc]) -> None:
+    """``link.grid_hz = 100``: frames every 10 ms, as ``import-ros2`` of the robot's 100 Hz
+    IMU makes them (a window model trained on those is refused on a 50 Hz link). robot-sim's
+    IMU runs at 100 Hz, its odd messages halfway between the simulator's 50 Hz frames: the
+    frames on the 20 ms points are the simulator's, the ones between their IMU midpoints."""
+    r = robot("--course", "beach", "--seed", "3")
+    p = _patient_profile()
+    p = p.model_copy(update={"link": p.link.model_copy(update={"grid_hz": 100.0})})
+    with RobotSource(p, connect=[r.endpoint]) as src:
+        samples = _take(src, 140)[20:]
+        info = src.link_info()
+    t = np.array([s.frame.t_ns for s in samples])
+    period = FRAME_PERIOD_NS // 2
+    steps = np.diff(t) // period
+    assert np.all(steps >= 1) and np.all(np.diff(t) % period == 0), np.diff(t)[:10]
+    assert int(np.sum(steps - 1)) <= info.gap_frames, (steps[steps != 1], info.gap_frames)
+    half = (t - r.t0_ns) // period  # in 10 ms steps from robot-sim's first frame
+    frames, _ = Simulator("beach", "A", seed=3).advance(int(half[-1]) // 2 + 2)
+    acc = frames.accel_mps2
+    # robot-sim may have skipped schedule slots on a loaded machine: find its shift from the
+    # first on-grid frame, as the 50 Hz test does
+    j0 = int(np.flatnonzero(half % 2 == 0)[0])
+    err = [np.abs(acc[j] - samples[j0].frame.accel_mps2).max()
+           for j in range(int(half[j0]) // 2 + 1)]
+    shift = int(half[j0]) // 2 - int(np.argmin(err))
+    on, off = 0, 0
+    for s, h in zip(samples, half, strict=True):
+        k = int(h) // 2 - shift
+        if h % 2 == 0:
+            want = acc[k]
+            on += 1
+        else:
+            want = 0.5 * (acc[k] + acc[k + 1])
+            off += 1
+        np.testing.assert_allclose(s.frame.accel_mps2, want, atol=1e-6)
+    assert on > 20 and off > 20
+
+
 def test_gait_command_is_acknowledged(shared_robot: RobotProc) -> None:
     with RobotSource(connect=[shared_robot.endpoint]) as src:
         _wait(lambda: src.link_up, "the link")
