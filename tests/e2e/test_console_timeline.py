@@ -77,6 +77,11 @@ def test_timeline_bands_markers_steps_and_loop(browser: Any, static_console: str
     expect(card).to_be_visible(timeout=WAIT_MS)
     expect(card.locator(".tl-labels span")).to_have_text(["0:00.0", "0:15.0", "0:30.0",
                                                           "0:45.0", "1:00.0"])
+    # "now playing" after the replay's first state (the loop thread can publish one before
+    # the switch's event): about the source, not a moment of the run, so no marker (seen in
+    # make test once as a 4th marker on a replay just loaded).
+    fake.send("event", {"t_ns": int(100.0 * S), "kind": "source_changed", "severity": "info",
+                        "message": "now playing replay:run1.mcap"})
     for i in range(1, 21):  # 20 s played: concrete then, from 10 s, wet sand and gait D
         wet = i >= 10
         fake.send("state", replay_state(i, terrain="wet_sand" if wet else "concrete",
@@ -91,6 +96,7 @@ def test_timeline_bands_markers_steps_and_loop(browser: Any, static_console: str
     expect(gait).to_have_attribute("data-t", "10.000")
     event = card.locator(".tl-marker.tl-event")
     expect(event).to_have_attribute("data-t", "12.500", timeout=WAIT_MS)
+    expect(event).to_have_count(1)
     # The bands: concrete, then wet sand, then nothing seen yet (grey) after 20 s.
     colours = page.evaluate("""() => {
         const c = document.querySelector('#replay-timeline .tl-bands');

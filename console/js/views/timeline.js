@@ -36,6 +36,10 @@ const MAX_INDEX_MARKERS = 2000;
 const INDEX_TRIES = 4;
 /** Commands that move the replay itself or keep the lease: not events on its timeline. */
 const QUIET_COMMANDS = /^(replay_|lease$|heartbeat$|release$|ack$|alarm_ack$)/;
+/** Events about the source itself ("now playing ...", its end, its read notes), not a moment
+ * of the run: no marker (the loop can publish the new replay's first state before the
+ * switch's "now playing", which then landed at 0 s as a marker of the recording). */
+const SOURCE_EVENTS = /^source_(changed|ended|note)$/;
 
 /** @typedef {{p_s: number, kind: "gait" | "event" | "command", label: string, severity: string}} Marker */
 
@@ -203,7 +207,7 @@ function onMessage(kind, d) {
     dirty = true;
   } else if (kind === "gait" && d.switched) {
     addMarker({ p_s: p, kind: "gait", label: `gait ${d.current_gait} → ${d.chosen_gait}`, severity: "info" });
-  } else if (kind === "event") {
+  } else if (kind === "event" && !SOURCE_EVENTS.test(String(d.kind))) {
     addMarker({ p_s: p, kind: "event", label: String(d.message || d.kind), severity: d.severity || "info" });
   } else if (kind === "command" && !QUIET_COMMANDS.test(String(d.command))) {
     addMarker({ p_s: p, kind: "command", label: `${d.operator}: ${String(d.command).replace(/_/g, " ")}`,
