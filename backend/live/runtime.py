@@ -95,8 +95,7 @@ def source_sensors(source: SensorSource) -> list[str] | None:
     its robot profile (an IMU-only log's six IMU axes; None when an old CSV import does not
     say), else all of them (the simulator; the live link reads legs and currents)."""
     if isinstance(source, Describable):
-        meta = source.metadata
-        sensors = robot_profile(meta if isinstance(meta, dict) else None).get("sensors")
+        sensors = robot_profile(source.metadata).get("sensors")
         return None if sensors is None else list(sensors)
     return list(SENSOR_NAMES)
 
@@ -247,6 +246,7 @@ class Runtime:
 
     def switch_source(self, source: SensorSource, *, source_name: str) -> None:
         """Replace the source (e.g. load a replay): the old one is exited, the run restarts."""
+        sensors = source_sensors(source)  # before anything changes (reads its metadata)
         with self._engine_lock:
             old = self._source
             self._feed.invalidate()
@@ -254,7 +254,7 @@ class Runtime:
                 old.__exit__(None, None, None)
             source.__enter__()
             self._source, self.source_name = source, source_name
-            self._sensors = source_sensors(source)
+            self._sensors = sensors
             self._reset_run()
             self._gait = source.gait.name
             self._engine_gait = (self._gait, "command")

@@ -176,8 +176,13 @@ def robot_profile(metadata: dict[str, Any] | None = None) -> dict[str, Any]:
     has no ``sensors`` and is compared on joint names only (``profiles_agree``); so is one
     whose ``sensors`` is None (the console's recording of a replay of such an import).
     """
-    meta = metadata or {}
-    joints = meta.get("joint_names") or list(LEG_NAMES)
+    meta = metadata if isinstance(metadata, dict) else {}
+    # A recording is untrusted input: joint names that are not a list (``5``, a string) are
+    # read as not given, the simulator's, rather than raised on (the runtime reads this on
+    # every source switch, and a model check on every replay load).
+    joints = meta.get("joint_names")
+    if not isinstance(joints, list) or not joints:
+        joints = list(LEG_NAMES)
     logged = meta.get("sensors", ...)
     profile: dict[str, Any] = {"joint_names": [str(j) for j in joints]}
     if isinstance(logged, list):  # what the log has, even none of the 13

@@ -68,6 +68,9 @@ MAX_BANDS = 2000
 MAX_MARKERS = 2000
 # Commands that move the replay or keep the lease, and the robot's acks: not events of a run.
 _QUIET = re.compile(r"^(replay_|lease$|heartbeat$|release$|ack$|alarm_ack$)")
+# Events about the source itself (a console's recording of a replay: "now playing ...", its
+# end, its read notes), not a moment of the run: no marker (as the console's timeline).
+_SOURCE_EVENTS = re.compile(r"source_(changed|ended|note)$")
 # No escapes: a name with one does not match, the count differs and the payloads are decoded.
 _TRUTH_TERRAIN = re.compile(rb'"terrain":"([^"\\]*)"')
 _T_NS = re.compile(rb'"t_ns":(-?\d+)')
@@ -214,7 +217,7 @@ def _markers(data: dict[str, ChannelData], origin: int, end_s: float) -> list[Ma
         out.append(Marker(t, "command", _short(f"{d.get('operator', '?')}: {what}"), sev))
     for d in decode_json_payloads(data[EVENT].payload, topic=EVENT):
         t = place(d.get("t_ns")) if isinstance(d, dict) else None
-        if t is not None:
+        if t is not None and not _SOURCE_EVENTS.match(str(d.get("kind", ""))):
             sev = str(d.get("severity", "info"))
             out.append(Marker(t, "event", _short(d.get("message") or d.get("kind") or "event"),
                               sev if sev in ("info", "warning", "error") else "info"))

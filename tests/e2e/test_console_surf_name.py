@@ -142,6 +142,8 @@ def test_an_imu_only_log_greys_the_leg_cycle_fields_and_the_surf_switches(
     expect(page.locator("#surf-enter")).to_be_enabled(timeout=WAIT_MS)
     expect(page.locator("#fc-line")).to_be_visible()
     expect(page.locator("#mode-now")).to_be_visible()
+    # (the header strip shows on narrow screens only: its own hidden flag is what changes)
+    expect(page.locator("#strip-mode")).to_have_js_property("hidden", False)
     expect(page.locator("#no-legs")).to_be_hidden()
     expect(page.locator("#surf-no-legs")).to_be_hidden()
     # A replay of an IMU-only robot's log: no leg phase, so nothing of a leg cycle is shown
@@ -151,6 +153,7 @@ def test_an_imu_only_log_greys_the_leg_cycle_fields_and_the_surf_switches(
     expect(page.locator("#no-legs")).to_contain_text("IMU-only")
     expect(page.locator("#fc-line")).to_be_hidden()
     expect(page.locator("#mode-now")).to_be_hidden()
+    expect(page.locator("#strip-mode")).to_have_js_property("hidden", True)
     expect(page.locator("#surf-no-legs")).to_be_visible()
     for sel in ("#surf-enter", "#surf-exit", "#arm-switch"):
         expect(page.locator(sel)).to_be_disabled()

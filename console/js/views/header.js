@@ -4,7 +4,7 @@
    banner with the values' age. */
 
 import { store, subscribe } from "../store.js";
-import { $, fmt, pretty, setClass, setText } from "../util.js";
+import { $, fmt, legless, pretty, setClass, setText } from "../util.js";
 import { conn } from "../ws.js";
 
 /** @param {import("../contracts").State} s */
@@ -39,6 +39,7 @@ function renderState(s) {
   setText($("strip-terrain"), `${pretty(s.terrain)} ${conf}`);
   setText($("strip-gait"), s.gait);
   setText($("strip-mode"), s.mode);
+  $("strip-mode").hidden = legless(s);  // walk / swim says nothing of an IMU-only robot
   setText($("strip-control"), s.control + (s.control === "override" && s.override_remaining_s != null
     ? ` ${fmt(s.override_remaining_s, 0)} s` : ""));
   renderConn();

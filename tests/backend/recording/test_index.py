@@ -27,6 +27,10 @@ def _run(path: Path, samples: list[Sample], *, t0_ns: int = 0, extra: bool = Tru
                 rec.write("/pipeline/gait", decision(t + 1, "D", "D"))  # not a switch
                 rec.write("/operator/event", OperatorEventMsg(
                     t_ns=t, kind="low_battery", severity="warning", message="battery low"))
+                # about the source, not a moment of the run (a console's recording of a replay)
+                for kind in ("source_changed", "source_note", "source_ended"):
+                    rec.write("/operator/event", OperatorEventMsg(
+                        t_ns=t, kind=kind, severity="info", message=f"the source: {kind}"))
                 rec.write("/operator/command", OperatorCommandMsg(
                     t_ns=t, command_id="c1", operator="ana", command="gait_override",
                     accepted=True))
@@ -52,7 +56,8 @@ def test_the_index_holds_the_whole_run_on_the_replays_clock(tmp_path: Path) -> N
     kinds = sorted((m.kind, m.label, m.severity) for m in ix.markers)
     assert kinds == [("command", "ana: gait override", "info"),
                      ("event", "battery low", "warning"),
-                     ("gait", "gait A → D", "info")]  # replay_seek is not an event of the run
+                     ("gait", "gait A → D", "info")]  # replay_seek, source_* are not events of
+    # the run
     assert all(m.t_s == pytest.approx(2.0) for m in ix.markers)
     assert ix.complete and ix.problem is None and not ix.thinned
 

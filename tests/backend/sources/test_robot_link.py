@@ -170,31 +170,27 @@ def test_a_profile_puts_the_link_on_a_faster_grid(robot: Callable[..., RobotProc
     with RobotSource(p, connect=[r.endpoint]) as src:
         samples = _take(src, 140)[20:]
         info = src.link_info()
+    assert info.dropped == {"out_of_order": 0, "duplicate": 0, "late": 0}
     t = np.array([s.frame.t_ns for s in samples])
     period = FRAME_PERIOD_NS // 2
     steps = np.diff(t) // period
     assert np.all(steps >= 1) and np.all(np.diff(t) % period == 0), np.diff(t)[:10]
     assert int(np.sum(steps - 1)) <= info.gap_frames, (steps[steps != 1], info.gap_frames)
-    half = (t - r.t0_ns) // period  # in 10 ms steps from robot-sim's first frame
-    frames, _ = Simulator("beach", "A", seed=3).advance(int(half[-1]) // 2 + 2)
-    acc = frames.accel_mps2
-    # robot-sim may have skipped schedule slots on a loaded machine: find its shift from the
-    # first on-grid frame, as the 50 Hz test does
-    j0 = int(np.flatnonzero(half % 2 == 0)[0])
-    err = [np.abs(acc[j] - samples[j0].frame.accel_mps2).max()
-           for j in range(int(half[j0]) // 2 + 1)]
-    shift = int(half[j0]) // 2 - int(np.argmin(err))
-    on, off = 0, 0
-    for s, h in zip(samples, half, strict=True):
-        k = int(h) // 2 - shift
-        if h % 2 == 0:
-            want = acc[k]
-            on += 1
-        else:
-            want = 0.5 * (acc[k] + acc[k + 1])
-            off += 1
-        np.testing.assert_allclose(s.frame.accel_mps2, want, atol=1e-6)
-    assert on > 20 and off > 20
+    acc = np.stack([s.frame.accel_mps2 for s in samples])
+    on = (t - r.t0_ns) % FRAME_PERIOD_NS == 0
+    # On the 20 ms points: the simulator's frames (robot-sim's schedule shift found from the
+    # first one, as the 50 Hz test does).
+    k = (t[on] - r.t0_ns) // FRAME_PERIOD_NS
+    frames, _ = Simulator("beach", "A", seed=3).advance(int(k[-1]) + 1)
+    err = [np.abs(frames.accel_mps2[j] - acc[on][0]).max() for j in range(int(k[0]) + 1)]
+    k = k - (int(k[0]) - int(np.argmin(err)))
+    np.testing.assert_allclose(acc[on], frames.accel_mps2[k], atol=1e-6)
+    # Between them: the midpoint of the two received neighbours 10 ms either side.
+    mid = [i for i in range(1, len(t) - 1)
+           if not on[i] and t[i] - t[i - 1] == period and t[i + 1] - t[i] == period]
+    assert len(mid) > 20 and int(on.sum()) > 20
+    np.testing.assert_allclose(acc[mid], 0.5 * (acc[[i - 1 for i in mid]]
+                                                + acc[[i + 1 for i in mid]]), atol=1e-6)
 
 
 def test_gait_command_is_acknowledged(shared_robot: RobotProc) -> None:
