@@ -77,9 +77,11 @@ class SinkFailures:
 
 class LoopStats:
     """How late frames are handled: from the reader handing a frame over to all its sinks
-    and the pipeline being done with it. Later than one frame period is a missed deadline."""
+    and the pipeline being done with it. Later than one frame period is a missed deadline;
+    ``period_ns``: the source's (the live link's grid can be faster than 50 Hz)."""
 
-    def __init__(self, *, keep: int = 3000) -> None:
+    def __init__(self, *, keep: int = 3000, period_ns: int = FRAME_PERIOD_NS) -> None:
+        self.period_ns = int(period_ns)
         self.latencies_ns: deque[int] = deque(maxlen=keep)
         self.frames = 0
         self.deadline_misses = 0
@@ -89,14 +91,14 @@ class LoopStats:
         self.frames += 1
         self.latencies_ns.append(latency_ns)
         self.max_ns = max(self.max_ns, latency_ns)
-        if latency_ns > FRAME_PERIOD_NS:
+        if latency_ns > self.period_ns:
             self.deadline_misses += 1
 
     def summary(self) -> dict[str, Any]:
         lat = sorted(self.latencies_ns)
         p99 = lat[min(len(lat) - 1, int(0.99 * len(lat)))] / 1e6 if lat else None
         return {"frames": self.frames, "deadline_misses": self.deadline_misses,
-                "frame_period_ms": FRAME_PERIOD_NS / 1e6, "p99_frame_latency_ms": p99,
+                "frame_period_ms": self.period_ns / 1e6, "p99_frame_latency_ms": p99,
                 "max_frame_latency_ms": self.max_ns / 1e6}
 
 

@@ -90,6 +90,13 @@ log = logging.getLogger(__name__)
 WAVE_FRESH_S = 20.0
 
 
+def source_period_ns(source: SensorSource) -> int:
+    """The period a source's frames come at, for the loop's deadline: the live link's grid
+    (``frame_period_ns``, its robot profile's ``link.grid_hz``), else the 50 Hz frames'."""
+    period = getattr(source, "frame_period_ns", None)
+    return int(period) if isinstance(period, int) and period > 0 else FRAME_PERIOD_NS
+
+
 def source_sensors(source: SensorSource) -> list[str] | None:
     """The packet rows (``pipeline.packets.SENSOR_NAMES``) a source logs: a recording's, by
     its robot profile (an IMU-only log's six IMU axes; None when an old CSV import does not
@@ -171,7 +178,7 @@ class Runtime:
         self.ledger = RunLedger()
         self.sensor_health = SensorHealth()
         self._warnings = WarningFilter()  # which pipeline warnings are news (bug 8)
-        self.loop_stats = LoopStats()
+        self.loop_stats = LoopStats(period_ns=source_period_ns(source))
         # /ws connections now, for the state's presence (the app sets the hub's count).
         self.client_count: Callable[[], int] = lambda: 0
         self._seq = 0  # state sequence number: never restarts, so clients can spot gaps
@@ -255,6 +262,7 @@ class Runtime:
             source.__enter__()
             self._source, self.source_name = source, source_name
             self._sensors = sensors
+            self.loop_stats.period_ns = source_period_ns(source)
             self._reset_run()
             self._gait = source.gait.name
             self._engine_gait = (self._gait, "command")

@@ -187,6 +187,11 @@ class RobotSource:
 
     # -- protocol -------------------------------------------------------------------------------
 
+    @property
+    def frame_period_ns(self) -> int:
+        """The period of the frames this link makes (its profile's ``link.grid_hz``)."""
+        return self._aligner.period_ns
+
     def __enter__(self) -> RobotSource:
         if self._session is not None:
             return self

@@ -346,3 +346,32 @@ def test_the_state_says_what_the_source_logs_and_follows_a_switch(tmp_path: Path
         rt.switch_source(ReplaySource(tmp_path / "old.mcap", speed=None),
                          source_name="replay:old")
         assert rt.state().sensors is None
+
+
+def test_the_loop_deadline_is_the_sources_frame_period() -> None:
+    """A live link on a 100 Hz grid (``link.grid_hz``) has a 10 ms deadline per frame: a
+    frame handled in 15 ms is a miss there, not on 50 Hz frames."""
+    from backend.live.fanout import LoopStats
+    from backend.sources.robot import RobotSource
+    from backend.sources.robot_profile import RobotProfile
+
+    p = RobotProfile()
+    fast = RobotSource(p.model_copy(update={"link": p.link.model_copy(
+        update={"grid_hz": 100.0})}))
+    assert fast.frame_period_ns == 10_000_000
+    assert RobotSource(p).frame_period_ns == 20_000_000
+
+    class FastSource(FakeSource):
+        frame_period_ns = 10_000_000
+
+    rt, _, _, _ = make(FastSource())
+    stats = rt.loop_stats
+    assert stats.period_ns == 10_000_000 and stats.summary()["frame_period_ms"] == 10.0
+    stats.add(15_000_000)
+    assert stats.deadline_misses == 1
+    fifty = LoopStats()
+    fifty.add(15_000_000)
+    assert fifty.deadline_misses == 0 and fifty.summary()["frame_period_ms"] == 20.0
+    with rt:  # a switch to a 50 Hz source puts the deadline back
+        rt.switch_source(FakeSource(), source_name="fake")
+        assert rt.loop_stats.period_ns == 20_000_000
