@@ -178,7 +178,10 @@ def download(name: str, ctx: CtxDep) -> FileResponse:
 def new_recording_path(ctx: Any, *, folder: Path | None = None) -> Path:
 
     s = ctx.settings
-    course = s.course if s.source == "sim" else "replay"
+    # The name says what is recorded now: the simulator's course, a replay (also one loaded
+    # over REST) or the live robot (its runs were named "replay").
+    kind = str(ctx.runtime.source_name).split(":", 1)[0]
+    course = s.course if kind == "sim" else kind if kind in ("replay", "robot") else "run"
     return recording_path(folder or s.recordings_dir, course=course, seed=s.seed)
 
 

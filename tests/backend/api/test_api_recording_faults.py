@@ -56,3 +56,21 @@ def test_start_refuses_a_folder_it_cannot_record_to(h: Harness, folder: str, sta
     assert r.status_code == status, r.text
     assert says in r.text
     assert h.runtime.recorder_sink is None and h.state()["recorder"] is None
+
+
+@pytest.mark.parametrize(("source_name", "part"), [
+    ("sim:beach", "-surf_drill-0-"), ("replay:run1.mcap", "-replay-0-"),
+    ("robot:aqua-rhex@tcp/127.0.0.1:7447", "-robot-0-"), ("fake", "-run-0-")])
+def test_a_new_recordings_name_says_what_runs_now(tmp_path: Path, source_name: str,
+                                                  part: str) -> None:
+    """The simulator's course, a replay (also one loaded over REST) or the live robot,
+    whose runs were named "replay"."""
+    from types import SimpleNamespace
+
+    from backend.api.routes.recordings import new_recording_path
+    from backend.core.settings import Settings
+
+    ctx = SimpleNamespace(settings=Settings(course="surf-drill", recordings_dir=tmp_path),
+                          runtime=SimpleNamespace(source_name=source_name))
+    path = new_recording_path(ctx)
+    assert path.parent == tmp_path and part in path.name and path.suffix == ".mcap"
