@@ -157,9 +157,15 @@ def test_an_imu_only_log_greys_the_leg_cycle_fields_and_the_surf_switches(
     expect(page.locator("#surf-no-legs")).to_be_visible()
     for sel in ("#surf-enter", "#surf-exit", "#arm-switch"):
         expect(page.locator(sel)).to_be_disabled()
+    expect(page.locator("#view-no-legs")).to_be_visible()
+    # nor can it swim: the catalogue's swim gait is not offered for an override
+    expect(page.locator("#override-gait option[value='swim']")).to_be_disabled()
+    expect(page.locator("#override-gait option[value='B']")).to_be_enabled()
     # A server that does not say what the source logs (before this field): legged, as before.
     fake.send("state", state(2.2, lease=lease()))
     expect(page.locator("#surf-enter")).to_be_enabled(timeout=WAIT_MS)
     expect(page.locator("#fc-line")).to_be_visible()
     expect(page.locator("#no-legs")).to_be_hidden()
+    expect(page.locator("#view-no-legs")).to_be_hidden()
+    expect(page.locator("#override-gait option[value='swim']")).to_be_enabled()
     assert page.errors == []  # type: ignore[attr-defined]

@@ -21,6 +21,10 @@ function render(s) {
   $("mode-now").hidden = noLegs;
   $("fc-line").hidden = noLegs;
   $("no-legs").hidden = !noLegs;
+  // nor can such a robot swim: the catalogue's swim gaits are an amphibious hexapod's
+  for (const o of select("override-gait").options) {
+    o.disabled = noLegs && gaits.some((g) => g.name === o.value && g.mode === "swim");
+  }
   const ctl = $("control-now");
   const c = s.link?.command;
   if (c && c.command && c.command !== "halt" && c.status !== "acknowledged" && s.control !== "auto") {

@@ -4,7 +4,7 @@
 
 import { request } from "../api.js";
 import { subscribe } from "../store.js";
-import { $, button, iframe, setText } from "../util.js";
+import { $, button, iframe, legless, setText } from "../util.js";
 
 const COLLAPSED_KEY = "gaitwise.view3d.collapsed";
 /** @type {number} */
@@ -95,5 +95,9 @@ export function init() {
   setCollapsed(collapsed);
   button("view-toggle").onclick = () => setCollapsed(!$("view-card").classList.contains("collapsed"));
   subscribe("reconnected", () => loadHealth(true));
+  subscribe("state", (/** @type {import("../contracts").State} */ s) => {
+    const noLegs = legless(s);
+    if ($("view-no-legs").hidden === noLegs) $("view-no-legs").hidden = !noLegs;
+  });
   setInterval(() => loadHealth(false), 15000);
 }
