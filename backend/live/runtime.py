@@ -254,7 +254,9 @@ class Runtime:
     def switch_source(self, source: SensorSource, *, source_name: str) -> None:
         """Replace the source (e.g. load a replay): the old one is exited, the run restarts."""
         sensors = source_sensors(source)  # before anything changes (reads its metadata)
-        with self._engine_lock:
+        # Control's lock first (the lock order; a command's switch holds it already): the
+        # loop applies a decision only under it, and only if its sample is still current.
+        with self.control.lock, self._engine_lock:
             old = self._source
             self._feed.invalidate()
             with contextlib.suppress(Exception):
@@ -291,7 +293,7 @@ class Runtime:
         source = self._source
         if not isinstance(source, Seekable):
             raise Refused("not_available", f"{self.source_name} cannot seek: only a replay can")
-        with self._engine_lock:
+        with self.control.lock, self._engine_lock:  # (Control's first: see switch_source)
             index = int(source.seek(t_ns))
             self._feed.seeked(source.seek_count)
             if getattr(source, "last_seek_revived", False):
@@ -372,11 +374,20 @@ class Runtime:
                 return
             decisions, trough = self._step(sample)
         self.loop_stats.add(time.monotonic_ns() - read_ns)
-        # Control is called only after the engine lock is released (lock order).
-        for gait in decisions:
-            self.control.auto_decision(gait)
-        if trough:
-            self.control.on_wave_trough()
+        if not decisions and not trough:
+            return
+        # Control is called only after the engine lock is released (lock order), under its
+        # own lock, which a source switch and a seek hold: a decision of a pipeline that was
+        # replaced meanwhile is not applied to the new run. (It was: a replay just loaded on
+        # the simulator's console was switched to the gait the simulator's pipeline chose,
+        # at 0 s, a gait marker the recording does not have.)
+        with self.control.lock:
+            if self._feed.stale(gen, epoch, tag):
+                return
+            for gait in decisions:
+                self.control.auto_decision(gait)
+            if trough:
+                self.control.on_wave_trough()
 
     def _step(self, sample: Any) -> tuple[list[str], bool]:
         frame, truth = sample.frame, sample.truth

@@ -119,12 +119,15 @@ class RobotSource:
         The gait assumed (and commanded once the link is up) before the robot reports one.
     clock : callable () -> int
         Monotonic ns (receipt times, link timeouts).
+    queue_frames : int, optional
+        Frames held for a consumer that fell behind, then dropped (``queue_dropped``);
+        None: 10 s of them on the profile's grid.
     """
 
     def __init__(self, profile: RobotProfile | None = None, *, connect: Sequence[str] = (),
                  listen: Sequence[str] = (), zenoh_config: Path | str | None = None,
                  initial_gait: str = "A", clock: Callable[[], int] = time.monotonic_ns,
-                 queue_frames: int = 500, raw_queue: int = 5000) -> None:
+                 queue_frames: int | None = None, raw_queue: int = 5000) -> None:
         self.profile = profile or RobotProfile()
         self._defaulted = not connect and not listen  # a --zenoh-config file's own win
         if self._defaulted:
@@ -145,7 +148,9 @@ class RobotSource:
         self._clock_est = ClockEstimate()
         # SimpleQueue (C, no Condition): the put is on Zenoh's thread for every frame.
         self._frames: queue.SimpleQueue[Sample] = queue.SimpleQueue()
-        self._queue_max = queue_frames
+        # frames held for a consumer that fell behind: 10 s of them (500 on the 50 Hz grid)
+        self._queue_max = (queue_frames if queue_frames is not None
+                           else int(round(10.0 * p.link.grid_hz)))
         self._stop = threading.Event()
         self._session: Any = None
         self._decl: list[Any] = []

@@ -360,6 +360,8 @@ def test_the_loop_deadline_is_the_sources_frame_period() -> None:
         update={"grid_hz": 100.0})}))
     assert fast.frame_period_ns == 10_000_000
     assert RobotSource(p).frame_period_ns == 20_000_000
+    # and it holds 10 s of frames for a consumer that fell behind, as the 50 Hz link does
+    assert (fast._queue_max, RobotSource(p)._queue_max) == (1000, 500)
 
     class FastSource(FakeSource):
         frame_period_ns = 10_000_000
@@ -375,3 +377,27 @@ def test_the_loop_deadline_is_the_sources_frame_period() -> None:
     with rt:  # a switch to a 50 Hz source puts the deadline back
         rt.switch_source(FakeSource(), source_name="fake")
         assert rt.loop_stats.period_ns == 20_000_000
+
+
+def test_a_decision_of_the_pipeline_a_switch_replaced_is_not_applied_to_the_new_run() -> None:
+    """The loop applies a sample's gait decision after the engine lock is released; a
+    source switch in between (a replay loaded) made it command the new run with the old
+    pipeline's gait (seen as a gait marker at 0 s of a replay just loaded). The switch is
+    made here from inside the engine's step: that interleaving, made deterministic."""
+    old_source, new_source = FakeSource(), FakeSource()
+
+    class SwitchingEngine(FakeEngine):
+        def step(self, frame: Any, gait: Any) -> list[Any]:
+            out = super().step(frame, gait)
+            if out and rt.source_name == "fake":
+                rt.switch_source(new_source, source_name="new")  # (re-enters the lock)
+                self.terrain = "concrete"  # the new run wants the gait it walks (A)
+            return out
+
+    engine = SwitchingEngine("wet_sand", every=1)  # the old run's pipeline wants D
+    rt, _, _, _ = make(old_source, engine)
+    with rt:
+        wait_for(lambda: rt.source_name == "new" and new_source.produced > 30
+                 and engine.steps > 20)
+    assert new_source.commands == []  # D, the replaced pipeline's, never reached it
+    assert rt.current_gait() == "A"
