@@ -383,21 +383,23 @@ def test_a_decision_of_the_pipeline_a_switch_replaced_is_not_applied_to_the_new_
     """The loop applies a sample's gait decision after the engine lock is released; a
     source switch in between (a replay loaded) made it command the new run with the old
     pipeline's gait (seen as a gait marker at 0 s of a replay just loaded). The switch is
-    made here from inside the engine's step: that interleaving, made deterministic."""
+    made in that window (the loop's latency count, between the two locks): deterministic."""
+    from backend.live.fanout import LoopStats
+
     old_source, new_source = FakeSource(), FakeSource()
-
-    class SwitchingEngine(FakeEngine):
-        def step(self, frame: Any, gait: Any) -> list[Any]:
-            out = super().step(frame, gait)
-            if out and rt.source_name == "fake":
-                rt.switch_source(new_source, source_name="new")  # (re-enters the lock)
-                self.terrain = "concrete"  # the new run wants the gait it walks (A)
-            return out
-
-    engine = SwitchingEngine("wet_sand", every=1)  # the old run's pipeline wants D
+    engine = FakeEngine("wet_sand", every=1)  # the old run's pipeline wants D on every step
     rt, _, _, _ = make(old_source, engine)
+
+    class SwitchOnce(LoopStats):
+        def add(self, latency_ns: int) -> None:
+            super().add(latency_ns)
+            if rt.source_name == "fake":
+                engine.terrain = "concrete"  # the new run's pipeline wants what it walks (A)
+                rt.switch_source(new_source, source_name="new")
+
+    rt.loop_stats = SwitchOnce()
     with rt:
         wait_for(lambda: rt.source_name == "new" and new_source.produced > 30
                  and engine.steps > 20)
     assert new_source.commands == []  # D, the replaced pipeline's, never reached it
-    assert rt.current_gait() == "A"
+    assert old_source.commands == [] and rt.current_gait() == "A"

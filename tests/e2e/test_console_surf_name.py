@@ -139,6 +139,8 @@ def test_an_imu_only_log_greys_the_leg_cycle_fields_and_the_surf_switches(
     # The lease holder on a legged robot: fc, walk / swim and the surf switches as ever.
     fake.send("state", state(2.0, lease=lease(), sensors=ALL_SENSORS))
     expect(page.locator("#lease-status")).to_have_text("you hold the lease", timeout=WAIT_MS)
+    expect(page.locator("#override-gait option[value='swim']")).to_be_attached(timeout=WAIT_MS)
+    page.select_option("#override-gait", "swim")  # chosen before the IMU-only replay
     expect(page.locator("#surf-enter")).to_be_enabled(timeout=WAIT_MS)
     expect(page.locator("#fc-line")).to_be_visible()
     expect(page.locator("#mode-now")).to_be_visible()
@@ -161,6 +163,7 @@ def test_an_imu_only_log_greys_the_leg_cycle_fields_and_the_surf_switches(
     # nor can it swim: the catalogue's swim gait is not offered for an override
     expect(page.locator("#override-gait option[value='swim']")).to_be_disabled()
     expect(page.locator("#override-gait option[value='B']")).to_be_enabled()
+    expect(page.locator("#override-gait")).to_have_value("B")  # the gait walked, not swim
     # A server that does not say what the source logs (before this field): legged, as before.
     fake.send("state", state(2.2, lease=lease()))
     expect(page.locator("#surf-enter")).to_be_enabled(timeout=WAIT_MS)

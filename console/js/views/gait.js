@@ -22,8 +22,14 @@ function render(s) {
   $("fc-line").hidden = noLegs;
   $("no-legs").hidden = !noLegs;
   // nor can such a robot swim: the catalogue's swim gaits are an amphibious hexapod's
-  for (const o of select("override-gait").options) {
+  const pick = select("override-gait");
+  for (const o of pick.options) {
     o.disabled = noLegs && gaits.some((g) => g.name === o.value && g.mode === "swim");
+  }
+  // a disabled choice still sends: pick the gait walked (or the first allowed) instead
+  if (pick.selectedOptions[0]?.disabled) {
+    const ok = [...pick.options].filter((o) => !o.disabled);
+    pick.value = (ok.find((o) => o.value === s.gait) || ok[0])?.value ?? "";
   }
   const ctl = $("control-now");
   const c = s.link?.command;
