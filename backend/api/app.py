@@ -55,7 +55,7 @@ from backend.api.routes import (
 from backend.core.errors import Refused
 from backend.core.settings import Settings
 from backend.core.text import safe_args
-from backend.live.runtime import Runtime
+from backend.live.runtime import Runtime, source_robot_profile
 from backend.live.sinks import RuntimeInfo, Sink
 from backend.models.engines import default_engine, model_hash_of
 from backend.models.store import SIMULATOR_FRAMES, link_frames
@@ -124,23 +124,22 @@ def source_profile(settings: Settings, source: Any = None) -> dict[str, Any]:
     simulator's is gaitwise's own (all 13 sensors, so an IMU-only model is refused on it).
 
     The live link's comes from its robot profile (joint names); a replay's from the
-    recording's metadata (an imported or live-recorded log names its joints there).
+    recording's metadata (an imported or live-recorded log names its joints there). With the
+    source at hand, the runtime's reading of it (``source_robot_profile``); without (the
+    serve command's check before anything starts), from the settings.
     """
+    if source is not None:
+        return source_robot_profile(source)
     if settings.source == "robot":
-        names = getattr(getattr(getattr(source, "profile", None), "joints", None), "names",
-                        None)
-        if names is None:
-            from backend.sources.robot_profile import load_profile  # start-up time: pydantic
+        from backend.sources.robot_profile import load_profile  # start-up time: pydantic
 
-            names = load_profile(settings.robot_profile).joints.names
-        return robot_profile({"joint_names": list(names)})
+        return robot_profile({"joint_names": list(load_profile(settings.robot_profile)
+                                                  .joints.names)})
     if settings.source == "replay":
-        meta = getattr(source, "metadata", None)
-        if meta is None:
-            from backend.recording.reader import Recording
+        from backend.recording.reader import Recording
 
-            meta = Recording.open(resolve_replay_path(settings), topics=set()).metadata
-        return robot_profile(meta)
+        return robot_profile(Recording.open(resolve_replay_path(settings), topics=set())
+                             .metadata)
     return robot_profile()
 
 
@@ -277,10 +276,8 @@ def create_app(settings: Settings, *, source_factory: SourceFactory | None = Non
         runtime.client_count = hub.client_count
         ctx = AppContext(settings=settings, runtime=runtime, hub=hub, token=token)
         ctx.services["model_hash"] = model_hash_of(engine)
-        # Where names given in the console are saved (the file the model came from), and
-        # the source's robot profile (recorded, so a model trained on this run fits it).
+        # Where names given in the console are saved (the file the model came from).
         ctx.services["model_path"] = getattr(engine, "model_path", None)
-        ctx.services["profile"] = profile
         app.state.ctx = ctx
         meta = getattr(source, "metadata", None) or {}
         course = settings.course if settings.source == "sim" else meta.get("course")

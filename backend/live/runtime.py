@@ -81,7 +81,6 @@ from pipeline.events import GaitDecision, TerrainEstimate
 from pipeline.frames import FRAME_PERIOD_NS
 from pipeline.gaits import CATALOGUE, Gait
 from pipeline.heave import HeaveTracker
-from pipeline.packets import SENSOR_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -97,14 +96,19 @@ def source_period_ns(source: SensorSource) -> int:
     return int(period) if isinstance(period, int) and period > 0 else FRAME_PERIOD_NS
 
 
-def source_sensors(source: SensorSource) -> list[str] | None:
-    """The packet rows (``pipeline.packets.SENSOR_NAMES``) a source logs: a recording's, by
-    its robot profile (an IMU-only log's six IMU axes; None when an old CSV import does not
-    say), else all of them (the simulator; the live link reads legs and currents)."""
+def _listed(values: Any) -> list[str] | None:
+    return None if values is None else list(values)
+
+
+def source_robot_profile(source: SensorSource) -> dict[str, Any]:
+    """The robot profile (``training_sets.robot_profile``: sensors and joint names) of a
+    source's data: a recording's from its metadata (an IMU-only log's six IMU axes; no
+    ``sensors`` when an old CSV import does not say), the live link's from its robot
+    profile's joint names, the simulator's gaitwise's own (all 13 sensors)."""
     if isinstance(source, Describable):
-        sensors = robot_profile(source.metadata).get("sensors")
-        return None if sensors is None else list(sensors)
-    return list(SENSOR_NAMES)
+        return robot_profile(source.metadata)
+    names = getattr(getattr(getattr(source, "profile", None), "joints", None), "names", None)
+    return robot_profile(None if names is None else {"joint_names": list(names)})
 
 
 class Runtime:
@@ -140,7 +144,8 @@ class Runtime:
         self.engine = engine
         self.source_name = source_name
         self._source = source
-        self._sensors = source_sensors(source)
+        # what the source logs: the state's ``sensors``, a new recording's metadata
+        self.profile = source_robot_profile(source)
         self._clock = clock
         self.control = Control(self, token=token, lease_timeout_s=settings.lease_timeout_s,
                                clock=control_clock or clock, link_check=self.link_refusal,
@@ -253,7 +258,7 @@ class Runtime:
 
     def switch_source(self, source: SensorSource, *, source_name: str) -> None:
         """Replace the source (e.g. load a replay): the old one is exited, the run restarts."""
-        sensors = source_sensors(source)  # before anything changes (reads its metadata)
+        profile = source_robot_profile(source)  # before anything changes (its metadata)
         # Control's lock first (the lock order; a command's switch holds it already): the
         # loop applies a decision only under it, and only if its sample is still current.
         with self.control.lock, self._engine_lock:
@@ -263,7 +268,7 @@ class Runtime:
                 old.__exit__(None, None, None)
             source.__enter__()
             self._source, self.source_name = source, source_name
-            self._sensors = sensors
+            self.profile = profile
             self.loop_stats.period_ns = source_period_ns(source)
             self._reset_run()
             self._gait = source.gait.name
@@ -755,7 +760,7 @@ class Runtime:
             energy_per_metre_j=self.ledger.energy_per_metre_j,
             battery_v=float(frame.battery_v) if frame is not None else 0.0,
             battery_a=float(frame.battery_a) if frame is not None else 0.0,
-            heave_m=self.heave.heave_m, sensors=self._sensors,
+            heave_m=self.heave.heave_m, sensors=_listed(self.profile.get("sensors")),
             wave_switch_armed=f"{armed.mode}:{armed.gait}" if armed else None,
             wave_switch_eta_s=self.next_trough_in_s() if armed else None,
             lease=lease,

@@ -100,8 +100,10 @@ def test_a_live_recording_names_the_robots_joints() -> None:
     from backend.api.routes.recordings import recording_metadata
 
     ctx = SimpleNamespace(settings=Settings(source="robot"),
-                          runtime=SimpleNamespace(engine=None, source_name="robot:x"),
-                          services={"profile": robot_profile({"joint_names": OTHER_JOINTS})})
+                          runtime=SimpleNamespace(engine=None, source_name="robot:x",
+                                                  profile=robot_profile(
+                                                      {"joint_names": OTHER_JOINTS})),
+                          services={})
     meta = recording_metadata(ctx)
     assert meta["joint_names"] == OTHER_JOINTS
     # ... so a model trained on that log fits the robot it came from.
@@ -116,8 +118,9 @@ def test_a_recorded_replay_of_an_old_import_keeps_its_sensors_unknown() -> None:
     from backend.api.routes.recordings import recording_metadata
 
     ctx = SimpleNamespace(settings=Settings(source="replay"),
-                          runtime=SimpleNamespace(engine=None, source_name="replay:old.mcap"),
-                          services={"profile": robot_profile({"source": "csv"})})
+                          runtime=SimpleNamespace(engine=None, source_name="replay:old.mcap",
+                                                  profile=robot_profile({"source": "csv"})),
+                          services={})
     meta = recording_metadata(ctx)
     assert meta["sensors"] is None and "sensors" not in robot_profile(meta)
 

@@ -205,8 +205,9 @@ def recording_metadata(ctx: Any) -> dict[str, Any]:
            "source": ctx.runtime.source_name,
            "initial_gait": getattr(engine, "current_gait", None),
            "model_hash": digest or ctx.services.get("model_hash")}
-    profile = ctx.services.get("profile")
-    if profile:  # the live robot's (or a replayed log's) joints: a model trained on it fits
+    # the source's (the runtime's reading, following a replay load): a model trained on it fits
+    profile = getattr(ctx.runtime, "profile", None)
+    if profile:  # the live robot's (or a replayed log's) joints and sensors
         out["joint_names"] = list(profile["joint_names"])
         # None: not known (a replayed CSV import made before imports named them), and so
         # read back (``robot_profile``), not taken for all 13

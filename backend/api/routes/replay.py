@@ -26,7 +26,6 @@ from backend.api.routes.recordings import resolve_recording
 from backend.core.errors import ModelFileError, Refused, SourceError
 from backend.core.schemas import ReplayIndexMsg
 from backend.models.store import check_frame_rate, check_recording
-from backend.models.training_sets import robot_profile
 from backend.recording.errors import RecordingError
 from backend.recording.index import IndexCache
 from backend.recording.reader import frames_rate_hz
@@ -159,9 +158,6 @@ def load(body: LoadRequest, ctx: CtxDep, auth: AuthDep) -> CommandResult:
         if body.paused:
             source.pause()
         ctx.runtime.switch_source(source, source_name=f"replay:{path.name}")
-        # what a recording started now is of: this log's sensors and joints, not the
-        # start-up source's (an IMU-only replay's recording would say all 13)
-        ctx.services["profile"] = robot_profile(source.metadata)
         threading.Thread(target=_prewarm, args=(path,), name="replay-index",
                          daemon=True).start()
         return source.info()

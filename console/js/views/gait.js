@@ -10,6 +10,26 @@ import { $, button, fmt, input, legless, pretty, select, setClass, setText } fro
 let gaits = [];
 let chosen = false;
 
+/** whether the override list's swim gaits are disabled (null: the list not set up yet) */
+/** @type {boolean | null} */
+let optionsLegless = null;
+
+/** A robot without leg angles cannot swim: the catalogue's swim gaits are an amphibious
+ * hexapod's. A disabled choice would still be sent: the gait walked (or the first allowed)
+ * is chosen instead. Run when that changes, not on every state.
+ * @param {boolean} noLegs @param {string} walked */
+function swimOptions(noLegs, walked) {
+  optionsLegless = noLegs;
+  const pick = select("override-gait");
+  for (const o of pick.options) {
+    o.disabled = noLegs && gaits.some((g) => g.name === o.value && g.mode === "swim");
+  }
+  if (pick.selectedOptions[0]?.disabled) {
+    const ok = [...pick.options].filter((o) => !o.disabled);
+    pick.value = (ok.find((o) => o.value === walked) || ok[0])?.value ?? "";
+  }
+}
+
 /** @param {import("../contracts").State} s */
 function render(s) {
   setText($("gait-now"), s.gait);
@@ -21,16 +41,7 @@ function render(s) {
   $("mode-now").hidden = noLegs;
   $("fc-line").hidden = noLegs;
   $("no-legs").hidden = !noLegs;
-  // nor can such a robot swim: the catalogue's swim gaits are an amphibious hexapod's
-  const pick = select("override-gait");
-  for (const o of pick.options) {
-    o.disabled = noLegs && gaits.some((g) => g.name === o.value && g.mode === "swim");
-  }
-  // a disabled choice still sends: pick the gait walked (or the first allowed) instead
-  if (pick.selectedOptions[0]?.disabled) {
-    const ok = [...pick.options].filter((o) => !o.disabled);
-    pick.value = (ok.find((o) => o.value === s.gait) || ok[0])?.value ?? "";
-  }
+  if (noLegs !== optionsLegless) swimOptions(noLegs, s.gait);
   const ctl = $("control-now");
   const c = s.link?.command;
   if (c && c.command && c.command !== "halt" && c.status !== "acknowledged" && s.control !== "auto") {
@@ -80,6 +91,7 @@ export async function loadGaits() {
     o.title = g.description || "";
     return o;
   }));
+  optionsLegless = null;  // new options: set them up again
   if (store.state) render(store.state);
 }
 
